@@ -1,0 +1,1 @@
+"""Benchmark rows for kinematics (filled by the kinematics package)."""
