@@ -13,7 +13,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 #: Modules that register benchmark rows, measured in this order.
-MODULES = ("console.bench.kinematics",)
+MODULES = (
+    "console.bench.kinematics",
+    "console.bench.teleop",
+    "console.bench.loop",
+    "console.bench.vision",
+)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""Benchmark rows for teleop."""
