@@ -1,0 +1,37 @@
+"""One frozen settings object for a console process: ports, rates, limits. Units in the names.
+
+Timing constants that the loop and the publisher share are module constants with a comment each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: The loop's fixed step: 1 kHz is the accepted haptic rate (the dVRK and Raven II teleoperate at 1 kHz).
+LOOP_DT_S = 1e-3
+#: When the loop falls this far behind its schedule it stops trying to catch up and re-syncs to the clock
+#: (MuJoCo viewer style): simulated time then lags wall time by the missed ticks, counted as overruns.
+MAX_SYNC_LAG_S = 0.02
+#: The loop publishes a snapshot every this many ticks (100 Hz): enough for a 30-60 Hz scene and for REST.
+SNAPSHOT_EVERY_TICKS = 10
+#: The scene publishes at this rate, never at the loop rate (one atomic frame each).
+SCENE_RATE_HZ = 50.0
+#: No fresh master command for this long: the slave holds (dVRK and Raven II use a 30 ms watchdog).
+WATCHDOG_S = 0.030
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Process-wide settings of ``python -m console serve`` (fixed for the life of the process)."""
+
+    host: str = "127.0.0.1"
+    viewer_port: int = 8080
+    api_port: int = 8000
+    loop_dt_s: float = LOOP_DT_S
+    snapshot_every_ticks: int = SNAPSHOT_EVERY_TICKS
+    scene_rate_hz: float = SCENE_RATE_HZ
+    token: str | None = None
+    recordings_dir: str = "recordings"
+    record: bool = True
+    slave_link: str = "sim"
+    master_link: str = "sim"

@@ -1,0 +1,186 @@
+"""The loop's handle in the server process: start/stop the loop process, send commands, read snapshots.
+
+GUI callbacks and REST handlers only ever talk to the loop through a :class:`LoopClient`. ``send`` is
+fire-and-forget (gizmo drags); ``call`` waits for the loop's answer (config patches, which may be rejected).
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from console.config import LOOP_DT_S, SNAPSHOT_EVERY_TICKS
+from console.sim.commands import Request
+from console.sim.runner import loop_main
+
+DEFAULT_WORLD = "console.sim.world:World"
+
+
+class LoopError(RuntimeError):
+    """The loop rejected a command, or did not answer in time."""
+
+    def __init__(self, payload: dict[str, Any]):
+        super().__init__(payload.get("error", "loop error"))
+        self.payload = payload
+        self.field = payload.get("field")
+        self.type = payload.get("type")
+
+
+class LoopClient:
+    def __init__(
+        self,
+        factory: str = DEFAULT_WORLD,
+        kwargs: dict | None = None,
+        dt_s: float = LOOP_DT_S,
+        snapshot_every_ticks: int = SNAPSHOT_EVERY_TICKS,
+    ):
+        self._factory = factory
+        self._kwargs = kwargs or {}
+        self._dt_s = dt_s
+        self._every = snapshot_every_ticks
+        ctx = mp.get_context("spawn")  # never fork a process that may already run viser's threads
+        self._ctx = ctx
+        self._cmd_q = ctx.Queue()
+        self._snap_q = ctx.Queue(maxsize=256)
+        self._reply_q = ctx.Queue()
+        self._stop = ctx.Event()
+        self._proc: mp.Process | None = None
+        self._latest: dict | None = None
+        self._latest_lock = threading.Lock()
+        self._first = threading.Event()
+        self._ids = itertools.count(1)
+        self._waiting: dict[int, tuple[threading.Event, list]] = {}
+        self._waiting_lock = threading.Lock()
+        self._sample_sinks: list[Callable[[Any], None]] = []
+        self._threads: list[threading.Thread] = []
+        self._closing = threading.Event()
+
+    # lifecycle -------------------------------------------------------------------------------------
+    def start(self, timeout_s: float = 30.0) -> LoopClient:
+        self._proc = self._ctx.Process(
+            target=loop_main,
+            args=(
+                self._factory,
+                self._kwargs,
+                self._dt_s,
+                self._every,
+                self._cmd_q,
+                self._snap_q,
+                self._reply_q,
+                self._stop,
+            ),
+            name="console-loop",
+            daemon=True,
+        )
+        self._proc.start()
+        for target in (self._read_snapshots, self._read_replies):
+            t = threading.Thread(target=target, daemon=True, name=target.__name__)
+            t.start()
+            self._threads.append(t)
+        if not self._first.wait(timeout_s):
+            alive = self._proc.is_alive()
+            self.stop()
+            raise RuntimeError(f"loop process gave no snapshot within {timeout_s:g} s (alive: {alive})")
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._closing.set()
+        self._stop.set()
+        if self._proc is not None:
+            self._proc.join(timeout_s)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(timeout_s)
+        for t in self._threads:
+            t.join(1.0)
+        for q in (self._cmd_q, self._snap_q, self._reply_q):
+            q.cancel_join_thread()
+            q.close()
+
+    def __enter__(self) -> LoopClient:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def alive(self) -> bool:
+        return self._proc is not None and self._proc.is_alive()
+
+    # reading ---------------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        with self._latest_lock:
+            if self._latest is None:
+                raise RuntimeError("the loop has not published a snapshot yet")
+            return self._latest
+
+    def wait_snapshot(self, predicate: Callable[[dict], bool], timeout_s: float = 2.0) -> dict:
+        """Block until a snapshot satisfies ``predicate`` (tests, scripts); raises TimeoutError."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            snap = self.snapshot()
+            if predicate(snap):
+                return snap
+            time.sleep(0.005)
+        raise TimeoutError("no snapshot satisfied the condition in time")
+
+    def add_sample_sink(self, sink: Callable[[Any], None]) -> None:
+        """Receive every chunk of 1 kHz samples the loop publishes (recording)."""
+        self._sample_sinks.append(sink)
+
+    # commanding ------------------------------------------------------------------------------------
+    def send(self, command: Any) -> None:
+        self._cmd_q.put(command)
+
+    def call(self, command: Any, timeout_s: float = 2.0) -> Any:
+        """Send ``command`` and wait for the loop's answer; raises :class:`LoopError` if it was rejected."""
+        rid = next(self._ids)
+        done = threading.Event()
+        box: list = []
+        with self._waiting_lock:
+            self._waiting[rid] = (done, box)
+        self._cmd_q.put(Request(rid, command))
+        if not done.wait(timeout_s):
+            with self._waiting_lock:
+                self._waiting.pop(rid, None)
+            raise LoopError({"error": f"the loop did not answer within {timeout_s:g} s", "type": "Timeout"})
+        ok, payload = box
+        if not ok:
+            raise LoopError(payload)
+        return payload
+
+    # threads ---------------------------------------------------------------------------------------
+    def _read_snapshots(self) -> None:
+        while not self._closing.is_set():
+            try:
+                kind, item = self._snap_q.get(timeout=0.1)
+            except (queue.Empty, EOFError, OSError, ValueError):
+                continue
+            if kind == "snapshot":
+                with self._latest_lock:
+                    self._latest = item
+                self._first.set()
+            elif kind == "samples":
+                for sink in list(self._sample_sinks):
+                    try:
+                        sink(item)
+                    except Exception:
+                        pass
+
+    def _read_replies(self) -> None:
+        while not self._closing.is_set():
+            try:
+                rid, ok, payload = self._reply_q.get(timeout=0.1)
+            except (queue.Empty, EOFError, OSError, ValueError):
+                continue
+            with self._waiting_lock:
+                waiter = self._waiting.pop(rid, None)
+            if waiter is not None:
+                waiter[1].extend((ok, payload))
+                waiter[0].set()

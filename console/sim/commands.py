@@ -1,0 +1,67 @@
+"""Commands to the loop: the only way anything outside the loop process changes its state.
+
+GUI callbacks and REST handlers build one of these and hand it to :class:`console.sim.client.LoopClient`.
+They are small frozen dataclasses so they pickle cheaply across the process boundary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PatchConfig:
+    """Partial update of the live config (same shape as ``LiveConfig.to_json()``)."""
+
+    patch: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class SetMasterTarget:
+    """The operator's intended master handle pose, in the master base frame (metres, wxyz)."""
+
+    position_m: tuple[float, float, float]
+    wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    gripper: float | None = None  # 0 closed .. 1 open
+
+
+@dataclass(frozen=True)
+class Clutch:
+    """Press (``engaged=False``: slave holds, master moves freely) or release (re-engage without a jump)."""
+
+    engaged: bool
+
+
+@dataclass(frozen=True)
+class EStop:
+    reason: str = "e-stop pressed"
+
+
+@dataclass(frozen=True)
+class Reset:
+    """Clear a latched e-stop (when its cause is gone) and return the robot to its home pose."""
+
+    home: bool = True
+
+
+@dataclass(frozen=True)
+class Enable:
+    """Re-enable motion after a link loss or a hold (re-aligning the master-slave offset)."""
+
+
+@dataclass(frozen=True)
+class SetTissueMesh:
+    """Replace the tissue surface by a triangle mesh in the fulcrum frame (e.g. a reconstruction)."""
+
+    vertices_m: Any
+    faces: Any
+    name: str = "mesh"
+
+
+@dataclass(frozen=True)
+class Request:
+    """A command that wants a reply: the loop answers ``(request_id, ok, payload)``."""
+
+    request_id: int
+    command: Any = field(default=None)

@@ -1,0 +1,117 @@
+"""The real-time runner: the loop in its own process, paced at a fixed step.
+
+Measured on this kind of machine: a 1 kHz Python loop sharing a process with viser stalls up to 12.7 ms
+(GIL) while a large mesh is sent, so the loop owns a process. It drains its command queue, steps the world
+once per tick, publishes a snapshot every few ticks and sleeps to the next deadline (sleep, then a short
+spin for the last fraction of a millisecond). When it falls more than ``MAX_SYNC_LAG_S`` behind, it re-syncs
+to the clock instead of running a burst of catch-up ticks, and counts the overrun.
+
+The world is built inside the child from a factory path (``"package.module:callable"``) so nothing
+unpicklable crosses the boundary. A world has ``handle(command) -> payload``, ``step()``,
+``snapshot() -> dict`` and optionally ``drain_samples()`` (recording) and ``fault(exc)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import queue
+import time
+import traceback
+from typing import Any
+
+from console.config import MAX_SYNC_LAG_S
+from console.sim.commands import Request
+from console.sim.timing import TickStats
+
+#: Sleep until this long before a deadline, then spin: Linux sleeps overshoot by ~50-100 us.
+SPIN_S = 0.0003
+
+
+def load_factory(path: str):
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop) -> None:
+    """Entry point of the loop process."""
+    world = load_factory(factory)(**kwargs)
+    stats = TickStats()
+    drain_samples = getattr(world, "drain_samples", None)
+    next_t = time.perf_counter()
+    last_start = next_t
+    tick = 0
+    while not stop.is_set():
+        start = time.perf_counter()
+        _drain_commands(world, cmd_q, reply_q)
+        try:
+            world.step()
+        except Exception as exc:  # the loop never dies of a bad step: the world latches a fault
+            _fault(world, exc)
+        end = time.perf_counter()
+        if tick > 0:
+            stats.add(start - last_start, end - start)
+        last_start = start
+        tick += 1
+        if tick % every == 0:
+            try:
+                snap = world.snapshot()
+                snap["loop"] = stats.summary()
+                _put_latest(snap_q, ("snapshot", snap))
+                if drain_samples is not None:
+                    chunk = drain_samples()
+                    if chunk is not None:
+                        _put_latest(snap_q, ("samples", chunk))
+            except Exception as exc:
+                _fault(world, exc)
+        next_t += dt_s
+        now = time.perf_counter()
+        if now - next_t > MAX_SYNC_LAG_S:
+            stats.overruns += int((now - next_t) / dt_s)
+            next_t = now
+            continue
+        remaining = next_t - now
+        if remaining > SPIN_S:
+            time.sleep(remaining - SPIN_S)
+        while time.perf_counter() < next_t:
+            pass
+
+
+def _drain_commands(world, cmd_q, reply_q) -> None:
+    for _ in range(64):  # bounded per tick so a flood of commands cannot stall the loop
+        try:
+            cmd = cmd_q.get_nowait()
+        except queue.Empty:
+            return
+        if isinstance(cmd, Request):
+            try:
+                payload = world.handle(cmd.command)
+                reply_q.put((cmd.request_id, True, payload))
+            except Exception as exc:
+                reply_q.put((cmd.request_id, False, _error_payload(exc)))
+        else:
+            try:
+                world.handle(cmd)
+            except Exception as exc:
+                _fault(world, exc, latch=False)
+
+
+def _error_payload(exc: Exception) -> dict[str, Any]:
+    return {"error": str(exc), "type": type(exc).__name__, "field": getattr(exc, "field", None)}
+
+
+def _fault(world, exc: Exception, latch: bool = True) -> None:
+    fault = getattr(world, "fault", None)
+    if fault is not None:
+        try:
+            fault(exc, latch=latch)
+            return
+        except Exception:
+            pass
+    traceback.print_exception(exc)
+
+
+def _put_latest(q, item) -> None:
+    try:
+        q.put_nowait(item)
+    except queue.Full:
+        pass  # the reader is behind: it will take the next one
