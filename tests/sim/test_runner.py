@@ -1,0 +1,57 @@
+"""The loop process: paced at 1 kHz, commands answered, bad commands and failing steps never kill it."""
+
+import time
+
+import pytest
+
+from console.sim.client import LoopClient, LoopError
+
+FACTORY = "tests.sim.worlds:CounterWorld"
+
+
+@pytest.fixture(scope="module")
+def loop():
+    with LoopClient(factory=FACTORY) as client:
+        yield client
+
+
+def test_loop_runs_near_real_time(loop):
+    s0 = loop.snapshot()
+    time.sleep(0.5)
+    s1 = loop.snapshot()
+    rate = (s1["steps"] - s0["steps"]) / 0.5
+    assert 800 < rate < 1100
+    assert s1["loop"]["ticks"] > 0
+
+
+def test_call_returns_the_worlds_answer(loop):
+    assert loop.call("hello")["echo"] == "hello"
+
+
+def test_rejected_command_raises_with_type_and_loop_goes_on(loop):
+    with pytest.raises(LoopError) as exc:
+        loop.call("bad")
+    assert exc.value.type == "ValueError"
+    assert "bad command" in str(exc.value)
+    before = loop.snapshot()["steps"]
+    loop.wait_snapshot(lambda s: s["steps"] > before + 20)
+
+
+def test_failing_step_is_reported_as_fault_not_death(loop):
+    loop.send("boom")
+    snap = loop.wait_snapshot(lambda s: any("exploded" in f for f in s["faults"]))
+    assert loop.alive
+    loop.wait_snapshot(lambda s: s["steps"] > snap["steps"] + 20)
+
+
+def test_falling_behind_resyncs_and_counts_overruns(loop):
+    before = loop.snapshot()["loop"]["overruns"]
+    loop.send("slow")  # one 50 ms step: far past the re-sync threshold
+    snap = loop.wait_snapshot(lambda s: s["loop"]["overruns"] > before, timeout_s=3)
+    assert snap["loop"]["overruns"] - before >= 20
+
+
+def test_stop_joins_the_process():
+    client = LoopClient(factory=FACTORY).start()
+    client.stop()
+    assert not client.alive

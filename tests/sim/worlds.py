@@ -1,0 +1,43 @@
+"""Tiny worlds for testing the runner's mechanics (pacing, commands, replies, faults) in isolation."""
+
+from __future__ import annotations
+
+
+class CounterWorld:
+    """Counts steps; ``handle`` echoes or fails; a ``"boom"`` command makes the next step raise."""
+
+    def __init__(self, step_cost_s: float = 0.0):
+        self.steps = 0
+        self.handled = 0
+        self.faults: list[str] = []
+        self.explode = False
+        self.step_cost_s = step_cost_s
+
+    def handle(self, command):
+        self.handled += 1
+        if command == "bad":
+            raise ValueError("bad command")
+        if command == "boom":
+            self.explode = True
+        if command == "slow":
+            self.step_cost_s = 0.05
+        return {"echo": command, "steps": self.steps}
+
+    def step(self) -> None:
+        if self.step_cost_s:
+            import time
+
+            end = time.perf_counter() + self.step_cost_s
+            while time.perf_counter() < end:
+                pass
+            self.step_cost_s = 0.0 if self.step_cost_s > 0.01 else self.step_cost_s
+        if self.explode:
+            self.explode = False
+            raise RuntimeError("step exploded")
+        self.steps += 1
+
+    def snapshot(self) -> dict:
+        return {"steps": self.steps, "handled": self.handled, "faults": list(self.faults)}
+
+    def fault(self, exc: Exception, latch: bool = True) -> None:
+        self.faults.append(f"{type(exc).__name__}: {exc}")
