@@ -1,0 +1,83 @@
+"""Workspace and joint limits of the workstation, and the error raised when a pose violates one.
+
+The millirobot ranges come from the report's tables; the gross-stage workspace (cone, insertion) and the
+lead-screw strokes belong to the geometry chosen in ``assets/slave_geometry.json`` (the report gives none).
+
+References: Cavusoglu 1997, tables 2.1-2.3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+class WorkspaceError(ValueError):
+    """A pose or joint value outside the workspace.
+
+    ``limit`` names the violated limit (e.g. ``"wrist_pitch_rad"``, ``"cone_half_angle_rad"``), ``value`` is
+    the offending value and ``low``/``high`` the allowed range, in the unit the name carries.
+    """
+
+    def __init__(self, limit: str, value: float, low: float, high: float):
+        self.limit, self.value, self.low, self.high = limit, float(value), float(low), float(high)
+        super().__init__(f"{limit} = {value:.6g} is outside [{low:.6g}, {high:.6g}]")
+
+
+def check_range(limit: str, value: float, low: float, high: float) -> float:
+    """Return ``value`` if ``low <= value <= high``, else raise :class:`WorkspaceError`."""
+    if not low <= value <= high:
+        raise WorkspaceError(limit, value, low, high)
+    return value
+
+
+def check_finite(name: str, values) -> None:
+    """Raise ``ValueError`` if any of ``values`` is NaN or infinite: no NaN enters or leaves kinematics."""
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"{name} must be finite, got {list(values)!r}")
+
+
+@dataclass(frozen=True)
+class SlaveLimits:
+    """Ranges of the slave's joints and workspace (SI units, closed intervals).
+
+    References: Cavusoglu 1997, table 2.3 (wrist flexion 90 deg, wrist roll 270 deg, grasper opening 8 mm;
+    table 2.2 measured 285 deg of roll); cone and insertion are this geometry's design workspace.
+    """
+
+    #: Angle between the tool shaft and the fulcrum frame's z axis (the vertical, into the patient).
+    cone_half_angle_rad: float = math.radians(30.0)
+    #: Insertion depth d = theta_s4: fulcrum to wrist centre along the shaft.
+    insertion_min_m: float = 0.03
+    insertion_max_m: float = 0.18
+    #: Length of each lead screw (t_p3, l1, l2) between its two joint centres.
+    lead_screw_min_m: float = 0.14
+    lead_screw_max_m: float = 0.39
+    #: Tool-arm roll t_p6 about the shaft (the motor on the platform): one turn.
+    tool_roll_min_rad: float = -math.pi
+    tool_roll_max_rad: float = math.pi
+    #: Wrist flexion t_s5: 90 deg range (table 2.3), centred on the shaft.
+    wrist_pitch_min_rad: float = -math.radians(45.0)
+    wrist_pitch_max_rad: float = math.radians(45.0)
+    #: Wrist roll t_s6 about the grasper axis: 270 deg range (table 2.3).
+    wrist_roll_min_rad: float = -math.radians(135.0)
+    wrist_roll_max_rad: float = math.radians(135.0)
+    #: Distance between the jaw tips (table 2.3: 8 mm).
+    gripper_opening_min_m: float = 0.0
+    gripper_opening_max_m: float = 0.008
+
+    def __post_init__(self):
+        pairs = [
+            ("insertion", self.insertion_min_m, self.insertion_max_m),
+            ("lead_screw", self.lead_screw_min_m, self.lead_screw_max_m),
+            ("tool_roll", self.tool_roll_min_rad, self.tool_roll_max_rad),
+            ("wrist_pitch", self.wrist_pitch_min_rad, self.wrist_pitch_max_rad),
+            ("wrist_roll", self.wrist_roll_min_rad, self.wrist_roll_max_rad),
+            ("gripper_opening", self.gripper_opening_min_m, self.gripper_opening_max_m),
+        ]
+        for name, low, high in pairs:
+            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+                raise ValueError(f"SlaveLimits.{name}: need finite min <= max, got [{low}, {high}]")
+        if not 0.0 < self.cone_half_angle_rad < math.pi / 2:
+            raise ValueError("SlaveLimits.cone_half_angle_rad must be in (0, pi/2)")
