@@ -1,0 +1,107 @@
+"""``create_app``: the REST API around one loop client.
+
+Everything a handler needs is put on ``app.state`` here and reached through :mod:`console.api.deps`; the
+app holds no loop state of its own, only the client that talks to the loop process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from console import __version__
+from console.api import errors
+from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
+from console.api.experiments import ExperimentManager
+from console.api.routes import PROTECTED_RESPONSES
+from console.api.routes import commands as commands_routes
+from console.api.routes import config as config_routes
+from console.api.routes import controllers as controllers_routes
+from console.api.routes import experiments as experiments_routes
+from console.api.routes import health as health_routes
+from console.api.routes import pages as pages_routes
+from console.api.routes import state as state_routes
+from console.api.snapshots import SnapshotEncoder
+
+#: The static landing page and docs (top-level ``web/`` of the repository).
+WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+
+#: Routers that need the token, mounted under ``/api``.
+PROTECTED_ROUTERS = (
+    state_routes.router,
+    config_routes.router,
+    controllers_routes.router,
+    commands_routes.router,
+    experiments_routes.router,
+)
+
+DESCRIPTION = """\
+Script the teleoperation console: read the loop's state, change the controller, delay and safety bounds,
+drive the master, and run batches of headless experiments.
+
+Every endpoint except `/api/health` needs `Authorization: Bearer <token>`; `python -m console serve`
+prints the token (set `CONSOLE_TOKEN` to choose it). Units are SI with suffixes (`_m`, `_n`, `_s`),
+except delays in `_ms`. Out-of-range input is answered 422 with the field and its allowed range, and
+changes nothing.
+
+```
+curl -H "Authorization: Bearer $CONSOLE_TOKEN" http://127.0.0.1:8000/api/state
+curl -X PATCH -H "Authorization: Bearer $CONSOLE_TOKEN" -H 'Content-Type: application/json' \\
+     -d '{"delay_ms": {"forward": 100}}' http://127.0.0.1:8000/api/config
+```
+"""
+
+
+def create_app(
+    loop: Loop,
+    *,
+    token: str,
+    viewer_url: str,
+    experiments: ExperimentManager | None = None,
+    controllers: Mapping[str, Any] | None = None,
+    web_dir: Path = WEB_DIR,
+) -> FastAPI:
+    """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
+
+    An ``experiments`` manager made here is closed with the app; one passed in belongs to the caller.
+    """
+    if not token:
+        raise ValueError("token must be a non-empty string")
+    owned = experiments is None
+    manager = ExperimentManager() if experiments is None else experiments
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        yield
+        if owned:
+            manager.close()
+
+    app = FastAPI(
+        title="Telesurgery console API",
+        version=__version__,
+        description=DESCRIPTION,
+        docs_url=None,  # the stock page loads Swagger UI from a CDN; ours works offline
+        redoc_url=None,
+        lifespan=lifespan,
+    )
+    app.state.loop = loop
+    app.state.token = token
+    app.state.viewer_url = viewer_url
+    app.state.experiments = manager
+    app.state.controllers = controllers
+    app.state.encoder = SnapshotEncoder()
+    app.state.web_dir = Path(web_dir)
+
+    app.add_middleware(BearerAuthMiddleware, token=token)
+    errors.install(app)
+    app.include_router(health_routes.router, prefix="/api")
+    for router in PROTECTED_ROUTERS:
+        app.include_router(router, prefix="/api", dependencies=[Authenticated], responses=PROTECTED_RESPONSES)
+    app.include_router(pages_routes.router)
+    app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
+    return app

@@ -1,0 +1,155 @@
+"""What handlers may depend on: the loop client, the experiment jobs, the controller registry, the token.
+
+Everything lives on ``app.state`` (set by :func:`console.api.app.create_app`), never in module globals, so
+two apps in one process (tests) never share anything. Handlers declare what they need with the
+``Annotated`` aliases below.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from collections.abc import Mapping
+from typing import Annotated, Any, Protocol
+
+from fastapi import Depends, HTTPException, Request, Security, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from console.api.experiments import ExperimentManager
+from console.api.snapshots import SnapshotEncoder
+
+#: Paths under ``/api/`` anyone may read: liveness probes must not need a secret.
+PUBLIC_API_PATHS = frozenset({"/api/health"})
+
+TOKEN_ENV = "CONSOLE_TOKEN"
+
+
+class Loop(Protocol):
+    """What the API needs of the loop: :class:`console.sim.client.LoopClient` or a test double."""
+
+    def snapshot(self) -> dict: ...
+
+    def send(self, command: Any) -> None: ...
+
+    def call(self, command: Any, timeout_s: float = 2.0) -> Any: ...
+
+
+def resolve_token(environ: Mapping[str, str] | None = None) -> str:
+    """The API token: ``CONSOLE_TOKEN`` when set (so scripts can be configured ahead), else a fresh one.
+
+    A generated token is 32 random bytes, URL-safe; the caller prints it beside the URLs.
+    """
+    env = os.environ if environ is None else environ
+    token = env.get(TOKEN_ENV, "").strip()
+    return token or secrets.token_urlsafe(32)
+
+
+def token_matches(header: str | None, token: str) -> bool:
+    """Does an ``Authorization`` header carry ``Bearer <token>``? Constant-time in the token."""
+    if not header:
+        return False
+    scheme, _, given = header.partition(" ")
+    if scheme.lower() != "bearer":
+        return False
+    return secrets.compare_digest(given.strip().encode(), token.encode())
+
+
+class BearerAuthMiddleware:
+    """Reject unauthenticated ``/api/`` requests before FastAPI reads their body.
+
+    A dependency alone would run after body parsing, so a bad token with malformed JSON would get a 422
+    instead of a 401; checking at the ASGI edge answers 401 first and guarantees the handler never runs.
+    """
+
+    def __init__(self, app, token: str):
+        self.app = app
+        self.token = token
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http":
+            path = scope["path"]
+            if path.startswith("/api/") and path not in PUBLIC_API_PATHS:
+                header = None
+                for key, value in scope["headers"]:
+                    if key == b"authorization":
+                        header = value.decode("latin-1")
+                        break
+                if not token_matches(header, self.token):
+                    await _send_401(send)
+                    return
+        await self.app(scope, receive, send)
+
+
+_UNAUTHORIZED = json.dumps(
+    {"detail": "missing or wrong token: send 'Authorization: Bearer <token>' (printed by serve)"}
+).encode()
+
+
+async def _send_401(send) -> None:
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 401,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(_UNAUTHORIZED)).encode()),
+                (b"www-authenticate", b"Bearer"),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": _UNAUTHORIZED})
+
+
+# The bearer scheme is declared for the OpenAPI document (the docs' "Authorize" button); the same check
+# runs again here so a router mounted without the middleware is still protected.
+_bearer = HTTPBearer(auto_error=False, description="The token printed by `python -m console serve`.")
+
+
+def require_token(
+    request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)]
+) -> None:
+    given = None if credentials is None else f"{credentials.scheme} {credentials.credentials}"
+    if not token_matches(given, request.app.state.token):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail="missing or wrong token",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+def get_loop(request: Request) -> Loop:
+    return request.app.state.loop
+
+
+def get_experiments(request: Request) -> ExperimentManager:
+    return request.app.state.experiments
+
+
+def get_controllers(request: Request) -> Mapping[str, Any]:
+    """The controller registry (name -> object with ``gains_schema``), loaded on first use."""
+    registry = request.app.state.controllers
+    if registry is None:
+        try:
+            from console.sim.liveconfig import controller_specs
+
+            registry = controller_specs()
+        except ImportError as exc:
+            raise HTTPException(
+                status.HTTP_503_SERVICE_UNAVAILABLE, detail=f"controller registry unavailable: {exc}"
+            ) from exc
+        request.app.state.controllers = registry
+    return registry
+
+
+Authenticated = Depends(require_token)
+LoopDep = Annotated[Loop, Depends(get_loop)]
+ExperimentsDep = Annotated[ExperimentManager, Depends(get_experiments)]
+ControllersDep = Annotated[Mapping[str, Any], Depends(get_controllers)]
+
+
+def get_encoder(request: Request) -> SnapshotEncoder:
+    return request.app.state.encoder
+
+
+EncoderDep = Annotated[SnapshotEncoder, Depends(get_encoder)]

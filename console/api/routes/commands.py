@@ -1,0 +1,53 @@
+"""Commands to the loop: master target, clutch, e-stop, reset, enable.
+
+Each waits for the loop to take the command (so a refusal is an error, not silence) and answers with the
+mode of the latest snapshot; that snapshot may predate the command by up to one publish period.
+"""
+
+from typing import Annotated
+
+from fastapi import APIRouter, Body
+
+from console.api.deps import LoopDep
+from console.api.routes import CALL_TIMEOUT_S
+from console.api.schemas import ClutchRequest, CommandAck, EStopRequest, MasterTargetRequest, ResetRequest
+from console.api.snapshots import latest_snapshot
+from console.sim.commands import Clutch, Enable, EStop, Reset, SetMasterTarget
+
+router = APIRouter(tags=["commands"])
+
+_REFUSED = {409: {"description": "The loop refused the command in its current state."}}
+
+
+def _run(loop, command, name: str) -> CommandAck:
+    loop.call(command, timeout_s=CALL_TIMEOUT_S)
+    snap = latest_snapshot(loop)
+    return CommandAck(command=name, mode=snap["mode"], time_s=snap["time_s"])
+
+
+@router.post("/master/target", response_model=CommandAck, responses=_REFUSED, summary="Move the master")
+def master_target(target: MasterTargetRequest, loop: LoopDep) -> CommandAck:
+    """Set the intended master handle pose (master base frame); the slave follows through the controller."""
+    command = SetMasterTarget(tuple(target.position_m), tuple(target.wxyz), target.gripper)
+    return _run(loop, command, "master_target")
+
+
+@router.post("/clutch", response_model=CommandAck, responses=_REFUSED, summary="Press or release the clutch")
+def clutch(body: ClutchRequest, loop: LoopDep) -> CommandAck:
+    return _run(loop, Clutch(body.engaged), "clutch")
+
+
+@router.post("/estop", response_model=CommandAck, responses=_REFUSED, summary="Emergency stop (latches)")
+def estop(loop: LoopDep, body: Annotated[EStopRequest | None, Body()] = None) -> CommandAck:
+    return _run(loop, EStop((body or EStopRequest()).reason), "estop")
+
+
+@router.post("/reset", response_model=CommandAck, responses=_REFUSED, summary="Clear an e-stop, go home")
+def reset(loop: LoopDep, body: Annotated[ResetRequest | None, Body()] = None) -> CommandAck:
+    return _run(loop, Reset((body or ResetRequest()).home), "reset")
+
+
+@router.post("/enable", response_model=CommandAck, responses=_REFUSED, summary="Re-enable after a hold")
+def enable(loop: LoopDep) -> CommandAck:
+    """Resume motion after a link loss or a hold, re-aligning the master-slave offset."""
+    return _run(loop, Enable(), "enable")

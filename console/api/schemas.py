@@ -1,0 +1,305 @@
+"""Bodies of the REST API, split by role: ``*Patch``/``*Request``/``*Create`` come in, ``*Public`` go out.
+
+Every incoming number has its range and unit in the schema (``Field(ge=, le=, description=)``); NaN and
+infinity are refused (``allow_inf_nan=False``), unknown fields too (``extra="forbid"``), and no string is
+coerced into a number (``strict``). Ranges of the live config come from :data:`console.sim.liveconfig.RANGES`,
+the one place the loop checks them too. Outgoing models allow extra fields: the snapshot and config may
+grow fields (never rename them), and a script should see them without waiting for this file.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES
+from console.sim.snapshot import MODES
+
+#: Largest master target offset accepted, per axis (m): far outside any surgical workspace, so a script
+#: that sends millimetres as metres is told at once.
+MAX_POSITION_M = 1.0
+#: A quaternion this far from unit norm is a bug in the caller rather than rounding; closer ones are
+#: normalized.
+QUAT_NORM_TOLERANCE = 0.1
+#: Longest headless experiment accepted (simulated seconds).
+MAX_DURATION_S = 600.0
+
+
+class Incoming(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+class Outgoing(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+def ranged(key: str, what: str) -> Any:
+    lo, hi, unit = RANGES[key]
+    return Field(None, ge=lo, le=hi, description=f"{what}, in [{lo:g}, {hi:g}] {unit}.")
+
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+
+
+# -- config -------------------------------------------------------------------------------------------
+class DelayPatch(Incoming):
+    forward: float | None = ranged("delay_ms", "Master-to-slave delay")
+    backward: float | None = ranged("delay_ms", "Slave-to-master delay")
+
+
+class SafetyPatch(Incoming):
+    enabled: bool | None = Field(None, description="Force-bounding safety layer on or off.")
+    f_min_n: float | None = ranged("f_min_n", "Force below which motion is never restricted")
+    f_max_n: float | None = ranged("f_max_n", "Force bound the safety layer enforces")
+
+
+class TissuePatch(Incoming):
+    stiffness_n_per_m: float | None = ranged("stiffness_n_per_m", "Tissue stiffness")
+
+
+class ConfigPatch(Incoming):
+    """A partial update of the live config: omitted (or null) fields keep their value.
+
+    A new ``controller`` starts from its default gains, overridden by ``gains`` in the same patch. With
+    ``delay_linked`` true, setting one direction of ``delay_ms`` sets both.
+    """
+
+    controller: str | None = Field(None, description="Controller name, one of GET /api/controllers.")
+    gains: dict[str, float] | None = Field(
+        None, description="Gains of the (new) controller, each within its schema (GET /api/controllers)."
+    )
+    tdpa: bool | None = Field(None, description="Time-domain passivity controller on the channel.")
+    delay_ms: DelayPatch | None = None
+    delay_linked: bool | None = Field(None, description="One delay for both directions.")
+    jitter_ms: float | None = ranged("jitter_ms", "Delay jitter")
+    loss: float | None = ranged("loss", "Packet loss")
+    scale: float | None = ranged("scale", "Motion scale (slave motion per master motion)")
+    safety: SafetyPatch | None = None
+    tissue: TissuePatch | None = None
+    running: bool | None = Field(None, description="Pause (false) or run the simulation.")
+    recording: bool | None = Field(None, description="Record 1 kHz samples.")
+
+    def to_patch(self) -> dict[str, Any]:
+        return self.model_dump(exclude_none=True)
+
+
+class DelayPublic(Outgoing):
+    forward: int = Field(description="Master-to-slave delay (ms).")
+    backward: int = Field(description="Slave-to-master delay (ms).")
+
+
+class SafetyConfigPublic(Outgoing):
+    enabled: bool
+    f_min_n: float
+    f_max_n: float
+
+
+class TissueConfigPublic(Outgoing):
+    stiffness_n_per_m: float
+
+
+class ConfigPublic(Outgoing):
+    """The full live config, as the loop holds it."""
+
+    controller: str
+    gains: dict[str, float]
+    tdpa: bool
+    delay_ms: DelayPublic
+    delay_linked: bool
+    jitter_ms: float
+    loss: float
+    scale: float
+    safety: SafetyConfigPublic
+    tissue: TissueConfigPublic
+    running: bool
+    recording: bool
+
+
+# -- controllers ---------------------------------------------------------------------------------------
+class GainSpecPublic(Outgoing):
+    name: str
+    unit: str
+    min: float
+    max: float
+    default: float
+    help: str = ""
+
+
+class ControllerPublic(Outgoing):
+    name: str
+    description: str = ""
+    gains: list[GainSpecPublic]
+
+
+class ControllersPublic(Outgoing):
+    data: list[ControllerPublic]
+    count: int
+    default: str = Field(DEFAULT_CONTROLLER, description="Controller the console starts with.")
+
+
+# -- state (mirrors console.sim.snapshot; tests check every field is covered) -------------------------
+class PosePublic(Outgoing):
+    position_m: Vec3
+    wxyz: Vec4
+
+
+class MasterPublic(Outgoing):
+    joints_rad: list[float] = Field(description="m0..m5 (m2 is prismatic, in metres).")
+    pose: PosePublic = Field(description="Handle pose in the master base frame (measured_cp).")
+    target: PosePublic = Field(description="Operator's intended handle pose.")
+    gripper: float = Field(description="0 closed .. 1 open.")
+
+
+class SlavePublic(Outgoing):
+    serial: list[float] = Field(description="theta_s1..theta_s6 (s4 in metres).")
+    actuators: list[float]
+    actuators_setpoint: list[float]
+    gripper_opening_m: float
+    pose: PosePublic = Field(description="Tool tip in the fulcrum frame (measured_cp).")
+    setpoint: PosePublic = Field(description="Commanded tool tip (setpoint_cp).")
+
+
+class ForcesPublic(Outgoing):
+    environment_n: Vec3 = Field(description="Contact force on the tool tip, fulcrum frame.")
+    feedback_n: Vec3 = Field(description="Force displayed to the operator, master base frame.")
+    commanded_n: Vec3 = Field(description="Slave controller output before the safety layer.")
+
+
+class SafetyEventPublic(Outgoing):
+    time_s: float
+    kind: str
+    message: str
+    values: dict[str, Any] = Field(default_factory=dict)
+
+
+class SafetyPublic(Outgoing):
+    enabled: bool
+    f_min_n: float
+    f_max_n: float
+    active: bool = Field(description="The force-bounding law is overriding the teleoperation command.")
+    normal_velocity_m_s: float | None
+    normal_force_n: float | None
+    distance_m: float | None = Field(description="Tool tip to tissue along the normal (negative: inside).")
+    events: list[SafetyEventPublic] = Field(description="Most recent events, newest last.")
+
+
+class LinkPublic(Outgoing):
+    status: Literal["ok", "lost"]
+    kind: str = Field(description='"sim", "udp" or "itp".')
+
+
+class LoopPublic(Outgoing):
+    rate_hz: float
+    step_p99_ms: float = Field(description="p99 of the tick-to-tick period over the last second.")
+    compute_p99_ms: float
+    overruns: int
+    ticks: int
+
+
+class StatePublic(Outgoing):
+    """The loop's latest snapshot (published at 100 Hz)."""
+
+    time_s: float
+    mode: str = Field(description=f"Operating state: one of {', '.join(MODES)}.")
+    controller: str
+    delay_ms: DelayPublic
+    config: ConfigPublic
+    master: MasterPublic
+    slave: SlavePublic
+    forces: ForcesPublic
+    safety: SafetyPublic
+    passivity_energy_j: float
+    link: LinkPublic
+    loop: LoopPublic
+
+
+# -- commands ------------------------------------------------------------------------------------------
+class MasterTargetRequest(Incoming):
+    """The intended master handle pose in the master base frame."""
+
+    position_m: Vec3 = Field(description=f"Handle position (m), each within +-{MAX_POSITION_M:g} m.")
+    wxyz: Vec4 = Field([1.0, 0.0, 0.0, 0.0], description="Handle orientation, unit quaternion (w, x, y, z).")
+    gripper: float | None = Field(None, ge=0.0, le=1.0, description="Gripper, 0 closed .. 1 open.")
+
+    @model_validator(mode="after")
+    def _check_pose(self) -> MasterTargetRequest:
+        if any(abs(x) > MAX_POSITION_M for x in self.position_m):
+            raise ValueError(f"position_m must be within +-{MAX_POSITION_M:g} m on each axis")
+        norm = math.sqrt(sum(q * q for q in self.wxyz))
+        if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+            raise ValueError(f"wxyz must be a unit quaternion (norm 1), got norm {norm:.3g}")
+        self.wxyz = [q / norm for q in self.wxyz]
+        return self
+
+
+class ClutchRequest(Incoming):
+    engaged: bool = Field(description="false: clutch pressed (slave holds); true: released, re-engaged.")
+
+
+class EStopRequest(Incoming):
+    reason: str = Field("e-stop from the REST API", max_length=200)
+
+
+class ResetRequest(Incoming):
+    home: bool = Field(True, description="Return the robot to its home pose.")
+
+
+class CommandAck(Outgoing):
+    accepted: Literal[True] = True
+    command: str
+    mode: str = Field(description="Operating state in the latest snapshot (may predate the command).")
+    time_s: float = Field(description="Loop time of that snapshot (s).")
+
+
+# -- experiments ---------------------------------------------------------------------------------------
+_DELAY_MIN_MS, _DELAY_MAX_MS, _ = RANGES["delay_ms"]
+
+
+class ExperimentCreate(Incoming):
+    """A headless run: the same parameters as ``python -m console experiment``."""
+
+    task: str = Field(description="Task name, one of GET /api/experiments/tasks.")
+    controller: str = Field(DEFAULT_CONTROLLER, description="Controller name, one of GET /api/controllers.")
+    delay_ms: float = Field(0.0, ge=_DELAY_MIN_MS, le=_DELAY_MAX_MS, description="One-way delay (ms).")
+    gains: dict[str, float] = Field(default_factory=dict, description="Gains, within the controller schema.")
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+    duration_s: float | None = Field(None, gt=0.0, le=MAX_DURATION_S, description="Simulated duration (s).")
+
+
+ExperimentStatus = Literal["queued", "running", "done", "failed", "cancelled"]
+
+
+class ExperimentPublic(Outgoing):
+    id: str
+    status: ExperimentStatus
+    progress: float = Field(ge=0.0, le=1.0)
+    params: dict[str, Any]
+    created_s: float = Field(description="Wall-clock time of submission (Unix s).")
+    started_s: float | None = None
+    finished_s: float | None = None
+    metrics: dict[str, Any] | None = None
+    error: str | None = None
+
+
+class ExperimentsPublic(Outgoing):
+    data: list[ExperimentPublic] = Field(description="Newest first.")
+    count: int
+
+
+class TasksPublic(Outgoing):
+    data: list[str]
+    count: int
+
+
+# -- misc ----------------------------------------------------------------------------------------------
+class HealthPublic(Outgoing):
+    status: Literal["ok"] = "ok"
+    version: str
+    loop_alive: bool
+
+
+class Message(Outgoing):
+    detail: Any

@@ -1,0 +1,105 @@
+"""Run the API with uvicorn in a background thread, and stop it cleanly.
+
+The port is bound here, before uvicorn starts, and the bound socket is handed to it: a busy port is a clear
+:class:`PortInUseError` at start (never a silent move to another port, never a race between a check and
+the real bind). Stopping sets ``Server.should_exit``, which lets uvicorn finish in-flight requests, run the
+app's shutdown and close the socket; the thread is then joined.
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+import threading
+import time
+
+import uvicorn
+
+#: How long ``stop`` waits for in-flight requests before uvicorn drops them.
+GRACEFUL_S = 2.0
+
+
+class PortInUseError(OSError):
+    pass
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening-ready TCP socket on ``host:port`` (port 0: any free port)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    # SO_REUSEADDR only skips TIME_WAIT left by a previous run; a live listener still makes bind fail.
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise PortInUseError(
+                exc.errno, f"{host}:{port} is already in use (another console running?); choose another port"
+            ) from exc
+        raise
+    sock.set_inheritable(True)
+    return sock
+
+
+class ApiServer:
+    """``ApiServer(app, host, port).start()`` ... ``.stop()``; also a context manager."""
+
+    def __init__(self, app, host: str = "127.0.0.1", port: int = 8000, *, log_level: str = "warning"):
+        self.app = app
+        self.host = host
+        self.port = port
+        self.log_level = log_level
+        self._server: uvicorn.Server | None = None
+        self._thread: threading.Thread | None = None
+        self._sock: socket.socket | None = None
+        self._error: BaseException | None = None
+
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}"
+
+    def start(self, timeout_s: float = 10.0) -> ApiServer:
+        self._sock = bind(self.host, self.port)
+        self.port = self._sock.getsockname()[1]
+        config = uvicorn.Config(
+            self.app,
+            log_level=self.log_level,
+            timeout_graceful_shutdown=GRACEFUL_S,
+            access_log=False,  # scripts poll at 100 Hz: an access line each would swamp the terminal
+        )
+        self._server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self._run, name="console-api", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + timeout_s
+        while not self._server.started:
+            if self._error is not None or not self._thread.is_alive():
+                self.stop()
+                raise RuntimeError(f"the API server failed to start: {self._error!r}")
+            if time.monotonic() > deadline:
+                self.stop()
+                raise RuntimeError(f"the API server did not start within {timeout_s:g} s")
+            time.sleep(0.01)
+        return self
+
+    def _run(self) -> None:
+        try:
+            self._server.run(sockets=[self._sock])
+        except BaseException as exc:  # reported by start(); a thread cannot raise into its caller
+            self._error = exc
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        if self._server is not None:
+            self._server.should_exit = True
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> ApiServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
