@@ -1,0 +1,39 @@
+"""Time integration shared by the plant models: a mass-damper advanced over one sample.
+
+The plant receives its inputs once per loop sample (1 ms) and holds them for the sample, so the natural
+discretization of ``m x'' + b x' = f`` is the exact zero-order-hold solution: it is unconditionally stable,
+reproduces the damping time constant ``m / b`` exactly and costs a few element-wise operations.
+
+References: standard ZOH discretization of a first-order velocity system, e.g. Franklin, Powell &
+Workman, *Digital Control of Dynamic Systems*, 3rd ed., section 4.3.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Below this ``b dt / m`` the exponentials are replaced by their series (avoids 0/0 when b = 0).
+_SMALL_DECAY = 1e-9
+
+
+def mass_damper_zoh(
+    x: np.ndarray, v: np.ndarray, force: np.ndarray, mass: np.ndarray, damping: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance ``mass x'' + damping x' = force`` by ``dt_s`` with ``force`` held constant (exact).
+
+    All arguments broadcast element-wise; ``mass > 0``, ``damping >= 0``. Returns ``(x_new, v_new)``.
+    """
+    mass = np.asarray(mass, dtype=float)
+    damping = np.asarray(damping, dtype=float)
+    a = damping / mass  # decay rate 1/s
+    adt = a * dt_s
+    small = adt < _SMALL_DECAY
+    safe_a = np.where(small, 1.0, a)
+    # phi1 = (1 - e^{-a dt}) / a, phi2 = (dt - phi1) / a; series for a -> 0: dt - a dt^2/2, dt^2/2.
+    phi1 = np.where(small, dt_s - 0.5 * a * dt_s**2, -np.expm1(-adt) / safe_a)
+    phi2 = np.where(small, 0.5 * dt_s**2, (dt_s - phi1) / safe_a)
+    acc = force / mass
+    decay = np.exp(-adt)
+    v_new = v * decay + acc * phi1
+    x_new = x + v * phi1 + acc * phi2
+    return x_new, v_new

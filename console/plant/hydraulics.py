@@ -1,0 +1,221 @@
+"""Hydraulic millirobot actuators: wrist pitch (t_s5), wrist roll (t_s6) and the gripper.
+
+Each joint is driven by a pair of water-filled bladders at the end of a long tube (report chapter 2). The
+report (section 4.1) names the two effects that limit the millirobot: the *transmission delay* of the
+pressure wave along the tubing and the *first-order lag* of the tube-bladder RC. The model is, per axis,
+
+    command --> [delay of N samples] --> [first-order lag, time constant tau] --> [joint stops] --> position
+
+Delay. Eq. (4.1) gives the wave-front speed in a liquid-filled elastic tube (Korteweg's formula),
+
+    c = sqrt((K / rho) / (1 + K d / (E t)))
+
+with water's bulk modulus K and density rho and the tube's diameter-to-wall ratio d/t and modulus E. The
+report's tubing: a thick Nylon 11 section (d/t = 3.5, E = 0.5e3 psi) and a thin PTFE section (d/t = 2.2,
+E = 33-65e3 psi), estimated at 28.6 ms and 1.3-1.6 ms; measured 32-38 ms in all. The report gives no tube
+lengths. With K = 2.2 GPa and rho = 1000 kg/m^3 the wave speeds are 31.4 m/s and 314-432 m/s, so:
+
+* thick section 0.90 m  -> 28.7 ms (the report's 28.6 ms is 0.897 m);
+* thin section 0.53 m   -> 1.23-1.69 ms. No single length gives both ends of "1.3-1.6 ms" (the wave
+  speeds differ by 1.37x, the estimates by 1.23x); 0.53 m keeps both ends within 6 %;
+* a lumped 5 ms for what (4.1) neglects, the viscous losses and the bladders' filling ("we are currently
+  working on the model ... including the viscous effects"). It brings the total to ~35 ms, the middle of
+  the measured 32-38 ms; it is a calibration, not a derived number.
+
+Lag. The tube's flow resistance and the bladders' compliance form an RC: ``tau y' + y = u``. Its corner is
+set to table 2.2's measured millirobot bandwidth of ~6 Hz (design goal, table 2.1: 5 Hz min), i.e.
+``tau = 1 / (2 pi 6 Hz) = 26.5 ms``. A pure delay does not change the gain, so the -3 dB bandwidth of the
+actuator is the RC corner; :func:`bandwidth_hz` computes it from the (sampled) frequency response with the
+delay in it all the same, so the check does not rest on that argument.
+
+Ranges (tables 2.1-2.3): wrist flexion 90 deg (+-45 deg about straight), wrist roll 285 deg (+-142.5 deg),
+gripper opening 0-8 mm. Speeds of table 2.3 (flexion 360 deg/s, roll 540 deg/s, gripper closes in 0.5 s)
+are design goals of the second version and are available as an optional rate limit.
+
+References: Cavusoglu (1997) eq. (4.1), section 4.1, tables 2.1-2.3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import brentq
+
+from console.plant.delay_line import DelayLineState, delay_init, delay_step
+
+#: Pascals per psi (the report gives the tube moduli in psi).
+PA_PER_PSI = 6894.757293168361
+
+#: Axis order of every per-axis array in this module.
+AXES = ("wrist_pitch", "wrist_roll", "gripper")
+
+#: Table 2.1: wrist flexion range of motion, 90 deg.
+WRIST_FLEXION_RANGE_RAD = math.radians(90.0)
+#: Table 2.2: measured wrist roll range of motion, 285 deg.
+WRIST_ROLL_RANGE_RAD = math.radians(285.0)
+#: Table 2.3: grasper opening width, 8 mm.
+GRIPPER_OPENING_M = 8e-3
+#: Table 2.3 speed goals (second version): flexion 360 deg/s, roll 540 deg/s, gripper full close in 0.5 s.
+TABLE_2_3_RATE_LIMIT_SI = (math.radians(360.0), math.radians(540.0), GRIPPER_OPENING_M / 0.5)
+#: Table 2.2: measured millirobot bandwidth.
+MEASURED_BANDWIDTH_HZ = 6.0
+#: PTFE modulus range given in section 4.1.
+PTFE_MODULUS_RANGE_PA = (33e3 * PA_PER_PSI, 65e3 * PA_PER_PSI)
+
+
+@dataclass(frozen=True)
+class TubeSection:
+    """One section of hydraulic tubing: length, diameter-to-wall ratio d/t and the wall's Young modulus."""
+
+    material: str
+    length_m: float
+    d_over_t: float
+    youngs_modulus_pa: float
+
+
+#: Thick section: Nylon 11, d/t = 3.5, E = 0.5e3 psi (section 4.1); length chosen (module docstring).
+NYLON_11_THICK = TubeSection("Nylon 11", 0.90, 3.5, 0.5e3 * PA_PER_PSI)
+#: Thin section: PTFE, d/t = 2.2, E = 49e3 psi (middle of the report's 33-65e3 psi); length chosen.
+PTFE_THIN = TubeSection("PTFE", 0.53, 2.2, 49e3 * PA_PER_PSI)
+
+
+@dataclass(frozen=True)
+class HydraulicParams:
+    """Parameters of the three hydraulic axes (``AXES``); per-axis tuples are in SI (rad, rad, m)."""
+
+    #: Bulk modulus of water, 2.2 GPa (KINEMATICS.md "Numbers").
+    bulk_modulus_pa: float = 2.2e9
+    #: Density of water (saline), 1000 kg/m^3.
+    density_kg_per_m3: float = 1000.0
+    #: Tube sections from the manifold to the bladders, in series.
+    sections: tuple[TubeSection, ...] = (NYLON_11_THICK, PTFE_THIN)
+    #: Lumped delay for the viscous effects and bladders neglected by (4.1); calibrated to 32-38 ms.
+    viscous_bladder_delay_s: float = 5.0e-3
+    #: Tube-bladder RC time constant: corner at table 2.2's ~6 Hz.
+    lag_time_constant_s: float = 1.0 / (2.0 * math.pi * MEASURED_BANDWIDTH_HZ)
+    #: Joint stops (rad, rad, m): tables 2.1-2.3.
+    position_min_si: tuple[float, float, float] = (
+        -WRIST_FLEXION_RANGE_RAD / 2,
+        -WRIST_ROLL_RANGE_RAD / 2,
+        0.0,
+    )
+    position_max_si: tuple[float, float, float] = (
+        WRIST_FLEXION_RANGE_RAD / 2,
+        WRIST_ROLL_RANGE_RAD / 2,
+        GRIPPER_OPENING_M,
+    )
+    #: Optional speed limit per axis (rad/s, rad/s, m/s); inf = none. See ``TABLE_2_3_RATE_LIMIT_SI``.
+    rate_limit_si: tuple[float, float, float] = field(default=(math.inf, math.inf, math.inf))
+
+
+class HydraulicState(NamedTuple):
+    """Commands in flight (delay line of shape ``(*batch, 3, N)``) and the joint positions ``(*batch, 3)``."""
+
+    in_flight: DelayLineState
+    position_si: np.ndarray
+
+
+class HydraulicOutput(NamedTuple):
+    position_si: np.ndarray  # (*batch, 3) joint positions after this sample
+    at_stop: np.ndarray  # (*batch, 3) bool: the position is held at a joint stop
+
+
+def wave_speed_m_per_s(
+    bulk_modulus_pa: float, density_kg_per_m3: float, d_over_t: float, youngs_modulus_pa: float
+) -> np.ndarray:
+    """Eq. (4.1): pressure-wave speed in a liquid-filled elastic tube, ``sqrt((K/rho) / (1 + K d/(E t)))``."""
+    k = np.asarray(bulk_modulus_pa, dtype=float)
+    return np.sqrt((k / density_kg_per_m3) / (1.0 + k * np.asarray(d_over_t) / np.asarray(youngs_modulus_pa)))
+
+
+def section_delay_s(params: HydraulicParams, section: TubeSection) -> float:
+    """Travel time of the pressure wave along one section, ``length / c`` with ``c`` from eq. (4.1)."""
+    c = wave_speed_m_per_s(
+        params.bulk_modulus_pa, params.density_kg_per_m3, section.d_over_t, section.youngs_modulus_pa
+    )
+    return float(section.length_m / c)
+
+
+def transmission_delay_s(params: HydraulicParams) -> float:
+    """Total command-to-bladder delay: the wave travel of every section plus the viscous/bladder term."""
+    return sum(section_delay_s(params, s) for s in params.sections) + params.viscous_bladder_delay_s
+
+
+def delay_samples(params: HydraulicParams, dt_s: float) -> int:
+    """The transmission delay rounded to a whole number of samples of ``dt_s``."""
+    if dt_s <= 0:
+        raise ValueError(f"dt_s must be positive, got {dt_s}")
+    return round(transmission_delay_s(params) / dt_s)
+
+
+def lag_pole(params: HydraulicParams, dt_s: float) -> float:
+    """Pole ``a = exp(-dt/tau)`` of the ZOH-discretized tube-bladder lag ``y[k] = a y[k-1] + (1-a) u``."""
+    return math.exp(-dt_s / params.lag_time_constant_s)
+
+
+def frequency_response(params: HydraulicParams, freq_hz: np.ndarray, dt_s: float | None = None) -> np.ndarray:
+    """Complex gain from command to position (no stops), delay included.
+
+    ``dt_s=None``: continuous ``e^{-s T} / (1 + s tau)`` with the exact delay ``T``. Otherwise the sampled
+    model that :func:`step` implements, ``(1 - a) z^-N / (1 - a z^-1)`` with ``N = delay_samples``.
+    """
+    f = np.asarray(freq_hz, dtype=float)
+    if dt_s is None:
+        s = 2j * np.pi * f
+        return np.exp(-s * transmission_delay_s(params)) / (1.0 + s * params.lag_time_constant_s)
+    z_inv = np.exp(-2j * np.pi * f * dt_s)
+    a = lag_pole(params, dt_s)
+    return (1.0 - a) * z_inv ** delay_samples(params, dt_s) / (1.0 - a * z_inv)
+
+
+def bandwidth_hz(params: HydraulicParams, dt_s: float | None = None) -> float:
+    """-3 dB bandwidth: the lowest frequency where ``|H| = 1/sqrt(2)`` (H from :func:`frequency_response`)."""
+    f_hi = 0.5 / dt_s if dt_s is not None else 1e3 / params.lag_time_constant_s
+    target = 1.0 / math.sqrt(2.0)
+
+    def gap(f: float) -> float:
+        return float(abs(frequency_response(params, np.array(f), dt_s))) - target
+
+    if gap(f_hi * 0.999) > 0:
+        raise ValueError("the response does not fall 3 dB below the Nyquist frequency")
+    return float(brentq(gap, 1e-6, f_hi * 0.999, xtol=1e-9))
+
+
+def init(
+    params: HydraulicParams,
+    dt_s: float,
+    position_si: np.ndarray | None = None,
+    batch_shape: tuple[int, ...] = (),
+) -> HydraulicState:
+    """At rest at ``position_si`` (default: the middle of the stops) with that command in flight."""
+    lo, hi = np.asarray(params.position_min_si), np.asarray(params.position_max_si)
+    if position_si is None:
+        position_si = 0.5 * (lo + hi)
+    position = np.broadcast_to(np.asarray(position_si, dtype=float), (*batch_shape, len(AXES))).copy()
+    return HydraulicState(delay_init(position.shape, delay_samples(params, dt_s), position), position)
+
+
+def step(
+    params: HydraulicParams, state: HydraulicState, command_si: np.ndarray, dt_s: float
+) -> tuple[HydraulicState, HydraulicOutput]:
+    """Advance one sample: the command enters the tubing, the one sent N samples ago drives the lag.
+
+    ``command_si`` has shape ``(*batch, 3)`` (rad, rad, m). The lag is ``y[k] = a y[k-1] + (1-a) u[k-N]``,
+    its change limited by ``rate_limit_si * dt_s`` and its value held at the joint stops.
+    """
+    command = np.asarray(command_si, dtype=float)
+    if command.shape != state.position_si.shape:
+        raise ValueError(f"command shape {command.shape} != state shape {state.position_si.shape}")
+    in_flight, arrived = delay_step(state.in_flight, command)
+    a = lag_pole(params, dt_s)
+    y = state.position_si
+    dy = (1.0 - a) * (arrived - y)
+    max_dy = np.asarray(params.rate_limit_si, dtype=float) * dt_s
+    dy = np.clip(dy, -max_dy, max_dy)
+    lo, hi = np.asarray(params.position_min_si), np.asarray(params.position_max_si)
+    y_free = y + dy
+    y_new = np.clip(y_free, lo, hi)
+    return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, y_free != y_new)
