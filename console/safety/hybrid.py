@@ -1,0 +1,226 @@
+"""The least-restrictive force-bounding law of report 6.1-6.2, made safe for sampled implementation.
+
+Continuous law (6.23): inside the safe set any actuator force is allowed; on the upper boundary apply
+``-tau_m``, on the lower one ``+tau_m`` (the saddle controls, see :mod:`console.safety.boundary`). Before
+contact only the ``F_max`` part is active (the approach phase); once ``F >= F_min`` has been measured the
+``F_min`` part is switched on too and stays on (``release=True`` hands the tool back to free motion). Outside
+the set the law plays the saddle control of the violated side; the upper side wins a conflict, because
+excess force injures while lost contact does not.
+
+Sampled implementation. Evaluating that law once per sample and holding the result (zero-order hold) is not
+safe: at 1 kHz a tool touching 1e4 N/m tissue at 1 m/s gains 10 N per sample, the boundary is crossed
+between samples and braking starts late (the approach case peaks at 53.8 N instead of 50 N, see
+:func:`switching_law` and the tests). This module uses both remedies:
+
+1. *Tightening by the worst case over one sample* (``sampled=True``). A command is admitted for the next
+   sample only if every state it can reach during the sample, for every stiffness up to ``k_max`` and any
+   instant of first contact, stays in the safe set. Over a sample ``h`` the reachable states lie in a box:
+   ``|v|`` is bounded by ``V = (|v| + h (tau_m + F) / m) / (1 - k_max h^2 / m)``, so ``F`` stays within
+   ``F -+ k_max h V``; and with ``tau`` held, ``v`` rises at most to ``v + h max(0, tau - F_lo) / m`` and then
+   ``F`` at most to ``F + k_max h max(0, v_hi)``. The upper margin is increasing in ``F`` and ``v``, so the
+   box corner decides, and solving the corner's quadratic for ``v_hi`` gives the largest admissible force
+   ``tau_hi`` in closed form (likewise ``tau_lo`` from the lower margin, which is concave in ``F``, so its two
+   ``F`` corners decide). The applied force is the command clipped to ``[tau_lo, tau_hi]``; when no force is
+   admissible the saddle control is applied, which keeps the continuous safe set invariant on its own. By
+   induction the state never leaves the safe set: the bounds hold for the sampled plant exactly, not to
+   within a tolerance. The clip is continuous in the state, so the force tends to ``-+tau_m`` as the state
+   nears the boundary even without smoothing.
+2. *A higher local rate* (``substeps``). Tightening costs admissible speed: at ``h = 1 ms`` the admissible
+   touch-down speed is 0.94 m/s instead of 1.0247. The layer is meant to run on the slave's own force and
+   velocity sensing ``substeps`` times per teleoperation sample (20 kHz by default), holding the high-level
+   command meanwhile; then the touch-down speed is 1.021 m/s and the bound is still exact. A caller that
+   can only call the layer once per teleoperation sample (the 1-DOF simulator's hook) still gets exact
+   bounds, at the 1-ms speed.
+
+Smoothing (``smoothing_m_s > 0``) blends the command toward the saddle control as the velocity comes within
+that distance of a boundary, as in the report's simulation (less jerk, slightly earlier braking); the clip
+above still has the last word.
+
+Sign convention: ``v`` and forces are positive into the surface; ``f_contact_n`` is the magnitude of the
+contact force (``>= 0``) and the plant is ``m v' = tau - F``.
+
+References: Cavusoglu 1997, sections 6.1-6.2, eqs. (6.4)-(6.6), (6.13)-(6.14), (6.21)-(6.23).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from console.safety.boundary import lower_margin_n, lower_speed_m_s, upper_margin_n, upper_speed_m_s
+
+#: Forces closer than this fraction of ``tau_m`` to the command count as "not intervened" (round-off).
+_INTERVENTION_TOL = 1e-9
+#: Guards a division whose numerator is then zero too (a degenerate quadratic).
+_TINY = 1e-300
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Parameters of the force-bounding layer; defaults are the report's example of section 6.2.3."""
+
+    m_kg: float = 1.0
+    tau_max_n: float = 80.0
+    k_min_n_per_m: float = 1e3
+    k_max_n_per_m: float = 1e4
+    f_min_n: float = 0.5
+    f_max_n: float = 50.0
+    #: Width of the blending band below each boundary (0: the report's pure switching law).
+    smoothing_m_s: float = 0.0
+    #: Local samples of the layer per teleoperation sample (see the module docstring).
+    substeps: int = 20
+    #: Tighten the boundary by the worst case over one sample; False is the plain zero-order-hold law.
+    sampled: bool = True
+    #: Enforce the ``F_min`` part once in contact (False: bound the force from above only).
+    maintain_contact: bool = True
+    enabled: bool = True
+
+    def __post_init__(self):
+        for name in ("m_kg", "tau_max_n", "k_min_n_per_m", "k_max_n_per_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.k_min_n_per_m > self.k_max_n_per_m:
+            raise ValueError(
+                f"k_min_n_per_m ({self.k_min_n_per_m}) exceeds k_max_n_per_m ({self.k_max_n_per_m})"
+            )
+        if not 0.0 <= self.f_min_n < self.f_max_n:
+            raise ValueError(f"need 0 <= f_min_n < f_max_n, got [{self.f_min_n}, {self.f_max_n}]")
+        # Holding F_max statically takes F_max of actuator force; beyond that the set degenerates.
+        if self.f_max_n > self.tau_max_n:
+            raise ValueError(f"f_max_n ({self.f_max_n}) exceeds the actuator's tau_max_n ({self.tau_max_n})")
+        if self.smoothing_m_s < 0.0:
+            raise ValueError(f"smoothing_m_s must be >= 0, got {self.smoothing_m_s}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+
+    def check_dt(self, dt_s: float) -> None:
+        """The box bound needs ``k_max h^2 / m < 1`` (a sample well below the contact period)."""
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        if self.k_max_n_per_m * dt_s * dt_s / self.m_kg >= 0.25:
+            raise ValueError(f"dt_s = {dt_s} s is too long for k_max / m = {self.k_max_n_per_m / self.m_kg}")
+
+
+@dataclass(frozen=True)
+class SafetyState:
+    """Explicit state of the layer: whether the contact phase (``F_min`` part) is on, per batch element."""
+
+    in_contact: np.ndarray = field(default_factory=lambda: np.zeros((), dtype=bool))
+
+    @staticmethod
+    def initial(shape: tuple[int, ...] = (), in_contact: bool = False) -> SafetyState:
+        return SafetyState(np.full(shape, in_contact, dtype=bool))
+
+
+def switching_law(p: SafetyParams, in_contact, f_n, v_m_s, tau_cmd_n) -> np.ndarray:
+    """The continuous-time law (6.23) evaluated at one instant: the command, or a saddle control.
+
+    Held over a sample this is the plain zero-order-hold implementation, which is not safe (see above).
+    """
+    tm = p.tau_max_n
+    tau = np.clip(tau_cmd_n, -tm, tm)
+    low = np.asarray(in_contact) & p.maintain_contact & (lower_margin_n(p, f_n, v_m_s) <= 0.0)
+    tau = np.where(low, tm, tau)
+    return np.where(upper_margin_n(p, f_n, v_m_s) >= 0.0, -tm, tau)
+
+
+def _positive_root(a, b, c):
+    """Largest root of ``a w^2 + b w + c`` for ``a > 0, c <= 0`` (the region where the quadratic is <= 0).
+
+    Written as ``-2c / (b + sqrt(b^2 - 4ac))`` to stay accurate when ``c`` is small; 0 where ``c > 0``.
+    """
+    c = np.minimum(c, 0.0)
+    root = np.sqrt(b * b - 4.0 * a * c)
+    return np.where(b >= 0.0, -2.0 * c / np.maximum(b + root, _TINY), (root - b) / (2.0 * a))
+
+
+def admissible_force_range(p: SafetyParams, f_n, v_m_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(tau_lo, tau_hi)``: held for ``dt_s``, any force in this range keeps the state in the safe set.
+
+    ``tau_hi = -tau_m`` means no force is admissible against the upper bound (then the saddle control
+    ``-tau_m`` is what keeps the set invariant), ``tau_lo = +tau_m`` likewise for the lower bound.
+    """
+    f = np.maximum(np.asarray(f_n, dtype=float), 0.0)
+    v = np.asarray(v_m_s, dtype=float)
+    m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
+    h = float(dt_s)
+    kh = k * h
+    speed_bound = (np.abs(v) + h * (tm + f) / m) / (1.0 - k * h * h / m)
+    f_lo1 = np.maximum(f - kh * speed_bound, 0.0)
+    f_hi1 = f + kh * speed_bound
+    a = k * m + kh * kh
+
+    # Upper: k m w^2 + (tm + f + kh w)^2 <= (tm + f_max)^2 with w the largest inward speed in the sample.
+    c_up = (tm + f) ** 2 - (tm + p.f_max_n) ** 2
+    w_star = _positive_root(a, 2.0 * (tm + f) * kh, c_up)
+    up_ok = (c_up <= 0.0) & (v <= w_star)
+    tau_hi = np.where(up_ok, f_lo1 + m * (w_star - v) / h, -tm)
+
+    # Lower, corner at the smallest force: k m u^2 + (tm - f + kh u)^2 <= (tm - f_min)^2, u the outward speed.
+    r2 = (tm - p.f_min_n) ** 2
+    c_lo = (tm - f) ** 2 - r2
+    u1 = _positive_root(a, 2.0 * (tm - f) * kh, c_lo)
+    # Corner at the largest force matters only above tau_m, where the margin falls with F.
+    u2 = np.sqrt(np.maximum(r2 - (tm - f_hi1) ** 2, 0.0) / (k * m))
+    u_star = np.minimum(u1, u2)
+    lo_ok = (c_lo <= 0.0) & (r2 >= (tm - f_hi1) ** 2) & (-v <= u_star)
+    tau_lo = np.where(lo_ok, f_hi1 - m * (u_star + v) / h, tm)
+    return np.minimum(np.maximum(tau_lo, -tm), tm), np.minimum(np.maximum(tau_hi, -tm), tm)
+
+
+def _smooth(p: SafetyParams, contact, f, v, tau):
+    """Blend toward the saddle controls within ``smoothing_m_s`` of a boundary (report 6.2.3)."""
+    band = p.smoothing_m_s
+    tm = p.tau_max_n
+    to_up = np.where(f <= p.f_max_n, upper_speed_m_s(p, f) - v, -1.0)
+    s_up = np.clip(1.0 - to_up / band, 0.0, 1.0)
+    to_lo = np.where(f >= p.f_min_n, v - lower_speed_m_s(p, f), -1.0)
+    s_lo = np.where(contact, np.clip(1.0 - to_lo / band, 0.0, 1.0), 0.0)
+    tau = tau + s_lo * (tm - tau)
+    return tau + s_up * (-tm - tau)
+
+
+def step(
+    p: SafetyParams,
+    state: SafetyState,
+    v_m_s,
+    f_contact_n,
+    f_cmd_n,
+    dt_s: float,
+    *,
+    release=False,
+) -> tuple[np.ndarray, SafetyState, np.ndarray]:
+    """One local sample of the layer: ``(force_n, new_state, intervened)``, all shaped like the batch.
+
+    ``dt_s`` is how long the returned force will be held (the layer's own sample, not the teleoperation
+    period when it runs with substeps). A non-finite command is treated as zero force; a non-finite
+    measurement gives zero force (the supervisor stops the robot on it).
+    """
+    v, f, cmd = (np.asarray(a, dtype=float) for a in (v_m_s, f_contact_n, f_cmd_n))
+    shape = np.broadcast_shapes(v.shape, f.shape, cmd.shape, np.shape(state.in_contact))
+    tm = p.tau_max_n
+    if not p.enabled:
+        return _fit(cmd, shape).copy(), state, np.zeros(shape, dtype=bool)
+    p.check_dt(dt_s)
+    measured = np.isfinite(v) & np.isfinite(f)
+    v = np.where(measured, v, 0.0)
+    f = np.where(measured, np.maximum(f, 0.0), 0.0)
+    finite_cmd = np.isfinite(cmd)
+    tau_cmd = np.minimum(np.maximum(np.where(finite_cmd, cmd, 0.0), -tm), tm)
+
+    contact = (state.in_contact | (f >= p.f_min_n)) & ~np.asarray(release, dtype=bool)
+    tau = _smooth(p, contact, f, v, tau_cmd) if p.smoothing_m_s > 0.0 else tau_cmd
+    if p.sampled:
+        tau_lo, tau_hi = admissible_force_range(p, f, v, dt_s)
+        tau_lo = np.where(contact & p.maintain_contact, tau_lo, -tm)
+        tau = np.minimum(np.maximum(tau, tau_lo), tau_hi)
+    else:
+        tau = switching_law(p, contact, f, v, tau)
+    tau = np.where(measured, tau, 0.0)
+    intervened = (np.abs(tau - tau_cmd) > _INTERVENTION_TOL * tm) | ~finite_cmd | ~measured
+    return _fit(tau, shape), SafetyState(_fit(contact, shape)), _fit(intervened, shape)
+
+
+def _fit(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    return a if a.shape == shape else np.broadcast_to(a, shape).copy()

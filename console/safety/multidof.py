@@ -1,0 +1,174 @@
+"""The force-bounding law on a multi-DOF manipulator, report section 6.3.
+
+Frictionless point contact: the tissue pushes back along its normal only, so only motion along the normal
+can raise the force. Written in a frame whose first axis is the inward normal, the normal row of the
+dynamics is again the 1-DOF problem (6.28), ``x'' + k x / m_n = tau_n / m_n``, with
+
+* the effective normal mass ``m_n = 1 / (n^T M~^-1 n)`` (6.27), ``M~`` the Cartesian inertia;
+* the normal actuation ``tau_n = m_n n^T M~^-1 f`` of a Cartesian force ``f``;
+* the direction ``f_dir = M~ n / m_n``: a Cartesian force along it changes the normal acceleration only, so
+  the layer replaces the normal actuation and leaves the tangential motion exactly as commanded.
+
+For the 2-DOF linear-joint arm (6.24) the Cartesian inertia is the joint one rotated into the surface frame
+(6.25)-(6.26); for a general arm, feedback linearization (6.31) leaves ``M~ x'' + F(x) = J^-T v`` (6.32) with
+the torque left after cancelling the Coriolis and gravity terms bounded by (6.33). Jacobians here are the
+ordinary forward ones (``x' = J q'``, ``tau = J^T f``); the scan's "Jacobian of the inverse kinematics map" is
+inconsistent with its own (6.30)-(6.31).
+
+When the normal is unknown the report bounds the speed magnitude instead: the approach-phase law is applied
+along the direction of motion, so ``F_max`` is not exceeded whichever way the surface faces.
+
+``params.tau_max_n`` is the actuation available along the normal (:func:`normal_force_capability_n`) and
+``params.m_kg`` the normal mass (:func:`normal_mass_kg`); the caller refreshes both when the arm moves.
+
+References: Cavusoglu 1997, section 6.3, eqs. (6.24)-(6.33).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from console.safety.hybrid import SafetyParams, SafetyState, step
+
+#: Below this speed the direction of motion is undefined and nothing can raise the force yet.
+_MIN_SPEED_M_S = 1e-9
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(a, axis=-1, keepdims=True)
+    return a / np.where(norm > 0.0, norm, 1.0)
+
+
+def normal_mass_kg(m_cart: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Effective mass along the unit normal, ``1 / (n^T M~^-1 n)``, eqs. (6.27)-(6.28)."""
+    n = _unit(np.asarray(normal, dtype=float))
+    m_inv_n = np.linalg.solve(m_cart, n[..., None])[..., 0]
+    return 1.0 / np.einsum("...i,...i->...", n, m_inv_n)
+
+
+def normal_force_direction(m_cart: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Cartesian force per unit of normal actuation that leaves the tangential acceleration untouched."""
+    n = _unit(np.asarray(normal, dtype=float))
+    return np.einsum("...ij,...j->...i", m_cart, n) / normal_mass_kg(m_cart, n)[..., None]
+
+
+def two_dof_cartesian_inertia(m1_kg: float, m2_kg: float, r_surface_base: np.ndarray) -> np.ndarray:
+    """``M~ = T M T^-1`` of the 2-DOF linear-joint arm (6.24)-(6.25); ``T`` rotates base into surface frame.
+
+    Joint 1 carries both masses along the base x axis, joint 2 only the second along y, so the joint inertia
+    is ``diag(m1 + m2, m2)`` and the joints are the base coordinates of the tip.
+    """
+    t = np.asarray(r_surface_base, dtype=float)
+    return t @ np.diag([m1_kg + m2_kg, m2_kg]) @ t.T
+
+
+def available_joint_torque(tau_max: np.ndarray, jacobian: np.ndarray, bias_sup_n: float) -> np.ndarray:
+    """Joint torque left for the layer after feedback linearization, eq. (6.33).
+
+    ``tau_max - sigma_max(J^T) sup ||C~ x' + N~||``: the linearizing torque ``J^T (C~ x' + N~)`` (6.31) can
+    take at most that much from any joint. Conservative, as the report notes.
+    """
+    sigma = np.linalg.svd(np.asarray(jacobian, dtype=float), compute_uv=False)[..., 0]
+    return np.maximum(np.asarray(tau_max, dtype=float) - sigma[..., None] * bias_sup_n, 0.0)
+
+
+def normal_force_capability_n(
+    tau_avail: np.ndarray, jacobian: np.ndarray, m_cart: np.ndarray, normal: np.ndarray
+) -> np.ndarray:
+    """Largest normal actuation ``tau_m`` the joints can always produce along ``f_dir``.
+
+    The joint torque for a normal actuation ``c`` is ``c J^T f_dir``; every joint must stay within its
+    available torque, so ``tau_m = min_i tau_avail_i / |(J^T f_dir)_i|``.
+    """
+    f_dir = normal_force_direction(m_cart, normal)
+    per_joint = np.abs(np.einsum("...ji,...j->...i", np.asarray(jacobian, dtype=float), f_dir))
+    ratio = np.where(
+        per_joint > 0.0, np.asarray(tau_avail) / np.where(per_joint > 0.0, per_joint, 1.0), np.inf
+    )
+    return np.min(ratio, axis=-1)
+
+
+def normal_coordinates(p_tip_m, v_tip_m_s, normal, surface_point_m, f_contact_n) -> dict[str, np.ndarray]:
+    """The tool tip in the 1-DOF coordinates of the law, for the state point and the log.
+
+    ``distance_m``: signed distance to the surface along the normal (negative: penetration); ``v_normal``:
+    velocity into the surface; ``f_normal``: contact force magnitude along the normal (the tissue pushes
+    along ``-n``).
+    """
+    n = _unit(np.asarray(normal, dtype=float))
+    gap = np.asarray(surface_point_m, dtype=float) - np.asarray(p_tip_m, dtype=float)
+    return {
+        "distance_m": np.einsum("...i,...i->...", gap, n),
+        "v_normal_m_s": np.einsum("...i,...i->...", np.asarray(v_tip_m_s, dtype=float), n),
+        "f_normal_n": np.maximum(-np.einsum("...i,...i->...", np.asarray(f_contact_n, dtype=float), n), 0.0),
+    }
+
+
+def filter_cartesian(
+    p: SafetyParams,
+    state: SafetyState,
+    v_tip_m_s,
+    normal,
+    f_contact_n,
+    f_cmd_n,
+    dt_s: float,
+    *,
+    m_cart: np.ndarray | None = None,
+    release=False,
+) -> tuple[np.ndarray, SafetyState, np.ndarray]:
+    """Bound the contact force of a tool tip: ``(f_applied_n, new_state, intervened)``.
+
+    ``v_tip_m_s``, ``f_contact_n`` (force of the tissue on the tip) and ``f_cmd_n`` (commanded Cartesian
+    force) are ``(*batch, d)``; ``normal`` is the inward unit normal ``(*batch, d)``, or None when unknown
+    (then the speed magnitude is bounded, approach phase only). ``m_cart`` (``(d, d)``, one for the whole
+    batch, with a single normal ``(d,)``) is the Cartesian inertia; None means isotropic with mass ``p.m_kg``.
+    """
+    v = np.asarray(v_tip_m_s, dtype=float)
+    f_cmd = np.asarray(f_cmd_n, dtype=float)
+    f_env = np.asarray(f_contact_n, dtype=float)
+    if normal is None:
+        return _filter_speed(p, state, v, f_env, f_cmd, dt_s)
+    n = _unit(np.asarray(normal, dtype=float))
+    if m_cart is None:
+        f_dir, pn = n, p
+    else:
+        if n.ndim != 1:
+            raise ValueError(f"with m_cart the normal must be one vector (d,), got shape {n.shape}")
+        f_dir = normal_force_direction(m_cart, n)
+        pn = replace(p, m_kg=float(normal_mass_kg(m_cart, n)))
+    m_n = pn.m_kg
+    m_inv = np.eye(n.shape[-1]) / p.m_kg if m_cart is None else np.linalg.inv(m_cart)
+    tau_cmd = m_n * np.einsum("...i,ij,...j->...", n, m_inv, np.nan_to_num(f_cmd, nan=0.0))
+    f_normal = np.maximum(-np.einsum("...i,...i->...", f_env, n), 0.0)
+    v_normal = np.einsum("...i,...i->...", v, n)
+    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
+    tau, new_state, intervened = step(
+        pn, state, v_normal, f_normal, np.where(cmd_finite, tau_cmd, np.nan), dt_s, release=release
+    )
+    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
+    f_out = safe_cmd + (tau - np.where(cmd_finite, tau_cmd, 0.0))[..., None] * f_dir
+    return f_out, new_state, intervened
+
+
+def _filter_speed(p: SafetyParams, state: SafetyState, v, f_env, f_cmd, dt_s):
+    """Normal unknown: apply the approach-phase law along the direction of motion (report 6.3).
+
+    With any surface orientation the speed into it is at most the speed, so holding the speed magnitude
+    below the approach bound keeps every touch-down below ``F_max``; the measured force magnitude stands in
+    for the normal force. Only the ``F_max`` part is applied: without a normal, "keeping contact" has no
+    direction.
+    """
+    speed = np.linalg.norm(v, axis=-1)
+    moving = speed > _MIN_SPEED_M_S
+    u = v / np.where(moving, speed, 1.0)[..., None]
+    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
+    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
+    tau_cmd = np.einsum("...i,...i->...", safe_cmd, u)
+    f_mag = np.linalg.norm(f_env, axis=-1)
+    upper_only = SafetyState(np.zeros(speed.shape, dtype=bool))
+    pu = replace(p, maintain_contact=False)
+    tau, _, intervened = step(pu, upper_only, speed, f_mag, np.where(cmd_finite, tau_cmd, np.nan), dt_s)
+    f_out = safe_cmd + np.where(moving, tau - tau_cmd, 0.0)[..., None] * u
+    return f_out, state, intervened & (moving | ~cmd_finite)
