@@ -24,16 +24,18 @@ def mass_damper_zoh(
     All arguments broadcast element-wise; ``mass > 0``, ``damping >= 0``. Returns ``(x_new, v_new)``.
     """
     mass = np.asarray(mass, dtype=float)
-    damping = np.asarray(damping, dtype=float)
-    a = damping / mass  # decay rate 1/s
+    a = np.asarray(damping, dtype=float) / mass  # decay rate 1/s
     adt = a * dt_s
-    small = adt < _SMALL_DECAY
-    safe_a = np.where(small, 1.0, a)
-    # phi1 = (1 - e^{-a dt}) / a, phi2 = (dt - phi1) / a; series for a -> 0: dt - a dt^2/2, dt^2/2.
-    phi1 = np.where(small, dt_s - 0.5 * a * dt_s**2, -np.expm1(-adt) / safe_a)
-    phi2 = np.where(small, 0.5 * dt_s**2, (dt_s - phi1) / safe_a)
+    if np.all(adt >= _SMALL_DECAY):
+        # phi1 = (1 - e^{-a dt}) / a, phi2 = (dt - phi1) / a
+        phi1 = -np.expm1(-adt) / a
+        phi2 = (dt_s - phi1) / a
+    else:  # series for a -> 0: dt - a dt^2/2, dt^2/2
+        small = adt < _SMALL_DECAY
+        safe_a = np.where(small, 1.0, a)
+        phi1 = np.where(small, dt_s - 0.5 * a * dt_s**2, -np.expm1(-adt) / safe_a)
+        phi2 = np.where(small, 0.5 * dt_s**2, (dt_s - phi1) / safe_a)
     acc = force / mass
-    decay = np.exp(-adt)
-    v_new = v * decay + acc * phi1
+    v_new = v * (1.0 - a * phi1) + acc * phi1  # e^{-a dt} = 1 - a phi1
     x_new = x + v * phi1 + acc * phi2
     return x_new, v_new
