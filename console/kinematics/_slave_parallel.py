@@ -1,0 +1,180 @@
+"""Parallel part of the slave: the gross stage's three lead screws and the tool-arm roll (section 3.1.2).
+
+Inverse: closed form (3.11)-(3.37), float arithmetic. Forward: no closed form; the 5-DOF arm's joints
+(t_p1, t_p2, t_p4, t_p5) are found by Newton's method from the two other lengths l1, l2 and the trocar
+constraint that the shaft passes through the fulcrum (2 equations), t_p3 being known.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from console.kinematics._slave_geometry import SlaveGeometry
+from console.kinematics.limits import WorkspaceError
+
+#: Newton stops when every residual (m) is below this; 1e-13 m sits a few ulps above rounding at 0.4 m.
+PARALLEL_FK_TOL_M = 1e-13
+#: A solution whose residual stays above this (m) after the iterations is reported as not assembling.
+PARALLEL_FK_ACCEPT_M = 1e-10
+PARALLEL_FK_MAX_ITER = 30
+#: Forward-difference step (rad) for the Newton Jacobian: ~sqrt(machine eps), the usual balance of
+#: truncation and rounding; Newton then still converges to full precision, only slightly less than
+#: quadratically.
+FD_STEP_RAD = 1e-7
+
+
+class ParallelJoints(NamedTuple):
+    """Joints of the gross stage: the 5-DOF arm t_p1..t_p5 (t_p3 its lead screw), l1, l2, tool roll."""
+
+    t_p1_rad: float
+    t_p2_rad: float
+    t_p3_m: float
+    t_p4_rad: float
+    t_p5_rad: float
+    l1_m: float
+    l2_m: float
+    t_p6_rad: float
+
+
+def platform_pose(t1: float, t2: float, t3: float, t4: float, t5: float):
+    """``g_mw`` of the 5-DOF arm (3.13)-(3.14): ``R = Ry(t1) Rx(t2+t4) Ry(t5)``, ``p = Ry(t1) Rx(t2) t3 e_z``.
+
+    Returns the rotation row-major and the position as tuples.
+    """
+    c1, s1, c5, s5 = math.cos(t1), math.sin(t1), math.cos(t5), math.sin(t5)
+    cS, sS = math.cos(t2 + t4), math.sin(t2 + t4)
+    R = (
+        c1 * c5 - s1 * cS * s5, s1 * sS, c1 * s5 + s1 * cS * c5,
+        sS * s5, cS, -sS * c5,
+        -s1 * c5 - c1 * cS * s5, c1 * sS, c1 * cS * c5 - s1 * s5,
+    )  # fmt: skip
+    c2, s2 = math.cos(t2), math.sin(t2)
+    return R, (t3 * s1 * c2, -t3 * s2, t3 * c1 * c2)
+
+
+def _length(R, W, s, o) -> float:
+    return math.sqrt(
+        (W[0] + R[0] * s[0] + R[1] * s[1] + R[2] * s[2] - o[0]) ** 2
+        + (W[1] + R[3] * s[0] + R[4] * s[1] + R[5] * s[2] - o[1]) ** 2
+        + (W[2] + R[6] * s[0] + R[7] * s[1] + R[8] * s[2] - o[2]) ** 2
+    )
+
+
+def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoints:
+    """Gross-stage joints placing the shaft along ``n_f`` with the wrist at depth ``d`` and shaft roll ``Rb``.
+
+    ``n_f`` (3.11) is the shaft direction in F, ``d = theta_s4`` (3.12), ``Rb`` the ball-joint rotation
+    (row-major) whose x axis fixes the tool roll (3.36). The atan2 form of (3.31)-(3.33) is used for t_p5,
+    with ``cos t_p5 > 0`` as the report assumes.
+
+    References: Cavusoglu 1997, eqs. (3.11)-(3.37).
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, ox, oy, oz = geometry._flat
+    nx, ny, nz = n_f
+    nmx, nmy, nmz = (
+        r00 * nx + r01 * ny + r02 * nz,
+        r10 * nx + r11 * ny + r12 * nz,
+        r20 * nx + r21 * ny + r22 * nz,
+    )
+    back = -(geometry.tool_arm_length_m - d)  # (3.16): p_f = -(L - d) n_f
+    pfx, pfy, pfz = back * nx, back * ny, back * nz
+    pmx = r00 * pfx + r01 * pfy + r02 * pfz + ox
+    pmy = r10 * pfx + r11 * pfy + r12 * pfz + oy
+    pmz = r20 * pfx + r21 * pfy + r22 * pfz + oz
+    pwy = geometry.p_wy_m
+    t1 = math.atan2(pmx, pmz)  # (3.23)
+    c1, s1 = math.cos(t1), math.sin(t1)
+    k = nmz * c1 + nmx * s1  # (3.24): cos(t2 + t4) cos(t5)
+    t24 = math.atan2(-nmy, k)  # (3.25)
+    s24, c24 = math.sin(t24), math.cos(t24)
+    # (3.26)-(3.29): divide by the larger of cos t1, sin t1.
+    a = (pmz / c1 if abs(c1) >= abs(s1) else pmx / s1) - pwy * s24
+    t2 = math.atan2(pwy * c24 - pmy, a)
+    c2, s2 = math.cos(t2), math.sin(t2)
+    t3 = (pmx * nmx + pmy * nmy + pmz * nmz) / (nmz * c1 * c2 + nmx * c2 * s1 - nmy * s2)  # (3.30)
+    t5 = math.atan2(nmx * c1 - nmz * s1, math.hypot(nmy, k))  # (3.31)-(3.33)
+    t4 = t24 - t2
+    R, W = platform_pose(t1, t2, t3, t4, t5)
+    l1 = _length(R, W, geometry.s1w_m, geometry.p_o1m_m)  # (3.34)
+    l2 = _length(R, W, geometry.s2w_m, geometry.p_o2m_m)  # (3.35)
+    # (3.36): alpha = g_mw^-1 g_mf R_ball e_x, the shaft's x axis in W.
+    ex, ey, ez = Rb[0], Rb[3], Rb[6]
+    mx, my, mz = (
+        r00 * ex + r01 * ey + r02 * ez,
+        r10 * ex + r11 * ey + r12 * ez,
+        r20 * ex + r21 * ey + r22 * ez,
+    )
+    ax = R[0] * mx + R[3] * my + R[6] * mz
+    ay = R[1] * mx + R[4] * my + R[7] * mz
+    return ParallelJoints(t1, t2, t3, t4, t5, l1, l2, math.atan2(ay, ax))  # (3.37)
+
+
+def _residuals(x, t3: float, l1: float, l2: float, geometry: SlaveGeometry) -> np.ndarray:
+    """Leg-length errors and the shaft's offset from the fulcrum (in W's x and y), metres."""
+    R, W = platform_pose(x[0], x[1], t3, x[2], x[3])
+    ox, oy, oz = geometry._flat[9:]  # the fulcrum in M
+    dx, dy, dz = ox - W[0], oy - W[1], oz - W[2]
+    return np.array(
+        [
+            _length(R, W, geometry.s1w_m, geometry.p_o1m_m) - l1,
+            _length(R, W, geometry.s2w_m, geometry.p_o2m_m) - l2,
+            R[0] * dx + R[3] * dy + R[6] * dz,  # the fulcrum in W lies on the shaft line (0, p_wy, s)
+            R[1] * dx + R[4] * dy + R[7] * dz - geometry.p_wy_m,
+        ]
+    )
+
+
+def solve_platform(t3: float, l1: float, l2: float, seed, geometry: SlaveGeometry) -> tuple[float, ...]:
+    """``(t_p1, t_p2, t_p4, t_p5)`` assembling the stage for lead screws ``(t3, l1, l2)``, from ``seed``.
+
+    Raises :class:`WorkspaceError` (``limit="assembly_residual_m"``) when the lengths do not assemble with
+    the shaft through the fulcrum near the seed.
+    """
+    x = np.array(seed, dtype=float)
+    r = _residuals(x, t3, l1, l2, geometry)
+    for _ in range(PARALLEL_FK_MAX_ITER):
+        if np.max(np.abs(r)) < PARALLEL_FK_TOL_M:
+            break
+        J = np.empty((4, 4))
+        for j in range(4):
+            xp = x.copy()
+            xp[j] += FD_STEP_RAD
+            J[:, j] = (_residuals(xp, t3, l1, l2, geometry) - r) / FD_STEP_RAD
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            break
+        # Halve the step while it does not reduce the residual: keeps the iteration in the seed's basin.
+        for _ in range(20):
+            r_new = _residuals(x + step, t3, l1, l2, geometry)
+            if np.all(np.isfinite(r_new)) and np.max(np.abs(r_new)) < np.max(np.abs(r)):
+                break
+            step = step / 2
+        else:
+            break
+        x, r = x + step, r_new
+    worst = float(np.max(np.abs(r)))
+    if not worst <= PARALLEL_FK_ACCEPT_M:
+        raise WorkspaceError("assembly_residual_m", worst, 0.0, PARALLEL_FK_ACCEPT_M)
+    return tuple(float(v) for v in x)
+
+
+def shaft_from_platform(t: ParallelJoints, geometry: SlaveGeometry):
+    """Shaft direction ``n_f``, insertion ``d`` and ball-joint rotation (row-major) from the stage's joints.
+
+    Inverts (3.16)-(3.21): ``P = W + p_wy y_W`` lies on the shaft, ``d = L + <p_f, n_f>``, and the shaft's
+    frame is the platform's turned by the tool roll, ``R_ball = R_fm R_mw Rz(t_p6)``.
+    """
+    R, W = platform_pose(t.t_p1_rad, t.t_p2_rad, t.t_p3_m, t.t_p4_rad, t.t_p5_rad)
+    G = np.array(geometry.g_mf)
+    R_fm = G[:3, :3].T
+    R_mw = np.array(R).reshape(3, 3)
+    n_f = R_fm @ R_mw[:, 2]
+    p_f = R_fm @ (np.array(W) + geometry.p_wy_m * R_mw[:, 1] - G[:3, 3])
+    d = geometry.tool_arm_length_m + float(p_f @ n_f)
+    c, s = math.cos(t.t_p6_rad), math.sin(t.t_p6_rad)
+    Rb = R_fm @ R_mw @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return n_f, d, tuple(Rb.reshape(9).tolist())

@@ -1,0 +1,128 @@
+"""Serial part of the slave: fictitious ball joint at the fulcrum, insertion, 2-DOF wrist (section 3.1.1).
+
+Pure float arithmetic (``math``): one pose costs a few microseconds, well inside the 1 ms control tick.
+Rotations are row-major 9-tuples; the wrist frame is ``g_s`` of (3.3), the tool tip sits ``gripper_offset``
+further along its z axis (the grasper axis).
+"""
+
+from __future__ import annotations
+
+import math
+
+from console.kinematics.limits import SlaveLimits, WorkspaceError
+
+#: Below this distance (m) of the fulcrum from the grasper axis, the wrist is at its singularity t5 = 0
+#: (3.8): t6 is then undetermined and the previous t6 is kept. 1e-12 m is far below any physical
+#: resolution and far above the rounding (~1e-17 m) of computing beta.
+WRIST_SINGULAR_M = 1e-12
+
+Rot = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def _wrap(angle: float) -> float:
+    """Angle in (-pi, pi]."""
+    a = math.remainder(angle, math.tau)
+    return math.pi if a == -math.pi else a
+
+
+def wrist_angles(
+    R: Rot, p_w, previous: tuple[float, float] | None, limits: SlaveLimits
+) -> tuple[float, float]:
+    """Wrist pitch t5 and roll t6 from the wrist pose ``g_d = (R, p_w)``.
+
+    ``beta = g_d^-1 (0, 0, 0, 1)`` is the fulcrum seen from the wrist (3.9); (3.6) gives
+    ``beta = (t4 s5 c6, -t4 s5 s6, -t4 c5)``. Two branches solve it: ``(t5, t6)`` with ``t5 >= 0`` and
+    ``(-t5, t6 + pi)`` (the ball joint then turns the shaft by pi). Branch rule: only branches inside the
+    wrist limits count; of those, the one nearest ``previous`` ``(t5, t6)`` when given, otherwise the one
+    with the smaller ``|t6|``. At the singularity ``t5 = 0`` the roll is kept from ``previous`` (0 without).
+
+    References: Cavusoglu 1997, eqs. (3.6)-(3.9).
+    """
+    px, py, pz = p_w
+    bx = -(R[0] * px + R[3] * py + R[6] * pz)
+    by = -(R[1] * px + R[4] * py + R[7] * pz)
+    bz = -(R[2] * px + R[5] * py + R[8] * pz)
+    rho = math.hypot(bx, by)
+    t5 = math.atan2(rho, -bz)
+    if rho <= WRIST_SINGULAR_M:
+        t6 = previous[1] if previous is not None else 0.0
+        candidates = [(t5, t6)]
+    else:
+        t6 = math.atan2(-by, bx)
+        candidates = [(t5, t6), (-t5, _wrap(t6 + math.pi))]
+    lim = limits
+    ok = [
+        c
+        for c in candidates
+        if lim.wrist_pitch_min_rad <= c[0] <= lim.wrist_pitch_max_rad
+        and lim.wrist_roll_min_rad <= c[1] <= lim.wrist_roll_max_rad
+    ]
+    if not ok:
+        # Report the limit that fails on the branch with the smaller roll: the more telling one.
+        t5b, t6b = min(candidates, key=lambda c: abs(c[1]))
+        if not lim.wrist_pitch_min_rad <= t5b <= lim.wrist_pitch_max_rad:
+            raise WorkspaceError("wrist_pitch_rad", t5b, lim.wrist_pitch_min_rad, lim.wrist_pitch_max_rad)
+        raise WorkspaceError("wrist_roll_rad", t6b, lim.wrist_roll_min_rad, lim.wrist_roll_max_rad)
+    if len(ok) == 1:
+        return ok[0]
+    if previous is not None:
+        return min(ok, key=lambda c: abs(c[0] - previous[0]) + abs(c[1] - previous[1]))
+    return min(ok, key=lambda c: abs(c[1]))
+
+
+def ball_joint_rotation(R: Rot, t5: float, t6: float) -> Rot:
+    """``R_ball = R_d Rz(-t6) Ry(-t5)``: the rotation part of (3.10), the shaft's orientation in F."""
+    c5, s5, c6, s6 = math.cos(t5), math.sin(t5), math.cos(t6), math.sin(t6)
+    m00, m01, m02, m10, m11, m12, m20, m22 = c6 * c5, s6, -c6 * s5, -s6 * c5, c6, s6 * s5, s5, c5
+    r = R
+    return (
+        r[0] * m00 + r[1] * m10 + r[2] * m20, r[0] * m01 + r[1] * m11, r[0] * m02 + r[1] * m12 + r[2] * m22,
+        r[3] * m00 + r[4] * m10 + r[5] * m20, r[3] * m01 + r[4] * m11, r[3] * m02 + r[4] * m12 + r[5] * m22,
+        r[6] * m00 + r[7] * m10 + r[8] * m20, r[6] * m01 + r[7] * m11, r[6] * m02 + r[7] * m12 + r[8] * m22,
+    )  # fmt: skip
+
+
+def ball_joint_angles(Rb: Rot) -> tuple[float, float, float]:
+    """``(t1, t2, t3)`` with ``Rb = Rz(t1) Ry(t2) Rx(t3)`` (the twists xi_s1..xi_s3 of (3.1)).
+
+    The ZYX decomposition is singular only when the shaft's x axis is vertical, which the cone limit
+    (the shaft within 30 deg of vertical) rules out.
+    """
+    return (
+        math.atan2(Rb[3], Rb[0]),
+        math.atan2(-Rb[6], math.hypot(Rb[0], Rb[3])),
+        math.atan2(Rb[7], Rb[8]),
+    )
+
+
+def serial_forward(serial, gripper_offset_m: float) -> tuple[Rot, tuple[float, float, float]]:
+    """``(R, p)`` of the tool tip in F from theta_s1..theta_s6: (3.3) plus the gripper offset.
+
+    References: Cavusoglu 1997, eqs. (3.1)-(3.3).
+    """
+    t1, t2, t3, t4, t5, t6 = serial
+    c1, s1, c2, s2, c3, s3 = (
+        math.cos(t1),
+        math.sin(t1),
+        math.cos(t2),
+        math.sin(t2),
+        math.cos(t3),
+        math.sin(t3),
+    )
+    # Rz(t1) Ry(t2) Rx(t3)
+    Rb = (
+        c1 * c2, c1 * s2 * s3 - s1 * c3, c1 * s2 * c3 + s1 * s3,
+        s1 * c2, s1 * s2 * s3 + c1 * c3, s1 * s2 * c3 - c1 * s3,
+        -s2, c2 * s3, c2 * c3,
+    )  # fmt: skip
+    c5, s5, c6, s6 = math.cos(t5), math.sin(t5), math.cos(t6), math.sin(t6)
+    m00, m01, m02, m10, m11, m20, m21, m22 = c5 * c6, -c5 * s6, s5, s6, c6, -s5 * c6, s5 * s6, c5  # Ry Rz
+    b = Rb
+    R = (
+        b[0] * m00 + b[1] * m10 + b[2] * m20, b[0] * m01 + b[1] * m11 + b[2] * m21, b[0] * m02 + b[2] * m22,
+        b[3] * m00 + b[4] * m10 + b[5] * m20, b[3] * m01 + b[4] * m11 + b[5] * m21, b[3] * m02 + b[5] * m22,
+        b[6] * m00 + b[7] * m10 + b[8] * m20, b[6] * m01 + b[7] * m11 + b[8] * m21, b[6] * m02 + b[8] * m22,
+    )  # fmt: skip
+    g = gripper_offset_m
+    p = (t4 * Rb[2] + g * R[2], t4 * Rb[5] + g * R[5], t4 * Rb[8] + g * R[8])
+    return R, p

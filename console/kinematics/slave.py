@@ -1,0 +1,318 @@
+"""Slave manipulator: inverse and forward kinematics, parallel-stage forward kinematics, link poses.
+
+World frame: the fulcrum frame F (origin at the incision, z vertical *into* the patient, as the report's
+zero configuration has the shaft; x, y horizontal). ``T_fulcrum_tool`` is the tool *tip* frame: origin at
+the closed jaw tips, z along the grasper axis (pointing away from the wrist), x the wrist's pitch-free axis.
+Its wrist centre lies ``geometry.gripper_offset_m`` back along z. The other frames (M, W) are described in
+:mod:`console.kinematics._slave_geometry`. Metres and radians throughout.
+
+Joints: the serial chain theta_s1..theta_s6 (ball joint at the fulcrum, insertion, wrist pitch and roll,
+(3.1)-(3.3)) and the actuators (lead screws t_p3, l1, l2, tool roll t_p6, wrist pitch t_s5, wrist roll t_s6).
+
+References: Cavusoglu 1997, section 3.1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from console.kinematics._slave_geometry import (
+    DEFAULT_GEOMETRY_PATH,
+    T_ZUP_FULCRUM,
+    SlaveGeometry,
+    default_slave_geometry,
+    load_slave_geometry,
+)
+from console.kinematics._slave_parallel import (
+    ParallelJoints,
+    parallel_inverse,
+    platform_pose,
+    shaft_from_platform,
+    solve_platform,
+)
+from console.kinematics._slave_serial import (
+    WRIST_SINGULAR_M,
+    ball_joint_angles,
+    ball_joint_rotation,
+    serial_forward,
+    wrist_angles,
+)
+from console.kinematics.limits import SlaveLimits, WorkspaceError, check_finite, check_range
+
+__all__ = [
+    "DEFAULT_GEOMETRY_PATH",
+    "LINK_NAMES",
+    "T_ZUP_FULCRUM",
+    "WRIST_SINGULAR_M",
+    "ParallelJoints",
+    "SerialJoints",
+    "SlaveActuators",
+    "SlaveGeometry",
+    "SlaveJoints",
+    "SlaveLimits",
+    "WorkspaceError",
+    "default_slave_geometry",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "link_poses",
+    "load_slave_geometry",
+    "parallel_forward_kinematics",
+    "parallel_joints",
+]
+
+#: Tolerance on ``R^T R = I`` for an input pose; looser than rounding, tight enough to catch a non-rotation.
+ORTHONORMAL_TOL = 1e-6
+
+#: Rigid bodies placed by :func:`link_poses`. Each leg is a motor-and-tube (``leg_*``, frame at its base
+#: joint) and a rod sliding in it (``leg_*_rod``, frame at its platform joint); both have z along the leg.
+LINK_NAMES = (
+    "base",
+    "leg_p3",
+    "leg_p3_rod",
+    "leg_l1",
+    "leg_l1_rod",
+    "leg_l2",
+    "leg_l2_rod",
+    "platform",
+    "tool_arm",
+    "wrist",
+    "gripper",
+    "jaw_1",
+    "jaw_2",
+)
+
+
+class SerialJoints(NamedTuple):
+    """theta_s1..theta_s6: ball joint about z, y, x at the fulcrum, insertion, wrist pitch, wrist roll."""
+
+    theta_s1_rad: float
+    theta_s2_rad: float
+    theta_s3_rad: float
+    theta_s4_m: float
+    theta_s5_rad: float
+    theta_s6_rad: float
+
+
+class SlaveActuators(NamedTuple):
+    """The slave's actuated coordinates (the gripper apart)."""
+
+    t_p3_m: float  # lead screw of the 5-DOF arm
+    l1_m: float  # lead screw of 6-DOF arm 1
+    l2_m: float  # lead screw of 6-DOF arm 2
+    t_p6_rad: float  # tool-arm roll (motor on the platform)
+    t_s5_rad: float  # wrist pitch (hydraulic)
+    t_s6_rad: float  # wrist roll (hydraulic)
+
+
+@dataclass(frozen=True)
+class SlaveJoints:
+    """A joint state of the slave: the serial chain, the actuators and the gripper opening (jaw tips, m)."""
+
+    serial: SerialJoints
+    actuators: SlaveActuators
+    gripper_opening_m: float = 0.0
+
+
+def _geometry(geometry: SlaveGeometry | None) -> SlaveGeometry:
+    return default_slave_geometry() if geometry is None else geometry
+
+
+def _pose_rows(T) -> list[list[float]]:
+    rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
+    if len(rows) != 4 or any(len(r) != 4 for r in rows):
+        raise ValueError("T_fulcrum_tool: shape should be (4, 4)")
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+    # One sum is NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either).
+    if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(last)):
+        raise ValueError(f"T_fulcrum_tool must be finite, got {rows!r}")
+    err = max(
+        abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h), abs(a * c + d * f + g * i), abs(b * c + e * f + h * i),
+    )  # fmt: skip
+    if err > ORTHONORMAL_TOL:
+        raise ValueError("T_fulcrum_tool: rotation part is not orthonormal")
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if det < 0 or max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > ORTHONORMAL_TOL:
+        raise ValueError("T_fulcrum_tool: not a rigid transform (last row or handedness)")
+    return rows
+
+
+def _check_stage(pj: ParallelJoints, lim: SlaveLimits) -> None:
+    for name, value in (("t_p3_m", pj.t_p3_m), ("l1_m", pj.l1_m), ("l2_m", pj.l2_m)):
+        check_range(name, value, lim.lead_screw_min_m, lim.lead_screw_max_m)
+    check_range("tool_roll_rad", pj.t_p6_rad, lim.tool_roll_min_rad, lim.tool_roll_max_rad)
+
+
+def _check_shaft(n_f, d: float, lim: SlaveLimits) -> None:
+    cone = math.atan2(math.hypot(n_f[0], n_f[1]), n_f[2])
+    check_range("cone_half_angle_rad", cone, 0.0, lim.cone_half_angle_rad)
+    check_range("insertion_m", d, lim.insertion_min_m, lim.insertion_max_m)
+
+
+def _check_gripper(opening: float, lim: SlaveLimits) -> float:
+    check_finite("gripper_opening_m", [opening])
+    return check_range(
+        "gripper_opening_m", float(opening), lim.gripper_opening_min_m, lim.gripper_opening_max_m
+    )
+
+
+def inverse_kinematics(
+    T_fulcrum_tool,
+    geometry: SlaveGeometry | None = None,
+    gripper_opening_m: float = 0.0,
+    previous: SlaveJoints | None = None,
+) -> SlaveJoints:
+    """Joints placing the tool tip at ``T_fulcrum_tool`` (4x4), serial then parallel part.
+
+    Serial (3.5)-(3.10): the gripper offset is peeled off to get the wrist pose ``g_d``; ``theta_s4 = |p_d|``;
+    the wrist branch and the singular ``t5 = 0`` follow :func:`console.kinematics._slave_serial.wrist_angles`
+    (in limits; nearest ``previous``, else smaller wrist roll; at the singularity the previous roll is kept).
+    Parallel (3.11)-(3.37): lead screws and tool roll in closed form.
+
+    Raises :class:`WorkspaceError` (its ``limit`` names the limit) for a pose outside the workspace, and
+    ``ValueError`` for NaN/inf or a non-rigid input.
+
+    References: Cavusoglu 1997, eqs. (3.5)-(3.37).
+    """
+    geom = _geometry(geometry)
+    lim = geom.limits
+    rows = _pose_rows(T_fulcrum_tool)
+    opening = _check_gripper(gripper_opening_m, lim)
+    R = (*rows[0][:3], *rows[1][:3], *rows[2][:3])
+    g = geom.gripper_offset_m
+    p_w = (rows[0][3] - g * R[2], rows[1][3] - g * R[5], rows[2][3] - g * R[8])
+    t4 = math.sqrt(p_w[0] ** 2 + p_w[1] ** 2 + p_w[2] ** 2)  # (3.5)
+    if t4 < lim.insertion_min_m:
+        raise WorkspaceError("insertion_m", t4, lim.insertion_min_m, lim.insertion_max_m)
+    _check_shaft((p_w[0] / t4, p_w[1] / t4, p_w[2] / t4), t4, lim)
+    prev = None if previous is None else (previous.serial.theta_s5_rad, previous.serial.theta_s6_rad)
+    t5, t6 = wrist_angles(R, p_w, prev, lim)  # (3.6)-(3.9)
+    Rb = ball_joint_rotation(R, t5, t6)  # (3.10)
+    t1, t2, t3 = ball_joint_angles(Rb)
+    pj = parallel_inverse((Rb[2], Rb[5], Rb[8]), t4, Rb, geom)  # (3.11): n_f = R_ball e_z
+    _check_stage(pj, lim)
+    return SlaveJoints(
+        SerialJoints(t1, t2, t3, t4, t5, t6),
+        SlaveActuators(pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad, t5, t6),
+        opening,
+    )
+
+
+def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> np.ndarray:
+    """``T_fulcrum_tool`` (4x4) from ``joints.serial``: the product of exponentials (3.3) and the gripper
+    offset. For actuator readings, first solve :func:`parallel_forward_kinematics`.
+
+    References: Cavusoglu 1997, eqs. (3.1)-(3.3).
+    """
+    geom = _geometry(geometry)
+    serial = [float(v) for v in joints.serial]
+    check_finite("serial joints", serial)
+    R, p = serial_forward(serial, geom.gripper_offset_m)
+    return np.array(
+        [[R[0], R[1], R[2], p[0]], [R[3], R[4], R[5], p[1]], [R[6], R[7], R[8], p[2]], [0.0, 0.0, 0.0, 1.0]]
+    )
+
+
+def parallel_joints(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> ParallelJoints:
+    """All gross-stage joints (passive ones too) for a joint state: (3.11)-(3.37) on its serial part."""
+    geom = _geometry(geometry)
+    s = joints.serial
+    R, _ = serial_forward((s[0], s[1], s[2], 0.0, 0.0, 0.0), 0.0)  # the ball-joint rotation alone
+    return parallel_inverse((R[2], R[5], R[8]), s.theta_s4_m, R, geom)
+
+
+def _home_seed(geom: SlaveGeometry) -> ParallelJoints:
+    lim = geom.limits
+    d = 0.5 * (lim.insertion_min_m + lim.insertion_max_m)
+    return parallel_inverse((0.0, 0.0, 1.0), d, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), geom)
+
+
+def parallel_forward_kinematics(
+    actuators,
+    geometry: SlaveGeometry | None = None,
+    seed: SlaveJoints | None = None,
+    gripper_opening_m: float = 0.0,
+) -> SlaveJoints:
+    """Joint state from actuator values ``(t_p3, l1, l2, t_p6, t_s5, t_s6)``: the gross stage's pose solved
+    numerically with the trocar constraint, seeded from ``seed`` (the last solution) or the home pose.
+
+    Raises :class:`WorkspaceError` when a length is outside its stroke, when the lengths do not assemble
+    (``limit="assembly_residual_m"``), or when the result leaves the workspace.
+
+    References: Cavusoglu 1997, section 3.1.2 (the forward problem the report leaves open).
+    """
+    geom = _geometry(geometry)
+    lim = geom.limits
+    act = SlaveActuators(*(float(v) for v in actuators))
+    check_finite("actuators", act)
+    opening = _check_gripper(gripper_opening_m, lim)
+    start = _home_seed(geom) if seed is None else parallel_joints(seed, geom)
+    trial = ParallelJoints(*start[:2], act.t_p3_m, *start[3:5], act.l1_m, act.l2_m, act.t_p6_rad)
+    _check_stage(trial, lim)
+    x = solve_platform(act.t_p3_m, act.l1_m, act.l2_m, (start[0], start[1], start[3], start[4]), geom)
+    pj = ParallelJoints(x[0], x[1], act.t_p3_m, x[2], x[3], act.l1_m, act.l2_m, act.t_p6_rad)
+    n_f, d, Rb = shaft_from_platform(pj, geom)
+    _check_shaft(n_f, d, lim)
+    t1, t2, t3 = ball_joint_angles(Rb)
+    return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening)
+
+
+def _T(R, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R, dtype=float).reshape(3, 3)
+    T[:3, 3] = p
+    return T
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def _universal(u) -> np.ndarray:
+    """Rotation ``Ry(a) Rx(b)`` of a universal joint (like t_p1, t_p2) taking z to the unit vector ``u``."""
+    return _rot("y", math.atan2(u[0], u[2])) @ _rot("x", math.atan2(-u[1], math.hypot(u[0], u[2])))
+
+
+def link_poses(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> dict[str, np.ndarray]:
+    """``{name: T_fulcrum_link}`` for every rigid body in :data:`LINK_NAMES` at ``joints``.
+
+    Frames: ``base`` is M; ``platform`` is W; ``tool_arm`` sits at P (where the shaft crosses the platform)
+    with z along the shaft and its roll t_p6; ``wrist`` at the wrist centre after the pitch; ``gripper``
+    after the wrist roll (its frame is the wrist frame ``g_s`` of (3.3)); ``jaw_1``/``jaw_2`` at the jaw
+    pivot, z along each jaw, so a jaw tip is ``(0, 0, jaw_length_m)`` in its own frame (the tool tip when
+    closed). Meshes in ``assets/slave_links.glb`` are drawn in these frames.
+
+    References: Cavusoglu 1997, figure 3.3 and eqs. (3.13)-(3.37).
+    """
+    geom = _geometry(geometry)
+    pj = parallel_joints(joints, geom)
+    s = joints.serial
+    T_f_m = np.linalg.inv(geom.T_m_f)
+    Rw, W = platform_pose(pj.t_p1_rad, pj.t_p2_rad, pj.t_p3_m, pj.t_p4_rad, pj.t_p5_rad)
+    T_m_w = _T(Rw, W)
+    out = {"base": T_f_m}
+    leg = T_f_m @ _T(_universal(np.asarray(W) / pj.t_p3_m), np.zeros(3))
+    out["leg_p3"], out["leg_p3_rod"] = leg, leg @ _T(np.eye(3), (0, 0, pj.t_p3_m))
+    for name, s_w, o_m in (("l1", geom.s1w_m, geom.p_o1m_m), ("l2", geom.s2w_m, geom.p_o2m_m)):
+        v = (T_m_w @ np.array([*s_w, 1.0]))[:3] - np.asarray(o_m)
+        length = float(np.linalg.norm(v))
+        leg = T_f_m @ _T(_universal(v / length), o_m)
+        out[f"leg_{name}"], out[f"leg_{name}_rod"] = leg, leg @ _T(np.eye(3), (0, 0, length))
+    out["platform"] = T_f_m @ T_m_w
+    out["tool_arm"] = out["platform"] @ _T(_rot("z", pj.t_p6_rad), (0, geom.p_wy_m, 0))
+    out["wrist"] = out["tool_arm"] @ _T(_rot("y", s.theta_s5_rad), (0, 0, geom.tool_arm_length_m))
+    out["gripper"] = out["wrist"] @ _T(_rot("z", s.theta_s6_rad), np.zeros(3))
+    half = math.asin(min(1.0, joints.gripper_opening_m / (2.0 * geom.jaw_length_m)))
+    pivot = out["gripper"] @ _T(np.eye(3), (0, 0, geom.wrist_to_jaw_pivot_m))
+    out["jaw_1"] = pivot @ _T(_rot("x", -half), np.zeros(3))  # tip towards +y
+    out["jaw_2"] = pivot @ _T(_rot("x", half), np.zeros(3))
+    return out
