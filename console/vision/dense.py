@@ -1,0 +1,264 @@
+"""Dense stereo for the calibrated, robot-held laparoscope (the report's "real application", end of 7.1):
+known intrinsics and the camera motion from the holder's kinematics, so no motion is estimated. Rectify,
+semi-global matching with a left-right check, texture-free pixels marked invalid (never filled), and depth
+in camera 1 with its metric scale from the kinematic baseline.
+
+Frames: camera i (OpenCV axes) and its rectified frame ``rect_i`` (same centre, rotated so the baseline is
++x). ``R_rect1_cam1`` maps camera-1 coordinates into rectified frame 1; camera 2 sits at ``(B, 0, 0)`` of it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from console.vision.camera import Intrinsics
+from console.vision.errors import ReconstructionError
+from console.vision.pose import Motion, angle_between_rad
+
+#: Below this baseline the two views see the scene from the same place: nothing to triangulate.
+MIN_BASELINE_M = 1e-4
+#: Motions closer than this to the optical axis put the epipole near the image: rectification would have to
+#: rotate the views by more than this and the rectified pair would keep little of the overlap.
+MIN_BASELINE_ANGLE_DEG = 45.0
+#: Local grey-level standard deviation (8-bit, after a light blur) under which a pixel is texture-free. The
+#: blur takes the sensor noise (~1.5 DN) down to ~0.5 DN; low-contrast tissue texture stays above ~2 DN.
+TEXTURE_STD_DN = 0.9
+TEXTURE_WINDOW_PX = 9
+#: Grey levels at or above this are glare (specular reflection of the scope's light off wet tissue): the
+#: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
+SATURATED_DN = 248
+#: Working distances of a laparoscope, the default search range (the search cost grows as 1/near).
+DEFAULT_DEPTH_RANGE_M = (0.05, 0.15)
+
+
+@dataclass(frozen=True)
+class Rectification:
+    """Rectifying rotations and the shared rectified camera (same f, same cy; cx may differ per view)."""
+
+    R_rect1_cam1: np.ndarray
+    R_rect2_cam2: np.ndarray
+    K_rect1: np.ndarray
+    K_rect2: np.ndarray
+    baseline_m: float
+    size: tuple[int, int]  # (width, height)
+
+    @property
+    def f_px(self) -> float:
+        return float(self.K_rect1[0, 0])
+
+    @property
+    def disparity_offset_px(self) -> float:
+        """``d = u1 - u2 = f B / Z + (cx1 - cx2)`` in rectified pixels."""
+        return float(self.K_rect1[0, 2] - self.K_rect2[0, 2])
+
+    def disparity_range(self, depth_range_m: tuple[float, float]) -> tuple[int, int]:
+        """``(min_disparity, num_disparities)`` for SGBM covering ``depth_range_m`` (num a multiple of 16)."""
+        near, far = depth_range_m
+        fb = self.f_px * self.baseline_m
+        d_lo = math.floor(fb / far + self.disparity_offset_px) - 1
+        d_hi = math.ceil(fb / near + self.disparity_offset_px) + 1
+        return d_lo, 16 * math.ceil((d_hi - d_lo) / 16)
+
+
+def check_motion(motion: Motion) -> None:
+    """Refuse motions that cannot give depth: no baseline (pure rotation), or a baseline near the optical
+    axis (the epipole falls in the image; rectified stereo needs sideways motion)."""
+    if motion.baseline_m < MIN_BASELINE_M:
+        raise ReconstructionError(
+            f"no baseline ({motion.baseline_m * 1e3:.3f} mm): the camera only rotated, so there is no "
+            "parallax to triangulate; move the scope sideways (pivot about the fulcrum) between the images"
+        )
+    angle = math.degrees(angle_between_rad(motion.c2_in_cam1_m, np.array([0.0, 0.0, 1.0])))
+    angle = min(angle, 180.0 - angle)
+    if angle < MIN_BASELINE_ANGLE_DEG:
+        raise ReconstructionError(
+            f"the camera moved along its optical axis ({angle:.1f} degrees off it, need >= "
+            f"{MIN_BASELINE_ANGLE_DEG:.0f}): insertion alone gives no usable stereo; pivot the scope sideways"
+        )
+
+
+def rectify(intrinsics: Intrinsics, motion: Motion) -> Rectification:
+    """Rectifying rotations in the style of Fusiello et al. (2000): new x along the baseline (towards camera
+    2), new z closest to the mean optical axis; each view's cx chosen so its image centre stays centred."""
+    check_motion(motion)
+    c2 = motion.c2_in_cam1_m
+    R21 = motion.R_cam2_cam1
+    e1 = c2 / np.linalg.norm(c2)
+    z_mean = np.array([0.0, 0.0, 1.0]) + R21.T @ np.array([0.0, 0.0, 1.0])
+    e2 = np.cross(z_mean, e1)
+    e2 /= np.linalg.norm(e2)
+    e3 = np.cross(e1, e2)
+    R_rect1_cam1 = np.stack([e1, e2, e3])
+    # Camera-2 coordinates to camera 1: X1 = R21^T (X2 - t); the rectified frames share their orientation.
+    R_rect2_cam2 = R_rect1_cam1 @ R21.T
+    f = 0.5 * (intrinsics.fx_px + intrinsics.fy_px)
+    w, h = intrinsics.size
+    axis1, axis2 = R_rect1_cam1[:, 2], R_rect2_cam2[:, 2]
+    cx1 = (w - 1) / 2.0 - f * axis1[0] / axis1[2]
+    cx2 = (w - 1) / 2.0 - f * axis2[0] / axis2[2]
+    cy = (h - 1) / 2.0 - f * 0.5 * (axis1[1] / axis1[2] + axis2[1] / axis2[2])
+    K1 = np.array([[f, 0.0, cx1], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    K2 = np.array([[f, 0.0, cx2], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    return Rectification(R_rect1_cam1, R_rect2_cam2, K1, K2, motion.baseline_m, (w, h))
+
+
+def rectifying_homography(K: np.ndarray, R_rect_cam: np.ndarray, K_rect: np.ndarray) -> np.ndarray:
+    """Pixel map of a pure rotation of the camera: ``p_rect ~ K_rect R_rect_cam K^-1 p``."""
+    return K_rect @ R_rect_cam @ np.linalg.inv(K)
+
+
+def rectify_images(
+    rect: Rectification, intrinsics: Intrinsics, img1: np.ndarray, img2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Warp both images into their rectified frames (no lens distortion: a homography each); also returns
+    masks of rectified pixels that come from inside each original image's circular field of view."""
+    inside = intrinsics.fov_mask().astype(np.uint8)
+    out = []
+    for img, R, Kr in ((img1, rect.R_rect1_cam1, rect.K_rect1), (img2, rect.R_rect2_cam2, rect.K_rect2)):
+        H = rectifying_homography(intrinsics.K, R, Kr)
+        warped = cv2.warpPerspective(
+            img, H, rect.size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+        cover = cv2.warpPerspective(
+            inside, H, rect.size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
+        )
+        out += [warped, cover > 0]
+    return out[0], out[2], out[1], out[3]
+
+
+def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold_dn: float = TEXTURE_STD_DN):
+    """Pixels with texture to match: local standard deviation of the lightly blurred grey image over a
+    ``window_px`` square above ``threshold_dn`` (8-bit levels), and not clipped by the sensor. Saturated
+    glare, the black outside of the field of view and flat, featureless regions are texture-free."""
+    g = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
+    k = (window_px, window_px)
+    mean = cv2.boxFilter(g, -1, k)
+    var = cv2.boxFilter(g * g, -1, k) - mean * mean
+    return (var > threshold_dn**2) & (gray < SATURATED_DN)
+
+
+def to_gray(img: np.ndarray) -> np.ndarray:
+    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def match_rectified(
+    left: np.ndarray,
+    right: np.ndarray,
+    min_disparity: int,
+    num_disparities: int,
+    *,
+    block_px: int = 5,
+    uniqueness_pct: int = 10,
+) -> np.ndarray:
+    """Semi-global matching (Hirschmueller 2008; OpenCV's 3-way variant) of a rectified pair, with its
+    left-right check (a disparity is kept only if matching back from the right image agrees to 1 px).
+    Returns the left image's disparity in pixels (float32, NaN where invalid).
+
+    The images are padded on the left by the largest disparity: OpenCV otherwise drops that many columns
+    at the left edge whatever their true disparity."""
+    if num_disparities <= 0 or num_disparities % 16:
+        raise ValueError(f"num_disparities must be a positive multiple of 16, got {num_disparities}")
+    # Columns left of min_disparity cannot match anything inside the right image, so padding by the search
+    # width alone recovers every column that can.
+    pad = num_disparities
+    lp = cv2.copyMakeBorder(left, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    rp = cv2.copyMakeBorder(right, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    cn = 1 if left.ndim == 2 else left.shape[2]
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=min_disparity,
+        numDisparities=num_disparities,
+        blockSize=block_px,
+        P1=8 * cn * block_px * block_px,
+        P2=32 * cn * block_px * block_px,
+        disp12MaxDiff=1,
+        uniquenessRatio=uniqueness_pct,
+        speckleWindowSize=100,
+        speckleRange=2,
+        preFilterCap=63,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+    raw = sgbm.compute(lp, rp)[:, pad:]
+    disp = raw.astype(np.float32) / 16.0
+    disp[raw < (min_disparity * 16)] = np.nan  # OpenCV marks invalid as (min_disparity - 1) * 16
+    # A match that falls off the right image's left edge is a guess from the padding.
+    cols = np.arange(left.shape[1], dtype=np.float32)[None, :]
+    with np.errstate(invalid="ignore"):
+        disp[~(cols - disp >= 0)] = np.nan
+    return disp
+
+
+def keep_covered(disp: np.ndarray, cover1: np.ndarray, cover2: np.ndarray) -> np.ndarray:
+    """Invalidate rectified disparities whose left pixel or whose match lies outside the fields of view."""
+    disp = disp.copy()
+    disp[~cover1] = np.nan
+    w = disp.shape[1]
+    valid = np.flatnonzero(np.isfinite(disp))
+    rows, cols = np.divmod(valid, w)
+    u2 = np.rint(cols - disp.ravel()[valid]).astype(int)
+    ok = (u2 >= 0) & (u2 < w)
+    ok[ok] = cover2[rows[ok], u2[ok]]
+    disp.ravel()[valid[~ok]] = np.nan
+    return disp
+
+
+def disparity_to_depth(
+    disp: np.ndarray, rect: Rectification, intrinsics: Intrinsics, depth_range_m: tuple[float, float]
+) -> np.ndarray:
+    """Camera-1 depth (float32 (H, W), NaN where unknown) from a rectified-frame-1 disparity map.
+
+    The rectified disparity ``d`` at each original pixel's rectified position gives
+    ``Z_rect = f B / (d - (cx1 - cx2))`` along the pixel's ray (triangulation of a rectified pair); the
+    camera-1 depth is ``Z_rect / r_z`` with ``r = R_rect1_cam1 K^-1 [u, v, 1]``. The ray is affine in
+    ``(u, v)``, so it is built from a row and a column."""
+    h, w = intrinsics.height_px, intrinsics.width_px
+    A = rect.R_rect1_cam1 @ np.linalg.inv(intrinsics.K)
+    uu = np.arange(w, dtype=np.float32)[None, :]
+    vv = np.arange(h, dtype=np.float32)[:, None]
+    rx, ry, rz = (A[i, 0] * uu + (A[i, 1] * vv + A[i, 2]) for i in range(3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pu = (rect.f_px * rx / rz + rect.K_rect1[0, 2]).astype(np.float32)
+        pv = (rect.f_px * ry / rz + rect.K_rect1[1, 2]).astype(np.float32)
+    disp = disp.astype(np.float32)
+    # Bilinear where all four neighbours are measured; the nearest one at the rims of measured regions.
+    d_lin = cv2.remap(disp, pu, pv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    d_near = cv2.remap(disp, pu, pv, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    d = np.where(np.isfinite(d_lin), d_lin, d_near)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = (rect.f_px * rect.baseline_m / (d - rect.disparity_offset_px) / rz).astype(np.float32)
+    near, far = depth_range_m
+    with np.errstate(invalid="ignore"):
+        depth[~((depth >= near) & (depth <= far))] = np.nan
+    return depth
+
+
+def dense_depth(
+    img1: np.ndarray,
+    img2: np.ndarray,
+    intrinsics: Intrinsics,
+    motion: Motion,
+    *,
+    depth_range_m: tuple[float, float] = DEFAULT_DEPTH_RANGE_M,
+    block_px: int = 5,
+) -> tuple[np.ndarray, dict]:
+    """Depth (camera-1 z, float32 (H, W), NaN where invalid) from a calibrated pair and known motion, in
+    the units of ``motion``'s translation (metres from the kinematics). Scale comes only from the baseline
+    ``B = |t|``: a baseline off by x % gives depth off by x %."""
+    rect = rectify(intrinsics, motion)
+    g1, g2 = to_gray(img1), to_gray(img2)
+    r1, r2, cover1, cover2 = rectify_images(rect, intrinsics, g1, g2)
+    d_min, n_disp = rect.disparity_range(depth_range_m)
+    disp = keep_covered(match_rectified(r1, r2, d_min, n_disp, block_px=block_px), cover1, cover2)
+    depth = disparity_to_depth(disp, rect, intrinsics, depth_range_m)
+    textured = texture_mask(g1) & intrinsics.fov_mask()
+    depth[~textured] = np.nan
+    stats = {
+        "baseline": rect.baseline_m,
+        "disparity_range_px": [d_min, d_min + n_disp],
+        "textured_fraction": float(textured.mean()),
+        "rectified_f_px": rect.f_px,
+    }
+    return depth, stats
