@@ -6,6 +6,7 @@ Camera axes are OpenCV's: x right, y down, z forward (out of the lens). Pixel ``
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -131,17 +132,27 @@ class Intrinsics:
         )
 
     def fov_mask(self) -> np.ndarray:
-        """Pixels inside the circular field of view (all pixels when its radius is unknown), shape (H, W)."""
-        if self.fov_radius_px is None:
-            return np.ones((self.height_px, self.width_px), dtype=bool)
-        du2 = (np.arange(self.width_px, dtype=np.float32)[None, :] - self.cx_px) ** 2
-        dv2 = (np.arange(self.height_px, dtype=np.float32)[:, None] - self.cy_px) ** 2
-        return du2 + dv2 <= self.fov_radius_px**2
+        """Pixels inside the circular field of view (all pixels when its radius is unknown), shape (H, W),
+        read-only."""
+        return _fov_mask(self.width_px, self.height_px, self.cx_px, self.cy_px, self.fov_radius_px)
 
     def rays(self) -> np.ndarray:
         """Camera-frame ray directions ``K^-1 [u, v, 1]`` of every pixel (z = 1), shape (H, W, 3)."""
         v, u = np.mgrid[0 : self.height_px, 0 : self.width_px].astype(float)
         return np.stack([(u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px, np.ones_like(u)], -1)
+
+
+@functools.lru_cache(maxsize=8)
+def _fov_mask(w: int, h: int, cx: float, cy: float, radius: float | None) -> np.ndarray:
+    # Cached (read-only): every stage of a reconstruction asks for it, at up to 1280x1024.
+    if radius is None:
+        mask = np.ones((h, w), dtype=bool)
+    else:
+        du2 = (np.arange(w, dtype=np.float32)[None, :] - cx) ** 2
+        dv2 = (np.arange(h, dtype=np.float32)[:, None] - cy) ** 2
+        mask = du2 + dv2 <= radius**2
+    mask.setflags(write=False)
+    return mask
 
 
 def focal_from_diagonal_fov(width_px: int, height_px: int, fov_diagonal_rad: float) -> float:

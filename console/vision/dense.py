@@ -194,14 +194,18 @@ def match_rectified(
 def keep_covered(disp: np.ndarray, cover1: np.ndarray, cover2: np.ndarray) -> np.ndarray:
     """Invalidate rectified disparities whose left pixel or whose match lies outside the fields of view."""
     disp = disp.copy()
-    disp[~cover1] = np.nan
-    w = disp.shape[1]
-    valid = np.flatnonzero(np.isfinite(disp))
-    rows, cols = np.divmod(valid, w)
-    u2 = np.rint(cols - disp.ravel()[valid]).astype(int)
-    ok = (u2 >= 0) & (u2 < w)
-    ok[ok] = cover2[rows[ok], u2[ok]]
-    disp.ravel()[valid[~ok]] = np.nan
+    h, w = disp.shape
+    u2 = np.arange(w, dtype=np.float32)[None, :] - disp
+    v2 = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w))
+    seen2 = cv2.remap(
+        cover2.astype(np.uint8),
+        u2,
+        np.ascontiguousarray(v2),
+        cv2.INTER_NEAREST,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    disp[~cover1 | (seen2 == 0)] = np.nan
     return disp
 
 
@@ -243,17 +247,20 @@ def dense_depth(
     *,
     depth_range_m: tuple[float, float] = DEFAULT_DEPTH_RANGE_M,
     block_px: int = 5,
+    textured: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Depth (camera-1 z, float32 (H, W), NaN where invalid) from a calibrated pair and known motion, in
     the units of ``motion``'s translation (metres from the kinematics). Scale comes only from the baseline
-    ``B = |t|``: a baseline off by x % gives depth off by x %."""
+    ``B = |t|``: a baseline off by x % gives depth off by x %. ``textured``: the texture mask of ``img1``
+    (inside the field of view) when the caller has it already."""
     rect = rectify(intrinsics, motion)
     g1, g2 = to_gray(img1), to_gray(img2)
     r1, r2, cover1, cover2 = rectify_images(rect, intrinsics, g1, g2)
     d_min, n_disp = rect.disparity_range(depth_range_m)
     disp = keep_covered(match_rectified(r1, r2, d_min, n_disp, block_px=block_px), cover1, cover2)
     depth = disparity_to_depth(disp, rect, intrinsics, depth_range_m)
-    textured = texture_mask(g1) & intrinsics.fov_mask()
+    if textured is None:
+        textured = texture_mask(g1) & intrinsics.fov_mask()
     depth[~textured] = np.nan
     stats = {
         "baseline": rect.baseline_m,

@@ -199,7 +199,9 @@ def reconstruct(
     say(0.3, f"{method} stereo")
     t0 = time.perf_counter()
     if method == "sgbm":
-        depth, dstats = dense.dense_depth(g1, g2, intrinsics, used, depth_range_m=depth_range_m)
+        depth, dstats = dense.dense_depth(
+            g1, g2, intrinsics, used, depth_range_m=depth_range_m, textured=textured
+        )
         stats.update(dstats)
     else:
         depth = _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats)

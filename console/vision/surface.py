@@ -18,19 +18,19 @@ DEFAULT_MAX_TRIANGLES = 150_000
 
 
 def depth_to_points(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Back-project the finite pixels of a depth map: points ``X_cam = z K^-1 [u, v, 1]`` (N, 3) and their
-    flat pixel indices (N,)."""
+    """Back-project the finite pixels of a depth map: points ``X_cam = z K^-1 [u, v, 1]`` (N, 3) float32 and
+    their flat pixel indices (N,), row-major."""
     if depth_m.shape != (intrinsics.height_px, intrinsics.width_px):
         raise ValueError(
             f"depth shape {depth_m.shape} does not match the intrinsics' {intrinsics.size[::-1]}"
         )
-    idx = np.flatnonzero(np.isfinite(depth_m))
-    v, u = np.divmod(idx, intrinsics.width_px)
-    z = depth_m.ravel()[idx].astype(np.float64)
-    pts = np.column_stack(
-        [(u - intrinsics.cx_px) / intrinsics.fx_px * z, (v - intrinsics.cy_px) / intrinsics.fy_px * z, z]
-    )
-    return pts, idx
+    v, u = np.nonzero(np.isfinite(depth_m))
+    z = depth_m[v, u].astype(np.float32)
+    pts = np.empty((len(z), 3), np.float32)
+    pts[:, 0] = (u.astype(np.float32) - np.float32(intrinsics.cx_px)) * np.float32(1.0 / intrinsics.fx_px) * z
+    pts[:, 1] = (v.astype(np.float32) - np.float32(intrinsics.cy_px)) * np.float32(1.0 / intrinsics.fy_px) * z
+    pts[:, 2] = z
+    return pts, v * intrinsics.width_px + u
 
 
 def register_points(points_cam: np.ndarray, T_fulcrum_cam: np.ndarray) -> np.ndarray:
