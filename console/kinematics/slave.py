@@ -67,15 +67,20 @@ __all__ = [
 #: Tolerance on ``R^T R = I`` for an input pose; looser than rounding, tight enough to catch a non-rotation.
 ORTHONORMAL_TOL = 1e-6
 
-#: Rigid bodies placed by :func:`link_poses`. Each leg is a motor-and-tube (``leg_*``, frame at its base
-#: joint) and a rod sliding in it (``leg_*_rod``, frame at its platform joint); both have z along the leg.
+#: Rigid bodies placed by :func:`link_poses`. Each lead-screw leg is a telescoping actuator of three bodies,
+#: all with z along the leg (base joint to platform joint): ``leg_*`` (motor and outer tube, frame at the
+#: base joint), ``leg_*_mid`` (middle tube, frame at the leg's midpoint) and ``leg_*_rod`` (rod, frame at
+#: the platform joint).
 LINK_NAMES = (
     "base",
     "leg_p3",
+    "leg_p3_mid",
     "leg_p3_rod",
     "leg_l1",
+    "leg_l1_mid",
     "leg_l1_rod",
     "leg_l2",
+    "leg_l2_mid",
     "leg_l2_rod",
     "platform",
     "tool_arm",
@@ -301,12 +306,15 @@ def link_poses(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> di
     T_m_w = _T(Rw, W)
     out = {"base": T_f_m}
     leg = T_f_m @ _T(_universal(np.asarray(W) / pj.t_p3_m), np.zeros(3))
-    out["leg_p3"], out["leg_p3_rod"] = leg, leg @ _T(np.eye(3), (0, 0, pj.t_p3_m))
+    legs = [("p3", leg, pj.t_p3_m)]
     for name, s_w, o_m in (("l1", geom.s1w_m, geom.p_o1m_m), ("l2", geom.s2w_m, geom.p_o2m_m)):
         v = (T_m_w @ np.array([*s_w, 1.0]))[:3] - np.asarray(o_m)
         length = float(np.linalg.norm(v))
-        leg = T_f_m @ _T(_universal(v / length), o_m)
-        out[f"leg_{name}"], out[f"leg_{name}_rod"] = leg, leg @ _T(np.eye(3), (0, 0, length))
+        legs.append((name, T_f_m @ _T(_universal(v / length), o_m), length))
+    for name, leg, length in legs:
+        out[f"leg_{name}"] = leg
+        out[f"leg_{name}_mid"] = leg @ _T(np.eye(3), (0, 0, 0.5 * length))
+        out[f"leg_{name}_rod"] = leg @ _T(np.eye(3), (0, 0, length))
     out["platform"] = T_f_m @ T_m_w
     out["tool_arm"] = out["platform"] @ _T(_rot("z", pj.t_p6_rad), (0, geom.p_wy_m, 0))
     out["wrist"] = out["tool_arm"] @ _T(_rot("y", s.theta_s5_rad), (0, 0, geom.tool_arm_length_m))
