@@ -103,5 +103,44 @@ def create_app(
     for router in PROTECTED_ROUTERS:
         app.include_router(router, prefix="/api", dependencies=[Authenticated], responses=PROTECTED_RESPONSES)
     app.include_router(pages_routes.router)
+    app.openapi = _with_catalogue(app, app.openapi)
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
     return app
+
+
+def _with_catalogue(app: FastAPI, base):
+    """The OpenAPI document with the valid controller and task names as enums (docs, client generators).
+
+    They come from the registry and the experiment runner, known only at run time; while either cannot be
+    loaded the document goes without them and is not cached, so a later request picks them up.
+    """
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = base()
+        app.openapi_schema = None  # base() caches; keep the decision here
+        try:
+            registry = app.state.controllers
+            if registry is None:
+                from console.sim.liveconfig import controller_specs
+
+                registry = app.state.controllers = controller_specs()
+            tasks = list(app.state.experiments.tasks())
+        except (ImportError, AttributeError):
+            return schema
+        models = schema.get("components", {}).get("schemas", {})
+        for model, field, names in (
+            ("ConfigPatch", "controller", sorted(registry)),
+            ("ExperimentCreate", "controller", sorted(registry)),
+            ("ExperimentCreate", "task", tasks),
+        ):
+            prop = models.get(model, {}).get("properties", {}).get(field)
+            if prop is not None:
+                for branch in prop.get("anyOf", [prop]):
+                    if branch.get("type") == "string":
+                        branch["enum"] = names
+        app.openapi_schema = schema
+        return schema
+
+    return openapi

@@ -8,11 +8,17 @@ current state) is 409.
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Mapping
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from console.sim.client import LoopError
 from console.sim.liveconfig import RANGES
@@ -52,8 +58,54 @@ def loop_error_response(exc: LoopError, controllers: Mapping[str, Any] | None = 
     return JSONResponse({"detail": str(exc), "type": exc.type}, status_code=409)
 
 
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """Methods the OpenAPI document lists for ``path`` (templates like ``{id}`` match one segment)."""
+    table = getattr(app.state, "allowed_methods", None)
+    if table is None:
+        table = [
+            (
+                re.compile("^" + re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)) + "$"),
+                sorted(m.upper() for m in ops),
+            )
+            for template, ops in app.openapi().get("paths", {}).items()
+        ]
+        app.state.allowed_methods = table
+    return next((methods for pattern, methods in table if pattern.match(path)), [])
+
+
+def finite_json(value: Any) -> Any:
+    """``value`` with every NaN or infinity replaced by its name: JSON cannot carry them, and a 422 that
+    echoes the offending input must not itself fail to encode."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)  # 'nan', 'inf', '-inf'
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
+
+
 def install(app: FastAPI) -> None:
     async def on_loop_error(request: Request, exc: LoopError) -> JSONResponse:
         return loop_error_response(exc, request.app.state.controllers)
 
+    async def on_http_error(request: Request, exc: StarletteHTTPException):
+        if exc.status_code == 405:
+            # Starlette names only the methods of the first route that matched the path (GET and PATCH
+            # /api/config are two routes), so answer with every method the OpenAPI document lists for it.
+            methods = allowed_methods(request.app, request.url.path)
+            if methods:
+                exc.headers = {**(exc.headers or {}), "Allow": ", ".join(methods)}
+        elif exc.status_code == 400 and request.method in ("POST", "PUT", "PATCH"):
+            # A body that is not even text (bad encoding): the same 422 as malformed JSON, so a client
+            # handles every unusable body one way.
+            detail = [{"type": "json_invalid", "loc": ["body"], "msg": f"unreadable body: {exc.detail}"}]
+            return JSONResponse({"detail": detail}, status_code=422)
+        return await http_exception_handler(request, exc)
+
+    async def on_validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": finite_json(jsonable_encoder(exc.errors()))}, status_code=422)
+
     app.add_exception_handler(LoopError, on_loop_error)
+    app.add_exception_handler(RequestValidationError, on_validation_error)
+    app.add_exception_handler(StarletteHTTPException, on_http_error)

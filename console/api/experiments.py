@@ -15,7 +15,7 @@ import queue
 import threading
 import time
 import uuid
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -92,7 +92,10 @@ class ExperimentManager:
         self.max_pending = max_pending
         self.history = history
         self._jobs: OrderedDict[str, Job] = OrderedDict()
-        self._lock = threading.RLock()  # Future.cancel() runs the done-callback in place
+        # re-entrant: a future that is already done runs its done-callback (which locks) in place
+        self._lock = threading.RLock()
+        self._pending: deque[str] = deque()  # ids of queued jobs, oldest first
+        self._running = 0
         self._pool: ProcessPoolExecutor | None = None
         self._progress_q: Any = None
         self._reader: threading.Thread | None = None
@@ -111,16 +114,16 @@ class ExperimentManager:
         with self._lock:
             if self._closed.is_set():
                 raise RuntimeError("the experiment manager is closed")
-            pending = sum(j.status == "queued" for j in self._jobs.values())
-            if pending >= self.max_pending:
-                raise QueueFull(f"{pending} experiments are already queued (limit {self.max_pending})")
+            if len(self._pending) >= self.max_pending:
+                raise QueueFull(
+                    f"{len(self._pending)} experiments are already queued (limit {self.max_pending})"
+                )
             job = Job(id=uuid.uuid4().hex[:12], params=dict(params), created_s=time.time())
             self._jobs[job.id] = job
-            pool = self._ensure_pool()
-            job.future = pool.submit(_run_job, self.runner, job.id, job.params)
+            self._pending.append(job.id)
             self._trim()
-        job.future.add_done_callback(lambda fut, job_id=job.id: self._finish(job_id, fut))
-        return self.get(job.id)
+            self._dispatch()
+            return job.public()
 
     def get(self, job_id: str) -> dict[str, Any] | None:
         with self._lock:
@@ -137,8 +140,11 @@ class ExperimentManager:
             job = self._jobs.get(job_id)
             if job is None:
                 return None
-            if job.status != "queued" or job.future is None or not job.future.cancel():
-                raise NotCancellable(f"experiment {job_id} is {job.status}; only a queued one can stop")
+            if job.status != "queued":
+                raise NotCancellable(
+                    f"experiment {job_id} is {job.status}; only a queued one can be cancelled"
+                )
+            self._pending.remove(job_id)
             job.status = "cancelled"
             job.finished_s = time.time()
             return job.public()
@@ -148,15 +154,30 @@ class ExperimentManager:
         with self._lock:
             pool, self._pool = self._pool, None
         if pool is not None:
+            # A running job is abandoned: its worker is ended so the process exits promptly (the pool
+            # has no public way to end a busy worker before Python 3.14).
+            workers = list((getattr(pool, "_processes", None) or {}).values())
             pool.shutdown(wait=False, cancel_futures=True)
-            # A running job is abandoned: its worker is ended so the process exits promptly.
-            for proc in list(getattr(pool, "_processes", {}).values()):
+            for proc in workers:
                 proc.terminate()
+            for proc in workers:
                 proc.join(timeout_s)
         if self._reader is not None:
             self._reader.join(1.0)
 
     # internals -------------------------------------------------------------------------------------
+    def _dispatch(self) -> None:
+        """Hand queued jobs to the pool while a worker is free (lock held).
+
+        The pool would pre-load its call queue and so make waiting jobs uncancellable; holding them here
+        keeps them cancellable until a worker actually takes them.
+        """
+        while self._pending and self._running < self.max_workers:
+            job = self._jobs[self._pending.popleft()]
+            job.future = self._ensure_pool().submit(_run_job, self.runner, job.id, job.params)
+            self._running += 1
+            job.future.add_done_callback(lambda fut, job_id=job.id: self._finish(job_id, fut))
+
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
             ctx = mp.get_context("spawn")
@@ -193,23 +214,25 @@ class ExperimentManager:
 
     def _finish(self, job_id: str, fut: Future) -> None:
         with self._lock:
+            self._running -= 1
             job = self._jobs.get(job_id)
-            if job is None:
-                return
-            job.finished_s = time.time()
-            try:
-                metrics = fut.result()
-            except CancelledError:
-                job.status = "cancelled"
-            except BrokenProcessPool:
-                job.status, job.error = "failed", "the experiment worker died"
-                self._pool = None  # the next submit starts a fresh pool
-            except Exception as exc:
-                job.status, job.error = "failed", f"{type(exc).__name__}: {exc}"
-            else:
-                job.status, job.progress, job.metrics = "done", 1.0, metrics
-                job.started_s = job.started_s or job.finished_s
-            self._trim()
+            if job is not None:
+                job.finished_s = time.time()
+                try:
+                    metrics = fut.result()
+                except CancelledError:
+                    job.status = "cancelled"
+                except BrokenProcessPool:
+                    job.status, job.error = "failed", "the experiment worker died"
+                    self._pool = None  # the next job starts a fresh pool
+                except Exception as exc:
+                    job.status, job.error = "failed", f"{type(exc).__name__}: {exc}"
+                else:
+                    job.status, job.progress, job.metrics = "done", 1.0, metrics
+                    job.started_s = job.started_s or job.finished_s
+                self._trim()
+            if not self._closed.is_set():
+                self._dispatch()
 
 
 # worker side -----------------------------------------------------------------------------------------

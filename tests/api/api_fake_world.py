@@ -1,0 +1,198 @@
+"""A test double of the loop's World (same ``handle``/``step``/``snapshot`` protocol) and of the
+experiment runner, for the API tests. Importable by name in spawned children (conftest puts this folder on
+``sys.path``, which spawn passes on).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import namedtuple
+
+from console.sim import liveconfig
+from console.sim.client import LoopError
+from console.sim.commands import Clutch, Enable, EStop, PatchConfig, Reset, SetMasterTarget, SetTissueMesh
+from console.sim.runner import _error_payload
+
+GainSpec = namedtuple("GainSpec", "name unit min max default help")
+
+
+class _Controller:
+    def __init__(self, doc, *gains):
+        self.description = doc
+        self.gains_schema = gains
+
+
+CONTROLLERS = {
+    "kff_rsc": _Controller(
+        "Kinesthetic force feedback with rate-scaled compliance.",
+        GainSpec("kp", "N/m", 0.0, 5000.0, 500.0, "position gain"),
+        GainSpec("kd", "N s/m", 0.0, 100.0, 10.0, "damping"),
+    ),
+    "pd": _Controller("Position-position PD.", GainSpec("kp", "N/m", 0.0, 2000.0, 300.0, "position gain")),
+    "wave": _Controller("Wave variables.", GainSpec("b", "N s/m", 0.1, 200.0, 20.0, "wave impedance")),
+}
+
+
+def fake_specs():
+    return CONTROLLERS
+
+
+def install_registry() -> None:
+    """Point the live config at the fake registry (in the child process, or under monkeypatch)."""
+    liveconfig.controller_specs = fake_specs
+
+
+HOME = [0.0, 0.0, -0.05]
+IDENTITY = [1.0, 0.0, 0.0, 0.0]
+
+
+class FakeWorld:
+    def __init__(self, link_lost: bool = False, stall_s: float = 0.0):
+        install_registry()
+        self.config = liveconfig.default_config()
+        self.time_s = 0.0
+        self.mode = "link_lost" if link_lost else "following"
+        self.target = {"position_m": list(HOME), "wxyz": list(IDENTITY)}
+        self.gripper = 1.0
+        self.events: list[dict] = []
+        self.stall_s = stall_s
+        self.patches = 0
+
+    def _event(self, kind, message):
+        event = {"time_s": self.time_s, "kind": kind, "message": message, "values": {}}
+        self.events = [*self.events[-9:], event]
+
+    def handle(self, cmd):
+        if isinstance(cmd, PatchConfig):
+            if self.stall_s:
+                time.sleep(self.stall_s)
+            self.config = liveconfig.apply_patch(self.config, cmd.patch)
+            self.patches += 1
+            return self.config.to_json()
+        if isinstance(cmd, SetMasterTarget):
+            if self.mode == "estop":
+                raise RuntimeError("e-stop latched: reset first")
+            self.target = {"position_m": list(cmd.position_m), "wxyz": list(cmd.wxyz)}
+            if cmd.gripper is not None:
+                self.gripper = cmd.gripper
+            return None
+        if isinstance(cmd, Clutch):
+            if self.mode in ("following", "clutched"):
+                self.mode = "following" if cmd.engaged else "clutched"
+            return None
+        if isinstance(cmd, EStop):
+            self.mode = "estop"
+            self._event("estop", cmd.reason)
+            return None
+        if isinstance(cmd, Reset):
+            self.mode = "following"
+            if cmd.home:
+                self.target = {"position_m": list(HOME), "wxyz": list(IDENTITY)}
+            return None
+        if isinstance(cmd, Enable):
+            if self.mode in ("link_lost", "holding"):
+                self.mode = "following"
+            return None
+        if isinstance(cmd, SetTissueMesh):
+            return None
+        raise TypeError(f"unknown command {type(cmd).__name__}")
+
+    def step(self):
+        self.time_s += 0.001
+
+    def snapshot(self) -> dict:
+        c = self.config
+        pose = {"position_m": list(self.target["position_m"]), "wxyz": list(self.target["wxyz"])}
+        return {
+            "time_s": self.time_s,
+            "mode": self.mode,
+            "controller": c.controller,
+            "delay_ms": {"forward": c.delay_forward_ms, "backward": c.delay_backward_ms},
+            "config": c.to_json(),
+            "master": {"joints_rad": [0.0] * 6, "pose": pose, "target": pose, "gripper": self.gripper},
+            "slave": {
+                "serial": [0.0] * 6,
+                "actuators": [0.0] * 6,
+                "actuators_setpoint": [0.0] * 6,
+                "gripper_opening_m": 0.005,
+                "pose": pose,
+                "setpoint": pose,
+            },
+            "forces": {"environment_n": [0.0] * 3, "feedback_n": [0.0] * 3, "commanded_n": [0.0] * 3},
+            "safety": {
+                "enabled": c.safety.enabled,
+                "f_min_n": c.safety.f_min_n,
+                "f_max_n": c.safety.f_max_n,
+                "active": False,
+                "normal_velocity_m_s": 0.0,
+                "normal_force_n": 0.0,
+                "distance_m": 0.01,
+                "events": list(self.events),
+            },
+            "passivity_energy_j": 0.0,
+            "link": {"status": "lost" if self.mode == "link_lost" else "ok", "kind": "sim"},
+        }
+
+
+LOOP_STATS = {"rate_hz": 1000.0, "step_p99_ms": 1.0, "compute_p99_ms": 0.1, "overruns": 0, "ticks": 1}
+
+
+class InlineLoop:
+    """The LoopClient methods over a FakeWorld in this process: pure route tests, no loop process."""
+
+    def __init__(self, world: FakeWorld | None = None):
+        self.world = world or FakeWorld()
+        self.alive = True
+        self.timeout = False
+        self._lock = threading.Lock()
+        self._snap = self._publish()
+
+    def _publish(self) -> dict:
+        self.world.step()
+        snap = self.world.snapshot()
+        snap["loop"] = dict(LOOP_STATS)
+        return snap
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            return self._snap
+
+    def send(self, cmd) -> None:
+        with self._lock:
+            self.world.handle(cmd)
+            self._snap = self._publish()
+
+    def call(self, cmd, timeout_s: float = 2.0):
+        if self.timeout:
+            raise LoopError({"error": f"the loop did not answer within {timeout_s:g} s", "type": "Timeout"})
+        with self._lock:
+            try:
+                payload = self.world.handle(cmd)
+            except Exception as exc:
+                raise LoopError(_error_payload(exc)) from exc
+            self._snap = self._publish()
+            return payload
+
+
+# -- experiments -------------------------------------------------------------------------------------
+TASKS = ("reach", "palpate", "fail", "slow")
+
+
+def run_experiment(task, controller, delay_ms, gains, seed, duration_s=None, progress=None):
+    """Pretend to run: a few progress steps, then metrics that echo the parameters."""
+    steps = 200 if task == "slow" else 5
+    for i in range(steps):
+        time.sleep(0.02 if task == "slow" else 0.01)
+        if progress is not None:
+            progress((i + 1) / steps)
+    if task == "fail":
+        raise ValueError("the fake task failed on purpose")
+    return {
+        "task": task,
+        "controller": controller,
+        "delay_ms": delay_ms,
+        "seed": seed,
+        "gains": dict(gains),
+        "rms_error_m": 0.001 * (1 + delay_ms / 100),
+    }

@@ -1,0 +1,64 @@
+"""Fixtures of the API tests: apps over an in-process fake world, and over a real loop process."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+# Spawned children (loop process, experiment workers) import the test doubles by module name; spawn
+# passes the parent's sys.path on.
+HERE = str(Path(__file__).resolve().parent)
+if HERE not in sys.path:
+    sys.path.insert(0, HERE)
+
+import api_fake_world  # noqa: E402
+from fastapi.testclient import TestClient  # noqa: E402
+
+from console.api import ExperimentManager, create_app  # noqa: E402
+from console.sim import liveconfig  # noqa: E402
+
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+VIEWER_URL = "http://127.0.0.1:8080"
+FAKE_RUNNER = "api_fake_world:run_experiment"
+
+
+@pytest.fixture
+def fake_registry(monkeypatch):
+    monkeypatch.setattr(liveconfig, "controller_specs", api_fake_world.fake_specs)
+    return api_fake_world.CONTROLLERS
+
+
+@pytest.fixture
+def loop(fake_registry):
+    return api_fake_world.InlineLoop()
+
+
+@pytest.fixture(scope="session")
+def experiments():
+    """One manager (one worker process) for the whole session: spawning a worker costs ~1 s."""
+    manager = ExperimentManager(FAKE_RUNNER, max_pending=4, history=50)
+    yield manager
+    manager.close()
+
+
+@pytest.fixture
+def app(loop, experiments, fake_registry):
+    return create_app(
+        loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments, controllers=fake_registry
+    )
+
+
+@pytest.fixture
+def client(app):
+    with TestClient(app) as c:
+        c.headers.update(AUTH)
+        yield c
+
+
+@pytest.fixture
+def anon(app):
+    with TestClient(app) as c:
+        yield c

@@ -1,0 +1,93 @@
+"""End to end: ``python -m console serve`` in its own process, scripted over HTTP on loopback."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+pytestmark = pytest.mark.slow
+
+TOKEN = "e2e-token-abcdefghijklmnop"
+START_TIMEOUT_S = 60.0
+
+
+JSON = {"Content-Type": "application/json"}
+
+
+def base(client: httpx.Client) -> str:
+    return str(client.base_url).rstrip("/")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def serve():
+    port, api_port = free_port(), free_port()
+    env = {**os.environ, "CONSOLE_TOKEN": TOKEN}
+    cmd = [sys.executable, "-m", "console", "serve", "--host", "127.0.0.1", "--port", str(port),
+           "--api-port", str(api_port)]  # fmt: skip
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    base = f"http://127.0.0.1:{api_port}"
+    deadline = time.monotonic() + START_TIMEOUT_S
+    try:
+        while True:
+            if proc.poll() is not None:
+                out, err = proc.communicate()
+                if "not built yet" in out + err:
+                    pytest.skip("`python -m console serve` is not built yet")
+                pytest.fail(f"serve exited with {proc.returncode}:\n{out}\n{err}")
+            try:
+                if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                pytest.fail(f"serve did not answer on {base} within {START_TIMEOUT_S:g} s")
+            time.sleep(0.2)
+        yield httpx.Client(base_url=base, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
+def test_a_script_sets_delay_drives_the_master_and_reads_state(serve):
+    assert serve.get("/api/health").json()["status"] == "ok"
+    assert httpx.get(f"{base(serve)}/api/state").status_code == 401
+    controllers = serve.get("/api/controllers").json()["data"]
+    assert controllers and all("gains" in c for c in controllers)
+    cfg = serve.patch("/api/config", json={"delay_ms": {"forward": 50}}).json()
+    assert cfg["delay_ms"]["forward"] == 50
+    start = serve.get("/api/state").json()
+    p = start["master"]["pose"]["position_m"]
+    for i in range(20):
+        r = serve.post("/api/master/target", json={"position_m": [p[0], p[1] + 0.0005 * i, p[2]]})
+        assert r.status_code in (200, 409), r.text
+        time.sleep(0.01)
+    state = serve.get("/api/state").json()
+    assert state["time_s"] > start["time_s"]
+    assert state["delay_ms"]["forward"] == 50
+    assert state["loop"]["ticks"] > start["loop"]["ticks"]  # running (its rate is the bench's business)
+    bad = serve.patch("/api/config", content='{"delay_ms": {"forward": NaN}}', headers=JSON)
+    assert bad.status_code == 422
+    assert serve.get("/api/config").json() == cfg
+
+
+def test_landing_page_links_the_3d_console(serve):
+    page = httpx.get(f"{base(serve)}/").text
+    assert "/docs" in page and "3D console" in page

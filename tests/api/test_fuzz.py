@@ -1,0 +1,42 @@
+"""Schema-driven fuzzing: every operation of the app's own OpenAPI, positive and negative examples.
+
+Zero 5xx, and every response conforms to the documented status codes, content type and schema.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+schemathesis = pytest.importorskip("schemathesis")
+
+from conftest import AUTH, TOKEN, VIEWER_URL  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
+from schemathesis.checks import positive_data_acceptance  # noqa: E402
+
+from console.api import create_app  # noqa: E402
+
+#: Examples per operation: enough to hit each field's edges, few enough to stay well under a minute.
+MAX_EXAMPLES = 25
+
+
+@pytest.fixture
+def api_schema(loop, experiments, fake_registry):
+    app = create_app(
+        loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments, controllers=fake_registry
+    )
+    return schemathesis.openapi.from_asgi("/openapi.json", app)
+
+
+schema = schemathesis.pytest.from_fixture("api_schema")
+
+
+# Not checked: that every schema-valid body is accepted. Some rules depend on the loop's current state
+# (gains belong to the current controller, f_min_n must stay below the current f_max_n), which no static
+# schema can express; those are answered 422 with the field, as the bad-input tests check.
+STATE_DEPENDENT = [positive_data_acceptance]
+
+
+@schema.parametrize()
+@settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
+def test_no_server_errors_and_conforming_responses(case):
+    case.call_and_validate(headers=AUTH, excluded_checks=STATE_DEPENDENT)

@@ -1,0 +1,40 @@
+"""The uvicorn server thread: real HTTP on loopback, clean stop, and a busy port is a clear error."""
+
+from __future__ import annotations
+
+import socket
+
+import httpx
+import pytest
+from conftest import AUTH
+
+from console.api import ApiServer, PortInUseError
+
+
+def test_serves_over_http_and_frees_the_port_on_stop(app):
+    server = ApiServer(app, "127.0.0.1", 0).start()
+    port = server.port
+    try:
+        assert server.url == f"http://127.0.0.1:{port}"
+        assert httpx.get(f"{server.url}/api/health").json()["status"] == "ok"
+        assert httpx.get(f"{server.url}/api/state", headers=AUTH).status_code == 200
+        assert httpx.get(f"{server.url}/api/state").status_code == 401
+    finally:
+        server.stop()
+    with socket.socket() as s:  # free again (TIME_WAIT aside)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
+
+
+def test_a_busy_port_is_a_clear_error(app):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(PortInUseError, match=f"127.0.0.1:{port} is already in use"):
+            ApiServer(app, "127.0.0.1", port).start()
+
+
+def test_context_manager(app):
+    with ApiServer(app, port=0) as server:
+        assert httpx.get(f"{server.url}/").status_code == 200

@@ -1,0 +1,100 @@
+"""``GET /api/state`` and ``/api/health``: the snapshot contract, served as the loop published it."""
+
+from __future__ import annotations
+
+from typing import get_type_hints, is_typeddict
+
+import pytest
+from conftest import AUTH, TOKEN, VIEWER_URL
+from fastapi.testclient import TestClient
+
+from console import __version__
+from console.api import create_app
+from console.api import schemas as s
+from console.sim.snapshot import MODES, Snapshot, check_snapshot
+
+
+def test_health_reports_ok_and_version(anon):
+    r = anon.get("/api/health")
+    assert r.status_code == 200
+    assert r.json() == {"status": "ok", "version": __version__, "loop_alive": True}
+
+
+def test_state_has_every_documented_field(client):
+    r = client.get("/api/state")
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "application/json"
+    state = r.json()
+    check_snapshot(state)
+    assert state["mode"] in MODES
+    assert state["link"]["status"] in ("ok", "lost")
+    assert len(state["master"]["pose"]["position_m"]) == 3
+    assert len(state["slave"]["pose"]["wxyz"]) == 4
+    assert len(state["forces"]["environment_n"]) == 3
+    assert len(state["forces"]["feedback_n"]) == 3
+    assert set(state["delay_ms"]) == {"forward", "backward"}
+    assert state["loop"]["rate_hz"] == 1000.0
+
+
+def test_state_follows_config_changes(client):
+    client.patch("/api/config", json={"delay_ms": {"forward": 120}, "controller": "pd"})
+    state = client.get("/api/state").json()
+    assert state["delay_ms"] == {"forward": 120, "backward": 120}
+    assert state["controller"] == "pd"
+
+
+def test_fields_the_loop_adds_pass_through(client, loop):
+    snap = dict(loop.snapshot())
+    snap["new_field_s"] = 1.5
+    loop._snap = snap
+    assert client.get("/api/state").json()["new_field_s"] == 1.5
+
+
+def test_one_encoding_per_snapshot(client, loop, monkeypatch):
+    calls = []
+    real = s.StatePublic.model_validate
+    monkeypatch.setattr(s.StatePublic, "model_validate", lambda snap: calls.append(1) or real(snap))
+    client.get("/api/state")
+    client.get("/api/state")
+    assert len(calls) == 1
+    client.post("/api/clutch", json={"engaged": False})  # a new snapshot
+    client.get("/api/state")
+    assert len(calls) == 2
+
+
+class _NotStarted:
+    alive = True
+
+    def snapshot(self):
+        raise RuntimeError("the loop has not published a snapshot yet")
+
+    def send(self, cmd):
+        pass
+
+    def call(self, cmd, timeout_s=2.0):
+        return None
+
+
+@pytest.mark.parametrize("alive", [True, False])
+def test_no_snapshot_is_503(experiments, fake_registry, alive):
+    loop = _NotStarted()
+    loop.alive = alive
+    app = create_app(loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments)
+    with TestClient(app) as c:
+        r = c.get("/api/state", headers=AUTH)
+        assert r.status_code == 503
+        assert r.json()["detail"]
+        assert c.get("/api/health").json()["loop_alive"] is alive
+
+
+def _models_cover(model, spec, path):
+    fields = model.model_fields
+    for key, typ in get_type_hints(spec).items():
+        assert key in fields, f"{path}.{key} missing from {model.__name__}"
+        if is_typeddict(typ):
+            sub = fields[key].annotation
+            _models_cover(sub, typ, f"{path}.{key}")
+
+
+def test_state_schema_covers_the_snapshot_contract():
+    _models_cover(s.StatePublic, Snapshot, "snapshot")
