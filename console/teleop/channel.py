@@ -1,0 +1,201 @@
+"""Delayed communication channel, one per direction.
+
+A ring buffer of fixed-length message vectors stamped with the sample index at which they were sent. Delay is
+an integer number of samples (one sample = one control period, 1 ms at 1 kHz), chosen per batch item.
+Optional per-packet jitter (uniform in ``0..jitter_max`` extra samples) and packet loss come from an explicit
+``numpy.random.Generator``, so a seeded run is reproducible.
+
+What the receiver sees, at sample ``k`` with current delay ``d``:
+
+- A packet sent at sample ``s`` has arrived when ``s + d + jitter(s) <= k`` and it was not lost.
+- A *playback clock* ``p`` bounds which packets may be delivered. It never goes back and it advances by at
+  most ``1 + max_skip`` per sample: ``p(k) = max(p(k-1), min(p(k-1) + 1 + max_skip, k - d))``.
+- The delivered message is the newest arrived packet with ``last < s <= p``; if there is none (a loss, a
+  late packet, or the delay just grew) the receiver holds the last delivered message.
+
+Consequences, which the tests check: the delivered stamp never exceeds ``k - d`` (nothing from the future) and
+never decreases. When the delay grows by ``D`` samples the receiver repeats the last message for ``D`` samples
+and then resumes at normal rate; when it shrinks by ``D`` it plays back ``1 + max_skip`` packets per sample
+(skipping ``max_skip``) until the new delay is reached, so the received signal speeds up but never jumps by
+more than ``1 + max_skip`` samples of motion. Before the first packet arrives the receiver sees the initial
+message given at creation.
+
+The arrival test uses the delay in force when the packet is read, so a delay change also applies to packets
+in flight. The buffer arrays are updated in place (a functional copy of a 2 s buffer per sample would cost
+far more than the rest of the loop); everything else about the channel is explicit in :class:`Channel`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: Largest delay the console accepts at its edges, in milliseconds (2 s covers transcontinental links).
+MAX_DELAY_MS = 2000
+#: Extra slots searched below the playback clock for the newest arrived packet: a run of lost packets
+#: longer than this makes the receiver hold until a newer packet arrives, instead of scanning further back.
+LOSS_SCAN_SAMPLES = 8
+
+
+def delay_samples_from_ms(delay_ms, dt_s: float) -> np.ndarray:
+    """Convert an edge value in ms to an integer number of samples (rounded), checking 0..MAX_DELAY_MS."""
+    d = np.asarray(delay_ms, dtype=float)
+    if np.any(d < 0) or np.any(d > MAX_DELAY_MS) or not np.all(np.isfinite(d)):
+        raise ValueError(f"delay_ms must be within [0, {MAX_DELAY_MS}], got {delay_ms!r}")
+    return np.rint(d * 1e-3 / dt_s).astype(np.int64)
+
+
+@dataclass
+class Channel:
+    """State of one direction. Create with :func:`make_channel`; use :func:`step` once per sample."""
+
+    buf: np.ndarray  # (L, MSG_LEN, B, n_axes) messages by slot s % L, slot-major like messages.pack
+    jitter: np.ndarray  # (L, B) int extra samples of each slot's packet
+    lost: np.ndarray  # (L, B) bool
+    delay: np.ndarray  # (B,) int samples
+    clock: np.ndarray  # (B,) int playback clock p
+    last: np.ndarray  # (B,) int stamp of the delivered message
+    out: np.ndarray  # (MSG_LEN, B, n_axes) delivered message
+    batch_shape: tuple[int, ...]
+    jitter_max: int
+    loss_prob: float
+    max_skip: int
+    rng: np.random.Generator | None
+    k: int = 0  # next sample index to send
+    _rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
+    uniform: bool = True  # one delay for every batch item: enables the integer fast path
+
+    @property
+    def capacity(self) -> int:
+        """Largest delay plus jitter the buffer can hold, in samples."""
+        return self.buf.shape[0] - 1 - self.max_skip - LOSS_SCAN_SAMPLES
+
+
+def make_channel(
+    initial: np.ndarray,
+    delay_samples,
+    *,
+    capacity_samples: int | None = None,
+    jitter_max_samples: int = 0,
+    loss_prob: float = 0.0,
+    max_skip: int = 1,
+    rng: np.random.Generator | None = None,
+) -> Channel:
+    """Channel preloaded with ``initial`` (``(*batch, n_axes, MSG_LEN)``), delay per batch item.
+
+    ``capacity_samples`` is the largest delay (without jitter) the channel must support later; it defaults
+    to the initial delay. Jitter or loss need ``rng``.
+    """
+    initial = np.asarray(initial, dtype=float)
+    batch_shape = initial.shape[:-2]
+    B = int(np.prod(batch_shape, dtype=np.int64))
+    n_axes, msg_len = initial.shape[-2:]
+    flat = np.moveaxis(initial.reshape(B, n_axes, msg_len), -1, 0)  # (MSG_LEN, B, n_axes)
+    delay = np.broadcast_to(np.asarray(delay_samples, dtype=np.int64), batch_shape).reshape(B).copy()
+    if np.any(delay < 0):
+        raise ValueError("delay_samples must be >= 0")
+    if not 0.0 <= loss_prob < 1.0:
+        raise ValueError(f"loss_prob must be in [0, 1), got {loss_prob}")
+    if jitter_max_samples < 0 or max_skip < 0:
+        raise ValueError("jitter_max_samples and max_skip must be >= 0")
+    if (jitter_max_samples > 0 or loss_prob > 0) and rng is None:
+        raise ValueError("jitter or packet loss needs an explicit numpy Generator (rng=)")
+    cap = int(delay.max(initial=0) if capacity_samples is None else capacity_samples)
+    if cap < delay.max(initial=0):
+        raise ValueError(f"capacity_samples {cap} below the initial delay {delay.max()}")
+    L = cap + jitter_max_samples + 1 + max_skip + LOSS_SCAN_SAMPLES
+    buf = np.ascontiguousarray(np.broadcast_to(flat, (L, *flat.shape)))
+    return Channel(
+        buf=buf,
+        jitter=np.zeros((L, B), dtype=np.int64),
+        lost=np.zeros((L, B), dtype=bool),
+        delay=delay,
+        clock=-1 - delay,
+        last=np.full(B, -1, dtype=np.int64),
+        out=np.ascontiguousarray(flat),
+        batch_shape=batch_shape,
+        jitter_max=int(jitter_max_samples),
+        loss_prob=float(loss_prob),
+        max_skip=int(max_skip),
+        rng=rng,
+        _rows=np.arange(B),
+        uniform=bool(np.all(delay == delay[0])) if B else True,
+    )
+
+
+def set_delay(ch: Channel, delay_samples) -> None:
+    """Change the delay (per batch item) from the next sample on; see the module docstring for the effect."""
+    d = np.broadcast_to(np.asarray(delay_samples, dtype=np.int64), ch.batch_shape).reshape(-1)
+    if np.any(d < 0) or np.any(d > ch.capacity - ch.jitter_max):
+        raise ValueError(f"delay must be within [0, {ch.capacity - ch.jitter_max}] samples for this channel")
+    ch.delay[:] = d
+    ch.uniform = bool(np.all(d == d[0]))
+
+
+def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
+    """Send ``msg`` stamped with the current sample, then return what the receiver sees at this sample.
+
+    With delay 0 the receiver gets ``msg`` itself. Returns a new ``(*batch, n_axes, MSG_LEN)`` array the
+    caller may keep.
+    """
+    k = ch.k
+    L, M, B, n = ch.buf.shape
+    slot = k % L
+    nd = msg.ndim
+    ch.buf[slot] = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, B, n)
+    ch.k = k + 1
+    if ch.rng is not None:
+        if ch.jitter_max:
+            ch.jitter[slot] = ch.rng.integers(0, ch.jitter_max + 1, size=B)
+        if ch.loss_prob:
+            ch.lost[slot] = ch.rng.random(B) < ch.loss_prob
+    if ch.jitter_max == 0 and ch.loss_prob == 0.0 and ch.uniform:
+        # One delay for the whole batch and every packet on time: the clock is a plain integer and the
+        # delivered packet is one slot of the buffer.
+        c = int(ch.clock[0])
+        c = max(c, min(c + 1 + ch.max_skip, k - int(ch.delay[0])))
+        ch.clock[:] = c
+        if c > ch.last[0]:
+            ch.last[:] = c
+            ch.out = ch.buf[c % L].copy()
+        return _as_message(ch)
+    clock = np.maximum(ch.clock, np.minimum(ch.clock + (1 + ch.max_skip), k - ch.delay))
+    ch.clock = clock
+    if ch.jitter_max == 0 and ch.loss_prob == 0.0:
+        # Every packet up to the clock has arrived: deliver the clock's own packet.
+        stamp = clock
+    else:
+        stamp = _newest_arrived(ch, clock, k)
+    fresh = stamp > ch.last
+    stamp = np.where(fresh, stamp, ch.last)
+    ch.last = stamp
+    rows = ch.buf[stamp % L, :, ch._rows]  # (B, MSG_LEN, n_axes)
+    ch.out = np.where(fresh[None, :, None], rows.transpose(1, 0, 2), ch.out)
+    return _as_message(ch)
+
+
+def _as_message(ch: Channel) -> np.ndarray:
+    """The delivered message as ``(*batch, n_axes, MSG_LEN)`` (a view of a private copy)."""
+    M, _, n = ch.out.shape
+    return ch.out.transpose(1, 2, 0).reshape(*ch.batch_shape, n, M)
+
+
+def _newest_arrived(ch: Channel, clock: np.ndarray, k: int) -> np.ndarray:
+    """Largest stamp ``s <= clock`` among the last slots that has arrived, else -inf-like (hold)."""
+    L = ch.buf.shape[0]
+    window = ch.jitter_max + 1 + LOSS_SCAN_SAMPLES
+    s = clock[None, :] - np.arange(window)[:, None]  # (window, B), newest first
+    idx = s % L
+    cols = ch._rows[None, :]
+    arrived = (s + ch.delay[None, :] + ch.jitter[idx, cols] <= k) & ~ch.lost[idx, cols]
+    # Stamps before the first send are the initial fill: always there.
+    arrived |= s < 0
+    first = np.argmax(arrived, axis=0)
+    found = arrived[first, ch._rows]
+    return np.where(found, s[first, ch._rows], np.iinfo(np.int64).min)
+
+
+def delivered_stamp(ch: Channel) -> np.ndarray:
+    """Send sample of the message currently delivered (``(*batch,)``; negative for the initial fill)."""
+    return ch.last.reshape(ch.batch_shape)

@@ -1,0 +1,84 @@
+"""Message layout shared by every controller, and the local measurement record.
+
+Both directions use one layout so that a controller switch, a delay change or a lost packet never leaves a
+receiver with a message it cannot read: every slot except the wave and energy slots carries a physical
+quantity that any controller can interpret. Shape of a message: ``(*batch, n_axes, MSG_LEN)``.
+
+Slots (master -> slave | slave -> master):
+
+- ``X`` position (m): ``x_m`` | ``x_s``
+- ``V`` velocity (m/s): ``x_m'`` | ``x_s'``
+- ``A`` acceleration (m/s^2) estimate: ``x_m''`` | ``x_s''``
+- ``F_SENSE`` measured external force (N): hand force ``F_h`` (zero without a handle sensor) | environment
+  force ``F_e``
+- ``F_ACT`` actuator force the sender commanded this sample (N), in the sign convention of
+  :mod:`console.teleop.controllers`: ``F_m`` (positive resists the operator) | ``F_s`` (positive pushes the
+  slave forward)
+- ``WAVE`` wave variable ``u_m`` | ``v_s`` (sqrt(N W)); meaningful only when ``TAG`` is the wave controller
+- ``WAVE_E`` cumulative wave energy sent, ``sum w^2/2 dt`` (J)
+- ``PORT_E`` cumulative energy that entered the teleoperator at the sender's port (J), for the passivity layer
+- ``TAG`` registry index of the controller that wrote the message, ``NO_TAG`` for the channel's initial fill
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+X, V, A, F_SENSE, F_ACT, WAVE, WAVE_E, PORT_E, TAG = range(9)
+MSG_LEN = 9
+#: Tag of a message no controller wrote (the channel's initial fill): receivers treat it as "physical only".
+NO_TAG = -1.0
+
+
+class Local(NamedTuple):
+    """Local measurements at one side, each ``(*batch, n_axes)``.
+
+    ``f`` is the hand force at the master (zeros when the handle has no force sensor) and the environment
+    force at the slave (positive pushes the slave back).
+    """
+
+    x: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    f: np.ndarray
+
+
+def pack(
+    local: Local,
+    f_act: np.ndarray,
+    tag: float,
+    wave: np.ndarray | float = 0.0,
+    wave_e: np.ndarray | float = 0.0,
+    port_e: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """Message ``(*batch, n_axes, MSG_LEN)`` from a side's measurements and its output."""
+    x = local.x
+    # Built slot-major and returned as a transposed view: filling whole contiguous slots is several times
+    # faster than strided writes into the last axis, and the shape callers see is the same.
+    msg = np.empty((MSG_LEN, *x.shape))
+    msg[X] = x
+    msg[V] = local.v
+    msg[A] = local.a
+    msg[F_SENSE] = local.f
+    msg[F_ACT] = f_act
+    if isinstance(wave, float) and isinstance(wave_e, float) and isinstance(port_e, float):
+        msg[WAVE:] = np.array([wave, wave_e, port_e, tag]).reshape(4, *(1,) * x.ndim)
+    else:
+        msg[WAVE] = wave
+        msg[WAVE_E] = wave_e
+        msg[PORT_E] = port_e
+        msg[TAG] = tag
+    return msg.transpose((*range(1, msg.ndim), 0))
+
+
+def initial_message(local: Local) -> np.ndarray:
+    """What a receiver sees before the first packet arrives: the sender at rest where it starts, no force."""
+    return pack(local, np.zeros_like(local.x), NO_TAG)
+
+
+def zeros_local(shape: tuple[int, ...]) -> Local:
+    """All-zero measurements of shape ``(*batch, n_axes)``."""
+    z = np.zeros(shape)
+    return Local(z, z.copy(), z.copy(), z.copy())
