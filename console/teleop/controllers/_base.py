@@ -1,0 +1,91 @@
+"""The controller interface shared by every teleoperation law.
+
+Sign convention (every controller module follows it):
+
+- ``x_m``, ``x_s`` point the same way: the slave tracks ``x_s -> x_m`` (the report's figure 5.1 reverses the
+  slave axis; the two-port model restores that with ``i_out = -x_s'``, see :mod:`console.teleop.twoport`).
+- ``F_m`` is the force the master actuator applies *against* the operator:
+  ``M_m x_m'' + B_m x_m' = F_h - F_m``. Power into the teleoperator at the master port is ``F_m x_m'``.
+- ``F_s`` pushes the slave forward: ``M_s x_s'' + B_s x_s' = F_s - F_e``; ``F_e`` (measured by the slave's
+  force sensor) pushes it back. Power out of the teleoperator at the slave port is ``F_s x_s'``.
+
+A controller is a master-side part and a slave-side part that only talk through the channel:
+
+    master_step(gains, mstate, local_master, msg_from_slave, dt) -> (F_m, msg_to_slave, mstate)
+    slave_step(gains, sstate, local_slave, msg_from_master, dt) -> (F_s, msg_to_master, sstate)
+
+Everything is ``(*batch, n_axes)``; messages are ``(*batch, n_axes, MSG_LEN)`` in the layout of
+:mod:`console.teleop.messages`. States are immutable tuples of arrays. ``master_init`` / ``slave_init``
+build a state from the current measurements and the last received message, which is how a controller is
+started or switched in without a reset (see :mod:`console.teleop.switching`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from console.teleop.gains import Gains, GainSpec
+from console.teleop.messages import TAG, Local, V, X
+
+State = Any
+StepFn = Callable[[Gains, State, Local, np.ndarray, float], tuple[np.ndarray, np.ndarray, State]]
+InitFn = Callable[[Gains, Local, np.ndarray], State]
+
+#: Registry order; a message's TAG slot holds the index of its writer in this tuple.
+NAMES = ("pd", "peff", "kff", "rsc", "kff_rsc", "wave", "four_channel", "four_channel_practical")
+
+
+def tag_of(name: str) -> float:
+    return float(NAMES.index(name))
+
+
+@dataclass(frozen=True)
+class Controller:
+    """One teleoperation law. ``linear_model`` (None for nonlinear layers) feeds the two-port analysis."""
+
+    name: str
+    gains: tuple[GainSpec, ...]
+    master_init: InitFn
+    slave_init: InitFn
+    master_step: StepFn
+    slave_step: StepFn
+    linear_model: Callable | None
+    summary: str
+
+    @property
+    def tag(self) -> float:
+        return tag_of(self.name.split("+")[0])
+
+    @property
+    def gains_schema(self) -> tuple[GainSpec, ...]:
+        """The declared gains (name, unit, range, default): the name the GUI and the REST API use."""
+        return self.gains
+
+
+def no_state(gains: Gains, local: Local, msg: np.ndarray) -> tuple:
+    """Init for a memoryless side."""
+    return ()
+
+
+# Gain specs reused by several laws. Ranges bound what the 1 kHz loop can render without the force layer
+# saturating: kp 2e5 N/m would already need a 5 N/mm actuator.
+KP = GainSpec("kp_n_per_m", "N/m", 0.0, 2e5, 2000.0, "position gain of the slave's PD tracking loop")
+KD = GainSpec("kd_n_s_per_m", "N s/m", 0.0, 2e3, 60.0, "velocity gain of the slave's PD tracking loop")
+KF = GainSpec("kf", "1", 0.0, 10.0, 1.0, "force feedback gain: master force per unit feedback signal")
+KC = GainSpec("kc_n_per_m", "N/m", 1.0, 1e6, 1000.0, "remote-site compliance stiffness")
+BC = GainSpec("bc_n_s_per_m", "N s/m", 0.1, 1e4, 20.0, "remote-site compliance damping")
+
+
+def slave_pd(gains: Gains, local: Local, msg: np.ndarray, x_off=0.0, v_off=0.0) -> np.ndarray:
+    """Slave PD on the delayed master: ``Kp (x_m(t-T) - x_off - x_s) + Kd (x_m'(t-T) - v_off - x_s')``."""
+    return gains["kp_n_per_m"] * (msg[..., X] - x_off - local.x) + gains["kd_n_s_per_m"] * (
+        msg[..., V] - v_off - local.v
+    )
+
+
+def msg_tag(msg: np.ndarray) -> np.ndarray:
+    return msg[..., TAG]

@@ -1,0 +1,130 @@
+"""Wave variables (passive communication), report 5.2.1 figure 5.7; Niemeyer & Slotine 1991/2004.
+
+Sign convention: see ``_base``; the master port is ``(x_m', F_m)`` and the slave port ``(x_sd', F_s)``, both
+counting power into the channel at the master and out of it at the slave. With wave impedance ``b``:
+
+    u = (b x' + F) / sqrt(2b),   v = (b x' - F) / sqrt(2b),   x' = (u + v) / sqrt(2b),   F = sqrt(b/2) (u - v)
+
+(the sqrt(2b) form; a published variant divides by 2b and is neither passive nor dimensionally right).
+Power ``F x' = (u^2 - v^2) / 2``, so with ``u_s(t) = u_m(t - T)``, ``v_m(t) = v_s(t - T)`` the channel stores
+``E = 1/2 int_{t-T}^{t} (u_m^2 + v_s^2) >= 0`` for any constant T.
+
+Master (velocity in, force out): ``F_m = b x_m' - sqrt(2b) v_m``, ``u_m = sqrt(2b) x_m' - v_m``.
+Slave: the wave gives a velocity command ``x_sd' = (sqrt(2b) u_s - F_s) / b``; a PD drives the slave to
+``x_sd`` and its force closes the port: ``F_s = Kp (x_sd - x_s) + Kd (x_sd' - x_s')`` solved together with
+the command (no algebraic loop left), ``v_s = u_s - sqrt(2/b) F_s``. ``Kd -> inf`` with ``Kp = 0`` is the pure
+"slave is a damper b" form.
+
+Energy reservoir: each message carries the sender's cumulative wave energy ``sum w^2/2 dt``; a receiver never
+lets the energy of the waves it uses exceed it, scaling a wave down when a repeat (hold on loss, delay growth)
+would output energy that was never sent. This keeps the channel passive under jitter, loss and delay changes,
+not only for constant T. Messages written by another controller (during a switch) carry no wave; the receiver
+then forms it from the sender's velocity and actuator force, which is what that sender's port would emit.
+References: Niemeyer & Slotine 1991, IEEE J. Oceanic Eng. 16(1); Niemeyer & Slotine 2004 (variable delay).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from console.teleop.controllers._base import Controller, tag_of
+from console.teleop.gains import GainSpec
+from console.teleop.messages import F_ACT, TAG, WAVE, WAVE_E, Local, V, pack
+
+TAG_WAVE = tag_of("wave")
+GAINS = (
+    GainSpec("b_n_s_per_m", "N s/m", 0.1, 1e4, 20.0, "wave impedance: felt stiffness b/T, felt mass b T"),
+    GainSpec("kp_n_per_m", "N/m", 0.0, 2e5, 2000.0, "slave PD position gain towards the wave command"),
+    GainSpec("kd_n_s_per_m", "N s/m", 0.0, 1e6, 200.0, "slave PD velocity gain towards the wave command"),
+)
+
+
+class MasterState(NamedTuple):
+    e_used: np.ndarray  # energy of the backward waves output so far (J)
+    e_sent: np.ndarray  # energy of the forward waves sent so far (J)
+
+
+class SlaveState(NamedTuple):
+    x_sd: np.ndarray  # slave position command integrated from the wave (m)
+    e_used: np.ndarray
+    e_sent: np.ndarray
+
+
+def _received(msg, synth, e_used, dt):
+    """Incoming wave after the energy reservoir, and the updated used energy."""
+    tagged = msg[..., TAG] == TAG_WAVE
+    w = np.where(tagged, msg[..., WAVE], synth)
+    inc = 0.5 * w * w * dt
+    avail = np.where(tagged, msg[..., WAVE_E] - e_used, inc)
+    over = inc > avail
+    if np.any(over):
+        scale = np.sqrt(np.maximum(avail, 0.0) / np.where(over, inc, 1.0))
+        w = np.where(over, w * scale, w)
+        inc = 0.5 * w * w * dt
+    return w, e_used + np.where(tagged, inc, 0.0)
+
+
+def master_init(gains, local: Local, msg) -> MasterState:
+    z = np.zeros_like(local.x)
+    return MasterState(z, z.copy())
+
+
+def slave_init(gains, local: Local, msg) -> SlaveState:
+    z = np.zeros_like(local.x)
+    return SlaveState(local.x.copy(), z, z.copy())
+
+
+def master_step(gains, state: MasterState, local: Local, msg, dt):
+    b = gains["b_n_s_per_m"]
+    r = np.sqrt(2.0 * b)
+    synth = (b * msg[..., V] - msg[..., F_ACT]) / r
+    v_m, e_used = _received(msg, synth, state.e_used, dt)
+    f_m = b * local.v - r * v_m
+    u_m = r * local.v - v_m
+    e_sent = state.e_sent + 0.5 * u_m * u_m * dt
+    return f_m, pack(local, f_m, TAG_WAVE, u_m, e_sent), MasterState(e_used, e_sent)
+
+
+def slave_step(gains, state: SlaveState, local: Local, msg, dt):
+    b, kp, kd = gains["b_n_s_per_m"], gains["kp_n_per_m"], gains["kd_n_s_per_m"]
+    r = np.sqrt(2.0 * b)
+    synth = (b * msg[..., V] + msg[..., F_ACT]) / r
+    u_s, e_used = _received(msg, synth, state.e_used, dt)
+    f_s = (kp * (state.x_sd - local.x) + kd * (r * u_s / b - local.v)) / (1.0 + kd / b)
+    v_sd = (r * u_s - f_s) / b
+    v_s = u_s - (2.0 / r) * f_s
+    e_sent = state.e_sent + 0.5 * v_s * v_s * dt
+    new = SlaveState(state.x_sd + dt * v_sd, e_used, e_sent)
+    return f_s, pack(local, f_s, TAG_WAVE, v_s, e_sent), new
+
+
+def linear_model(gains, s, zm, zs, df, db):
+    """h-parameters of master device + wave channel + PD slave (eliminated by hand, see module docstring)."""
+    b = gains["b_n_s_per_m"]
+    c = gains["kd_n_s_per_m"] + gains["kp_n_per_m"] / s
+    r = np.sqrt(2.0 / b)
+    zk = b * c / (b + c)  # wave damper b in series with the slave PD
+    alpha = zk * r / (zs + zk)  # x_s' per u_s
+    beta = -1.0 / (zs + zk)  # x_s' per F_e
+    rho = 1.0 - 2.0 * zk / b + r * zk * alpha  # v_s per u_s
+    sigma = r * zk * beta  # v_s per F_e
+    den = 1.0 + df * db * rho
+    us_v, us_f = df * np.sqrt(2.0 * b) / den, -df * db * sigma / den
+    vs_v, vs_f = rho * us_v, rho * us_f + sigma
+    h11 = zm + b - np.sqrt(2.0 * b) * db * vs_v
+    h12 = -np.sqrt(2.0 * b) * db * vs_f
+    return h11, h12, -alpha * us_v, -(alpha * us_f + beta)
+
+
+CONTROLLER = Controller(
+    name="wave",
+    gains=GAINS,
+    master_init=master_init,
+    slave_init=slave_init,
+    master_step=master_step,
+    slave_step=slave_step,
+    linear_model=linear_model,
+    summary="wave variables: passive channel for any delay, felt stiffness b/T",
+)
