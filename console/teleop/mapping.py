@@ -1,0 +1,121 @@
+"""Master-to-slave mapping: registration, motion and force scaling, clutch.
+
+Frames: ``master`` is the master device's base frame, ``view`` the frame of the image the surgeon looks at
+(x right, y down, z into the scene, like the camera that takes it), ``cam`` the laparoscope camera and
+``slave`` the slave's base frame (fulcrum frame). The surgeon's console is built so that the display shows
+``cam`` as ``view``; registering the handle to the view then makes the mapping spatially consistent: a
+handle displacement that is "right" in the view moves the tool right in the image,
+
+    dp_slave = s * R_slave_cam @ R_view_master @ dp_master        (R_slave_master = R_slave_cam R_view_master)
+
+with motion scale ``s`` (default 1/3: the tool moves a third of the hand). Forces go back through the
+transpose and the force scale: ``f_master = k_f * R_slave_master.T @ f_slave`` with ``k_f = 1/s`` by default,
+so the operator feels the tissue's own stiffness (``k_f / s`` times the power: scaled teleoperation is
+active unless ``k_f = s``, which the passivity layer or the force bound must absorb). Orientation is not
+scaled: the tool turns as the handle turns, seen in the same registered frame.
+
+Clutch: while the clutch is pressed the slave command holds; on release the offsets are re-anchored at the
+current handle pose and the held command, so the command continues from where it stopped (no jump).
+
+Shapes: positions ``(*batch, 3)``, rotations ``(*batch, 3, 3)``. The state is a small immutable record.
+References: Cavusoglu 1997 ch. 1 and 5 (spatially consistent master); the dVRK clutch and registration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+#: Default motion scaling, slave displacement per master displacement (the report's workstation: 1:3).
+MOTION_SCALE = 1.0 / 3.0
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """Fixed registration and scaling. ``R_slave_master`` maps master-frame vectors into the slave frame."""
+
+    R_slave_master: np.ndarray
+    motion_scale: float = MOTION_SCALE
+    force_scale: float | None = None  # default 1 / motion_scale
+
+    def __post_init__(self) -> None:
+        r = np.asarray(self.R_slave_master, dtype=float)
+        if r.shape[-2:] != (3, 3) or not np.allclose(r @ np.swapaxes(r, -1, -2), np.eye(3), atol=1e-9):
+            raise ValueError("R_slave_master must be a rotation matrix, shape (*, 3, 3)")
+        if not np.allclose(np.linalg.det(r), 1.0, atol=1e-9):
+            raise ValueError("R_slave_master must be a proper rotation (det = +1)")
+        if not self.motion_scale > 0 or (self.force_scale is not None and not self.force_scale > 0):
+            raise ValueError("motion_scale and force_scale must be positive")
+
+    @property
+    def k_force(self) -> float:
+        return 1.0 / self.motion_scale if self.force_scale is None else self.force_scale
+
+
+def registration(R_slave_cam: np.ndarray, R_view_master: np.ndarray) -> np.ndarray:
+    """``R_slave_master`` that makes the handle move the tool as seen through the camera."""
+    return np.asarray(R_slave_cam) @ np.asarray(R_view_master)
+
+
+class ClutchState(NamedTuple):
+    """Anchors of the relative mapping, and whether the clutch is pressed (slave holding)."""
+
+    clutched: bool
+    p_master_anchor: np.ndarray  # (*batch, 3) handle position at the last re-anchor
+    R_master_anchor: np.ndarray  # (*batch, 3, 3)
+    p_slave_anchor: np.ndarray  # (*batch, 3) slave command at the last re-anchor
+    R_slave_anchor: np.ndarray  # (*batch, 3, 3)
+
+
+def engage(p_master, R_master, p_slave, R_slave) -> ClutchState:
+    """Start following: the current handle pose maps to the current slave pose."""
+    return ClutchState(False, *(np.array(a, dtype=float) for a in (p_master, R_master, p_slave, R_slave)))
+
+
+def slave_command(m: Mapping, st: ClutchState, p_master, R_master) -> tuple[np.ndarray, np.ndarray]:
+    """Slave position and orientation commanded by the handle pose (the held anchors while clutched)."""
+    if st.clutched:
+        return st.p_slave_anchor, st.R_slave_anchor
+    r = m.R_slave_master
+    dp = np.asarray(p_master) - st.p_master_anchor
+    p = st.p_slave_anchor + m.motion_scale * np.einsum("...ij,...j->...i", r, dp)
+    # Handle rotation since the anchor, expressed in the slave frame, applied to the anchored tool.
+    dR_master = np.asarray(R_master) @ np.swapaxes(st.R_master_anchor, -1, -2)
+    dR_slave = r @ dR_master @ np.swapaxes(r, -1, -2)
+    return p, dR_slave @ st.R_slave_anchor
+
+
+def press(m: Mapping, st: ClutchState, p_master, R_master) -> ClutchState:
+    """Clutch pressed: freeze the command where the handle has it now."""
+    if st.clutched:
+        return st
+    p, R = slave_command(m, st, p_master, R_master)
+    return ClutchState(True, st.p_master_anchor, st.R_master_anchor, p, R)
+
+
+def release(m: Mapping, st: ClutchState, p_master, R_master) -> ClutchState:
+    """Clutch released: re-anchor at the current handle pose and the held command (no jump)."""
+    if not st.clutched:
+        return st
+    return ClutchState(
+        False,
+        np.array(p_master, dtype=float),
+        np.array(R_master, dtype=float),
+        st.p_slave_anchor,
+        st.R_slave_anchor,
+    )
+
+
+def velocity_to_slave(m: Mapping, v_master, clutched: bool = False) -> np.ndarray:
+    """Slave velocity command for a handle velocity (zero while clutched)."""
+    v = m.motion_scale * np.einsum("...ij,...j->...i", m.R_slave_master, np.asarray(v_master))
+    return np.zeros_like(v) if clutched else v
+
+
+def force_to_master(m: Mapping, f_slave, clutched: bool = False) -> np.ndarray:
+    """Force to render at the handle for a slave-frame force: ``k_f R^T f`` (zero while clutched: the
+    operator repositions the handle freely)."""
+    f = m.k_force * np.einsum("...ji,...j->...i", m.R_slave_master, np.asarray(f_slave))
+    return np.zeros_like(f) if clutched else f
