@@ -1,0 +1,303 @@
+"""Batched 1-DOF master-slave simulation under delay: the report's chapter 5 test bench.
+
+Model (sign convention of :mod:`console.teleop.controllers._base`; ``x_m`` and ``x_s`` point the same way):
+
+    master   M_m x_m'' + B_m x_m' = F_h - F_m
+    slave    M_s x_s'' + B_s x_s' = F_s - F_e
+    operator F_h = F_h* - Z_h x_m'       with Z_h = M_h s + B_h + K_h / s about the intended path x_d(t):
+             F_h = f_d(t) + K_h (x_d - x_m) + B_h (x_d' - x_m') - M_h x_m''
+    tissue   F_e = max(k (x_s - x_w) + b_e x_s', 0)  while x_s > x_w   (report eq. 6.4, with damping)
+
+Both devices are integrated exactly over each sample for forces held constant over it (zero-order hold, the
+way a 1 kHz controller drives its amplifiers): the hand's spring and damper belong to the master's
+continuous dynamics, the tissue's to the slave's while in contact (the contact state is taken at the start of
+the sample). The plant therefore adds no numerical energy however stiff the tissue, and any instability seen
+here belongs to the controller, the delay and the sampling.
+
+Sample ``k``: the master reads the backward channel, acts, and sends; the forward channel delivers; the slave
+reads its measurements, acts, and sends; an optional safety filter shapes the slave force; both devices
+advance to ``k + 1``. What the slave sends at ``k`` is read by the master at ``k + 1`` at the earliest, so the
+round trip is ``delay_fwd + delay_bwd + 1`` samples.
+
+Everything is a numpy array of shape ``(*batch, n_axes)``: one call simulates a whole sweep (different
+stiffness, delays, gains per item), a Python loop runs over time only. Recorded arrays have time on axis 0:
+``(n_records, *batch, n_axes)``.
+
+Safety hook: ``safety(x_s, v_s, f_e, f_cmd, dt) -> f_applied``, all ``(*batch, n_axes)`` arrays in SI units,
+called once per sample, in order, right before the slave actuator and after the channel (no delay). It may
+be a plain function or an object keeping its own state between calls; it must not modify its inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from console.teleop import channel as chan
+from console.teleop import metrics as met
+from console.teleop import switching
+from console.teleop.controllers import Controller, get_controller, validate_gains
+from console.teleop.messages import Local, initial_message
+
+Safety = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]
+
+
+@dataclass(frozen=True)
+class OneDofPlant:
+    """Devices, operator hand and tissue; every field a scalar or an array broadcasting to the batch."""
+
+    m_master_kg: float | np.ndarray = 0.5
+    b_master_n_s_per_m: float | np.ndarray = 2.0
+    m_slave_kg: float | np.ndarray = 1.0
+    b_slave_n_s_per_m: float | np.ndarray = 5.0
+    m_hand_kg: float | np.ndarray = 0.5
+    b_hand_n_s_per_m: float | np.ndarray = 8.0
+    k_hand_n_per_m: float | np.ndarray = 300.0
+    k_env_n_per_m: float | np.ndarray = 1000.0
+    b_env_n_s_per_m: float | np.ndarray = 0.0
+    x_wall_m: float | np.ndarray = 0.05
+
+
+@dataclass(frozen=True)
+class OneDofResult:
+    """Recorded trajectories ``(n_records, *batch, n_axes)`` (time on axis 0) and task metrics."""
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    x_s: np.ndarray
+    v_m: np.ndarray
+    v_s: np.ndarray
+    f_h: np.ndarray
+    f_m: np.ndarray
+    f_e: np.ndarray
+    f_s: np.ndarray
+    energy_j: np.ndarray  # energy absorbed by controller + channel, sum F_m dx_m - F_s dx_s
+    metrics: dict
+
+
+def _expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a stack ``(N, n, n)``: scaling and squaring with a 14-term Taylor series.
+
+    The scaling is chosen per matrix and the squarings are masked per matrix, so an item's result depends on
+    that item alone (a sweep item equals the same configuration run alone, bit for bit).
+    """
+    norm = np.max(np.sum(np.abs(a), axis=-1), axis=-1)
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.25))).astype(int)
+    x = a / (2.0**s)[:, None, None]
+    eye = np.broadcast_to(np.eye(a.shape[-1]), a.shape)
+    term, e = eye.copy(), eye.copy()
+    for j in range(1, 15):  # |x| <= 1/4: the remainder is below 1e-20
+        term = term @ x / j
+        e = e + term
+    for j in range(int(s.max(initial=0))):
+        e = np.where((j < s)[:, None, None], e @ e, e)
+    return e
+
+
+def zoh_coefficients(m, b, k, dt: float) -> tuple[np.ndarray, ...]:
+    """Exact sampled model of ``m x'' + b x' + k x = u`` with ``u`` held over ``dt``.
+
+    Returns ``(p11, p12, p21, p22, g1, g2)``, each shaped like the broadcast of the inputs, such that
+    ``x+ = p11 x + p12 v + g1 u`` and ``v+ = p21 x + p22 v + g2 u`` (the exponential of the augmented
+    matrix ``[[A, B], [0, 0]] dt``).
+    """
+    m, b, k = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (m, b, k)))
+    n = m.size
+    aug = np.zeros((n, 3, 3))
+    aug[:, 0, 1] = 1.0
+    aug[:, 1, 0] = -k.ravel() / m.ravel()
+    aug[:, 1, 1] = -b.ravel() / m.ravel()
+    aug[:, 1, 2] = 1.0 / m.ravel()
+    e = _expm(aug * dt)
+    picks = ((0, 0), (0, 1), (1, 0), (1, 1), (0, 2), (1, 2))
+    return tuple(e[:, i, j].reshape(m.shape) for i, j in picks)
+
+
+def _series(a, n_steps: int, name: str) -> np.ndarray:
+    """A scalar, or an array with time on axis 0, as an ``(n_steps, ...)`` array."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0:
+        return np.full(n_steps, float(a))
+    if a.shape[0] != n_steps:
+        raise ValueError(f"{name} must have n_steps={n_steps} rows on axis 0, got shape {a.shape}")
+    return a
+
+
+def _shape(plant: OneDofPlant, gains: dict, arrays: Sequence[np.ndarray]) -> tuple[int, ...]:
+    shapes = [np.shape(getattr(plant, f.name)) for f in fields(plant)]
+    shapes += [np.shape(v) for v in gains.values()] + [np.shape(a) for a in arrays]
+    shape = np.broadcast_shapes(*shapes)
+    return shape if len(shape) else (1,)
+
+
+def simulate(
+    controller: str | Controller,
+    gains: dict | None = None,
+    plant: OneDofPlant | None = None,
+    *,
+    n_steps: int,
+    dt_s: float = 1e-3,
+    x_d: np.ndarray | None = None,
+    f_d: np.ndarray | None = None,
+    delay_fwd=0,
+    delay_bwd=0,
+    x0_m=0.0,
+    x0_s=0.0,
+    safety: Safety | None = None,
+    switches: Sequence[tuple[int, str, dict | None]] = (),
+    delay_changes: Sequence[tuple[int, object, object]] = (),
+    capacity_samples: int | None = None,
+    jitter_max_samples: int = 0,
+    loss_prob: float = 0.0,
+    rng: np.random.Generator | None = None,
+    record_every: int = 1,
+    force_limit_n: float = np.inf,
+) -> OneDofResult:
+    """Run ``n_steps`` samples of the teleoperator.
+
+    ``x_d``, ``f_d``: the operator's intended path (m) and feed-forward force (N), ``(n_steps, ...)``
+    broadcasting to the batch (default: hold ``x0_m``, no force). ``delay_fwd``, ``delay_bwd``: samples,
+    scalar or ``(*batch,)``. ``switches``: ``(step, controller_name, gains)`` to hand over at that step
+    (bumpless, see :mod:`console.teleop.switching`); ``delay_changes``: ``(step, delay_fwd, delay_bwd)``.
+    ``capacity_samples`` bounds later delay changes (default: the largest delay named anywhere).
+    ``force_limit_n``: threshold for the error count in the metrics.
+    """
+    ctrl = get_controller(controller) if isinstance(controller, str) else controller
+    gains = validate_gains(ctrl.name, gains)
+    plant = plant or OneDofPlant()
+    if x_d is None:
+        x_d = np.broadcast_to(np.asarray(x0_m, dtype=float), (n_steps, *np.shape(x0_m)))
+    x_d = _series(x_d, n_steps, "x_d")
+    f_d = _series(0.0 if f_d is None else f_d, n_steps, "f_d")
+    dfwd, dbwd = np.asarray(delay_fwd), np.asarray(delay_bwd)
+    shape = _shape(plant, gains, [x_d[0], f_d[0], dfwd[..., None], dbwd[..., None]])
+    batch = shape[:-1]
+    dt = float(dt_s)
+    p = {f.name: np.broadcast_to(np.asarray(getattr(plant, f.name), float), shape) for f in fields(plant)}
+    # Intended velocity by central differences: the operator's hand damper acts about it.
+    v_d = np.gradient(x_d, dt, axis=0) if n_steps > 1 else np.zeros_like(x_d)
+
+    mm = p["m_master_kg"] + p["m_hand_kg"]
+    cm = zoh_coefficients(mm, p["b_master_n_s_per_m"] + p["b_hand_n_s_per_m"], p["k_hand_n_per_m"], dt)
+    cs_free = zoh_coefficients(p["m_slave_kg"], p["b_slave_n_s_per_m"], 0.0, dt)
+    cs_cont = zoh_coefficients(
+        p["m_slave_kg"], p["b_slave_n_s_per_m"] + p["b_env_n_s_per_m"], p["k_env_n_per_m"], dt
+    )
+
+    def by_state(c):
+        # (3, 2, *shape): multipliers of x, of v and of the held input, for the (x, v) pair at once.
+        return np.stack([np.stack([c[0], c[2]]), np.stack([c[1], c[3]]), np.stack([c[4], c[5]])])
+
+    # Both contact modes stacked, so one np.where per sample picks every slave coefficient.
+    cm, cs_free, cs_cont = by_state(cm), by_state(cs_free), by_state(cs_cont)
+    m_h, k_h, b_h, k_e, b_e, x_w = (
+        p["m_hand_kg"],
+        p["k_hand_n_per_m"],
+        p["b_hand_n_s_per_m"],
+        p["k_env_n_per_m"],
+        p["b_env_n_s_per_m"],
+        p["x_wall_m"],
+    )
+
+    x_m = np.broadcast_to(np.asarray(x0_m, float), shape).copy()
+    x_s = np.broadcast_to(np.asarray(x0_s, float), shape).copy()
+    v_m, v_s, a_m, a_s = (np.zeros(shape) for _ in range(4))
+
+    undamped = not np.any(b_e)
+    kx_w = k_e * x_w
+
+    def env_force(x, v):
+        if undamped:
+            f = np.maximum(k_e * (x - x_w), 0.0)
+            return f, f > 0
+        pen = x - x_w
+        f = k_e * pen + b_e * v
+        contact = (pen > 0) & (f > 0)
+        return np.where(contact, f, 0.0), contact
+
+    f_e, contact = env_force(x_s, v_s)
+    f_h = f_d[0] + k_h * (x_d[0] - x_m) + b_h * (v_d[0] - v_m)
+    loc_m, loc_s = Local(x_m, v_m, a_m, f_h), Local(x_s, v_s, a_s, f_e)
+
+    all_delays = [dfwd, dbwd] + [np.asarray(d) for _, a, b in delay_changes for d in (a, b)]
+    cap = capacity_samples if capacity_samples is not None else int(max(np.max(d) for d in all_delays))
+    kw = dict(capacity_samples=cap, jitter_max_samples=jitter_max_samples, loss_prob=loss_prob, rng=rng)
+    ch_f = chan.make_channel(initial_message(loc_m), np.broadcast_to(dfwd, batch), **kw)
+    ch_b = chan.make_channel(initial_message(loc_s), np.broadcast_to(dbwd, batch), **kw)
+    rx_b = initial_message(loc_s)
+    rx_f = initial_message(loc_m)
+    rt_m = switching.start(ctrl, gains, loc_m, rx_b, "master")
+    rt_s = switching.start(ctrl, gains, loc_s, rx_f, "slave")
+    switch_at = {int(k): (name, g) for k, name, g in switches}
+    delay_at = {int(k): (a, b) for k, a, b in delay_changes}
+
+    n_rec = (n_steps + record_every - 1) // record_every
+    rec = {name: np.empty((n_rec, *shape)) for name in ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e")}
+    rec["f_s"] = np.empty((n_rec, *shape))
+    rec["energy_j"] = np.empty((n_rec, *shape))
+    energy = np.zeros(shape)
+    plain = not switches
+    inv_dt = 1.0 / dt
+    m_step, s_step = ctrl.master_step, ctrl.slave_step
+    sm, ss = rt_m.state, rt_s.state
+
+    for k in range(n_steps):
+        if k in delay_at:
+            chan.set_delay(ch_f, np.broadcast_to(delay_at[k][0], batch))
+            chan.set_delay(ch_b, np.broadcast_to(delay_at[k][1], batch))
+        u_h = f_d[k] + k_h * x_d[k] + b_h * v_d[k]  # the hand's drive about its intended path
+        f_h = u_h - k_h * x_m - b_h * v_m - m_h * a_m
+        loc_m = Local(x_m, v_m, a_m, f_h)
+        loc_s = Local(x_s, v_s, a_s, f_e)
+        if k in switch_at:
+            name, g = switch_at[k]
+            new = get_controller(name)
+            g = validate_gains(new.name, g)
+            if plain:
+                rt_m, rt_s = rt_m._replace(state=sm), rt_s._replace(state=ss)
+            rt_m = switching.switch(rt_m, new, g, loc_m, rx_b, "master")
+            rt_s = switching.switch(rt_s, new, g, loc_s, rx_f, "slave")
+        if plain:
+            f_m, tx_f, sm = m_step(gains, sm, loc_m, rx_b, dt)
+        else:
+            f_m, tx_f, rt_m = switching.master_step(rt_m, loc_m, rx_b, dt)
+        rx_f = chan.step(ch_f, tx_f)
+        if plain:
+            f_cmd, tx_b, ss = s_step(gains, ss, loc_s, rx_f, dt)
+        else:
+            f_cmd, tx_b, rt_s = switching.slave_step(rt_s, loc_s, rx_f, dt)
+        rx_b = chan.step(ch_b, tx_b)
+        f_s = f_cmd if safety is None else safety(x_s, v_s, f_e, f_cmd, dt)
+
+        if k % record_every == 0:
+            i = k // record_every
+            rec["x_m"][i], rec["x_s"][i], rec["v_m"][i], rec["v_s"][i] = x_m, x_s, v_m, v_s
+            rec["f_h"][i], rec["f_m"][i], rec["f_e"][i], rec["f_s"][i] = f_h, f_m, f_e, f_s
+            rec["energy_j"][i] = energy
+
+        # Master with the hand's spring and damper inside the held input.
+        u_m = u_h - f_m
+        xm_new, vm_new = cm[0] * x_m + cm[1] * v_m + cm[2] * u_m
+        # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start.
+        c = np.where(contact, cs_cont, cs_free)
+        u_s = f_s + kx_w * contact
+        xs_new, vs_new = c[0] * x_s + c[1] * v_s + c[2] * u_s
+
+        energy = energy + f_m * (xm_new - x_m) - f_s * (xs_new - x_s)
+        a_m, a_s = (vm_new - v_m) * inv_dt, (vs_new - v_s) * inv_dt
+        x_m, v_m, x_s, v_s = xm_new, vm_new, xs_new, vs_new
+        f_e, contact = env_force(x_s, v_s)
+
+    t = np.arange(n_rec) * (record_every * dt)
+    metrics = met.task_metrics(
+        t,
+        rec["f_e"],
+        position_error=rec["x_m"] - rec["x_s"],
+        force_error=rec["f_m"] - rec["f_e"],
+        energy=rec["energy_j"],
+        force_limit_n=force_limit_n,
+        dt_s=record_every * dt,
+    )
+    return OneDofResult(t_s=t, metrics=metrics, **rec)
