@@ -29,6 +29,7 @@ mechanical systems with backlash - a survey", Automatica 38 (2002): the dead-zon
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -106,8 +107,52 @@ def init(
     return LeadScrewState(x.copy(), np.zeros_like(x), x, np.zeros_like(x))
 
 
+class _Arrays(NamedTuple):
+    """Parameters as arrays, and the reflected motor (computed once per parameter set)."""
+
+    ratio: np.ndarray
+    m_motor: np.ndarray
+    b_motor: np.ndarray
+    tau_limit: np.ndarray
+    m_load: np.ndarray
+    b_load: np.ndarray
+    friction: np.ndarray
+    half_gap: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _compute_arrays(params: LeadScrewParams) -> _Arrays:
+    m_m, b_m, _ = reflected(params)
+    return _Arrays(
+        np.asarray(params.ratio_si_per_motor_rad, dtype=float),
+        m_m,
+        b_m,
+        np.asarray(params.motor_torque_limit_nm, dtype=float),
+        np.asarray(params.load_mass_si, dtype=float),
+        np.asarray(params.load_damping_si, dtype=float),
+        np.asarray(params.load_friction_si, dtype=float),
+        0.5 * np.asarray(params.backlash_si, dtype=float),
+        np.asarray(params.stroke_min_si, dtype=float),
+        np.asarray(params.stroke_max_si, dtype=float),
+    )
+
+
+_cached_arrays = functools.lru_cache(maxsize=16)(_compute_arrays)
+
+
+def _arrays(params: LeadScrewParams) -> _Arrays:
+    try:
+        return _cached_arrays(params)
+    except TypeError:  # array-valued fields (a sweep) are unhashable
+        return _compute_arrays(params)
+
+
 def _viscous_velocity(v: np.ndarray, force: np.ndarray, mass: np.ndarray, damping: np.ndarray, dt_s: float):
-    """Velocity after a sample of ``m v' + b v = f`` (exact for constant f)."""
+    """Velocity after a sample of ``m v' + b v = f`` (exact for constant f; b = 0 allowed)."""
+    if np.all(damping > 0):
+        steady = force / damping
+        return steady + (v - steady) * np.exp(-damping / mass * dt_s)
     decay = np.exp(-damping / mass * dt_s)
     steady = np.where(damping > 0, force / np.where(damping > 0, damping, 1.0), 0.0)
     return np.where(damping > 0, steady + (v - steady) * decay, v + force / mass * dt_s)
@@ -123,20 +168,18 @@ def step(
     params: LeadScrewParams, state: LeadScrewState, inputs: LeadScrewInputs, dt_s: float
 ) -> tuple[LeadScrewState, LeadScrewOutput]:
     """Advance every axis by one sample (see module docstring for the contact scheme)."""
-    m_m, b_m, _ = reflected(params)
-    r = np.asarray(params.ratio_si_per_motor_rad, dtype=float)
+    a = _arrays(params)
+    m_m, m_l, half = a.m_motor, a.m_load, a.half_gap
     tau_cmd = np.asarray(inputs.motor_torque_cmd_nm, dtype=float)
-    tau_lim = np.asarray(params.motor_torque_limit_nm, dtype=float)
-    tau = np.clip(tau_cmd, -tau_lim, tau_lim)
-    m_l = np.asarray(params.load_mass_si, dtype=float)
-    b_l = np.asarray(params.load_damping_si, dtype=float)
-    half = 0.5 * np.asarray(params.backlash_si, dtype=float)
+    tau = np.clip(tau_cmd, -a.tau_limit, a.tau_limit)
     x_m, v_m, x_l, v_l = state
 
     # 1. Free motion of each body: viscous forces, and the load's own Coulomb friction.
-    friction_impulse = np.asarray(params.load_friction_si, dtype=float) * dt_s
-    vm = _viscous_velocity(v_m, tau / r, m_m, b_m, dt_s)
-    vl_no_friction = _viscous_velocity(v_l, np.asarray(inputs.load_force_si, dtype=float), m_l, b_l, dt_s)
+    friction_impulse = a.friction * dt_s
+    vm = _viscous_velocity(v_m, tau / a.ratio, m_m, a.b_motor, dt_s)
+    vl_no_friction = _viscous_velocity(
+        v_l, np.asarray(inputs.load_force_si, dtype=float), m_l, a.b_load, dt_s
+    )
     vl = _coulomb(vl_no_friction, friction_impulse, m_l)
 
     # 2. Contact where free motion would carry the gap past an end of [-w/2, w/2] (push only, inelastic):
@@ -154,7 +197,7 @@ def step(
     # 3. Positions, with the stroke and the gap enforced exactly.
     x_m_new = x_m + dt_s * vm
     x_l_new = x_l + dt_s * vl
-    lo, hi = np.asarray(params.stroke_min_si, dtype=float), np.asarray(params.stroke_max_si, dtype=float)
+    lo, hi = a.lo, a.hi
     at_stop = (x_l_new <= lo) | (x_l_new >= hi)
     vl = np.where((x_l_new <= lo) & (vl < 0) | (x_l_new >= hi) & (vl > 0), 0.0, vl)
     x_l_new = np.clip(x_l_new, lo, hi)

@@ -1,0 +1,104 @@
+"""Joint PID controllers of section 4.2, vectorized over joints and a batch.
+
+Section 4.2: "A small dead-band is put at the error signal for linear joints to avoid oscillations due to
+backlash. Anti-windup integral terms (with saturation) are used in the PID controllers." Per element:
+
+    e     = deadband(r - y, w)                      dead-band of half-width w (0 disables)
+    P     = kp e
+    D[k]  = (Tf D[k-1] - kd (y[k] - y[k-1])) / (Tf + dt)   derivative on the measurement, low-passed
+    u*    = P + I + D + u_ff,   u = clip(u*, u_min, u_max)
+    I    <- clip(I + ki e dt, I_min, I_max)           unless held by conditional integration
+
+The integrator is stored as the integral *term* (output units), so its clamp is in output units and a gain
+change does not bump the output. Conditional integration holds it while the output is saturated and the
+error would drive it further into saturation. Derivative on the measurement gives no kick on setpoint steps.
+The dead-band is the continuous one, ``sign(e) max(|e| - w, 0)``: no jump at the band's edge.
+
+A naive PID (what anti-windup is compared with) is ``integrator_limit_si=inf, conditional_integration=False``.
+
+References: Cavusoglu (1997) section 4.2; K. J. Astrom and T. Hagglund, *Advanced PID Control* (2006),
+sections 3.3-3.5 (derivative filtering, set-point weighting, integrator windup).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PIDParams:
+    """Gains and limits; every field broadcasts against the controlled array ``(*batch, n)``.
+
+    Units follow the joint: for a lead screw ``kp`` is N m of motor torque per m of error, and so on.
+    """
+
+    kp: float | tuple[float, ...] | np.ndarray = 1.0
+    ki: float | tuple[float, ...] | np.ndarray = 0.0
+    kd: float | tuple[float, ...] | np.ndarray = 0.0
+    #: Time constant of the derivative's first-order filter (0: raw backward difference).
+    derivative_filter_s: float | tuple[float, ...] | np.ndarray = 0.0
+    output_min_si: float | tuple[float, ...] | np.ndarray = -math.inf
+    output_max_si: float | tuple[float, ...] | np.ndarray = math.inf
+    #: Clamp of the integral term, symmetric, in output units (inf: unclamped).
+    integrator_limit_si: float | tuple[float, ...] | np.ndarray = math.inf
+    #: Hold the integrator while the output saturates in the direction the error pushes.
+    conditional_integration: bool = True
+    #: Half-width of the error dead-band (joint units; 0: none). Section 4.2, against backlash.
+    deadband_si: float | tuple[float, ...] | np.ndarray = 0.0
+
+
+class PIDState(NamedTuple):
+    integral_si: np.ndarray  # integral term, output units
+    derivative_si: np.ndarray  # filtered derivative term, output units
+    y_prev_si: np.ndarray  # last measurement
+
+
+class PIDOutput(NamedTuple):
+    u_si: np.ndarray  # saturated output
+    u_unsaturated_si: np.ndarray
+    saturated: np.ndarray  # bool
+    error_si: np.ndarray  # error after the dead-band
+
+
+def init(y0_si: np.ndarray, integral_si: np.ndarray | float = 0.0) -> PIDState:
+    """Start at measurement ``y0_si`` (no derivative kick on the first sample) with a given integral."""
+    y0 = np.asarray(y0_si, dtype=float).copy()
+    return PIDState(
+        np.broadcast_to(np.asarray(integral_si, dtype=float), y0.shape).copy(), np.zeros_like(y0), y0
+    )
+
+
+def deadband(error: np.ndarray, half_width: np.ndarray | float) -> np.ndarray:
+    """Continuous dead-band: zero inside ``[-w, w]``, ``e -+ w`` outside."""
+    e = np.asarray(error, dtype=float)
+    return np.sign(e) * np.maximum(np.abs(e) - np.asarray(half_width, dtype=float), 0.0)
+
+
+def step(
+    params: PIDParams,
+    state: PIDState,
+    setpoint_si: np.ndarray,
+    measurement_si: np.ndarray,
+    dt_s: float,
+    feedforward_si: np.ndarray | float = 0.0,
+) -> tuple[PIDState, PIDOutput]:
+    """One controller sample; returns the new state and the output to apply over the next sample."""
+    if dt_s <= 0:
+        raise ValueError(f"dt_s must be positive, got {dt_s}")
+    y = np.asarray(measurement_si, dtype=float)
+    e = deadband(np.asarray(setpoint_si, dtype=float) - y, params.deadband_si)
+    tf = np.asarray(params.derivative_filter_s, dtype=float)
+    d = (tf * state.derivative_si - np.asarray(params.kd, dtype=float) * (y - state.y_prev_si)) / (tf + dt_s)
+    u_star = np.asarray(params.kp, dtype=float) * e + state.integral_si + d + feedforward_si
+    u = np.clip(u_star, params.output_min_si, params.output_max_si)
+    high, low = u_star > u, u_star < u
+    grow = np.asarray(params.ki, dtype=float) * e * dt_s
+    if params.conditional_integration:
+        grow = np.where((high & (grow > 0)) | (low & (grow < 0)), 0.0, grow)
+    lim = np.asarray(params.integrator_limit_si, dtype=float)
+    integral = np.clip(state.integral_si + grow, -lim, lim)
+    return PIDState(integral, d, y.copy()), PIDOutput(u, u_star, high | low, e)

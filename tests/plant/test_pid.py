@@ -1,0 +1,179 @@
+"""Joint PID of section 4.2: anti-windup against a naive integrator, dead-band against backlash."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from console.plant import leadscrew, pid
+from console.plant._integrate import mass_damper_zoh
+from console.plant.pid import PIDParams
+
+DT = 1e-3
+
+
+def _blocked_step_response(params, block_s=3.0, total_s=8.0):
+    """1 kg, 1 N s/m mass told to go to 1 m but held at 0.2 m by an obstacle for ``block_s``."""
+    x, v = 0.0, 0.0
+    state = pid.init(np.array(x))
+    xs = []
+    for k in range(int(total_s / DT)):
+        state, out = pid.step(params, state, np.array(1.0), np.array(x), DT)
+        x, v = mass_damper_zoh(x, v, out.u_si, 1.0, 1.0, DT)
+        if k * DT < block_s and x > 0.2:
+            x, v = 0.2, 0.0
+        xs.append(float(x))
+    return np.array(xs), state
+
+
+AW = PIDParams(
+    kp=40.0,
+    ki=40.0,
+    kd=10.0,
+    derivative_filter_s=5e-3,
+    output_min_si=-5.0,
+    output_max_si=5.0,
+    integrator_limit_si=5.0,
+)
+NAIVE = dataclasses.replace(AW, integrator_limit_si=math.inf, conditional_integration=False)
+
+
+def test_anti_windup_bounds_the_overshoot_after_a_long_saturation():
+    xs, _state = _blocked_step_response(AW)
+    assert xs.max() - 1.0 < 0.15
+    assert xs[-1] == pytest.approx(1.0, abs=2e-3)
+
+
+def test_naive_integrator_winds_up_and_overshoots_far():
+    xs_naive, _ = _blocked_step_response(NAIVE)
+    xs_aw, _ = _blocked_step_response(AW)
+    assert xs_naive.max() - 1.0 > 1.0
+    assert xs_naive.max() - 1.0 > 10 * (xs_aw.max() - 1.0)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        dataclasses.replace(AW, conditional_integration=False),
+        dataclasses.replace(AW, integrator_limit_si=math.inf),
+    ],
+    ids=["clamp-only", "conditional-only"],
+)
+def test_each_anti_windup_measure_alone_beats_the_naive_integrator(params):
+    xs, _ = _blocked_step_response(params)
+    xs_naive, _ = _blocked_step_response(NAIVE)
+    assert xs.max() < 0.5 * xs_naive.max()
+
+
+def test_derivative_on_measurement_gives_no_kick_on_a_setpoint_step():
+    params = PIDParams(kp=2.0, kd=50.0)
+    state = pid.init(np.array(0.0))
+    _, out = pid.step(params, state, np.array(1.0), np.array(0.0), DT)
+    assert out.u_si == pytest.approx(2.0)
+
+
+def test_filtered_derivative_settles_to_minus_kd_times_the_slope():
+    params = PIDParams(kp=0.0, kd=3.0, derivative_filter_s=0.01)
+    state = pid.init(np.array(0.0))
+    for k in range(1, 200):
+        state, out = pid.step(params, state, np.array(0.0), np.array(0.5 * k * DT), DT)
+    assert out.u_si == pytest.approx(-1.5, rel=1e-6)
+
+
+@given(
+    hnp.arrays(float, (40, 3), elements=st.floats(-10, 10)),
+    hnp.arrays(float, (40, 3), elements=st.floats(-10, 10)),
+)
+def test_output_and_integrator_stay_within_their_limits(setpoints, measurements):
+    params = PIDParams(
+        kp=3.0, ki=50.0, kd=0.1, output_min_si=-2.0, output_max_si=1.0, integrator_limit_si=0.5
+    )
+    state = pid.init(np.zeros(3))
+    for r, y in zip(setpoints, measurements, strict=True):
+        state, out = pid.step(params, state, r, y, DT)
+        assert np.all((out.u_si >= -2.0) & (out.u_si <= 1.0))
+        assert np.all(np.abs(state.integral_si) <= 0.5)
+
+
+@given(st.floats(-1, 1), st.floats(0, 0.5))
+def test_deadband_is_zero_inside_and_shrinks_the_error_outside(e, w):
+    out = float(pid.deadband(np.array(e), w))
+    if abs(e) <= w:
+        assert out == 0.0
+    else:
+        assert out == pytest.approx(e - math.copysign(w, e))
+        assert abs(out) <= abs(e) and math.copysign(1, out) == math.copysign(1, e)
+
+
+def test_batched_pid_equals_per_item():
+    rng = np.random.default_rng(6)
+    kp = rng.uniform(1, 5, (4, 3))
+    params = PIDParams(kp=kp, ki=2.0, kd=0.3, derivative_filter_s=2e-3, output_min_si=-1, output_max_si=1)
+    batch = pid.init(np.zeros((4, 3)))
+    singles = [pid.init(np.zeros(3)) for _ in range(4)]
+    for _ in range(50):
+        r, y = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+        batch, out = pid.step(params, batch, r, y, DT)
+        for i in range(4):
+            singles[i], o = pid.step(dataclasses.replace(params, kp=kp[i]), singles[i], r[i], y[i], DT)
+            np.testing.assert_allclose(out.u_si[i], o.u_si, rtol=0, atol=1e-15)
+
+
+# --- Dead-band against backlash (section 4.2) -----------------------------------------------------------
+
+
+def _screw_under_pid(backlash_m, deadband_m, seconds=6.0):
+    """One lead screw (t_p3) under PID on its load position, 1 mm step; returns the error history."""
+    params = leadscrew.LeadScrewParams()
+    params = dataclasses.replace(params, backlash_si=(backlash_m, *params.backlash_si[1:]))
+    ctrl = PIDParams(
+        kp=100.0,
+        ki=200.0,
+        kd=1.4,
+        derivative_filter_s=2e-3,
+        output_min_si=-0.1,
+        output_max_si=0.1,
+        integrator_limit_si=0.05,
+        deadband_si=np.array([deadband_m, 0, 0, 0]),
+    )
+    state = leadscrew.init(params)
+    target = state.x_load_si + np.array([1e-3, 0, 0, 0])
+    cstate = pid.init(state.x_load_si)
+    err, vel = [], []
+    for _ in range(int(seconds / DT)):
+        cstate, out = pid.step(ctrl, cstate, target, state.x_load_si, DT)
+        state, _ = leadscrew.step(params, state, leadscrew.LeadScrewInputs(out.u_si, np.zeros(4)), DT)
+        err.append(state.x_load_si[0] - target[0])
+        vel.append(state.v_load_si[0])
+    return np.array(err), np.array(vel)
+
+
+def _reversals(v):
+    s = np.sign(v[np.abs(v) > 1e-9])
+    return int(np.count_nonzero(np.diff(s)))
+
+
+def test_backlash_makes_the_pid_loop_hunt_without_a_deadband():
+    err, vel = _screw_under_pid(1e-4, 0.0)
+    late_err, late_vel = err[-3000:], vel[-3000:]
+    assert np.ptp(late_err) > 5e-5  # a limit cycle of the order of the backlash
+    assert _reversals(late_vel) >= 20
+
+
+def test_same_loop_without_backlash_settles():
+    err, vel = _screw_under_pid(0.0, 0.0)
+    assert np.ptp(err[-3000:]) < 1e-7 and _reversals(vel[-3000:]) == 0
+
+
+@pytest.mark.parametrize("deadband_m", [2.5e-5, 5e-5, 1e-4])
+def test_deadband_stops_the_limit_cycle_within_the_band(deadband_m):
+    err, vel = _screw_under_pid(1e-4, deadband_m)
+    assert np.all(np.abs(vel[-3000:]) < 1e-9)  # at rest (round-off only)
+    assert np.ptp(err[-3000:]) < 1e-9
+    assert abs(err[-1]) <= deadband_m
