@@ -1,0 +1,139 @@
+"""The browser console: a viser scene and GUI driven by the loop's snapshots, sending it commands.
+
+:class:`ConsoleUI` builds the scene (:mod:`~console.ui.scene`), the handle gizmo (:mod:`~console.ui.handle`),
+the control panel (:mod:`~console.ui.panels`), the readouts (:mod:`~console.ui.status`) and the live plots
+(:mod:`~console.ui.plots`) on a server it is given, and runs one publisher thread. Each frame the publisher
+takes the latest snapshot, updates everything inside one ``server.atomic()`` block (browsers apply the frame
+as a whole) and flushes, so a change reaches the browser in a couple of milliseconds rather than at viser's
+next send window. It publishes at :data:`~console.config.SCENE_RATE_HZ`, never at the loop rate.
+
+The UI talks to the loop only through its client: callbacks send commands, the publisher reads snapshots.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from console.config import SCENE_RATE_HZ
+from console.ui.bindings import ConfigBindings
+from console.ui.handle import HandleGizmo
+from console.ui.panels import ControlPanel
+from console.ui.plots import LivePlots
+from console.ui.scene import SceneView
+from console.ui.status import StatusView
+
+DEFAULT_ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
+
+
+def _controllers() -> dict[str, Any]:
+    from console.sim.liveconfig import controller_specs
+
+    return controller_specs()
+
+
+class ConsoleUI:
+    """``ConsoleUI(server, loop).start()``; ``stop()`` ends the publisher (the server is the caller's).
+
+    ``loop`` is a :class:`~console.sim.client.LoopClient` or anything with its ``snapshot``, ``send`` and
+    ``call`` methods. ``controllers`` defaults to the controller registry of ``console.teleop``.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        loop,
+        *,
+        assets_dir: Path | str | None = DEFAULT_ASSETS_DIR,
+        controllers: dict[str, Any] | None = None,
+        rate_hz: float = SCENE_RATE_HZ,
+        shadows: bool = False,
+    ):
+        self.server = server
+        self.loop = loop
+        self.rate_hz = float(rate_hz)
+        snap = loop.snapshot()
+        controllers = _controllers() if controllers is None else controllers
+        assets = Path(assets_dir) if assets_dir is not None else None
+        self.bindings = ConfigBindings(server, loop)
+        self.status = StatusView(server)
+        self.panel = ControlPanel(server, self.bindings, controllers, snap["config"])
+        self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
+        self.scene = SceneView(server, assets, shadows=shadows)
+        self.gizmo = HandleGizmo(server, loop)
+        self.frames = 0  # frames published (tests, benchmarks)
+        self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
+        self.errors = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_time: float | None = None
+        self.publish(snap)
+
+    # lifecycle --------------------------------------------------------------------------------------
+    def start(self) -> ConsoleUI:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="console-ui-publisher", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def __enter__(self) -> ConsoleUI:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # publishing -------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                snap = self.loop.snapshot()
+                if snap.get("time_s") != self._last_time:
+                    self.publish(snap)
+            except Exception:
+                # One bad frame must not end the console: count it, say why once in a while.
+                self.errors += 1
+                if self.errors <= 3 or self.errors % 500 == 0:
+                    traceback.print_exc()
+            next_t += period
+            delay = next_t - time.perf_counter()
+            if delay < -period:
+                next_t = time.perf_counter()  # fell behind (e.g. a big mesh went out): do not burst
+            elif delay > 0:
+                self._stop.wait(delay)
+
+    def publish(self, snap: dict) -> None:
+        """Draw one snapshot: scene, gizmo, widgets, readouts, plots; one atomic frame, then flush."""
+        t0 = time.perf_counter()
+        with self.server.atomic():
+            self.scene.update(snap)
+            self.gizmo.update(snap)
+            self.panel.sync(snap)
+            self.status.update(snap)
+            self.plots.push(snap)
+        self.server.flush()
+        self._last_time = snap.get("time_s")
+        self.frame_s[self.frames % len(self.frame_s)] = time.perf_counter() - t0
+        self.frames += 1
+
+    # surfaces ---------------------------------------------------------------------------------------
+    def show_surface(self, name: str, vertices, faces, colors=None, T_world_mesh=None):
+        """Show or replace a surface mesh (e.g. a depth reconstruction) registered at ``T_world_mesh``."""
+        return self.scene.show_surface(name, vertices, faces, colors, T_world_mesh)
+
+    def remove_surface(self, name: str) -> None:
+        self.scene.remove_surface(name)

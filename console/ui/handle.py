@@ -1,0 +1,73 @@
+"""The master handle gizmo: the operator's hand, in the browser.
+
+Dragging the gizmo sets where the operator *means* the handle to be (``SetMasterTarget``, master base frame);
+the simulated hand pulls the handle towards it through its own impedance, so the force displayed to the
+operator visibly holds the handle back from the gizmo. While nobody drags, the gizmo follows the loop's
+target (so a reset, a clutch re-alignment or a script moves it in every browser).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import viser
+
+from console.sim.commands import SetMasterTarget
+from console.ui.scene import MASTER_BASE
+
+#: After a drag the loop's target lags the last command by a few snapshots; following it again before it
+#: catches up would snap the gizmo back for a frame. Wait for the target to arrive, at most this long (s).
+SETTLE_S = 0.5
+#: The loop's target counts as arrived within this distance of the last sent one (m).
+SETTLE_M = 1e-4
+
+
+class HandleGizmo:
+    def __init__(self, server: viser.ViserServer, loop, *, scale_m: float = 0.07):
+        self._loop = loop
+        self._lock = threading.Lock()
+        self._dragging: set[int | None] = set()
+        self._last_sent: tuple[np.ndarray, float] | None = None
+        self.controls = server.scene.add_transform_controls(
+            f"{MASTER_BASE}/operator_target", scale=scale_m, line_width=2.0, depth_test=False, opacity=0.9
+        )
+        self.sent = 0  # commands sent (tests, benchmarks)
+        self.controls.on_update(self._on_update)
+
+    async def _on_update(self, event: viser.TransformControlsEvent) -> None:
+        # async: runs on viser's event loop in arrival order, so "end" never overtakes an "update".
+        # Putting a command on the loop's queue does not block.
+        self.drag(event.phase, event.client_id, event.target.position, event.target.wxyz)
+
+    def drag(self, phase: str, who: int | None, position, wxyz) -> None:
+        with self._lock:
+            if phase == "start":
+                self._dragging.add(who)
+            elif phase == "end":
+                self._dragging.discard(who)
+            p = np.asarray(position, dtype=float)
+            q = np.asarray(wxyz, dtype=float)
+            self._last_sent = (p, time.monotonic())
+        self._loop.send(SetMasterTarget(tuple(map(float, p)), tuple(map(float, q))))
+        self.sent += 1
+
+    @property
+    def dragging(self) -> bool:
+        return bool(self._dragging)
+
+    def update(self, snap: dict) -> None:
+        """Follow the loop's target unless a drag is on or its last command has not arrived yet."""
+        target = snap["master"]["target"]
+        p = np.asarray(target["position_m"], dtype=float)
+        with self._lock:
+            if self._dragging:
+                return
+            if self._last_sent is not None:
+                sent, t = self._last_sent
+                if np.linalg.norm(p - sent) > SETTLE_M and time.monotonic() - t < SETTLE_S:
+                    return
+                self._last_sent = None
+        self.controls.position = p
+        self.controls.wxyz = np.asarray(target["wxyz"], dtype=float)

@@ -1,0 +1,180 @@
+"""The two machines as sets of rigid bodies: a mesh per body and its pose from a snapshot.
+
+With ``console.kinematics`` present, a body's pose is ``link_poses`` of the snapshot's joint state (master:
+``joints_rad``; slave: ``serial``, ``actuators`` and the gripper opening) and its mesh comes from the
+generated GLBs in ``assets/`` (``<robot>_links.glb`` with one node per link, or ``<robot>/<link>.glb``),
+else from the stand-ins of :mod:`console.ui.primitives`. Without the kinematics the machines are drawn as a
+few primitives posed from the Cartesian poses in the snapshot, so the console still shows something true.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from console.ui import layout, primitives
+from console.ui.frames import pose_json_matrix
+
+#: Pose-only fallback: this much of the tool shaft sticks out of the trocar (m).
+SHAFT_OUTSIDE_M = 0.10
+
+
+@dataclass(frozen=True)
+class Body:
+    """One rigid body in its own frame: either GLB bytes or a triangle mesh with one colour."""
+
+    name: str
+    color: tuple[int, int, int]
+    glb: bytes | None = None
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """Bodies and ``poses(snapshot) -> {body: T_base_body}`` (base: the fulcrum, or the master base).
+
+    ``scales(snapshot)`` gives per-body (x, y, z) scale for primitives that stretch (the fallback shaft).
+    """
+
+    name: str
+    bodies: dict[str, Body]
+    poses: Callable[[dict], dict[str, np.ndarray]]
+    scales: Callable[[dict], dict[str, tuple[float, float, float]]] | None = None
+    from_kinematics: bool = False
+
+
+def _glb_meshes(assets_dir: Path | None, robot: str, names) -> dict[str, bytes]:
+    """GLB bytes per link: from ``<robot>/<link>.glb`` files, or split out of ``<robot>_links.glb``."""
+    out: dict[str, bytes] = {}
+    if assets_dir is None:
+        return out
+    for name in names:
+        path = assets_dir / robot / f"{name}.glb"
+        if path.is_file():
+            out[name] = path.read_bytes()
+    combined = assets_dir / f"{robot}_links.glb"
+    if combined.is_file() and len(out) < len(names):
+        scene = trimesh.load(combined, force="scene")
+        for node in scene.graph.nodes_geometry:
+            _, geometry = scene.graph[node]
+            link = node if node in names else geometry if geometry in names else None
+            if link is None or link in out:
+                continue
+            # Meshes are authored in their link's frame: drop any node placement of the combined file.
+            with io.BytesIO() as buf:
+                trimesh.Scene(scene.geometry[geometry].copy()).export(buf, file_type="glb")
+                out[link] = buf.getvalue()
+    return out
+
+
+def _kinematic(robot: str, joints_of, stand_ins, assets_dir: Path | None) -> RobotModel | None:
+    try:
+        module = importlib.import_module(f"console.kinematics.{robot}")
+        link_poses = module.link_poses
+        names = tuple(link_poses(joints_of(None)))
+    except Exception:  # not written yet, or not in the shape expected here
+        return None
+    glbs = _glb_meshes(assets_dir, robot, names)
+    bodies = {}
+    for name in names:
+        if name in glbs:
+            bodies[name] = Body(name, layout.COLOR_SLAVE, glb=glbs[name])
+        elif name in stand_ins:
+            (v, f), color = stand_ins[name]
+            bodies[name] = Body(name, color, vertices=v, faces=f)
+    last: dict[str, np.ndarray] = {}
+
+    def poses(snap: dict) -> dict[str, np.ndarray]:
+        nonlocal last
+        try:
+            last = {k: T for k, T in link_poses(joints_of(snap)).items() if k in bodies}
+        except Exception:
+            pass  # joints the model refuses (out of its workspace): keep the last drawable pose
+        return last
+
+    return RobotModel(robot, bodies, poses, from_kinematics=True)
+
+
+def _master_joints(snap: dict | None):
+    return np.zeros(6) if snap is None else np.asarray(snap["master"]["joints_rad"], dtype=float)
+
+
+def _slave_joints(snap: dict | None):
+    from console.kinematics import slave
+
+    if snap is None:
+        T = np.eye(4)
+        T[2, 3] = 0.1
+        return slave.inverse_kinematics(T)
+    s = snap["slave"]
+    return slave.SlaveJoints(
+        slave.SerialJoints(*map(float, s["serial"])),
+        slave.SlaveActuators(*map(float, s["actuators"])),
+        float(s["gripper_opening_m"]),
+    )
+
+
+def master_model(assets_dir: Path | None) -> RobotModel:
+    return _kinematic("master", _master_joints, primitives.master_links(), assets_dir) or _pose_master()
+
+
+def slave_model(assets_dir: Path | None) -> RobotModel:
+    return _kinematic("slave", _slave_joints, primitives.slave_links(), assets_dir) or _pose_slave()
+
+
+def _prim(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32)
+
+
+def _pose_master() -> RobotModel:
+    """A stylus at the handle pose over a base box: enough to see the handle move."""
+    stylus = trimesh.creation.cylinder(radius=0.006, segment=((0, -0.05, 0), (0, 0.05, 0)))
+    base = trimesh.creation.box(extents=(0.16, 0.16, 0.06))
+    base.apply_translation((0.0, 0.0, -0.07))
+    bodies = {
+        "base": Body("base", layout.COLOR_MASTER, None, *_prim(base)),
+        "stylus": Body("stylus", layout.COLOR_TOOL, None, *_prim(stylus)),
+    }
+
+    def poses(snap: dict) -> dict[str, np.ndarray]:
+        return {"base": np.eye(4), "stylus": pose_json_matrix(snap["master"]["pose"])}
+
+    return RobotModel("master", bodies, poses)
+
+
+def _pose_slave() -> RobotModel:
+    """A shaft from outside the trocar through the fulcrum towards the tool tip, and the jaws."""
+    shaft = trimesh.creation.cylinder(radius=0.005, segment=((0, 0, 0), (0, 0, 1)), sections=16)
+    jaws = trimesh.creation.box(extents=(0.004, 0.008, 0.02))
+    jaws.apply_translation((0.0, 0.0, -0.01))
+    bodies = {
+        "shaft": Body("shaft", layout.COLOR_TOOL, None, *_prim(shaft)),
+        "jaws": Body("jaws", layout.COLOR_TOOL, None, *_prim(jaws)),
+    }
+
+    def _shaft(snap: dict) -> tuple[np.ndarray, float]:
+        p = np.asarray(snap["slave"]["pose"]["position_m"], dtype=float)
+        depth = float(np.linalg.norm(p))
+        n = p / depth if depth > 1e-6 else np.array([0.0, 0.0, 1.0])
+        # Any frame with z along the tool line will do: the shaft is round.
+        x = np.cross([0.0, 1.0, 0.0], n)
+        x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        T = np.eye(4)
+        T[:3, :3] = np.column_stack([x, np.cross(n, x), n])
+        T[:3, 3] = -SHAFT_OUTSIDE_M * n
+        return T, depth + SHAFT_OUTSIDE_M
+
+    def poses(snap: dict) -> dict[str, np.ndarray]:
+        return {"shaft": _shaft(snap)[0], "jaws": pose_json_matrix(snap["slave"]["pose"])}
+
+    def scales(snap: dict) -> dict[str, tuple[float, float, float]]:
+        return {"shaft": (1.0, 1.0, _shaft(snap)[1])}
+
+    return RobotModel("slave", bodies, poses, scales)

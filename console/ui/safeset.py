@@ -1,0 +1,68 @@
+"""The report's velocity-force safe set (ch. 6) as two curves over the contact force, for the phase plot.
+
+The boundary is the safety layer's (``safe_set_boundary(params, n=...)`` of ``console.safety``); this module
+only asks it and reshapes the answer to what uPlot's aligned mode draws: one sorted force grid from 0 to
+``F_max`` with the largest safe velocity into the tissue (approach and contact) and the smallest one (contact
+only: NaN below ``F_min``). The layer's parameters are its defaults with the bounds in force and any field
+the snapshot's ``safety.params`` object names. Without the safety layer the curves are NaN and the plot shows
+the state point alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+
+import numpy as np
+
+#: Points along the force axis (contact part; the approach part gets a tenth).
+N_POINTS = 64
+
+
+def _safety_api():
+    for name in ("console.safety", "console.safety.boundary"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        fn = getattr(module, "safe_set_boundary", None)
+        if fn is not None:
+            break
+    else:
+        return None, None
+    params = getattr(importlib.import_module("console.safety"), "SafetyParams", None)
+    if params is None:
+        try:
+            params = importlib.import_module("console.safety.hybrid").SafetyParams
+        except (ImportError, AttributeError):
+            return None, None
+    return fn, params
+
+
+def safety_params(params_cls, safety: dict):
+    """The layer's parameters for the bounds in force (and any field the snapshot names)."""
+    fields = {f.name for f in dataclasses.fields(params_cls)}
+    extra = {k: v for k, v in (safety.get("params") or {}).items() if k in fields}
+    values = {"f_min_n": float(safety["f_min_n"]), "f_max_n": float(safety["f_max_n"]), **extra}
+    return params_cls(**{k: v for k, v in values.items() if k in fields})
+
+
+def phase_curves(safety: dict, n: int = N_POINTS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(force_n, v_min_m_s, v_max_m_s)`` over ``[0, F_max]`` for the safety settings in force."""
+    fn, params_cls = _safety_api()
+    if fn is not None:
+        try:
+            return _curves(fn(safety_params(params_cls, safety), n=n))
+        except Exception:
+            pass  # a boundary the plot cannot draw leaves the plot, not the console, without it
+    f = np.linspace(0.0, float(safety["f_max_n"]), n)
+    return f, np.full(n, np.nan), np.full(n, np.nan)
+
+
+def _curves(b: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    f_c = np.asarray(b["contact_force_n"], dtype=float)
+    f_a = np.asarray(b["approach_force_n"], dtype=float)[:-1]  # its last point is the contact's first
+    f = np.concatenate([f_a, f_c])
+    hi = np.concatenate([np.asarray(b["approach_upper_m_s"], dtype=float)[:-1], b["contact_upper_m_s"]])
+    lo = np.concatenate([np.full(f_a.shape, np.nan), np.asarray(b["contact_lower_m_s"], dtype=float)])
+    return f, lo, hi

@@ -1,0 +1,272 @@
+"""The 3D scene: the room, both machines posed from snapshots, tissue, safety shell, force arrows, surfaces.
+
+Scene tree (names carry the frame their children are expressed in)::
+
+    /room/...                     patient, table, console desk (world)
+    /fulcrum                      T_world_fulcrum: slave bodies, tissue, shell, contact-force arrow
+    /master_base                  T_world_master_base: master bodies, displayed-force arrow, hand offset
+    /surfaces/<name>              reconstructed surfaces, each at its own T_world_mesh
+
+Everything that moves is updated in :meth:`SceneView.update`, called by the publisher inside one
+``server.atomic()`` block per frame; viser skips setters whose value did not change.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+import viser
+import viser.transforms as vtf
+
+from console.ui import layout, models, tissue
+from console.ui.frames import wxyz_position
+
+FULCRUM = "/fulcrum"
+MASTER_BASE = "/master_base"
+#: A body pose that changed less than this (m, or quaternion components) is not re-sent.
+POSE_TOL = 1e-5
+
+
+def _arrow_points(start: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+    return np.stack([start, start + layout.FORCE_ARROW_M_PER_N * force_n])[None].astype(np.float32)
+
+
+class SceneView:
+    def __init__(self, server: viser.ViserServer, assets_dir: Path | None, *, shadows: bool = False):
+        self._server = server
+        self._scene = server.scene
+        # Shadow maps cost every browser a render pass per light per frame: off unless asked for.
+        self._scene.configure_default_lights(cast_shadow=shadows)
+        self.master = models.master_model(assets_dir)
+        self.slave = models.slave_model(assets_dir)
+        self._add_room()
+        self._bodies = {
+            robot.name: self._add_bodies(frame, robot)
+            for frame, robot in ((FULCRUM, self.slave), (MASTER_BASE, self.master))
+        }
+        self._last_state: dict[str, tuple[list[str], np.ndarray]] = {}
+        self._tissue_key: tuple | None = None
+        self._tissue_mesh = None
+        self._shell = None
+        s = self._scene
+        zero = np.zeros((1, 2, 3), dtype=np.float32)
+        arrow = {
+            "shaft_radius": layout.FORCE_ARROW_SHAFT_M,
+            "head_radius": layout.FORCE_ARROW_HEAD_M,
+            "head_length": 2 * layout.FORCE_ARROW_HEAD_M,
+        }
+        self.force_env = s.add_arrows(
+            f"{FULCRUM}/force_environment", zero, layout.COLOR_FORCE_ENV, visible=False, **arrow
+        )
+        self.force_feedback = s.add_arrows(
+            f"{MASTER_BASE}/force_feedback", zero, layout.COLOR_FORCE_FEEDBACK, visible=False, **arrow
+        )
+        self.hand_offset = s.add_line_segments(
+            f"{MASTER_BASE}/hand_offset",
+            zero,
+            layout.COLOR_TARGET,
+            thickness=2.0,
+            thickness_units="screen",
+            visible=False,
+        )
+        self.mode_label = s.add_label(
+            "/room/mode", "", position=(0.30, 0.0, 1.22), anchor="bottom-center", font_screen_scale=1.4
+        )
+        self.surfaces: dict[str, viser.SceneNodeHandle] = {}
+
+    # building ---------------------------------------------------------------------------------------
+    def _add_room(self) -> None:
+        s = self._scene
+        s.set_up_direction("+z")
+        self._server.initial_camera.position = layout.CAMERA_POSITION
+        self._server.initial_camera.look_at = layout.CAMERA_LOOK_AT
+        s.add_grid("/room/floor", width=3.0, height=3.0, cell_size=0.25, section_size=1.0)
+        for name, size, center, color, opacity in (
+            ("table", layout.TABLE_SIZE_M, layout.TABLE_CENTER_WORLD, layout.COLOR_TABLE, None),
+            ("patient", layout.PATIENT_SIZE_M, layout.PATIENT_CENTER_WORLD, layout.COLOR_PATIENT, 0.22),
+            ("console", layout.CONSOLE_SIZE_M, layout.CONSOLE_CENTER_WORLD, layout.COLOR_TABLE, None),
+        ):
+            s.add_box(f"/room/{name}", dimensions=size, color=color, position=center, opacity=opacity)
+        for frame, T in ((FULCRUM, layout.T_WORLD_FULCRUM), (MASTER_BASE, layout.T_WORLD_MASTER_BASE)):
+            wxyz, p = wxyz_position(T)
+            s.add_frame(frame, wxyz=wxyz, position=p, axes_length=0.04, axes_radius=0.0015)
+        # The trocar: a short ring around the fulcrum, in the abdominal wall.
+        ring = trimesh.creation.annulus(r_min=0.007, r_max=0.014, height=0.012)
+        s.add_mesh_simple(
+            f"{FULCRUM}/trocar",
+            np.asarray(ring.vertices, np.float32),
+            np.asarray(ring.faces, np.uint32),
+            color=layout.COLOR_TROCAR,
+        )
+        s.add_label(f"{FULCRUM}/trocar_label", "trocar (fulcrum)", position=(0.03, 0.0, -0.01))
+        s.add_label("/room/slave_label", "slave", position=(0.30, 0.19, 1.05))
+        s.add_label("/room/master_label", "master", position=(-0.35, 0.19, 1.05))
+
+    def _add_bodies(self, frame: str, robot: models.RobotModel) -> dict[str, viser.SceneNodeHandle]:
+        handles = {}
+        for name, body in robot.bodies.items():
+            path = f"{frame}/{robot.name}/{name}"
+            if body.glb is not None:
+                handles[name] = self._scene.add_glb(path, body.glb)
+            else:
+                handles[name] = self._scene.add_mesh_simple(path, body.vertices, body.faces, color=body.color)
+        return handles
+
+    # per frame --------------------------------------------------------------------------------------
+    def update(self, snap: dict) -> None:
+        for robot in (self.slave, self.master):
+            self._pose_bodies(robot, robot.poses(snap))
+            if robot.scales is not None:
+                handles = self._bodies[robot.name]
+                for name, scale in robot.scales(snap).items():
+                    handles[name].scale = scale
+        self._update_tissue(snap)
+        self._update_forces(snap)
+        self.mode_label.text = mode_text(snap["mode"])
+
+    def _pose_bodies(self, robot: models.RobotModel, poses: dict[str, np.ndarray]) -> None:
+        """Set the poses that moved: one vectorized conversion and comparison per machine, because each
+        viser setter costs ~0.1 ms even when it finds nothing changed."""
+        if not poses:
+            return
+        names = list(poses)
+        T = np.stack([poses[n] for n in names])
+        state = np.concatenate([vtf.SO3.from_matrix(T[:, :3, :3]).wxyz, T[:, :3, 3]], axis=1)
+        last = self._last_state.get(robot.name)
+        if last is None or last[0] != names:
+            moved = np.ones(len(names), dtype=bool)
+        else:
+            moved = np.abs(state - last[1]).max(axis=1) > POSE_TOL
+        handles = self._bodies[robot.name]
+        for i in np.flatnonzero(moved):
+            handles[names[i]].wxyz = state[i, :4]
+            handles[names[i]].position = state[i, 4:]
+        self._last_state[robot.name] = (names, state)
+
+    def _update_tissue(self, snap: dict) -> None:
+        key, build = tissue.current(snap)
+        if key != self._tissue_key:
+            self._tissue_key = key
+            self._rebuild_tissue(build())
+        if self._shell is None:
+            return
+        safety = snap["safety"]
+        margin = float(safety.get("margin_m") or layout.DEFAULT_SAFETY_MARGIN_M)
+        if margin != self._shell_margin:
+            self._shell_margin = margin
+            self._shell.vertices = self.tissue_patch.offset(margin)
+        self._shell.visible = bool(safety["enabled"])
+        self._shell.color = layout.COLOR_SHELL_ACTIVE if safety["active"] else layout.COLOR_SHELL_IDLE
+
+    def _rebuild_tissue(self, patch: tissue.Patch | None) -> None:
+        for handle in (self._tissue_mesh, self._shell):
+            if handle is not None:
+                handle.remove()
+        self._tissue_mesh = self._shell = None
+        self.tissue_patch = patch
+        if patch is None:
+            return
+        self._tissue_mesh = self._scene.add_mesh_simple(
+            f"{FULCRUM}/tissue", patch.vertices, patch.faces, color=layout.COLOR_TISSUE, side="double"
+        )
+        self._shell_margin = layout.DEFAULT_SAFETY_MARGIN_M
+        self._shell = self._scene.add_mesh_simple(
+            f"{FULCRUM}/safety_shell",
+            patch.offset(self._shell_margin),
+            patch.faces,
+            color=layout.COLOR_SHELL_IDLE,
+            opacity=0.3,
+            side="double",
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+
+    def _update_forces(self, snap: dict) -> None:
+        tip = np.asarray(snap["slave"]["pose"]["position_m"], dtype=float)
+        f_env = np.asarray(snap["forces"]["environment_n"], dtype=float)
+        self.force_env.visible = bool(np.linalg.norm(f_env) > layout.FORCE_ARROW_MIN_N)
+        if self.force_env.visible:
+            self.force_env.points = _arrow_points(tip, f_env)
+        handle = np.asarray(snap["master"]["pose"]["position_m"], dtype=float)
+        f_fb = np.asarray(snap["forces"]["feedback_n"], dtype=float)
+        self.force_feedback.visible = bool(np.linalg.norm(f_fb) > layout.FORCE_ARROW_MIN_N)
+        if self.force_feedback.visible:
+            self.force_feedback.points = _arrow_points(handle, f_fb)
+        # The hand's pull: from where the operator means the handle to be to where it is.
+        target = np.asarray(snap["master"]["target"]["position_m"], dtype=float)
+        self.hand_offset.visible = bool(np.linalg.norm(target - handle) > 1e-3)
+        if self.hand_offset.visible:
+            self.hand_offset.points = np.stack([target, handle])[None].astype(np.float32)
+
+    # surfaces ---------------------------------------------------------------------------------------
+    def show_surface(
+        self,
+        name: str,
+        vertices: np.ndarray,
+        faces: np.ndarray,
+        colors: np.ndarray | tuple[int, int, int] | None = None,
+        T_world_mesh: np.ndarray | None = None,
+    ) -> viser.SceneNodeHandle:
+        """Show (or replace) a surface mesh, e.g. a reconstruction, at ``T_world_mesh`` (default: fulcrum).
+
+        A surface with the same faces and a single colour is updated in place (vertices only: cheap);
+        per-vertex colours (V, 3) go through a GLB, which costs more, so stream those sparingly.
+        """
+        vertices = np.asarray(vertices, dtype=np.float32)
+        faces = np.asarray(faces, dtype=np.uint32)
+        assert vertices.ndim == 2 and vertices.shape[1] == 3, f"vertices are (V, 3), got {vertices.shape}"
+        assert faces.ndim == 2 and faces.shape[1] == 3, f"faces are (F, 3), got {faces.shape}"
+        T = layout.T_WORLD_FULCRUM if T_world_mesh is None else np.asarray(T_world_mesh, dtype=float)
+        wxyz, p = wxyz_position(T)
+        path = f"/surfaces/{name}"
+        per_vertex = colors is not None and np.asarray(colors).ndim == 2
+        old = self.surfaces.get(name)
+        with self._server.atomic():
+            if (
+                isinstance(old, viser.MeshHandle)
+                and not per_vertex
+                and old.faces.shape == faces.shape
+                and np.array_equal(old.faces, faces)
+            ):
+                old.vertices = vertices
+                if colors is not None:
+                    old.color = tuple(int(c) for c in colors)
+                old.wxyz, old.position = wxyz, p
+                return old
+            if old is not None:
+                old.remove()
+            if per_vertex:
+                colors = np.asarray(colors)
+                if colors.dtype != np.uint8:
+                    colors = np.clip(colors * 255 if colors.max() <= 1.0 else colors, 0, 255).astype(np.uint8)
+                mesh = trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
+                handle = self._scene.add_mesh_trimesh(path, mesh, wxyz=wxyz, position=p)
+            else:
+                color = (200, 170, 150) if colors is None else tuple(int(c) for c in colors)
+                handle = self._scene.add_mesh_simple(
+                    path, vertices, faces, color=color, side="double", wxyz=wxyz, position=p
+                )
+            self.surfaces[name] = handle
+        return handle
+
+    def remove_surface(self, name: str) -> None:
+        handle = self.surfaces.pop(name, None)
+        if handle is not None:
+            handle.remove()
+
+
+MODE_TEXT = {
+    "following": "following",
+    "clutched": "clutched: master free, slave holds",
+    "safety_override": "SAFETY OVERRIDE: force bound active",
+    "link_lost": "LINK LOST: slave holds",
+    "estop": "E-STOP",
+    "paused": "paused",
+    "holding": "holding",
+}
+
+
+def mode_text(mode: str) -> str:
+    return MODE_TEXT.get(mode, mode)

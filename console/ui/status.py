@@ -1,0 +1,75 @@
+"""Readouts: operating state, loop rate and step-time p99, delays, link, forces, passivity energy.
+
+One markdown block at the top of the panel, rewritten a few times a second (:data:`STATUS_RATE_HZ`), and
+only when its text changed.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import viser
+
+#: Readouts are rewritten at this rate (Hz): faster is unreadable and costs a message each.
+STATUS_RATE_HZ = 5.0
+
+# Plain words: a headless or minimal browser may have no emoji font.
+MODE_BADGE = {
+    "following": "FOLLOWING",
+    "clutched": "CLUTCHED",
+    "safety_override": "SAFETY OVERRIDE",
+    "link_lost": "LINK LOST",
+    "estop": "E-STOP",
+    "paused": "PAUSED",
+    "holding": "HOLDING",
+}
+
+
+def status_markdown(snap: dict) -> str:
+    loop = snap["loop"]
+    delay = snap["delay_ms"]
+    safety = snap["safety"]
+    f_env = float(np.linalg.norm(snap["forces"]["environment_n"]))
+    f_fb = float(np.linalg.norm(snap["forces"]["feedback_n"]))
+    link = snap["link"]
+    lines = [
+        f"**{MODE_BADGE.get(snap['mode'], snap['mode'])}** · {snap['controller']} · "
+        f"t = {snap['time_s']:.1f} s",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| loop | {loop['rate_hz']:.1f} Hz, step p99 {loop['step_p99_ms']:.2f} ms |",
+        f"| delay | {delay['forward']} ms → / ← {delay['backward']} ms |",
+        f"| link | {link['status']} ({link['kind']}) |",
+        f"| force | {f_env:.2f} N on tissue, {f_fb:.2f} N felt |",
+        f"| safety | {'on' if safety['enabled'] else 'off'}"
+        f"{', **active**' if safety['active'] else ''}, {1e3 * safety['distance_m']:.1f} mm to tissue |",
+        f"| passivity | {snap['passivity_energy_j']:.4f} J |",
+    ]
+    events = safety.get("events") or []
+    if events:
+        last = events[-1]
+        lines += [
+            "",
+            f"*last event ({last.get('time_s', 0.0):.1f} s): {last.get('message', last.get('kind'))}*",
+        ]
+    return "\n".join(lines)
+
+
+class StatusView:
+    def __init__(self, server: viser.ViserServer):
+        self.markdown = server.gui.add_markdown("*waiting for the loop…*")
+        self._last = 0.0
+        self._mode: str | None = None
+
+    def update(self, snap: dict, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        # A change of operating state shows at once; the numbers can wait for the next tick.
+        if now - self._last < 1.0 / STATUS_RATE_HZ and snap["mode"] == self._mode:
+            return
+        self._last = now
+        self._mode = snap["mode"]
+        text = status_markdown(snap)
+        if text != self.markdown.content:
+            self.markdown.content = text
