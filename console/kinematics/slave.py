@@ -226,6 +226,8 @@ def parallel_joints(joints: SlaveJoints, geometry: SlaveGeometry | None = None) 
     """All gross-stage joints (passive ones too) for a joint state: (3.11)-(3.37) on its serial part."""
     geom = _geometry(geometry)
     s = joints.serial
+    check_finite("serial joints", s)
+    check_finite("gripper_opening_m", [joints.gripper_opening_m])
     R, _ = serial_forward((s[0], s[1], s[2], 0.0, 0.0, 0.0), 0.0)  # the ball-joint rotation alone
     return parallel_inverse((R[2], R[5], R[8]), s.theta_s4_m, R, geom)
 
