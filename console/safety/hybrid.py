@@ -14,19 +14,21 @@ between samples and braking starts late (the approach case peaks at 53.8 N inste
 
 1. *Tightening by the worst case over one sample* (``sampled=True``). A command is admitted for the next
    sample only if every state it can reach during the sample, for every stiffness up to ``k_max`` and any
-   instant of first contact, stays in the safe set. Over a sample ``h`` the reachable states lie in a box:
-   ``|v|`` is bounded by ``V = (|v| + h (tau_m + F) / m) / (1 - k_max h^2 / m)``, so ``F`` stays within
-   ``F -+ k_max h V``; and with ``tau`` held, ``v`` rises at most to ``v + h max(0, tau - F_lo) / m`` and then
-   ``F`` at most to ``F + k_max h max(0, v_hi)``. The upper margin is increasing in ``F`` and ``v``, so the
-   box corner decides, and solving the corner's quadratic for ``v_hi`` gives the largest admissible force
-   ``tau_hi`` in closed form (likewise ``tau_lo`` from the lower margin, which is concave in ``F``, so its two
-   ``F`` corners decide). The applied force is the command clipped to ``[tau_lo, tau_hi]``; when no force is
-   admissible the saddle control is applied, which keeps the continuous safe set invariant on its own. By
-   induction the state never leaves the safe set: the bounds hold for the sampled plant exactly, not to
-   within a tolerance. The clip is continuous in the state, so the force tends to ``-+tau_m`` as the state
-   nears the boundary even without smoothing.
+   instant of first contact, stays in the safe set. The set is a sublevel set of
+   ``W_up = k_max m max(v, 0)^2 + (tau_m + F)^2 <= (tau_m + F_max)^2`` (6.13), and along any motion with
+   ``tau`` held and ``k <= k_max``, ``dW_up/dt <= 2 k_max (tau + tau_m) max(v, 0)``. Over a sample ``h``,
+   ``max(v, 0)`` stays below ``v_in = max(0, v + h max(0, tau - F_lo) / m)`` where ``F_lo = F - k_max h V``
+   bounds the force from below and ``V = (|v| + h (tau_m + F) / m) / (1 - k_max h^2 / m)`` the speed. So
+   ``tau`` is admissible if ``2 k_max h (tau + tau_m) v_in`` fits in the budget ``(tau_m + F_max)^2 - W_up``:
+   linear, then quadratic in ``tau``, so the largest admissible force ``tau_hi`` is in closed form. The
+   lower bound (6.21) is the mirror image (``tau_lo``, with an extra term for forces above ``tau_m``). The
+   applied force is the command clipped to ``[tau_lo, tau_hi]``. As the budget runs out ``tau_hi`` falls
+   continuously to ``-tau_m``, the saddle control, which keeps the continuous safe set invariant on its
+   own. By induction the state never leaves the safe set: the bounds hold for the sampled plant exactly
+   (measured: 50.000 N peak, 0.500 N least, to rounding), and the force tends continuously to ``-+tau_m`` as
+   the state nears the boundary even without smoothing (steeply: the slope is about ``m / h``).
 2. *A higher local rate* (``substeps``). Tightening costs admissible speed: at ``h = 1 ms`` the admissible
-   touch-down speed is 0.94 m/s instead of 1.0247. The layer is meant to run on the slave's own force and
+   touch-down speed is 0.948 m/s instead of 1.0247. The layer is meant to run on the slave's own force and
    velocity sensing ``substeps`` times per teleoperation sample (20 kHz by default), holding the high-level
    command meanwhile; then the touch-down speed is 1.021 m/s and the bound is still exact. A caller that
    can only call the layer once per teleoperation sample (the 1-DOF simulator's hook) still gets exact
@@ -125,48 +127,47 @@ def switching_law(p: SafetyParams, in_contact, f_n, v_m_s, tau_cmd_n) -> np.ndar
     return np.where(upper_margin_n(p, f_n, v_m_s) >= 0.0, -tm, tau)
 
 
-def _positive_root(a, b, c):
-    """Largest root of ``a w^2 + b w + c`` for ``a > 0, c <= 0`` (the region where the quadratic is <= 0).
+def _largest_force(v, f_lo, budget, h: float, m: float, tm: float) -> np.ndarray:
+    """Largest ``tau`` with ``(tau + tm) max(0, v + h max(0, tau - f_lo) / m) <= budget``; ``-tm`` if none.
 
-    Written as ``-2c / (b + sqrt(b^2 - 4ac))`` to stay accurate when ``c`` is small; 0 where ``c > 0``.
+    The second factor bounds the inward speed over the sample (the speed now, or what pushing beyond the
+    smallest force can add). While ``tau <= f_lo`` it is ``max(v, 0)`` and the bound is linear in ``tau``;
+    beyond, the product is ``(h / m)(tau + tm)(tau - tau0)`` with ``tau0 = f_lo - m v / h``, whose larger root
+    is taken in the cancellation-free form.
     """
-    c = np.minimum(c, 0.0)
-    root = np.sqrt(b * b - 4.0 * a * c)
-    return np.where(b >= 0.0, -2.0 * c / np.maximum(b + root, _TINY), (root - b) / (2.0 * a))
+    s = f_lo - m * v / h + tm  # tau0 + tm
+    q = 4.0 * np.maximum(budget, 0.0) * m / h
+    root = np.sqrt(s * s + q)
+    quadratic = np.where(s >= 0.0, 0.5 * (s + root), q / (2.0 * np.maximum(root - s, _TINY))) - tm
+    linear = np.maximum(budget, 0.0) / np.maximum(v, _TINY) - tm
+    tau = np.where((v > 0.0) & (linear <= f_lo), linear, quadratic)
+    return np.where(budget >= 0.0, np.minimum(tau, tm), -tm)
 
 
 def admissible_force_range(p: SafetyParams, f_n, v_m_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """``(tau_lo, tau_hi)``: held for ``dt_s``, any force in this range keeps the state in the safe set.
 
-    ``tau_hi = -tau_m`` means no force is admissible against the upper bound (then the saddle control
-    ``-tau_m`` is what keeps the set invariant), ``tau_lo = +tau_m`` likewise for the lower bound.
+    ``tau_hi = -tau_m`` means only the saddle control is admissible against the upper bound (it keeps the
+    set invariant on its own), ``tau_lo = +tau_m`` likewise for the lower bound. See the module docstring.
     """
     f = np.maximum(np.asarray(f_n, dtype=float), 0.0)
     v = np.asarray(v_m_s, dtype=float)
     m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
     h = float(dt_s)
-    kh = k * h
+    two_kh = 2.0 * k * h
     speed_bound = (np.abs(v) + h * (tm + f) / m) / (1.0 - k * h * h / m)
-    f_lo1 = np.maximum(f - kh * speed_bound, 0.0)
-    f_hi1 = f + kh * speed_bound
-    a = k * m + kh * kh
+    f_lo = np.maximum(f - k * h * speed_bound, 0.0)
+    f_hi = f + k * h * speed_bound
 
-    # Upper: k m w^2 + (tm + f + kh w)^2 <= (tm + f_max)^2 with w the largest inward speed in the sample.
-    c_up = (tm + f) ** 2 - (tm + p.f_max_n) ** 2
-    w_star = _positive_root(a, 2.0 * (tm + f) * kh, c_up)
-    up_ok = (c_up <= 0.0) & (v <= w_star)
-    tau_hi = np.where(up_ok, f_lo1 + m * (w_star - v) / h, -tm)
+    w_up = k * m * np.maximum(v, 0.0) ** 2 + (tm + f) ** 2
+    tau_hi = _largest_force(v, f_lo, ((tm + p.f_max_n) ** 2 - w_up) / two_kh, h, m, tm)
 
-    # Lower, corner at the smallest force: k m u^2 + (tm - f + kh u)^2 <= (tm - f_min)^2, u the outward speed.
-    r2 = (tm - p.f_min_n) ** 2
-    c_lo = (tm - f) ** 2 - r2
-    u1 = _positive_root(a, 2.0 * (tm - f) * kh, c_lo)
-    # Corner at the largest force matters only above tau_m, where the margin falls with F.
-    u2 = np.sqrt(np.maximum(r2 - (tm - f_hi1) ** 2, 0.0) / (k * m))
-    u_star = np.minimum(u1, u2)
-    lo_ok = (c_lo <= 0.0) & (r2 >= (tm - f_hi1) ** 2) & (-v <= u_star)
-    tau_lo = np.where(lo_ok, f_hi1 - m * (u_star + v) / h, tm)
-    return np.minimum(np.maximum(tau_lo, -tm), tm), np.minimum(np.maximum(tau_hi, -tm), tm)
+    # Mirror image: tau -> -tau, v -> -v, and F's lower bound becomes -F_hi. Above tau_m the force term
+    # (tau_m - F)^2 grows with F in either direction of motion, which the extra term pays for.
+    w_lo = k * m * np.minimum(v, 0.0) ** 2 + (tm - f) ** 2
+    above = two_kh * speed_bound * np.maximum(f_hi - tm, 0.0)
+    tau_lo = -_largest_force(-v, -f_hi, ((tm - p.f_min_n) ** 2 - w_lo - above) / two_kh, h, m, tm)
+    return tau_lo, tau_hi
 
 
 def _smooth(p: SafetyParams, contact, f, v, tau):
