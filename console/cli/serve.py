@@ -1,8 +1,84 @@
 """``serve``: the browser console (viser scene + REST API) around the real-time loop."""
 
-from console.cli import not_built
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from console.cli import CliError
+
+HELP = """\
+Start the console: the 1 kHz master-slave loop in its own process (the simulated workstation with a
+tissue patch and the default controller), the 3D scene in the browser and the REST API beside it.
+
+Open the viewer URL it prints in a browser: drag the gizmo on the master handle to operate, choose the
+controller, gains and delay in the side panel. Script it over REST with the printed token:
+  curl -H "Authorization: Bearer $TOKEN" http://127.0.0.1:8000/api/state
+Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly. Binds 127.0.0.1 unless --host
+says otherwise (the API then still requires the token; the viewer has no authentication).
+"""
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("serve", help="start the 3D console and REST API (not built yet)")
-    p.set_defaults(func=not_built("serve", "the browser console"))
+    p = subparsers.add_parser(
+        "serve",
+        help="start the 3D console and REST API",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="viewer (viser) port (default 8080)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
+    p.add_argument("--slave", default="sim", metavar="URL", help="slave device: sim (default)")
+    p.add_argument("--master", default="sim", metavar="URL", help="master device: sim (default)")
+    p.add_argument("--no-record", action="store_true", help="do not record the session")
+    p.add_argument("--recordings-dir", default="recordings", help="where recordings go (default recordings/)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from console.api.deps import resolve_token
+    from console.app import Console
+    from console.config import Settings
+
+    for name in ("port", "api_port"):
+        value = getattr(args, name)
+        if not 0 <= value <= 65535:
+            raise CliError(f"--{name.replace('_', '-')} must be in 0..65535, got {value}")
+    for role in ("slave", "master"):
+        if getattr(args, role) != "sim":
+            raise CliError(f"--{role} {getattr(args, role)}: only 'sim' is available in this version")
+    settings = Settings(
+        host=args.host,
+        viewer_port=args.port,
+        api_port=args.api_port,
+        record=not args.no_record,
+        recordings_dir=args.recordings_dir,
+    )
+    console = Console(settings, token=resolve_token())
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        console.start()
+    except OSError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        print(f"3D console:  {console.viewer_url}", flush=True)
+        print(f"REST API:    {console.api_url}/api  (docs: {console.api_url}/docs)", flush=True)
+        print(f"API token:   {console.token}", flush=True)
+        print("Ctrl-C to stop.", flush=True)
+        while not stop.wait(0.2):
+            if not console.loop.alive:
+                print("error: the loop process died", file=sys.stderr)
+                return 1
+    finally:
+        console.stop()
+        print("stopped.", flush=True)
+    return 0

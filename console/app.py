@@ -1,0 +1,103 @@
+"""The composition root: builds the loop, the 3D console and the REST API, and owns their shutdown.
+
+Start order: loop process first (spawned before any server thread exists), then the viser server and its
+scene publisher, then the REST API. Stop order is the reverse, so nothing reads from a loop that is gone;
+every port is freed and the loop process joined before :meth:`Console.stop` returns.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from console.config import Settings
+from console.net import PortBusyError, check_port_free
+from console.sim.client import DEFAULT_WORLD, LoopClient
+
+
+@dataclass
+class Console:
+    settings: Settings
+    token: str
+    world_kwargs: dict[str, Any] = field(default_factory=dict)
+    loop: LoopClient | None = None
+    viewer: Any = None
+    ui: Any = None
+    api: Any = None
+    recorder: Any = None
+    _stopped: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def viewer_url(self) -> str:
+        return f"http://{_host(self.settings.host)}:{self.viewer.get_port()}"
+
+    @property
+    def api_url(self) -> str:
+        return self.api.url
+
+    def start(self) -> Console:
+        s = self.settings
+        # Busy ports are refused up front: viser would silently move to the next free port.
+        check_port_free(s.host, s.viewer_port, "viewer")
+        check_port_free(s.host, s.api_port, "API")
+        if s.viewer_port != 0 and s.viewer_port == s.api_port:
+            raise PortBusyError(s.host, s.api_port, "API (same as the viewer)")
+        try:
+            self.loop = LoopClient(DEFAULT_WORLD, self.world_kwargs, s.loop_dt_s, s.snapshot_every_ticks)
+            self.loop.start()
+            self._start_viewer()
+            self._start_api()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def _start_viewer(self) -> None:
+        import viser
+
+        from console.ui.console_ui import ConsoleUI
+
+        s = self.settings
+        self.viewer = viser.ViserServer(
+            host=s.host, port=s.viewer_port, label="Telesurgery console", verbose=False
+        )
+        if s.viewer_port != 0 and self.viewer.get_port() != s.viewer_port:
+            port = self.viewer.get_port()
+            raise PortBusyError(s.host, s.viewer_port, f"viewer (viser moved to {port})")
+        self.ui = ConsoleUI(self.viewer, self.loop, rate_hz=s.scene_rate_hz).start()
+
+    def _start_api(self) -> None:
+        from console.api.app import create_app
+        from console.api.server import ApiServer
+
+        s = self.settings
+        app = create_app(self.loop, token=self.token, viewer_url=self.viewer_url)
+        self.api = ApiServer(app, s.host, s.api_port).start()
+
+    def stop(self) -> None:
+        if self._stopped.is_set():
+            return
+        self._stopped.set()
+        for part, method in (
+            (self.api, "stop"),
+            (self.ui, "stop"),
+            (self.viewer, "stop"),
+            (self.recorder, "close"),
+            (self.loop, "stop"),
+        ):
+            if part is not None:
+                try:
+                    getattr(part, method)()
+                except Exception as exc:  # keep stopping the rest
+                    print(f"warning: stopping {type(part).__name__} failed: {exc}")
+
+    def __enter__(self) -> Console:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def _host(host: str) -> str:
+    return f"[{host}]" if ":" in host else host

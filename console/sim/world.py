@@ -1,0 +1,525 @@
+"""The simulated workstation as the loop owns it: master, channel, controllers, safety, slave, tissue.
+
+One tick (``dt_s``, 1 ms) in order:
+
+1. **Master side.** Forward kinematics of the master; the handle position is mapped into the slave's fulcrum
+   frame (registration ``R_fulcrum_master``, motion scale, clutch offsets); the master half of the selected
+   controller turns it and the last message from the slave into the feedback force ``F_m``, which the master's
+   motors render (power-consistently scaled: ``F_handle = -scale R^T F_m``). The operator's hand pulls the
+   handle toward the intended pose. The message to the slave also carries the mapped tool orientation and the
+   gripper command.
+2. **Forward channel** (delay, jitter, loss).
+3. **Slave side.** The slave half of the controller gives ``F_s`` from the delayed master message and the
+   slave's own measurements; the force-bounding layer (report chapter 6) bounds it along the tissue normal,
+   locally and without delay; the slave's interaction port (``M_s x'' + B_s x' = F_s + F_tissue``, the
+   Cartesian model the chapter-5 analysis uses) moves the commanded tool tip; the closed-form inverse
+   kinematics, the safety monitor (limits, watchdog, e-stop) and the joint servos, lead screws and
+   hydraulics (chapter 4) move the robot, whose measured pose comes from the parallel-stage forward
+   kinematics. The tissue force (eq. 6.4) acts at the commanded tip, which the servos track.
+4. **Backward channel**, and the passivity observer's energy update.
+
+References: Cavusoglu 1997, chapters 3-6; shared/design/TELEOPERATION.md for the controller equations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from console.kinematics import se3
+from console.plant import tissue as tissue_mod
+from console.plant._integrate import mass_damper_zoh
+from console.safety import monitor as monitor_mod
+from console.safety.events import Event, EventLog
+from console.safety.hybrid import SafetyParams, SafetyState
+from console.safety.multidof import filter_cartesian
+from console.sim import commands as cmd
+from console.sim.liveconfig import LiveConfig, apply_patch, default_config
+from console.sim.master_arm import MasterArm
+from console.sim.slave_arm import SlaveArm
+from console.teleop import channel as chan
+from console.teleop import switching
+from console.teleop.controllers import get_controller
+from console.teleop.messages import MSG_LEN, Local, initial_message
+
+#: Master base frame (z up, stylus along -y) to the fulcrum frame (z into the patient): seen from the
+#: operator's side, handle up moves the tool up (out of the patient), handle right moves it right.
+R_FULCRUM_MASTER = np.diag([1.0, -1.0, -1.0])
+#: Tool tip at rest, in the fulcrum frame: 10 cm into the body, tool pointing straight in.
+P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
+#: Largest delay plus jitter the channels are built for (samples at 1 kHz).
+CHANNEL_CAPACITY = 2000 + 200
+#: Master target positions farther than this from the base are refused (the device's reach).
+MASTER_REACH_M = 0.35
+#: Events kept in snapshots.
+SNAPSHOT_EVENTS = 8
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    dt_s: float = 1e-3
+    #: The slave's interaction port: the tool tip's apparent mass and damping (Cartesian, per axis).
+    slave_mass_kg: float = 0.5
+    slave_damping_n_s_per_m: float = 5.0
+    #: Force the slave can apply at the tip (the force-bounding layer's tau_m).
+    slave_force_limit_n: float = 20.0
+    #: Stiffness range the force-bounding layer is robust to (the tissue's true stiffness is unknown to it).
+    safety_k_min_n_per_m: float = 100.0
+    safety_k_max_n_per_m: float = 1e4
+    #: Gripper opening for a fully open master gripper (m); table 2.3 asks for 8 mm.
+    gripper_max_m: float = 0.008
+    seed: int = 0
+
+
+def default_surface() -> tissue_mod.BumpPatch:
+    """An organ-like bump whose top is 12 mm below the resting tool tip, outward normal toward the fulcrum."""
+    return tissue_mod.BumpPatch(
+        origin_m=np.array([0.0, 0.0, 0.12]), R_fulcrum_patch=np.diag([1.0, -1.0, -1.0]),
+        height_m=0.008, width_m=0.03,
+    )  # fmt: skip
+
+
+def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:
+    """The least rotation taking the fulcrum's z axis onto the tool shaft through ``p_tip`` (no twist).
+
+    The tool's orientation is commanded relative to this frame: moving the tip then needs no wrist motion,
+    which keeps the 2-DOF wrist away from the roll swings an absolute orientation would demand near its
+    singular straight pose.
+    """
+    n = p_tip / np.linalg.norm(p_tip)
+    axis = np.array([-n[1], n[0], 0.0])  # z x n
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        return np.eye(3)
+    angle = math.atan2(s, n[2])
+    return se3.exp_so3(axis / s * angle)
+
+
+#: Commanded wrist tilts below this are dropped (continuously): a 2-DOF pitch-roll wrist must roll to the
+#: direction of any tilt first, so hand tremor of a fraction of a degree would make it swing through +-90 deg.
+WRIST_TILT_DEADBAND_RAD = math.radians(3.0)
+
+
+def wrist_deadband(R_rel: np.ndarray) -> np.ndarray:
+    """Swing-twist split of a shaft-relative orientation, with the swing (tilt) shrunk by a dead-band."""
+    twist = math.atan2(R_rel[1, 0] - R_rel[0, 1], R_rel[0, 0] + R_rel[1, 1])
+    c, s = math.cos(twist), math.sin(twist)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    swing = R_rel @ Rz.T
+    z = swing[:, 2]
+    tilt = math.atan2(math.hypot(z[0], z[1]), z[2])
+    if tilt <= WRIST_TILT_DEADBAND_RAD:
+        return Rz
+    axis = np.array([-z[1], z[0], 0.0]) / math.hypot(z[0], z[1])
+    return se3.exp_so3(axis * (tilt - WRIST_TILT_DEADBAND_RAD)) @ Rz
+
+
+def _quat(R: np.ndarray) -> list[float]:
+    return [float(v) for v in se3.matrix_to_quaternion_wxyz(R)]
+
+
+def _pose_json(p: np.ndarray, R: np.ndarray) -> dict:
+    return {"position_m": [float(v) for v in p], "wxyz": _quat(R)}
+
+
+class World:
+    """Owns all mutable state of the simulated workstation; see the module docstring for one tick."""
+
+    def __init__(self, params: WorldParams | None = None, config: LiveConfig | None = None, **kwargs):
+        self.params = params or WorldParams(**kwargs)
+        self.config = config or default_config()
+        self.surface = default_surface()
+        self.events = EventLog(256)
+        self.estop_requested = False
+        self.reset_requested = False
+        self.rng = np.random.default_rng(self.params.seed)
+        self._home()
+
+    # construction -------------------------------------------------------------------------------------
+    def _home(self) -> None:
+        p = self.params
+        self.t_s = 0.0
+        self.tick = 0
+        self.master = MasterArm()
+        self.target_p = self.master.position_m.copy()
+        self.target_R = self.master.rotation.copy()
+        self.gripper_cmd = 0.5
+        T_home = np.eye(4)
+        T_home[:3, 3] = P_FULCRUM_TIP_HOME
+        self.slave = SlaveArm(p.dt_s, T_home, gripper_home_m=0.5 * p.gripper_max_m)
+        self.x_s = P_FULCRUM_TIP_HOME.copy()
+        self.v_s = np.zeros(3)
+        self.R_s = np.eye(3)
+        self.clutched = False
+        self.holding = False
+        self._engage()
+        self.f_tissue = np.zeros(3)
+        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
+        self.f_m = np.zeros(3)
+        self.f_s = np.zeros(3)
+        self.f_applied = np.zeros(3)
+        self.energy_j = 0.0
+        self.safety_state = SafetyState.initial(())
+        self.safety_active = False
+        self.monitor_limits = self._monitor_limits()
+        self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
+        self.mode = "following"
+        self.workspace_limit: str | None = None
+        self._build_channels()
+        self._start_controller()
+        self._last_sent_s = -1.0
+        self._last_arrival_s = 0.0
+        self._grace_until_s = 0.0
+
+    def _monitor_limits(self) -> monitor_mod.MonitorLimits:
+        lim = self.slave.geometry.limits
+        lo = [lim.lead_screw_min_m] * 3 + [
+            lim.tool_roll_min_rad,
+            lim.wrist_pitch_min_rad,
+            lim.wrist_roll_min_rad,
+        ]
+        hi = [lim.lead_screw_max_m] * 3 + [
+            lim.tool_roll_max_rad,
+            lim.wrist_pitch_max_rad,
+            lim.wrist_roll_max_rad,
+        ]
+        # Table 2.3: wrist flexion 360 deg/s, roll 540 deg/s; 0.5 m/s is the lead-screw stage's top speed.
+        vmax = [0.5, 0.5, 0.5, math.radians(540), math.radians(360), math.radians(540)]
+        return monitor_mod.MonitorLimits(
+            np.array(lo), np.array(hi), np.array(vmax), force_max_n=3.0 * self.params.slave_force_limit_n
+        )
+
+    def _tissue_params(self) -> tissue_mod.TissueParams:
+        return tissue_mod.TissueParams(stiffness_n_per_m=self.config.tissue.stiffness_n_per_m)
+
+    def _safety_params(self) -> SafetyParams:
+        s = self.config.safety
+        p = self.params
+        return SafetyParams(
+            m_kg=p.slave_mass_kg, tau_max_n=p.slave_force_limit_n, k_min_n_per_m=p.safety_k_min_n_per_m,
+            k_max_n_per_m=p.safety_k_max_n_per_m, f_min_n=s.f_min_n, f_max_n=s.f_max_n, substeps=1,
+        )  # fmt: skip
+
+    def _build_channels(self) -> None:
+        c = self.config
+        m_local, s_local = self._master_local(), self._slave_local()
+        init_f = np.concatenate([initial_message(m_local), self._orientation_row()[None]], axis=0)
+        init_b = np.concatenate([initial_message(s_local), np.zeros((1, MSG_LEN))], axis=0)
+        kw = {"capacity_samples": CHANNEL_CAPACITY, "rng": self.rng, "max_skip": 1}
+        self.ch_fwd = chan.make_channel(init_f, c.delay_forward_ms, **kw)
+        self.ch_bwd = chan.make_channel(init_b, c.delay_backward_ms, **kw)
+        self._apply_channel_noise()
+        self.msg_from_slave = init_b
+        self.msg_from_master = init_f
+
+    def _apply_channel_noise(self) -> None:
+        jitter = round(self.config.jitter_ms * 1e-3 / self.params.dt_s)
+        for ch in (self.ch_fwd, self.ch_bwd):
+            ch.jitter_max = int(jitter)
+            ch.loss_prob = float(self.config.loss)
+
+    def _controller_name(self) -> str:
+        return self.config.controller + ("+tdpa" if self.config.tdpa else "")
+
+    def _start_controller(self) -> None:
+        ctrl = get_controller(self._controller_name())
+        gains = dict(self.config.gains)
+        self.master_rt = switching.start(ctrl, gains, self._master_local(), self.msg_from_slave[:3], "master")
+        self.slave_rt = switching.start(ctrl, gains, self._slave_local(), self.msg_from_master[:3], "slave")
+
+    def _switch_controller(self) -> None:
+        ctrl = get_controller(self._controller_name())
+        gains = dict(self.config.gains)
+        m, s = self._master_local(), self._slave_local()
+        self.master_rt = switching.switch(self.master_rt, ctrl, gains, m, self.msg_from_slave[:3], "master")
+        self.slave_rt = switching.switch(self.slave_rt, ctrl, gains, s, self.msg_from_master[:3], "slave")
+
+    # mapping ------------------------------------------------------------------------------------------
+    def _engage(self) -> None:
+        """Re-align the master-slave offsets so that the mapped master pose equals the slave's: no jump."""
+        self.p_master0 = self.master.position_m.copy()
+        self.p_slave0 = self.x_s.copy()
+        self.R_m_frozen = shaft_rotation(self.x_s).T @ self.R_s
+        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
+        self.x_m_frozen = self.x_s.copy()
+
+    def _mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame)."""
+        if self.clutched or self.holding or self.mode == "estop":
+            return self.x_m_frozen, np.zeros(3), self.R_m_frozen
+        s = self.config.scale
+        x = self.p_slave0 + s * R_FULCRUM_MASTER @ (self.master.position_m - self.p_master0)
+        v = s * R_FULCRUM_MASTER @ self.master.velocity_m_per_s()
+        R = R_FULCRUM_MASTER @ self.master.rotation @ self.R_offset
+        return x, v, R
+
+    def _master_local(self) -> Local:
+        x, v, _ = self._mapped()
+        return Local(x[None].T[:, 0].copy(), v.copy(), np.zeros(3), np.zeros(3))
+
+    def _slave_local(self) -> Local:
+        return Local(self.x_s.copy(), self.v_s.copy(), np.zeros(3), -self.f_tissue)
+
+    def _orientation_row(self) -> np.ndarray:
+        _, _, R = self._mapped()
+        row = np.zeros(MSG_LEN)
+        row[:4] = se3.matrix_to_quaternion_wxyz(R)
+        row[4] = self.gripper_cmd
+        row[5] = self.t_s  # send time: the slave's watchdog checks its freshness
+        return row
+
+    # the tick -----------------------------------------------------------------------------------------
+    def step(self) -> None:
+        if not self.config.running:
+            return
+        dt = self.params.dt_s
+        # 1. Master side.
+        x_m, v_m, _ = self._mapped()
+        local_m = Local(x_m.copy(), v_m, np.zeros(3), np.zeros(3))
+        f_m, out_m, self.master_rt = switching.master_step(
+            self.master_rt, local_m, self.msg_from_slave[:3], dt
+        )
+        passive = self.clutched or self.holding or self.mode == "estop"
+        self.f_m = np.zeros(3) if passive else f_m
+        f_handle = -self.config.scale * (R_FULCRUM_MASTER.T @ self.f_m)
+        x_m_prev = x_m.copy()
+        packet = np.concatenate([out_m, self._orientation_row()[None]], axis=0)
+        self.master.step(self.target_p, self.target_R, f_handle, 0.0, dt)
+        # 2. Forward channel.
+        self.msg_from_master = chan.step(self.ch_fwd, packet)
+        # 3. Slave side.
+        x_s_prev = self.x_s.copy()
+        f_s, out_s, self.slave_rt = switching.slave_step(
+            self.slave_rt, self._slave_local(), self.msg_from_master[:3], dt
+        )
+        row = self.msg_from_master[3]
+        fresh_time = self._command_time(float(row[5]))
+        mode_hold = self.mode in ("holding", "link_lost", "estop")
+        if not np.all(np.isfinite(f_s)) or mode_hold:
+            f_s = -self.params.slave_damping_n_s_per_m * self.v_s * 4.0  # brake to a stop
+        self.f_s = f_s
+        self.f_applied, self.safety_active = self._bound_force(f_s)
+        f_total = np.clip(self.f_applied, -self.params.slave_force_limit_n, self.params.slave_force_limit_n)
+        x_new, v_new = mass_damper_zoh(
+            self.x_s, self.v_s, f_total + self.f_tissue, self.params.slave_mass_kg,
+            self.params.slave_damping_n_s_per_m, dt,
+        )  # fmt: skip
+        if mode_hold:
+            R_cmd = self.R_s
+        else:
+            R_rel = se3.quaternion_wxyz_to_matrix(row[:4] / np.linalg.norm(row[:4]))
+            R_cmd = shaft_rotation(x_new) @ wrist_deadband(R_rel)
+        gripper = float(np.clip(row[4], 0.0, 1.0)) * self.params.gripper_max_m
+        self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
+        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
+        self.f_tissue = self.contact.force_n
+        # 4. Backward channel and the passivity observer (energy delivered over the sample).
+        back = np.concatenate([out_s, np.zeros((1, MSG_LEN))], axis=0)
+        self.msg_from_slave = chan.step(self.ch_bwd, back)
+        x_m_new, _, _ = self._mapped()
+        self.energy_j += float(f_m @ (x_m_new - x_m_prev) - self.f_s @ (self.x_s - x_s_prev))
+        self.t_s += dt
+        self.tick += 1
+
+    def _command_time(self, sent_s: float) -> float:
+        """When the freshest master command arrived, for the watchdog.
+
+        A new packet arrived this tick when its send time advanced. A delay increase of D samples holds the
+        stream for D samples by design (nothing is lost), so the watchdog is told it is fresh meanwhile.
+        """
+        if sent_s > self._last_sent_s or self.t_s < self._grace_until_s:
+            self._last_sent_s = max(sent_s, self._last_sent_s)
+            self._last_arrival_s = self.t_s
+        return self._last_arrival_s
+
+    def _bound_force(self, f_cmd: np.ndarray) -> tuple[np.ndarray, bool]:
+        if not self.config.safety.enabled:
+            return f_cmd, False
+        # The law works along the inward normal of the nearest tissue point.
+        inward = -self.contact.normal
+        if not np.all(np.isfinite(inward)) or np.linalg.norm(inward) < 0.5:
+            return f_cmd, False
+        f, self.safety_state, intervened = filter_cartesian(
+            self._safety_params(), self.safety_state, self.v_s, inward, self.f_tissue, f_cmd, self.params.dt_s
+        )
+        if bool(intervened) and not self.safety_active:
+            f_n = float(max(-self.f_tissue @ inward, 0.0))
+            self._log(Event(self.t_s, "force_bound", "force bound overrides the command",
+                            {"f_cmd_n": float(f_cmd @ inward), "f_applied_n": float(f @ inward),
+                             "v_normal_m_s": float(self.v_s @ inward), "f_normal_n": f_n}))  # fmt: skip
+        return f, bool(intervened)
+
+    def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
+        T = np.eye(4)
+        T[:3, :3] = R_cmd
+        T[:3, 3] = x_new
+        limit = self.slave.solve(T, gripper_m)
+        if limit is not None:
+            # Unreachable: the tip stays where it was; the monitor logs the refused command.
+            if self.workspace_limit != limit:
+                msg = f"tool tip held at the workspace limit ({limit})"
+                self._log(Event(self.t_s, "workspace_limit", msg, {"limit": limit, "tip_position_m": x_new}))
+            self.workspace_limit = limit
+            v_new = np.zeros(3)
+            x_new = self.x_s
+            R_cmd = self.R_s
+        else:
+            self.workspace_limit = None
+        self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
+        measured = self._measured_now()
+        command = monitor_mod.Command(command_time_s, np.array(self.slave.actuators_setpoint), x_new)
+        out, self.monitor_state = monitor_mod.monitor_step(
+            self.monitor_limits, self.monitor_state, self.t_s, self.params.dt_s, command, measured,
+            estop_pressed=self.estop_requested, reset=self.reset_requested,
+        )  # fmt: skip
+        self.estop_requested = self.reset_requested = False
+        for e in out.events:
+            self._log(e)
+        self._set_mode(out.mode)
+        self.slave.apply(out.setpoint_jp)
+        self.slave.step()
+
+    def _set_mode(self, monitor_mode: str) -> None:
+        if monitor_mode == "estop":
+            mode = "estop"
+        elif monitor_mode == "link_lost":
+            mode = "link_lost"
+        elif self.holding or monitor_mode == "holding":
+            mode = "holding"
+        elif self.clutched:
+            mode = "clutched"
+        elif self.safety_active:
+            mode = "safety_override"
+        else:
+            mode = "following"
+        if mode in ("estop", "link_lost") and self.mode not in ("estop", "link_lost"):
+            self._freeze()
+            self.holding = True  # motion resumes only after an explicit Enable (or Reset)
+        self.mode = mode
+
+    def _freeze(self) -> None:
+        x, _, R = self._mapped()
+        self.x_m_frozen, self.R_m_frozen = x.copy(), R.copy()
+
+    def _log(self, event: Event) -> None:
+        self.events = self.events.append(event)
+
+    # commands -----------------------------------------------------------------------------------------
+    def handle(self, command):
+        if isinstance(command, cmd.PatchConfig):
+            return self._patch(command.patch)
+        if isinstance(command, cmd.SetMasterTarget):
+            return self._set_target(command)
+        if isinstance(command, cmd.Clutch):
+            if not command.engaged and not self.clutched:
+                self._freeze()
+                self.clutched = True
+            elif command.engaged and self.clutched:
+                self.clutched = False
+                self._realign()
+            return {"clutched": self.clutched}
+        if isinstance(command, cmd.EStop):
+            self.estop_requested = True
+            self._log(Event(self.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
+            return {"mode": "estop"}
+        if isinstance(command, cmd.Reset):
+            return self._reset(command.home)
+        if isinstance(command, cmd.Enable):
+            if self.mode == "estop":
+                raise ValueError("the e-stop is latched: reset it first")
+            self.holding = False
+            self._realign()
+            return {"mode": self.mode}
+        if isinstance(command, cmd.SetTissueMesh):
+            self.surface = tissue_mod.MeshSurface.from_arrays(
+                np.asarray(command.vertices_m, float), np.asarray(command.faces, int)
+            )
+            return {"tissue": command.name}
+        raise ValueError(f"unknown command {type(command).__name__}")
+
+    def _realign(self) -> None:
+        """Re-engage without a jump: the mapped pose continues from where it was frozen."""
+        self.p_master0 = self.master.position_m.copy()
+        self.p_slave0 = self.x_m_frozen.copy()
+        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
+
+    def _set_target(self, c: cmd.SetMasterTarget) -> dict:
+        p = np.asarray(c.position_m, dtype=float)
+        q = np.asarray(c.wxyz, dtype=float)
+        if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            raise ValueError("master target needs a finite position_m (3) and wxyz (4)")
+        if np.linalg.norm(p) > MASTER_REACH_M:
+            raise ValueError(
+                f"master target is {np.linalg.norm(p):.3f} m from the base; reach is {MASTER_REACH_M} m"
+            )
+        if not 0.5 < np.linalg.norm(q) < 2.0:
+            raise ValueError("wxyz must be a (near) unit quaternion")
+        if c.gripper is not None:
+            if not (math.isfinite(c.gripper) and 0.0 <= c.gripper <= 1.0):
+                raise ValueError("gripper must be in [0, 1]")
+            self.gripper_cmd = float(c.gripper)
+        self.target_p = p
+        self.target_R = se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q))
+        return {"accepted": True}
+
+    def set_target(self, p: np.ndarray, R: np.ndarray | None = None) -> None:
+        """Headless runs: the operator's intended handle pose, no validation round trip."""
+        self.target_p = p
+        if R is not None:
+            self.target_R = R
+
+    def _reset(self, home: bool) -> dict:
+        faults = monitor_mod.measured_faults(self.monitor_limits, self._measured_now())
+        if self.mode == "estop" and faults:
+            raise ValueError(f"reset refused while {', '.join(sorted(faults))} persists")
+        config = self.config
+        if home:
+            self._home()
+            self.config = config
+        else:
+            self.reset_requested = True
+            self.holding = False
+            self._realign()
+        self._log(Event(self.t_s, "estop_reset", "reset", {"home": home}, "info"))
+        return {"mode": "following"}
+
+    def _measured_now(self) -> monitor_mod.Measured:
+        s = self.slave
+        q = np.array(s.actuators_measured)
+        return monitor_mod.Measured(q, s.actuator_velocity(), s.T_measured[:3, 3], self.f_tissue)
+
+    def _patch(self, patch) -> dict:
+        old = self.config
+        new = apply_patch(old, patch)  # raises ConfigError: nothing changes
+        self.config = new
+        if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
+            self._switch_controller()
+        dt = self.params.dt_s
+        if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
+            chan.set_delay(self.ch_fwd, round(new.delay_forward_ms * 1e-3 / dt))
+            chan.set_delay(self.ch_bwd, round(new.delay_backward_ms * 1e-3 / dt))
+            grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
+            self._grace_until_s = max(self._grace_until_s, self.t_s + grow_s + 2 * dt)
+        if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
+            self._apply_channel_noise()
+        if new.scale != old.scale:
+            self._freeze()
+            self._realign()
+        if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
+            self.safety_state = SafetyState.initial(())
+        return new.to_json()
+
+    def fault(self, exc: Exception, latch: bool = True) -> None:
+        kind = "estop" if latch else "non_finite_command"
+        sev = "critical" if latch else "error"
+        self._log(Event(self.t_s, kind, f"{type(exc).__name__}: {exc}"[:300], {}, sev))
+        if latch:
+            self.estop_requested = True
+
+    # reading ------------------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        from console.sim.world_snapshot import build_snapshot
+
+        return build_snapshot(self)

@@ -1,0 +1,68 @@
+"""The loop's snapshot of a :class:`~console.sim.world.World` (shape: :mod:`console.sim.snapshot`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from console.sim.world import R_FULCRUM_MASTER, SNAPSHOT_EVENTS, _pose_json
+
+
+def _list(a) -> list[float]:
+    return [float(v) for v in np.asarray(a).ravel()]
+
+
+def build_snapshot(w) -> dict:
+    c = w.config
+    x_m, _, R_m = w._mapped()
+    T_meas = w.slave.T_measured
+    inward = -w.contact.normal
+    finite = bool(np.all(np.isfinite(inward)))
+    v_n = float(w.v_s @ inward) if finite else 0.0
+    f_n = float(max(-w.f_tissue @ inward, 0.0)) if finite else 0.0
+    pen = float(w.contact.penetration_m)
+    events = [e.to_json() for e in w.events.latest(SNAPSHOT_EVENTS)]
+    return {
+        "time_s": float(w.t_s),
+        "mode": w.mode if c.running else "paused",
+        "controller": c.controller,
+        "delay_ms": {"forward": c.delay_forward_ms, "backward": c.delay_backward_ms},
+        "config": c.to_json(),
+        "master": {
+            "joints_rad": _list(w.master.state.q_si),
+            "pose": _pose_json(w.master.position_m, w.master.rotation),
+            "target": _pose_json(w.target_p, w.target_R),
+            "mapped": _pose_json(x_m, R_m),
+            "gripper": float(w.gripper_cmd),
+        },
+        "slave": {
+            "serial": _list(w.slave.joints.serial),
+            "actuators": w.slave.actuators_measured,
+            "actuators_setpoint": _list(w.slave.target),
+            "gripper_opening_m": float(w.slave.joints.gripper_opening_m),
+            "pose": _pose_json(T_meas[:3, 3], T_meas[:3, :3]),
+            "setpoint": _pose_json(w.x_s, w.R_s),
+            "workspace_limit": w.workspace_limit,
+        },
+        "forces": {
+            "environment_n": _list(w.f_tissue),
+            "feedback_n": _list(-w.config.scale * (R_FULCRUM_MASTER.T @ w.f_m)),
+            "commanded_n": _list(w.f_s),
+            "applied_n": _list(w.f_applied),
+        },
+        "safety": {
+            "enabled": c.safety.enabled,
+            "f_min_n": c.safety.f_min_n,
+            "f_max_n": c.safety.f_max_n,
+            "active": bool(w.safety_active),
+            "in_contact": bool(np.any(w.safety_state.in_contact)),
+            "normal_velocity_m_s": v_n,
+            "normal_force_n": f_n,
+            "distance_m": -pen if np.isfinite(pen) else None,
+            "normal": _list(inward) if finite else None,
+            "events": events,
+            "events_total": w.events.total,
+        },
+        "passivity_energy_j": float(w.energy_j),
+        "link": {"status": "ok", "kind": "sim"},
+        "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},
+    }
