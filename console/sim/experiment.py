@@ -128,9 +128,9 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
             progress(k / n)
     t_s = np.arange(n) * dt
     c = world.config
+    # Force error F_m - F_e, with F_e = -(tissue force on the tip) in the 1-DOF sign convention.
     m = task_metrics(
-        t_s, f_env, position_error=err, force_error=f_felt + f_env,  # F_m - F_e, with F_e = -(tissue force on the tip)
-       
+        t_s, f_env, position_error=err, force_error=f_felt + f_env,
         target_error=target_err if task == "pointing" else None, energy=energy[:, None],
         force_limit_n=c.safety.f_max_n, contact_threshold_n=0.05, dt_s=dt, vector=True,
     )  # fmt: skip
