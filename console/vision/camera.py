@@ -184,7 +184,7 @@ def estimate_fov_circle(image: np.ndarray) -> tuple[float, float, float] | None:
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     gray = cv2.GaussianBlur(gray, (5, 5), 1.0)
-    bright = gray[gray > np.percentile(gray, 50)]
+    bright = gray[gray >= np.percentile(gray, 50)]
     if bright.size == 0 or float(np.median(bright)) <= 0:
         return None
     inside = (gray > FOV_DARK_FRACTION * float(np.median(bright))).astype(np.uint8)

@@ -31,6 +31,10 @@ TEXTURE_WINDOW_PX = 9
 #: Grey levels at or above this are glare (specular reflection of the scope's light off wet tissue): the
 #: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
 SATURATED_DN = 248
+#: When more than this fraction of the matches sit at the limits of the disparity search, the winners are
+#: piling up against a wall: the scene lies (partly) outside the depth range (measured: 0.2 % at the edges
+#: with a right range, 25-40 % with a wrong one).
+MAX_EDGE_FRACTION = 0.10
 #: Working distances of a laparoscope, the default search range (the search cost grows as 1/near).
 DEFAULT_DEPTH_RANGE_M = (0.05, 0.15)
 
@@ -151,8 +155,8 @@ def match_rectified(
     min_disparity: int,
     num_disparities: int,
     *,
-    block_px: int = 5,
-    uniqueness_pct: int = 10,
+    block_px: int = 3,
+    uniqueness_pct: int = 15,
 ) -> np.ndarray:
     """Semi-global matching (Hirschmueller 2008; OpenCV's 3-way variant) of a rectified pair, with its
     left-right check (a disparity is kept only if matching back from the right image agrees to 1 px).
@@ -189,6 +193,22 @@ def match_rectified(
     with np.errstate(invalid="ignore"):
         disp[~(cols - disp >= 0)] = np.nan
     return disp
+
+
+def check_range_edges(
+    disp: np.ndarray, d_min: float, d_max: float, depth_range_m: tuple[float, float]
+) -> None:
+    """Refuse a disparity map whose matches crowd the limits of the search: a guess, not a surface."""
+    d = disp[np.isfinite(disp)]
+    if d.size == 0:
+        return
+    edge = float(np.mean((d < d_min + 1.5) | (d > d_max - 1.5)))
+    if edge > MAX_EDGE_FRACTION:
+        near, far = depth_range_m
+        raise ReconstructionError(
+            f"the scene lies (partly) outside the depth range {near:g}-{far:g}: {100 * edge:.0f} % of the "
+            "matches sit at the limits of the search; widen the depth range"
+        )
 
 
 def keep_covered(disp: np.ndarray, cover1: np.ndarray, cover2: np.ndarray) -> np.ndarray:
@@ -246,7 +266,7 @@ def dense_depth(
     motion: Motion,
     *,
     depth_range_m: tuple[float, float] = DEFAULT_DEPTH_RANGE_M,
-    block_px: int = 5,
+    block_px: int = 3,
     textured: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Depth (camera-1 z, float32 (H, W), NaN where invalid) from a calibrated pair and known motion, in
@@ -258,6 +278,7 @@ def dense_depth(
     r1, r2, cover1, cover2 = rectify_images(rect, intrinsics, g1, g2)
     d_min, n_disp = rect.disparity_range(depth_range_m)
     disp = keep_covered(match_rectified(r1, r2, d_min, n_disp, block_px=block_px), cover1, cover2)
+    check_range_edges(disp, d_min, d_min + n_disp - 1, depth_range_m)
     depth = disparity_to_depth(disp, rect, intrinsics, depth_range_m)
     if textured is None:
         textured = texture_mask(g1) & intrinsics.fov_mask()

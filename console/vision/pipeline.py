@@ -251,6 +251,7 @@ def _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, s
     d_lo, n = rect.disparity_range(depth_range_m)
     disp, _ = correlate.correlation_stereo(r1, r2, d_lo, d_lo + n, measure=measure)
     disp = dense.keep_covered(disp, cover1, cover2)
+    dense.check_range_edges(disp, d_lo, d_lo + n, depth_range_m)
     depth = dense.disparity_to_depth(disp, rect, intrinsics, depth_range_m)
     depth[~textured] = np.nan
     measured = np.isfinite(depth)

@@ -259,6 +259,7 @@ class SyntheticPair:
     joints1: ScopeJoints
     joints2: ScopeJoints
     covisible1: np.ndarray = field(repr=False)  # (H, W) bool: view-1 pixels seen, unoccluded, in view 2
+    scene: TissueScene | None = field(default=None, repr=False)
 
     @property
     def image1(self) -> np.ndarray:
@@ -327,4 +328,4 @@ def synthetic_pair(
     T1, T2 = holder.T_fulcrum_cam(q1), holder.T_fulcrum_cam(q2)
     v1 = render_view(scene, intr, T1, noise_seed=seed * 2 + 1, supersample=supersample)
     v2 = render_view(scene, intr, T2, noise_seed=seed * 2 + 2, supersample=supersample)
-    return SyntheticPair(v1, v2, intr, Motion.from_poses(T1, T2), q1, q2, covisible_mask(v1, v2, intr))
+    return SyntheticPair(v1, v2, intr, Motion.from_poses(T1, T2), q1, q2, covisible_mask(v1, v2, intr), scene)

@@ -1,0 +1,106 @@
+"""``python -m console reconstruct``: real files in, DEPTH.npy out; clean ``error:`` exits on bad input."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+
+def run(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "console", "reconstruct", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, pair_small):
+    d = tmp_path_factory.mktemp("pair")
+    cv2.imwrite(str(d / "left.png"), pair_small.image1)
+    cv2.imwrite(str(d / "right.png"), pair_small.image2)
+    (d / "motion.json").write_text(json.dumps(pair_small.motion.to_json()))
+    (d / "k.json").write_text(json.dumps(pair_small.intrinsics.to_json()))
+    (d / "pose.json").write_text(json.dumps({"T_fulcrum_cam": pair_small.view1.T_fulcrum_cam.tolist()}))
+    return d
+
+
+def test_round_trip_with_known_motion(files, pair_small, tmp_path):
+    out, mesh = tmp_path / "depth.npy", tmp_path / "surface.ply"
+    res = run(
+        files / "left.png",
+        files / "right.png",
+        "--intrinsics",
+        files / "k.json",
+        "--motion",
+        files / "motion.json",
+        "--out",
+        out,
+        "--mesh",
+        mesh,
+        "--pose",
+        files / "pose.json",
+        "--json",
+    )
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    depth = np.load(out)
+    assert depth.dtype == np.float32 and depth.shape == pair_small.image1.shape[:2]
+    valid = np.isfinite(depth)
+    assert np.isnan(depth[0, 0]) and np.isnan(depth[-1, -1])  # the black corners outside the scope's circle
+    assert summary["density"] == pytest.approx(valid[pair_small.intrinsics.fov_mask()].mean())
+    assert summary["method"] == "sgbm" and summary["scale_known"] is True
+    assert set(summary["timing_s"]) >= {"total_s", "stereo_s"}
+    err = np.abs(depth - pair_small.view1.depth_m)[valid & np.isfinite(pair_small.view1.depth_m)]
+    assert np.median(err) < 1e-3  # metres
+    assert mesh.exists() and summary["mesh"]["frame"] == "fulcrum" and summary["mesh"]["triangles"] > 100
+
+
+def test_round_trip_with_estimated_motion_says_the_scale_is_unknown(files, tmp_path):
+    out = tmp_path / "depth.npy"
+    res = run(
+        files / "left.png", files / "right.png", "--fov-deg", 68, "--method", "report", "--out", out, "--json"
+    )
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["scale_known"] is False and "unknown" in summary["scale_source"]
+    assert summary["method"] == "report" and "motion" in summary
+    assert np.load(out).dtype == np.float32
+
+
+def test_synthetic_pair_is_written(tmp_path):
+    res = run("--synthetic", tmp_path / "syn", "--size", "160x120", "--json")
+    assert res.returncode == 0, res.stderr
+    for name in ("left.png", "right.png", "intrinsics.json", "motion.json", "pose.json", "depth_gt.npy"):
+        assert (tmp_path / "syn" / name).exists()
+    assert np.load(tmp_path / "syn" / "depth_gt.npy").shape == (120, 160)
+
+
+def test_unreadable_image_is_a_clean_error(files, tmp_path):
+    res = run(files / "left.png", tmp_path / "nope.png", "--fov-deg", 68, "--out", tmp_path / "d.npy")
+    assert res.returncode == 2
+    assert res.stderr.startswith("error: ") and "nope.png" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_different_sizes_are_a_clean_error(files, tmp_path):
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.imread(str(files / "right.png"))[:-2])
+    res = run(files / "left.png", small, "--fov-deg", 68, "--out", tmp_path / "d.npy")
+    assert res.returncode == 2 and "differ in size" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_missing_camera_is_a_clean_error(files, tmp_path):
+    res = run(files / "left.png", files / "right.png", "--out", tmp_path / "d.npy")
+    assert res.returncode == 2 and "--fov-deg" in res.stderr
+
+
+def test_help_explains_the_conventions():
+    res = subprocess.run(
+        [sys.executable, "-m", "console", "reconstruct", "--help"], capture_output=True, text=True, check=True
+    )
+    for word in ("X2 = R X1 + t", "metres", "NaN", "--synthetic", "OpenCV"):
+        assert word in res.stdout
