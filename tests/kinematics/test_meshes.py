@@ -50,7 +50,8 @@ def test_slave_meshes_sit_in_their_frames():
     assert m["jaw_1"].bounds[0, 1] >= 0 >= m["jaw_2"].bounds[1, 1]  # jaw_1 opens towards +y
     # The shaft is 10 mm across (chapter 2).
     z = m["tool_arm"].vertices[:, 2]
-    shaft = m["tool_arm"].vertices[(z > 0.05) & (z < g.tool_arm_length_m - 0.01)]
+    shaft = m["tool_arm"].vertices[np.abs(z - (g.tool_arm_length_m - 0.006)) < 1e-9]  # the shaft's distal rim
+    assert len(shaft) > 0
     assert np.max(np.linalg.norm(shaft[:, :2], axis=1)) == pytest.approx(g.tool_diameter_m / 2, rel=1e-6)
 
 

@@ -4,7 +4,7 @@ import modern_robotics as mr
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
@@ -46,6 +46,8 @@ def test_exp_twist_equals_matrix_exponential(xi, theta):
 @given(twist)
 def test_exp_twist_equals_modern_robotics_matrixexp6(xi):
     # MatrixExp6 takes the se(3) matrix; its VecTose3 expects (omega, v): convert with the one function.
+    # MR treats |omega| < 1e-6 as zero (its NearZero), an approximation of its own: compare away from it.
+    assume(np.linalg.norm(xi[3:]) == 0 or np.linalg.norm(xi[3:]) > 1e-4)
     expected = mr.MatrixExp6(mr.VecTose3(se3.swap_twist_order(xi)))
     np.testing.assert_allclose(se3.exp_twist(xi), expected, atol=1e-9 * (1 + np.abs(expected).max()))
 
