@@ -259,7 +259,7 @@ def posed_scene(meshes: dict[str, trimesh.Trimesh], poses: dict[str, np.ndarray]
     )
 
 
-def render_preview(path: str | Path, slave_joints=None, master_joints=None) -> None:
+def render_preview(path: str | Path, slave_joints=None, master_joints=None, dpi: int = 110) -> None:
     """Draw both machines (slave z-up, master beside it) with matplotlib into a PNG, for a quick look."""
     import matplotlib
 
@@ -278,7 +278,7 @@ def render_preview(path: str | Path, slave_joints=None, master_joints=None) -> N
          posed_scene(slave_link_meshes(), slave_kin.link_poses(slave_joints), slave_kin.T_ZUP_FULCRUM)),
         ("master (base frame)", posed_scene(master_link_meshes(), master_kin.link_poses(master_joints))),
     ]  # fmt: skip
-    fig = plt.figure(figsize=(12, 6.5), dpi=110)
+    fig = plt.figure(figsize=(12, 6.5), dpi=dpi)
     light = np.array([0.4, -0.5, 0.8]) / np.linalg.norm([0.4, -0.5, 0.8])
     for k, (title, mesh) in enumerate(scenes):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")

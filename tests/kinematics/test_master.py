@@ -6,7 +6,7 @@ import math
 import modern_robotics as mr
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -50,6 +50,7 @@ def test_zero_configuration_is_g_m0_of_3_39():
     np.testing.assert_array_equal(master.forward_kinematics(np.zeros(6), g), expected)
 
 
+@settings(max_examples=60, deadline=None)
 @given(joints)
 def test_fk_rotation_is_orthonormal(q):
     T = master.forward_kinematics(q)

@@ -64,5 +64,5 @@ def test_master_stylus_mesh_reaches_the_wrist_centre():
 
 def test_preview_renders_a_png(tmp_path):
     path = tmp_path / "preview.png"
-    meshes.render_preview(path)
+    meshes.render_preview(path, dpi=30)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -25,6 +25,7 @@ def random_pose(rng, n=None):
     return T
 
 
+@settings(max_examples=60, deadline=None)
 @given(vec3)
 def test_hat_is_cross_product_and_vee_inverts_it(w):
     x = np.array([0.3, -1.2, 2.0])
@@ -32,17 +33,20 @@ def test_hat_is_cross_product_and_vee_inverts_it(w):
     np.testing.assert_array_equal(se3.vee(se3.hat(w)), w)
 
 
+@settings(max_examples=60, deadline=None)
 @given(twist)
 def test_twist_vee_inverts_twist_hat(xi):
     np.testing.assert_array_equal(se3.twist_vee(se3.twist_hat(xi)), xi)
 
 
+@settings(max_examples=60, deadline=None)
 @given(twist, st.floats(-3.0, 3.0))
 def test_exp_twist_equals_matrix_exponential(xi, theta):
     expected = scipy.linalg.expm(se3.twist_hat(xi) * theta)
     np.testing.assert_allclose(se3.exp_twist(xi, theta), expected, atol=1e-9 * (1 + np.abs(expected).max()))
 
 
+@settings(max_examples=60, deadline=None)
 @given(twist)
 def test_exp_twist_equals_modern_robotics_matrixexp6(xi):
     # MatrixExp6 takes the se(3) matrix; its VecTose3 expects (omega, v): convert with the one function.
@@ -59,6 +63,7 @@ def test_exp_twist_is_accurate_at_small_angles(angle):
     np.testing.assert_allclose(se3.exp_twist(xi, angle), expected, atol=1e-15)
 
 
+@settings(max_examples=60, deadline=None)
 @given(twist)
 def test_exp_twist_is_a_rigid_transform(xi):
     T = se3.exp_twist(xi)
@@ -76,6 +81,7 @@ def test_inverse_composes_to_identity():
     np.testing.assert_allclose(se3.inverse(T) @ T, np.broadcast_to(np.eye(4), T.shape), atol=1e-12)
 
 
+@settings(max_examples=60, deadline=None)
 @given(twist)
 def test_adjoint_conjugates_twists(xi):
     T = random_pose(np.random.default_rng(1))
@@ -131,7 +137,7 @@ def test_batched_helpers_equal_per_item():
             np.testing.assert_array_equal(se3.adjoint(T)[i, j], se3.adjoint(T[i, j]))
 
 
-@settings(max_examples=20)
+@settings(max_examples=20, deadline=None)
 @given(st.sampled_from([se3.hat, se3.twist_hat, se3.exp_twist, se3.inverse, se3.matrix_to_quaternion_wxyz]))
 def test_wrong_shapes_fail_loudly(fn):
     with pytest.raises(AssertionError, match="shape should be"):

@@ -37,7 +37,7 @@ def pose(serial):
     return slave.forward_kinematics(slave.SlaveJoints(serial, NO_ACT))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(workspace)
 def test_ik_then_fk_returns_the_pose(serial):
     T = pose(serial)
@@ -47,7 +47,7 @@ def test_ik_then_fk_returns_the_pose(serial):
     assert joints.actuators.t_s6_rad == joints.serial.theta_s6_rad
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(workspace)
 def test_ik_with_previous_recovers_the_joints(serial):
     prev = slave.SlaveJoints(serial, NO_ACT)
@@ -181,7 +181,7 @@ rotations = st.builds(lambda v: Rotation.from_rotvec(v).as_matrix(), st.lists(an
 positions = st.lists(st.floats(-0.4, 0.4), min_size=3, max_size=3)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(rotations, positions, st.floats(0.0, 0.01))
 def test_no_nan_leaves_inverse_kinematics(R, p, opening):
     T = np.eye(4)

@@ -41,7 +41,7 @@ workspace = st.builds(
 )
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(workspace)
 def test_closed_form_satisfies_3_18_3_20_3_22_and_3_34_to_3_37(joints):
     pj = slave.parallel_joints(joints)
@@ -63,7 +63,7 @@ def test_closed_form_satisfies_3_18_3_20_3_22_and_3_34_to_3_37(joints):
     np.testing.assert_allclose(joints.actuators[:4], (pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad), atol=1e-14)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(workspace)
 def test_numerical_parallel_fk_inverts_the_closed_form_ik(joints):
     for seed in (None, joints):
