@@ -46,7 +46,7 @@ class PIDParams:
     #: Clamp of the integral term, symmetric, in output units (inf: unclamped).
     integrator_limit_si: float | tuple[float, ...] | np.ndarray = math.inf
     #: Hold the integrator while the output saturates in the direction the error pushes.
-    conditional_integration: bool = True
+    conditional_integration: bool | tuple[bool, ...] | np.ndarray = True
     #: Half-width of the error dead-band (joint units; 0: none). Section 4.2, against backlash.
     deadband_si: float | tuple[float, ...] | np.ndarray = 0.0
 
@@ -97,8 +97,8 @@ def step(
     u = np.clip(u_star, params.output_min_si, params.output_max_si)
     high, low = u_star > u, u_star < u
     grow = np.asarray(params.ki, dtype=float) * e * dt_s
-    if params.conditional_integration:
-        grow = np.where((high & (grow > 0)) | (low & (grow < 0)), 0.0, grow)
+    hold = np.asarray(params.conditional_integration, dtype=bool) & ((high & (grow > 0)) | (low & (grow < 0)))
+    grow = np.where(hold, 0.0, grow)
     lim = np.asarray(params.integrator_limit_si, dtype=float)
     integral = np.clip(state.integral_si + grow, -lim, lim)
     return PIDState(integral, d, y.copy()), PIDOutput(u, u_star, high | low, e)

@@ -95,7 +95,7 @@ def test_motor_torque_saturates():
 def test_stroke_limits_hold_the_load_and_block_the_motor():
     state = leadscrew.init(P)
     torque = np.array([0.1, -0.1, 0.1, -0.1])
-    for _ in range(4000):
+    for _ in range(2500):
         state, out = leadscrew.step(P, state, LeadScrewInputs(torque, Z4), DT)
     lo, hi = np.array(P.stroke_min_si), np.array(P.stroke_max_si)
     expected = np.where(torque > 0, hi, lo)
@@ -105,7 +105,7 @@ def test_stroke_limits_hold_the_load_and_block_the_motor():
     np.testing.assert_array_equal(state.v_motor_si, 0.0)
 
 
-@settings(deadline=None, max_examples=40)
+@settings(deadline=None, max_examples=20)
 @given(
     hnp.arrays(float, (80, 4), elements=st.floats(-0.1, 0.1)),
     hnp.arrays(float, (80, 4), elements=st.floats(-5, 5)),

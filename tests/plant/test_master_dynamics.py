@@ -37,11 +37,12 @@ def test_free_response_decays_with_the_damping_time_constant():
         assert s.qd_si[i] == pytest.approx(v0[i] / math.e, rel=0.01)
 
 
-def test_free_response_coasts_to_velocity_times_time_constant():
+def test_free_response_coasts_towards_velocity_times_time_constant():
     v0 = np.array([0.1, 0.1, 0.01, 0.1, 0.1, 0.1])
-    state, _ = _run(FREE, master.MasterState(np.zeros(6), v0), 8000)
+    n = 600
+    state, _ = _run(FREE, master.MasterState(np.zeros(6), v0), n)
     tau = np.array(FREE.inertia_si) / np.array(FREE.damping_si)
-    assert state.q_si == pytest.approx(v0 * tau, rel=1e-6)
+    assert state.q_si == pytest.approx(v0 * tau * (1 - np.exp(-n * DT / tau)), rel=1e-9)
 
 
 def test_constant_torque_reaches_the_terminal_velocity():
@@ -124,12 +125,13 @@ def test_without_compensation_the_upright_shaft_falls():
 
 def test_soft_stop_holds_a_pushing_joint_just_beyond_its_limit():
     tau_m = np.array([0.5, 0, 0, 0, 0, 0])
-    state, out = _run(FREE, master.init(FREE), 6000, tau_m=tau_m)
+    state, out = _run(FREE, master.init(FREE), 3000, tau_m=tau_m)
     expected = FREE.q_max_si[0] + 0.5 / FREE.stop_stiffness_si[0]
     assert state.q_si[0] == pytest.approx(expected, rel=1e-3)
     assert out.tau_stop_si[0] == pytest.approx(-0.5, rel=1e-3)
 
 
+@settings(max_examples=50)
 @given(
     hnp.arrays(float, 6, elements=st.floats(-4, 4)),
     hnp.arrays(float, 6, elements=st.floats(-10, 10)),

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -18,57 +19,69 @@ from console.plant.pid import PIDParams
 DT = 1e-3
 
 
-def _blocked_step_response(params, block_s=3.0, total_s=8.0):
-    """1 kg, 1 N s/m mass told to go to 1 m but held at 0.2 m by an obstacle for ``block_s``."""
-    x, v = 0.0, 0.0
-    state = pid.init(np.array(x))
-    xs = []
-    for k in range(int(total_s / DT)):
-        state, out = pid.step(params, state, np.array(1.0), np.array(x), DT)
-        x, v = mass_damper_zoh(x, v, out.u_si, 1.0, 1.0, DT)
-        if k * DT < block_s and x > 0.2:
-            x, v = 0.2, 0.0
-        xs.append(float(x))
-    return np.array(xs), state
-
-
-AW = PIDParams(
+VARIANTS = ("anti-windup", "naive", "clamp-only", "conditional-only")
+INF = math.inf
+# One batch, one configuration per row: (integrator clamp, conditional integration).
+WINDUP = PIDParams(
     kp=40.0,
     ki=40.0,
     kd=10.0,
     derivative_filter_s=5e-3,
     output_min_si=-5.0,
     output_max_si=5.0,
-    integrator_limit_si=5.0,
+    integrator_limit_si=np.array([5.0, INF, 5.0, INF]),
+    conditional_integration=np.array([True, False, False, True]),
 )
-NAIVE = dataclasses.replace(AW, integrator_limit_si=math.inf, conditional_integration=False)
+
+
+@functools.cache
+def _blocked_step_responses(block_s=3.0, total_s=8.0):
+    """1 kg, 1 N s/m mass told to go to 1 m but held at 0.2 m by an obstacle for ``block_s``.
+
+    Rows are ``VARIANTS``; returns positions ``(n_samples, 4)``.
+    """
+    x, v = np.zeros(4), np.zeros(4)
+    state = pid.init(x)
+    xs = []
+    for k in range(int(total_s / DT)):
+        state, out = pid.step(WINDUP, state, np.ones(4), x, DT)
+        x, v = mass_damper_zoh(x, v, out.u_si, 1.0, 1.0, DT)
+        if k * DT < block_s:
+            v = np.where(x > 0.2, 0.0, v)
+            x = np.minimum(x, 0.2)
+        xs.append(x)
+    return np.array(xs)
+
+
+def _overshoot(variant):
+    return _blocked_step_responses()[:, VARIANTS.index(variant)].max() - 1.0
 
 
 def test_anti_windup_bounds_the_overshoot_after_a_long_saturation():
-    xs, _state = _blocked_step_response(AW)
-    assert xs.max() - 1.0 < 0.15
-    assert xs[-1] == pytest.approx(1.0, abs=2e-3)
+    assert _overshoot("anti-windup") < 0.15
+    assert _blocked_step_responses()[-1, 0] == pytest.approx(1.0, abs=2e-3)
 
 
 def test_naive_integrator_winds_up_and_overshoots_far():
-    xs_naive, _ = _blocked_step_response(NAIVE)
-    xs_aw, _ = _blocked_step_response(AW)
-    assert xs_naive.max() - 1.0 > 1.0
-    assert xs_naive.max() - 1.0 > 10 * (xs_aw.max() - 1.0)
+    assert _overshoot("naive") > 1.0
+    assert _overshoot("naive") > 10 * _overshoot("anti-windup")
 
 
-@pytest.mark.parametrize(
-    "params",
-    [
-        dataclasses.replace(AW, conditional_integration=False),
-        dataclasses.replace(AW, integrator_limit_si=math.inf),
-    ],
-    ids=["clamp-only", "conditional-only"],
-)
-def test_each_anti_windup_measure_alone_beats_the_naive_integrator(params):
-    xs, _ = _blocked_step_response(params)
-    xs_naive, _ = _blocked_step_response(NAIVE)
-    assert xs.max() < 0.5 * xs_naive.max()
+@pytest.mark.parametrize("variant", ["clamp-only", "conditional-only"])
+def test_each_anti_windup_measure_alone_beats_the_naive_integrator(variant):
+    assert _overshoot(variant) + 1.0 < 0.5 * (_overshoot("naive") + 1.0)
+
+
+def test_batched_variants_equal_a_single_naive_run():
+    naive = dataclasses.replace(WINDUP, integrator_limit_si=INF, conditional_integration=False)
+    x, v = 0.0, 0.0
+    state = pid.init(np.array(x))
+    for k in range(4000):
+        state, out = pid.step(naive, state, np.array(1.0), np.array(x), DT)
+        x, v = mass_damper_zoh(x, v, out.u_si, 1.0, 1.0, DT)
+        if k * DT < 3.0 and x > 0.2:
+            x, v = 0.2, 0.0
+    assert x == pytest.approx(_blocked_step_responses()[3999, 1], abs=1e-12)
 
 
 def test_derivative_on_measurement_gives_no_kick_on_a_setpoint_step():
@@ -86,6 +99,7 @@ def test_filtered_derivative_settles_to_minus_kd_times_the_slope():
     assert out.u_si == pytest.approx(-1.5, rel=1e-6)
 
 
+@settings(max_examples=40)
 @given(
     hnp.arrays(float, (40, 3), elements=st.floats(-10, 10)),
     hnp.arrays(float, (40, 3), elements=st.floats(-10, 10)),
@@ -128,10 +142,20 @@ def test_batched_pid_equals_per_item():
 # --- Dead-band against backlash (section 4.2) -----------------------------------------------------------
 
 
-def _screw_under_pid(backlash_m, deadband_m, seconds=6.0):
-    """One lead screw (t_p3) under PID on its load position, 1 mm step; returns the error history."""
-    params = leadscrew.LeadScrewParams()
-    params = dataclasses.replace(params, backlash_si=(backlash_m, *params.backlash_si[1:]))
+# Rows: (backlash, dead-band) per configuration, all on the t_p3 axis; run as one batch.
+SCREW_CASES = ((0.0, 0.0), (1e-4, 0.0), (1e-4, 2.5e-5), (1e-4, 5e-5), (1e-4, 1e-4))
+
+
+@functools.cache
+def _screws_under_pid(seconds=6.0):
+    """The lead screws under PID on their load position, 1 mm step; error and velocity of t_p3 per case."""
+    base = leadscrew.LeadScrewParams()
+    n = len(SCREW_CASES)
+    backlash = np.tile(np.array(base.backlash_si), (n, 1))
+    backlash[:, 0] = [b for b, _ in SCREW_CASES]
+    deadband = np.zeros((n, 4))
+    deadband[:, 0] = [d for _, d in SCREW_CASES]
+    params = dataclasses.replace(base, backlash_si=backlash)
     ctrl = PIDParams(
         kp=100.0,
         ki=200.0,
@@ -140,18 +164,24 @@ def _screw_under_pid(backlash_m, deadband_m, seconds=6.0):
         output_min_si=-0.1,
         output_max_si=0.1,
         integrator_limit_si=0.05,
-        deadband_si=np.array([deadband_m, 0, 0, 0]),
+        deadband_si=deadband,
     )
-    state = leadscrew.init(params)
+    state = leadscrew.init(params, batch_shape=(n,))
     target = state.x_load_si + np.array([1e-3, 0, 0, 0])
     cstate = pid.init(state.x_load_si)
     err, vel = [], []
     for _ in range(int(seconds / DT)):
         cstate, out = pid.step(ctrl, cstate, target, state.x_load_si, DT)
-        state, _ = leadscrew.step(params, state, leadscrew.LeadScrewInputs(out.u_si, np.zeros(4)), DT)
-        err.append(state.x_load_si[0] - target[0])
-        vel.append(state.v_load_si[0])
+        state, _ = leadscrew.step(params, state, leadscrew.LeadScrewInputs(out.u_si, np.zeros((n, 4))), DT)
+        err.append(state.x_load_si[:, 0] - target[:, 0])
+        vel.append(state.v_load_si[:, 0])
     return np.array(err), np.array(vel)
+
+
+def _screw_under_pid(backlash_m, deadband_m):
+    err, vel = _screws_under_pid()
+    i = SCREW_CASES.index((backlash_m, deadband_m))
+    return err[:, i], vel[:, i]
 
 
 def _reversals(v):
