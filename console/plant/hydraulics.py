@@ -151,9 +151,13 @@ def delay_samples(params: HydraulicParams, dt_s: float) -> int:
     return round(transmission_delay_s(params) / dt_s)
 
 
-def lag_pole(params: HydraulicParams, dt_s: float) -> float:
-    """Pole ``a = exp(-dt/tau)`` of the ZOH-discretized tube-bladder lag ``y[k] = a y[k-1] + (1-a) u``."""
-    return math.exp(-dt_s / params.lag_time_constant_s)
+def lag_pole(params: HydraulicParams, dt_s: float) -> float | np.ndarray:
+    """Pole ``a = exp(-dt/tau)`` of the ZOH-discretized tube-bladder lag ``y[k] = a y[k-1] + (1-a) u``.
+
+    ``lag_time_constant_s`` may be an array (a sweep, broadcasting against ``(*batch, 3)``); the delay
+    cannot vary within a batch, its ring buffer has one length.
+    """
+    return np.exp(-dt_s / np.asarray(params.lag_time_constant_s, dtype=float))
 
 
 def frequency_response(params: HydraulicParams, freq_hz: np.ndarray, dt_s: float | None = None) -> np.ndarray:
@@ -194,7 +198,10 @@ def init(
     lo, hi = np.asarray(params.position_min_si), np.asarray(params.position_max_si)
     if position_si is None:
         position_si = 0.5 * (lo + hi)
-    position = np.broadcast_to(np.asarray(position_si, dtype=float), (*batch_shape, len(AXES))).copy()
+    position = np.asarray(position_si, dtype=float)
+    position = np.broadcast_to(
+        position, np.broadcast_shapes(position.shape, (*batch_shape, len(AXES)))
+    ).copy()
     return HydraulicState(delay_init(position.shape, delay_samples(params, dt_s), position), position)
 
 
