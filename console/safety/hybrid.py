@@ -54,8 +54,6 @@ from console.safety.boundary import lower_margin_n, lower_speed_m_s, upper_margi
 
 #: Forces closer than this fraction of ``tau_m`` to the command count as "not intervened" (round-off).
 _INTERVENTION_TOL = 1e-9
-#: Guards a division whose numerator is then zero too (a degenerate quadratic).
-_TINY = 1e-300
 
 
 @dataclass(frozen=True)
@@ -138,8 +136,11 @@ def _largest_force(v, f_lo, budget, h: float, m: float, tm: float) -> np.ndarray
     s = f_lo - m * v / h + tm  # tau0 + tm
     q = 4.0 * np.maximum(budget, 0.0) * m / h
     root = np.sqrt(s * s + q)
-    quadratic = np.where(s >= 0.0, 0.5 * (s + root), q / (2.0 * np.maximum(root - s, _TINY))) - tm
-    linear = np.maximum(budget, 0.0) / np.maximum(v, _TINY) - tm
+    # Each branch's division gets a harmless denominator where the other branch is taken; a huge budget
+    # over a tiny speed may overflow to inf, which the clip to tm below turns into "anything goes".
+    with np.errstate(over="ignore"):
+        quadratic = np.where(s >= 0.0, 0.5 * (s + root), q / (2.0 * np.where(s >= 0.0, 1.0, root - s))) - tm
+        linear = np.maximum(budget, 0.0) / np.where(v > 0.0, v, 1.0) - tm
     tau = np.where((v > 0.0) & (linear <= f_lo), linear, quadratic)
     return np.where(budget >= 0.0, np.minimum(tau, tm), -tm)
 
