@@ -101,12 +101,15 @@ async def _send_401(send) -> None:
     await send({"type": "http.response.body", "body": _UNAUTHORIZED})
 
 
+# Dependencies are ``async def`` although they never await: FastAPI runs a plain ``def`` dependency in a
+# worker thread, and a dozen thread hops per request cost more than the request itself.
+
 # The bearer scheme is declared for the OpenAPI document (the docs' "Authorize" button); the same check
 # runs again here so a router mounted without the middleware is still protected.
 _bearer = HTTPBearer(auto_error=False, description="The token printed by `python -m console serve`.")
 
 
-def require_token(
+async def require_token(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)]
 ) -> None:
     given = None if credentials is None else f"{credentials.scheme} {credentials.credentials}"
@@ -118,15 +121,15 @@ def require_token(
         )
 
 
-def get_loop(request: Request) -> Loop:
+async def get_loop(request: Request) -> Loop:
     return request.app.state.loop
 
 
-def get_experiments(request: Request) -> ExperimentManager:
+async def get_experiments(request: Request) -> ExperimentManager:
     return request.app.state.experiments
 
 
-def get_controllers(request: Request) -> Mapping[str, Any]:
+async def get_controllers(request: Request) -> Mapping[str, Any]:
     """The controller registry (name -> object with ``gains_schema``), loaded on first use."""
     registry = request.app.state.controllers
     if registry is None:
@@ -148,7 +151,7 @@ ExperimentsDep = Annotated[ExperimentManager, Depends(get_experiments)]
 ControllersDep = Annotated[Mapping[str, Any], Depends(get_controllers)]
 
 
-def get_encoder(request: Request) -> SnapshotEncoder:
+async def get_encoder(request: Request) -> SnapshotEncoder:
     return request.app.state.encoder
 
 

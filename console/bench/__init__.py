@@ -18,6 +18,7 @@ MODULES = (
     "console.bench.teleop",
     "console.bench.loop",
     "console.bench.vision",
+    "console.bench.api",
 )
 
 

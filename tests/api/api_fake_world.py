@@ -181,7 +181,7 @@ TASKS = ("reach", "palpate", "fail", "slow")
 
 def run_experiment(task, controller, delay_ms, gains, seed, duration_s=None, progress=None):
     """Pretend to run: a few progress steps, then metrics that echo the parameters."""
-    steps = 200 if task == "slow" else 5
+    steps = 100 if task == "slow" else 5
     for i in range(steps):
         time.sleep(0.02 if task == "slow" else 0.01)
         if progress is not None:

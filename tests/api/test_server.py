@@ -38,3 +38,25 @@ def test_a_busy_port_is_a_clear_error(app):
 def test_context_manager(app):
     with ApiServer(app, port=0) as server:
         assert httpx.get(f"{server.url}/").status_code == 200
+
+
+def test_the_bound_socket_is_tcp_so_connections_get_nodelay():
+    # asyncio sets TCP_NODELAY on accepted connections only for IPPROTO_TCP listeners; without it every
+    # keep-alive request waits ~40 ms on Nagle and delayed ACKs.
+    from console.api.server import bind
+
+    sock = bind("127.0.0.1", 0)
+    try:
+        assert sock.proto == socket.IPPROTO_TCP
+    finally:
+        sock.close()
+
+
+def test_keep_alive_requests_do_not_wait_on_nagle(app):
+    with ApiServer(app, port=0) as server, httpx.Client(base_url=server.url) as c:
+        c.get("/api/health")
+        times = []
+        for _ in range(15):
+            r = c.get("/api/health")
+            times.append(r.elapsed.total_seconds())
+        assert sorted(times)[len(times) // 2] < 0.030

@@ -1,0 +1,158 @@
+"""Benchmark rows for the REST API: many scripts at once against a live server.
+
+50 clients, each sending 100 requests back to back over one keep-alive connection, mixing
+``GET /api/state`` with ``PATCH /api/config``, against uvicorn on loopback with the real loop process behind
+it. The clients run in a separate process on raw sockets, so the numbers are the server's (and the loop
+shares the machine with both, as it does when scripts drive the console). One load run feeds every row.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import json
+import multiprocessing as mp
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from console.bench import row
+
+CLIENTS = 50
+REQUESTS_PER_CLIENT = 100
+#: Every this many requests a client sends a PATCH instead of a GET (1 in 5).
+PATCH_EVERY = 5
+#: No single request may take longer than this (s); the whole run is bounded by RUN_TIMEOUT_S.
+REQUEST_TIMEOUT_S = 5.0
+RUN_TIMEOUT_S = 120.0
+#: The loop's rate is sampled this often during the run (s).
+RATE_SAMPLE_S = 0.05
+TOKEN = "bench-token-0123456789abcdef"
+
+
+def _request(method: str, path: str, body: bytes = b"") -> bytes:
+    head = (
+        f"{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer {TOKEN}\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+    )
+    return head.encode() + body
+
+
+async def _client(port: int, index: int, n: int, out: dict) -> None:
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    try:
+        for i in range(n):
+            is_patch = i % PATCH_EVERY == PATCH_EVERY - 1
+            if is_patch:
+                # A harmless live change: tissue stiffness toggles between two values in range.
+                patch = {"tissue": {"stiffness_n_per_m": 500.0 + 10.0 * ((index + i) % 2)}}
+                req = _request("PATCH", "/api/config", json.dumps(patch).encode())
+            else:
+                req = _request("GET", "/api/state")
+            t0 = time.perf_counter()
+            writer.write(req)
+            status, _body = await asyncio.wait_for(_read_response(reader), REQUEST_TIMEOUT_S)
+            dt = time.perf_counter() - t0
+            out["patch" if is_patch else "state"].append(dt)
+            if status != 200:
+                out["errors"].append(status)
+    except Exception as exc:  # counted, never raised: the row reports errors
+        out["errors"].append(f"{type(exc).__name__}: {exc}")
+    finally:
+        writer.close()
+
+
+async def _read_response(reader: asyncio.StreamReader) -> tuple[int, bytes]:
+    head = await reader.readuntil(b"\r\n\r\n")
+    lines = head.decode("latin-1").split("\r\n")
+    status = int(lines[0].split()[1])
+    length = 0
+    for line in lines[1:]:
+        key, _, value = line.partition(":")
+        if key.strip().lower() == "content-length":
+            length = int(value)
+    return status, await reader.readexactly(length)
+
+
+def run_clients(port: int, clients: int = CLIENTS, requests: int = REQUESTS_PER_CLIENT) -> dict:
+    """The client side (runs in its own process): latencies (s) per kind and the errors seen."""
+    out: dict = {"state": [], "patch": [], "errors": []}
+
+    async def main():
+        t0 = time.perf_counter()
+        await asyncio.gather(*(_client(port, k, requests, out) for k in range(clients)))
+        out["wall_s"] = time.perf_counter() - t0
+
+    asyncio.run(main())
+    return out
+
+
+@functools.cache
+def load_run() -> dict:
+    """Start the loop, the API on a free loopback port and the clients; gather every number once."""
+    from console.api import ApiServer, ExperimentManager, create_app
+    from console.sim.client import LoopClient
+
+    with LoopClient() as loop:
+        experiments = ExperimentManager()
+        app = create_app(loop, token=TOKEN, viewer_url="http://127.0.0.1:0", experiments=experiments)
+        with ApiServer(app, "127.0.0.1", 0) as server:
+            time.sleep(1.2)  # let the loop's 1 s rate window fill before sampling
+            idle_hz = float(loop.snapshot()["loop"]["rate_hz"])
+            rates: list[float] = []
+            done = threading.Event()
+
+            def sample():
+                while not done.is_set():
+                    rates.append(float(loop.snapshot()["loop"]["rate_hz"]))
+                    time.sleep(RATE_SAMPLE_S)
+
+            sampler = threading.Thread(target=sample, daemon=True)
+            with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+                future = pool.submit(run_clients, server.port)
+                sampler.start()
+                out = future.result(timeout=RUN_TIMEOUT_S)
+            time.sleep(0.2)  # one more window edge: the rate covers the last second of the load
+            done.set()
+            sampler.join()
+        experiments.close()
+    out["rates_hz"] = rates
+    out["idle_hz"] = idle_hz
+    return out
+
+
+def _p99_ms(kind: str) -> float:
+    return float(np.percentile(load_run()[kind], 99) * 1e3)
+
+
+@row("GET /api/state p99, 50 clients x 100 mixed requests", unit="ms", op="<=", target=20.0, group="api")
+def state_p99_ms() -> float:
+    return _p99_ms("state")
+
+
+@row("PATCH /api/config p99, same load", unit="ms", op="<=", target=50.0, group="api")
+def patch_p99_ms() -> float:
+    return _p99_ms("patch")
+
+
+@row("API errors under that load", unit="requests", op="<=", target=0, group="api")
+def errors() -> float:
+    return float(len(load_run()["errors"]))
+
+
+@row("API throughput under that load", unit="req/s", op=">=", target=1000.0, group="api")
+def throughput() -> float:
+    run = load_run()
+    return (len(run["state"]) + len(run["patch"])) / run["wall_s"]
+
+
+@row("loop rate just before the API load (1 s mean)", unit="Hz", op=">=", target=999.0, group="api")
+def loop_idle_rate_hz() -> float:
+    return load_run()["idle_hz"]
+
+
+@row("loop rate during the API load (lowest 1 s mean)", unit="Hz", op=">=", target=999.0, group="api")
+def loop_rate_hz() -> float:
+    return float(min(load_run()["rates_hz"]))
