@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from console.kinematics.limits import SlaveLimits, WorkspaceError
+from console.kinematics.limits import LIMIT_TOL, SlaveLimits, WorkspaceError
 
 #: Below this distance (m) of the fulcrum from the grasper axis, the wrist is at its singularity t5 = 0
 #: (3.8): t6 is then undetermined and the previous t6 is kept. 1e-12 m is far below any physical
@@ -50,17 +50,17 @@ def wrist_angles(
     else:
         t6 = math.atan2(-by, bx)
         candidates = [(t5, t6), (-t5, _wrap(t6 + math.pi))]
-    lim = limits
+    lim, tol = limits, LIMIT_TOL
     ok = [
         c
         for c in candidates
-        if lim.wrist_pitch_min_rad <= c[0] <= lim.wrist_pitch_max_rad
-        and lim.wrist_roll_min_rad <= c[1] <= lim.wrist_roll_max_rad
+        if lim.wrist_pitch_min_rad - tol <= c[0] <= lim.wrist_pitch_max_rad + tol
+        and lim.wrist_roll_min_rad - tol <= c[1] <= lim.wrist_roll_max_rad + tol
     ]
     if not ok:
         # Report the limit that fails on the branch with the smaller roll: the more telling one.
         t5b, t6b = min(candidates, key=lambda c: abs(c[1]))
-        if not lim.wrist_pitch_min_rad <= t5b <= lim.wrist_pitch_max_rad:
+        if not lim.wrist_pitch_min_rad - tol <= t5b <= lim.wrist_pitch_max_rad + tol:
             raise WorkspaceError("wrist_pitch_rad", t5b, lim.wrist_pitch_min_rad, lim.wrist_pitch_max_rad)
         raise WorkspaceError("wrist_roll_rad", t6b, lim.wrist_roll_min_rad, lim.wrist_roll_max_rad)
     if len(ok) == 1:

@@ -24,9 +24,15 @@ class WorkspaceError(ValueError):
         super().__init__(f"{limit} = {value:.6g} is outside [{low:.6g}, {high:.6g}]")
 
 
+#: Slack (m or rad) on every limit: a pose built exactly on a boundary comes back from rounding a few ulps
+#: outside it, and refusing it would make the boundary itself unreachable.
+LIMIT_TOL = 1e-9
+
+
 def check_range(limit: str, value: float, low: float, high: float) -> float:
-    """Return ``value`` if ``low <= value <= high``, else raise :class:`WorkspaceError`."""
-    if not low <= value <= high:
+    """Return ``value`` if ``low <= value <= high`` (within :data:`LIMIT_TOL`), else raise
+    :class:`WorkspaceError`."""
+    if not low - LIMIT_TOL <= value <= high + LIMIT_TOL:
         raise WorkspaceError(limit, value, low, high)
     return value
 

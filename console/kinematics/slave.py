@@ -191,7 +191,7 @@ def inverse_kinematics(
     g = geom.gripper_offset_m
     p_w = (rows[0][3] - g * R[2], rows[1][3] - g * R[5], rows[2][3] - g * R[8])
     t4 = math.sqrt(p_w[0] ** 2 + p_w[1] ** 2 + p_w[2] ** 2)  # (3.5)
-    if t4 < lim.insertion_min_m:
+    if t4 < max(0.5 * lim.insertion_min_m, 1e-9):  # too short to give a shaft direction
         raise WorkspaceError("insertion_m", t4, lim.insertion_min_m, lim.insertion_max_m)
     _check_shaft((p_w[0] / t4, p_w[1] / t4, p_w[2] / t4), t4, lim)
     prev = None if previous is None else (previous.serial.theta_s5_rad, previous.serial.theta_s6_rad)

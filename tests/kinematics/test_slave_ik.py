@@ -117,7 +117,7 @@ def _tilted(deg, depth=0.1, pitch=0.0):
         (_tilted(0.0, depth=0.01), "insertion_m"),
         (_tilted(0.0, depth=0.25), "insertion_m"),
         (_tilted(10.0, pitch=1.0), "wrist_pitch_rad"),
-        (np.eye(4), "insertion_m"),
+        (np.eye(4), "cone_half_angle_rad"),  # the wrist would sit outside the patient
     ],
 )
 def test_pose_outside_the_workspace_raises_a_typed_error(T, limit):
@@ -126,6 +126,15 @@ def test_pose_outside_the_workspace_raises_a_typed_error(T, limit):
     e = err.value
     assert isinstance(e, ValueError) and e.limit == limit and not e.low <= e.value <= e.high
     assert limit in str(e)
+
+
+@pytest.mark.parametrize("depth", [LIM.insertion_min_m, LIM.insertion_max_m])
+@pytest.mark.parametrize("azimuth", np.linspace(-math.pi, math.pi, 7))
+def test_poses_exactly_on_the_workspace_boundary_are_reachable(depth, azimuth):
+    R = Rotation.from_euler("ZYZ", [azimuth, LIM.cone_half_angle_rad, -azimuth])
+    serial = slave.SerialJoints(*R.as_euler("ZYX"), depth, LIM.wrist_pitch_max_rad, LIM.wrist_roll_min_rad)
+    T = pose(serial)
+    np.testing.assert_allclose(slave.forward_kinematics(slave.inverse_kinematics(T)), T, atol=1e-12)
 
 
 @pytest.mark.parametrize("opening", [-0.001, 0.0085, 0.05])
