@@ -23,8 +23,8 @@ MAX_POSITION_M = 1.0
 #: A quaternion this far from unit norm is a bug in the caller rather than rounding; closer ones are
 #: normalized.
 QUAT_NORM_TOLERANCE = 0.1
-#: Longest headless experiment accepted (simulated seconds).
-MAX_DURATION_S = 600.0
+#: Longest headless experiment accepted (simulated seconds), as ``run_experiment`` accepts.
+MAX_DURATION_S = 120.0
 
 
 class Incoming(BaseModel):
@@ -262,9 +262,17 @@ class ExperimentCreate(Incoming):
     """A headless run: the same parameters as ``python -m console experiment``."""
 
     task: str = Field(description="Task name, one of GET /api/experiments/tasks.")
-    controller: str = Field(DEFAULT_CONTROLLER, description="Controller name, one of GET /api/controllers.")
+    controller: str | None = Field(
+        None,
+        description=(
+            f"Controller name, one of GET /api/controllers. Omitted: {DEFAULT_CONTROLLER}, except that the"
+            " approach and contact-sine tasks then run the report's 1-DOF force-bounding scenario."
+        ),
+    )
     delay_ms: float = Field(0.0, ge=_DELAY_MIN_MS, le=_DELAY_MAX_MS, description="One-way delay (ms).")
-    gains: dict[str, float] = Field(default_factory=dict, description="Gains, within the controller schema.")
+    gains: dict[str, float] = Field(
+        default_factory=dict, description="Gains, within the controller's schema."
+    )
     seed: int = Field(0, ge=0, le=2**32 - 1)
     duration_s: float | None = Field(None, gt=0.0, le=MAX_DURATION_S, description="Simulated duration (s).")
 

@@ -179,7 +179,7 @@ class InlineLoop:
 TASKS = ("reach", "palpate", "fail", "slow")
 
 
-def run_experiment(task, controller, delay_ms, gains, seed, duration_s=None, progress=None):
+def run_experiment(task, controller=None, delay_ms=0.0, gains=None, seed=0, duration_s=None, progress=None):
     """Pretend to run: a few progress steps, then metrics that echo the parameters."""
     steps = 100 if task == "slow" else 5
     for i in range(steps):
@@ -193,6 +193,6 @@ def run_experiment(task, controller, delay_ms, gains, seed, duration_s=None, pro
         "controller": controller,
         "delay_ms": delay_ms,
         "seed": seed,
-        "gains": dict(gains),
+        "gains": dict(gains or {}),
         "rms_error_m": 0.001 * (1 + delay_ms / 100),
     }

@@ -53,3 +53,20 @@ def test_commands_are_taken(world_client):
     assert r.status_code == 200, r.text
     assert world_client.post("/api/clutch", json={"engaged": False}).status_code == 200
     assert world_client.post("/api/clutch", json={"engaged": True}).status_code == 200
+
+
+def test_a_real_headless_experiment_runs_in_the_background(world_client):
+    import time
+
+    tasks = world_client.get("/api/experiments/tasks").json()["data"]
+    assert "pointing" in tasks
+    r = world_client.post("/api/experiments", json={"task": "pointing", "delay_ms": 20, "duration_s": 0.3})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    deadline = time.monotonic() + 60
+    while (job := world_client.get(f"/api/experiments/{job_id}").json())["status"] in ("queued", "running"):
+        assert time.monotonic() < deadline, job
+        time.sleep(0.1)
+    assert job["status"] == "done", job
+    assert job["metrics"] and job["progress"] == 1.0
+    assert world_client.get("/api/state").json()["delay_ms"]["forward"] == 0  # the live loop is untouched

@@ -8,6 +8,7 @@ from fastapi.exceptions import RequestValidationError
 from console.api.deps import ControllersDep, ExperimentsDep
 from console.api.experiments import NotCancellable, QueueFull
 from console.api.schemas import ExperimentCreate, ExperimentPublic, ExperimentsPublic, TasksPublic
+from console.sim.liveconfig import DEFAULT_CONTROLLER
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
 
@@ -33,16 +34,17 @@ def check_experiment(body: ExperimentCreate, tasks, controllers) -> list[dict[st
     if body.task not in tasks:
         valid = list(tasks)
         err(["task"], f"unknown task {body.task!r}; valid: {', '.join(valid)}", body.task, allowed=valid)
-    if body.controller not in controllers:
+    controller = body.controller or DEFAULT_CONTROLLER
+    if controller not in controllers:
         valid = sorted(controllers)
         err(["controller"], f"unknown controller {body.controller!r}; valid: {', '.join(valid)}",
             body.controller, allowed=valid)  # fmt: skip
         return errors
-    schema = {g.name: g for g in controllers[body.controller].gains_schema}
+    schema = {g.name: g for g in controllers[controller].gains_schema}
     for name, value in body.gains.items():
         spec = schema.get(name)
         if spec is None:
-            err(["gains", name], f"unknown gain for {body.controller}; allowed: {', '.join(sorted(schema))}",
+            err(["gains", name], f"unknown gain for {controller}; allowed: {', '.join(sorted(schema))}",
                 value, allowed=sorted(schema))  # fmt: skip
         elif not spec.min <= value <= spec.max:
             err(["gains", name], f"{value:g} is outside [{spec.min:g}, {spec.max:g}] {spec.unit}", value,
