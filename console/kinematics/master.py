@@ -145,7 +145,9 @@ def _scalar_joints(q) -> list[float] | None:
         q = [float(x) for x in q]
     if len(q) != 6:
         raise ValueError(f"master joints: shape should be (*, 6), got {len(q)} values")
-    check_finite("master joints", q)
+    if not math.isfinite(q[0] + q[1] + q[2] + q[3] + q[4] + q[5]):  # NaN/inf in any entry spoils the sum
+        check_finite("master joints", q)
+        raise ValueError(f"master joints out of range: {q!r}")
     return q
 
 
@@ -199,7 +201,15 @@ def body_jacobian(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
 
     References: Cavusoglu 1997, eq. (3.42) (unreadable in the scan; derived from the twists of (3.38)).
     """
-    return forward_kinematics_and_jacobian(q, geometry)[1]
+    qs = _scalar_joints(q)
+    if qs is None:
+        return forward_kinematics_and_jacobian(q, geometry)[1]
+    w = geometry.w_m
+    s0, s1, s3, s4, s5 = (math.sin(qs[i]) for i in (0, 1, 3, 4, 5))
+    c0, c1, c3, c4, c5 = (math.cos(qs[i]) for i in (0, 1, 3, 4, 5))
+    _, b, R, p = _terms((s0, s1, 0.0, s3, s4, s5), (c0, c1, 1.0, c3, c4, c5), qs[2], geometry.h_m, w)
+    j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c5, s5, w)
+    return np.array([v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]).reshape(6, 6)
 
 
 def forward_kinematics_and_jacobian(
@@ -216,8 +226,8 @@ def forward_kinematics_and_jacobian(
         c0, c1, c3, c4, c5 = (math.cos(qs[i]) for i in (0, 1, 3, 4, 5))
         _, b, R, p = _terms((s0, s1, 0.0, s3, s4, s5), (c0, c1, 1.0, c3, c4, c5), qs[2], h, w)
         j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c5, s5, w)
-        J = [[j0[i], j1[i], j2[i], j3[i], j4[i], j5[i]] for i in range(6)]
-        return np.array(_pose_list(R, p)), np.array(J)
+        J = [v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]
+        return np.array(_pose_list(R, p)), np.array(J).reshape(6, 6)
     batch, s, c, (_, b, R, p) = _batch_terms(q, h, w)
     cols = _jacobian_columns(b, R, p, c[5], s[5], w)
     T = _assemble(batch, [*R[0:3], p[0], *R[3:6], p[1], *R[6:9], p[2], 0.0, 0.0, 0.0, 1.0], 4, 4)
