@@ -24,10 +24,13 @@ MIN_BASELINE_M = 1e-4
 #: Motions closer than this to the optical axis put the epipole near the image: rectification would have to
 #: rotate the views by more than this and the rectified pair would keep little of the overlap.
 MIN_BASELINE_ANGLE_DEG = 45.0
-#: Local grey-level standard deviation (8-bit, after a light blur) under which a pixel is texture-free. The
-#: blur takes the sensor noise (~1.5 DN) down to ~0.5 DN; low-contrast tissue texture stays above ~2 DN.
-TEXTURE_STD_DN = 0.9
-TEXTURE_WINDOW_PX = 9
+#: Texture is the local RMS (7x7) of a band-pass (difference of Gaussians, sigma 0.8 and 1.6 px) of the grey
+#: image: shading ramps (the scope's light on a curved organ) cancel in it, sensor noise of ~1 DN leaves
+#: ~0.2 DN, low-contrast tissue texture stays above it (measured on the synthetic scope: 99.5 % of textured
+#: pixels kept, 97 % of uniform matte pixels 4 px inside their patch rejected). Below: texture-free.
+TEXTURE_RMS_DN = 0.45
+TEXTURE_SIGMAS_PX = (0.8, 1.6)
+TEXTURE_WINDOW_PX = 7
 #: Grey levels at or above this are glare (specular reflection of the scope's light off wet tissue): the
 #: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
 SATURATED_DN = 248
@@ -134,15 +137,15 @@ def rectify_images(
     return out[0], out[2], out[1], out[3]
 
 
-def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold_dn: float = TEXTURE_STD_DN):
-    """Pixels with texture to match: local standard deviation of the lightly blurred grey image over a
-    ``window_px`` square above ``threshold_dn`` (8-bit levels), and not clipped by the sensor. Saturated
-    glare, the black outside of the field of view and flat, featureless regions are texture-free."""
-    g = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
-    k = (window_px, window_px)
-    mean = cv2.boxFilter(g, -1, k)
-    var = cv2.boxFilter(g * g, -1, k) - mean * mean
-    return (var > threshold_dn**2) & (gray < SATURATED_DN)
+def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold_dn: float = TEXTURE_RMS_DN):
+    """Pixels with texture to match: the RMS of a band-pass of the grey image over a ``window_px`` square
+    above ``threshold_dn`` (8-bit levels), and not clipped by the sensor. Saturated glare, the black outside
+    of the field of view and uniform regions (however they are shaded) are texture-free."""
+    g = gray.astype(np.float32)
+    s1, s2 = TEXTURE_SIGMAS_PX
+    band = cv2.GaussianBlur(g, (0, 0), s1) - cv2.GaussianBlur(g, (0, 0), s2)
+    energy = cv2.boxFilter(band * band, -1, (window_px, window_px))
+    return (energy > threshold_dn**2) & (gray < SATURATED_DN)
 
 
 def to_gray(img: np.ndarray) -> np.ndarray:
@@ -236,23 +239,22 @@ def disparity_to_depth(
 
     The rectified disparity ``d`` at each original pixel's rectified position gives
     ``Z_rect = f B / (d - (cx1 - cx2))`` along the pixel's ray (triangulation of a rectified pair); the
-    camera-1 depth is ``Z_rect / r_z`` with ``r = R_rect1_cam1 K^-1 [u, v, 1]``. The ray is affine in
-    ``(u, v)``, so it is built from a row and a column."""
+    camera-1 depth is ``Z_rect / r_z`` with ``r = R_rect1_cam1 K^-1 [u, v, 1]`` (affine in ``(u, v)``)."""
     h, w = intrinsics.height_px, intrinsics.width_px
     A = rect.R_rect1_cam1 @ np.linalg.inv(intrinsics.K)
     uu = np.arange(w, dtype=np.float32)[None, :]
     vv = np.arange(h, dtype=np.float32)[:, None]
-    rx, ry, rz = (A[i, 0] * uu + (A[i, 1] * vv + A[i, 2]) for i in range(3))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        pu = (rect.f_px * rx / rz + rect.K_rect1[0, 2]).astype(np.float32)
-        pv = (rect.f_px * ry / rz + rect.K_rect1[1, 2]).astype(np.float32)
+    rz = np.float32(A[2, 0]) * uu + (np.float32(A[2, 1]) * vv + np.float32(A[2, 2]))
+    # Original pixel -> rectified pixel is the homography K_rect1 A: sample the disparity through it.
+    H = rectifying_homography(intrinsics.K, rect.R_rect1_cam1, rect.K_rect1)
     disp = disp.astype(np.float32)
+    flags = cv2.WARP_INVERSE_MAP
     # Bilinear where all four neighbours are measured; the nearest one at the rims of measured regions.
-    d_lin = cv2.remap(disp, pu, pv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-    d_near = cv2.remap(disp, pu, pv, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    d_lin = cv2.warpPerspective(disp, H, (w, h), flags=flags | cv2.INTER_LINEAR, borderValue=np.nan)
+    d_near = cv2.warpPerspective(disp, H, (w, h), flags=flags | cv2.INTER_NEAREST, borderValue=np.nan)
     d = np.where(np.isfinite(d_lin), d_lin, d_near)
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (rect.f_px * rect.baseline_m / (d - rect.disparity_offset_px) / rz).astype(np.float32)
+        depth = np.float32(rect.f_px * rect.baseline_m) / (d - np.float32(rect.disparity_offset_px)) / rz
     near, far = depth_range_m
     with np.errstate(invalid="ignore"):
         depth[~((depth >= near) & (depth <= far))] = np.nan

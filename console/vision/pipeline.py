@@ -32,8 +32,8 @@ from console.vision.surface import (
     DEFAULT_MAX_TRIANGLES,
     depth_mesh,
     depth_to_points,
-    image_colors,
     register_points,
+    rgb_of,
 )
 
 METHODS = ("report", "sgbm")
@@ -216,8 +216,8 @@ def reconstruct(
             f"too weak, views too different, or the depth range {near:g}-{far:g} misses the scene)"
         )
     say(0.9, "point cloud")
-    points, idx = depth_to_points(depth, intrinsics)
-    colors = image_colors(np.asarray(img1), idx)
+    points, _ = depth_to_points(depth, intrinsics)
+    colors = rgb_of(np.asarray(img1), valid)
     timing["total_s"] = time.perf_counter() - t_start
     stats.update(
         density=density,

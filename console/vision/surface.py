@@ -26,9 +26,12 @@ def depth_to_points(depth_m: np.ndarray, intrinsics: Intrinsics) -> tuple[np.nda
         )
     v, u = np.nonzero(np.isfinite(depth_m))
     z = depth_m[v, u].astype(np.float32)
+    # Per-column and per-row ray slopes, gathered: cheaper than arithmetic on a million pixel indices.
+    xr = ((np.arange(intrinsics.width_px) - intrinsics.cx_px) / intrinsics.fx_px).astype(np.float32)
+    yr = ((np.arange(intrinsics.height_px) - intrinsics.cy_px) / intrinsics.fy_px).astype(np.float32)
     pts = np.empty((len(z), 3), np.float32)
-    pts[:, 0] = (u.astype(np.float32) - np.float32(intrinsics.cx_px)) * np.float32(1.0 / intrinsics.fx_px) * z
-    pts[:, 1] = (v.astype(np.float32) - np.float32(intrinsics.cy_px)) * np.float32(1.0 / intrinsics.fy_px) * z
+    pts[:, 0] = xr[u] * z
+    pts[:, 1] = yr[v] * z
     pts[:, 2] = z
     return pts, v * intrinsics.width_px + u
 
@@ -47,6 +50,12 @@ def image_colors(image: np.ndarray, idx: np.ndarray) -> np.ndarray:
     flat = image.reshape(-1, 1) if image.ndim == 2 else image.reshape(-1, image.shape[2])
     c = flat[idx]
     return np.repeat(c, 3, axis=1) if c.shape[1] == 1 else c[:, 2::-1].copy()
+
+
+def rgb_of(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """RGB uint8 (N, 3) of the pixels under ``mask`` (row-major, as :func:`depth_to_points` orders them)."""
+    c = image[mask]
+    return np.repeat(c[:, None], 3, axis=1) if c.ndim == 1 else np.ascontiguousarray(c[:, 2::-1])
 
 
 def depth_mesh(

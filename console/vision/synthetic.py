@@ -1,11 +1,12 @@
 """Synthetic laparoscope: tissue-like scenes with known depth, seen from a robot-held scope.
 
 The tissue is a smooth height field ``z = h(x, y)`` in the fulcrum frame (z into the body), 60-110 mm from a
-lens inserted 120 mm past the fulcrum, with a blotchy, low-contrast reddish albedo, a few vessels and a few
-texture-free specular patches (wet tissue that saturates the sensor). Each pixel's ray is intersected with
-the height field (marching, then bisection); shading is Lambertian under the scope's own light, which falls
-off as 1/r^2 (chapter 7: "low contrast", "tones of red", illumination changing with the view), followed by
-a display gamma, sensor noise and the black outside of the circular field of view. Deterministic for a seed.
+lens inserted 120 mm past the fulcrum, with a blotchy, low-contrast reddish albedo, a few vessels, a few
+texture-free specular patches (wet tissue that saturates the sensor) and a few uniform matte ones. Each
+pixel's ray is intersected with the height field (marching, then bisection); shading is Lambertian under the
+scope's own light, which falls off as 1/r^2 (chapter 7: "low contrast", "tones of red", illumination
+changing with the view), followed by a display gamma, sensor noise and the black outside of the circular
+field of view. Deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ class TissueScene:
 
     height_m: np.ndarray  # (N, N) float32: z of the surface at each texel
     albedo: np.ndarray  # (N, N, 3) float32 BGR reflectance in [0, 1]
-    specular: np.ndarray  # (N, N) float32 1 inside the texture-free (saturating) patches
+    specular: np.ndarray  # (N, N) float32 1 inside the saturating (glare) patches
+    texture_free: np.ndarray  # (N, N) float32 1 inside any texture-free patch: glare or uniform matte
     extent_m: float  # side of the square
     seed: int
 
@@ -102,21 +104,23 @@ def make_tissue(
     vessels = cv2.GaussianBlur(vessels, (0, 0), 0.0003 / texel_m)
     albedo *= 1.0 - 0.35 * np.clip(vessels, 0, 1)[..., None] * np.array([1.0, 1.0, 0.4], np.float32)
 
-    specular = np.zeros((n, n), np.float32)
-    for _ in range(5):
-        centre = (rng.uniform(0.38, 0.62, 2) * n).astype(int)
-        axes = (rng.uniform(0.0015, 0.0035, 2) / texel_m).astype(int)
-        cv2.ellipse(
-            specular,
-            tuple(int(v) for v in centre),
-            tuple(int(a) for a in axes),
-            float(rng.uniform(0, 180)),
-            0,
-            360,
-            1.0,
-            -1,
-        )
-    return TissueScene(height, np.clip(albedo, 0.02, 1.0).astype(np.float32), specular, extent_m, seed)
+    def patches(count: int, semi_axes_m: tuple[float, float]) -> np.ndarray:
+        mask = np.zeros((n, n), np.float32)
+        for _ in range(count):
+            centre = (rng.uniform(0.38, 0.62, 2) * n).astype(int)
+            axes = (rng.uniform(*semi_axes_m, 2) / texel_m).astype(int)
+            angle = float(rng.uniform(0, 180))
+            cv2.ellipse(
+                mask, (int(centre[0]), int(centre[1])), (int(axes[0]), int(axes[1])), angle, 0, 360, 1.0, -1
+            )
+        return mask
+
+    specular = patches(5, (0.0015, 0.0035))
+    # Matte texture-free patches (a pale, uniform film): not saturated, just nothing to match.
+    matte = patches(3, (0.0025, 0.0045)) * (1.0 - specular)
+    albedo = np.where(matte[..., None] > 0.5, np.array([0.16, 0.18, 0.62], np.float32), albedo)
+    albedo = np.clip(albedo, 0.02, 1.0).astype(np.float32)
+    return TissueScene(height, albedo, specular, np.maximum(specular, matte), extent_m, seed)
 
 
 def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -174,7 +178,8 @@ class View:
 
     image: np.ndarray  # (H, W, 3) uint8 BGR
     depth_m: np.ndarray  # (H, W) float32 camera z, NaN outside the field of view or without a hit
-    texture_free: np.ndarray  # (H, W) bool: whole pixel on a saturated specular patch
+    texture_free: np.ndarray  # (H, W) bool: whole pixel on a texture-free patch (glare or matte)
+    glare: np.ndarray  # (H, W) bool: the saturated (specular) part of ``texture_free``
     T_fulcrum_cam: np.ndarray
 
 
@@ -212,6 +217,7 @@ def render_view(
     tu, tv = scene.to_texel(P[:, 0], P[:, 1])
     albedo = _sample(scene.albedo, tu, tv)
     spec = _sample(scene.specular, tu, tv)
+    flat = _sample(scene.texture_free, tu, tv)
     # Normal of z = h(x, y) facing the scope: (h_x, h_y, -1); the light sits at the lens.
     hy, hx = np.gradient(scene.height_m, scene.texel_m)
     n = np.stack(
@@ -241,11 +247,12 @@ def render_view(
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
     depth = t[m:].reshape(H, W).astype(np.float32)
-    spec_pix = spec[:m].reshape(H, W, s * s).min(2) > 0.5
+    flat_pix = flat[:m].reshape(H, W, s * s).min(2) > 0.5
     if radius is not None:
         depth[~intrinsics.fov_mask()] = np.nan
-    spec_pix &= np.isfinite(depth)
-    return View(image, depth, spec_pix, np.asarray(T_fulcrum_cam, float))
+    flat_pix &= np.isfinite(depth)
+    glare = (spec[:m].reshape(H, W, s * s).min(2) > 0.5) & flat_pix
+    return View(image, depth, flat_pix, glare, np.asarray(T_fulcrum_cam, float))
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The calibrated, robot-held laparoscope: accuracy on synthetic tissue, left-right validation, texture-free
 regions, the kinematic scale, and the matcher on a real Middlebury pair."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -54,9 +55,16 @@ def test_scale_comes_from_the_kinematic_baseline(rec640, pair640):
 
 
 def test_texture_free_patches_are_invalid(rec640, pair640):
-    glare = pair640.view1.texture_free & pair640.covisible1
-    assert glare.sum() > 500  # the scene has some
-    assert (~rec640.valid[glare]).mean() >= 0.95
+    view = pair640.view1
+    # Texture-free pixels: a 9x9 matching window wholly inside a glare or uniform matte patch.
+    free = cv2.erode(view.texture_free.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    free &= pair640.covisible1
+    matte = free & ~view.glare
+    assert matte.sum() > 500 and (free & view.glare).sum() > 500  # the scene has both kinds
+    assert (~rec640.valid[free]).mean() >= 0.95
+    assert (~rec640.valid[matte]).mean() >= 0.95
+    # Saturated glare is refused right up to its rim.
+    assert (~rec640.valid[view.glare]).mean() >= 0.95
 
 
 def _rectified_truth(pair):
