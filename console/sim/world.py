@@ -171,7 +171,8 @@ class World:
         self._start_controller()
         self._last_sent_s = -1.0
         self._last_arrival_s = 0.0
-        self._grace_until_s = 0.0
+        # The first packet arrives after the forward delay: that wait is not a lost link.
+        self._grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
 
     def _monitor_limits(self) -> monitor_mod.MonitorLimits:
         lim = self.slave.geometry.limits

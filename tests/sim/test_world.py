@@ -1,0 +1,176 @@
+"""The simulated workstation: snapshot contract, bumpless changes, clutch, e-stop, bad input."""
+
+import numpy as np
+import pytest
+
+from console.sim import commands as cmd
+from console.sim.liveconfig import ConfigError
+from console.sim.snapshot import check_snapshot
+from console.sim.world import World
+
+
+def run(world, n, target_offset=None):
+    if target_offset is not None:
+        world.set_target(world_home(world) + np.asarray(target_offset))
+    xs = []
+    for _ in range(n):
+        world.step()
+        xs.append(world.x_s.copy())
+    return np.array(xs)
+
+
+def world_home(world):
+    if not hasattr(world, "_test_home"):
+        world._test_home = world.master.position_m.copy()
+    return world._test_home
+
+
+@pytest.fixture
+def world():
+    w = World()
+    world_home(w)
+    return w
+
+
+def test_snapshot_has_every_documented_field(world):
+    run(world, 20)
+    snap = world.snapshot()
+    check_snapshot(snap)
+    assert snap["mode"] == "following"
+    assert len(snap["master"]["joints_rad"]) == 6
+    assert len(snap["slave"]["actuators"]) == 6
+    assert np.allclose(snap["slave"]["pose"]["position_m"], [0, 0, 0.10], atol=1e-4)
+
+
+def test_slave_follows_scaled_master_motion(world):
+    run(world, 1500, [0.03, 0.0, 0.0])
+    moved = world.x_s - np.array([0.0, 0.0, 0.10])
+    # Handle right 3 cm, scale 1:3: tool 1 cm along the fulcrum frame's x.
+    assert moved[0] == pytest.approx(0.01, abs=1e-3)
+    assert abs(moved[1]) < 1e-3 and abs(moved[2]) < 1e-3
+    assert np.linalg.norm(world.slave.T_measured[:3, 3] - world.x_s) < 5e-4
+
+
+def test_pressing_into_tissue_gives_contact_force_and_feedback(world):
+    run(world, 2000, [0.0, 0.0, -0.06])
+    assert world.contact.in_contact
+    f = np.linalg.norm(world.f_tissue)
+    assert 0.5 <= f <= world.config.safety.f_max_n * 1.01
+    # KFF-RSC feeds the contact force back: the operator feels it pushing up (master z).
+    feedback = world.snapshot()["forces"]["feedback_n"]
+    assert feedback[2] > 0.1
+
+
+@pytest.mark.parametrize("delays", [(0, 300), (300, 0), (50, 1000)])
+def test_delay_change_does_not_jump_the_slave(world, delays):
+    world.handle(cmd.PatchConfig({"delay_ms": {"forward": delays[0]}}))
+    run(world, 400, [0.02, 0.01, 0.0])
+    world.set_target(world_home(world) + np.array([-0.02, 0.0, 0.0]))
+    before = run(world, 400)
+    world.handle(cmd.PatchConfig({"delay_ms": {"forward": delays[1]}}))
+    after = run(world, 600)
+    step_before = np.linalg.norm(np.diff(before, axis=0), axis=1).max()
+    step_after = np.linalg.norm(np.diff(np.vstack([before[-1:], after]), axis=0), axis=1).max()
+    # A repeated or skipped packet changes the motion's pace, never its position: no step beyond the
+    # motion's own (a jump would be the whole 1.3 cm of the move).
+    assert step_after <= 1.5 * step_before + 1e-5
+    assert world.mode in ("following", "safety_override")
+    assert world.config.delay_backward_ms == delays[1]  # linked by default
+
+
+def test_controller_switch_is_bumpless(world):
+    run(world, 1200, [0.0, 0.0, -0.06])
+    before = world.f_s.copy()
+    forces = []
+    for name in ("pd", "wave", "kff", "four_channel_practical", "kff_rsc"):
+        world.handle(cmd.PatchConfig({"controller": name}))
+        for _ in range(100):
+            world.step()
+            forces.append(world.f_s.copy())
+    jumps = np.linalg.norm(np.diff(np.array([before, *forces]), axis=0), axis=1)
+    assert jumps.max() < 1.0  # newtons per ms, against forces of several newtons
+    assert world.config.controller == "kff_rsc"
+
+
+def test_clutch_holds_the_slave_and_reengages_without_jump(world):
+    run(world, 1000, [0.01, 0.0, 0.0])
+    world.handle(cmd.Clutch(engaged=False))
+    held = world.x_s.copy()
+    xs = run(world, 800, [-0.03, 0.0, 0.0])  # the hand moves back while clutched
+    assert np.linalg.norm(xs - held, axis=1).max() < 2e-4
+    assert world.snapshot()["mode"] == "clutched"
+    world.handle(cmd.Clutch(engaged=True))
+    xs = run(world, 300)
+    assert np.linalg.norm(np.diff(np.vstack([held, xs]), axis=0), axis=1).max() < 2e-4
+    xs = run(world, 1500, [0.0, 0.0, 0.0])  # moving right again moves the slave right from there
+    assert world.x_s[0] > held[0] + 5e-3
+
+
+def test_estop_latches_until_reset(world):
+    run(world, 100)
+    world.handle(cmd.EStop())
+    run(world, 50, [0.03, 0.0, 0.0])
+    assert world.mode == "estop"
+    held = world.x_s.copy()
+    run(world, 300)
+    assert np.allclose(world.x_s, held, atol=1e-9)
+    with pytest.raises(ValueError, match="reset it first"):
+        world.handle(cmd.Enable())
+    world.handle(cmd.Reset())
+    run(world, 50)
+    assert world.mode == "following"
+    kinds = [e.kind for e in world.events.events]
+    assert "estop" in kinds and "estop_reset" in kinds
+
+
+@pytest.mark.parametrize(
+    "patch",
+    [
+        {"controller": "nope"},
+        {"delay_ms": {"forward": -1}},
+        {"delay_ms": {"forward": float("nan")}},
+        {"gains": {"kp_n_per_m": 1e9}},
+        {"scale": float("inf")},
+        {"safety": {"f_min_n": 10.0, "f_max_n": 5.0}},
+        {"unknown": 1},
+    ],
+)
+def test_bad_patch_changes_nothing(world, patch):
+    before = world.config
+    with pytest.raises(ConfigError):
+        world.handle(cmd.PatchConfig(patch))
+    assert world.config == before
+    run(world, 10)
+
+
+@pytest.mark.parametrize(
+    "target",
+    [
+        cmd.SetMasterTarget((float("nan"), 0.0, 0.0)),
+        cmd.SetMasterTarget((5.0, 0.0, 0.0)),
+        cmd.SetMasterTarget((0.0, 0.0, 0.1), (0.0, 0.0, 0.0, 0.0)),
+        cmd.SetMasterTarget((0.0, 0.0, 0.1), gripper=2.0),
+    ],
+)
+def test_bad_master_target_is_refused(world, target):
+    before = world.target_p.copy()
+    with pytest.raises(ValueError):
+        world.handle(target)
+    assert np.array_equal(world.target_p, before)
+
+
+def test_unreachable_target_holds_at_workspace_limit_without_nan(world):
+    xs = run(world, 1500, [0.3, 0.0, 0.0])  # far beyond the cone of the trocar
+    assert np.all(np.isfinite(xs))
+    snap = world.snapshot()
+    check_snapshot(snap)
+    assert any(e["kind"] == "workspace_limit" for e in snap["safety"]["events"]) or world.workspace_limit
+
+
+def test_same_seed_same_trajectory():
+    a, b = World(seed=3), World(seed=3)
+    for w in (a, b):
+        w.handle(cmd.PatchConfig({"jitter_ms": 5, "loss": 0.1, "delay_ms": {"forward": 20}}))
+        world_home(w)
+        run(w, 800, [0.02, 0.0, -0.02])
+    assert np.array_equal(a.x_s, b.x_s)
