@@ -12,6 +12,8 @@ found) and zero-mean normalised cross-correlation (the NCC the report recommends
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 from scipy import ndimage
@@ -41,6 +43,7 @@ def correlation_stereo(
     window_px: int = 7,
     measure: str = "zncc",
     validate: bool = True,
+    progress: Callable[[float], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity of every left pixel (float32, NaN where not validated) and its correlation score.
 
@@ -49,7 +52,7 @@ def correlation_stereo(
     running, so memory stays at a few images whatever the search size. A left pixel is validated when the
     best match of its best match is the pixel itself (report: "accepting the correspondence only if the
     second match gives the original point"). The disparity is refined to sub-pixel by a parabola through
-    the scores at ``d - 1, d, d + 1``.
+    the scores at ``d - 1, d, d + 1``. ``progress(fraction)`` is called after each row of the band.
     """
     if measure not in MEASURES:
         raise ValueError(f"measure must be one of {MEASURES}, got {measure!r}")
@@ -89,6 +92,8 @@ def correlation_stereo(
             cb = _shift(c, -int(d), -dy, -np.inf)
             bb = cb > best_b
             best_b[bb], barg_d[bb], barg_dy[bb] = cb[bb], d, dy
+        if progress is not None:
+            progress((dy + band_px + 1) / (2 * band_px + 1))
     disp = arg_d.astype(np.float32)
     ok = best_f >= MIN_SCORE[measure]
     if validate:

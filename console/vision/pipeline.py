@@ -204,7 +204,7 @@ def reconstruct(
         )
         stats.update(dstats)
     else:
-        depth = _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats)
+        depth = _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats, say)
     timing["stereo_s"] = time.perf_counter() - t0
 
     valid = np.isfinite(depth)
@@ -244,12 +244,19 @@ def reconstruct(
     )
 
 
-def _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats) -> np.ndarray:
+def _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats, say) -> np.ndarray:
     """Correlation stereo on the rectified pair, then interpolation of the validated (sparse) depths."""
     rect = dense.rectify(intrinsics, used)
     r1, r2, cover1, cover2 = dense.rectify_images(rect, intrinsics, g1, g2)
     d_lo, n = rect.disparity_range(depth_range_m)
-    disp, _ = correlate.correlation_stereo(r1, r2, d_lo, d_lo + n, measure=measure)
+    disp, _ = correlate.correlation_stereo(
+        r1,
+        r2,
+        d_lo,
+        d_lo + n,
+        measure=measure,
+        progress=lambda f: say(0.3 + 0.55 * f, "correlation band search"),
+    )
     disp = dense.keep_covered(disp, cover1, cover2)
     dense.check_range_edges(disp, d_lo, d_lo + n, depth_range_m)
     depth = dense.disparity_to_depth(disp, rect, intrinsics, depth_range_m)

@@ -77,13 +77,15 @@ def test_bad_motion_json(tmp_path):
         Motion.from_json(p)
 
 
-def test_progress_reports_fractions_up_to_one(pair_small):
+@pytest.mark.parametrize("method", ["sgbm", "report"])
+def test_progress_reports_fractions_up_to_one(pair_small, method):
     seen = []
     reconstruct(
         pair_small.image1,
         pair_small.image2,
         pair_small.intrinsics,
         pair_small.motion,
+        method=method,
         progress=lambda f, msg: seen.append((f, msg)),
     )
     fractions = [f for f, _ in seen]
