@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import queue
+import signal
 import time
 import traceback
 from typing import Any
@@ -34,6 +35,8 @@ def load_factory(path: str):
 
 def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop) -> None:
     """Entry point of the loop process."""
+    # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
     drain_samples = getattr(world, "drain_samples", None)
