@@ -76,7 +76,7 @@ class ConfigPatch(Incoming):
     delay_linked: bool | None = Field(None, description="One delay for both directions.")
     jitter_ms: float | None = ranged("jitter_ms", "Delay jitter")
     loss: float | None = ranged("loss", "Packet loss")
-    scale: float | None = ranged("scale", "Motion scale (slave motion per master motion)")
+    scale: float | None = ranged("scale", "Motion scale")
     safety: SafetyPatch | None = None
     tissue: TissuePatch | None = None
     running: bool | None = Field(None, description="Pause (false) or run the simulation.")

@@ -1,4 +1,6 @@
-"""Reading the loop's latest snapshot for HTTP: 503 when there is none, JSON encoded once per snapshot.
+"""Reaching the loop from a handler: its latest snapshot (JSON encoded once per snapshot) and its answers.
+
+A loop process that has stopped is a 503 at once, not after a call's timeout.
 
 The loop publishes a new snapshot dict every 10 ms and :meth:`LoopClient.snapshot` hands out the same
 object until the next one, so encoding is cached on that object's identity: under many clients polling
@@ -13,10 +15,24 @@ from fastapi import HTTPException, status
 
 from console.api.schemas import StatePublic
 
+#: How long a handler waits for the loop to answer a command: it answers within a tick (1 ms) when
+#: healthy, so a wait this long means it is stuck.
+CALL_TIMEOUT_S = 1.0
 
-def latest_snapshot(loop) -> dict:
+
+def _require_alive(loop) -> None:
     if not getattr(loop, "alive", True):
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail="the loop process has stopped")
+
+
+def ask(loop, command):
+    """Send ``command`` and wait for the loop's answer (a refusal raises LoopError, mapped by errors.py)."""
+    _require_alive(loop)
+    return loop.call(command, timeout_s=CALL_TIMEOUT_S)
+
+
+def latest_snapshot(loop) -> dict:
+    _require_alive(loop)
     try:
         return loop.snapshot()
     except RuntimeError as exc:  # no snapshot published yet (loop still starting)

@@ -77,3 +77,13 @@ def test_enable_after_link_loss(client, loop):
 def test_commands_to_a_silent_loop_are_503(client, loop):
     loop.timeout = True
     assert client.post("/api/estop").status_code == 503
+
+
+def test_a_stopped_loop_is_503_at_once(client, loop):
+    import time
+
+    loop.alive = False
+    t0 = time.monotonic()
+    assert client.post("/api/clutch", json={"engaged": False}).status_code == 503
+    assert client.patch("/api/config", json={"scale": 0.5}).status_code == 503
+    assert time.monotonic() - t0 < 0.5  # no waiting for a call timeout

@@ -5,7 +5,3 @@ PROTECTED_RESPONSES: dict = {
     401: {"description": "Missing or wrong bearer token."},
     503: {"description": "The loop is not running or not answering."},
 }
-
-#: How long a handler waits for the loop to answer a command: it answers within a tick (1 ms) when
-#: healthy, so a wait this long means it is stuck.
-CALL_TIMEOUT_S = 1.0

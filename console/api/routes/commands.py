@@ -9,18 +9,21 @@ from typing import Annotated
 from fastapi import APIRouter, Body
 
 from console.api.deps import LoopDep
-from console.api.routes import CALL_TIMEOUT_S
 from console.api.schemas import ClutchRequest, CommandAck, EStopRequest, MasterTargetRequest, ResetRequest
-from console.api.snapshots import latest_snapshot
+from console.api.snapshots import ask, latest_snapshot
 from console.sim.commands import Clutch, Enable, EStop, Reset, SetMasterTarget
 
 router = APIRouter(tags=["commands"])
 
-_REFUSED = {409: {"description": "The loop refused the command in its current state."}}
+_REFUSED = {
+    409: {
+        "description": "The loop refused the command (e-stop latched, target out of the master's reach, ...)."
+    }
+}
 
 
 def _run(loop, command, name: str) -> CommandAck:
-    loop.call(command, timeout_s=CALL_TIMEOUT_S)
+    ask(loop, command)
     snap = latest_snapshot(loop)
     return CommandAck(command=name, mode=snap["mode"], time_s=snap["time_s"])
 

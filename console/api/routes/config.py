@@ -3,8 +3,8 @@
 from fastapi import APIRouter
 
 from console.api.deps import LoopDep
-from console.api.routes import CALL_TIMEOUT_S
 from console.api.schemas import ConfigPatch, ConfigPublic
+from console.api.snapshots import ask
 from console.sim.commands import PatchConfig
 
 router = APIRouter(tags=["config"])
@@ -14,7 +14,7 @@ router = APIRouter(tags=["config"])
 def read_config(loop: LoopDep) -> dict:
     # An empty patch asks the loop itself, so a GET right after a PATCH reads the PATCH back; the
     # snapshot's copy can be up to one publish period (10 ms) older.
-    return loop.call(PatchConfig({}), timeout_s=CALL_TIMEOUT_S)
+    return ask(loop, PatchConfig({}))
 
 
 @router.patch(
@@ -25,4 +25,4 @@ def read_config(loop: LoopDep) -> dict:
 )
 def update_config(patch: ConfigPatch, loop: LoopDep) -> dict:
     """Apply all fields or none: on any error the config stays as it was. Every browser sees the change."""
-    return loop.call(PatchConfig(patch.to_patch()), timeout_s=CALL_TIMEOUT_S)
+    return ask(loop, PatchConfig(patch.to_patch()))
