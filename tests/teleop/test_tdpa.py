@@ -1,0 +1,94 @@
+"""Time-domain passivity observer and controller (Hannaford & Ryu 2002), one-port and two-port."""
+
+import numpy as np
+import pytest
+
+from console.sim.onedof import OneDofPlant, simulate
+from console.teleop.controllers import tdpa
+
+K_WALL = 30000.0  # N/m
+X_WALL = 0.09  # m
+X_DROP = 0.14  # m
+G = 9.81
+
+
+def bounce_apexes(dt: float, observer: str, t_end: float = 3.0) -> np.ndarray:
+    """A 1 kg mass dropped onto a sampled virtual wall (force held over each sample, motion exact).
+
+    ``observer``: "none" (plain wall), "delivered" (E += f(k-1) (x(k) - x(k-1)), the energy the held force
+    actually delivered) or "same_sample" (E += f(k) v(k) dt)."""
+    x, v, e, f_prev, x_prev = X_DROP, 0.0, 0.0, 0.0, X_DROP
+    apexes = []
+    for _ in range(round(t_end / dt)):
+        if observer == "delivered":
+            e = float(tdpa.observe(e, f_prev, x - x_prev))
+        f = K_WALL * max(X_WALL - x, 0.0)
+        if observer == "same_sample":
+            e -= f * v * dt
+        if observer != "none":
+            f -= float(tdpa.damping(np.array(e), np.array(v), dt)) * v
+        acc = f - G
+        x_prev, x, v_new = x, x + v * dt + 0.5 * acc * dt * dt, v + acc * dt
+        if v > 0 >= v_new:
+            apexes.append(x_prev + v * v / (2 * G))
+        v, f_prev = v_new, f
+    return np.array(apexes)
+
+
+def test_plain_sampled_stiff_wall_rebounds_higher_every_bounce():
+    """K = 30000 N/m, m = 1 kg, 1 ms: the held force makes energy; apex 0.157 m after the first bounce and
+    ~0.36 m by the sixth."""
+    a = bounce_apexes(1e-3, "none")
+    assert np.all(np.diff(a[:6]) > 0)
+    assert a[0] == pytest.approx(0.157, abs=0.001)
+    assert a[5] == pytest.approx(0.361, abs=0.01)
+
+
+@pytest.mark.parametrize("dt", [1e-3, 2e-3, 3e-3])
+def test_passivity_controller_keeps_the_apex_from_rising(dt):
+    """With the observer on delivered energy and alpha = -E/(v^2 dt) the apex stays at the drop height."""
+    assert bounce_apexes(dt, "none")[1] > 0.17
+    a = bounce_apexes(dt, "delivered")
+    assert len(a) > 5
+    assert a.max() <= X_DROP + 1e-6
+    assert a.min() >= X_DROP - 0.005, "the controller dissipates only the deficit, not the drop energy"
+
+
+@pytest.mark.parametrize("dt", [1e-3, 3e-3])
+def test_same_sample_observer_misses_the_wall_energy(dt):
+    """E += f(k) v(k) dt does not see what the held force delivers between samples: the apex still rises."""
+    assert bounce_apexes(dt, "same_sample").max() > X_DROP + 0.1
+
+
+def test_damping_only_acts_on_a_deficit_and_respects_its_cap():
+    e = np.array([-1.0, 1.0, -1.0, -1.0])
+    v = np.array([0.5, 0.5, 0.0, 1e-3])
+    alpha = tdpa.damping(e, v, 1e-3, alpha_max=1e4)
+    np.testing.assert_allclose(alpha, [4000.0, 0.0, 0.0, 1e4])
+
+
+def test_two_port_layer_stabilizes_kff_where_kff_diverges():
+    """KFF on 2000 N/m tissue with a 41 ms round trip diverges; with the passivity network (energies
+    exchanged through the channel) the same contact settles."""
+    n = 4000
+    kw = dict(
+        n_steps=n,
+        x_d=np.full(n, 0.03),
+        plant=OneDofPlant(x_wall_m=0.02, k_env_n_per_m=2000.0),
+        delay_fwd=20,
+        delay_bwd=20,
+    )
+    plain, layered = simulate("kff", **kw), simulate("kff+tdpa", **kw)
+    assert np.ptp(plain.f_e[-1000:]) > 100.0
+    assert np.ptp(layered.f_e[-1000:]) < 0.1
+    assert layered.f_e[-1, 0] == pytest.approx(layered.f_h[-1, 0], rel=0.01), "force still fed back"
+    assert plain.energy_j.min() < -10.0
+    assert layered.energy_j.min() > -0.05
+
+
+def test_layer_leaves_a_passive_controller_alone():
+    """The wave controller is passive already: the layer never acts and the runs coincide."""
+    n = 1500
+    kw = dict(n_steps=n, x_d=0.03 * np.minimum(np.arange(n) / 500, 1.0), delay_fwd=30, delay_bwd=30)
+    a, b = simulate("wave", **kw), simulate("wave+tdpa", **kw)
+    np.testing.assert_allclose(a.f_e, b.f_e, atol=1e-9)

@@ -1,0 +1,131 @@
+"""Two-port analysis (report 5.1): h-parameters, loop gain, Llewellyn, transparency, delay margin."""
+
+import numpy as np
+import pytest
+
+from console.teleop import twoport as tp
+from console.teleop.controllers import CONTROLLERS
+
+W = np.geomspace(0.01, 3000.0, 4000)
+IDEAL = np.array([[0, 1], [-1, 0]])
+
+
+def test_direct_delayed_channel_is_not_passive_eta_is_cos_2_omega_t():
+    """Anderson & Spong 1989: for H = [[0, e^-sT], [-e^-sT, 0]], Llewellyn's eta(omega) = cos(2 omega T)."""
+    for t in (0.001, 0.05, 0.5):
+        _, _, eta = tp.llewellyn(tp.direct_channel_h(W, t))
+        np.testing.assert_allclose(eta, np.cos(2 * W * t), atol=1e-12)
+        assert not np.all(tp.absolutely_stable(tp.direct_channel_h(W, t)))
+
+
+@pytest.mark.parametrize("t", [0.001, 0.05, 0.5, 2.0])
+def test_wave_channel_eta_is_one_for_every_delay(t):
+    """Niemeyer & Slotine: h11 = b tanh(sT), h12 = -h21 = sech(sT), h22 = tanh(sT)/b; eta = 1, passive."""
+    w = W[np.abs(np.cos(W * t)) > 1e-3]  # sech has poles where cos(omega T) = 0
+    h = tp.wave_channel_h(w, 20.0, t)
+    r11, r22, eta = tp.llewellyn(h)
+    np.testing.assert_allclose(eta, 1.0, atol=1e-9)
+    np.testing.assert_allclose([r11, r22], 0.0, atol=1e-9)
+    assert np.all(tp.absolutely_stable(h))
+
+
+def test_wave_channel_felt_stiffness_b_over_t_and_felt_mass_b_t():
+    """b = 20 N s/m, T = 0.1 s: rigid contact feels like b/T = 200 N/m, free motion like bT = 2 kg."""
+    w = np.array([1e-3, 1e-2])
+    h = tp.wave_channel_h(w, 20.0, 0.1)
+    z_rigid = tp.transmitted_impedance(h, 1e12)
+    z_free = tp.transmitted_impedance(h, 0.0)
+    np.testing.assert_allclose((z_rigid * 1j * w).real, 200.0, rtol=1e-4)  # Z = k / s
+    np.testing.assert_allclose((z_free / (1j * w)).real, 2.0, rtol=1e-4)  # Z = m s
+
+
+def test_wave_controller_model_reduces_to_the_wave_channel():
+    """Massless devices and a stiff slave damper: the wave controller's h-parameters are the channel's."""
+    w = W[W < 10]
+    h = tp.h_params(
+        "wave",
+        {"b_n_s_per_m": 20.0, "kp_n_per_m": 0.0, "kd_n_s_per_m": 1e6},
+        w,
+        delay_fwd_s=0.1,
+        delay_bwd_s=0.1,
+        devices=tp.Devices(0.0, 0.0, 0.0, 0.0),
+    )
+    np.testing.assert_allclose(h, tp.wave_channel_h(w, 20.0, 0.1), rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("devices", [tp.Devices(), tp.Devices(2.0, 10.0, 0.3, 1.0)])
+def test_ideal_four_channel_is_the_rigid_rod_at_zero_delay(devices):
+    """Lawrence 1993: C1 = Zs + Cs, C2 = 1 + C6, C3 = 1 + C5, C4 = -(Zm + Cm) gives H = [[0, 1], [-1, 0]]
+    (eq. 5.8) at T = 0, hence Z_t = Z_e for every environment."""
+    gains = {
+        "m_master_kg": devices.m_master_kg,
+        "b_master_n_s_per_m": devices.b_master_n_s_per_m,
+        "m_slave_kg": devices.m_slave_kg,
+        "b_slave_n_s_per_m": devices.b_slave_n_s_per_m,
+        "c5": 0.5,
+        "c6": 0.2,
+    }
+    h = tp.h_params("four_channel", gains, W, devices=devices)
+    np.testing.assert_allclose(h, np.broadcast_to(IDEAL, h.shape), atol=1e-9)
+    for z_env in (tp.impedance(W, k_n_per_m=500.0), tp.impedance(W, 0.1, 3.0, 1e5)):
+        assert np.max(tp.transparency_error(h, z_env)) < 1e-9
+    delayed = tp.h_params("four_channel", gains, W, delay_fwd_s=0.01, delay_bwd_s=0.01, devices=devices)
+    assert np.max(tp.transparency_error(delayed, tp.impedance(W, k_n_per_m=500.0))) > 0.1
+
+
+def test_practical_four_channel_is_transparent_at_low_frequency():
+    z_env = tp.impedance(W, k_n_per_m=500.0)
+    err = tp.transparency_error(tp.h_params("four_channel_practical", None, W), z_env)
+    assert np.all(err[W < 1.0] < 0.02)
+
+
+def test_loop_gain_of_the_ideal_teleoperator_is_eq_5_10():
+    """With H ideal, eq. 5.9 reduces to G = -e^{-sT} Z_env / Z_op (eq. 5.10)."""
+    z_op, z_env = tp.impedance(W, 0.5, 8.0, 300.0), tp.impedance(W, k_n_per_m=2000.0)
+    h = np.broadcast_to(IDEAL.astype(complex), (len(W), 2, 2))
+    g = tp.loop_gain(h, z_op, z_env, W, delay_s=0.02)
+    np.testing.assert_allclose(g, -np.exp(-1j * W * 0.02) * z_env / z_op, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_every_controller_has_a_two_port_that_tracks_at_low_frequency(name):
+    """Slow motion passes through: h21 -> -1 (the slave follows, eq. 5.8) for every law."""
+    h = tp.h_params(name, None, np.array([1e-3]))
+    assert h[0, 1, 0] == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_kff_delay_margin_shrinks_with_environment_stiffness():
+    z_op = tp.impedance(W, 0.5, 8.0, 300.0)
+    margins = []
+    for k in (200.0, 500.0, 2000.0, 1e4):
+        h0 = tp.h_params("kff", None, W)
+        l0 = -tp.loop_gain(h0, z_op, tp.impedance(W, k_n_per_m=k))
+        assert tp.encirclements(l0) == 0
+        margins.append(tp.delay_margin_s(l0, W))
+    assert np.all(np.diff(margins) < 0)
+    assert margins[-1] < 0.005
+
+
+def test_nyquist_scan_agrees_with_the_phase_margin_formula_for_kff():
+    """KFF's delay enters as a factor of the loop gain, so the Nyquist scan over delays and the crossover
+    formula T = pm / omega_c must agree (500 N/m tissue)."""
+    w = np.linspace(0.05, 400.0, 40000)
+    z_op, z_env = tp.impedance(w, 0.5, 8.0, 300.0), tp.impedance(w, k_n_per_m=500.0)
+    l0 = -tp.loop_gain(tp.h_params("kff", None, w), z_op, z_env)
+    margin = tp.delay_margin_s(l0, w)
+    scanned = tp.max_stable_delay_s("kff", None, z_op, z_env, w, np.arange(0.0, 0.04, 0.0005))
+    assert 0.01 < margin < 0.03
+    assert scanned == pytest.approx(margin, abs=0.0006)
+
+
+def test_wave_controller_loop_stays_stable_for_long_delays():
+    w = np.linspace(0.05, 400.0, 40000)
+    z_op, z_env = tp.impedance(w, 0.5, 8.0, 300.0), tp.impedance(w, k_n_per_m=1e4)
+    delays = np.array([0.0, 0.01, 0.05, 0.1, 0.25, 0.5])
+    assert tp.max_stable_delay_s("wave", None, z_op, z_env, w, delays) == np.inf
+    assert np.isfinite(tp.max_stable_delay_s("kff", None, z_op, z_env, w, delays))
+
+
+def test_passivity_layer_has_no_linear_model():
+    with pytest.raises(ValueError, match="no linear two-port"):
+        tp.h_params("kff+tdpa", None, W)
