@@ -14,6 +14,11 @@ from console.sim.client import LoopError
 from console.sim.commands import Clutch, Enable, EStop, PatchConfig, Reset, SetMasterTarget, SetTissueMesh
 from console.sim.runner import _error_payload
 
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+VIEWER_URL = "http://127.0.0.1:8080"
+FAKE_RUNNER = "api_fake_world:run_experiment"
+
 GainSpec = namedtuple("GainSpec", "name unit min max default help")
 
 

@@ -14,15 +14,11 @@ if HERE not in sys.path:
     sys.path.insert(0, HERE)
 
 import api_fake_world  # noqa: E402
+from api_fake_world import AUTH, FAKE_RUNNER, TOKEN, VIEWER_URL  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from console.api import ExperimentManager, create_app  # noqa: E402
 from console.sim import liveconfig  # noqa: E402
-
-TOKEN = "test-token-0123456789"
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-VIEWER_URL = "http://127.0.0.1:8080"
-FAKE_RUNNER = "api_fake_world:run_experiment"
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ from __future__ import annotations
 import secrets
 
 import pytest
-from conftest import TOKEN, VIEWER_URL
+from api_fake_world import TOKEN, VIEWER_URL
 
 from console.api import create_app, resolve_token
 from console.api.deps import token_matches

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import FAKE_RUNNER
+from api_fake_world import FAKE_RUNNER
 
 from console.api import ExperimentManager
 

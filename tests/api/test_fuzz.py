@@ -9,7 +9,7 @@ import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
 
-from conftest import AUTH, TOKEN, VIEWER_URL  # noqa: E402
+from api_fake_world import AUTH, TOKEN, VIEWER_URL  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 from schemathesis.checks import positive_data_acceptance  # noqa: E402
 

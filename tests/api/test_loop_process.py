@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import AUTH, TOKEN, VIEWER_URL
+from api_fake_world import AUTH, TOKEN, VIEWER_URL
 from fastapi.testclient import TestClient
 
 from console.api import create_app

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from conftest import TOKEN
+from api_fake_world import TOKEN
 from fastapi.testclient import TestClient
 
 from console.api import create_app

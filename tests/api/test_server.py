@@ -6,7 +6,7 @@ import socket
 
 import httpx
 import pytest
-from conftest import AUTH
+from api_fake_world import AUTH
 
 from console.api import ApiServer, PortInUseError
 

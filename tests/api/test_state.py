@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import get_type_hints, is_typeddict
 
 import pytest
-from conftest import AUTH, TOKEN, VIEWER_URL
+from api_fake_world import AUTH, TOKEN, VIEWER_URL
 from fastapi.testclient import TestClient
 
 from console import __version__
