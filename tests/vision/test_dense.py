@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from console.vision import reconstruct
+from console.vision import Motion, ScopeHolder, ScopeJoints, reconstruct
 from console.vision.dense import (
     disparity_to_depth,
     keep_covered,
@@ -15,6 +15,7 @@ from console.vision.dense import (
     texture_mask,
     to_gray,
 )
+from console.vision.synthetic import render_view
 
 
 @pytest.fixture(scope="module")
@@ -122,3 +123,22 @@ def test_matcher_is_accurate_on_the_middlebury_motorcycle():
     assert both.sum() / np.isfinite(gt).sum() >= 0.75  # density, reported with the errors
     assert err.mean() <= 1.1  # end-point error (px)
     assert (err > 2.0).mean() <= 0.065  # bad-2
+
+
+def test_either_camera_may_be_on_the_left(pair640):
+    # Swapped roles: camera 2 (now first) sees camera 1 on its left; the rectification turns the views.
+    back = Motion.from_poses(pair640.view2.T_fulcrum_cam, pair640.view1.T_fulcrum_cam)
+    rec = reconstruct(pair640.image2, pair640.image1, pair640.intrinsics, back)
+    err = depth_errors_mm(rec.depth_m, pair640.view2.depth_m)
+    assert err.mean() <= 1.0 and np.percentile(err, 95) <= 2.5
+
+
+def test_a_vertical_baseline_works_too(pair_small):
+    # Tilting the scope moves the lens up and down: epipolar lines are vertical in the original images.
+    holder, q = ScopeHolder(), pair_small.joints1
+    q2 = ScopeJoints(q.pan_rad, q.tilt_rad + 0.08, q.insertion_m, q.roll_rad)
+    T1, T2 = pair_small.view1.T_fulcrum_cam, holder.T_fulcrum_cam(q2)
+    view2 = render_view(pair_small.scene, pair_small.intrinsics, T2, noise_seed=5)
+    rec = reconstruct(pair_small.image1, view2.image, pair_small.intrinsics, Motion.from_poses(T1, T2))
+    err = depth_errors_mm(rec.depth_m, pair_small.view1.depth_m)
+    assert np.median(err) < 1.0 and rec.density > 0.5
