@@ -121,16 +121,37 @@ def filter_cartesian(
     """Bound the contact force of a tool tip: ``(f_applied_n, new_state, intervened)``.
 
     ``v_tip_m_s``, ``f_contact_n`` (force of the tissue on the tip) and ``f_cmd_n`` (commanded Cartesian
-    force) are ``(*batch, d)``; ``normal`` is the inward unit normal ``(*batch, d)``, or None when unknown
-    (then the speed magnitude is bounded, approach phase only). ``m_cart`` (``(d, d)``, one for the whole
-    batch, with a single normal ``(d,)``) is the Cartesian inertia; None means isotropic with mass ``p.m_kg``.
+    force) are ``(*batch, d)``; ``normal`` is the inward unit normal ``(*batch, d)``, or None when unknown.
+    ``m_cart`` (``(d, d)``, one for the whole batch, with a single normal ``(d,)``) is the Cartesian inertia;
+    None means isotropic with mass ``p.m_kg``.
+
+    Unknown normal (report 6.3): in free space the speed magnitude is bounded (the approach law along the
+    direction of motion); once the tip touches, a frictionless contact force points along the normal, so
+    the normal is taken from it and the full law applies. Give ``p.m_kg`` the largest Cartesian mass then:
+    the heaviest direction brakes slowest. The free-space tightening covers the force along the motion;
+    a command's component across the motion is not bounded before touch-down (within 1 % at 20 kHz).
     """
     v = np.asarray(v_tip_m_s, dtype=float)
     f_cmd = np.asarray(f_cmd_n, dtype=float)
     f_env = np.asarray(f_contact_n, dtype=float)
-    if normal is None:
-        return _filter_speed(p, state, v, f_env, f_cmd, dt_s)
-    n = _unit(np.asarray(normal, dtype=float))
+    if normal is not None:
+        n = np.asarray(normal, dtype=float)
+        return _filter_normal(p, state, v, n, f_env, f_cmd, dt_s, m_cart, release)
+    if m_cart is not None:
+        raise ValueError("with an unknown normal pass the largest Cartesian mass as p.m_kg, not m_cart")
+    f_mag = np.linalg.norm(f_env, axis=-1)
+    touching = f_mag > 0.0
+    n_est = -f_env / np.where(touching, f_mag, 1.0)[..., None]
+    n_est = np.where(touching[..., None], n_est, _unit(v))
+    f_n, st_n, hit_n = _filter_normal(p, state, v, n_est, f_env, f_cmd, dt_s, None, release)
+    f_s, hit_s = _filter_speed(p, v, f_cmd, dt_s)
+    in_contact = np.where(touching, st_n.in_contact, state.in_contact & ~np.asarray(release, dtype=bool))
+    return np.where(touching[..., None], f_n, f_s), SafetyState(in_contact), np.where(touching, hit_n, hit_s)
+
+
+def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
+    """The 1-DOF law on the normal row (6.28); the tangential actuation is left as commanded."""
+    n = _unit(normal)
     if m_cart is None:
         f_dir, pn = n, p
     else:
@@ -138,27 +159,23 @@ def filter_cartesian(
             raise ValueError(f"with m_cart the normal must be one vector (d,), got shape {n.shape}")
         f_dir = normal_force_direction(m_cart, n)
         pn = replace(p, m_kg=float(normal_mass_kg(m_cart, n)))
-    m_n = pn.m_kg
     m_inv = np.eye(n.shape[-1]) / p.m_kg if m_cart is None else np.linalg.inv(m_cart)
-    tau_cmd = m_n * np.einsum("...i,ij,...j->...", n, m_inv, np.nan_to_num(f_cmd, nan=0.0))
+    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
+    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
+    tau_cmd = pn.m_kg * np.einsum("...i,ij,...j->...", n, m_inv, safe_cmd)
     f_normal = np.maximum(-np.einsum("...i,...i->...", f_env, n), 0.0)
     v_normal = np.einsum("...i,...i->...", v, n)
-    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
     tau, new_state, intervened = step(
         pn, state, v_normal, f_normal, np.where(cmd_finite, tau_cmd, np.nan), dt_s, release=release
     )
-    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
-    f_out = safe_cmd + (tau - np.where(cmd_finite, tau_cmd, 0.0))[..., None] * f_dir
-    return f_out, new_state, intervened
+    return safe_cmd + (tau - tau_cmd)[..., None] * f_dir, new_state, intervened
 
 
-def _filter_speed(p: SafetyParams, state: SafetyState, v, f_env, f_cmd, dt_s):
-    """Normal unknown: apply the approach-phase law along the direction of motion (report 6.3).
+def _filter_speed(p: SafetyParams, v, f_cmd, dt_s):
+    """Free space, normal unknown: the approach-phase law along the direction of motion (report 6.3).
 
-    With any surface orientation the speed into it is at most the speed, so holding the speed magnitude
-    below the approach bound keeps every touch-down below ``F_max``; the measured force magnitude stands in
-    for the normal force. Only the ``F_max`` part is applied: without a normal, "keeping contact" has no
-    direction.
+    Whatever way the surface faces, the speed into it is at most the speed, so holding the speed below the
+    approach bound keeps every touch-down below ``F_max``.
     """
     speed = np.linalg.norm(v, axis=-1)
     moving = speed > _MIN_SPEED_M_S
@@ -166,9 +183,9 @@ def _filter_speed(p: SafetyParams, state: SafetyState, v, f_env, f_cmd, dt_s):
     cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
     safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
     tau_cmd = np.einsum("...i,...i->...", safe_cmd, u)
-    f_mag = np.linalg.norm(f_env, axis=-1)
-    upper_only = SafetyState(np.zeros(speed.shape, dtype=bool))
+    free = SafetyState(np.zeros(speed.shape, dtype=bool))
     pu = replace(p, maintain_contact=False)
-    tau, _, intervened = step(pu, upper_only, speed, f_mag, np.where(cmd_finite, tau_cmd, np.nan), dt_s)
+    zero = np.zeros(speed.shape)
+    tau, _, intervened = step(pu, free, speed, zero, np.where(cmd_finite, tau_cmd, np.nan), dt_s)
     f_out = safe_cmd + np.where(moving, tau - tau_cmd, 0.0)[..., None] * u
-    return f_out, state, intervened & (moving | ~cmd_finite)
+    return f_out, intervened & (moving | ~cmd_finite)
