@@ -4,6 +4,8 @@ regions, the kinematic scale, and the matcher on a real Middlebury pair."""
 import cv2
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from console.vision import Motion, ScopeHolder, ScopeJoints, reconstruct
 from console.vision.dense import (
@@ -15,7 +17,7 @@ from console.vision.dense import (
     texture_mask,
     to_gray,
 )
-from console.vision.synthetic import render_view
+from console.vision.synthetic import laparoscope_intrinsics, render_view
 
 
 @pytest.fixture(scope="module")
@@ -142,3 +144,32 @@ def test_a_vertical_baseline_works_too(pair_small):
     rec = reconstruct(pair_small.image1, view2.image, pair_small.intrinsics, Motion.from_poses(T1, T2))
     err = depth_errors_mm(rec.depth_m, pair_small.view1.depth_m)
     assert np.median(err) < 1.0 and rec.density > 0.5
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pan=st.floats(-0.3, 0.3),
+    tilt=st.floats(-0.3, 0.3),
+    d_pan=st.floats(-0.12, 0.12),
+    d_tilt=st.floats(-0.12, 0.12),
+    d_roll=st.floats(-0.5, 0.5),
+)
+def test_rectified_views_share_their_rows(pan, tilt, d_pan, d_tilt, d_roll):
+    assume(abs(d_pan) + abs(d_tilt) > 0.01)
+    holder = ScopeHolder()
+    T1 = holder.T_fulcrum_cam(ScopeJoints(pan, tilt, 0.12, 0.0))
+    T2 = holder.T_fulcrum_cam(ScopeJoints(pan + d_pan, tilt + d_tilt, 0.12, d_roll))
+    intr = laparoscope_intrinsics(320, 240)
+    motion = Motion.from_poses(T1, T2)
+    rect = rectify(intr, motion)
+    rng = np.random.default_rng(0)
+    X1 = rng.uniform([-0.03, -0.03, 0.06], [0.03, 0.03, 0.11], (50, 3))
+    X2 = X1 @ motion.R_cam2_cam1.T + motion.t_cam2_cam1_m
+    a, b = X1 @ (rect.K_rect1 @ rect.R_rect1_cam1).T, X2 @ (rect.K_rect2 @ rect.R_rect2_cam2).T
+    u1, v1 = a[:, 0] / a[:, 2], a[:, 1] / a[:, 2]
+    u2, v2 = b[:, 0] / b[:, 2], b[:, 1] / b[:, 2]
+    np.testing.assert_allclose(v1, v2, atol=1e-8)  # same row
+    z_rect = (X1 @ rect.R_rect1_cam1.T)[:, 2]
+    np.testing.assert_allclose(
+        u1 - u2, rect.f_px * rect.baseline_m / z_rect + rect.disparity_offset_px, rtol=1e-9
+    )

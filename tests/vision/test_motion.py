@@ -15,6 +15,7 @@ from console.vision.motion import (
     lh_cost,
     normalized,
     refine_lh,
+    triangulate_depths,
 )
 from console.vision.pose import angle_between_rad, rotation_angle_rad
 
@@ -97,3 +98,13 @@ def test_pure_rotation_is_refused(pair_small, small_rolled_view):
 def test_too_few_matches_are_refused(pair640):
     with pytest.raises(ReconstructionError, match="matches"):
         estimate_motion(np.zeros((5, 2)), np.zeros((5, 2)), pair640.intrinsics)
+
+
+def test_triangulation_recovers_the_depths(pair640):
+    rng = np.random.default_rng(11)
+    intr, m = pair640.intrinsics, pair640.motion
+    p1, p2 = projected_matches(pair640, 200, 0.0, rng)
+    s1, s2 = triangulate_depths(normalized(p1, intr), normalized(p2, intr), m.R_cam2_cam1, m.t_cam2_cam1_m)
+    u, v = p1.astype(int).T
+    np.testing.assert_allclose(s1, pair640.view1.depth_m[v, u], rtol=1e-5)
+    assert np.all(s2 > 0)
