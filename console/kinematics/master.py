@@ -151,6 +151,20 @@ def _scalar_joints(q) -> list[float] | None:
     return q
 
 
+def _sincos(q):
+    """Sines and cosines of the revolute joints (m2, prismatic, gets placeholders)."""
+    sin, cos = math.sin, math.cos
+    q0, q1, _, q3, q4, q5 = q
+    return (sin(q0), sin(q1), 0.0, sin(q3), sin(q4), sin(q5)), (
+        cos(q0),
+        cos(q1),
+        1.0,
+        cos(q3),
+        cos(q4),
+        cos(q5),
+    )
+
+
 def _batch_terms(q, h, w):
     """Vectorized ``_terms`` on joint-major contiguous rows (much faster than strided columns)."""
     q = np.asarray(q, dtype=float)
@@ -170,9 +184,9 @@ def _assemble(batch, entries, n_rows, n_cols):
     return np.ascontiguousarray(np.moveaxis(flat, 0, -1)).reshape(*batch, n_rows, n_cols)
 
 
-def _pose_list(R, p):
-    last = [0.0, 0.0, 0.0, 1.0]
-    return [[R[0], R[1], R[2], p[0]], [R[3], R[4], R[5], p[1]], [R[6], R[7], R[8], p[2]], last]
+def _pose_array(R, p) -> np.ndarray:
+    flat = [R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0]
+    return np.array(flat).reshape(4, 4)
 
 
 def forward_kinematics(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
@@ -185,10 +199,9 @@ def forward_kinematics(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.nda
     h, w = geometry.h_m, geometry.w_m
     qs = _scalar_joints(q)
     if qs is not None:
-        s0, s1, s3, s4, s5 = (math.sin(qs[i]) for i in (0, 1, 3, 4, 5))
-        c0, c1, c3, c4, c5 = (math.cos(qs[i]) for i in (0, 1, 3, 4, 5))
-        _, _, R, p = _terms((s0, s1, 0.0, s3, s4, s5), (c0, c1, 1.0, c3, c4, c5), qs[2], h, w)
-        return np.array(_pose_list(R, p))
+        s, c = _sincos(qs)
+        _, _, R, p = _terms(s, c, qs[2], h, w)
+        return _pose_array(R, p)
     batch, _, _, (_, _, R, p) = _batch_terms(q, h, w)
     return _assemble(batch, [*R[0:3], p[0], *R[3:6], p[1], *R[6:9], p[2], 0.0, 0.0, 0.0, 1.0], 4, 4)
 
@@ -205,10 +218,9 @@ def body_jacobian(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     if qs is None:
         return forward_kinematics_and_jacobian(q, geometry)[1]
     w = geometry.w_m
-    s0, s1, s3, s4, s5 = (math.sin(qs[i]) for i in (0, 1, 3, 4, 5))
-    c0, c1, c3, c4, c5 = (math.cos(qs[i]) for i in (0, 1, 3, 4, 5))
-    _, b, R, p = _terms((s0, s1, 0.0, s3, s4, s5), (c0, c1, 1.0, c3, c4, c5), qs[2], geometry.h_m, w)
-    j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c5, s5, w)
+    s, c = _sincos(qs)
+    _, b, R, p = _terms(s, c, qs[2], geometry.h_m, w)
+    j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c[5], s[5], w)
     return np.array([v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]).reshape(6, 6)
 
 
@@ -222,12 +234,11 @@ def forward_kinematics_and_jacobian(
     h, w = geometry.h_m, geometry.w_m
     qs = _scalar_joints(q)
     if qs is not None:
-        s0, s1, s3, s4, s5 = (math.sin(qs[i]) for i in (0, 1, 3, 4, 5))
-        c0, c1, c3, c4, c5 = (math.cos(qs[i]) for i in (0, 1, 3, 4, 5))
-        _, b, R, p = _terms((s0, s1, 0.0, s3, s4, s5), (c0, c1, 1.0, c3, c4, c5), qs[2], h, w)
-        j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c5, s5, w)
+        s, c = _sincos(qs)
+        _, b, R, p = _terms(s, c, qs[2], h, w)
+        j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c[5], s[5], w)
         J = [v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]
-        return np.array(_pose_list(R, p)), np.array(J).reshape(6, 6)
+        return _pose_array(R, p), np.array(J).reshape(6, 6)
     batch, s, c, (_, b, R, p) = _batch_terms(q, h, w)
     cols = _jacobian_columns(b, R, p, c[5], s[5], w)
     T = _assemble(batch, [*R[0:3], p[0], *R[3:6], p[1], *R[6:9], p[2], 0.0, 0.0, 0.0, 1.0], 4, 4)
