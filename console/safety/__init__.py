@@ -16,8 +16,18 @@ from console.safety.boundary import (
     upper_margin_n,
     upper_speed_m_s,
 )
+from console.safety.events import Event, EventLog, force_bound_event
 from console.safety.hook import OneDofFilter, make_onedof_filter
 from console.safety.hybrid import SafetyParams, SafetyState, admissible_force_range, step, switching_law
+from console.safety.monitor import (
+    Command,
+    Measured,
+    MonitorLimits,
+    MonitorOutput,
+    MonitorState,
+    measured_faults,
+    monitor_step,
+)
 from console.safety.multidof import (
     available_joint_torque,
     filter_cartesian,
@@ -29,6 +39,13 @@ from console.safety.multidof import (
 )
 
 __all__ = [
+    "Command",
+    "Event",
+    "EventLog",
+    "Measured",
+    "MonitorLimits",
+    "MonitorOutput",
+    "MonitorState",
     "OneDofFilter",
     "SafetyParams",
     "SafetyState",
@@ -36,10 +53,13 @@ __all__ = [
     "approach_speed_m_s",
     "available_joint_torque",
     "filter_cartesian",
+    "force_bound_event",
     "least_force_n",
     "lower_margin_n",
     "lower_speed_m_s",
     "make_onedof_filter",
+    "measured_faults",
+    "monitor_step",
     "normal_coordinates",
     "normal_force_capability_n",
     "normal_force_direction",

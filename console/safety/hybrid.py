@@ -9,8 +9,9 @@ excess force injures while lost contact does not.
 
 Sampled implementation. Evaluating that law once per sample and holding the result (zero-order hold) is not
 safe: at 1 kHz a tool touching 1e4 N/m tissue at 1 m/s gains 10 N per sample, the boundary is crossed
-between samples and braking starts late (the approach case peaks at 53.8 N instead of 50 N, see
-:func:`switching_law` and the tests). This module uses both remedies:
+between samples and braking starts late: the approach case touches down at 52.0 N, reaches 53.8 N in the
+chattering against ``F_max`` that follows, and loses contact on the rebound when the command is dropped
+(:func:`switching_law`, tests/safety). This module uses both remedies:
 
 1. *Tightening by the worst case over one sample* (``sampled=True``). A command is admitted for the next
    sample only if every state it can reach during the sample, for every stiffness up to ``k_max`` and any

@@ -155,8 +155,8 @@ def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
     if m_cart is None:
         f_dir, pn = n, p
     else:
-        if n.ndim != 1:
-            raise ValueError(f"with m_cart the normal must be one vector (d,), got shape {n.shape}")
+        if n.ndim != 1 or not np.linalg.norm(n) > 0.0:
+            raise ValueError(f"with m_cart the normal must be one nonzero vector (d,), got {normal!r}")
         f_dir = normal_force_direction(m_cart, n)
         pn = replace(p, m_kg=float(normal_mass_kg(m_cart, n)))
     m_inv = np.eye(n.shape[-1]) / p.m_kg if m_cart is None else np.linalg.inv(m_cart)

@@ -174,3 +174,11 @@ def test_normal_coordinates_for_the_state_point():
     c = normal_coordinates([0, 0, 0.01], [0, 0, 0.2], [0, 0, 1.0], [0, 0, 0.0], [0, 0, -5.0])
     assert c["distance_m"] == pytest.approx(-0.01)
     assert c["v_normal_m_s"] == pytest.approx(0.2) and c["f_normal_n"] == pytest.approx(5.0)
+
+
+def test_bad_inputs_are_refused_or_neutralized():
+    p = SafetyParams()
+    with pytest.raises(ValueError):
+        filter_cartesian(p, SafetyState.initial(), [0, 0], [0.0, 0.0], [0, 0], [1, 1], 5e-5, m_cart=M_JOINT)
+    f, _, hit = filter_cartesian(p, SafetyState.initial(), [0.1, 0], [1.0, 0.0], [-1, 0], [np.nan, 1], 5e-5)
+    assert np.all(np.isfinite(f)) and hit
