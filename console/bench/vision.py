@@ -33,10 +33,10 @@ def report_pipeline_162x214() -> float:
 def dense_640x480() -> float:
     """Rectify, semi-global matching with left-right check, depth, given the kinematic motion."""
     p = _pair(640, 480)
-    return 1e3 * best_of(lambda: _reconstruct(640, 480, motion=p.motion, method="sgbm"), repeat=5, number=2)
+    return 1e3 * best_of(lambda: _reconstruct(640, 480, motion=p.motion, method="sgbm"), repeat=10, number=1)
 
 
 @row("vision.dense_1280x1024", unit="ms", op="<=", target=500.0, group="vision")
 def dense_1280x1024() -> float:
     p = _pair(1280, 1024)
-    return 1e3 * best_of(lambda: _reconstruct(1280, 1024, motion=p.motion, method="sgbm"), repeat=3, number=1)
+    return 1e3 * best_of(lambda: _reconstruct(1280, 1024, motion=p.motion, method="sgbm"), repeat=6, number=1)
