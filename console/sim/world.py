@@ -38,6 +38,8 @@ from console.safety.multidof import filter_cartesian
 from console.sim import commands as cmd
 from console.sim.liveconfig import LiveConfig, apply_patch, default_config
 from console.sim.master_arm import MasterArm
+from console.sim.samples import MODE_CODES, SampleBuffer, quat_wxyz
+from console.sim.samples import offset as _col
 from console.sim.slave_arm import SlaveArm
 from console.teleop import channel as chan
 from console.teleop import switching
@@ -117,7 +119,7 @@ def wrist_deadband(R_rel: np.ndarray) -> np.ndarray:
 
 
 def _quat(R: np.ndarray) -> list[float]:
-    return [float(v) for v in se3.matrix_to_quaternion_wxyz(R)]
+    return [float(v) for v in quat_wxyz(R)]
 
 
 def _pose_json(p: np.ndarray, R: np.ndarray) -> dict:
@@ -135,6 +137,10 @@ class World:
         self.estop_requested = False
         self.reset_requested = False
         self.rng = np.random.default_rng(self.params.seed)
+        self.samples = SampleBuffer()
+        #: Live-config changes and events since the last drain (recordings keep them beside the rows).
+        self._changes: list[dict] = []
+        self._events_drained = 0
         self._home()
 
     # construction -------------------------------------------------------------------------------------
@@ -266,7 +272,7 @@ class World:
     def _orientation_row(self) -> np.ndarray:
         _, _, R = self._mapped()
         row = np.zeros(MSG_LEN)
-        row[:4] = se3.matrix_to_quaternion_wxyz(R)
+        row[:4] = quat_wxyz(R)
         row[4] = self.gripper_cmd
         row[5] = self.t_s  # send time: the slave's watchdog checks its freshness
         return row
@@ -323,6 +329,44 @@ class World:
         self.energy_j += float(f_m @ (x_m_new - x_m_prev) - self.f_s @ (self.x_s - x_s_prev))
         self.t_s += dt
         self.tick += 1
+        self._record()
+
+    def _record(self) -> None:
+        r = self.samples.row()
+        x_m, _, _ = self._mapped()
+        T = self.slave.T_measured
+        r[0] = self.t_s
+        r[_col("master_joints_rad")] = self.master.state.q_si
+        r[_col("master_position_m")] = self.master.position_m
+        r[_col("master_wxyz")] = quat_wxyz(self.master.rotation)
+        r[_col("target_position_m")] = self.target_p
+        r[_col("target_wxyz")] = quat_wxyz(self.target_R)
+        r[_col("gripper_cmd")] = self.gripper_cmd
+        r[_col("mapped_position_m")] = x_m
+        r[_col("slave_setpoint_position_m")] = self.x_s
+        r[_col("slave_setpoint_wxyz")] = quat_wxyz(self.R_s)
+        r[_col("slave_position_m")] = T[:3, 3]
+        r[_col("slave_wxyz")] = quat_wxyz(T[:3, :3])
+        r[_col("actuators")] = self.slave.actuators_measured
+        r[_col("actuators_setpoint")] = self.slave.target
+        r[_col("environment_force_n")] = self.f_tissue
+        r[_col("feedback_force_n")] = -self.config.scale * (R_FULCRUM_MASTER.T @ self.f_m)
+        r[_col("commanded_force_n")] = self.f_s
+        r[_col("applied_force_n")] = self.f_applied
+        r[_col("passivity_energy_j")] = self.energy_j
+        r[_col("mode_code")] = MODE_CODES.index(self.mode)
+        r[_col("safety_active")] = float(self.safety_active)
+
+    def drain_samples(self) -> dict | None:
+        """Rows since the last drain, with the config changes and events that happened meanwhile."""
+        rows = self.samples.drain()
+        if rows is None:
+            return None
+        new_events = self.events.total - self._events_drained
+        events = [e.to_json() for e in self.events.latest(min(new_events, len(self.events.events)))]
+        self._events_drained = self.events.total
+        changes, self._changes = self._changes, []
+        return {"rows": rows, "events": events, "config_changes": changes}
 
     def _command_time(self, sent_s: float) -> float:
         """When the freshest master command arrived, for the watchdog.
@@ -495,6 +539,7 @@ class World:
         old = self.config
         new = apply_patch(old, patch)  # raises ConfigError: nothing changes
         self.config = new
+        self._changes.append({"time_s": self.t_s, "patch": patch, "config": new.to_json()})
         if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
             self._switch_controller()
         dt = self.params.dt_s

@@ -1,0 +1,56 @@
+"""The 1 kHz record: every tick one row, nothing dropped, values equal to the world's state."""
+
+import numpy as np
+
+from console.kinematics import se3
+from console.sim import commands as cmd
+from console.sim.samples import FIELDS, WIDTH, SampleBuffer, columns, quat_wxyz
+from console.sim.world import World
+
+
+def test_every_tick_is_one_row_with_the_worlds_values():
+    w = World()
+    w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
+    rows = []
+    for _ in range(7):
+        for _ in range(13):
+            w.step()
+        rows.append(w.drain_samples()["rows"])
+    rows = np.vstack(rows)
+    assert rows.shape == (91, WIDTH) == (91, len(FIELDS))
+    assert np.allclose(np.diff(columns(rows, "time_s")), 1e-3)
+    assert np.allclose(columns(rows, "slave_setpoint_position_m")[-1], w.x_s)
+    assert np.allclose(columns(rows, "environment_force_n")[-1], w.f_tissue)
+    assert np.allclose(columns(rows, "target_position_m")[-1], w.target_p)
+
+
+def test_config_changes_and_events_come_with_the_chunk():
+    w = World()
+    w.handle(cmd.PatchConfig({"delay_ms": {"forward": 40}}))
+    w.handle(cmd.EStop())
+    w.step()
+    chunk = w.drain_samples()
+    assert chunk["config_changes"][0]["config"]["delay_ms"]["forward"] == 40
+    assert any(e["kind"] == "estop" for e in chunk["events"])
+    w.step()
+    assert w.drain_samples()["events"] == [] or all(e["kind"] != "estop" for e in w.drain_samples() or [])
+
+
+def test_buffer_grows_instead_of_dropping_rows():
+    b = SampleBuffer(capacity=4)
+    for i in range(10):
+        b.row()[0] = i
+    out = b.drain()
+    assert out[:, 0].tolist() == list(range(10))
+    assert b.drain() is None
+
+
+def test_scalar_quaternion_equals_the_batched_one():
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        R = se3.quaternion_wxyz_to_matrix(q)
+        assert np.allclose(quat_wxyz(R), se3.matrix_to_quaternion_wxyz(R), atol=1e-12)
+    for R in (np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
+        assert np.allclose(quat_wxyz(R), se3.matrix_to_quaternion_wxyz(R), atol=1e-12)
