@@ -19,6 +19,7 @@ MODULES = (
     "console.bench.loop",
     "console.bench.vision",
     "console.bench.api",
+    "console.bench.ui",
 )
 
 

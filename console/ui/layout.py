@@ -49,10 +49,10 @@ TISSUE_PATCH_RES = 24
 #: The safety shell is drawn this far off the tissue when the safety layer does not publish a margin (m).
 DEFAULT_SAFETY_MARGIN_M = 0.005
 
-#: Force arrows: metres of arrow per newton (5 N -> 10 cm), and their thickness.
-FORCE_ARROW_M_PER_N = 0.02
-FORCE_ARROW_SHAFT_M = 0.003
-FORCE_ARROW_HEAD_M = 0.008
+#: Force arrows: metres of arrow per newton (5 N -> 15 cm), and their thickness.
+FORCE_ARROW_M_PER_N = 0.03
+FORCE_ARROW_SHAFT_M = 0.004
+FORCE_ARROW_HEAD_M = 0.01
 #: Forces smaller than this are not drawn (a zero-length arrow renders as a stray cone).
 FORCE_ARROW_MIN_N = 0.02
 
@@ -65,8 +65,8 @@ CONSOLE_SIZE_M = (0.30, 0.40, 0.04)
 CONSOLE_CENTER_WORLD = (-0.35, 0.0, 0.87)
 
 #: Initial camera of every new browser: both machines in view, from the side.
-CAMERA_POSITION = (-0.02, -0.85, 1.32)
-CAMERA_LOOK_AT = (0.0, 0.0, 0.98)
+CAMERA_POSITION = (-0.16, -0.86, 1.40)
+CAMERA_LOOK_AT = (0.12, 0.0, 1.13)
 
 # Colours (RGB 0-255).
 COLOR_MASTER = (110, 120, 135)

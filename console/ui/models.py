@@ -9,6 +9,7 @@ few primitives posed from the Cartesian poses in the snapshot, so the console st
 
 from __future__ import annotations
 
+import functools
 import importlib
 import io
 from collections.abc import Callable
@@ -61,16 +62,22 @@ def _glb_meshes(assets_dir: Path | None, robot: str, names) -> dict[str, bytes]:
             out[name] = path.read_bytes()
     combined = assets_dir / f"{robot}_links.glb"
     if combined.is_file() and len(out) < len(names):
-        scene = trimesh.load(combined, force="scene")
-        for node in scene.graph.nodes_geometry:
-            _, geometry = scene.graph[node]
-            link = node if node in names else geometry if geometry in names else None
-            if link is None or link in out:
-                continue
-            # Meshes are authored in their link's frame: drop any node placement of the combined file.
-            with io.BytesIO() as buf:
-                trimesh.Scene(scene.geometry[geometry].copy()).export(buf, file_type="glb")
-                out[link] = buf.getvalue()
+        split = _split_glb(str(combined), combined.stat().st_mtime_ns)
+        out.update({k: v for k, v in split.items() if k in names and k not in out})
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _split_glb(path: str, mtime_ns: int) -> dict[str, bytes]:
+    """One GLB per node of a combined file (cached: every console, test or browser reuses the split)."""
+    scene = trimesh.load(path, force="scene")
+    out = {}
+    for node in scene.graph.nodes_geometry:
+        _, geometry = scene.graph[node]
+        # Meshes are authored in their link's frame: drop any node placement of the combined file.
+        with io.BytesIO() as buf:
+            trimesh.Scene(scene.geometry[geometry].copy()).export(buf, file_type="glb")
+            out[node] = buf.getvalue()
     return out
 
 

@@ -39,7 +39,7 @@ class LivePlots:
     """Time plots (in ``tab``) and the safe-set phase plot (in ``phase_tab``)."""
 
     def __init__(self, server: viser.ViserServer, tab, phase_tab):
-        n = int(WINDOW_S * SAMPLES_HZ) + 2
+        n = int(2 * WINDOW_S * SAMPLES_HZ)  # a cap; draw() cuts by time
         self._buf: collections.deque = collections.deque(maxlen=n)
         self._last_sample = -np.inf
         self._last_plot = 0.0
@@ -101,7 +101,7 @@ class LivePlots:
     def push(self, snap: dict, now: float | None = None) -> bool:
         """Buffer one snapshot; replace the charts' data when due. Returns whether it did."""
         t = float(snap["time_s"])
-        if t - self._last_sample >= 1.0 / SAMPLES_HZ or t < self._last_sample:
+        if t - self._last_sample >= 0.9 / SAMPLES_HZ or t < self._last_sample:
             if t < self._last_sample:
                 self._buf.clear()  # the loop was reset: time starts over
             self._last_sample = t
@@ -127,6 +127,7 @@ class LivePlots:
 
     def draw(self, snap: dict) -> None:
         a = np.asarray(self._buf, dtype=float)
+        a = a[a[:, 0] >= a[-1, 0] - WINDOW_S]
         x = a[:, 0] - a[-1, 0]
         self.position.data = (x, a[:, 1], a[:, 2], a[:, 3])
         self.force.data = (x, a[:, 4], a[:, 5], a[:, 6])

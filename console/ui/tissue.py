@@ -69,7 +69,7 @@ def plane_patch(point_m, normal, size_m: float, res: int) -> Patch:
     R = _frame(normal)
     u, v, faces = _grid(size_m, res)
     point = np.asarray(point_m, dtype=float)
-    foot = point - np.dot(point, R[:, 2]) * R[:, 2]  # under the fulcrum
+    foot = np.dot(point, R[:, 2]) * R[:, 2]  # the fulcrum's foot on the plane
     vertices = foot + u[:, None] * R[:, 0] + v[:, None] * R[:, 1]
     return _finish(vertices, np.broadcast_to(R[:, 2], vertices.shape).copy(), faces)
 

@@ -1,0 +1,71 @@
+"""A console over a simulated loop, opened in Debian's headless Chromium through Playwright.
+
+Software WebGL renders a few frames a second here: tests wait real time for the scene, keep the viewport
+small and never wait for more frames than they need.
+"""
+
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+import viser
+
+from console.sim.client import LoopClient
+from console.ui import ConsoleUI
+from tests.ui.fakes import registry
+
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
+VIEWPORT = {"width": 1100, "height": 750}
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def dismiss_software_webgl_warning(page) -> None:
+    """Close viser's software-WebGL toast: it would cover the scene in every screenshot."""
+    toast = page.locator("#webgl-software-rendering")
+    try:
+        toast.wait_for(timeout=10_000)
+        toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
+        toast.wait_for(state="hidden", timeout=5_000)
+    except Exception:
+        pass  # a browser with a GPU never shows it
+
+
+@pytest.fixture(scope="module")
+def loop():
+    with LoopClient(factory="tests.ui.fakes:FakeWorld") as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
+def console(loop):
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    ui = ConsoleUI(server, loop, controllers=registry()).start()
+    yield ui
+    ui.stop()
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(console):
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
+        page.get_by_text("Controller", exact=True).wait_for(timeout=30_000)
+        deadline = time.monotonic() + 30
+        while not console.server.get_clients() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        dismiss_software_webgl_warning(page)
+        yield page
+        browser.close()

@@ -1,0 +1,98 @@
+"""The console in a real headless Chromium: it renders, its controls reach the loop, the gizmo drives it."""
+
+import io
+import time
+
+import numpy as np
+import pytest
+import viser.transforms as vtf
+
+from console.sim.commands import PatchConfig, Reset, SetMasterTarget
+from console.ui import layout
+from tests.e2e.conftest import ARTIFACTS
+from tests.ui.fakes import MASTER_HOME_M
+
+pytestmark = pytest.mark.browser
+
+
+def scene_canvas_box(page) -> dict:
+    """The three.js canvas: the largest one (uPlot charts draw on canvases too)."""
+    rects = page.evaluate(
+        "() => Array.from(document.querySelectorAll('canvas')).map(c => {"
+        " const r = c.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })"
+    )
+    x, y, w, h = max(rects, key=lambda r: r[2] * r[3])
+    return {"x": x, "y": y, "width": w, "height": h}
+
+
+def to_pixels(camera, p_world, box) -> tuple[float, float]:
+    """Project a world point with the browser's camera (OpenCV axes, vertical fov) to page pixels."""
+    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    x, y, z = R.T @ (np.asarray(p_world) - np.asarray(camera.position))
+    f = 0.5 * box["height"] / np.tan(0.5 * camera.fov)
+    return box["x"] + 0.5 * box["width"] + f * x / z, box["y"] + 0.5 * box["height"] + f * y / z
+
+
+def screenshot_array(page) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB"), dtype=float)
+
+
+def test_page_renders_a_scene(page, console, loop):
+    # Press the tool into the tissue so the picture shows contact, both force arrows and the shell.
+    loop.call(SetMasterTarget(tuple(MASTER_HOME_M - np.array([0.0, 0.0, 0.15]))))
+    time.sleep(3.0)
+    box = scene_canvas_box(page)
+    assert box["width"] > 400 and box["height"] > 300
+    img = screenshot_array(page)
+    scene = img[int(box["y"]) : int(box["y"] + box["height"]), : int(0.6 * box["width"])]
+    assert scene.std() > 10, "the 3D view is blank"
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console.png"))
+
+
+def test_controller_dropdown_and_delay_slider_are_there(page):
+    assert page.get_by_text("Controller", exact=True).is_visible()
+    label = page.get_by_text("Delay master→slave (ms)")
+    assert label.count() == 1
+    assert label.locator("xpath=ancestor::div[.//*[@role='slider']][1]").locator("[role=slider]").count() == 1
+
+
+def test_moving_the_delay_slider_changes_the_loops_delay(page, loop):
+    loop.call(PatchConfig({"delay_ms": {"forward": 0}, "delay_linked": True}))
+    row = page.get_by_text("Delay master→slave (ms)").locator("xpath=ancestor::div[.//*[@role='slider']][1]")
+    track = row.locator(".mantine-Slider-root").first
+    track.scroll_into_view_if_needed()
+    bb = track.bounding_box()
+    page.mouse.click(bb["x"] + 0.25 * bb["width"], bb["y"] + 0.5 * bb["height"])
+    snap = loop.wait_snapshot(lambda s: s["config"]["delay_ms"]["forward"] > 0, timeout_s=5.0)
+    assert 300 < snap["config"]["delay_ms"]["forward"] < 700  # a quarter of 0-2000 ms
+    assert snap["config"]["delay_ms"]["backward"] == snap["config"]["delay_ms"]["forward"]
+
+
+def test_dragging_the_gizmo_moves_the_slave(page, console, loop):
+    loop.call(Reset())
+    loop.call(PatchConfig({"delay_ms": {"forward": 0}}))
+    loop.wait_snapshot(lambda s: s["time_s"] > 0.3)
+    time.sleep(1.0)  # the gizmo settles at the home target in the browser
+    page.mouse.move(5, 5)
+    camera = next(iter(console.server.get_clients().values())).camera
+    box = scene_canvas_box(page)
+    T = layout.T_WORLD_MASTER_BASE
+    centre = T[:3, :3] @ console.gizmo.controls.position + T[:3, 3]
+    start = np.asarray(loop.snapshot()["slave"]["pose"]["position_m"])
+    # Grab the gizmo's vertical (blue) arrow near its tip and pull it up.
+    x, y = to_pixels(camera, centre + np.array([0.0, 0.0, 0.8 * 0.07]), box)
+    page.mouse.move(x, y)
+    time.sleep(0.3)
+    page.mouse.down()
+    for i in range(1, 16):
+        page.mouse.move(x, y - 3 * i)
+        time.sleep(0.1)
+    page.mouse.up()
+    snap = loop.wait_snapshot(
+        lambda s: np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.005, timeout_s=5.0
+    )
+    assert snap["master"]["target"]["position_m"][2] > MASTER_HOME_M[2] + 0.01  # the hand went up
+    assert snap["slave"]["pose"]["position_m"][2] < start[2]  # so did the tool (-z in the fulcrum frame)

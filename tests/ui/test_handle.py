@@ -1,0 +1,56 @@
+"""The handle gizmo: dragging it moves the operator's target; otherwise it follows the loop's target."""
+
+import numpy as np
+
+from console.sim.commands import Reset, SetMasterTarget
+from tests.ui.conftest import publish
+from tests.ui.fakes import MASTER_HOME_M
+
+
+def test_drag_sets_the_target_and_the_slave_follows(ui, loop):
+    start = np.asarray(publish(ui, loop)["slave"]["pose"]["position_m"])
+    goal = MASTER_HOME_M + np.array([0.0, 0.03, 0.0])
+    ui.gizmo.drag("start", 1, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.drag("update", 1, goal, (1, 0, 0, 0))
+    assert isinstance(loop.sent[-1], SetMasterTarget)
+    snap = publish(ui, loop, 500)
+    np.testing.assert_allclose(snap["master"]["target"]["position_m"], goal)
+    moved = np.asarray(snap["slave"]["pose"]["position_m"]) - start
+    assert np.linalg.norm(moved) > 0.005
+
+
+def test_gizmo_is_not_moved_under_the_operators_hand(ui, loop):
+    ui.gizmo.drag("start", 1, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.controls.position = MASTER_HOME_M + 0.01  # the browser moved it; the loop has not heard yet
+    loop.world.target = MASTER_HOME_M - 0.02
+    publish(ui, loop)
+    np.testing.assert_allclose(ui.gizmo.controls.position, MASTER_HOME_M + 0.01)
+
+
+def test_gizmo_follows_the_loop_when_nobody_drags(ui, loop):
+    loop.send(SetMasterTarget(tuple(MASTER_HOME_M + 0.02)))
+    publish(ui, loop)
+    np.testing.assert_allclose(ui.gizmo.controls.position, MASTER_HOME_M + 0.02)
+    loop.send(Reset())
+    publish(ui, loop)
+    np.testing.assert_allclose(ui.gizmo.controls.position, MASTER_HOME_M)
+
+
+def test_drag_end_does_not_snap_back_to_a_stale_target(ui, loop):
+    stale = publish(ui, loop)
+    goal = MASTER_HOME_M + np.array([0.0, 0.0, 0.02])
+    ui.gizmo.drag("start", 1, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.drag("end", 1, goal, (1, 0, 0, 0))
+    ui.gizmo.controls.position = goal
+    ui.publish(stale)  # taken before the last target arrived
+    np.testing.assert_allclose(ui.gizmo.controls.position, goal)
+
+
+def test_force_feedback_holds_the_handle_back_from_the_gizmo(ui, loop):
+    goal = MASTER_HOME_M - np.array([0.0, 0.0, 0.2])
+    ui.gizmo.drag("start", 1, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.drag("update", 1, goal, (1, 0, 0, 0))
+    snap = publish(ui, loop, 1500)
+    handle = np.asarray(snap["master"]["pose"]["position_m"])
+    assert handle[2] - goal[2] > 0.002  # pushed back up by the displayed force
+    assert ui.scene.hand_offset.visible
