@@ -74,10 +74,18 @@ def register(subparsers) -> None:
         help="correlation of --method report: <I1,I2>/(|I1||I2|) or zero-mean NCC (default report)",
     )
     p.add_argument(
-        "--depth-range-mm", type=float, nargs=2, metavar=("NEAR", "FAR"), help="depth search range"
+        "--depth-range-mm",
+        type=float,
+        nargs=2,
+        metavar=("NEAR", "FAR"),
+        help="camera-1 depths to search (default 50 150 with --motion, from the feature matches without)",
     )
     p.add_argument(
-        "--baseline-mm", type=float, metavar="MM", help="scale of an estimated motion (no --motion)"
+        "--baseline-mm",
+        type=float,
+        metavar="MM",
+        help="how far the camera moved, to scale an estimated motion (no --motion); with --synthetic, the "
+        "pair's baseline (default 10)",
     )
     p.add_argument("--json", action="store_true", help="print timing, density and method as one JSON object")
     p.add_argument(
