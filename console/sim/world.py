@@ -55,6 +55,8 @@ P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
 CHANNEL_CAPACITY = 2000 + 200
 #: Master target positions farther than this from the base are refused (the device's reach).
 MASTER_REACH_M = 0.35
+#: The mapped master this far outside the tissue ends the safety layer's contact phase (see _operator_leaves).
+RELEASE_MARGIN_M = 0.002
 #: Events kept in snapshots.
 SNAPSHOT_EVENTS = 8
 
@@ -387,7 +389,14 @@ class World:
         if not np.all(np.isfinite(inward)) or np.linalg.norm(inward) < 0.5:
             return f_cmd, False
         f, self.safety_state, intervened = filter_cartesian(
-            self._safety_params(), self.safety_state, self.v_s, inward, self.f_tissue, f_cmd, self.params.dt_s
+            self._safety_params(),
+            self.safety_state,
+            self.v_s,
+            inward,
+            self.f_tissue,
+            f_cmd,
+            self.params.dt_s,
+            release=self._operator_leaves(),
         )
         if bool(intervened) and not self.safety_active:
             f_n = float(max(-self.f_tissue @ inward, 0.0))
@@ -395,6 +404,19 @@ class World:
                             {"f_cmd_n": float(f_cmd @ inward), "f_applied_n": float(f @ inward),
                              "v_normal_m_s": float(self.v_s @ inward), "f_normal_n": f_n}))  # fmt: skip
         return f, bool(intervened)
+
+    def _operator_leaves(self) -> bool:
+        """The operator lifts the tool off on purpose: the contact phase (``F_min`` held) ends.
+
+        Once in contact the law keeps the force above ``F_min`` so the tool does not bounce off; a surgeon
+        retracting on purpose must not be pushed back, so the phase ends when the mapped master position is
+        more than ``RELEASE_MARGIN_M`` outside the tissue, or the master is clutched.
+        """
+        if self.clutched:
+            return True
+        x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
+        gap = self.surface.signed_distance(x_m).distance_m
+        return bool(np.all(np.isfinite(gap)) and gap > RELEASE_MARGIN_M)
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
         T = np.eye(4)

@@ -174,3 +174,13 @@ def test_same_seed_same_trajectory():
         world_home(w)
         run(w, 800, [0.02, 0.0, -0.02])
     assert np.array_equal(a.x_s, b.x_s)
+
+
+def test_lifting_the_tool_off_releases_the_contact_phase(world):
+    run(world, 1500, [0.0, 0.0, -0.06])
+    assert bool(world.safety_state.in_contact)
+    run(world, 1500, [0.0, 0.0, 0.0])
+    # The layer holds F_min only while the operator stays on the tissue: retracting is not pushed back.
+    assert not bool(world.safety_state.in_contact)
+    assert np.linalg.norm(world.f_tissue) == 0.0
+    assert world.x_s[2] == pytest.approx(0.10, abs=5e-4)
