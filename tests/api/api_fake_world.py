@@ -5,6 +5,7 @@ experiment runner, for the API tests. Importable by name in spawned children (co
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import namedtuple
@@ -181,11 +182,13 @@ class InlineLoop:
 
 
 # -- experiments -------------------------------------------------------------------------------------
-TASKS = ("reach", "palpate", "fail", "slow")
+TASKS = ("reach", "palpate", "fail", "slow", "crash")
 
 
 def run_experiment(task, controller=None, delay_ms=0.0, gains=None, seed=0, duration_s=None, progress=None):
     """Pretend to run: a few progress steps, then metrics that echo the parameters."""
+    if task == "crash":
+        os._exit(3)  # the worker process dies mid-run
     steps = 100 if task == "slow" else 5
     for i in range(steps):
         time.sleep(0.02 if task == "slow" else 0.01)

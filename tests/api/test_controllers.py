@@ -1,5 +1,7 @@
 """``GET /api/controllers``: each controller with its gains schema."""
 
+import api_fake_world
+
 
 def test_every_controller_is_listed_with_its_gains(client, fake_registry):
     r = client.get("/api/controllers")
@@ -25,4 +27,4 @@ def test_openapi_lists_the_valid_names(anon, fake_registry):
     models = anon.get("/openapi.json").json()["components"]["schemas"]
     enum = next(b["enum"] for b in models["ConfigPatch"]["properties"]["controller"]["anyOf"] if "enum" in b)
     assert enum == sorted(fake_registry)
-    assert models["ExperimentCreate"]["properties"]["task"]["enum"] == ["reach", "palpate", "fail", "slow"]
+    assert models["ExperimentCreate"]["properties"]["task"]["enum"] == list(api_fake_world.TASKS)

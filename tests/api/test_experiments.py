@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import api_fake_world
 import pytest
 from api_fake_world import FAKE_RUNNER
 
@@ -69,6 +70,14 @@ def test_a_failing_run_is_reported_not_raised(client):
     assert "failed on purpose" in done["error"]
 
 
+def test_a_dead_worker_fails_its_run_and_the_next_run_gets_a_new_one(client):
+    crashed = wait_done(client, client.post("/api/experiments", json={"task": "crash"}).json()["id"])
+    assert crashed["status"] == "failed"
+    assert "worker died" in crashed["error"]
+    after = wait_done(client, client.post("/api/experiments", json={"task": "reach"}).json()["id"])
+    assert after["status"] == "done"
+
+
 def test_a_queued_run_can_be_cancelled(client):
     running = client.post("/api/experiments", json={"task": "slow"}).json()
     queued = client.post("/api/experiments", json={"task": "reach"}).json()
@@ -119,10 +128,8 @@ def test_unknown_ids_are_404(client):
 
 
 def test_tasks_are_listed(client):
-    assert client.get("/api/experiments/tasks").json() == {
-        "data": ["reach", "palpate", "fail", "slow"],
-        "count": 4,
-    }
+    tasks = list(api_fake_world.TASKS)
+    assert client.get("/api/experiments/tasks").json() == {"data": tasks, "count": len(tasks)}
 
 
 def test_history_is_bounded():
