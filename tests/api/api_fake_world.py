@@ -24,8 +24,8 @@ GainSpec = namedtuple("GainSpec", "name unit min max default help")
 
 
 class _Controller:
-    def __init__(self, doc, *gains):
-        self.description = doc
+    def __init__(self, summary, *gains):
+        self.summary = summary
         self.gains_schema = gains
 
 

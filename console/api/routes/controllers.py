@@ -9,14 +9,16 @@ router = APIRouter(tags=["controllers"])
 
 
 def describe(name: str, controller) -> ControllerPublic:
-    doc = getattr(controller, "description", None) or (getattr(controller, "__doc__", None) or "")
+    # The registry's controllers carry a one-line ``summary``; a class docstring would describe the
+    # controller type, not this law.
+    doc = getattr(controller, "summary", None) or getattr(controller, "description", None) or ""
     gains = [
         GainSpecPublic(
             name=g.name, unit=g.unit, min=g.min, max=g.max, default=g.default, help=getattr(g, "help", "")
         )
         for g in controller.gains_schema
     ]
-    return ControllerPublic(name=name, description=doc.strip().split("\n")[0], gains=gains)
+    return ControllerPublic(name=name, description=str(doc).strip(), gains=gains)
 
 
 @router.get("/controllers", response_model=ControllersPublic, summary="Controllers and their gains")
