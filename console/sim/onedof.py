@@ -151,9 +151,11 @@ def simulate(
     capacity_samples: int | None = None,
     jitter_max_samples: int = 0,
     loss_prob: float = 0.0,
+    max_skip: int = 1,
     rng: np.random.Generator | None = None,
     record_every: int = 1,
     force_limit_n: float = np.inf,
+    transfer_tau_s: float = switching.TRANSFER_TAU_S,
 ) -> OneDofResult:
     """Run ``n_steps`` samples of the teleoperator.
 
@@ -161,8 +163,10 @@ def simulate(
     broadcasting to the batch (default: hold ``x0_m``, no force). ``delay_fwd``, ``delay_bwd``: samples,
     scalar or ``(*batch,)``. ``switches``: ``(step, controller_name, gains)`` to hand over at that step
     (bumpless, see :mod:`console.teleop.switching`); ``delay_changes``: ``(step, delay_fwd, delay_bwd)``.
-    ``capacity_samples`` bounds later delay changes (default: the largest delay named anywhere).
-    ``force_limit_n``: threshold for the error count in the metrics.
+    ``capacity_samples`` bounds later delay changes (default: the largest delay named anywhere); jitter,
+    loss, ``max_skip`` and ``rng`` go to both channels (:func:`console.teleop.channel.make_channel`).
+    ``force_limit_n``: threshold for the error count in the metrics. ``transfer_tau_s``: fade time of a
+    switch's force offset.
     """
     ctrl = get_controller(controller) if isinstance(controller, str) else controller
     gains = validate_gains(ctrl.name, gains)
@@ -223,7 +227,13 @@ def simulate(
 
     all_delays = [dfwd, dbwd] + [np.asarray(d) for _, a, b in delay_changes for d in (a, b)]
     cap = capacity_samples if capacity_samples is not None else int(max(np.max(d) for d in all_delays))
-    kw = dict(capacity_samples=cap, jitter_max_samples=jitter_max_samples, loss_prob=loss_prob, rng=rng)
+    kw = dict(
+        capacity_samples=cap,
+        jitter_max_samples=jitter_max_samples,
+        loss_prob=loss_prob,
+        max_skip=max_skip,
+        rng=rng,
+    )
     ch_f = chan.make_channel(initial_message(loc_m), np.broadcast_to(dfwd, batch), **kw)
     ch_b = chan.make_channel(initial_message(loc_s), np.broadcast_to(dbwd, batch), **kw)
     rx_b = initial_message(loc_s)
@@ -262,12 +272,12 @@ def simulate(
         if plain:
             f_m, tx_f, sm = m_step(gains, sm, loc_m, rx_b, dt)
         else:
-            f_m, tx_f, rt_m = switching.master_step(rt_m, loc_m, rx_b, dt)
+            f_m, tx_f, rt_m = switching.master_step(rt_m, loc_m, rx_b, dt, transfer_tau_s)
         rx_f = chan.step(ch_f, tx_f)
         if plain:
             f_cmd, tx_b, ss = s_step(gains, ss, loc_s, rx_f, dt)
         else:
-            f_cmd, tx_b, rt_s = switching.slave_step(rt_s, loc_s, rx_f, dt)
+            f_cmd, tx_b, rt_s = switching.slave_step(rt_s, loc_s, rx_f, dt, transfer_tau_s)
         rx_b = chan.step(ch_b, tx_b)
         f_s = f_cmd if safety is None else safety(x_s, v_s, f_e, f_cmd, dt)
 

@@ -2,10 +2,11 @@
 
 A switch does two things, at the same sample on both sides:
 
-1. The new controller's state is built from what the side measures now and the last message it received
-   (``Controller.master_init`` / ``slave_init``): integrators and filters start at their equilibrium for the
-   current motion and force (the RSC compliance at ``F_e / Kc``, the wave's slave command at ``x_s``), and
-   the passivity layer's energy books start empty.
+1. The new controller's state is built from what the side measures now, the last message it received and
+   the force it output at the previous sample (``Controller.master_init`` / ``slave_init``): filters start
+   at their equilibrium for the current force (the RSC compliance at ``F_e / Kc``), integrators are
+   back-calculated so the new law continues the current force (the wave's slave command is set off the
+   slave by what its PD needs to keep pushing), and the passivity layer's energy books start empty.
 2. At the first sample after the switch the side records ``offset = F_previous - F_new`` and outputs
    ``F_new + offset``, so the force continues from where it was; the offset then fades as
    ``exp(-t / TRANSFER_TAU_S)``. Whatever the two laws disagree on (pd gives the master no force, kff
@@ -13,7 +14,8 @@ A switch does two things, at the same sample on both sides:
 
 Messages already in flight were written by the old controller; every controller reads only the physical
 slots of such messages (see :mod:`console.teleop.messages`), so they stay meaningful across the switch.
-Changing gains is a switch to the same controller with new gains. Sign convention: see
+Changing gains is a switch to the same controller with new gains: its state carries on and only the
+output offset fades. Sign convention: see
 :mod:`console.teleop.controllers._base`.
 """
 
@@ -54,8 +56,13 @@ def switch(
     rt: SideRuntime, ctrl: Controller, gains: Gains, local: Local, msg: np.ndarray, side: str
 ) -> SideRuntime:
     """Hand over to ``ctrl`` with ``gains`` from the next step on (see the module docstring)."""
-    init = ctrl.master_init if side == "master" else ctrl.slave_init
-    return SideRuntime(ctrl, gains, init(gains, local, msg), rt.offset, rt.last_force, True)
+    if ctrl.name == rt.ctrl.name:
+        # A gain change: the law's state (filters, integrators, energy books) carries on.
+        state = rt.state
+    else:
+        init = ctrl.master_init if side == "master" else ctrl.slave_init
+        state = init(gains, local, msg, rt.last_force)
+    return SideRuntime(ctrl, gains, state, rt.offset, rt.last_force, True)
 
 
 def _step(rt: SideRuntime, fn, local: Local, msg: np.ndarray, dt: float, tau_s: float):

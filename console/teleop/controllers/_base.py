@@ -16,8 +16,10 @@ A controller is a master-side part and a slave-side part that only talk through 
 
 Everything is ``(*batch, n_axes)``; messages are ``(*batch, n_axes, MSG_LEN)`` in the layout of
 :mod:`console.teleop.messages`. States are immutable tuples of arrays. ``master_init`` / ``slave_init``
-build a state from the current measurements and the last received message, which is how a controller is
-started or switched in without a reset (see :mod:`console.teleop.switching`).
+build a state from the current measurements, the last received message and the force this side output at
+the previous sample (``f_prev``, zeros at start-up): integrators are back-calculated so that the new law
+continues that force, which is how a controller is started or switched in without a reset (see
+:mod:`console.teleop.switching`).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from console.teleop.messages import TAG, Local, V, X
 
 State = Any
 StepFn = Callable[[Gains, State, Local, np.ndarray, float], tuple[np.ndarray, np.ndarray, State]]
-InitFn = Callable[[Gains, Local, np.ndarray], State]
+InitFn = Callable[..., State]  # (gains, local, msg, f_prev=None) -> state
 
 #: Registry order; a message's TAG slot holds the index of its writer in this tuple.
 NAMES = ("pd", "peff", "kff", "rsc", "kff_rsc", "wave", "four_channel", "four_channel_practical")
@@ -66,7 +68,7 @@ class Controller:
         return self.gains
 
 
-def no_state(gains: Gains, local: Local, msg: np.ndarray) -> tuple:
+def no_state(gains: Gains, local: Local, msg: np.ndarray, f_prev: np.ndarray | None = None) -> tuple:
     """Init for a memoryless side."""
     return ()
 

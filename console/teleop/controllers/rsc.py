@@ -25,7 +25,7 @@ class SlaveState(NamedTuple):
     x_c: np.ndarray  # compliance offset (m), positive backs the slave off the contact
 
 
-def slave_init(gains, local: Local, msg) -> SlaveState:
+def slave_init(gains, local: Local, msg, f_prev=None) -> SlaveState:
     # Start at the filter's equilibrium for the force measured now: no step in x_ref at the switch.
     return SlaveState(local.f / gains["kc_n_per_m"])
 

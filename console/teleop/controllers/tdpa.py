@@ -79,13 +79,15 @@ def with_tdpa(ctrl: Controller) -> Controller:
         return ctrl
     gains = (*ctrl.gains, ALPHA_MAX)
 
-    def master_init(g, local: Local, msg):
+    def master_init(g, local: Local, msg, f_prev=None):
         z = np.zeros_like(local.x)
-        return SideState(ctrl.master_init(g, local, msg), z, z.copy(), local.x.copy(), z.copy())
+        f0 = z.copy() if f_prev is None else np.array(f_prev, dtype=float)
+        return SideState(ctrl.master_init(g, local, msg, f_prev), z, z.copy(), local.x.copy(), f0)
 
-    def slave_init(g, local: Local, msg):
+    def slave_init(g, local: Local, msg, f_prev=None):
         z = np.zeros_like(local.x)
-        return SideState(ctrl.slave_init(g, local, msg), z, z.copy(), local.x.copy(), z.copy())
+        f0 = z.copy() if f_prev is None else np.array(f_prev, dtype=float)
+        return SideState(ctrl.slave_init(g, local, msg, f_prev), z, z.copy(), local.x.copy(), f0)
 
     def master_step(g, st: SideState, local: Local, msg, dt):
         # Power in at the master port is F_m x_m'.

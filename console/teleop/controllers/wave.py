@@ -18,8 +18,12 @@ the command (no algebraic loop left), ``v_s = u_s - sqrt(2/b) F_s``. ``Kd -> inf
 Energy reservoir: each message carries the sender's cumulative wave energy ``sum w^2/2 dt``; a receiver never
 lets the energy of the waves it uses exceed it, scaling a wave down when a repeat (hold on loss, delay growth)
 would output energy that was never sent. This keeps the channel passive under jitter, loss and delay changes,
-not only for constant T. Messages written by another controller (during a switch) carry no wave; the receiver
-then forms it from the sender's velocity and actuator force, which is what that sender's port would emit.
+not only for constant T.
+
+Switching in: messages written by another controller (in flight at a switch) carry no wave, so the receiver
+forms one from the sender's velocity and the force the wave loop will settle to, the slave's actuator force
+(``F_s`` in steady state is what both ports carry): the master uses the slave's ``F_ACT``, the slave its own
+last force. The waves the new law then sends match these, so its signals do not step when they arrive.
 References: Niemeyer & Slotine 1991, IEEE J. Oceanic Eng. 16(1); Niemeyer & Slotine 2004 (variable delay).
 """
 
@@ -50,6 +54,7 @@ class SlaveState(NamedTuple):
     x_sd: np.ndarray  # slave position command integrated from the wave (m)
     e_used: np.ndarray
     e_sent: np.ndarray
+    f_last: np.ndarray  # the law's force at the previous sample (N)
 
 
 def _received(msg, synth, e_used, dt):
@@ -66,14 +71,23 @@ def _received(msg, synth, e_used, dt):
     return w, e_used + np.where(tagged, inc, 0.0)
 
 
-def master_init(gains, local: Local, msg) -> MasterState:
+def master_init(gains, local: Local, msg, f_prev=None) -> MasterState:
     z = np.zeros_like(local.x)
     return MasterState(z, z.copy())
 
 
-def slave_init(gains, local: Local, msg) -> SlaveState:
+def slave_init(gains, local: Local, msg, f_prev=None) -> SlaveState:
+    """Start the command at the slave, offset so that the PD continues ``f_prev`` for the wave now in."""
     z = np.zeros_like(local.x)
-    return SlaveState(local.x.copy(), z, z.copy())
+    f0 = z.copy() if f_prev is None else np.broadcast_to(np.asarray(f_prev, dtype=float), z.shape).copy()
+    x_sd = local.x.copy()
+    b, kp, kd = gains["b_n_s_per_m"], gains["kp_n_per_m"], gains["kd_n_s_per_m"]
+    if np.any(kp > 0):
+        r = np.sqrt(2.0 * b)
+        u = np.where(msg[..., TAG] == TAG_WAVE, msg[..., WAVE], (b * msg[..., V] + f0) / r)
+        push = f0 * (1.0 + kd / b) - kd * (r * u / b - local.v)
+        x_sd = x_sd + np.where(kp > 0, push / np.where(kp > 0, kp, 1.0), 0.0)
+    return SlaveState(x_sd, z, z.copy(), f0)
 
 
 def master_step(gains, state: MasterState, local: Local, msg, dt):
@@ -90,13 +104,13 @@ def master_step(gains, state: MasterState, local: Local, msg, dt):
 def slave_step(gains, state: SlaveState, local: Local, msg, dt):
     b, kp, kd = gains["b_n_s_per_m"], gains["kp_n_per_m"], gains["kd_n_s_per_m"]
     r = np.sqrt(2.0 * b)
-    synth = (b * msg[..., V] + msg[..., F_ACT]) / r
+    synth = (b * msg[..., V] + state.f_last) / r
     u_s, e_used = _received(msg, synth, state.e_used, dt)
     f_s = (kp * (state.x_sd - local.x) + kd * (r * u_s / b - local.v)) / (1.0 + kd / b)
     v_sd = (r * u_s - f_s) / b
     v_s = u_s - (2.0 / r) * f_s
     e_sent = state.e_sent + 0.5 * v_s * v_s * dt
-    new = SlaveState(state.x_sd + dt * v_sd, e_used, e_sent)
+    new = SlaveState(state.x_sd + dt * v_sd, e_used, e_sent, f_s)
     return f_s, pack(local, f_s, TAG_WAVE, v_s, e_sent), new
 
 

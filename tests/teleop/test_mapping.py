@@ -1,0 +1,97 @@
+"""Master-to-slave mapping: spatial consistency through the camera, scaling, clutch without jump."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from console.teleop import mapping as mp
+
+RIGHT_IN_VIEW = np.array([1.0, 0.0, 0.0])  # image x axis
+
+
+def rot(seed: int) -> np.ndarray:
+    return Rotation.random(random_state=seed).as_matrix()
+
+
+@settings(max_examples=30, deadline=None)
+@given(cam=st.integers(0, 10_000), view=st.integers(0, 10_000), axis=st.integers(0, 2))
+def test_handle_motion_in_the_view_moves_the_tool_the_same_way_in_the_image(cam, view, axis):
+    """Spatial consistency: whatever the scope's pose, a handle displacement along a view axis moves the
+    tool along the same camera axis (right stays right, up stays up), scaled by 1/3."""
+    R_slave_cam, R_view_master = rot(cam), rot(view)
+    m = mp.Mapping(mp.registration(R_slave_cam, R_view_master))
+    e = np.eye(3)[axis]
+    dp_master = R_view_master.T @ e * 0.03  # 3 cm along the view axis, in master coordinates
+    st0 = mp.engage(np.zeros(3), np.eye(3), np.zeros(3), np.eye(3))
+    p_slave, _ = mp.slave_command(m, st0, dp_master, np.eye(3))
+    np.testing.assert_allclose(R_slave_cam.T @ p_slave, e * 0.01, atol=1e-12)
+
+
+def test_handle_rotation_turns_the_tool_about_the_same_view_axis():
+    R_slave_cam, R_view_master = rot(1), rot(2)
+    m = mp.Mapping(mp.registration(R_slave_cam, R_view_master))
+    R_tool0 = rot(3)
+    st0 = mp.engage(np.zeros(3), np.eye(3), np.zeros(3), R_tool0)
+    turn_view = Rotation.from_rotvec([0, 0, 0.3]).as_matrix()  # about the viewing axis
+    R_handle = R_view_master.T @ turn_view @ R_view_master
+    _, R_tool = mp.slave_command(m, st0, np.zeros(3), R_handle)
+    turn_cam = R_slave_cam.T @ R_tool @ R_tool0.T @ R_slave_cam
+    np.testing.assert_allclose(turn_cam, turn_view, atol=1e-12)
+
+
+def test_default_scaling_is_one_third_down_and_forces_three_times_up():
+    """Motion 1:3 down, force 3:1 up: the operator feels the tissue's own stiffness, F_m/x_m = F_s/x_s."""
+    m = mp.Mapping(np.eye(3))
+    assert m.motion_scale == pytest.approx(1 / 3) and m.k_force == pytest.approx(3.0)
+    dx_master = np.array([0.03, 0.0, 0.0])
+    k_tissue = 500.0
+    dx_slave = mp.velocity_to_slave(m, dx_master)  # linear: displacement maps like velocity
+    f_master = mp.force_to_master(m, k_tissue * dx_slave)
+    np.testing.assert_allclose(f_master / dx_master[0], [k_tissue, 0, 0])
+    passive = mp.Mapping(np.eye(3), motion_scale=0.25, force_scale=0.25)
+    p_in = mp.force_to_master(passive, [1.0, 2.0, 3.0]) @ np.array([1.0, 1.0, 1.0])
+    p_out = np.array([1.0, 2.0, 3.0]) @ mp.velocity_to_slave(passive, [1.0, 1.0, 1.0])
+    assert p_in == pytest.approx(p_out), "force_scale = motion_scale preserves power"
+
+
+def test_clutch_holds_the_slave_and_release_re_anchors_without_a_jump():
+    m = mp.Mapping(mp.registration(rot(4), rot(5)))
+    R0 = np.eye(3)
+    st0 = mp.engage([0.1, 0.0, 0.0], R0, [0.0, 0.0, 0.05], R0)
+    path = [np.array([0.1 + 0.001 * k, 0.0005 * k, 0.0]) for k in range(40)]
+    out = []
+    st1 = st0
+    for k, p in enumerate(path):
+        if k == 10:
+            st1 = mp.press(m, st1, p, R0)
+        if k == 25:
+            st1 = mp.release(m, st1, p, R0)
+        out.append(mp.slave_command(m, st1, p, R0)[0])
+        np.testing.assert_allclose(
+            mp.force_to_master(m, [1.0, 0, 0], clutched=st1.clutched) == 0, st1.clutched
+        )
+    out = np.array(out)
+    np.testing.assert_allclose(out[10:26], np.broadcast_to(out[10], (16, 3)), atol=1e-15)
+    steps = np.linalg.norm(np.diff(out, axis=0), axis=1)
+    assert steps.max() <= np.linalg.norm(path[1] - path[0]) / 3 + 1e-12, "no jump at press or release"
+    # After release the tool follows the handle's motion relative to where it was re-anchored.
+    np.testing.assert_allclose(out[39] - out[25], m.motion_scale * m.R_slave_master @ (path[39] - path[25]))
+
+
+def test_clutch_works_on_a_batch_of_handles():
+    m = mp.Mapping(np.eye(3))
+    st0 = mp.engage(np.zeros((4, 3)), np.broadcast_to(np.eye(3), (4, 3, 3)), np.ones((4, 3)), np.eye(3))
+    p, R = mp.slave_command(m, st0, np.full((4, 3), 0.3), np.broadcast_to(np.eye(3), (4, 3, 3)))
+    assert p.shape == (4, 3) and R.shape == (4, 3, 3)
+    np.testing.assert_allclose(p, 1.1)
+
+
+def test_registration_must_be_a_rotation():
+    with pytest.raises(ValueError, match="rotation"):
+        mp.Mapping(np.diag([1.0, 1.0, 2.0]))
+    with pytest.raises(ValueError, match="proper rotation"):
+        mp.Mapping(np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ValueError, match="positive"):
+        mp.Mapping(np.eye(3), motion_scale=0.0)
