@@ -60,7 +60,7 @@ def test_a_real_headless_experiment_runs_in_the_background(world_client):
 
     tasks = world_client.get("/api/experiments/tasks").json()["data"]
     assert "pointing" in tasks
-    r = world_client.post("/api/experiments", json={"task": "pointing", "delay_ms": 20, "duration_s": 0.3})
+    r = world_client.post("/api/experiments", json={"task": "pointing", "delay_ms": 20, "duration_s": 0.1})
     assert r.status_code == 202, r.text
     job_id = r.json()["id"]
     deadline = time.monotonic() + 60
