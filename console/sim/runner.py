@@ -77,6 +77,9 @@ def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q
             time.sleep(remaining - SPIN_S)
         while time.perf_counter() < next_t:
             pass
+    close = getattr(world, "close", None)
+    if close is not None:
+        close()
 
 
 def _drain_commands(world, cmd_q, reply_q) -> None:

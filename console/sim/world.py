@@ -75,6 +75,10 @@ class WorldParams:
     #: Gripper opening for a fully open master gripper (m); table 2.3 asks for 8 mm.
     gripper_max_m: float = 0.008
     seed: int = 0
+    #: Devices: "sim" (in-process models) or a link URL (``udp://host:port``, ``itp://host:port``), built by
+    #: :func:`console.link.make_master` / :func:`console.link.make_slave`.
+    slave_link: str = "sim"
+    master_link: str = "sim"
 
 
 def default_surface() -> tissue_mod.BumpPatch:
@@ -139,6 +143,7 @@ class World:
         self.estop_requested = False
         self.reset_requested = False
         self.rng = np.random.default_rng(self.params.seed)
+        self._link_was_lost = False
         self.samples = SampleBuffer()
         #: Live-config changes and events since the last drain (recordings keep them beside the rows).
         self._changes: list[dict] = []
@@ -150,13 +155,13 @@ class World:
         p = self.params
         self.t_s = 0.0
         self.tick = 0
-        self.master = MasterArm()
+        self.master = self._make_device("master")
         self.target_p = self.master.position_m.copy()
         self.target_R = self.master.rotation.copy()
         self.gripper_cmd = 0.5
         T_home = np.eye(4)
         T_home[:3, 3] = P_FULCRUM_TIP_HOME
-        self.slave = SlaveArm(p.dt_s, T_home, gripper_home_m=0.5 * p.gripper_max_m)
+        self.slave = self._make_device("slave", T_home)
         self.x_s = P_FULCRUM_TIP_HOME.copy()
         self.v_s = np.zeros(3)
         self.R_s = np.eye(3)
@@ -181,6 +186,49 @@ class World:
         self._last_arrival_s = 0.0
         # The first packet arrives after the forward delay: that wait is not a lost link.
         self._grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
+
+    def _make_device(self, role: str, T_home=None):
+        """The in-process models, or a device behind a link: the loop sees the same interface either way.
+
+        A master device has ``step(target_p, target_R, force_base_n, roll_torque_nm, dt_s)``, ``state``,
+        ``position_m``, ``rotation``, ``velocity_m_per_s()``; a slave device has ``solve``, ``apply``,
+        ``step``, ``actuators_measured``, ``actuator_velocity()``, ``joints``, ``T_measured``. Linked devices
+        add ``link_health() -> dict`` with at least ``status`` ("ok" or "lost").
+        """
+        p = self.params
+        url = p.master_link if role == "master" else p.slave_link
+        old = getattr(self, role, None)
+        if old is not None and hasattr(old, "close"):
+            old.close()
+        if url == "sim":
+            if role == "master":
+                return MasterArm()
+            return SlaveArm(p.dt_s, T_home, gripper_home_m=0.5 * p.gripper_max_m)
+        from console import link
+
+        make = link.make_master if role == "master" else link.make_slave
+        return make(url, dt_s=p.dt_s, T_home=T_home, gripper_home_m=0.5 * p.gripper_max_m)
+
+    def link_health(self) -> dict:
+        """Health of the device links: ``status`` "lost" if either linked device is lost."""
+        out = {"status": "ok", "kind": "sim"}
+        for role in ("master", "slave"):
+            dev = getattr(self, role)
+            health = getattr(dev, "link_health", None)
+            if health is not None:
+                h = health()
+                out[role] = h
+                out["kind"] = h.get("kind", "udp")
+                if h.get("status") != "ok":
+                    out["status"] = "lost"
+        return out
+
+    def close(self) -> None:
+        """Release linked devices (sockets); the in-process models need nothing."""
+        for role in ("master", "slave"):
+            dev = getattr(self, role, None)
+            if dev is not None and hasattr(dev, "close"):
+                dev.close()
 
     def _monitor_limits(self) -> monitor_mod.MonitorLimits:
         lim = self.slave.geometry.limits
@@ -449,6 +497,8 @@ class World:
         self.slave.step()
 
     def _set_mode(self, monitor_mode: str) -> None:
+        if self._link_lost():
+            monitor_mode = "link_lost" if monitor_mode != "estop" else monitor_mode
         if monitor_mode == "estop":
             mode = "estop"
         elif monitor_mode == "link_lost":
@@ -465,6 +515,19 @@ class World:
             self._freeze()
             self.holding = True  # motion resumes only after an explicit Enable (or Reset)
         self.mode = mode
+
+    def _link_lost(self) -> bool:
+        lost = False
+        for dev in (self.master, self.slave):
+            health = getattr(dev, "link_health", None)
+            if health is not None and health().get("status") != "ok":
+                lost = True
+        if lost and not self._link_was_lost:
+            self._log(Event(self.t_s, "watchdog", "device link lost: holding", self.link_health(), "error"))
+        elif not lost and self._link_was_lost:
+            self._log(Event(self.t_s, "watchdog_cleared", "device link back: Enable to resume", {}, "info"))
+        self._link_was_lost = lost
+        return lost
 
     def _freeze(self) -> None:
         x, _, R = self._mapped()

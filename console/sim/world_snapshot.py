@@ -63,6 +63,6 @@ def build_snapshot(w) -> dict:
             "events_total": w.events.total,
         },
         "passivity_energy_j": float(w.energy_j),
-        "link": {"status": "ok", "kind": "sim"},
+        "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},
     }
