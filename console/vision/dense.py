@@ -38,6 +38,10 @@ SATURATED_DN = 248
 #: piling up against a wall: the scene lies (partly) outside the depth range (measured: 0.2 % at the edges
 #: with a right range, 25-40 % with a wrong one).
 MAX_EDGE_FRACTION = 0.10
+#: Matched regions (pixels joined by disparity steps under 2 px) smaller than this fraction of the image are
+#: dropped: small islands sit where the views do not overlap and the matcher locked onto something anyway
+#: (on the synthetic scope they held 90 % of the depth errors over 5 mm).
+MIN_REGION_FRACTION = 1e-3
 #: Working distances of a laparoscope, the default search range (the search cost grows as 1/near).
 DEFAULT_DEPTH_RANGE_M = (0.05, 0.15)
 
@@ -163,7 +167,8 @@ def match_rectified(
 ) -> np.ndarray:
     """Semi-global matching (Hirschmueller 2008; OpenCV's 3-way variant) of a rectified pair, with its
     left-right check (a disparity is kept only if matching back from the right image agrees to 1 px).
-    Returns the left image's disparity in pixels (float32, NaN where invalid).
+    Returns the left image's disparity in pixels (float32, NaN where invalid); islands smaller than
+    :data:`MIN_REGION_FRACTION` of the image are removed.
 
     The images are padded on the left by the largest disparity: OpenCV otherwise drops that many columns
     at the left edge whatever their true disparity."""
@@ -195,6 +200,10 @@ def match_rectified(
     cols = np.arange(left.shape[1], dtype=np.float32)[None, :]
     with np.errstate(invalid="ignore"):
         disp[~(cols - disp >= 0)] = np.nan
+    # Second speckle pass, on the cropped map and at a size that scales with the image.
+    d16 = np.where(np.isfinite(disp), np.rint((disp - min_disparity) * 16.0), -16).astype(np.int16)
+    cv2.filterSpeckles(d16, -16, max(100, round(MIN_REGION_FRACTION * disp.size)), 32)
+    disp[d16 < 0] = np.nan
     return disp
 
 
