@@ -3,9 +3,10 @@
 The boundary is the safety layer's (``safe_set_boundary(params, n=...)`` of ``console.safety``); this module
 only asks it and reshapes the answer to what uPlot's aligned mode draws: one sorted force grid from 0 to
 ``F_max`` with the largest safe velocity into the tissue (approach and contact) and the smallest one (contact
-only: NaN below ``F_min``). The layer's parameters are its defaults with the bounds in force and any field
-the snapshot's ``safety.params`` object names. Without the safety layer the curves are NaN and the plot shows
-the state point alone.
+only: NaN below ``F_min``). The layer's parameters are the bounds in force plus the fields of the snapshot's
+``safety.params`` object when the world publishes one, else the simulated world's defaults (tool mass,
+force limit, stiffness range). Without the safety layer the curves are NaN and the plot shows the state
+point alone.
 """
 
 from __future__ import annotations
@@ -39,11 +40,24 @@ def _safety_api():
     return fn, params
 
 
+def _world_defaults() -> dict:
+    try:
+        p = importlib.import_module("console.sim.world").WorldParams()
+        return {
+            "m_kg": p.slave_mass_kg,
+            "tau_max_n": p.slave_force_limit_n,
+            "k_min_n_per_m": p.safety_k_min_n_per_m,
+            "k_max_n_per_m": p.safety_k_max_n_per_m,
+        }
+    except Exception:  # no simulated world here: the layer's own defaults
+        return {}
+
+
 def safety_params(params_cls, safety: dict):
-    """The layer's parameters for the bounds in force (and any field the snapshot names)."""
+    """The layer's parameters for the bounds in force (and the plant's, see the module docstring)."""
     fields = {f.name for f in dataclasses.fields(params_cls)}
-    extra = {k: v for k, v in (safety.get("params") or {}).items() if k in fields}
-    values = {"f_min_n": float(safety["f_min_n"]), "f_max_n": float(safety["f_max_n"]), **extra}
+    plant = safety.get("params") or _world_defaults()
+    values = {**plant, "f_min_n": float(safety["f_min_n"]), "f_max_n": float(safety["f_max_n"])}
     return params_cls(**{k: v for k, v in values.items() if k in fields})
 
 

@@ -72,7 +72,7 @@ class SceneView:
             visible=False,
         )
         self.mode_label = s.add_label(
-            "/room/mode", "", position=(0.30, 0.0, 1.50), anchor="bottom-center", font_screen_scale=1.4
+            "/room/mode", "", position=(-0.02, 0.0, 1.45), anchor="bottom-center", font_screen_scale=1.4
         )
         self.surfaces: dict[str, viser.SceneNodeHandle] = {}
 

@@ -11,6 +11,8 @@ import time
 import numpy as np
 import viser
 
+from console.ui import layout
+
 #: Readouts are rewritten at this rate (Hz): faster is unreadable and costs a message each.
 STATUS_RATE_HZ = 5.0
 
@@ -24,6 +26,11 @@ MODE_BADGE = {
     "paused": "PAUSED",
     "holding": "HOLDING",
 }
+
+
+def _distance(d) -> str:
+    # None or infinite: no tissue under the tool (free space).
+    return f", {1e3 * d:.1f} mm to tissue" if d is not None and np.isfinite(d) else ""
 
 
 def status_markdown(snap: dict) -> str:
@@ -43,8 +50,8 @@ def status_markdown(snap: dict) -> str:
         f"| delay | {delay['forward']} ms → / ← {delay['backward']} ms |",
         f"| link | {link['status']} ({link['kind']}) |",
         f"| force | {f_env:.2f} N on tissue, {f_fb:.2f} N felt |",
-        f"| safety | {'on' if safety['enabled'] else 'off'}"
-        f"{', **active**' if safety['active'] else ''}, {1e3 * safety['distance_m']:.1f} mm to tissue |",
+        f"| safety | {'on' if safety['enabled'] else 'off'}{', **active**' if safety['active'] else ''}"
+        f"{_distance(safety.get('distance_m'))} |",
         f"| passivity | {snap['passivity_energy_j']:.4f} J |",
     ]
     events = safety.get("events") or []
@@ -57,9 +64,30 @@ def status_markdown(snap: dict) -> str:
     return "\n".join(lines)
 
 
+def legend_html() -> str:
+    """What the scene's colours mean, and the arrows' scale."""
+
+    def swatch(rgb) -> str:
+        return f'<span style="color: rgb{tuple(rgb)}; font-size: 1.1em">■</span>'
+
+    cm_per_n = 100 * layout.FORCE_ARROW_M_PER_N
+    items = (
+        (layout.COLOR_FORCE_ENV, "contact force"),
+        (layout.COLOR_FORCE_FEEDBACK, "force felt at the handle"),
+        (layout.COLOR_TARGET, "hand (gizmo) to handle"),
+        (layout.COLOR_SHELL_IDLE, "safety margin (red: bound acting)"),
+    )
+    spans = " &nbsp;".join(f"{swatch(c)}&nbsp;{text}" for c, text in items)
+    return (
+        '<div style="font-size: 0.8em; line-height: 1.4; padding: 0 0.75em">'
+        f"{spans} &nbsp;· arrows: 1 N = {cm_per_n:g} cm</div>"
+    )
+
+
 class StatusView:
     def __init__(self, server: viser.ViserServer):
         self.markdown = server.gui.add_markdown("*waiting for the loop…*")
+        self.legend = server.gui.add_html(legend_html())
         self._last = 0.0
         self._mode: str | None = None
 

@@ -26,11 +26,11 @@ CHROMIUM_ARGS = [
 ]
 
 
-def dismiss_software_webgl_warning(page) -> None:
+def dismiss_software_webgl_warning(page, wait_ms: int = 10_000) -> None:
     """Close viser's software-WebGL toast: it would cover the scene in every screenshot."""
     toast = page.locator("#webgl-software-rendering")
     try:
-        toast.wait_for(timeout=10_000)
+        toast.wait_for(timeout=wait_ms)
         toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
         toast.wait_for(state="hidden", timeout=5_000)
     except Exception:
@@ -62,8 +62,8 @@ def page(console):
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
         page = browser.new_page(viewport=VIEWPORT)
         page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-        page.get_by_text("Controller", exact=True).wait_for(timeout=30_000)
-        deadline = time.monotonic() + 30
+        page.get_by_text("Controller", exact=True).wait_for(timeout=90_000)  # slow when the machine is busy
+        deadline = time.monotonic() + 60
         while not console.server.get_clients() and time.monotonic() < deadline:
             time.sleep(0.1)
         dismiss_software_webgl_warning(page)

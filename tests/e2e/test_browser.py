@@ -9,7 +9,7 @@ import viser.transforms as vtf
 
 from console.sim.commands import PatchConfig, Reset, SetMasterTarget
 from console.ui import layout
-from tests.e2e.conftest import ARTIFACTS
+from tests.e2e.conftest import ARTIFACTS, dismiss_software_webgl_warning
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
@@ -48,6 +48,7 @@ def test_page_renders_a_scene(page, console, loop):
     img = screenshot_array(page)
     scene = img[int(box["y"]) : int(box["y"] + box["height"]), : int(0.6 * box["width"])]
     assert scene.std() > 10, "the 3D view is blank"
+    dismiss_software_webgl_warning(page, wait_ms=500)  # it can come late on a busy machine
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "console.png"))
 
