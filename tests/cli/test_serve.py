@@ -1,0 +1,85 @@
+"""``serve`` as people run it: a busy port is a clear error; SIGINT/SIGTERM stop everything, ports freed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+import pytest
+
+from console.net import free_port
+
+pytestmark = pytest.mark.slow
+
+
+def port_free(port: int) -> bool:
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def start(port: int, api_port: int) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "console", "serve", "--port", str(port), "--api-port", str(api_port)]
+    env = {**os.environ, "CONSOLE_TOKEN": "serve-test-token"}
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_healthy(proc: subprocess.Popen, api_port: int, timeout_s: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        try:
+            if httpx.get(f"http://127.0.0.1:{api_port}/api/health", timeout=1.0).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    proc.kill()
+    pytest.fail("serve did not become healthy")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_everything_and_frees_the_ports(sig):
+    port, api_port = free_port(), free_port()
+    proc = start(port, api_port)
+    try:
+        wait_healthy(proc, api_port)
+        out_head = ""
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+        out_head = out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "3D console:" in out_head and "API token:" in out_head and "stopped." in out_head
+    assert "Traceback" not in err
+    assert port_free(port) and port_free(api_port)
+
+
+@pytest.mark.parametrize("which", ["viewer", "api"])
+def test_busy_port_is_a_clear_error(which):
+    port, api_port = free_port(), free_port()
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", port if which == "viewer" else api_port))
+        holder.listen()
+        proc = start(port, api_port)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert "already in use" in err and "Traceback" not in err
+    assert "3D console:" not in out
+
+
+def test_bad_port_number_is_refused():
+    p = subprocess.run([sys.executable, "-m", "console", "serve", "--port", "70000"], capture_output=True,
+                       text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 2 and "0..65535" in p.stderr
