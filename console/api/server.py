@@ -9,6 +9,7 @@ app's shutdown and close the socket; the thread is then joined.
 from __future__ import annotations
 
 import errno
+import os
 import socket
 import threading
 import time
@@ -17,6 +18,9 @@ import uvicorn
 
 #: How long ``stop`` waits for in-flight requests before uvicorn drops them.
 GRACEFUL_S = 2.0
+#: Niceness of the server thread (and of the worker threads it starts, which inherit it): scripts are
+#: best effort, the 1 kHz loop process is not, so under a flood of requests the scheduler favours the loop.
+SERVER_NICE = 5
 
 
 class PortInUseError(OSError):
@@ -86,6 +90,12 @@ class ApiServer:
         return self
 
     def _run(self) -> None:
+        try:
+            # Linux keeps a niceness per thread: this lowers the server, not the process that owns it.
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + SERVER_NICE))
+        except (AttributeError, OSError):
+            pass
         try:
             self._server.run(sockets=[self._sock])
         except BaseException as exc:  # reported by start(); a thread cannot raise into its caller

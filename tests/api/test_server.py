@@ -60,3 +60,15 @@ def test_keep_alive_requests_do_not_wait_on_nagle(app):
             r = c.get("/api/health")
             times.append(r.elapsed.total_seconds())
         assert sorted(times)[len(times) // 2] < 0.030
+
+
+def test_the_server_thread_yields_to_the_loop_but_its_process_does_not(app):
+    import os
+
+    from console.api.server import SERVER_NICE
+
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    with ApiServer(app, port=0) as server:
+        nice = os.getpriority(os.PRIO_PROCESS, server._thread.native_id)
+        assert nice == min(19, base + SERVER_NICE)
+        assert os.getpriority(os.PRIO_PROCESS, 0) == base  # the loop is spawned from here, at full priority
