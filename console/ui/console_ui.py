@@ -72,7 +72,7 @@ class ConsoleUI:
         self.errors = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._last_time: float | None = None
+        self._last_snap: dict | None = None
         self.publish(snap)
 
     # lifecycle --------------------------------------------------------------------------------------
@@ -102,7 +102,8 @@ class ConsoleUI:
         while not self._stop.is_set():
             try:
                 snap = self.loop.snapshot()
-                if snap.get("time_s") != self._last_time:
+                # A new snapshot is a new object; a paused loop still publishes them (its config may change).
+                if snap is not self._last_snap:
                     self.publish(snap)
             except Exception:
                 # One bad frame must not end the console: count it, say why once in a while.
@@ -126,7 +127,7 @@ class ConsoleUI:
             self.status.update(snap)
             self.plots.push(snap)
         self.server.flush()
-        self._last_time = snap.get("time_s")
+        self._last_snap = snap
         self.frame_s[self.frames % len(self.frame_s)] = time.perf_counter() - t0
         self.frames += 1
 

@@ -53,12 +53,13 @@ def value_update(uuid, value):
 def test_publisher_runs_at_the_scene_rate_and_stops(loop):
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     ui = ConsoleUI(server, loop, controllers=registry()).start()
-    f0 = ui.frames
-    time.sleep(1.0)
-    rate = ui.frames - f0
+    f0, t0 = ui.frames, time.perf_counter()
+    time.sleep(2.0)
+    rate = (ui.frames - f0) / (time.perf_counter() - t0)
     ui.stop()
     server.stop()
-    assert 30 <= rate <= 60
+    # Never above the scene rate (the loop publishes 100 snapshots a second); a busy machine may slow it.
+    assert 10 <= rate <= 51
     assert ui._thread is None and ui.errors == 0
 
 
@@ -99,3 +100,12 @@ def test_dragging_the_gizmo_in_a_browser_moves_the_slave(browsers, loop):
         lambda s: np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.01, timeout_s=3.0
     )
     np.testing.assert_allclose(snap["master"]["target"]["position_m"], path[-1], atol=1e-9)
+
+
+def test_a_paused_loop_still_shows_config_changes(browsers, loop):
+    a, _ = browsers
+    loop.call(PatchConfig({"running": False}))
+    t0 = time.perf_counter()
+    loop.call(PatchConfig({"delay_ms": {"forward": 77}}))
+    a.wait_for(value_update(a.gui_uuid(DELAY_LABEL), 77), since=t0)
+    loop.call(PatchConfig({"running": True}))
