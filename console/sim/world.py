@@ -35,30 +35,24 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian
-from console.sim import commands as cmd
-from console.sim.liveconfig import LiveConfig, apply_patch, default_config
+from console.sim import world_commands
+from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
-from console.sim.samples import MODE_CODES, SampleBuffer, quat_wxyz
-from console.sim.samples import offset as _col
+from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, wrist_deadband
+from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
+from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import switching
 from console.teleop.controllers import get_controller
 from console.teleop.messages import MSG_LEN, Local, initial_message
 
-#: Master base frame (z up, stylus along -y) to the fulcrum frame (z into the patient): seen from the
-#: operator's side, handle up moves the tool up (out of the patient), handle right moves it right.
-R_FULCRUM_MASTER = np.diag([1.0, -1.0, -1.0])
 #: Tool tip at rest, in the fulcrum frame: 10 cm into the body, tool pointing straight in.
 P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
 #: Largest delay plus jitter the channels are built for (samples at 1 kHz).
 CHANNEL_CAPACITY = 2000 + 200
-#: Master target positions farther than this from the base are refused (the device's reach).
-MASTER_REACH_M = 0.35
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (see _operator_leaves).
 RELEASE_MARGIN_M = 0.002
-#: Events kept in snapshots.
-SNAPSHOT_EVENTS = 8
 
 
 @dataclass(frozen=True)
@@ -87,49 +81,6 @@ def default_surface() -> tissue_mod.BumpPatch:
         origin_m=np.array([0.0, 0.0, 0.12]), R_fulcrum_patch=np.diag([1.0, -1.0, -1.0]),
         height_m=0.008, width_m=0.03,
     )  # fmt: skip
-
-
-def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:
-    """The least rotation taking the fulcrum's z axis onto the tool shaft through ``p_tip`` (no twist).
-
-    The tool's orientation is commanded relative to this frame: moving the tip then needs no wrist motion,
-    which keeps the 2-DOF wrist away from the roll swings an absolute orientation would demand near its
-    singular straight pose.
-    """
-    n = p_tip / np.linalg.norm(p_tip)
-    axis = np.array([-n[1], n[0], 0.0])  # z x n
-    s = np.linalg.norm(axis)
-    if s < 1e-12:
-        return np.eye(3)
-    angle = math.atan2(s, n[2])
-    return se3.exp_so3(axis / s * angle)
-
-
-#: Commanded wrist tilts below this are dropped (continuously): a 2-DOF pitch-roll wrist must roll to the
-#: direction of any tilt first, so hand tremor of a fraction of a degree would make it swing through +-90 deg.
-WRIST_TILT_DEADBAND_RAD = math.radians(3.0)
-
-
-def wrist_deadband(R_rel: np.ndarray) -> np.ndarray:
-    """Swing-twist split of a shaft-relative orientation, with the swing (tilt) shrunk by a dead-band."""
-    twist = math.atan2(R_rel[1, 0] - R_rel[0, 1], R_rel[0, 0] + R_rel[1, 1])
-    c, s = math.cos(twist), math.sin(twist)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    swing = R_rel @ Rz.T
-    z = swing[:, 2]
-    tilt = math.atan2(math.hypot(z[0], z[1]), z[2])
-    if tilt <= WRIST_TILT_DEADBAND_RAD:
-        return Rz
-    axis = np.array([-z[1], z[0], 0.0]) / math.hypot(z[0], z[1])
-    return se3.exp_so3(axis * (tilt - WRIST_TILT_DEADBAND_RAD)) @ Rz
-
-
-def _quat(R: np.ndarray) -> list[float]:
-    return [float(v) for v in quat_wxyz(R)]
-
-
-def _pose_json(p: np.ndarray, R: np.ndarray) -> dict:
-    return {"position_m": [float(v) for v in p], "wxyz": _quat(R)}
 
 
 class World:
@@ -379,33 +330,7 @@ class World:
         self.energy_j += float(f_m @ (x_m_new - x_m_prev) - self.f_s @ (self.x_s - x_s_prev))
         self.t_s += dt
         self.tick += 1
-        self._record()
-
-    def _record(self) -> None:
-        r = self.samples.row()
-        x_m, _, _ = self._mapped()
-        T = self.slave.T_measured
-        r[0] = self.t_s
-        r[_col("master_joints_rad")] = self.master.state.q_si
-        r[_col("master_position_m")] = self.master.position_m
-        r[_col("master_wxyz")] = quat_wxyz(self.master.rotation)
-        r[_col("target_position_m")] = self.target_p
-        r[_col("target_wxyz")] = quat_wxyz(self.target_R)
-        r[_col("gripper_cmd")] = self.gripper_cmd
-        r[_col("mapped_position_m")] = x_m
-        r[_col("slave_setpoint_position_m")] = self.x_s
-        r[_col("slave_setpoint_wxyz")] = quat_wxyz(self.R_s)
-        r[_col("slave_position_m")] = T[:3, 3]
-        r[_col("slave_wxyz")] = quat_wxyz(T[:3, :3])
-        r[_col("actuators")] = self.slave.actuators_measured
-        r[_col("actuators_setpoint")] = self.slave.target
-        r[_col("environment_force_n")] = self.f_tissue
-        r[_col("feedback_force_n")] = -self.config.scale * (R_FULCRUM_MASTER.T @ self.f_m)
-        r[_col("commanded_force_n")] = self.f_s
-        r[_col("applied_force_n")] = self.f_applied
-        r[_col("passivity_energy_j")] = self.energy_j
-        r[_col("mode_code")] = MODE_CODES.index(self.mode)
-        r[_col("safety_active")] = float(self.safety_active)
+        record_row(self, self.samples.row())
 
     def drain_samples(self) -> dict | None:
         """Rows since the last drain, with the config changes and events that happened meanwhile."""
@@ -538,61 +463,8 @@ class World:
 
     # commands -----------------------------------------------------------------------------------------
     def handle(self, command):
-        if isinstance(command, cmd.PatchConfig):
-            return self._patch(command.patch)
-        if isinstance(command, cmd.SetMasterTarget):
-            return self._set_target(command)
-        if isinstance(command, cmd.Clutch):
-            if not command.engaged and not self.clutched:
-                self._freeze()
-                self.clutched = True
-            elif command.engaged and self.clutched:
-                self.clutched = False
-                self._realign()
-            return {"clutched": self.clutched}
-        if isinstance(command, cmd.EStop):
-            self.estop_requested = True
-            self._log(Event(self.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
-            return {"mode": "estop"}
-        if isinstance(command, cmd.Reset):
-            return self._reset(command.home)
-        if isinstance(command, cmd.Enable):
-            if self.mode == "estop":
-                raise ValueError("the e-stop is latched: reset it first")
-            self.holding = False
-            self._realign()
-            return {"mode": self.mode}
-        if isinstance(command, cmd.SetTissueMesh):
-            self.surface = tissue_mod.MeshSurface.from_arrays(
-                np.asarray(command.vertices_m, float), np.asarray(command.faces, int)
-            )
-            return {"tissue": command.name}
-        raise ValueError(f"unknown command {type(command).__name__}")
-
-    def _realign(self) -> None:
-        """Re-engage without a jump: the mapped pose continues from where it was frozen."""
-        self.p_master0 = self.master.position_m.copy()
-        self.p_slave0 = self.x_m_frozen.copy()
-        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
-
-    def _set_target(self, c: cmd.SetMasterTarget) -> dict:
-        p = np.asarray(c.position_m, dtype=float)
-        q = np.asarray(c.wxyz, dtype=float)
-        if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
-            raise ValueError("master target needs a finite position_m (3) and wxyz (4)")
-        if np.linalg.norm(p) > MASTER_REACH_M:
-            raise ValueError(
-                f"master target is {np.linalg.norm(p):.3f} m from the base; reach is {MASTER_REACH_M} m"
-            )
-        if not 0.5 < np.linalg.norm(q) < 2.0:
-            raise ValueError("wxyz must be a (near) unit quaternion")
-        if c.gripper is not None:
-            if not (math.isfinite(c.gripper) and 0.0 <= c.gripper <= 1.0):
-                raise ValueError("gripper must be in [0, 1]")
-            self.gripper_cmd = float(c.gripper)
-        self.target_p = p
-        self.target_R = se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q))
-        return {"accepted": True}
+        """Apply one command (see :mod:`console.sim.world_commands`); returns a JSON-ready answer."""
+        return world_commands.handle(self, command)
 
     def set_target(self, p: np.ndarray, R: np.ndarray | None = None) -> None:
         """Headless runs: the operator's intended handle pose, no validation round trip."""
@@ -600,54 +472,19 @@ class World:
         if R is not None:
             self.target_R = R
 
-    def _reset(self, home: bool) -> dict:
-        faults = monitor_mod.measured_faults(self.monitor_limits, self._measured_now())
-        if self.mode == "estop" and faults:
-            raise ValueError(f"reset refused while {', '.join(sorted(faults))} persists")
-        config = self.config
-        if home:
-            self._home()
-            self.config = config
-        else:
-            self.reset_requested = True
-            self.holding = False
-            self._realign()
-        self._log(Event(self.t_s, "estop_reset", "reset", {"home": home}, "info"))
-        return {"mode": "following"}
+    def fault(self, exc: Exception, latch: bool = True) -> None:
+        world_commands.fault(self, exc, latch)
+
+    def _realign(self) -> None:
+        """Re-engage without a jump: the mapped pose continues from where it was frozen."""
+        self.p_master0 = self.master.position_m.copy()
+        self.p_slave0 = self.x_m_frozen.copy()
+        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
 
     def _measured_now(self) -> monitor_mod.Measured:
         s = self.slave
         q = np.array(s.actuators_measured)
         return monitor_mod.Measured(q, s.actuator_velocity(), s.T_measured[:3, 3], self.f_tissue)
-
-    def _patch(self, patch) -> dict:
-        old = self.config
-        new = apply_patch(old, patch)  # raises ConfigError: nothing changes
-        self.config = new
-        self._changes.append({"time_s": self.t_s, "patch": patch, "config": new.to_json()})
-        if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
-            self._switch_controller()
-        dt = self.params.dt_s
-        if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
-            chan.set_delay(self.ch_fwd, round(new.delay_forward_ms * 1e-3 / dt))
-            chan.set_delay(self.ch_bwd, round(new.delay_backward_ms * 1e-3 / dt))
-            grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
-            self._grace_until_s = max(self._grace_until_s, self.t_s + grow_s + 2 * dt)
-        if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
-            self._apply_channel_noise()
-        if new.scale != old.scale:
-            self._freeze()
-            self._realign()
-        if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
-            self.safety_state = SafetyState.initial(())
-        return new.to_json()
-
-    def fault(self, exc: Exception, latch: bool = True) -> None:
-        kind = "estop" if latch else "non_finite_command"
-        sev = "critical" if latch else "error"
-        self._log(Event(self.t_s, kind, f"{type(exc).__name__}: {exc}"[:300], {}, sev))
-        if latch:
-            self.estop_requested = True
 
     # reading ------------------------------------------------------------------------------------------
     def snapshot(self) -> dict:

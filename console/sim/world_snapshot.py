@@ -1,10 +1,20 @@
-"""The loop's snapshot of a :class:`~console.sim.world.World` (shape: :mod:`console.sim.snapshot`)."""
+"""Reading a :class:`~console.sim.world.World`: its snapshot (shape: :mod:`console.sim.snapshot`) and its
+row of the 1 kHz record (:mod:`console.sim.samples`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from console.sim.world import R_FULCRUM_MASTER, SNAPSHOT_EVENTS, _pose_json
+from console.sim.orientation import R_FULCRUM_MASTER
+from console.sim.samples import MODE_CODES, quat_wxyz
+from console.sim.samples import offset as _col
+
+#: Events kept in snapshots.
+SNAPSHOT_EVENTS = 8
+
+
+def _pose_json(p: np.ndarray, R: np.ndarray) -> dict:
+    return {"position_m": [float(v) for v in p], "wxyz": [float(v) for v in quat_wxyz(R)]}
 
 
 def _list(a) -> list[float]:
@@ -66,3 +76,30 @@ def build_snapshot(w) -> dict:
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},
     }
+
+
+def record_row(w, r: np.ndarray) -> None:
+    """Fill one row of the 1 kHz record (columns: :data:`console.sim.samples.FIELDS`)."""
+    x_m, _, _ = w._mapped()
+    T = w.slave.T_measured
+    r[0] = w.t_s
+    r[_col("master_joints_rad")] = w.master.state.q_si
+    r[_col("master_position_m")] = w.master.position_m
+    r[_col("master_wxyz")] = quat_wxyz(w.master.rotation)
+    r[_col("target_position_m")] = w.target_p
+    r[_col("target_wxyz")] = quat_wxyz(w.target_R)
+    r[_col("gripper_cmd")] = w.gripper_cmd
+    r[_col("mapped_position_m")] = x_m
+    r[_col("slave_setpoint_position_m")] = w.x_s
+    r[_col("slave_setpoint_wxyz")] = quat_wxyz(w.R_s)
+    r[_col("slave_position_m")] = T[:3, 3]
+    r[_col("slave_wxyz")] = quat_wxyz(T[:3, :3])
+    r[_col("actuators")] = w.slave.actuators_measured
+    r[_col("actuators_setpoint")] = w.slave.target
+    r[_col("environment_force_n")] = w.f_tissue
+    r[_col("feedback_force_n")] = -w.config.scale * (R_FULCRUM_MASTER.T @ w.f_m)
+    r[_col("commanded_force_n")] = w.f_s
+    r[_col("applied_force_n")] = w.f_applied
+    r[_col("passivity_energy_j")] = w.energy_j
+    r[_col("mode_code")] = MODE_CODES.index(w.mode)
+    r[_col("safety_active")] = float(w.safety_active)

@@ -1,0 +1,122 @@
+"""Commands to the world: validated first, applied whole or not at all (the loop never dies of one).
+
+References: ARCHITECTURE.md (single owner of state: commands are the only way in).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from console.kinematics import se3
+from console.plant import tissue as tissue_mod
+from console.safety import monitor as monitor_mod
+from console.safety.events import Event
+from console.safety.hybrid import SafetyState
+from console.sim import commands as cmd
+from console.sim.liveconfig import apply_patch
+from console.teleop import channel as chan
+
+#: Master target positions farther than this from the base are refused (the device's reach).
+MASTER_REACH_M = 0.35
+
+
+def handle(w, command):
+    if isinstance(command, cmd.PatchConfig):
+        return _patch(w, command.patch)
+    if isinstance(command, cmd.SetMasterTarget):
+        return _set_target(w, command)
+    if isinstance(command, cmd.Clutch):
+        if not command.engaged and not w.clutched:
+            w._freeze()
+            w.clutched = True
+        elif command.engaged and w.clutched:
+            w.clutched = False
+            w._realign()
+        return {"clutched": w.clutched}
+    if isinstance(command, cmd.EStop):
+        w.estop_requested = True
+        w._log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
+        return {"mode": "estop"}
+    if isinstance(command, cmd.Reset):
+        return _reset(w, command.home)
+    if isinstance(command, cmd.Enable):
+        if w.mode == "estop":
+            raise ValueError("the e-stop is latched: reset it first")
+        w.holding = False
+        w._realign()
+        return {"mode": w.mode}
+    if isinstance(command, cmd.SetTissueMesh):
+        w.surface = tissue_mod.MeshSurface.from_arrays(
+            np.asarray(command.vertices_m, float), np.asarray(command.faces, int)
+        )
+        return {"tissue": command.name}
+    raise ValueError(f"unknown command {type(command).__name__}")
+
+
+def _set_target(w, c: cmd.SetMasterTarget) -> dict:
+    p = np.asarray(c.position_m, dtype=float)
+    q = np.asarray(c.wxyz, dtype=float)
+    if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        raise ValueError("master target needs a finite position_m (3) and wxyz (4)")
+    if np.linalg.norm(p) > MASTER_REACH_M:
+        raise ValueError(
+            f"master target is {np.linalg.norm(p):.3f} m from the base; reach is {MASTER_REACH_M} m"
+        )
+    if not 0.5 < np.linalg.norm(q) < 2.0:
+        raise ValueError("wxyz must be a (near) unit quaternion")
+    if c.gripper is not None:
+        if not (math.isfinite(c.gripper) and 0.0 <= c.gripper <= 1.0):
+            raise ValueError("gripper must be in [0, 1]")
+        w.gripper_cmd = float(c.gripper)
+    w.target_p = p
+    w.target_R = se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q))
+    return {"accepted": True}
+
+
+def _reset(w, home: bool) -> dict:
+    faults = monitor_mod.measured_faults(w.monitor_limits, w._measured_now())
+    if w.mode == "estop" and faults:
+        raise ValueError(f"reset refused while {', '.join(sorted(faults))} persists")
+    config = w.config
+    if home:
+        w._home()
+        w.config = config
+    else:
+        w.reset_requested = True
+        w.holding = False
+        w._realign()
+    w._log(Event(w.t_s, "estop_reset", "reset", {"home": home}, "info"))
+    return {"mode": "following"}
+
+
+def _patch(w, patch) -> dict:
+    old = w.config
+    new = apply_patch(old, patch)  # raises ConfigError: nothing changes
+    w.config = new
+    w._changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
+    if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
+        w._switch_controller()
+    dt = w.params.dt_s
+    if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
+        chan.set_delay(w.ch_fwd, round(new.delay_forward_ms * 1e-3 / dt))
+        chan.set_delay(w.ch_bwd, round(new.delay_backward_ms * 1e-3 / dt))
+        grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
+        w._grace_until_s = max(w._grace_until_s, w.t_s + grow_s + 2 * dt)
+    if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
+        w._apply_channel_noise()
+    if new.scale != old.scale:
+        w._freeze()
+        w._realign()
+    if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
+        w.safety_state = SafetyState.initial(())
+    return new.to_json()
+
+
+def fault(w, exc: Exception, latch: bool = True) -> None:
+    kind = "estop" if latch else "non_finite_command"
+    sev = "critical" if latch else "error"
+    w._log(Event(w.t_s, kind, f"{type(exc).__name__}: {exc}"[:300], {}, sev))
+    if latch:
+        w.estop_requested = True
