@@ -34,6 +34,9 @@ TEXTURE_WINDOW_PX = 7
 #: Grey levels at or above this are glare (specular reflection of the scope's light off wet tissue): the
 #: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
 SATURATED_DN = 248
+#: ... and so are pixels this close to glare: a highlight moves with the scope's light, so its rim is no
+#: surface feature, and the band-pass above still sees a clipped rim ~6 px away.
+GLARE_MARGIN_PX = 6
 #: When more than this fraction of the matches sit at the limits of the disparity search, the winners are
 #: piling up against a wall: the scene lies (partly) outside the depth range (measured: 0.2 % at the edges
 #: with a right range, 25-40 % with a wrong one).
@@ -143,13 +146,18 @@ def rectify_images(
 
 def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold_dn: float = TEXTURE_RMS_DN):
     """Pixels with texture to match: the RMS of a band-pass of the grey image over a ``window_px`` square
-    above ``threshold_dn`` (8-bit levels), and not clipped by the sensor. Saturated glare, the black outside
+    above ``threshold_dn`` (8-bit levels), and not clipped by the sensor nor next to clipped pixels
+    (:data:`GLARE_MARGIN_PX`). Saturated glare, the black outside
     of the field of view and uniform regions (however they are shaded) are texture-free."""
     g = gray.astype(np.float32)
     s1, s2 = TEXTURE_SIGMAS_PX
     band = cv2.GaussianBlur(g, (0, 0), s1) - cv2.GaussianBlur(g, (0, 0), s2)
     energy = cv2.boxFilter(band * band, -1, (window_px, window_px))
-    return (energy > threshold_dn**2) & (gray < SATURATED_DN)
+    glare = (gray >= SATURATED_DN).astype(np.uint8)
+    if glare.any():
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * GLARE_MARGIN_PX + 1, 2 * GLARE_MARGIN_PX + 1))
+        glare = cv2.dilate(glare, k)
+    return (energy > threshold_dn**2) & (glare == 0)
 
 
 def to_gray(img: np.ndarray) -> np.ndarray:

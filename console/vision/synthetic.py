@@ -40,10 +40,19 @@ class TissueScene:
 
     height_m: np.ndarray  # (N, N) float32: z of the surface at each texel
     albedo: np.ndarray  # (N, N, 3) float32 BGR reflectance in [0, 1]
-    specular: np.ndarray  # (N, N) float32 1 inside the saturating (glare) patches
-    texture_free: np.ndarray  # (N, N) float32 1 inside any texture-free patch: glare or uniform matte
+    # (N, N, 4) float32, sampled together: slopes dz/dx, dz/dy, 1 inside the saturating (glare) patches,
+    # 1 inside any texture-free patch (glare or uniform matte).
+    aux: np.ndarray
     extent_m: float  # side of the square
     seed: int
+
+    @property
+    def specular(self) -> np.ndarray:
+        return self.aux[..., 2]
+
+    @property
+    def texture_free(self) -> np.ndarray:
+        return self.aux[..., 3]
 
     @property
     def texel_m(self) -> float:
@@ -70,7 +79,7 @@ def _octave(rng: np.random.Generator, n: int, feature_texels: float) -> np.ndarr
 
 
 def make_tissue(
-    seed: int = 0, *, lens_depth_m: float = 0.12, extent_m: float = 0.30, texel_m: float = 1.4e-4
+    seed: int = 0, *, lens_depth_m: float = 0.12, extent_m: float = 0.22, texel_m: float = 1.4e-4
 ) -> TissueScene:
     """Organ-like surface 60-110 mm beyond a lens ``lens_depth_m`` past the fulcrum (fulcrum frame)."""
     rng = np.random.default_rng(seed)
@@ -120,7 +129,9 @@ def make_tissue(
     matte = patches(3, (0.0025, 0.0045)) * (1.0 - specular)
     albedo = np.where(matte[..., None] > 0.5, np.array([0.16, 0.18, 0.62], np.float32), albedo)
     albedo = np.clip(albedo, 0.02, 1.0).astype(np.float32)
-    return TissueScene(height, albedo, specular, np.maximum(specular, matte), extent_m, seed)
+    hy, hx = np.gradient(height, texel_m)
+    aux = np.dstack([hx, hy, specular, np.maximum(specular, matte)]).astype(np.float32)
+    return TissueScene(height, albedo, aux, extent_m, seed)
 
 
 def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -216,18 +227,10 @@ def render_view(
     P = o + np.where(hit, t, 0.0)[:, None] * dirs
     tu, tv = scene.to_texel(P[:, 0], P[:, 1])
     albedo = _sample(scene.albedo, tu, tv)
-    spec = _sample(scene.specular, tu, tv)
-    flat = _sample(scene.texture_free, tu, tv)
+    aux = _sample(scene.aux, tu, tv)
+    spec, flat = aux[:, 2], aux[:, 3]
     # Normal of z = h(x, y) facing the scope: (h_x, h_y, -1); the light sits at the lens.
-    hy, hx = np.gradient(scene.height_m, scene.texel_m)
-    n = np.stack(
-        [
-            _sample(hx.astype(np.float32), tu, tv),
-            _sample(hy.astype(np.float32), tu, tv),
-            -np.ones(len(tu), np.float32),
-        ],
-        -1,
-    )
+    n = np.column_stack([aux[:, 0], aux[:, 1], -np.ones(len(tu), np.float32)])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     to_lens = o - P
     r = np.linalg.norm(to_lens, axis=1)
@@ -319,19 +322,28 @@ def synthetic_pair(
     height_px: int = 480,
     baseline_m: float = 0.010,
     insertion_m: float = 0.120,
-    roll_deg: float = 2.0,
+    roll_deg: float = 1.5,
+    tilt_deg: float = 0.3,
     supersample: int = 2,
     scene: TissueScene | None = None,
     holder: ScopeHolder | None = None,
 ) -> SyntheticPair:
-    """Two views from the scope holder: the scope pivots sideways about the fulcrum so the lens moves by
-    ``baseline_m`` (a chord of the pivot circle), with a little roll and tilt, as a real move would have."""
+    """Two views from the scope holder: the scope pivots about the fulcrum, mostly sideways (pan) with a
+    little tilt and roll, so that the lens moves by exactly ``baseline_m`` (a chord of the pivot sphere)."""
     scene = scene if scene is not None else make_tissue(seed, lens_depth_m=insertion_m)
     holder = holder if holder is not None else ScopeHolder()
     intr = laparoscope_intrinsics(width_px, height_px)
-    half = math.asin(0.5 * baseline_m / insertion_m)
-    q1 = ScopeJoints(-half, math.radians(0.4), insertion_m, 0.0)
-    q2 = ScopeJoints(half, -math.radians(0.4), insertion_m, math.radians(roll_deg))
+    # Lens at d (sin pan cos tilt, -sin tilt, cos pan cos tilt): with pan = -+h and tilt = +-tau the chord
+    # is 2 d sqrt(sin^2 h cos^2 tau + sin^2 tau).
+    tau = 0.5 * math.radians(tilt_deg)
+    chord = 0.5 * baseline_m / insertion_m
+    if chord <= abs(math.sin(tau)) or chord >= 1.0:
+        raise ValueError(
+            f"baseline {baseline_m} m cannot be made with tilt {tilt_deg} deg at {insertion_m} m"
+        )
+    half = math.asin(math.sqrt(chord**2 - math.sin(tau) ** 2) / math.cos(tau))
+    q1 = ScopeJoints(-half, tau, insertion_m, 0.0)
+    q2 = ScopeJoints(half, -tau, insertion_m, math.radians(roll_deg))
     T1, T2 = holder.T_fulcrum_cam(q1), holder.T_fulcrum_cam(q2)
     v1 = render_view(scene, intr, T1, noise_seed=seed * 2 + 1, supersample=supersample)
     v2 = render_view(scene, intr, T2, noise_seed=seed * 2 + 2, supersample=supersample)
