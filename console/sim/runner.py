@@ -14,6 +14,7 @@ unpicklable crosses the boundary. A world has ``handle(command) -> payload``, ``
 from __future__ import annotations
 
 import importlib
+import os
 import queue
 import signal
 import time
@@ -24,6 +25,8 @@ from console.config import MAX_SYNC_LAG_S
 from console.sim.commands import Request
 from console.sim.timing import TickStats
 
+#: Scheduling priority of the loop process (negative: ahead of the viewer and API threads).
+LOOP_NICE = -5
 #: Sleep until this long before a deadline, then spin: Linux sleeps overshoot by ~50-100 us.
 SPIN_S = 0.0003
 
@@ -37,6 +40,7 @@ def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q
     """Entry point of the loop process."""
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _raise_priority()
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
     drain_samples = getattr(world, "drain_samples", None)
@@ -80,6 +84,14 @@ def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q
     close = getattr(world, "close", None)
     if close is not None:
         close()
+
+
+def _raise_priority() -> None:
+    """Ask the scheduler to favour the loop over the servers (allowed for root; a no-op otherwise)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, LOOP_NICE)
+    except (OSError, AttributeError):
+        pass
 
 
 def _drain_commands(world, cmd_q, reply_q) -> None:
