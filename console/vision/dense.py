@@ -155,7 +155,7 @@ def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold
     energy = cv2.boxFilter(band * band, -1, (window_px, window_px))
     glare = (gray >= SATURATED_DN).astype(np.uint8)
     if glare.any():
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * GLARE_MARGIN_PX + 1, 2 * GLARE_MARGIN_PX + 1))
+        k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * GLARE_MARGIN_PX + 1, 2 * GLARE_MARGIN_PX + 1))
         glare = cv2.dilate(glare, k)
     return (energy > threshold_dn**2) & (glare == 0)
 
