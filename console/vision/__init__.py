@@ -9,7 +9,9 @@ Building blocks: :class:`Intrinsics` (from the field of view or a calibration), 
 """
 
 from console.vision.camera import Intrinsics, estimate_fov_circle, intrinsics_from_fov_image
+from console.vision.dense import dense_depth, rectify
 from console.vision.errors import ReconstructionError
+from console.vision.motion import MotionEstimate, detect_and_match, estimate_motion
 from console.vision.pipeline import METHODS, Reconstruction, load_image, reconstruct
 from console.vision.pose import Motion
 from console.vision.scope import ScopeHolder, ScopeJoints
@@ -20,18 +22,23 @@ __all__ = [
     "METHODS",
     "Intrinsics",
     "Motion",
+    "MotionEstimate",
     "Reconstruction",
     "ReconstructionError",
     "ScopeHolder",
     "ScopeJoints",
     "SyntheticPair",
+    "dense_depth",
     "depth_mesh",
     "depth_to_points",
+    "detect_and_match",
     "estimate_fov_circle",
+    "estimate_motion",
     "intrinsics_from_fov_image",
     "laparoscope_intrinsics",
     "load_image",
     "reconstruct",
+    "rectify",
     "register_points",
     "synthetic_pair",
 ]
