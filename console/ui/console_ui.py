@@ -12,6 +12,7 @@ The UI talks to the loop only through its client: callbacks send commands, the p
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 import traceback
@@ -36,6 +37,19 @@ def _controllers() -> dict[str, Any]:
     from console.sim.liveconfig import controller_specs
 
     return controller_specs()
+
+
+#: The publisher thread runs this much nicer than the rest of the process (Linux: per thread).
+PUBLISHER_NICENESS = 5
+
+
+def _yield_to_the_loop() -> None:
+    """Lower this thread's scheduling priority: on a busy machine the 1 kHz loop process should win the
+    CPU over drawing, and a late frame costs nothing but a late frame."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), PUBLISHER_NICENESS)
+    except (AttributeError, OSError):
+        pass  # not Linux, or not allowed: draw at normal priority
 
 
 class ConsoleUI:
@@ -97,6 +111,7 @@ class ConsoleUI:
 
     # publishing -------------------------------------------------------------------------------------
     def _run(self) -> None:
+        _yield_to_the_loop()
         period = 1.0 / self.rate_hz
         next_t = time.perf_counter()
         while not self._stop.is_set():

@@ -51,6 +51,11 @@ def test_page_renders_a_scene(page, console, loop):
     dismiss_software_webgl_warning(page, wait_ms=500)  # it can come late on a busy machine
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "console.png"))
+    for tab, name in (("Plots", "console_plots.png"), ("Safety", "console_safety.png")):
+        page.get_by_text(tab, exact=True).click()
+        time.sleep(2.0)  # a few plot updates
+        page.screenshot(path=str(ARTIFACTS / name))
+    page.get_by_text("Teleoperation", exact=True).click()
 
 
 def test_controller_dropdown_and_delay_slider_are_there(page):
