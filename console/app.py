@@ -46,12 +46,26 @@ class Console:
         try:
             self.loop = LoopClient(DEFAULT_WORLD, self.world_kwargs, s.loop_dt_s, s.snapshot_every_ticks)
             self.loop.start()
+            self._start_recorder()
             self._start_viewer()
             self._start_api()
         except BaseException:
             self.stop()
             raise
         return self
+
+    def _start_recorder(self) -> None:
+        """Record the session into ``settings.recordings_dir`` (unless ``settings.record`` is off).
+
+        The recorder writes on its own thread, fed by the loop client's sample chunks; a directory it
+        cannot write ends the recording with ``recorder.error`` (logged), never the console.
+        """
+        if not self.settings.record:
+            return
+        from console.record import Recorder
+
+        self.recorder = Recorder(self.settings.recordings_dir, snapshot=self.loop.snapshot).start()
+        self.loop.add_sample_sink(self.recorder.sink)
 
     def _start_viewer(self) -> None:
         import viser

@@ -63,6 +63,16 @@ class Recording:
         block = self.rows[:, offset(group)]
         return block[:, 0] if block.shape[1] == 1 else block
 
+    def head(self, n: int) -> Recording:
+        """The first ``n`` rows with the configs, events and link reports that belong to them."""
+        n = max(0, min(int(n), self.n))
+        keep = [c for c in self.configs if c["sample_index"] < n] or self.configs[:1]
+        return Recording(
+            self.rows[:n], keep, [e for e in self.events if e.get("sample_index", 0) < n],
+            [m for m in self.link if m.get("sample_index", 0) < n], self.session, self.groups, self.missing,
+            self.truncated, self.complete, self.note, self.path, self.dt_s,
+        )  # fmt: skip
+
     def config_index(self) -> np.ndarray:
         """For every row, the index into :attr:`configs` of the config in force."""
         starts = np.array([c["sample_index"] for c in self.configs])

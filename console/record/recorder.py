@@ -14,6 +14,7 @@ unwritable directory) end the recording with a clear :attr:`Recorder.error`; the
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
 import time
@@ -41,7 +42,18 @@ MAX_QUEUED_CHUNKS = 60_000
 #: A jump in loop time larger than this many steps between chunks is counted as a gap (lost rows).
 GAP_STEPS = 1.5
 
+#: The writer thread runs this much nicer than the rest of the process (Linux: per thread): on a busy
+#: machine the 1 kHz loop process should win the CPU; the queue absorbs a writer that runs late.
+WRITER_NICENESS = 10
+
 _STOP = object()
+
+
+def _lower_priority() -> None:
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICENESS)
+    except (AttributeError, OSError):
+        pass  # not Linux, or not allowed: write at normal priority
 
 
 def session_name(now: datetime | None = None) -> str:
@@ -218,6 +230,7 @@ class Recorder:
             self._writer.abort()
 
     def _run(self) -> None:
+        _lower_priority()
         last_flush = last_link = time.monotonic()
         while True:
             try:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -205,9 +206,11 @@ def recorded_result(rec: Recording, trace_hz: float = 100.0) -> dict:
 _counter = None
 
 
-def _init_worker(counter) -> None:
+def _init_worker(counter, nice: int) -> None:
     global _counter
     _counter = counter
+    if nice > 0:
+        os.nice(nice)
 
 
 def _count(k: int) -> None:
@@ -228,16 +231,24 @@ def compare(
     workers: int = 1,
     progress: Callable[[float], None] | None = None,
     trace_hz: float = 100.0,
+    duration_s: float | None = None,
+    nice: int = 0,
 ) -> dict:
     """Every controller at every delay on the recorded motion; ``progress(fraction)`` as it goes.
 
-    ``workers > 1`` runs pairs in parallel processes (each pair is one single-threaded simulation).
-    Raises ValueError for unknown controllers, bad delays or a recording without samples.
+    ``workers > 1`` runs pairs in parallel processes (each pair is one single-threaded simulation);
+    ``nice > 0`` runs them in processes of that lower priority (beside a live console), one per worker.
+    ``duration_s`` compares only the recording's beginning. Raises ValueError for unknown controllers,
+    bad delays or a recording without samples.
     """
     if not controllers or not delays_ms:
         raise ValueError("give at least one controller and one delay")
     for name in controllers:
         check_controller(name)
+    if duration_s is not None:
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError("duration_s must be positive")
+        rec = rec.head(round(duration_s / rec.dt_s))
     motion = operator_motion(rec)
     specs = [RunSpec(c, float(d)) for c in controllers for d in delays_ms]
     for s in specs:
@@ -251,10 +262,11 @@ def compare(
         if progress is not None:
             progress(min(done / total, 1.0))
 
-    if workers <= 1 or len(specs) == 1:
+    if nice <= 0 and (workers <= 1 or len(specs) == 1):
         runs = [run_one(motion, s, seed, tick, trace_hz) for s in specs]
     else:
-        runs = _parallel(motion, specs, seed, min(workers, len(specs)), trace_hz, progress, total)
+        n = max(1, min(workers, len(specs)))
+        runs = _parallel(motion, specs, seed, n, trace_hz, progress, total, nice)
     if progress is not None:
         progress(1.0)
     return {
@@ -268,10 +280,12 @@ def compare(
     }
 
 
-def _parallel(motion, specs, seed, workers, trace_hz, progress, total) -> list[dict]:
+def _parallel(motion, specs, seed, workers, trace_hz, progress, total, nice) -> list[dict]:
     ctx = mp.get_context("spawn")  # the caller may run threads (the console's servers): never fork them
     counter = ctx.Value("q", 0)
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(counter,)) as pool:
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(counter, nice)
+    ) as pool:
         futures = [pool.submit(_worker, motion, s, seed, trace_hz) for s in specs]
         pending = set(futures)
         while pending:
