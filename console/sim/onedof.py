@@ -182,6 +182,10 @@ def simulate(
     p = {f.name: np.broadcast_to(np.asarray(getattr(plant, f.name), float), shape) for f in fields(plant)}
     # Intended velocity by central differences: the operator's hand damper acts about it.
     v_d = np.gradient(x_d, dt, axis=0) if n_steps > 1 else np.zeros_like(x_d)
+    # Time on axis 0, the rest aligned with the batch from the right (a (n_steps,) path drives every item).
+    x_d, v_d, f_d = (
+        a.reshape(n_steps, *(1,) * (len(shape) + 1 - a.ndim), *a.shape[1:]) for a in (x_d, v_d, f_d)
+    )
 
     mm = p["m_master_kg"] + p["m_hand_kg"]
     cm = zoh_coefficients(mm, p["b_master_n_s_per_m"] + p["b_hand_n_s_per_m"], p["k_hand_n_per_m"], dt)
@@ -207,7 +211,9 @@ def simulate(
 
     x_m = np.broadcast_to(np.asarray(x0_m, float), shape).copy()
     x_s = np.broadcast_to(np.asarray(x0_s, float), shape).copy()
-    v_m, v_s, a_m, a_s = (np.zeros(shape) for _ in range(4))
+    v_m, v_s = np.zeros(shape), np.zeros(shape)
+    vm_prev, vs_prev = v_m, v_s
+    zeros = np.zeros(shape)
 
     undamped = not np.any(b_e)
     kx_w = k_e * x_w
@@ -223,7 +229,7 @@ def simulate(
 
     f_e, contact = env_force(x_s, v_s)
     f_h = f_d[0] + k_h * (x_d[0] - x_m) + b_h * (v_d[0] - v_m)
-    loc_m, loc_s = Local(x_m, v_m, a_m, f_h), Local(x_s, v_s, a_s, f_e)
+    loc_m, loc_s = Local(x_m, v_m, zeros, f_h), Local(x_s, v_s, zeros, f_e)
 
     all_delays = [dfwd, dbwd] + [np.asarray(d) for _, a, b in delay_changes for d in (a, b)]
     cap = capacity_samples if capacity_samples is not None else int(max(np.max(d) for d in all_delays))
@@ -240,8 +246,12 @@ def simulate(
     rx_f = initial_message(loc_m)
     rt_m = switching.start(ctrl, gains, loc_m, rx_b, "master")
     rt_s = switching.start(ctrl, gains, loc_s, rx_f, "slave")
-    switch_at = {int(k): (name, g) for k, name, g in switches}
+    switch_at = {int(k): (get_controller(name), g) for k, name, g in switches}
     delay_at = {int(k): (a, b) for k, a, b in delay_changes}
+    # Hand force and accelerations are only computed every sample if some law in the run reads them.
+    laws = [ctrl, *(c for c, _ in switch_at.values())]
+    need_f_h = any(c.needs_hand_force for c in laws)
+    need_acc = any(c.needs_acceleration for c in laws)
 
     n_rec = (n_steps + record_every - 1) // record_every
     rec = {name: np.empty((n_rec, *shape)) for name in ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e")}
@@ -252,21 +262,31 @@ def simulate(
     inv_dt = 1.0 / dt
     m_step, s_step = ctrl.master_step, ctrl.slave_step
     sm, ss = rt_m.state, rt_s.state
+    chunk = max(1, min(n_steps, 2**19 // max(1, x_m.size)))  # the hand's drive, a block of samples at once
+    a_m = a_s = zeros
+    f_h = zeros
 
     for k in range(n_steps):
+        j = k % chunk
+        if j == 0:
+            u_block = f_d[k : k + chunk] + k_h * x_d[k : k + chunk] + b_h * v_d[k : k + chunk]
+        u_h = u_block[j]  # the hand's drive about its intended path (spring, damper, feed-forward)
         if k in delay_at:
             chan.set_delay(ch_f, np.broadcast_to(delay_at[k][0], batch))
             chan.set_delay(ch_b, np.broadcast_to(delay_at[k][1], batch))
-        u_h = f_d[k] + k_h * x_d[k] + b_h * v_d[k]  # the hand's drive about its intended path
-        f_h = u_h - k_h * x_m - b_h * v_m - m_h * a_m
-        loc_m = Local(x_m, v_m, a_m, f_h)
-        loc_s = Local(x_s, v_s, a_s, f_e)
+        record = k % record_every == 0
+        if need_acc or record:
+            a_m, a_s = (v_m - vm_prev) * inv_dt, (v_s - vs_prev) * inv_dt
+        if need_f_h or record:
+            f_h = u_h - k_h * x_m - b_h * v_m - m_h * a_m
+        loc_m = Local(x_m, v_m, a_m if need_acc else zeros, f_h if need_f_h else zeros)
+        loc_s = Local(x_s, v_s, a_s if need_acc else zeros, f_e)
         if k in switch_at:
-            name, g = switch_at[k]
-            new = get_controller(name)
+            new, g = switch_at[k]
             g = validate_gains(new.name, g)
             if plain:
                 rt_m, rt_s = rt_m._replace(state=sm), rt_s._replace(state=ss)
+                plain = False
             rt_m = switching.switch(rt_m, new, g, loc_m, rx_b, "master")
             rt_s = switching.switch(rt_s, new, g, loc_s, rx_f, "slave")
         if plain:
@@ -281,22 +301,20 @@ def simulate(
         rx_b = chan.step(ch_b, tx_b)
         f_s = f_cmd if safety is None else safety(x_s, v_s, f_e, f_cmd, dt)
 
-        if k % record_every == 0:
+        if record:
             i = k // record_every
             rec["x_m"][i], rec["x_s"][i], rec["v_m"][i], rec["v_s"][i] = x_m, x_s, v_m, v_s
             rec["f_h"][i], rec["f_m"][i], rec["f_e"][i], rec["f_s"][i] = f_h, f_m, f_e, f_s
             rec["energy_j"][i] = energy
 
         # Master with the hand's spring and damper inside the held input.
-        u_m = u_h - f_m
-        xm_new, vm_new = cm[0] * x_m + cm[1] * v_m + cm[2] * u_m
+        xm_new, vm_new = cm[0] * x_m + cm[1] * v_m + cm[2] * (u_h - f_m)
         # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start.
         c = np.where(contact, cs_cont, cs_free)
-        u_s = f_s + kx_w * contact
-        xs_new, vs_new = c[0] * x_s + c[1] * v_s + c[2] * u_s
+        xs_new, vs_new = c[0] * x_s + c[1] * v_s + c[2] * (f_s + kx_w * contact)
 
         energy = energy + f_m * (xm_new - x_m) - f_s * (xs_new - x_s)
-        a_m, a_s = (vm_new - v_m) * inv_dt, (vs_new - v_s) * inv_dt
+        vm_prev, vs_prev = v_m, v_s
         x_m, v_m, x_s, v_s = xm_new, vm_new, xs_new, vs_new
         f_e, contact = env_force(x_s, v_s)
 

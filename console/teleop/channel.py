@@ -22,7 +22,8 @@ message given at creation.
 
 The arrival test uses the delay in force when the packet is read, so a delay change also applies to packets
 in flight. The buffer arrays are updated in place (a functional copy of a 2 s buffer per sample would cost
-far more than the rest of the loop); everything else about the channel is explicit in :class:`Channel`.
+far more than the rest of the loop) and the delivered message may be a view into the buffer, so receivers
+must not write to it; everything else about the channel is explicit in :class:`Channel`.
 """
 
 from __future__ import annotations
@@ -48,28 +49,48 @@ def delay_samples_from_ms(delay_ms, dt_s: float) -> np.ndarray:
 
 @dataclass
 class Channel:
-    """State of one direction. Create with :func:`make_channel`; use :func:`step` once per sample."""
+    """State of one direction. Create with :func:`make_channel`; use :func:`step` once per sample.
 
-    buf: np.ndarray  # (L, MSG_LEN, B, n_axes) messages by slot s % L, slot-major like messages.pack
+    Two buffer layouts, switched as the mode changes: in integer mode (one delay, one clock for the whole
+    batch, packets on time) ``buf`` is slot-major ``(L, MSG_LEN, B, n_axes)``, so a send and a delivery are
+    contiguous copies; in array mode it is item-major ``(L, B, MSG_LEN, n_axes)``, so fetching each item's
+    own slot reads one contiguous row per item.
+    """
+
+    buf: np.ndarray  # messages by slot s % L, layout by mode (see above)
     jitter: np.ndarray  # (L, B) int extra samples of each slot's packet
     lost: np.ndarray  # (L, B) bool
     delay: np.ndarray  # (B,) int samples
-    clock: np.ndarray  # (B,) int playback clock p
-    last: np.ndarray  # (B,) int stamp of the delivered message
-    out: np.ndarray  # (MSG_LEN, B, n_axes) delivered message
+    _clock: np.ndarray  # (B,) int playback clock p (array mode)
+    _last: np.ndarray  # (B,) int stamp of the delivered message (array mode)
+    out: np.ndarray  # (MSG_LEN, B, n_axes) delivered message (possibly a view)
     batch_shape: tuple[int, ...]
     jitter_max: int
     loss_prob: float
     max_skip: int
     rng: np.random.Generator | None
     k: int = 0  # next sample index to send
+    # Integer mode: the clock is a Python int and the delivered packet one slot (the 1 kHz loop's case).
+    _scalar: bool = False
+    _c: int = 0
+    _l: int = -1
+    _uniform_delay: bool = True
     _rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
-    uniform: bool = True  # one delay for every batch item: enables the integer fast path
 
     @property
     def capacity(self) -> int:
         """Largest delay plus jitter the buffer can hold, in samples."""
         return self.buf.shape[0] - 1 - self.max_skip - LOSS_SCAN_SAMPLES
+
+    @property
+    def clock(self) -> np.ndarray:
+        """Receiver playback clock per batch item (flat)."""
+        return np.full_like(self._clock, self._c) if self._scalar else self._clock
+
+    @property
+    def last(self) -> np.ndarray:
+        """Send stamp of the delivered message per batch item (flat)."""
+        return np.full_like(self._last, self._l) if self._scalar else self._last
 
 
 def make_channel(
@@ -91,7 +112,7 @@ def make_channel(
     batch_shape = initial.shape[:-2]
     B = int(np.prod(batch_shape, dtype=np.int64))
     n_axes, msg_len = initial.shape[-2:]
-    flat = np.moveaxis(initial.reshape(B, n_axes, msg_len), -1, 0)  # (MSG_LEN, B, n_axes)
+    flat = np.ascontiguousarray(np.moveaxis(initial.reshape(B, n_axes, msg_len), -1, 0))  # (MSG_LEN, B, n)
     delay = np.broadcast_to(np.asarray(delay_samples, dtype=np.int64), batch_shape).reshape(B).copy()
     if np.any(delay < 0):
         raise ValueError("delay_samples must be >= 0")
@@ -105,23 +126,40 @@ def make_channel(
     if cap < delay.max(initial=0):
         raise ValueError(f"capacity_samples {cap} below the initial delay {delay.max()}")
     L = cap + jitter_max_samples + 1 + max_skip + LOSS_SCAN_SAMPLES
-    buf = np.ascontiguousarray(np.broadcast_to(flat, (L, *flat.shape)))
-    return Channel(
-        buf=buf,
+    ch = Channel(
+        buf=np.ascontiguousarray(np.broadcast_to(flat.transpose(1, 0, 2), (L, B, msg_len, n_axes))),
         jitter=np.zeros((L, B), dtype=np.int64),
         lost=np.zeros((L, B), dtype=bool),
         delay=delay,
-        clock=-1 - delay,
-        last=np.full(B, -1, dtype=np.int64),
-        out=np.ascontiguousarray(flat),
+        _clock=-1 - delay,
+        _last=np.full(B, -1, dtype=np.int64),
+        out=flat.copy(),  # not a buffer slot: the first sends overwrite those
         batch_shape=batch_shape,
         jitter_max=int(jitter_max_samples),
         loss_prob=float(loss_prob),
         max_skip=int(max_skip),
         rng=rng,
+        _uniform_delay=bool(B == 0 or delay.min() == delay.max()),
         _rows=np.arange(B),
-        uniform=bool(np.all(delay == delay[0])) if B else True,
     )
+    _try_scalar(ch)
+    return ch
+
+
+def _try_scalar(ch: Channel) -> None:
+    """Enter integer mode when the whole batch shares delay, clock and stamp and packets are on time."""
+    if ch._scalar or ch.jitter_max or ch.loss_prob or ch.delay.size == 0 or not ch._uniform_delay:
+        return
+    c, l = ch._clock, ch._last
+    if c.min() == c.max() and l.min() == l.max():
+        ch._scalar, ch._c, ch._l = True, int(c[0]), int(l[0])
+        ch.buf = np.ascontiguousarray(ch.buf.transpose(0, 2, 1, 3))  # to slot-major
+
+
+def _leave_scalar(ch: Channel) -> None:
+    ch._clock[:], ch._last[:], ch._scalar = ch._c, ch._l, False
+    ch.buf = np.ascontiguousarray(ch.buf.transpose(0, 2, 1, 3))  # to item-major
+    ch.out = ch.out.copy()  # it was a slot of the old buffer
 
 
 def set_delay(ch: Channel, delay_samples) -> None:
@@ -129,54 +167,68 @@ def set_delay(ch: Channel, delay_samples) -> None:
     d = np.broadcast_to(np.asarray(delay_samples, dtype=np.int64), ch.batch_shape).reshape(-1)
     if np.any(d < 0) or np.any(d > ch.capacity - ch.jitter_max):
         raise ValueError(f"delay must be within [0, {ch.capacity - ch.jitter_max}] samples for this channel")
+    ch._uniform_delay = bool(d.min() == d.max())
+    if ch._scalar and not ch._uniform_delay:
+        _leave_scalar(ch)
     ch.delay[:] = d
-    ch.uniform = bool(np.all(d == d[0]))
+    _try_scalar(ch)
 
 
 def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
     """Send ``msg`` stamped with the current sample, then return what the receiver sees at this sample.
 
-    With delay 0 the receiver gets ``msg`` itself. Returns a new ``(*batch, n_axes, MSG_LEN)`` array the
-    caller may keep.
+    With delay 0 the receiver gets ``msg`` itself. The result ``(*batch, n_axes, MSG_LEN)`` may be a view
+    into the buffer: do not write to it; it stays valid while it is the delivered message and for at least
+    ``max_skip + LOSS_SCAN_SAMPLES`` samples after; copy it to keep it longer.
     """
     k = ch.k
-    L, M, B, n = ch.buf.shape
+    buf = ch.buf
+    L = buf.shape[0]
     slot = k % L
     nd = msg.ndim
-    ch.buf[slot] = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, B, n)
+    M, n = msg.shape[-1], msg.shape[-2]
+    sm = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, -1, n)  # slot-major view of what pack built
     ch.k = k + 1
+    if ch._scalar:
+        buf[slot] = sm
+        c = ch._c
+        c = max(c, min(c + 1 + ch.max_skip, k - int(ch.delay[0])))
+        ch._c = c
+        if c > ch._l:
+            ch._l = c
+            ch.out = buf[c % L]
+        return _as_message(ch)
+    buf[slot] = sm.transpose(1, 0, 2)
+    B = buf.shape[1]
     if ch.rng is not None:
         if ch.jitter_max:
             ch.jitter[slot] = ch.rng.integers(0, ch.jitter_max + 1, size=B)
         if ch.loss_prob:
             ch.lost[slot] = ch.rng.random(B) < ch.loss_prob
-    if ch.jitter_max == 0 and ch.loss_prob == 0.0 and ch.uniform:
-        # One delay for the whole batch and every packet on time: the clock is a plain integer and the
-        # delivered packet is one slot of the buffer.
-        c = int(ch.clock[0])
-        c = max(c, min(c + 1 + ch.max_skip, k - int(ch.delay[0])))
-        ch.clock[:] = c
-        if c > ch.last[0]:
-            ch.last[:] = c
-            ch.out = ch.buf[c % L].copy()
-        return _as_message(ch)
-    clock = np.maximum(ch.clock, np.minimum(ch.clock + (1 + ch.max_skip), k - ch.delay))
-    ch.clock = clock
+    clock = np.maximum(ch._clock, np.minimum(ch._clock + (1 + ch.max_skip), k - ch.delay))
+    ch._clock = clock
     if ch.jitter_max == 0 and ch.loss_prob == 0.0:
         # Every packet up to the clock has arrived: deliver the clock's own packet.
         stamp = clock
     else:
         stamp = _newest_arrived(ch, clock, k)
-    fresh = stamp > ch.last
-    stamp = np.where(fresh, stamp, ch.last)
-    ch.last = stamp
-    rows = ch.buf[stamp % L, :, ch._rows]  # (B, MSG_LEN, n_axes)
-    ch.out = np.where(fresh[None, :, None], rows.transpose(1, 0, 2), ch.out)
+    fresh = stamp > ch._last
+    all_fresh = fresh.all()
+    if not all_fresh:
+        stamp = np.where(fresh, stamp, ch._last)
+    ch._last = stamp
+    rows = np.take(buf.reshape(L * B, M, n), (stamp % L) * B + ch._rows, axis=0)  # (B, MSG_LEN, n)
+    if not all_fresh:
+        # A held item keeps its earlier message, which may since have been overwritten in the buffer.
+        rows[~fresh] = ch.out.transpose(1, 0, 2)[~fresh]
+    ch.out = rows.transpose(1, 0, 2)
+    if ch._uniform_delay:
+        _try_scalar(ch)
     return _as_message(ch)
 
 
 def _as_message(ch: Channel) -> np.ndarray:
-    """The delivered message as ``(*batch, n_axes, MSG_LEN)`` (a view of a private copy)."""
+    """The delivered message as ``(*batch, n_axes, MSG_LEN)``, a view of :attr:`Channel.out`."""
     M, _, n = ch.out.shape
     return ch.out.transpose(1, 2, 0).reshape(*ch.batch_shape, n, M)
 

@@ -55,22 +55,43 @@ def pack(
 ) -> np.ndarray:
     """Message ``(*batch, n_axes, MSG_LEN)`` from a side's measurements and its output."""
     x = local.x
-    # Built slot-major and returned as a transposed view: filling whole contiguous slots is several times
-    # faster than strided writes into the last axis, and the shape callers see is the same.
-    msg = np.empty((MSG_LEN, *x.shape))
-    msg[X] = x
-    msg[V] = local.v
-    msg[A] = local.a
-    msg[F_SENSE] = local.f
-    msg[F_ACT] = f_act
-    if isinstance(wave, float) and isinstance(wave_e, float) and isinstance(port_e, float):
-        msg[WAVE:] = np.array([wave, wave_e, port_e, tag]).reshape(4, *(1,) * x.ndim)
-    else:
-        msg[WAVE] = wave
-        msg[WAVE_E] = wave_e
-        msg[PORT_E] = port_e
-        msg[TAG] = tag
+    shape = x.shape
+    zero = _const(shape, 0.0)
+    slots = [
+        x,
+        local.v,
+        local.a,
+        local.f,
+        f_act,
+        zero if isinstance(wave, float) and wave == 0.0 else wave,
+        zero if isinstance(wave_e, float) and wave_e == 0.0 else wave_e,
+        zero if isinstance(port_e, float) and port_e == 0.0 else port_e,
+        _const(shape, float(tag)),
+    ]
+    for i in (4, 5, 6, 7):  # the measurements already have the shape; outputs may broadcast
+        a = slots[i]
+        if getattr(a, "shape", None) != shape:
+            slots[i] = np.broadcast_to(a, shape)
+    # One C-level stack into slot-major memory, returned as a transposed view: several times faster than
+    # filling the last axis slot by slot, and the shape callers see is the same.
+    msg = np.array(slots, dtype=float)
     return msg.transpose((*range(1, msg.ndim), 0))
+
+
+_CONSTS: dict[tuple, np.ndarray] = {}
+
+
+def _const(shape: tuple[int, ...], value: float) -> np.ndarray:
+    """A cached read-only array full of ``value`` (tags and empty slots are the same every sample)."""
+    key = (shape, value)
+    a = _CONSTS.get(key)
+    if a is None:
+        if len(_CONSTS) > 256:  # shapes come from a handful of batch sizes; never grow without bound
+            _CONSTS.clear()
+        a = np.full(shape, value)
+        a.flags.writeable = False
+        _CONSTS[key] = a
+    return a
 
 
 def initial_message(local: Local) -> np.ndarray:

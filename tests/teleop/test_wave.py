@@ -145,7 +145,7 @@ def test_delay_growth_repeats_would_create_energy_without_the_reservoir(monkeypa
     from console.teleop.messages import TAG, WAVE
 
     def no_reservoir(msg, synth, e_used, dt):
-        return np.where(msg[..., TAG] == wave_module.TAG_WAVE, msg[..., WAVE], synth), e_used
+        return np.where(msg[..., TAG] == wave_module.TAG_WAVE, msg[..., WAVE], synth()), e_used
 
     monkeypatch.setattr(wave_module, "_received", no_reservoir)
     assert _channel_energy(_grow_delay_at_speed()).min() < -0.1

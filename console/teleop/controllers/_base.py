@@ -57,6 +57,10 @@ class Controller:
     slave_step: StepFn
     linear_model: Callable | None
     summary: str
+    # Measurements beyond positions, velocities and the environment force that the law reads (locally or
+    # from the other side's message): a loop without a handle sensor or acceleration estimate may skip them.
+    needs_hand_force: bool = False
+    needs_acceleration: bool = False
 
     @property
     def tag(self) -> float:
@@ -82,11 +86,12 @@ KC = GainSpec("kc_n_per_m", "N/m", 1.0, 1e6, 1000.0, "remote-site compliance sti
 BC = GainSpec("bc_n_s_per_m", "N s/m", 0.1, 1e4, 20.0, "remote-site compliance damping")
 
 
-def slave_pd(gains: Gains, local: Local, msg: np.ndarray, x_off=0.0, v_off=0.0) -> np.ndarray:
+def slave_pd(gains: Gains, local: Local, msg: np.ndarray, x_off=None, v_off=None) -> np.ndarray:
     """Slave PD on the delayed master: ``Kp (x_m(t-T) - x_off - x_s) + Kd (x_m'(t-T) - v_off - x_s')``."""
-    return gains["kp_n_per_m"] * (msg[..., X] - x_off - local.x) + gains["kd_n_s_per_m"] * (
-        msg[..., V] - v_off - local.v
-    )
+    e_x, e_v = msg[..., X] - local.x, msg[..., V] - local.v
+    if x_off is not None:
+        e_x, e_v = e_x - x_off, e_v - v_off
+    return gains["kp_n_per_m"] * e_x + gains["kd_n_s_per_m"] * e_v
 
 
 def msg_tag(msg: np.ndarray) -> np.ndarray:

@@ -123,6 +123,8 @@ IDEAL = Controller(
     slave_step=_ideal_slave,
     linear_model=_ideal_h,
     summary="ideal kinesthetic coupling (Lawrence 4-channel): transparent at zero delay",
+    needs_hand_force=True,
+    needs_acceleration=True,
 )
 
 PRACTICAL = Controller(
@@ -134,4 +136,5 @@ PRACTICAL = Controller(
     slave_step=_practical_slave,
     linear_model=_practical_h,
     summary="4-channel through a spring-damper coupling with force feed-forward (no acceleration)",
+    needs_hand_force=True,
 )

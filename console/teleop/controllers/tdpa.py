@@ -118,4 +118,6 @@ def with_tdpa(ctrl: Controller) -> Controller:
         slave_step=slave_step,
         linear_model=None,
         summary=f"{ctrl.summary}, with the time-domain passivity layer",
+        needs_hand_force=ctrl.needs_hand_force,
+        needs_acceleration=ctrl.needs_acceleration,
     )

@@ -57,18 +57,32 @@ class SlaveState(NamedTuple):
     f_last: np.ndarray  # the law's force at the previous sample (N)
 
 
+#: Roundoff allowance of the reservoir, relative to the energy booked so far: the receiver's running sum and
+#: the sender's are the same numbers added in the same order, but their difference is only exact to an ulp.
+ROUNDOFF = 4 * np.finfo(float).eps
+
+
 def _received(msg, synth, e_used, dt):
-    """Incoming wave after the energy reservoir, and the updated used energy."""
-    tagged = msg[..., TAG] == TAG_WAVE
-    w = np.where(tagged, msg[..., WAVE], synth)
-    inc = 0.5 * w * w * dt
-    avail = np.where(tagged, msg[..., WAVE_E] - e_used, inc)
-    over = inc > avail
-    if np.any(over):
+    """Incoming wave after the energy reservoir, and the updated used energy.
+
+    ``synth(msg)`` forms the wave of a message no wave controller wrote (only called if there is one)."""
+    half_dt = 0.5 * dt
+    tag = msg[..., TAG]
+    if (tag == TAG_WAVE).all():
+        tagged = True
+        w = msg[..., WAVE]
+        avail = msg[..., WAVE_E] - e_used
+    else:
+        tagged = tag == TAG_WAVE
+        w = np.where(tagged, msg[..., WAVE], synth())
+        avail = np.where(tagged, msg[..., WAVE_E] - e_used, np.inf)
+    inc = half_dt * w * w
+    over = inc > avail + ROUNDOFF * np.abs(e_used)
+    if over.any():
         scale = np.sqrt(np.maximum(avail, 0.0) / np.where(over, inc, 1.0))
         w = np.where(over, w * scale, w)
-        inc = 0.5 * w * w * dt
-    return w, e_used + np.where(tagged, inc, 0.0)
+        inc = half_dt * w * w
+    return w, e_used + (inc if tagged is True else np.where(tagged, inc, 0.0))
 
 
 def master_init(gains, local: Local, msg, f_prev=None) -> MasterState:
@@ -93,23 +107,24 @@ def slave_init(gains, local: Local, msg, f_prev=None) -> SlaveState:
 def master_step(gains, state: MasterState, local: Local, msg, dt):
     b = gains["b_n_s_per_m"]
     r = np.sqrt(2.0 * b)
-    synth = (b * msg[..., V] - msg[..., F_ACT]) / r
-    v_m, e_used = _received(msg, synth, state.e_used, dt)
+    v_m, e_used = _received(msg, lambda: (b * msg[..., V] - msg[..., F_ACT]) / r, state.e_used, dt)
+    rv = r * local.v
     f_m = b * local.v - r * v_m
-    u_m = r * local.v - v_m
-    e_sent = state.e_sent + 0.5 * u_m * u_m * dt
+    u_m = rv - v_m
+    e_sent = state.e_sent + (0.5 * dt) * u_m * u_m
     return f_m, pack(local, f_m, TAG_WAVE, u_m, e_sent), MasterState(e_used, e_sent)
 
 
 def slave_step(gains, state: SlaveState, local: Local, msg, dt):
     b, kp, kd = gains["b_n_s_per_m"], gains["kp_n_per_m"], gains["kd_n_s_per_m"]
     r = np.sqrt(2.0 * b)
-    synth = (b * msg[..., V] + state.f_last) / r
-    u_s, e_used = _received(msg, synth, state.e_used, dt)
-    f_s = (kp * (state.x_sd - local.x) + kd * (r * u_s / b - local.v)) / (1.0 + kd / b)
+    u_s, e_used = _received(msg, lambda: (b * msg[..., V] + state.f_last) / r, state.e_used, dt)
+    # F_s = (Kp (x_sd - x_s) + Kd (sqrt(2b) u / b - x_s')) / (1 + Kd / b): the PD and the wave together.
+    den = 1.0 + kd / b
+    f_s = (kp / den) * (state.x_sd - local.x) + (kd * r / (b * den)) * u_s - (kd / den) * local.v
     v_sd = (r * u_s - f_s) / b
     v_s = u_s - (2.0 / r) * f_s
-    e_sent = state.e_sent + 0.5 * v_s * v_s * dt
+    e_sent = state.e_sent + (0.5 * dt) * v_s * v_s
     new = SlaveState(state.x_sd + dt * v_sd, e_used, e_sent, f_s)
     return f_s, pack(local, f_s, TAG_WAVE, v_s, e_sent), new
 
