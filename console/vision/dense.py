@@ -31,6 +31,8 @@ MIN_BASELINE_ANGLE_DEG = 45.0
 TEXTURE_RMS_DN = 0.45
 TEXTURE_SIGMAS_PX = (0.8, 1.6)
 TEXTURE_WINDOW_PX = 7
+#: The image width the texture measure is tuned at (the synthetic scope and Middlebury quarter size).
+TEXTURE_REFERENCE_WIDTH_PX = 640
 #: Grey levels at or above this are glare (specular reflection of the scope's light off wet tissue): the
 #: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
 SATURATED_DN = 248
@@ -145,17 +147,32 @@ def rectify_images(
 
 
 def texture_mask(gray: np.ndarray, window_px: int = TEXTURE_WINDOW_PX, threshold_dn: float = TEXTURE_RMS_DN):
+    """See :func:`_texture_mask`; images wider than 1.5 x :data:`TEXTURE_REFERENCE_WIDTH_PX` are judged on
+    a pyramid level near that width (and the answer scaled back): tissue texture is a property of the
+    surface, so a finer sensor spreads the same detail over more pixels, below the band-pass's band."""
+    small = gray
+    while small.shape[1] > 1.5 * TEXTURE_REFERENCE_WIDTH_PX:
+        small = cv2.pyrDown(small)
+    mask = _texture_mask(small, window_px, threshold_dn)
+    if small is gray:
+        return mask
+    h, w = gray.shape[:2]
+    return cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+
+
+def _texture_mask(gray: np.ndarray, window_px: int, threshold_dn: float) -> np.ndarray:
     """Pixels with texture to match: the RMS of a band-pass of the grey image over a ``window_px`` square
     above ``threshold_dn`` (8-bit levels), and not clipped by the sensor nor next to clipped pixels
-    (:data:`GLARE_MARGIN_PX`). Saturated glare, the black outside
-    of the field of view and uniform regions (however they are shaded) are texture-free."""
+    (:data:`GLARE_MARGIN_PX` at the reference width, fewer on smaller images). Saturated glare, the black
+    outside of the field of view and uniform regions (however they are shaded) are texture-free."""
     g = gray.astype(np.float32)
     s1, s2 = TEXTURE_SIGMAS_PX
     band = cv2.GaussianBlur(g, (0, 0), s1) - cv2.GaussianBlur(g, (0, 0), s2)
     energy = cv2.boxFilter(band * band, -1, (window_px, window_px))
     glare = (gray >= SATURATED_DN).astype(np.uint8)
     if glare.any():
-        k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * GLARE_MARGIN_PX + 1, 2 * GLARE_MARGIN_PX + 1))
+        r = max(2, min(GLARE_MARGIN_PX, round(GLARE_MARGIN_PX * gray.shape[1] / TEXTURE_REFERENCE_WIDTH_PX)))
+        k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
         glare = cv2.dilate(glare, k)
     return (energy > threshold_dn**2) & (glare == 0)
 

@@ -173,3 +173,12 @@ def test_rectified_views_share_their_rows(pan, tilt, d_pan, d_tilt, d_roll):
     np.testing.assert_allclose(
         u1 - u2, rect.f_px * rect.baseline_m / z_rect + rect.disparity_offset_px, rtol=1e-9
     )
+
+
+def test_texture_is_judged_at_the_same_angular_scale_on_finer_sensors(pair640):
+    g = to_gray(pair640.image1)
+    fine = cv2.resize(g, (1280, 960), interpolation=cv2.INTER_CUBIC)  # the same view on a 2x finer sensor
+    coarse = texture_mask(g).mean()
+    upsampled = texture_mask(fine)
+    assert upsampled.shape == fine.shape
+    assert upsampled.mean() == pytest.approx(coarse, abs=0.03)
