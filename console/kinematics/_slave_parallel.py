@@ -20,10 +20,6 @@ PARALLEL_FK_TOL_M = 1e-13
 #: A solution whose residual stays above this (m) after the iterations is reported as not assembling.
 PARALLEL_FK_ACCEPT_M = 1e-10
 PARALLEL_FK_MAX_ITER = 30
-#: Forward-difference step (rad) for the Newton Jacobian: ~sqrt(machine eps), the usual balance of
-#: truncation and rounding; Newton then still converges to full precision, only slightly less than
-#: quadratically.
-FD_STEP_RAD = 1e-7
 
 
 class ParallelJoints(NamedTuple):
@@ -112,69 +108,150 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
     return ParallelJoints(t1, t2, t3, t4, t5, l1, l2, math.atan2(ay, ax))  # (3.37)
 
 
-def _residuals(x, t3: float, l1: float, l2: float, geometry: SlaveGeometry) -> np.ndarray:
+def _residuals(x, t3: float, l1: float, l2: float, geometry: SlaveGeometry) -> tuple[float, ...]:
     """Leg-length errors and the shaft's offset from the fulcrum (in W's x and y), metres."""
     R, W = platform_pose(x[0], x[1], t3, x[2], x[3])
     ox, oy, oz = geometry._flat[9:]  # the fulcrum in M
     dx, dy, dz = ox - W[0], oy - W[1], oz - W[2]
-    return np.array(
-        [
-            _length(R, W, geometry.s1w_m, geometry.p_o1m_m) - l1,
-            _length(R, W, geometry.s2w_m, geometry.p_o2m_m) - l2,
-            R[0] * dx + R[3] * dy + R[6] * dz,  # the fulcrum in W lies on the shaft line (0, p_wy, s)
-            R[1] * dx + R[4] * dy + R[7] * dz - geometry.p_wy_m,
-        ]
+    return (
+        _length(R, W, geometry.s1w_m, geometry.p_o1m_m) - l1,
+        _length(R, W, geometry.s2w_m, geometry.p_o2m_m) - l2,
+        R[0] * dx + R[3] * dy + R[6] * dz,  # the fulcrum in W lies on the shaft line (0, p_wy, s)
+        R[1] * dx + R[4] * dy + R[7] * dz - geometry.p_wy_m,
     )
+
+
+def _cross(a, b) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _jacobian(x, t3: float, geometry: SlaveGeometry) -> list[list[float]]:
+    """Analytic Jacobian of :func:`_residuals` with respect to ``(t1, t2, t4, t5)``.
+
+    With ``R = Ry(t1) Rx(t2 + t4) Ry(t5)`` and ``W = Ry(t1) Rx(t2) t3 e_z``, every joint turns the platform
+    about an axis in M: ``dR/dt_j = hat(w_j) R`` with ``w_1 = e_y``, ``w_2 = w_4 = a = Ry(t1) e_x`` and
+    ``w_5 = b = R e_y``; ``dW/dt_j = w_j x W`` for t1, t2 and 0 for t4, t5. A leg ``v = W + R s - o`` then
+    has ``d|v| = w_j . (u_j x v) / |v|`` with ``u_j = W + R s = v + o`` (t1, t2) or ``R s`` (t4, t5), and
+    a fulcrum row ``c . (f - W)`` (``c`` a column of R) has ``w_j . (c x f)`` (t1, t2) or
+    ``w_j . (c x (f - W))`` (t4, t5).
+    Exact, so Newton converges quadratically; a forward-difference Jacobian costs four extra residual
+    evaluations per iteration.
+    """
+    t1 = x[0]
+    R, W = platform_pose(t1, x[1], t3, x[2], x[3])
+    c1, s1 = math.cos(t1), math.sin(t1)
+    b = (R[1], R[4], R[7])
+    rows = []
+    for s, o in ((geometry.s1w_m, geometry.p_o1m_m), (geometry.s2w_m, geometry.p_o2m_m)):
+        rs = (R[0] * s[0] + R[1] * s[1] + R[2] * s[2], R[3] * s[0] + R[4] * s[1] + R[5] * s[2],
+              R[6] * s[0] + R[7] * s[1] + R[8] * s[2])  # fmt: skip
+        v = (W[0] + rs[0] - o[0], W[1] + rs[1] - o[1], W[2] + rs[2] - o[2])
+        inv = 1.0 / math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        A, B = _cross(o, v), _cross(rs, v)  # (v + o) x v = o x v
+        rows.append([A[1] * inv, (c1 * A[0] - s1 * A[2]) * inv, (c1 * B[0] - s1 * B[2]) * inv,
+                     (b[0] * B[0] + b[1] * B[1] + b[2] * B[2]) * inv])  # fmt: skip
+    f = geometry._flat[9:]  # the fulcrum in M
+    d = (f[0] - W[0], f[1] - W[1], f[2] - W[2])
+    for col in ((R[0], R[3], R[6]), b):
+        P, Q = _cross(col, f), _cross(col, d)
+        rows.append(
+            [P[1], c1 * P[0] - s1 * P[2], c1 * Q[0] - s1 * Q[2], b[0] * Q[0] + b[1] * Q[1] + b[2] * Q[2]]
+        )
+    return rows
+
+
+def _solve4(A: list[list[float]], y: list[float]) -> list[float] | None:
+    """``A x = y`` for 4x4 by Gaussian elimination with partial pivoting (floats); None if singular.
+
+    Four unknowns: plain floats beat building arrays for LAPACK, which costs more than the arithmetic.
+    """
+    M = [A[0] + [y[0]], A[1] + [y[1]], A[2] + [y[2]], A[3] + [y[3]]]
+    for k in range(4):
+        p, best = k, abs(M[k][k])
+        for i in range(k + 1, 4):
+            if abs(M[i][k]) > best:
+                p, best = i, abs(M[i][k])
+        if best == 0.0:
+            return None
+        M[k], M[p] = M[p], M[k]
+        pivot = M[k]
+        for i in range(k + 1, 4):
+            row = M[i]
+            g = row[k] / pivot[k]
+            for j in range(k + 1, 5):
+                row[j] -= g * pivot[j]
+    x3 = M[3][4] / M[3][3]
+    x2 = (M[2][4] - M[2][3] * x3) / M[2][2]
+    x1 = (M[1][4] - M[1][2] * x2 - M[1][3] * x3) / M[1][1]
+    x0 = (M[0][4] - M[0][1] * x1 - M[0][2] * x2 - M[0][3] * x3) / M[0][0]
+    return [x0, x1, x2, x3]
+
+
+def _worst(r) -> float:
+    """Largest residual magnitude; NaN if any residual is (Python's max would hide it)."""
+    a0, a1, a2, a3 = abs(r[0]), abs(r[1]), abs(r[2]), abs(r[3])
+    return math.nan if math.isnan(a0 + a1 + a2 + a3) else max(a0, a1, a2, a3)
 
 
 def solve_platform(t3: float, l1: float, l2: float, seed, geometry: SlaveGeometry) -> tuple[float, ...]:
     """``(t_p1, t_p2, t_p4, t_p5)`` assembling the stage for lead screws ``(t3, l1, l2)``, from ``seed``.
 
+    Newton's method with the analytic Jacobian (:func:`_jacobian`), in floats: seeded from the last tick's
+    solution it converges in one or two iterations.
+
     Raises :class:`WorkspaceError` (``limit="assembly_residual_m"``) when the lengths do not assemble with
     the shaft through the fulcrum near the seed.
     """
-    x = np.array(seed, dtype=float)
+    x = tuple(float(v) for v in seed)
     r = _residuals(x, t3, l1, l2, geometry)
+    worst = _worst(r)
     for _ in range(PARALLEL_FK_MAX_ITER):
-        if np.max(np.abs(r)) < PARALLEL_FK_TOL_M:
+        if not worst >= PARALLEL_FK_TOL_M:  # converged (a NaN residual is caught by the acceptance below)
             break
-        J = np.empty((4, 4))
-        for j in range(4):
-            xp = x.copy()
-            xp[j] += FD_STEP_RAD
-            J[:, j] = (_residuals(xp, t3, l1, l2, geometry) - r) / FD_STEP_RAD
         try:
-            step = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
+            step = _solve4(_jacobian(x, t3, geometry), [-r[0], -r[1], -r[2], -r[3]])
+        except ZeroDivisionError:  # a leg of zero length: no direction to move it in
+            step = None
+        if step is None or not math.isfinite(sum(step)):
             break
         # Halve the step while it does not reduce the residual: keeps the iteration in the seed's basin.
         for _ in range(20):
-            r_new = _residuals(x + step, t3, l1, l2, geometry)
-            if np.all(np.isfinite(r_new)) and np.max(np.abs(r_new)) < np.max(np.abs(r)):
+            trial = (x[0] + step[0], x[1] + step[1], x[2] + step[2], x[3] + step[3])
+            r_new = _residuals(trial, t3, l1, l2, geometry)
+            worst_new = _worst(r_new)
+            if math.isfinite(sum(r_new)) and worst_new < worst:
                 break
-            step = step / 2
+            step = [0.5 * v for v in step]
         else:
             break
-        x, r = x + step, r_new
-    worst = float(np.max(np.abs(r)))
+        x, r, worst = trial, r_new, worst_new
     if not worst <= PARALLEL_FK_ACCEPT_M:
         raise WorkspaceError("assembly_residual_m", worst, 0.0, PARALLEL_FK_ACCEPT_M)
-    return tuple(float(v) for v in x)
+    return x
 
 
 def shaft_from_platform(t: ParallelJoints, geometry: SlaveGeometry):
     """Shaft direction ``n_f``, insertion ``d`` and ball-joint rotation (row-major) from the stage's joints.
 
     Inverts (3.16)-(3.21): ``P = W + p_wy y_W`` lies on the shaft, ``d = L + <p_f, n_f>``, and the shaft's
-    frame is the platform's turned by the tool roll, ``R_ball = R_fm R_mw Rz(t_p6)``.
+    frame is the platform's turned by the tool roll, ``R_ball = R_fm R_mw Rz(t_p6)``. Floats: it runs every
+    tick in the slave's measured-pose update.
     """
     R, W = platform_pose(t.t_p1_rad, t.t_p2_rad, t.t_p3_m, t.t_p4_rad, t.t_p5_rad)
-    G = np.array(geometry.g_mf)
-    R_fm = G[:3, :3].T
-    R_mw = np.array(R).reshape(3, 3)
-    n_f = R_fm @ R_mw[:, 2]
-    p_f = R_fm @ (np.array(W) + geometry.p_wy_m * R_mw[:, 1] - G[:3, 3])
-    d = geometry.tool_arm_length_m + float(p_f @ n_f)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, ox, oy, oz = geometry._flat  # g_mf; R_fm = R_mf^T
+
+    def to_f(x: float, y: float, z: float) -> tuple[float, float, float]:
+        return (r00 * x + r10 * y + r20 * z, r01 * x + r11 * y + r21 * z, r02 * x + r12 * y + r22 * z)
+
+    pwy = geometry.p_wy_m
+    n_f = to_f(R[2], R[5], R[8])
+    p_f = to_f(W[0] + pwy * R[1] - ox, W[1] + pwy * R[4] - oy, W[2] + pwy * R[7] - oz)
+    d = geometry.tool_arm_length_m + (p_f[0] * n_f[0] + p_f[1] * n_f[1] + p_f[2] * n_f[2])
+    x_f, y_f = to_f(R[0], R[3], R[6]), to_f(R[1], R[4], R[7])  # R_fm R_mw, columns
     c, s = math.cos(t.t_p6_rad), math.sin(t.t_p6_rad)
-    Rb = R_fm @ R_mw @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return n_f, d, tuple(Rb.reshape(9).tolist())
+    Rb = (
+        c * x_f[0] + s * y_f[0], c * y_f[0] - s * x_f[0], n_f[0],
+        c * x_f[1] + s * y_f[1], c * y_f[1] - s * x_f[1], n_f[1],
+        c * x_f[2] + s * y_f[2], c * y_f[2] - s * x_f[2], n_f[2],
+    )  # fmt: skip
+    return np.array(n_f), d, Rb

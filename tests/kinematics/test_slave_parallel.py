@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from console.kinematics import _slave_parallel as _sp
 from console.kinematics import slave
 from console.kinematics._slave_parallel import platform_pose
 from console.kinematics.limits import WorkspaceError
@@ -134,3 +135,91 @@ def _tilted_lengths(zyz, d):
     serial = slave.SerialJoints(*R.as_euler("ZYX"), d, 0.0, 0.0)
     T = slave.forward_kinematics(slave.SlaveJoints(serial, NO_ACT))
     return np.array(slave.inverse_kinematics(T).actuators[:3])
+
+
+# Differential tests of the float fast paths against plain numpy references.
+
+
+def _random_platform(rng):
+    """Platform joints (t1, t2, t4, t5) and a t3 around the workspace."""
+    return tuple(rng.uniform(-0.6, 0.6, 4)), float(rng.uniform(0.15, 0.38))
+
+
+def test_analytic_jacobian_equals_central_differences():
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(200):
+        x, t3 = _random_platform(rng)
+        J = np.array(_sp._jacobian(x, t3, GEOM))
+        J_num = np.empty((4, 4))
+        for j in range(4):
+            xp, xm = np.array(x), np.array(x)
+            xp[j] += h
+            xm[j] -= h
+            rp, rm = _sp._residuals(xp, t3, 0.0, 0.0, GEOM), _sp._residuals(xm, t3, 0.0, 0.0, GEOM)
+            J_num[:, j] = (np.array(rp) - np.array(rm)) / (2 * h)
+        np.testing.assert_allclose(J, J_num, rtol=0, atol=1e-9)
+
+
+def _solve_platform_fd(t3, l1, l2, seed, geometry):
+    """The reference: Newton with a forward-difference Jacobian and numpy's solver."""
+
+    def res(x):
+        return np.array(_sp._residuals(x, t3, l1, l2, geometry))
+
+    x = np.array(seed, dtype=float)
+    r = res(x)
+    for _ in range(_sp.PARALLEL_FK_MAX_ITER):
+        if np.max(np.abs(r)) < _sp.PARALLEL_FK_TOL_M:
+            break
+        J = np.empty((4, 4))
+        for j in range(4):
+            xp = x.copy()
+            xp[j] += 1e-7
+            J[:, j] = (res(xp) - r) / 1e-7
+        step = np.linalg.solve(J, -r)
+        for _ in range(20):
+            r_new = res(x + step)
+            if np.all(np.isfinite(r_new)) and np.max(np.abs(r_new)) < np.max(np.abs(r)):
+                break
+            step = step / 2
+        x, r = x + step, r_new
+    return x
+
+
+@settings(max_examples=60, deadline=None)
+@given(workspace, st.floats(1e-6, 2e-2), st.integers(0, 2**32 - 1))
+def test_solve_platform_equals_the_finite_difference_newton(joints, offset, seed):
+    pj = slave.parallel_joints(joints)
+    start = np.array([pj.t_p1_rad, pj.t_p2_rad, pj.t_p4_rad, pj.t_p5_rad])
+    start = start + offset * np.random.default_rng(seed).standard_normal(4)
+    fast = _sp.solve_platform(pj.t_p3_m, pj.l1_m, pj.l2_m, tuple(start), GEOM)
+    ref = _solve_platform_fd(pj.t_p3_m, pj.l1_m, pj.l2_m, start, GEOM)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast, (pj.t_p1_rad, pj.t_p2_rad, pj.t_p4_rad, pj.t_p5_rad), atol=1e-11)
+
+
+def test_float_linear_solve_equals_numpy():
+    rng = np.random.default_rng(1)
+    for _ in range(500):
+        A, y = rng.standard_normal((4, 4)), rng.standard_normal(4)
+        np.testing.assert_allclose(_sp._solve4(A.tolist(), y.tolist()), np.linalg.solve(A, y), atol=1e-10)
+    assert _sp._solve4([[1.0, 2.0, 0, 0], [2.0, 4.0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], [1.0] * 4) is None
+
+
+def test_shaft_from_platform_equals_the_matrix_form():
+    rng = np.random.default_rng(2)
+    G = GEOM.T_m_f
+    for _ in range(200):
+        x, t3 = _random_platform(rng)
+        pj = slave.ParallelJoints(x[0], x[1], t3, x[2], x[3], 0.3, 0.3, float(rng.uniform(-3, 3)))
+        n_f, d, Rb = _sp.shaft_from_platform(pj, GEOM)
+        R, W = platform_pose(pj.t_p1_rad, pj.t_p2_rad, pj.t_p3_m, pj.t_p4_rad, pj.t_p5_rad)
+        R_fm, R_mw = G[:3, :3].T, np.array(R).reshape(3, 3)
+        n_ref = R_fm @ R_mw[:, 2]
+        p_f = R_fm @ (np.array(W) + GEOM.p_wy_m * R_mw[:, 1] - G[:3, 3])
+        c, s = math.cos(pj.t_p6_rad), math.sin(pj.t_p6_rad)
+        Rb_ref = R_fm @ R_mw @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        np.testing.assert_allclose(n_f, n_ref, atol=1e-15)
+        assert d == pytest.approx(GEOM.tool_arm_length_m + p_f @ n_ref, abs=1e-15)
+        np.testing.assert_allclose(np.array(Rb).reshape(3, 3), Rb_ref, atol=1e-15)
