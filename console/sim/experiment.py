@@ -17,6 +17,7 @@ import numpy as np
 
 from console.plant import operator as op
 from console.sim.liveconfig import LiveConfig, apply_patch, default_config
+from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.world import World, WorldParams
 from console.teleop.metrics import task_metrics
 
@@ -119,9 +120,7 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
         err[k] = x_m - world.slave.T_measured[:3, 3]
         energy[k] = world.energy_j
         if task == "pointing":
-            goal = world.p_slave0 + world.config.scale * (
-                np.diag([1.0, -1.0, -1.0]) @ np.array(POINTING_TARGETS_M[-1])
-            )
+            goal = world.p_slave0 + world.config.scale * (R_FULCRUM_MASTER @ np.array(POINTING_TARGETS_M[-1]))
             target_err[k] = world.slave.T_measured[:3, 3] - goal
         overrides += bool(world.safety_active)
         if progress is not None and k % PROGRESS_EVERY == 0:

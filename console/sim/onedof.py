@@ -265,6 +265,8 @@ def simulate(
     chunk = max(1, min(n_steps, 2**19 // max(1, x_m.size)))  # the hand's drive, a block of samples at once
     a_m = a_s = zeros
     f_h = zeros
+    contact_c = contact
+    c = np.where(contact, cs_cont, cs_free)
 
     for k in range(n_steps):
         j = k % chunk
@@ -309,8 +311,10 @@ def simulate(
 
         # Master with the hand's spring and damper inside the held input.
         xm_new, vm_new = cm[0] * x_m + cm[1] * v_m + cm[2] * (u_h - f_m)
-        # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start.
-        c = np.where(contact, cs_cont, cs_free)
+        # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start
+        # (coefficients re-selected only when some item touches or leaves the tissue).
+        if (contact != contact_c).any():
+            c, contact_c = np.where(contact, cs_cont, cs_free), contact
         xs_new, vs_new = c[0] * x_s + c[1] * v_s + c[2] * (f_s + kx_w * contact)
 
         energy = energy + f_m * (xm_new - x_m) - f_s * (xs_new - x_s)

@@ -12,9 +12,10 @@ import numpy as np
 from console.kinematics import se3
 
 #: Registration of the master base frame (z up, stylus along -y) to the slave's fulcrum frame (z into the
-#: patient), spatially consistent as the report asks: handle up moves the tool up (out of the patient),
-#: handle right moves it right.
-R_FULCRUM_MASTER = np.diag([1.0, -1.0, -1.0])
+#: patient), spatially consistent as the report asks, for the surgeon at the console facing the patient as
+#: the scene places them: handle up moves the tool up (out of the patient), handle pushed away from the
+#: surgeon moves the tool away, handle to the right moves it to the right.
+R_FULCRUM_MASTER = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:

@@ -90,6 +90,8 @@ class World:
         self.params = params or WorldParams(**kwargs)
         self.config = config or default_config()
         self.surface = default_surface()
+        self.tissue_revision = 0
+        self.tissue_name = "default"
         self.events = EventLog(256)
         self.estop_requested = False
         self.reset_requested = False

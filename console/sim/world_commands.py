@@ -48,11 +48,30 @@ def handle(w, command):
         w._realign()
         return {"mode": w.mode}
     if isinstance(command, cmd.SetTissueMesh):
-        w.surface = tissue_mod.MeshSurface.from_arrays(
-            np.asarray(command.vertices_m, float), np.asarray(command.faces, int)
-        )
-        return {"tissue": command.name}
+        return _set_tissue_mesh(w, command)
     raise ValueError(f"unknown command {type(command).__name__}")
+
+
+#: A tissue mesh larger than this is refused (the contact query must stay cheap at 1 kHz).
+MAX_TISSUE_FACES = 200_000
+
+
+def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
+    """A triangle mesh in the fulcrum frame (e.g. a reconstructed surface) becomes the tissue."""
+    v = np.asarray(c.vertices_m, dtype=float)
+    f = np.asarray(c.faces)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.all(np.isfinite(v)):
+        raise ValueError("tissue mesh: vertices_m must be finite, shape (V >= 3, 3)")
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) < 1 or not np.issubdtype(f.dtype, np.integer):
+        raise ValueError("tissue mesh: faces must be integers, shape (F >= 1, 3)")
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError("tissue mesh: a face index is outside the vertex list")
+    if len(f) > MAX_TISSUE_FACES:
+        raise ValueError(f"tissue mesh: {len(f)} faces, at most {MAX_TISSUE_FACES}")
+    w.surface = tissue_mod.MeshSurface.from_arrays(v, f.astype(int))
+    w.tissue_revision += 1
+    w.tissue_name = str(c.name)[:64]
+    return {"tissue": w.tissue_name, "revision": w.tissue_revision}
 
 
 def _set_target(w, c: cmd.SetMasterTarget) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.plant import tissue as tissue_mod
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.samples import MODE_CODES, quat_wxyz
 from console.sim.samples import offset as _col
@@ -15,6 +16,30 @@ SNAPSHOT_EVENTS = 8
 
 def _pose_json(p: np.ndarray, R: np.ndarray) -> dict:
     return {"position_m": [float(v) for v in p], "wxyz": [float(v) for v in quat_wxyz(R)]}
+
+
+def tissue_json(w) -> dict:
+    """The tissue surface for the viewer: its kind and shape, and a revision that changes with it."""
+    surf = w.surface
+    out = {"revision": w.tissue_revision, "stiffness_n_per_m": w.config.tissue.stiffness_n_per_m}
+    if isinstance(surf, tissue_mod.BumpPatch | tissue_mod.ParaboloidPatch):
+        out["kind"] = "bump" if isinstance(surf, tissue_mod.BumpPatch) else "paraboloid"
+        out["origin_m"] = _list(surf.origin_m)
+        out["R_fulcrum_patch"] = np.asarray(surf.R_fulcrum_patch).tolist()
+        for f in ("height_m", "width_m", "curvature_per_m"):
+            if hasattr(surf, f):
+                out[f] = float(getattr(surf, f))
+    elif isinstance(surf, tissue_mod.Plane):
+        out.update(kind="plane", point_m=_list(surf.point_m), normal=_list(surf.normal))
+    else:
+        out.update(kind="mesh", name=w.tissue_name)
+    return out
+
+
+def _safety_params_json(w) -> dict:
+    p = w._safety_params()
+    return {"m_kg": p.m_kg, "tau_max_n": p.tau_max_n, "k_min_n_per_m": p.k_min_n_per_m,
+            "k_max_n_per_m": p.k_max_n_per_m}  # fmt: skip
 
 
 def _list(a) -> list[float]:
@@ -71,7 +96,9 @@ def build_snapshot(w) -> dict:
             "normal": _list(inward) if finite else None,
             "events": events,
             "events_total": w.events.total,
+            "params": _safety_params_json(w),
         },
+        "tissue": tissue_json(w),
         "passivity_energy_j": float(w.energy_j),
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},

@@ -5,6 +5,7 @@ import pytest
 
 from console.sim import commands as cmd
 from console.sim.liveconfig import ConfigError
+from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.snapshot import check_snapshot
 from console.sim.world import World
 
@@ -45,9 +46,8 @@ def test_snapshot_has_every_documented_field(world):
 def test_slave_follows_scaled_master_motion(world):
     run(world, 1500, [0.03, 0.0, 0.0])
     moved = world.x_s - np.array([0.0, 0.0, 0.10])
-    # Handle right 3 cm, scale 1:3: tool 1 cm along the fulcrum frame's x.
-    assert moved[0] == pytest.approx(0.01, abs=1e-3)
-    assert abs(moved[1]) < 1e-3 and abs(moved[2]) < 1e-3
+    # Handle 3 cm along the master's x, scale 1:3: the tool 1 cm the same way on screen (fulcrum y).
+    assert np.allclose(moved, R_FULCRUM_MASTER @ np.array([0.01, 0.0, 0.0]), atol=1e-3)
     assert np.linalg.norm(world.slave.T_measured[:3, 3] - world.x_s) < 5e-4
 
 
@@ -103,7 +103,7 @@ def test_clutch_holds_the_slave_and_reengages_without_jump(world):
     xs = run(world, 300)
     assert np.linalg.norm(np.diff(np.vstack([held, xs]), axis=0), axis=1).max() < 2e-4
     xs = run(world, 1500, [0.0, 0.0, 0.0])  # moving right again moves the slave right from there
-    assert world.x_s[0] > held[0] + 5e-3
+    assert (R_FULCRUM_MASTER.T @ (world.x_s - held))[0] > 5e-3
 
 
 def test_estop_latches_until_reset(world):
@@ -184,3 +184,9 @@ def test_lifting_the_tool_off_releases_the_contact_phase(world):
     assert not bool(world.safety_state.in_contact)
     assert np.linalg.norm(world.f_tissue) == 0.0
     assert world.x_s[2] == pytest.approx(0.10, abs=5e-4)
+
+
+def test_registration_matches_how_the_scene_places_the_machines():
+    from console.ui.layout import R_fulcrum_master_base
+
+    assert np.allclose(R_fulcrum_master_base(), R_FULCRUM_MASTER)
