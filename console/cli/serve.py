@@ -16,6 +16,8 @@ tissue patch and the default controller), the 3D scene in the browser and the RE
 Open the viewer URL it prints in a browser: drag the gizmo on the master handle to operate, choose the
 controller, gains and delay in the side panel. Script it over REST with the printed token:
   curl -H "Authorization: Bearer $TOKEN" http://127.0.0.1:8000/api/state
+Drive real devices (or emulated ones in another process) with --slave/--master udp://HOST:PORT, or speak
+the Raven II's ITP with itp://HOST:PORT; a lost link holds the slave until Enable (console/link/PROTOCOL.md).
 Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly. Binds 127.0.0.1 unless --host
 says otherwise (the API then still requires the token; the viewer has no authentication).
 """
@@ -31,8 +33,20 @@ def register(subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="viewer (viser) port (default 8080)")
     p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
-    p.add_argument("--slave", default="sim", metavar="URL", help="slave device: sim (default)")
-    p.add_argument("--master", default="sim", metavar="URL", help="master device: sim (default)")
+    p.add_argument(
+        "--slave",
+        default="sim",
+        metavar="URL",
+        help="slave device: sim (default), udp://HOST:PORT (the console's protocol, e.g. python -m console "
+        "emulate --role slave) or itp://HOST:PORT (the console as a Raven II ITP master)",
+    )
+    p.add_argument(
+        "--master",
+        default="sim",
+        metavar="URL",
+        help="master device: sim (default), udp://HOST:PORT, or itp://HOST:PORT (the console as an ITP "
+        "slave, listening on HOST:PORT)",
+    )
     p.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--recordings-dir", default="recordings", help="where recordings go (default recordings/)")
     p.set_defaults(func=run)
@@ -47,17 +61,24 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not 0 <= value <= 65535:
             raise CliError(f"--{name.replace('_', '-')} must be in 0..65535, got {value}")
+    from console.link import parse_link_url
+
     for role in ("slave", "master"):
-        if getattr(args, role) != "sim":
-            raise CliError(f"--{role} {getattr(args, role)}: only 'sim' is available in this version")
+        try:
+            parse_link_url(getattr(args, role))
+        except ValueError as exc:
+            raise CliError(f"--{role}: {exc}") from None
     settings = Settings(
         host=args.host,
         viewer_port=args.port,
         api_port=args.api_port,
         record=not args.no_record,
         recordings_dir=args.recordings_dir,
+        slave_link=args.slave,
+        master_link=args.master,
     )
-    console = Console(settings, token=resolve_token())
+    world_kwargs = {"slave_link": settings.slave_link, "master_link": settings.master_link}
+    console = Console(settings, token=resolve_token(), world_kwargs=world_kwargs)
     stop = threading.Event()
 
     def on_signal(signum, _frame):
