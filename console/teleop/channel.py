@@ -76,6 +76,7 @@ class Channel:
     _l: int = -1
     _uniform_delay: bool = True
     _rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
+    _clock_slot: np.ndarray = field(default=None, repr=False)  # _clock % L (array mode, on-time packets)
 
     @property
     def capacity(self) -> int:
@@ -141,6 +142,7 @@ def make_channel(
         rng=rng,
         _uniform_delay=bool(B == 0 or delay.min() == delay.max()),
         _rows=np.arange(B),
+        _clock_slot=(-1 - delay) % L,
     )
     _try_scalar(ch)
     return ch
@@ -158,6 +160,7 @@ def _try_scalar(ch: Channel) -> None:
 
 def _leave_scalar(ch: Channel) -> None:
     ch._clock[:], ch._last[:], ch._scalar = ch._c, ch._l, False
+    ch._clock_slot = ch._clock % ch.buf.shape[0]
     ch.buf = np.ascontiguousarray(ch.buf.transpose(0, 2, 1, 3))  # to item-major
     ch.out = ch.out.copy()  # it was a slot of the old buffer
 
@@ -206,18 +209,24 @@ def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
         if ch.loss_prob:
             ch.lost[slot] = ch.rng.random(B) < ch.loss_prob
     clock = np.maximum(ch._clock, np.minimum(ch._clock + (1 + ch.max_skip), k - ch.delay))
-    ch._clock = clock
     if ch.jitter_max == 0 and ch.loss_prob == 0.0:
-        # Every packet up to the clock has arrived: deliver the clock's own packet.
+        # Every packet up to the clock has arrived: deliver the clock's own packet. Its slot follows the
+        # clock by increments (an integer modulo per item costs more than the rest of this branch).
+        slot_of = ch._clock_slot + (clock - ch._clock)
+        slot_of -= L * (slot_of >= L)
+        ch._clock_slot = slot_of
         stamp = clock
     else:
         stamp = _newest_arrived(ch, clock, k)
+        slot_of = stamp % L
+    ch._clock = clock
     fresh = stamp > ch._last
     all_fresh = fresh.all()
     if not all_fresh:
         stamp = np.where(fresh, stamp, ch._last)
     ch._last = stamp
-    rows = np.take(buf.reshape(L * B, M, n), (stamp % L) * B + ch._rows, axis=0)  # (B, MSG_LEN, n)
+    # Held items fetch a stale row here and get their kept message back just below.
+    rows = np.take(buf.reshape(L * B, M, n), slot_of * B + ch._rows, axis=0)  # (B, MSG_LEN, n)
     if not all_fresh:
         # A held item keeps its earlier message, which may since have been overwritten in the buffer.
         rows[~fresh] = ch.out.transpose(1, 0, 2)[~fresh]
