@@ -10,6 +10,8 @@ Workman, *Digital Control of Dynamic Systems*, 3rd ed., section 4.3.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 #: Below this ``b dt / m`` the exponentials are replaced by their series (avoids 0/0 when b = 0).
@@ -23,6 +25,12 @@ def mass_damper_zoh(
 
     All arguments broadcast element-wise; ``mass > 0``, ``damping >= 0``. Returns ``(x_new, v_new)``.
     """
+    if isinstance(mass, float | int) and isinstance(damping, float | int):
+        # Scalar parameters (the loop's tool tip, every tick): the coefficients once per parameter set.
+        a, phi1, phi2 = _coefficients(float(mass), float(damping), float(dt_s))
+        acc = np.asarray(force, dtype=float) / mass
+        v = np.asarray(v, dtype=float)
+        return x + v * phi1 + acc * phi2, v * (1.0 - a * phi1) + acc * phi1
     mass = np.asarray(mass, dtype=float)
     a = np.asarray(damping, dtype=float) / mass  # decay rate 1/s
     adt = a * dt_s
@@ -39,3 +47,16 @@ def mass_damper_zoh(
     v_new = v * (1.0 - a * phi1) + acc * phi1  # e^{-a dt} = 1 - a phi1
     x_new = x + v * phi1 + acc * phi2
     return x_new, v_new
+
+
+@functools.lru_cache(maxsize=64)
+def _coefficients(mass: float, damping: float, dt_s: float) -> tuple[float, float, float]:
+    """``(a, phi1, phi2)`` of :func:`mass_damper_zoh` for scalar parameters, computed by its array path."""
+    a = np.asarray(damping, dtype=float) / np.asarray(mass, dtype=float)
+    adt = a * dt_s
+    if not adt < _SMALL_DECAY:  # NaN takes this branch too, as in the array path
+        phi1 = -np.expm1(-adt) / a
+        phi2 = (dt_s - phi1) / a
+    else:
+        phi1, phi2 = dt_s - 0.5 * a * dt_s**2, 0.5 * dt_s**2
+    return float(a), float(phi1), float(phi2)

@@ -37,6 +37,7 @@ References: Cavusoglu (1997) eq. (4.1), section 4.1, tables 2.1-2.3.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -217,6 +218,21 @@ def step(
     if command.shape != state.position_si.shape:
         raise ValueError(f"command shape {command.shape} != state shape {state.position_si.shape}")
     in_flight, arrived = delay_step(state.in_flight, command)
+    lag = _per_axis(params, dt_s, command.shape)
+    if lag:
+        # The loop's case, one set of axes: floats, each numpy call on 3 elements costing more than its math.
+        held, free = [], []
+        for (gain, max_dy, lo, hi), u, y in zip(
+            lag, arrived.tolist(), state.position_si.tolist(), strict=True
+        ):
+            dy = gain * (u - y)
+            dy = -max_dy if dy < -max_dy else dy
+            y_free = y + (max_dy if dy > max_dy else dy)
+            y_new = lo if y_free < lo else y_free
+            held.append(hi if y_new > hi else y_new)
+            free.append(y_free)
+        y_new = np.array(held)
+        return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, np.array(free) != y_new)
     a = lag_pole(params, dt_s)
     y = state.position_si
     dy = (1.0 - a) * (arrived - y)
@@ -226,3 +242,29 @@ def step(
     y_free = y + dy
     y_new = np.clip(y_free, lo, hi)
     return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, y_free != y_new)
+
+
+@functools.lru_cache(maxsize=16)
+def _constants(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
+    """Per axis ``(1 - a, rate_limit dt, lo, hi)`` as :func:`step` computes them; () unless ``shape`` is one
+    ``(n,)`` set of axes the parameters broadcast to."""
+    if len(shape) != 1:
+        return ()
+    cols = (
+        1.0 - lag_pole(params, dt_s),
+        np.asarray(params.rate_limit_si, dtype=float) * dt_s,
+        np.asarray(params.position_min_si),
+        np.asarray(params.position_max_si),
+    )
+    try:
+        cols = [np.broadcast_to(c, shape).astype(float).tolist() for c in cols]
+    except ValueError:
+        return ()
+    return tuple(zip(*cols, strict=True))
+
+
+def _per_axis(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
+    try:
+        return _constants(params, dt_s, shape)
+    except TypeError:  # array-valued parameters (a sweep)
+        return ()

@@ -168,6 +168,9 @@ def step(
     params: LeadScrewParams, state: LeadScrewState, inputs: LeadScrewInputs, dt_s: float
 ) -> tuple[LeadScrewState, LeadScrewOutput]:
     """Advance every axis by one sample (see module docstring for the contact scheme)."""
+    fast = _step_floats(params, state, inputs, dt_s)
+    if fast is not None:
+        return fast
     a = _arrays(params)
     m_m, m_l, half = a.m_motor, a.m_load, a.half_gap
     tau_cmd = np.asarray(inputs.motor_torque_cmd_nm, dtype=float)
@@ -213,3 +216,113 @@ def step(
     x_l_new = x_l_new + correction * m_m / m_pair
     out = LeadScrewOutput(tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop)
     return LeadScrewState(x_m_new, vm, x_l_new, vl), out
+
+
+# Fast path for the loop: one unbatched set of axes with hashable (tuple) parameters, in floats. On arrays
+# of four elements each numpy call costs more than the arithmetic, and this step runs every tick.
+# tests/plant check it against the array path above.
+
+
+class _Axis(NamedTuple):
+    """One axis' parameters for a given ``dt_s``, with the constant sub-expressions of :func:`step`."""
+
+    ratio: float
+    tau_limit: float
+    m_motor: float
+    m_load: float
+    m_pair: float
+    viscous: tuple  # (damping, mass, decay) of the motor and the load
+    dv_load: float  # friction impulse / load mass
+    dv_pair: float  # friction impulse / pair mass
+    half: float
+    lo: float
+    hi: float
+
+
+@functools.lru_cache(maxsize=16)
+def _axes(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
+    """Per-axis constants; empty when the parameters do not broadcast to one ``(n,)`` set of axes."""
+    a = _Arrays(*np.broadcast_arrays(*_compute_arrays(params)))
+    if a.ratio.ndim != 1:
+        return ()
+    # The decays as the array path computes them (np.exp on the same arrays), so both agree to the bit.
+    decay_m, decay_l = np.exp(-a.b_motor / a.m_motor * dt_s), np.exp(-a.b_load / a.m_load * dt_s)
+    out = []
+    for i in range(len(a.ratio)):
+        m_m, m_l, b_m, b_l = float(a.m_motor[i]), float(a.m_load[i]), float(a.b_motor[i]), float(a.b_load[i])
+        impulse = float(a.friction[i]) * dt_s
+        visc = ((b_m, m_m, float(decay_m[i])), (b_l, m_l, float(decay_l[i])))
+        out.append(
+            _Axis(float(a.ratio[i]), float(a.tau_limit[i]), m_m, m_l, m_m + m_l, visc, impulse / m_l,
+                  impulse / (m_m + m_l), float(a.half_gap[i]), float(a.lo[i]), float(a.hi[i]))
+        )  # fmt: skip
+    return tuple(out)
+
+
+def _viscous(v: float, force: float, damping: float, mass: float, decay: float, dt_s: float) -> float:
+    if damping > 0:
+        steady = force / damping
+        return steady + (v - steady) * decay
+    return v + force / mass * dt_s
+
+
+def _coulomb_float(v: float, dv: float) -> float:
+    if abs(v) <= dv:
+        return 0.0
+    return v - dv if v > 0 else v + dv  # NaN stays NaN, as with np.sign
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x  # NaN passes through, as with np.clip
+
+
+def _step_floats(params, state, inputs, dt_s):
+    """:func:`step` for one ``(n,)`` set of axes and hashable parameters; None when that does not apply."""
+    try:
+        axes = _axes(params, dt_s)
+    except TypeError:  # array-valued parameters (a sweep)
+        return None
+    n = len(axes)
+    cols = [state.x_motor_si, state.v_motor_si, state.x_load_si, state.v_load_si, *inputs]
+    cols = [np.asarray(c) for c in cols]
+    if n == 0 or any(c.shape != (n,) for c in cols):
+        return None
+    rows = []
+    for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(axes, *(c.tolist() for c in cols), strict=True):
+        tau_cmd = float(tau_cmd)
+        tau = _clip(tau_cmd, -ax.tau_limit, ax.tau_limit)
+        (b_m, m_m, decay_m), (b_l, m_l, decay_l) = ax.viscous
+        vm = _viscous(v_m, tau / ax.ratio, b_m, m_m, decay_m, dt_s)
+        vl_no_friction = _viscous(v_l, float(f_load), b_l, m_l, decay_l, dt_s)
+        vl = _coulomb_float(vl_no_friction, ax.dv_load)
+        gap = x_m - x_l
+        predicted = gap + dt_s * (vm - vl)
+        half, m_pair = ax.half, ax.m_pair
+        over = predicted > half
+        engaged = over or predicted < -half
+        if engaged:
+            v_pair = _coulomb_float((m_m * vm + m_l * vl_no_friction) / m_pair, ax.dv_pair)
+            v_rel = ((half if over else -half) - gap) / dt_s
+            vm = v_pair + m_l / m_pair * v_rel
+            vl = v_pair - m_m / m_pair * v_rel
+        x_m_new = x_m + dt_s * vm
+        x_l_new = x_l + dt_s * vl
+        lo, hi = ax.lo, ax.hi
+        at_stop = x_l_new <= lo or x_l_new >= hi
+        if (x_l_new <= lo and vl < 0) or (x_l_new >= hi and vl > 0):
+            vl = 0.0
+        x_l_new = _clip(x_l_new, lo, hi)
+        gap_new = x_m_new - x_l_new
+        clamped_gap = _clip(gap_new, -half, half)
+        if gap_new != clamped_gap:
+            if at_stop:  # a motor pushing the load into its stop is blocked w/2 beyond it
+                vm = vl
+                x_m_new = x_l_new + clamped_gap
+            else:  # round-off drift: split the correction by mass
+                correction = gap_new - clamped_gap
+                x_m_new = x_m_new - correction * m_l / m_pair
+                x_l_new = x_l_new + correction * m_m / m_pair
+        rows.append((x_m_new, vm, x_l_new, vl, tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop))
+    xm_out, vm_out, xl_out, vl_out, tau_out, sat, eng, gap_out, stop = zip(*rows, strict=True)
+    out = LeadScrewOutput(np.array(tau_out), np.array(sat), np.array(eng), np.array(gap_out), np.array(stop))
+    return LeadScrewState(np.array(xm_out), np.array(vm_out), np.array(xl_out), np.array(vl_out)), out

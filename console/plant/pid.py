@@ -22,6 +22,7 @@ sections 3.3-3.5 (derivative filtering, set-point weighting, integrator windup).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -89,6 +90,9 @@ def step(
     """One controller sample; returns the new state and the output to apply over the next sample."""
     if dt_s <= 0:
         raise ValueError(f"dt_s must be positive, got {dt_s}")
+    fast = _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si)
+    if fast is not None:
+        return fast
     y = np.asarray(measurement_si, dtype=float)
     e = deadband(np.asarray(setpoint_si, dtype=float) - y, params.deadband_si)
     tf = np.asarray(params.derivative_filter_s, dtype=float)
@@ -102,3 +106,69 @@ def step(
     lim = np.asarray(params.integrator_limit_si, dtype=float)
     integral = np.clip(state.integral_si + grow, -lim, lim)
     return PIDState(integral, d, y.copy()), PIDOutput(u, u_star, high | low, e)
+
+
+# Fast path for the loop: one unbatched ``(n,)`` controller with hashable parameters, in floats (on four
+# joints each numpy call costs more than its arithmetic). tests/plant check it against the array path.
+
+_FIELDS = ("kp", "ki", "kd", "derivative_filter_s", "output_min_si", "output_max_si", "integrator_limit_si",
+           "conditional_integration", "deadband_si")  # fmt: skip
+
+
+@functools.lru_cache(maxsize=16)
+def _per_joint(params: PIDParams, n: int) -> tuple[tuple, ...]:
+    """Each joint's parameters as floats (and the flag as a bool), in the order of ``_FIELDS``; () if the
+    parameters do not broadcast to ``(n,)``."""
+    try:
+        cols = [np.broadcast_to(np.asarray(getattr(params, f)), (n,)).tolist() for f in _FIELDS]
+    except ValueError:
+        return ()
+    return tuple(
+        (*(float(v) for v in row[:7]), bool(row[7]), float(row[8])) for row in zip(*cols, strict=True)
+    )
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` on floats: ``min(max(x, lo), hi)``, NaN passing through."""
+    m = lo if x < lo else x
+    return hi if m > hi else m
+
+
+def _deadband(e: float, w: float) -> float:
+    sign = 1.0 if e > 0 else -1.0 if e < 0 else e  # 0 stays 0, NaN stays NaN (np.sign)
+    return sign * max(abs(e) - w, 0.0)
+
+
+def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si):
+    """:func:`step` for one ``(n,)`` controller with hashable parameters; None when that does not apply."""
+    cols = [np.asarray(c) for c in (*state, setpoint_si, measurement_si)]
+    n = cols[0].shape[0] if cols[0].ndim == 1 else 0
+    if n == 0 or any(c.shape != (n,) for c in cols):
+        return None
+    ff = np.asarray(feedforward_si)
+    if ff.shape not in ((), (n,)):
+        return None
+    try:
+        joints = _per_joint(params, n)
+    except TypeError:  # array-valued parameters (a sweep)
+        return None
+    if not joints:
+        return None
+    ffs = [ff.item()] * n if ff.ndim == 0 else ff.tolist()
+    rows = []
+    for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), integ, d_prev, y_prev, r, y, f in zip(
+        joints, *(c.tolist() for c in cols), ffs, strict=True
+    ):
+        y = float(y)
+        e = _deadband(r - y, w)
+        d = (tf * d_prev - kd * (y - y_prev)) / (tf + dt_s)
+        u_star = kp * e + integ + d + f
+        u = _clip(u_star, u_min, u_max)
+        high, low = u_star > u, u_star < u
+        grow = ki * e * dt_s
+        if cond and ((high and grow > 0) or (low and grow < 0)):
+            grow = 0.0
+        rows.append((_clip(integ + grow, -lim, lim), d, y, u, u_star, high or low, e))
+    integral, deriv, y_out, u, u_star, sat, e = zip(*rows, strict=True)
+    out = PIDOutput(np.array(u), np.array(u_star), np.array(sat), np.array(e))
+    return PIDState(np.array(integral), np.array(deriv), np.array(y_out)), out

@@ -34,6 +34,8 @@ pseudonormal", IEEE TVCG 11(3), 2005.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -100,6 +102,15 @@ def contact(
             np.zeros_like(p), np.full(p.shape[:-1], -np.inf), np.zeros_like(p), np.zeros(p.shape[:-1], bool)
         )
     sd = surface.signed_distance(p)
+    k, b = params.stiffness_n_per_m, params.damping_n_s_per_m
+    if p.shape == (3,) and isinstance(k, float | int) and isinstance(b, float | int):
+        # One tip with scalar parameters (the loop, every tick): the same law in floats.
+        n = sd.normal.tolist()
+        x = -float(sd.distance_m)
+        vx, vy, vz = v.tolist()
+        push = k * x + b * -(vx * n[0] + vy * n[1] + vz * n[2])
+        f = (push if push > 0.0 or push != push else 0.0) if x > 0 else 0.0  # NaN as np.maximum keeps it
+        return Contact(np.array([f * n[0], f * n[1], f * n[2]]), np.float64(x), sd.normal, np.bool_(x > 0))
     penetration = -sd.distance_m
     rate = -np.einsum("...i,...i->...", v, sd.normal)
     magnitude = spring_force_n(penetration, params, rate)
@@ -163,7 +174,16 @@ class _HeightField:
         """``(h, h_u, h_v)``."""
         raise NotImplementedError
 
+    def _height_floats(self, u: float, v: float) -> tuple[float, float, float] | None:
+        """:meth:`height` in floats for one point, or None (then the array form is used)."""
+        return None
+
     def signed_distance(self, p_m: np.ndarray) -> SignedDistance:
+        p = np.asarray(p_m, dtype=float)
+        if p.shape == (3,):
+            fast = self._signed_distance_floats(p.tolist())
+            if fast is not None:
+                return fast
         p_patch = (np.asarray(p_m, dtype=float) - self.origin_m) @ self.R_fulcrum_patch
         u, v, z = p_patch[..., 0], p_patch[..., 1], p_patch[..., 2]
         h, hu, hv = self.height(u, v)
@@ -172,6 +192,32 @@ class _HeightField:
         d = (z - h) / grad_norm
         n = n_patch @ self.R_fulcrum_patch.T
         return SignedDistance(d, n, np.asarray(p_m, dtype=float) - d[..., None] * n)
+
+    def _signed_distance_floats(self, p: list[float]) -> SignedDistance | None:
+        """:meth:`signed_distance` of one point in floats (it runs twice a tick in the loop)."""
+        R, o = self._R_rows, self._origin
+        dx, dy, dz = p[0] - o[0], p[1] - o[1], p[2] - o[2]
+        u = dx * R[0][0] + dy * R[1][0] + dz * R[2][0]
+        v = dx * R[0][1] + dy * R[1][1] + dz * R[2][1]
+        z = dx * R[0][2] + dy * R[1][2] + dz * R[2][2]
+        hh = self._height_floats(u, v)
+        if hh is None:
+            return None
+        h, hu, hv = hh
+        g = math.sqrt(1.0 + hu * hu + hv * hv)
+        nu, nv, nz = -hu / g, -hv / g, 1.0 / g
+        d = (z - h) / g
+        n = [r[0] * nu + r[1] * nv + r[2] * nz for r in R]
+        closest = [p[0] - d * n[0], p[1] - d * n[1], p[2] - d * n[2]]
+        return SignedDistance(np.float64(d), np.array(n), np.array(closest))
+
+    @functools.cached_property
+    def _R_rows(self) -> list[list[float]]:
+        return self.R_fulcrum_patch.tolist()
+
+    @functools.cached_property
+    def _origin(self) -> list[float]:
+        return self.origin_m.tolist()
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,6 +231,13 @@ class BumpPatch(_HeightField):
         h = self.height_m * np.exp(-(u**2 + v**2) / (2.0 * self.width_m**2))
         return h, -u / self.width_m**2 * h, -v / self.width_m**2 * h
 
+    def _height_floats(self, u: float, v: float) -> tuple[float, float, float] | None:
+        if not (isinstance(self.height_m, float) and isinstance(self.width_m, float)):
+            return None
+        w2 = self.width_m**2
+        h = self.height_m * math.exp(-(u * u + v * v) / (2.0 * w2))  # u * u: float ** raises on overflow
+        return h, -u / w2 * h, -v / w2 * h
+
 
 @dataclass(frozen=True, eq=False)
 class ParaboloidPatch(_HeightField):
@@ -195,6 +248,10 @@ class ParaboloidPatch(_HeightField):
     def height(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = self.curvature_per_m
         return -0.5 * c * (u**2 + v**2), -c * u, -c * v
+
+    def _height_floats(self, u: float, v: float) -> tuple[float, float, float] | None:
+        c = self.curvature_per_m
+        return (-0.5 * c * (u * u + v * v), -c * u, -c * v) if isinstance(c, float) else None
 
 
 # Region codes of the closest feature on a triangle (a, b, c): face, vertices, edges ab, bc, ca.

@@ -183,3 +183,24 @@ def test_batched_hydraulics_equal_per_item():
         for i in range(5):
             singles[i], o = hydraulics.step(P, singles[i], u[i], dt)
             np.testing.assert_array_equal(out.position_si[i], o.position_si)
+
+
+@pytest.mark.parametrize("rate_limit", [(math.inf,) * 3, hydraulics.TABLE_2_3_RATE_LIMIT_SI])
+def test_float_path_equals_the_array_path(rate_limit):
+    dt = 1e-3
+    params = dataclasses.replace(P, rate_limit_si=rate_limit)
+    # Array-valued stops make the parameters unhashable: step takes its array path.
+    arrays = dataclasses.replace(
+        params,
+        position_min_si=np.array(params.position_min_si),
+        position_max_si=np.array(params.position_max_si),
+    )
+    rng = np.random.default_rng(13)
+    fast = ref = hydraulics.init(params, dt)
+    for _ in range(2000):
+        u = rng.uniform(-1.5, 1.5, 3) * np.array([1.0, 2.0, 0.01])
+        fast, fast_out = hydraulics.step(params, fast, u, dt)
+        ref, ref_out = hydraulics.step(arrays, ref, u, dt)
+        np.testing.assert_array_equal(fast.position_si, ref.position_si)
+        np.testing.assert_array_equal(fast_out.at_stop, ref_out.at_stop)
+        np.testing.assert_array_equal(fast.in_flight.buffer, ref.in_flight.buffer)

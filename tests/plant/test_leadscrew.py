@@ -143,3 +143,48 @@ def test_batched_lead_screws_equal_per_item():
             singles[i], o = leadscrew.step(p_i, singles[i], LeadScrewInputs(tau[i], Z4), DT)
             np.testing.assert_allclose(batch.x_load_si[i], singles[i].x_load_si, rtol=0, atol=1e-15)
             np.testing.assert_array_equal(out.engaged[i], o.engaged)
+
+
+def _as_arrays(params):
+    """The same parameters as arrays: unhashable, so :func:`leadscrew.step` takes its array path."""
+    return dataclasses.replace(
+        params, **{f.name: np.asarray(getattr(params, f.name)) for f in dataclasses.fields(params)}
+    )
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        P,
+        dataclasses.replace(P, motor_damping_nm_s_per_rad=(0.0, 1e-5, 0.0, 1e-5), load_damping_si=(0.0,) * 4),
+    ],
+    ids=["default", "undamped"],
+)
+def test_float_path_equals_the_array_path(params):
+    rng = np.random.default_rng(11)
+    arrays = _as_arrays(params)
+    lo, hi = np.array(params.stroke_min_si), np.array(params.stroke_max_si)
+    state = leadscrew.init(params)
+    for k in range(3000):
+        if k % 500 == 0:  # a fresh random state, some loads at or beyond a stop
+            x_l = rng.uniform(lo - 0.01, hi + 0.01)
+            gap = rng.uniform(-0.6, 0.6, 4) * W
+            v = rng.normal(0, 0.5, (2, 4))
+            state = leadscrew.LeadScrewState(x_l + gap, v[0], x_l, v[1])
+        tau = rng.normal(0, 0.08, 4)
+        load = rng.normal(0, 3.0, 4) * (rng.random(4) < 0.5)
+        fast, fast_out = leadscrew.step(params, state, LeadScrewInputs(tau, load), DT)
+        ref, ref_out = leadscrew.step(arrays, state, LeadScrewInputs(tau, load), DT)
+        for a, b in zip((*fast, *fast_out), (*ref, *ref_out), strict=True):
+            assert a.shape == b.shape and a.dtype == b.dtype
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        state = fast
+
+
+def test_float_path_passes_non_finite_commands_like_the_array_path():
+    state = leadscrew.init(P)
+    tau = np.array([np.nan, np.inf, -np.inf, 0.0])
+    fast, fast_out = leadscrew.step(P, state, LeadScrewInputs(tau, Z4), DT)
+    ref, ref_out = leadscrew.step(_as_arrays(P), state, LeadScrewInputs(tau, Z4), DT)
+    for a, b in zip((*fast, *fast_out), (*ref, *ref_out), strict=True):
+        np.testing.assert_array_equal(a, b)

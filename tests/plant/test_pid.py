@@ -207,3 +207,52 @@ def test_deadband_stops_the_limit_cycle_within_the_band(deadband_m):
     assert np.all(np.abs(vel[-3000:]) < 1e-9)  # at rest (round-off only)
     assert np.ptp(err[-3000:]) < 1e-9
     assert abs(err[-1]) <= deadband_m
+
+
+def _as_arrays(params):
+    """The same parameters as arrays: unhashable, so :func:`pid.step` takes its array path."""
+    fields = dataclasses.fields(params)
+    return dataclasses.replace(params, **{f.name: np.asarray(getattr(params, f.name)) for f in fields})
+
+
+@pytest.mark.parametrize("feedforward", ["none", "scalar", "array"])
+def test_float_path_equals_the_array_path(feedforward):
+    rng = np.random.default_rng(12)
+    for trial in range(20):
+        params = PIDParams(
+            kp=tuple(rng.uniform(0, 300, 4)),
+            ki=tuple(rng.uniform(0, 1500, 4)) if trial % 2 else 40.0,
+            kd=tuple(rng.uniform(0, 5, 4)),
+            derivative_filter_s=(0.0, 2e-3, 1e-2, 0.0) if trial % 3 else 2e-3,
+            output_min_si=-0.1,
+            output_max_si=(0.1, 0.05, math.inf, 0.2),
+            integrator_limit_si=tuple(rng.uniform(0.01, 0.1, 4)) if trial % 2 else math.inf,
+            conditional_integration=(True, False, True, False) if trial % 2 else True,
+            deadband_si=tuple(rng.uniform(0, 1e-3, 4)),
+        )
+        arrays = _as_arrays(params)
+        state = pid.PIDState(*rng.normal(0, 0.05, (3, 4)))
+        for _ in range(100):
+            r, y = rng.normal(0, 1e-3, 4), rng.normal(0, 1e-3, 4)
+            ff = {"none": 0.0, "scalar": float(rng.normal(0, 0.01)), "array": rng.normal(0, 0.01, 4)}[
+                feedforward
+            ]
+            fast, fast_out = pid.step(params, state, r, y, DT, ff)
+            ref, ref_out = pid.step(arrays, state, r, y, DT, ff)
+            for a, b in zip((*fast, *fast_out), (*ref, *ref_out), strict=True):
+                assert a.shape == b.shape and a.dtype == b.dtype
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+            state = fast
+
+
+def test_float_path_passes_non_finite_values_like_the_array_path():
+    params = PIDParams(
+        kp=2.0, ki=1.0, deadband_si=(0.0, 1e-3, 0.0, 1e-3), output_min_si=-1.0, output_max_si=1.0
+    )
+    state = pid.init(np.zeros(4))
+    r = np.array([np.nan, np.inf, -np.inf, 0.0])
+    y = np.array([0.0, 0.0, 1.0, np.nan])
+    fast = pid.step(params, state, r, y, DT)
+    ref = pid.step(_as_arrays(params), state, r, y, DT)
+    for a, b in zip((*fast[0], *fast[1]), (*ref[0], *ref[1]), strict=True):
+        np.testing.assert_array_equal(a, b)

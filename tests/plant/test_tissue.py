@@ -264,3 +264,36 @@ def test_batched_contact_equals_per_item(surface):
         np.testing.assert_allclose(batch.force_n[i, j], one.force_n, atol=1e-12)
         assert batch.in_contact[i, j] == one.in_contact
         assert math.isclose(batch.penetration_m[i, j], float(one.penetration_m), abs_tol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        BumpPatch(np.array([0.0, 0.0, 0.12]), np.diag([1.0, -1.0, -1.0]), 0.008, 0.03),
+        BumpPatch(
+            np.array([0.01, -0.02, 0.1]), tissue.frame_from_normal(np.array([0.3, -0.2, -1.0])), 0.01, 0.02
+        ),
+        ParaboloidPatch(
+            np.array([0.0, 0.01, 0.11]), tissue.frame_from_normal(np.array([-0.1, 0.2, -1.0])), 12.0
+        ),
+    ],
+    ids=["bump", "tilted-bump", "paraboloid"],
+)
+def test_single_point_float_path_equals_the_batched_path(surface):
+    rng = np.random.default_rng(14)
+    p = rng.uniform(-0.05, 0.05, (500, 3)) + np.array([0.0, 0.0, 0.11])
+    v = rng.normal(0, 0.2, p.shape)
+    params = TissueParams(2e3, 4.0)
+    sd_batch = surface.signed_distance(p)
+    c_batch = tissue.contact(surface, params, p, v)
+    for i in range(len(p)):
+        sd = surface.signed_distance(p[i])
+        assert np.ndim(sd.distance_m) == 0 and sd.normal.shape == sd.closest_m.shape == (3,)
+        assert sd.distance_m == pytest.approx(sd_batch.distance_m[i], abs=1e-15)
+        np.testing.assert_allclose(sd.normal, sd_batch.normal[i], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(sd.closest_m, sd_batch.closest_m[i], rtol=0, atol=1e-15)
+        c = tissue.contact(surface, params, p[i], v[i])
+        np.testing.assert_allclose(c.force_n, c_batch.force_n[i], rtol=0, atol=1e-12)
+        assert c.penetration_m == pytest.approx(c_batch.penetration_m[i], abs=1e-15)
+        assert bool(c.in_contact) == bool(c_batch.in_contact[i])
+        np.testing.assert_array_equal(c.normal, sd.normal)
