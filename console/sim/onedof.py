@@ -179,7 +179,9 @@ def simulate(
     shape = _shape(plant, gains, [x_d[0], f_d[0], dfwd[..., None], dbwd[..., None]])
     batch = shape[:-1]
     dt = float(dt_s)
-    p = {f.name: np.broadcast_to(np.asarray(getattr(plant, f.name), float), shape) for f in fields(plant)}
+    # Parameters keep their own (broadcastable) shapes: a scalar stays a scalar in the per-sample arithmetic,
+    # which numpy does faster than an array broadcast against the batch.
+    p = {f.name: np.asarray(getattr(plant, f.name), float) for f in fields(plant)}
     # Intended velocity by central differences: the operator's hand damper acts about it.
     v_d = np.gradient(x_d, dt, axis=0) if n_steps > 1 else np.zeros_like(x_d)
     # Time on axis 0, the rest aligned with the batch from the right (a (n_steps,) path drives every item).
@@ -194,12 +196,6 @@ def simulate(
         p["m_slave_kg"], p["b_slave_n_s_per_m"] + p["b_env_n_s_per_m"], p["k_env_n_per_m"], dt
     )
 
-    def by_state(c):
-        # (3, 2, *shape): multipliers of x, of v and of the held input, for the (x, v) pair at once.
-        return np.stack([np.stack([c[0], c[2]]), np.stack([c[1], c[3]]), np.stack([c[4], c[5]])])
-
-    # Both contact modes stacked, so one np.where per sample picks every slave coefficient.
-    cm, cs_free, cs_cont = by_state(cm), by_state(cs_free), by_state(cs_cont)
     m_h, k_h, b_h, k_e, b_e, x_w = (
         p["m_hand_kg"],
         p["k_hand_n_per_m"],
@@ -262,9 +258,15 @@ def simulate(
     inv_dt = 1.0 / dt
     m_step, s_step = ctrl.master_step, ctrl.slave_step
     sm, ss = rt_m.state, rt_s.state
-    chunk = max(1, min(n_steps, 2**19 // max(1, x_m.size)))  # the hand's drive, a block of samples at once
+    # The hand's drive about its intended path (spring, damper, feed-forward), a block of samples at once.
+    per_sample = np.broadcast_shapes(k_h.shape, b_h.shape, x_d.shape[1:], f_d.shape[1:])
+    chunk = max(1, min(n_steps, 2**22 // max(1, int(np.prod(per_sample)))))
     a_m = a_s = zeros
     f_h = zeros
+    # Both contact modes stacked, so one np.where picks every slave coefficient when the contact changes; the
+    # per-sample arithmetic then runs on contiguous rows of the result.
+    both = np.broadcast_arrays(*cs_cont, *cs_free, zeros)
+    cs_cont, cs_free = np.stack(both[:6]), np.stack(both[6:12])
     contact_c = contact
     c = np.where(contact, cs_cont, cs_free)
 
@@ -272,7 +274,7 @@ def simulate(
         j = k % chunk
         if j == 0:
             u_block = f_d[k : k + chunk] + k_h * x_d[k : k + chunk] + b_h * v_d[k : k + chunk]
-        u_h = u_block[j]  # the hand's drive about its intended path (spring, damper, feed-forward)
+        u_h = u_block[j]
         if k in delay_at:
             chan.set_delay(ch_f, np.broadcast_to(delay_at[k][0], batch))
             chan.set_delay(ch_b, np.broadcast_to(delay_at[k][1], batch))
@@ -310,12 +312,16 @@ def simulate(
             rec["energy_j"][i] = energy
 
         # Master with the hand's spring and damper inside the held input.
-        xm_new, vm_new = cm[0] * x_m + cm[1] * v_m + cm[2] * (u_h - f_m)
+        u = u_h - f_m
+        xm_new = cm[0] * x_m + cm[1] * v_m + cm[4] * u
+        vm_new = cm[2] * x_m + cm[3] * v_m + cm[5] * u
         # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start
         # (coefficients re-selected only when some item touches or leaves the tissue).
         if (contact != contact_c).any():
             c, contact_c = np.where(contact, cs_cont, cs_free), contact
-        xs_new, vs_new = c[0] * x_s + c[1] * v_s + c[2] * (f_s + kx_w * contact)
+        u = f_s + kx_w * contact
+        xs_new = c[0] * x_s + c[1] * v_s + c[4] * u
+        vs_new = c[2] * x_s + c[3] * v_s + c[5] * u
 
         energy = energy + f_m * (xm_new - x_m) - f_s * (xs_new - x_s)
         vm_prev, vs_prev = v_m, v_s

@@ -57,8 +57,8 @@ class SlaveState(NamedTuple):
     f_last: np.ndarray  # the law's force at the previous sample (N)
 
 
-#: Roundoff allowance of the reservoir, relative to the energy booked so far: the receiver's running sum and
-#: the sender's are the same numbers added in the same order, but their difference is only exact to an ulp.
+#: Roundoff allowance of the reservoir, relative to the energy sent so far: the receiver's running sum and
+#: the sender's add the same numbers in the same order, but agree only to the last bits.
 ROUNDOFF = 4 * np.finfo(float).eps
 
 
@@ -68,21 +68,22 @@ def _received(msg, synth, e_used, dt):
     ``synth(msg)`` forms the wave of a message no wave controller wrote (only called if there is one)."""
     half_dt = 0.5 * dt
     tag = msg[..., TAG]
+    sent = msg[..., WAVE_E]
     if (tag == TAG_WAVE).all():
         tagged = True
         w = msg[..., WAVE]
-        avail = msg[..., WAVE_E] - e_used
     else:
         tagged = tag == TAG_WAVE
         w = np.where(tagged, msg[..., WAVE], synth())
-        avail = np.where(tagged, msg[..., WAVE_E] - e_used, np.inf)
-    inc = half_dt * w * w
-    over = inc > avail + ROUNDOFF * np.abs(e_used)
+        sent = np.where(tagged, sent, np.inf)
+    used = e_used + half_dt * w * w
+    over = used > sent * (1.0 + ROUNDOFF)  # energies are sums of squares: never negative
     if over.any():
-        scale = np.sqrt(np.maximum(avail, 0.0) / np.where(over, inc, 1.0))
-        w = np.where(over, w * scale, w)
+        avail = np.maximum(sent - e_used, 0.0)
         inc = half_dt * w * w
-    return w, e_used + (inc if tagged is True else np.where(tagged, inc, 0.0))
+        w = np.where(over, w * np.sqrt(avail / np.where(over, inc, 1.0)), w)
+        used = e_used + half_dt * w * w
+    return w, used if tagged is True else np.where(tagged, used, e_used)
 
 
 def master_init(gains, local: Local, msg, f_prev=None) -> MasterState:
@@ -122,10 +123,10 @@ def slave_step(gains, state: SlaveState, local: Local, msg, dt):
     # F_s = (Kp (x_sd - x_s) + Kd (sqrt(2b) u / b - x_s')) / (1 + Kd / b): the PD and the wave together.
     den = 1.0 + kd / b
     f_s = (kp / den) * (state.x_sd - local.x) + (kd * r / (b * den)) * u_s - (kd / den) * local.v
-    v_sd = (r * u_s - f_s) / b
     v_s = u_s - (2.0 / r) * f_s
     e_sent = state.e_sent + (0.5 * dt) * v_s * v_s
-    new = SlaveState(state.x_sd + dt * v_sd, e_used, e_sent, f_s)
+    # x_sd' = (sqrt(2b) u_s - F_s) / b, integrated over the sample.
+    new = SlaveState(state.x_sd + (dt / b) * (r * u_s - f_s), e_used, e_sent, f_s)
     return f_s, pack(local, f_s, TAG_WAVE, v_s, e_sent), new
 
 
