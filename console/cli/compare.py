@@ -44,6 +44,7 @@ def register(subparsers) -> None:
         "--recordings-dir", default="recordings", help="where ids are looked up (default recordings/)"
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the re-runs (jitter, loss); default 0")
+    p.add_argument("--duration-s", type=float, default=None, help="compare only the first seconds")
     p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
     p.add_argument("--plot", metavar="OUT.png", default=None, help="write overlaid plots (PNG) here")
     p.add_argument("--json", action="store_true", help="print one JSON object (with the plot traces)")
@@ -90,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CliError(str(exc)) from None
     delays = _delays(args.delay_ms)
+    if args.duration_s is not None and not (math.isfinite(args.duration_s) and args.duration_s > 0):
+        raise CliError("--duration-s must be positive")
     if args.workers is not None and args.workers < 1:
         raise CliError("--workers must be at least 1")
     path = _resolve(args.recording, args.recordings_dir)
@@ -103,9 +106,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {path}: {rec.note}", file=sys.stderr)
     pairs = len(controllers) * len(delays)
     workers = args.workers or min(os.cpu_count() or 1, pairs)
-    bar = _Bar(f"{pairs} re-runs of {rec.duration_s:.1f} s")
+    span = min(rec.duration_s, args.duration_s or rec.duration_s)
+    bar = _Bar(f"{pairs} re-runs of {span:.1f} s")
     try:
-        result = compare(rec, controllers, delays, seed=args.seed, workers=workers, progress=bar)
+        result = compare(
+            rec,
+            controllers,
+            delays,
+            seed=args.seed,
+            workers=workers,
+            progress=bar,
+            duration_s=args.duration_s,
+        )
     except ValueError as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -118,11 +130,18 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(finite(result), allow_nan=False))
     else:
-        print(f"{path}: {rec.n} samples ({rec.duration_s:.2f} s){' (truncated)' if rec.truncated else ''}")
+        cut = " (cut short: not closed cleanly)" if rec.truncated else ""
+        print(f"{path}: {result['samples']} samples ({result['duration_s']:.2f} s) compared{cut}")
         print(format_table(result))
         if args.plot:
             print(f"plot: {result['plot']}")
-    return 0
+    failed = [r for r in result["runs"] if r["metrics"] is None]
+    for r in failed:
+        print(
+            f"error: the re-run of {r['controller']} at {r['delay_ms']:g} ms failed: {r['error']}",
+            file=sys.stderr,
+        )
+    return 1 if failed else 0
 
 
 class _Bar:

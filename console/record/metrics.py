@@ -110,9 +110,11 @@ def format_table(result: dict, markdown: bool = False) -> str:
     runs = [("recorded", result["recorded"]), *((f"{i + 1}", r) for i, r in enumerate(result["runs"]))]
     for tag, run in runs:
         m = run["metrics"]
-        lines.append(
-            [tag, run["controller"], f"{run['delay_ms']:g}", *(_cell(m.get(k), s) for k, _, s in TABLE)]
-        )
+        if m is None:  # a pair whose simulation failed
+            cells = [f"failed: {run.get('error')}"[:60], *([""] * (len(TABLE) - 1))]
+        else:
+            cells = [_cell(m.get(k), s) for k, _, s in TABLE]
+        lines.append([tag, run["controller"], f"{run['delay_ms']:g}", *cells])
     if markdown:
         out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         out += ["| " + " | ".join(row) + " |" for row in lines]
@@ -120,5 +122,5 @@ def format_table(result: dict, markdown: bool = False) -> str:
     widths = [max(len(str(r[i])) for r in [head, *lines]) for i in range(len(head))]
     fmt = "  ".join(f"{{:<{w}}}" if i < 2 else f"{{:>{w}}}" for i, w in enumerate(widths))
     out = [fmt.format(*head), "  ".join("-" * w for w in widths)]
-    out += [fmt.format(*row) for row in lines]
+    out += [fmt.format(*row).rstrip() for row in lines]
     return "\n".join(out)

@@ -41,6 +41,8 @@ def plot_comparison(result: dict, path: str | Path, *, title: str | None = None,
             )
             for i, run in enumerate(result["runs"]):
                 tr = run["trace"]
+                if tr is None:  # a pair that failed
+                    continue
                 ax.plot(
                     tr["t_s"], [k * v for v in tr[key]], color=cmap(i % cmap.N), lw=1.0, label=_label(run)
                 )

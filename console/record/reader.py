@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from mcap.exceptions import InvalidMagic
+from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
@@ -188,6 +188,8 @@ def _read(stream: IO[bytes], path: Path | None, name: str) -> Recording:
 
 
 def _cut_note(exc: BaseException) -> str:
+    if isinstance(exc, EndOfFile):  # nothing at all where the next field should be: no footer
+        return "the file has no footer (the session was not closed cleanly): read up to its last whole chunk"
     text = str(exc) or type(exc).__name__
     return f"the file ends inside a record (not closed cleanly): read up to the last whole chunk [{text}]"
 

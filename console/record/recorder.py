@@ -3,8 +3,8 @@
 The loop process drains its rows every 10 ticks; :class:`~console.sim.client.LoopClient` hands each chunk
 to :meth:`Recorder.sink` on its reader thread. ``sink`` only puts the chunk on a queue (a few microseconds):
 encoding and writing happen on the recorder's own thread, so neither the loop nor the client's reader ever
-waits for the disk. The writer ends an MCAP chunk every :data:`FLUSH_PERIOD_S`, which bounds what a killed
-process can lose.
+waits for the disk. The writer ends an MCAP chunk every :data:`FLUSH_PERIOD_S` (or :data:`FLUSH_ROWS`),
+which bounds what a killed process can lose.
 
 The live config's ``recording`` flag is honoured per chunk: a chunk is written when recording was on at any
 moment during it (so the config change that stops a recording is itself recorded). Failures (disk full, an
@@ -34,6 +34,8 @@ log = logging.getLogger("console.record")
 #: The writer ends an MCAP chunk at least this often: a session killed by SIGKILL loses at most this much
 #: (plus the queue's few milliseconds). Shorter costs compression ratio (each chunk is compressed alone).
 FLUSH_PERIOD_S = 0.5
+#: ... and at least every this many rows (1 s of loop time), for worlds that run faster than real time.
+FLUSH_ROWS = 1000
 #: Link health and loop timing go to ``/link`` this often (and at once when the link status changes).
 LINK_PERIOD_S = 1.0
 #: Chunks waiting for the writer beyond this (10 min at 100 Hz) mean the disk cannot keep up: fail loudly
@@ -43,8 +45,9 @@ MAX_QUEUED_CHUNKS = 60_000
 GAP_STEPS = 1.5
 
 #: The writer thread runs this much nicer than the rest of the process (Linux: per thread): on a busy
-#: machine the 1 kHz loop process should win the CPU; the queue absorbs a writer that runs late.
-WRITER_NICENESS = 10
+#: machine the 1 kHz loop process should win the CPU, and the queue absorbs a writer that runs late. Not
+#: more: a writer starved for long stretches would widen what a crash can lose.
+WRITER_NICENESS = 5
 
 _STOP = object()
 
@@ -75,7 +78,8 @@ class Recorder:
 
     ``snapshot`` (the loop client's ``snapshot`` method) gives the initial config and the link health;
     without it, pass the initial ``config`` (``LiveConfig.to_json()``). ``fsync`` also forces each flushed
-    chunk to the disk (power loss); without it a flushed chunk survives any crash of the process.
+    chunk to the disk (power loss); without it a flushed chunk survives any crash of the process. A chunk
+    ends every ``flush_period_s`` of wall time or ``flush_rows`` rows, whichever comes first.
     """
 
     def __init__(
@@ -86,16 +90,18 @@ class Recorder:
         config: dict | None = None,
         path: str | Path | None = None,
         flush_period_s: float = FLUSH_PERIOD_S,
+        flush_rows: int = FLUSH_ROWS,
         fsync: bool = False,
     ):
-        if not flush_period_s > 0:
-            raise ValueError("flush_period_s must be positive")
+        if not (flush_period_s > 0 and flush_rows > 0):
+            raise ValueError("flush_period_s and flush_rows must be positive")
         self.directory = Path(directory)
         self._explicit_path = Path(path) if path is not None else None
         self.path: Path | None = None
         self._snapshot = snapshot
         self._config = config
         self.flush_period_s = float(flush_period_s)
+        self.flush_rows = int(flush_rows)
         self.fsync = fsync
         self.error: str | None = None
         self.rows = 0
@@ -232,6 +238,7 @@ class Recorder:
     def _run(self) -> None:
         _lower_priority()
         last_flush = last_link = time.monotonic()
+        flushed_rows = 0
         while True:
             try:
                 item = self._q.get(timeout=self.flush_period_s)
@@ -249,9 +256,10 @@ class Recorder:
                 due = now - last_link >= LINK_PERIOD_S
                 if self._guard(self._write_link, due) and due:
                     last_link = now
-            if now - last_flush >= self.flush_period_s and not self._failed:
+            due = now - last_flush >= self.flush_period_s or self.rows - flushed_rows >= self.flush_rows
+            if due and not self._failed:
                 self._guard(self._writer.flush, self.fsync)
-                last_flush = now
+                last_flush, flushed_rows = now, self.rows
         if not self._failed and self._writer is not None:
             self._guard(self._writer.close)
 

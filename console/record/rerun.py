@@ -179,8 +179,14 @@ def score(rows: np.ndarray, configs: list[dict], config_of_row: np.ndarray, dt_s
 
 
 def run_one(motion: Motion, spec: RunSpec, seed: int = 0, progress=None, trace_hz: float = 100.0) -> dict:
-    """Re-run and score one controller-delay pair; JSON-ready."""
-    run = rerun(motion, spec, seed=seed, progress=progress)
+    """Re-run and score one controller-delay pair; JSON-ready. A pair whose simulation fails is kept
+    with its ``error`` (metrics and trace None), so one broken pair does not lose a whole table."""
+    try:
+        run = rerun(motion, spec, seed=seed, progress=progress)
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+        failed = {"gains": spec.gains, "metrics": None, "trace": None, "error": error}
+        return {"controller": spec.controller, "delay_ms": spec.delay_ms, **failed}
     return {
         "controller": spec.controller,
         "delay_ms": spec.delay_ms,

@@ -56,7 +56,7 @@ class ReplayPanel:
         self.loop = loop
         self.recorder = recorder
         self.source: ReplaySource | None = None
-        self.playing = False
+        self._playing = False
         self.speed = 1.0
         self.error: str | None = None
         self.result: dict | None = None  # the last comparison
@@ -189,7 +189,7 @@ class ReplayPanel:
                 self._update_status()
                 return
             with self._lock:
-                self.source, self.playing, self.error = source, False, rec.note
+                self.source, self._playing, self.error = source, False, rec.note
                 self._anchor = (0.0, time.monotonic())
             self.time.max = max(round(source.duration_s, 2), 0.01)
             self.time.disabled = False
@@ -208,20 +208,25 @@ class ReplayPanel:
             return False
         with self._lock:
             if self.source is not None and self.source.name == rec_id:
-                self.source, self.playing = None, False
+                self.source, self._playing = None, False
         self.refresh()
         return True
 
     # replay clock -----------------------------------------------------------------------------------
+    @property
+    def playing(self) -> bool:
+        self.position_s()  # reaching the end stops playback
+        return self._playing
+
     def position_s(self) -> float:
         with self._lock:
             t0, wall0 = self._anchor
             if self.source is None:
                 return 0.0
-            t = t0 + (time.monotonic() - wall0) * self.speed if self.playing else t0
+            t = t0 + (time.monotonic() - wall0) * self.speed if self._playing else t0
             if t >= self.source.duration_s:  # the end: stop there
                 t = self.source.duration_s
-                self.playing, self._anchor = False, (t, time.monotonic())
+                self._playing, self._anchor = False, (t, time.monotonic())
             return t
 
     def play(self) -> None:
@@ -231,11 +236,11 @@ class ReplayPanel:
             t = self.position_s()
             if t >= self.source.duration_s - self.source.dt_s:
                 t = 0.0  # play again from the start
-            self._anchor, self.playing = (t, time.monotonic()), True
+            self._anchor, self._playing = (t, time.monotonic()), True
 
     def pause(self) -> None:
         with self._lock:
-            self._anchor, self.playing = (self.position_s(), time.monotonic()), False
+            self._anchor, self._playing = (self.position_s(), time.monotonic()), False
         self._follow(force=True)
 
     def seek(self, t_s: float) -> None:
@@ -251,7 +256,7 @@ class ReplayPanel:
     def close(self) -> None:
         """Back to the live loop."""
         with self._lock:
-            self.source, self.playing = None, False
+            self.source, self._playing = None, False
         self.time.disabled = True
         self._update_status()
 
@@ -300,7 +305,7 @@ class ReplayPanel:
                 lines.append(f"recording paused ({s['id']})" if s["active"] else "not recording")
         src = self.source
         if src is not None:
-            state = "playing" if self.playing else "paused"
+            state = "playing" if self._playing else "paused"
             cut = " (cut short)" if src.recording.truncated else ""
             lines.append(
                 f"replay: **{src.name}**{cut}, {state}, {self.position_s():.2f} / {src.duration_s:.2f} s"

@@ -1,0 +1,107 @@
+"""Crash safety: a recording process killed with SIGKILL leaves a readable file that lost at most ~1 s.
+
+The child feeds chunks to a real :class:`~console.record.Recorder` at the loop's pace (10 rows every
+10 ms) and reports each chunk it handed over; the parent kills it mid-recording, without warning.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from console.record import FLUSH_PERIOD_S, RecordingError, read_recording
+from console.sim.samples import WIDTH
+
+#: The contract: a killed session keeps everything handed to the recorder more than this long before.
+LOSS_BOUND_S = 1.0
+
+CHILD = """
+import sys, time
+import numpy as np
+from console.record import Recorder
+from console.sim.samples import WIDTH
+r = Recorder(path=sys.argv[1], config={"controller": "pd", "gains": {}, "delay_ms": {}}).start()
+rng = np.random.default_rng(0)
+k = 0
+next_t = time.monotonic()
+while True:
+    rows = rng.normal(size=(10, WIDTH))
+    rows[:, 0] = (np.arange(10) + k + 1) * 1e-3
+    r.sink({"rows": rows, "events": [], "config_changes": []})
+    k += 10
+    print(k, time.monotonic(), flush=True)
+    next_t += 0.01
+    time.sleep(max(next_t - time.monotonic(), 0.0))
+"""
+
+
+def test_sigkill_mid_recording_keeps_all_but_the_last_flush(tmp_path):
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
+    fed: list[tuple[int, float]] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            line = child.stdout.readline()
+            if not line:
+                break
+            k, t = line.split()
+            fed.append((int(k), float(t)))
+            if fed[-1][1] - fed[0][1] > 2.5:  # a few flush periods into the recording
+                break
+        assert fed, "the recording child produced nothing"
+        os.kill(child.pid, signal.SIGKILL)
+        killed_at = time.monotonic()
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait(10)
+    assert child.returncode == -signal.SIGKILL
+    rec = read_recording(path)
+    assert not rec.complete  # no summary, no footer: the sequential reader recovered it
+    # Everything handed over more than LOSS_BOUND_S before the kill is on disk, in order, intact.
+    safe = max((k for k, t in fed if t <= killed_at - LOSS_BOUND_S), default=0)
+    assert rec.n >= safe, f"lost rows handed over more than {LOSS_BOUND_S} s before the kill"
+    assert rec.n % 10 == 0 and rec.n <= fed[-1][0]
+    rng = np.random.default_rng(0)
+    expected = rng.normal(size=(rec.n // 10, 10, WIDTH)).reshape(rec.n, WIDTH)
+    expected[:, 0] = np.arange(1, rec.n + 1) * 1e-3
+    assert np.array_equal(rec.rows, expected)
+    assert FLUSH_PERIOD_S < LOSS_BOUND_S
+
+
+@settings(max_examples=40, deadline=None)
+@given(fraction=st.floats(0.0, 1.0))
+def test_a_file_cut_anywhere_reads_back_a_prefix_or_says_why(session, fraction):
+    data = session.path.read_bytes()
+    cut = data[: round(fraction * len(data))]
+    try:
+        rec = read_recording(cut)
+    except RecordingError as exc:
+        # Only a cut before the first chunk (schemas and channels live in it) may refuse, and it says so.
+        assert "cut off" in str(exc) or "empty" in str(exc) or "not an MCAP" in str(exc)
+        return
+    assert np.array_equal(rec.rows, session.rows[: rec.n])
+    if len(cut) < len(data):
+        assert rec.truncated and not rec.complete and rec.note
+    else:
+        assert rec.complete and not rec.truncated
+
+
+@pytest.mark.parametrize("flip", [0.3, 0.6])
+def test_a_damaged_chunk_ends_the_read_there(session, flip):
+    data = bytearray(session.path.read_bytes())
+    data[round(flip * len(data))] ^= 0xFF
+    try:
+        rec = read_recording(bytes(data))
+    except RecordingError:
+        return  # damaged before the first whole chunk
+    assert np.array_equal(rec.rows, session.rows[: rec.n])
