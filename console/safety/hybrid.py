@@ -47,6 +47,7 @@ References: Cavusoglu 1997, sections 6.1-6.2, eqs. (6.4)-(6.6), (6.13)-(6.14), (
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -206,6 +207,10 @@ def step(
     if not p.enabled:
         return _fit(cmd, shape).copy(), state, np.zeros(shape, dtype=bool)
     p.check_dt(dt_s)
+    if shape == () and np.ndim(release) == 0 and _has_float_path(p):
+        tau_f, contact_f, hit_f = step_floats(p, bool(state.in_contact), float(v), float(f), float(cmd), dt_s,
+                                              bool(release))  # fmt: skip
+        return np.asarray(tau_f), SafetyState(np.bool_(contact_f)), np.bool_(hit_f)
     measured = np.isfinite(v) & np.isfinite(f)
     v = np.where(measured, v, 0.0)
     f = np.where(measured, np.maximum(f, 0.0), 0.0)
@@ -227,3 +232,82 @@ def step(
 
 def _fit(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return a if a.shape == shape else np.broadcast_to(a, shape).copy()
+
+
+# The loop's case in floats: one tool tip, the sampled law without smoothing. On 0-d arrays every numpy
+# call costs far more than its arithmetic, and this runs every tick. tests/safety check it against the
+# array path above.
+
+
+def _has_float_path(p: SafetyParams) -> bool:
+    return p.sampled and not p.smoothing_m_s > 0.0
+
+
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` on floats: a NaN on either side wins (Python's ``min`` would drop it)."""
+    return a if a <= b or a != a else b
+
+
+def _maximum(a: float, b: float) -> float:
+    return a if a >= b or a != a else b
+
+
+def _largest_force_float(v: float, f_lo: float, budget: float, h: float, m: float, tm: float) -> float:
+    """:func:`_largest_force` for floats (same expressions, same order)."""
+    if not budget >= 0.0:
+        return -tm
+    s = f_lo - m * v / h + tm
+    q = 4.0 * budget * m / h
+    root = math.sqrt(s * s + q)
+    if v > 0.0:
+        linear = budget / v - tm
+        if linear <= f_lo:
+            return _minimum(linear, tm)
+    tau = (0.5 * (s + root) if s >= 0.0 else q / (2.0 * (root - s))) - tm
+    return _minimum(tau, tm)
+
+
+def admissible_force_range_floats(
+    p: SafetyParams, f_n: float, v_m_s: float, dt_s: float
+) -> tuple[float, float]:
+    """:func:`admissible_force_range` for one state, in floats."""
+    f = max(f_n, 0.0)
+    v = v_m_s
+    m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
+    h = float(dt_s)
+    two_kh = 2.0 * k * h
+    speed_bound = (abs(v) + h * (tm + f) / m) / (1.0 - k * h * h / m)
+    f_lo = max(f - k * h * speed_bound, 0.0)
+    f_hi = f + k * h * speed_bound
+    v_in, v_out, up, down = max(v, 0.0), min(v, 0.0), tm + f, tm - f
+    w_up = k * m * (v_in * v_in) + up * up
+    tau_hi = _largest_force_float(v, f_lo, ((tm + p.f_max_n) ** 2 - w_up) / two_kh, h, m, tm)
+    w_lo = k * m * (v_out * v_out) + down * down
+    above = two_kh * speed_bound * max(f_hi - tm, 0.0)
+    tau_lo = -_largest_force_float(-v, -f_hi, ((tm - p.f_min_n) ** 2 - w_lo - above) / two_kh, h, m, tm)
+    return tau_lo, tau_hi
+
+
+def step_floats(
+    p: SafetyParams, in_contact: bool, v: float, f: float, cmd: float, dt_s: float, release: bool = False
+) -> tuple[float, bool, bool]:
+    """:func:`step` for one tool tip in floats: ``(force_n, in_contact, intervened)``.
+
+    Only for enabled, sampled parameters without smoothing (``step`` checks and dispatches); ``dt_s`` must
+    have passed :meth:`SafetyParams.check_dt`.
+    """
+    tm = p.tau_max_n
+    measured = math.isfinite(v) and math.isfinite(f)
+    if measured:
+        f = max(f, 0.0)
+    else:
+        v = f = 0.0
+    finite_cmd = math.isfinite(cmd)
+    tau_cmd = min(max(cmd if finite_cmd else 0.0, -tm), tm)
+    contact = (in_contact or f >= p.f_min_n) and not release
+    tau_lo, tau_hi = admissible_force_range_floats(p, f, v, dt_s)
+    if not (contact and p.maintain_contact):
+        tau_lo = -tm
+    tau = _minimum(_maximum(tau_cmd, tau_lo), tau_hi) if measured else 0.0
+    intervened = abs(tau - tau_cmd) > _INTERVENTION_TOL * tm or not finite_cmd or not measured
+    return tau, contact, intervened

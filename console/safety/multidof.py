@@ -26,11 +26,12 @@ References: Cavusoglu 1997, section 6.3, eqs. (6.24)-(6.33).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
-from console.safety.hybrid import SafetyParams, SafetyState, step
+from console.safety.hybrid import SafetyParams, SafetyState, _has_float_path, step, step_floats
 
 #: Below this speed the direction of motion is undefined and nothing can raise the force yet.
 _MIN_SPEED_M_S = 1e-9
@@ -136,6 +137,10 @@ def filter_cartesian(
     f_env = np.asarray(f_contact_n, dtype=float)
     if normal is not None:
         n = np.asarray(normal, dtype=float)
+        if m_cart is None and n.shape == v.shape == f_cmd.shape == f_env.shape == (3,):
+            fast = _filter_normal_floats(p, state, v, n, f_env, f_cmd, dt_s, release)
+            if fast is not None:
+                return fast
         return _filter_normal(p, state, v, n, f_env, f_cmd, dt_s, m_cart, release)
     if m_cart is not None:
         raise ValueError("with an unknown normal pass the largest Cartesian mass as p.m_kg, not m_cart")
@@ -169,6 +174,34 @@ def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
         pn, state, v_normal, f_normal, np.where(cmd_finite, tau_cmd, np.nan), dt_s, release=release
     )
     return safe_cmd + (tau - tau_cmd)[..., None] * f_dir, new_state, intervened
+
+
+def _filter_normal_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
+    """:func:`_filter_normal` for one tool tip with an isotropic mass, in floats (the loop's case, every
+    tick); None where the float law does not apply (see :func:`console.safety.hybrid.step_floats`)."""
+    if not (p.enabled and _has_float_path(p)) or np.ndim(state.in_contact) or np.ndim(release):
+        return None
+    p.check_dt(dt_s)
+    nx, ny, nz = normal.tolist()
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm > 0.0:
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+    cx, cy, cz = f_cmd.tolist()
+    cmd_finite = math.isfinite(cx) and math.isfinite(cy) and math.isfinite(cz)
+    if not cmd_finite:
+        cx = cy = cz = 0.0
+    tau_cmd = cx * nx + cy * ny + cz * nz  # m n^T M^-1 f with M = m I
+    ex, ey, ez = f_env.tolist()
+    vx, vy, vz = v.tolist()
+    f_normal = max(-(ex * nx + ey * ny + ez * nz), 0.0)  # a NaN stays (first argument), as np.maximum
+    v_normal = vx * nx + vy * ny + vz * nz
+    cmd_normal = tau_cmd if cmd_finite else math.nan
+    tau, contact, hit = step_floats(
+        p, bool(state.in_contact), v_normal, f_normal, cmd_normal, dt_s, bool(release)
+    )
+    d = tau - tau_cmd
+    f_out = np.array([cx + d * nx, cy + d * ny, cz + d * nz])
+    return f_out, SafetyState(np.bool_(contact)), np.bool_(hit)
 
 
 def _filter_speed(p: SafetyParams, v, f_cmd, dt_s):

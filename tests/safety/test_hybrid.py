@@ -9,6 +9,7 @@ from console.safety import (
     SafetyParams,
     SafetyState,
     admissible_force_range,
+    hybrid,
     lower_speed_m_s,
     make_onedof_filter,
     step,
@@ -238,3 +239,44 @@ def test_onedof_hook_carries_the_phase_between_calls():
     out = hook(z, np.array([-0.1, -0.1]), np.array([0.3, 0.3]), np.array([-80.0, -80.0]), 1e-3)
     np.testing.assert_array_equal(out, [-80.0, 80.0])
     np.testing.assert_array_equal(hook.intervention_samples, [0, 1])
+
+
+def _states(rng, n):
+    """Random states and commands over and beyond the safe set, some non-finite."""
+    f = rng.uniform(-5.0, 70.0, n)
+    v = rng.uniform(-1.5, 1.5, n) * rng.choice([1.0, 1e-3, 0.0], n)
+    cmd = rng.uniform(-120.0, 120.0, n)
+    for a in (f, v, cmd):
+        a[rng.random(n) < 0.03] = rng.choice([np.nan, np.inf, -np.inf])
+    return f, v, cmd
+
+
+@pytest.mark.parametrize(
+    "p, h_s",
+    [
+        (SafetyParams(), H_S),
+        (SafetyParams(m_kg=0.5, tau_max_n=20.0, k_min_n_per_m=100.0, f_max_n=10.0, substeps=1), 1e-3),
+        (SafetyParams(maintain_contact=False, f_min_n=0.0), 1e-4),
+    ],
+    ids=["report", "loop", "no-contact-phase"],
+)
+def test_scalar_float_path_equals_the_array_path(p, h_s):
+    """A 0-d call takes the float path; a batch of one element the array path: both give the same."""
+    rng = np.random.default_rng(16)
+    f, v, cmd = _states(rng, 3000)
+    contact = rng.random(3000) < 0.5
+    release = rng.random(3000) < 0.1
+    for i in range(len(f)):
+        one, s_1, hit_1 = step(
+            p, SafetyState(np.bool_(contact[i])), v[i], f[i], cmd[i], h_s, release=release[i]
+        )
+        ref, s_r, hit_r = step(p, SafetyState(contact[i : i + 1]), v[i : i + 1], f[i : i + 1], cmd[i : i + 1],
+                               h_s, release=release[i : i + 1])  # fmt: skip
+        assert one.shape == () and one.dtype == float
+        np.testing.assert_allclose(one, ref[0], rtol=0, atol=1e-12)
+        assert s_1.in_contact == s_r.in_contact[0] and hit_1 == hit_r[0]
+    ok = np.isfinite(f) & np.isfinite(v)
+    lo, hi = admissible_force_range(p, f[ok], v[ok], h_s)
+    for i, (f_i, v_i) in enumerate(zip(f[ok], v[ok], strict=True)):
+        lo_1, hi_1 = hybrid.admissible_force_range_floats(p, float(f_i), float(v_i), h_s)
+        assert lo_1 == pytest.approx(lo[i], abs=1e-12) and hi_1 == pytest.approx(hi[i], abs=1e-12)

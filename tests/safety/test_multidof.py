@@ -182,3 +182,28 @@ def test_bad_inputs_are_refused_or_neutralized():
         filter_cartesian(p, SafetyState.initial(), [0, 0], [0.0, 0.0], [0, 0], [1, 1], 5e-5, m_cart=M_JOINT)
     f, _, hit = filter_cartesian(p, SafetyState.initial(), [0.1, 0], [1.0, 0.0], [-1, 0], [np.nan, 1], 5e-5)
     assert np.all(np.isfinite(f)) and hit
+
+
+@pytest.mark.parametrize("m_kg, dt_s", [(1.0, 5e-5), (0.5, 1e-3)])
+def test_single_tip_float_path_equals_the_array_path(m_kg, dt_s):
+    """One tip (3,) takes the float path; a batch of one the array path: both give the same."""
+    p = SafetyParams(m_kg=m_kg, tau_max_n=20.0, k_min_n_per_m=100.0, f_max_n=10.0, substeps=1)
+    rng = np.random.default_rng(17)
+    for _ in range(2000):
+        n = rng.normal(size=3) * rng.choice([1.0, 1e-3])
+        v = rng.normal(0, 0.3, 3) * rng.choice([1.0, 0.0])
+        f_env = -n / np.linalg.norm(n) * rng.uniform(-1.0, 15.0)
+        f_cmd = rng.normal(0, 15, 3)
+        if rng.random() < 0.05:
+            f_cmd[rng.integers(3)] = rng.choice([np.nan, np.inf])
+        if rng.random() < 0.03:
+            v[rng.integers(3)] = np.nan
+        contact, release = bool(rng.random() < 0.5), bool(rng.random() < 0.1)
+        one = filter_cartesian(p, SafetyState(np.bool_(contact)), v, n, f_env, f_cmd, dt_s, release=release)
+        ref = filter_cartesian(
+            p, SafetyState(np.array([contact])), v[None], n[None], f_env[None], f_cmd[None], dt_s,
+            release=np.array([release]),
+        )  # fmt: skip
+        assert one[0].shape == (3,)
+        np.testing.assert_allclose(one[0], ref[0][0], rtol=0, atol=1e-12)
+        assert one[1].in_contact == ref[1].in_contact[0] and one[2] == ref[2][0]
