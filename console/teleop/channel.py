@@ -13,12 +13,13 @@ What the receiver sees, at sample ``k`` with current delay ``d``:
 - The delivered message is the newest arrived packet with ``last < s <= p``; if there is none (a loss, a
   late packet, or the delay just grew) the receiver holds the last delivered message.
 
-Consequences, which the tests check: the delivered stamp never exceeds ``k - d`` (nothing from the future) and
-never decreases. When the delay grows by ``D`` samples the receiver repeats the last message for ``D`` samples
-and then resumes at normal rate; when it shrinks by ``D`` it plays back ``1 + max_skip`` packets per sample
-(skipping ``max_skip``) until the new delay is reached, so the received signal speeds up but never jumps by
-more than ``1 + max_skip`` samples of motion. Before the first packet arrives the receiver sees the initial
-message given at creation.
+Consequences, which the tests check: a packet is delivered only once it is at least ``d`` old (nothing from
+the future) and the delivered stamp never decreases. When the delay grows by ``D`` samples the receiver
+repeats the last message for ``D`` samples and then resumes at normal rate; when it shrinks by ``D`` it plays
+back ``1 + max_skip`` packets per sample (skipping ``max_skip``) until the new delay is reached, so the
+received signal speeds up but does not jump (a lost or late packet is skipped over, as it must be, once a
+newer one is there). Before the first packet arrives the receiver sees the initial message given at
+creation.
 
 The arrival test uses the delay in force when the packet is read, so a delay change also applies to packets
 in flight. The buffer arrays are updated in place (a functional copy of a 2 s buffer per sample would cost

@@ -15,8 +15,7 @@ A switch does two things, at the same sample on both sides:
 Messages already in flight were written by the old controller; every controller reads only the physical
 slots of such messages (see :mod:`console.teleop.messages`), so they stay meaningful across the switch.
 Changing gains is a switch to the same controller with new gains: its state carries on and only the
-output offset fades. Sign convention: see
-:mod:`console.teleop.controllers._base`.
+output offset fades. Sign convention: see :mod:`console.teleop.controllers._base`.
 """
 
 from __future__ import annotations
