@@ -24,7 +24,8 @@ References: Cavusoglu 1997, section 4.3 and fig. 4.2; dVRK / Raven II watchdog p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -133,29 +134,57 @@ def measured_faults(
     faults: dict[str, dict] = {}
     if estop_pressed:
         faults["operator"] = {}
-    arrays = [np.asarray(a, dtype=float) for a in (measured.joints, measured.joint_velocity)]
-    arrays += [np.asarray(a, dtype=float) for a in (measured.tip_position_m, measured.force_n)]
-    if not all(np.all(np.isfinite(a)) for a in arrays):
+    q, qd, tip, force = (
+        np.asarray(a, dtype=float)
+        for a in (measured.joints, measured.joint_velocity, measured.tip_position_m, measured.force_n)
+    )
+    flat = force.ravel()
+    f_mag = math.sqrt(float(flat.dot(flat)))  # what np.linalg.norm computes for a real vector
+    if math.isfinite(f_mag) and f_mag <= limits.force_max_n and _all_clear(limits, q, qd, tip):
+        return faults
+    if not all(np.all(np.isfinite(a)) for a in (q, qd, tip, force)):
         faults["non_finite_measurement"] = {}
         return faults
-    q, qd, tip, force = arrays
-    span = limits.joint_upper - limits.joint_lower
-    tol = limits.measured_margin * span
-    beyond = (q < limits.joint_lower - tol) | (q > limits.joint_upper + tol)
+    lower, upper = limits.joint_lower, limits.joint_upper
+    tol = limits.measured_margin * (upper - lower)
+    beyond = (q < lower - tol) | (q > upper + tol)
     if beyond.any():
         faults["joint_limit"] = {"joints": np.flatnonzero(beyond), "q": q[beyond]}
     fast = np.abs(qd) > limits.overspeed * limits.joint_velocity_max
     if fast.any():
         faults["overspeed"] = {"joints": np.flatnonzero(fast), "qd": qd[fast]}
-    size = limits.workspace_upper_m - limits.workspace_lower_m
+    w_lo, w_hi = limits.workspace_lower_m, limits.workspace_upper_m
+    size = w_hi - w_lo
     size = np.where(np.isfinite(size), size, 0.0)
     wtol = limits.measured_margin * size
-    if np.any(tip < limits.workspace_lower_m - wtol) or np.any(tip > limits.workspace_upper_m + wtol):
+    if (tip < w_lo - wtol).any() or (tip > w_hi + wtol).any():
         faults["workspace"] = {"tip_position_m": tip}
-    f_mag = float(np.linalg.norm(force))
     if f_mag > limits.force_max_n:
         faults["force_limit"] = {"force_n": f_mag, "force_max_n": limits.force_max_n}
     return faults
+
+
+def _all_clear(limits: MonitorLimits, q: np.ndarray, qd: np.ndarray, tip: np.ndarray) -> bool:
+    """True when the joint, speed and workspace tests of :func:`measured_faults` all pass (finite values
+    within every bound), decided in floats: the every-tick case, without a dozen numpy calls on 3-6
+    elements. Anything else (a fault, a NaN, other shapes) is left to the array code, which names it."""
+    lower = limits.joint_lower
+    if q.shape != lower.shape or qd.shape != lower.shape or q.ndim != 1 or tip.shape != (3,):
+        return False
+    margin, overspeed = limits.measured_margin, limits.overspeed
+    joints = zip(q.tolist(), qd.tolist(), lower.tolist(), limits.joint_upper.tolist(),
+                 limits.joint_velocity_max.tolist(), strict=True)  # fmt: skip
+    for qi, vi, lo, hi, vmax in joints:
+        tol = margin * (hi - lo)
+        if not (lo - tol <= qi <= hi + tol and abs(vi) <= overspeed * vmax):
+            return False
+    box = zip(tip.tolist(), limits.workspace_lower_m.tolist(), limits.workspace_upper_m.tolist(), strict=True)
+    for ti, lo, hi in box:
+        size = hi - lo
+        wtol = margin * (size if math.isfinite(size) else 0.0)
+        if not lo - wtol <= ti <= hi + wtol:
+            return False
+    return True
 
 
 def monitor_step(
@@ -241,7 +270,8 @@ def _edge(
 
 def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
     """Clamp a finite setpoint to the joint limits, then rate-limit it from the last allowed setpoint."""
-    clamped = np.clip(cmd_q, limits.joint_lower, limits.joint_upper)
+    # np.minimum(np.maximum(...)) is np.clip without its Python-level wrapper (it runs every tick).
+    clamped = np.minimum(np.maximum(cmd_q, limits.joint_lower), limits.joint_upper)
     over = clamped != cmd_q
     if over.any():
         values = {"joints": np.flatnonzero(over), "commanded": cmd_q[over], "clamped": clamped[over]}
@@ -256,7 +286,7 @@ def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
             "warning",
         )
     max_step = limits.joint_velocity_max * max(float(dt_s), 0.0)
-    stepped = hold + np.clip(clamped - hold, -max_step, max_step)
+    stepped = hold + np.minimum(np.maximum(clamped - hold, -max_step), max_step)
     slowed = np.abs(stepped - clamped) > 1e-12 * (1.0 + np.abs(clamped))
     if slowed.any():
         speed = (clamped - hold)[slowed] / max(float(dt_s), 1e-12)
@@ -275,8 +305,8 @@ def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
 
 
 def _finish(state, events, active, t_s, setpoint, mode, estop, causes, accept_after, last_time):
-    new_state = replace(
-        state,
+    # The constructor, not dataclasses.replace: same state, a few microseconds less every tick.
+    new_state = type(state)(
         last_command_time_s=last_time,
         setpoint_jp=np.array(setpoint, dtype=float),
         estop=estop,
