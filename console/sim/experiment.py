@@ -120,7 +120,9 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
         err[k] = x_m - world.slave.T_measured[:3, 3]
         energy[k] = world.energy_j
         if task == "pointing":
-            goal = world.p_slave0 + world.config.scale * (R_FULCRUM_MASTER @ np.array(POINTING_TARGETS_M[-1]))
+            goal = world.clutch.p_slave_anchor + world.config.scale * (
+                R_FULCRUM_MASTER @ np.array(POINTING_TARGETS_M[-1])
+            )
             target_err[k] = world.slave.T_measured[:3, 3] - goal
         overrides += bool(world.safety_active)
         if progress is not None and k % PROGRESS_EVERY == 0:

@@ -43,6 +43,7 @@ from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
+from console.teleop import mapping as teleop_mapping
 from console.teleop import switching
 from console.teleop.controllers import get_controller
 from console.teleop.messages import MSG_LEN, Local, initial_message
@@ -248,22 +249,44 @@ class World:
 
     # mapping ------------------------------------------------------------------------------------------
     def _engage(self) -> None:
-        """Re-align the master-slave offsets so that the mapped master pose equals the slave's: no jump."""
-        self.p_master0 = self.master.position_m.copy()
-        self.p_slave0 = self.x_s.copy()
-        self.R_m_frozen = shaft_rotation(self.x_s).T @ self.R_s
-        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
-        self.x_m_frozen = self.x_s.copy()
+        """Anchor the mapping so that the mapped master pose equals the slave's: no jump.
+
+        The mapping (registration, motion scale, clutch anchors) is :mod:`console.teleop.mapping`; the tool
+        orientation it carries is relative to the tool shaft (:mod:`console.sim.orientation`). Forces go
+        back power-consistently (force scale = motion scale).
+        """
+        s = self.config.scale
+        self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
+        R_rel = shaft_rotation(self.x_s).T @ self.R_s
+        self.clutch = teleop_mapping.engage(self.master.position_m, self.master.rotation, self.x_s, R_rel)
 
     def _mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame)."""
-        if self.clutched or self.holding or self.mode == "estop":
-            return self.x_m_frozen, np.zeros(3), self.R_m_frozen
+        m, c = self.mapping, self.clutch
+        p, R = teleop_mapping.slave_command(m, c, self.master.position_m, self.master.rotation)
+        v = teleop_mapping.velocity_to_slave(m, self.master.velocity_m_per_s(), c.clutched)
+        return p, v, R
+
+    def _freeze(self) -> None:
+        """Hold the mapped command where it is (clutch, hold, e-stop): the master moves freely meanwhile."""
+        self.clutch = teleop_mapping.press(
+            self.mapping, self.clutch, self.master.position_m, self.master.rotation
+        )
+
+    def _realign(self) -> None:
+        """Re-engage without a jump, unless something still holds: the command continues where it froze."""
+        if self.clutched or self.holding:  # an e-stop or a lost link sets holding until Enable/Reset
+            return
+        self.clutch = teleop_mapping.release(
+            self.mapping, self.clutch, self.master.position_m, self.master.rotation
+        )
+
+    def _rescale(self) -> None:
+        """A new motion scale: freeze with the old mapping, re-anchor with the new one (no jump)."""
+        self._freeze()
         s = self.config.scale
-        x = self.p_slave0 + s * R_FULCRUM_MASTER @ (self.master.position_m - self.p_master0)
-        v = s * R_FULCRUM_MASTER @ self.master.velocity_m_per_s()
-        R = R_FULCRUM_MASTER @ self.master.rotation @ self.R_offset
-        return x, v, R
+        self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
+        self._realign()
 
     def _master_local(self) -> Local:
         x, v, _ = self._mapped()
@@ -456,10 +479,6 @@ class World:
         self._link_was_lost = lost
         return lost
 
-    def _freeze(self) -> None:
-        x, _, R = self._mapped()
-        self.x_m_frozen, self.R_m_frozen = x.copy(), R.copy()
-
     def _log(self, event: Event) -> None:
         self.events = self.events.append(event)
 
@@ -476,12 +495,6 @@ class World:
 
     def fault(self, exc: Exception, latch: bool = True) -> None:
         world_commands.fault(self, exc, latch)
-
-    def _realign(self) -> None:
-        """Re-engage without a jump: the mapped pose continues from where it was frozen."""
-        self.p_master0 = self.master.position_m.copy()
-        self.p_slave0 = self.x_m_frozen.copy()
-        self.R_offset = (R_FULCRUM_MASTER @ self.master.rotation).T @ self.R_m_frozen
 
     def _measured_now(self) -> monitor_mod.Measured:
         s = self.slave

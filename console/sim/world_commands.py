@@ -33,7 +33,7 @@ def handle(w, command):
             w.clutched = True
         elif command.engaged and w.clutched:
             w.clutched = False
-            w._realign()
+            w._realign()  # re-anchors unless a hold or e-stop still freezes the command
         return {"clutched": w.clutched}
     if isinstance(command, cmd.EStop):
         w.estop_requested = True
@@ -126,8 +126,7 @@ def _patch(w, patch) -> dict:
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
         w._apply_channel_noise()
     if new.scale != old.scale:
-        w._freeze()
-        w._realign()
+        w._rescale()
     if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
         w.safety_state = SafetyState.initial(())
     return new.to_json()
