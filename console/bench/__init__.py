@@ -20,6 +20,7 @@ MODULES = (
     "console.bench.vision",
     "console.bench.api",
     "console.bench.ui",
+    "console.bench.record",
 )
 
 

@@ -90,3 +90,16 @@ def test_a_gap_in_the_loop_time_is_counted(tmp_path):
             chunk[:, 0] = (np.arange(10) + start + 1) * 1e-3
             r.sink({"rows": chunk, "events": [], "config_changes": []})
     assert r.gaps == 1 and r.rows == 30
+
+
+def test_the_fast_and_the_standard_encoder_write_the_same_bytes(monkeypatch):
+    from console.record import channels as ch
+
+    if ch._orjson is None:
+        return  # only the standard encoder here: nothing to compare
+    rng = np.random.default_rng(3)
+    rows = rng.normal(size=(10, WIDTH)) * 10.0 ** rng.integers(-12, 4, size=(10, WIDTH))
+    rows[2, 5], rows[3, 7], rows[4, 9] = np.nan, np.inf, -np.inf
+    fast = ch.encode_samples(rows, 7)
+    monkeypatch.setattr(ch, "_orjson", None)
+    assert ch.encode_samples(rows, 7) == fast
