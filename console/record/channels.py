@@ -186,10 +186,10 @@ def parse_groups(text: str) -> tuple[tuple[str, int], ...]:
 
 
 # encoders ------------------------------------------------------------------------------------------------
-try:  # The same bytes ~15x faster (numpy arrays straight to shortest round-trip decimals): the recorder's
-    # main cost is formatting 66 000 floats a second.
+try:  # The same numbers ~15x faster (numpy arrays straight to shortest round-trip decimals; exponents are
+    # spelled differently): the recorder's main cost is formatting 66 000 floats a second.
     import orjson as _orjson
-except ImportError:  # pragma: no cover - the standard library's encoder writes the same text
+except ImportError:  # pragma: no cover - the standard library's encoder writes the same values
     _orjson = None
 
 

@@ -92,7 +92,9 @@ def test_a_gap_in_the_loop_time_is_counted(tmp_path):
     assert r.gaps == 1 and r.rows == 30
 
 
-def test_the_fast_and_the_standard_encoder_write_the_same_bytes(monkeypatch):
+def test_the_fast_and_the_standard_encoder_write_the_same_values(monkeypatch):
+    import json
+
     from console.record import channels as ch
 
     if ch._orjson is None:
@@ -100,6 +102,6 @@ def test_the_fast_and_the_standard_encoder_write_the_same_bytes(monkeypatch):
     rng = np.random.default_rng(3)
     rows = rng.normal(size=(10, WIDTH)) * 10.0 ** rng.integers(-12, 4, size=(10, WIDTH))
     rows[2, 5], rows[3, 7], rows[4, 9] = np.nan, np.inf, -np.inf
-    fast = ch.encode_samples(rows, 7)
+    fast = json.loads(ch.encode_samples(rows, 7))
     monkeypatch.setattr(ch, "_orjson", None)
-    assert ch.encode_samples(rows, 7) == fast
+    assert json.loads(ch.encode_samples(rows, 7)) == fast  # exact floats, nulls in the same places
