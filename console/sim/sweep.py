@@ -1,0 +1,138 @@
+"""Batched 1-DOF sweeps: every controller over a grid of delays and tissue stiffnesses, one numpy call each.
+
+The task is the report's "approach and contact" in one dimension: the operator's hand pushes the master
+toward a wall at ``x_wall`` and past it by ``push_m`` (at ``speed_m_s``), then holds. A configuration counts
+as *stable* when the contact force settles: over the last quarter of the run its peak-to-peak swing stays
+below ``STABLE_SWING_FRACTION`` of its mean plus 1 N, and the slave never overshoots the wall by more than
+``MAX_OVERSHOOT_M`` beyond the commanded push.
+
+References: Cavusoglu 1997, section 5.2.2 (comparing controllers under delay); TELEOPERATION.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from console.sim.onedof import OneDofPlant, simulate
+
+#: A settled contact force swings less than this fraction of its mean (plus 1 N) at the end of the run.
+STABLE_SWING_FRACTION = 0.2
+#: Beyond the commanded push, a slave this much further into the wall is a divergence.
+MAX_OVERSHOOT_M = 0.05
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    controllers: tuple[str, ...]
+    delays_ms: np.ndarray  # (D,) one-way, both directions
+    stiffness_n_per_m: np.ndarray  # (K,)
+    peak_force_n: np.ndarray  # (C, D, K)
+    final_force_n: np.ndarray
+    swing_n: np.ndarray
+    position_rms_m: np.ndarray
+    passivity_energy_j: np.ndarray
+    stable: np.ndarray  # bool (C, D, K)
+    duration_s: float
+    seconds: float
+
+    def rows(self) -> list[dict]:
+        out = []
+        for ci, c in enumerate(self.controllers):
+            for di, d in enumerate(self.delays_ms):
+                for ki, k in enumerate(self.stiffness_n_per_m):
+                    out.append({
+                        "controller": c, "delay_ms": float(d), "stiffness_n_per_m": float(k),
+                        "peak_force_n": float(self.peak_force_n[ci, di, ki]),
+                        "final_force_n": float(self.final_force_n[ci, di, ki]),
+                        "swing_n": float(self.swing_n[ci, di, ki]),
+                        "position_rms_m": float(self.position_rms_m[ci, di, ki]),
+                        "passivity_energy_j": float(self.passivity_energy_j[ci, di, ki]),
+                        "stable": bool(self.stable[ci, di, ki]),
+                    })  # fmt: skip
+        return out
+
+
+def run_sweep(
+    controllers: list[str],
+    delays_ms: list[float],
+    stiffness_n_per_m: list[float],
+    *,
+    duration_s: float = 4.0,
+    dt_s: float = 1e-3,
+    x_wall_m: float = 0.05,
+    push_m: float = 0.02,
+    speed_m_s: float = 0.05,
+    gains: dict[str, dict] | None = None,
+    progress=None,
+) -> SweepResult:
+    """Simulate every (controller, delay, stiffness); each controller's grid is one batched run."""
+    import time
+
+    delays = np.asarray(delays_ms, dtype=float)
+    ks = np.asarray(stiffness_n_per_m, dtype=float)
+    if delays.ndim != 1 or ks.ndim != 1 or not len(delays) or not len(ks):
+        raise ValueError("delays and stiffnesses must be non-empty lists")
+    if np.any(delays < 0) or np.any(delays > 2000) or not np.all(np.isfinite(delays)):
+        raise ValueError("delay_ms must be within [0, 2000]")
+    if np.any(ks <= 0) or not np.all(np.isfinite(ks)):
+        raise ValueError("stiffness_n_per_m must be positive")
+    if not 0.1 <= duration_s <= 120:
+        raise ValueError("duration_s must be in [0.1, 120]")
+    n = round(duration_s / dt_s)
+    t = np.arange(n) * dt_s
+    x_d = np.minimum(speed_m_s * t, x_wall_m + push_m)
+    D, K = np.meshgrid(np.rint(delays * 1e-3 / dt_s).astype(int), ks, indexing="ij")
+    plant = OneDofPlant(k_env_n_per_m=K[..., None], x_wall_m=x_wall_m)
+    shape = (len(controllers), len(delays), len(ks))
+    out = {k: np.zeros(shape) for k in ("peak", "final", "swing", "rms", "energy")}
+    stable = np.zeros(shape, dtype=bool)
+    t0 = time.perf_counter()
+    for ci, name in enumerate(controllers):
+        r = simulate(name, (gains or {}).get(name), plant, n_steps=n, dt_s=dt_s,
+                     x_d=x_d[:, None, None, None], delay_fwd=D, delay_bwd=D)  # fmt: skip
+        f = r.f_e[..., 0]
+        tail = f[-n // 4 :]
+        out["peak"][ci] = np.nanmax(np.abs(f), axis=0)
+        out["final"][ci] = tail.mean(axis=0)
+        out["swing"][ci] = tail.max(axis=0) - tail.min(axis=0)
+        out["rms"][ci] = np.sqrt(np.mean((r.x_m - r.x_s)[..., 0] ** 2, axis=0))
+        out["energy"][ci] = r.energy_j[-1][..., 0]
+        over = np.nanmax(r.x_s[..., 0], axis=0) > x_wall_m + push_m + MAX_OVERSHOOT_M
+        finite = np.all(np.isfinite(f), axis=0)
+        stable[ci] = (
+            finite & ~over & (out["swing"][ci] <= STABLE_SWING_FRACTION * np.abs(out["final"][ci]) + 1.0)
+        )
+        if progress is not None:
+            progress((ci + 1) / len(controllers))
+    return SweepResult(
+        tuple(controllers), delays, ks, out["peak"], out["final"], out["swing"], out["rms"], out["energy"],
+        stable, duration_s, time.perf_counter() - t0,
+    )  # fmt: skip
+
+
+def plot_sweep(result: SweepResult, path: str) -> None:
+    """Peak contact force against delay, one panel per controller, one line per stiffness (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(result.controllers)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1, 3.4), sharey=True, squeeze=False)
+    for ci, (ax, name) in enumerate(zip(axes[0], result.controllers, strict=True)):
+        for ki, k in enumerate(result.stiffness_n_per_m):
+            peak = result.peak_force_n[ci, :, ki]
+            line = ax.plot(result.delays_ms, peak, marker="o", label=f"k = {k:g} N/m")[0]
+            bad = ~result.stable[ci, :, ki]
+            ax.plot(result.delays_ms[bad], peak[bad], "x", color=line.get_color(), markersize=10)
+        ax.set_title(name)
+        ax.set_xlabel("one-way delay (ms)")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("peak contact force (N)\n(x: not settled)")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
