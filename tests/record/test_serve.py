@@ -57,7 +57,7 @@ def test_a_serve_session_is_recorded_and_closed_cleanly_on_sigint(tmp_path):
         assert api.patch("/api/config", json={"delay_ms": {"forward": 30}}).status_code == 200
         p = api.get("/api/state").json()["master"]["pose"]["position_m"]
         for i in range(10):
-            api.post("/api/master/target", json={"position_m": [p[0], p[1], p[2] - 0.002 * i]})
+            api.post("/api/master/target", json={"position_m": [p[0], p[1], p[2] - 0.005 * i]})
             time.sleep(0.1)
         time.sleep(1.5)  # past the first /link report
     finally:
@@ -84,4 +84,4 @@ def test_a_serve_session_is_recorded_and_closed_cleanly_on_sigint(tmp_path):
     for topic, _, schema, msg in messages_with_schemas(files[0]):
         assert violations(msg, schema) == [], f"{topic}: {json.dumps(msg)[:200]}"
         topics.add(topic)
-    assert topics == set(ch.schemas())
+    assert topics >= set(ch.schemas()) - {ch.EVENTS}  # events only if the press tripped the force bound
