@@ -116,6 +116,8 @@ LINK_SCHEMA = {
         "time_s": _TIME,
         "status": {"type": "string", "description": "ok or lost"},
         "kind": {"type": "string", "description": "sim, udp, itp"},
+        "master": {"type": "object", "description": "the master device link's own report (linked devices)"},
+        "slave": {"type": "object", "description": "the slave device link's own report (linked devices)"},
         "loop": {
             "type": "object",
             "properties": {
@@ -260,6 +262,7 @@ def encode_link(sample_index: int, time_s: float, link: dict, loop: dict) -> byt
         "time_s": time_s,
         "status": str(link.get("status", "ok")),
         "kind": str(link.get("kind", "sim")),
+        **{role: dict(link[role]) for role in ("master", "slave") if isinstance(link.get(role), dict)},
         "loop": {
             k: loop[k] for k in ("rate_hz", "step_p99_ms", "compute_p99_ms", "overruns", "ticks") if k in loop
         },

@@ -188,6 +188,9 @@ class ReplaySource:
     def _link(self, i: int, mode: str) -> dict:
         m = self._last_link(i)
         link = {"status": "ok", "kind": "sim"} if m is None else {"status": m["status"], "kind": m["kind"]}
+        for role in ("master", "slave"):
+            if m is not None and role in m:
+                link[role] = m[role]
         if mode == "link_lost":
             link["status"] = "lost"
         return link

@@ -146,6 +146,19 @@ def rerun(
         commands.setdefault(i, []).append(PatchConfig(patch))
     R = quaternion_wxyz_to_matrix(motion.target_wxyz)
     chunks = []
+    try:
+        _drive(world, motion, R, commands, configs, starts, chunks, progress)
+    finally:
+        close = getattr(world, "close", None)
+        if close is not None:
+            close()
+    of_row = np.searchsorted(np.array(starts), np.arange(motion.n), side="right") - 1
+    return RunRows(np.concatenate(chunks), configs, of_row)
+
+
+def _drive(world, motion: Motion, R, commands, configs, starts, chunks, progress) -> None:
+    from console.sim.commands import PatchConfig
+
     for k in range(motion.n):
         for c in commands.get(k, ()):
             try:
@@ -167,8 +180,6 @@ def rerun(
         chunks.append(rest["rows"])
     if progress is not None:
         progress(motion.n % PROGRESS_EVERY)
-    of_row = np.searchsorted(np.array(starts), np.arange(motion.n), side="right") - 1
-    return RunRows(np.concatenate(chunks), configs, of_row)
 
 
 def score(rows: np.ndarray, configs: list[dict], config_of_row: np.ndarray, dt_s: float) -> dict:
