@@ -196,8 +196,9 @@ except ImportError:  # pragma: no cover - the standard library's encoder writes 
 
 
 def _dumps(obj: Any) -> bytes:
-    # allow_nan=False: a stray NaN must fail here, not produce a file other readers reject.
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    # allow_nan=False: a stray NaN must fail here, not produce a file other readers reject. An object JSON
+    # cannot carry (in an event's values, say) is written as its repr rather than lose the message.
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=repr).encode()
 
 
 def finite(obj: Any) -> Any:

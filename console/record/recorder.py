@@ -304,7 +304,10 @@ class Recorder:
             w.write_event(i, event, log_ns)
 
     def _write_link(self, due: bool) -> None:
-        snap = self._snapshot()
+        try:
+            snap = self._snapshot()
+        except Exception:  # no snapshot yet, or the loop is stopping: nothing to report this time
+            return
         link = snap.get("link") or {}
         status = link.get("status")
         if due or status != self._link_status:

@@ -116,3 +116,18 @@ def test_closing_twice_and_sinking_after_close_are_harmless(tmp_path):
     r.close()
     r.sink(_chunk(10))
     assert read_recording(tmp_path / "a.mcap").n == 10
+
+
+def test_odd_event_values_and_a_missing_snapshot_do_not_stop_recording(tmp_path):
+    def no_snapshot():
+        raise RuntimeError("the loop has not published a snapshot yet")
+
+    r = Recorder(path=tmp_path / "odd.mcap", config={}, snapshot=no_snapshot).start()
+    chunk = _chunk(0)
+    chunk["events"] = [{"time_s": 0.001, "kind": "estop", "message": "x", "values": {"obj": object()},
+                        "severity": "critical"}]  # fmt: skip
+    r.sink(chunk)
+    r.close()
+    assert r.error is None
+    rec = read_recording(tmp_path / "odd.mcap")
+    assert rec.n == 10 and rec.events[0]["values"]["obj"].startswith("<object")
