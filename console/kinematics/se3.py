@@ -13,6 +13,8 @@ exponential of a twist, (2.58) for the adjoint.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Below this rotation angle (rad) the Rodrigues coefficients use their Taylor series; the series to the
@@ -87,9 +89,29 @@ def exp_so3(omega: np.ndarray) -> np.ndarray:
     References: Murray, Li, Sastry 1994, eq. (2.14).
     """
     w = _check(omega, (3,), "exp_so3")
+    if w.shape == (3,):
+        return _exp_so3_one(*w.tolist())
     a, b, _ = _rodrigues_coefficients(np.linalg.norm(w, axis=-1))
     W = hat(w)
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+
+
+def _exp_so3_one(x: float, y: float, z: float) -> np.ndarray:
+    """:func:`exp_so3` of one rotation vector in floats (the loop calls it every tick)."""
+    theta = math.sqrt(x * x + y * y + z * z)
+    t2 = theta * theta
+    if theta < SMALL_ANGLE_RAD:
+        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    xx, yy, zz = x * x, y * y, z * z  # hat(w)^2 = w w^T - |w|^2 I
+    return np.array(
+        [
+            [1.0 + b * (-zz - yy), a * -z + b * (y * x), a * y + b * (z * x)],
+            [a * z + b * (x * y), 1.0 + b * (-zz - xx), a * -x + b * (z * y)],
+            [a * -y + b * (x * z), a * x + b * (y * z), 1.0 + b * (-yy - xx)],
+        ]
+    )
 
 
 def exp_twist(xi: np.ndarray, theta: np.ndarray | float = 1.0) -> np.ndarray:
@@ -186,6 +208,18 @@ def matrix_to_quaternion_wxyz(R: np.ndarray) -> np.ndarray:
 def quaternion_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
     """``(*, 4) -> (*, 3, 3)``: rotation matrix of a quaternion ``wxyz`` (normalized first)."""
     q = _check(q, (4,), "quaternion_wxyz_to_matrix")
+    if q.shape == (4,):
+        # One quaternion (the loop, every tick): floats, not a dozen stacks of 0-d arrays.
+        w, x, y, z = q.tolist()
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n, x / n, y / n, z / n
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.stack(

@@ -142,3 +142,17 @@ def test_batched_helpers_equal_per_item():
 def test_wrong_shapes_fail_loudly(fn):
     with pytest.raises(AssertionError, match="shape should be"):
         fn(np.zeros((2, 5)))
+
+
+def test_single_rotation_float_paths_equal_the_batched_paths():
+    """One rotation vector or quaternion takes a float path; a batch of one the array path."""
+    rng = np.random.default_rng(19)
+    scales = [1e-9, 1e-5, 0.99e-4, 1.01e-4, 1e-2, 1.0, 3.0]
+    for _ in range(300):
+        w = rng.normal(size=3) * rng.choice(scales)
+        np.testing.assert_allclose(se3.exp_so3(w), se3.exp_so3(w[None])[0], rtol=0, atol=1e-15)
+        q = rng.normal(size=4) * rng.choice([1e-3, 1.0, 10.0])
+        R = se3.quaternion_wxyz_to_matrix(q)
+        assert R.shape == (3, 3)
+        np.testing.assert_allclose(R, se3.quaternion_wxyz_to_matrix(q[None])[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(se3.exp_so3(np.zeros(3)), np.eye(3))
