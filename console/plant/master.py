@@ -31,6 +31,7 @@ References: Cavusoglu (1997) chapter 2 (master description), section 3.2 (joints
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -171,6 +172,15 @@ def gravity_torque(gravity: ArmGravity | None, q_si: np.ndarray) -> np.ndarray:
     if q.shape[-1] < 3:
         raise ValueError("the arm gravity model needs joints m0, m1, m2")
     gx, gy, gz = gravity.gravity_m_per_s2
+    if q.ndim == 1:
+        # One arm (the loop, every tick): the same expressions on floats instead of 0-d arrays.
+        q0, q1, q2 = q[:3].tolist()
+        s0, c0, s1, c1 = math.sin(q0), math.cos(q0), math.sin(q1), math.cos(q1)
+        moment = gravity.arm_moment_kg_m + gravity.slider_mass_kg * (gravity.slider_com_m + q2)
+        tau[0] = moment * (-c1 * c0 * gx - c1 * s0 * gz)
+        tau[1] = moment * (s1 * s0 * gx - c1 * gy - s1 * c0 * gz)
+        tau[2] = gravity.slider_mass_kg * (-c1 * s0 * gx - s1 * gy + c0 * c1 * gz)
+        return tau
     s0, c0, s1, c1 = np.sin(q[..., 0]), np.cos(q[..., 0]), np.sin(q[..., 1]), np.cos(q[..., 1])
     # g.u, g.du/dq0, g.du/dq1 with u = (-c1 s0, -s1, c0 c1)
     g_u = -c1 * s0 * gx - s1 * gy + c0 * c1 * gz

@@ -70,6 +70,13 @@ class MasterArm:
         self._q_max = np.asarray(p.q_max_si, dtype=float)
         self._k_stop = np.asarray(p.stop_stiffness_si, dtype=float)
         self._b_stop = np.asarray(p.stop_damping_si, dtype=float)
+        # Per joint, as floats, for the element-wise part of the step (numpy costs more on 6 elements).
+        self._joints = tuple(
+            zip(
+                self._mask.tolist(), self.torque_limit.tolist(), self._q_min.tolist(), self._q_max.tolist(),
+                self._k_stop.tolist(), self._b_stop.tolist(), strict=True,
+            )
+        )  # fmt: skip
 
     # measurements ---------------------------------------------------------------------------------------
     @property
@@ -124,15 +131,29 @@ class MasterArm:
         p = self.params
         q, qd = self.state
         tau_g = master_plant.gravity_torque(p.gravity, q)
-        wanted = np.where(self._mask, tau_cmd - p.gravity_compensation_gain * tau_g, 0.0)
-        applied = np.clip(wanted, -self.torque_limit, self.torque_limit)
-        over, under = q - self._q_max, self._q_min - q
-        stop = np.where(over > 0, np.minimum(-self._k_stop * over - self._b_stop * qd, 0.0), 0.0) + np.where(
-            under > 0, np.maximum(self._k_stop * under - self._b_stop * qd, 0.0), 0.0
-        )
-        tau = tau_h + applied + tau_g + stop
+        gain = p.gravity_compensation_gain
+        tau, saturated = [], []
+        for (actuated, limit, q_min, q_max, k, b), qi, qdi, th, tc, tg in zip(
+            self._joints,
+            q.tolist(),
+            qd.tolist(),
+            tau_h.tolist(),
+            tau_cmd.tolist(),
+            tau_g.tolist(),
+            strict=True,
+        ):
+            wanted = tc - gain * tg if actuated else 0.0
+            a = -limit if wanted < -limit else wanted  # np.clip: NaN passes
+            a = limit if a > limit else a
+            over, under = qi - q_max, q_min - qi
+            stop = (min(-k * over - b * qdi, 0.0) if over > 0 else 0.0) + (
+                max(k * under - b * qdi, 0.0) if under > 0 else 0.0
+            )
+            tau.append(th + a + tg + stop)
+            saturated.append(a != wanted and actuated)
+        tau = np.array(tau)
         m_full = self._inertia + self.J_b.T @ self.hand_inertia @ self.J_b
         qd_new = np.linalg.solve(m_full + dt_s * self._damping_dt, m_full @ qd + dt_s * tau)
         q_new = q + dt_s * qd_new
         self.T_base_handle, self.J_b = master_kin.forward_kinematics_and_jacobian(q_new)
-        return MasterState(q_new, qd_new), (applied != wanted) & self._mask
+        return MasterState(q_new, qd_new), np.array(saturated)

@@ -74,6 +74,8 @@ class SlaveArm:
         self.limit: str | None = None
         self.target = np.array(self.actuators_setpoint)
         self._hydro_rate = np.zeros(2)
+        self._no_load = np.zeros(4)  # no external force on the screws' loads (read only, shared by ticks)
+        self._no_load.flags.writeable = False
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
@@ -100,17 +102,17 @@ class SlaveArm:
             self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
         )
         self.screws, _ = leadscrew.step(
-            self.screw_params, self.screws, LeadScrewInputs(out.u_si, np.zeros(4)), self.dt_s
+            self.screw_params, self.screws, LeadScrewInputs(out.u_si, self._no_load), self.dt_s
         )
         wrist_cmd = np.array([target[4], target[5], self.setpoint.gripper_opening_m])
         before = self.hydro.position_si
         self.hydro, hout = hydraulics.step(self.hydraulic_params, self.hydro, wrist_cmd, self.dt_s)
         self._hydro_rate = (hout.position_si[:2] - before[:2]) / self.dt_s
-        x = self.screws.x_load_si
-        y = hout.position_si
+        x = self.screws.x_load_si.tolist()
+        y = hout.position_si.tolist()
         try:
             self.joints = slave_kin.parallel_forward_kinematics(
-                (x[0], x[1], x[2], x[3], y[0], y[1]), self.geometry, self.joints, float(y[2])
+                (x[0], x[1], x[2], x[3], y[0], y[1]), self.geometry, self.joints, y[2]
             )
             self.T_measured = slave_kin.forward_kinematics(self.joints, self.geometry)
         except WorkspaceError:

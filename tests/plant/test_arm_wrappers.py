@@ -1,0 +1,47 @@
+"""The loop's wrappers of the plants (console.sim.master_arm, console.sim.slave_arm) against the pure
+plant steps they stand for: same equations, parameters converted once, element-wise parts in floats."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from console.kinematics import master as master_kin
+from console.plant import master as master_plant
+from console.sim.master_arm import MasterArm
+
+DT = 1e-3
+
+
+def test_gravity_torque_of_one_arm_equals_the_batched_form():
+    g = master_plant.ArmGravity()
+    rng = np.random.default_rng(20)
+    q = rng.uniform(-0.5, 0.5, (200, 6))
+    batch = master_plant.gravity_torque(g, q)
+    for i in range(len(q)):
+        np.testing.assert_allclose(master_plant.gravity_torque(g, q[i]), batch[i], rtol=0, atol=1e-15)
+
+
+def test_master_arm_plant_step_equals_the_pure_master_step():
+    """Random joints (some beyond the soft stops), velocities and torques (some saturating)."""
+    arm = MasterArm()
+    p = arm.params
+    rng = np.random.default_rng(21)
+    lo, hi = np.array(p.q_min_si), np.array(p.q_max_si)
+    for _ in range(300):
+        q = rng.uniform(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        qd = rng.normal(0, 0.5, 6)
+        arm.state = master_plant.MasterState(q, qd)
+        arm.T_base_handle, arm.J_b = master_kin.forward_kinematics_and_jacobian(q)
+        J = arm.J_b.copy()
+        tau_h, tau_m = rng.normal(0, 0.3, 6), rng.normal(0, 2.0, 6) * np.array(p.torque_limit_si)
+        state, saturated = arm._plant_step(tau_h, tau_m, DT)
+        added = J.T @ arm.hand_inertia @ J
+        ref, out = master_plant.step(
+            p, master_plant.MasterState(q, qd), master_plant.MasterInputs(tau_h, tau_m, added), DT
+        )
+        np.testing.assert_allclose(state.q_si, ref.q_si, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(state.qd_si, ref.qd_si, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(saturated, out.saturated)
+        T, J_new = master_kin.forward_kinematics_and_jacobian(state.q_si)
+        np.testing.assert_array_equal(arm.T_base_handle, T)
+        np.testing.assert_array_equal(arm.J_b, J_new)
