@@ -14,6 +14,7 @@ Normals point out of the tissue, towards the tool.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -97,7 +98,10 @@ def height_field_patch(surface, size_m: float, res: int) -> Patch:
 def _plant_surface(kind: str, fields: dict):
     module = importlib.import_module("console.plant.tissue")
     cls = {"bump": module.BumpPatch, "paraboloid": module.ParaboloidPatch}[kind]
-    return cls(**{k: np.asarray(v, dtype=float) if isinstance(v, list) else v for k, v in fields.items()})
+    # The snapshot may carry more about the tissue (its stiffness, ...) than the shape takes.
+    shape = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: np.asarray(v, dtype=float) if isinstance(v, list) else v
+                  for k, v in fields.items() if k in shape})  # fmt: skip
 
 
 def _world_default():
