@@ -46,6 +46,7 @@ class LoopClient:
         self._ctx = ctx
         self._cmd_q = ctx.Queue()
         self._snap_q = ctx.Queue(maxsize=256)
+        self._sample_q = ctx.Queue()  # unbounded: 1 kHz samples are never dropped
         self._reply_q = ctx.Queue()
         self._stop = ctx.Event()
         self._proc: mp.Process | None = None
@@ -56,6 +57,7 @@ class LoopClient:
         self._waiting: dict[int, tuple[threading.Event, list]] = {}
         self._waiting_lock = threading.Lock()
         self._sample_sinks: list[Callable[[Any], None]] = []
+        self.sink_errors = 0
         self._threads: list[threading.Thread] = []
         self._closing = threading.Event()
 
@@ -72,12 +74,13 @@ class LoopClient:
                 self._snap_q,
                 self._reply_q,
                 self._stop,
+                self._sample_q,
             ),
             name="console-loop",
             daemon=True,
         )
         self._proc.start()
-        for target in (self._read_snapshots, self._read_replies):
+        for target in (self._read_snapshots, self._read_replies, self._read_samples):
             t = threading.Thread(target=target, daemon=True, name=target.__name__)
             t.start()
             self._threads.append(t)
@@ -97,7 +100,7 @@ class LoopClient:
                 self._proc.join(timeout_s)
         for t in self._threads:
             t.join(1.0)
-        for q in (self._cmd_q, self._snap_q, self._reply_q):
+        for q in (self._cmd_q, self._snap_q, self._reply_q, self._sample_q):
             q.cancel_join_thread()
             q.close()
 
@@ -166,12 +169,18 @@ class LoopClient:
                 with self._latest_lock:
                     self._latest = item
                 self._first.set()
-            elif kind == "samples":
-                for sink in list(self._sample_sinks):
-                    try:
-                        sink(item)
-                    except Exception:
-                        pass
+
+    def _read_samples(self) -> None:
+        while not self._closing.is_set():
+            try:
+                chunk = self._sample_q.get(timeout=0.1)
+            except (queue.Empty, EOFError, OSError, ValueError):
+                continue
+            for sink in list(self._sample_sinks):
+                try:
+                    sink(chunk)
+                except Exception:
+                    self.sink_errors += 1  # a failing recorder must not stop the others or the loop
 
     def _read_replies(self) -> None:
         while not self._closing.is_set():

@@ -36,8 +36,14 @@ def load_factory(path: str):
     return getattr(importlib.import_module(module), name)
 
 
-def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop) -> None:
-    """Entry point of the loop process."""
+def loop_main(
+    factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop, sample_q=None
+) -> None:
+    """Entry point of the loop process.
+
+    Snapshots may be dropped when the reader is behind (the next one supersedes them); sample chunks go on
+    their own unbounded ``sample_q`` and are never dropped (recordings lose nothing).
+    """
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _raise_priority()
@@ -66,8 +72,8 @@ def loop_main(factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q
                 _put_latest(snap_q, ("snapshot", snap))
                 if drain_samples is not None:
                     chunk = drain_samples()
-                    if chunk is not None:
-                        _put_latest(snap_q, ("samples", chunk))
+                    if chunk is not None and sample_q is not None:
+                        sample_q.put(chunk)
             except Exception as exc:
                 _fault(world, exc)
         next_t += dt_s

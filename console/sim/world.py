@@ -45,7 +45,7 @@ from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
 from console.teleop import switching
-from console.teleop.controllers import get_controller
+from console.teleop.controllers import get_controller, validate_gains
 from console.teleop.messages import MSG_LEN, Local, initial_message
 
 #: Tool tip at rest, in the fulcrum frame: 10 cm into the body, tool pointing straight in.
@@ -234,15 +234,19 @@ class World:
     def _controller_name(self) -> str:
         return self.config.controller + ("+tdpa" if self.config.tdpa else "")
 
+    def _gains(self) -> dict:
+        """The live gains, completed with the defaults of layers the config does not list (TDPA's)."""
+        return dict(validate_gains(self._controller_name(), self.config.gains))
+
     def _start_controller(self) -> None:
         ctrl = get_controller(self._controller_name())
-        gains = dict(self.config.gains)
+        gains = self._gains()
         self.master_rt = switching.start(ctrl, gains, self._master_local(), self.msg_from_slave[:3], "master")
         self.slave_rt = switching.start(ctrl, gains, self._slave_local(), self.msg_from_master[:3], "slave")
 
     def _switch_controller(self) -> None:
         ctrl = get_controller(self._controller_name())
-        gains = dict(self.config.gains)
+        gains = self._gains()
         m, s = self._master_local(), self._slave_local()
         self.master_rt = switching.switch(self.master_rt, ctrl, gains, m, self.msg_from_slave[:3], "master")
         self.slave_rt = switching.switch(self.slave_rt, ctrl, gains, s, self.msg_from_master[:3], "slave")
@@ -487,11 +491,13 @@ class World:
         """Apply one command (see :mod:`console.sim.world_commands`); returns a JSON-ready answer."""
         return world_commands.handle(self, command)
 
-    def set_target(self, p: np.ndarray, R: np.ndarray | None = None) -> None:
-        """Headless runs: the operator's intended handle pose, no validation round trip."""
+    def set_target(self, p: np.ndarray, R: np.ndarray | None = None, gripper: float | None = None) -> None:
+        """Headless runs and replays: the operator's intended handle pose, no validation round trip."""
         self.target_p = p
         if R is not None:
             self.target_R = R
+        if gripper is not None:
+            self.gripper_cmd = float(gripper)
 
     def fault(self, exc: Exception, latch: bool = True) -> None:
         world_commands.fault(self, exc, latch)

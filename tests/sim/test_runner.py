@@ -55,3 +55,14 @@ def test_stop_joins_the_process():
     client = LoopClient(factory=FACTORY).start()
     client.stop()
     assert not client.alive
+
+
+def test_every_sample_reaches_the_sinks_in_order():
+    got: list[int] = []
+    with LoopClient(factory=FACTORY) as client:
+        client.add_sample_sink(got.extend)
+        time.sleep(0.5)
+        client.send("slow")  # a late tick must not lose samples either
+        time.sleep(0.3)
+    assert len(got) > 300
+    assert got == list(range(got[0], got[0] + len(got)))

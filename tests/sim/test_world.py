@@ -190,3 +190,13 @@ def test_registration_matches_how_the_scene_places_the_machines():
     from console.ui.layout import R_fulcrum_master_base
 
     assert np.allclose(R_fulcrum_master_base(), R_FULCRUM_MASTER)
+
+
+@pytest.mark.parametrize("name", ["kff", "wave", "pd"])
+def test_passivity_layer_switches_on_and_off_on_any_controller(world, name):
+    world.handle(cmd.PatchConfig({"controller": name, "tdpa": True}))
+    run(world, 300, [0.0, 0.0, -0.06])
+    assert np.all(np.isfinite(world.x_s)) and world.mode != "estop"
+    world.handle(cmd.PatchConfig({"tdpa": False}))
+    run(world, 100)
+    assert world.snapshot()["config"]["tdpa"] is False

@@ -12,6 +12,7 @@ class CounterWorld:
         self.faults: list[str] = []
         self.explode = False
         self.step_cost_s = step_cost_s
+        self._pending: list[int] = []
 
     def handle(self, command):
         self.handled += 1
@@ -35,6 +36,11 @@ class CounterWorld:
             self.explode = False
             raise RuntimeError("step exploded")
         self.steps += 1
+        self._pending.append(self.steps)
+
+    def drain_samples(self):
+        out, self._pending = self._pending, []
+        return out or None
 
     def snapshot(self) -> dict:
         return {"steps": self.steps, "handled": self.handled, "faults": list(self.faults)}
