@@ -229,13 +229,13 @@ def monitor_step(
     if fresh:
         cmd_q = np.asarray(command.setpoint_jp, dtype=float)
         tip = None if command.tip_position_m is None else np.asarray(command.tip_position_m, dtype=float)
-        if not np.all(np.isfinite(cmd_q)) or (tip is not None and not np.all(np.isfinite(tip))):
+        if not np.isfinite(cmd_q).all() or (tip is not None and not np.isfinite(tip).all()):
             # Refused commands are not fresh: the watchdog keeps counting from the last good one.
             fresh = False
             msg = "non-finite command rejected: holding"
             _edge(state, events, active, "non_finite_command", t_s, msg, {"time_s": command.time_s}, "error")
         elif tip is not None and (
-            np.any(tip < limits.workspace_lower_m) or np.any(tip > limits.workspace_upper_m)
+            (tip < limits.workspace_lower_m).any() or (tip > limits.workspace_upper_m).any()
         ):
             fresh = False
             msg = "command outside the workspace refused: holding"
@@ -270,6 +270,9 @@ def _edge(
 
 def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
     """Clamp a finite setpoint to the joint limits, then rate-limit it from the last allowed setpoint."""
+    quiet = _within_limits(limits, dt_s, cmd_q, hold)
+    if quiet is not None:
+        return quiet
     # np.minimum(np.maximum(...)) is np.clip without its Python-level wrapper (it runs every tick).
     clamped = np.minimum(np.maximum(cmd_q, limits.joint_lower), limits.joint_upper)
     over = clamped != cmd_q
@@ -302,6 +305,27 @@ def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
             "warning",
         )
     return stepped
+
+
+def _within_limits(limits, dt_s, cmd_q, hold) -> np.ndarray | None:
+    """:func:`_limit_joints`' result in floats when neither limit acts (the every-tick case; same IEEE
+    operations per joint, so the same numbers); None when one does, so the array code logs it."""
+    if not (cmd_q.ndim == 1 and cmd_q.shape == hold.shape == limits.joint_lower.shape):
+        return None
+    dt = max(float(dt_s), 0.0)
+    out = []
+    joints = zip(cmd_q.tolist(), hold.tolist(), limits.joint_lower.tolist(), limits.joint_upper.tolist(),
+                 limits.joint_velocity_max.tolist(), strict=True)  # fmt: skip
+    for c, h, lo, hi, vmax in joints:
+        if not lo <= c <= hi:
+            return None
+        max_step = vmax * dt
+        d = c - h
+        stepped = h + (-max_step if d < -max_step else max_step if d > max_step else d)
+        if abs(stepped - c) > 1e-12 * (1.0 + abs(c)):
+            return None
+        out.append(stepped)
+    return np.array(out)
 
 
 def _finish(state, events, active, t_s, setpoint, mode, estop, causes, accept_after, last_time):

@@ -265,3 +265,24 @@ def test_all_clear_shortcut_gives_the_faults_of_the_array_checks(limits, monkeyp
     for (m, pressed), f in zip(cases, fast, strict=True):
         _same_faults(f, monitor.measured_faults(limits, m, pressed))
     assert sum(not f for f in fast) > 300 and sum(bool(f) for f in fast) > 300  # both sides exercised
+
+
+def test_quiet_tick_shortcut_gives_the_setpoints_and_events_of_the_array_code(monkeypatch):
+    """Commands inside and beyond the joint limits, slow and fast: with and without the float shortcut."""
+    rng = np.random.default_rng(22)
+    ticks = []
+    q = np.array([0.0, 0.0, 0.1])
+    for i in range(3000):
+        step = rng.normal(0, 1.0, 3) * np.array([1.0, 1.0, 0.25]) * DT * rng.choice([0.5, 1.5, 3.0])
+        q = np.clip(q + step, [-1.0, -1.0, 0.0], [1.0, 1.0, 0.2])
+        cmd_q = q + (rng.random(3) < 0.02) * rng.normal(0, 0.5, 3)  # now and then beyond a limit
+        ticks.append(((i + 1) * DT, _cmd((i + 1) * DT, cmd_q), _meas(), {}))
+    fast, fast_state = _run(ticks)
+    monkeypatch.setattr(monitor, "_within_limits", lambda *a: None)
+    ref, ref_state = _run(ticks)
+    for a, b in zip(fast, ref, strict=True):
+        np.testing.assert_array_equal(a.setpoint_jp, b.setpoint_jp)
+        assert a.mode == b.mode and [e.to_json() for e in a.events] == [e.to_json() for e in b.events]
+    np.testing.assert_array_equal(fast_state.setpoint_jp, ref_state.setpoint_jp)
+    assert fast_state.active == ref_state.active and fast_state.log.total == ref_state.log.total
+    assert {"joint_limit", "velocity_limit"} <= {e.kind for o in ref for e in o.events}
