@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -57,6 +58,12 @@ def register(subparsers) -> None:
     p.add_argument(
         "--duration-s", type=float, help="stop after this many seconds (default: run until Ctrl-C)"
     )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run under SCHED_FIFO (Linux, needs CAP_SYS_NICE), as a device's servo loop would; falls back "
+        "to normal scheduling with a note",
+    )
     p.add_argument("--stats", action="store_true", help="print a JSON line of counters every --stats-every-s")
     p.add_argument("--stats-every-s", type=float, default=5.0, help="seconds between --stats lines (5)")
     p.set_defaults(func=run)
@@ -81,6 +88,19 @@ def build(args: argparse.Namespace):
     return ItpMasterEmulator(args.host, args.port, hand=args.hand, arm=args.arm)
 
 
+#: SCHED_FIFO priority of --realtime: above normal tasks, below the kernel's own threads (50).
+REALTIME_PRIORITY = 20
+
+
+def _realtime() -> str:
+    """Real-time scheduling for this process if allowed; which scheduling it got, for the banner."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+        return f"SCHED_FIFO {REALTIME_PRIORITY}"
+    except (AttributeError, OSError):  # not Linux, or no permission
+        return "normal (SCHED_FIFO not permitted)"
+
+
 def run(args: argparse.Namespace) -> int:
     if not 1 <= args.port <= 65535:
         raise CliError(f"--port must be in 1..65535, got {args.port}")
@@ -92,13 +112,14 @@ def run(args: argparse.Namespace) -> int:
         emulator = build(args)
     except OSError as exc:
         raise CliError(f"cannot open UDP {args.host}:{args.port}: {exc.strerror or exc}") from None
+    sched = _realtime() if args.realtime else "normal"
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     host, port = emulator.address
     verb = "sending to" if (args.protocol, args.role) == ("itp", "master") else "listening on"
-    print(f"emulated {args.role} ({args.protocol}) {verb} {args.host}:{args.port} (local {host}:{port}); "
-          "Ctrl-C to stop.", flush=True)  # fmt: skip
+    print(f"emulated {args.role} ({args.protocol}) {verb} {args.host}:{args.port} (local {host}:{port}, "
+          f"{sched} scheduling); Ctrl-C to stop.", flush=True)  # fmt: skip
 
     def report(summary: dict) -> None:
         print(json.dumps(summary), flush=True)

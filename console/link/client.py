@@ -2,8 +2,12 @@
 
 Every call returns at once (non-blocking socket). A datagram that fails to decode, comes from another
 address, answers a command older than the watchdog, or is a duplicate / out of order / late is dropped and
-counted; the newest good telemetry of each poll is returned. The link is "ok" while good telemetry keeps
-arriving: none for ``WATCHDOG_S`` (30 ms, the dVRK's and Raven II's figure) and it is "lost".
+counted; the newest good telemetry of each poll is returned.
+
+The watchdog (``WATCHDOG_S``, 30 ms, the dVRK's and Raven II's figure): the link is "lost" when no good
+telemetry came for 30 ms *while a command was waiting for its answer* that long. A console that sent
+nothing (still starting, or its loop overran) has not lost its link; a device that stops answering, or a
+network that stops carrying, trips it 30 ms after the first unanswered command.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ class LinkClient:
         self.stats = LinkStats()
         self.last: wire.Datagram | None = None
         self._last_rx_ns: int | None = None
+        #: When the oldest command not yet followed by good telemetry was sent (None: all answered).
+        self._unanswered_since_ns: int | None = None
         self._lost_since_ns: int | None = None
         self._was_ok = False
         self._health: dict = {}
@@ -67,6 +73,8 @@ class LinkClient:
             ack=last.sequence if last else 0, t_send_ns=t_ns, t_echo_ns=last.t_send_ns if last else 0,
         )  # fmt: skip
         self.stats.on_send(self.sequence, t_ns)
+        if self._unanswered_since_ns is None:
+            self._unanswered_since_ns = self.clock_ns()
         if not self.endpoint.send(data):
             self.stats.bump("tx_errors")
 
@@ -84,6 +92,7 @@ class LinkClient:
         if newest is not None:
             self.last = newest
             self._last_rx_ns = self.clock_ns()
+            self._unanswered_since_ns = None
         return newest
 
     def _accept(self, data: bytes, t_rx_ns: int) -> wire.Datagram | None:
@@ -129,7 +138,11 @@ class LinkClient:
     def ok(self) -> bool:
         if self._last_rx_ns is None:
             return False
-        return self.clock_ns() - self._last_rx_ns <= self.watchdog_ns
+        now = self.clock_ns()
+        if now - self._last_rx_ns <= self.watchdog_ns:
+            return True
+        waiting = self._unanswered_since_ns
+        return waiting is None or now - waiting <= self.watchdog_ns
 
     def status(self) -> str:
         ok = self.ok
@@ -140,7 +153,7 @@ class LinkClient:
         return "ok" if ok else "lost"
 
     def health(self, extra: dict | None = None) -> dict:
-        """``status`` (fresh), ``kind``, round trip, loss, counters (refreshed every 50 ms)."""
+        """``status`` and ``counters`` (fresh), ``kind``, round trip and loss (refreshed every 50 ms)."""
         status = self.status()
         now = self.clock_ns()
         if now - self._health_ns >= HEALTH_REFRESH_NS:
@@ -149,6 +162,7 @@ class LinkClient:
             s["local"] = addr_str(self.endpoint.address)
             self._health, self._health_ns = s, now
         h = dict(self._health)
+        h["counters"] = dict(self.stats.counters)  # cheap, and must agree with the fresh status
         h["status"], h["kind"] = status, self.kind
         h["last_rx_age_ms"] = None if self._last_rx_ns is None else (now - self._last_rx_ns) * 1e-6
         # Monotonic (CLOCK_MONOTONIC, shared by the host's processes): when the watchdog last tripped.

@@ -29,6 +29,7 @@ from console.link.client import new_session
 from console.link.endpoint import Endpoint
 from console.link.seq import SequenceWindow
 from console.link.wire import DeviceState, Fault, MsgType
+from console.plant import hydraulics, leadscrew, pid
 from console.sim.master_arm import MasterArm
 from console.sim.slave_arm import SlaveArm
 
@@ -49,15 +50,13 @@ class EmulatedSlave:
         self.state_file = state_file
         T = np.eye(4)
         T[:3, 3] = HOME_TIP_M
-        gripper = HOME_GRIPPER_M
+        self.arm = SlaveArm(dt_s, T, gripper_home_m=HOME_GRIPPER_M)
         saved = _load(state_file)
         if saved is not None:
-            # Start where the arm stood: its actuators give the pose through the forward kinematics.
             j = slave_kin.parallel_forward_kinematics(
                 saved["actuators"], None, None, saved["gripper_opening_m"]
             )
-            T, gripper = slave_kin.forward_kinematics(j), j.gripper_opening_m
-        self.arm = SlaveArm(dt_s, T, gripper_home_m=gripper)
+            _start_at(self.arm, j)
         lim = self.arm.geometry.limits
         self.lower = np.array([lim.lead_screw_min_m] * 3 + [lim.tool_roll_min_rad, lim.wrist_pitch_min_rad,
                                                              lim.wrist_roll_min_rad])  # fmt: skip
@@ -107,6 +106,21 @@ class EmulatedSlave:
         with open(tmp, "w") as f:
             json.dump(doc, f)
         os.replace(tmp, self.state_file)  # atomic: a kill never leaves half a file
+
+
+def _start_at(arm: SlaveArm, j: slave_kin.SlaveJoints) -> None:
+    """:meth:`SlaveArm.reset` at a joint state instead of at the IK of a pose: near the straight wrist the
+    tool roll and the wrist roll are redundant, and the IK would split them differently than they stood."""
+    a = j.actuators
+    arm.setpoint = arm.joints = j
+    arm.screws = leadscrew.init(arm.screw_params, np.array([a.t_p3_m, a.l1_m, a.l2_m, a.t_p6_rad]))
+    arm.servo_state = pid.init(arm.screws.x_load_si)
+    arm.hydro = hydraulics.init(
+        arm.hydraulic_params, arm.dt_s, np.array([a.t_s5_rad, a.t_s6_rad, j.gripper_opening_m])
+    )
+    arm.T_setpoint = slave_kin.forward_kinematics(j, arm.geometry)
+    arm.T_measured = arm.T_setpoint.copy()
+    arm.target = np.array(arm.actuators_setpoint)
 
 
 def _load(path: str | None) -> dict | None:

@@ -45,6 +45,8 @@ class Endpoint:
             self.sock.close()
             raise
         self.sock.setblocking(False)
+        self.address: tuple[str, int] = self.sock.getsockname()
+        self.closed = False
         self._kernel_time = False
         if sys.platform.startswith("linux"):
             try:
@@ -56,10 +58,6 @@ class Endpoint:
         self._buf = bytearray(2048)
         self.foreign = 0
         self.send_errors = 0
-
-    @property
-    def address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
 
     def send(self, data: bytes, addr: tuple[str, int] | None = None) -> bool:
         try:
@@ -73,6 +71,8 @@ class Endpoint:
         """Datagrams waiting now, as ``(data, source, arrival_ns)`` with ``arrival_ns`` on ``time.time_ns``'s
         clock; with ``only_peer`` those from other addresses are counted in :attr:`foreign` and dropped."""
         out = []
+        if self.closed:  # a closed device still answers link_health(): nothing more arrives
+            return out
         for _ in range(max_n):
             try:
                 if self._kernel_time:
@@ -96,4 +96,5 @@ class Endpoint:
         return out
 
     def close(self) -> None:
+        self.closed = True
         self.sock.close()

@@ -81,6 +81,7 @@ class ItpMaster(MasterArm):
         self._last_rx_ns: int | None = None
         self._was_ok = False
         self._lost_since_ns: int | None = None
+        self._pending = False
         # A listening device cannot probe: wait briefly for a master that is already sending.
         deadline = time.monotonic() + connect_wait_s
         while time.monotonic() < deadline and not self._receive():
@@ -98,11 +99,11 @@ class ItpMaster(MasterArm):
         return self._v_lin.copy()
 
     def step(self, target_position_m, target_rotation, device_force_base_n, roll_torque_nm, dt_s) -> None:
-        p_before = self.receiver.position_m
-        got = self._receive()
+        self._receive()
+        got, self._pending = self._pending, False
         p_now = self.receiver.position_m
         alpha = dt_s / (dt_s + VELOCITY_FILTER_S)
-        self._v_lin += alpha * ((p_now - p_before) / dt_s - self._v_lin)
+        self._v_lin += alpha * ((p_now - self.T_base_handle[:3, 3]) / dt_s - self._v_lin)
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = self.receiver.R, p_now
         q_prev = self.state.q_si
@@ -153,6 +154,7 @@ class ItpMaster(MasterArm):
             got = True
         if got:
             self._last_rx_ns = time.monotonic_ns()
+            self._pending = True  # the next step answers it
         return got
 
     def _reply(self, force_base_n, q) -> None:
@@ -178,6 +180,7 @@ class ItpMaster(MasterArm):
         self._hold_requested = True
 
     def link_health(self) -> dict:
+        self._receive()  # judge the link by what has arrived, not by when the loop last read
         ok = self.ok
         if self._was_ok and not ok:
             self.stats.bump("watchdog_trips")

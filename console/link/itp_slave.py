@@ -64,6 +64,7 @@ class ItpSlave(SlaveArm):
         self.force_measured_n = np.zeros(3)
         self._hold_requested = False
         self._last_rx_ns: int | None = None
+        self._unanswered_since_ns: int | None = None
         self._was_ok = False
         self._lost_since_ns: int | None = None
         # The setpoint each u packet carried, by sequence: what a v_struct's last_sequence acknowledges.
@@ -101,7 +102,14 @@ class ItpSlave(SlaveArm):
     def ok(self) -> bool:
         if not self.feedback:
             return True
-        return self._last_rx_ns is not None and time.monotonic_ns() - self._last_rx_ns <= self.watchdog_ns
+        # As the UDP link's watchdog: lost when no answer came for 30 ms while a packet waited that long.
+        if self._last_rx_ns is None:
+            return False
+        now = time.monotonic_ns()
+        waiting = self._unanswered_since_ns
+        return (
+            now - self._last_rx_ns <= self.watchdog_ns or waiting is None or now - waiting <= self.watchdog_ns
+        )
 
     def enable(self) -> None:
         self._hold_requested = False
@@ -110,6 +118,8 @@ class ItpSlave(SlaveArm):
         self._hold_requested = True
 
     def link_health(self) -> dict:
+        if self.feedback:
+            self._receive()  # judge the link by what has arrived, not by when the loop last read
         ok = self.ok
         if self._was_ok and not ok:
             self.stats.bump("watchdog_trips")
@@ -145,6 +155,8 @@ class ItpSlave(SlaveArm):
         self._ring_seq[i] = self.sequence
         t = time.time_ns()
         self.stats.on_send(self.sequence, t)
+        if self._unanswered_since_ns is None:
+            self._unanswered_since_ns = time.monotonic_ns()
         if not self.endpoint.send(u.pack()):
             self.stats.bump("tx_errors")
 
@@ -177,6 +189,7 @@ class ItpSlave(SlaveArm):
         if newest is None:
             return
         self._last_rx_ns = time.monotonic_ns()
+        self._unanswered_since_ns = None
         a = self.arm_index
         self.force_measured_n = np.array([newest.fx[a], newest.fy[a], newest.fz[a]]) / itp.MN_PER_N
         self.runlevel, self.jointflags = newest.runlevel, newest.jointflags

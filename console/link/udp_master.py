@@ -83,6 +83,7 @@ class UdpMaster(MasterArm):
         self._hold_requested = True
 
     def link_health(self) -> dict:
+        self._adopt(self._link.poll())  # judge the link by what has arrived, not by when the loop last read
         return self._link.health(
             {
                 "role": "master",

@@ -4,10 +4,15 @@ The inverse kinematics stays local (``solve``); ``step`` sends the supervisor's 
 the measured actuators from the telemetry, from which the local parallel-stage forward kinematics gives the
 measured pose, exactly as the in-process model does with its own sensors.
 
-Engagement never makes the robot jump. The device starts disabled (holding where it stands), and disables
+Engagement never makes the tool jump. The device starts disabled (holding where it stands), and disables
 itself when commands stop for the watchdog period; the console sends ENABLE only while the link is up and
-the setpoint it would send is within :data:`CAPTURE_TOL` of what the device measures. Otherwise it keeps
-sending HOLD, and ``link_health()`` says so (``captured`` false, the distance in ``capture_error``).
+the setpoint it would send puts the tool tip where the device measures it (:data:`CAPTURE_TIP_M`,
+:data:`CAPTURE_ROT_RAD`) with the lead screws and the wrist pitch close (:data:`CAPTURE_TOL`). The two
+rolls are compared through the tip's orientation only: near the straight wrist the tool roll and the wrist
+roll are redundant, and the inverse kinematics may split them differently than the arm stands. Whatever
+difference the capture tolerates is then taken up at :data:`RAMP_RATE`, never as a step: the setpoint sent
+starts at the measured actuators and slews to the loop's. Otherwise the console keeps sending HOLD, and
+``link_health()`` says so (``captured`` false, the errors in ``capture_error``).
 """
 
 from __future__ import annotations
@@ -19,12 +24,19 @@ from console.kinematics.limits import WorkspaceError
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
 from console.link.wire import DeviceState, Fault, MsgType
+from console.sim.master_arm import log_so3
 from console.sim.slave_arm import SlaveArm
 
-#: Largest setpoint-to-measured distance at which the console enables the device: lead screws (m), tool
-#: roll, wrist pitch and roll (rad). A servo's tracking error is well inside; a device that restarted
-#: elsewhere, or a setpoint that moved while the link was down, is not.
-CAPTURE_TOL = np.array([0.002, 0.002, 0.002, 0.1, 0.1, 0.1])
+#: Largest setpoint-to-measured differences at which the console enables the device: lead screws (m), tool
+#: roll (not compared), wrist pitch, wrist roll (not compared; rad). A servo's tracking error is well
+#: inside; a device that restarted elsewhere, or a setpoint that moved while the link was down, is not.
+CAPTURE_TOL = np.array([0.002, 0.002, 0.002, np.inf, 0.1, np.inf])
+#: ... and between the tool tip the setpoint gives and the measured one.
+CAPTURE_TIP_M = 0.002
+CAPTURE_ROT_RAD = 0.1
+#: After an ENABLE the setpoint slews from the measured actuators to the loop's at most this fast (m/s for
+#: the lead screws, rad/s for the rolls and the pitch): well below the speed limits the supervisor enforces.
+RAMP_RATE = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
 
 
 class UdpSlave(SlaveArm):
@@ -55,7 +67,9 @@ class UdpSlave(SlaveArm):
         self.device_state = DeviceState.DISABLED
         self.device_faults = 0
         self.force_measured_n = np.zeros(3)
-        self.capture_error = np.zeros(6)
+        self.captured = False
+        self.capture_error: dict = {}
+        self._ramp: np.ndarray | None = None
 
     # the loop's interface -----------------------------------------------------------------------------
     @property
@@ -71,17 +85,46 @@ class UdpSlave(SlaveArm):
         if not link.ok:
             link.send(MsgType.HOLD)  # also the probe that finds the device again
             return
-        self.capture_error = np.abs(np.asarray(self.target, dtype=float)[:6] - self._meas)
         if self._hold_requested:
             link.send(MsgType.HOLD)
         elif self.device_state != DeviceState.ENABLED:
-            link.send(MsgType.ENABLE if self.captured else MsgType.HOLD)
+            if self._capture():
+                self._ramp = self._meas.copy()
+                link.send(MsgType.ENABLE)
+            else:
+                link.send(MsgType.HOLD)
         else:
-            link.send(MsgType.SLAVE_SETPOINT, (*self.target[:6], self.setpoint.gripper_opening_m))
+            self.captured = True
+            link.send(MsgType.SLAVE_SETPOINT, (*self._setpoint_to_send(), self.setpoint.gripper_opening_m))
 
-    @property
-    def captured(self) -> bool:
-        return bool(np.all(self.capture_error <= CAPTURE_TOL))
+    def _setpoint_to_send(self) -> np.ndarray:
+        target = np.asarray(self.target, dtype=float)[:6]
+        if self._ramp is None:
+            return target
+        step = RAMP_RATE * self.dt_s
+        self._ramp = self._ramp + np.clip(target - self._ramp, -step, step)
+        if np.all(np.abs(self._ramp - target) <= 1e-12):
+            self._ramp = None
+        return target if self._ramp is None else self._ramp
+
+    def _capture(self) -> bool:
+        """Would the setpoint leave the tool where the device has it? (Only while it is not enabled.)"""
+        target = np.asarray(self.target, dtype=float)[:6]
+        err = np.abs(target - self._meas)
+        try:
+            j = slave_kin.parallel_forward_kinematics(
+                target, self.geometry, self.joints, self.joints.gripper_opening_m
+            )
+            T = slave_kin.forward_kinematics(j, self.geometry)
+            tip_m = float(np.linalg.norm(T[:3, 3] - self.T_measured[:3, 3]))
+            rot_rad = float(np.linalg.norm(log_so3(self.T_measured[:3, :3].T @ T[:3, :3])))
+        except WorkspaceError:
+            tip_m = rot_rad = float("inf")
+        self.capture_error = {"actuators": [float(v) for v in err], "tip_m": tip_m, "rotation_rad": rot_rad}
+        self.captured = bool(
+            np.all(err <= CAPTURE_TOL) and tip_m <= CAPTURE_TIP_M and rot_rad <= CAPTURE_ROT_RAD
+        )
+        return self.captured
 
     def enable(self) -> None:
         """Allow the device to be enabled again (it still waits for the link and the capture)."""
@@ -92,6 +135,7 @@ class UdpSlave(SlaveArm):
         self._hold_requested = True
 
     def link_health(self) -> dict:
+        self._adopt(self._link.poll())  # judge the link by what has arrived, not by when the loop last read
         return self._link.health(
             {
                 "role": "slave",
@@ -99,7 +143,8 @@ class UdpSlave(SlaveArm):
                 "device_state": DeviceState(self.device_state).name.lower(),
                 "device_faults": Fault.names(self.device_faults),
                 "captured": self.captured,
-                "capture_error": [float(v) for v in self.capture_error],
+                "capture_error": self.capture_error,
+                "ramping": self._ramp is not None,
             }
         )
 

@@ -1,0 +1,87 @@
+"""Teleoperation through the UDP link, console and emulated device in separate processes (loopback)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from console.sim import commands as cmd
+from console.sim.world import World
+from tests.link.peers import Emulator, step_realtime, tip, udp_port
+
+MOVE_M = np.array([0.01, 0.0, -0.01])
+
+
+#: A loaded two-core machine can stall a process past the 30 ms watchdog now and then; such a run says
+#: nothing about the link, so it is repeated (a flap never moves the robot, see test_watchdog).
+ATTEMPTS = 3
+
+
+@pytest.fixture
+def slave_emulator():
+    port = udp_port()
+    with Emulator("--role", "slave", "--port", port, "--realtime") as emu:
+        emu.port = port
+        yield emu
+
+
+def _trips(world) -> int:
+    return world.link_health()["slave"]["counters"]["watchdog_trips"]
+
+
+def test_teleoperation_through_the_link_matches_the_sim(slave_emulator):
+    for _attempt in range(ATTEMPTS):
+        linked = World(slave_link=f"udp://127.0.0.1:{slave_emulator.port}")
+        try:
+            assert linked.link_health()["status"] == "ok"
+            home_tip = tip(linked)
+            linked.set_target(linked.master.position_m + MOVE_M)
+            step_realtime(linked, 1.5)
+            health, linked_tip = linked.link_health(), tip(linked)
+            if _trips(linked) == 0:
+                break
+        finally:
+            linked.close()
+    sim = World()  # the same ticks in-process (headless: the models do not need the wall clock)
+    sim.set_target(sim.master.position_m + MOVE_M)
+    for _ in range(linked.tick):
+        sim.step()
+    assert linked.mode == "following", [e.kind for e in linked.events.latest(8)]
+    assert health["status"] == "ok" and health["kind"] == "udp"
+    slave = health["slave"]
+    assert slave["device_state"] == "enabled" and slave["captured"]
+    assert slave["counters"]["rx"] > 1000 and slave["rtt_ms_p50"] is not None
+    moved = np.linalg.norm(linked_tip - home_tip)
+    assert moved > 0.003  # the emulated robot moved (its telemetry is the only source of this pose)
+    assert np.linalg.norm(linked_tip - tip(sim)) < 3e-4  # and it ended where the in-process one did
+
+
+def test_a_device_restarted_elsewhere_is_held_not_jumped(slave_emulator):
+    """Killed, then restarted at its home (no state file) while the console holds an old pose: the console
+    never enables it, so it does not jump to the old setpoint, not even after Enable."""
+    w = World(slave_link=f"udp://127.0.0.1:{slave_emulator.port}")
+    try:
+        home_tip = tip(w)
+        w.set_target(w.master.position_m + MOVE_M)
+        step_realtime(w, 1.0)
+        moved_tip = tip(w)
+        assert np.linalg.norm(moved_tip - home_tip) > 0.003
+        slave_emulator.kill()
+        step_realtime(w, 0.1)
+        assert w.mode == "link_lost" and w.link_health()["status"] == "lost"
+        slave_emulator.start()
+        deadline = time.monotonic() + 10.0
+        while w.link_health()["status"] != "ok" and time.monotonic() < deadline:
+            step_realtime(w, 0.05)
+        step_realtime(w, 0.1)
+        health = w.link_health()["slave"]
+        assert health["status"] == "ok" and not health["captured"]
+        assert health["device_state"] == "disabled"
+        w.handle(cmd.Enable())
+        step_realtime(w, 0.5)
+        assert np.linalg.norm(tip(w) - home_tip) < 5e-4  # it stayed where it restarted
+        assert not w.link_health()["slave"]["captured"]
+    finally:
+        w.close()
