@@ -311,3 +311,105 @@ class HealthPublic(Outgoing):
 
 class Message(Outgoing):
     detail: Any
+
+
+# -- reconstructions -------------------------------------------------------------------------------------
+Matrix3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+Matrix4 = Annotated[list[Vec4], Field(min_length=4, max_length=4)]
+ReconstructionMethod = Literal["sgbm", "report"]
+CorrelationMeasure = Literal["report", "zncc"]
+#: The scope holder's pivot limit (console.vision.ScopeHolder): beyond it the joints are refused.
+MAX_PIVOT_RAD = math.radians(45.0)
+#: Largest side of a synthetic scene (px): rendering is ~1 s per 80 k pixels on two cores.
+SYNTHETIC_MAX_SIDE_PX = 640
+
+
+class MotionIn(Incoming):
+    """Camera motion ``X2 = R X1 + t`` (camera 1 to camera 2, metres), e.g. from the scope holder."""
+
+    R: Matrix3 = Field(description="Rotation R_cam2_cam1, 3x3 (rows).")
+    t_m: Vec3 = Field(description="Translation t_cam2_cam1 (m): camera 1's origin seen from camera 2.")
+
+
+class IntrinsicsIn(Incoming):
+    """A calibrated camera: ``{"K": 3x3, "width": W, "height": H}`` (pixels, no skew)."""
+
+    K: Matrix3
+    width: int = Field(ge=1)
+    height: int = Field(ge=1)
+    fov_radius_px: float | None = Field(None, gt=0.0, description="Radius of the circular field of view.")
+
+
+class ScopeJointsIn(Incoming):
+    """Joints of the 4-DOF scope holder (pivots about the fulcrum, insertion, roll)."""
+
+    pan_rad: float = Field(0.0, ge=-MAX_PIVOT_RAD, le=MAX_PIVOT_RAD)
+    tilt_rad: float = Field(0.0, ge=-MAX_PIVOT_RAD, le=MAX_PIVOT_RAD)
+    insertion_m: float = Field(0.08, ge=0.0, le=0.30, description="Lens past the fulcrum (m).")
+    roll_rad: float = Field(0.0, ge=-math.pi, le=math.pi)
+
+
+class PoseIn(Incoming):
+    """Camera 1's pose in the fulcrum frame, given directly or by the scope holder's joints."""
+
+    T_fulcrum_cam: Matrix4 | None = Field(None, description="4x4 rigid pose (m), camera to fulcrum.")
+    scope_joints: ScopeJointsIn | None = None
+    lens_angle_deg: float = Field(0.0, ge=0.0, le=90.0, description="Scope angulation (with scope_joints).")
+
+    @model_validator(mode="after")
+    def _one_pose(self) -> PoseIn:
+        if (self.T_fulcrum_cam is None) == (self.scope_joints is None):
+            raise ValueError("give exactly one of T_fulcrum_cam (4x4) and scope_joints")
+        return self
+
+
+class SyntheticSceneIn(Incoming):
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Scene seed (deterministic).")
+    size: Annotated[list[int], Field(min_length=2, max_length=2)] = Field(
+        [640, 480], description=f"Image [width, height] (px), each 64..{SYNTHETIC_MAX_SIDE_PX}."
+    )
+    baseline_m: float = Field(0.010, ge=0.002, le=0.030, description="How far the lens moves (m).")
+
+    @model_validator(mode="after")
+    def _check_size(self) -> SyntheticSceneIn:
+        if not all(64 <= s <= SYNTHETIC_MAX_SIDE_PX for s in self.size):
+            raise ValueError(f"size must be [width, height] with each side in 64..{SYNTHETIC_MAX_SIDE_PX} px")
+        return self
+
+
+class ReconstructionCreate(Incoming):
+    """A synthetic scene seen by the robot-held scope (the JSON form of ``POST /api/reconstructions``)."""
+
+    synthetic: SyntheticSceneIn
+    method: ReconstructionMethod = Field("sgbm", description="sgbm (dense, calibrated) or report (ch. 7).")
+    measure: CorrelationMeasure = Field("report", description="Correlation of the report method.")
+    use_as_tissue: bool = Field(False, description="Make the surface the tissue the slave touches.")
+
+
+ReconstructionStatus = Literal["queued", "running", "done", "failed"]
+
+
+class ReconstructionPublic(Outgoing):
+    id: str
+    status: ReconstructionStatus
+    progress: float = Field(ge=0.0, le=1.0)
+    stage: str | None = Field(None, description="What the worker is doing (or did last).")
+    source: Literal["upload", "synthetic"]
+    params: dict[str, Any] = Field(description="The request, without the image bytes.")
+    created_s: float = Field(description="Wall-clock time of submission (Unix s).")
+    started_s: float | None = None
+    finished_s: float | None = None
+    stats: dict[str, Any] | None = Field(
+        None, description="Method, scale source, density, timing_s, depth statistics (when done)."
+    )
+    mesh: dict[str, Any] | None = Field(None, description="vertices, triangles, frame, url (when done).")
+    depth: dict[str, Any] | None = Field(None, description="shape, url of the depth map (when done).")
+    pose: dict[str, Any] | None = Field(None, description="Camera 1 in the fulcrum frame and its source.")
+    scene: dict[str, Any] | None = Field(None, description="Shown in the 3D scene? (when done).")
+    tissue: dict[str, Any] | None = Field(None, description="Made the slave's tissue? (when asked).")
+    error: str | None = None
+
+
+class ReconstructionsPublic(Outgoing):
+    data: list[ReconstructionPublic] = Field(description="Newest first.")
+    count: int
