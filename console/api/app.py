@@ -18,6 +18,7 @@ from console import __version__
 from console.api import errors
 from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
 from console.api.experiments import ExperimentManager
+from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
 from console.api.routes import commands as commands_routes
 from console.api.routes import config as config_routes
@@ -25,6 +26,7 @@ from console.api.routes import controllers as controllers_routes
 from console.api.routes import experiments as experiments_routes
 from console.api.routes import health as health_routes
 from console.api.routes import pages as pages_routes
+from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import state as state_routes
 from console.api.snapshots import SnapshotEncoder
 
@@ -38,11 +40,13 @@ PROTECTED_ROUTERS = (
     controllers_routes.router,
     commands_routes.router,
     experiments_routes.router,
+    reconstructions_routes.router,
 )
 
 DESCRIPTION = """\
 Script the teleoperation console: read the loop's state, change the controller, delay and safety bounds,
-drive the master, and run batches of headless experiments.
+drive the master, run batches of headless experiments, and reconstruct the tissue surface from two
+laparoscope images.
 
 Every endpoint except `/api/health` needs `Authorization: Bearer <token>`; `python -m console serve`
 prints the token (set `CONSOLE_TOKEN` to choose it). Units are SI with suffixes (`_m`, `_n`, `_s`),
@@ -65,21 +69,29 @@ def create_app(
     experiments: ExperimentManager | None = None,
     controllers: Mapping[str, Any] | None = None,
     web_dir: Path = WEB_DIR,
+    reconstructions: ReconstructionManager | None = None,
+    on_surface: SurfaceCallback | None = None,
 ) -> FastAPI:
     """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
 
-    An ``experiments`` manager made here is closed with the app; one passed in belongs to the caller.
+    An ``experiments`` or ``reconstructions`` manager made here is closed with the app; one passed in
+    belongs to the caller. ``on_surface(name, mesh)`` shows a finished reconstruction in the 3D scene.
     """
     if not token:
         raise ValueError("token must be a non-empty string")
     owned = experiments is None
     manager = ExperimentManager() if experiments is None else experiments
+    owned_rec = reconstructions is None
+    if reconstructions is None:
+        reconstructions = ReconstructionManager(loop, on_surface=on_surface)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
         yield
         if owned:
             manager.close()
+        if owned_rec:
+            reconstructions.close()
 
     app = FastAPI(
         title="Telesurgery console API",
@@ -93,10 +105,13 @@ def create_app(
     app.state.token = token
     app.state.viewer_url = viewer_url
     app.state.experiments = manager
+    app.state.reconstructions = reconstructions
     app.state.controllers = controllers
     app.state.encoder = SnapshotEncoder()
     app.state.web_dir = Path(web_dir)
 
+    # Added first, so it runs inside the token check: a stranger's upload is answered 401, not 413.
+    app.add_middleware(reconstructions_routes.UploadLimit)
     app.add_middleware(BearerAuthMiddleware, token=token)
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")
