@@ -86,7 +86,15 @@ class Console:
         from console.api.server import ApiServer
 
         s = self.settings
-        app = create_app(self.loop, token=self.token, viewer_url=self.viewer_url)
+        app = create_app(
+            self.loop,
+            token=self.token,
+            viewer_url=self.viewer_url,
+            # A finished reconstruction (fulcrum frame, vertex colours) replaces the one in the 3D scene.
+            on_surface=lambda name, mesh: self.ui.show_surface(
+                name, mesh.vertices, mesh.faces, mesh.visual.vertex_colors[:, :3]
+            ),
+        )
         self.api = ApiServer(app, s.host, s.api_port).start()
 
     def stop(self) -> None:
