@@ -6,8 +6,8 @@ answers: forces, runlevel, joint-limit flags and ``last_sequence``, the u packet
 
 ITP carries no pose telemetry, so the measured pose is the setpoint of that acknowledged packet: it lags the
 command by the round trip, not by the servo error (a Raven's own tracking is not visible through ITP).
-While the supervisor overrides the command (holds or clamps) or the link is down, the packets are sent
-disengaged (surgeon_mode 0, zero increments), which a Raven treats as pedal up.
+The command is the supervisor's output (a held or clamped setpoint is sent as such); while the link is down
+the packets are sent disengaged (surgeon_mode 0, zero increments), which a Raven treats as pedal up.
 
 ``feedback=none`` in the URL is for a Raven built without ``NET_SEND`` (it sends no v_struct at all): the
 link is then reported "ok" on the sending side alone and the measured pose is the one sent; the console's
@@ -21,6 +21,8 @@ import time
 import numpy as np
 
 from console.config import WATCHDOG_S
+from console.kinematics import slave as slave_kin
+from console.kinematics.limits import WorkspaceError
 from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
@@ -78,7 +80,7 @@ class ItpSlave(SlaveArm):
         if feedback:
             deadline = time.monotonic() + connect_wait_s
             while time.monotonic() < deadline and self._last_rx_ns is None:
-                self._send(engaged=False)
+                self._send(self.setpoint, self.T_setpoint, engaged=False)
                 time.sleep(0.002)
                 self._receive()
 
@@ -92,11 +94,25 @@ class ItpSlave(SlaveArm):
 
     def step(self) -> None:
         self._receive()
-        # The command is only moved while the supervisor passes the IK setpoint through unchanged.
-        passes = np.allclose(self.target, self.setpoint.actuators, atol=1e-9, rtol=0.0)
-        self._send(engaged=self.ok and passes and not self._hold_requested)
+        joints, T = self._commanded()
+        self._send(joints, T, engaged=self.ok and not self._hold_requested)
         if not self.feedback:
             self._adopt(self.sequence)
+
+    def _commanded(self):
+        """The pose of the supervisor's output: the IK setpoint when it passed unchanged, else (clamped,
+        rate-limited or held) the forward kinematics of the actuators it let through."""
+        target = np.asarray(self.target, dtype=float)[:6]
+        if np.allclose(target, self.setpoint.actuators, atol=1e-12, rtol=0.0):
+            return self.setpoint, self.T_setpoint
+        last = self._ring_joints[self.sequence % RING] or self.setpoint
+        try:
+            j = slave_kin.parallel_forward_kinematics(
+                target, self.geometry, last, self.setpoint.gripper_opening_m
+            )
+            return j, slave_kin.forward_kinematics(j, self.geometry)
+        except WorkspaceError:
+            return last, self._ring_T[self.sequence % RING].copy() if self.sequence else self.T_setpoint
 
     @property
     def ok(self) -> bool:
@@ -137,16 +153,15 @@ class ItpSlave(SlaveArm):
         self.endpoint.close()
 
     # traffic ------------------------------------------------------------------------------------------
-    def _send(self, engaged: bool) -> None:
+    def _send(self, joints, T, engaged: bool) -> None:
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF or 1
         u = itp.UStruct(sequence=self.sequence)
-        T = self.T_setpoint
-        self.sender.fill(u, self.arm_index, T[:3, 3], T[:3, :3], self.setpoint.gripper_opening_m, engaged)
+        self.sender.fill(u, self.arm_index, T[:3, 3], T[:3, :3], joints.gripper_opening_m, engaged)
         i = self.sequence % RING
         if engaged or self._ring_seq[(self.sequence - 1) % RING] < 0:
             self._ring_T[i] = T
-            self._ring_act[i] = self.setpoint.actuators
-            self._ring_joints[i] = self.setpoint
+            self._ring_act[i] = joints.actuators
+            self._ring_joints[i] = joints
         else:  # disengaged: the slave stays where the previous packet left it
             j = (self.sequence - 1) % RING
             self._ring_T[i], self._ring_act[i], self._ring_joints[i] = (
