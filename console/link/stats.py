@@ -95,6 +95,12 @@ class LinkStats:
         """A new peer session numbers from scratch: forget the old sequence numbers."""
         self._n_rx = 0
 
+    def rtt_samples_ms(self) -> np.ndarray:
+        """The last (up to 2048) round trips, ms, oldest first."""
+        n = min(self._n_rtt, RING)
+        start = self._n_rtt % RING if self._n_rtt > RING else 0
+        return np.roll(self._rtt_ns[:n], -start) * 1e-6
+
     def rtt_percentiles_ms(self, now_ns: int) -> tuple[float | None, float | None, float | None]:
         n = min(self._n_rtt, RING)
         if n == 0:
