@@ -21,6 +21,7 @@ MODULES = (
     "console.bench.api",
     "console.bench.ui",
     "console.bench.record",
+    "console.bench.link",
 )
 
 
