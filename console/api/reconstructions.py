@@ -45,9 +45,10 @@ STARTUP_TIMEOUT_S = 60.0
 WORKER_NICE = 10
 #: A worker reports progress at most this often (s).
 PROGRESS_EVERY_S = 0.1
-#: The tissue the slave touches is decimated to at most this many triangles: the loop builds its search
-#: trees inside a tick (~45 ms at this size) and queries them every millisecond.
-TISSUE_MAX_TRIANGLES = 10_000
+#: The tissue the slave touches is decimated to at most this many triangles (~2 mm apart across the view):
+#: the loop builds its search trees inside a tick (~40 ms) and queries them twice a tick, at a cost that
+#: grows with the triangles near the tool (0.5 ms at this size, 2 ms at 20 k, far from the surface).
+TISSUE_MAX_TRIANGLES = 4_000
 #: The scene shows one reconstructed surface, the latest, under this name.
 SCENE_NAME = "reconstruction"
 #: How long the loop may take to accept the tissue mesh (it builds the search trees first).
