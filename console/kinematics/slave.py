@@ -127,9 +127,12 @@ def _geometry(geometry: SlaveGeometry | None) -> SlaveGeometry:
 
 
 def _pose_rows(T) -> list[list[float]]:
-    rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
-    if len(rows) != 4 or any(len(r) != 4 for r in rows):
-        raise ValueError("T_fulcrum_tool: shape should be (4, 4)")
+    if isinstance(T, np.ndarray) and T.shape == (4, 4):  # the loop's case: no per-row checks needed
+        rows = T.tolist()
+    else:
+        rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
+        if len(rows) != 4 or any(len(r) != 4 for r in rows):
+            raise ValueError("T_fulcrum_tool: shape should be (4, 4)")
     (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
     # One sum is NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either).
     if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(last)):

@@ -60,6 +60,7 @@ class MasterArm:
         self.hand_inertia = np.diag([self.hand.mass_kg] * 3 + [self.hand.inertia_kg_m2] * 3)
         self.T_base_handle, self.J_b = master_kin.forward_kinematics_and_jacobian(self.state.q_si)
         self.saturated = np.zeros(6, dtype=bool)
+        self._motion_cache: tuple | None = None
         self.hand_force_base_n = np.zeros(3)
         # Parameter arrays converted once: the plant's pure step converts them every call (~50 us).
         p = self.params
@@ -88,11 +89,21 @@ class MasterArm:
         return self.T_base_handle[:3, :3]
 
     def twist_body(self) -> np.ndarray:
-        return self.J_b @ self.state.qd_si
+        return self._motion()[0].copy()
 
     def velocity_m_per_s(self) -> np.ndarray:
         """Handle linear velocity in the base frame."""
-        return self.rotation @ self.twist_body()[:3]
+        return self._motion()[1].copy()
+
+    def _motion(self) -> tuple[np.ndarray, np.ndarray]:
+        """Body twist and base-frame velocity, computed once per state: the loop reads them several
+        times a tick. Keyed on the identity of the state, Jacobian and pose (each step replaces them)."""
+        qd, J, T = self.state.qd_si, self.J_b, self.T_base_handle
+        cached = self._motion_cache
+        if cached is None or cached[0] is not qd or cached[1] is not J or cached[2] is not T:
+            twist = J @ qd
+            cached = self._motion_cache = (qd, J, T, twist, T[:3, :3] @ twist[:3])
+        return cached[3], cached[4]
 
     # dynamics -------------------------------------------------------------------------------------------
     def step(
@@ -105,11 +116,9 @@ class MasterArm:
     ) -> None:
         """Advance one sample: hand wrench toward the target, motor wrench = the force feedback."""
         R = self.rotation
-        twist = self.twist_body()
+        twist, velocity = self._motion()
         h = self.hand
-        f_hand = h.stiffness_n_per_m * (target_position_m - self.position_m) - h.damping_n_s_per_m * (
-            R @ twist[:3]
-        )
+        f_hand = h.stiffness_n_per_m * (target_position_m - self.position_m) - h.damping_n_s_per_m * velocity
         m_hand_body = h.rot_stiffness_nm_per_rad * log_so3(R.T @ target_rotation) - (
             h.rot_damping_nm_s_per_rad * twist[3:]
         )

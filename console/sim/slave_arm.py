@@ -93,8 +93,7 @@ class SlaveArm:
         self.target = np.asarray(actuators_setpoint, dtype=float)
 
     def actuator_velocity(self) -> np.ndarray:
-        v = self.screws.v_load_si
-        return np.array([v[0], v[1], v[2], v[3], *self._hydro_rate])
+        return np.concatenate((self.screws.v_load_si, self._hydro_rate))
 
     def step(self) -> None:
         target = self.target
@@ -120,8 +119,7 @@ class SlaveArm:
 
     @property
     def actuators_measured(self) -> list[float]:
-        x, y = self.screws.x_load_si, self.hydro.position_si
-        return [float(v) for v in (*x, y[0], y[1])]
+        return self.screws.x_load_si.tolist() + self.hydro.position_si[:2].tolist()
 
     @property
     def actuators_setpoint(self) -> list[float]:

@@ -45,3 +45,38 @@ def test_master_arm_plant_step_equals_the_pure_master_step():
         T, J_new = master_kin.forward_kinematics_and_jacobian(state.q_si)
         np.testing.assert_array_equal(arm.T_base_handle, T)
         np.testing.assert_array_equal(arm.J_b, J_new)
+
+
+def test_master_arm_velocity_follows_every_new_state():
+    """The twist and velocity are cached per state; a step or an assigned state must refresh them."""
+    arm = MasterArm()
+    rng = np.random.default_rng(23)
+    for k in range(50):
+        if k % 5 == 0:  # a device link assigns measured joints directly
+            q = rng.uniform(-0.3, 0.3, 6)
+            arm.state = master_plant.MasterState(q, rng.normal(0, 0.5, 6))
+            arm.T_base_handle, arm.J_b = master_kin.forward_kinematics_and_jacobian(q)
+        else:
+            arm.step(arm.position_m + rng.normal(0, 0.01, 3), arm.rotation, rng.normal(0, 1, 3), 0.0, DT)
+        twist = arm.J_b @ arm.state.qd_si
+        np.testing.assert_array_equal(arm.twist_body(), twist)
+        np.testing.assert_array_equal(arm.velocity_m_per_s(), arm.rotation @ twist[:3])
+        arm.velocity_m_per_s()[:] = np.nan  # callers get copies
+        assert np.all(np.isfinite(arm.velocity_m_per_s()))
+
+
+def test_slave_arm_measurements_are_the_screw_and_hydraulic_states():
+    from console.sim.slave_arm import SlaveArm
+
+    T = np.eye(4)
+    T[:3, 3] = [0.01, -0.02, 0.1]
+    arm = SlaveArm(DT, T)
+    T[:3, 3] = [0.012, -0.018, 0.105]
+    arm.solve(T, 0.004)
+    arm.apply(np.array(arm.actuators_setpoint))
+    for _ in range(30):
+        arm.step()
+    x, v, y = arm.screws.x_load_si, arm.screws.v_load_si, arm.hydro.position_si
+    assert arm.actuators_measured == [float(a) for a in (*x, y[0], y[1])]
+    assert all(type(a) is float for a in arm.actuators_measured)
+    np.testing.assert_array_equal(arm.actuator_velocity(), [*v, *arm._hydro_rate])
