@@ -79,7 +79,10 @@ class Console:
         if s.viewer_port != 0 and self.viewer.get_port() != s.viewer_port:
             port = self.viewer.get_port()
             raise PortBusyError(s.host, s.viewer_port, f"viewer (viser moved to {port})")
-        self.ui = ConsoleUI(self.viewer, self.loop, rate_hz=s.scene_rate_hz).start()
+        self.ui = ConsoleUI(
+            self.viewer, self.loop, rate_hz=s.scene_rate_hz, recordings_dir=s.recordings_dir,
+            recorder=self.recorder,
+        ).start()  # fmt: skip
 
     def _start_api(self) -> None:
         from console.api.app import create_app
@@ -90,6 +93,8 @@ class Console:
             self.loop,
             token=self.token,
             viewer_url=self.viewer_url,
+            recordings_dir=s.recordings_dir,
+            recorder=self.recorder,
             # A finished reconstruction (fulcrum frame, vertex colours) replaces the one in the 3D scene.
             on_surface=lambda name, mesh: self.ui.show_surface(
                 name, mesh.vertices, mesh.faces, mesh.visual.vertex_colors[:, :3]

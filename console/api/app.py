@@ -27,6 +27,7 @@ from console.api.routes import experiments as experiments_routes
 from console.api.routes import health as health_routes
 from console.api.routes import pages as pages_routes
 from console.api.routes import reconstructions as reconstructions_routes
+from console.api.routes import recordings as recordings_routes
 from console.api.routes import state as state_routes
 from console.api.snapshots import SnapshotEncoder
 
@@ -41,6 +42,7 @@ PROTECTED_ROUTERS = (
     commands_routes.router,
     experiments_routes.router,
     reconstructions_routes.router,
+    recordings_routes.router,
 )
 
 DESCRIPTION = """\
@@ -71,11 +73,14 @@ def create_app(
     web_dir: Path = WEB_DIR,
     reconstructions: ReconstructionManager | None = None,
     on_surface: SurfaceCallback | None = None,
+    recordings_dir: str | Path | None = None,
+    recorder: Any = None,
 ) -> FastAPI:
     """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
 
     An ``experiments`` or ``reconstructions`` manager made here is closed with the app; one passed in
     belongs to the caller. ``on_surface(name, mesh)`` shows a finished reconstruction in the 3D scene.
+    ``recordings_dir`` and ``recorder`` (the running session's) serve ``/api/recordings``.
     """
     if not token:
         raise ValueError("token must be a non-empty string")
@@ -109,6 +114,8 @@ def create_app(
     app.state.controllers = controllers
     app.state.encoder = SnapshotEncoder()
     app.state.web_dir = Path(web_dir)
+    app.state.recordings_dir = None if recordings_dir is None else Path(recordings_dir)
+    app.state.recorder = recorder
 
     # Added first, so it runs inside the token check: a stranger's upload is answered 401, not 413.
     app.add_middleware(reconstructions_routes.UploadLimit)

@@ -94,6 +94,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"3D console:  {console.viewer_url}", flush=True)
         print(f"REST API:    {console.api_url}/api  (docs: {console.api_url}/docs)", flush=True)
         print(f"API token:   {console.token}", flush=True)
+        rec = console.recorder
+        if rec is not None:
+            state = f"error: {rec.error}" if rec.error else str(rec.path)
+            print(f"Recording:   {state}", flush=True)
+        else:
+            print("Recording:   off (--no-record)", flush=True)
         print("Ctrl-C to stop.", flush=True)
         while not stop.wait(0.2):
             if not console.loop.alive:

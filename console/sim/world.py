@@ -416,6 +416,8 @@ class World:
         """
         if self.clutched:
             return True
+        if not bool(self.safety_state.in_contact):
+            return False  # nothing to release: spare the surface query (a mesh query is not free)
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
         gap = self.surface.signed_distance(x_m).distance_m
         return bool(np.all(np.isfinite(gap)) and gap > RELEASE_MARGIN_M)

@@ -68,6 +68,8 @@ class ConsoleUI:
         controllers: dict[str, Any] | None = None,
         rate_hz: float = SCENE_RATE_HZ,
         shadows: bool = False,
+        recordings_dir: Path | str | None = None,
+        recorder=None,
     ):
         self.server = server
         self.loop = loop
@@ -81,6 +83,14 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
+        self.replay = None
+        if recordings_dir is not None:
+            from console.ui.replay import ReplayPanel
+
+            # The publisher draws replay frames while a recording is open; commands still reach the loop.
+            tab = self.panel.tabs.add_tab("Recordings")
+            self.replay = ReplayPanel(server, recordings_dir, loop=loop, recorder=recorder, container=tab)
+            self.loop = self.replay.wrap(loop)
         self.frames = 0  # frames published (tests, benchmarks)
         self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
         self.errors = 0

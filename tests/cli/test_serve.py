@@ -83,3 +83,26 @@ def test_bad_port_number_is_refused():
     p = subprocess.run([sys.executable, "-m", "console", "serve", "--port", "70000"], capture_output=True,
                        text=True, timeout=60)  # fmt: skip
     assert p.returncode == 2 and "0..65535" in p.stderr
+
+
+def test_the_session_is_recorded_and_listed_over_rest(tmp_path):
+    port, api_port = free_port(), free_port()
+    cmd = [sys.executable, "-m", "console", "serve", "--port", str(port), "--api-port", str(api_port),
+           "--recordings-dir", str(tmp_path)]  # fmt: skip
+    env = {**os.environ, "CONSOLE_TOKEN": "serve-test-token"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_healthy(proc, api_port)
+        r = httpx.get(f"http://127.0.0.1:{api_port}/api/recordings",
+                      headers={"Authorization": "Bearer serve-test-token"}, timeout=5.0)  # fmt: skip
+        assert r.status_code == 200
+        listed = r.json()
+        items = listed["data"]
+        assert any(item.get("active") for item in items), listed
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "Recording:" in out and str(tmp_path) in out
+    assert list(tmp_path.glob("*.mcap"))
