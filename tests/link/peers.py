@@ -13,6 +13,19 @@ import time
 
 #: An emulator imports numpy and scipy: on a loaded two-core machine that takes a few seconds.
 START_TIMEOUT_S = 30.0
+#: A loaded two-core machine can stall a process past the 30 ms watchdog now and then. Such a run says
+#: nothing about the link (a trip never moves the robot: test_watchdog), so it is run again, afresh.
+ATTEMPTS = 3
+
+
+def without_flaps(run, attempts: int = ATTEMPTS):
+    """``run()`` returns ``(result, watchdog_trips)`` and starts its own processes; repeated while the
+    watchdog tripped. The last result."""
+    for _ in range(attempts):
+        result, trips = run()
+        if trips == 0:
+            break
+    return result
 
 
 def udp_port() -> int:

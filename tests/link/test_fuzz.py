@@ -20,7 +20,7 @@ import numpy as np
 
 from console.link import wire
 from console.sim.world import World
-from tests.link.peers import Emulator, step_realtime, tip, udp_port
+from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MAX_INJECTED = 3000
 KINDS = ("random", "truncated", "bad_crc", "wrong_version", "replay", "duplicate", "swap")
@@ -106,41 +106,36 @@ class FaultyProxy(threading.Thread):
         self.back.close()
 
 
-#: As in test_udp_link: a run that a loaded machine stalled past the watchdog is repeated.
-ATTEMPTS = 3
+def _fuzzed_run():
+    port = udp_port()
+    with Emulator("--role", "slave", "--port", port, "--realtime", "--stats", "--stats-every-s", "60") as emu:
+        proxy = FaultyProxy(port)
+        proxy.start()
+        w = World(slave_link=f"udp://127.0.0.1:{proxy.port}")
+        spray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rng = random.Random(2)
+        try:
+            local = w.link_health()["slave"]["local"].split(":")
+            home = tip(w)
+            w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
 
+            def foreign(i):
+                if i % 10 == 0:  # 10 % of ticks: junk from an address that is not the device's
+                    spray.sendto(rng.randbytes(rng.randrange(1, 200)), (local[0], int(local[1])))
 
-def _fuzzed_run(port: int):
-    proxy = FaultyProxy(port)
-    proxy.start()
-    w = World(slave_link=f"udp://127.0.0.1:{proxy.port}")
-    spray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rng = random.Random(2)
-    try:
-        local = w.link_health()["slave"]["local"].split(":")
-        home = tip(w)
-        w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
-
-        def foreign(i):
-            if i % 10 == 0:  # 10 % of ticks: junk from an address that is not the device's
-                spray.sendto(rng.randbytes(rng.randrange(1, 200)), (local[0], int(local[1])))
-
-        step_realtime(w, 2.0, foreign)
-        return w, w.link_health(), home, proxy
-    finally:
-        w.close()
-        proxy.close()
-        spray.close()
+            step_realtime(w, 2.0, foreign)
+            health = w.link_health()
+        finally:
+            w.close()
+            proxy.close()
+            spray.close()
+        code, out, _err = emu.stop()
+    result = (w, health, home, proxy, code, emu.last_stats(out))
+    return result, health["slave"]["counters"]["watchdog_trips"]
 
 
 def test_fuzzed_link_leaves_the_loop_running_and_following():
-    port = udp_port()
-    with Emulator("--role", "slave", "--port", port, "--realtime", "--stats", "--stats-every-s", "60") as emu:
-        for _attempt in range(ATTEMPTS):
-            w, health, home, proxy = _fuzzed_run(port)
-            if health["slave"]["counters"]["watchdog_trips"] == 0:
-                break
-        code, out, _err = emu.stop()
+    w, health, home, proxy, code, stats = without_flaps(_fuzzed_run)
     c = health["slave"]["counters"]
     assert sum(proxy.injected.values()) > 300, proxy.injected
     kinds = ("crc", "version", "truncated", "magic", "foreign")
@@ -152,5 +147,4 @@ def test_fuzzed_link_leaves_the_loop_running_and_following():
     assert w.mode == "following", [e.kind for e in w.events.latest(8)]
     assert np.linalg.norm(tip(w) - home) > 0.003
     # The emulator saw junk too, rejected it, and kept answering.
-    stats = emu.last_stats(out)
     assert code == 0 and stats["rejected"] + stats["dropped"] > 50 and stats["tx"] > 1500, stats

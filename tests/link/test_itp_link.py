@@ -2,7 +2,7 @@
 
 As a master it drives the emulated ITP slave (its own process); as a slave it is driven by hand-built
 u_struct packets (exact increments, checksum, sequence rule and v_struct answers checked byte for byte
-through the codec) and by the emulated ITP master (its own process, a scripted hand).
+through the codec) and by the emulated ITP master (its own process, its hand pulled by a HAND_TARGET).
 """
 
 from __future__ import annotations
@@ -14,38 +14,39 @@ import numpy as np
 import pytest
 
 from console.kinematics import master as master_kin
-from console.link import itp
+from console.link import itp, wire
+from console.sim.samples import quat_wxyz
 from console.sim.world import World
-from tests.link.peers import Emulator, step_realtime, tip, udp_port
-
-ATTEMPTS = 3
+from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 
-def test_console_as_itp_master_drives_the_emulated_slave():
+def _itp_master_run():
     port = udp_port()
     emu = Emulator("--role", "slave", "--protocol", "itp", "--port", port, "--realtime", "--stats").start()
     try:
-        for _attempt in range(ATTEMPTS):
-            w = World(slave_link=f"itp://127.0.0.1:{port}")
-            try:
-                home_tip = tip(w)
-                w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
-                step_realtime(w, 1.5)
-                health = w.link_health()
-                if health["slave"]["counters"]["watchdog_trips"] == 0:
-                    break
-            finally:
-                w.close()
+        w = World(slave_link=f"itp://127.0.0.1:{port}")
+        try:
+            home_tip = tip(w)
+            w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
+            step_realtime(w, 1.5)
+            health = w.link_health()
+        finally:
+            w.close()
         time.sleep(0.3)  # the emulated slave settles on the last command
     finally:
         code, out, _ = emu.stop()
+    remote = np.array(emu.last_stats(out)["tip_position_m"])
+    return (w, health, home_tip, remote, code), health["slave"]["counters"]["watchdog_trips"]
+
+
+def test_console_as_itp_master_drives_the_emulated_slave():
+    w, health, home_tip, remote, code = without_flaps(_itp_master_run)
     slave = health["slave"]
     assert health["status"] == "ok" and health["kind"] == "itp"
     assert slave["runlevel"] == itp.RL_PEDAL_DN and slave["rtt_ms_p50"] is not None
     assert w.mode == "following", [e.kind for e in w.events.latest(8)]
     commanded = w.slave.T_setpoint[:3, 3]
     assert np.linalg.norm(tip(w) - home_tip) > 0.003  # the acknowledged pose moved
-    remote = np.array(emu.last_stats(out)["tip_position_m"])
     assert code == 0 and np.linalg.norm(remote - commanded) < 5e-4  # and the remote arm went there
 
 
@@ -119,27 +120,39 @@ def test_console_as_itp_slave_applies_exact_increments_and_answers(itp_slave_wor
     assert w.master.position_m == pytest.approx(p0 + _dx(0.0101), abs=1e-12)
 
 
-def test_emulated_itp_master_moves_the_console():
+def _local_port(banner: str) -> int:
+    return int(banner.split("(local ")[1].split(",")[0].rsplit(":", 1)[1])
+
+
+def _remote_master_run():
     port = udp_port()
-    emu = Emulator("--role", "master", "--protocol", "itp", "--port", port, "--hand", "circle", "--realtime",
-                   "--stats").start()  # fmt: skip
+    emu = Emulator("--role", "master", "--protocol", "itp", "--port", port, "--realtime", "--stats").start()
+    hand = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        for _attempt in range(ATTEMPTS):
-            w = World(master_link=f"itp://127.0.0.1:{port}")
-            try:
-                home, home_tip = w.master.position_m.copy(), tip(w)
-                step_realtime(w, 1.5)
-                health = w.link_health()
-                if health["master"]["counters"]["watchdog_trips"] == 0:
-                    break
-            finally:
-                w.close()
+        w = World(master_link=f"itp://127.0.0.1:{port}")
+        try:
+            home, home_tip = w.master.position_m.copy(), tip(w)
+            # Pull the emulated master's hand 1 cm along x (the console protocol's HAND_TARGET, which the
+            # ITP master emulator accepts on its socket for scripts and tests).
+            goal = home + _dx(0.01)
+            msg = wire.encode(wire.MsgType.HAND_TARGET, 1, 1, (*goal, *quat_wxyz(w.master.rotation)))
+            hand.sendto(msg, ("127.0.0.1", _local_port(emu.banner)))
+            step_realtime(w, 1.5)
+            health = w.link_health()
+        finally:
+            w.close()
     finally:
+        hand.close()
         code, out, _ = emu.stop()
+    result = (w, health, home_tip, goal, code, emu.last_stats(out))
+    return result, health["master"]["counters"]["watchdog_trips"]
+
+
+def test_emulated_itp_master_moves_the_console():
+    w, health, home_tip, goal, code, stats = without_flaps(_remote_master_run)
     assert health["status"] == "ok" and health["kind"] == "itp"
     assert health["master"]["loss"] is not None and health["master"]["surgeon_mode"] == itp.SURGEON_ENGAGED
     assert w.mode == "following", [e.kind for e in w.events.latest(8)]
-    assert np.linalg.norm(w.master.position_m - home) > 0.005  # a part of the scripted circle
-    assert np.linalg.norm(tip(w) - home_tip) > 0.001  # the slave followed
-    stats = emu.last_stats(out)
+    assert np.linalg.norm(w.master.position_m - goal) < 0.002  # the remote handle's motion, through ITP
+    assert np.linalg.norm(tip(w) - home_tip) > 0.002  # the slave followed
     assert code == 0 and stats["rx"] > 500  # the console's v_structs reached the remote master

@@ -6,26 +6,27 @@ import numpy as np
 
 from console.kinematics import master as master_kin
 from console.sim.world import World
-from tests.link.peers import Emulator, step_realtime, tip, udp_port
+from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MOVE_M = np.array([0.01, 0.0, 0.005])
-ATTEMPTS = 3
+
+
+def _run():
+    port = udp_port()
+    with Emulator("--role", "master", "--port", port, "--realtime"):
+        w = World(master_link=f"udp://127.0.0.1:{port}")
+        try:
+            home, home_tip = w.master.position_m.copy(), tip(w)
+            w.set_target(home + MOVE_M)  # forwarded as HAND_TARGET: the emulated hand pulls the handle
+            step_realtime(w, 1.5)
+            health = w.link_health()
+            return (w, health, home, home_tip), health["master"]["counters"]["watchdog_trips"]
+        finally:
+            w.close()
 
 
 def test_a_linked_master_follows_the_hand_as_the_in_process_one_does():
-    port = udp_port()
-    with Emulator("--role", "master", "--port", port, "--realtime"):
-        for _attempt in range(ATTEMPTS):
-            w = World(master_link=f"udp://127.0.0.1:{port}")
-            try:
-                home, home_tip = w.master.position_m.copy(), tip(w)
-                w.set_target(home + MOVE_M)  # forwarded as HAND_TARGET: the emulated hand pulls the handle
-                step_realtime(w, 1.5)
-                health = w.link_health()
-                if health["master"]["counters"]["watchdog_trips"] == 0:
-                    break
-            finally:
-                w.close()
+    w, health, home, home_tip = without_flaps(_run)
     assert health["status"] == "ok" and health["kind"] == "udp"
     assert health["master"]["device_state"] == "enabled" and health["master"]["rtt_ms_p50"] is not None
     assert w.mode == "following", [e.kind for e in w.events.latest(8)]

@@ -9,14 +9,9 @@ import pytest
 
 from console.sim import commands as cmd
 from console.sim.world import World
-from tests.link.peers import Emulator, step_realtime, tip, udp_port
+from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MOVE_M = np.array([0.01, 0.0, -0.01])
-
-
-#: A loaded two-core machine can stall a process past the 30 ms watchdog now and then; such a run says
-#: nothing about the link, so it is repeated (a flap never moves the robot, see test_watchdog).
-ATTEMPTS = 3
 
 
 @pytest.fixture
@@ -27,23 +22,23 @@ def slave_emulator():
         yield emu
 
 
-def _trips(world) -> int:
-    return world.link_health()["slave"]["counters"]["watchdog_trips"]
-
-
-def test_teleoperation_through_the_link_matches_the_sim(slave_emulator):
-    for _attempt in range(ATTEMPTS):
-        linked = World(slave_link=f"udp://127.0.0.1:{slave_emulator.port}")
+def _linked_run():
+    port = udp_port()
+    with Emulator("--role", "slave", "--port", port, "--realtime"):
+        linked = World(slave_link=f"udp://127.0.0.1:{port}")
         try:
             assert linked.link_health()["status"] == "ok"
             home_tip = tip(linked)
             linked.set_target(linked.master.position_m + MOVE_M)
             step_realtime(linked, 1.5)
-            health, linked_tip = linked.link_health(), tip(linked)
-            if _trips(linked) == 0:
-                break
+            health = linked.link_health()
+            return (linked, health, home_tip, tip(linked)), health["slave"]["counters"]["watchdog_trips"]
         finally:
             linked.close()
+
+
+def test_teleoperation_through_the_link_matches_the_sim():
+    linked, health, home_tip, linked_tip = without_flaps(_linked_run)
     sim = World()  # the same ticks in-process (headless: the models do not need the wall clock)
     sim.set_target(sim.master.position_m + MOVE_M)
     for _ in range(linked.tick):
