@@ -278,17 +278,33 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 def _step_floats(params, state, inputs, dt_s):
     """:func:`step` for one ``(n,)`` set of axes and hashable parameters; None when that does not apply."""
+    cols = [np.asarray(c) for c in (*state, *inputs)]
+    n = cols[0].shape[0] if cols[0].ndim == 1 else 0
+    if n == 0 or any(c.shape != (n,) for c in cols):
+        return None
+    out = step_lists(params, *(c.tolist() for c in cols), dt_s)
+    if out is None:
+        return None
+    x_m, v_m, x_l, v_l, tau, saturated, engaged, gap, at_stop = (np.array(c) for c in out)
+    return LeadScrewState(x_m, v_m, x_l, v_l), LeadScrewOutput(tau, saturated, engaged, gap, at_stop)
+
+
+def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque_cmd, load_force, dt_s):
+    """:func:`step` on sequences of floats, one entry per axis, for a caller that keeps its state in floats.
+
+    Returns ``(x_motor, v_motor, x_load, v_load, torque, saturated, engaged, gap, at_stop)`` as tuples, or
+    None when the parameters have no float form (array-valued, or not one ``(n,)`` set of axes).
+    """
     try:
         axes = _axes(params, dt_s)
     except TypeError:  # array-valued parameters (a sweep)
         return None
     n = len(axes)
-    cols = [state.x_motor_si, state.v_motor_si, state.x_load_si, state.v_load_si, *inputs]
-    cols = [np.asarray(c) for c in cols]
-    if n == 0 or any(c.shape != (n,) for c in cols):
+    cols = (x_motor, v_motor, x_load, v_load, torque_cmd, load_force)
+    if n == 0 or any(len(c) != n for c in cols):
         return None
     rows = []
-    for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(axes, *(c.tolist() for c in cols), strict=True):
+    for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(axes, *cols, strict=True):
         tau_cmd = float(tau_cmd)
         tau = _clip(tau_cmd, -ax.tau_limit, ax.tau_limit)
         (b_m, m_m, decay_m), (b_l, m_l, decay_l) = ax.viscous
@@ -323,6 +339,4 @@ def _step_floats(params, state, inputs, dt_s):
                 x_m_new = x_m_new - correction * m_l / m_pair
                 x_l_new = x_l_new + correction * m_m / m_pair
         rows.append((x_m_new, vm, x_l_new, vl, tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop))
-    xm_out, vm_out, xl_out, vl_out, tau_out, sat, eng, gap_out, stop = zip(*rows, strict=True)
-    out = LeadScrewOutput(np.array(tau_out), np.array(sat), np.array(eng), np.array(gap_out), np.array(stop))
-    return LeadScrewState(np.array(xm_out), np.array(vm_out), np.array(xl_out), np.array(vl_out)), out
+    return tuple(zip(*rows, strict=True))

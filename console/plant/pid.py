@@ -148,20 +148,39 @@ def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_s
     ff = np.asarray(feedforward_si)
     if ff.shape not in ((), (n,)):
         return None
+    out = step_lists(params, *(c.tolist() for c in cols), dt_s, ff.item() if ff.ndim == 0 else ff.tolist())
+    if out is None:
+        return None
+    integral, deriv, y, u, u_star, saturated, e = (np.array(c) for c in out)
+    return PIDState(integral, deriv, y), PIDOutput(u, u_star, saturated, e)
+
+
+def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measurement, dt_s, feedforward=0.0):
+    """:func:`step` on sequences of floats, one entry per joint, for a caller that keeps its state in floats.
+
+    ``feedforward`` is one float or one per joint. Returns ``(integral, derivative, y, u, u_unsaturated,
+    saturated, error)`` as tuples, or None when the parameters have no float form (array-valued, or not
+    broadcasting to the joints). ``dt_s`` must be positive (:func:`step` checks it).
+    """
+    n = len(integral)
+    if any(len(c) != n for c in (derivative, y_prev, setpoint, measurement)):
+        return None
     try:
         joints = _per_joint(params, n)
     except TypeError:  # array-valued parameters (a sweep)
         return None
     if not joints:
         return None
-    ffs = [ff.item()] * n if ff.ndim == 0 else ff.tolist()
+    ffs = [feedforward] * n if isinstance(feedforward, float | int) else feedforward
+    if len(ffs) != n:
+        return None
     rows = []
-    for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), integ, d_prev, y_prev, r, y, f in zip(
-        joints, *(c.tolist() for c in cols), ffs, strict=True
+    for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), integ, d_prev, yp, r, y, f in zip(
+        joints, integral, derivative, y_prev, setpoint, measurement, ffs, strict=True
     ):
         y = float(y)
         e = _deadband(r - y, w)
-        d = (tf * d_prev - kd * (y - y_prev)) / (tf + dt_s)
+        d = (tf * d_prev - kd * (y - yp)) / (tf + dt_s)
         u_star = kp * e + integ + d + f
         u = _clip(u_star, u_min, u_max)
         high, low = u_star > u, u_star < u
@@ -169,6 +188,4 @@ def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_s
         if cond and ((high and grow > 0) or (low and grow < 0)):
             grow = 0.0
         rows.append((_clip(integ + grow, -lim, lim), d, y, u, u_star, high or low, e))
-    integral, deriv, y_out, u, u_star, sat, e = zip(*rows, strict=True)
-    out = PIDOutput(np.array(u), np.array(u_star), np.array(sat), np.array(e))
-    return PIDState(np.array(integral), np.array(deriv), np.array(y_out)), out
+    return tuple(zip(*rows, strict=True))

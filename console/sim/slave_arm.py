@@ -22,8 +22,8 @@ import numpy as np
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.plant import hydraulics, leadscrew, pid
-from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams
-from console.plant.pid import PIDParams
+from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewState
+from console.plant.pid import PIDParams, PIDState
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
 
@@ -57,6 +57,10 @@ class SlaveArm:
     hydraulic_params: hydraulics.HydraulicParams = field(default_factory=hydraulics.HydraulicParams)
 
     def __post_init__(self) -> None:
+        self._screws: LeadScrewState | None = None
+        self._screws_f: tuple | None = None
+        self._servo: PIDState | None = None
+        self._servo_f: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -74,8 +78,6 @@ class SlaveArm:
         self.limit: str | None = None
         self.target = np.array(self.actuators_setpoint)
         self._hydro_rate = np.zeros(2)
-        self._no_load = np.zeros(4)  # no external force on the screws' loads (read only, shared by ticks)
-        self._no_load.flags.writeable = False
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
@@ -93,21 +95,71 @@ class SlaveArm:
         self.target = np.asarray(actuators_setpoint, dtype=float)
 
     def actuator_velocity(self) -> np.ndarray:
-        return np.concatenate((self.screws.v_load_si, self._hydro_rate))
+        return np.array([*self._screw_floats()[3], *self._hydro_rate.tolist()])
+
+    # The servo and screw states live as floats between ticks (their float steps need no arrays); the
+    # public ``servo_state`` and ``screws`` are built from them when read, and may be assigned.
+    @property
+    def screws(self) -> LeadScrewState:
+        if self._screws is None:
+            self._screws = LeadScrewState(*(np.array(c, dtype=float) for c in self._screws_f))
+        return self._screws
+
+    @screws.setter
+    def screws(self, value: LeadScrewState) -> None:
+        self._screws, self._screws_f = value, None
+
+    @property
+    def servo_state(self) -> PIDState:
+        if self._servo is None:
+            self._servo = PIDState(*(np.array(c, dtype=float) for c in self._servo_f))
+        return self._servo
+
+    @servo_state.setter
+    def servo_state(self, value: PIDState) -> None:
+        self._servo, self._servo_f = value, None
+
+    def _screw_floats(self) -> tuple:
+        if self._screws_f is None:
+            self._screws_f = tuple(np.asarray(c, dtype=float).tolist() for c in self._screws)
+        return self._screws_f
+
+    def _servo_floats(self) -> tuple:
+        if self._servo_f is None:
+            self._servo_f = tuple(np.asarray(c, dtype=float).tolist() for c in self._servo)
+        return self._servo_f
+
+    def _step_servos(self, target: list[float]) -> bool:
+        """PID and lead screws on floats (:func:`pid.step_lists`, :func:`leadscrew.step_lists`); False when
+        the parameters or states have no float form (then :meth:`step` uses the array steps)."""
+        screws, servo = self._screw_floats(), self._servo_floats()
+        if not (self.dt_s > 0 and len(screws[0]) == 4 == len(servo[0])):
+            return False
+        s_out = pid.step_lists(self.servo, *servo, target[:4], screws[2], self.dt_s)
+        if s_out is None:
+            return False
+        l_out = leadscrew.step_lists(self.screw_params, *screws, s_out[3], (0.0,) * 4, self.dt_s)
+        if l_out is None:
+            return False
+        self._servo, self._servo_f = None, s_out[:3]
+        self._screws, self._screws_f = None, l_out[:4]
+        return True
 
     def step(self) -> None:
         target = self.target
-        self.servo_state, out = pid.step(
-            self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
-        )
-        self.screws, _ = leadscrew.step(
-            self.screw_params, self.screws, LeadScrewInputs(out.u_si, self._no_load), self.dt_s
-        )
-        wrist_cmd = np.array([target[4], target[5], self.setpoint.gripper_opening_m])
+        t = np.asarray(target, dtype=float).tolist()
+        if not self._step_servos(t):
+            self.servo_state, out = pid.step(
+                self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
+            )
+            self.screws, _ = leadscrew.step(
+                self.screw_params, self.screws, LeadScrewInputs(out.u_si, np.zeros(4)), self.dt_s
+            )
+        wrist_cmd = np.array([t[4], t[5], self.setpoint.gripper_opening_m])
         before = self.hydro.position_si
         self.hydro, hout = hydraulics.step(self.hydraulic_params, self.hydro, wrist_cmd, self.dt_s)
         self._hydro_rate = (hout.position_si[:2] - before[:2]) / self.dt_s
-        x = self.screws.x_load_si.tolist()
+        x = self._screw_floats()[2]
         y = hout.position_si.tolist()
         try:
             self.joints = slave_kin.parallel_forward_kinematics(
@@ -119,7 +171,7 @@ class SlaveArm:
 
     @property
     def actuators_measured(self) -> list[float]:
-        return self.screws.x_load_si.tolist() + self.hydro.position_si[:2].tolist()
+        return [*self._screw_floats()[2], *self.hydro.position_si[:2].tolist()]
 
     @property
     def actuators_setpoint(self) -> list[float]:

@@ -3,10 +3,15 @@ plant steps they stand for: same equations, parameters converted once, element-w
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 
 from console.kinematics import master as master_kin
+from console.plant import leadscrew, pid
 from console.plant import master as master_plant
+from console.plant.leadscrew import LeadScrewParams
 from console.sim.master_arm import MasterArm
 
 DT = 1e-3
@@ -80,3 +85,38 @@ def test_slave_arm_measurements_are_the_screw_and_hydraulic_states():
     assert arm.actuators_measured == [float(a) for a in (*x, y[0], y[1])]
     assert all(type(a) is float for a in arm.actuators_measured)
     np.testing.assert_array_equal(arm.actuator_velocity(), [*v, *arm._hydro_rate])
+
+
+def _as_arrays(params):
+    fields = dataclasses.fields(params)
+    return dataclasses.replace(params, **{f.name: np.asarray(getattr(params, f.name)) for f in fields})
+
+
+def test_slave_arm_float_servos_equal_the_array_steps():
+    """Default (tuple) parameters run the servos and screws on floats; array-valued ones the array steps."""
+    from console.sim.slave_arm import SlaveArm, default_servo
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    fast = SlaveArm(DT, T.copy())
+    ref = SlaveArm(
+        DT, T.copy(), servo=_as_arrays(default_servo()), screw_params=_as_arrays(LeadScrewParams())
+    )
+    rng = np.random.default_rng(24)
+    for k in range(400):
+        if k % 50 == 0:
+            T[:3, 3] = np.array([0.0, 0.0, 0.1]) + rng.uniform(-0.01, 0.01, 3)
+            for arm in (fast, ref):
+                arm.solve(T, 0.004)
+                arm.apply(np.array(arm.actuators_setpoint))
+        if k == 200:  # a device link may assign the states (emulator start-up)
+            for arm in (fast, ref):
+                arm.screws = leadscrew.init(arm.screw_params, arm.screws.x_load_si + 1e-5)
+                arm.servo_state = pid.init(arm.screws.x_load_si)
+        fast.step()
+        ref.step()
+        for a, b in zip((*fast.screws, *fast.servo_state), (*ref.screws, *ref.servo_state), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        assert fast.actuators_measured == pytest.approx(ref.actuators_measured, abs=1e-12)
+        np.testing.assert_allclose(fast.actuator_velocity(), ref.actuator_velocity(), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.T_measured, ref.T_measured, rtol=0, atol=1e-12)
