@@ -99,5 +99,18 @@ def quat_wxyz(R) -> tuple[float, float, float, float]:
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
+def matrix_from_wxyz(q) -> np.ndarray:
+    """3x3 rotation of a (not necessarily unit) quaternion (w, x, y, z): scalar twin of
+    :func:`console.kinematics.se3.quaternion_wxyz_to_matrix` for the hot path (tested equal)."""
+    w, x, y, z = (float(v) for v in q)
+    n = w * w + x * x + y * y + z * z
+    s = 2.0 / n
+    return np.array([
+        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
+    ])  # fmt: skip
+
+
 def offset(group: str) -> slice:
     return _OFFSETS[group]

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from console.kinematics import se3
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh
 from console.safety import monitor as monitor_mod
@@ -39,7 +38,7 @@ from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, wrist_deadband
-from console.sim.samples import SampleBuffer, quat_wxyz
+from console.sim.samples import SampleBuffer, matrix_from_wxyz, quat_wxyz
 from console.sim.slave_arm import SlaveArm
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
@@ -91,6 +90,9 @@ class World:
         self.params = params or WorldParams(**kwargs)
         self.config = config or default_config()
         self.surface = default_surface()
+        self._tissue_cache = None
+        self._safety_cache = None
+        self._map_cache = None
         self.tissue_revision = 0
         self.tissue_name = "default"
         self.events = EventLog(256)
@@ -203,9 +205,19 @@ class World:
         )
 
     def _tissue_params(self) -> tissue_mod.TissueParams:
-        return tissue_mod.TissueParams(stiffness_n_per_m=self.config.tissue.stiffness_n_per_m)
+        k = self.config.tissue.stiffness_n_per_m
+        if self._tissue_cache is None or self._tissue_cache.stiffness_n_per_m != k:
+            self._tissue_cache = tissue_mod.TissueParams(stiffness_n_per_m=k)
+        return self._tissue_cache
 
     def _safety_params(self) -> SafetyParams:
+        """The force bound's parameters, rebuilt (and validated) only when the config's bounds change."""
+        key = self.config.safety
+        if self._safety_cache is None or self._safety_cache[0] != key:
+            self._safety_cache = (key, self._build_safety_params())
+        return self._safety_cache[1]
+
+    def _build_safety_params(self) -> SafetyParams:
         s = self.config.safety
         p = self.params
         return SafetyParams(
@@ -260,22 +272,29 @@ class World:
         back power-consistently (force scale = motion scale).
         """
         s = self.config.scale
+        self._map_cache = None
         self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
         R_rel = shaft_rotation(self.x_s).T @ self.R_s
         self.clutch = teleop_mapping.engage(self.master.position_m, self.master.rotation, self.x_s, R_rel)
 
     def _mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame)."""
-        m, c = self.mapping, self.clutch
-        p, R = teleop_mapping.slave_command(m, c, self.master.position_m, self.master.rotation)
-        v = teleop_mapping.velocity_to_slave(m, self.master.velocity_m_per_s(), c.clutched)
-        return p, v, R
+        """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame).
+
+        Cached until the master moves or the mapping changes (it is read several times a tick).
+        """
+        if self._map_cache is None:
+            m, c = self.mapping, self.clutch
+            p, R = teleop_mapping.slave_command(m, c, self.master.position_m, self.master.rotation)
+            v = teleop_mapping.velocity_to_slave(m, self.master.velocity_m_per_s(), c.clutched)
+            self._map_cache = (p, v, R)
+        return self._map_cache
 
     def _freeze(self) -> None:
         """Hold the mapped command where it is (clutch, hold, e-stop): the master moves freely meanwhile."""
         self.clutch = teleop_mapping.press(
             self.mapping, self.clutch, self.master.position_m, self.master.rotation
         )
+        self._map_cache = None
 
     def _realign(self) -> None:
         """Re-engage without a jump, unless something still holds: the command continues where it froze."""
@@ -284,12 +303,14 @@ class World:
         self.clutch = teleop_mapping.release(
             self.mapping, self.clutch, self.master.position_m, self.master.rotation
         )
+        self._map_cache = None
 
     def _rescale(self) -> None:
         """A new motion scale: freeze with the old mapping, re-anchor with the new one (no jump)."""
         self._freeze()
         s = self.config.scale
         self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
+        self._map_cache = None
         self._realign()
 
     def _master_local(self) -> Local:
@@ -299,8 +320,9 @@ class World:
     def _slave_local(self) -> Local:
         return Local(self.x_s.copy(), self.v_s.copy(), np.zeros(3), -self.f_tissue)
 
-    def _orientation_row(self) -> np.ndarray:
-        _, _, R = self._mapped()
+    def _orientation_row(self, R: np.ndarray | None = None) -> np.ndarray:
+        if R is None:
+            _, _, R = self._mapped()
         row = np.zeros(MSG_LEN)
         row[:4] = quat_wxyz(R)
         row[4] = self.gripper_cmd
@@ -313,17 +335,18 @@ class World:
             return
         dt = self.params.dt_s
         # 1. Master side.
-        x_m, v_m, _ = self._mapped()
-        local_m = Local(x_m.copy(), v_m, np.zeros(3), np.zeros(3))
+        x_m, v_m, R_m = self._mapped()
+        local_m = Local(x_m, v_m, np.zeros(3), np.zeros(3))
         f_m, out_m, self.master_rt = switching.master_step(
             self.master_rt, local_m, self.msg_from_slave[:3], dt
         )
         passive = self.clutched or self.holding or self.mode == "estop"
         self.f_m = np.zeros(3) if passive else f_m
         f_handle = -self.config.scale * (R_FULCRUM_MASTER.T @ self.f_m)
-        x_m_prev = x_m.copy()
-        packet = np.concatenate([out_m, self._orientation_row()[None]], axis=0)
+        x_m_prev = x_m
+        packet = np.concatenate([out_m, self._orientation_row(R_m)[None]], axis=0)
         self.master.step(self.target_p, self.target_R, f_handle, 0.0, dt)
+        self._map_cache = None
         # 2. Forward channel.
         self.msg_from_master = chan.step(self.ch_fwd, packet)
         # 3. Slave side.
@@ -346,7 +369,7 @@ class World:
         if mode_hold:
             R_cmd = self.R_s
         else:
-            R_rel = se3.quaternion_wxyz_to_matrix(row[:4] / np.linalg.norm(row[:4]))
+            R_rel = matrix_from_wxyz(row[:4])
             R_cmd = shaft_rotation(x_new) @ wrist_deadband(R_rel)
         gripper = float(np.clip(row[4], 0.0, 1.0)) * self.params.gripper_max_m
         self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)

@@ -54,3 +54,14 @@ def test_scalar_quaternion_equals_the_batched_one():
         assert np.allclose(quat_wxyz(R), se3.matrix_to_quaternion_wxyz(R), atol=1e-12)
     for R in (np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
         assert np.allclose(quat_wxyz(R), se3.matrix_to_quaternion_wxyz(R), atol=1e-12)
+
+
+def test_scalar_rotation_matrix_equals_the_batched_one():
+    from console.sim.samples import matrix_from_wxyz
+
+    rng = np.random.default_rng(2)
+    for _ in range(500):
+        q = rng.normal(size=4)
+        assert np.allclose(
+            matrix_from_wxyz(q), se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q)), atol=1e-12
+        )
