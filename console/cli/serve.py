@@ -52,6 +52,18 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _check_udp_free(host: str, port: int, what: str) -> None:
+    """The console listens there as an ITP slave: a busy or foreign address is an error before the loop
+    process starts, not a loop that dies at once."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((socket.gethostbyname(host), port))
+        except OSError as exc:
+            raise CliError(f"{what}: cannot listen on UDP {host}:{port}: {exc.strerror or exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from console.api.deps import resolve_token
     from console.app import Console
@@ -65,9 +77,11 @@ def run(args: argparse.Namespace) -> int:
 
     for role in ("slave", "master"):
         try:
-            parse_link_url(getattr(args, role))
+            url = parse_link_url(getattr(args, role))
         except ValueError as exc:
             raise CliError(f"--{role}: {exc}") from None
+        if role == "master" and url.scheme == "itp":
+            _check_udp_free(url.host, url.port, f"--master {url}")
     settings = Settings(
         host=args.host,
         viewer_port=args.port,
