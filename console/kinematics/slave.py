@@ -61,6 +61,7 @@ __all__ = [
     "link_poses",
     "load_slave_geometry",
     "parallel_forward_kinematics",
+    "parallel_forward_kinematics_from",
     "parallel_joints",
 ]
 
@@ -256,11 +257,32 @@ def parallel_forward_kinematics(
     References: Cavusoglu 1997, section 3.1.2 (the forward problem the report leaves open).
     """
     geom = _geometry(geometry)
-    lim = geom.limits
+    act, opening = _actuators(actuators, gripper_opening_m, geom)
+    start = _home_seed(geom) if seed is None else parallel_joints(seed, geom)
+    return _solve_stage(act, start, geom, opening)[0]
+
+
+def parallel_forward_kinematics_from(
+    actuators, start: ParallelJoints, geometry: SlaveGeometry | None = None, gripper_opening_m: float = 0.0
+) -> tuple[SlaveJoints, ParallelJoints]:
+    """:func:`parallel_forward_kinematics` seeded with the gross stage's joints themselves, e.g. the last
+    tick's solution (or its extrapolation), which spares re-deriving them from a joint state; returns the
+    joint state and the stage's solved joints (the next seed). Same checks and errors.
+    """
+    geom = _geometry(geometry)
+    act, opening = _actuators(actuators, gripper_opening_m, geom)
+    check_finite("start", start)
+    return _solve_stage(act, start, geom, opening)
+
+
+def _actuators(actuators, gripper_opening_m: float, geom: SlaveGeometry) -> tuple[SlaveActuators, float]:
     act = SlaveActuators(*(float(v) for v in actuators))
     check_finite("actuators", act)
-    opening = _check_gripper(gripper_opening_m, lim)
-    start = _home_seed(geom) if seed is None else parallel_joints(seed, geom)
+    return act, _check_gripper(gripper_opening_m, geom.limits)
+
+
+def _solve_stage(act: SlaveActuators, start, geom: SlaveGeometry, opening: float):
+    lim = geom.limits
     trial = ParallelJoints(*start[:2], act.t_p3_m, *start[3:5], act.l1_m, act.l2_m, act.t_p6_rad)
     _check_stage(trial, lim)
     x = solve_platform(act.t_p3_m, act.l1_m, act.l2_m, (start[0], start[1], start[3], start[4]), geom)
@@ -268,7 +290,7 @@ def parallel_forward_kinematics(
     n_f, d, Rb = shaft_from_platform(pj, geom)
     _check_shaft(n_f, d, lim)
     t1, t2, t3 = ball_joint_angles(Rb)
-    return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening)
+    return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening), pj
 
 
 def _T(R, p) -> np.ndarray:

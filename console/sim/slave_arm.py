@@ -77,6 +77,9 @@ class SlaveArm:
         self.T_measured = slave_kin.forward_kinematics(j, self.geometry)
         self.limit: str | None = None
         self.target = np.array(self.actuators_setpoint)
+        # The gross stage's last solved pose and the joint state it belongs to (see _stage_seed).
+        self._stage: slave_kin.ParallelJoints | None = None
+        self._stage_of: slave_kin.SlaveJoints | None = None
         self._hydro_rate = np.zeros(2)
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
@@ -162,12 +165,22 @@ class SlaveArm:
         x = self._screw_floats()[2]
         y = hout.position_si.tolist()
         try:
-            self.joints = slave_kin.parallel_forward_kinematics(
-                (x[0], x[1], x[2], x[3], y[0], y[1]), self.geometry, self.joints, y[2]
+            joints, stage = slave_kin.parallel_forward_kinematics_from(
+                (x[0], x[1], x[2], x[3], y[0], y[1]), self._stage_seed(), self.geometry, y[2]
             )
-            self.T_measured = slave_kin.forward_kinematics(self.joints, self.geometry)
         except WorkspaceError:
-            pass  # a transient outside the modelled range keeps the last measured pose
+            return  # a transient outside the modelled range keeps the last measured pose
+        self._stage, self._stage_of = stage, joints
+        self.joints = joints
+        self.T_measured = slave_kin.forward_kinematics(joints, self.geometry)
+
+    def _stage_seed(self) -> slave_kin.ParallelJoints:
+        """Start of the gross stage's Newton solve: its last solution, or, when :attr:`joints` was set from
+        elsewhere (a device link, a reset), the stage joints of that state. (Extrapolating the last two
+        solutions was tried: the screws' stick-slip leaves the start ~1e-6 m off, still two iterations.)"""
+        if self._stage is None or self._stage_of is not self.joints:
+            return slave_kin.parallel_joints(self.joints, self.geometry)
+        return self._stage
 
     @property
     def actuators_measured(self) -> list[float]:

@@ -223,3 +223,20 @@ def test_shaft_from_platform_equals_the_matrix_form():
         np.testing.assert_allclose(n_f, n_ref, atol=1e-15)
         assert d == pytest.approx(GEOM.tool_arm_length_m + p_f @ n_ref, abs=1e-15)
         np.testing.assert_allclose(np.array(Rb).reshape(3, 3), Rb_ref, atol=1e-15)
+
+
+@settings(max_examples=40, deadline=None)
+@given(workspace, workspace)
+def test_parallel_fk_from_stage_joints_equals_the_seeded_form(joints, seed):
+    start = slave.parallel_joints(seed)
+    try:
+        ref = slave.parallel_forward_kinematics(joints.actuators, seed=seed, gripper_opening_m=0.003)
+    except WorkspaceError as exc:
+        with pytest.raises(WorkspaceError) as err:
+            slave.parallel_forward_kinematics_from(joints.actuators, start, gripper_opening_m=0.003)
+        assert err.value.limit == exc.limit
+        return
+    found, stage = slave.parallel_forward_kinematics_from(joints.actuators, start, gripper_opening_m=0.003)
+    assert found == ref
+    assert stage[2] == joints.actuators.t_p3_m and stage[5:] == tuple(joints.actuators[1:4])
+    np.testing.assert_allclose(slave.parallel_joints(found), stage, atol=1e-11)

@@ -120,3 +120,30 @@ def test_slave_arm_float_servos_equal_the_array_steps():
         assert fast.actuators_measured == pytest.approx(ref.actuators_measured, abs=1e-12)
         np.testing.assert_allclose(fast.actuator_velocity(), ref.actuator_velocity(), rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.T_measured, ref.T_measured, rtol=0, atol=1e-12)
+
+
+def test_slave_arm_seeded_with_its_last_stage_pose_measures_as_the_joint_state_seed(monkeypatch):
+    """SlaveArm starts each forward solve from its last solved stage pose; re-deriving the start from the
+    joint state (the public seed) must give the same measured pose to the solver's tolerance."""
+    from console.kinematics import slave as slave_kin
+    from console.sim.slave_arm import SlaveArm
+
+    def run():
+        T = np.eye(4)
+        T[:3, 3] = [0.0, 0.0, 0.1]
+        arm = SlaveArm(DT, T.copy())
+        T[:3, 3] = [0.02, -0.01, 0.12]
+        arm.solve(T, 0.004)
+        arm.apply(np.array(arm.actuators_setpoint))
+        poses = []
+        for _ in range(600):
+            arm.step()
+            poses.append(arm.T_measured.copy())
+        return np.array(poses)
+
+    fast = run()
+    monkeypatch.setattr(
+        SlaveArm, "_stage_seed", lambda self: slave_kin.parallel_joints(self.joints, self.geometry)
+    )
+    np.testing.assert_allclose(fast, run(), rtol=0, atol=1e-12)
+    assert np.ptp(fast[:, 2, 3]) > 0.01  # it moved
