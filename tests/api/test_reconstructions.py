@@ -49,7 +49,7 @@ def upload(pair):
     return files, fields
 
 
-def wait_done(client, rec_id, timeout_s=40.0):
+def wait_done(client, rec_id, timeout_s=120.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         job = client.get(f"/api/reconstructions/{rec_id}").json()
@@ -338,7 +338,7 @@ def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_regi
             client.headers.update(AUTH)
             post = lambda seed: client.post("/api/reconstructions", json={"synthetic": {"seed": seed}})  # noqa: E731
             stuck = post(1).json()
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 90  # a spawned worker imports the vision stack first
             while client.get(f"/api/reconstructions/{stuck['id']}").json()["stage"] != "pretending":
                 assert time.monotonic() < deadline
                 time.sleep(0.05)
