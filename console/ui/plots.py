@@ -31,6 +31,20 @@ def _height_mm(T_world_frame: np.ndarray, p) -> float:
     return 1e3 * float(T_world_frame[2, :3] @ np.asarray(p, dtype=float) + T_world_frame[2, 3])
 
 
+def _link_stats(link: dict) -> tuple[float, float, float]:
+    """Round trip p50, p99 (ms) and loss (%) of the first linked device; NaN for simulated devices."""
+    for role in ("slave", "master"):
+        dev = link.get(role)
+        if isinstance(dev, dict):
+            loss = dev.get("loss")
+            return (
+                float(dev.get("rtt_ms_p50", np.nan) or np.nan),
+                float(dev.get("rtt_ms_p99", np.nan) or np.nan),
+                np.nan if loss is None else 100.0 * float(loss),
+            )
+    return (np.nan, np.nan, np.nan)
+
+
 def _series(label: str, color: str, **kw) -> dict:
     return {"label": label, "stroke": color, "width": 1.5, **kw}
 
@@ -77,6 +91,20 @@ class LivePlots:
                 scales=_T,
                 aspect=2.0,
             )
+            # The device link's own round trip and loss (a hardware or emulated device; empty in simulation),
+            # measured apart from the simulated communication delay.
+            self.link = server.gui.add_uplot(
+                (np.array([-WINDOW_S, 0.0]), *[np.zeros(2)] * 3),
+                (
+                    {"label": "t (s)"},
+                    _series("round trip p50 (ms)", "#1f77b4"),
+                    _series("round trip p99 (ms)", "#d62728"),
+                    _series("loss (%)", "#7f7f7f", dash=[4, 4]),
+                ),
+                title="Device link: round trip (ms) and loss (%)",
+                scales=_T,
+                aspect=2.0,
+            )
         with phase_tab:
             self.phase = server.gui.add_uplot(
                 (*empty, np.zeros(2), np.zeros(2)),
@@ -116,6 +144,7 @@ class LivePlots:
                     float(np.linalg.norm(snap["forces"]["feedback_n"])),
                     float(safety["f_max_n"]) if safety["enabled"] else np.nan,
                     float(snap["passivity_energy_j"]),
+                    *_link_stats(snap.get("link") or {}),
                 )
             )
         now = time.monotonic() if now is None else now
@@ -132,6 +161,7 @@ class LivePlots:
         self.position.data = (x, a[:, 1], a[:, 2], a[:, 3])
         self.force.data = (x, a[:, 4], a[:, 5], a[:, 6])
         self.energy.data = (x, a[:, 7])
+        self.link.data = (x, a[:, 8], a[:, 9], a[:, 10])
         self._draw_phase(snap["safety"])
 
     def _draw_phase(self, safety: dict) -> None:

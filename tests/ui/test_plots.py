@@ -57,3 +57,10 @@ def test_status_shows_the_state_rates_and_delays(loop):
     text = status_markdown(snap)
     for piece in ("FOLLOWING", "999.7 Hz", "1.07 ms", "0 ms →", "passivity"):
         assert piece in text
+
+
+def test_link_round_trip_and_loss_are_plotted_for_a_linked_device():
+    link = {"status": "ok", "kind": "udp", "slave": {"rtt_ms_p50": 0.15, "rtt_ms_p99": 0.4, "loss": 0.01}}
+    assert plots._link_stats(link) == (0.15, 0.4, 1.0)
+    sim = plots._link_stats({"status": "ok", "kind": "sim"})
+    assert all(v != v for v in sim)  # NaN: nothing to plot for in-process devices
