@@ -25,6 +25,8 @@ from console.config import MAX_SYNC_LAG_S
 from console.sim.commands import Request
 from console.sim.timing import TickStats
 
+#: Every this many ticks the loop checks that the process that started it is still there.
+ORPHAN_CHECK_TICKS = 500
 #: Scheduling priority of the loop process (negative: ahead of the viewer and API threads).
 LOOP_NICE = -5
 #: Sleep until this long before a deadline, then spin: Linux sleeps overshoot by ~50-100 us.
@@ -53,7 +55,10 @@ def loop_main(
     next_t = time.perf_counter()
     last_start = next_t
     tick = 0
+    parent = os.getppid()
     while not stop.is_set():
+        if tick % ORPHAN_CHECK_TICKS == 0 and os.getppid() != parent:
+            break  # the console died without stopping us (e.g. SIGKILL): do not spin on forever
         start = time.perf_counter()
         _drain_commands(world, cmd_q, reply_q)
         try:

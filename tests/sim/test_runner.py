@@ -66,3 +66,35 @@ def test_every_sample_reaches_the_sinks_in_order():
         time.sleep(0.3)
     assert len(got) > 300
     assert got == list(range(got[0], got[0] + len(got)))
+
+
+def test_loop_process_ends_when_its_parent_is_killed(tmp_path):
+    """A console killed with SIGKILL must not leave its loop process spinning at 1 kHz forever."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import sys, time\n"
+        f"sys.path.insert(0, {str(__import__('pathlib').Path(__file__).resolve().parents[2])!r})\n"
+        "from console.sim.client import LoopClient\n"
+        "if __name__ == '__main__':\n"  # spawn re-imports the main module in the child
+        "    c = LoopClient(factory='tests.sim.worlds:CounterWorld').start()\n"
+        "    print(c._proc.pid, flush=True)\n"
+        "    time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    parent.send_signal(signal.SIGKILL)
+    parent.wait(10)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(child, signal.SIGKILL)
+    raise AssertionError("the loop process outlived its parent")
