@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fnmatch
 import json
 import sys
@@ -55,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     results = []
     for r in tqdm(rows, desc="bench", unit="row", file=sys.stderr, disable=None, leave=False):
-        results.append(bench.measure(r))
+        # Servers started by a row (viser prints a banner) must not mix into the table or the JSON.
+        with contextlib.redirect_stdout(sys.stderr):
+            results.append(bench.measure(r))
     if args.json:
         print(
             json.dumps(
