@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 
 class WorkspaceError(ValueError):
     """A pose or joint value outside the workspace.
@@ -87,3 +89,11 @@ class SlaveLimits:
                 raise ValueError(f"SlaveLimits.{name}: need finite min <= max, got [{low}, {high}]")
         if not 0.0 < self.cone_half_angle_rad < math.pi / 2:
             raise ValueError("SlaveLimits.cone_half_angle_rad must be in (0, pi/2)")
+
+    def actuator_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` of the actuated coordinates (t_p3, l1, l2, tool roll, wrist pitch, wrist roll)."""
+        low = [self.lead_screw_min_m] * 3 + [self.tool_roll_min_rad, self.wrist_pitch_min_rad,
+                                             self.wrist_roll_min_rad]  # fmt: skip
+        high = [self.lead_screw_max_m] * 3 + [self.tool_roll_max_rad, self.wrist_pitch_max_rad,
+                                              self.wrist_roll_max_rad]  # fmt: skip
+        return np.array(low), np.array(high)

@@ -37,17 +37,7 @@ class ItpSlaveEmulator:
         self.receiver = IncrementReceiver(T[:3, 3], T[:3, :3], HOME_GRIPPER_M)
         self.endpoint = Endpoint((host, port))
         lim = self.arm.geometry.limits
-        lo = [lim.lead_screw_min_m] * 3 + [
-            lim.tool_roll_min_rad,
-            lim.wrist_pitch_min_rad,
-            lim.wrist_roll_min_rad,
-        ]
-        hi = [lim.lead_screw_max_m] * 3 + [
-            lim.tool_roll_max_rad,
-            lim.wrist_pitch_max_rad,
-            lim.wrist_roll_max_rad,
-        ]
-        self.lower, self.upper = np.array(lo), np.array(hi)
+        self.lower, self.upper = lim.actuator_bounds()
         self.gripper_range = (lim.gripper_opening_min_m, lim.gripper_opening_max_m)
         self.peer = None
         self.u_last = 0

@@ -187,21 +187,11 @@ class World:
                 dev.close()
 
     def _monitor_limits(self) -> monitor_mod.MonitorLimits:
-        lim = self.slave.geometry.limits
-        lo = [lim.lead_screw_min_m] * 3 + [
-            lim.tool_roll_min_rad,
-            lim.wrist_pitch_min_rad,
-            lim.wrist_roll_min_rad,
-        ]
-        hi = [lim.lead_screw_max_m] * 3 + [
-            lim.tool_roll_max_rad,
-            lim.wrist_pitch_max_rad,
-            lim.wrist_roll_max_rad,
-        ]
+        lo, hi = self.slave.geometry.limits.actuator_bounds()
         # Table 2.3: wrist flexion 360 deg/s, roll 540 deg/s; 0.5 m/s is the lead-screw stage's top speed.
         vmax = [0.5, 0.5, 0.5, math.radians(540), math.radians(360), math.radians(540)]
         return monitor_mod.MonitorLimits(
-            np.array(lo), np.array(hi), np.array(vmax), force_max_n=3.0 * self.params.slave_force_limit_n
+            lo, hi, np.array(vmax), force_max_n=3.0 * self.params.slave_force_limit_n
         )
 
     def _tissue_params(self) -> tissue_mod.TissueParams:

@@ -115,3 +115,16 @@ def test_zup_view_turns_the_fulcrum_z_upwards():
     T = np.array(slave.T_ZUP_FULCRUM)
     np.testing.assert_array_equal(T @ np.array([0, 0, 1.0, 0]), [0, 0, -1.0, 0])
     assert np.linalg.det(T[:3, :3]) == 1.0
+
+
+def test_actuator_bounds_follow_the_limits():
+    from console.kinematics.limits import SlaveLimits
+
+    lim = SlaveLimits()
+    lo, hi = lim.actuator_bounds()
+    assert lo.tolist() == [lim.lead_screw_min_m] * 3 + [
+        lim.tool_roll_min_rad, lim.wrist_pitch_min_rad, lim.wrist_roll_min_rad,
+    ]  # fmt: skip
+    assert hi.tolist() == [lim.lead_screw_max_m] * 3 + [
+        lim.tool_roll_max_rad, lim.wrist_pitch_max_rad, lim.wrist_roll_max_rad,
+    ]  # fmt: skip
