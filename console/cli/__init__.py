@@ -61,13 +61,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 class CliError(Exception):
     """A user-facing error: printed as ``error: ...`` with exit code 2, no traceback."""
-
-
-def not_built(name: str, what: str):
-    """A ``func`` for a subcommand that is not built yet: says so plainly and exits non-zero."""
-
-    def run(_args: argparse.Namespace) -> int:
-        print(f"python -m console {name}: not built yet ({what}).", file=sys.stderr)
-        return 3
-
-    return run

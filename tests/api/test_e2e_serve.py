@@ -44,8 +44,6 @@ def serve():
         while True:
             if proc.poll() is not None:
                 out, err = proc.communicate()
-                if "not built yet" in out + err:
-                    pytest.skip("`python -m console serve` is not built yet")
                 pytest.fail(f"serve exited with {proc.returncode}:\n{out}\n{err}")
             try:
                 if httpx.get(f"{base}/api/health", timeout=1.0).status_code == 200:
