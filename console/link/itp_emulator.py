@@ -28,7 +28,25 @@ from console.link.wire import DeviceState
 from console.sim.slave_arm import SlaveArm
 
 
-class ItpSlaveEmulator:
+class _PacedPeer:
+    """What both ITP emulators share: the bound address and the paced 1 kHz serve loop.
+
+    Subclasses set ``endpoint`` and ``dt_s`` and provide ``_receive(now)``, ``_tick(now)`` and ``summary()``.
+    """
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.endpoint.address
+
+    def serve(self, stop=None, duration_s=None, report=None, report_every_s: float = 5.0) -> None:
+        try:
+            run_paced(self.endpoint.sock, self.dt_s, self._receive, self._tick, stop, duration_s,
+                      lambda: report(self.summary()) if report else None, report_every_s)  # fmt: skip
+        finally:
+            self.endpoint.close()
+
+
+class ItpSlaveEmulator(_PacedPeer):
     def __init__(self, host: str = "127.0.0.1", port: int = 0, dt_s: float = LOOP_DT_S, arm: int = 0):
         self.dt_s, self.arm_index = dt_s, arm
         T = np.eye(4)
@@ -45,17 +63,6 @@ class ItpSlaveEmulator:
         self.engaged = False
         self._last_rx = -np.inf
         self.counters = {"rx": 0, "tx": 0, "rejected": 0, "dropped": 0, "ticks": 0}
-
-    @property
-    def address(self) -> tuple[str, int]:
-        return self.endpoint.address
-
-    def serve(self, stop=None, duration_s=None, report=None, report_every_s: float = 5.0) -> None:
-        try:
-            run_paced(self.endpoint.sock, self.dt_s, self._receive, self._tick, stop, duration_s,
-                      lambda: report(self.summary()) if report else None, report_every_s)  # fmt: skip
-        finally:
-            self.endpoint.close()
 
     def _receive(self, now: float) -> None:
         for data, src, _t in self.endpoint.drain(only_peer=False):
@@ -119,7 +126,7 @@ class ItpSlaveEmulator:
         )
 
 
-class ItpMasterEmulator:
+class ItpMasterEmulator(_PacedPeer):
     def __init__(
         self,
         host: str = "127.0.0.1",
@@ -139,17 +146,6 @@ class ItpMasterEmulator:
         self.v_last = 0
         self._last_v = -np.inf
         self.counters = {"tx": 0, "rx": 0, "rejected": 0, "dropped": 0, "ticks": 0}
-
-    @property
-    def address(self) -> tuple[str, int]:
-        return self.endpoint.address
-
-    def serve(self, stop=None, duration_s=None, report=None, report_every_s: float = 5.0) -> None:
-        try:
-            run_paced(self.endpoint.sock, self.dt_s, self._receive, self._tick, stop, duration_s,
-                      lambda: report(self.summary()) if report else None, report_every_s)  # fmt: skip
-        finally:
-            self.endpoint.close()
 
     def _receive(self, now: float) -> None:
         for data, src, _t in self.endpoint.drain(only_peer=False):
