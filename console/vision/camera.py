@@ -7,7 +7,6 @@ Camera axes are OpenCV's: x right, y down, z forward (out of the lens). Pixel ``
 from __future__ import annotations
 
 import functools
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from console.vision.errors import ReconstructionError
+from console.vision.errors import ReconstructionError, read_json
 
 #: Pixels darker than this fraction of the bright-region median are taken as outside the circular field of
 #: view (the scope's tube is black; tissue under the 1/Z^2 light stays well above a quarter of the median).
@@ -91,13 +90,7 @@ class Intrinsics:
     @classmethod
     def from_json(cls, source: str | Path | dict) -> Intrinsics:
         """Read ``{"K": 3x3, "width": W, "height": H}`` (``fov_radius_px`` optional)."""
-        if isinstance(source, dict):
-            data = source
-        else:
-            try:
-                data = json.loads(Path(source).read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ReconstructionError(f"cannot read intrinsics {source}: {exc}") from exc
+        data = read_json(source, "intrinsics")
         try:
             intr = cls.from_K(np.array(data["K"], dtype=float), int(data["width"]), int(data["height"]))
         except (KeyError, TypeError, ValueError) as exc:

@@ -6,13 +6,12 @@ the pose ``T_cam2_cam1`` maps camera-1 coordinates to camera-2 coordinates, in m
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from console.vision.errors import ReconstructionError
+from console.vision.errors import ReconstructionError, read_json
 
 
 def make_T(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -86,13 +85,7 @@ class Motion:
     @classmethod
     def from_json(cls, source: str | Path | dict) -> Motion:
         """Read ``{"R": 3x3, "t_m": [x, y, z]}`` (``X2 = R X1 + t``, metres)."""
-        if isinstance(source, dict):
-            data = source
-        else:
-            try:
-                data = json.loads(Path(source).read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ReconstructionError(f"cannot read motion {source}: {exc}") from exc
+        data = read_json(source, "motion")
         try:
             return cls(np.array(data["R"], dtype=float), np.array(data["t_m"], dtype=float))
         except (KeyError, TypeError, ValueError) as exc:
