@@ -19,7 +19,8 @@ import numpy as np
 from console.kinematics import master as master_kin
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
-from console.link.wire import DeviceState, Fault, MsgType
+from console.link.udp_device import UdpDeviceMixin
+from console.link.wire import DeviceState, MsgType
 from console.plant.master import MasterState
 from console.sim.master_arm import MasterArm
 from console.sim.samples import quat_wxyz
@@ -28,7 +29,9 @@ from console.sim.samples import quat_wxyz
 HAND_REFRESH_NS = 100_000_000
 
 
-class UdpMaster(MasterArm):
+class UdpMaster(UdpDeviceMixin, MasterArm):
+    ROLE = "master"
+
     kind = "udp"
 
     def __init__(
@@ -74,24 +77,6 @@ class UdpMaster(MasterArm):
         if hand != self._hand_sent or now - self._hand_sent_ns >= HAND_REFRESH_NS:
             self._link.send(MsgType.HAND_TARGET, hand)
             self._hand_sent, self._hand_sent_ns = hand, now
-
-    def enable(self) -> None:
-        self._hold_requested = False
-
-    def hold(self) -> None:
-        """Force output off until :meth:`enable`."""
-        self._hold_requested = True
-
-    def link_health(self) -> dict:
-        self._adopt(self._link.poll())  # judge the link by what has arrived, not by when the loop last read
-        return self._link.health(
-            {
-                "role": "master",
-                "url": self.url,
-                "device_state": DeviceState(self.device_state).name.lower(),
-                "device_faults": Fault.names(self.device_faults),
-            }
-        )
 
     def close(self) -> None:
         self._link.close()

@@ -23,7 +23,8 @@ from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
-from console.link.wire import DeviceState, Fault, MsgType
+from console.link.udp_device import UdpDeviceMixin
+from console.link.wire import DeviceState, MsgType
 from console.sim.master_arm import log_so3
 from console.sim.slave_arm import SlaveArm
 
@@ -39,7 +40,9 @@ CAPTURE_ROT_RAD = 0.1
 RAMP_RATE = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
 
 
-class UdpSlave(SlaveArm):
+class UdpSlave(UdpDeviceMixin, SlaveArm):
+    ROLE = "slave"
+
     kind = "udp"
 
     def __init__(
@@ -126,27 +129,12 @@ class UdpSlave(SlaveArm):
         )
         return self.captured
 
-    def enable(self) -> None:
-        """Allow the device to be enabled again (it still waits for the link and the capture)."""
-        self._hold_requested = False
-
-    def hold(self) -> None:
-        """Keep the device holding until :meth:`enable`."""
-        self._hold_requested = True
-
-    def link_health(self) -> dict:
-        self._adopt(self._link.poll())  # judge the link by what has arrived, not by when the loop last read
-        return self._link.health(
-            {
-                "role": "slave",
-                "url": self.url,
-                "device_state": DeviceState(self.device_state).name.lower(),
-                "device_faults": Fault.names(self.device_faults),
-                "captured": self.captured,
-                "capture_error": self.capture_error,
-                "ramping": self._ramp is not None,
-            }
-        )
+    def _health_extra(self) -> dict:
+        return {
+            "captured": self.captured,
+            "capture_error": self.capture_error,
+            "ramping": self._ramp is not None,
+        }
 
     def close(self) -> None:
         self._link.close()

@@ -1,0 +1,38 @@
+"""What the console's UDP master and slave share: the enable/hold switch and the health report.
+
+Both subclass their in-process model (MasterArm, SlaveArm) and mix this in; they set ``ROLE``, ``url``,
+``_link`` (a :class:`~console.link.client.LinkClient`), ``_hold_requested``, ``device_state`` and
+``device_faults``, and provide ``_adopt(telemetry)``.
+"""
+
+from __future__ import annotations
+
+from console.link.wire import DeviceState, Fault
+
+
+class UdpDeviceMixin:
+    ROLE = "device"
+
+    def enable(self) -> None:
+        """Allow the device to be enabled again (it still waits for the link, and a slave for its capture)."""
+        self._hold_requested = False
+
+    def hold(self) -> None:
+        """Keep the device holding (outputs off) until :meth:`enable`."""
+        self._hold_requested = True
+
+    def _health_extra(self) -> dict:
+        """Role-specific fields of :meth:`link_health`."""
+        return {}
+
+    def link_health(self) -> dict:
+        self._adopt(self._link.poll())  # judge the link by what has arrived, not by when the loop last read
+        return self._link.health(
+            {
+                "role": self.ROLE,
+                "url": self.url,
+                "device_state": DeviceState(self.device_state).name.lower(),
+                "device_faults": Fault.names(self.device_faults),
+                **self._health_extra(),
+            }
+        )
