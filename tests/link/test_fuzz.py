@@ -106,6 +106,10 @@ class FaultyProxy(threading.Thread):
         self.back.close()
 
 
+#: Fresh-process repetitions of the fuzzed run while the watchdog flapped through the in-process proxy.
+FUZZ_ATTEMPTS = 8
+
+
 def _fuzzed_run():
     port = udp_port()
     with Emulator("--role", "slave", "--port", port, "--realtime", "--stats", "--stats-every-s", "60") as emu:
@@ -135,7 +139,9 @@ def _fuzzed_run():
 
 
 def test_fuzzed_link_leaves_the_loop_running_and_following():
-    w, health, home, proxy, code, stats = without_flaps(_fuzzed_run)
+    # The proxy is a thread of this process, competing for the interpreter with the 1 kHz world: a run whose
+    # link flapped through it says nothing about the fuzzed datagrams, so such runs are repeated.
+    w, health, home, proxy, code, stats = without_flaps(_fuzzed_run, attempts=FUZZ_ATTEMPTS)
     c = health["slave"]["counters"]
     assert sum(proxy.injected.values()) > 300, proxy.injected
     kinds = ("crc", "version", "truncated", "magic", "foreign")
