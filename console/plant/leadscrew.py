@@ -259,23 +259,6 @@ def _axes(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
     return tuple(out)
 
 
-def _viscous(v: float, force: float, damping: float, mass: float, decay: float, dt_s: float) -> float:
-    if damping > 0:
-        steady = force / damping
-        return steady + (v - steady) * decay
-    return v + force / mass * dt_s
-
-
-def _coulomb_float(v: float, dv: float) -> float:
-    if abs(v) <= dv:
-        return 0.0
-    return v - dv if v > 0 else v + dv  # NaN stays NaN, as with np.sign
-
-
-def _clip(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x  # NaN passes through, as with np.clip
-
-
 def _step_floats(params, state, inputs, dt_s):
     """:func:`step` for one ``(n,)`` set of axes and hashable parameters; None when that does not apply."""
     cols = [np.asarray(c) for c in (*state, *inputs)]
@@ -300,36 +283,62 @@ def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque
     except TypeError:  # array-valued parameters (a sweep)
         return None
     n = len(axes)
-    cols = (x_motor, v_motor, x_load, v_load, torque_cmd, load_force)
-    if n == 0 or any(len(c) != n for c in cols):
+    if n == 0 or not (
+        len(x_motor) == len(v_motor) == len(x_load) == len(v_load) == len(torque_cmd) == len(load_force) == n
+    ):
         return None
-    rows = []
-    for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(axes, *cols, strict=True):
+    # Viscous decay, Coulomb friction and clips written out: a Python call per element costs as much as
+    # its arithmetic, and this runs for every axis every tick. The array path's operations, in its order.
+    cols: tuple[list, ...] = ([], [], [], [], [], [], [], [], [])
+    xm_col, vm_col, xl_col, vl_col, tau_col, sat_col, eng_col, gap_col, stop_col = cols
+    for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(
+        axes, x_motor, v_motor, x_load, v_load, torque_cmd, load_force, strict=True
+    ):
+        ratio, tau_limit, m_m, m_l, m_pair, visc, dv_load, dv_pair, half, lo, hi = ax
+        (b_m, _, decay_m), (b_l, _, decay_l) = visc
         tau_cmd = float(tau_cmd)
-        tau = _clip(tau_cmd, -ax.tau_limit, ax.tau_limit)
-        (b_m, m_m, decay_m), (b_l, m_l, decay_l) = ax.viscous
-        vm = _viscous(v_m, tau / ax.ratio, b_m, m_m, decay_m, dt_s)
-        vl_no_friction = _viscous(v_l, float(f_load), b_l, m_l, decay_l, dt_s)
-        vl = _coulomb_float(vl_no_friction, ax.dv_load)
+        tau = -tau_limit if tau_cmd < -tau_limit else tau_limit if tau_cmd > tau_limit else tau_cmd
+        force = tau / ratio
+        if b_m > 0:
+            steady = force / b_m
+            vm = steady + (v_m - steady) * decay_m
+        else:
+            vm = v_m + force / m_m * dt_s
+        f_load = float(f_load)
+        if b_l > 0:
+            steady = f_load / b_l
+            vl_no_friction = steady + (v_l - steady) * decay_l
+        else:
+            vl_no_friction = v_l + f_load / m_l * dt_s
+        if abs(vl_no_friction) <= dv_load:
+            vl = 0.0
+        else:  # NaN stays NaN, as with np.sign
+            vl = vl_no_friction - dv_load if vl_no_friction > 0 else vl_no_friction + dv_load
         gap = x_m - x_l
         predicted = gap + dt_s * (vm - vl)
-        half, m_pair = ax.half, ax.m_pair
         over = predicted > half
         engaged = over or predicted < -half
         if engaged:
-            v_pair = _coulomb_float((m_m * vm + m_l * vl_no_friction) / m_pair, ax.dv_pair)
+            v_pair = (m_m * vm + m_l * vl_no_friction) / m_pair
+            if abs(v_pair) <= dv_pair:
+                v_pair = 0.0
+            else:
+                v_pair = v_pair - dv_pair if v_pair > 0 else v_pair + dv_pair
             v_rel = ((half if over else -half) - gap) / dt_s
             vm = v_pair + m_l / m_pair * v_rel
             vl = v_pair - m_m / m_pair * v_rel
         x_m_new = x_m + dt_s * vm
         x_l_new = x_l + dt_s * vl
-        lo, hi = ax.lo, ax.hi
-        at_stop = x_l_new <= lo or x_l_new >= hi
-        if (x_l_new <= lo and vl < 0) or (x_l_new >= hi and vl > 0):
+        low, high = x_l_new <= lo, x_l_new >= hi
+        at_stop = low or high
+        if (low and vl < 0) or (high and vl > 0):
             vl = 0.0
-        x_l_new = _clip(x_l_new, lo, hi)
+        if x_l_new < lo:
+            x_l_new = lo
+        elif x_l_new > hi:
+            x_l_new = hi
         gap_new = x_m_new - x_l_new
-        clamped_gap = _clip(gap_new, -half, half)
+        clamped_gap = -half if gap_new < -half else half if gap_new > half else gap_new
         if gap_new != clamped_gap:
             if at_stop:  # a motor pushing the load into its stop is blocked w/2 beyond it
                 vm = vl
@@ -338,5 +347,13 @@ def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque
                 correction = gap_new - clamped_gap
                 x_m_new = x_m_new - correction * m_l / m_pair
                 x_l_new = x_l_new + correction * m_m / m_pair
-        rows.append((x_m_new, vm, x_l_new, vl, tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop))
-    return tuple(zip(*rows, strict=True))
+        xm_col.append(x_m_new)
+        vm_col.append(vm)
+        xl_col.append(x_l_new)
+        vl_col.append(vl)
+        tau_col.append(tau)
+        sat_col.append(tau != tau_cmd)
+        eng_col.append(engaged)
+        gap_col.append(x_m_new - x_l_new)
+        stop_col.append(at_stop)
+    return tuple(tuple(c) for c in cols)

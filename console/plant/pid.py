@@ -128,17 +128,6 @@ def _per_joint(params: PIDParams, n: int) -> tuple[tuple, ...]:
     )
 
 
-def _clip(x: float, lo: float, hi: float) -> float:
-    """``np.clip`` on floats: ``min(max(x, lo), hi)``, NaN passing through."""
-    m = lo if x < lo else x
-    return hi if m > hi else m
-
-
-def _deadband(e: float, w: float) -> float:
-    sign = 1.0 if e > 0 else -1.0 if e < 0 else e  # 0 stays 0, NaN stays NaN (np.sign)
-    return sign * max(abs(e) - w, 0.0)
-
-
 def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si):
     """:func:`step` for one ``(n,)`` controller with hashable parameters; None when that does not apply."""
     cols = [np.asarray(c) for c in (*state, setpoint_si, measurement_si)]
@@ -163,7 +152,7 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
     broadcasting to the joints). ``dt_s`` must be positive (:func:`step` checks it).
     """
     n = len(integral)
-    if any(len(c) != n for c in (derivative, y_prev, setpoint, measurement)):
+    if len(derivative) != n or len(y_prev) != n or len(setpoint) != n or len(measurement) != n:
         return None
     try:
         joints = _per_joint(params, n)
@@ -171,21 +160,39 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
         return None
     if not joints:
         return None
-    ffs = [feedforward] * n if isinstance(feedforward, float | int) else feedforward
+    ffs = (feedforward,) * n if isinstance(feedforward, float | int) else feedforward
     if len(ffs) != n:
         return None
-    rows = []
+    # Dead-band and clips written out: a Python call per element costs as much as its arithmetic, and this
+    # runs for every joint every tick. The array path's operations in its order, so the same bits.
+    cols: tuple[list, ...] = ([], [], [], [], [], [], [])
+    i_col, d_col, y_col, u_col, us_col, s_col, e_col = cols
     for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), integ, d_prev, yp, r, y, f in zip(
         joints, integral, derivative, y_prev, setpoint, measurement, ffs, strict=True
     ):
         y = float(y)
-        e = _deadband(r - y, w)
+        e = r - y
+        if e > 0:
+            e = e - w if e > w else 0.0
+        elif e < 0:
+            e = e + w if e < -w else -0.0  # the sign of np.sign(e) * 0.0
         d = (tf * d_prev - kd * (y - yp)) / (tf + dt_s)
         u_star = kp * e + integ + d + f
-        u = _clip(u_star, u_min, u_max)
+        u = u_min if u_star < u_min else u_star
+        if u > u_max:
+            u = u_max
         high, low = u_star > u, u_star < u
         grow = ki * e * dt_s
         if cond and ((high and grow > 0) or (low and grow < 0)):
             grow = 0.0
-        rows.append((_clip(integ + grow, -lim, lim), d, y, u, u_star, high or low, e))
-    return tuple(zip(*rows, strict=True))
+        integ = integ + grow
+        if integ < -lim:
+            integ = -lim
+        i_col.append(lim if integ > lim else integ)
+        d_col.append(d)
+        y_col.append(y)
+        u_col.append(u)
+        us_col.append(u_star)
+        s_col.append(high or low)
+        e_col.append(e)
+    return tuple(tuple(c) for c in cols)

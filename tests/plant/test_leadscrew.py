@@ -177,7 +177,7 @@ def test_float_path_equals_the_array_path(params):
         ref, ref_out = leadscrew.step(arrays, state, LeadScrewInputs(tau, load), DT)
         for a, b in zip((*fast, *fast_out), (*ref, *ref_out), strict=True):
             assert a.shape == b.shape and a.dtype == b.dtype
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(a, b)  # the same operations in the same order
         state = fast
 
 

@@ -241,7 +241,8 @@ def test_float_path_equals_the_array_path(feedforward):
             ref, ref_out = pid.step(arrays, state, r, y, DT, ff)
             for a, b in zip((*fast, *fast_out), (*ref, *ref_out), strict=True):
                 assert a.shape == b.shape and a.dtype == b.dtype
-                np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+                np.testing.assert_array_equal(a, b)  # the same operations in the same order
+                np.testing.assert_array_equal(np.signbit(a), np.signbit(b))  # -0.0 of the dead-band too
             state = fast
 
 
