@@ -98,6 +98,11 @@ def exp_so3(omega: np.ndarray) -> np.ndarray:
 
 def _exp_so3_one(x: float, y: float, z: float) -> np.ndarray:
     """:func:`exp_so3` of one rotation vector in floats (the loop calls it every tick)."""
+    return np.array(exp_so3_rows(x, y, z))
+
+
+def exp_so3_rows(x: float, y: float, z: float) -> tuple[tuple[float, float, float], ...]:
+    """:func:`exp_so3` of one rotation vector, as three row tuples of floats (no array is built)."""
     theta = math.sqrt(x * x + y * y + z * z)
     t2 = theta * theta
     if theta < SMALL_ANGLE_RAD:
@@ -105,12 +110,10 @@ def _exp_so3_one(x: float, y: float, z: float) -> np.ndarray:
     else:
         a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
     xx, yy, zz = x * x, y * y, z * z  # hat(w)^2 = w w^T - |w|^2 I
-    return np.array(
-        [
-            [1.0 + b * (-zz - yy), a * -z + b * (y * x), a * y + b * (z * x)],
-            [a * z + b * (x * y), 1.0 + b * (-zz - xx), a * -x + b * (z * y)],
-            [a * -y + b * (x * z), a * x + b * (y * z), 1.0 + b * (-yy - xx)],
-        ]
+    return (
+        (1.0 + b * (-zz - yy), a * -z + b * (y * x), a * y + b * (z * x)),
+        (a * z + b * (x * y), 1.0 + b * (-zz - xx), a * -x + b * (z * y)),
+        (a * -y + b * (x * z), a * x + b * (y * z), 1.0 + b * (-yy - xx)),
     )
 
 

@@ -49,6 +49,21 @@ def mass_damper_zoh(
     return x_new, v_new
 
 
+def mass_damper_zoh_floats(
+    x: list[float], v: list[float], force: list[float], mass: float, damping: float, dt_s: float
+) -> tuple[list[float], list[float]]:
+    """:func:`mass_damper_zoh` for scalar parameters on lists of floats (bit-identical: the same
+    operations in the same order, without the arrays)."""
+    a, phi1, phi2 = _coefficients(float(mass), float(damping), float(dt_s))
+    keep = 1.0 - a * phi1
+    x_new, v_new = [], []
+    for xi, vi, fi in zip(x, v, force, strict=True):
+        acc = fi / mass
+        x_new.append(xi + vi * phi1 + acc * phi2)
+        v_new.append(vi * keep + acc * phi1)
+    return x_new, v_new
+
+
 @functools.lru_cache(maxsize=64)
 def _coefficients(mass: float, damping: float, dt_s: float) -> tuple[float, float, float]:
     """``(a, phi1, phi2)`` of :func:`mass_damper_zoh` for scalar parameters, computed by its array path."""

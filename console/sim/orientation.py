@@ -11,6 +11,9 @@ import numpy as np
 
 from console.kinematics import se3
 
+Rows = tuple[tuple[float, float, float], ...]
+_IDENTITY: Rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
 #: Registration of the master base frame (z up, stylus along -y) to the slave's fulcrum frame (z into the
 #: patient), spatially consistent as the report asks, for the surgeon at the console facing the patient as
 #: the scene places them: handle up moves the tool up (out of the patient), handle pushed away from the
@@ -25,13 +28,18 @@ def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:
     which keeps the 2-DOF wrist away from the roll swings an absolute orientation would demand near its
     singular straight pose.
     """
-    n = p_tip / np.linalg.norm(p_tip)
-    axis = np.array([-n[1], n[0], 0.0])  # z x n
-    s = np.linalg.norm(axis)
+    x, y, z = np.asarray(p_tip, dtype=float).tolist()
+    return np.array(_shaft_rows(x, y, z))
+
+
+def _shaft_rows(x: float, y: float, z: float) -> Rows:
+    norm = math.sqrt(x * x + y * y + z * z)
+    nx, ny, nz = x / norm, y / norm, z / norm
+    s = math.hypot(nx, ny)  # |z x n|
     if s < 1e-12:
-        return np.eye(3)
-    angle = math.atan2(s, n[2])
-    return se3.exp_so3(axis / s * angle)
+        return _IDENTITY
+    angle = math.atan2(s, nz) / s
+    return se3.exp_so3_rows(-ny * angle, nx * angle, 0.0)
 
 
 #: Commanded wrist tilts below this are dropped (continuously): a 2-DOF pitch-roll wrist must roll to the
@@ -41,13 +49,47 @@ WRIST_TILT_DEADBAND_RAD = math.radians(3.0)
 
 def wrist_deadband(R_rel: np.ndarray) -> np.ndarray:
     """Swing-twist split of a shaft-relative orientation, with the swing (tilt) shrunk by a dead-band."""
-    twist = math.atan2(R_rel[1, 0] - R_rel[0, 1], R_rel[0, 0] + R_rel[1, 1])
+    return np.array(_deadband_rows(np.asarray(R_rel, dtype=float).tolist()))
+
+
+def _deadband_rows(R_rel) -> Rows:
+    (r00, r01, r02), (r10, r11, r12), (_, _, r22) = R_rel
+    twist = math.atan2(r10 - r01, r00 + r11)
     c, s = math.cos(twist), math.sin(twist)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    swing = R_rel @ Rz.T
-    z = swing[:, 2]
-    tilt = math.atan2(math.hypot(z[0], z[1]), z[2])
+    Rz = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+    # The swing R_rel Rz^T moves z as R_rel does: its z axis is R_rel's third column.
+    zx, zy, zz = r02, r12, r22
+    lateral = math.hypot(zx, zy)
+    tilt = math.atan2(lateral, zz)
     if tilt <= WRIST_TILT_DEADBAND_RAD:
         return Rz
-    axis = np.array([-z[1], z[0], 0.0]) / math.hypot(z[0], z[1])
-    return se3.exp_so3(axis * (tilt - WRIST_TILT_DEADBAND_RAD)) @ Rz
+    # Tilt axis z x z_tool (any horizontal axis for the tool turned right back, where it is undefined).
+    ux, uy = (-zy / lateral, zx / lateral) if lateral > 0.0 else (1.0, 0.0)
+    angle = tilt - WRIST_TILT_DEADBAND_RAD
+    return _mul(se3.exp_so3_rows(ux * angle, uy * angle, 0.0), Rz)
+
+
+def tool_rotation(p_tip: np.ndarray, q_rel_wxyz) -> np.ndarray:
+    """The commanded tool orientation in the fulcrum frame: ``shaft_rotation(p_tip) @ wrist_deadband(R_rel)``
+    for the shaft-relative orientation ``R_rel`` of the quaternion ``q_rel_wxyz`` (w, x, y, z; any norm),
+    in floats with one array built (the loop runs it every tick)."""
+    x, y, z = np.asarray(p_tip, dtype=float).tolist()
+    w, qx, qy, qz = (float(v) for v in q_rel_wxyz)
+    return np.array(_mul(_shaft_rows(x, y, z), _deadband_rows(_quaternion_rows(w, qx, qy, qz))))
+
+
+def _quaternion_rows(w: float, x: float, y: float, z: float) -> Rows:
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    return (
+        (1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)),
+        (s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)),
+        (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)),
+    )
+
+
+def _mul(A: Rows, B: Rows) -> Rows:
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return tuple(
+        (a0 * b00 + a1 * b10 + a2 * b20, a0 * b01 + a1 * b11 + a2 * b21, a0 * b02 + a1 * b12 + a2 * b22)
+        for a0, a1, a2 in A
+    )

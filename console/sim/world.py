@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.plant import tissue as tissue_mod
-from console.plant._integrate import mass_damper_zoh
+from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
@@ -37,8 +37,8 @@ from console.safety.multidof import filter_cartesian
 from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
-from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, wrist_deadband
-from console.sim.samples import SampleBuffer, matrix_from_wxyz, quat_wxyz
+from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
+from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
@@ -53,6 +53,10 @@ P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
 CHANNEL_CAPACITY = 2000 + 200
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (see _operator_leaves).
 RELEASE_MARGIN_M = 0.002
+#: Shared read-only zeros for the unmeasured slots of the local records (a write would raise, not leak).
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+_R_MASTER_FULCRUM = np.ascontiguousarray(R_FULCRUM_MASTER.T)
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,7 @@ class World:
         self._tissue_cache = None
         self._safety_cache = None
         self._map_cache = None
+        self._affine: tuple | None = None
         self.tissue_revision = 0
         self.tissue_name = "default"
         self.events = EventLog(256)
@@ -226,6 +231,8 @@ class World:
         self._apply_channel_noise()
         self.msg_from_slave = init_b
         self.msg_from_master = init_f
+        self._packet = init_f.copy()
+        self._back = np.zeros_like(init_b)
 
     def _apply_channel_noise(self) -> None:
         jitter = round(self.config.jitter_ms * 1e-3 / self.params.dt_s)
@@ -270,12 +277,18 @@ class World:
     def _mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame).
 
-        Cached until the master moves or the mapping changes (it is read several times a tick).
+        :func:`console.teleop.mapping.slave_command` in its affine form, whose terms are kept until the
+        mapping or the clutch anchors change; the result is cached until the master moves (it is read
+        several times a tick).
         """
         if self._map_cache is None:
             m, c = self.mapping, self.clutch
-            p, R = teleop_mapping.slave_command(m, c, self.master.position_m, self.master.rotation)
-            v = teleop_mapping.velocity_to_slave(m, self.master.velocity_m_per_s(), c.clutched)
+            terms = self._affine
+            if terms is None or terms[0] is not m or terms[1] is not c:
+                terms = self._affine = (m, c, teleop_mapping.affine_command(m, c))
+            aff = terms[2]
+            p, R = teleop_mapping.apply_affine(aff, self.master.position_m, self.master.rotation)
+            v = np.zeros(3) if aff.clutched else aff.A @ self.master.velocity_m_per_s()
             self._map_cache = (p, v, R)
         return self._map_cache
 
@@ -305,10 +318,11 @@ class World:
 
     def _master_local(self) -> Local:
         x, v, _ = self._mapped()
-        return Local(x[None].T[:, 0].copy(), v.copy(), np.zeros(3), np.zeros(3))
+        return Local(x, v, _ZERO3, _ZERO3)
 
     def _slave_local(self) -> Local:
-        return Local(self.x_s.copy(), self.v_s.copy(), np.zeros(3), -self.f_tissue)
+        # No copies: the tick replaces x_s, v_s and f_tissue with new arrays, it never writes into them.
+        return Local(self.x_s, self.v_s, _ZERO3, -self.f_tissue)
 
     def _orientation_row(self, R: np.ndarray | None = None) -> np.ndarray:
         if R is None:
@@ -323,53 +337,58 @@ class World:
     def step(self) -> None:
         if not self.config.running:
             return
-        dt = self.params.dt_s
+        p = self.params
+        dt = p.dt_s
         # 1. Master side.
         x_m, v_m, R_m = self._mapped()
-        local_m = Local(x_m, v_m, np.zeros(3), np.zeros(3))
         f_m, out_m, self.master_rt = switching.master_step(
-            self.master_rt, local_m, self.msg_from_slave[:3], dt
+            self.master_rt, Local(x_m, v_m, _ZERO3, _ZERO3), self.msg_from_slave[:3], dt
         )
         passive = self.clutched or self.holding or self.mode == "estop"
         self.f_m = np.zeros(3) if passive else f_m
-        f_handle = -self.config.scale * (R_FULCRUM_MASTER.T @ self.f_m)
-        x_m_prev = x_m
-        packet = np.concatenate([out_m, self._orientation_row(R_m)[None]], axis=0)
+        f_handle = -self.config.scale * (_R_MASTER_FULCRUM @ self.f_m)
+        # The packet: the controller's three axes, then orientation, gripper and send time. The channel
+        # copies it into its buffer, so one array serves every tick.
+        packet = self._packet
+        packet[:3] = out_m
+        packet[3, :6] = (*quat_wxyz(R_m), self.gripper_cmd, self.t_s)
         self.master.step(self.target_p, self.target_R, f_handle, 0.0, dt)
         self._map_cache = None
         # 2. Forward channel.
         self.msg_from_master = chan.step(self.ch_fwd, packet)
         # 3. Slave side.
-        x_s_prev = self.x_s.copy()
+        x_s_prev = self.x_s
         f_s, out_s, self.slave_rt = switching.slave_step(
             self.slave_rt, self._slave_local(), self.msg_from_master[:3], dt
         )
-        row = self.msg_from_master[3]
-        fresh_time = self._command_time(float(row[5]))
+        row = self.msg_from_master[3].tolist()
+        fresh_time = self._command_time(row[5])
         mode_hold = self.mode in ("holding", "link_lost", "estop")
-        if not np.all(np.isfinite(f_s)) or mode_hold:
-            f_s = -self.params.slave_damping_n_s_per_m * self.v_s * 4.0  # brake to a stop
+        if mode_hold or not all(map(math.isfinite, f_s.tolist())):
+            f_s = -p.slave_damping_n_s_per_m * self.v_s * 4.0  # brake to a stop
         self.f_s = f_s
         self.f_applied, self.safety_active = self._bound_force(f_s)
-        f_total = np.clip(self.f_applied, -self.params.slave_force_limit_n, self.params.slave_force_limit_n)
-        x_new, v_new = mass_damper_zoh(
-            self.x_s, self.v_s, f_total + self.f_tissue, self.params.slave_mass_kg,
-            self.params.slave_damping_n_s_per_m, dt,
-        )  # fmt: skip
-        if mode_hold:
-            R_cmd = self.R_s
-        else:
-            R_rel = matrix_from_wxyz(row[:4])
-            R_cmd = shaft_rotation(x_new) @ wrist_deadband(R_rel)
-        gripper = float(np.clip(row[4], 0.0, 1.0)) * self.params.gripper_max_m
+        lim = p.slave_force_limit_n
+        f_total = [
+            (-lim if f < -lim else lim if f > lim else f) + ft  # np.clip: NaN passes
+            for f, ft in zip(self.f_applied.tolist(), self.f_tissue.tolist(), strict=True)
+        ]
+        x_new, v_new = mass_damper_zoh_floats(
+            self.x_s.tolist(), self.v_s.tolist(), f_total, p.slave_mass_kg, p.slave_damping_n_s_per_m, dt
+        )
+        x_new, v_new = np.array(x_new), np.array(v_new)
+        R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
+        g = row[4]
+        gripper = (0.0 if g < 0.0 else 1.0 if g > 1.0 else g) * p.gripper_max_m
         self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
         self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
         self.f_tissue = self.contact.force_n
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
-        back = np.concatenate([out_s, np.zeros((1, MSG_LEN))], axis=0)
+        back = self._back
+        back[:3] = out_s
         self.msg_from_slave = chan.step(self.ch_bwd, back)
         x_m_new, _, _ = self._mapped()
-        self.energy_j += float(f_m @ (x_m_new - x_m_prev) - self.f_s @ (self.x_s - x_s_prev))
+        self.energy_j += _dot(f_m, x_m_new - x_m) - _dot(self.f_s, self.x_s - x_s_prev)
         self.t_s += dt
         self.tick += 1
         record_row(self, self.samples.row())
@@ -527,3 +546,9 @@ class World:
         from console.sim.world_snapshot import build_snapshot
 
         return build_snapshot(self)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a @ b`` of two 3-vectors in floats."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return a0 * b0 + a1 * b1 + a2 * b2

@@ -87,6 +87,38 @@ def slave_command(m: Mapping, st: ClutchState, p_master, R_master) -> tuple[np.n
     return p, dR_slave @ st.R_slave_anchor
 
 
+class AffineCommand(NamedTuple):
+    """:func:`slave_command` of one mapping and anchor set for one pose, as ``p = A p_master + b`` and
+    ``R = R_slave_master R_master C``: three products per pose instead of six (the loop maps every sample)."""
+
+    clutched: bool
+    A: np.ndarray  # (3, 3) motion scale times the registration
+    b: np.ndarray  # (3,) the held position while clutched
+    C: np.ndarray  # (3, 3) R_master_anchor^T R_slave_master^T R_slave_anchor (clutched: the held rotation)
+    R_slave_master: np.ndarray
+
+
+def affine_command(m: Mapping, st: ClutchState) -> AffineCommand:
+    """The terms of :func:`slave_command` that stay fixed until the next press, release or new mapping."""
+    r = np.asarray(m.R_slave_master, dtype=float)
+    if r.shape != (3, 3) or np.shape(st.p_master_anchor) != (3,):
+        raise ValueError("affine_command maps one pose: shapes (3, 3) and (3,)")
+    A = m.motion_scale * r
+    if st.clutched:
+        p_held, R_held = np.array(st.p_slave_anchor, dtype=float), np.array(st.R_slave_anchor, dtype=float)
+        return AffineCommand(True, A, p_held, R_held, r)
+    b = st.p_slave_anchor - A @ st.p_master_anchor
+    C = st.R_master_anchor.T @ r.T @ st.R_slave_anchor
+    return AffineCommand(False, A, b, C, r)
+
+
+def apply_affine(terms: AffineCommand, p_master, R_master) -> tuple[np.ndarray, np.ndarray]:
+    """``(p_slave, R_slave)`` of :func:`slave_command` from its :func:`affine_command` terms."""
+    if terms.clutched:
+        return terms.b, terms.C
+    return terms.A @ p_master + terms.b, terms.R_slave_master @ R_master @ terms.C
+
+
 def press(m: Mapping, st: ClutchState, p_master, R_master) -> ClutchState:
     """Clutch pressed: freeze the command where the handle has it now."""
     if st.clutched:

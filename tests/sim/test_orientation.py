@@ -45,3 +45,45 @@ def test_tilt_shrinks_by_the_deadband_continuously(tilt, direction, twist):
     out = wrist_deadband(R)
     assert np.allclose(out.T @ out, np.eye(3), atol=1e-12)
     assert tilt_of(out) == pytest.approx(max(tilt - WRIST_TILT_DEADBAND_RAD, 0.0), abs=1e-9)
+
+
+def _shaft_reference(p):
+    n = p / np.linalg.norm(p)
+    axis = np.array([-n[1], n[0], 0.0])
+    s = np.linalg.norm(axis)
+    return np.eye(3) if s < 1e-12 else se3.exp_so3(axis / s * math.atan2(s, n[2]))
+
+
+def _deadband_reference(R_rel):
+    twist = math.atan2(R_rel[1, 0] - R_rel[0, 1], R_rel[0, 0] + R_rel[1, 1])
+    Rz = se3.exp_so3(np.array([0.0, 0.0, twist]))
+    z = (R_rel @ Rz.T)[:, 2]
+    tilt = math.atan2(math.hypot(z[0], z[1]), z[2])
+    if tilt <= WRIST_TILT_DEADBAND_RAD:
+        return Rz
+    axis = np.array([-z[1], z[0], 0.0]) / math.hypot(z[0], z[1])
+    return se3.exp_so3(axis * (tilt - WRIST_TILT_DEADBAND_RAD)) @ Rz
+
+
+@given(unit, unit, st.floats(0.02, 0.2), st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4))
+@settings(max_examples=300, deadline=None)
+def test_tool_rotation_is_shaft_times_deadband_of_the_quaternion(x, y, z, q):
+    from console.sim.orientation import tool_rotation
+
+    if np.linalg.norm(q) < 1e-3:
+        q = [1.0, 0.0, 0.0, 0.0]
+    p = np.array([0.05 * x, 0.05 * y, z])
+    R_rel = se3.quaternion_wxyz_to_matrix(np.asarray(q) / np.linalg.norm(q))
+    if R_rel[2, 2] < -0.99:
+        return  # tool turned (almost) right back: twist and tilt axis are ill-conditioned (tested below)
+    expected = _shaft_reference(p) @ _deadband_reference(R_rel)
+    assert np.allclose(tool_rotation(p, q), expected, atol=1e-12)
+    assert np.allclose(shaft_rotation(p), _shaft_reference(p), atol=1e-14)
+    assert np.allclose(wrist_deadband(R_rel), _deadband_reference(R_rel), atol=1e-12)
+
+
+def test_tool_turned_right_back_gives_a_rotation_not_nan():
+    R_rel = se3.exp_so3(np.array([0.0, math.pi, 0.0]))
+    out = wrist_deadband(R_rel)
+    assert np.allclose(out.T @ out, np.eye(3), atol=1e-12)
+    assert tilt_of(out) == pytest.approx(math.pi - WRIST_TILT_DEADBAND_RAD, abs=1e-9)

@@ -95,3 +95,18 @@ def test_registration_must_be_a_rotation():
         mp.Mapping(np.diag([1.0, 1.0, -1.0]))
     with pytest.raises(ValueError, match="positive"):
         mp.Mapping(np.eye(3), motion_scale=0.0)
+
+
+@given(st.integers(0, 10_000), st.floats(0.1, 3.0), st.booleans())
+@settings(max_examples=100, deadline=None)
+def test_affine_command_equals_slave_command(seed, scale, clutched):
+    rng = np.random.default_rng(seed)
+    m = mp.Mapping(rot(seed), motion_scale=scale)
+    state = mp.engage(rng.normal(size=3), rot(seed + 1), rng.normal(size=3), rot(seed + 2))
+    p_m, R_m = rng.normal(size=3), rot(seed + 3)
+    if clutched:
+        state = mp.press(m, state, p_m, R_m)
+    p_m, R_m = p_m + rng.normal(size=3), rot(seed + 4)
+    p_ref, R_ref = mp.slave_command(m, state, p_m, R_m)
+    p, R = mp.apply_affine(mp.affine_command(m, state), p_m, R_m)
+    assert np.allclose(p, p_ref, atol=1e-12) and np.allclose(R, R_ref, atol=1e-12)
