@@ -132,6 +132,8 @@ class World:
         self.f_tissue = np.zeros(3)
         self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
         self.f_m = np.zeros(3)
+        #: The feedback force the master's motors render, in the master base frame (N).
+        self.f_handle = np.zeros(3)
         self.f_s = np.zeros(3)
         self.f_applied = np.zeros(3)
         self.energy_j = 0.0
@@ -346,7 +348,7 @@ class World:
         )
         passive = self.clutched or self.holding or self.mode == "estop"
         self.f_m = np.zeros(3) if passive else f_m
-        f_handle = -self.config.scale * (_R_MASTER_FULCRUM @ self.f_m)
+        self.f_handle = f_handle = -self.config.scale * (_R_MASTER_FULCRUM @ self.f_m)
         # The packet: the controller's three axes, then orientation, gripper and send time. The channel
         # copies it into its buffer, so one array serves every tick.
         packet = self._packet

@@ -8,7 +8,6 @@ import numpy as np
 from console.plant import tissue as tissue_mod
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.samples import MODE_CODES, quat_wxyz
-from console.sim.samples import offset as _col
 
 #: Events kept in snapshots.
 SNAPSHOT_EVENTS = 8
@@ -106,27 +105,35 @@ def build_snapshot(w) -> dict:
 
 
 def record_row(w, r: np.ndarray) -> None:
-    """Fill one row of the 1 kHz record (columns: :data:`console.sim.samples.FIELDS`)."""
+    """Fill one row of the 1 kHz record (columns: :data:`console.sim.samples.FIELDS`, in this order).
+
+    The row is gathered as floats and written with one assignment (a slice assignment per group costs
+    more than the whole gathering).
+    """
     x_m, _, _ = w._mapped()
     T = w.slave.T_measured
-    r[0] = w.t_s
-    r[_col("master_joints_rad")] = w.master.state.q_si
-    r[_col("master_position_m")] = w.master.position_m
-    r[_col("master_wxyz")] = quat_wxyz(w.master.rotation)
-    r[_col("target_position_m")] = w.target_p
-    r[_col("target_wxyz")] = quat_wxyz(w.target_R)
-    r[_col("gripper_cmd")] = w.gripper_cmd
-    r[_col("mapped_position_m")] = x_m
-    r[_col("slave_setpoint_position_m")] = w.x_s
-    r[_col("slave_setpoint_wxyz")] = quat_wxyz(w.R_s)
-    r[_col("slave_position_m")] = T[:3, 3]
-    r[_col("slave_wxyz")] = quat_wxyz(T[:3, :3])
-    r[_col("actuators")] = w.slave.actuators_measured
-    r[_col("actuators_setpoint")] = w.slave.target
-    r[_col("environment_force_n")] = w.f_tissue
-    r[_col("feedback_force_n")] = -w.config.scale * (R_FULCRUM_MASTER.T @ w.f_m)
-    r[_col("commanded_force_n")] = w.f_s
-    r[_col("applied_force_n")] = w.f_applied
-    r[_col("passivity_energy_j")] = w.energy_j
-    r[_col("mode_code")] = MODE_CODES.index(w.mode)
-    r[_col("safety_active")] = float(w.safety_active)
+    master = w.master
+    vals = [w.t_s]
+    vals += master.state.q_si.tolist()
+    vals += master.position_m.tolist()
+    vals += quat_wxyz(master.rotation)
+    vals += _floats(w.target_p)
+    vals += quat_wxyz(w.target_R)
+    vals.append(w.gripper_cmd)
+    vals += x_m.tolist()
+    vals += w.x_s.tolist()
+    vals += quat_wxyz(w.R_s)
+    vals += T[:3, 3].tolist()
+    vals += quat_wxyz(T[:3, :3])
+    vals += _floats(w.slave.actuators_measured)
+    vals += _floats(w.slave.target)
+    vals += w.f_tissue.tolist()
+    vals += w.f_handle.tolist()
+    vals += w.f_s.tolist()
+    vals += w.f_applied.tolist()
+    vals += (w.energy_j, MODE_CODES.index(w.mode), float(w.safety_active))
+    r[:] = vals
+
+
+def _floats(a) -> list:
+    return a.tolist() if isinstance(a, np.ndarray) else list(a)

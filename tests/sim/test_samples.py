@@ -4,7 +4,8 @@ import numpy as np
 
 from console.kinematics import se3
 from console.sim import commands as cmd
-from console.sim.samples import FIELDS, WIDTH, SampleBuffer, columns, quat_wxyz
+from console.sim.orientation import R_FULCRUM_MASTER
+from console.sim.samples import FIELDS, MODE_CODES, WIDTH, SampleBuffer, columns, quat_wxyz
 from console.sim.world import World
 
 
@@ -22,6 +23,18 @@ def test_every_tick_is_one_row_with_the_worlds_values():
     assert np.allclose(columns(rows, "slave_setpoint_position_m")[-1], w.x_s)
     assert np.allclose(columns(rows, "environment_force_n")[-1], w.f_tissue)
     assert np.allclose(columns(rows, "target_position_m")[-1], w.target_p)
+    last = rows[-1:]
+    assert np.array_equal(columns(last, "master_joints_rad")[0], w.master.state.q_si)
+    assert np.array_equal(columns(last, "slave_position_m")[0], w.slave.T_measured[:3, 3])
+    assert np.array_equal(columns(last, "actuators")[0], w.slave.actuators_measured)
+    assert np.array_equal(columns(last, "actuators_setpoint")[0], w.slave.target)
+    feedback = -w.config.scale * (R_FULCRUM_MASTER.T @ w.f_m)
+    assert np.allclose(columns(last, "feedback_force_n")[0], feedback, rtol=1e-12, atol=1e-15)
+    assert np.array_equal(columns(last, "commanded_force_n")[0], w.f_s)
+    assert np.array_equal(columns(last, "applied_force_n")[0], w.f_applied)
+    assert columns(last, "passivity_energy_j")[0] == w.energy_j
+    assert columns(last, "mode_code")[0] == MODE_CODES.index(w.mode)
+    assert np.allclose(columns(last, "slave_wxyz")[0], quat_wxyz(w.slave.T_measured[:3, :3]))
 
 
 def test_config_changes_and_events_come_with_the_chunk():
