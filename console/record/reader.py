@@ -135,12 +135,13 @@ def _read(stream: IO[bytes], path: Path | None, name: str) -> Recording:
         except StopIteration:
             break
         except InvalidMagic as exc:  # a bad closing magic: the footer itself is damaged
-            truncated, note = True, f"damaged end of file ({exc})"
+            truncated, note, complete = True, f"damaged end of file ({exc})", False
             break
         except Exception as exc:
             # A record cut short shows up as whatever its parser trips on: McapError (end of file),
             # struct.error (a cut length), zstandard's ZstdError or a CRC error (a cut chunk).
-            truncated, note = True, _cut_note(exc)
+            # A footer read before the cut (only the closing magic missing) does not make the file whole.
+            truncated, note, complete = True, _cut_note(exc), False
             break
         if isinstance(record, Message):
             topic = topics.get(record.channel_id, ("",))[0]

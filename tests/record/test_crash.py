@@ -105,3 +105,10 @@ def test_a_damaged_chunk_ends_the_read_there(session, flip):
     except RecordingError:
         return  # damaged before the first whole chunk
     assert np.array_equal(rec.rows, session.rows[: rec.n])
+
+
+@pytest.mark.parametrize("missing_bytes", [1, 4, 8])
+def test_a_file_cut_inside_its_closing_magic_is_not_complete(session, missing_bytes):
+    rec = read_recording(session.path.read_bytes()[:-missing_bytes])
+    assert rec.truncated and not rec.complete and rec.note
+    assert np.array_equal(rec.rows, session.rows)
