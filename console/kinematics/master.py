@@ -184,9 +184,36 @@ def _assemble(batch, entries, n_rows, n_cols):
     return np.ascontiguousarray(np.moveaxis(flat, 0, -1)).reshape(*batch, n_rows, n_cols)
 
 
-def _pose_array(R, p) -> np.ndarray:
+def pose_matrix(R, p) -> np.ndarray:
+    """``(4, 4)`` homogeneous transform from a row-major rotation (9 floats) and a position (3 floats)."""
     flat = [R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0]
     return np.array(flat).reshape(4, 4)
+
+
+def jacobian_matrix(columns) -> np.ndarray:
+    """``(6, 6)`` body Jacobian from its six columns (each ``(v, omega)``, 6 floats)."""
+    j0, j1, j2, j3, j4, j5 = columns
+    return np.array([v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]).reshape(6, 6)
+
+
+def pose_and_jacobian_floats(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> tuple[tuple, tuple, tuple]:
+    """One configuration ``q`` (six floats) in Python floats: ``(R, p, columns)``.
+
+    ``R`` is ``R_base_handle`` row-major (9 floats), ``p`` the handle position (3 floats) and ``columns`` the
+    six columns of ``J_b`` (each ``(v, omega)``): the same numbers :func:`forward_kinematics_and_jacobian`
+    returns as arrays, for a loop that computes on floats and would pay more for the arrays than for the
+    kinematics.
+
+    References: Cavusoglu 1997, eqs. (3.40)-(3.42).
+    """
+    if len(q) != 6:
+        raise ValueError(f"master joints: shape should be (*, 6), got {len(q)} values")
+    if not math.isfinite(q[0] + q[1] + q[2] + q[3] + q[4] + q[5]):
+        _scalar_joints(q)  # raises, naming the offending entry
+    w = geometry.w_m
+    s, c = _sincos(q)
+    _, b, R, p = _terms(s, c, q[2], geometry.h_m, w)
+    return R, p, _jacobian_columns(b, R, p, c[5], s[5], w)
 
 
 def forward_kinematics(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
@@ -201,7 +228,7 @@ def forward_kinematics(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.nda
     if qs is not None:
         s, c = _sincos(qs)
         _, _, R, p = _terms(s, c, qs[2], h, w)
-        return _pose_array(R, p)
+        return pose_matrix(R, p)
     batch, _, _, (_, _, R, p) = _batch_terms(q, h, w)
     return _assemble(batch, [*R[0:3], p[0], *R[3:6], p[1], *R[6:9], p[2], 0.0, 0.0, 0.0, 1.0], 4, 4)
 
@@ -217,11 +244,7 @@ def body_jacobian(q, geometry: MasterGeometry = DEFAULT_GEOMETRY) -> np.ndarray:
     qs = _scalar_joints(q)
     if qs is None:
         return forward_kinematics_and_jacobian(q, geometry)[1]
-    w = geometry.w_m
-    s, c = _sincos(qs)
-    _, b, R, p = _terms(s, c, qs[2], geometry.h_m, w)
-    j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c[5], s[5], w)
-    return np.array([v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]).reshape(6, 6)
+    return jacobian_matrix(pose_and_jacobian_floats(qs, geometry)[2])
 
 
 def forward_kinematics_and_jacobian(
@@ -234,11 +257,8 @@ def forward_kinematics_and_jacobian(
     h, w = geometry.h_m, geometry.w_m
     qs = _scalar_joints(q)
     if qs is not None:
-        s, c = _sincos(qs)
-        _, b, R, p = _terms(s, c, qs[2], h, w)
-        j0, j1, j2, j3, j4, j5 = _jacobian_columns(b, R, p, c[5], s[5], w)
-        J = [v for i in range(6) for v in (j0[i], j1[i], j2[i], j3[i], j4[i], j5[i])]
-        return _pose_array(R, p), np.array(J).reshape(6, 6)
+        R, p, columns = pose_and_jacobian_floats(qs, geometry)
+        return pose_matrix(R, p), jacobian_matrix(columns)
     batch, s, c, (_, b, R, p) = _batch_terms(q, h, w)
     cols = _jacobian_columns(b, R, p, c[5], s[5], w)
     T = _assemble(batch, [*R[0:3], p[0], *R[3:6], p[1], *R[6:9], p[2], 0.0, 0.0, 0.0, 1.0], 4, 4)

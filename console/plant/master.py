@@ -171,16 +171,10 @@ def gravity_torque(gravity: ArmGravity | None, q_si: np.ndarray) -> np.ndarray:
         return tau
     if q.shape[-1] < 3:
         raise ValueError("the arm gravity model needs joints m0, m1, m2")
-    gx, gy, gz = gravity.gravity_m_per_s2
     if q.ndim == 1:
-        # One arm (the loop, every tick): the same expressions on floats instead of 0-d arrays.
-        q0, q1, q2 = q[:3].tolist()
-        s0, c0, s1, c1 = math.sin(q0), math.cos(q0), math.sin(q1), math.cos(q1)
-        moment = gravity.arm_moment_kg_m + gravity.slider_mass_kg * (gravity.slider_com_m + q2)
-        tau[0] = moment * (-c1 * c0 * gx - c1 * s0 * gz)
-        tau[1] = moment * (s1 * s0 * gx - c1 * gy - s1 * c0 * gz)
-        tau[2] = gravity.slider_mass_kg * (-c1 * s0 * gx - s1 * gy + c0 * c1 * gz)
+        tau[:3] = gravity_torque_floats(gravity, *q[:3].tolist())
         return tau
+    gx, gy, gz = gravity.gravity_m_per_s2
     s0, c0, s1, c1 = np.sin(q[..., 0]), np.cos(q[..., 0]), np.sin(q[..., 1]), np.cos(q[..., 1])
     # g.u, g.du/dq0, g.du/dq1 with u = (-c1 s0, -s1, c0 c1)
     g_u = -c1 * s0 * gx - s1 * gy + c0 * c1 * gz
@@ -191,6 +185,21 @@ def gravity_torque(gravity: ArmGravity | None, q_si: np.ndarray) -> np.ndarray:
     tau[..., 1] = moment * g_du1
     tau[..., 2] = gravity.slider_mass_kg * g_u
     return tau
+
+
+def gravity_torque_floats(gravity: ArmGravity, q0: float, q1: float, q2: float) -> tuple[float, float, float]:
+    """:func:`gravity_torque` of one arm on joints m0, m1, m2 in Python floats (m3-m5 get none).
+
+    The loop evaluates it every tick; the same expressions on floats cost less than on 0-d arrays.
+    """
+    gx, gy, gz = gravity.gravity_m_per_s2
+    s0, c0, s1, c1 = math.sin(q0), math.cos(q0), math.sin(q1), math.cos(q1)
+    moment = gravity.arm_moment_kg_m + gravity.slider_mass_kg * (gravity.slider_com_m + q2)
+    return (
+        moment * (-c1 * c0 * gx - c1 * s0 * gz),
+        moment * (s1 * s0 * gx - c1 * gy - s1 * c0 * gz),
+        gravity.slider_mass_kg * (-c1 * s0 * gx - s1 * gy + c0 * c1 * gz),
+    )
 
 
 def soft_stop_torque(params: MasterParams, q_si: np.ndarray, qd_si: np.ndarray) -> np.ndarray:

@@ -6,6 +6,11 @@ mapped to joint torques by ``J_b^T``; the motors act only on the actuated joints
 is rigidly coupled to the handle (added inertia ``J^T M_h J``), so a heavy hand cannot make the coupling
 unstable.
 
+The step runs on Python floats: on 3- and 6-element vectors each numpy call costs more than the arithmetic
+it does. The measured state is still published as arrays (``state``, ``T_base_handle``, ``J_b``, ...),
+built from the floats when first read; an assigned array (a device link's measurement) is read back into
+floats by the next step.
+
 References: Cavusoglu 1997, section 3.2 (master kinematics); TELEOPERATION.md (``F_h = F_h* - Z_h x_m'``).
 """
 
@@ -18,6 +23,7 @@ import numpy as np
 
 from console.kinematics import master as master_kin
 from console.plant import master as master_plant
+from console.plant._spd6 import solve_spd6
 from console.plant.master import MasterParams, MasterState
 
 
@@ -35,51 +41,142 @@ class HandParams:
 
 def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vector of a 3x3 rotation matrix (axis times angle, angle in [0, pi])."""
-    cos = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3):
+        raise ValueError(f"log_so3: shape should be (3, 3), got {R.shape}")
+    return np.array(log_so3_floats(*R.ravel().tolist()))
+
+
+def log_so3_floats(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float]:
+    """:func:`log_so3` of a rotation given row-major as nine floats."""
+    cos = max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0)))
     angle = math.acos(cos)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     if angle < 1e-6:
-        return 0.5 * w
+        return 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
     if angle > math.pi - 1e-6:
-        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part.
-        k = int(np.argmax(np.diag(R)))
-        axis = R[:, k] + np.eye(3)[k]
-        return angle * axis / np.linalg.norm(axis)
-    return angle / (2.0 * math.sin(angle)) * w
+        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part, the column of
+        # R + I with the largest diagonal entry (the first of equals, as np.argmax).
+        if r00 >= r11 and r00 >= r22:
+            x, y, z = r00 + 1.0, r10, r20
+        elif r11 >= r22:
+            x, y, z = r01, r11 + 1.0, r21
+        else:
+            x, y, z = r02, r12, r22 + 1.0
+        norm = math.sqrt(x * x + y * y + z * z)
+        return angle * x / norm, angle * y / norm, angle * z / norm
+    k = angle / (2.0 * math.sin(angle))
+    return k * (r21 - r12), k * (r02 - r20), k * (r10 - r01)
+
+
+def _floats(v) -> list:
+    """A small array (or nested sequence) as Python floats in lists: numpy scalars compute slowly."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+        return v.tolist()
+    return np.asarray(v, dtype=float).tolist()
 
 
 class MasterArm:
-    """Stateful wrapper (owned by the loop) around the pure master plant and kinematics."""
+    """Stateful wrapper (owned by the loop) around the pure master plant and kinematics.
+
+    Each measured quantity lives as floats, as the published array, or both; a step or an assignment
+    replaces one form and drops the other, which is rebuilt from it on first use.
+    """
+
+    _q: list[float] | None = None  # joints and rates, floats
+    _qd: list[float] | None = None
+    _state: MasterState | None = None
+    _R: tuple[float, ...] | None = None  # R_base_handle row-major and the handle position, floats
+    _p: tuple[float, ...] | None = None
+    _T: np.ndarray | None = None
+    _cols: tuple[tuple[float, ...], ...] | None = None  # J_b by columns, floats
+    _J: np.ndarray | None = None
+    _twist: tuple[float, ...] | None = None  # body twist and base-frame velocity of the current state
+    _vel: tuple[float, ...] | None = None
+    _saturated_flags: list[bool] | None = None
+    _saturated: np.ndarray | None = None
+    _f_hand: tuple[float, ...] | None = None
+    _hand_force: np.ndarray | None = None
 
     def __init__(self, params: MasterParams | None = None, hand: HandParams | None = None, q0=None):
         self.params = params or MasterParams()
         self.hand = hand or HandParams()
-        self.state: MasterState = master_plant.init(self.params, q0)
+        self.state = master_plant.init(self.params, q0)
         self.limits = np.asarray([lim[1] for lim in master_kin.JOINT_LIMITS])
         self.torque_limit = np.asarray(self.params.torque_limit_si)
         self.hand_inertia = np.diag([self.hand.mass_kg] * 3 + [self.hand.inertia_kg_m2] * 3)
-        self.T_base_handle, self.J_b = master_kin.forward_kinematics_and_jacobian(self.state.q_si)
+        self._set_kinematics(master_kin.pose_and_jacobian_floats(self._joint_floats()[0]))
         self.saturated = np.zeros(6, dtype=bool)
-        self._motion_cache: tuple | None = None
         self.hand_force_base_n = np.zeros(3)
-        # Parameter arrays converted once: the plant's pure step converts them every call (~50 us).
-        p = self.params
-        self._mask = master_plant.actuated_mask(p.actuated_joints, 6)
-        self._inertia = np.diag(np.asarray(p.inertia_si, dtype=float))
-        self._damping_dt = np.diag(np.asarray(p.damping_si, dtype=float))
-        self._q_min = np.asarray(p.q_min_si, dtype=float)
-        self._q_max = np.asarray(p.q_max_si, dtype=float)
-        self._k_stop = np.asarray(p.stop_stiffness_si, dtype=float)
-        self._b_stop = np.asarray(p.stop_damping_si, dtype=float)
-        # Per joint, as floats, for the element-wise part of the step (numpy costs more on 6 elements).
+        # Parameters converted once: the plant's pure step converts them every call (~50 us).
+        p, h = self.params, self.hand
+        mask = master_plant.actuated_mask(p.actuated_joints, 6).tolist()
+        self._mass_diag = [float(x) for x in p.inertia_si]
+        self._damping_diag = [float(x) for x in p.damping_si]
+        self._hand_mass_kg, self._hand_inertia_kg_m2 = float(h.mass_kg), float(h.inertia_kg_m2)
+        # Per joint, for the element-wise part of the step.
         self._joints = tuple(
             zip(
-                self._mask.tolist(), self.torque_limit.tolist(), self._q_min.tolist(), self._q_max.tolist(),
-                self._k_stop.tolist(), self._b_stop.tolist(), strict=True,
+                mask, _floats(self.torque_limit), _floats(p.q_min_si), _floats(p.q_max_si),
+                _floats(p.stop_stiffness_si), _floats(p.stop_damping_si), strict=True,
             )
         )  # fmt: skip
 
     # measurements ---------------------------------------------------------------------------------------
+    @property
+    def state(self) -> MasterState:
+        s = self._state
+        if s is None:
+            s = self._state = MasterState(np.array(self._q), np.array(self._qd))
+        return s
+
+    @state.setter
+    def state(self, value: MasterState) -> None:
+        self._state, self._q, self._twist = value, None, None
+
+    @property
+    def T_base_handle(self) -> np.ndarray:
+        T = self._T
+        if T is None:
+            T = self._T = master_kin.pose_matrix(self._R, self._p)
+        return T
+
+    @T_base_handle.setter
+    def T_base_handle(self, value: np.ndarray) -> None:
+        self._T, self._R, self._twist = value, None, None
+
+    @property
+    def J_b(self) -> np.ndarray:
+        J = self._J
+        if J is None:
+            J = self._J = master_kin.jacobian_matrix(self._cols)
+        return J
+
+    @J_b.setter
+    def J_b(self, value: np.ndarray) -> None:
+        self._J, self._cols, self._twist = value, None, None
+
+    @property
+    def saturated(self) -> np.ndarray:
+        s = self._saturated
+        if s is None:
+            s = self._saturated = np.array(self._saturated_flags, dtype=bool)
+        return s
+
+    @saturated.setter
+    def saturated(self, value: np.ndarray) -> None:
+        self._saturated = value
+
+    @property
+    def hand_force_base_n(self) -> np.ndarray:
+        f = self._hand_force
+        if f is None:
+            f = self._hand_force = np.array(self._f_hand)
+        return f
+
+    @hand_force_base_n.setter
+    def hand_force_base_n(self, value: np.ndarray) -> None:
+        self._hand_force = value
+
     @property
     def position_m(self) -> np.ndarray:
         return self.T_base_handle[:3, 3]
@@ -89,21 +186,49 @@ class MasterArm:
         return self.T_base_handle[:3, :3]
 
     def twist_body(self) -> np.ndarray:
-        return self._motion()[0].copy()
+        return np.array(self._motion()[0])
 
     def velocity_m_per_s(self) -> np.ndarray:
         """Handle linear velocity in the base frame."""
-        return self._motion()[1].copy()
+        return np.array(self._motion()[1])
 
-    def _motion(self) -> tuple[np.ndarray, np.ndarray]:
-        """Body twist and base-frame velocity, computed once per state: the loop reads them several
-        times a tick. Keyed on the identity of the state, Jacobian and pose (each step replaces them)."""
-        qd, J, T = self.state.qd_si, self.J_b, self.T_base_handle
-        cached = self._motion_cache
-        if cached is None or cached[0] is not qd or cached[1] is not J or cached[2] is not T:
-            twist = J @ qd
-            cached = self._motion_cache = (qd, J, T, twist, T[:3, :3] @ twist[:3])
-        return cached[3], cached[4]
+    def _joint_floats(self) -> tuple[list[float], list[float]]:
+        if self._q is None:
+            s = self._state
+            self._q, self._qd = _floats(s.q_si), _floats(s.qd_si)
+        return self._q, self._qd
+
+    def _pose_floats(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        if self._R is None:
+            r0, r1, r2, _ = np.asarray(self._T, dtype=float).tolist()
+            self._R, self._p = (*r0[:3], *r1[:3], *r2[:3]), (r0[3], r1[3], r2[3])
+        return self._R, self._p
+
+    def _jacobian_floats(self) -> tuple[tuple[float, ...], ...]:
+        if self._cols is None:
+            self._cols = tuple(zip(*np.asarray(self._J, dtype=float).tolist(), strict=True))
+        return self._cols
+
+    def _set_kinematics(self, kinematics: tuple) -> None:
+        self._R, self._p, self._cols = kinematics
+        self._T = self._J = self._twist = None
+
+    def _motion(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Body twist ``J_b qd`` and base-frame velocity, floats, computed once per state: the loop reads
+        them several times a tick (the mapping, then the hand's damping in the next step)."""
+        if self._twist is None:
+            q0, q1, q2, q3, q4, q5 = self._joint_floats()[1]
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = self._pose_floats()[0]
+            rows = zip(*self._jacobian_floats(), strict=True)
+            self._twist = t = tuple(
+                a * q0 + b * q1 + c * q2 + d * q3 + e * q4 + f * q5 for a, b, c, d, e, f in rows
+            )
+            self._vel = (
+                r00 * t[0] + r01 * t[1] + r02 * t[2],
+                r10 * t[0] + r11 * t[1] + r12 * t[2],
+                r20 * t[0] + r21 * t[1] + r22 * t[2],
+            )
+        return self._twist, self._vel
 
     # dynamics -------------------------------------------------------------------------------------------
     def step(
@@ -115,41 +240,68 @@ class MasterArm:
         dt_s: float,
     ) -> None:
         """Advance one sample: hand wrench toward the target, motor wrench = the force feedback."""
-        R = self.rotation
-        twist, velocity = self._motion()
+        (r00, r01, r02, r10, r11, r12, r20, r21, r22), (px, py, pz) = self._pose_floats()
+        twist, (vx, vy, vz) = self._motion()
+        cols = self._jacobian_floats()
         h = self.hand
-        f_hand = h.stiffness_n_per_m * (target_position_m - self.position_m) - h.damping_n_s_per_m * velocity
-        m_hand_body = h.rot_stiffness_nm_per_rad * log_so3(R.T @ target_rotation) - (
-            h.rot_damping_nm_s_per_rad * twist[3:]
+        k_h, b_h = float(h.stiffness_n_per_m), float(h.damping_n_s_per_m)
+        tx, ty, tz = _floats(target_position_m)
+        fx, fy, fz = k_h * (tx - px) - b_h * vx, k_h * (ty - py) - b_h * vy, k_h * (tz - pz) - b_h * vz
+        # Orientation error R^T R_target, in the handle frame.
+        (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = _floats(target_rotation)
+        ex, ey, ez = log_so3_floats(
+            r00 * g00 + r10 * g10 + r20 * g20,
+            r00 * g01 + r10 * g11 + r20 * g21,
+            r00 * g02 + r10 * g12 + r20 * g22,
+            r01 * g00 + r11 * g10 + r21 * g20,
+            r01 * g01 + r11 * g11 + r21 * g21,
+            r01 * g02 + r11 * g12 + r21 * g22,
+            r02 * g00 + r12 * g10 + r22 * g20,
+            r02 * g01 + r12 * g11 + r22 * g21,
+            r02 * g02 + r12 * g12 + r22 * g22,
         )
-        wrench_hand = np.concatenate([R.T @ f_hand, m_hand_body])
-        tau_h = self.J_b.T @ wrench_hand
-        # The stylus roll m5 turns about the handle's own axis: its motor renders the roll torque directly.
-        wrench_dev = np.concatenate([R.T @ device_force_base_n, np.zeros(3)])
-        tau_m = self.J_b.T @ wrench_dev
-        tau_m[5] += roll_torque_nm
-        self.state, self.saturated = self._plant_step(tau_h, tau_m, dt_s)
-        self.hand_force_base_n = f_hand
+        kr, br = float(h.rot_stiffness_nm_per_rad), float(h.rot_damping_nm_s_per_rad)
+        w0 = r00 * fx + r10 * fy + r20 * fz
+        w1 = r01 * fx + r11 * fy + r21 * fz
+        w2 = r02 * fx + r12 * fy + r22 * fz
+        w3, w4, w5 = kr * ex - br * twist[3], kr * ey - br * twist[4], kr * ez - br * twist[5]
+        tau_h = [a * w0 + b * w1 + c * w2 + d * w3 + e * w4 + f * w5 for a, b, c, d, e, f in cols]
+        # The motors push on the handle point only; the stylus roll m5 turns about the handle's own axis,
+        # so its motor renders the roll torque directly.
+        dx, dy, dz = _floats(device_force_base_n)
+        u0 = r00 * dx + r10 * dy + r20 * dz
+        u1 = r01 * dx + r11 * dy + r21 * dz
+        u2 = r02 * dx + r12 * dy + r22 * dz
+        tau_m = [a * u0 + b * u1 + c * u2 for a, b, c, _, _, _ in cols]
+        tau_m[5] += float(roll_torque_nm)
+        self._advance(tau_h, tau_m, float(dt_s))
+        self._f_hand, self._hand_force = (fx, fy, fz), None
 
     def _plant_step(self, tau_h: np.ndarray, tau_cmd: np.ndarray, dt_s: float):
+        """The step of :meth:`_advance` on arrays: returns the new state and the saturation flags (and
+        leaves the arm there)."""
+        self._advance(_floats(tau_h), _floats(tau_cmd), float(dt_s))
+        return self.state, self.saturated
+
+    def _advance(self, tau_h: list[float], tau_cmd: list[float], dt_s: float) -> None:
         """:func:`console.plant.master.step` with the hand's inertia added, parameters pre-converted.
 
         Same equations (tests check it against the pure step): gravity-compensated motor torque on the
-        actuated joints, saturated; soft stops; semi-implicit Euler with the damping implicit.
+        actuated joints, saturated; soft stops; semi-implicit Euler with the damping implicit,
+        ``(M + dt B) qd' = M qd + dt tau`` with ``M = M_joints + J_b^T M_h J_b`` (Cavusoglu 1997, section 3.2,
+        for ``J_b``).
         """
         p = self.params
-        q, qd = self.state
-        tau_g = master_plant.gravity_torque(p.gravity, q)
-        gain = p.gravity_compensation_gain
+        q, qd = self._joint_floats()
+        cols = self._jacobian_floats()
+        if p.gravity is None:
+            tau_g = (0.0,) * 6
+        else:
+            tau_g = (*master_plant.gravity_torque_floats(p.gravity, q[0], q[1], q[2]), 0.0, 0.0, 0.0)
+        gain = float(p.gravity_compensation_gain)
         tau, saturated = [], []
         for (actuated, limit, q_min, q_max, k, b), qi, qdi, th, tc, tg in zip(
-            self._joints,
-            q.tolist(),
-            qd.tolist(),
-            tau_h.tolist(),
-            tau_cmd.tolist(),
-            tau_g.tolist(),
-            strict=True,
+            self._joints, q, qd, tau_h, tau_cmd, tau_g, strict=True
         ):
             wanted = tc - gain * tg if actuated else 0.0
             a = -limit if wanted < -limit else wanted  # np.clip: NaN passes
@@ -160,9 +312,32 @@ class MasterArm:
             )
             tau.append(th + a + tg + stop)
             saturated.append(a != wanted and actuated)
-        tau = np.array(tau)
-        m_full = self._inertia + self.J_b.T @ self.hand_inertia @ self.J_b
-        qd_new = np.linalg.solve(m_full + dt_s * self._damping_dt, m_full @ qd + dt_s * tau)
-        q_new = q + dt_s * qd_new
-        self.T_base_handle, self.J_b = master_kin.forward_kinematics_and_jacobian(q_new)
-        return MasterState(q_new, qd_new), np.array(saturated)
+        # M qd = M_joints qd + J^T M_h (J qd): the twist is at hand, the full matrix product is not needed.
+        mh, ih = self._hand_mass_kg, self._hand_inertia_kg_m2
+        t0, t1, t2, t3, t4, t5 = self._motion()[0]
+        t0, t1, t2, t3, t4, t5 = mh * t0, mh * t1, mh * t2, ih * t3, ih * t4, ih * t5
+        rhs = [
+            m * qdi + (a * t0 + b * t1 + c * t2 + d * t3 + e * t4 + f * t5) + dt_s * ti
+            for m, qdi, ti, (a, b, c, d, e, f) in zip(self._mass_diag, qd, tau, cols, strict=True)
+        ]
+        lhs = []
+        for i, (a0, a1, a2, a3, a4, a5) in enumerate(cols):
+            for b0, b1, b2, b3, b4, b5 in cols[:i]:
+                lhs.append(mh * (a0 * b0 + a1 * b1 + a2 * b2) + ih * (a3 * b3 + a4 * b4 + a5 * b5))
+            added = mh * (a0 * a0 + a1 * a1 + a2 * a2) + ih * (a3 * a3 + a4 * a4 + a5 * a5)
+            lhs.append(self._mass_diag[i] + added + dt_s * self._damping_diag[i])
+        qd_new = solve_spd6(lhs, rhs)
+        if qd_new is None:  # not positive definite (a massless joint): the general solver decides
+            qd_new = self._solve_general(lhs, rhs)
+        q_new = [qi + dt_s * vi for qi, vi in zip(q, qd_new, strict=True)]
+        kinematics = master_kin.pose_and_jacobian_floats(q_new)  # raises before any state changes
+        self._state, self._q, self._qd = None, q_new, list(qd_new)
+        self._set_kinematics(kinematics)
+        self._saturated_flags, self._saturated = saturated, None
+
+    @staticmethod
+    def _solve_general(lower: list[float], rhs: list[float]) -> list[float]:
+        A = np.zeros((6, 6))
+        A[np.tril_indices(6)] = lower
+        A = A + np.tril(A, -1).T
+        return np.linalg.solve(A, np.array(rhs)).tolist()

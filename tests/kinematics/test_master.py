@@ -148,3 +148,21 @@ def test_link_poses_end_in_the_stylus_frame_and_hold_the_wrist_centre():
             np.testing.assert_allclose(poses[name][:, 3], centre, atol=1e-15)
         np.testing.assert_allclose(poses["stylus"] @ np.array([0, g.w_m, 0, 1.0]), centre, atol=1e-15)
         np.testing.assert_allclose(poses["gimbal"][:3, 2], poses["arm"][:3, 2], atol=1e-15)
+
+
+def test_float_path_equals_the_batched_arrays():
+    q = random_q(300, seed=8)
+    for geometry in GEOMETRIES:
+        Tg, Jg = master.forward_kinematics_and_jacobian(q, geometry)
+        for i, qi in enumerate(q.tolist()):
+            R, p, columns = master.pose_and_jacobian_floats(qi, geometry)
+            assert all(type(x) is float for x in (*R, *p, *(v for c in columns for v in c)))
+            np.testing.assert_allclose(master.pose_matrix(R, p), Tg[i], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(master.jacobian_matrix(columns), Jg[i], rtol=0, atol=1e-15)
+
+
+def test_float_path_rejects_bad_joints():
+    with pytest.raises(ValueError, match="finite"):
+        master.pose_and_jacobian_floats([0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="6"):
+        master.pose_and_jacobian_floats([0.0] * 5)

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from console.plant import master
+from console.plant._spd6 import solve_spd6
 from console.plant.master import MasterInputs, MasterParams
 
 DT = 1e-3
@@ -245,3 +246,28 @@ def test_joint_torque_rejects_bad_shapes_and_modes():
         master.wrench_to_joint_torque(np.zeros((6, 6)), np.zeros(6), ACT, LIMIT, mode="round")
     with pytest.raises(ValueError, match="out of range"):
         master.wrench_to_joint_torque(np.zeros((6, 6)), np.zeros(6), (0, 6), LIMIT)
+
+
+# --- the 6 x 6 solve of the loop's step ------------------------------------------------------------------
+
+
+def _lower(A):
+    return [float(A[i, j]) for i in range(6) for j in range(i + 1)]
+
+
+@settings(max_examples=200)
+@given(
+    hnp.arrays(float, (6, 6), elements=st.floats(-1, 1)),
+    hnp.arrays(float, 6, elements=st.floats(0.01, 1)),
+    hnp.arrays(float, 6, elements=st.floats(-10, 10)),
+)
+def test_spd6_solve_equals_numpy_solve(X, diag, b):
+    A = X @ X.T + np.diag(diag)
+    x = solve_spd6(_lower(A), b.tolist())
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-12, atol=1e-12 * np.abs(b).max())
+
+
+def test_spd6_solve_refuses_a_matrix_that_is_not_positive_definite():
+    assert solve_spd6(_lower(np.diag([1.0, 1, 1, 1, 1, 0])), [1.0] * 6) is None
+    assert solve_spd6(_lower(np.diag([1.0, -1, 1, 1, 1, 1])), [1.0] * 6) is None
+    assert solve_spd6(_lower(np.full((6, 6), np.nan)), [1.0] * 6) is None
