@@ -197,6 +197,9 @@ class LoopPublic(Outgoing):
     compute_p99_ms: float
     overruns: int
     ticks: int
+    scheduler: str = Field(
+        "normal", description='How the loop process is scheduled: "fifo" (real-time), "nice" or "normal".'
+    )
 
 
 class StatePublic(Outgoing):

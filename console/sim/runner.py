@@ -17,6 +17,7 @@ import importlib
 import os
 import queue
 import signal
+import sys
 import time
 import traceback
 from typing import Any
@@ -27,7 +28,15 @@ from console.sim.timing import TickStats
 
 #: Every this many ticks the loop checks that the process that started it is still there.
 ORPHAN_CHECK_TICKS = 500
-#: Scheduling priority of the loop process (negative: ahead of the viewer and API threads).
+#: How the loop process asks for the CPU, from this environment variable: "fifo" (default: the real-time
+#: SCHED_FIFO policy, so a busy viewer, API or script cannot delay a tick; where that is not allowed, as for
+#: a user without CAP_SYS_NICE, "nice" is tried instead), "nice" (a raised nice level) or "normal".
+SCHEDULER_ENV = "CONSOLE_LOOP_SCHEDULER"
+SCHEDULERS = ("fifo", "nice", "normal")
+#: Real-time priority under SCHED_FIFO (1-99): low, below the kernel's own real-time threads (50). The
+#: kernel's real-time throttling (95 % of each second by default) still leaves the rest of the system a share.
+LOOP_RT_PRIORITY = 10
+#: Scheduling priority of the loop process under "nice" (negative: ahead of the viewer and API threads).
 LOOP_NICE = -5
 #: Sleep until this long before a deadline, then spin: Linux sleeps overshoot by ~50-100 us.
 SPIN_S = 0.0003
@@ -48,7 +57,7 @@ def loop_main(
     """
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _raise_priority()
+    scheduler = _raise_priority()
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
     drain_samples = getattr(world, "drain_samples", None)
@@ -74,6 +83,7 @@ def loop_main(
             try:
                 snap = world.snapshot()
                 snap["loop"] = stats.summary()
+                snap["loop"]["scheduler"] = scheduler
                 _put_latest(snap_q, ("snapshot", snap))
                 if drain_samples is not None:
                     chunk = drain_samples()
@@ -97,12 +107,28 @@ def loop_main(
         close()
 
 
-def _raise_priority() -> None:
-    """Ask the scheduler to favour the loop over the servers (allowed for root; a no-op otherwise)."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, LOOP_NICE)
-    except (OSError, AttributeError):
-        pass
+def _raise_priority(wanted: str | None = None) -> str:
+    """Ask the scheduler to favour the loop over everything else (see :data:`SCHEDULER_ENV`); returns the
+    policy obtained: "fifo", "nice" or "normal"."""
+    if wanted is None:
+        wanted = os.environ.get(SCHEDULER_ENV, "fifo").strip().lower() or "fifo"
+    if wanted not in SCHEDULERS:
+        valid = ", ".join(SCHEDULERS)
+        print(f"{SCHEDULER_ENV}={wanted!r} is not one of {valid}: using fifo", file=sys.stderr)
+        wanted = "fifo"
+    if wanted == "fifo":
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_RT_PRIORITY))
+            return "fifo"
+        except (OSError, AttributeError):
+            wanted = "nice"  # not permitted here: the next best thing
+    if wanted == "nice":
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, LOOP_NICE)
+            return "nice"
+        except (OSError, AttributeError):
+            pass
+    return "normal"
 
 
 def _drain_commands(world, cmd_q, reply_q) -> None:

@@ -7,7 +7,7 @@ renamed. ``TypedDict`` declarations below document it; :func:`check_snapshot` as
 
 from __future__ import annotations
 
-from typing import TypedDict, get_type_hints, is_typeddict
+from typing import NotRequired, TypedDict, get_type_hints, is_typeddict
 
 #: Operating states, after CRTK/dVRK (``mode`` field).
 MODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
@@ -62,6 +62,7 @@ class LoopJson(TypedDict):
     compute_p99_ms: float  # p99 of the step's own compute time
     overruns: int
     ticks: int
+    scheduler: NotRequired[str]  # "fifo" (real-time), "nice" or "normal": set by the runner
 
 
 class Snapshot(TypedDict):

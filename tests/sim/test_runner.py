@@ -98,3 +98,48 @@ def test_loop_process_ends_when_its_parent_is_killed(tmp_path):
         time.sleep(0.1)
     os.kill(child, signal.SIGKILL)
     raise AssertionError("the loop process outlived its parent")
+
+
+POLICY_CHILD = """
+import os, sys
+from console.sim.runner import _raise_priority
+got = _raise_priority(sys.argv[1] if len(sys.argv) > 1 else None)
+policy = os.sched_getscheduler(0)
+print(got, policy == os.SCHED_FIFO, os.getpriority(os.PRIO_PROCESS, 0))
+"""
+
+
+def _policy_child(*args, env=None):
+    import os
+    import subprocess
+    import sys
+
+    run_env = {**os.environ, "PYTHONPATH": os.getcwd(), **(env or {})}
+    out = subprocess.run(
+        [sys.executable, "-c", POLICY_CHILD, *args], capture_output=True, text=True, env=run_env, timeout=60
+    )
+    got, fifo, nice = out.stdout.split()
+    return got, fifo == "True", int(nice), out.stderr
+
+
+@pytest.mark.parametrize("wanted", ["fifo", "nice", "normal"])
+def test_the_loop_reports_the_scheduling_it_obtained(wanted):
+    got, fifo, nice = _policy_child(wanted)[:3]
+    assert got in ("fifo", "nice", "normal")
+    assert fifo == (got == "fifo")  # the name says what the kernel has
+    if got == "nice":
+        assert nice < 0
+    if wanted == "normal":
+        assert got == "normal" and not fifo and nice == 0
+    if wanted == "nice":
+        assert got != "fifo"
+
+
+def test_an_unknown_scheduler_setting_says_so_and_uses_the_default():
+    got, fifo, _, err = _policy_child(env={"CONSOLE_LOOP_SCHEDULER": "turbo"})
+    assert "CONSOLE_LOOP_SCHEDULER='turbo' is not one of fifo, nice, normal" in err
+    assert got in ("fifo", "nice", "normal") and fifo == (got == "fifo")
+
+
+def test_snapshots_say_how_the_loop_is_scheduled(loop):
+    assert loop.snapshot()["loop"]["scheduler"] in ("fifo", "nice", "normal")
