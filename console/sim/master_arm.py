@@ -22,6 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.kinematics import master as master_kin
+from console.kinematics.master_jacobian import (
+    body_twist_floats,
+    joint_torque_floats,
+    reflected_inertia_floats,
+)
 from console.plant import master as master_plant
 from console.plant._spd6 import solve_spd6
 from console.plant.master import MasterParams, MasterState
@@ -69,10 +74,14 @@ def log_so3_floats(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, 
 
 
 def _floats(v) -> list:
-    """A small array (or nested sequence) as Python floats in lists: numpy scalars compute slowly."""
-    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+    """A small array (or nested sequence) as Python numbers in lists: numpy scalars compute slowly."""
+    if type(v) is np.ndarray:
         return v.tolist()
     return np.asarray(v, dtype=float).tolist()
+
+
+#: Entries of ``J_b`` that are zero in every configuration (the float products leave them out).
+_JACOBIAN_ZEROS = ((2, 3), (2, 4), (2, 5), (3, 1), (4, 1), (4, 4), (5, 0), (5, 1), (5, 2), (5, 3), (5, 5))
 
 
 class MasterArm:
@@ -96,6 +105,8 @@ class MasterArm:
     _saturated: np.ndarray | None = None
     _f_hand: tuple[float, ...] | None = None
     _hand_force: np.ndarray | None = None
+    _hand_src: HandParams | None = None  # the hand whose parameters _hand holds as floats
+    _lhs_dt: float | None = None
 
     def __init__(self, params: MasterParams | None = None, hand: HandParams | None = None, q0=None):
         self.params = params or MasterParams()
@@ -103,21 +114,21 @@ class MasterArm:
         self.state = master_plant.init(self.params, q0)
         self.limits = np.asarray([lim[1] for lim in master_kin.JOINT_LIMITS])
         self.torque_limit = np.asarray(self.params.torque_limit_si)
+        # The hand's inertia at the handle, for inspection: the step takes its mass and inertia from ``hand``.
         self.hand_inertia = np.diag([self.hand.mass_kg] * 3 + [self.hand.inertia_kg_m2] * 3)
         self._set_kinematics(master_kin.pose_and_jacobian_floats(self._joint_floats()[0]))
         self.saturated = np.zeros(6, dtype=bool)
         self.hand_force_base_n = np.zeros(3)
         # Parameters converted once: the plant's pure step converts them every call (~50 us).
-        p, h = self.params, self.hand
+        p = self.params
         mask = master_plant.actuated_mask(p.actuated_joints, 6).tolist()
         self._mass_diag = [float(x) for x in p.inertia_si]
         self._damping_diag = [float(x) for x in p.damping_si]
-        self._hand_mass_kg, self._hand_inertia_kg_m2 = float(h.mass_kg), float(h.inertia_kg_m2)
         # Per joint, for the element-wise part of the step.
         self._joints = tuple(
             zip(
                 mask, _floats(self.torque_limit), _floats(p.q_min_si), _floats(p.q_max_si),
-                _floats(p.stop_stiffness_si), _floats(p.stop_damping_si), strict=True,
+                _floats(p.stop_stiffness_si), _floats(p.stop_damping_si), self._mass_diag, strict=True,
             )
         )  # fmt: skip
 
@@ -206,7 +217,10 @@ class MasterArm:
 
     def _jacobian_floats(self) -> tuple[tuple[float, ...], ...]:
         if self._cols is None:
-            self._cols = tuple(zip(*np.asarray(self._J, dtype=float).tolist(), strict=True))
+            cols = tuple(zip(*np.asarray(self._J, dtype=float).tolist(), strict=True))
+            if any(cols[j][i] != 0.0 for j, i in _JACOBIAN_ZEROS):
+                raise ValueError("J_b of a MasterArm must be the master's body Jacobian (its zeros)")
+            self._cols = cols
         return self._cols
 
     def _set_kinematics(self, kinematics: tuple) -> None:
@@ -217,12 +231,8 @@ class MasterArm:
         """Body twist ``J_b qd`` and base-frame velocity, floats, computed once per state: the loop reads
         them several times a tick (the mapping, then the hand's damping in the next step)."""
         if self._twist is None:
-            q0, q1, q2, q3, q4, q5 = self._joint_floats()[1]
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = self._pose_floats()[0]
-            rows = zip(*self._jacobian_floats(), strict=True)
-            self._twist = t = tuple(
-                a * q0 + b * q1 + c * q2 + d * q3 + e * q4 + f * q5 for a, b, c, d, e, f in rows
-            )
+            self._twist = t = body_twist_floats(self._jacobian_floats(), self._joint_floats()[1])
             self._vel = (
                 r00 * t[0] + r01 * t[1] + r02 * t[2],
                 r10 * t[0] + r11 * t[1] + r12 * t[2],
@@ -243,8 +253,7 @@ class MasterArm:
         (r00, r01, r02, r10, r11, r12, r20, r21, r22), (px, py, pz) = self._pose_floats()
         twist, (vx, vy, vz) = self._motion()
         cols = self._jacobian_floats()
-        h = self.hand
-        k_h, b_h = float(h.stiffness_n_per_m), float(h.damping_n_s_per_m)
+        k_h, b_h, kr, br = self._hand_floats()[:4]
         tx, ty, tz = _floats(target_position_m)
         fx, fy, fz = k_h * (tx - px) - b_h * vx, k_h * (ty - py) - b_h * vy, k_h * (tz - pz) - b_h * vz
         # Orientation error R^T R_target, in the handle frame.
@@ -260,19 +269,27 @@ class MasterArm:
             r02 * g01 + r12 * g11 + r22 * g21,
             r02 * g02 + r12 * g12 + r22 * g22,
         )
-        kr, br = float(h.rot_stiffness_nm_per_rad), float(h.rot_damping_nm_s_per_rad)
-        w0 = r00 * fx + r10 * fy + r20 * fz
-        w1 = r01 * fx + r11 * fy + r21 * fz
-        w2 = r02 * fx + r12 * fy + r22 * fz
-        w3, w4, w5 = kr * ex - br * twist[3], kr * ey - br * twist[4], kr * ez - br * twist[5]
-        tau_h = [a * w0 + b * w1 + c * w2 + d * w3 + e * w4 + f * w5 for a, b, c, d, e, f in cols]
+        wrench_hand = (
+            r00 * fx + r10 * fy + r20 * fz,
+            r01 * fx + r11 * fy + r21 * fz,
+            r02 * fx + r12 * fy + r22 * fz,
+            kr * ex - br * twist[3],
+            kr * ey - br * twist[4],
+            kr * ez - br * twist[5],
+        )
+        tau_h = joint_torque_floats(cols, wrench_hand)
         # The motors push on the handle point only; the stylus roll m5 turns about the handle's own axis,
         # so its motor renders the roll torque directly.
         dx, dy, dz = _floats(device_force_base_n)
-        u0 = r00 * dx + r10 * dy + r20 * dz
-        u1 = r01 * dx + r11 * dy + r21 * dz
-        u2 = r02 * dx + r12 * dy + r22 * dz
-        tau_m = [a * u0 + b * u1 + c * u2 for a, b, c, _, _, _ in cols]
+        wrench_device = (
+            r00 * dx + r10 * dy + r20 * dz,
+            r01 * dx + r11 * dy + r21 * dz,
+            r02 * dx + r12 * dy + r22 * dz,
+            0.0,
+            0.0,
+            0.0,
+        )
+        tau_m = list(joint_torque_floats(cols, wrench_device))
         tau_m[5] += float(roll_torque_nm)
         self._advance(tau_h, tau_m, float(dt_s))
         self._f_hand, self._hand_force = (fx, fy, fz), None
@@ -299,33 +316,31 @@ class MasterArm:
         else:
             tau_g = (*master_plant.gravity_torque_floats(p.gravity, q[0], q[1], q[2]), 0.0, 0.0, 0.0)
         gain = float(p.gravity_compensation_gain)
-        tau, saturated = [], []
-        for (actuated, limit, q_min, q_max, k, b), qi, qdi, th, tc, tg in zip(
-            self._joints, q, qd, tau_h, tau_cmd, tau_g, strict=True
-        ):
-            wanted = tc - gain * tg if actuated else 0.0
-            a = -limit if wanted < -limit else wanted  # np.clip: NaN passes
-            a = limit if a > limit else a
-            over, under = qi - q_max, q_min - qi
-            stop = (min(-k * over - b * qdi, 0.0) if over > 0 else 0.0) + (
-                max(k * under - b * qdi, 0.0) if under > 0 else 0.0
-            )
-            tau.append(th + a + tg + stop)
-            saturated.append(a != wanted and actuated)
         # M qd = M_joints qd + J^T M_h (J qd): the twist is at hand, the full matrix product is not needed.
-        mh, ih = self._hand_mass_kg, self._hand_inertia_kg_m2
+        mh, ih = self._hand_floats()[4:]
         t0, t1, t2, t3, t4, t5 = self._motion()[0]
-        t0, t1, t2, t3, t4, t5 = mh * t0, mh * t1, mh * t2, ih * t3, ih * t4, ih * t5
-        rhs = [
-            m * qdi + (a * t0 + b * t1 + c * t2 + d * t3 + e * t4 + f * t5) + dt_s * ti
-            for m, qdi, ti, (a, b, c, d, e, f) in zip(self._mass_diag, qd, tau, cols, strict=True)
-        ]
-        lhs = []
-        for i, (a0, a1, a2, a3, a4, a5) in enumerate(cols):
-            for b0, b1, b2, b3, b4, b5 in cols[:i]:
-                lhs.append(mh * (a0 * b0 + a1 * b1 + a2 * b2) + ih * (a3 * b3 + a4 * b4 + a5 * b5))
-            added = mh * (a0 * a0 + a1 * a1 + a2 * a2) + ih * (a3 * a3 + a4 * a4 + a5 * a5)
-            lhs.append(self._mass_diag[i] + added + dt_s * self._damping_diag[i])
+        reflected = joint_torque_floats(cols, (mh * t0, mh * t1, mh * t2, ih * t3, ih * t4, ih * t5))
+        rhs, saturated = [], []
+        for (actuated, limit, q_min, q_max, k, b, m), qi, qdi, th, tc, tg, r in zip(
+            self._joints, q, qd, tau_h, tau_cmd, tau_g, reflected, strict=True
+        ):
+            if actuated:
+                wanted = tc - gain * tg
+                a = -limit if wanted < -limit else wanted  # np.clip: NaN passes, and is flagged
+                a = limit if a > limit else a
+                saturated.append(a != wanted)
+            else:
+                a = 0.0
+                saturated.append(False)
+            if q_min <= qi <= q_max:  # inside the range (the usual case): the stops are idle
+                stop = 0.0
+            else:
+                over, under = qi - q_max, q_min - qi
+                stop = (min(-k * over - b * qdi, 0.0) if over > 0 else 0.0) + (
+                    max(k * under - b * qdi, 0.0) if under > 0 else 0.0
+                )
+            rhs.append(m * qdi + r + dt_s * (th + a + tg + stop))
+        lhs = reflected_inertia_floats(cols, mh, ih, self._lhs_diagonal(dt_s))
         qd_new = solve_spd6(lhs, rhs)
         if qd_new is None:  # not positive definite (a massless joint): the general solver decides
             qd_new = self._solve_general(lhs, rhs)
@@ -334,6 +349,31 @@ class MasterArm:
         self._state, self._q, self._qd = None, q_new, list(qd_new)
         self._set_kinematics(kinematics)
         self._saturated_flags, self._saturated = saturated, None
+
+    def _hand_floats(self) -> tuple[float, ...]:
+        """The hand's impedance and inertia as floats, converted again only when ``hand`` is replaced."""
+        h = self.hand
+        if self._hand_src is not h:
+            self._hand_src = h
+            self._hand = tuple(
+                float(x)
+                for x in (
+                    h.stiffness_n_per_m,
+                    h.damping_n_s_per_m,
+                    h.rot_stiffness_nm_per_rad,
+                    h.rot_damping_nm_s_per_rad,
+                    h.mass_kg,
+                    h.inertia_kg_m2,
+                )
+            )
+        return self._hand
+
+    def _lhs_diagonal(self, dt_s: float) -> list[float]:
+        """``M_joints + dt B``, the diagonal the step's matrix adds to the reflected inertia (per ``dt``)."""
+        if self._lhs_dt != dt_s:
+            self._lhs_dt = dt_s
+            self._lhs_diag = [m + dt_s * b for m, b in zip(self._mass_diag, self._damping_diag, strict=True)]
+        return self._lhs_diag
 
     @staticmethod
     def _solve_general(lower: list[float], rhs: list[float]) -> list[float]:

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from console.kinematics import master, se3
+from console.kinematics import master, master_jacobian, se3
 from console.kinematics.limits import WorkspaceError
 
 GEOMETRIES = [master.MasterGeometry(), master.MasterGeometry(0.31, 0.0), master.MasterGeometry(0.1, 0.3)]
@@ -166,3 +166,23 @@ def test_float_path_rejects_bad_joints():
         master.pose_and_jacobian_floats([0.0, 0.0, math.nan, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="6"):
         master.pose_and_jacobian_floats([0.0] * 5)
+
+
+@pytest.mark.parametrize("geometry", GEOMETRIES)
+def test_jacobian_products_in_floats_equal_the_array_products(geometry):
+    """The float products skip the Jacobian's structural zeros: with the arrays they must agree anyway."""
+    rng = np.random.default_rng(9)
+    for qi in random_q(300, seed=10):
+        _, _, columns = master.pose_and_jacobian_floats(qi.tolist(), geometry)
+        J = master.jacobian_matrix(columns)
+        qd, F = rng.normal(0, 1, 6), rng.normal(0, 5, 6)
+        mass, inertia, diagonal = rng.uniform(0.01, 1.0), rng.uniform(1e-5, 1e-3), rng.uniform(0, 1, 6)
+        np.testing.assert_allclose(
+            master_jacobian.body_twist_floats(columns, qd.tolist()), J @ qd, atol=1e-14
+        )
+        np.testing.assert_allclose(
+            master_jacobian.joint_torque_floats(columns, F.tolist()), J.T @ F, atol=1e-13
+        )
+        M = np.diag(diagonal) + J.T @ np.diag([mass] * 3 + [inertia] * 3) @ J
+        lower = master_jacobian.reflected_inertia_floats(columns, mass, inertia, diagonal.tolist())
+        np.testing.assert_allclose(lower, M[np.tril_indices(6)], rtol=1e-14, atol=1e-15)

@@ -11,7 +11,7 @@ import pytest
 
 from console.kinematics import master as master_kin
 from console.kinematics.se3 import exp_so3
-from console.plant import leadscrew, pid
+from console.plant import hydraulics, leadscrew, pid
 from console.plant import master as master_plant
 from console.plant.leadscrew import LeadScrewParams
 from console.sim.master_arm import HandParams, MasterArm, log_so3
@@ -205,6 +205,14 @@ def test_master_arm_without_a_positive_definite_inertia_falls_back_to_the_genera
     assert np.all(arm.state.q_si == 0.0)
 
 
+def test_master_arm_refuses_an_assigned_jacobian_that_is_not_the_masters():
+    """The float products leave out the master Jacobian's structural zeros; any other matrix is an error."""
+    arm = MasterArm()
+    arm.J_b = np.ones((6, 6))
+    with pytest.raises(ValueError, match="body Jacobian"):
+        arm.step(arm.position_m, arm.rotation, np.zeros(3), 0.0, DT)
+
+
 def test_master_arm_accepts_lists_and_numpy_scalars():
     arm, ref = MasterArm(), MasterArm()
     p, R = arm.position_m + 0.01, arm.rotation.copy()
@@ -237,15 +245,18 @@ def _as_arrays(params):
 
 
 def test_slave_arm_float_servos_equal_the_array_steps():
-    """Default (tuple) parameters run the servos and screws on floats; array-valued ones the array steps."""
+    """Default (tuple) parameters run the servos, screws and hydraulics on floats; array-valued ones the
+    array steps."""
     from console.sim.slave_arm import SlaveArm, default_servo
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
     fast = SlaveArm(DT, T.copy())
+    hydro = hydraulics.HydraulicParams()
     ref = SlaveArm(
-        DT, T.copy(), servo=_as_arrays(default_servo()), screw_params=_as_arrays(LeadScrewParams())
-    )
+        DT, T.copy(), servo=_as_arrays(default_servo()), screw_params=_as_arrays(LeadScrewParams()),
+        hydraulic_params=dataclasses.replace(hydro, position_min_si=np.array(hydro.position_min_si)),
+    )  # fmt: skip
     rng = np.random.default_rng(24)
     for k in range(400):
         if k % 50 == 0:
@@ -257,10 +268,14 @@ def test_slave_arm_float_servos_equal_the_array_steps():
             for arm in (fast, ref):
                 arm.screws = leadscrew.init(arm.screw_params, arm.screws.x_load_si + 1e-5)
                 arm.servo_state = pid.init(arm.screws.x_load_si)
+                arm.hydro = hydraulics.init(arm.hydraulic_params, DT, arm.hydro.position_si + 1e-3)
         fast.step()
         ref.step()
         for a, b in zip((*fast.screws, *fast.servo_state), (*ref.screws, *ref.servo_state), strict=True):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(fast.hydro.position_si, ref.hydro.position_si)
+        np.testing.assert_array_equal(fast.hydro.in_flight.buffer, ref.hydro.in_flight.buffer)
+        assert fast.hydro.in_flight.head == ref.hydro.in_flight.head
         assert fast.actuators_measured == pytest.approx(ref.actuators_measured, abs=1e-12)
         np.testing.assert_allclose(fast.actuator_velocity(), ref.actuator_velocity(), rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.T_measured, ref.T_measured, rtol=0, atol=1e-12)

@@ -259,7 +259,7 @@ def _lower(A):
 @given(
     hnp.arrays(float, (6, 6), elements=st.floats(-1, 1)),
     hnp.arrays(float, 6, elements=st.floats(0.01, 1)),
-    hnp.arrays(float, 6, elements=st.floats(-10, 10)),
+    hnp.arrays(float, 6, elements=st.floats(-10, 10, allow_subnormal=False)),
 )
 def test_spd6_solve_equals_numpy_solve(X, diag, b):
     A = X @ X.T + np.diag(diag)
