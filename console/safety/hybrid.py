@@ -243,13 +243,27 @@ def _has_float_path(p: SafetyParams) -> bool:
     return p.sampled and not p.smoothing_m_s > 0.0
 
 
-def _minimum(a: float, b: float) -> float:
-    """``np.minimum`` on floats: a NaN on either side wins (Python's ``min`` would drop it)."""
-    return a if a <= b or a != a else b
+#: The constants of the law for the last ``(params, dt_s)`` seen: the loop passes the same ones every tick.
+_last_constants: tuple = (None, None, None)
 
 
-def _maximum(a: float, b: float) -> float:
-    return a if a >= b or a != a else b
+def _constants(p: SafetyParams, dt_s: float) -> tuple:
+    """``(h, m, tm, k h, 2 k h, 1 - k h^2 / m, k m, (tm + F_max)^2, (tm - F_min)^2, F_min, maintain_contact,
+    intervention tolerance, float path, dt valid)``: each computed by the operations (and in the order) of
+    :func:`admissible_force_range`, so the same numbers."""
+    global _last_constants
+    last = _last_constants
+    if last[0] is p and last[1] == dt_s:
+        return last[2]
+    h = float(dt_s)
+    m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
+    kh = k * h
+    dt_valid = dt_s > 0.0 and not k * dt_s * dt_s / m >= 0.25  # SafetyParams.check_dt, without raising
+    c = (h, m, tm, kh, 2.0 * k * h, 1.0 - kh * h / m, k * m, (tm + p.f_max_n) ** 2, (tm - p.f_min_n) ** 2,
+         p.f_min_n, p.maintain_contact, _INTERVENTION_TOL * tm,
+         p.enabled and _has_float_path(p), dt_valid)  # fmt: skip
+    _last_constants = (p, dt_s, c)
+    return c
 
 
 def _largest_force_float(v: float, f_lo: float, budget: float, h: float, m: float, tm: float) -> float:
@@ -262,30 +276,31 @@ def _largest_force_float(v: float, f_lo: float, budget: float, h: float, m: floa
     if v > 0.0:
         linear = budget / v - tm
         if linear <= f_lo:
-            return _minimum(linear, tm)
+            return linear if linear <= tm or linear != linear else tm
     tau = (0.5 * (s + root) if s >= 0.0 else q / (2.0 * (root - s))) - tm
-    return _minimum(tau, tm)
+    return tau if tau <= tm or tau != tau else tm  # np.minimum: a NaN wins
+
+
+def _range_floats(c: tuple, f: float, v: float) -> tuple[float, float]:
+    """:func:`admissible_force_range` for one state with ``f >= 0``, from :func:`_constants`."""
+    h, m, tm, kh, two_kh, denom, km, up_total, down_total = c[:9]
+    speed_bound = (abs(v) + h * (tm + f) / m) / denom
+    f_lo = max(f - kh * speed_bound, 0.0)  # a NaN stays (first argument), as np.maximum
+    f_hi = f + kh * speed_bound
+    v_in, v_out, up, down = max(v, 0.0), min(v, 0.0), tm + f, tm - f
+    w_up = km * (v_in * v_in) + up * up
+    tau_hi = _largest_force_float(v, f_lo, (up_total - w_up) / two_kh, h, m, tm)
+    w_lo = km * (v_out * v_out) + down * down
+    above = two_kh * speed_bound * max(f_hi - tm, 0.0)
+    tau_lo = -_largest_force_float(-v, -f_hi, (down_total - w_lo - above) / two_kh, h, m, tm)
+    return tau_lo, tau_hi
 
 
 def admissible_force_range_floats(
     p: SafetyParams, f_n: float, v_m_s: float, dt_s: float
 ) -> tuple[float, float]:
     """:func:`admissible_force_range` for one state, in floats."""
-    f = max(f_n, 0.0)
-    v = v_m_s
-    m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
-    h = float(dt_s)
-    two_kh = 2.0 * k * h
-    speed_bound = (abs(v) + h * (tm + f) / m) / (1.0 - k * h * h / m)
-    f_lo = max(f - k * h * speed_bound, 0.0)
-    f_hi = f + k * h * speed_bound
-    v_in, v_out, up, down = max(v, 0.0), min(v, 0.0), tm + f, tm - f
-    w_up = k * m * (v_in * v_in) + up * up
-    tau_hi = _largest_force_float(v, f_lo, ((tm + p.f_max_n) ** 2 - w_up) / two_kh, h, m, tm)
-    w_lo = k * m * (v_out * v_out) + down * down
-    above = two_kh * speed_bound * max(f_hi - tm, 0.0)
-    tau_lo = -_largest_force_float(-v, -f_hi, ((tm - p.f_min_n) ** 2 - w_lo - above) / two_kh, h, m, tm)
-    return tau_lo, tau_hi
+    return _range_floats(_constants(p, dt_s), max(f_n, 0.0), v_m_s)
 
 
 def step_floats(
@@ -296,7 +311,11 @@ def step_floats(
     Only for enabled, sampled parameters without smoothing (``step`` checks and dispatches); ``dt_s`` must
     have passed :meth:`SafetyParams.check_dt`.
     """
-    tm = p.tau_max_n
+    return _step_floats(_constants(p, dt_s), in_contact, v, f, cmd, release)
+
+
+def _step_floats(c: tuple, in_contact: bool, v: float, f: float, cmd: float, release: bool):
+    tm, f_min, maintain_contact, tol = c[2], c[9], c[10], c[11]
     measured = math.isfinite(v) and math.isfinite(f)
     if measured:
         f = max(f, 0.0)
@@ -304,10 +323,14 @@ def step_floats(
         v = f = 0.0
     finite_cmd = math.isfinite(cmd)
     tau_cmd = min(max(cmd if finite_cmd else 0.0, -tm), tm)
-    contact = (in_contact or f >= p.f_min_n) and not release
-    tau_lo, tau_hi = admissible_force_range_floats(p, f, v, dt_s)
-    if not (contact and p.maintain_contact):
+    contact = (in_contact or f >= f_min) and not release
+    tau_lo, tau_hi = _range_floats(c, f, v)
+    if not (contact and maintain_contact):
         tau_lo = -tm
-    tau = _minimum(_maximum(tau_cmd, tau_lo), tau_hi) if measured else 0.0
-    intervened = abs(tau - tau_cmd) > _INTERVENTION_TOL * tm or not finite_cmd or not measured
+    if measured:  # np.minimum(np.maximum(...)): a NaN on either side wins
+        tau = tau_cmd if tau_cmd >= tau_lo or tau_cmd != tau_cmd else tau_lo
+        tau = tau if tau <= tau_hi or tau != tau else tau_hi
+    else:
+        tau = 0.0
+    intervened = abs(tau - tau_cmd) > tol or not finite_cmd or not measured
     return tau, contact, intervened

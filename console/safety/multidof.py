@@ -31,7 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from console.safety.hybrid import SafetyParams, SafetyState, _has_float_path, step, step_floats
+from console.safety.hybrid import SafetyParams, SafetyState, _constants, _step_floats, step
 
 #: Below this speed the direction of motion is undefined and nothing can raise the force yet.
 _MIN_SPEED_M_S = 1e-9
@@ -132,15 +132,16 @@ def filter_cartesian(
     the heaviest direction brakes slowest. The free-space tightening covers the force along the motion;
     a command's component across the motion is not bounded before touch-down (within 1 % at 20 kHz).
     """
+    if normal is not None and m_cart is None:
+        fast = _filter_floats(p, state, v_tip_m_s, normal, f_contact_n, f_cmd_n, dt_s, release)
+        if fast is not None:
+            fx, fy, fz, new_state, hit = fast
+            return np.array([fx, fy, fz]), new_state, np.True_ if hit else np.False_
     v = np.asarray(v_tip_m_s, dtype=float)
     f_cmd = np.asarray(f_cmd_n, dtype=float)
     f_env = np.asarray(f_contact_n, dtype=float)
     if normal is not None:
         n = np.asarray(normal, dtype=float)
-        if m_cart is None and n.shape == v.shape == f_cmd.shape == f_env.shape == (3,):
-            fast = _filter_normal_floats(p, state, v, n, f_env, f_cmd, dt_s, release)
-            if fast is not None:
-                return fast
         return _filter_normal(p, state, v, n, f_env, f_cmd, dt_s, m_cart, release)
     if m_cart is not None:
         raise ValueError("with an unknown normal pass the largest Cartesian mass as p.m_kg, not m_cart")
@@ -176,32 +177,82 @@ def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
     return safe_cmd + (tau - tau_cmd)[..., None] * f_dir, new_state, intervened
 
 
-def _filter_normal_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
+def filter_cartesian_floats(
+    p: SafetyParams,
+    state: SafetyState,
+    v_tip_m_s,
+    normal,
+    f_contact_n,
+    f_cmd_n,
+    dt_s: float,
+    *,
+    release=False,
+) -> tuple[tuple[float, float, float], SafetyState, bool]:
+    """:func:`filter_cartesian` for one tool tip with an isotropic mass and a known normal, in and out as
+    floats: ``((fx, fy, fz), new_state, intervened)``. The vectors are 3-tuples or lists of floats, or
+    ``(3,)`` arrays; the result is that of ``filter_cartesian`` to the bit."""
+    fast = _filter_floats(p, state, v_tip_m_s, normal, f_contact_n, f_cmd_n, dt_s, release)
+    if fast is None:
+        f, new_state, hit = filter_cartesian(p, state, v_tip_m_s, normal, f_contact_n, f_cmd_n, dt_s,
+                                             release=release)  # fmt: skip
+        fx, fy, fz = f.tolist()
+        return (fx, fy, fz), new_state, bool(hit)
+    fx, fy, fz, new_state, hit = fast
+    return (fx, fy, fz), new_state, hit
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _three(a) -> list[float] | tuple[float, ...] | None:
+    """A float64 array ``(3,)`` as a list, a list or tuple of three floats as it is; else None."""
+    if type(a) is np.ndarray:
+        return a.tolist() if a.shape == (3,) and a.dtype is _F64 else None
+    if (type(a) is tuple or type(a) is list) and len(a) == 3:
+        x, y, z = a
+        return a if type(x) is float and type(y) is float and type(z) is float else None
+    return None
+
+
+def _filter_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
     """:func:`_filter_normal` for one tool tip with an isotropic mass, in floats (the loop's case, every
-    tick); None where the float law does not apply (see :func:`console.safety.hybrid.step_floats`)."""
-    if not (p.enabled and _has_float_path(p)) or np.ndim(state.in_contact) or np.ndim(release):
+    tick): ``(fx, fy, fz, new_state, intervened)``, or None where the float law does not apply (see
+    :func:`console.safety.hybrid.step_floats`) or the inputs are not three floats each."""
+    c = _constants(p, dt_s)
+    if not c[12]:  # disabled, unsampled or smoothed: the array law
         return None
-    p.check_dt(dt_s)
-    nx, ny, nz = normal.tolist()
+    if not c[13]:
+        p.check_dt(dt_s)  # raises, as the array law does
+    in_contact = state.in_contact
+    kind = type(in_contact)
+    if not (kind is np.bool_ or kind is bool or (kind is np.ndarray and in_contact.ndim == 0)):
+        return None
+    if type(release) is not bool:
+        if np.ndim(release):
+            return None
+        release = bool(release)
+    v, normal, f_env, f_cmd = _three(v), _three(normal), _three(f_env), _three(f_cmd)
+    if v is None or normal is None or f_env is None or f_cmd is None:
+        return None
+    nx, ny, nz = normal
     norm = math.sqrt(nx * nx + ny * ny + nz * nz)
     if norm > 0.0:
         nx, ny, nz = nx / norm, ny / norm, nz / norm
-    cx, cy, cz = f_cmd.tolist()
+    cx, cy, cz = f_cmd
     cmd_finite = math.isfinite(cx) and math.isfinite(cy) and math.isfinite(cz)
     if not cmd_finite:
         cx = cy = cz = 0.0
     tau_cmd = cx * nx + cy * ny + cz * nz  # m n^T M^-1 f with M = m I
-    ex, ey, ez = f_env.tolist()
-    vx, vy, vz = v.tolist()
+    ex, ey, ez = f_env
+    vx, vy, vz = v
     f_normal = max(-(ex * nx + ey * ny + ez * nz), 0.0)  # a NaN stays (first argument), as np.maximum
     v_normal = vx * nx + vy * ny + vz * nz
     cmd_normal = tau_cmd if cmd_finite else math.nan
-    tau, contact, hit = step_floats(
-        p, bool(state.in_contact), v_normal, f_normal, cmd_normal, dt_s, bool(release)
-    )
+    tau, contact, hit = _step_floats(c, bool(in_contact), v_normal, f_normal, cmd_normal, release)
     d = tau - tau_cmd
-    f_out = np.array([cx + d * nx, cy + d * ny, cz + d * nz])
-    return f_out, SafetyState(np.bool_(contact)), np.bool_(hit)
+    if in_contact is not (np.True_ if contact else np.False_) or type(state) is not SafetyState:
+        state = SafetyState(np.True_ if contact else np.False_)
+    return cx + d * nx, cy + d * ny, cz + d * nz, state, hit
 
 
 def _filter_speed(p: SafetyParams, v, f_cmd, dt_s):
