@@ -19,6 +19,10 @@ Every intervention is an :class:`~console.safety.events.Event` on its rising edg
 is logged once, not once per tick). Modes follow the console's operating states: ``following``,
 ``holding``, ``link_lost``, ``estop``. The limits are parameters: the robot's own come from its kinematics.
 
+A tick with nothing to log is decided in Python floats (:mod:`console.safety.monitor_floats`), every other
+tick by the array code here; :func:`monitor_step_floats` takes the command's and the measurement's fields
+as plain sequences, for a loop that keeps its state in floats.
+
 References: Cavusoglu 1997, section 4.3 and fig. 4.2; dVRK / Raven II watchdog practice.
 """
 
@@ -29,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from console.safety import monitor_floats as fl
 from console.safety.events import DEFAULT_CAPACITY, Event, EventLog
 
 #: No fresh master command for longer than this: the slave holds (same as ``console.config.WATCHDOG_S``).
@@ -36,9 +41,11 @@ WATCHDOG_S = 0.030
 
 
 def _vec(a, name: str) -> np.ndarray:
-    out = np.asarray(a, dtype=float)
+    # A read-only copy: the float bounds cached from it below must not go stale behind the arrays' back.
+    out = np.array(a, dtype=float)
     if out.ndim != 1:
         raise ValueError(f"{name} must be a 1-D array, got shape {out.shape}")
+    out.flags.writeable = False
     return out
 
 
@@ -81,6 +88,7 @@ class MonitorLimits:
             object.__setattr__(self, name, value)
         object.__setattr__(self, "workspace_lower_m", wlo)
         object.__setattr__(self, "workspace_upper_m", whi)
+        object.__setattr__(self, "_floats", fl.LimitFloats(self))
 
 
 @dataclass(frozen=True)
@@ -168,23 +176,10 @@ def _all_clear(limits: MonitorLimits, q: np.ndarray, qd: np.ndarray, tip: np.nda
     """True when the joint, speed and workspace tests of :func:`measured_faults` all pass (finite values
     within every bound), decided in floats: the every-tick case, without a dozen numpy calls on 3-6
     elements. Anything else (a fault, a NaN, other shapes) is left to the array code, which names it."""
-    lower = limits.joint_lower
-    if q.shape != lower.shape or qd.shape != lower.shape or q.ndim != 1 or tip.shape != (3,):
+    shape = limits.joint_lower.shape
+    if q.shape != shape or qd.shape != shape or tip.shape != (3,):
         return False
-    margin, overspeed = limits.measured_margin, limits.overspeed
-    joints = zip(q.tolist(), qd.tolist(), lower.tolist(), limits.joint_upper.tolist(),
-                 limits.joint_velocity_max.tolist(), strict=True)  # fmt: skip
-    for qi, vi, lo, hi, vmax in joints:
-        tol = margin * (hi - lo)
-        if not (lo - tol <= qi <= hi + tol and abs(vi) <= overspeed * vmax):
-            return False
-    box = zip(tip.tolist(), limits.workspace_lower_m.tolist(), limits.workspace_upper_m.tolist(), strict=True)
-    for ti, lo, hi in box:
-        size = hi - lo
-        wtol = margin * (size if math.isfinite(size) else 0.0)
-        if not lo - wtol <= ti <= hi + wtol:
-            return False
-    return True
+    return fl.clear(limits._floats, q.tolist(), qd.tolist(), tip.tolist())
 
 
 def monitor_step(
@@ -199,6 +194,84 @@ def monitor_step(
     reset: bool = False,
 ) -> tuple[MonitorOutput, MonitorState]:
     """One supervisor tick: the setpoint the slave may use, the operating mode, and the new events."""
+    if not (estop_pressed or state.estop):
+        c = command
+        quiet = _quiet(limits, state, t_s, dt_s, None if c is None else c.time_s,
+                       None if c is None else c.setpoint_jp, None if c is None else c.tip_position_m,
+                       measured.joints, measured.joint_velocity, measured.tip_position_m,
+                       measured.force_n)  # fmt: skip
+        if quiet is not None:
+            return quiet
+    return _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset)
+
+
+def monitor_step_floats(
+    limits: MonitorLimits,
+    state: MonitorState,
+    t_s: float,
+    dt_s: float,
+    command_time_s: float | None,
+    setpoint_jp,
+    command_tip_m,
+    joints,
+    joint_velocity,
+    tip_position_m,
+    force_n,
+    *,
+    estop_pressed: bool = False,
+    reset: bool = False,
+) -> tuple[MonitorOutput, MonitorState]:
+    """:func:`monitor_step` with the fields of the :class:`Command` and the :class:`Measured` passed
+    directly (lists or tuples of floats, or arrays): the same results without building the two objects.
+
+    ``command_time_s=None`` means no command (``setpoint_jp`` and ``command_tip_m`` are then ignored);
+    ``command_tip_m`` may be None (tip unknown).
+    """
+    if not (estop_pressed or state.estop):
+        quiet = _quiet(limits, state, t_s, dt_s, command_time_s, setpoint_jp, command_tip_m,
+                       joints, joint_velocity, tip_position_m, force_n)  # fmt: skip
+        if quiet is not None:
+            return quiet
+    command = None if command_time_s is None else Command(command_time_s, setpoint_jp, command_tip_m)
+    measured = Measured(joints, joint_velocity, tip_position_m, force_n)
+    return _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset)
+
+
+def _quiet(limits, state, t_s, dt_s, *values) -> tuple[MonitorOutput, MonitorState] | None:
+    """The tick in floats when nothing is to be logged (:mod:`console.safety.monitor_floats`), or None."""
+    if type(state) is not MonitorState:
+        return None
+    quiet = fl.quiet_tick(limits._floats, state, t_s, dt_s, *values)
+    if quiet is None:
+        return None
+    setpoint, mode, active, last_time = quiet
+    if setpoint is None:
+        return _new_output(state.setpoint_jp.copy(), mode), state
+    return _new_output(setpoint.copy(), mode), _new_state(last_time, setpoint, state, active)
+
+
+# The frozen dataclasses' __init__ pays one object.__setattr__ per field; neither class has a
+# __post_init__, so filling __dict__ gives the same objects in half the time.
+
+
+def _new_state(last_time, setpoint, state: MonitorState, active) -> MonitorState:
+    """The state after a quiet tick: no e-stop, nothing logged."""
+    s = object.__new__(MonitorState)
+    d = s.__dict__
+    d["last_command_time_s"], d["setpoint_jp"], d["estop"], d["estop_causes"] = last_time, setpoint, False, ()
+    d["accept_after_s"], d["active"], d["log"] = state.accept_after_s, active, state.log
+    return s
+
+
+def _new_output(setpoint: np.ndarray, mode: str) -> MonitorOutput:
+    out = object.__new__(MonitorOutput)
+    d = out.__dict__
+    d["setpoint_jp"], d["mode"], d["holding"], d["events"] = setpoint, mode, mode != "following", ()
+    return out
+
+
+def _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset):
+    """:func:`monitor_step` on arrays: every case, and the events that name what happened."""
     events: list[Event] = []
     active: set[str] = set()
     q_meas = np.asarray(measured.joints, dtype=float)
@@ -312,20 +385,8 @@ def _within_limits(limits, dt_s, cmd_q, hold) -> np.ndarray | None:
     operations per joint, so the same numbers); None when one does, so the array code logs it."""
     if not (cmd_q.ndim == 1 and cmd_q.shape == hold.shape == limits.joint_lower.shape):
         return None
-    dt = max(float(dt_s), 0.0)
-    out = []
-    joints = zip(cmd_q.tolist(), hold.tolist(), limits.joint_lower.tolist(), limits.joint_upper.tolist(),
-                 limits.joint_velocity_max.tolist(), strict=True)  # fmt: skip
-    for c, h, lo, hi, vmax in joints:
-        if not lo <= c <= hi:
-            return None
-        max_step = vmax * dt
-        d = c - h
-        stepped = h + (-max_step if d < -max_step else max_step if d > max_step else d)
-        if abs(stepped - c) > 1e-12 * (1.0 + abs(c)):
-            return None
-        out.append(stepped)
-    return np.array(out)
+    stepped = fl.steps(limits._floats, dt_s, cmd_q.tolist(), hold.tolist())
+    return None if stepped is None else np.array(stepped)
 
 
 def _finish(state, events, active, t_s, setpoint, mode, estop, causes, accept_after, last_time):

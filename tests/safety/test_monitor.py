@@ -278,6 +278,7 @@ def test_quiet_tick_shortcut_gives_the_setpoints_and_events_of_the_array_code(mo
         cmd_q = q + (rng.random(3) < 0.02) * rng.normal(0, 0.5, 3)  # now and then beyond a limit
         ticks.append(((i + 1) * DT, _cmd((i + 1) * DT, cmd_q), _meas(), {}))
     fast, fast_state = _run(ticks)
+    monkeypatch.setattr(monitor, "_quiet", lambda *a: None)
     monkeypatch.setattr(monitor, "_within_limits", lambda *a: None)
     ref, ref_state = _run(ticks)
     for a, b in zip(fast, ref, strict=True):
