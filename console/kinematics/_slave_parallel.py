@@ -160,31 +160,69 @@ def _jacobian(x, t3: float, geometry: SlaveGeometry) -> list[list[float]]:
     return rows
 
 
-def _solve4(A: list[list[float]], y: list[float]) -> list[float] | None:
-    """``A x = y`` for 4x4 by Gaussian elimination with partial pivoting (floats); None if singular.
+def _solve4(A, y) -> tuple[float, float, float, float] | None:
+    """``A x = y`` for 4x4 (rows of ``A``) by Gaussian elimination with partial pivoting; None if singular.
 
-    Four unknowns: plain floats beat building arrays for LAPACK, which costs more than the arithmetic.
+    Four unknowns: plain floats beat building arrays for LAPACK, which costs more than the arithmetic. The
+    elimination is written out (no loops or row lists, it runs in every Newton iteration); the pivot is
+    the first row of largest magnitude, swapped into place, as a loop over the rows would find it.
     """
-    M = [A[0] + [y[0]], A[1] + [y[1]], A[2] + [y[2]], A[3] + [y[3]]]
-    for k in range(4):
-        p, best = k, abs(M[k][k])
-        for i in range(k + 1, 4):
-            if abs(M[i][k]) > best:
-                p, best = i, abs(M[i][k])
-        if best == 0.0:
-            return None
-        M[k], M[p] = M[p], M[k]
-        pivot = M[k]
-        for i in range(k + 1, 4):
-            row = M[i]
-            g = row[k] / pivot[k]
-            for j in range(k + 1, 5):
-                row[j] -= g * pivot[j]
-    x3 = M[3][4] / M[3][3]
-    x2 = (M[2][4] - M[2][3] * x3) / M[2][2]
-    x1 = (M[1][4] - M[1][2] * x2 - M[1][3] * x3) / M[1][1]
-    x0 = (M[0][4] - M[0][1] * x1 - M[0][2] * x2 - M[0][3] * x3) / M[0][0]
-    return [x0, x1, x2, x3]
+    m0, m1, m2, m3 = (*A[0], y[0]), (*A[1], y[1]), (*A[2], y[2]), (*A[3], y[3])
+    # Column 0.
+    p, best = 0, abs(m0[0])
+    if abs(m1[0]) > best:
+        p, best = 1, abs(m1[0])
+    if abs(m2[0]) > best:
+        p, best = 2, abs(m2[0])
+    if abs(m3[0]) > best:
+        p, best = 3, abs(m3[0])
+    if best == 0.0:
+        return None
+    if p == 1:
+        m0, m1 = m1, m0
+    elif p == 2:
+        m0, m2 = m2, m0
+    elif p == 3:
+        m0, m3 = m3, m0
+    k, p1, p2, p3, p4 = m0
+    g = m1[0] / k
+    m1 = (m1[1] - g * p1, m1[2] - g * p2, m1[3] - g * p3, m1[4] - g * p4)
+    g = m2[0] / k
+    m2 = (m2[1] - g * p1, m2[2] - g * p2, m2[3] - g * p3, m2[4] - g * p4)
+    g = m3[0] / k
+    m3 = (m3[1] - g * p1, m3[2] - g * p2, m3[3] - g * p3, m3[4] - g * p4)
+    # Column 1 (rows now hold columns 1..4).
+    p, best = 1, abs(m1[0])
+    if abs(m2[0]) > best:
+        p, best = 2, abs(m2[0])
+    if abs(m3[0]) > best:
+        p, best = 3, abs(m3[0])
+    if best == 0.0:
+        return None
+    if p == 2:
+        m1, m2 = m2, m1
+    elif p == 3:
+        m1, m3 = m3, m1
+    k, p2, p3, p4 = m1
+    g = m2[0] / k
+    m2 = (m2[1] - g * p2, m2[2] - g * p3, m2[3] - g * p4)
+    g = m3[0] / k
+    m3 = (m3[1] - g * p2, m3[2] - g * p3, m3[3] - g * p4)
+    # Column 2.
+    if abs(m3[0]) > abs(m2[0]):
+        m2, m3 = m3, m2
+    if m2[0] == 0.0:
+        return None
+    g = m3[0] / m2[0]
+    m3 = (m3[1] - g * m2[1], m3[2] - g * m2[2])
+    # Column 3, then back substitution.
+    if m3[0] == 0.0:
+        return None
+    x3 = m3[1] / m3[0]
+    x2 = (m2[2] - m2[1] * x3) / m2[0]
+    x1 = (m1[3] - m1[1] * x2 - m1[2] * x3) / m1[0]
+    x0 = (m0[4] - m0[1] * x1 - m0[2] * x2 - m0[3] * x3) / m0[0]
+    return (x0, x1, x2, x3)
 
 
 def _worst(r) -> float:

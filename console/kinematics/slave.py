@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console.kinematics import _slave_stage
 from console.kinematics._slave_geometry import (
     DEFAULT_GEOMETRY_PATH,
     T_ZUP_FULCRUM,
@@ -31,8 +32,6 @@ from console.kinematics._slave_parallel import (
     ParallelJoints,
     parallel_inverse,
     platform_pose,
-    shaft_from_platform,
-    solve_platform,
 )
 from console.kinematics._slave_serial import (
     WRIST_SINGULAR_M,
@@ -283,11 +282,13 @@ def _actuators(actuators, gripper_opening_m: float, geom: SlaveGeometry) -> tupl
 
 def _solve_stage(act: SlaveActuators, start, geom: SlaveGeometry, opening: float):
     lim = geom.limits
-    trial = ParallelJoints(*start[:2], act.t_p3_m, *start[3:5], act.l1_m, act.l2_m, act.t_p6_rad)
-    _check_stage(trial, lim)
-    x = solve_platform(act.t_p3_m, act.l1_m, act.l2_m, (start[0], start[1], start[3], start[4]), geom)
-    pj = ParallelJoints(x[0], x[1], act.t_p3_m, x[2], x[3], act.l1_m, act.l2_m, act.t_p6_rad)
-    n_f, d, Rb = shaft_from_platform(pj, geom)
+    t3, l1, l2, t6 = act.t_p3_m, act.l1_m, act.l2_m, act.t_p6_rad
+    pj = _slave_stage.reuse(start, t3, l1, l2, t6, geom)  # the lead screws did not move since ``start``
+    if pj is not start:  # (``start`` itself passed this check for these values when it was solved)
+        _check_stage(ParallelJoints(*start[:2], t3, *start[3:5], l1, l2, t6), lim)
+    if pj is None:
+        pj = _slave_stage.solve_stage(t3, l1, l2, t6, (start[0], start[1], start[3], start[4]), geom)
+    n_f, d, Rb = pj.shaft
     _check_shaft(n_f, d, lim)
     t1, t2, t3 = ball_joint_angles(Rb)
     return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening), pj

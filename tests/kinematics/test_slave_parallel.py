@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from console.kinematics import _slave_parallel as _sp
+from console.kinematics import _slave_stage as _stage
 from console.kinematics import slave
 from console.kinematics._slave_parallel import platform_pose
 from console.kinematics.limits import WorkspaceError
@@ -139,6 +140,10 @@ def _tilted_lengths(zyz, d):
 
 # Differential tests of the float fast paths against plain numpy references.
 
+#: Two Newton solves that both stop below the residual tolerance (1e-13 m) agree to about the tolerance over
+#: the smallest singular value of the Jacobian (~0.05 m/rad, less near the cone's edge): a few 1e-12 rad.
+NEWTON_AGREE_RAD = 1e-11
+
 
 def _random_platform(rng):
     """Platform joints (t1, t2, t4, t5) and a t3 around the workspace."""
@@ -195,7 +200,7 @@ def test_solve_platform_equals_the_finite_difference_newton(joints, offset, seed
     start = start + offset * np.random.default_rng(seed).standard_normal(4)
     fast = _sp.solve_platform(pj.t_p3_m, pj.l1_m, pj.l2_m, tuple(start), GEOM)
     ref = _solve_platform_fd(pj.t_p3_m, pj.l1_m, pj.l2_m, start, GEOM)
-    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=NEWTON_AGREE_RAD)
     np.testing.assert_allclose(fast, (pj.t_p1_rad, pj.t_p2_rad, pj.t_p4_rad, pj.t_p5_rad), atol=1e-11)
 
 
@@ -240,3 +245,132 @@ def test_parallel_fk_from_stage_joints_equals_the_seeded_form(joints, seed):
     assert found == ref
     assert stage[2] == joints.actuators.t_p3_m and stage[5:] == tuple(joints.actuators[1:4])
     np.testing.assert_allclose(slave.parallel_joints(found), stage, atol=1e-11)
+
+
+def _solve4_loops(A, y):
+    """Elimination as loops over rows and columns: the form the written-out :func:`_sp._solve4` unrolls."""
+    M = [[*A[i], y[i]] for i in range(4)]
+    for k in range(4):
+        p, best = k, abs(M[k][k])
+        for i in range(k + 1, 4):
+            if abs(M[i][k]) > best:
+                p, best = i, abs(M[i][k])
+        if best == 0.0:
+            return None
+        M[k], M[p] = M[p], M[k]
+        for i in range(k + 1, 4):
+            g = M[i][k] / M[k][k]
+            for j in range(k + 1, 5):
+                M[i][j] -= g * M[k][j]
+    x3 = M[3][4] / M[3][3]
+    x2 = (M[2][4] - M[2][3] * x3) / M[2][2]
+    x1 = (M[1][4] - M[1][2] * x2 - M[1][3] * x3) / M[1][1]
+    x0 = (M[0][4] - M[0][1] * x1 - M[0][2] * x2 - M[0][3] * x3) / M[0][0]
+    return (x0, x1, x2, x3)
+
+
+def test_written_out_linear_solve_equals_the_loops_to_the_bit():
+    rng = np.random.default_rng(3)
+    for k in range(2000):
+        A = rng.standard_normal((4, 4))
+        if k % 4 == 0:  # ties and zeros in a pivot column
+            A[rng.integers(4), rng.integers(4)] = 0.0
+            A[:, rng.integers(4)] = np.round(A[:, rng.integers(4)])
+        if k % 7 == 0:
+            A[3] = A[0] * 2.0  # singular
+        y = rng.standard_normal(4)
+        assert _sp._solve4(A.tolist(), y.tolist()) == _solve4_loops(A.tolist(), y.tolist())
+
+
+def _stage_start(joints, offset, seed):
+    pj = slave.parallel_joints(joints)
+    start = np.array([pj.t_p1_rad, pj.t_p2_rad, pj.t_p4_rad, pj.t_p5_rad])
+    return pj, tuple(start + offset * np.random.default_rng(seed).standard_normal(4))
+
+
+@settings(max_examples=150, deadline=None)
+@given(workspace, st.one_of(st.just(0.0), st.floats(1e-9, 0.5)), st.integers(0, 2**32 - 1))
+def test_fused_stage_solve_equals_solve_platform_and_shaft_from_platform(joints, offset, seed):
+    """Seeds from the solution itself to half a radian off (where steps get halved, or the solve fails)."""
+    pj, start = _stage_start(joints, offset, seed)
+    lengths = (pj.t_p3_m, pj.l1_m, pj.l2_m)
+    try:
+        x = _sp.solve_platform(*lengths, start, GEOM)
+    except WorkspaceError as exc:
+        with pytest.raises(WorkspaceError) as err:
+            _stage.solve_stage(*lengths, pj.t_p6_rad, start, GEOM)
+        assert err.value.limit == exc.limit
+        return
+    stage = _stage.solve_stage(*lengths, pj.t_p6_rad, start, GEOM)
+    ref = slave.ParallelJoints(x[0], x[1], pj.t_p3_m, x[2], x[3], pj.l1_m, pj.l2_m, pj.t_p6_rad)
+    np.testing.assert_allclose(stage, ref, rtol=0, atol=NEWTON_AGREE_RAD)
+    assert stage[2] == pj.t_p3_m and stage[5:] == pj[5:]
+    n_ref, d_ref, Rb_ref = _sp.shaft_from_platform(ref, GEOM)
+    n_f, d, Rb = stage.shaft
+    np.testing.assert_allclose(n_f, n_ref, rtol=0, atol=NEWTON_AGREE_RAD)
+    assert d == pytest.approx(d_ref, abs=NEWTON_AGREE_RAD)
+    np.testing.assert_allclose(Rb, Rb_ref, rtol=0, atol=NEWTON_AGREE_RAD)
+    # Given the solution, the shaft is shaft_from_platform's arithmetic exactly.
+    n_same, d_same, Rb_same = _sp.shaft_from_platform(stage, GEOM)
+    assert (tuple(n_same), d_same, Rb_same) == (n_f, d, Rb)
+
+
+@settings(max_examples=100, deadline=None)
+@given(workspace, st.floats(1e-9, 1e-2), st.integers(0, 2**32 - 1))
+def test_a_converged_stage_solved_again_from_itself_is_returned_unchanged(joints, offset, seed):
+    """What lets SlaveArm skip the solve while the lead screws stand still: exact, not to a tolerance."""
+    pj, start = _stage_start(joints, offset, seed)
+    lengths = (pj.t_p3_m, pj.l1_m, pj.l2_m)
+    stage = _stage.solve_stage(*lengths, pj.t_p6_rad, start, GEOM)
+    again = _stage.solve_stage(*lengths, pj.t_p6_rad, (stage[0], stage[1], stage[3], stage[4]), GEOM)
+    assert stage.exact and again.exact
+    assert tuple(again) == tuple(stage) and again.shaft == stage.shaft
+    assert _stage.reuse(stage, *lengths, pj.t_p6_rad, GEOM) is stage
+    # Another tool roll turns the same shaft: the solve's answer, without solving.
+    t6 = pj.t_p6_rad + offset
+    rolled = _stage.solve_stage(*lengths, t6, (stage[0], stage[1], stage[3], stage[4]), GEOM)
+    reused = _stage.reuse(stage, *lengths, t6, GEOM)
+    assert tuple(reused) == tuple(rolled) and reused.shaft == rolled.shaft and reused.exact
+    # Any change of the lead screws or the geometry solves anew, and so does a plain seed.
+    for t3, l1, l2 in ((pj.t_p3_m + 1e-12, pj.l1_m, pj.l2_m), (pj.t_p3_m, pj.l1_m, pj.l2_m * (1 + 1e-15))):
+        assert _stage.reuse(stage, t3, l1, l2, pj.t_p6_rad, GEOM) is None
+    assert _stage.reuse(stage, *lengths, pj.t_p6_rad, slave.SlaveGeometry.design()) is None
+    assert _stage.reuse(slave.ParallelJoints(*stage), *lengths, pj.t_p6_rad, GEOM) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    workspace,
+    st.floats(-0.5, 0.5),
+    st.floats(-1.5, 1.5),
+    st.floats(0.0, 0.008),
+    st.one_of(st.just(0.0), st.floats(-0.1, 0.1)),
+)
+def test_parallel_fk_from_a_solved_stage_with_still_screws_equals_a_new_solve(joints, t5, t6, opening, roll):
+    """Same lead screws, new wrist, gripper and maybe tool roll: the joint state a solve gives, to the bit."""
+    _, stage = slave.parallel_forward_kinematics_from(joints.actuators, slave.parallel_joints(joints))
+    act = joints.actuators._replace(t_s5_rad=t5, t_s6_rad=t6, t_p6_rad=joints.actuators.t_p6_rad + roll)
+    seeds = (stage, slave.ParallelJoints(*stage))  # reused, and solved from the same point
+    (reused, next_seed), (solved, again) = (
+        slave.parallel_forward_kinematics_from(act, seed, gripper_opening_m=opening) for seed in seeds
+    )
+    assert reused == solved and tuple(next_seed) == tuple(again)
+    assert (next_seed is stage) == (act.t_p6_rad == stage.t_p6_rad)
+
+
+def test_a_solve_ending_on_refused_steps_takes_the_shaft_of_the_accepted_iterate(monkeypatch):
+    """With no tolerance to reach, Newton stops when halving no longer reduces the residual: the last pose
+    evaluated is a refused one, and the shaft must still be the accepted solution's."""
+    for module in (_sp, _stage):
+        monkeypatch.setattr(module, "PARALLEL_FK_TOL_M", 0.0)
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        joints = joints_at(rng.uniform(0, 0.5), rng.uniform(-3, 3), 0.1)
+        pj, start = _stage_start(joints, 1e-3, rng.integers(9))
+        lengths = (pj.t_p3_m, pj.l1_m, pj.l2_m)
+        x = _sp.solve_platform(*lengths, start, GEOM)
+        stage = _stage.solve_stage(*lengths, pj.t_p6_rad, start, GEOM)
+        assert not stage.exact
+        np.testing.assert_allclose((stage[0], stage[1], stage[3], stage[4]), x, rtol=0, atol=NEWTON_AGREE_RAD)
+        n_f, d, Rb = _sp.shaft_from_platform(stage, GEOM)
+        assert stage.shaft == (tuple(n_f), d, Rb)
