@@ -221,18 +221,9 @@ def step(
     lag = _per_axis(params, dt_s, command.shape)
     if lag:
         # The loop's case, one set of axes: floats, each numpy call on 3 elements costing more than its math.
-        held, free = [], []
-        for (gain, max_dy, lo, hi), u, y in zip(
-            lag, arrived.tolist(), state.position_si.tolist(), strict=True
-        ):
-            dy = gain * (u - y)
-            dy = -max_dy if dy < -max_dy else dy
-            y_free = y + (max_dy if dy > max_dy else dy)
-            y_new = lo if y_free < lo else y_free
-            held.append(hi if y_new > hi else y_new)
-            free.append(y_free)
+        held, at_stop = _lag_floats(lag, arrived.tolist(), state.position_si.tolist())
         y_new = np.array(held)
-        return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, np.array(free) != y_new)
+        return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, np.array(at_stop))
     a = lag_pole(params, dt_s)
     y = state.position_si
     dy = (1.0 - a) * (arrived - y)
@@ -263,8 +254,56 @@ def _constants(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> 
     return tuple(zip(*cols, strict=True))
 
 
+_last_axes: tuple = (None, None, None, ())
+
+
 def _per_axis(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
+    global _last_axes
+    p, dt, sh, lag = _last_axes
+    if p is params and dt == dt_s and sh == shape:  # the loop's case: hashing the parameters costs more
+        return lag
     try:
-        return _constants(params, dt_s, shape)
+        lag = _constants(params, dt_s, shape)
     except TypeError:  # array-valued parameters (a sweep)
         return ()
+    _last_axes = (params, dt_s, shape, lag)  # hashable, so frozen with immutable fields: identity is a key
+    return lag
+
+
+def step_lists(
+    params: HydraulicParams, in_flight: list, head: int, position_si, command_si, dt_s: float
+) -> tuple[int, tuple[float, ...], tuple[bool, ...]] | None:
+    """:func:`step` on floats for one set of axes, for a caller that keeps its state in floats.
+
+    ``in_flight`` is the delay line as a list of the last N commands (sequences of floats, one per axis),
+    the oldest at ``head``, the layout of :class:`DelayLineState` along its last axis; it is advanced in
+    place, so no buffer is copied. Returns ``(head, position_si, at_stop)``, the new head and tuples, or
+    None when the parameters have no float form (array-valued, or not one set of ``len(command_si)`` axes).
+    """
+    n_axes = len(command_si)
+    lag = _per_axis(params, dt_s, (n_axes,))
+    if not lag or len(position_si) != n_axes:
+        return None
+    n = len(in_flight)
+    if n:
+        arrived = in_flight[head]
+        in_flight[head] = command_si
+        head = head + 1 if head + 1 < n else 0
+    else:
+        arrived = command_si
+    held, at_stop = _lag_floats(lag, arrived, position_si)
+    return head, tuple(held), tuple(at_stop)
+
+
+def _lag_floats(lag, arrived, position_si) -> tuple[list[float], list[bool]]:
+    """The lag, rate limit and stops of :func:`step` per axis (its array operations, in floats)."""
+    held, at_stop = [], []
+    for (gain, max_dy, lo, hi), u, y in zip(lag, arrived, position_si, strict=True):
+        dy = gain * (float(u) - y)
+        dy = -max_dy if dy < -max_dy else dy
+        y_free = y + (max_dy if dy > max_dy else dy)
+        y_new = lo if y_free < lo else y_free
+        y_new = hi if y_new > hi else y_new
+        held.append(y_new)
+        at_stop.append(y_free != y_new)
+    return held, at_stop

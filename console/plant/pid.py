@@ -128,6 +128,24 @@ def _per_joint(params: PIDParams, n: int) -> tuple[tuple, ...]:
     )
 
 
+_last_joints: tuple = (None, 0, ())
+
+
+def _joints_of(params: PIDParams, n: int) -> tuple[tuple, ...]:
+    """:func:`_per_joint`, () for array-valued parameters; the last answer kept by identity, as hashing
+    the parameters costs more than the lookup (hashable means frozen with immutable fields)."""
+    global _last_joints
+    p, n_last, joints = _last_joints
+    if p is params and n_last == n:
+        return joints
+    try:
+        joints = _per_joint(params, n)
+    except TypeError:  # array-valued parameters (a sweep)
+        return ()
+    _last_joints = (params, n, joints)
+    return joints
+
+
 def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si):
     """:func:`step` for one ``(n,)`` controller with hashable parameters; None when that does not apply."""
     cols = [np.asarray(c) for c in (*state, setpoint_si, measurement_si)]
@@ -154,10 +172,7 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
     n = len(integral)
     if len(derivative) != n or len(y_prev) != n or len(setpoint) != n or len(measurement) != n:
         return None
-    try:
-        joints = _per_joint(params, n)
-    except TypeError:  # array-valued parameters (a sweep)
-        return None
+    joints = _joints_of(params, n)
     if not joints:
         return None
     ffs = (feedforward,) * n if isinstance(feedforward, float | int) else feedforward

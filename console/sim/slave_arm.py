@@ -22,6 +22,7 @@ import numpy as np
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.plant import hydraulics, leadscrew, pid
+from console.plant.delay_line import DelayLineState
 from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewState
 from console.plant.pid import PIDParams, PIDState
 
@@ -61,6 +62,8 @@ class SlaveArm:
         self._screws_f: tuple | None = None
         self._servo: PIDState | None = None
         self._servo_f: tuple | None = None
+        self._hydro: hydraulics.HydraulicState | None = None
+        self._hydro_f: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -80,7 +83,7 @@ class SlaveArm:
         # The gross stage's last solved pose and the joint state it belongs to (see _stage_seed).
         self._stage: slave_kin.ParallelJoints | None = None
         self._stage_of: slave_kin.SlaveJoints | None = None
-        self._hydro_rate = np.zeros(2)
+        self._hydro_rate = (0.0, 0.0)
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
@@ -98,10 +101,11 @@ class SlaveArm:
         self.target = np.asarray(actuators_setpoint, dtype=float)
 
     def actuator_velocity(self) -> np.ndarray:
-        return np.array([*self._screw_floats()[3], *self._hydro_rate.tolist()])
+        return np.array([*self._screw_floats()[3], *self._hydro_rate])
 
-    # The servo and screw states live as floats between ticks (their float steps need no arrays); the
-    # public ``servo_state`` and ``screws`` are built from them when read, and may be assigned.
+    # The servo, screw and hydraulic states live as floats between ticks (their float steps need no
+    # arrays); the public ``servo_state``, ``screws`` and ``hydro`` are built from them when read, and may
+    # be assigned.
     @property
     def screws(self) -> LeadScrewState:
         if self._screws is None:
@@ -121,6 +125,28 @@ class SlaveArm:
     @servo_state.setter
     def servo_state(self, value: PIDState) -> None:
         self._servo, self._servo_f = value, None
+
+    @property
+    def hydro(self) -> hydraulics.HydraulicState:
+        if self._hydro is None:
+            in_flight, head, position = self._hydro_f
+            buffer = np.array(in_flight, dtype=float).reshape(len(in_flight), len(position)).T.copy()
+            self._hydro = hydraulics.HydraulicState(DelayLineState(buffer, head), np.array(position))
+        return self._hydro
+
+    @hydro.setter
+    def hydro(self, value: hydraulics.HydraulicState) -> None:
+        self._hydro, self._hydro_f = value, None
+
+    def _hydro_floats(self) -> tuple | None:
+        """``(in_flight, head, position)`` of :func:`hydraulics.step_lists`; None for a batched state."""
+        if self._hydro_f is None:
+            (buffer, head), position = self._hydro
+            buffer, position = np.asarray(buffer, dtype=float), np.asarray(position, dtype=float)
+            if position.ndim != 1 or buffer.shape[:1] != position.shape:
+                return None
+            self._hydro_f = ([tuple(c) for c in buffer.T.tolist()], int(head), tuple(position.tolist()))
+        return self._hydro_f
 
     def _screw_floats(self) -> tuple:
         if self._screws_f is None:
@@ -148,6 +174,22 @@ class SlaveArm:
         self._screws, self._screws_f = None, l_out[:4]
         return True
 
+    def _step_hydraulics(self, command: tuple[float, float, float]) -> tuple[float, ...] | None:
+        """The hydraulic lines on floats (:func:`hydraulics.step_lists`): the new positions, or None when the
+        parameters or the state have no float form (then :meth:`step` uses the array step)."""
+        state = self._hydro_floats()
+        if state is None or len(state[2]) != 3:
+            return None
+        in_flight, head, before = state
+        out = hydraulics.step_lists(self.hydraulic_params, in_flight, head, before, command, self.dt_s)
+        if out is None:
+            return None
+        head, y, _ = out
+        self._hydro, self._hydro_f = None, (in_flight, head, y)
+        dt = self.dt_s
+        self._hydro_rate = ((y[0] - before[0]) / dt, (y[1] - before[1]) / dt)
+        return y
+
     def step(self) -> None:
         target = self.target
         t = np.asarray(target, dtype=float).tolist()
@@ -158,12 +200,14 @@ class SlaveArm:
             self.screws, _ = leadscrew.step(
                 self.screw_params, self.screws, LeadScrewInputs(out.u_si, np.zeros(4)), self.dt_s
             )
-        wrist_cmd = np.array([t[4], t[5], self.setpoint.gripper_opening_m])
-        before = self.hydro.position_si
-        self.hydro, hout = hydraulics.step(self.hydraulic_params, self.hydro, wrist_cmd, self.dt_s)
-        self._hydro_rate = (hout.position_si[:2] - before[:2]) / self.dt_s
+        wrist_cmd = (t[4], t[5], float(self.setpoint.gripper_opening_m))
+        y = self._step_hydraulics(wrist_cmd)
+        if y is None:
+            before = self.hydro.position_si
+            self.hydro, hout = hydraulics.step(self.hydraulic_params, self.hydro, wrist_cmd, self.dt_s)
+            self._hydro_rate = tuple(((hout.position_si[:2] - before[:2]) / self.dt_s).tolist())
+            y = hout.position_si.tolist()
         x = self._screw_floats()[2]
-        y = hout.position_si.tolist()
         try:
             joints, stage = slave_kin.parallel_forward_kinematics_from(
                 (x[0], x[1], x[2], x[3], y[0], y[1]), self._stage_seed(), self.geometry, y[2]
@@ -184,7 +228,9 @@ class SlaveArm:
 
     @property
     def actuators_measured(self) -> list[float]:
-        return [*self._screw_floats()[2], *self.hydro.position_si[:2].tolist()]
+        y = self._hydro_floats()
+        wrist = y[2][:2] if y is not None else self.hydro.position_si[:2].tolist()
+        return [*self._screw_floats()[2], *wrist]
 
     @property
     def actuators_setpoint(self) -> list[float]:

@@ -204,3 +204,25 @@ def test_float_path_equals_the_array_path(rate_limit):
         np.testing.assert_array_equal(fast.position_si, ref.position_si)
         np.testing.assert_array_equal(fast_out.at_stop, ref_out.at_stop)
         np.testing.assert_array_equal(fast.in_flight.buffer, ref.in_flight.buffer)
+
+
+@pytest.mark.parametrize("dt", [1e-3, 0.2])  # 35 samples of delay, and none
+@pytest.mark.parametrize("rate_limit", [(math.inf,) * 3, hydraulics.TABLE_2_3_RATE_LIMIT_SI])
+def test_step_lists_equals_the_array_step_and_keeps_the_delay_line_layout(rate_limit, dt):
+    params = dataclasses.replace(P, rate_limit_si=rate_limit)
+    rng = np.random.default_rng(14)
+    ref = hydraulics.init(params, dt, np.array([0.1, -0.2, 0.003]))
+    in_flight = [tuple(c) for c in ref.in_flight.buffer.T.tolist()]
+    head, position = ref.in_flight.head, tuple(ref.position_si.tolist())
+    assert len(in_flight) == hydraulics.delay_samples(params, dt)
+    for _ in range(500):
+        u = tuple((rng.uniform(-1.5, 1.5, 3) * np.array([1.0, 2.0, 0.01])).tolist())
+        ref, ref_out = hydraulics.step(params, ref, np.array(u), dt)
+        head, position, at_stop = hydraulics.step_lists(params, in_flight, head, position, u, dt)
+        assert position == tuple(ref.position_si.tolist())
+        assert at_stop == tuple(ref_out.at_stop.tolist())
+        assert head == ref.in_flight.head
+        buffer = np.array(in_flight).T.reshape(ref.in_flight.buffer.shape)  # (3, N), also for N = 0
+        np.testing.assert_array_equal(buffer, ref.in_flight.buffer)
+    arrays = dataclasses.replace(params, position_min_si=np.array(params.position_min_si))
+    assert hydraulics.step_lists(arrays, in_flight, head, position, u, dt) is None
