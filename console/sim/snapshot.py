@@ -7,7 +7,7 @@ renamed. ``TypedDict`` declarations below document it; :func:`check_snapshot` as
 
 from __future__ import annotations
 
-from typing import NotRequired, TypedDict, get_type_hints, is_typeddict
+from typing import NotRequired, TypedDict, get_args, get_origin, get_type_hints, is_typeddict
 
 #: Operating states, after CRTK/dVRK (``mode`` field).
 MODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
@@ -87,7 +87,11 @@ def check_snapshot(snap: dict) -> None:
 
 def _check(value: dict, spec: type, path: str) -> None:
     assert isinstance(value, dict), f"{path} must be an object"
-    for key, typ in get_type_hints(spec).items():
+    for key, typ in get_type_hints(spec, include_extras=True).items():
+        if get_origin(typ) is NotRequired:
+            if key not in value:
+                continue
+            typ = get_args(typ)[0]
         assert key in value, f"{path}.{key} missing"
         if is_typeddict(typ):
             _check(value[key], typ, f"{path}.{key}")
