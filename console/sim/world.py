@@ -33,7 +33,7 @@ from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
-from console.safety.multidof import filter_cartesian
+from console.safety.multidof import filter_cartesian_floats
 from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
@@ -421,10 +421,14 @@ class World:
         if not self.config.safety.enabled:
             return f_cmd, False
         # The law works along the inward normal of the nearest tissue point.
-        inward = -self.contact.normal
-        if not np.all(np.isfinite(inward)) or np.linalg.norm(inward) < 0.5:
+        nx, ny, nz = self.contact.normal.tolist()
+        if (
+            not (math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz))
+            or nx * nx + ny * ny + nz * nz < 0.25
+        ):
             return f_cmd, False
-        f, self.safety_state, intervened = filter_cartesian(
+        inward = (-nx, -ny, -nz)
+        f, self.safety_state, intervened = filter_cartesian_floats(
             self._safety_params(),
             self.safety_state,
             self.v_s,
@@ -434,12 +438,16 @@ class World:
             self.params.dt_s,
             release=self._operator_leaves(),
         )
-        if bool(intervened) and not self.safety_active:
-            f_n = float(max(-self.f_tissue @ inward, 0.0))
+        if intervened and not self.safety_active:
+            ft = self.f_tissue.tolist()
+            f_n = max(-(ft[0] * inward[0] + ft[1] * inward[1] + ft[2] * inward[2]), 0.0)
+            f_cmd_n = float(f_cmd @ np.array(inward))
+            f_applied_n = f[0] * inward[0] + f[1] * inward[1] + f[2] * inward[2]
+            v_n = float(self.v_s @ np.array(inward))
             self._log(Event(self.t_s, "force_bound", "force bound overrides the command",
-                            {"f_cmd_n": float(f_cmd @ inward), "f_applied_n": float(f @ inward),
-                             "v_normal_m_s": float(self.v_s @ inward), "f_normal_n": f_n}))  # fmt: skip
-        return f, bool(intervened)
+                            {"f_cmd_n": f_cmd_n, "f_applied_n": f_applied_n, "v_normal_m_s": v_n,
+                             "f_normal_n": f_n}))  # fmt: skip
+        return np.array(f), intervened
 
     def _operator_leaves(self) -> bool:
         """The operator lifts the tool off on purpose: the contact phase (``F_min`` held) ends.
@@ -473,10 +481,11 @@ class World:
         else:
             self.workspace_limit = None
         self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
-        measured = self._measured_now()
-        command = monitor_mod.Command(command_time_s, np.array(self.slave.actuators_setpoint), x_new)
-        out, self.monitor_state = monitor_mod.monitor_step(
-            self.monitor_limits, self.monitor_state, self.t_s, self.params.dt_s, command, measured,
+        s = self.slave
+        out, self.monitor_state = monitor_mod.monitor_step_floats(
+            self.monitor_limits, self.monitor_state, self.t_s, self.params.dt_s,
+            command_time_s, s.actuators_setpoint, x_new,
+            s.actuators_measured, s.actuator_velocity(), s.T_measured[:3, 3], self.f_tissue,
             estop_pressed=self.estop_requested, reset=self.reset_requested,
         )  # fmt: skip
         self.estop_requested = self.reset_requested = False
