@@ -93,9 +93,26 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
     t3 = (pmx * nmx + pmy * nmy + pmz * nmz) / (nmz * c1 * c2 + nmx * c2 * s1 - nmy * s2)  # (3.30)
     t5 = math.atan2(nmx * c1 - nmz * s1, math.hypot(nmy, k))  # (3.31)-(3.33)
     t4 = t24 - t2
-    R, W = platform_pose(t1, t2, t3, t4, t5)
-    l1 = _length(R, W, geometry.s1w_m, geometry.p_o1m_m)  # (3.34)
-    l2 = _length(R, W, geometry.s2w_m, geometry.p_o2m_m)  # (3.35)
+    # platform_pose(t1, t2, t3, t4, t5) written out with the cos and sin of t1, t2 above (the same
+    # values); cos(t2 + t4) is not cos(t24) to the bit, so it is taken as platform_pose takes it.
+    c5, s5 = math.cos(t5), math.sin(t5)
+    cS, sS = math.cos(t2 + t4), math.sin(t2 + t4)
+    R0, R1, R2 = c1 * c5 - s1 * cS * s5, s1 * sS, c1 * s5 + s1 * cS * c5
+    R3, R4, R5 = sS * s5, cS, -sS * c5
+    R6, R7, R8 = -s1 * c5 - c1 * cS * s5, c1 * sS, c1 * cS * c5 - s1 * s5
+    W0, W1, W2 = t3 * s1 * c2, -t3 * s2, t3 * c1 * c2
+    (sx, sy, sz), (bx, by, bz) = geometry.s1w_m, geometry.p_o1m_m
+    l1 = math.sqrt(
+        (W0 + R0 * sx + R1 * sy + R2 * sz - bx) ** 2
+        + (W1 + R3 * sx + R4 * sy + R5 * sz - by) ** 2
+        + (W2 + R6 * sx + R7 * sy + R8 * sz - bz) ** 2
+    )  # (3.34)
+    (sx, sy, sz), (bx, by, bz) = geometry.s2w_m, geometry.p_o2m_m
+    l2 = math.sqrt(
+        (W0 + R0 * sx + R1 * sy + R2 * sz - bx) ** 2
+        + (W1 + R3 * sx + R4 * sy + R5 * sz - by) ** 2
+        + (W2 + R6 * sx + R7 * sy + R8 * sz - bz) ** 2
+    )  # (3.35)
     # (3.36): alpha = g_mw^-1 g_mf R_ball e_x, the shaft's x axis in W.
     ex, ey, ez = Rb[0], Rb[3], Rb[6]
     mx, my, mz = (
@@ -103,8 +120,8 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
         r10 * ex + r11 * ey + r12 * ez,
         r20 * ex + r21 * ey + r22 * ez,
     )
-    ax = R[0] * mx + R[3] * my + R[6] * mz
-    ay = R[1] * mx + R[4] * my + R[7] * mz
+    ax = R0 * mx + R3 * my + R6 * mz
+    ay = R1 * mx + R4 * my + R7 * mz
     return ParallelJoints(t1, t2, t3, t4, t5, l1, l2, math.atan2(ay, ax))  # (3.37)
 
 

@@ -217,12 +217,13 @@ def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = Non
     References: Cavusoglu 1997, eqs. (3.1)-(3.3).
     """
     geom = _geometry(geometry)
-    serial = [float(v) for v in joints.serial]
+    serial = tuple(map(float, joints.serial))
     check_finite("serial joints", serial)
     R, p = serial_forward(serial, geom.gripper_offset_m)
+    # One flat sequence: numpy builds it faster than four nested rows.
     return np.array(
-        [[R[0], R[1], R[2], p[0]], [R[3], R[4], R[5], p[1]], [R[6], R[7], R[8], p[2]], [0.0, 0.0, 0.0, 1.0]]
-    )
+        (R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0)
+    ).reshape(4, 4)
 
 
 def parallel_joints(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> ParallelJoints:
@@ -275,7 +276,7 @@ def parallel_forward_kinematics_from(
 
 
 def _actuators(actuators, gripper_opening_m: float, geom: SlaveGeometry) -> tuple[SlaveActuators, float]:
-    act = SlaveActuators(*(float(v) for v in actuators))
+    act = SlaveActuators._make(map(float, actuators))
     check_finite("actuators", act)
     return act, _check_gripper(gripper_opening_m, geom.limits)
 
