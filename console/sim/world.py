@@ -210,7 +210,7 @@ class World:
     def _safety_params(self) -> SafetyParams:
         """The force bound's parameters, rebuilt (and validated) only when the config's bounds change."""
         key = self.config.safety
-        if self._safety_cache is None or self._safety_cache[0] != key:
+        if self._safety_cache is None or (self._safety_cache[0] is not key and self._safety_cache[0] != key):
             self._safety_cache = (key, self._build_safety_params())
         return self._safety_cache[1]
 
@@ -461,8 +461,8 @@ class World:
         if not bool(self.safety_state.in_contact):
             return False  # nothing to release: spare the surface query (a mesh query is not free)
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
-        gap = self.surface.signed_distance(x_m).distance_m
-        return bool(np.all(np.isfinite(gap)) and gap > RELEASE_MARGIN_M)
+        gap = float(self.surface.signed_distance(x_m).distance_m)
+        return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
         T = np.eye(4)

@@ -20,6 +20,8 @@ output offset fades. Sign convention: see :mod:`console.teleop.controllers._base
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -69,8 +71,13 @@ def _step(rt: SideRuntime, fn, local: Local, msg: np.ndarray, dt: float, tau_s: 
     offset = rt.last_force - f_new if rt.rebase else rt.offset
     force = f_new + offset
     out[..., F_ACT] = force
-    decay = np.exp(-dt / tau_s)
-    return force, out, SideRuntime(rt.ctrl, rt.gains, state, offset * decay, force, False)
+    return force, out, SideRuntime(rt.ctrl, rt.gains, state, offset * _decay(dt, tau_s), force, False)
+
+
+@functools.lru_cache(maxsize=16)
+def _decay(dt: float, tau_s: float) -> float:
+    """The offset's fade over one sample (the same few (dt, tau) pairs every sample)."""
+    return math.exp(-dt / tau_s)
 
 
 def master_step(rt: SideRuntime, local: Local, msg: np.ndarray, dt: float, tau_s: float = TRANSFER_TAU_S):
