@@ -23,6 +23,7 @@ from console.kinematics._slave_parallel import (
     ParallelJoints,
     _solve4,
 )
+from console.kinematics._slave_serial import ball_joint_angles
 from console.kinematics.limits import WorkspaceError
 
 _cos, _sin, _sqrt, _isnan, _isfinite = math.cos, math.sin, math.sqrt, math.isnan, math.isfinite
@@ -46,12 +47,13 @@ class SolvedStage(ParallelJoints):
     """The stage joints a solve returned, with what a later solve from them may reuse: ``exact`` (Newton
     converged, so the same lead-screw lengths from here give these joints back), the shaft frame before
     the tool roll ``(n_f, d, x_f, y_f)`` (independent of the roll, as the platform is), the shaft
-    ``(n_f, d, Rb)`` and the geometry solved in. Still a :class:`ParallelJoints`: equal to one with the
-    same values."""
+    ``(n_f, d, Rb)``, its ball-joint angles ``(t1, t2, t3)`` and the geometry solved in. Still a
+    :class:`ParallelJoints`: equal to one with the same values."""
 
     exact: bool
     frame: tuple
     shaft: tuple
+    ball: tuple[float, float, float]
     geometry: SlaveGeometry
 
 
@@ -67,6 +69,7 @@ def _solved(x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, g
     )  # fmt: skip
     stage = SolvedStage(x[0], x[1], t3, x[2], x[3], l1, l2, t6)
     stage.exact, stage.frame, stage.shaft, stage.geometry = exact, frame, (n_f, d, Rb), geometry
+    stage.ball = ball_joint_angles(Rb)
     return stage
 
 

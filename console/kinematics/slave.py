@@ -150,9 +150,15 @@ def _pose_rows(T) -> list[list[float]]:
 
 
 def _check_stage(pj: ParallelJoints, lim: SlaveLimits) -> None:
-    for name, value in (("t_p3_m", pj.t_p3_m), ("l1_m", pj.l1_m), ("l2_m", pj.l2_m)):
-        check_range(name, value, lim.lead_screw_min_m, lim.lead_screw_max_m)
-    check_range("tool_roll_rad", pj.t_p6_rad, lim.tool_roll_min_rad, lim.tool_roll_max_rad)
+    _check_actuated(pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad, lim)
+
+
+def _check_actuated(t3: float, l1: float, l2: float, t6: float, lim: SlaveLimits) -> None:
+    lo, hi = lim.lead_screw_min_m, lim.lead_screw_max_m
+    check_range("t_p3_m", t3, lo, hi)
+    check_range("l1_m", l1, lo, hi)
+    check_range("l2_m", l2, lo, hi)
+    check_range("tool_roll_rad", t6, lim.tool_roll_min_rad, lim.tool_roll_max_rad)
 
 
 def _check_shaft(n_f, d: float, lim: SlaveLimits) -> None:
@@ -285,13 +291,15 @@ def _solve_stage(act: SlaveActuators, start, geom: SlaveGeometry, opening: float
     lim = geom.limits
     t3, l1, l2, t6 = act.t_p3_m, act.l1_m, act.l2_m, act.t_p6_rad
     pj = _slave_stage.reuse(start, t3, l1, l2, t6, geom)  # the lead screws did not move since ``start``
-    if pj is not start:  # (``start`` itself passed this check for these values when it was solved)
-        _check_stage(ParallelJoints(*start[:2], t3, *start[3:5], l1, l2, t6), lim)
+    # ``start`` returned as it is passed both checks for these values when it was solved.
+    if pj is not start:
+        _check_actuated(t3, l1, l2, t6, lim)
     if pj is None:
         pj = _slave_stage.solve_stage(t3, l1, l2, t6, (start[0], start[1], start[3], start[4]), geom)
-    n_f, d, Rb = pj.shaft
-    _check_shaft(n_f, d, lim)
-    t1, t2, t3 = ball_joint_angles(Rb)
+    n_f, d, _ = pj.shaft
+    if pj is not start:
+        _check_shaft(n_f, d, lim)
+    t1, t2, t3 = pj.ball
     return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening), pj
 
 

@@ -350,10 +350,16 @@ def test_parallel_fk_from_a_solved_stage_with_still_screws_equals_a_new_solve(jo
     """Same lead screws, new wrist, gripper and maybe tool roll: the joint state a solve gives, to the bit."""
     _, stage = slave.parallel_forward_kinematics_from(joints.actuators, slave.parallel_joints(joints))
     act = joints.actuators._replace(t_s5_rad=t5, t_s6_rad=t6, t_p6_rad=joints.actuators.t_p6_rad + roll)
-    seeds = (stage, slave.ParallelJoints(*stage))  # reused, and solved from the same point
-    (reused, next_seed), (solved, again) = (
-        slave.parallel_forward_kinematics_from(act, seed, gripper_opening_m=opening) for seed in seeds
-    )
+    try:  # solved from the same point
+        solved, again = slave.parallel_forward_kinematics_from(
+            act, slave.ParallelJoints(*stage), gripper_opening_m=opening
+        )
+    except WorkspaceError as exc:  # the roll left its range: refused the same way
+        with pytest.raises(WorkspaceError) as err:
+            slave.parallel_forward_kinematics_from(act, stage, gripper_opening_m=opening)
+        assert err.value.limit == exc.limit
+        return
+    reused, next_seed = slave.parallel_forward_kinematics_from(act, stage, gripper_opening_m=opening)
     assert reused == solved and tuple(next_seed) == tuple(again)
     assert (next_seed is stage) == (act.t_p6_rad == stage.t_p6_rad)
 
