@@ -57,6 +57,7 @@ RELEASE_MARGIN_M = 0.002
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _R_MASTER_FULCRUM = np.ascontiguousarray(R_FULCRUM_MASTER.T)
+_EYE4 = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -465,7 +466,7 @@ class World:
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
-        T = np.eye(4)
+        T = _EYE4.copy()  # a new pose each tick: the slave keeps it as its setpoint
         T[:3, :3] = R_cmd
         T[:3, 3] = x_new
         limit = self.slave.solve(T, gripper_m)
