@@ -102,7 +102,7 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     """
     (s1x, s1y, s1z, o1x, o1y, o1z, s2x, s2y, s2z, o2x, o2y, o2z,
      m00, m01, m02, m10, m11, m12, m20, m21, m22, fx, fy, fz, pwy, arm) = _constants(geometry)  # fmt: skip
-    b1, b2, b4, b5 = (float(v) for v in seed)  # the accepted iterate
+    b1, b2, b4, b5 = map(float, seed)  # the accepted iterate
     q1, q2, q4, q5 = b1, b2, b4, b5  # the point evaluated
     h1 = h2 = h4 = h5 = 0.0  # the step from the accepted iterate
     base_worst = math.inf

@@ -40,7 +40,7 @@ from console.kinematics._slave_serial import (
     serial_forward,
     wrist_angles,
 )
-from console.kinematics.limits import SlaveLimits, WorkspaceError, check_finite, check_range
+from console.kinematics.limits import LIMIT_TOL, SlaveLimits, WorkspaceError, check_finite, check_range
 
 __all__ = [
     "DEFAULT_GEOMETRY_PATH",
@@ -149,12 +149,30 @@ def _pose_rows(T) -> list[list[float]]:
     return rows
 
 
+# The checks run several times every tick: one chained comparison decides the usual in-range case, and
+# only a value out of range goes through check_range (in the same order), which raises its error.
+
+
+def _finite(name: str, values) -> None:
+    """:func:`check_finite`, the sum deciding the usual case: a NaN or an infinity makes it non-finite."""
+    if not math.isfinite(sum(values)):
+        check_finite(name, values)
+
+
 def _check_stage(pj: ParallelJoints, lim: SlaveLimits) -> None:
     _check_actuated(pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad, lim)
 
 
 def _check_actuated(t3: float, l1: float, l2: float, t6: float, lim: SlaveLimits) -> None:
     lo, hi = lim.lead_screw_min_m, lim.lead_screw_max_m
+    a, b = lo - LIMIT_TOL, hi + LIMIT_TOL
+    if (
+        a <= t3 <= b
+        and a <= l1 <= b
+        and a <= l2 <= b
+        and lim.tool_roll_min_rad - LIMIT_TOL <= t6 <= lim.tool_roll_max_rad + LIMIT_TOL
+    ):
+        return
     check_range("t_p3_m", t3, lo, hi)
     check_range("l1_m", l1, lo, hi)
     check_range("l2_m", l2, lo, hi)
@@ -163,11 +181,18 @@ def _check_actuated(t3: float, l1: float, l2: float, t6: float, lim: SlaveLimits
 
 def _check_shaft(n_f, d: float, lim: SlaveLimits) -> None:
     cone = math.atan2(math.hypot(n_f[0], n_f[1]), n_f[2])
+    if (
+        0.0 - LIMIT_TOL <= cone <= lim.cone_half_angle_rad + LIMIT_TOL
+        and lim.insertion_min_m - LIMIT_TOL <= d <= lim.insertion_max_m + LIMIT_TOL
+    ):
+        return
     check_range("cone_half_angle_rad", cone, 0.0, lim.cone_half_angle_rad)
     check_range("insertion_m", d, lim.insertion_min_m, lim.insertion_max_m)
 
 
 def _check_gripper(opening: float, lim: SlaveLimits) -> float:
+    if lim.gripper_opening_min_m - LIMIT_TOL <= opening <= lim.gripper_opening_max_m + LIMIT_TOL:
+        return float(opening)  # in range, so finite
     check_finite("gripper_opening_m", [opening])
     return check_range(
         "gripper_opening_m", float(opening), lim.gripper_opening_min_m, lim.gripper_opening_max_m
@@ -224,7 +249,7 @@ def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = Non
     """
     geom = _geometry(geometry)
     serial = tuple(map(float, joints.serial))
-    check_finite("serial joints", serial)
+    _finite("serial joints", serial)
     R, p = serial_forward(serial, geom.gripper_offset_m)
     # One flat sequence: numpy builds it faster than four nested rows.
     return np.array(
@@ -277,13 +302,13 @@ def parallel_forward_kinematics_from(
     """
     geom = _geometry(geometry)
     act, opening = _actuators(actuators, gripper_opening_m, geom)
-    check_finite("start", start)
+    _finite("start", start)
     return _solve_stage(act, start, geom, opening)
 
 
 def _actuators(actuators, gripper_opening_m: float, geom: SlaveGeometry) -> tuple[SlaveActuators, float]:
     act = SlaveActuators._make(map(float, actuators))
-    check_finite("actuators", act)
+    _finite("actuators", act)
     return act, _check_gripper(gripper_opening_m, geom.limits)
 
 

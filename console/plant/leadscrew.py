@@ -363,4 +363,5 @@ def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque
         eng_col.append(engaged)
         gap_col.append(x_m_new - x_l_new)
         stop_col.append(at_stop)
-    return tuple(tuple(c) for c in cols)
+    return (tuple(xm_col), tuple(vm_col), tuple(xl_col), tuple(vl_col), tuple(tau_col), tuple(sat_col),
+            tuple(eng_col), tuple(gap_col), tuple(stop_col))  # fmt: skip

@@ -210,4 +210,4 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
         us_col.append(u_star)
         s_col.append(high or low)
         e_col.append(e)
-    return tuple(tuple(c) for c in cols)
+    return tuple(i_col), tuple(d_col), tuple(y_col), tuple(u_col), tuple(us_col), tuple(s_col), tuple(e_col)
