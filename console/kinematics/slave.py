@@ -126,16 +126,18 @@ def _geometry(geometry: SlaveGeometry | None) -> SlaveGeometry:
     return default_slave_geometry() if geometry is None else geometry
 
 
-def _pose_rows(T) -> list[list[float]]:
+def _pose(T) -> tuple[tuple[float, ...], tuple[float, float, float]]:
+    """Rotation (row-major) and position of a 4x4 pose, checked finite, orthonormal and rigid."""
     if isinstance(T, np.ndarray) and T.shape == (4, 4):  # the loop's case: no per-row checks needed
         rows = T.tolist()
     else:
         rows = T.tolist() if isinstance(T, np.ndarray) else [list(map(float, r)) for r in T]
         if len(rows) != 4 or any(len(r) != 4 for r in rows):
             raise ValueError("T_fulcrum_tool: shape should be (4, 4)")
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
-    # One sum is NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either).
-    if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2]) + sum(last)):
+    (a, b, c, x), (d, e, f, y), (g, h, i, z), (l0, l1, l2, l3) = rows
+    # NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either); row by row,
+    # as sum() of each row would add them.
+    if not math.isfinite((a + b + c + x) + (d + e + f + y) + (g + h + i + z) + (l0 + l1 + l2 + l3)):
         raise ValueError(f"T_fulcrum_tool must be finite, got {rows!r}")
     err = max(
         abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
@@ -144,9 +146,9 @@ def _pose_rows(T) -> list[list[float]]:
     if err > ORTHONORMAL_TOL:
         raise ValueError("T_fulcrum_tool: rotation part is not orthonormal")
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if det < 0 or max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > ORTHONORMAL_TOL:
+    if det < 0 or max(abs(l0), abs(l1), abs(l2), abs(l3 - 1.0)) > ORTHONORMAL_TOL:
         raise ValueError("T_fulcrum_tool: not a rigid transform (last row or handedness)")
-    return rows
+    return (a, b, c, d, e, f, g, h, i), (x, y, z)
 
 
 # The checks run several times every tick: one chained comparison decides the usual in-range case, and
@@ -157,10 +159,6 @@ def _finite(name: str, values) -> None:
     """:func:`check_finite`, the sum deciding the usual case: a NaN or an infinity makes it non-finite."""
     if not math.isfinite(sum(values)):
         check_finite(name, values)
-
-
-def _check_stage(pj: ParallelJoints, lim: SlaveLimits) -> None:
-    _check_actuated(pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad, lim)
 
 
 def _check_actuated(t3: float, l1: float, l2: float, t6: float, lim: SlaveLimits) -> None:
@@ -219,11 +217,10 @@ def inverse_kinematics(
     """
     geom = _geometry(geometry)
     lim = geom.limits
-    rows = _pose_rows(T_fulcrum_tool)
+    R, p = _pose(T_fulcrum_tool)
     opening = _check_gripper(gripper_opening_m, lim)
-    R = (*rows[0][:3], *rows[1][:3], *rows[2][:3])
     g = geom.gripper_offset_m
-    p_w = (rows[0][3] - g * R[2], rows[1][3] - g * R[5], rows[2][3] - g * R[8])
+    p_w = (p[0] - g * R[2], p[1] - g * R[5], p[2] - g * R[8])
     t4 = math.sqrt(p_w[0] ** 2 + p_w[1] ** 2 + p_w[2] ** 2)  # (3.5)
     if t4 < max(0.5 * lim.insertion_min_m, 1e-9):  # too short to give a shaft direction
         raise WorkspaceError("insertion_m", t4, lim.insertion_min_m, lim.insertion_max_m)
@@ -233,12 +230,10 @@ def inverse_kinematics(
     Rb = ball_joint_rotation(R, t5, t6)  # (3.10)
     t1, t2, t3 = ball_joint_angles(Rb)
     pj = parallel_inverse((Rb[2], Rb[5], Rb[8]), t4, Rb, geom)  # (3.11): n_f = R_ball e_z
-    _check_stage(pj, lim)
-    return SlaveJoints(
-        SerialJoints(t1, t2, t3, t4, t5, t6),
-        SlaveActuators(pj.t_p3_m, pj.l1_m, pj.l2_m, pj.t_p6_rad, t5, t6),
-        opening,
-    )
+    _, _, t_p3, _, _, l1, l2, t_p6 = pj
+    _check_actuated(t_p3, l1, l2, t_p6, lim)
+    serial = SerialJoints(t1, t2, t3, t4, t5, t6)
+    return SlaveJoints(serial, SlaveActuators(t_p3, l1, l2, t_p6, t5, t6), opening)
 
 
 def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> np.ndarray:
