@@ -12,6 +12,7 @@ References: Cavusoglu 1997 section 5.2.1-5.2.2; Kim, Hannaford & Bejczy 1992.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -35,7 +36,8 @@ def _slave(tag):
         kc, bc = gains["kc_n_per_m"], gains["bc_n_s_per_m"]
         v_c = (local.f - kc * state.x_c) / bc
         f_s = slave_pd(gains, local, msg, state.x_c, v_c)
-        a = np.exp(-kc * dt / bc)
+        decay = -kc * dt / bc
+        a = math.exp(decay) if type(decay) is float else np.exp(decay)  # scalar gains: no array round trip
         x_c = a * state.x_c + (1.0 - a) * local.f / kc
         return f_s, pack(local, f_s, tag), SlaveState(x_c)
 
