@@ -76,7 +76,7 @@ class ItpSlave(SlaveArm):
         self._ring_joints: list = [None] * RING
         self._meas = np.array(self.actuators_setpoint)
         self._meas_v = np.zeros(6)
-        self._meas_t_ns = 0
+        self._meas_seq = -1  # sequence of the setpoint _meas holds
         if feedback:
             deadline = time.monotonic() + connect_wait_s
             while time.monotonic() < deadline and self._last_rx_ns is None:
@@ -214,10 +214,13 @@ class ItpSlave(SlaveArm):
         i = sequence % RING
         if self._ring_seq[i] != sequence:
             return  # acknowledges a packet older than the ring: nothing to show
-        t = self.stats.sent_time_ns(sequence)
         act = self._ring_act[i]
-        if self._meas_t_ns and t > self._meas_t_ns:
-            self._meas_v = (act - self._meas) / ((t - self._meas_t_ns) * 1e-9)
-        self._meas, self._meas_t_ns = act.copy(), t
+        # One u packet per loop tick: the setpoints it acknowledges are dt_s apart in the loop's own time,
+        # whenever they were sent. (Dividing by the wall-clock gap between sends would turn a loop catching
+        # up after a stall, two packets microseconds apart, into a velocity spike and a monitor e-stop.)
+        ticks = sequence - self._meas_seq
+        if self._meas_seq >= 0 and ticks > 0:
+            self._meas_v = (act - self._meas) / (ticks * self.dt_s)
+        self._meas, self._meas_seq = act.copy(), sequence
         self.joints = self._ring_joints[i]
         self.T_measured = self._ring_T[i].copy()

@@ -156,3 +156,24 @@ def test_emulated_itp_master_moves_the_console():
     assert np.linalg.norm(w.master.position_m - goal) < 0.002  # the remote handle's motion, through ITP
     assert np.linalg.norm(tip(w) - home_tip) > 0.002  # the slave followed
     assert code == 0 and stats["rx"] > 500  # the console's v_structs reached the remote master
+
+
+def test_itp_slave_velocity_is_per_loop_tick_however_fast_the_packets_went():
+    from console.link.itp_slave import ItpSlave
+
+    T_home = np.eye(4)
+    T_home[:3, 3] = [0.0, 0.0, 0.10]
+    s = ItpSlave("127.0.0.1", udp_port(), dt_s=1e-3, T_home=T_home, feedback=False)
+    try:
+        acts = []
+        for dz in (0.0, 1e-4, 3e-4):  # three ticks sent back to back, microseconds apart
+            T = T_home.copy()
+            T[2, 3] += dz
+            assert s.solve(T, 0.004) is None
+            s.apply(s.actuators_setpoint)
+            s.step()
+            acts.append(np.array(s.actuators_measured))
+        assert np.allclose(s.actuator_velocity(), (acts[2] - acts[1]) / 1e-3, rtol=1e-9, atol=1e-12)
+        assert np.max(np.abs(s.actuator_velocity())) < 1.0  # 0.2 mm per tick: 0.2 m/s at most, no spike
+    finally:
+        s.close()
