@@ -44,30 +44,43 @@ def wrist_angles(
     bz = -(R[2] * px + R[5] * py + R[8] * pz)
     rho = math.hypot(bx, by)
     t5 = math.atan2(rho, -bz)
+    lim, tol = limits, LIMIT_TOL
+    p_lo, p_hi = lim.wrist_pitch_min_rad - tol, lim.wrist_pitch_max_rad + tol
+    r_lo, r_hi = lim.wrist_roll_min_rad - tol, lim.wrist_roll_max_rad + tol
+    # The two branches written out (no candidate lists, no min() with a key: this runs every tick); ties
+    # and NaN keys go to the first branch, as min() would send them.
     if rho <= WRIST_SINGULAR_M:
         t6 = previous[1] if previous is not None else 0.0
-        candidates = [(t5, t6)]
-    else:
-        t6 = math.atan2(-by, bx)
-        candidates = [(t5, t6), (-t5, _wrap(t6 + math.pi))]
-    lim, tol = limits, LIMIT_TOL
-    ok = [
-        c
-        for c in candidates
-        if lim.wrist_pitch_min_rad - tol <= c[0] <= lim.wrist_pitch_max_rad + tol
-        and lim.wrist_roll_min_rad - tol <= c[1] <= lim.wrist_roll_max_rad + tol
-    ]
-    if not ok:
-        # Report the limit that fails on the branch with the smaller roll: the more telling one.
-        t5b, t6b = min(candidates, key=lambda c: abs(c[1]))
-        if not lim.wrist_pitch_min_rad - tol <= t5b <= lim.wrist_pitch_max_rad + tol:
-            raise WorkspaceError("wrist_pitch_rad", t5b, lim.wrist_pitch_min_rad, lim.wrist_pitch_max_rad)
-        raise WorkspaceError("wrist_roll_rad", t6b, lim.wrist_roll_min_rad, lim.wrist_roll_max_rad)
-    if len(ok) == 1:
-        return ok[0]
-    if previous is not None:
-        return min(ok, key=lambda c: abs(c[0] - previous[0]) + abs(c[1] - previous[1]))
-    return min(ok, key=lambda c: abs(c[1]))
+        if p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi:
+            return (t5, t6)
+        _refuse(t5, t6, lim)
+    t6 = math.atan2(-by, bx)
+    t5b, t6b = -t5, _wrap(t6 + math.pi)
+    ok = p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi
+    ok_b = p_lo <= t5b <= p_hi and r_lo <= t6b <= r_hi
+    if ok and ok_b:
+        if previous is not None:
+            p5, p6 = previous
+            take_b = abs(t5b - p5) + abs(t6b - p6) < abs(t5 - p5) + abs(t6 - p6)
+        else:
+            take_b = abs(t6b) < abs(t6)
+        return (t5b, t6b) if take_b else (t5, t6)
+    if ok:
+        return (t5, t6)
+    if ok_b:
+        return (t5b, t6b)
+    # Report the limit that fails on the branch with the smaller roll: the more telling one.
+    if abs(t6b) < abs(t6):
+        _refuse(t5b, t6b, lim)
+    _refuse(t5, t6, lim)
+
+
+def _refuse(t5: float, t6: float, lim: SlaveLimits) -> None:
+    """Raise the :class:`WorkspaceError` of a wrist branch outside the limits: its pitch, else its roll."""
+    tol = LIMIT_TOL
+    if not lim.wrist_pitch_min_rad - tol <= t5 <= lim.wrist_pitch_max_rad + tol:
+        raise WorkspaceError("wrist_pitch_rad", t5, lim.wrist_pitch_min_rad, lim.wrist_pitch_max_rad)
+    raise WorkspaceError("wrist_roll_rad", t6, lim.wrist_roll_min_rad, lim.wrist_roll_max_rad)
 
 
 def ball_joint_rotation(R: Rot, t5: float, t6: float) -> Rot:

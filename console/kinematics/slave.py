@@ -55,6 +55,7 @@ __all__ = [
     "SlaveLimits",
     "WorkspaceError",
     "default_slave_geometry",
+    "forward_floats",
     "forward_kinematics",
     "inverse_kinematics",
     "link_poses",
@@ -122,6 +123,19 @@ class SlaveJoints:
     gripper_opening_m: float = 0.0
 
 
+_tuple_new = tuple.__new__
+
+
+def _joints(serial: SerialJoints, actuators: SlaveActuators, opening: float) -> SlaveJoints:
+    """``SlaveJoints(serial, actuators, opening)`` with its ``__dict__`` filled: the frozen dataclass's
+    ``__init__`` pays an ``object.__setattr__`` per field (it has no ``__post_init__``), and the loop builds
+    two joint states every tick. Their fields' tuples likewise come from ``tuple.__new__``."""
+    joints = object.__new__(SlaveJoints)
+    d = joints.__dict__
+    d["serial"], d["actuators"], d["gripper_opening_m"] = serial, actuators, opening
+    return joints
+
+
 def _geometry(geometry: SlaveGeometry | None) -> SlaveGeometry:
     return default_slave_geometry() if geometry is None else geometry
 
@@ -139,14 +153,19 @@ def _pose(T) -> tuple[tuple[float, ...], tuple[float, float, float]]:
     # as sum() of each row would add them.
     if not math.isfinite((a + b + c + x) + (d + e + f + y) + (g + h + i + z) + (l0 + l1 + l2 + l3)):
         raise ValueError(f"T_fulcrum_tool must be finite, got {rows!r}")
-    err = max(
-        abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
-        abs(a * b + d * e + g * h), abs(a * c + d * f + g * i), abs(b * c + e * f + h * i),
-    )  # fmt: skip
-    if err > ORTHONORMAL_TOL:
+    # Chained comparisons rather than max() of abs(): no calls, and every entry is finite here (an overflow
+    # to inf fails them as it exceeds the tolerance).
+    tol = ORTHONORMAL_TOL
+    if not (
+        -tol <= a * a + d * d + g * g - 1.0 <= tol and -tol <= b * b + e * e + h * h - 1.0 <= tol
+        and -tol <= c * c + f * f + i * i - 1.0 <= tol and -tol <= a * b + d * e + g * h <= tol
+        and -tol <= a * c + d * f + g * i <= tol and -tol <= b * c + e * f + h * i <= tol
+    ):  # fmt: skip
         raise ValueError("T_fulcrum_tool: rotation part is not orthonormal")
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if det < 0 or max(abs(l0), abs(l1), abs(l2), abs(l3 - 1.0)) > ORTHONORMAL_TOL:
+    if det < 0 or not (
+        -tol <= l0 <= tol and -tol <= l1 <= tol and -tol <= l2 <= tol and -tol <= l3 - 1.0 <= tol
+    ):
         raise ValueError("T_fulcrum_tool: not a rigid transform (last row or handedness)")
     return (a, b, c, d, e, f, g, h, i), (x, y, z)
 
@@ -232,8 +251,8 @@ def inverse_kinematics(
     pj = parallel_inverse((Rb[2], Rb[5], Rb[8]), t4, Rb, geom)  # (3.11): n_f = R_ball e_z
     _, _, t_p3, _, _, l1, l2, t_p6 = pj
     _check_actuated(t_p3, l1, l2, t_p6, lim)
-    serial = SerialJoints(t1, t2, t3, t4, t5, t6)
-    return SlaveJoints(serial, SlaveActuators(t_p3, l1, l2, t_p6, t5, t6), opening)
+    serial = _tuple_new(SerialJoints, (t1, t2, t3, t4, t5, t6))
+    return _joints(serial, _tuple_new(SlaveActuators, (t_p3, l1, l2, t_p6, t5, t6)), opening)
 
 
 def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> np.ndarray:
@@ -245,10 +264,19 @@ def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = Non
     geom = _geometry(geometry)
     serial = tuple(map(float, joints.serial))
     _finite("serial joints", serial)
-    R, p = serial_forward(serial, geom.gripper_offset_m)
+    return forward_floats(serial, geom)
+
+
+def forward_floats(serial, geometry: SlaveGeometry) -> np.ndarray:
+    """:func:`forward_kinematics` of serial joints already known to be finite floats, e.g. those of
+    :func:`parallel_forward_kinematics_from`, whose checks imply it: the loop's measured pose, unchecked
+    again every tick."""
+    R, p = serial_forward(serial, geometry.gripper_offset_m)
     # One flat sequence: numpy builds it faster than four nested rows.
-    return np.array(
-        (R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0)
+    return np.fromiter(
+        (R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0),
+        float,
+        16,
     ).reshape(4, 4)
 
 
@@ -297,12 +325,15 @@ def parallel_forward_kinematics_from(
     """
     geom = _geometry(geometry)
     act, opening = _actuators(actuators, gripper_opening_m, geom)
-    _finite("start", start)
+    if type(start) is not _slave_stage.SolvedStage:  # a solved stage passed the acceptance: finite
+        _finite("start", start)
     return _solve_stage(act, start, geom, opening)
 
 
 def _actuators(actuators, gripper_opening_m: float, geom: SlaveGeometry) -> tuple[SlaveActuators, float]:
-    act = SlaveActuators._make(map(float, actuators))
+    act = _tuple_new(SlaveActuators, map(float, actuators))
+    if len(act) != 6:
+        SlaveActuators._make(act)  # raises its TypeError
     _finite("actuators", act)
     return act, _check_gripper(gripper_opening_m, geom.limits)
 
@@ -320,7 +351,7 @@ def _solve_stage(act: SlaveActuators, start, geom: SlaveGeometry, opening: float
     if pj is not start:
         _check_shaft(n_f, d, lim)
     t1, t2, t3 = pj.ball
-    return SlaveJoints(SerialJoints(t1, t2, t3, d, act.t_s5_rad, act.t_s6_rad), act, opening), pj
+    return _joints(_tuple_new(SerialJoints, (t1, t2, t3, d, act[4], act[5])), act, opening), pj
 
 
 def _T(R, p) -> np.ndarray:

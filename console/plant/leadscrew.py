@@ -275,20 +275,28 @@ def _step_floats(params, state, inputs, dt_s):
 _last_axes: tuple = (None, None, ())
 
 
+def axes_of(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
+    """:func:`_axes`, () for array-valued parameters; the last answer kept by identity, as hashing the
+    parameters costs more than the lookup (hashable means frozen with immutable fields)."""
+    global _last_axes
+    p, dt, axes = _last_axes
+    if p is params and dt == dt_s:
+        return axes
+    try:
+        axes = _axes(params, dt_s)
+    except TypeError:  # array-valued parameters (a sweep)
+        return ()
+    _last_axes = (params, dt_s, axes)
+    return axes
+
+
 def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque_cmd, load_force, dt_s):
     """:func:`step` on sequences of floats, one entry per axis, for a caller that keeps its state in floats.
 
     Returns ``(x_motor, v_motor, x_load, v_load, torque, saturated, engaged, gap, at_stop)`` as tuples, or
     None when the parameters have no float form (array-valued, or not one ``(n,)`` set of axes).
     """
-    global _last_axes
-    p, dt, axes = _last_axes
-    if p is not params or dt != dt_s:  # hashing the parameters costs more than the lookup
-        try:
-            axes = _axes(params, dt_s)
-        except TypeError:  # array-valued parameters (a sweep)
-            return None
-        _last_axes = (params, dt_s, axes)  # hashable, so frozen with immutable fields: identity is a key
+    axes = axes_of(params, dt_s)
     n = len(axes)
     if n == 0 or not (
         len(x_motor) == len(v_motor) == len(x_load) == len(v_load) == len(torque_cmd) == len(load_force) == n

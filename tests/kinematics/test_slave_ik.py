@@ -202,3 +202,78 @@ def test_no_nan_leaves_inverse_kinematics(R, p, opening):
         return
     assert all(math.isfinite(v) for v in (*joints.serial, *joints.actuators))
     np.testing.assert_allclose(slave.forward_kinematics(joints), T, atol=1e-12)
+
+
+def _wrist_angles_reference(R, p_w, previous, lim):
+    """The branch rule of ``wrist_angles`` as candidate lists and ``min`` with keys (its first form)."""
+    from console.kinematics._slave_serial import WRIST_SINGULAR_M, _wrap
+    from console.kinematics.limits import LIMIT_TOL as tol
+
+    px, py, pz = p_w
+    bx, by, bz = (-(R[j] * px + R[3 + j] * py + R[6 + j] * pz) for j in range(3))
+    rho = math.hypot(bx, by)
+    t5 = math.atan2(rho, -bz)
+    if rho <= WRIST_SINGULAR_M:
+        candidates = [(t5, previous[1] if previous is not None else 0.0)]
+    else:
+        t6 = math.atan2(-by, bx)
+        candidates = [(t5, t6), (-t5, _wrap(t6 + math.pi))]
+
+    def inside(c):
+        return (lim.wrist_pitch_min_rad - tol <= c[0] <= lim.wrist_pitch_max_rad + tol
+                and lim.wrist_roll_min_rad - tol <= c[1] <= lim.wrist_roll_max_rad + tol)  # fmt: skip
+
+    ok = [c for c in candidates if inside(c)]
+    if not ok:
+        t5b, t6b = min(candidates, key=lambda c: abs(c[1]))
+        if not lim.wrist_pitch_min_rad - tol <= t5b <= lim.wrist_pitch_max_rad + tol:
+            return "wrist_pitch_rad", t5b
+        return "wrist_roll_rad", t6b
+    if len(ok) == 1:
+        return ok[0]
+    if previous is not None:
+        return min(ok, key=lambda c: abs(c[0] - previous[0]) + abs(c[1] - previous[1]))
+    return min(ok, key=lambda c: abs(c[1]))
+
+
+def test_wrist_angles_written_out_picks_the_branches_of_the_candidate_rule():
+    """Random wrist poses (both branches, one, none, the singularity, ties), with and without a previous
+    solution, on the default limits and on wide ones that admit both branches."""
+    from console.kinematics._slave_serial import wrist_angles
+
+    rng = np.random.default_rng(11)
+    default = slave.default_slave_geometry().limits
+    wide = dataclasses.replace(default, wrist_pitch_min_rad=-3.2, wrist_pitch_max_rad=3.2,
+                               wrist_roll_min_rad=-3.2, wrist_roll_max_rad=3.2)  # fmt: skip
+    for k in range(3000):
+        R = tuple(Rotation.random(random_state=rng).as_matrix().ravel().tolist())
+        p_w = tuple(rng.normal(size=3).tolist())
+        if k % 10 == 0:  # the fulcrum on the grasper axis: the singular wrist
+            s = float(rng.uniform(0.05, 0.2))
+            p_w = (-s * R[2], -s * R[5], -s * R[8])
+        previous = None if k % 3 == 0 else tuple(rng.uniform(-2.5, 2.5, 2).tolist())
+        if k % 7 == 0 and previous is not None:  # equidistant from both branches
+            previous = (0.0, previous[1])
+        lim = wide if k % 2 else default
+        expected = _wrist_angles_reference(R, p_w, previous, lim)
+        if isinstance(expected[0], str):
+            with pytest.raises(WorkspaceError) as err:
+                wrist_angles(R, p_w, previous, lim)
+            assert (err.value.limit, err.value.value) == expected
+        else:
+            assert wrist_angles(R, p_w, previous, lim) == expected
+
+
+def test_joint_states_built_in_the_loop_equal_the_constructed_ones():
+    T = np.eye(4)
+    T[:3, 3] = [0.01, -0.02, 0.1]
+    j = slave.inverse_kinematics(T, gripper_opening_m=0.003)
+    built = slave.SlaveJoints(slave.SerialJoints(*j.serial), slave.SlaveActuators(*j.actuators), 0.003)
+    assert j == built and hash(j) == hash(built) and repr(j) == repr(built)
+    assert type(j.serial) is slave.SerialJoints and type(j.actuators) is slave.SlaveActuators
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        j.gripper_opening_m = 0.0
+    np.testing.assert_array_equal(slave.forward_floats(j.serial, slave.default_slave_geometry()),
+                                  slave.forward_kinematics(j))  # fmt: skip
+    with pytest.raises(TypeError):
+        slave.parallel_forward_kinematics(j.actuators[:5])
