@@ -78,6 +78,13 @@ class Channel:
     _uniform_delay: bool = True
     _rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
     _clock_slot: np.ndarray = field(default=None, repr=False)  # _clock % L (array mode, on-time packets)
+    # Integer mode's views, rebuilt when the buffer or the sender's array changes: the last message sent
+    # and its slot-major view, and every buffer slot seen as a message.
+    _sent: np.ndarray = field(default=None, repr=False)
+    _sent_shape: tuple = field(default=None, repr=False)
+    _sent_sm: np.ndarray = field(default=None, repr=False)
+    _slots_of: np.ndarray = field(default=None, repr=False)
+    _slots: np.ndarray = field(default=None, repr=False)
 
     @property
     def capacity(self) -> int:
@@ -189,19 +196,26 @@ def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
     buf = ch.buf
     L = buf.shape[0]
     slot = k % L
-    nd = msg.ndim
-    M, n = msg.shape[-1], msg.shape[-2]
-    sm = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, -1, n)  # slot-major view of what pack built
-    ch.k = k + 1
     if ch._scalar:
+        # A sender that fills one array in place every sample (the workstation's packet) gets its view reused.
+        sm = ch._sent_sm if msg is ch._sent and msg.shape == ch._sent_shape else _slot_major(ch, msg)
+        ch.k = k + 1
         buf[slot] = sm
         c = ch._c
         c = max(c, min(c + 1 + ch.max_skip, k - int(ch.delay[0])))
         ch._c = c
         if c > ch._l:
             ch._l = c
-            ch.out = buf[c % L]
+            s = c % L
+            ch.out = buf[s]
+            if ch._slots_of is not buf:
+                _slot_messages(ch)
+            return ch._slots[s]
         return _as_message(ch)
+    nd = msg.ndim
+    M, n = msg.shape[-1], msg.shape[-2]
+    sm = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, -1, n)  # slot-major view of what pack built
+    ch.k = k + 1
     buf[slot] = sm.transpose(1, 0, 2)
     B = buf.shape[1]
     if ch.rng is not None:
@@ -235,6 +249,24 @@ def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
     if ch._uniform_delay:
         _try_scalar(ch)
     return _as_message(ch)
+
+
+def _slot_major(ch: Channel, msg: np.ndarray) -> np.ndarray:
+    """``msg`` as ``(MSG_LEN, B, n_axes)``: a view of what pack built or of a C-ordered packet (kept for
+    the next sample), else a copy."""
+    nd = msg.ndim
+    M, n = msg.shape[-1], msg.shape[-2]
+    sm = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, -1, n)
+    if np.may_share_memory(sm, msg):  # a copy would not follow the sender's later writes
+        ch._sent, ch._sent_shape, ch._sent_sm = msg, msg.shape, sm
+    return sm
+
+
+def _slot_messages(ch: Channel) -> None:
+    """Every slot of the integer-mode buffer as a message ``(L, *batch, n_axes, MSG_LEN)``, one view."""
+    L, M, _, n = ch.buf.shape
+    ch._slots = np.reshape(ch.buf.transpose(0, 2, 3, 1), (L, *ch.batch_shape, n, M), copy=False)
+    ch._slots_of = ch.buf
 
 
 def _as_message(ch: Channel) -> np.ndarray:

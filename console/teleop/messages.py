@@ -45,37 +45,70 @@ class Local(NamedTuple):
     f: np.ndarray
 
 
+#: Default of the optional slots: :func:`pack` recognises it by identity, which spares the common call the
+#: type and value tests an explicit argument needs.
+_UNSET = 0.0
+
+
 def pack(
     local: Local,
     f_act: np.ndarray,
     tag: float,
-    wave: np.ndarray | float = 0.0,
-    wave_e: np.ndarray | float = 0.0,
-    port_e: np.ndarray | float = 0.0,
+    wave: np.ndarray | float = _UNSET,
+    wave_e: np.ndarray | float = _UNSET,
+    port_e: np.ndarray | float = _UNSET,
 ) -> np.ndarray:
     """Message ``(*batch, n_axes, MSG_LEN)`` from a side's measurements and its output."""
-    x = local.x
+    x, v, a, f = local
     shape = x.shape
-    zero = _const(shape, 0.0)
+    try:
+        fill = _FILLS[shape, tag]
+    except (KeyError, TypeError):  # a new shape or writer, or a tag given as a 0-d array
+        fill = _fill(shape, float(tag))
+    zero, tags, axes, template = fill
+    if (
+        wave is _UNSET
+        and wave_e is _UNSET
+        and port_e is _UNSET
+        and getattr(v, "shape", None) == getattr(a, "shape", None) == getattr(f, "shape", None) == shape
+        and getattr(f_act, "shape", None) == shape
+    ):
+        # No slot to broadcast: copy the empty and tag slots in one block and write the five others.
+        msg = template.copy()
+        msg[0], msg[1], msg[2], msg[3], msg[4] = x, v, a, f, f_act
+        return msg.transpose(axes)
     slots = [
         x,
-        local.v,
-        local.a,
-        local.f,
+        v,
+        a,
+        f,
         f_act,
         zero if isinstance(wave, float) and wave == 0.0 else wave,
         zero if isinstance(wave_e, float) and wave_e == 0.0 else wave_e,
         zero if isinstance(port_e, float) and port_e == 0.0 else port_e,
-        _const(shape, float(tag)),
+        tags,
     ]
     for i in (4, 5, 6, 7):  # the measurements already have the shape; outputs may broadcast
-        a = slots[i]
-        if getattr(a, "shape", None) != shape:
-            slots[i] = np.broadcast_to(a, shape)
+        s = slots[i]
+        if getattr(s, "shape", None) != shape:
+            slots[i] = np.broadcast_to(s, shape)
     # One C-level stack into slot-major memory, returned as a transposed view: several times faster than
     # filling the last axis slot by slot, and the shape callers see is the same.
-    msg = np.array(slots, dtype=float)
-    return msg.transpose((*range(1, msg.ndim), 0))
+    return np.array(slots, dtype=float).transpose(axes)
+
+
+_FILLS: dict[tuple, tuple] = {}
+
+
+def _fill(shape: tuple[int, ...], tag: float) -> tuple:
+    """The empty slot, the tag slot, the slot-last axis order and a slot-major message holding only those
+    two, for one message shape and writer."""
+    if len(_FILLS) > 256:  # shapes come from a handful of batch sizes; never grow without bound
+        _FILLS.clear()
+    zero, tags = _const(shape, 0.0), _const(shape, tag)
+    template = np.array((zero,) * (MSG_LEN - 1) + (tags,))
+    fill = _FILLS[shape, tag] = (zero, tags, (*range(1, len(shape) + 1), 0), template)
+    return fill
 
 
 _CONSTS: dict[tuple, np.ndarray] = {}

@@ -50,7 +50,19 @@ def start(ctrl: Controller, gains: Gains, local: Local, msg: np.ndarray, side: s
     """Side runtime at start-up: state from the measurements, no offset."""
     init = ctrl.master_init if side == "master" else ctrl.slave_init
     z = np.zeros_like(local.x)
-    return SideRuntime(ctrl, gains, init(gains, local, msg), z, z.copy(), False)
+    return SideRuntime(ctrl, gains, init(gains, local, msg), _no_offset(z), z.copy(), False)
+
+
+#: Read-only zeros whose views stand for "no offset": a runtime that has never switched skips the fade.
+_ZEROS = np.zeros(64)
+_ZEROS.flags.writeable = False
+
+
+def _no_offset(z: np.ndarray) -> np.ndarray:
+    """``z`` (zeros like the measurements) as a view of :data:`_ZEROS` when it is a small float64 array."""
+    if type(z) is not np.ndarray or z.dtype != _ZEROS.dtype or z.size > _ZEROS.size:
+        return z
+    return _ZEROS[: z.size].reshape(z.shape)
 
 
 def switch(
@@ -67,11 +79,18 @@ def switch(
 
 
 def _step(rt: SideRuntime, fn, local: Local, msg: np.ndarray, dt: float, tau_s: float):
-    f_new, out, state = fn(rt.gains, rt.state, local, msg, dt)
-    offset = rt.last_force - f_new if rt.rebase else rt.offset
+    ctrl, gains, state, offset, last_force, rebase = rt
+    f_new, out, state = fn(gains, state, local, msg, dt)
+    if rebase:
+        offset = last_force - f_new
     force = f_new + offset
     out[..., F_ACT] = force
-    return force, out, SideRuntime(rt.ctrl, rt.gains, state, offset * _decay(dt, tau_s), force, False)
+    # Zero fades to itself; tuple.__new__ skips the generated __new__'s argument handling.
+    fade = offset if offset.base is _ZEROS else offset * _decay(dt, tau_s)
+    return force, out, _new(SideRuntime, (ctrl, gains, state, fade, force, False))
+
+
+_new = tuple.__new__
 
 
 @functools.lru_cache(maxsize=16)

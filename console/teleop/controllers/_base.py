@@ -94,5 +94,21 @@ def slave_pd(gains: Gains, local: Local, msg: np.ndarray, x_off=None, v_off=None
     return gains["kp_n_per_m"] * e_x + gains["kd_n_s_per_m"] * e_v
 
 
+_F64 = np.dtype(np.float64)
+
+
+def float_axes(msg: np.ndarray, *arrays: np.ndarray) -> bool:
+    """Whether ``msg`` is one unbatched float64 message ``(n_axes, MSG_LEN)`` and each of ``arrays`` a float64
+    ``(n_axes,)`` vector: the case a law may step axis by axis in Python floats with the same results."""
+    shape = msg.shape
+    if len(shape) != 2 or msg.dtype is not _F64:
+        return False
+    n = shape[:1]
+    for a in arrays:
+        if a.shape != n or a.dtype is not _F64:
+            return False
+    return True
+
+
 def msg_tag(msg: np.ndarray) -> np.ndarray:
     return msg[..., TAG]

@@ -17,9 +17,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-from console.teleop.controllers._base import BC, KC, KD, KF, KP, Controller, no_state, slave_pd, tag_of
+from console.teleop.controllers._base import (
+    BC,
+    KC,
+    KD,
+    KF,
+    KP,
+    Controller,
+    float_axes,
+    no_state,
+    slave_pd,
+    tag_of,
+)
 from console.teleop.controllers.pd import slave_h
-from console.teleop.messages import F_SENSE, Local, pack
+from console.teleop.messages import F_SENSE, Local, V, X, pack
 
 
 class SlaveState(NamedTuple):
@@ -33,15 +44,43 @@ def slave_init(gains, local: Local, msg, f_prev=None) -> SlaveState:
 
 def _slave(tag):
     def slave_step(gains, state: SlaveState, local: Local, msg, dt):
+        kp, kd = gains["kp_n_per_m"], gains["kd_n_s_per_m"]
         kc, bc = gains["kc_n_per_m"], gains["bc_n_s_per_m"]
-        v_c = (local.f - kc * state.x_c) / bc
-        f_s = slave_pd(gains, local, msg, state.x_c, v_c)
-        decay = -kc * dt / bc
-        a = math.exp(decay) if type(decay) is float else np.exp(decay)  # scalar gains: no array round trip
-        x_c = a * state.x_c + (1.0 - a) * local.f / kc
+        scalar = type(kp) is type(kd) is type(kc) is type(bc) is float
+        if scalar and float_axes(msg, local.x, local.v, local.f, state.x_c):
+            f_s, x_c = _slave_floats(kp, kd, kc, bc, local, msg, state.x_c, dt)
+        else:
+            v_c = (local.f - kc * state.x_c) / bc
+            f_s = slave_pd(gains, local, msg, state.x_c, v_c)
+            decay = -kc * dt / bc
+            a = (
+                math.exp(decay) if type(decay) is float else np.exp(decay)
+            )  # scalar gains: no array round trip
+            x_c = a * state.x_c + (1.0 - a) * local.f / kc
         return f_s, pack(local, f_s, tag), SlaveState(x_c)
 
     return slave_step
+
+
+def _slave_floats(kp, kd, kc, bc, local: Local, msg, x_c, dt):
+    """The slave law above (Cavusoglu 1997, section 5.2.1) for one unbatched record, axis by axis in floats
+    and in the same order of operations, so with the same results: a dozen array operations on three values
+    cost several times the arithmetic."""
+    a = math.exp(-kc * dt / bc)
+    b = 1.0 - a
+    f_s, x_c_new = [], []
+    for mx, mv, x, v, f, c in zip(
+        msg[:, X].tolist(),
+        msg[:, V].tolist(),
+        local.x.tolist(),
+        local.v.tolist(),
+        local.f.tolist(),
+        x_c.tolist(),
+        strict=True,
+    ):
+        f_s.append(kp * (mx - x - c) + kd * (mv - v - (f - kc * c) / bc))
+        x_c_new.append(a * c + b * f / kc)
+    return np.array(f_s), np.array(x_c_new)
 
 
 def _rsc_master(gains, state, local: Local, msg, dt):
