@@ -101,20 +101,36 @@ def contact(
         return Contact(
             np.zeros_like(p), np.full(p.shape[:-1], -np.inf), np.zeros_like(p), np.zeros(p.shape[:-1], bool)
         )
-    sd = surface.signed_distance(p)
     k, b = params.stiffness_n_per_m, params.damping_n_s_per_m
     if p.shape == (3,) and isinstance(k, float | int) and isinstance(b, float | int):
         # One tip with scalar parameters (the loop, every tick): the same law in floats.
-        n = sd.normal.tolist()
-        x = -float(sd.distance_m)
+        dn = getattr(surface, "_distance_normal_floats", None)
+        dn = None if dn is None else dn(p.tolist())
+        if dn is None:
+            sd = surface.signed_distance(p)
+            dn = float(sd.distance_m), sd.normal.tolist()
+        d, n = dn
+        x = -d
         vx, vy, vz = v.tolist()
         push = k * x + b * -(vx * n[0] + vy * n[1] + vz * n[2])
         f = (push if push > 0.0 or push != push else 0.0) if x > 0 else 0.0  # NaN as np.maximum keeps it
-        return Contact(np.array([f * n[0], f * n[1], f * n[2]]), np.float64(x), sd.normal, np.bool_(x > 0))
+        return Contact(np.array([f * n[0], f * n[1], f * n[2]]), np.float64(x), np.array(n), np.bool_(x > 0))
+    sd = surface.signed_distance(p)
     penetration = -sd.distance_m
     rate = -np.einsum("...i,...i->...", v, sd.normal)
     magnitude = spring_force_n(penetration, params, rate)
     return Contact(magnitude[..., None] * sd.normal, penetration, sd.normal, penetration > 0)
+
+
+def gap_m(surface: Surface, p_m) -> float:
+    """Signed distance of one point ``(3,)`` from ``surface`` (positive on the free side), as a float."""
+    dn = getattr(surface, "_distance_normal_floats", None)
+    if dn is not None:
+        p = p_m.tolist() if isinstance(p_m, np.ndarray) else p_m
+        got = dn(p)
+        if got is not None:
+            return got[0]
+    return float(surface.signed_distance(np.asarray(p_m, dtype=float)).distance_m)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -195,6 +211,16 @@ class _HeightField:
 
     def _signed_distance_floats(self, p: list[float]) -> SignedDistance | None:
         """:meth:`signed_distance` of one point in floats (it runs twice a tick in the loop)."""
+        dn = self._distance_normal_floats(p)
+        if dn is None:
+            return None
+        d, n = dn
+        closest = [p[0] - d * n[0], p[1] - d * n[1], p[2] - d * n[2]]
+        return SignedDistance(np.float64(d), np.array(n), np.array(closest))
+
+    def _distance_normal_floats(self, p) -> tuple[float, list[float]] | None:
+        """Signed distance and outward unit normal of one point ``(x, y, z)``, floats; None when the
+        height has no float form."""
         R, o = self._R_rows, self._origin
         dx, dy, dz = p[0] - o[0], p[1] - o[1], p[2] - o[2]
         u = dx * R[0][0] + dy * R[1][0] + dz * R[2][0]
@@ -206,10 +232,7 @@ class _HeightField:
         h, hu, hv = hh
         g = math.sqrt(1.0 + hu * hu + hv * hv)
         nu, nv, nz = -hu / g, -hv / g, 1.0 / g
-        d = (z - h) / g
-        n = [r[0] * nu + r[1] * nv + r[2] * nz for r in R]
-        closest = [p[0] - d * n[0], p[1] - d * n[1], p[2] - d * n[2]]
-        return SignedDistance(np.float64(d), np.array(n), np.array(closest))
+        return (z - h) / g, [r[0] * nu + r[1] * nv + r[2] * nz for r in R]
 
     @functools.cached_property
     def _R_rows(self) -> list[list[float]]:

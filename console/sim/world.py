@@ -462,7 +462,7 @@ class World:
         if not bool(self.safety_state.in_contact):
             return False  # nothing to release: spare the surface query (a mesh query is not free)
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
-        gap = float(self.surface.signed_distance(x_m).distance_m)
+        gap = tissue_mod.gap_m(self.surface, x_m)
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:

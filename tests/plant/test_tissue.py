@@ -297,3 +297,28 @@ def test_single_point_float_path_equals_the_batched_path(surface):
         assert c.penetration_m == pytest.approx(c_batch.penetration_m[i], abs=1e-15)
         assert bool(c.in_contact) == bool(c_batch.in_contact[i])
         np.testing.assert_array_equal(c.normal, sd.normal)
+
+
+def test_one_point_gap_and_contact_floats_equal_the_array_path():
+    from console.plant.tissue import BumpPatch, ParaboloidPatch, Plane, TissueParams, contact, gap_m
+
+    rng = np.random.default_rng(21)
+    R = np.diag([1.0, -1.0, -1.0])
+    surfaces = [
+        BumpPatch(origin_m=np.array([0.0, 0.0, 0.12]), R_fulcrum_patch=R, height_m=0.008, width_m=0.03),
+        ParaboloidPatch(origin_m=np.array([0.01, 0.0, 0.11]), R_fulcrum_patch=R, curvature_per_m=12.0),
+        Plane(),
+    ]
+    params = TissueParams(stiffness_n_per_m=800.0, damping_n_s_per_m=3.0)
+    for surface in surfaces:
+        for _ in range(200):
+            p = np.array([0.0, 0.0, 0.115]) + rng.normal(0.0, 0.01, 3)
+            v = rng.normal(0.0, 0.05, 3)
+            sd = surface.signed_distance(p[None])  # the batched array path
+            assert gap_m(surface, p) == pytest.approx(float(sd.distance_m[0]), abs=1e-15)
+            c = contact(surface, params, p, v)
+            ref = contact(surface, params, p[None], v[None])
+            np.testing.assert_allclose(c.force_n, ref.force_n[0], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(c.normal, ref.normal[0], rtol=1e-12, atol=1e-15)
+            assert float(c.penetration_m) == pytest.approx(float(ref.penetration_m[0]), abs=1e-15)
+            assert bool(c.in_contact) == bool(ref.in_contact[0])
