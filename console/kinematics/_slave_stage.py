@@ -5,8 +5,16 @@ are the readable forms: residuals, Jacobian and shaft each rebuild the platform 
 one evaluation of the pose serves the residuals, the Jacobian at an accepted iterate and the shaft at the
 solution, the geometry's numbers are unpacked once per geometry, and the solution remembers whether Newton
 converged, so that the same lead-screw lengths seeded with it again give it back without a solve (Newton
-would stop at its first residual check there and return the seed unchanged). Same iteration, step halving,
-tolerance and acceptance as :func:`~._slave_parallel.solve_platform`; tests/kinematics check the two agree.
+would stop at its first residual check there and return the seed unchanged).
+
+Same step halving, tolerance and acceptance as :func:`~._slave_parallel.solve_platform`, but once an
+iterate is within :data:`~._slave_parallel.PARALLEL_FK_ACCEPT_M` of assembling, the last Jacobian is kept
+for the following steps (the chord, or simplified Newton, method): from last tick's solution the first
+Newton step lands near 1e-12 m, just above the tolerance, and a chord step from there contracts the error
+by about the size of the first step (~1e-6), far below the tolerance, without a Jacobian of its own. A
+chord step that does not reduce the residual is not halved: the iterate it left gets a fresh Jacobian and
+a Newton step instead. So the solution differs from solve_platform's within the tolerance only;
+tests/kinematics check the two agree.
 
 References: Cavusoglu 1997, section 3.1.2 (forward problem), eqs. (3.13)-(3.21).
 """
@@ -106,7 +114,8 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     q1, q2, q4, q5 = b1, b2, b4, b5  # the point evaluated
     h1 = h2 = h4 = h5 = 0.0  # the step from the accepted iterate
     base_worst = math.inf
-    first, at_base = True, True
+    first, at_base = True, True  # first: the point evaluated is the accepted iterate itself
+    jac, chord = None, False  # the last Jacobian evaluated; whether the step tried reused an older one
     iterations = halvings = 0
     while True:
         # Platform pose (3.13)-(3.14), as platform_pose computes it.
@@ -138,6 +147,12 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
             worst = a2 if a2 > worst else worst
             worst = a3 if a3 > worst else worst
         if not (first or (_isfinite(r0 + r1 + r2 + r3) and worst < base_worst)):
+            if chord:
+                # The kept Jacobian no longer describes the residual well enough: evaluate the accepted
+                # iterate again and take a Newton step from it.
+                jac, chord, first = None, False, True
+                q1, q2, q4, q5 = b1, b2, b4, b5
+                continue
             # Halve the step while it does not reduce the residual: keeps the iteration in the seed's basin.
             halvings += 1
             if halvings == 20:
@@ -151,30 +166,30 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
         if not worst >= PARALLEL_FK_TOL_M or iterations == PARALLEL_FK_MAX_ITER:
             break  # converged (a NaN residual is caught by the acceptance below), or out of iterations
         iterations += 1
-        # The analytic Jacobian of _slave_parallel._jacobian, from this pose: legs d|v| = w . (u x v) / |v|,
-        # fulcrum rows w . (c x f) or w . (c x (f - W)).
-        if L1 == 0.0 or L2 == 0.0:
-            break  # a leg of zero length: no direction to move it in
-        inv1, inv2 = 1.0 / L1, 1.0 / L2
-        A0, A1, A2 = o1y * v2 - o1z * v1, o1z * v0 - o1x * v2, o1x * v1 - o1y * v0
-        B0, B1, B2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
-        C0, C1, C2 = o2y * z2 - o2z * z1, o2z * z0 - o2x * z2, o2x * z1 - o2y * z0
-        D0, D1, D2 = w1 * z2 - w2 * z1, w2 * z0 - w0 * z2, w0 * z1 - w1 * z0
-        P0, P1, P2 = R3 * fz - R6 * fy, R6 * fx - R0 * fz, R0 * fy - R3 * fx
-        Q0, Q1, Q2 = R3 * dz - R6 * dy, R6 * dx - R0 * dz, R0 * dy - R3 * dx
-        E0, E1, E2 = R4 * fz - R7 * fy, R7 * fx - R1 * fz, R1 * fy - R4 * fx
-        F0, F1, F2 = R4 * dz - R7 * dy, R7 * dx - R1 * dz, R1 * dy - R4 * dx
-        step = _solve4(
-            (
+        chord = jac is not None and base_worst <= PARALLEL_FK_ACCEPT_M
+        if not chord:
+            # The analytic Jacobian of _slave_parallel._jacobian, from this pose: legs
+            # d|v| = w . (u x v) / |v|, fulcrum rows w . (c x f) or w . (c x (f - W)).
+            if L1 == 0.0 or L2 == 0.0:
+                break  # a leg of zero length: no direction to move it in
+            inv1, inv2 = 1.0 / L1, 1.0 / L2
+            A0, A1, A2 = o1y * v2 - o1z * v1, o1z * v0 - o1x * v2, o1x * v1 - o1y * v0
+            B0, B1, B2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+            C0, C1, C2 = o2y * z2 - o2z * z1, o2z * z0 - o2x * z2, o2x * z1 - o2y * z0
+            D0, D1, D2 = w1 * z2 - w2 * z1, w2 * z0 - w0 * z2, w0 * z1 - w1 * z0
+            P0, P1, P2 = R3 * fz - R6 * fy, R6 * fx - R0 * fz, R0 * fy - R3 * fx
+            Q0, Q1, Q2 = R3 * dz - R6 * dy, R6 * dx - R0 * dz, R0 * dy - R3 * dx
+            E0, E1, E2 = R4 * fz - R7 * fy, R7 * fx - R1 * fz, R1 * fy - R4 * fx
+            F0, F1, F2 = R4 * dz - R7 * dy, R7 * dx - R1 * dz, R1 * dy - R4 * dx
+            jac = (
                 (A1 * inv1, (c1 * A0 - s1 * A2) * inv1, (c1 * B0 - s1 * B2) * inv1,
                  (R1 * B0 + R4 * B1 + R7 * B2) * inv1),
                 (C1 * inv2, (c1 * C0 - s1 * C2) * inv2, (c1 * D0 - s1 * D2) * inv2,
                  (R1 * D0 + R4 * D1 + R7 * D2) * inv2),
                 (P1, c1 * P0 - s1 * P2, c1 * Q0 - s1 * Q2, R1 * Q0 + R4 * Q1 + R7 * Q2),
                 (E1, c1 * E0 - s1 * E2, c1 * F0 - s1 * F2, R1 * F0 + R4 * F1 + R7 * F2),
-            ),
-            (-r0, -r1, -r2, -r3),
-        )  # fmt: skip
+            )  # fmt: skip
+        step = _solve4(jac, (-r0, -r1, -r2, -r3))
         if step is None:
             break
         h1, h2, h4, h5 = step

@@ -380,3 +380,17 @@ def test_a_solve_ending_on_refused_steps_takes_the_shaft_of_the_accepted_iterate
         np.testing.assert_allclose((stage[0], stage[1], stage[3], stage[4]), x, rtol=0, atol=NEWTON_AGREE_RAD)
         n_f, d, Rb = _sp.shaft_from_platform(stage, GEOM)
         assert stage.shaft == (tuple(n_f), d, Rb)
+
+
+@settings(max_examples=100, deadline=None)
+@given(workspace, st.floats(1e-8, 1e-4), st.integers(0, 2**32 - 1))
+def test_stage_solve_from_a_near_seed_converges_within_the_tolerance(joints, offset, seed):
+    """The loop's case: a seed a tick away, where chord steps finish what a Newton step began."""
+    pj, start = _stage_start(joints, offset, seed)
+    lengths = (pj.t_p3_m, pj.l1_m, pj.l2_m)
+    stage = _stage.solve_stage(*lengths, pj.t_p6_rad, start, GEOM)
+    assert stage.exact
+    x = (stage[0], stage[1], stage[3], stage[4])
+    assert _sp._worst(_sp._residuals(x, *lengths, GEOM)) < _sp.PARALLEL_FK_TOL_M
+    ref = _sp.solve_platform(*lengths, start, GEOM)
+    np.testing.assert_allclose(x, ref, rtol=0, atol=NEWTON_AGREE_RAD)
