@@ -128,6 +128,15 @@ def serial_forward(serial, gripper_offset_m: float) -> tuple[Rot, tuple[float, f
         s1 * c2, s1 * s2 * s3 + c1 * c3, s1 * s2 * c3 - c1 * s3,
         -s2, c2 * s3, c2 * c3,
     )  # fmt: skip
+    return tool_pose(Rb, t4, t5, t6, gripper_offset_m)
+
+
+def tool_pose(Rb: Rot, t4: float, t5: float, t6: float, gripper_offset_m: float):
+    """:func:`serial_forward` from the ball-joint rotation ``Rb = Rz(t1) Ry(t2) Rx(t3)`` itself: the
+    parallel stage's forward solve has it, so the loop need not rebuild it from the angles it gave.
+
+    References: Cavusoglu 1997, eq. (3.3).
+    """
     c5, s5, c6, s6 = math.cos(t5), math.sin(t5), math.cos(t6), math.sin(t6)
     m00, m01, m02, m10, m11, m20, m21, m22 = c5 * c6, -c5 * s6, s5, s6, c6, -s5 * c6, s5 * s6, c5  # Ry Rz
     b = Rb

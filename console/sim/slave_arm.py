@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from console.kinematics import slave as slave_kin
+from console.kinematics._slave_serial import tool_pose
 from console.kinematics.limits import WorkspaceError
 from console.plant import hydraulics, leadscrew, pid
 from console.plant.delay_line import DelayLineState
@@ -238,7 +239,15 @@ class SlaveArm:
             return  # a transient outside the modelled range keeps the last measured pose
         self._stage, self._stage_of = stage, joints
         self.joints = joints
-        self.T_measured = slave_kin.forward_floats(joints.serial, self.geometry)
+        # The solve's own ball rotation: t1..t3 were derived from it, and their trig would give it back
+        # only to the last bits.
+        _, t4, t5, t6 = joints.serial[2:]
+        R, p = tool_pose(stage.shaft[2], t4, t5, t6, self.geometry.gripper_offset_m)
+        self.T_measured = np.fromiter(
+            (R[0], R[1], R[2], p[0], R[3], R[4], R[5], p[1], R[6], R[7], R[8], p[2], 0.0, 0.0, 0.0, 1.0),
+            float,
+            16,
+        ).reshape(4, 4)
 
     def _stage_seed(self) -> slave_kin.ParallelJoints:
         """Start of the gross stage's Newton solve: its last solution, or, when :attr:`joints` was set from

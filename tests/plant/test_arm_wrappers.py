@@ -358,3 +358,22 @@ def test_slave_arm_servo_constants_follow_new_parameters():
     arm.screw_params = _as_arrays(LeadScrewParams())  # a sweep's arrays: the array steps take over
     assert arm._servo_axes() == ()
     arm.step()
+
+
+def test_slave_arm_measured_pose_is_the_forward_kinematics_of_its_joints():
+    """The measured pose is built from the stage solve's ball rotation, not from its angles: the same pose
+    to the last bits."""
+    from console.kinematics import slave as slave_kin
+    from console.sim.slave_arm import SlaveArm
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    arm = SlaveArm(DT, T.copy())
+    T[:3, 3] = [0.02, -0.01, 0.12]
+    arm.solve(T, 0.004)
+    arm.apply(np.array(arm.actuators_setpoint))
+    for _ in range(300):
+        arm.step()
+        ref = slave_kin.forward_kinematics(arm.joints, arm.geometry)
+        np.testing.assert_allclose(arm.T_measured, ref, rtol=0, atol=1e-12)
+        assert arm.T_measured[3].tolist() == [0.0, 0.0, 0.0, 1.0]
