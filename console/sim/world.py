@@ -349,7 +349,7 @@ class World:
         )
         passive = self.clutched or self.holding or self.mode == "estop"
         self.f_m = np.zeros(3) if passive else f_m
-        self.f_handle = f_handle = -self.config.scale * (_R_MASTER_FULCRUM @ self.f_m)
+        self.f_handle = f_handle = _to_handle(self.f_m, self.config.scale)
         # The packet: the controller's three axes, then orientation, gripper and send time. The channel
         # copies it into its buffer, so one array serves every tick.
         packet = self._packet
@@ -564,3 +564,13 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     """``a @ b`` of two 3-vectors in floats."""
     (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
     return a0 * b0 + a1 * b1 + a2 * b2
+
+
+_R_MF_ROWS = _R_MASTER_FULCRUM.tolist()
+
+
+def _to_handle(f_fulcrum_n: np.ndarray, scale: float) -> np.ndarray:
+    """The force the master renders for a slave-side force: ``-scale R_fulcrum_master^T f`` (floats)."""
+    fx, fy, fz = f_fulcrum_n.tolist()
+    k = -scale
+    return np.array([k * (r0 * fx + r1 * fy + r2 * fz) for r0, r1, r2 in _R_MF_ROWS])

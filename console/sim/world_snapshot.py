@@ -118,7 +118,7 @@ def record_row(w, r: np.ndarray) -> None:
     vals += master.position_m.tolist()
     vals += quat_wxyz(master.rotation)
     vals += _floats(w.target_p)
-    vals += quat_wxyz(w.target_R)
+    vals += _target_quat(w)
     vals.append(w.gripper_cmd)
     vals += x_m.tolist()
     vals += w.x_s.tolist()
@@ -133,6 +133,14 @@ def record_row(w, r: np.ndarray) -> None:
     vals += w.f_applied.tolist()
     vals += (w.energy_j, MODE_CODES.index(w.mode), float(w.safety_active))
     r[:] = vals
+
+
+def _target_quat(w) -> tuple:
+    """The operator's intended orientation as a quaternion, converted again only when it is replaced."""
+    cached = w.__dict__.get("_target_quat")
+    if cached is None or cached[0] is not w.target_R:
+        cached = w._target_quat = (w.target_R, quat_wxyz(w.target_R))
+    return cached[1]
 
 
 def _floats(a) -> list:
