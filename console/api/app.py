@@ -123,7 +123,8 @@ def create_app(
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")
     for router in PROTECTED_ROUTERS:
-        app.include_router(router, prefix="/api", dependencies=[Authenticated], responses=PROTECTED_RESPONSES)
+        checks = [] if router is state_routes.router else [Authenticated]  # it checks the token itself
+        app.include_router(router, prefix="/api", dependencies=checks, responses=PROTECTED_RESPONSES)
     app.include_router(pages_routes.router)
     app.openapi = _with_catalogue(app, app.openapi)
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")

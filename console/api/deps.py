@@ -113,12 +113,22 @@ async def require_token(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)]
 ) -> None:
     given = None if credentials is None else f"{credentials.scheme} {credentials.credentials}"
-    if not token_matches(given, request.app.state.token):
+    check_token(request, given)
+
+
+def check_token(request: Request, header: str | None) -> None:
+    """401 unless ``header`` (an ``Authorization`` value) carries the app's token."""
+    if not token_matches(header, request.app.state.token):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             detail="missing or wrong token",
             headers={"WWW-Authenticate": "Bearer"},
         )
+
+
+#: The OpenAPI security requirement :data:`Authenticated` declares, for a route that checks the token
+#: itself (see ``routes/state.py``).
+BEARER_SECURITY = [{"HTTPBearer": []}]
 
 
 async def get_loop(request: Request) -> Loop:

@@ -102,3 +102,25 @@ def test_token_comparison_is_constant_time(monkeypatch):
 def test_an_empty_token_is_refused_at_creation(loop):
     with pytest.raises(ValueError):
         create_app(loop, token="", viewer_url=VIEWER_URL)
+
+
+def test_the_state_route_checks_the_token_itself_without_the_middleware():
+    from fastapi import FastAPI
+    from fastapi.testclient import TestClient
+
+    from console.api.routes import state as state_routes
+    from console.api.snapshots import SnapshotEncoder
+
+    class NoLoop:
+        alive = True
+
+        def snapshot(self):
+            raise AssertionError("an unauthenticated request must not read the loop")
+
+    app = FastAPI()
+    app.state.token, app.state.loop, app.state.encoder = TOKEN, NoLoop(), SnapshotEncoder()
+    app.include_router(state_routes.router, prefix="/api")  # no middleware, no router dependency
+    client = TestClient(app)
+    for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": f"Basic {TOKEN}"}):
+        r = client.get("/api/state", headers=headers)
+        assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
