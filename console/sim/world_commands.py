@@ -11,6 +11,7 @@ import numpy as np
 
 from console.kinematics import se3
 from console.plant import tissue as tissue_mod
+from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
@@ -68,7 +69,10 @@ def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
         raise ValueError("tissue mesh: a face index is outside the vertex list")
     if len(f) > MAX_TISSUE_FACES:
         raise ValueError(f"tissue mesh: {len(f)} faces, at most {MAX_TISSUE_FACES}")
-    w.surface = tissue_mod.MeshSurface.from_arrays(v, f.astype(int))
+    # A height field (any reconstructed depth map) is resampled for microsecond contact queries; anything
+    # else keeps the exact mesh distance, which costs about a millisecond per query.
+    grid = height_grid_from_mesh(v, f.astype(int))
+    w.surface = grid if grid is not None else tissue_mod.MeshSurface.from_arrays(v, f.astype(int))
     w.tissue_revision += 1
     w.tissue_name = str(c.name)[:64]
     return {"tissue": w.tissue_name, "revision": w.tissue_revision}
