@@ -40,6 +40,10 @@ LOOP_RT_PRIORITY = 10
 LOOP_NICE = -5
 #: Sleep until this long before a deadline, then spin: Linux sleeps overshoot by ~50-100 us.
 SPIN_S = 0.0003
+#: The same under SCHED_FIFO. With a viewer streaming on this 2-core VM the rare overshoots reach past
+#: 0.3 ms (tick-period p99 1.17-1.32 ms measured with 0.3 ms of spin, 1.01-1.02 ms with 0.45 ms), and a
+#: the extra 0.15 ms per tick costs the other processes ~15 % of one core.
+SPIN_FIFO_S = 0.00045
 
 
 def load_factory(path: str):
@@ -58,6 +62,7 @@ def loop_main(
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     scheduler = _raise_priority()
+    spin_s = SPIN_FIFO_S if scheduler == "fifo" else SPIN_S
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
     drain_samples = getattr(world, "drain_samples", None)
@@ -98,8 +103,8 @@ def loop_main(
             next_t = now
             continue
         remaining = next_t - now
-        if remaining > SPIN_S:
-            time.sleep(remaining - SPIN_S)
+        if remaining > spin_s:
+            time.sleep(remaining - spin_s)
         while time.perf_counter() < next_t:
             pass
     close = getattr(world, "close", None)
