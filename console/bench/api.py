@@ -156,3 +156,63 @@ def loop_idle_rate_hz() -> float:
 @row("loop rate during the API load (lowest 1 s mean)", unit="Hz", op=">=", target=999.0, group="api")
 def loop_rate_hz() -> float:
     return float(min(load_run()["rates_hz"]))
+
+
+class _SnapshotLoop:
+    """A loop stand-in that serves one real world snapshot: the handler's own cost, without the loop."""
+
+    alive = True
+
+    def __init__(self):
+        from console.sim.world import World
+
+        w = World()
+        for _ in range(20):
+            w.step()
+        self.snap = w.snapshot()
+        self.snap["loop"] = {"rate_hz": 1000.0, "step_p99_ms": 1.0, "compute_p99_ms": 0.3, "overruns": 0,
+                             "ticks": w.tick, "scheduler": "fifo"}  # fmt: skip
+
+    def snapshot(self) -> dict:
+        return self.snap
+
+    def send(self, command) -> None:
+        pass
+
+    def call(self, command, timeout_s: float = 2.0):
+        raise RuntimeError("not used here")
+
+
+@row("GET /api/state inside the app (ASGI call, no socket)", unit="us", op="<=", target=150.0, group="api")
+def state_in_app_us() -> float:
+    """What one poll costs the server's event loop in the app itself: routing, token check, the cached
+    encoding and the response, called straight through ASGI (HTTP parsing and sockets excluded)."""
+    from console.api import create_app
+
+    app = create_app(_SnapshotLoop(), token=TOKEN, viewer_url="http://127.0.0.1:0")
+    scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET", "scheme": "http",
+        "path": "/api/state", "raw_path": b"/api/state", "query_string": b"", "root_path": "",
+        "headers": [(b"host", b"127.0.0.1"), (b"authorization", f"Bearer {TOKEN}".encode())],
+        "client": ("127.0.0.1", 1), "server": ("127.0.0.1", 8000),
+    }  # fmt: skip
+    statuses: list[int] = []
+
+    async def receive():
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message):
+        if message["type"] == "http.response.start":
+            statuses.append(message["status"])
+
+    async def run(n: int) -> float:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            await app(dict(scope), receive, send)
+        return (time.perf_counter() - t0) / n
+
+    asyncio.run(run(200))  # warm: the first call encodes the snapshot
+    best = min(asyncio.run(run(2000)) for _ in range(3))
+    if set(statuses) != {200}:
+        raise RuntimeError(f"GET /api/state answered {sorted(set(statuses))}")
+    return best * 1e6
