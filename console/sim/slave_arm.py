@@ -65,7 +65,6 @@ class SlaveArm:
         self._servo_f: tuple | None = None
         self._hydro: hydraulics.HydraulicState | None = None
         self._hydro_f: tuple | None = None
-        self._servo_axes_of: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -161,41 +160,20 @@ class SlaveArm:
         return self._servo_f
 
     def _step_servos(self, target: list[float]) -> bool:
-        """PID and lead screws on floats (:func:`_servo_floats_step`); False when the parameters or states
-        have no float form (then :meth:`step` uses the array steps)."""
-        servo, screws = self._servo_f, self._screws_f
-        if servo is None or screws is None:  # assigned states: only four axes have the float form
-            servo, screws = self._servo_floats(), self._screw_floats()
-            if any(len(c) != 4 for c in (*servo, *screws)):
-                return False
-        axes = self._servo_axes()
-        if not axes:
+        """PID and lead screws on floats (:func:`pid.step_lists`, :func:`leadscrew.step_lists`); False when
+        the parameters or states have no float form (then :meth:`step` uses the array steps)."""
+        screws, servo = self._screw_floats(), self._servo_floats()
+        if not (self.dt_s > 0 and len(screws[0]) == 4 == len(servo[0])):
             return False
-        self._servo = self._screws = None
-        cols = _servo_floats_step(axes, servo, screws, target, self.dt_s)
-        self._servo_f, self._screws_f = cols[:3], cols[3:]
+        s_out = pid.step_lists(self.servo, *servo, target[:4], screws[2], self.dt_s)
+        if s_out is None:
+            return False
+        l_out = leadscrew.step_lists(self.screw_params, *screws, s_out[3], (0.0,) * 4, self.dt_s)
+        if l_out is None:
+            return False
+        self._servo, self._servo_f = None, s_out[:3]
+        self._screws, self._screws_f = None, l_out[:4]
         return True
-
-    def _servo_axes(self) -> tuple[tuple[float, ...], ...]:
-        """Per axis, the PID's and the lead screw's constants in one tuple (see :func:`_servo_floats_step`);
-        () without a float form. Kept by the identity of the parameters and ``dt_s`` (frozen dataclasses)."""
-        key = (self.servo, self.screw_params, self.dt_s)
-        cached = self._servo_axes_of
-        if cached is not None and cached[0] is key[0] and cached[1] is key[1] and cached[2] == key[2]:
-            return cached[3]
-        dt = self.dt_s
-        joints = pid._joints_of(self.servo, 4)
-        axes = leadscrew.axes_of(self.screw_params, dt) if dt > 0 else ()
-        merged = ()
-        if len(joints) == 4 and len(axes) == 4:
-            merged = tuple(
-                (kp, ki, kd, tf, tf + dt, u_min, u_max, lim, cond, w, ax.ratio, ax.tau_limit, ax.m_motor,
-                 ax.m_load, ax.m_pair, ax.m_load / ax.m_pair, ax.m_motor / ax.m_pair, *ax.viscous[0][::2],
-                 *ax.viscous[1][::2], ax.dv_load, ax.dv_pair, ax.half, ax.lo, ax.hi)
-                for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), ax in zip(joints, axes, strict=True)
-            )  # fmt: skip
-        self._servo_axes_of = (*key, merged)
-        return merged
 
     def _step_hydraulics(self, command: tuple[float, float, float]) -> tuple[float, ...] | None:
         """The hydraulic lines on floats (:func:`hydraulics.step_lists`): the new positions, or None when the
@@ -266,87 +244,3 @@ class SlaveArm:
     @property
     def actuators_setpoint(self) -> list[float]:
         return list(map(float, self.setpoint.actuators))
-
-
-def _servo_floats_step(axes, servo, screws, target, dt_s: float) -> tuple[tuple[float, ...], ...]:
-    """One sample of the four PID-servoed axes, :func:`pid.step_lists` (measuring the load, no feedforward)
-    feeding :func:`leadscrew.step_lists` (no load force), in one loop: the servo state
-    ``(integral, derivative, y_prev)`` and the screw state ``(x_motor, v_motor, x_load, v_load)`` after it,
-    seven columns. ``axes`` from :meth:`SlaveArm._servo_axes`: the constant sub-expressions taken once.
-
-    The two functions' operations in their order (the zero feedforward and load force still added), so the
-    same bits; written out as this runs every tick and each call layer, zip and output column costs about
-    as much as the arithmetic of four axes. tests/plant/test_arm_wrappers.py checks it against them.
-    """
-    rows = []
-    for ax, integ, d_prev, yp, r, x_m, v_m, x_l, v_l in zip(axes, *servo, target[:4], *screws, strict=True):
-        (kp, ki, kd, tf, tf_dt, u_min, u_max, lim, cond, w, ratio, tau_limit, m_m, m_l, m_pair, share_m,
-         share_l, b_m, decay_m, b_l, decay_l, dv_load, dv_pair, half, lo, hi) = ax  # fmt: skip
-        # The PID on the load position (section 4.2): dead-band, filtered derivative, anti-windup.
-        e = r - x_l
-        if e > 0:
-            e = e - w if e > w else 0.0
-        elif e < 0:
-            e = e + w if e < -w else -0.0
-        d = (tf * d_prev - kd * (x_l - yp)) / tf_dt
-        u_star = kp * e + integ + d + 0.0
-        u = u_min if u_star < u_min else u_star
-        if u > u_max:
-            u = u_max
-        grow = ki * e * dt_s
-        if cond and ((u_star > u and grow > 0) or (u_star < u and grow < 0)):
-            grow = 0.0
-        integ = integ + grow
-        if integ < -lim:
-            integ = -lim
-        if integ > lim:
-            integ = lim
-        # The axis driven by that torque: motor and load through the backlash gap (console.plant.leadscrew).
-        tau = -tau_limit if u < -tau_limit else tau_limit if u > tau_limit else u
-        force = tau / ratio
-        if b_m > 0:
-            steady = force / b_m
-            vm = steady + (v_m - steady) * decay_m
-        else:
-            vm = v_m + force / m_m * dt_s
-        if b_l > 0:
-            vl_no_friction = 0.0 + (v_l - 0.0) * decay_l  # the zero load force's steady velocity, 0 / b
-        else:
-            vl_no_friction = v_l + 0.0 / m_l * dt_s
-        if abs(vl_no_friction) <= dv_load:
-            vl = 0.0
-        else:
-            vl = vl_no_friction - dv_load if vl_no_friction > 0 else vl_no_friction + dv_load
-        gap = x_m - x_l
-        predicted = gap + dt_s * (vm - vl)
-        over = predicted > half
-        if over or predicted < -half:
-            v_pair = (m_m * vm + m_l * vl_no_friction) / m_pair
-            if abs(v_pair) <= dv_pair:
-                v_pair = 0.0
-            else:
-                v_pair = v_pair - dv_pair if v_pair > 0 else v_pair + dv_pair
-            v_rel = ((half if over else -half) - gap) / dt_s
-            vm = v_pair + share_m * v_rel
-            vl = v_pair - share_l * v_rel
-        x_m_new = x_m + dt_s * vm
-        x_l_new = x_l + dt_s * vl
-        low, high = x_l_new <= lo, x_l_new >= hi
-        if (low and vl < 0) or (high and vl > 0):
-            vl = 0.0
-        if x_l_new < lo:
-            x_l_new = lo
-        elif x_l_new > hi:
-            x_l_new = hi
-        gap_new = x_m_new - x_l_new
-        clamped_gap = -half if gap_new < -half else half if gap_new > half else gap_new
-        if gap_new != clamped_gap:
-            if low or high:
-                vm = vl
-                x_m_new = x_l_new + clamped_gap
-            else:
-                correction = gap_new - clamped_gap
-                x_m_new = x_m_new - correction * m_l / m_pair
-                x_l_new = x_l_new + correction * m_m / m_pair
-        rows.append((integ, d, x_l, x_m_new, vm, x_l_new, vl))
-    return tuple(zip(*rows, strict=True))

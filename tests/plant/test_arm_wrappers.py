@@ -308,56 +308,16 @@ def test_slave_arm_seeded_with_its_last_stage_pose_measures_as_the_joint_state_s
     assert np.ptp(fast[:, 2, 3]) > 0.01  # it moved
 
 
-@pytest.mark.parametrize("variant", ["default", "no_damping", "narrow_limits"])
-def test_slave_arm_fused_servo_step_equals_pid_then_lead_screw_step_lists(variant):
-    """The loop's one-pass servo sample against ``pid.step_lists`` feeding ``leadscrew.step_lists``, to the
-    bit: random states with saturated torques, closed and open gaps, the stroke stops and the dead-band."""
-    from console.sim.slave_arm import SlaveArm, _servo_floats_step, default_servo
-
-    servo, screw = default_servo(), LeadScrewParams()
-    if variant == "no_damping":
-        screw = dataclasses.replace(screw, motor_damping_nm_s_per_rad=(0.0,) * 4, load_damping_si=(0.0,) * 4,
-                                    motor_torque_limit_nm=(0.05, 0.05, 0.1, 0.001))  # fmt: skip
-    elif variant == "narrow_limits":
-        servo = dataclasses.replace(servo, integrator_limit_si=(0.01, 0.0, 0.05, 1e-4), output_max_si=0.02)
-    T = np.eye(4)
-    T[:3, 3] = [0.0, 0.0, 0.1]
-    arm = SlaveArm(DT, T, servo=servo, screw_params=screw)
-    axes = arm._servo_axes()
-    assert len(axes) == 4
-    rng = np.random.default_rng(5)
-    lo, hi = np.array(screw.stroke_min_si), np.array(screw.stroke_max_si)
-    for k in range(2000):
-        x_l = rng.uniform(lo, hi)
-        if k % 5 == 0:
-            x_l = np.where(rng.random(4) < 0.5, lo, hi) + rng.uniform(-1e-5, 1e-5, 4)
-        gap = rng.uniform(-6e-5, 6e-5, 4) * np.array([1, 1, 1, 100])
-        x_m = x_l + gap
-        v_m, v_l = rng.normal(0, 0.05, 4), rng.normal(0, 0.05, 4) * (rng.random(4) < 0.7)
-        integral, deriv = rng.normal(0, 0.03, 4), rng.normal(0, 0.03, 4)
-        y_prev = x_l + rng.normal(0, 1e-4, 4)
-        target = [*(x_l + rng.normal(0, 10 ** rng.uniform(-6, -2), 4)).tolist(), 0.1, -0.1]
-        servo_f = (integral.tolist(), deriv.tolist(), y_prev.tolist())
-        screw_f = (x_m.tolist(), v_m.tolist(), x_l.tolist(), v_l.tolist())
-        got = _servo_floats_step(axes, servo_f, screw_f, target, DT)
-        s_out = pid.step_lists(servo, *servo_f, target[:4], screw_f[2], DT)
-        l_out = leadscrew.step_lists(screw, *screw_f, s_out[3], (0.0,) * 4, DT)
-        assert got == (*s_out[:3], *l_out[:4])
-
-
-def test_slave_arm_servo_constants_follow_new_parameters():
-    from console.sim.slave_arm import SlaveArm, default_servo
+def test_slave_arm_with_array_valued_servo_parameters_takes_the_array_steps():
+    from console.sim.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
     arm = SlaveArm(DT, T)
-    first = arm._servo_axes()
-    assert arm._servo_axes() is first
-    arm.servo = dataclasses.replace(default_servo(), kp=(100.0, 100.0, 100.0, 0.1))
-    assert arm._servo_axes()[0][0] == 100.0
-    arm.screw_params = _as_arrays(LeadScrewParams())  # a sweep's arrays: the array steps take over
-    assert arm._servo_axes() == ()
+    arm.screw_params = _as_arrays(LeadScrewParams())  # a sweep's arrays: no float form
+    assert not arm._step_servos(arm.target.tolist())
     arm.step()
+    assert np.all(np.isfinite(arm.actuators_measured))
 
 
 def test_slave_arm_measured_pose_is_the_forward_kinematics_of_its_joints():
