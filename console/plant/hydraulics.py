@@ -291,16 +291,7 @@ def step_lists(
         head = head + 1 if head + 1 < n else 0
     else:
         arrived = command_si
-    # _lag_floats written out: this runs every tick, and the call layer costs as much as one axis.
-    held, at_stop = [], []
-    for (gain, max_dy, lo, hi), u, y in zip(lag, arrived, position_si, strict=True):
-        dy = gain * (float(u) - y)
-        dy = -max_dy if dy < -max_dy else dy
-        y_free = y + (max_dy if dy > max_dy else dy)
-        y_new = lo if y_free < lo else y_free
-        y_new = hi if y_new > hi else y_new
-        held.append(y_new)
-        at_stop.append(y_free != y_new)
+    held, at_stop = _lag_floats(lag, arrived, position_si)
     return head, tuple(held), tuple(at_stop)
 
 
