@@ -30,6 +30,7 @@ from console.kinematics._slave_parallel import (
     PARALLEL_FK_TOL_M,
     ParallelJoints,
     _solve4,
+    platform_pose,
 )
 from console.kinematics._slave_serial import ball_joint_angles
 from console.kinematics.limits import WorkspaceError
@@ -118,7 +119,7 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     jac, chord = None, False  # the last Jacobian evaluated; whether the step tried reused an older one
     iterations = halvings = 0
     while True:
-        # Platform pose (3.13)-(3.14), as platform_pose computes it.
+        # Platform pose (3.13)-(3.14), as platform_pose computes it (inline: the Jacobian reuses c1, s1).
         c1, s1, c5, s5 = _cos(q1), _sin(q1), _cos(q5), _sin(q5)
         cS, sS = _cos(q2 + q4), _sin(q2 + q4)
         c2, s2 = _cos(q2), _sin(q2)
@@ -200,13 +201,7 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     if not base_worst <= PARALLEL_FK_ACCEPT_M:
         raise WorkspaceError("assembly_residual_m", base_worst, 0.0, PARALLEL_FK_ACCEPT_M)
     if not at_base:  # the last pose evaluated was a refused trial: the shaft needs the accepted one's
-        c1, s1, c5, s5 = _cos(b1), _sin(b1), _cos(b5), _sin(b5)
-        cS, sS = _cos(b2 + b4), _sin(b2 + b4)
-        c2, s2 = _cos(b2), _sin(b2)
-        R0, R1, R2 = c1 * c5 - s1 * cS * s5, s1 * sS, c1 * s5 + s1 * cS * c5
-        R3, R4, R5 = sS * s5, cS, -sS * c5
-        R6, R7, R8 = -s1 * c5 - c1 * cS * s5, c1 * sS, c1 * cS * c5 - s1 * s5
-        W0, W1, W2 = t3 * s1 * c2, -t3 * s2, t3 * c1 * c2
+        (R0, R1, R2, R3, R4, R5, R6, R7, R8), (W0, W1, W2) = platform_pose(b1, b2, t3, b4, b5)
     # The shaft, as shaft_from_platform inverts (3.16)-(3.21): directions to F by R_fm = R_mf^T.
     n_f = (m00 * R2 + m10 * R5 + m20 * R8, m01 * R2 + m11 * R5 + m21 * R8, m02 * R2 + m12 * R5 + m22 * R8)
     px, py, pz = W0 + pwy * R1 - fx, W1 + pwy * R4 - fy, W2 + pwy * R7 - fz
