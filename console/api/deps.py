@@ -128,7 +128,7 @@ def check_token(request: Request, header: str | None) -> None:
 
 #: The OpenAPI security requirement :data:`Authenticated` declares, for a route that checks the token
 #: itself (see ``routes/state.py``).
-BEARER_SECURITY = [{"HTTPBearer": []}]
+BEARER_SECURITY = [{_bearer.scheme_name: []}]
 
 
 async def get_loop(request: Request) -> Loop:
