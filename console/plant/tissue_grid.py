@@ -57,11 +57,19 @@ class HeightGrid(_HeightField):
 
     def height(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         u, v = np.broadcast_arrays(np.asarray(u, dtype=float), np.asarray(v, dtype=float))
-        out = [np.empty(u.shape) for _ in range(3)]
-        for idx in np.ndindex(u.shape):
-            h, hu, hv = self._height_floats(float(u[idx]), float(v[idx]))
-            out[0][idx], out[1][idx], out[2][idx] = h, hu, hv
-        return out[0], out[1], out[2]
+        s, H = self.spacing_m, self.heights_m
+        nu, nv = H.shape
+        x, y = (u - self.u0_m) / s, (v - self.v0_m) / s
+        inside = (x >= 0.0) & (x <= nu - 1) & (y >= 0.0) & (y <= nv - 1)  # NaN coordinates: outside
+        x, y = np.where(inside, x, 0.0), np.where(inside, y, 0.0)
+        i, j = np.minimum(x.astype(int), nu - 2), np.minimum(y.astype(int), nv - 2)
+        a, b = x - i, y - j
+        h00, h01, h10, h11 = H[i, j], H[i, j + 1], H[i + 1, j], H[i + 1, j + 1]
+        h = (1 - a) * (1 - b) * h00 + a * (1 - b) * h10 + (1 - a) * b * h01 + a * b * h11
+        hu = ((1 - b) * (h10 - h00) + b * (h11 - h01)) / s
+        hv = ((1 - a) * (h01 - h00) + a * (h11 - h10)) / s
+        none = ~inside | np.isnan(h)  # off the footprint or a corner off the mesh: no surface
+        return np.where(none, -np.inf, h), np.where(none, 0.0, hu), np.where(none, 0.0, hv)
 
     def _height_floats(self, u: float, v: float) -> tuple[float, float, float]:
         s = self.spacing_m

@@ -61,11 +61,13 @@ def test_a_closed_mesh_is_no_height_field():
 def test_batched_queries_equal_one_point_queries():
     vertices, faces, _ = bump_mesh(n=21)
     grid = height_grid_from_mesh(vertices, faces)
-    pts = np.random.default_rng(4).uniform([-0.03, -0.03, 0.1], [0.03, 0.03, 0.125], (40, 3))
+    pts = np.random.default_rng(4).uniform([-0.06, -0.06, 0.1], [0.06, 0.06, 0.125], (40, 3))  # some off it
     batch = grid.signed_distance(pts)
     for k, p in enumerate(pts):
         one = grid.signed_distance(p)
         assert float(one.distance_m) == pytest.approx(float(batch.distance_m[k]), rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(one.normal, batch.normal[k], rtol=1e-12, atol=1e-15)
+    assert np.isinf(batch.distance_m).any() and np.isfinite(batch.distance_m).any()
 
 
 def test_the_world_takes_a_height_field_mesh_as_a_grid_and_keeps_following():
