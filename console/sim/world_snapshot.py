@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 
 from console.plant import tissue as tissue_mod
-from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.samples import MODE_CODES, quat_wxyz
 
 #: Events kept in snapshots.
@@ -79,7 +78,7 @@ def build_snapshot(w) -> dict:
         },
         "forces": {
             "environment_n": _list(w.f_tissue),
-            "feedback_n": _list(-w.config.scale * (R_FULCRUM_MASTER.T @ w.f_m)),
+            "feedback_n": _list(w.f_handle),  # what the master's motors render
             "commanded_n": _list(w.f_s),
             "applied_n": _list(w.f_applied),
         },
