@@ -1,13 +1,16 @@
 """The loop's handle in the server process: start/stop the loop process, send commands, read snapshots.
 
 GUI callbacks and REST handlers only ever talk to the loop through a :class:`LoopClient`. ``send`` is
-fire-and-forget (gizmo drags); ``call`` waits for the loop's answer (config patches, which may be rejected).
+fire-and-forget (gizmo drags); ``call`` waits for the loop's answer (config patches, which may be rejected);
+``call_async`` is the same wait for a coroutine on an asyncio event loop, which it never blocks.
 """
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import multiprocessing as mp
+import multiprocessing.connection as mp_connection
 import queue
 import threading
 from collections.abc import Callable
@@ -54,12 +57,15 @@ class LoopClient:
         self._latest_lock = threading.Lock()
         self._first = threading.Event()
         self._ids = itertools.count(1)
-        self._waiting: dict[int, tuple[threading.Event, list]] = {}
+        #: request id -> how to hand its answer ``(ok, payload)`` to the one waiting for it
+        self._waiting: dict[int, Callable[[bool, Any], None]] = {}
         self._waiting_lock = threading.Lock()
         self._sample_sinks: list[Callable[[Any], None]] = []
         self.sink_errors = 0
         self._threads: list[threading.Thread] = []
         self._closing = threading.Event()
+        #: set when the loop process has ended: ``alive`` reads it instead of asking the kernel each time
+        self._exited = threading.Event()
 
     # lifecycle -------------------------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> LoopClient:
@@ -80,7 +86,8 @@ class LoopClient:
             daemon=True,
         )
         self._proc.start()
-        for target in (self._read_snapshots, self._read_replies, self._read_samples):
+        self._exited.clear()
+        for target in (self._read_snapshots, self._read_replies, self._read_samples, self._watch_exit):
             t = threading.Thread(target=target, daemon=True, name=target.__name__)
             t.start()
             self._threads.append(t)
@@ -98,6 +105,8 @@ class LoopClient:
             if self._proc.is_alive():
                 self._proc.terminate()
                 self._proc.join(timeout_s)
+            if not self._proc.is_alive():
+                self._exited.set()
         for t in self._threads:
             t.join(1.0)
         for q in (self._cmd_q, self._snap_q, self._reply_q, self._sample_q):
@@ -112,7 +121,9 @@ class LoopClient:
 
     @property
     def alive(self) -> bool:
-        return self._proc is not None and self._proc.is_alive()
+        # Every API request asks this. ``Process.is_alive`` is a waitpid() system call, which costs tens of
+        # microseconds on a busy server; the watcher thread sets the event the moment the process ends.
+        return self._proc is not None and not self._exited.is_set()
 
     # reading ---------------------------------------------------------------------------------------
     def snapshot(self) -> dict:
@@ -143,20 +154,57 @@ class LoopClient:
 
     def call(self, command: Any, timeout_s: float = 2.0) -> Any:
         """Send ``command`` and wait for the loop's answer; raises :class:`LoopError` if it was rejected."""
-        rid = next(self._ids)
         done = threading.Event()
         box: list = []
-        with self._waiting_lock:
-            self._waiting[rid] = (done, box)
-        self._cmd_q.put(Request(rid, command))
+
+        def deliver(ok: bool, payload: Any) -> None:
+            box.extend((ok, payload))
+            done.set()
+
+        rid = self._post(command, deliver)
         if not done.wait(timeout_s):
-            with self._waiting_lock:
-                self._waiting.pop(rid, None)
-            raise LoopError({"error": f"the loop did not answer within {timeout_s:g} s", "type": "Timeout"})
-        ok, payload = box
-        if not ok:
-            raise LoopError(payload)
-        return payload
+            self._forget(rid)
+            raise _timeout(timeout_s)
+        return _answer(*box)
+
+    async def call_async(self, command: Any, timeout_s: float = 2.0) -> Any:
+        """:meth:`call` for a coroutine: the answer resolves a future on the caller's event loop.
+
+        No worker thread waits on the answer, so an API handler costs its event loop no thread hops; the
+        reply reader hands the answer over with ``call_soon_threadsafe``.
+        """
+        aio = asyncio.get_running_loop()
+        answered = aio.create_future()
+
+        def settle(ok: bool, payload: Any) -> None:
+            if not answered.done():  # not given up on (timeout, client gone)
+                answered.set_result((ok, payload))
+
+        def deliver(ok: bool, payload: Any) -> None:
+            try:
+                aio.call_soon_threadsafe(settle, ok, payload)
+            except RuntimeError:
+                pass  # that event loop has closed: nobody is waiting any more
+
+        rid = self._post(command, deliver)
+        try:
+            ok, payload = await asyncio.wait_for(answered, timeout_s)
+        except TimeoutError:
+            raise _timeout(timeout_s) from None
+        finally:
+            self._forget(rid)
+        return _answer(ok, payload)
+
+    def _post(self, command: Any, deliver: Callable[[bool, Any], None]) -> int:
+        rid = next(self._ids)
+        with self._waiting_lock:
+            self._waiting[rid] = deliver
+        self._cmd_q.put(Request(rid, command))
+        return rid
+
+    def _forget(self, rid: int) -> None:
+        with self._waiting_lock:
+            self._waiting.pop(rid, None)
 
     # threads ---------------------------------------------------------------------------------------
     def _read_snapshots(self) -> None:
@@ -169,6 +217,13 @@ class LoopClient:
                 with self._latest_lock:
                     self._latest = item
                 self._first.set()
+
+    def _watch_exit(self) -> None:
+        proc = self._proc
+        while not self._closing.is_set():
+            if mp_connection.wait([proc.sentinel], timeout=0.5):
+                self._exited.set()
+                return
 
     def _read_samples(self) -> None:
         while not self._closing.is_set():
@@ -189,7 +244,16 @@ class LoopClient:
             except (queue.Empty, EOFError, OSError, ValueError):
                 continue
             with self._waiting_lock:
-                waiter = self._waiting.pop(rid, None)
-            if waiter is not None:
-                waiter[1].extend((ok, payload))
-                waiter[0].set()
+                deliver = self._waiting.pop(rid, None)
+            if deliver is not None:
+                deliver(ok, payload)
+
+
+def _timeout(timeout_s: float) -> LoopError:
+    return LoopError({"error": f"the loop did not answer within {timeout_s:g} s", "type": "Timeout"})
+
+
+def _answer(ok: bool, payload: Any) -> Any:
+    if not ok:
+        raise LoopError(payload)
+    return payload

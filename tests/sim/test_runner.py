@@ -51,6 +51,52 @@ def test_falling_behind_resyncs_and_counts_overruns(loop):
     assert snap["loop"]["overruns"] - before >= 20
 
 
+def test_call_async_answers_on_the_callers_event_loop(loop):
+    import asyncio
+
+    async def main():
+        answers = await asyncio.gather(*(loop.call_async(f"c{k}") for k in range(20)))
+        with pytest.raises(LoopError) as exc:
+            await loop.call_async("bad")
+        return answers, exc.value
+
+    answers, refused = asyncio.run(main())
+    assert [a["echo"] for a in answers] == [f"c{k}" for k in range(20)]
+    assert refused.type == "ValueError" and "bad command" in str(refused)
+
+
+def test_call_async_times_out_and_a_late_answer_is_dropped(loop):
+    import asyncio
+
+    async def main():
+        loop.send("slow")  # the next step takes 50 ms: no answer within 5 ms
+        with pytest.raises(LoopError) as exc:
+            await loop.call_async("late", timeout_s=0.005)
+        await asyncio.sleep(0.1)  # the late answer arrives now and must go nowhere
+        return exc.value, await loop.call_async("after")
+
+    timeout, after = asyncio.run(main())
+    assert timeout.type == "Timeout"
+    assert after["echo"] == "after"
+    assert not loop._waiting  # nothing left waiting
+
+
+def test_alive_turns_false_when_the_loop_process_dies():
+    import os
+    import signal
+
+    client = LoopClient(factory=FACTORY).start()
+    try:
+        assert client.alive
+        os.kill(client._proc.pid, signal.SIGKILL)
+        deadline = time.monotonic() + 3.0
+        while client.alive and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not client.alive
+    finally:
+        client.stop()
+
+
 def test_stop_joins_the_process():
     client = LoopClient(factory=FACTORY).start()
     client.stop()
