@@ -9,6 +9,7 @@ app's shutdown and close the socket; the thread is then joined.
 from __future__ import annotations
 
 import errno
+import gc
 import os
 import socket
 import threading
@@ -21,6 +22,18 @@ GRACEFUL_S = 2.0
 #: Niceness of the server thread (and of the worker threads it starts, which inherit it): scripts are
 #: best effort, the 1 kHz loop process is not, so under a flood of requests the scheduler favours the loop.
 SERVER_NICE = 5
+
+
+def freeze_startup_objects() -> None:
+    """Move every object alive now (modules, the app, its routes and models) out of the collector's reach.
+
+    A full collection walks every tracked object; in a console process that is a few hundred thousand of
+    them, 20-40 ms with the event loop stopped, which under 50 polling clients put each of them 20-40 ms
+    behind. Objects made after this are collected as before; frozen ones are only ever freed by their
+    reference counts (``gc.freeze``, meant for exactly this: long-lived servers).
+    """
+    gc.collect()
+    gc.freeze()
 
 
 class PortInUseError(OSError):
@@ -68,6 +81,7 @@ class ApiServer:
 
     def start(self, timeout_s: float = 10.0) -> ApiServer:
         self._sock = bind(self.host, self.port)
+        freeze_startup_objects()
         self.port = self._sock.getsockname()[1]
         config = uvicorn.Config(
             self.app,

@@ -72,3 +72,14 @@ def test_the_server_thread_yields_to_the_loop_but_its_process_does_not(app):
         nice = os.getpriority(os.PRIO_PROCESS, server._thread.native_id)
         assert nice == min(19, base + SERVER_NICE)
         assert os.getpriority(os.PRIO_PROCESS, 0) == base  # the loop is spawned from here, at full priority
+
+
+def test_objects_alive_at_start_are_frozen_out_of_the_collector(app):
+    """A full collection over the startup objects stalled every client 20-40 ms under load."""
+    import gc
+
+    gc.unfreeze()
+    held = [[] for _ in range(100)]  # tracked objects that exist before the server starts
+    with ApiServer(app, "127.0.0.1", 0):
+        assert gc.get_freeze_count() >= len(held)
+    gc.unfreeze()
