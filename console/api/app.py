@@ -18,6 +18,7 @@ from console import __version__
 from console.api import errors
 from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
 from console.api.experiments import ExperimentManager
+from console.api.fastpath import ConsoleApi
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
 from console.api.routes import commands as commands_routes
@@ -44,6 +45,10 @@ PROTECTED_ROUTERS = (
     reconstructions_routes.router,
     recordings_routes.router,
 )
+
+#: Routers whose routes check the token themselves (scripts call them at high rates, and FastAPI's
+#: dependency resolution would be most of their cost): mounted without the ``Authenticated`` dependency.
+SELF_CHECKING_ROUTERS = (state_routes.router, config_routes.router)
 
 DESCRIPTION = """\
 Script the teleoperation console: read the loop's state, change the controller, delay and safety bounds,
@@ -98,7 +103,7 @@ def create_app(
         if owned_rec:
             reconstructions.close()
 
-    app = FastAPI(
+    app = ConsoleApi(
         title="Telesurgery console API",
         version=__version__,
         description=DESCRIPTION,
@@ -123,7 +128,7 @@ def create_app(
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")
     for router in PROTECTED_ROUTERS:
-        checks = [] if router is state_routes.router else [Authenticated]  # it checks the token itself
+        checks = [] if router in SELF_CHECKING_ROUTERS else [Authenticated]
         app.include_router(router, prefix="/api", dependencies=checks, responses=PROTECTED_RESPONSES)
     app.include_router(pages_routes.router)
     app.openapi = _with_catalogue(app, app.openapi)

@@ -1,6 +1,9 @@
 """Reaching the loop from a handler: its latest snapshot (JSON encoded once per snapshot) and its answers.
 
-A loop process that has stopped is a 503 at once, not after a call's timeout.
+A loop process that has stopped is a 503 at once, not after a call's timeout. ``async`` handlers use
+:func:`ask_async`: under many clients every hop to a worker thread and back costs the request a full turn
+of the busy event loop, so a handler that waits in a worker thread is several times slower than one that
+awaits the answer.
 
 The loop publishes a new snapshot dict every 10 ms and :meth:`LoopClient.snapshot` hands out the same
 object until the next one, so encoding is cached on that object's identity: under many clients polling
@@ -12,6 +15,7 @@ from __future__ import annotations
 import threading
 
 from fastapi import HTTPException, status
+from fastapi.concurrency import run_in_threadpool
 
 from console.api.schemas import StatePublic
 
@@ -29,6 +33,18 @@ def ask(loop, command):
     """Send ``command`` and wait for the loop's answer (a refusal raises LoopError, mapped by errors.py)."""
     _require_alive(loop)
     return loop.call(command, timeout_s=CALL_TIMEOUT_S)
+
+
+async def ask_async(loop, command):
+    """:func:`ask` for an ``async`` handler: waits on the event loop, in no worker thread.
+
+    A loop without ``call_async`` (a stand-in in tests) is asked from a worker thread instead.
+    """
+    _require_alive(loop)
+    call_async = getattr(loop, "call_async", None)
+    if call_async is None:
+        return await run_in_threadpool(loop.call, command, timeout_s=CALL_TIMEOUT_S)
+    return await call_async(command, timeout_s=CALL_TIMEOUT_S)
 
 
 def latest_snapshot(loop) -> dict:

@@ -71,7 +71,8 @@ def test_openapi_declares_the_bearer_scheme_on_protected_operations(anon):
     spec = anon.get("/openapi.json").json()
     schemes = spec["components"]["securitySchemes"]
     assert any(s["type"] == "http" and s["scheme"] == "bearer" for s in schemes.values())
-    assert spec["paths"]["/api/state"]["get"]["security"]
+    for path, method in (("/api/state", "get"), ("/api/config", "get"), ("/api/config", "patch")):
+        assert spec["paths"][path][method]["security"], (path, method)
     assert "security" not in spec["paths"]["/api/health"]["get"]
 
 
@@ -104,11 +105,15 @@ def test_an_empty_token_is_refused_at_creation(loop):
         create_app(loop, token="", viewer_url=VIEWER_URL)
 
 
-def test_the_state_route_checks_the_token_itself_without_the_middleware():
+@pytest.mark.parametrize(
+    ("method", "path", "body"),
+    [("GET", "/api/state", None), ("GET", "/api/config", None), ("PATCH", "/api/config", {"scale": 0.5})],
+)
+def test_the_self_checking_routes_check_the_token_without_the_middleware(method, path, body):
     from fastapi import FastAPI
     from fastapi.testclient import TestClient
 
-    from console.api.routes import state as state_routes
+    from console.api.app import SELF_CHECKING_ROUTERS
     from console.api.snapshots import SnapshotEncoder
 
     class NoLoop:
@@ -117,10 +122,14 @@ def test_the_state_route_checks_the_token_itself_without_the_middleware():
         def snapshot(self):
             raise AssertionError("an unauthenticated request must not read the loop")
 
+        def call(self, command, timeout_s=2.0):
+            raise AssertionError("an unauthenticated request must not reach the loop")
+
     app = FastAPI()
     app.state.token, app.state.loop, app.state.encoder = TOKEN, NoLoop(), SnapshotEncoder()
-    app.include_router(state_routes.router, prefix="/api")  # no middleware, no router dependency
+    for router in SELF_CHECKING_ROUTERS:
+        app.include_router(router, prefix="/api")  # no middleware, no router dependency
     client = TestClient(app)
     for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": f"Basic {TOKEN}"}):
-        r = client.get("/api/state", headers=headers)
+        r = client.request(method, path, headers=headers, json=body)
         assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"

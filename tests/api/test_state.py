@@ -98,3 +98,72 @@ def _models_cover(model, spec, path):
 
 def test_state_schema_covers_the_snapshot_contract():
     _models_cover(s.StatePublic, Snapshot, "snapshot")
+
+
+def _asgi_get(app_call, path="/api/state", headers=AUTH, method="GET"):
+    """One request straight through an ASGI callable: (status, headers, body)."""
+    import asyncio
+
+    scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method, "scheme": "http",
+        "path": path, "raw_path": path.encode(), "query_string": b"", "root_path": "",
+        "headers": [(b"host", b"test"), *((k.lower().encode(), v.encode()) for k, v in headers.items())],
+        "client": ("127.0.0.1", 1), "server": ("127.0.0.1", 8000),
+    }  # fmt: skip
+    sent: list[dict] = []
+
+    async def receive():
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message):
+        sent.append(message)
+
+    asyncio.run(app_call(scope, receive, send))
+    start = sent[0]
+    body = b"".join(m.get("body", b"") for m in sent[1:])
+    return start["status"], dict(start["headers"]), body
+
+
+def test_the_fast_path_sends_what_the_route_sends(client, loop):
+    """The app answers the state poll before routing; the route (the framework's path) gives the same."""
+    from fastapi import FastAPI
+
+    app = client.app
+    fast = _asgi_get(app)
+    routed = _asgi_get(lambda *a: FastAPI.__call__(app, *a))
+    assert fast[0] == routed[0] == 200
+    assert fast[2] == routed[2] == app.state.encoder.encode(loop.snapshot())
+    assert fast[1][b"content-type"] == routed[1][b"content-type"] == b"application/json"
+    assert fast[1][b"content-length"] == routed[1][b"content-length"] == str(len(fast[2])).encode()
+
+
+def test_the_fast_path_skips_the_framework(client, monkeypatch):
+    """A good poll never reaches Starlette; the others all do (and get the framework's answers)."""
+    from fastapi import FastAPI
+
+    app = client.app
+    framework = []
+    real = FastAPI.__call__
+
+    async def spy(self, scope, receive, send):
+        framework.append(scope["path"])
+        await real(self, scope, receive, send)
+
+    monkeypatch.setattr(FastAPI, "__call__", spy)
+    assert _asgi_get(app)[0] == 200
+    assert framework == []
+    status, headers, _ = _asgi_get(app, headers={"Authorization": "Bearer wrong"})
+    assert status == 401 and headers[b"www-authenticate"] == b"Bearer"
+    assert _asgi_get(app, headers={})[0] == 401
+    assert _asgi_get(app, method="POST")[0] == 405
+    assert _asgi_get(app, path="/api/state/")[0] in (307, 404)
+    assert len(framework) == 4
+
+
+def test_the_fast_path_leaves_a_dead_loop_to_the_route(experiments, fake_registry):
+    loop = _NotStarted()
+    loop.alive = False
+    app = create_app(loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments)
+    status, _headers, body = _asgi_get(app)
+    assert status == 503
+    assert b"stopped" in body

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Body
 
 from console.api.deps import LoopDep
 from console.api.schemas import ClutchRequest, CommandAck, EStopRequest, MasterTargetRequest, ResetRequest
-from console.api.snapshots import ask, latest_snapshot
+from console.api.snapshots import ask_async, latest_snapshot
 from console.sim.commands import Clutch, Enable, EStop, Reset, SetMasterTarget
 
 router = APIRouter(tags=["commands"])
@@ -22,35 +22,35 @@ _REFUSED = {
 }
 
 
-def _run(loop, command, name: str) -> CommandAck:
-    ask(loop, command)
+async def _run(loop, command, name: str) -> CommandAck:
+    await ask_async(loop, command)
     snap = latest_snapshot(loop)
     return CommandAck(command=name, mode=snap["mode"], time_s=snap["time_s"])
 
 
 @router.post("/master/target", response_model=CommandAck, responses=_REFUSED, summary="Move the master")
-def master_target(target: MasterTargetRequest, loop: LoopDep) -> CommandAck:
+async def master_target(target: MasterTargetRequest, loop: LoopDep) -> CommandAck:
     """Set the intended master handle pose (master base frame); the slave follows through the controller."""
     command = SetMasterTarget(tuple(target.position_m), tuple(target.wxyz), target.gripper)
-    return _run(loop, command, "master_target")
+    return await _run(loop, command, "master_target")
 
 
 @router.post("/clutch", response_model=CommandAck, responses=_REFUSED, summary="Press or release the clutch")
-def clutch(body: ClutchRequest, loop: LoopDep) -> CommandAck:
-    return _run(loop, Clutch(body.engaged), "clutch")
+async def clutch(body: ClutchRequest, loop: LoopDep) -> CommandAck:
+    return await _run(loop, Clutch(body.engaged), "clutch")
 
 
 @router.post("/estop", response_model=CommandAck, responses=_REFUSED, summary="Emergency stop (latches)")
-def estop(loop: LoopDep, body: Annotated[EStopRequest | None, Body()] = None) -> CommandAck:
-    return _run(loop, EStop((body or EStopRequest()).reason), "estop")
+async def estop(loop: LoopDep, body: Annotated[EStopRequest | None, Body()] = None) -> CommandAck:
+    return await _run(loop, EStop((body or EStopRequest()).reason), "estop")
 
 
 @router.post("/reset", response_model=CommandAck, responses=_REFUSED, summary="Clear an e-stop, go home")
-def reset(loop: LoopDep, body: Annotated[ResetRequest | None, Body()] = None) -> CommandAck:
-    return _run(loop, Reset((body or ResetRequest()).home), "reset")
+async def reset(loop: LoopDep, body: Annotated[ResetRequest | None, Body()] = None) -> CommandAck:
+    return await _run(loop, Reset((body or ResetRequest()).home), "reset")
 
 
 @router.post("/enable", response_model=CommandAck, responses=_REFUSED, summary="Re-enable after a hold")
-def enable(loop: LoopDep) -> CommandAck:
+async def enable(loop: LoopDep) -> CommandAck:
     """Resume motion after a link loss or a hold, re-aligning the master-slave offset."""
-    return _run(loop, Enable(), "enable")
+    return await _run(loop, Enable(), "enable")

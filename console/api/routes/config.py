@@ -1,20 +1,31 @@
 """``GET/PATCH /api/config``: the live config, read and changed through the loop."""
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
-from console.api.deps import LoopDep
+from console.api.deps import BEARER_SECURITY, check_token
 from console.api.schemas import ConfigPatch, ConfigPublic
-from console.api.snapshots import ask
+from console.api.snapshots import ask_async
 from console.sim.commands import PatchConfig
 
 router = APIRouter(tags=["config"])
 
+# Scripts change the config while they poll the state, so like ``GET /api/state`` these routes do without
+# FastAPI dependencies (whose resolution costs more than the rest of a PATCH): each checks the token
+# itself, as the ``Authenticated`` dependency of the other routers does behind the token middleware, and
+# reads the loop off ``app.state``.
 
-@router.get("/config", response_model=ConfigPublic, summary="The live config")
-def read_config(loop: LoopDep) -> dict:
+
+@router.get(
+    "/config",
+    response_model=ConfigPublic,
+    summary="The live config",
+    openapi_extra={"security": BEARER_SECURITY},
+)
+async def read_config(request: Request) -> dict:
+    check_token(request, request.headers.get("authorization"))
     # An empty patch asks the loop itself, so a GET right after a PATCH reads the PATCH back; the
     # snapshot's copy can be up to one publish period (10 ms) older.
-    return ask(loop, PatchConfig({}))
+    return await ask_async(request.app.state.loop, PatchConfig({}))
 
 
 @router.patch(
@@ -22,7 +33,9 @@ def read_config(loop: LoopDep) -> dict:
     response_model=ConfigPublic,
     summary="Change part of the live config",
     responses={422: {"description": "A field is out of range or unknown; nothing changed."}},
+    openapi_extra={"security": BEARER_SECURITY},
 )
-def update_config(patch: ConfigPatch, loop: LoopDep) -> dict:
+async def update_config(patch: ConfigPatch, request: Request) -> dict:
     """Apply all fields or none: on any error the config stays as it was. Every browser sees the change."""
-    return ask(loop, PatchConfig(patch.to_patch()))
+    check_token(request, request.headers.get("authorization"))
+    return await ask_async(request.app.state.loop, PatchConfig(patch.to_patch()))
