@@ -4,6 +4,10 @@
 ``GET /api/state`` with ``PATCH /api/config``, against uvicorn on loopback with the real loop process behind
 it. The clients run in a separate process on raw sockets, so the numbers are the server's (and the loop
 shares the machine with both, as it does when scripts drive the console). One load run feeds every row.
+
+Each client first connects and sends one untimed GET; the 100 timed requests start when all 50 have had
+that answer. So the latency rows are those of scripts polling on open connections, and the cost of 50
+scripts connecting at the same moment (the server accepts them one by one) is a row of its own.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+import uvloop
 
 from console.bench import row
 
@@ -40,9 +45,21 @@ def _request(method: str, path: str, body: bytes = b"") -> bytes:
     return head.encode() + body
 
 
-async def _client(port: int, index: int, n: int, out: dict) -> None:
-    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+async def _client(port: int, index: int, n: int, out: dict, start: asyncio.Barrier) -> None:
+    """Connect and send one untimed GET (the warm-up), wait for all clients to be there, then time ``n``
+    requests. The warm-up's time, connection included, is kept apart under ``connect``."""
+    writer = None
+    waited = False
     try:
+        t0 = time.perf_counter()
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        writer.write(_request("GET", "/api/state"))
+        status, _body = await asyncio.wait_for(_read_response(reader), REQUEST_TIMEOUT_S)
+        out["connect"].append(time.perf_counter() - t0)
+        if status != 200:
+            out["errors"].append(status)
+        waited = True
+        await asyncio.wait_for(start.wait(), REQUEST_TIMEOUT_S)
         for i in range(n):
             is_patch = i % PATCH_EVERY == PATCH_EVERY - 1
             if is_patch:
@@ -60,8 +77,11 @@ async def _client(port: int, index: int, n: int, out: dict) -> None:
                 out["errors"].append(status)
     except Exception as exc:  # counted, never raised: the row reports errors
         out["errors"].append(f"{type(exc).__name__}: {exc}")
+        if not waited:  # the others must not wait for a client that never arrives
+            await start.wait()
     finally:
-        writer.close()
+        if writer is not None:
+            writer.close()
 
 
 async def _read_response(reader: asyncio.StreamReader) -> tuple[int, bytes]:
@@ -78,14 +98,19 @@ async def _read_response(reader: asyncio.StreamReader) -> tuple[int, bytes]:
 
 def run_clients(port: int, clients: int = CLIENTS, requests: int = REQUESTS_PER_CLIENT) -> dict:
     """The client side (runs in its own process): latencies (s) per kind and the errors seen."""
-    out: dict = {"state": [], "patch": [], "errors": []}
+    out: dict = {"state": [], "patch": [], "errors": [], "connect": []}
 
     async def main():
+        start = asyncio.Barrier(clients + 1)
+        tasks = asyncio.gather(*(_client(port, k, requests, out, start) for k in range(clients)))
+        await asyncio.wait_for(start.wait(), RUN_TIMEOUT_S)
         t0 = time.perf_counter()
-        await asyncio.gather(*(_client(port, k, requests, out) for k in range(clients)))
+        await tasks
         out["wall_s"] = time.perf_counter() - t0
 
-    asyncio.run(main())
+    # uvloop, as the server uses: the load generator's own event loop costs half of asyncio's per request,
+    # so more of the machine's two cores are left to the server being measured.
+    uvloop.run(main())
     return out
 
 
@@ -135,6 +160,12 @@ def state_p99_ms() -> float:
 @row("PATCH /api/config p99, same load", unit="ms", op="<=", target=50.0, group="api")
 def patch_p99_ms() -> float:
     return _p99_ms("patch")
+
+
+@row("connect + first GET /api/state, 50 clients at once (slowest)", unit="ms", op="<=", target=100.0,
+     group="api")  # fmt: skip
+def connect_max_ms() -> float:
+    return float(np.max(load_run()["connect"]) * 1e3)
 
 
 @row("API errors under that load", unit="requests", op="<=", target=0, group="api")
