@@ -98,3 +98,26 @@ def test_commands_reach_the_loop(live, live_loop):
     live_loop.wait_snapshot(lambda s: s["mode"] == "estop", timeout_s=1.0)
     assert live.post("/api/reset").status_code == 200
     live_loop.wait_snapshot(lambda s: s["mode"] == "following", timeout_s=1.0)
+
+
+def test_the_bench_load_clients_over_real_sockets(live_loop, experiments):
+    """The load of ``python -m console bench``'s API rows, scaled down: every request answered 200, the
+    PATCHes through ``call_async`` into the loop process, the counts as sent."""
+    import api_fake_world
+
+    from console.api import ApiServer
+    from console.bench import api as bench_api
+
+    app = create_app(
+        live_loop,
+        token=bench_api.TOKEN,
+        viewer_url=VIEWER_URL,
+        experiments=experiments,
+        controllers=api_fake_world.CONTROLLERS,
+    )
+    with ApiServer(app, "127.0.0.1", 0) as server:
+        out = bench_api.run_clients(server.port, clients=5, requests=10)
+    assert out["errors"] == []
+    assert len(out["connect"]) == 5
+    assert len(out["state"]) == 5 * 8 and len(out["patch"]) == 5 * 2
+    assert live_loop.snapshot()["config"]["tissue"]["stiffness_n_per_m"] in (500.0, 510.0)
