@@ -29,8 +29,7 @@ CLIENTS = 50
 REQUESTS_PER_CLIENT = 100
 #: Every this many requests a client sends a PATCH instead of a GET (1 in 5).
 PATCH_EVERY = 5
-#: No single request may take longer than this (s); the whole run is bounded by RUN_TIMEOUT_S.
-REQUEST_TIMEOUT_S = 5.0
+#: The whole run, and so each client, is bounded by this (s): a stalled request is an error, not a hang.
 RUN_TIMEOUT_S = 120.0
 #: The loop's rate is sampled this often during the run (s).
 RATE_SAMPLE_S = 0.05
@@ -47,36 +46,44 @@ def _request(method: str, path: str, body: bytes = b"") -> bytes:
 
 async def _client(port: int, index: int, n: int, out: dict, start: asyncio.Barrier) -> None:
     """Connect and send one untimed GET (the warm-up), wait for all clients to be there, then time ``n``
-    requests. The warm-up's time, connection included, is kept apart under ``connect``."""
+    requests. The warm-up's time, connection included, is kept apart under ``connect``.
+
+    The requests are built before the clock starts, and one deadline covers the whole client (a per-request
+    ``wait_for`` costs a task each): the load generator shares the two cores with the server it measures,
+    so it takes as little of them as it can (about 20 us a request).
+    """
+    get = _request("GET", "/api/state")
+    # A harmless live change: tissue stiffness toggles between two values in range.
+    patches = [
+        _request("PATCH", "/api/config", json.dumps({"tissue": {"stiffness_n_per_m": k}}).encode())
+        for k in (500.0, 510.0)
+    ]
+    state, patch, errors = out["state"], out["patch"], out["errors"]
+    clock = time.perf_counter
     writer = None
     waited = False
     try:
-        t0 = time.perf_counter()
-        reader, writer = await asyncio.open_connection("127.0.0.1", port)
-        writer.write(_request("GET", "/api/state"))
-        status, _body = await asyncio.wait_for(_read_response(reader), REQUEST_TIMEOUT_S)
-        out["connect"].append(time.perf_counter() - t0)
-        if status != 200:
-            out["errors"].append(status)
-        waited = True
-        await asyncio.wait_for(start.wait(), REQUEST_TIMEOUT_S)
-        for i in range(n):
-            is_patch = i % PATCH_EVERY == PATCH_EVERY - 1
-            if is_patch:
-                # A harmless live change: tissue stiffness toggles between two values in range.
-                patch = {"tissue": {"stiffness_n_per_m": 500.0 + 10.0 * ((index + i) % 2)}}
-                req = _request("PATCH", "/api/config", json.dumps(patch).encode())
-            else:
-                req = _request("GET", "/api/state")
-            t0 = time.perf_counter()
-            writer.write(req)
-            status, _body = await asyncio.wait_for(_read_response(reader), REQUEST_TIMEOUT_S)
-            dt = time.perf_counter() - t0
-            out["patch" if is_patch else "state"].append(dt)
+        async with asyncio.timeout(RUN_TIMEOUT_S):
+            t0 = clock()
+            reader, writer = await asyncio.open_connection("127.0.0.1", port)
+            writer.write(get)
+            status = await _read_response(reader)
+            out["connect"].append(clock() - t0)
             if status != 200:
-                out["errors"].append(status)
+                errors.append(status)
+            waited = True
+            await start.wait()
+            for i in range(n):
+                is_patch = i % PATCH_EVERY == PATCH_EVERY - 1
+                req = patches[(index + i) % 2] if is_patch else get
+                t0 = clock()
+                writer.write(req)
+                status = await _read_response(reader)
+                (patch if is_patch else state).append(clock() - t0)
+                if status != 200:
+                    errors.append(status)
     except Exception as exc:  # counted, never raised: the row reports errors
-        out["errors"].append(f"{type(exc).__name__}: {exc}")
+        errors.append(f"{type(exc).__name__}: {exc}")
         if not waited:  # the others must not wait for a client that never arrives
             await start.wait()
     finally:
@@ -84,16 +91,13 @@ async def _client(port: int, index: int, n: int, out: dict, start: asyncio.Barri
             writer.close()
 
 
-async def _read_response(reader: asyncio.StreamReader) -> tuple[int, bytes]:
+async def _read_response(reader: asyncio.StreamReader) -> int:
+    """Read one response; its status code."""
     head = await reader.readuntil(b"\r\n\r\n")
-    lines = head.decode("latin-1").split("\r\n")
-    status = int(lines[0].split()[1])
-    length = 0
-    for line in lines[1:]:
-        key, _, value = line.partition(":")
-        if key.strip().lower() == "content-length":
-            length = int(value)
-    return status, await reader.readexactly(length)
+    at = head.lower().find(b"\r\ncontent-length:")
+    length = 0 if at < 0 else int(head[at + 17 : head.index(b"\r\n", at + 2)])
+    await reader.readexactly(length)
+    return int(head[9:12])
 
 
 def run_clients(port: int, clients: int = CLIENTS, requests: int = REQUESTS_PER_CLIENT) -> dict:

@@ -121,3 +121,15 @@ def test_the_bench_load_clients_over_real_sockets(live_loop, experiments):
     assert len(out["connect"]) == 5
     assert len(out["state"]) == 5 * 8 and len(out["patch"]) == 5 * 2
     assert live_loop.snapshot()["config"]["tissue"]["stiffness_n_per_m"] in (500.0, 510.0)
+
+
+def test_the_bench_load_clients_count_refusals_as_errors(live_loop, experiments):
+    """A server that refuses the bench's token: every answer is read (body and all) and counted as an error."""
+    from console.api import ApiServer
+    from console.bench import api as bench_api
+
+    app = create_app(live_loop, token="not-the-bench-token", viewer_url=VIEWER_URL, experiments=experiments)
+    with ApiServer(app, "127.0.0.1", 0) as server:
+        out = bench_api.run_clients(server.port, clients=2, requests=5)
+    assert out["errors"] == [401] * (2 * 6)  # the warm-up and the five timed requests of each client
+    assert len(out["state"]) == 2 * 4 and len(out["patch"]) == 2 * 1
