@@ -100,7 +100,7 @@ class Console:
                 name, mesh.vertices, mesh.faces, mesh.visual.vertex_colors[:, :3]
             ),
         )
-        self.api = ApiServer(app, s.host, s.api_port).start()
+        self.api = ApiServer(app, s.host, s.api_port, avoid_cpu=getattr(self.loop, "cpu", None)).start()
 
     def stop(self) -> None:
         if self._stopped.is_set():

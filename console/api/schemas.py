@@ -200,6 +200,7 @@ class LoopPublic(Outgoing):
     scheduler: str = Field(
         "normal", description='How the loop process is scheduled: "fifo" (real-time), "nice" or "normal".'
     )
+    cpu: int | None = Field(None, description="The CPU the loop process is pinned to (null: not pinned).")
 
 
 class StatePublic(Outgoing):

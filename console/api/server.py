@@ -17,6 +17,8 @@ import time
 
 import uvicorn
 
+from console.sim import cpus
+
 #: How long ``stop`` waits for in-flight requests before uvicorn drops them.
 GRACEFUL_S = 2.0
 #: Niceness of the server thread (and of the worker threads it starts, which inherit it): scripts are
@@ -64,8 +66,12 @@ def bind(host: str, port: int) -> socket.socket:
 class ApiServer:
     """``ApiServer(app, host, port).start()`` ... ``.stop()``; also a context manager."""
 
-    def __init__(self, app, host: str = "127.0.0.1", port: int = 8000, *, log_level: str = "warning"):
+    def __init__(
+        self, app, host: str = "127.0.0.1", port: int = 8000, *, log_level: str = "warning", avoid_cpu=None
+    ):
         self.app = app
+        #: The loop process's CPU (:attr:`console.sim.client.LoopClient.cpu`): the server thread keeps off it.
+        self.avoid_cpu = avoid_cpu
         self.host = host
         self.port = port
         self.log_level = log_level
@@ -110,6 +116,7 @@ class ApiServer:
             os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + SERVER_NICE))
         except (AttributeError, OSError):
             pass
+        cpus.keep_off(self.avoid_cpu)
         try:
             self._server.run(sockets=[self._sock])
         except BaseException as exc:  # reported by start(); a thread cannot raise into its caller

@@ -127,7 +127,7 @@ def load_run() -> dict:
     with LoopClient() as loop:
         experiments = ExperimentManager()
         app = create_app(loop, token=TOKEN, viewer_url="http://127.0.0.1:0", experiments=experiments)
-        with ApiServer(app, "127.0.0.1", 0) as server:
+        with ApiServer(app, "127.0.0.1", 0, avoid_cpu=loop.cpu) as server:
             time.sleep(1.2)  # let the loop's 1 s rate window fill before sampling
             idle_hz = float(loop.snapshot()["loop"]["rate_hz"])
             rates: list[float] = []

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 from console.config import LOOP_DT_S, SNAPSHOT_EVERY_TICKS
+from console.sim import cpus
 from console.sim.commands import Request
 from console.sim.runner import loop_main
 
@@ -64,11 +65,14 @@ class LoopClient:
         self.sink_errors = 0
         self._threads: list[threading.Thread] = []
         self._closing = threading.Event()
+        #: The CPU the loop process is pinned to (None: not pinned); the console's busy threads keep off it.
+        self.cpu: int | None = None
         #: set when the loop process has ended: ``alive`` reads it instead of asking the kernel each time
         self._exited = threading.Event()
 
     # lifecycle -------------------------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> LoopClient:
+        self.cpu = cpus.loop_cpu()
         self._proc = self._ctx.Process(
             target=loop_main,
             args=(
@@ -81,6 +85,7 @@ class LoopClient:
                 self._reply_q,
                 self._stop,
                 self._sample_q,
+                self.cpu,
             ),
             name="console-loop",
             daemon=True,
@@ -208,6 +213,7 @@ class LoopClient:
 
     # threads ---------------------------------------------------------------------------------------
     def _read_snapshots(self) -> None:
+        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 kind, item = self._snap_q.get(timeout=0.1)
@@ -226,6 +232,7 @@ class LoopClient:
                 return
 
     def _read_samples(self) -> None:
+        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 chunk = self._sample_q.get(timeout=0.1)
@@ -238,6 +245,7 @@ class LoopClient:
                     self.sink_errors += 1  # a failing recorder must not stop the others or the loop
 
     def _read_replies(self) -> None:
+        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 rid, ok, payload = self._reply_q.get(timeout=0.1)

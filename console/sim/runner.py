@@ -23,6 +23,7 @@ import traceback
 from typing import Any
 
 from console.config import MAX_SYNC_LAG_S
+from console.sim import cpus
 from console.sim.commands import Request
 from console.sim.timing import TickStats
 
@@ -52,7 +53,7 @@ def load_factory(path: str):
 
 
 def loop_main(
-    factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop, sample_q=None
+    factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop, sample_q=None, cpu=None
 ) -> None:
     """Entry point of the loop process.
 
@@ -62,6 +63,7 @@ def loop_main(
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     scheduler = _raise_priority()
+    pinned = cpus.pin_to(cpu)  # the CPU the console chose for the loop (console.sim.cpus), if any
     spin_s = SPIN_FIFO_S if scheduler == "fifo" else SPIN_S
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
@@ -89,6 +91,7 @@ def loop_main(
                 snap = world.snapshot()
                 snap["loop"] = stats.summary()
                 snap["loop"]["scheduler"] = scheduler
+                snap["loop"]["cpu"] = pinned
                 _put_latest(snap_q, ("snapshot", snap))
                 if drain_samples is not None:
                     chunk = drain_samples()

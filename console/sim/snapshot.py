@@ -63,6 +63,9 @@ class LoopJson(TypedDict):
     overruns: int
     ticks: int
     scheduler: NotRequired[str]  # "fifo" (real-time), "nice" or "normal": set by the runner
+    cpu: NotRequired[
+        int | None
+    ]  # the CPU the loop process is pinned to (None: not pinned): set by the runner
 
 
 class Snapshot(TypedDict):

@@ -124,7 +124,7 @@ def test_the_bench_load_clients_over_real_sockets(live_loop, experiments):
 
 
 def test_the_bench_load_clients_count_refusals_as_errors(live_loop, experiments):
-    """A server that refuses the bench's token: every answer is read (body and all) and counted as an error."""
+    """A server that refuses the bench's token: every answer is read (body and all), counted as an error."""
     from console.api import ApiServer
     from console.bench import api as bench_api
 

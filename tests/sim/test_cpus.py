@@ -1,0 +1,91 @@
+"""The loop's CPU: chosen from ``CONSOLE_LOOP_CPU``, the loop process pinned to it, the console's busy
+threads (the loop client's readers, the API server) kept off it."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+from console.sim import cpus
+from console.sim.client import LoopClient
+
+FACTORY = "tests.sim.worlds:CounterWorld"
+TWO_CPUS = pytest.mark.skipif(len(cpus.allowed_cpus()) < 2, reason="needs two CPUs or more")
+
+
+@pytest.mark.parametrize(
+    ("setting", "allowed", "expected"),
+    [
+        ("auto", {0, 1}, 1),
+        ("", {0, 1, 2, 3}, 3),
+        ("auto", {0}, None),  # one CPU: nothing to set apart
+        ("off", {0, 1}, None),
+        (" 0 ", {0, 1}, 0),
+        ("1", {1}, None),
+    ],
+)
+def test_the_setting_picks_the_loops_cpu(setting, allowed, expected):
+    assert cpus.loop_cpu(setting, allowed) == expected
+
+
+@pytest.mark.parametrize("setting", ["7", "fast"])
+def test_a_setting_that_cannot_be_honoured_says_so_and_pins_nothing(setting, capsys):
+    assert cpus.loop_cpu(setting, {0, 1}) is None
+    assert "CONSOLE_LOOP_CPU" in capsys.readouterr().err
+
+
+def _affinity_in_thread(fn) -> set[int]:
+    got: list[set[int]] = []
+
+    def run():
+        fn()
+        got.append(set(os.sched_getaffinity(0)))
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    return got[0]
+
+
+@TWO_CPUS
+def test_pin_and_keep_off_set_the_calling_thread_only():
+    before = set(os.sched_getaffinity(0))
+    cpu = max(before)
+    assert _affinity_in_thread(lambda: cpus.pin_to(cpu)) == {cpu}
+    assert _affinity_in_thread(lambda: cpus.keep_off(cpu)) == before - {cpu}
+    assert _affinity_in_thread(lambda: cpus.keep_off(None)) == before
+    assert set(os.sched_getaffinity(0)) == before  # this thread untouched
+
+
+@TWO_CPUS
+def test_the_loop_runs_on_its_cpu_and_the_readers_keep_off_it(monkeypatch):
+    monkeypatch.setenv(cpus.LOOP_CPU_ENV, "auto")
+    with LoopClient(factory=FACTORY) as client:
+        assert client.cpu == max(cpus.allowed_cpus())
+        assert os.sched_getaffinity(client._proc.pid) == {client.cpu}
+        assert client.wait_snapshot(lambda s: "loop" in s)["loop"]["cpu"] == client.cpu
+        for t in client._threads:
+            if t.name.startswith("_read"):
+                assert client.cpu not in os.sched_getaffinity(t.native_id), t.name
+
+
+def test_off_leaves_the_loop_unpinned(monkeypatch):
+    monkeypatch.setenv(cpus.LOOP_CPU_ENV, "off")
+    with LoopClient(factory=FACTORY) as client:
+        assert client.cpu is None
+        assert client.wait_snapshot(lambda s: "loop" in s)["loop"]["cpu"] is None
+        assert os.sched_getaffinity(client._proc.pid) == cpus.allowed_cpus()
+
+
+@TWO_CPUS
+def test_the_api_server_thread_keeps_off_the_loops_cpu():
+    from console.api import ApiServer
+
+    async def app(scope, receive, send):  # a bare ASGI app: only the thread's placement matters here
+        pass
+
+    cpu = max(cpus.allowed_cpus())
+    with ApiServer(app, "127.0.0.1", 0, avoid_cpu=cpu) as server:
+        assert cpu not in os.sched_getaffinity(server._thread.native_id)
