@@ -20,6 +20,10 @@ Drive real devices (or emulated ones in another process) with --slave/--master u
 the Raven II's ITP with itp://HOST:PORT; a lost link holds the slave until Enable (console/link/PROTOCOL.md).
 Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly. Binds 127.0.0.1 unless --host
 says otherwise (the API then still requires the token; the viewer has no authentication).
+
+The loop asks for real-time scheduling (CONSOLE_LOOP_SCHEDULER=fifo|nice|normal, default fifo, which needs
+root or CAP_SYS_NICE) and, with two CPUs or more, a CPU of its own that the API keeps off
+(CONSOLE_LOOP_CPU=auto|off|N, default auto); GET /api/state reports both under "loop".
 """
 
 
