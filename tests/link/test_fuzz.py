@@ -106,15 +106,54 @@ class FaultyProxy(threading.Thread):
         self.back.close()
 
 
-#: Fresh-process repetitions of the fuzzed run while the watchdog flapped through the in-process proxy.
-FUZZ_ATTEMPTS = 8
+def _proxy_main(emulator_port: int, seed: int, conn) -> None:
+    """The proxy's own process: its port out, then forwarding until told to stop, then its counts out."""
+    proxy = FaultyProxy(emulator_port, seed)
+    proxy.start()
+    conn.send(proxy.port)
+    conn.poll(PROXY_LIFETIME_S)  # the stop message (or the end of a test that forgot it)
+    proxy.close()
+    conn.send(dict(proxy.injected))
+
+
+class ProxyProcess:
+    """:class:`FaultyProxy` in a process of its own, so it never waits on the world's interpreter lock: in a
+    thread of the test's process it competed with the 1 kHz world, and its stalls tripped the watchdog."""
+
+    def __init__(self, emulator_port: int, seed: int = 1):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_proxy_main, args=(emulator_port, seed, child), daemon=True)
+        self._proc.start()
+        if not self._conn.poll(30.0):
+            self._proc.kill()
+            raise RuntimeError("the proxy process did not start")
+        self.port = self._conn.recv()
+        self.injected: Counter = Counter()
+
+    def close(self) -> None:
+        if self._proc.is_alive():
+            self._conn.send("stop")
+            if self._conn.poll(5.0):
+                self.injected = Counter(self._conn.recv())
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+
+
+#: Longest a proxy process lives (s): a test that never stops it does not leave it behind for long.
+PROXY_LIFETIME_S = 120.0
+#: Fresh-process repetitions of the fuzzed run while the watchdog tripped (the link must be steady for the
+#: run to say anything about the fuzzed datagrams).
+FUZZ_ATTEMPTS = 4
 
 
 def _fuzzed_run():
     port = udp_port()
     with Emulator("--role", "slave", "--port", port, "--realtime", "--stats", "--stats-every-s", "60") as emu:
-        proxy = FaultyProxy(port)
-        proxy.start()
+        proxy = ProxyProcess(port)
         w = World(slave_link=f"udp://127.0.0.1:{proxy.port}")
         spray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         rng = random.Random(2)
@@ -139,8 +178,8 @@ def _fuzzed_run():
 
 
 def test_fuzzed_link_leaves_the_loop_running_and_following():
-    # The proxy is a thread of this process, competing for the interpreter with the 1 kHz world: a run whose
-    # link flapped through it says nothing about the fuzzed datagrams, so such runs are repeated.
+    # A run whose link flapped (the machine stalled one of the three processes) says nothing about the
+    # fuzzed datagrams, so such runs are repeated.
     w, health, home, proxy, code, stats = without_flaps(_fuzzed_run, attempts=FUZZ_ATTEMPTS)
     c = health["slave"]["counters"]
     assert sum(proxy.injected.values()) > 300, proxy.injected
