@@ -65,14 +65,14 @@ class LoopClient:
         self.sink_errors = 0
         self._threads: list[threading.Thread] = []
         self._closing = threading.Event()
-        #: The CPU the loop process is pinned to (None: not pinned); the console's busy threads keep off it.
+        #: The CPU the loop process is pinned to (None: not pinned), known once started; the console's busy
+        #: threads keep off it (:mod:`console.sim.cpus`).
         self.cpu: int | None = None
         #: set when the loop process has ended: ``alive`` reads it instead of asking the kernel each time
         self._exited = threading.Event()
 
     # lifecycle -------------------------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> LoopClient:
-        self.cpu = cpus.loop_cpu()
         self._proc = self._ctx.Process(
             target=loop_main,
             args=(
@@ -85,7 +85,7 @@ class LoopClient:
                 self._reply_q,
                 self._stop,
                 self._sample_q,
-                self.cpu,
+                cpus.loop_cpus(),
             ),
             name="console-loop",
             daemon=True,
@@ -100,6 +100,11 @@ class LoopClient:
             alive = self._proc.is_alive()
             self.stop()
             raise RuntimeError(f"loop process gave no snapshot within {timeout_s:g} s (alive: {alive})")
+        # The loop claims its CPU itself (another console's loop may hold the first choice) and says which
+        # in every snapshot; this process's busy threads keep off it from now on.
+        self.cpu = (self.snapshot().get("loop") or {}).get("cpu")
+        for t in self._threads:
+            cpus.keep_off(self.cpu, t.native_id)
         return self
 
     def stop(self, timeout_s: float = 5.0) -> None:
@@ -213,7 +218,6 @@ class LoopClient:
 
     # threads ---------------------------------------------------------------------------------------
     def _read_snapshots(self) -> None:
-        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 kind, item = self._snap_q.get(timeout=0.1)
@@ -232,7 +236,6 @@ class LoopClient:
                 return
 
     def _read_samples(self) -> None:
-        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 chunk = self._sample_q.get(timeout=0.1)
@@ -245,7 +248,6 @@ class LoopClient:
                     self.sink_errors += 1  # a failing recorder must not stop the others or the loop
 
     def _read_replies(self) -> None:
-        cpus.keep_off(self.cpu)
         while not self._closing.is_set():
             try:
                 rid, ok, payload = self._reply_q.get(timeout=0.1)

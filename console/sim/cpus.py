@@ -1,15 +1,16 @@
 """Which CPU the loop process runs on, and keeping the console's busy threads off it.
 
 On a machine with two or more CPUs the loop process is pinned to one of them (the highest the console may
-use), and the threads that serve scripts and browsers (the API server's event loop, the loop client's
-readers) are kept off that CPU. Under ``SCHED_FIFO`` the loop holds its CPU for most of every millisecond
-(its step, then the spin before the next deadline); a server thread the kernel wakes on that CPU waits
-there until the loop sleeps. Measured on the 2-core development machine with 50 clients polling the API:
-``GET /api/state`` p99 7-8 ms with both sides placed, 15-17 ms with neither, and worse with only the
-server placed (the loop then still lands on the server's CPU).
+use that no other console's loop holds), and the threads that serve scripts and browsers (the API
+server's event loop, the loop client's readers) are kept off that CPU. Under ``SCHED_FIFO`` the loop holds
+its CPU for most of every millisecond (its step, then the spin before the next deadline); a server thread
+the kernel wakes on that CPU waits there until the loop sleeps. Measured on the 2-core development machine
+with 50 clients polling the API: ``GET /api/state`` p99 7-8 ms with both sides placed, 15-17 ms with
+neither, and worse with only the server placed (the loop then still lands on the server's CPU).
 
 ``CONSOLE_LOOP_CPU`` chooses: ``auto`` (the default, as above), ``off`` (no pinning at all) or a CPU
-number. A choice that cannot be honoured (one CPU only, a CPU outside the console's set) pins nothing.
+number. A choice that cannot be honoured (one CPU only, a CPU outside the console's set, a CPU another
+console's loop holds) pins nothing.
 """
 
 from __future__ import annotations
@@ -28,28 +29,55 @@ def allowed_cpus() -> set[int]:
         return set(range(os.cpu_count() or 1))
 
 
-def loop_cpu(setting: str | None = None, allowed: set[int] | None = None) -> int | None:
-    """The CPU for the loop process under ``setting`` (default: ``$CONSOLE_LOOP_CPU``), or None."""
+def loop_cpus(setting: str | None = None, allowed: set[int] | None = None) -> list[int]:
+    """The CPUs the loop may claim under ``setting`` (default: ``$CONSOLE_LOOP_CPU``), best first.
+
+    ``auto``: every CPU but the lowest, highest first (the lowest stays with everything else); ``off``:
+    none; a number: that CPU, if the console may use it and has another one besides.
+    """
     if setting is None:
         setting = os.environ.get(LOOP_CPU_ENV, "auto")
     setting = setting.strip().lower() or "auto"
     cpus = allowed_cpus() if allowed is None else set(allowed)
-    if setting == "off":
-        return None
+    if setting == "off" or len(cpus) < 2:
+        return []
     if setting == "auto":
-        return max(cpus) if len(cpus) >= 2 else None
+        return sorted(cpus, reverse=True)[:-1]
     try:
         cpu = int(setting)
     except ValueError:
         print(f"{LOOP_CPU_ENV}={setting!r} is not auto, off or a CPU number: not pinning", file=sys.stderr)
-        return None
-    if cpu not in cpus or len(cpus) < 2:
-        print(
-            f"{LOOP_CPU_ENV}={cpu}: not one of this console's CPUs {sorted(cpus)}: not pinning",
-            file=sys.stderr,
-        )
-        return None
-    return cpu
+        return []
+    if cpu not in cpus:
+        print(f"{LOOP_CPU_ENV}={cpu}: not one of this console's CPUs {sorted(cpus)}: not pinning",
+              file=sys.stderr)  # fmt: skip
+        return []
+    return [cpu]
+
+
+def claim(candidates: list[int], lock_dir: str | None = None):
+    """The first of ``candidates`` no other console's loop holds, and the open lock file that holds it for
+    this process (closed, or the process ended, it is free again); ``(None, None)`` when all are taken.
+
+    Two loops on one CPU would take turns at it, each delaying the other's ticks, so a second console on
+    the machine gets the next CPU, or none.
+    """
+    import fcntl
+    import tempfile
+
+    directory = lock_dir or tempfile.gettempdir()
+    for cpu in candidates:
+        try:
+            f = open(os.path.join(directory, f"console-loop-cpu-{cpu}.lock"), "a")  # kept open: the lock
+        except OSError:
+            continue
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        return cpu, f
+    return None, None
 
 
 def pin_to(cpu: int | None) -> int | None:
@@ -63,14 +91,14 @@ def pin_to(cpu: int | None) -> int | None:
     return cpu
 
 
-def keep_off(cpu: int | None) -> None:
-    """Keep the calling thread off ``cpu`` (Linux sets affinity per thread); nothing if that leaves none."""
+def keep_off(cpu: int | None, thread_id: int = 0) -> None:
+    """Keep a thread (the calling one, or the native ``thread_id``) off ``cpu``: Linux sets affinity per
+    thread. Nothing if that would leave it no CPU."""
     if cpu is None:
         return
-    rest = allowed_cpus() - {cpu}
-    if not rest:
-        return
     try:
-        os.sched_setaffinity(0, rest)
+        rest = set(os.sched_getaffinity(thread_id)) - {cpu}
+        if rest:
+            os.sched_setaffinity(thread_id, rest)
     except (AttributeError, OSError, ValueError):
         pass

@@ -53,7 +53,16 @@ def load_factory(path: str):
 
 
 def loop_main(
-    factory: str, kwargs: dict, dt_s: float, every: int, cmd_q, snap_q, reply_q, stop, sample_q=None, cpu=None
+    factory: str,
+    kwargs: dict,
+    dt_s: float,
+    every: int,
+    cmd_q,
+    snap_q,
+    reply_q,
+    stop,
+    sample_q=None,
+    cpus_wanted=(),
 ) -> None:
     """Entry point of the loop process.
 
@@ -63,7 +72,9 @@ def loop_main(
     # Ctrl-C reaches the whole process group: the parent decides when the loop stops (``stop`` event).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     scheduler = _raise_priority()
-    pinned = cpus.pin_to(cpu)  # the CPU the console chose for the loop (console.sim.cpus), if any
+    # A CPU of its own where there is one to spare (console.sim.cpus); the lock file is held until exit.
+    cpu, _cpu_lock = cpus.claim(list(cpus_wanted))
+    pinned = cpus.pin_to(cpu)
     spin_s = SPIN_FIFO_S if scheduler == "fifo" else SPIN_S
     world = load_factory(factory)(**kwargs)
     stats = TickStats()

@@ -18,22 +18,32 @@ TWO_CPUS = pytest.mark.skipif(len(cpus.allowed_cpus()) < 2, reason="needs two CP
 @pytest.mark.parametrize(
     ("setting", "allowed", "expected"),
     [
-        ("auto", {0, 1}, 1),
-        ("", {0, 1, 2, 3}, 3),
-        ("auto", {0}, None),  # one CPU: nothing to set apart
-        ("off", {0, 1}, None),
-        (" 0 ", {0, 1}, 0),
-        ("1", {1}, None),
+        ("auto", {0, 1}, [1]),
+        ("", {0, 1, 2, 3}, [3, 2, 1]),  # the lowest CPU stays with everything else
+        ("auto", {0}, []),  # one CPU: nothing to set apart
+        ("off", {0, 1}, []),
+        (" 0 ", {0, 1}, [0]),
+        ("1", {1}, []),
     ],
 )
-def test_the_setting_picks_the_loops_cpu(setting, allowed, expected):
-    assert cpus.loop_cpu(setting, allowed) == expected
+def test_the_setting_picks_the_cpus_the_loop_may_claim(setting, allowed, expected):
+    assert cpus.loop_cpus(setting, allowed) == expected
 
 
 @pytest.mark.parametrize("setting", ["7", "fast"])
 def test_a_setting_that_cannot_be_honoured_says_so_and_pins_nothing(setting, capsys):
-    assert cpus.loop_cpu(setting, {0, 1}) is None
+    assert cpus.loop_cpus(setting, {0, 1}) == []
     assert "CONSOLE_LOOP_CPU" in capsys.readouterr().err
+
+
+def test_a_cpu_is_claimed_by_one_holder_at_a_time(tmp_path):
+    first, held = cpus.claim([3, 2], str(tmp_path))
+    second, held2 = cpus.claim([3, 2], str(tmp_path))
+    third, none = cpus.claim([3, 2], str(tmp_path))
+    assert (first, second, third) == (3, 2, None) and none is None
+    held.close()  # released (as when its process ends): free again
+    assert cpus.claim([3, 2], str(tmp_path))[0] == 3
+    held2.close()
 
 
 def _affinity_in_thread(fn) -> set[int]:
@@ -55,6 +65,7 @@ def test_pin_and_keep_off_set_the_calling_thread_only():
     cpu = max(before)
     assert _affinity_in_thread(lambda: cpus.pin_to(cpu)) == {cpu}
     assert _affinity_in_thread(lambda: cpus.keep_off(cpu)) == before - {cpu}
+    assert _affinity_in_thread(lambda: cpus.keep_off(cpu, threading.get_native_id())) == before - {cpu}
     assert _affinity_in_thread(lambda: cpus.keep_off(None)) == before
     assert set(os.sched_getaffinity(0)) == before  # this thread untouched
 
@@ -63,12 +74,24 @@ def test_pin_and_keep_off_set_the_calling_thread_only():
 def test_the_loop_runs_on_its_cpu_and_the_readers_keep_off_it(monkeypatch):
     monkeypatch.setenv(cpus.LOOP_CPU_ENV, "auto")
     with LoopClient(factory=FACTORY) as client:
-        assert client.cpu == max(cpus.allowed_cpus())
+        assert client.cpu in cpus.loop_cpus("auto")
         assert os.sched_getaffinity(client._proc.pid) == {client.cpu}
         assert client.wait_snapshot(lambda s: "loop" in s)["loop"]["cpu"] == client.cpu
         for t in client._threads:
             if t.name.startswith("_read"):
                 assert client.cpu not in os.sched_getaffinity(t.native_id), t.name
+
+
+@TWO_CPUS
+def test_a_second_loop_does_not_share_the_first_ones_cpu(monkeypatch):
+    """Two loops on one CPU would take turns at it; on two CPUs the second one goes unpinned."""
+    monkeypatch.setenv(cpus.LOOP_CPU_ENV, "auto")
+    with LoopClient(factory=FACTORY) as a, LoopClient(factory=FACTORY) as b:
+        assert a.cpu is not None and b.cpu != a.cpu
+        if b.cpu is None:
+            assert os.sched_getaffinity(b._proc.pid) == cpus.allowed_cpus()
+    with LoopClient(factory=FACTORY) as c:  # both gone: the first choice is free again
+        assert c.cpu == cpus.loop_cpus("auto")[0]
 
 
 def test_off_leaves_the_loop_unpinned(monkeypatch):
