@@ -49,6 +49,10 @@ class Console:
             self._start_recorder()
             self._start_viewer()
             self._start_api()
+            # Everything that lives as long as the console exists now: out of the collector's way.
+            from console.api.server import freeze_startup_objects
+
+            freeze_startup_objects()
         except BaseException:
             self.stop()
             raise

@@ -29,10 +29,12 @@ SERVER_NICE = 5
 def freeze_startup_objects() -> None:
     """Move every object alive now (modules, the app, its routes and models) out of the collector's reach.
 
-    A full collection walks every tracked object; in a console process that is a few hundred thousand of
-    them, 20-40 ms with the event loop stopped, which under 50 polling clients put each of them 20-40 ms
-    behind. Objects made after this are collected as before; frozen ones are only ever freed by their
-    reference counts (``gc.freeze``, meant for exactly this: long-lived servers).
+    For a process that serves until it exits (``serve``, a benchmark), once everything is started. A full
+    collection walks every tracked object; in a console process that is a few hundred thousand of them,
+    20-40 ms with the event loop stopped, which under 50 polling clients put each of them 20-40 ms behind.
+    Objects made after this are collected as before; frozen ones are only ever freed by their reference
+    counts (``gc.freeze``, meant for long-lived servers), so an app frozen here and dropped later (a test's)
+    would stay in memory: :class:`ApiServer` does not call this, its owner does.
     """
     gc.collect()
     gc.freeze()
@@ -87,7 +89,6 @@ class ApiServer:
 
     def start(self, timeout_s: float = 10.0) -> ApiServer:
         self._sock = bind(self.host, self.port)
-        freeze_startup_objects()
         self.port = self._sock.getsockname()[1]
         config = uvicorn.Config(
             self.app,

@@ -95,8 +95,9 @@ async def _read_response(reader: asyncio.StreamReader) -> int:
     """Read one response; its status code."""
     head = await reader.readuntil(b"\r\n\r\n")
     at = head.lower().find(b"\r\ncontent-length:")
-    length = 0 if at < 0 else int(head[at + 17 : head.index(b"\r\n", at + 2)])
-    await reader.readexactly(length)
+    if at < 0:  # a chunked or close-delimited body: the next response could not be found
+        raise ValueError(f"a response without Content-Length: {head[:80]!r}")
+    await reader.readexactly(int(head[at + 17 : head.index(b"\r\n", at + 2)]))
     return int(head[9:12])
 
 
@@ -122,12 +123,14 @@ def run_clients(port: int, clients: int = CLIENTS, requests: int = REQUESTS_PER_
 def load_run() -> dict:
     """Start the loop, the API on a free loopback port and the clients; gather every number once."""
     from console.api import ApiServer, ExperimentManager, create_app
+    from console.api.server import freeze_startup_objects
     from console.sim.client import LoopClient
 
     with LoopClient() as loop:
         experiments = ExperimentManager()
         app = create_app(loop, token=TOKEN, viewer_url="http://127.0.0.1:0", experiments=experiments)
         with ApiServer(app, "127.0.0.1", 0, avoid_cpu=loop.cpu) as server:
+            freeze_startup_objects()  # as serve does once started; this bench process ends after its rows
             time.sleep(1.2)  # let the loop's 1 s rate window fill before sampling
             idle_hz = float(loop.snapshot()["loop"]["rate_hz"])
             rates: list[float] = []

@@ -74,12 +74,25 @@ def test_the_server_thread_yields_to_the_loop_but_its_process_does_not(app):
         assert os.getpriority(os.PRIO_PROCESS, 0) == base  # the loop is spawned from here, at full priority
 
 
-def test_objects_alive_at_start_are_frozen_out_of_the_collector(app):
-    """A full collection over the startup objects stalled every client 20-40 ms under load."""
+def test_freezing_moves_the_objects_alive_now_out_of_the_collector():
+    """``serve`` freezes once started (a full collection stalled every client 20-40 ms under load)."""
+    import gc
+
+    from console.api.server import freeze_startup_objects
+
+    held = [[] for _ in range(100)]  # tracked objects that exist before the freeze
+    before = gc.get_freeze_count()
+    try:
+        freeze_startup_objects()
+        assert gc.get_freeze_count() >= before + len(held)
+    finally:
+        gc.unfreeze()
+
+
+def test_the_server_itself_freezes_nothing(app):
+    """A library server must not pin its caller's objects in memory (a test's apps, for one)."""
     import gc
 
     gc.unfreeze()
-    held = [[] for _ in range(100)]  # tracked objects that exist before the server starts
     with ApiServer(app, "127.0.0.1", 0):
-        assert gc.get_freeze_count() >= len(held)
-    gc.unfreeze()
+        assert gc.get_freeze_count() == 0
