@@ -10,3 +10,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+# The loops the tests start claim their CPUs among themselves (console.sim.cpus), not against a console
+# that may be running on the same machine, so what the tests see does not depend on one.
+import os  # noqa: E402
+import tempfile  # noqa: E402
+
+os.environ.setdefault("CONSOLE_LOOP_LOCK_DIR", tempfile.mkdtemp(prefix="console-test-locks-"))

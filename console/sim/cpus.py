@@ -1,8 +1,9 @@
 """Which CPU the loop process runs on, and keeping the console's busy threads off it.
 
 On a machine with two or more CPUs the loop process is pinned to one of them (the highest the console may
-use that no other console's loop holds), and the threads that serve scripts and browsers (the API
-server's event loop, the loop client's readers) are kept off that CPU. Under ``SCHED_FIFO`` the loop holds
+use that no other console's loop holds), and the threads that serve scripts (the API server's event loop)
+and read the loop (the loop client's reader threads) are kept off that CPU; the viewer's and recorder's
+threads are left to the kernel. Under ``SCHED_FIFO`` the loop holds
 its CPU for most of every millisecond (its step, then the spin before the next deadline); a server thread
 the kernel wakes on that CPU waits there until the loop sleeps. Measured on the 2-core development machine
 with 50 clients polling the API: ``GET /api/state`` p99 7-8 ms with both sides placed, 15-17 ms with
@@ -10,7 +11,8 @@ neither, and worse with only the server placed (the loop then still lands on the
 
 ``CONSOLE_LOOP_CPU`` chooses: ``auto`` (the default, as above), ``off`` (no pinning at all) or a CPU
 number. A choice that cannot be honoured (one CPU only, a CPU outside the console's set, a CPU another
-console's loop holds) pins nothing.
+console's loop holds, a system without CPU affinity) pins nothing. Claims are lock files in
+``CONSOLE_LOOP_LOCK_DIR`` (default: the temporary directory).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import os
 import sys
 
 LOOP_CPU_ENV = "CONSOLE_LOOP_CPU"
+LOCK_DIR_ENV = "CONSOLE_LOOP_LOCK_DIR"
 
 
 def allowed_cpus() -> set[int]:
@@ -39,7 +42,7 @@ def loop_cpus(setting: str | None = None, allowed: set[int] | None = None) -> li
         setting = os.environ.get(LOOP_CPU_ENV, "auto")
     setting = setting.strip().lower() or "auto"
     cpus = allowed_cpus() if allowed is None else set(allowed)
-    if setting == "off" or len(cpus) < 2:
+    if setting == "off" or len(cpus) < 2 or not hasattr(os, "sched_setaffinity"):
         return []
     if setting == "auto":
         return sorted(cpus, reverse=True)[:-1]
@@ -55,29 +58,56 @@ def loop_cpus(setting: str | None = None, allowed: set[int] | None = None) -> li
     return [cpu]
 
 
-def claim(candidates: list[int], lock_dir: str | None = None):
+def lock_dir() -> str:
+    """Where the loops' CPU locks live: ``$CONSOLE_LOOP_LOCK_DIR``, else the temporary directory (consoles
+    that should see each other's claims must share it: a service with a private /tmp does not)."""
+    import tempfile
+
+    return os.environ.get(LOCK_DIR_ENV) or tempfile.gettempdir()
+
+
+def claim(candidates: list[int], directory: str | None = None):
     """The first of ``candidates`` no other console's loop holds, and the open lock file that holds it for
     this process (closed, or the process ended, it is free again); ``(None, None)`` when all are taken.
 
     Two loops on one CPU would take turns at it, each delaying the other's ticks, so a second console on
-    the machine gets the next CPU, or none.
+    the machine gets the next CPU, or none. A lock file another user created is opened read-only (``flock``
+    needs no write access), so it still works for everyone.
     """
-    import fcntl
-    import tempfile
-
-    directory = lock_dir or tempfile.gettempdir()
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system: no locks, no pinning
+        return None, None
+    directory = directory or lock_dir()
     for cpu in candidates:
-        try:
-            f = open(os.path.join(directory, f"console-loop-cpu-{cpu}.lock"), "a")  # kept open: the lock
-        except OSError:
+        fd = _open_lock(os.path.join(directory, f"console-loop-cpu-{cpu}.lock"))
+        if fd is None:
             continue
         try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            f.close()
+            os.close(fd)
             continue
-        return cpu, f
+        return cpu, os.fdopen(fd, "rb")
     return None, None
+
+
+def _open_lock(path: str) -> int | None:
+    nofollow = getattr(os, "O_NOFOLLOW", 0)
+    for _ in range(3):  # another console may create it between the two attempts
+        try:
+            return os.open(path, os.O_RDONLY | nofollow)
+        except FileNotFoundError:
+            pass
+        except OSError:
+            return None
+        try:
+            return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | nofollow, 0o644)
+        except FileExistsError:
+            continue
+        except OSError:
+            return None
+    return None
 
 
 def pin_to(cpu: int | None) -> int | None:

@@ -73,8 +73,10 @@ def loop_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     scheduler = _raise_priority()
     # A CPU of its own where there is one to spare (console.sim.cpus); the lock file is held until exit.
-    cpu, _cpu_lock = cpus.claim(list(cpus_wanted))
+    cpu, cpu_lock = cpus.claim(list(cpus_wanted))
     pinned = cpus.pin_to(cpu)
+    if pinned is None and cpu_lock is not None:
+        cpu_lock.close()  # not pinned after all (a cpuset, an offline CPU): leave the CPU to another console
     spin_s = SPIN_FIFO_S if scheduler == "fifo" else SPIN_S
     world = load_factory(factory)(**kwargs)
     stats = TickStats()

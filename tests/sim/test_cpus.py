@@ -46,6 +46,29 @@ def test_a_cpu_is_claimed_by_one_holder_at_a_time(tmp_path):
     held2.close()
 
 
+def test_an_existing_lock_file_is_opened_read_only(tmp_path):
+    """``flock`` needs no write access: a lock file another user made (here: read-only) still claims."""
+    path = tmp_path / "console-loop-cpu-5.lock"
+    path.write_text("")
+    path.chmod(0o444)
+    cpu, held = cpus.claim([5], str(tmp_path))
+    assert cpu == 5
+    held.close()
+
+
+def test_the_lock_directory_comes_from_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv(cpus.LOCK_DIR_ENV, str(tmp_path))
+    assert cpus.lock_dir() == str(tmp_path)
+    cpu, held = cpus.claim([9])
+    assert cpu == 9 and (tmp_path / "console-loop-cpu-9.lock").exists()
+    held.close()
+
+
+def test_no_affinity_no_candidates(monkeypatch):
+    monkeypatch.delattr(os, "sched_setaffinity")
+    assert cpus.loop_cpus("auto", {0, 1}) == []
+
+
 def _affinity_in_thread(fn) -> set[int]:
     got: list[set[int]] = []
 
