@@ -55,6 +55,8 @@ def loop_error_response(exc: LoopError, controllers: Mapping[str, Any] | None = 
             {"detail": f"the loop is not answering: {exc}; the command may still take effect"},
             status_code=503,
         )
+    if exc.type == "Stopped":
+        return JSONResponse({"detail": str(exc)}, status_code=503)
     return JSONResponse({"detail": str(exc), "type": exc.type}, status_code=409)
 
 

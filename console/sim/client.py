@@ -13,6 +13,7 @@ import multiprocessing as mp
 import multiprocessing.connection as mp_connection
 import queue
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -96,15 +97,18 @@ class LoopClient:
             t = threading.Thread(target=target, daemon=True, name=target.__name__)
             t.start()
             self._threads.append(t)
-        if not self._first.wait(timeout_s):
-            alive = self._proc.is_alive()
-            self.stop()
-            raise RuntimeError(f"loop process gave no snapshot within {timeout_s:g} s (alive: {alive})")
+        deadline = time.monotonic() + timeout_s
+        while not self._first.wait(0.05):
+            if self._exited.is_set() or time.monotonic() > deadline:  # a loop that died says so at once
+                alive = self._proc.is_alive()
+                self.stop()
+                raise RuntimeError(f"loop process gave no snapshot within {timeout_s:g} s (alive: {alive})")
         # The loop claims its CPU itself (another console's loop may hold the first choice) and says which
         # in every snapshot; this process's busy threads keep off it from now on.
         self.cpu = (self.snapshot().get("loop") or {}).get("cpu")
         for t in self._threads:
-            cpus.keep_off(self.cpu, t.native_id)
+            if t.is_alive():  # a thread that ended may have left its id to another
+                cpus.keep_off(self.cpu, t.native_id)
         return self
 
     def stop(self, timeout_s: float = 5.0) -> None:
@@ -144,8 +148,6 @@ class LoopClient:
 
     def wait_snapshot(self, predicate: Callable[[dict], bool], timeout_s: float = 2.0) -> dict:
         """Block until a snapshot satisfies ``predicate`` (tests, scripts); raises TimeoutError."""
-        import time
-
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             snap = self.snapshot()
@@ -206,10 +208,16 @@ class LoopClient:
         return _answer(ok, payload)
 
     def _post(self, command: Any, deliver: Callable[[bool, Any], None]) -> int:
+        if self._exited.is_set():
+            raise LoopError(_STOPPED)
         rid = next(self._ids)
         with self._waiting_lock:
             self._waiting[rid] = deliver
-        self._cmd_q.put(Request(rid, command))
+        try:
+            self._cmd_q.put(Request(rid, command))
+        except (ValueError, OSError) as exc:  # the queue is closed: this client was stopped
+            self._forget(rid)
+            raise LoopError({**_STOPPED, "error": f"the loop client is stopped: {exc}"}) from exc
         return rid
 
     def _forget(self, rid: int) -> None:
@@ -233,6 +241,11 @@ class LoopClient:
         while not self._closing.is_set():
             if mp_connection.wait([proc.sentinel], timeout=0.5):
                 self._exited.set()
+                # Whoever waits for an answer gets "stopped" now, not a timeout later.
+                with self._waiting_lock:
+                    waiting, self._waiting = list(self._waiting.values()), {}
+                for deliver in waiting:
+                    deliver(False, _STOPPED)
                 return
 
     def _read_samples(self) -> None:
@@ -257,6 +270,10 @@ class LoopClient:
                 deliver = self._waiting.pop(rid, None)
             if deliver is not None:
                 deliver(ok, payload)
+
+
+#: The answer to every waiting or new request once the loop process has ended.
+_STOPPED = {"error": "the loop process has stopped", "type": "Stopped"}
 
 
 def _timeout(timeout_s: float) -> LoopError:

@@ -151,6 +151,7 @@ class InlineLoop:
         self.world = world or FakeWorld()
         self.alive = True
         self.timeout = False
+        self.stopped = False  # the loop process ended while a request waited (LoopClient: "Stopped")
         self._lock = threading.Lock()
         self._snap = self._publish()
 
@@ -172,6 +173,8 @@ class InlineLoop:
     def call(self, cmd, timeout_s: float = 2.0):
         if self.timeout:
             raise LoopError({"error": f"the loop did not answer within {timeout_s:g} s", "type": "Timeout"})
+        if self.stopped:
+            raise LoopError({"error": "the loop process has stopped", "type": "Stopped"})
         with self._lock:
             try:
                 payload = self.world.handle(cmd)

@@ -125,3 +125,12 @@ def test_a_loop_that_does_not_answer_is_503(client, loop):
     assert r.status_code == 503
     assert "not answering" in r.json()["detail"]
     assert client.get("/api/config").status_code == 503
+
+
+def test_a_loop_that_stopped_while_asked_is_503(client, loop):
+    loop.stopped = True
+    patched = client.patch("/api/config", json={"scale": 0.5})
+    clutched = client.post("/api/clutch", json={"engaged": True})
+    for r in (patched, clutched):
+        assert r.status_code == 503
+        assert "stopped" in r.json()["detail"]

@@ -189,3 +189,37 @@ def test_an_unknown_scheduler_setting_says_so_and_uses_the_default():
 
 def test_snapshots_say_how_the_loop_is_scheduled(loop):
     assert loop.snapshot()["loop"]["scheduler"] in ("fifo", "nice", "normal")
+
+
+def test_a_call_waiting_when_the_loop_dies_is_told_it_stopped_at_once():
+    import asyncio
+    import os
+    import signal
+    import threading
+
+    client = LoopClient(factory=FACTORY).start()
+    killer = threading.Timer(0.1, os.kill, (client._proc.pid, signal.SIGKILL))
+    try:
+        client.send("stall")  # a one-second step: the call below is still waiting when the kill lands
+        time.sleep(0.1)
+        killer.start()
+        t0 = time.monotonic()
+        with pytest.raises(LoopError) as exc:
+            asyncio.run(client.call_async("never answered", timeout_s=10.0))
+        assert exc.value.type == "Stopped"
+        assert time.monotonic() - t0 < 2.0  # not the 10 s timeout
+        with pytest.raises(LoopError) as again:  # and a new call is refused without waiting
+            client.call("too late", timeout_s=10.0)
+        assert again.value.type == "Stopped"
+    finally:
+        killer.cancel()
+        client.stop()
+
+
+def test_a_call_after_stop_is_refused_not_left_waiting():
+    client = LoopClient(factory=FACTORY).start()
+    client.stop()
+    with pytest.raises(LoopError) as exc:
+        client.call("hello", timeout_s=5.0)
+    assert exc.value.type == "Stopped"
+    assert not client._waiting

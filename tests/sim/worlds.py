@@ -22,6 +22,8 @@ class CounterWorld:
             self.explode = True
         if command == "slow":
             self.step_cost_s = 0.05
+        if command == "stall":  # one step of a second: the loop answers nothing meanwhile
+            self.step_cost_s = 1.0
         return {"echo": command, "steps": self.steps}
 
     def step(self) -> None:
