@@ -12,7 +12,9 @@ router = APIRouter(tags=["config"])
 # Scripts change the config while they poll the state, so like ``GET /api/state`` these routes do without
 # FastAPI dependencies (whose resolution costs more than the rest of a PATCH): each checks the token
 # itself, as the ``Authenticated`` dependency of the other routers does behind the token middleware, and
-# reads the loop off ``app.state``.
+# reads the loop off ``app.state``. In the app the middleware answers a wrong token 401 before the body is
+# read; mounted without it, a PATCH body is validated first (a bad one is a 422), and the handler that
+# reaches the loop still runs only with the token.
 
 
 @router.get(
