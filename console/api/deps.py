@@ -55,6 +55,14 @@ def token_matches(header: str | None, token: str) -> bool:
     return secrets.compare_digest(given.strip().encode(), token.encode())
 
 
+def authorization(headers) -> str | None:
+    """The first ``Authorization`` value among raw ASGI ``headers`` (as Starlette's ``headers.get`` reads)."""
+    for key, value in headers:
+        if key == b"authorization":
+            return value.decode("latin-1")
+    return None
+
+
 class BearerAuthMiddleware:
     """Reject unauthenticated ``/api/`` requests before FastAPI reads their body.
 
@@ -70,12 +78,7 @@ class BearerAuthMiddleware:
         if scope["type"] == "http":
             path = scope["path"]
             if path.startswith("/api/") and path not in PUBLIC_API_PATHS:
-                header = None
-                for key, value in scope["headers"]:
-                    if key == b"authorization":
-                        header = value.decode("latin-1")
-                        break
-                if not token_matches(header, self.token):
+                if not token_matches(authorization(scope["headers"]), self.token):
                     await _send_401(send)
                     return
         await self.app(scope, receive, send)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from fastapi import FastAPI
 
-from console.api.deps import token_matches
+from console.api.deps import authorization, token_matches
 from console.api.snapshots import latest_snapshot
 
 STATE_PATH = "/api/state"
@@ -44,12 +44,7 @@ class ConsoleApi(FastAPI):
 def state_body(state, headers) -> bytes | None:
     """The encoded snapshot for a request with these ASGI ``headers``, or None where the app must answer
     (and explain) instead."""
-    header = None
-    for key, value in headers:
-        if key == b"authorization":
-            header = value.decode("latin-1")
-            break
-    if not token_matches(header, state.token):
+    if not token_matches(authorization(headers), state.token):
         return None
     try:
         return state.encoder.encode(latest_snapshot(state.loop))

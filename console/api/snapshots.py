@@ -1,6 +1,6 @@
 """Reaching the loop from a handler: its latest snapshot (JSON encoded once per snapshot) and its answers.
 
-A loop process that has stopped is a 503 at once, not after a call's timeout. ``async`` handlers use
+A loop process that has stopped is a 503 at once, not after a call's timeout. Handlers ask through
 :func:`ask_async`: under many clients every hop to a worker thread and back costs the request a full turn
 of the busy event loop, so a handler that waits in a worker thread is several times slower than one that
 awaits the answer.
@@ -29,17 +29,10 @@ def _require_alive(loop) -> None:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, detail="the loop process has stopped")
 
 
-def ask(loop, command):
-    """Send ``command`` and wait for the loop's answer (a refusal raises LoopError, mapped by errors.py)."""
-    _require_alive(loop)
-    return loop.call(command, timeout_s=CALL_TIMEOUT_S)
-
-
 async def ask_async(loop, command):
-    """:func:`ask` for an ``async`` handler: waits on the event loop, in no worker thread.
-
-    A loop without ``call_async`` (a stand-in in tests) is asked from a worker thread instead.
-    """
+    """Send ``command`` and wait for the loop's answer on the event loop, in no worker thread (a refusal
+    raises LoopError, mapped by errors.py). A loop without ``call_async`` (a stand-in in tests) is asked
+    from a worker thread instead."""
     _require_alive(loop)
     call_async = getattr(loop, "call_async", None)
     if call_async is None:
