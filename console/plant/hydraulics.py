@@ -45,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import brentq
 
+from console.plant._memo import last_by_identity
 from console.plant.delay_line import DelayLineState, delay_init, delay_step
 
 #: Pascals per psi (the report gives the tube moduli in psi).
@@ -254,20 +255,8 @@ def _constants(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> 
     return tuple(zip(*cols, strict=True))
 
 
-_last_axes: tuple = (None, None, None, ())
-
-
-def _per_axis(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
-    global _last_axes
-    p, dt, sh, lag = _last_axes
-    if p is params and dt == dt_s and sh == shape:  # the loop's case: hashing the parameters costs more
-        return lag
-    try:
-        lag = _constants(params, dt_s, shape)
-    except TypeError:  # array-valued parameters (a sweep)
-        return ()
-    _last_axes = (params, dt_s, shape, lag)  # hashable, so frozen with immutable fields: identity is a key
-    return lag
+#: :func:`_constants` for the loop: its last answer by the parameters' identity, () for array-valued ones.
+_per_axis = last_by_identity(_constants)
 
 
 def step_lists(

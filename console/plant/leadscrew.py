@@ -36,6 +36,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console.plant._memo import last_by_identity
+
 #: Axis order of every per-axis array in this module.
 AXES = ("t_p3", "l1", "l2", "roll")
 
@@ -272,22 +274,8 @@ def _step_floats(params, state, inputs, dt_s):
     return LeadScrewState(x_m, v_m, x_l, v_l), LeadScrewOutput(tau, saturated, engaged, gap, at_stop)
 
 
-_last_axes: tuple = (None, None, ())
-
-
-def axes_of(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
-    """:func:`_axes`, () for array-valued parameters; the last answer kept by identity, as hashing the
-    parameters costs more than the lookup (hashable means frozen with immutable fields)."""
-    global _last_axes
-    p, dt, axes = _last_axes
-    if p is params and dt == dt_s:
-        return axes
-    try:
-        axes = _axes(params, dt_s)
-    except TypeError:  # array-valued parameters (a sweep)
-        return ()
-    _last_axes = (params, dt_s, axes)
-    return axes
+#: :func:`_axes` for the loop: its last answer by the parameters' identity, () for array-valued ones.
+axes_of = last_by_identity(_axes)
 
 
 def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque_cmd, load_force, dt_s):

@@ -29,6 +29,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console.plant._memo import last_by_identity
+
 
 @dataclass(frozen=True)
 class PIDParams:
@@ -128,22 +130,8 @@ def _per_joint(params: PIDParams, n: int) -> tuple[tuple, ...]:
     )
 
 
-_last_joints: tuple = (None, 0, ())
-
-
-def _joints_of(params: PIDParams, n: int) -> tuple[tuple, ...]:
-    """:func:`_per_joint`, () for array-valued parameters; the last answer kept by identity, as hashing
-    the parameters costs more than the lookup (hashable means frozen with immutable fields)."""
-    global _last_joints
-    p, n_last, joints = _last_joints
-    if p is params and n_last == n:
-        return joints
-    try:
-        joints = _per_joint(params, n)
-    except TypeError:  # array-valued parameters (a sweep)
-        return ()
-    _last_joints = (params, n, joints)
-    return joints
+#: :func:`_per_joint` for the loop: its last answer by the parameters' identity, () for array-valued ones.
+_joints_of = last_by_identity(_per_joint)
 
 
 def _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si):
