@@ -193,12 +193,19 @@ def gravity_torque_floats(gravity: ArmGravity, q0: float, q1: float, q2: float) 
     The loop evaluates it every tick; the same expressions on floats cost less than on 0-d arrays.
     """
     gx, gy, gz = gravity.gravity_m_per_s2
+    return gravity_terms(
+        gx, gy, gz, gravity.arm_moment_kg_m, gravity.slider_mass_kg, gravity.slider_com_m, q0, q1, q2
+    )
+
+
+def gravity_terms(gx, gy, gz, arm_moment_kg_m, slider_mass_kg, slider_com_m, q0, q1, q2):
+    """:func:`gravity_torque_floats` with the :class:`ArmGravity` fields as floats (a compiled kernel's)."""
     s0, c0, s1, c1 = math.sin(q0), math.cos(q0), math.sin(q1), math.cos(q1)
-    moment = gravity.arm_moment_kg_m + gravity.slider_mass_kg * (gravity.slider_com_m + q2)
+    moment = arm_moment_kg_m + slider_mass_kg * (slider_com_m + q2)
     return (
         moment * (-c1 * c0 * gx - c1 * s0 * gz),
         moment * (s1 * s0 * gx - c1 * gy - s1 * c0 * gz),
-        gravity.slider_mass_kg * (-c1 * s0 * gx - s1 * gy + c0 * c1 * gz),
+        slider_mass_kg * (-c1 * s0 * gx - s1 * gy + c0 * c1 * gz),
     )
 
 

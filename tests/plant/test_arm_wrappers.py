@@ -206,11 +206,16 @@ def test_master_arm_without_a_positive_definite_inertia_falls_back_to_the_genera
 
 
 def test_master_arm_refuses_an_assigned_jacobian_that_is_not_the_masters():
-    """The float products leave out the master Jacobian's structural zeros; any other matrix is an error."""
+    """The kernel's products leave out the master Jacobian's structural zeros: any other matrix is refused
+    when assigned, and the arm keeps its own."""
     arm = MasterArm()
-    arm.J_b = np.ones((6, 6))
+    J = arm.J_b.copy()
     with pytest.raises(ValueError, match="body Jacobian"):
-        arm.step(arm.position_m, arm.rotation, np.zeros(3), 0.0, DT)
+        arm.J_b = np.ones((6, 6))
+    np.testing.assert_array_equal(arm.J_b, J)
+    with pytest.raises(ValueError, match="shape"):
+        arm.J_b = np.zeros((5, 6))
+    arm.step(arm.position_m, arm.rotation, np.zeros(3), 0.0, DT)
 
 
 def test_master_arm_accepts_lists_and_numpy_scalars():
@@ -219,7 +224,7 @@ def test_master_arm_accepts_lists_and_numpy_scalars():
     arm.step(p.tolist(), R.tolist(), [0.1, 0.2, 0.3], np.float64(0.01), np.float64(DT))
     ref.step(p, R, np.array([0.1, 0.2, 0.3]), 0.01, DT)
     np.testing.assert_array_equal(arm.state.qd_si, ref.state.qd_si)
-    assert all(type(x) is float for x in arm._joint_floats()[1])
+    assert arm.state.qd_si.dtype == np.float64 and arm.state.qd_si.flags.c_contiguous
 
 
 def test_slave_arm_measurements_are_the_screw_and_hydraulic_states():

@@ -1,0 +1,51 @@
+"""Compiled kernels for the 1 kHz tick: numba's ``njit``, with the console's options in one place.
+
+A kernel is an ordinary Python function on floats, tuples and small float arrays; :func:`kernel` compiles
+it on its first call. The plain function stays importable and testable as Python (``NUMBA_DISABLE_JIT=1``
+runs every kernel uncompiled).
+
+Options: no ``fastmath``, so every operation rounds as Python's floats do and a kernel gives the numbers
+its source gives in Python; numba's default ``error_model`` ("python": a float division by zero raises
+``ZeroDivisionError``); ``cache=True``.
+
+The compiled code is cached on disk, so a new process (the loop's, a worker's, a test's) loads it in a few
+milliseconds instead of compiling for seconds. numba keys a cached function on its own file only, not on
+the files of the functions it calls; so the cache directory is named after a hash of the whole
+``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh. ``NUMBA_CACHE_DIR``, when
+set before the console is imported, is used as given instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def sources_digest(package: Path = _PACKAGE) -> str:
+    """Short hash of every ``.py`` file of the package (paths and contents)."""
+    h = hashlib.sha1()
+    for path in sorted(package.rglob("*.py")):
+        h.update(str(path.relative_to(package)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> Path:
+    """Where the kernels' compiled code lives: ``$XDG_CACHE_HOME`` (or ``~/.cache``)
+    ``/telesurgery-console/numba/<sources digest>``."""
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "telesurgery-console" / "numba" / sources_digest()
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+
+import numba  # noqa: E402  (reads NUMBA_CACHE_DIR when first imported)
+
+
+def kernel(fn):
+    """``fn`` compiled (lazily, on its first call) by numba in nopython mode, cached."""
+    return numba.njit(cache=True, nogil=True)(fn)

@@ -1,0 +1,97 @@
+"""The master's compiled kernel (console.sim.master_kernel, console._jit): the numbers of its Python source,
+state arrays that never change under a reader, bad input refused with nothing changed, a cache that
+follows the sources."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from console import _jit
+from console.kinematics.se3 import exp_so3
+from console.sim import master_kernel as mk
+from console.sim.master_arm import MasterArm
+
+DT = 1e-3
+ROOT = Path(__file__).resolve().parents[2]
+
+_TRAJECTORY = """
+import json, math, sys
+import numpy as np
+from console.kinematics.se3 import exp_so3
+from console.sim.master_arm import MasterArm
+arm = MasterArm()
+home_p, home_R = arm.position_m.copy(), arm.rotation.copy()
+for k in range(300):
+    t = k * 1e-3
+    target_p = home_p + 0.03 * np.array([math.sin(3 * t), math.cos(2 * t) - 1, -math.sin(t)])
+    target_R = home_R @ exp_so3([0.4 * math.sin(2 * t), 0.2, -0.3 * t])
+    f_dev = np.array([6.0 * math.sin(5 * t), -1.0, 9.0 * math.cos(t)])
+    arm.step(target_p, target_R, f_dev, 0.01, 1e-3)
+print(json.dumps([float(v).hex() for v in arm._x]))
+"""
+
+
+def _trajectory(disable_jit: bool) -> list[str]:
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if disable_jit else "0", "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, "-c", _TRAJECTORY], env=env, capture_output=True, text=True, timeout=120, check=True
+    )
+    return json.loads(out.stdout)
+
+
+@pytest.mark.slow
+def test_the_compiled_kernel_gives_the_numbers_of_its_python_source():
+    """No fastmath: 300 steps with saturating motors, compiled and uncompiled, agree to the last bit."""
+    compiled, python = _trajectory(False), _trajectory(True)
+    assert compiled == python
+    assert any(float.fromhex(v) == 1.0 for v in compiled[mk.SATURATED : mk.LHS])  # the motors saturated
+
+
+def test_published_arrays_never_change_under_their_reader():
+    arm = MasterArm()
+    views = (arm.state.q_si, arm.state.qd_si, arm.T_base_handle, arm.J_b, arm.position_m, arm.rotation,
+             arm.saturated, arm.hand_force_base_n)  # fmt: skip
+    before = [v.copy() for v in views]
+    velocity = arm.velocity_m_per_s()
+    for _ in range(20):
+        arm.step(arm.position_m + 0.01, arm.rotation @ exp_so3([0.0, 0.1, 0.0]), np.ones(3), 0.01, DT)
+    for v, b in zip(views, before, strict=True):
+        np.testing.assert_array_equal(v, b)
+    assert not np.array_equal(arm.state.q_si, before[0])  # it moved
+    velocity[:] = 1e3  # a copy: writing into it does not reach the arm
+    assert np.all(np.abs(arm.velocity_m_per_s()) < 10.0)
+
+
+def test_a_step_to_non_finite_joints_raises_and_changes_nothing():
+    arm = MasterArm()
+    arm.step(arm.position_m + 0.01, arm.rotation, np.zeros(3), 0.0, DT)
+    x = arm._x.copy()
+    with pytest.raises(ValueError, match="master joints"):
+        arm.step(arm.position_m, arm.rotation, np.array([math.inf, 0.0, 0.0]), 0.0, DT)
+    np.testing.assert_array_equal(arm._x, x)
+    with pytest.raises(ValueError, match="shape"):
+        arm.step(arm.position_m[:2], arm.rotation, np.zeros(3), 0.0, DT)
+    np.testing.assert_array_equal(arm._x, x)
+
+
+def test_the_cache_directory_follows_the_sources(tmp_path, monkeypatch):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    first = _jit.sources_digest(pkg)
+    assert _jit.sources_digest(pkg) == first
+    (pkg / "sub" / "b.py").write_text("y = 3\n")  # a file a kernel calls into changes: a new directory
+    assert _jit.sources_digest(pkg) != first
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    d = _jit.cache_dir()
+    assert d.parent == tmp_path / "cache" / "telesurgery-console" / "numba"
+    assert d.name == _jit.sources_digest()
