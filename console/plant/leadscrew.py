@@ -290,74 +290,78 @@ def step_lists(params: LeadScrewParams, x_motor, v_motor, x_load, v_load, torque
         len(x_motor) == len(v_motor) == len(x_load) == len(v_load) == len(torque_cmd) == len(load_force) == n
     ):
         return None
-    # Viscous decay, Coulomb friction and clips written out: a Python call per element costs as much as
-    # its arithmetic, and this runs for every axis every tick. The array path's operations, in its order.
     cols: tuple[list, ...] = ([], [], [], [], [], [], [], [], [])
-    xm_col, vm_col, xl_col, vl_col, tau_col, sat_col, eng_col, gap_col, stop_col = cols
     for ax, x_m, v_m, x_l, v_l, tau_cmd, f_load in zip(
         axes, x_motor, v_motor, x_load, v_load, torque_cmd, load_force, strict=True
     ):
         ratio, tau_limit, m_m, m_l, m_pair, visc, dv_load, dv_pair, half, lo, hi = ax
         (b_m, _, decay_m), (b_l, _, decay_l) = visc
-        tau_cmd = float(tau_cmd)
-        tau = -tau_limit if tau_cmd < -tau_limit else tau_limit if tau_cmd > tau_limit else tau_cmd
-        force = tau / ratio
-        if b_m > 0:
-            steady = force / b_m
-            vm = steady + (v_m - steady) * decay_m
+        out = axis_step(
+            ratio, tau_limit, m_m, m_l, m_pair, b_m, decay_m, b_l, decay_l, dv_load, dv_pair, half, lo, hi,
+            x_m, v_m, x_l, v_l, float(tau_cmd), float(f_load), dt_s,
+        )  # fmt: skip
+        for col, value in zip(cols, out, strict=True):
+            col.append(value)
+    return tuple(tuple(c) for c in cols)
+
+
+def axis_step(
+    ratio, tau_limit, m_m, m_l, m_pair, b_m, decay_m, b_l, decay_l, dv_load, dv_pair, half, lo, hi,
+    x_m, v_m, x_l, v_l, tau_cmd, f_load, dt_s,
+):  # fmt: skip
+    """One axis of :func:`step_lists` (its constants as :func:`_axes` gives them), in floats; also compiled
+    as it is into the loop's servo kernel (:mod:`console.sim.servo_kernel`).
+
+    Returns ``(x_motor, v_motor, x_load, v_load, torque, saturated, engaged, gap, at_stop)``.
+    """
+    # Viscous decay, Coulomb friction and clips written out: the array path's operations, in its order.
+    tau = -tau_limit if tau_cmd < -tau_limit else tau_limit if tau_cmd > tau_limit else tau_cmd
+    force = tau / ratio
+    if b_m > 0:
+        steady = force / b_m
+        vm = steady + (v_m - steady) * decay_m
+    else:
+        vm = v_m + force / m_m * dt_s
+    if b_l > 0:
+        steady = f_load / b_l
+        vl_no_friction = steady + (v_l - steady) * decay_l
+    else:
+        vl_no_friction = v_l + f_load / m_l * dt_s
+    if abs(vl_no_friction) <= dv_load:
+        vl = 0.0
+    else:  # NaN stays NaN, as with np.sign
+        vl = vl_no_friction - dv_load if vl_no_friction > 0 else vl_no_friction + dv_load
+    gap = x_m - x_l
+    predicted = gap + dt_s * (vm - vl)
+    over = predicted > half
+    engaged = over or predicted < -half
+    if engaged:
+        v_pair = (m_m * vm + m_l * vl_no_friction) / m_pair
+        if abs(v_pair) <= dv_pair:
+            v_pair = 0.0
         else:
-            vm = v_m + force / m_m * dt_s
-        f_load = float(f_load)
-        if b_l > 0:
-            steady = f_load / b_l
-            vl_no_friction = steady + (v_l - steady) * decay_l
-        else:
-            vl_no_friction = v_l + f_load / m_l * dt_s
-        if abs(vl_no_friction) <= dv_load:
-            vl = 0.0
-        else:  # NaN stays NaN, as with np.sign
-            vl = vl_no_friction - dv_load if vl_no_friction > 0 else vl_no_friction + dv_load
-        gap = x_m - x_l
-        predicted = gap + dt_s * (vm - vl)
-        over = predicted > half
-        engaged = over or predicted < -half
-        if engaged:
-            v_pair = (m_m * vm + m_l * vl_no_friction) / m_pair
-            if abs(v_pair) <= dv_pair:
-                v_pair = 0.0
-            else:
-                v_pair = v_pair - dv_pair if v_pair > 0 else v_pair + dv_pair
-            v_rel = ((half if over else -half) - gap) / dt_s
-            vm = v_pair + m_l / m_pair * v_rel
-            vl = v_pair - m_m / m_pair * v_rel
-        x_m_new = x_m + dt_s * vm
-        x_l_new = x_l + dt_s * vl
-        low, high = x_l_new <= lo, x_l_new >= hi
-        at_stop = low or high
-        if (low and vl < 0) or (high and vl > 0):
-            vl = 0.0
-        if x_l_new < lo:
-            x_l_new = lo
-        elif x_l_new > hi:
-            x_l_new = hi
-        gap_new = x_m_new - x_l_new
-        clamped_gap = -half if gap_new < -half else half if gap_new > half else gap_new
-        if gap_new != clamped_gap:
-            if at_stop:  # a motor pushing the load into its stop is blocked w/2 beyond it
-                vm = vl
-                x_m_new = x_l_new + clamped_gap
-            else:  # round-off drift: split the correction by mass
-                correction = gap_new - clamped_gap
-                x_m_new = x_m_new - correction * m_l / m_pair
-                x_l_new = x_l_new + correction * m_m / m_pair
-        xm_col.append(x_m_new)
-        vm_col.append(vm)
-        xl_col.append(x_l_new)
-        vl_col.append(vl)
-        tau_col.append(tau)
-        sat_col.append(tau != tau_cmd)
-        eng_col.append(engaged)
-        gap_col.append(x_m_new - x_l_new)
-        stop_col.append(at_stop)
-    return (tuple(xm_col), tuple(vm_col), tuple(xl_col), tuple(vl_col), tuple(tau_col), tuple(sat_col),
-            tuple(eng_col), tuple(gap_col), tuple(stop_col))  # fmt: skip
+            v_pair = v_pair - dv_pair if v_pair > 0 else v_pair + dv_pair
+        v_rel = ((half if over else -half) - gap) / dt_s
+        vm = v_pair + m_l / m_pair * v_rel
+        vl = v_pair - m_m / m_pair * v_rel
+    x_m_new = x_m + dt_s * vm
+    x_l_new = x_l + dt_s * vl
+    low, high = x_l_new <= lo, x_l_new >= hi
+    at_stop = low or high
+    if (low and vl < 0) or (high and vl > 0):
+        vl = 0.0
+    if x_l_new < lo:
+        x_l_new = lo
+    elif x_l_new > hi:
+        x_l_new = hi
+    gap_new = x_m_new - x_l_new
+    clamped_gap = -half if gap_new < -half else half if gap_new > half else gap_new
+    if gap_new != clamped_gap:
+        if at_stop:  # a motor pushing the load into its stop is blocked w/2 beyond it
+            vm = vl
+            x_m_new = x_l_new + clamped_gap
+        else:  # round-off drift: split the correction by mass
+            correction = gap_new - clamped_gap
+            x_m_new = x_m_new - correction * m_l / m_pair
+            x_l_new = x_l_new + correction * m_m / m_pair
+    return x_m_new, vm, x_l_new, vl, tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop

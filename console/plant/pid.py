@@ -166,36 +166,38 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
     ffs = (feedforward,) * n if isinstance(feedforward, float | int) else feedforward
     if len(ffs) != n:
         return None
-    # Dead-band and clips written out: a Python call per element costs as much as its arithmetic, and this
-    # runs for every joint every tick. The array path's operations in its order, so the same bits.
     cols: tuple[list, ...] = ([], [], [], [], [], [], [])
-    i_col, d_col, y_col, u_col, us_col, s_col, e_col = cols
     for (kp, ki, kd, tf, u_min, u_max, lim, cond, w), integ, d_prev, yp, r, y, f in zip(
         joints, integral, derivative, y_prev, setpoint, measurement, ffs, strict=True
     ):
-        y = float(y)
-        e = r - y
-        if e > 0:
-            e = e - w if e > w else 0.0
-        elif e < 0:
-            e = e + w if e < -w else -0.0  # the sign of np.sign(e) * 0.0
-        d = (tf * d_prev - kd * (y - yp)) / (tf + dt_s)
-        u_star = kp * e + integ + d + f
-        u = u_min if u_star < u_min else u_star
-        if u > u_max:
-            u = u_max
-        high, low = u_star > u, u_star < u
-        grow = ki * e * dt_s
-        if cond and ((high and grow > 0) or (low and grow < 0)):
-            grow = 0.0
-        integ = integ + grow
-        if integ < -lim:
-            integ = -lim
-        i_col.append(lim if integ > lim else integ)
-        d_col.append(d)
-        y_col.append(y)
-        u_col.append(u)
-        us_col.append(u_star)
-        s_col.append(high or low)
-        e_col.append(e)
-    return tuple(i_col), tuple(d_col), tuple(y_col), tuple(u_col), tuple(us_col), tuple(s_col), tuple(e_col)
+        out = axis_step(kp, ki, kd, tf, u_min, u_max, lim, cond, w, integ, d_prev, yp, r, float(y), f, dt_s)
+        for col, value in zip(cols, out, strict=True):
+            col.append(value)
+    return tuple(tuple(c) for c in cols)
+
+
+def axis_step(kp, ki, kd, tf, u_min, u_max, lim, cond, w, integ, d_prev, yp, r, y, f, dt_s):
+    """One joint of :func:`step_lists` (its parameters as :func:`_per_joint` gives them), in floats; also
+    compiled as it is into the loop's servo kernel (:mod:`console.sim.servo_kernel`).
+
+    Returns ``(integral, derivative, y, u, u_unsaturated, saturated, error)``.
+    """
+    # Dead-band and clips written out: the array path's operations in its order, so the same bits.
+    e = r - y
+    if e > 0:
+        e = e - w if e > w else 0.0
+    elif e < 0:
+        e = e + w if e < -w else -0.0  # the sign of np.sign(e) * 0.0
+    d = (tf * d_prev - kd * (y - yp)) / (tf + dt_s)
+    u_star = kp * e + integ + d + f
+    u = u_min if u_star < u_min else u_star
+    if u > u_max:
+        u = u_max
+    high, low = u_star > u, u_star < u
+    grow = ki * e * dt_s
+    if cond and ((high and grow > 0) or (low and grow < 0)):
+        grow = 0.0
+    integ = integ + grow
+    if integ < -lim:
+        integ = -lim
+    return (lim if integ > lim else integ), d, y, u, u_star, high or low, e

@@ -26,6 +26,7 @@ from console.plant import hydraulics, leadscrew, pid
 from console.plant.delay_line import DelayLineState
 from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewState
 from console.plant.pid import PIDParams, PIDState
+from console.sim import servo_kernel as sk
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
 
@@ -60,9 +61,13 @@ class SlaveArm:
 
     def __post_init__(self) -> None:
         self._screws: LeadScrewState | None = None
-        self._screws_f: tuple | None = None
         self._servo: PIDState | None = None
-        self._servo_f: tuple | None = None
+        # Servo and screw state as the servo kernel's float array (console.sim.servo_kernel), and its
+        # screw columns as lists, built when first read.
+        self._servo_x: np.ndarray | None = None
+        self._screws_f: tuple | None = None
+        self._consts_src: tuple = ((), ())
+        self._consts: tuple | None = None
         self._hydro: hydraulics.HydraulicState | None = None
         self._hydro_f: tuple | None = None
         self.reset()
@@ -85,6 +90,10 @@ class SlaveArm:
         self._stage: slave_kin.ParallelJoints | None = None
         self._stage_of: slave_kin.SlaveJoints | None = None
         self._hydro_rate = (0.0, 0.0)
+        # The servo kernel compiled (or loaded from the cache) now, not in the loop's first tick.
+        consts, x = self._servo_constants(), self._servo_array()
+        if consts is not None and x is not None and self.dt_s > 0:
+            sk.step(x, self.target, consts[0], consts[1], float(self.dt_s))
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
@@ -104,28 +113,39 @@ class SlaveArm:
     def actuator_velocity(self) -> np.ndarray:
         return np.array([*self._screw_floats()[3], *self._hydro_rate])
 
-    # The servo, screw and hydraulic states live as floats between ticks (their float steps need no
-    # arrays); the public ``servo_state``, ``screws`` and ``hydro`` are built from them when read, and may
-    # be assigned.
+    # The servo and screw states live in the servo kernel's array between ticks, the hydraulic one as
+    # floats; the public ``servo_state``, ``screws`` and ``hydro`` are built from them when read, and may be
+    # assigned.
     @property
     def screws(self) -> LeadScrewState:
         if self._screws is None:
-            self._screws = LeadScrewState(*(np.array(c, dtype=float) for c in self._screws_f))
+            x = self._servo_x
+            self._screws = LeadScrewState(
+                x[sk.X_MOTOR : sk.V_MOTOR], x[sk.V_MOTOR : sk.X_LOAD], x[sk.X_LOAD : sk.V_LOAD],
+                x[sk.V_LOAD :],
+            )  # fmt: skip
         return self._screws
 
     @screws.setter
     def screws(self, value: LeadScrewState) -> None:
-        self._screws, self._screws_f = value, None
+        if self._servo_x is not None:
+            self._servo = self.servo_state  # keep the servo's half of the array
+        self._screws, self._servo_x, self._screws_f = value, None, None
 
     @property
     def servo_state(self) -> PIDState:
         if self._servo is None:
-            self._servo = PIDState(*(np.array(c, dtype=float) for c in self._servo_f))
+            x = self._servo_x
+            self._servo = PIDState(
+                x[sk.INTEGRAL : sk.DERIVATIVE], x[sk.DERIVATIVE : sk.Y_PREV], x[sk.Y_PREV : sk.X_MOTOR]
+            )
         return self._servo
 
     @servo_state.setter
     def servo_state(self, value: PIDState) -> None:
-        self._servo, self._servo_f = value, None
+        if self._servo_x is not None:
+            self._screws = self.screws  # keep the screws' half of the array
+        self._servo, self._servo_x = value, None
 
     @property
     def hydro(self) -> hydraulics.HydraulicState:
@@ -150,29 +170,48 @@ class SlaveArm:
         return self._hydro_f
 
     def _screw_floats(self) -> tuple:
+        """The screws' ``(x_motor, v_motor, x_load, v_load)`` as lists of floats."""
         if self._screws_f is None:
-            self._screws_f = tuple(np.asarray(c, dtype=float).tolist() for c in self._screws)
+            if self._servo_x is not None:
+                flat = self._servo_x[sk.X_MOTOR :].tolist()
+                self._screws_f = (flat[0:4], flat[4:8], flat[8:12], flat[12:16])
+            else:
+                self._screws_f = tuple(np.asarray(c, dtype=float).tolist() for c in self._screws)
         return self._screws_f
 
-    def _servo_floats(self) -> tuple:
-        if self._servo_f is None:
-            self._servo_f = tuple(np.asarray(c, dtype=float).tolist() for c in self._servo)
-        return self._servo_f
+    def _servo_array(self) -> np.ndarray | None:
+        """The servo kernel's state array; None when the states are not four unbatched axes."""
+        x = self._servo_x
+        if x is None:
+            cols = [np.asarray(c, dtype=float) for c in (*self._servo, *self._screws)]
+            if any(c.shape != (sk.N_AXES,) for c in cols):
+                return None
+            x = self._servo_x = np.concatenate(cols)
+            self._servo = self._screws = None
+        return x
 
-    def _step_servos(self, target: list[float]) -> bool:
-        """PID and lead screws on floats (:func:`pid.step_lists`, :func:`leadscrew.step_lists`); False when
-        the parameters or states have no float form (then :meth:`step` uses the array steps)."""
-        screws, servo = self._screw_floats(), self._servo_floats()
-        if not (self.dt_s > 0 and len(screws[0]) == 4 == len(servo[0])):
+    def _servo_constants(self) -> tuple | None:
+        """The servo kernel's constants, rebuilt when the parameters change; None without a float form."""
+        src = (pid._joints_of(self.servo, sk.N_AXES), leadscrew.axes_of(self.screw_params, self.dt_s))
+        if src[0] is not self._consts_src[0] or src[1] is not self._consts_src[1]:
+            self._consts_src = src
+            ok = len(src[0]) == sk.N_AXES == len(src[1])
+            self._consts = (sk.pid_constants(src[0]), sk.screw_constants(src[1])) if ok else None
+        return self._consts
+
+    def _step_servos(self, target: np.ndarray) -> bool:
+        """PID and lead screws in the servo kernel; False when the parameters or states have no float form
+        (then :meth:`step` uses the array steps)."""
+        if not self.dt_s > 0:
             return False
-        s_out = pid.step_lists(self.servo, *servo, target[:4], screws[2], self.dt_s)
-        if s_out is None:
+        consts = self._servo_constants()
+        if consts is None:
             return False
-        l_out = leadscrew.step_lists(self.screw_params, *screws, s_out[3], (0.0,) * 4, self.dt_s)
-        if l_out is None:
+        x = self._servo_array()
+        if x is None:
             return False
-        self._servo, self._servo_f = None, s_out[:3]
-        self._screws, self._screws_f = None, l_out[:4]
+        self._servo_x = sk.step(x, target, consts[0], consts[1], float(self.dt_s))
+        self._screws = self._servo = self._screws_f = None
         return True
 
     def _step_hydraulics(self, command: tuple[float, float, float]) -> tuple[float, ...] | None:
@@ -193,8 +232,10 @@ class SlaveArm:
 
     def step(self) -> None:
         target = self.target
-        t = np.asarray(target, dtype=float).tolist()
-        if not self._step_servos(t):
+        if type(target) is not np.ndarray or target.dtype != np.float64 or not target.flags.c_contiguous:
+            target = self.target = np.ascontiguousarray(target, dtype=float)
+        t = target.tolist()
+        if not self._step_servos(target):
             self.servo_state, out = pid.step(
                 self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
             )

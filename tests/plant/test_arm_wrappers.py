@@ -320,7 +320,7 @@ def test_slave_arm_with_array_valued_servo_parameters_takes_the_array_steps():
     T[:3, 3] = [0.0, 0.0, 0.1]
     arm = SlaveArm(DT, T)
     arm.screw_params = _as_arrays(LeadScrewParams())  # a sweep's arrays: no float form
-    assert not arm._step_servos(arm.target.tolist())
+    assert not arm._step_servos(arm.target)
     arm.step()
     assert np.all(np.isfinite(arm.actuators_measured))
 

@@ -263,8 +263,12 @@ def _lower(A):
 )
 def test_spd6_solve_equals_numpy_solve(X, diag, b):
     A = X @ X.T + np.diag(diag)
-    x = solve_spd6(_lower(A), b.tolist())
-    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-12, atol=1e-12 * np.abs(b).max())
+    x = np.array(solve_spd6(_lower(A), b.tolist()))
+    ref = np.linalg.solve(A, b)
+    # Two backward-stable solvers differ by up to ~cond(A) eps |x|: hypothesis finds matrices with
+    # cond ~ 1e3, where a fixed 1e-12 relative tolerance fails on the last bits.
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-14 * np.linalg.cond(A) * np.abs(ref).max() + 1e-300)
+    np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-13 * np.abs(A).max() * np.abs(x).max() * 6)
 
 
 def test_spd6_solve_refuses_a_matrix_that_is_not_positive_definite():

@@ -1,6 +1,6 @@
-"""The master's compiled kernel (console.sim.master_kernel, console._jit): the numbers of its Python source,
-state arrays that never change under a reader, bad input refused with nothing changed, a cache that
-follows the sources."""
+"""The loop's compiled kernels (console._jit; console.sim.master_kernel, console.sim.servo_kernel): the
+numbers of their Python source, state arrays that never change under a reader, bad input refused with
+nothing changed, a cache that follows the sources."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ import pytest
 from console import _jit
 from console.kinematics.se3 import exp_so3
 from console.sim import master_kernel as mk
+from console.sim import servo_kernel as sk
 from console.sim.master_arm import MasterArm
 
 DT = 1e-3
@@ -35,7 +36,16 @@ for k in range(300):
     target_R = home_R @ exp_so3([0.4 * math.sin(2 * t), 0.2, -0.3 * t])
     f_dev = np.array([6.0 * math.sin(5 * t), -1.0, 9.0 * math.cos(t)])
     arm.step(target_p, target_R, f_dev, 0.01, 1e-3)
-print(json.dumps([float(v).hex() for v in arm._x]))
+from console.sim.slave_arm import SlaveArm
+T = np.eye(4)
+T[:3, 3] = [0.0, 0.0, 0.1]
+slave = SlaveArm(1e-3, T.copy())
+T[:3, 3] = [0.02, -0.01, 0.12]
+slave.solve(T, 0.004)
+slave.apply(np.array(slave.actuators_setpoint))
+for _ in range(300):
+    slave.step()
+print(json.dumps([float(v).hex() for v in (*arm._x, *slave._servo_x)]))
 """
 
 
@@ -48,11 +58,14 @@ def _trajectory(disable_jit: bool) -> list[str]:
 
 
 @pytest.mark.slow
-def test_the_compiled_kernel_gives_the_numbers_of_its_python_source():
-    """No fastmath: 300 steps with saturating motors, compiled and uncompiled, agree to the last bit."""
+def test_the_compiled_kernels_give_the_numbers_of_their_python_source():
+    """No fastmath: 300 steps of the master (motors saturating) and of the slave's servos (a 2 cm move),
+    compiled and uncompiled, agree to the last bit."""
     compiled, python = _trajectory(False), _trajectory(True)
     assert compiled == python
     assert any(float.fromhex(v) == 1.0 for v in compiled[mk.SATURATED : mk.LHS])  # the motors saturated
+    servo = [float.fromhex(v) for v in compiled[mk.STATE_SIZE :]]
+    assert all(v != 0.0 for v in servo[sk.INTEGRAL : sk.DERIVATIVE])  # every PID integrated an error
 
 
 def test_published_arrays_never_change_under_their_reader():
