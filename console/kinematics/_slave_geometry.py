@@ -123,6 +123,17 @@ class SlaveGeometry:
         g = self.g_mf
         return (*g[0][:3], *g[1][:3], *g[2][:3], g[0][3], g[1][3], g[2][3])
 
+    @functools.cached_property
+    def _stage_constants(self) -> tuple[float, ...]:
+        """The numbers the compiled stage kernels take (``_slave_parallel``, ``_slave_stage``), one flat
+        tuple: the legs' platform and base joints ``s1w, p_o1m, s2w, p_o2m``, :attr:`_flat`, ``p_wy`` and the
+        tool arm's length."""
+        return tuple(
+            float(v)
+            for v in (*self.s1w_m, *self.p_o1m_m, *self.s2w_m, *self.p_o2m_m, *self._flat, self.p_wy_m,
+                      self.tool_arm_length_m)
+        )  # fmt: skip
+
     @classmethod
     def design(
         cls,

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console._jit import kernel
 from console.kinematics._slave_geometry import SlaveGeometry
 from console.kinematics.limits import WorkspaceError
 
@@ -68,19 +69,33 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
 
     References: Cavusoglu 1997, eqs. (3.11)-(3.37).
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22, ox, oy, oz = geometry._flat
     nx, ny, nz = n_f
+    r = Rb
+    return _tuple_new(
+        ParallelJoints,
+        _inverse_compiled(
+            float(nx), float(ny), float(nz), float(d),
+            (float(r[0]), float(r[3]), float(r[6])), geometry._stage_constants,
+        ),
+    )  # fmt: skip
+
+
+def inverse_floats(nx, ny, nz, d, rb_x, constants) -> tuple[float, ...]:
+    """:func:`parallel_inverse` on floats (compiled as it is, :data:`_inverse_compiled`): ``rb_x`` is the
+    ball-joint rotation's first column, ``constants`` :attr:`SlaveGeometry._stage_constants`; the eight
+    :class:`ParallelJoints` values in order."""
+    (s1x, s1y, s1z, b1x, b1y, b1z, s2x, s2y, s2z, b2x, b2y, b2z,
+     r00, r01, r02, r10, r11, r12, r20, r21, r22, ox, oy, oz, pwy, arm) = constants  # fmt: skip
     nmx, nmy, nmz = (
         r00 * nx + r01 * ny + r02 * nz,
         r10 * nx + r11 * ny + r12 * nz,
         r20 * nx + r21 * ny + r22 * nz,
     )
-    back = -(geometry.tool_arm_length_m - d)  # (3.16): p_f = -(L - d) n_f
+    back = -(arm - d)  # (3.16): p_f = -(L - d) n_f
     pfx, pfy, pfz = back * nx, back * ny, back * nz
     pmx = r00 * pfx + r01 * pfy + r02 * pfz + ox
     pmy = r10 * pfx + r11 * pfy + r12 * pfz + oy
     pmz = r20 * pfx + r21 * pfy + r22 * pfz + oz
-    pwy = geometry.p_wy_m
     t1 = math.atan2(pmx, pmz)  # (3.23)
     c1, s1 = math.cos(t1), math.sin(t1)
     k = nmz * c1 + nmx * s1  # (3.24): cos(t2 + t4) cos(t5)
@@ -101,20 +116,18 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
     R3, R4, R5 = sS * s5, cS, -sS * c5
     R6, R7, R8 = -s1 * c5 - c1 * cS * s5, c1 * sS, c1 * cS * c5 - s1 * s5
     W0, W1, W2 = t3 * s1 * c2, -t3 * s2, t3 * c1 * c2
-    (sx, sy, sz), (bx, by, bz) = geometry.s1w_m, geometry.p_o1m_m
     l1 = math.sqrt(
-        (W0 + R0 * sx + R1 * sy + R2 * sz - bx) ** 2
-        + (W1 + R3 * sx + R4 * sy + R5 * sz - by) ** 2
-        + (W2 + R6 * sx + R7 * sy + R8 * sz - bz) ** 2
+        (W0 + R0 * s1x + R1 * s1y + R2 * s1z - b1x) ** 2
+        + (W1 + R3 * s1x + R4 * s1y + R5 * s1z - b1y) ** 2
+        + (W2 + R6 * s1x + R7 * s1y + R8 * s1z - b1z) ** 2
     )  # (3.34)
-    (sx, sy, sz), (bx, by, bz) = geometry.s2w_m, geometry.p_o2m_m
     l2 = math.sqrt(
-        (W0 + R0 * sx + R1 * sy + R2 * sz - bx) ** 2
-        + (W1 + R3 * sx + R4 * sy + R5 * sz - by) ** 2
-        + (W2 + R6 * sx + R7 * sy + R8 * sz - bz) ** 2
+        (W0 + R0 * s2x + R1 * s2y + R2 * s2z - b2x) ** 2
+        + (W1 + R3 * s2x + R4 * s2y + R5 * s2z - b2y) ** 2
+        + (W2 + R6 * s2x + R7 * s2y + R8 * s2z - b2z) ** 2
     )  # (3.35)
     # (3.36): alpha = g_mw^-1 g_mf R_ball e_x, the shaft's x axis in W.
-    ex, ey, ez = Rb[0], Rb[3], Rb[6]
+    ex, ey, ez = rb_x
     mx, my, mz = (
         r00 * ex + r01 * ey + r02 * ez,
         r10 * ex + r11 * ey + r12 * ez,
@@ -122,7 +135,12 @@ def parallel_inverse(n_f, d: float, Rb, geometry: SlaveGeometry) -> ParallelJoin
     )
     ax = R0 * mx + R3 * my + R6 * mz
     ay = R1 * mx + R4 * my + R7 * mz
-    return ParallelJoints(t1, t2, t3, t4, t5, l1, l2, math.atan2(ay, ax))  # (3.37)
+    return (t1, t2, t3, t4, t5, l1, l2, math.atan2(ay, ax))  # (3.37)
+
+
+#: :func:`inverse_floats` compiled (console._jit): the loop's inverse kinematics every tick.
+_inverse_compiled = kernel(inverse_floats)
+_tuple_new = tuple.__new__
 
 
 def _residuals(x, t3: float, l1: float, l2: float, geometry: SlaveGeometry) -> tuple[float, ...]:

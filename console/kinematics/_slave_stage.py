@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+from console._jit import kernel
 from console.kinematics._slave_geometry import SlaveGeometry
 from console.kinematics._slave_parallel import (
     PARALLEL_FK_ACCEPT_M,
@@ -37,19 +38,10 @@ from console.kinematics.limits import WorkspaceError
 
 _cos, _sin, _sqrt, _isnan, _isfinite = math.cos, math.sin, math.sqrt, math.isnan, math.isfinite
 
-_last_geometry: tuple = (None, ())
-
 
 def _constants(geometry: SlaveGeometry) -> tuple[float, ...]:
-    """The geometry's numbers as one flat tuple, kept for the geometry last asked (a frozen dataclass's hash
-    walks every field, so identity is the cheap key)."""
-    global _last_geometry
-    g, k = _last_geometry
-    if g is not geometry:
-        k = (*geometry.s1w_m, *geometry.p_o1m_m, *geometry.s2w_m, *geometry.p_o2m_m, *geometry._flat,
-             geometry.p_wy_m, geometry.tool_arm_length_m)  # fmt: skip
-        _last_geometry = (geometry, k)
-    return k
+    """The geometry's numbers as one flat tuple (:attr:`SlaveGeometry._stage_constants`, kept by it)."""
+    return geometry._stage_constants
 
 
 class SolvedStage(ParallelJoints):
@@ -109,14 +101,31 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     Raises :class:`WorkspaceError` (``limit="assembly_residual_m"``) when the lengths do not assemble near
     the seed, as :func:`~._slave_parallel.solve_platform` does.
     """
+    b1, b2, b4, b5 = map(float, seed)
+    t3, l1, l2 = float(t3), float(l1), float(l2)
+    (base_worst, b1, b2, b4, b5, exact, n0, n1, n2, d, x0, x1, x2, y0, y1, y2) = _newton_compiled(
+        t3, l1, l2, b1, b2, b4, b5, _constants(geometry),
+        PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER,
+    )  # fmt: skip
+    if not base_worst <= PARALLEL_FK_ACCEPT_M:
+        raise WorkspaceError("assembly_residual_m", base_worst, 0.0, PARALLEL_FK_ACCEPT_M)
+    frame = ((n0, n1, n2), d, (x0, x1, x2), (y0, y1, y2))
+    return _solved((b1, b2, b4, b5), t3, l1, l2, t6, exact, frame, geometry)
+
+
+def newton(t3, l1, l2, b1, b2, b4, b5, constants, tol_m, accept_m, max_iter):
+    """The solve of :func:`solve_stage` on floats (compiled as it is, :data:`_newton_compiled`), with the
+    tolerance, acceptance and iteration limit of :mod:`~._slave_parallel`: the accepted iterate's largest
+    residual, the iterate ``(t_p1, t_p2, t_p4, t_p5)``, whether Newton converged, and the shaft frame
+    ``n_f, d, x_f, y_f`` there, 16 values in one flat tuple."""
     (s1x, s1y, s1z, o1x, o1y, o1z, s2x, s2y, s2z, o2x, o2y, o2z,
-     m00, m01, m02, m10, m11, m12, m20, m21, m22, fx, fy, fz, pwy, arm) = _constants(geometry)  # fmt: skip
-    b1, b2, b4, b5 = map(float, seed)  # the accepted iterate
-    q1, q2, q4, q5 = b1, b2, b4, b5  # the point evaluated
+     m00, m01, m02, m10, m11, m12, m20, m21, m22, fx, fy, fz, pwy, arm) = constants  # fmt: skip
+    q1, q2, q4, q5 = b1, b2, b4, b5  # the point evaluated (b: the accepted iterate)
     h1 = h2 = h4 = h5 = 0.0  # the step from the accepted iterate
     base_worst = math.inf
     first, at_base = True, True  # first: the point evaluated is the accepted iterate itself
-    jac, chord = None, False  # the last Jacobian evaluated; whether the step tried reused an older one
+    # The last Jacobian evaluated (while have_jac), whether the step tried reused an older one.
+    jac, have_jac, chord = ((0.0, 0.0, 0.0, 0.0),) * 4, False, False
     iterations = halvings = 0
     while True:
         # Platform pose (3.13)-(3.14), as platform_pose computes it (inline: the Jacobian reuses c1, s1).
@@ -151,7 +160,7 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
             if chord:
                 # The kept Jacobian no longer describes the residual well enough: evaluate the accepted
                 # iterate again and take a Newton step from it.
-                jac, chord, first = None, False, True
+                have_jac, chord, first = False, False, True
                 q1, q2, q4, q5 = b1, b2, b4, b5
                 continue
             # Halve the step while it does not reduce the residual: keeps the iteration in the seed's basin.
@@ -164,10 +173,10 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
             continue
         first = False
         b1, b2, b4, b5, base_worst = q1, q2, q4, q5, worst
-        if not worst >= PARALLEL_FK_TOL_M or iterations == PARALLEL_FK_MAX_ITER:
+        if not worst >= tol_m or iterations == max_iter:
             break  # converged (a NaN residual is caught by the acceptance below), or out of iterations
         iterations += 1
-        chord = jac is not None and base_worst <= PARALLEL_FK_ACCEPT_M
+        chord = have_jac and base_worst <= accept_m
         if not chord:
             # The analytic Jacobian of _slave_parallel._jacobian, from this pose: legs
             # d|v| = w . (u x v) / |v|, fulcrum rows w . (c x f) or w . (c x (f - W)).
@@ -190,7 +199,8 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
                 (P1, c1 * P0 - s1 * P2, c1 * Q0 - s1 * Q2, R1 * Q0 + R4 * Q1 + R7 * Q2),
                 (E1, c1 * E0 - s1 * E2, c1 * F0 - s1 * F2, R1 * F0 + R4 * F1 + R7 * F2),
             )  # fmt: skip
-        step = _solve4(jac, (-r0, -r1, -r2, -r3))
+            have_jac = True
+        step = _solve4_compiled(jac, (-r0, -r1, -r2, -r3))
         if step is None:
             break
         h1, h2, h4, h5 = step
@@ -198,16 +208,36 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
             break
         halvings = 0
         q1, q2, q4, q5 = b1 + h1, b2 + h2, b4 + h4, b5 + h5
-    if not base_worst <= PARALLEL_FK_ACCEPT_M:
-        raise WorkspaceError("assembly_residual_m", base_worst, 0.0, PARALLEL_FK_ACCEPT_M)
     if not at_base:  # the last pose evaluated was a refused trial: the shaft needs the accepted one's
-        (R0, R1, R2, R3, R4, R5, R6, R7, R8), (W0, W1, W2) = platform_pose(b1, b2, t3, b4, b5)
+        (R0, R1, R2, R3, R4, R5, R6, R7, R8), (W0, W1, W2) = _platform_pose(b1, b2, t3, b4, b5)
     # The shaft, as shaft_from_platform inverts (3.16)-(3.21): directions to F by R_fm = R_mf^T.
-    n_f = (m00 * R2 + m10 * R5 + m20 * R8, m01 * R2 + m11 * R5 + m21 * R8, m02 * R2 + m12 * R5 + m22 * R8)
+    n0, n1, n2 = (
+        m00 * R2 + m10 * R5 + m20 * R8,
+        m01 * R2 + m11 * R5 + m21 * R8,
+        m02 * R2 + m12 * R5 + m22 * R8,
+    )
     px, py, pz = W0 + pwy * R1 - fx, W1 + pwy * R4 - fy, W2 + pwy * R7 - fz
-    p_f = (m00 * px + m10 * py + m20 * pz, m01 * px + m11 * py + m21 * pz, m02 * px + m12 * py + m22 * pz)
-    d = arm + (p_f[0] * n_f[0] + p_f[1] * n_f[1] + p_f[2] * n_f[2])
-    x_f = (m00 * R0 + m10 * R3 + m20 * R6, m01 * R0 + m11 * R3 + m21 * R6, m02 * R0 + m12 * R3 + m22 * R6)
-    y_f = (m00 * R1 + m10 * R4 + m20 * R7, m01 * R1 + m11 * R4 + m21 * R7, m02 * R1 + m12 * R4 + m22 * R7)
-    exact = base_worst < PARALLEL_FK_TOL_M
-    return _solved((b1, b2, b4, b5), t3, l1, l2, t6, exact, (n_f, d, x_f, y_f), geometry)
+    p0, p1, p2 = (
+        m00 * px + m10 * py + m20 * pz,
+        m01 * px + m11 * py + m21 * pz,
+        m02 * px + m12 * py + m22 * pz,
+    )
+    d = arm + (p0 * n0 + p1 * n1 + p2 * n2)
+    x0, x1, x2 = (
+        m00 * R0 + m10 * R3 + m20 * R6,
+        m01 * R0 + m11 * R3 + m21 * R6,
+        m02 * R0 + m12 * R3 + m22 * R6,
+    )
+    y0, y1, y2 = (
+        m00 * R1 + m10 * R4 + m20 * R7,
+        m01 * R1 + m11 * R4 + m21 * R7,
+        m02 * R1 + m12 * R4 + m22 * R7,
+    )
+    exact = base_worst < tol_m
+    return (base_worst, b1, b2, b4, b5, exact, n0, n1, n2, d, x0, x1, x2, y0, y1, y2)
+
+
+_platform_pose = kernel(platform_pose)
+_solve4_compiled = kernel(_solve4)
+#: :func:`newton` compiled (console._jit); the loop's parallel-stage solve every tick.
+_newton_compiled = kernel(newton)

@@ -1,6 +1,6 @@
-"""The loop's compiled kernels (console._jit; console.sim.master_kernel, console.sim.servo_kernel): the
-numbers of their Python source, state arrays that never change under a reader, bad input refused with
-nothing changed, a cache that follows the sources."""
+"""The loop's compiled kernels (console._jit; the master's, the slave servos', the stage's forward and
+inverse kinematics): the numbers of their Python source, state arrays that never change under a reader,
+bad input refused with nothing changed, a cache that follows the sources."""
 
 from __future__ import annotations
 
@@ -45,7 +45,8 @@ slave.solve(T, 0.004)
 slave.apply(np.array(slave.actuators_setpoint))
 for _ in range(300):
     slave.step()
-print(json.dumps([float(v).hex() for v in (*arm._x, *slave._servo_x)]))
+values = (*arm._x, *slave._servo_x, *slave.T_measured.ravel(), *slave.actuators_setpoint)
+print(json.dumps([float(v).hex() for v in values]))
 """
 
 
@@ -59,12 +60,12 @@ def _trajectory(disable_jit: bool) -> list[str]:
 
 @pytest.mark.slow
 def test_the_compiled_kernels_give_the_numbers_of_their_python_source():
-    """No fastmath: 300 steps of the master (motors saturating) and of the slave's servos (a 2 cm move),
-    compiled and uncompiled, agree to the last bit."""
+    """No fastmath: 300 steps of the master (motors saturating) and of the slave (a 2 cm move: inverse
+    kinematics, servos, the stage's Newton solve), compiled and uncompiled, agree to the last bit."""
     compiled, python = _trajectory(False), _trajectory(True)
     assert compiled == python
     assert any(float.fromhex(v) == 1.0 for v in compiled[mk.SATURATED : mk.LHS])  # the motors saturated
-    servo = [float.fromhex(v) for v in compiled[mk.STATE_SIZE :]]
+    servo = [float.fromhex(v) for v in compiled[mk.STATE_SIZE : mk.STATE_SIZE + sk.STATE_SIZE]]
     assert all(v != 0.0 for v in servo[sk.INTEGRAL : sk.DERIVATIVE])  # every PID integrated an error
 
 
