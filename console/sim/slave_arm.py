@@ -90,10 +90,12 @@ class SlaveArm:
         self._stage: slave_kin.ParallelJoints | None = None
         self._stage_of: slave_kin.SlaveJoints | None = None
         self._hydro_rate = (0.0, 0.0)
-        # The servo kernel compiled (or loaded from the cache) now, not in the loop's first tick.
+        # The servo and stage-solve kernels compiled (or loaded from the cache) now, not in the loop's first
+        # tick (the inverse kinematics above compiled its own).
         consts, x = self._servo_constants(), self._servo_array()
         if consts is not None and x is not None and self.dt_s > 0:
             sk.step(x, self.target, consts[0], consts[1], float(self.dt_s))
+        slave_kin.parallel_forward_kinematics(j.actuators, self.geometry, j, j.gripper_opening_m)
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the

@@ -109,3 +109,46 @@ def test_the_cache_directory_follows_the_sources(tmp_path, monkeypatch):
     d = _jit.cache_dir()
     assert d.parent == tmp_path / "cache" / "telesurgery-console" / "numba"
     assert d.name == _jit.sources_digest()
+
+
+_FIRST_TICKS = """
+import json
+import numba.core.registry
+import numpy as np
+from console.kinematics import _slave_parallel, _slave_stage
+from console.sim import master_kernel, servo_kernel
+from console.sim.world import World
+
+def signatures():
+    return {
+        f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
+        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage)
+        for name, obj in vars(m).items()
+        if isinstance(obj, numba.core.registry.CPUDispatcher)
+    }
+
+world = World()
+before = signatures()
+world.set_target(world.master.position_m + np.array([0.02, 0.01, -0.04]))  # moving, then pressing
+for _ in range(600):
+    world.step()
+print(json.dumps({"before": before, "after": signatures(), "f_tissue_n": world.f_tissue.tolist()}))
+"""
+
+
+def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
+    """A kernel met for the first time (or with new argument types) in a tick would stall the 1 kHz loop
+    for seconds: building the world compiles (or loads) every signature its ticks use. A fresh process,
+    so that no earlier test has compiled them."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, "-c", _FIRST_TICKS], env=env, capture_output=True, text=True, timeout=120, check=True
+    )
+    result = json.loads(out.stdout)
+    assert len(result["before"]) >= 8
+    entries = ("console.sim.master_kernel.step", "console.sim.servo_kernel.step",
+               "console.kinematics._slave_stage._newton_compiled",
+               "console.kinematics._slave_parallel._inverse_compiled")  # fmt: skip
+    assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
+    assert result["after"] == result["before"]
+    assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
