@@ -12,14 +12,18 @@ The compiled code is cached on disk, so a new process (the loop's, a worker's, a
 milliseconds instead of compiling for seconds. numba keys a cached function on its own file only, not on
 the files of the functions it calls; so the cache directory is named after a hash of the whole
 ``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh. ``NUMBA_CACHE_DIR``, when
-set before the console is imported, is used as given instead.
+set, is used as given instead.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from pathlib import Path
+
+import numba
+from numba.core import config as _numba_config
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -35,15 +39,32 @@ def sources_digest(package: Path = _PACKAGE) -> str:
 
 def cache_dir() -> Path:
     """Where the kernels' compiled code lives: ``$XDG_CACHE_HOME`` (or ``~/.cache``)
-    ``/telesurgery-console/numba/<sources digest>``."""
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "telesurgery-console" / "numba" / sources_digest()
+    ``/telesurgery-console/numba/<sources digest>``, or the same under the temporary directory when that
+    cannot be written (a read-only home)."""
+    digest = sources_digest()
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "telesurgery-console"
+    for root in (base, Path(tempfile.gettempdir()) / f"telesurgery-console-{os.getuid()}"):
+        path = root / "numba" / digest
+        if _writable(path):
+            return path
+    return path
 
 
-if "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".probe-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+    except OSError:
+        return False
+    return True
 
-import numba  # noqa: E402  (reads NUMBA_CACHE_DIR when first imported)
+
+# numba reads NUMBA_CACHE_DIR when it is first imported; setting its config works whether or not that
+# happened before the console was imported.
+if not _numba_config.CACHE_DIR:
+    _numba_config.CACHE_DIR = str(cache_dir())
 
 
 def kernel(fn):

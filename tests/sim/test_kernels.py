@@ -108,7 +108,27 @@ def test_the_cache_directory_follows_the_sources(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     d = _jit.cache_dir()
     assert d.parent == tmp_path / "cache" / "telesurgery-console" / "numba"
-    assert d.name == _jit.sources_digest()
+    assert d.name == _jit.sources_digest() and d.is_dir()
+
+
+def test_an_unwritable_cache_home_falls_back_to_the_temporary_directory(tmp_path, monkeypatch):
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))  # mkdir under a file fails, even for root
+    monkeypatch.setattr(_jit.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    d = _jit.cache_dir()
+    assert d.is_relative_to(tmp_path / "tmp") and d.name == _jit.sources_digest() and d.is_dir()
+
+
+def test_numba_imported_before_the_console_still_caches_in_the_consoles_directory(tmp_path):
+    script = (
+        "import numba; import console._jit as j; print(numba.core.config.CACHE_DIR); print(j.cache_dir())"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    used, expected = out.stdout.split()
+    assert used == expected and Path(used).is_relative_to(tmp_path)
 
 
 _FIRST_TICKS = """
