@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from console._jit import kernel
 from console.safety.boundary import lower_margin_n, lower_speed_m_s, upper_margin_n, upper_speed_m_s
 
 #: Forces closer than this fraction of ``tau_m`` to the command count as "not intervened" (round-off).
@@ -259,9 +260,15 @@ def _constants(p: SafetyParams, dt_s: float) -> tuple:
     m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
     kh = k * h
     dt_valid = dt_s > 0.0 and not k * dt_s * dt_s / m >= 0.25  # SafetyParams.check_dt, without raising
-    c = (h, m, tm, kh, 2.0 * k * h, 1.0 - kh * h / m, k * m, (tm + p.f_max_n) ** 2, (tm - p.f_min_n) ** 2,
-         p.f_min_n, p.maintain_contact, _INTERVENTION_TOL * tm,
-         p.enabled and _has_float_path(p), dt_valid)  # fmt: skip
+    # Floats and bools whatever the parameters hold (an int from a JSON config): the compiled law takes one
+    # signature, never a new one (a compile) in the middle of a run.
+    values = (h, m, tm, kh, 2.0 * k * h, 1.0 - kh * h / m, k * m, (tm + p.f_max_n) ** 2,
+              (tm - p.f_min_n) ** 2, p.f_min_n)  # fmt: skip
+    try:
+        c = (*map(float, values), bool(p.maintain_contact), float(_INTERVENTION_TOL * tm),
+             bool(p.enabled and _has_float_path(p)), bool(dt_valid))  # fmt: skip
+    except (TypeError, ValueError):  # array-valued parameters (a sweep): the array law only
+        c = (*values, p.maintain_contact, _INTERVENTION_TOL * tm, False, False)
     _last_constants = (p, dt_s, c)
     return c
 
@@ -334,3 +341,10 @@ def _step_floats(c: tuple, in_contact: bool, v: float, f: float, cmd: float, rel
         tau = 0.0
     intervened = abs(tau - tau_cmd) > tol or not finite_cmd or not measured
     return tau, contact, intervened
+
+
+# The float law compiled as it is (console._jit): the loop's force bound runs it every tick. The names are
+# rebound, so the compiled functions call each other and every caller gets them.
+_largest_force_float = kernel(_largest_force_float)
+_range_floats = kernel(_range_floats)
+_step_floats = kernel(_step_floats)

@@ -30,6 +30,7 @@ import numpy as np
 
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh_floats
+from console.safety import hybrid as hybrid_mod
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
@@ -140,6 +141,8 @@ class World:
         self.energy_j = 0.0
         self.safety_state = SafetyState.initial(())
         self.safety_active = False
+        # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact.
+        hybrid_mod.step_floats(self._safety_params(), False, 0.0, 0.0, 0.0, p.dt_s)
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
         self.mode = "following"

@@ -136,13 +136,14 @@ import json
 import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_parallel, _slave_stage
+from console.safety import hybrid
 from console.sim import master_kernel, servo_kernel
 from console.sim.world import World
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
-        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage)
+        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage, hybrid)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -168,7 +169,28 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
     assert len(result["before"]) >= 8
     entries = ("console.sim.master_kernel.step", "console.sim.servo_kernel.step",
                "console.kinematics._slave_stage._newton_compiled",
-               "console.kinematics._slave_parallel._inverse_compiled")  # fmt: skip
+               "console.kinematics._slave_parallel._inverse_compiled",
+               "console.safety.hybrid._step_floats")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
+
+
+def test_the_force_bounds_constants_have_one_type_whatever_the_parameters_hold():
+    """A config from JSON may hold ints: the compiled law must still get its one signature (a new one
+    would compile in the middle of a run) and the same numbers."""
+    from console.safety import hybrid
+
+    ints = hybrid.SafetyParams(
+        m_kg=1, tau_max_n=20, k_min_n_per_m=100, k_max_n_per_m=10000, f_min_n=1, f_max_n=5
+    )
+    floats = hybrid.SafetyParams(
+        m_kg=1.0, tau_max_n=20.0, k_min_n_per_m=100.0, k_max_n_per_m=1e4, f_min_n=1.0, f_max_n=5.0
+    )
+    c_int, c_float = hybrid._constants(ints, 1e-3), hybrid._constants(floats, 1e-3)
+    assert c_int == c_float
+    assert [type(x) for x in c_int] == [type(x) for x in c_float] == [float] * 10 + [bool, float, bool, bool]
+    by_floats = hybrid.step_floats(floats, True, 0.01, 2.0, 3.0, 1e-3)
+    signatures = list(hybrid._step_floats.signatures)
+    assert hybrid.step_floats(ints, True, 0.01, 2.0, 3.0, 1e-3) == by_floats
+    assert list(hybrid._step_floats.signatures) == signatures
