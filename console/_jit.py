@@ -11,15 +11,17 @@ its source gives in Python; numba's default ``error_model`` ("python": a float d
 The compiled code is cached on disk, so a new process (the loop's, a worker's, a test's) loads it in a few
 milliseconds instead of compiling for seconds. numba keys a cached function on its own file only, not on
 the files of the functions it calls; so the cache directory is named after a hash of the whole
-``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh. ``NUMBA_CACHE_DIR``, when
-set, is used as given instead.
+``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh; directories of other sources
+untouched for 30 days are removed. ``NUMBA_CACHE_DIR``, when set, is used as given instead.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numba
@@ -39,15 +41,41 @@ def sources_digest(package: Path = _PACKAGE) -> str:
 
 def cache_dir() -> Path:
     """Where the kernels' compiled code lives: ``$XDG_CACHE_HOME`` (or ``~/.cache``)
-    ``/telesurgery-console/numba/<sources digest>``, or the same under the temporary directory when that
-    cannot be written (a read-only home)."""
+    ``/telesurgery-console/numba/<sources digest>``; when that cannot be written (a read-only home), a
+    directory of this user's own under the temporary directory (mode 0700, checked), else a fresh one."""
     digest = sources_digest()
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "telesurgery-console"
-    for root in (base, Path(tempfile.gettempdir()) / f"telesurgery-console-{os.getuid()}"):
-        path = root / "numba" / digest
-        if _writable(path):
-            return path
-    return path
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "telesurgery-console" / "numba"
+    if _writable(home / digest):
+        _prune(home, keep=digest)
+        return home / digest
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    private = Path(tempfile.gettempdir()) / f"telesurgery-console-{uid}"
+    try:
+        private.mkdir(mode=0o700, exist_ok=True)
+        st = private.lstat()
+        # Someone else's directory (or one others may write) could hold planted cache files, which numba
+        # unpickles: not used.
+        if (hasattr(os, "getuid") and st.st_uid != uid) or st.st_mode & 0o022 or not private.is_dir():
+            raise PermissionError(f"{private} is not this user's own")
+        if _writable(private / digest):
+            return private / digest
+    except OSError:
+        pass
+    return Path(tempfile.mkdtemp(prefix="telesurgery-console-numba-"))
+
+
+#: Cache directories of other sources (earlier versions, edits) older than this are removed.
+STALE_S = 30 * 86400.0
+
+
+def _prune(root: Path, keep: str) -> None:
+    """Remove the cache directories under ``root`` untouched for :data:`STALE_S` (best effort)."""
+    try:
+        old = [p for p in root.iterdir() if p.name != keep and time.time() - p.stat().st_mtime > STALE_S]
+    except OSError:
+        return
+    for path in old:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def _writable(path: Path) -> bool:
@@ -61,10 +89,12 @@ def _writable(path: Path) -> bool:
     return True
 
 
-# numba reads NUMBA_CACHE_DIR when it is first imported; setting its config works whether or not that
-# happened before the console was imported.
-if not _numba_config.CACHE_DIR:
-    _numba_config.CACHE_DIR = str(cache_dir())
+# numba reads NUMBA_CACHE_DIR when it is first imported, and again whenever a NUMBA_* variable changes:
+# both the variable (for later re-reads and child processes) and the live config are set.
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
+    _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 
 def kernel(fn):

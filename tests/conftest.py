@@ -18,8 +18,9 @@ import tempfile  # noqa: E402
 
 os.environ.setdefault("CONSOLE_LOOP_LOCK_DIR", tempfile.mkdtemp(prefix="console-test-locks-"))
 
-# The loop's compiled kernels (console._jit) are compiled, or loaded from their cache, here once: on a
-# clean machine the first loop process a test starts would otherwise spend its start-up compiling them.
-from console.sim.master_arm import MasterArm  # noqa: E402
+# The loop's compiled kernels (console._jit) are compiled, or loaded from their cache, here once (a world
+# compiles them all when built): on a clean machine the first loop process a test starts would otherwise
+# spend its start-up compiling them.
+from console.sim.world import World  # noqa: E402
 
-MasterArm()
+World().close()

@@ -106,7 +106,8 @@ def inverse_floats(nx, ny, nz, d, rb_x, constants) -> tuple[float, ...]:
     t2 = math.atan2(pwy * c24 - pmy, a)
     c2, s2 = math.cos(t2), math.sin(t2)
     t3 = (pmx * nmx + pmy * nmy + pmz * nmz) / (nmz * c1 * c2 + nmx * c2 * s1 - nmy * s2)  # (3.30)
-    t5 = math.atan2(nmx * c1 - nmz * s1, math.hypot(nmy, k))  # (3.31)-(3.33)
+    # sqrt, not hypot: CPython's hypot and the C library's (the compiled kernel's) differ in the last bit.
+    t5 = math.atan2(nmx * c1 - nmz * s1, math.sqrt(nmy * nmy + k * k))  # (3.31)-(3.33)
     t4 = t24 - t2
     # platform_pose(t1, t2, t3, t4, t5) written out with the cos and sin of t1, t2 above (the same
     # values); cos(t2 + t4) is not cos(t24) to the bit, so it is taken as platform_pose takes it.
@@ -116,16 +117,16 @@ def inverse_floats(nx, ny, nz, d, rb_x, constants) -> tuple[float, ...]:
     R3, R4, R5 = sS * s5, cS, -sS * c5
     R6, R7, R8 = -s1 * c5 - c1 * cS * s5, c1 * sS, c1 * cS * c5 - s1 * s5
     W0, W1, W2 = t3 * s1 * c2, -t3 * s2, t3 * c1 * c2
-    l1 = math.sqrt(
-        (W0 + R0 * s1x + R1 * s1y + R2 * s1z - b1x) ** 2
-        + (W1 + R3 * s1x + R4 * s1y + R5 * s1z - b1y) ** 2
-        + (W2 + R6 * s1x + R7 * s1y + R8 * s1z - b1z) ** 2
-    )  # (3.34)
-    l2 = math.sqrt(
-        (W0 + R0 * s2x + R1 * s2y + R2 * s2z - b2x) ** 2
-        + (W1 + R3 * s2x + R4 * s2y + R5 * s2z - b2y) ** 2
-        + (W2 + R6 * s2x + R7 * s2y + R8 * s2z - b2z) ** 2
-    )  # (3.35)
+    # Squares as products: CPython's x ** 2 is the C library's pow, which the compiled kernel's x * x does
+    # not always match to the last bit.
+    a0 = W0 + R0 * s1x + R1 * s1y + R2 * s1z - b1x
+    a1 = W1 + R3 * s1x + R4 * s1y + R5 * s1z - b1y
+    a2 = W2 + R6 * s1x + R7 * s1y + R8 * s1z - b1z
+    l1 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)  # (3.34)
+    a0 = W0 + R0 * s2x + R1 * s2y + R2 * s2z - b2x
+    a1 = W1 + R3 * s2x + R4 * s2y + R5 * s2z - b2y
+    a2 = W2 + R6 * s2x + R7 * s2y + R8 * s2z - b2z
+    l2 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)  # (3.35)
     # (3.36): alpha = g_mw^-1 g_mf R_ball e_x, the shaft's x axis in W.
     ex, ey, ez = rb_x
     mx, my, mz = (

@@ -6,10 +6,10 @@ mapped to joint torques by ``J_b^T``; the motors act only on the actuated joints
 is rigidly coupled to the handle (added inertia ``J^T M_h J``), so a heavy hand cannot make the coupling
 unstable.
 
-The step runs on Python floats: on 3- and 6-element vectors each numpy call costs more than the arithmetic
-it does. The measured state is still published as arrays (``state``, ``T_base_handle``, ``J_b``, ...),
-built from the floats when first read; an assigned array (a device link's measurement) is read back into
-floats by the next step.
+The step is one compiled kernel (:mod:`console.sim.master_kernel`) on one float array holding the whole
+measured state: on 3- and 6-element vectors each numpy call costs more than the arithmetic it does. The
+state is published as read-only views of that array (``state``, ``T_base_handle``, ``J_b``, ...), which a
+step replaces with a new one; an assigned array (a device link's measurement) is copied into a new state.
 
 References: Cavusoglu 1997, section 3.2 (master kinematics); TELEOPERATION.md (``F_h = F_h* - Z_h x_m'``).
 """
@@ -45,21 +45,6 @@ def log_so3(R: np.ndarray) -> np.ndarray:
     if R.shape != (3, 3):
         raise ValueError(f"log_so3: shape should be (3, 3), got {R.shape}")
     return np.array(log_so3_floats(*R.ravel().tolist()))
-
-
-def _vector(v, n: int) -> np.ndarray:
-    """``v`` as a new C-contiguous float array of shape ``(n,)`` (the kernel's input form)."""
-    a = np.array(v, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"expected {n} values, got shape {a.shape}")
-    return a
-
-
-def _matrix(v, n: int) -> np.ndarray:
-    a = np.array(v, dtype=float)
-    if a.shape != (n, n):
-        raise ValueError(f"expected a ({n}, {n}) matrix, got shape {a.shape}")
-    return a
 
 
 #: Entries of ``J_b`` that are zero in every configuration (the float products leave them out).
@@ -99,6 +84,7 @@ class MasterArm:
         self._consts = consts
         self._x = np.zeros(mk.STATE_SIZE)
         self.state = master_plant.init(self.params, q0)
+        master_kin.pose_and_jacobian_floats(self._x[mk.Q : mk.QD].tolist())  # raises for joints not finite
         mk.kinematics(self._x, consts)
         self._views: dict = {}
         # Compiled (or loaded from the cache) now, not in the loop's first tick.
@@ -106,12 +92,13 @@ class MasterArm:
 
     # measurements ---------------------------------------------------------------------------------------
     def _view(self, name: str, lo: int, hi: int, shape: tuple | None = None) -> np.ndarray:
-        """A view of the current state array, made once per state."""
+        """A read-only view of the current state array, made once per state."""
         v = self._views.get(name)
         if v is None:
             v = self._x[lo:hi]
             if shape is not None:
                 v = v.reshape(shape)
+            v.flags.writeable = False
             self._views[name] = v
         return v
 
@@ -129,7 +116,8 @@ class MasterArm:
     def state(self) -> MasterState:
         s = self._views.get("state")
         if s is None:
-            s = self._views["state"] = MasterState(self._x[mk.Q : mk.QD], self._x[mk.QD : mk.T])
+            q, qd = self._view("q", mk.Q, mk.QD), self._view("qd", mk.QD, mk.T)
+            s = self._views["state"] = MasterState(q, qd)
         return s
 
     @state.setter
@@ -223,7 +211,9 @@ class MasterArm:
         """Take the kernel's new state, or solve what it could not / raise before anything changes."""
         if x[mk.STATUS] == mk.NOT_POSITIVE_DEFINITE:  # a massless joint: the general solver decides
             qd_new = self._solve_general(x[mk.LHS : mk.RHS], x[mk.RHS : mk.STATUS])  # or raises
-            mk.advance(x, tuple(qd_new.tolist()), dt_s, self._consts)
+            # This rare path runs the kernel's Python source (it calls the compiled kinematics): compiling a
+            # signature of its own here would stall the loop for a second.
+            getattr(mk.advance, "py_func", mk.advance)(x, tuple(qd_new.tolist()), dt_s, self._consts)
         if x[mk.STATUS] == mk.NOT_FINITE:
             master_kin.pose_and_jacobian_floats(x[mk.RHS : mk.STATUS].tolist())  # raises, naming the joint
         self._x, self._views = x, {}
@@ -248,10 +238,13 @@ class MasterArm:
 
 
 def _as_array(v, shape: tuple) -> np.ndarray:
-    """``v`` as the kernel takes it: itself when already a C-contiguous float array of ``shape``."""
-    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape and v.flags.c_contiguous:
-        return v
-    a = np.array(v, dtype=float)
+    """``v`` as the kernel takes it (one signature, never a new compile in a tick): itself when already a
+    writeable C-contiguous float array of ``shape``, else a copy that is."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape:
+        flags = v.flags
+        if flags.c_contiguous and flags.writeable:
+            return v
+    a = np.array(v, dtype=float, order="C")
     if a.shape != shape:
         raise ValueError(f"expected shape {shape}, got {a.shape}")
     return a

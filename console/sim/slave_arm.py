@@ -14,6 +14,7 @@ References: Cavusoglu 1997, chapter 3 (kinematics) and chapter 4 (low-level cont
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -95,7 +96,10 @@ class SlaveArm:
         consts, x = self._servo_constants(), self._servo_array()
         if consts is not None and x is not None and self.dt_s > 0:
             sk.step(x, self.target, consts[0], consts[1], float(self.dt_s))
-        slave_kin.parallel_forward_kinematics(j.actuators, self.geometry, j, j.gripper_opening_m)
+        try:
+            slave_kin.parallel_forward_kinematics(j.actuators, self.geometry, j, j.gripper_opening_m)
+        except WorkspaceError:
+            pass  # a home the stage cannot assemble: the first step keeps the pose, as it would anyway
 
     def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
         """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
@@ -109,8 +113,9 @@ class SlaveArm:
         return self.limit
 
     def apply(self, actuators_setpoint: np.ndarray) -> None:
-        """The actuator targets the servos track (the safety monitor's, possibly clamped or held)."""
-        self.target = np.asarray(actuators_setpoint, dtype=float)
+        """The actuator targets the servos track (the safety monitor's, possibly clamped or held): six values,
+        as :attr:`actuators_setpoint`; anything else is refused and the targets stay."""
+        self.target = _six(actuators_setpoint)
 
     def actuator_velocity(self) -> np.ndarray:
         return np.array([*self._screw_floats()[3], *self._hydro_rate])
@@ -121,11 +126,8 @@ class SlaveArm:
     @property
     def screws(self) -> LeadScrewState:
         if self._screws is None:
-            x = self._servo_x
-            self._screws = LeadScrewState(
-                x[sk.X_MOTOR : sk.V_MOTOR], x[sk.V_MOTOR : sk.X_LOAD], x[sk.X_LOAD : sk.V_LOAD],
-                x[sk.V_LOAD :],
-            )  # fmt: skip
+            bounds = (sk.X_MOTOR, sk.V_MOTOR, sk.X_LOAD, sk.V_LOAD, sk.STATE_SIZE)
+            self._screws = LeadScrewState(*_read_only(self._servo_x, bounds))
         return self._screws
 
     @screws.setter
@@ -137,10 +139,8 @@ class SlaveArm:
     @property
     def servo_state(self) -> PIDState:
         if self._servo is None:
-            x = self._servo_x
-            self._servo = PIDState(
-                x[sk.INTEGRAL : sk.DERIVATIVE], x[sk.DERIVATIVE : sk.Y_PREV], x[sk.Y_PREV : sk.X_MOTOR]
-            )
+            bounds = (sk.INTEGRAL, sk.DERIVATIVE, sk.Y_PREV, sk.X_MOTOR)
+            self._servo = PIDState(*_read_only(self._servo_x, bounds))
         return self._servo
 
     @servo_state.setter
@@ -233,9 +233,7 @@ class SlaveArm:
         return y
 
     def step(self) -> None:
-        target = self.target
-        if type(target) is not np.ndarray or target.dtype != np.float64 or not target.flags.c_contiguous:
-            target = self.target = np.ascontiguousarray(target, dtype=float)
+        target = self.target = _six(self.target)  # also an assigned one: the kernel reads six values
         t = target.tolist()
         if not self._step_servos(target):
             self.servo_state, out = pid.step(
@@ -287,3 +285,26 @@ class SlaveArm:
     @property
     def actuators_setpoint(self) -> list[float]:
         return list(map(float, self.setpoint.actuators))
+
+
+def _six(values) -> np.ndarray:
+    """Six actuator values as the servo kernel takes them (one signature): a writeable C-contiguous float
+    array, ``values`` itself when it is one; ValueError for another shape."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (6,):
+        flags = values.flags
+        if flags.c_contiguous and flags.writeable:
+            return values
+    a = np.array(values, dtype=float, order="C")
+    if a.shape != (6,):
+        raise ValueError(
+            f"actuator targets: six values (t_p3, l1, l2, t_p6, t_s5, t_s6), got shape {a.shape}"
+        )
+    return a
+
+
+def _read_only(x: np.ndarray, bounds: tuple[int, ...]) -> list[np.ndarray]:
+    """Read-only views ``x[bounds[i]:bounds[i + 1]]``: the published state never changes under a reader."""
+    views = [x[lo:hi] for lo, hi in itertools.pairwise(bounds)]
+    for v in views:
+        v.flags.writeable = False
+    return views

@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,10 +41,11 @@ from console.sim.slave_arm import SlaveArm
 T = np.eye(4)
 T[:3, 3] = [0.0, 0.0, 0.1]
 slave = SlaveArm(1e-3, T.copy())
-T[:3, 3] = [0.02, -0.01, 0.12]
-slave.solve(T, 0.004)
-slave.apply(np.array(slave.actuators_setpoint))
-for _ in range(300):
+for k in range(1500):
+    if k % 100 == 0:  # a new tool pose every 0.1 s: inverse kinematics, servos and stage solve all move
+        T[:3, 3] = [0.02 * math.sin(k), -0.01 * math.cos(k), 0.12 + 0.01 * math.sin(2 * k)]
+        slave.solve(T, 0.004)
+        slave.apply(np.array(slave.actuators_setpoint))
     slave.step()
 values = (*arm._x, *slave._servo_x, *slave.T_measured.ravel(), *slave.actuators_setpoint)
 print(json.dumps([float(v).hex() for v in values]))
@@ -60,8 +62,9 @@ def _trajectory(disable_jit: bool) -> list[str]:
 
 @pytest.mark.slow
 def test_the_compiled_kernels_give_the_numbers_of_their_python_source():
-    """No fastmath: 300 steps of the master (motors saturating) and of the slave (a 2 cm move: inverse
-    kinematics, servos, the stage's Newton solve), compiled and uncompiled, agree to the last bit."""
+    """No fastmath, and no function whose C library version differs from CPython's (hypot does): 300 steps
+    of the master (motors saturating) and 1500 of the slave (15 tool poses: inverse kinematics, servos, the
+    stage's Newton solve), compiled and uncompiled, agree to the last bit."""
     compiled, python = _trajectory(False), _trajectory(True)
     assert compiled == python
     assert any(float.fromhex(v) == 1.0 for v in compiled[mk.SATURATED : mk.LHS])  # the motors saturated
@@ -111,13 +114,34 @@ def test_the_cache_directory_follows_the_sources(tmp_path, monkeypatch):
     assert d.name == _jit.sources_digest() and d.is_dir()
 
 
-def test_an_unwritable_cache_home_falls_back_to_the_temporary_directory(tmp_path, monkeypatch):
+def test_an_unwritable_cache_home_falls_back_to_a_private_temporary_directory(tmp_path, monkeypatch):
     blocker = tmp_path / "not-a-directory"
     blocker.write_text("")
     monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))  # mkdir under a file fails, even for root
+    (tmp_path / "tmp").mkdir()
     monkeypatch.setattr(_jit.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
     d = _jit.cache_dir()
-    assert d.is_relative_to(tmp_path / "tmp") and d.name == _jit.sources_digest() and d.is_dir()
+    assert d.parent == tmp_path / "tmp" / f"telesurgery-console-{os.getuid()}"
+    assert d.name == _jit.sources_digest() and d.is_dir()
+    assert d.parent.stat().st_mode & 0o777 == 0o700
+    # A directory others may write could hold planted cache files (numba unpickles them): not used.
+    d.parent.chmod(0o777)
+    other = _jit.cache_dir()
+    assert not other.is_relative_to(d.parent) and other.name.startswith("telesurgery-console-numba-")
+    assert other.stat().st_mode & 0o777 == 0o700  # a fresh directory of mkdtemp's
+    other.rmdir()
+
+
+def test_cache_directories_of_other_sources_are_pruned_after_a_month(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    root = tmp_path / "telesurgery-console" / "numba"
+    stale, recent = root / "stale", root / "recent"
+    for path in (stale, recent):
+        path.mkdir(parents=True)
+    month_ago = time.time() - _jit.STALE_S - 60
+    os.utime(stale, (month_ago, month_ago))
+    d = _jit.cache_dir()
+    assert d.is_dir() and recent.is_dir() and not stale.exists()
 
 
 def test_numba_imported_before_the_console_still_caches_in_the_consoles_directory(tmp_path):
@@ -194,3 +218,96 @@ def test_the_force_bounds_constants_have_one_type_whatever_the_parameters_hold()
     signatures = list(hybrid._step_floats.signatures)
     assert hybrid.step_floats(ints, True, 0.01, 2.0, 3.0, 1e-3) == by_floats
     assert list(hybrid._step_floats.signatures) == signatures
+
+
+def test_the_compiled_inverse_kinematics_gives_the_bits_of_its_python_source():
+    """Random shaft directions, depths and rolls (20000): the compiled closed form and its Python source
+    agree exactly. (With ``math.hypot`` in it they did not: the C library's rounds differently.)"""
+    from console.kinematics import _slave_parallel as sp
+    from console.kinematics.slave import default_slave_geometry
+
+    constants = default_slave_geometry()._stage_constants
+    rng = np.random.default_rng(7)
+    n = rng.normal(size=(20000, 3)) * [0.3, 0.3, 1.0]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d, roll = rng.uniform(0.05, 0.2, 20000), rng.normal(size=(20000, 3))
+    mismatches = 0
+    for (nx, ny, nz), di, r in zip(n.tolist(), d.tolist(), roll.tolist(), strict=True):
+        compiled = sp._inverse_compiled(nx, ny, nz, di, tuple(r), constants)
+        mismatches += compiled != sp.inverse_floats(nx, ny, nz, di, tuple(r), constants)
+    assert mismatches == 0
+
+
+def test_the_compiled_stage_solve_gives_the_bits_of_its_python_source():
+    """Random stage poses solved from seeds up to 10 mrad away (2000): the compiled Newton solve and its
+    Python source agree exactly, converged or not."""
+    from console.kinematics import _slave_parallel as sp
+    from console.kinematics import _slave_stage as stage
+    from console.kinematics.slave import default_slave_geometry
+
+    geometry = default_slave_geometry()
+    constants = geometry._stage_constants
+    limits = (sp.PARALLEL_FK_TOL_M, sp.PARALLEL_FK_ACCEPT_M, sp.PARALLEL_FK_MAX_ITER)
+    rng = np.random.default_rng(8)
+    mismatches = 0
+    for _ in range(2000):
+        n = rng.normal(size=3) * [0.3, 0.3, 1.0]
+        n /= np.linalg.norm(n)
+        eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        pj = sp.parallel_inverse(tuple(n.tolist()), rng.uniform(0.05, 0.2), eye, geometry)
+        seed = (np.array([pj[0], pj[1], pj[3], pj[4]]) + rng.normal(0, 0.01, 4)).tolist()
+        args = (pj.t_p3_m, pj.l1_m, pj.l2_m, *seed, constants, *limits)
+        mismatches += stage._newton_compiled(*args) != stage.newton(*args)
+    assert mismatches == 0
+
+
+def test_published_state_is_read_only_and_bad_input_changes_nothing():
+    from console.sim.slave_arm import SlaveArm
+
+    arm = MasterArm()
+    for view in (arm.state.q_si, arm.state.qd_si, arm.T_base_handle, arm.J_b, arm.position_m, arm.rotation):
+        with pytest.raises(ValueError, match="read-only"):
+            view[0] = 1.0
+    with pytest.raises(ValueError, match="finite"):
+        MasterArm(q0=[math.nan, 0.0, 0.0, 0.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    slave = SlaveArm(DT, T)
+    slave.step()
+    for view in (*slave.screws, *slave.servo_state):
+        with pytest.raises(ValueError, match="read-only"):
+            view[0] = 1.0
+    x, target = slave._servo_x.copy(), slave.target.copy()
+    with pytest.raises(ValueError, match="six values"):
+        slave.apply(np.zeros(2))
+    slave.target = np.zeros(2)  # assigned past apply: refused by the step, before the kernel reads it
+    with pytest.raises(ValueError, match="six values"):
+        slave.step()
+    np.testing.assert_array_equal(slave._servo_x, x)
+    slave.apply(target)
+    slave.step()
+
+
+def test_read_only_or_transposed_inputs_compile_no_new_signature():
+    """A target from a snapshot (read-only) or a transposed rotation (Fortran order) is copied into the
+    kernels' one layout: no compile in the middle of a run."""
+    from console.sim import servo_kernel
+    from console.sim.slave_arm import SlaveArm
+
+    arm = MasterArm()
+    arm.step(arm.position_m + 0.01, arm.rotation.copy(), np.zeros(3), 0.0, DT)
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    slave = SlaveArm(DT, T)
+    slave.step()
+    before = (list(mk.step.signatures), list(servo_kernel.step.signatures))
+    p = arm.position_m.copy()
+    p.flags.writeable = False
+    R = np.asfortranarray(arm.rotation.T.T)
+    arm.step(p, R.T.T, np.zeros(3), 0.0, DT)
+    arm.step(arm.position_m, arm.rotation.T, np.zeros(3), 0.0, DT)  # views: not contiguous
+    target = slave.target.copy()
+    target.flags.writeable = False
+    slave.apply(target)
+    slave.step()
+    assert (list(mk.step.signatures), list(servo_kernel.step.signatures)) == before
