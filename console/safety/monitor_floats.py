@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 
+from console._jit import kernel
+
 _F64 = np.dtype(np.float64)
 NONE_ACTIVE: frozenset[str] = frozenset()
 _WATCHDOG_ACTIVE = frozenset({"watchdog"})
@@ -54,6 +56,16 @@ class LimitFloats:
         self.tip_bounded = all(map(math.isfinite, self.tip_fail_lo + self.tip_fail_hi))
         self.command_tip_bounded = all(map(math.isfinite, w_lo + w_hi))
         self.tip_open = all(a == -math.inf and b == math.inf for a, b in zip(w_lo, w_hi, strict=True))
+        # The compiled checks' arguments (tuples of floats: one signature per joint count).
+        self.clear_bounds = tuple(
+            tuple(float(v) for v in b)
+            for b in (self.q_fail_lo, self.q_fail_hi, self.qd_fail, self.tip_fail_lo, self.tip_fail_hi)
+        )
+        self.step_bounds = tuple(tuple(float(v) for v in b) for b in (lo, hi, vmax))
+        # Compiled (or loaded from the cache) for this joint count now, not in the loop's first tick.
+        zeros = (0.0,) * self.n
+        _clear_compiled(zeros, zeros, (0.0,) * len(w_lo), *self.clear_bounds)
+        _steps_compiled(0.0, zeros, zeros, *self.step_bounds)
 
 
 def floats(a) -> list[float] | tuple[float, ...] | None:
@@ -78,13 +90,25 @@ def finite(*seqs) -> bool:
 
 
 def clear(lf: LimitFloats, q, qd, tip) -> bool:
-    """Finite joints, joint speeds and tip, all within the failure bounds."""
-    if not (lf.joints_bounded or finite(q, qd)):
-        return False
-    for qi, vi, lo, hi, v in zip(q, qd, lf.q_fail_lo, lf.q_fail_hi, lf.qd_fail, strict=True):
-        if not (lo <= qi <= hi and -v <= vi <= v):  # |vi| <= v, exactly
+    """Finite joints, joint speeds and tip, all within the failure bounds (compiled, :func:`clear_floats`)."""
+    if not (len(q) == len(qd) == lf.n and len(tip) == len(lf.tip_fail_lo)):
+        raise ValueError(f"expected {lf.n} joints and a 3-vector tip, got {len(q)}, {len(qd)}, {len(tip)}")
+    return _clear_compiled(tuple(q), tuple(qd), tuple(tip), *lf.clear_bounds)
+
+
+def clear_floats(q, qd, tip, q_lo, q_hi, qd_max, tip_lo, tip_hi) -> bool:
+    """:func:`clear` on tuples of floats of matching lengths: every value finite and within its bounds
+    (``|qd_i| <= qd_max_i`` exactly; an infinite bound passes every finite value)."""
+    for i in range(len(q)):
+        qi, vi, v = q[i], qd[i], qd_max[i]
+        # Finite and in range: a NaN fails every comparison, an infinity the finiteness test.
+        if not (math.isfinite(qi) and math.isfinite(vi) and q_lo[i] <= qi <= q_hi[i] and -v <= vi <= v):
             return False
-    return _in_box(tip, lf.tip_fail_lo, lf.tip_fail_hi, lf.tip_bounded, lf.tip_open)
+    for i in range(len(tip)):
+        ti = tip[i]
+        if not (math.isfinite(ti) and tip_lo[i] <= ti <= tip_hi[i]):
+            return False
+    return True
 
 
 def _in_box(tip, lower, upper, bounded: bool, unbounded: bool) -> bool:
@@ -100,18 +124,35 @@ def _in_box(tip, lower, upper, bounded: bool, unbounded: bool) -> bool:
 
 def steps(lf: LimitFloats, dt_s, cmd_q, hold) -> list[float] | None:
     """The setpoint rate-limited from ``hold`` when neither the joint nor the velocity limit acts."""
-    dt = max(float(dt_s), 0.0)
-    out = []
-    for c, h, lo, hi, vmax in zip(cmd_q, hold, lf.lower, lf.upper, lf.velocity_max, strict=True):
-        if not lo <= c <= hi:
+    out = stepped_array(lf, dt_s, cmd_q, hold)
+    return None if out is None else out.tolist()
+
+
+def stepped_array(lf: LimitFloats, dt_s, cmd_q, hold) -> np.ndarray | None:
+    """:func:`steps` as a new array (compiled, :func:`steps_floats`)."""
+    if not len(cmd_q) == len(hold) == lf.n:
+        raise ValueError(f"expected {lf.n} joints, got {len(cmd_q)} commanded and {len(hold)} held")
+    return _steps_compiled(max(float(dt_s), 0.0), tuple(cmd_q), tuple(hold), *lf.step_bounds)
+
+
+def steps_floats(dt, cmd_q, hold, lower, upper, velocity_max):
+    """:func:`steps` on tuples of floats of matching lengths (``dt >= 0``): a new array, or None."""
+    out = np.empty(len(cmd_q))
+    for i in range(len(cmd_q)):
+        c, h, vmax = cmd_q[i], hold[i], velocity_max[i]
+        if not lower[i] <= c <= upper[i]:
             return None
         max_step = vmax * dt
         d = c - h
         stepped = h + (-max_step if d < -max_step else max_step if d > max_step else d)
         if abs(stepped - c) > 1e-12 * (1.0 + abs(c)):
             return None
-        out.append(stepped)
+        out[i] = stepped
     return out
+
+
+_clear_compiled = kernel(clear_floats)
+_steps_compiled = kernel(steps_floats)
 
 
 def quiet_tick(lf: LimitFloats, state, t_s, dt_s, cmd_time_s, cmd_q, cmd_tip, q, qd, tip, force):
@@ -152,8 +193,8 @@ def quiet_tick(lf: LimitFloats, state, t_s, dt_s, cmd_time_s, cmd_q, cmd_tip, q,
             # Within the box itself (no margin): a command tip must be finite either way.
             if not _in_box(cmd_tip, lf.box_lo, lf.box_hi, lf.command_tip_bounded, lf.tip_open):
                 return None
-        stepped = steps(lf, dt_s, cmd_q, hold)
-        return None if stepped is None else (np.array(stepped), "following", NONE_ACTIVE, cmd_time_s)
+        stepped = stepped_array(lf, dt_s, cmd_q, hold)
+        return None if stepped is None else (stepped, "following", NONE_ACTIVE, cmd_time_s)
     if last > accept_after:
         if t_s - last > lf.watchdog_s:
             if "watchdog" not in active:

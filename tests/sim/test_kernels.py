@@ -160,14 +160,14 @@ import json
 import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_parallel, _slave_stage
-from console.safety import hybrid
+from console.safety import hybrid, monitor_floats
 from console.sim import master_kernel, servo_kernel
 from console.sim.world import World
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
-        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage, hybrid)
+        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage, hybrid, monitor_floats)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -194,7 +194,8 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
     entries = ("console.sim.master_kernel.step", "console.sim.servo_kernel.step",
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
-               "console.safety.hybrid._step_floats")  # fmt: skip
+               "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
+               "console.safety.monitor_floats._steps_compiled")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
