@@ -71,7 +71,7 @@ class LimitFloats:
 def floats(a) -> list[float] | tuple[float, ...] | None:
     """A 1-D float64 array as a list, a list or tuple of floats as it is; None for anything else."""
     if type(a) is np.ndarray:
-        return a.tolist() if a.dtype is _F64 and a.ndim == 1 else None
+        return a.tolist() if a.dtype == _F64 and a.ndim == 1 else None
     if type(a) is list or type(a) is tuple:
         for x in a:
             if type(x) is not float:
@@ -179,7 +179,7 @@ def quiet_tick(lf: LimitFloats, state, t_s, dt_s, cmd_time_s, cmd_q, cmd_tip, q,
             return None  # commands flow again: an event
         if hold is None:
             hold = q
-        elif type(hold) is np.ndarray and hold.shape == lf.shape and hold.dtype is _F64:
+        elif type(hold) is np.ndarray and hold.shape == lf.shape and hold.dtype == _F64:
             hold = hold.tolist()
         else:
             return None
@@ -206,6 +206,6 @@ def quiet_tick(lf: LimitFloats, state, t_s, dt_s, cmd_time_s, cmd_q, cmd_tip, q,
         mode, new_active = "holding", NONE_ACTIVE
     if hold is None:
         return np.array(q), mode, new_active, last
-    if new_active == active and type(hold) is np.ndarray and hold.dtype is _F64:
+    if new_active == active and type(hold) is np.ndarray and hold.dtype == _F64:
         return None, mode, active, last
     return np.array(hold, dtype=float), mode, new_active, last

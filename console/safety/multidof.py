@@ -207,7 +207,7 @@ _F64 = np.dtype(np.float64)
 def _three(a) -> list[float] | tuple[float, ...] | None:
     """A float64 array ``(3,)`` as a list, a list or tuple of three floats as it is; else None."""
     if type(a) is np.ndarray:
-        return a.tolist() if a.shape == (3,) and a.dtype is _F64 else None
+        return a.tolist() if a.shape == (3,) and a.dtype == _F64 else None
     if (type(a) is tuple or type(a) is list) and len(a) == 3:
         x, y, z = a
         return a if type(x) is float and type(y) is float and type(z) is float else None

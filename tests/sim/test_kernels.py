@@ -312,3 +312,28 @@ def test_read_only_or_transposed_inputs_compile_no_new_signature():
     slave.apply(target)
     slave.step()
     assert (list(mk.step.signatures), list(servo_kernel.step.signatures)) == before
+
+
+def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
+    """numba's arrays carry a float64 dtype equal to numpy's but not the same object: checks by identity
+    sent every tick after a compiled one down the slow array code. A moving world stays on the quiet path."""
+    from console.safety import monitor_floats as fl
+    from console.safety import multidof
+    from console.sim.world import World
+    from console.teleop.controllers._base import float_axes
+    from console.teleop.messages import MSG_LEN
+
+    made = fl._steps_compiled(0.0, (0.0,) * 3, (0.0,) * 3, (-1.0,) * 3, (1.0,) * 3, (1.0,) * 3)
+    assert made.dtype == np.float64 and made.dtype is not np.dtype(np.float64)  # the case itself
+    assert fl.floats(made) == [0.0, 0.0, 0.0] and multidof._three(made) == [0.0, 0.0, 0.0]
+    assert float_axes(np.zeros((3, MSG_LEN)), made)
+    world = World()
+    world.set_target(world.master.position_m + np.array([0.02, 0.01, -0.04]))
+    for _ in range(300):  # the first few hundred ticks rate-limit the jump to the target: events
+        world.step()
+    answers = []
+    quiet_tick = fl.quiet_tick
+    monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
+    for _ in range(500):
+        world.step()
+    assert len(answers) == 500 and sum(a is None for a in answers) < 25  # measured 9 (by identity: 250)

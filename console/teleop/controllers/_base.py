@@ -101,11 +101,11 @@ def float_axes(msg: np.ndarray, *arrays: np.ndarray) -> bool:
     """Whether ``msg`` is one unbatched float64 message ``(n_axes, MSG_LEN)`` and each of ``arrays`` a float64
     ``(n_axes,)`` vector: the case a law may step axis by axis in Python floats with the same results."""
     shape = msg.shape
-    if len(shape) != 2 or msg.dtype is not _F64:
+    if len(shape) != 2 or msg.dtype != _F64:
         return False
     n = shape[:1]
     for a in arrays:
-        if a.shape != n or a.dtype is not _F64:
+        if a.shape != n or a.dtype != _F64:
             return False
     return True
 
