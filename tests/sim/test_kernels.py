@@ -336,4 +336,4 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
     for _ in range(500):
         world.step()
-    assert len(answers) == 500 and sum(a is None for a in answers) < 25  # measured 9 (by identity: 250)
+    assert len(answers) == 500 and sum(a is None for a in answers) < 25  # measured 18 (by identity: 259)
