@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 import subprocess
 import sys
 import time
@@ -315,15 +316,17 @@ def test_read_only_or_transposed_inputs_compile_no_new_signature():
 
 
 def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
-    """numba's arrays carry a float64 dtype equal to numpy's but not the same object: checks by identity
-    sent every tick after a compiled one down the slow array code. A moving world stays on the quiet path."""
+    """A kernel loaded from the cache makes arrays whose float64 dtype (unpickled) equals numpy's but is not
+    the same object: checks by identity sent half the ticks down the slow array code. Such arrays take the
+    float paths, and a moving world stays on the monitor's quiet path."""
     from console.safety import monitor_floats as fl
     from console.safety import multidof
     from console.sim.world import World
     from console.teleop.controllers._base import float_axes
     from console.teleop.messages import MSG_LEN
 
-    made = fl._steps_compiled(0.0, (0.0,) * 3, (0.0,) * 3, (-1.0,) * 3, (1.0,) * 3, (1.0,) * 3)
+    unpickled = pickle.loads(pickle.dumps(np.dtype(np.float64)))  # as numba's cache gives it
+    made = np.zeros(3).view(unpickled)
     assert made.dtype == np.float64 and made.dtype is not np.dtype(np.float64)  # the case itself
     assert fl.floats(made) == [0.0, 0.0, 0.0] and multidof._three(made) == [0.0, 0.0, 0.0]
     assert float_axes(np.zeros((3, MSG_LEN)), made)

@@ -96,8 +96,14 @@ def test_dragging_the_gizmo_in_a_browser_moves_the_slave(browsers, loop):
     start = np.asarray(loop.snapshot()["slave"]["pose"]["position_m"])
     path = [MASTER_HOME_M + np.array([0.0, 0.004 * i, 0.0]) for i in range(1, 11)]
     a.drag(f"{MASTER_BASE}/operator_target", path)
+    # The drag's last point reaches the loop and the slave follows it by more than a centimetre (on a busy
+    # machine the slave may pass 1 cm while the last points are still on their way).
     snap = loop.wait_snapshot(
-        lambda s: np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.01, timeout_s=3.0
+        lambda s: (
+            np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.01
+            and np.allclose(s["master"]["target"]["position_m"], path[-1], rtol=0, atol=1e-9)
+        ),
+        timeout_s=5.0,
     )
     np.testing.assert_allclose(snap["master"]["target"]["position_m"], path[-1], atol=1e-9)
 
