@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numba
+import numpy as np
 from numba.core import config as _numba_config
 
 _PACKAGE = Path(__file__).resolve().parent
@@ -100,3 +101,17 @@ if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
 def kernel(fn):
     """``fn`` compiled (lazily, on its first call) by numba in nopython mode, cached."""
     return numba.njit(cache=True, nogil=True)(fn)
+
+
+def kernel_array(values, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``values`` as a kernel takes them, so that it meets one signature and never compiles another in a
+    tick: ``values`` itself when already a writeable C-contiguous float64 array of ``shape``, else a copy
+    that is; ValueError naming ``what`` for another shape."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == shape:
+        flags = values.flags
+        if flags.c_contiguous and flags.writeable:
+            return values
+    a = np.array(values, dtype=float, order="C")
+    if a.shape != shape:
+        raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")
+    return a

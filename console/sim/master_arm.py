@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from console._jit import kernel_array
 from console.kinematics import master as master_kin
 from console.plant import master as master_plant
 from console.plant.master import MasterParams, MasterState
@@ -194,8 +195,10 @@ class MasterArm:
     ) -> None:
         """Advance one sample: hand wrench toward the target, motor wrench = the force feedback."""
         x = mk.step(
-            self._x, _as_array(target_position_m, (3,)), _as_array(target_rotation, (3, 3)),
-            _as_array(device_force_base_n, (3,)), float(roll_torque_nm), float(dt_s), self._hand_consts(),
+            self._x, kernel_array(target_position_m, (3,), "target_position_m"),
+            kernel_array(target_rotation, (3, 3), "target_rotation"),
+            kernel_array(device_force_base_n, (3,), "device_force_base_n"), float(roll_torque_nm),
+            float(dt_s), self._hand_consts(),
         )  # fmt: skip
         self._finish(x, float(dt_s))
 
@@ -235,16 +238,3 @@ class MasterArm:
         A[np.tril_indices(6)] = lower
         A = A + np.tril(A, -1).T
         return np.linalg.solve(A, rhs)
-
-
-def _as_array(v, shape: tuple) -> np.ndarray:
-    """``v`` as the kernel takes it (one signature, never a new compile in a tick): itself when already a
-    writeable C-contiguous float array of ``shape``, else a copy that is."""
-    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == shape:
-        flags = v.flags
-        if flags.c_contiguous and flags.writeable:
-            return v
-    a = np.array(v, dtype=float, order="C")
-    if a.shape != shape:
-        raise ValueError(f"expected shape {shape}, got {a.shape}")
-    return a

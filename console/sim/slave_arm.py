@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from console._jit import kernel_array
 from console.kinematics import slave as slave_kin
 from console.kinematics._slave_serial import tool_pose
 from console.kinematics.limits import WorkspaceError
@@ -288,18 +289,8 @@ class SlaveArm:
 
 
 def _six(values) -> np.ndarray:
-    """Six actuator values as the servo kernel takes them (one signature): a writeable C-contiguous float
-    array, ``values`` itself when it is one; ValueError for another shape."""
-    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (6,):
-        flags = values.flags
-        if flags.c_contiguous and flags.writeable:
-            return values
-    a = np.array(values, dtype=float, order="C")
-    if a.shape != (6,):
-        raise ValueError(
-            f"actuator targets: six values (t_p3, l1, l2, t_p6, t_s5, t_s6), got shape {a.shape}"
-        )
-    return a
+    """Six actuator values as the servo kernel takes them (:func:`console._jit.kernel_array`)."""
+    return kernel_array(values, (6,), "actuator targets: six values (t_p3, l1, l2, t_p6, t_s5, t_s6)")
 
 
 def _read_only(x: np.ndarray, bounds: tuple[int, ...]) -> list[np.ndarray]:
