@@ -71,7 +71,7 @@ class MasterArm:
         # Parameters converted once: the plant's pure step converts them every call (~50 us).
         p = self.params
         consts = np.zeros(mk.CONSTS_SIZE)
-        consts[:48] = np.array(
+        consts[mk.ACTUATED : mk.HAND] = np.array(  # the table's rows in the order of their offsets
             [master_plant.actuated_mask(p.actuated_joints, 6), self.torque_limit, p.q_min_si, p.q_max_si,
              p.stop_stiffness_si, p.stop_damping_si, p.inertia_si, p.damping_si],
             dtype=float,

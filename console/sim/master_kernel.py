@@ -32,10 +32,10 @@ OK = 0.0
 NOT_POSITIVE_DEFINITE = 1.0
 #: The new joints are not finite: ``RHS`` holds them, the other slots are the input's.
 NOT_FINITE = 2.0
-#: The constants :func:`step` takes, one float array: the per-joint table (rows below), the hand, gravity.
-TABLE_ROWS = (
-    "actuated", "torque_limit", "q_min", "q_max", "stop_stiffness", "stop_damping", "mass", "damping"
-)  # fmt: skip
+#: The constants :func:`step` takes, one float array. First a per-joint table, six entries from each of
+#: these offsets: actuated (1.0) or not, torque limit, joint range, soft-stop stiffness and damping, joint
+#: mass and damping (the fields of :class:`console.plant.master.MasterParams`).
+ACTUATED, TORQUE_LIMIT, Q_MIN, Q_MAX, STOP_STIFFNESS, STOP_DAMPING, MASS, DAMPING = range(0, 48, 6)
 #: ``consts[HAND:HAND + 6]``: stiffness, damping, rotational stiffness and damping, mass, inertia;
 #: ``consts[GRAVITY:GRAVITY + 6]``: gx, gy, gz, arm moment, slider mass, slider COM (zeros for none); then
 #: the gravity compensation's gain and the geometry's h and w.
@@ -204,10 +204,10 @@ def dynamics(x, tau_h, tau_cmd, dt_s, consts):
     )
     gain = consts[GAIN]
     for j in range(6):
-        limit, q_min, q_max = consts[6 + j], consts[12 + j], consts[18 + j]
-        k, b, m = consts[24 + j], consts[30 + j], consts[36 + j]
+        limit, q_min, q_max = consts[TORQUE_LIMIT + j], consts[Q_MIN + j], consts[Q_MAX + j]
+        k, b, m = consts[STOP_STIFFNESS + j], consts[STOP_DAMPING + j], consts[MASS + j]
         tg = tau_g[j] if j < 3 else 0.0
-        if consts[j] != 0.0:
+        if consts[ACTUATED + j] != 0.0:
             wanted = tau_cmd[j] - gain * tg
             a = -limit if wanted < -limit else wanted  # np.clip: NaN passes, and is flagged
             a = limit if a > limit else a
@@ -225,12 +225,12 @@ def dynamics(x, tau_h, tau_cmd, dt_s, consts):
             )
         out[RHS + j] = m * qdi + reflected[j] + dt_s * (tau_h[j] + a + tg + stop)
     diag = (
-        consts[36] + dt_s * consts[42],
-        consts[37] + dt_s * consts[43],
-        consts[38] + dt_s * consts[44],
-        consts[39] + dt_s * consts[45],
-        consts[40] + dt_s * consts[46],
-        consts[41] + dt_s * consts[47],
+        consts[MASS] + dt_s * consts[DAMPING],
+        consts[MASS + 1] + dt_s * consts[DAMPING + 1],
+        consts[MASS + 2] + dt_s * consts[DAMPING + 2],
+        consts[MASS + 3] + dt_s * consts[DAMPING + 3],
+        consts[MASS + 4] + dt_s * consts[DAMPING + 4],
+        consts[MASS + 5] + dt_s * consts[DAMPING + 5],
     )
     lower = _inertia(cols, mh, ih, diag)
     for i in range(21):
