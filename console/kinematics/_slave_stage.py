@@ -39,11 +39,6 @@ from console.kinematics.limits import WorkspaceError
 _cos, _sin, _sqrt, _isnan, _isfinite = math.cos, math.sin, math.sqrt, math.isnan, math.isfinite
 
 
-def _constants(geometry: SlaveGeometry) -> tuple[float, ...]:
-    """The geometry's numbers as one flat tuple (:attr:`SlaveGeometry._stage_constants`, kept by it)."""
-    return geometry._stage_constants
-
-
 class SolvedStage(ParallelJoints):
     """The stage joints a solve returned, with what a later solve from them may reuse: ``exact`` (Newton
     converged, so the same lead-screw lengths from here give these joints back), the shaft frame before
@@ -104,7 +99,7 @@ def solve_stage(t3: float, l1: float, l2: float, t6: float, seed, geometry: Slav
     b1, b2, b4, b5 = map(float, seed)
     t3, l1, l2 = float(t3), float(l1), float(l2)
     (base_worst, b1, b2, b4, b5, exact, n0, n1, n2, d, x0, x1, x2, y0, y1, y2) = _newton_compiled(
-        t3, l1, l2, b1, b2, b4, b5, _constants(geometry),
+        t3, l1, l2, b1, b2, b4, b5, geometry._stage_constants,
         PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER,
     )  # fmt: skip
     if not base_worst <= PARALLEL_FK_ACCEPT_M:

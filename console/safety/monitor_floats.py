@@ -35,31 +35,27 @@ class LimitFloats:
         w_lo, w_hi = limits.workspace_lower_m.tolist(), limits.workspace_upper_m.tolist()
         self.shape = limits.joint_lower.shape
         self.n = len(lo)
-        self.lower, self.upper, self.velocity_max = lo, hi, vmax
         # Measured values beyond these are failures (the margin tolerates noise and overshoot).
-        self.q_fail_lo = [a - margin * (b - a) for a, b in zip(lo, hi, strict=True)]
-        self.q_fail_hi = [b + margin * (b - a) for a, b in zip(lo, hi, strict=True)]
-        self.qd_fail = [limits.overspeed * v for v in vmax]
+        q_fail_lo = [a - margin * (b - a) for a, b in zip(lo, hi, strict=True)]
+        q_fail_hi = [b + margin * (b - a) for a, b in zip(lo, hi, strict=True)]
+        qd_fail = [limits.overspeed * v for v in vmax]
         self.box_lo, self.box_hi = w_lo, w_hi
         w_tol = [margin * (b - a if math.isfinite(b - a) else 0.0) for a, b in zip(w_lo, w_hi, strict=True)]
-        self.tip_fail_lo = [a - t for a, t in zip(w_lo, w_tol, strict=True)]
-        self.tip_fail_hi = [b + t for b, t in zip(w_hi, w_tol, strict=True)]
+        tip_fail_lo = [a - t for a, t in zip(w_lo, w_tol, strict=True)]
+        tip_fail_hi = [b + t for b, t in zip(w_hi, w_tol, strict=True)]
         # The array code's |f| is a BLAS dot product, whose rounding may differ in the last bit: this
         # close to the limit the floats do not decide.
         self.force_clear_n = limits.force_max_n * (1.0 - 1e-12)
         self.watchdog_s = limits.watchdog_s
         # Within finite bounds a value is finite, so the finiteness tests can be spared; between infinite
         # ones the comparisons can.
-        self.joints_bounded = all(map(math.isfinite, self.q_fail_lo + self.q_fail_hi + self.qd_fail))
         self.command_bounded = all(map(math.isfinite, lo + hi))
         self.force_bounded = math.isfinite(self.force_clear_n)
-        self.tip_bounded = all(map(math.isfinite, self.tip_fail_lo + self.tip_fail_hi))
         self.command_tip_bounded = all(map(math.isfinite, w_lo + w_hi))
         self.tip_open = all(a == -math.inf and b == math.inf for a, b in zip(w_lo, w_hi, strict=True))
         # The compiled checks' arguments (tuples of floats: one signature per joint count).
         self.clear_bounds = tuple(
-            tuple(float(v) for v in b)
-            for b in (self.q_fail_lo, self.q_fail_hi, self.qd_fail, self.tip_fail_lo, self.tip_fail_hi)
+            tuple(float(v) for v in b) for b in (q_fail_lo, q_fail_hi, qd_fail, tip_fail_lo, tip_fail_hi)
         )
         self.step_bounds = tuple(tuple(float(v) for v in b) for b in (lo, hi, vmax))
         # Compiled (or loaded from the cache) for this joint count now, not in the loop's first tick.
@@ -91,7 +87,7 @@ def finite(*seqs) -> bool:
 
 def clear(lf: LimitFloats, q, qd, tip) -> bool:
     """Finite joints, joint speeds and tip, all within the failure bounds (compiled, :func:`clear_floats`)."""
-    if not (len(q) == len(qd) == lf.n and len(tip) == len(lf.tip_fail_lo)):
+    if not (len(q) == len(qd) == lf.n and len(tip) == len(lf.box_lo)):
         raise ValueError(f"expected {lf.n} joints and a 3-vector tip, got {len(q)}, {len(qd)}, {len(tip)}")
     return _clear_compiled(tuple(q), tuple(qd), tuple(tip), *lf.clear_bounds)
 
