@@ -53,12 +53,19 @@ print(json.dumps([float(v).hex() for v in values]))
 """
 
 
-def _trajectory(disable_jit: bool) -> list[str]:
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1" if disable_jit else "0", "PYTHONPATH": str(ROOT)}
+def _python(script: str, drop: tuple[str, ...] = (), **env: str) -> str:
+    """``script`` in a fresh interpreter with the repository on its path and ``env`` (less ``drop``); its
+    standard output."""
+    full = {k: v for k, v in os.environ.items() if k not in drop}
+    full.update(PYTHONPATH=str(ROOT), **env)
     out = subprocess.run(
-        [sys.executable, "-c", _TRAJECTORY], env=env, capture_output=True, text=True, timeout=120, check=True
+        [sys.executable, "-c", script], env=full, capture_output=True, text=True, timeout=120, check=True
     )
-    return json.loads(out.stdout)
+    return out.stdout
+
+
+def _trajectory(disable_jit: bool) -> list[str]:
+    return json.loads(_python(_TRAJECTORY, NUMBA_DISABLE_JIT="1" if disable_jit else "0"))
 
 
 @pytest.mark.slow
@@ -149,10 +156,7 @@ def test_numba_imported_before_the_console_still_caches_in_the_consoles_director
     script = (
         "import numba; import console._jit as j; print(numba.core.config.CACHE_DIR); print(j.cache_dir())"
     )
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    env.update(PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path))
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
-    used, expected = out.stdout.split()
+    used, expected = _python(script, drop=("NUMBA_CACHE_DIR",), XDG_CACHE_HOME=str(tmp_path)).split()
     assert used == expected and Path(used).is_relative_to(tmp_path)
 
 
@@ -186,11 +190,7 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
     """A kernel met for the first time (or with new argument types) in a tick would stall the 1 kHz loop
     for seconds: building the world compiles (or loads) every signature its ticks use. A fresh process,
     so that no earlier test has compiled them."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run(
-        [sys.executable, "-c", _FIRST_TICKS], env=env, capture_output=True, text=True, timeout=120, check=True
-    )
-    result = json.loads(out.stdout)
+    result = json.loads(_python(_FIRST_TICKS))
     assert len(result["before"]) >= 8
     entries = ("console.sim.master_kernel.step", "console.sim.servo_kernel.step",
                "console.kinematics._slave_stage._newton_compiled",
