@@ -4,6 +4,7 @@ import time
 
 import pytest
 
+from console.sim import cpus
 from console.sim.client import LoopClient, LoopError
 
 FACTORY = "tests.sim.worlds:CounterWorld"
@@ -198,7 +199,16 @@ def test_a_call_waiting_when_the_loop_dies_is_told_it_stopped_at_once():
     import threading
 
     client = LoopClient(factory=FACTORY).start()
-    killer = threading.Timer(0.1, os.kill, (client._proc.pid, signal.SIGKILL))
+    cancelled = threading.Event()
+
+    def kill_soon():
+        # Off the loop's CPU: the stall spins there under SCHED_FIFO, and a thread the kernel places behind
+        # it waits most of that second (the kill would land after the answer).
+        cpus.keep_off(client.cpu)
+        if not cancelled.wait(0.1):
+            os.kill(client._proc.pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_soon, daemon=True)
     try:
         client.send("stall")  # a one-second step: the call below is still waiting when the kill lands
         time.sleep(0.1)
@@ -212,7 +222,7 @@ def test_a_call_waiting_when_the_loop_dies_is_told_it_stopped_at_once():
             client.call("too late", timeout_s=10.0)
         assert again.value.type == "Stopped"
     finally:
-        killer.cancel()
+        cancelled.set()
         client.stop()
 
 
