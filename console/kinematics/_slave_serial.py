@@ -9,7 +9,16 @@ from __future__ import annotations
 
 import math
 
-from console.kinematics.limits import LIMIT_TOL, SlaveLimits, WorkspaceError
+from console.kinematics.limits import (
+    LIM_PITCH_MAX,
+    LIM_PITCH_MIN,
+    LIM_TOL,
+    LIM_WRIST_ROLL_MAX,
+    LIM_WRIST_ROLL_MIN,
+    LIMIT_TOL,
+    SlaveLimits,
+    WorkspaceError,
+)
 
 #: Below this distance (m) of the fulcrum from the grasper axis, the wrist is at its singularity t5 = 0
 #: (3.8): t6 is then undetermined and the previous t6 is kept. 1e-12 m is far below any physical
@@ -35,44 +44,58 @@ def wrist_angles(
     ``(-t5, t6 + pi)`` (the ball joint then turns the shaft by pi). Branch rule: only branches inside the
     wrist limits count; of those, the one nearest ``previous`` ``(t5, t6)`` when given, otherwise the one
     with the smaller ``|t6|``. At the singularity ``t5 = 0`` the roll is kept from ``previous`` (0 without).
+    Raises :class:`WorkspaceError` when neither branch is within the limits.
 
     References: Cavusoglu 1997, eqs. (3.6)-(3.9).
     """
-    px, py, pz = p_w
+    p5, p6 = (0.0, 0.0) if previous is None else previous
+    ok, t5, t6 = wrist_floats(
+        R, p_w[0], p_w[1], p_w[2], previous is not None, float(p5), float(p6), limits.floats
+    )
+    if not ok:
+        _refuse(t5, t6, limits)
+    return (t5, t6)
+
+
+def wrist_floats(R, px: float, py: float, pz: float, has_previous: bool, p5: float, p6: float, lim):
+    """:func:`wrist_angles` on floats (compiled as it is in the inverse kinematics' kernel), the limits as
+    :attr:`SlaveLimits.floats`: ``(ok, t5, t6)``, where a refused pose (``ok`` false) gives the branch
+    whose violated limit is to be reported."""
     bx = -(R[0] * px + R[3] * py + R[6] * pz)
     by = -(R[1] * px + R[4] * py + R[7] * pz)
     bz = -(R[2] * px + R[5] * py + R[8] * pz)
-    rho = math.hypot(bx, by)
+    rho = math.sqrt(bx * bx + by * by)  # not hypot: see limits.shaft_cone_rad
     t5 = math.atan2(rho, -bz)
-    lim, tol = limits, LIMIT_TOL
-    p_lo, p_hi = lim.wrist_pitch_min_rad - tol, lim.wrist_pitch_max_rad + tol
-    r_lo, r_hi = lim.wrist_roll_min_rad - tol, lim.wrist_roll_max_rad + tol
+    tol = lim[LIM_TOL]
+    p_lo, p_hi = lim[LIM_PITCH_MIN] - tol, lim[LIM_PITCH_MAX] + tol
+    r_lo, r_hi = lim[LIM_WRIST_ROLL_MIN] - tol, lim[LIM_WRIST_ROLL_MAX] + tol
     # The two branches written out (no candidate lists, no min() with a key: this runs every tick); ties
     # and NaN keys go to the first branch, as min() would send them.
     if rho <= WRIST_SINGULAR_M:
-        t6 = previous[1] if previous is not None else 0.0
-        if p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi:
-            return (t5, t6)
-        _refuse(t5, t6, lim)
+        t6 = p6 if has_previous else 0.0
+        return (p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi), t5, t6
     t6 = math.atan2(-by, bx)
-    t5b, t6b = -t5, _wrap(t6 + math.pi)
+    # _wrap(t6 + pi) without math.remainder, which the kernels lack: t6 + pi is in [0, 2 pi], where the
+    # remainder is x up to pi (pi itself included: the tie rounds to the even quotient 0) and the exact
+    # x - 2 pi above.
+    t5b, t6b = -t5, t6 + math.pi
+    t6b = t6b - math.tau if t6b > math.pi else t6b
     ok = p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi
     ok_b = p_lo <= t5b <= p_hi and r_lo <= t6b <= r_hi
     if ok and ok_b:
-        if previous is not None:
-            p5, p6 = previous
+        if has_previous:
             take_b = abs(t5b - p5) + abs(t6b - p6) < abs(t5 - p5) + abs(t6 - p6)
         else:
             take_b = abs(t6b) < abs(t6)
-        return (t5b, t6b) if take_b else (t5, t6)
+        return (True, t5b, t6b) if take_b else (True, t5, t6)
     if ok:
-        return (t5, t6)
+        return True, t5, t6
     if ok_b:
-        return (t5b, t6b)
+        return True, t5b, t6b
     # Report the limit that fails on the branch with the smaller roll: the more telling one.
     if abs(t6b) < abs(t6):
-        _refuse(t5b, t6b, lim)
-    _refuse(t5, t6, lim)
+        return False, t5b, t6b
+    return False, t5, t6
 
 
 def _refuse(t5: float, t6: float, lim: SlaveLimits) -> None:
@@ -103,7 +126,7 @@ def ball_joint_angles(Rb: Rot) -> tuple[float, float, float]:
     """
     return (
         math.atan2(Rb[3], Rb[0]),
-        math.atan2(-Rb[6], math.hypot(Rb[0], Rb[3])),
+        math.atan2(-Rb[6], math.sqrt(Rb[0] * Rb[0] + Rb[3] * Rb[3])),  # not hypot: limits.shaft_cone_rad
         math.atan2(Rb[7], Rb[8]),
     )
 

@@ -56,15 +56,23 @@ class SolvedStage(ParallelJoints):
 def _solved(x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, geometry) -> SolvedStage:
     """The stage at platform joints ``x = (t_p1, t_p2, t_p4, t_p5)``; the shaft turned by the roll ``t6``,
     ``R_ball = R_fm R_mw Rz(t6)`` (3.36)."""
-    n_f, d, x_f, y_f = frame
+    n_f, _, x_f, y_f = frame
     c, s = _cos(t6), _sin(t6)
     Rb = (
         c * x_f[0] + s * y_f[0], c * y_f[0] - s * x_f[0], n_f[0],
         c * x_f[1] + s * y_f[1], c * y_f[1] - s * x_f[1], n_f[1],
         c * x_f[2] + s * y_f[2], c * y_f[2] - s * x_f[2], n_f[2],
     )  # fmt: skip
+    return solved_stage(x, t3, l1, l2, t6, exact, frame, Rb, geometry)
+
+
+def solved_stage(
+    x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, Rb, geometry
+) -> SolvedStage:
+    """The :class:`SolvedStage` of :func:`_solved` with the turned ball rotation ``Rb`` given, as the
+    slave's compiled tick (:mod:`console.sim.measure_kernel`) computes it."""
     stage = SolvedStage(x[0], x[1], t3, x[2], x[3], l1, l2, t6)
-    stage.exact, stage.frame, stage.shaft, stage.geometry = exact, frame, (n_f, d, Rb), geometry
+    stage.exact, stage.frame, stage.shaft, stage.geometry = exact, frame, (frame[0], frame[1], Rb), geometry
     stage.ball = ball_joint_angles(Rb)
     return stage
 

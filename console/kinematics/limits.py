@@ -8,6 +8,7 @@ References: Cavusoglu 1997, tables 2.1-2.3.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -90,6 +91,23 @@ class SlaveLimits:
         if not 0.0 < self.cone_half_angle_rad < math.pi / 2:
             raise ValueError("SlaveLimits.cone_half_angle_rad must be in (0, pi/2)")
 
+    @functools.cached_property
+    def floats(self) -> np.ndarray:
+        """The limits as the compiled checks take them (read-only), in the order of the ``LIM_`` columns
+        below, :data:`LIMIT_TOL` last."""
+        a = np.array(
+            [
+                self.lead_screw_min_m, self.lead_screw_max_m, self.tool_roll_min_rad, self.tool_roll_max_rad,
+                self.cone_half_angle_rad, self.insertion_min_m, self.insertion_max_m,
+                self.gripper_opening_min_m, self.gripper_opening_max_m,
+                self.wrist_pitch_min_rad, self.wrist_pitch_max_rad, self.wrist_roll_min_rad,
+                self.wrist_roll_max_rad, LIMIT_TOL,
+            ],
+            dtype=float,
+        )  # fmt: skip
+        a.flags.writeable = False
+        return a
+
     def actuator_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` of the actuated coordinates (t_p3, l1, l2, tool roll, wrist pitch, wrist roll)."""
         low = [self.lead_screw_min_m] * 3 + [self.tool_roll_min_rad, self.wrist_pitch_min_rad,
@@ -97,3 +115,45 @@ class SlaveLimits:
         high = [self.lead_screw_max_m] * 3 + [self.tool_roll_max_rad, self.wrist_pitch_max_rad,
                                               self.wrist_roll_max_rad]  # fmt: skip
         return np.array(low), np.array(high)
+
+
+#: Columns of :attr:`SlaveLimits.floats`.
+(LIM_SCREW_MIN, LIM_SCREW_MAX, LIM_ROLL_MIN, LIM_ROLL_MAX, LIM_CONE, LIM_INSERTION_MIN, LIM_INSERTION_MAX,
+ LIM_GRIPPER_MIN, LIM_GRIPPER_MAX, LIM_PITCH_MIN, LIM_PITCH_MAX, LIM_WRIST_ROLL_MIN, LIM_WRIST_ROLL_MAX,
+ LIM_TOL) = range(14)  # fmt: skip
+
+
+# The in-range tests of the slave's limits on :attr:`SlaveLimits.floats`, each one chained comparison (a
+# NaN fails it), shared by the Python checks that name a violated limit and the compiled kernels.
+
+
+def actuated_ok(t3: float, l1: float, l2: float, t6: float, lim) -> bool:
+    """Lead screws ``t3, l1, l2`` within their stroke and tool roll ``t6`` within its range."""
+    tol = lim[LIM_TOL]
+    a, b = lim[LIM_SCREW_MIN] - tol, lim[LIM_SCREW_MAX] + tol
+    return (
+        a <= t3 <= b and a <= l1 <= b and a <= l2 <= b
+        and lim[LIM_ROLL_MIN] - tol <= t6 <= lim[LIM_ROLL_MAX] + tol
+    )  # fmt: skip
+
+
+def shaft_cone_rad(n0: float, n1: float, n2: float) -> float:
+    """Angle of the shaft direction ``n_f`` from the vertical (``sqrt``, not ``hypot``: the compiled
+    kernels' ``hypot`` differs from CPython's in the last bit)."""
+    return math.atan2(math.sqrt(n0 * n0 + n1 * n1), n2)
+
+
+def shaft_ok(n0: float, n1: float, n2: float, d: float, lim) -> bool:
+    """Shaft direction ``n_f`` within the cone and insertion ``d`` within its range."""
+    tol = lim[LIM_TOL]
+    cone = math.atan2(math.sqrt(n0 * n0 + n1 * n1), n2)  # shaft_cone_rad, written out for the kernels
+    return (
+        0.0 - tol <= cone <= lim[LIM_CONE] + tol
+        and lim[LIM_INSERTION_MIN] - tol <= d <= lim[LIM_INSERTION_MAX] + tol
+    )
+
+
+def gripper_ok(opening: float, lim) -> bool:
+    """Gripper opening within its range."""
+    tol = lim[LIM_TOL]
+    return lim[LIM_GRIPPER_MIN] - tol <= opening <= lim[LIM_GRIPPER_MAX] + tol

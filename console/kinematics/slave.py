@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from console.kinematics import _slave_stage
+from console.kinematics import _slave_inverse, _slave_stage
 from console.kinematics._slave_geometry import (
     DEFAULT_GEOMETRY_PATH,
     T_ZUP_FULCRUM,
@@ -35,12 +35,19 @@ from console.kinematics._slave_parallel import (
 )
 from console.kinematics._slave_serial import (
     WRIST_SINGULAR_M,
-    ball_joint_angles,
-    ball_joint_rotation,
+    _refuse,
     serial_forward,
-    wrist_angles,
 )
-from console.kinematics.limits import LIMIT_TOL, SlaveLimits, WorkspaceError, check_finite, check_range
+from console.kinematics.limits import (
+    SlaveLimits,
+    WorkspaceError,
+    actuated_ok,
+    check_finite,
+    check_range,
+    gripper_ok,
+    shaft_cone_rad,
+    shaft_ok,
+)
 
 __all__ = [
     "DEFAULT_GEOMETRY_PATH",
@@ -181,34 +188,23 @@ def _finite(name: str, values) -> None:
 
 
 def _check_actuated(t3: float, l1: float, l2: float, t6: float, lim: SlaveLimits) -> None:
-    lo, hi = lim.lead_screw_min_m, lim.lead_screw_max_m
-    a, b = lo - LIMIT_TOL, hi + LIMIT_TOL
-    if (
-        a <= t3 <= b
-        and a <= l1 <= b
-        and a <= l2 <= b
-        and lim.tool_roll_min_rad - LIMIT_TOL <= t6 <= lim.tool_roll_max_rad + LIMIT_TOL
-    ):
+    if actuated_ok(t3, l1, l2, t6, lim.floats):
         return
-    check_range("t_p3_m", t3, lo, hi)
-    check_range("l1_m", l1, lo, hi)
-    check_range("l2_m", l2, lo, hi)
+    check_range("t_p3_m", t3, lim.lead_screw_min_m, lim.lead_screw_max_m)
+    check_range("l1_m", l1, lim.lead_screw_min_m, lim.lead_screw_max_m)
+    check_range("l2_m", l2, lim.lead_screw_min_m, lim.lead_screw_max_m)
     check_range("tool_roll_rad", t6, lim.tool_roll_min_rad, lim.tool_roll_max_rad)
 
 
 def _check_shaft(n_f, d: float, lim: SlaveLimits) -> None:
-    cone = math.atan2(math.hypot(n_f[0], n_f[1]), n_f[2])
-    if (
-        0.0 - LIMIT_TOL <= cone <= lim.cone_half_angle_rad + LIMIT_TOL
-        and lim.insertion_min_m - LIMIT_TOL <= d <= lim.insertion_max_m + LIMIT_TOL
-    ):
+    if shaft_ok(n_f[0], n_f[1], n_f[2], d, lim.floats):
         return
-    check_range("cone_half_angle_rad", cone, 0.0, lim.cone_half_angle_rad)
+    check_range("cone_half_angle_rad", shaft_cone_rad(*n_f), 0.0, lim.cone_half_angle_rad)
     check_range("insertion_m", d, lim.insertion_min_m, lim.insertion_max_m)
 
 
 def _check_gripper(opening: float, lim: SlaveLimits) -> float:
-    if lim.gripper_opening_min_m - LIMIT_TOL <= opening <= lim.gripper_opening_max_m + LIMIT_TOL:
+    if gripper_ok(opening, lim.floats):
         return float(opening)  # in range, so finite
     check_finite("gripper_opening_m", [opening])
     return check_range(
@@ -238,21 +234,31 @@ def inverse_kinematics(
     lim = geom.limits
     R, p = _pose(T_fulcrum_tool)
     opening = _check_gripper(gripper_opening_m, lim)
-    g = geom.gripper_offset_m
-    p_w = (p[0] - g * R[2], p[1] - g * R[5], p[2] - g * R[8])
-    t4 = math.sqrt(p_w[0] ** 2 + p_w[1] ** 2 + p_w[2] ** 2)  # (3.5)
-    if t4 < max(0.5 * lim.insertion_min_m, 1e-9):  # too short to give a shaft direction
-        raise WorkspaceError("insertion_m", t4, lim.insertion_min_m, lim.insertion_max_m)
-    _check_shaft((p_w[0] / t4, p_w[1] / t4, p_w[2] / t4), t4, lim)
-    prev = None if previous is None else (previous.serial.theta_s5_rad, previous.serial.theta_s6_rad)
-    t5, t6 = wrist_angles(R, p_w, prev, lim)  # (3.6)-(3.9)
-    Rb = ball_joint_rotation(R, t5, t6)  # (3.10)
-    t1, t2, t3 = ball_joint_angles(Rb)
-    pj = parallel_inverse((Rb[2], Rb[5], Rb[8]), t4, Rb, geom)  # (3.11): n_f = R_ball e_z
-    _, _, t_p3, _, _, l1, l2, t_p6 = pj
-    _check_actuated(t_p3, l1, l2, t_p6, lim)
+    if previous is None:
+        has_prev, p5, p6 = False, 0.0, 0.0
+    else:
+        has_prev, p5, p6 = True, float(previous.serial.theta_s5_rad), float(previous.serial.theta_s6_rad)
+    code, *v = _slave_inverse.inverse_floats(
+        R, p[0], p[1], p[2], float(geom.gripper_offset_m), has_prev, p5, p6, lim.floats, geom._stage_constants
+    )
+    if code != _slave_inverse.OK:
+        _refuse_inverse(code, v, lim)
+    t1, t2, t3, t4, t5, t6, t_p3, l1, l2, t_p6 = v
     serial = _tuple_new(SerialJoints, (t1, t2, t3, t4, t5, t6))
     return _joints(serial, _tuple_new(SlaveActuators, (t_p3, l1, l2, t_p6, t5, t6)), opening)
+
+
+def _refuse_inverse(code: int, v, lim: SlaveLimits) -> None:
+    """Raise the :class:`WorkspaceError` of an inverse-kinematics refusal (:mod:`._slave_inverse`)."""
+    if code == _slave_inverse.SHORT:
+        raise WorkspaceError("insertion_m", v[0], lim.insertion_min_m, lim.insertion_max_m)
+    if code == _slave_inverse.SHAFT:
+        _check_shaft(v[:3], v[3], lim)
+    elif code == _slave_inverse.WRIST:
+        _refuse(v[0], v[1], lim)
+    elif code == _slave_inverse.ACTUATED:
+        _check_actuated(v[0], v[1], v[2], v[3], lim)
+    raise AssertionError(f"inverse kinematics refused ({code}) but no limit is violated: {v}")
 
 
 def forward_kinematics(joints: SlaveJoints, geometry: SlaveGeometry | None = None) -> np.ndarray:
@@ -350,8 +356,17 @@ def _solve_stage(act: SlaveActuators, start, geom: SlaveGeometry, opening: float
     n_f, d, _ = pj.shaft
     if pj is not start:
         _check_shaft(n_f, d, lim)
+    return stage_joints(pj, act, opening), pj
+
+
+def stage_joints(pj, act, opening: float) -> SlaveJoints:
+    """The joint state of a solved stage (a :class:`~._slave_stage.SolvedStage`) and the six actuator
+    values it was solved for (a tuple): ball angles and insertion from the stage, wrist from the
+    actuators."""
+    if type(act) is not SlaveActuators:
+        act = _tuple_new(SlaveActuators, act)
     t1, t2, t3 = pj.ball
-    return _joints(_tuple_new(SerialJoints, (t1, t2, t3, d, act[4], act[5])), act, opening), pj
+    return _joints(_tuple_new(SerialJoints, (t1, t2, t3, pj.shaft[1], act[4], act[5])), act, opening)
 
 
 def _T(R, p) -> np.ndarray:

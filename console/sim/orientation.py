@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from console._jit import kernel
 from console.kinematics import se3
 
 Rows = tuple[tuple[float, float, float], ...]
@@ -35,11 +36,11 @@ def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:
 def _shaft_rows(x: float, y: float, z: float) -> Rows:
     norm = math.sqrt(x * x + y * y + z * z)
     nx, ny, nz = x / norm, y / norm, z / norm
-    s = math.hypot(nx, ny)  # |z x n|
+    s = math.sqrt(nx * nx + ny * ny)  # |z x n| (not hypot, whose compiled form rounds differently)
     if s < 1e-12:
         return _IDENTITY
     angle = math.atan2(s, nz) / s
-    return se3.exp_so3_rows(-ny * angle, nx * angle, 0.0)
+    return _exp_rows(-ny * angle, nx * angle, 0.0)
 
 
 #: Commanded wrist tilts below this are dropped (continuously): a 2-DOF pitch-roll wrist must roll to the
@@ -59,23 +60,23 @@ def _deadband_rows(R_rel) -> Rows:
     Rz = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
     # The swing R_rel Rz^T moves z as R_rel does: its z axis is R_rel's third column.
     zx, zy, zz = r02, r12, r22
-    lateral = math.hypot(zx, zy)
+    lateral = math.sqrt(zx * zx + zy * zy)
     tilt = math.atan2(lateral, zz)
     if tilt <= WRIST_TILT_DEADBAND_RAD:
         return Rz
     # Tilt axis z x z_tool (any horizontal axis for the tool turned right back, where it is undefined).
     ux, uy = (-zy / lateral, zx / lateral) if lateral > 0.0 else (1.0, 0.0)
     angle = tilt - WRIST_TILT_DEADBAND_RAD
-    return _mul(se3.exp_so3_rows(ux * angle, uy * angle, 0.0), Rz)
+    return _mul_compiled(_exp_rows(ux * angle, uy * angle, 0.0), Rz)
 
 
 def tool_rotation(p_tip: np.ndarray, q_rel_wxyz) -> np.ndarray:
     """The commanded tool orientation in the fulcrum frame: ``shaft_rotation(p_tip) @ wrist_deadband(R_rel)``
     for the shaft-relative orientation ``R_rel`` of the quaternion ``q_rel_wxyz`` (w, x, y, z; any norm),
-    in floats with one array built (the loop runs it every tick)."""
+    in one compiled call (the loop runs it every tick)."""
     x, y, z = np.asarray(p_tip, dtype=float).tolist()
     w, qx, qy, qz = (float(v) for v in q_rel_wxyz)
-    return np.array(_mul(_shaft_rows(x, y, z), _deadband_rows(_quaternion_rows(w, qx, qy, qz))))
+    return _tool_rotation(x, y, z, w, qx, qy, qz)
 
 
 def _quaternion_rows(w: float, x: float, y: float, z: float) -> Rows:
@@ -89,7 +90,31 @@ def _quaternion_rows(w: float, x: float, y: float, z: float) -> Rows:
 
 def _mul(A: Rows, B: Rows) -> Rows:
     (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return tuple(
-        (a0 * b00 + a1 * b10 + a2 * b20, a0 * b01 + a1 * b11 + a2 * b21, a0 * b02 + a1 * b12 + a2 * b22)
-        for a0, a1, a2 in A
-    )
+    r0, r1, r2 = A
+    return (
+        (r0[0] * b00 + r0[1] * b10 + r0[2] * b20, r0[0] * b01 + r0[1] * b11 + r0[2] * b21,
+         r0[0] * b02 + r0[1] * b12 + r0[2] * b22),
+        (r1[0] * b00 + r1[1] * b10 + r1[2] * b20, r1[0] * b01 + r1[1] * b11 + r1[2] * b21,
+         r1[0] * b02 + r1[1] * b12 + r1[2] * b22),
+        (r2[0] * b00 + r2[1] * b10 + r2[2] * b20, r2[0] * b01 + r2[1] * b11 + r2[2] * b21,
+         r2[0] * b02 + r2[1] * b12 + r2[2] * b22),
+    )  # fmt: skip
+
+
+def _tool_rotation_floats(x: float, y: float, z: float, w: float, qx: float, qy: float, qz: float):
+    """:func:`tool_rotation` on floats: a new 3x3 array."""
+    rows = _mul_compiled(_shaft_compiled(x, y, z), _deadband_compiled(_quaternion_compiled(w, qx, qy, qz)))
+    out = np.empty((3, 3))
+    for i in range(3):
+        out[i, 0], out[i, 1], out[i, 2] = rows[i]
+    return out
+
+
+# The helpers compiled (console._jit), each calling the compiled forms of the ones below it, so that the
+# Python functions above and the kernel compute the same numbers.
+_exp_rows = kernel(se3.exp_so3_rows)
+_mul_compiled = kernel(_mul)
+_quaternion_compiled = kernel(_quaternion_rows)
+_shaft_compiled = kernel(_shaft_rows)
+_deadband_compiled = kernel(_deadband_rows)
+_tool_rotation = kernel(_tool_rotation_floats)

@@ -22,12 +22,15 @@ import numpy as np
 
 from console._jit import kernel_array
 from console.kinematics import slave as slave_kin
+from console.kinematics._slave_parallel import PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, PARALLEL_FK_TOL_M
 from console.kinematics._slave_serial import tool_pose
+from console.kinematics._slave_stage import solved_stage
 from console.kinematics.limits import WorkspaceError
 from console.plant import hydraulics, leadscrew, pid
 from console.plant.delay_line import DelayLineState
 from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewState
 from console.plant.pid import PIDParams, PIDState
+from console.sim import measure_kernel as mk
 from console.sim import servo_kernel as sk
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
@@ -72,6 +75,8 @@ class SlaveArm:
         self._consts: tuple | None = None
         self._hydro: hydraulics.HydraulicState | None = None
         self._hydro_f: tuple | None = None
+        self._lag_src: tuple | None = None
+        self._lag: np.ndarray | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -92,11 +97,9 @@ class SlaveArm:
         self._stage: slave_kin.ParallelJoints | None = None
         self._stage_of: slave_kin.SlaveJoints | None = None
         self._hydro_rate = (0.0, 0.0)
-        # The servo and stage-solve kernels compiled (or loaded from the cache) now, not in the loop's first
-        # tick (the inverse kinematics above compiled its own).
-        consts, x = self._servo_constants(), self._servo_array()
-        if consts is not None and x is not None and self.dt_s > 0:
-            sk.step(x, self.target, consts[0], consts[1], float(self.dt_s))
+        # The tick's kernel compiled (or loaded from the cache) now, not in the loop's first tick (the
+        # inverse kinematics above compiled its own): one tick of a copy, the state kept as it is.
+        self._warm_up()
         try:
             slave_kin.parallel_forward_kinematics(j.actuators, self.geometry, j, j.gripper_opening_m)
         except WorkspaceError:
@@ -163,13 +166,15 @@ class SlaveArm:
         self._hydro, self._hydro_f = value, None
 
     def _hydro_floats(self) -> tuple | None:
-        """``(in_flight, head, position)`` of :func:`hydraulics.step_lists`; None for a batched state."""
+        """``(line, head, position)``: the delay line as one row of three commands per sample (the oldest
+        at ``head``), and the three positions; None for a state of other shape (a batched one)."""
         if self._hydro_f is None:
             (buffer, head), position = self._hydro
             buffer, position = np.asarray(buffer, dtype=float), np.asarray(position, dtype=float)
-            if position.ndim != 1 or buffer.shape[:1] != position.shape:
+            if position.shape != (3,) or buffer.ndim != 2 or buffer.shape[0] != 3:
                 return None
-            self._hydro_f = ([tuple(c) for c in buffer.T.tolist()], int(head), tuple(position.tolist()))
+            # A copy: the compiled tick advances the line in place, never an assigned state's buffer.
+            self._hydro_f = (buffer.T.copy(), int(head), tuple(position.tolist()))
         return self._hydro_f
 
     def _screw_floats(self) -> tuple:
@@ -202,61 +207,100 @@ class SlaveArm:
             self._consts = (sk.pid_constants(src[0]), sk.screw_constants(src[1])) if ok else None
         return self._consts
 
-    def _step_servos(self, target: np.ndarray) -> bool:
-        """PID and lead screws in the servo kernel; False when the parameters or states have no float form
-        (then :meth:`step` uses the array steps)."""
+    def _lag_constants(self) -> np.ndarray | None:
+        """The hydraulic lines' per-axis ``(1 - a, rate_limit dt, lo, hi)`` as the compiled tick takes them;
+        None when the parameters are not one float set of three axes."""
+        lag = hydraulics._per_axis(self.hydraulic_params, self.dt_s, (3,))
+        if lag is not self._lag_src:
+            self._lag_src = lag
+            self._lag = np.array(lag, dtype=float) if len(lag) == 3 else None
+        return self._lag
+
+    def _warm_up(self) -> None:
+        saved = (self._servo_x, self._screws, self._servo, self._screws_f, self._hydro, self._hydro_f)
+        saved += (self._hydro_rate, self.joints, self.T_measured, self._stage, self._stage_of)
+        hydro = self._hydro_floats()
+        if hydro is not None:
+            self._hydro_f = (hydro[0].copy(), *hydro[1:])
+        try:
+            self._step_compiled(self.target)
+        finally:
+            (self._servo_x, self._screws, self._servo, self._screws_f, self._hydro, self._hydro_f,
+             self._hydro_rate, self.joints, self.T_measured, self._stage, self._stage_of) = saved  # fmt: skip
+
+    def _step_compiled(self, target: np.ndarray) -> bool:
+        """The tick in :mod:`console.sim.measure_kernel`; False when the parameters or states have no float
+        form there (then :meth:`step` uses the array steps)."""
         if not self.dt_s > 0:
             return False
-        consts = self._servo_constants()
-        if consts is None:
+        consts, x, hydro, lag = self._servo_constants(), self._servo_array(), self._hydro_floats(), None
+        if consts is None or x is None or hydro is None or (lag := self._lag_constants()) is None:
             return False
-        x = self._servo_array()
-        if x is None:
-            return False
-        self._servo_x = sk.step(x, target, consts[0], consts[1], float(self.dt_s))
-        self._screws = self._servo = self._screws_f = None
+        line, head, wrist = hydro
+        seed = self._stage_seed()
+        geom = self.geometry
+        opening = float(self.setpoint.gripper_opening_m)
+        servo, T, info = mk.step(
+            x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag, opening,
+            (float(seed[0]), float(seed[1]), float(seed[3]), float(seed[4])), geom._stage_constants,
+            PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats,
+            float(geom.gripper_offset_m),
+        )  # fmt: skip
+        i = info.tolist()
+        flat = servo[sk.X_MOTOR :].tolist()
+        screws = self._screws_f = (flat[0:4], flat[4:8], flat[8:12], flat[12:16])
+        self._servo_x, self._screws, self._servo = servo, None, None
+        y = (i[mk.WRIST], i[mk.WRIST + 1], i[mk.WRIST + 2])
+        self._hydro, self._hydro_f = None, (line, int(i[mk.HEAD]), y)
+        self._hydro_rate = (i[mk.RATE], i[mk.RATE + 1])
+        t3, l1, l2, t6 = screws[2]
+        if not i[mk.OK]:
+            self._measure((t3, l1, l2, t6, y[0], y[1]), y[2])  # the Python checks name what failed
+            return True
+        f = mk.FRAME
+        frame = (
+            (i[f], i[f + 1], i[f + 2]),
+            i[f + 3],
+            (i[f + 4], i[f + 5], i[f + 6]),
+            (i[f + 7], i[f + 8], i[f + 9]),
+        )
+        stage = solved_stage(
+            i[mk.STAGE : mk.STAGE + 4], t3, l1, l2, t6, i[mk.EXACT] == 1.0, frame,
+            tuple(i[mk.BALL_R : mk.BALL_R + 9]), geom,
+        )  # fmt: skip
+        joints = slave_kin.stage_joints(stage, (t3, l1, l2, t6, y[0], y[1]), y[2])
+        self._stage, self._stage_of, self.joints, self.T_measured = stage, joints, joints, T
         return True
-
-    def _step_hydraulics(self, command: tuple[float, float, float]) -> tuple[float, ...] | None:
-        """The hydraulic lines on floats (:func:`hydraulics.step_lists`): the new positions, or None when the
-        parameters or the state have no float form (then :meth:`step` uses the array step)."""
-        state = self._hydro_floats()
-        if state is None or len(state[2]) != 3:
-            return None
-        in_flight, head, before = state
-        out = hydraulics.step_lists(self.hydraulic_params, in_flight, head, before, command, self.dt_s)
-        if out is None:
-            return None
-        head, y, _ = out
-        self._hydro, self._hydro_f = None, (in_flight, head, y)
-        dt = self.dt_s
-        self._hydro_rate = ((y[0] - before[0]) / dt, (y[1] - before[1]) / dt)
-        return y
 
     def step(self) -> None:
         target = self.target = _six(self.target)  # also an assigned one: the kernel reads six values
+        if self._step_compiled(target):
+            return
+        self.servo_state, out = pid.step(
+            self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
+        )
+        self.screws, _ = leadscrew.step(
+            self.screw_params, self.screws, LeadScrewInputs(out.u_si, np.zeros(4)), self.dt_s
+        )
         t = target.tolist()
-        if not self._step_servos(target):
-            self.servo_state, out = pid.step(
-                self.servo, self.servo_state, target[:4], self.screws.x_load_si, self.dt_s
-            )
-            self.screws, _ = leadscrew.step(
-                self.screw_params, self.screws, LeadScrewInputs(out.u_si, np.zeros(4)), self.dt_s
-            )
-        wrist_cmd = (t[4], t[5], float(self.setpoint.gripper_opening_m))
-        y = self._step_hydraulics(wrist_cmd)
-        if y is None:
-            before = self.hydro.position_si
-            self.hydro, hout = hydraulics.step(self.hydraulic_params, self.hydro, wrist_cmd, self.dt_s)
-            self._hydro_rate = tuple(((hout.position_si[:2] - before[:2]) / self.dt_s).tolist())
-            y = hout.position_si.tolist()
+        before = self.hydro.position_si
+        self.hydro, hout = hydraulics.step(
+            self.hydraulic_params, self.hydro, (t[4], t[5], float(self.setpoint.gripper_opening_m)), self.dt_s
+        )
+        self._hydro_rate = tuple(((hout.position_si[:2] - before[:2]) / self.dt_s).tolist())
+        y = hout.position_si.tolist()
         x = self._screw_floats()[2]
+        self._measure((x[0], x[1], x[2], x[3], y[0], y[1]), y[2])
+
+    def _measure(self, actuators: tuple, opening: float) -> None:
+        """The measured joints and pose from actuator values, in Python: the numerical stage solve, then the
+        tool pose; a transient outside the modelled range keeps the last measured pose."""
         try:
             joints, stage = slave_kin.parallel_forward_kinematics_from(
-                (x[0], x[1], x[2], x[3], y[0], y[1]), self._stage_seed(), self.geometry, y[2]
+                actuators, self._stage_seed(), self.geometry, opening
             )
         except WorkspaceError:
-            return  # a transient outside the modelled range keeps the last measured pose
+            return
         self._stage, self._stage_of = stage, joints
         self.joints = joints
         # The solve's own ball rotation: t1..t3 were derived from it, and their trig would give it back

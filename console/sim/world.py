@@ -141,8 +141,10 @@ class World:
         self.energy_j = 0.0
         self.safety_state = SafetyState.initial(())
         self.safety_active = False
-        # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact.
+        # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact;
+        # the tool orientation's, not in the first tick.
         hybrid_mod.step_floats(self._safety_params(), False, 0.0, 0.0, 0.0, p.dt_s)
+        tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
         self.mode = "following"

@@ -211,7 +211,7 @@ def _wrist_angles_reference(R, p_w, previous, lim):
 
     px, py, pz = p_w
     bx, by, bz = (-(R[j] * px + R[3 + j] * py + R[6 + j] * pz) for j in range(3))
-    rho = math.hypot(bx, by)
+    rho = math.sqrt(bx * bx + by * by)  # as wrist_floats computes it
     t5 = math.atan2(rho, -bz)
     if rho <= WRIST_SINGULAR_M:
         candidates = [(t5, previous[1] if previous is not None else 0.0)]

@@ -286,6 +286,44 @@ def test_slave_arm_float_servos_equal_the_array_steps():
         np.testing.assert_allclose(fast.T_measured, ref.T_measured, rtol=0, atol=1e-12)
 
 
+def test_slave_arm_compiled_tick_equals_its_python_steps_to_the_bit():
+    """The compiled tick (console.sim.measure_kernel) against the same arm stepping in Python: the same
+    servo, line and stage states, measured joints and pose, bit for bit; also past a lead screw's stroke,
+    where the kernel leaves the decision to the Python checks (the last pose is kept)."""
+    from console.sim.slave_arm import SlaveArm
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.1]
+    fast, ref = SlaveArm(DT, T.copy()), SlaveArm(DT, T.copy())
+    ref._step_compiled = lambda target: False  # the array steps and the Python stage solve
+    rng = np.random.default_rng(25)
+    kept = 0
+    for k in range(900):
+        if k % 50 == 0 and k < 500:
+            T[:3, 3] = np.array([0.0, 0.0, 0.1]) + rng.uniform(-0.02, 0.02, 3)
+            opening = rng.uniform(0.0, 0.008)
+            for arm in (fast, ref):
+                arm.solve(T, opening)
+                arm.apply(np.array(arm.actuators_setpoint))
+        if k == 500:  # a lead screw driven past its stroke
+            for arm in (fast, ref):
+                arm.apply(np.array(arm.actuators_setpoint) + np.array([0.0, 0.3, 0.0, 0.0, 0.0, 0.0]))
+        before = fast.T_measured
+        fast.step()
+        ref.step()
+        kept += fast.T_measured is before
+        np.testing.assert_array_equal(fast._servo_array(), ref._servo_array())
+        np.testing.assert_array_equal(fast.hydro.in_flight.buffer, ref.hydro.in_flight.buffer)
+        np.testing.assert_array_equal(fast.hydro.position_si, ref.hydro.position_si)
+        assert fast.hydro.in_flight.head == ref.hydro.in_flight.head
+        assert fast.actuators_measured == ref.actuators_measured
+        np.testing.assert_array_equal(fast.actuator_velocity(), ref.actuator_velocity())
+        assert fast.joints == ref.joints and fast._stage == ref._stage
+        assert fast._stage.exact == ref._stage.exact and fast._stage.shaft == ref._stage.shaft
+        np.testing.assert_array_equal(fast.T_measured, ref.T_measured)
+    assert kept > 50  # the stroke was left: poses kept by the Python checks
+
+
 def test_slave_arm_seeded_with_its_last_stage_pose_measures_as_the_joint_state_seed(monkeypatch):
     """SlaveArm starts each forward solve from its last solved stage pose; re-deriving the start from the
     joint state (the public seed) must give the same measured pose to the solver's tolerance."""
@@ -320,7 +358,7 @@ def test_slave_arm_with_array_valued_servo_parameters_takes_the_array_steps():
     T[:3, 3] = [0.0, 0.0, 0.1]
     arm = SlaveArm(DT, T)
     arm.screw_params = _as_arrays(LeadScrewParams())  # a sweep's arrays: no float form
-    assert not arm._step_servos(arm.target)
+    assert not arm._step_compiled(arm.target)
     arm.step()
     assert np.all(np.isfinite(arm.actuators_measured))
 

@@ -164,15 +164,16 @@ _FIRST_TICKS = """
 import json
 import numba.core.registry
 import numpy as np
-from console.kinematics import _slave_parallel, _slave_stage
+from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
-from console.sim import master_kernel, servo_kernel
+from console.sim import master_kernel, measure_kernel, orientation, servo_kernel
 from console.sim.world import World
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
-        for m in (master_kernel, servo_kernel, _slave_parallel, _slave_stage, hybrid, monitor_floats)
+        for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
+                  hybrid, monitor_floats, orientation)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -192,7 +193,8 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
     so that no earlier test has compiled them."""
     result = json.loads(_python(_FIRST_TICKS))
     assert len(result["before"]) >= 8
-    entries = ("console.sim.master_kernel.step", "console.sim.servo_kernel.step",
+    entries = ("console.sim.master_kernel.step", "console.sim.measure_kernel.step",
+               "console.kinematics._slave_inverse.inverse_floats", "console.sim.orientation._tool_rotation",
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
@@ -238,6 +240,64 @@ def test_the_compiled_inverse_kinematics_gives_the_bits_of_its_python_source():
         compiled = sp._inverse_compiled(nx, ny, nz, di, tuple(r), constants)
         mismatches += compiled != sp.inverse_floats(nx, ny, nz, di, tuple(r), constants)
     assert mismatches == 0
+
+
+_INVERSE = """
+import json
+import numpy as np
+from console.kinematics import slave
+from console.kinematics.se3 import exp_so3
+from console.kinematics.limits import WorkspaceError
+rng = np.random.default_rng(9)
+geometry = slave.default_slave_geometry()
+out, previous = [], None
+for k in range(3000):
+    T = np.eye(4)
+    T[:3, :3] = exp_so3(rng.normal(0.0, 0.8, 3))
+    T[:3, 3] = [rng.normal(0.0, 0.04), rng.normal(0.0, 0.04), rng.uniform(0.0, 0.22)]
+    try:
+        j = slave.inverse_kinematics(T, geometry, rng.uniform(0.0, 0.008), previous)
+        out.append([float(v).hex() for v in (*j.serial, *j.actuators, j.gripper_opening_m)])
+        previous = j if k % 3 else None
+    except WorkspaceError as e:
+        out.append([e.limit, float(e.value).hex()])
+print(json.dumps(out))
+"""
+
+
+def test_the_compiled_slave_inverse_kinematics_gives_the_bits_of_its_python_source():
+    """3000 random tool poses, in and out of the workspace, with and without a previous solution: the
+    compiled inverse kinematics (console.kinematics._slave_inverse) and its Python source give the same
+    joints, or refuse with the same limit and value, to the last bit."""
+    compiled = json.loads(_python(_INVERSE, NUMBA_DISABLE_JIT="0"))
+    python = json.loads(_python(_INVERSE, NUMBA_DISABLE_JIT="1"))
+    assert compiled == python
+    refused = {r[0] for r in compiled if len(r) == 2}
+    assert len(compiled) - len([r for r in compiled if len(r) == 2]) > 300  # enough solved poses
+    assert {"cone_half_angle_rad", "insertion_m", "wrist_pitch_rad"} <= refused
+
+
+_TOOL_ROTATION = """
+import json
+import numpy as np
+from console.sim.orientation import tool_rotation
+rng = np.random.default_rng(10)
+out = []
+for k in range(3000):
+    p = rng.normal(0.0, 0.05, 3) + [0.0, 0.0, 0.1]
+    if k % 10 == 0:
+        p[:2] = rng.normal(0.0, 1e-13, 2)  # on the vertical: the shaft frame is the identity
+    q = rng.normal(0.0, 1.0, 4) if k % 3 else [1.0, *rng.normal(0.0, 0.02, 3)]  # inside the dead-band too
+    out.append([float(v).hex() for v in tool_rotation(p, q).ravel()])
+print(json.dumps(out))
+"""
+
+
+def test_the_compiled_tool_rotation_gives_the_bits_of_its_python_source():
+    """3000 random tips and shaft-relative orientations (tilts inside and outside the wrist dead-band, tips
+    on the vertical): the compiled tool orientation and its Python source agree to the last bit."""
+    compiled = json.loads(_python(_TOOL_ROTATION, NUMBA_DISABLE_JIT="0"))
+    assert compiled == json.loads(_python(_TOOL_ROTATION, NUMBA_DISABLE_JIT="1"))
 
 
 def test_the_compiled_stage_solve_gives_the_bits_of_its_python_source():

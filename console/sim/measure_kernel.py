@@ -1,0 +1,110 @@
+"""One tick of the slave below its actuator targets, as one compiled kernel: servos, hydraulic lines, and
+the measured tool pose.
+
+The three steps :class:`console.sim.slave_arm.SlaveArm` takes every tick, each the compiled form of the
+float code that defines it, so the kernel gives the numbers that code gives in Python:
+
+1. the four PID + lead-screw axes (:func:`console.sim.servo_kernel.step`);
+2. the hydraulic wrist and gripper lines: the command enters the delay line, the sample that left it
+   goes through the tube-bladder lag, rate limit and stops (:func:`console.plant.hydraulics.step_lists`);
+3. the gross stage's forward Newton solve from last tick's solution
+   (:func:`console.kinematics._slave_stage.newton`), the shaft turned by the tool roll, and the tool-tip
+   pose from the ball-joint rotation and the wrist (:func:`console.kinematics._slave_serial.tool_pose`).
+
+Step 3 also applies the acceptance and the limit checks of
+:func:`console.kinematics.slave.parallel_forward_kinematics_from` (the in-range tests of
+:mod:`console.kinematics.limits`). ``info[OK]`` is 1.0 when the pose passed all of them, 0.0 otherwise:
+then the caller runs that function itself, which raises the error that names the limit.
+
+References: Cavusoglu 1997, sections 3.1.2 and 4.2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from console._jit import kernel
+from console.kinematics import _slave_inverse, _slave_stage
+from console.kinematics._slave_serial import tool_pose
+from console.sim import servo_kernel as sk
+
+#: Slots of the ``info`` array: wrist and gripper positions after the lines (3), the wrist rates (2),
+#: the delay line's new head, the OK flag, the stage iterate ``(t_p1, t_p2, t_p4, t_p5)``, Newton's
+#: convergence flag, the shaft frame ``n_f, d, x_f, y_f`` (10) and the turned ball rotation (9).
+WRIST, RATE, HEAD, OK, STAGE, EXACT, FRAME, BALL_R, INFO_SIZE = 0, 3, 5, 6, 7, 11, 12, 22, 31
+
+_tool_pose = kernel(tool_pose)
+_actuated_ok, _shaft_ok, _gripper_ok = (
+    _slave_inverse.actuated_ok,
+    _slave_inverse.shaft_ok,
+    _slave_inverse.gripper_ok,
+)
+
+
+@kernel
+def step(
+    x, target, pid_c, screw_c, dt_s, line, head, wrist, lag_c, gripper_cmd,
+    seed, stage_c, tol_m, accept_m, max_iter, lim, gripper_offset_m,
+):  # fmt: skip
+    """``(servo state, T_fulcrum_tool 4x4, info)`` after one sample. ``line`` (the delay line, one row of
+    three commands per sample, the oldest at ``head``) is advanced in place; ``wrist`` is the lines'
+    output before the sample, ``lag_c`` their per-axis ``(1 - a, rate_limit dt, lo, hi)``; ``lim`` the
+    limits as :attr:`console.kinematics.limits.SlaveLimits.floats`."""
+    servo = sk.step(x, target, pid_c, screw_c, dt_s)
+    info = np.zeros(INFO_SIZE)
+    # 2. The lines: what leaves the delay line now, through the lag.
+    n = line.shape[0]
+    for k in range(3):
+        u = target[4 + k] if k < 2 else gripper_cmd
+        if n:
+            arrived = line[head, k]
+            line[head, k] = u
+        else:
+            arrived = u
+        gain, max_dy, lo, hi = lag_c[k, 0], lag_c[k, 1], lag_c[k, 2], lag_c[k, 3]
+        y = wrist[k]
+        dy = gain * (arrived - y)
+        dy = -max_dy if dy < -max_dy else dy
+        y_free = y + (max_dy if dy > max_dy else dy)
+        y_new = lo if y_free < lo else y_free
+        info[WRIST + k] = hi if y_new > hi else y_new
+    if n:
+        head = head + 1 if head + 1 < n else 0
+    info[HEAD] = head
+    info[RATE] = (info[WRIST] - wrist[0]) / dt_s
+    info[RATE + 1] = (info[WRIST + 1] - wrist[1]) / dt_s
+    # 3. The measured pose.
+    T = np.zeros((4, 4))
+    T[3, 3] = 1.0
+    t3, l1, l2, t6 = servo[sk.X_LOAD], servo[sk.X_LOAD + 1], servo[sk.X_LOAD + 2], servo[sk.X_LOAD + 3]
+    t5, t_roll, opening = info[WRIST], info[WRIST + 1], info[WRIST + 2]
+    if not (_actuated_ok(t3, l1, l2, t6, lim) and _gripper_ok(opening, lim) and math.isfinite(t5 + t_roll)):
+        return servo, T, info
+    worst, b1, b2, b4, b5, exact, n0, n1, n2, d, x0, x1, x2, y0, y1, y2 = _slave_stage._newton_compiled(
+        t3, l1, l2, seed[0], seed[1], seed[2], seed[3], stage_c, tol_m, accept_m, max_iter
+    )
+    if not worst <= accept_m:
+        return servo, T, info
+    if not _shaft_ok(n0, n1, n2, d, lim):
+        return servo, T, info
+    # The shaft turned by the roll (_slave_stage._solved), then the tool tip.
+    c, s = math.cos(t6), math.sin(t6)
+    Rb = (
+        c * x0 + s * y0, c * y0 - s * x0, n0,
+        c * x1 + s * y1, c * y1 - s * x1, n1,
+        c * x2 + s * y2, c * y2 - s * x2, n2,
+    )  # fmt: skip
+    R, p = _tool_pose(Rb, d, t5, t_roll, gripper_offset_m)
+    for i in range(3):
+        T[i, 0], T[i, 1], T[i, 2], T[i, 3] = R[3 * i], R[3 * i + 1], R[3 * i + 2], p[i]
+    info[STAGE], info[STAGE + 1], info[STAGE + 2], info[STAGE + 3] = b1, b2, b4, b5
+    info[EXACT] = 1.0 if exact else 0.0
+    frame = (n0, n1, n2, d, x0, x1, x2, y0, y1, y2)
+    for i in range(10):
+        info[FRAME + i] = frame[i]
+    for i in range(9):
+        info[BALL_R + i] = Rb[i]
+    info[OK] = 1.0
+    return servo, T, info
