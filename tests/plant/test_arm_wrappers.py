@@ -286,15 +286,23 @@ def test_slave_arm_float_servos_equal_the_array_steps():
         np.testing.assert_allclose(fast.T_measured, ref.T_measured, rtol=0, atol=1e-12)
 
 
-def test_slave_arm_compiled_tick_equals_its_python_steps_to_the_bit():
+_NO_DELAY_RATE_LIMITED = {"sections": (), "viscous_bladder_delay_s": 0.0, "rate_limit_si": (2.0, 2.0, 0.05)}
+
+
+@pytest.mark.parametrize(
+    "lines", [{}, _NO_DELAY_RATE_LIMITED], ids=["default-lines", "no-delay-rate-limited"]
+)
+def test_slave_arm_compiled_tick_equals_its_python_steps_to_the_bit(lines):
     """The compiled tick (console.sim.measure_kernel) against the same arm stepping in Python: the same
     servo, line and stage states, measured joints and pose, bit for bit; also past a lead screw's stroke,
-    where the kernel leaves the decision to the Python checks (the last pose is kept)."""
+    where the kernel leaves the decision to the Python checks (the last pose is kept). With the default
+    lines, and with lines of no delay (an empty delay line) and a rate limit."""
     from console.sim.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
-    fast, ref = SlaveArm(DT, T.copy()), SlaveArm(DT, T.copy())
+    hp = dataclasses.replace(hydraulics.HydraulicParams(), **lines)
+    fast, ref = SlaveArm(DT, T.copy(), hydraulic_params=hp), SlaveArm(DT, T.copy(), hydraulic_params=hp)
     ref._step_compiled = lambda target: False  # the array steps and the Python stage solve
     rng = np.random.default_rng(25)
     kept = 0
