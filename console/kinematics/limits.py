@@ -92,21 +92,19 @@ class SlaveLimits:
             raise ValueError("SlaveLimits.cone_half_angle_rad must be in (0, pi/2)")
 
     @functools.cached_property
-    def floats(self) -> np.ndarray:
-        """The limits as the compiled checks take them (read-only), in the order of the ``LIM_`` columns
-        below, :data:`LIMIT_TOL` last."""
-        a = np.array(
-            [
+    def floats(self) -> tuple[float, ...]:
+        """The limits as the in-range tests below and the compiled kernels take them: a tuple of floats in
+        the order of the ``LIM_`` columns, :data:`LIMIT_TOL` last."""
+        return tuple(
+            float(v)
+            for v in (
                 self.lead_screw_min_m, self.lead_screw_max_m, self.tool_roll_min_rad, self.tool_roll_max_rad,
                 self.cone_half_angle_rad, self.insertion_min_m, self.insertion_max_m,
                 self.gripper_opening_min_m, self.gripper_opening_max_m,
                 self.wrist_pitch_min_rad, self.wrist_pitch_max_rad, self.wrist_roll_min_rad,
                 self.wrist_roll_max_rad, LIMIT_TOL,
-            ],
-            dtype=float,
+            )
         )  # fmt: skip
-        a.flags.writeable = False
-        return a
 
     def actuator_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` of the actuated coordinates (t_p3, l1, l2, tool roll, wrist pitch, wrist roll)."""

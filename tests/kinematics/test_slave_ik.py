@@ -280,8 +280,8 @@ def test_joint_states_built_in_the_loop_equal_the_constructed_ones():
 
 
 def test_limit_floats_name_their_columns_and_decide_as_the_named_checks():
-    """SlaveLimits.floats (what the kernels check against) holds each limit in its named column, cannot be
-    written, and the shared in-range tests refuse exactly what the range checks refuse."""
+    """SlaveLimits.floats (what the kernels check against) holds each limit in its named column as a float,
+    and the shared in-range tests refuse exactly what the range checks refuse."""
     from console.kinematics import limits as L
 
     lim = dataclasses.replace(slave.default_slave_geometry().limits, lead_screw_max_m=0.35)
@@ -290,8 +290,7 @@ def test_limit_floats_name_their_columns_and_decide_as_the_named_checks():
         0.35, lim.cone_half_angle_rad, lim.gripper_opening_max_m, L.LIMIT_TOL,
     )  # fmt: skip
     assert (f[L.LIM_PITCH_MIN], f[L.LIM_WRIST_ROLL_MAX]) == (lim.wrist_pitch_min_rad, lim.wrist_roll_max_rad)
-    with pytest.raises(ValueError, match="read-only"):
-        f[0] = 0.0
+    assert type(f) is tuple and all(type(v) is float for v in f)  # immutable, one kernel signature
     tol = L.LIMIT_TOL
     for t3 in (0.35 + 0.5 * tol, 0.35 + 2 * tol, math.nan):
         ok = L.actuated_ok(t3, 0.2, 0.2, 0.0, f)
