@@ -70,10 +70,13 @@ def test_call_async_times_out_and_a_late_answer_is_dropped(loop):
     import asyncio
 
     async def main():
-        loop.send("slow")  # the next step takes 50 ms: no answer within 5 ms
+        # The next two steps take 50 ms each, and answers go out after the tick's step: taken in the same
+        # pass as "slow2" or in the next, "late" is answered after a slow step, not within 5 ms. (With one
+        # slow step, a "late" that missed the pass by a fraction of a millisecond was answered in time.)
+        loop.send("slow2")
         with pytest.raises(LoopError) as exc:
             await loop.call_async("late", timeout_s=0.005)
-        await asyncio.sleep(0.1)  # the late answer arrives now and must go nowhere
+        await asyncio.sleep(0.2)  # the late answer arrives now and must go nowhere
         return exc.value, await loop.call_async("after")
 
     timeout, after = asyncio.run(main())

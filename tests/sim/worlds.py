@@ -12,6 +12,7 @@ class CounterWorld:
         self.faults: list[str] = []
         self.explode = False
         self.step_cost_s = step_cost_s
+        self.slow_steps = 0  # steps of 50 ms still to take ("slow2")
         self._pending: list[int] = []
 
     def handle(self, command):
@@ -22,11 +23,16 @@ class CounterWorld:
             self.explode = True
         if command == "slow":
             self.step_cost_s = 0.05
+        if command == "slow2":  # the next two steps take 50 ms each
+            self.slow_steps = 2
         if command == "stall":  # one step of a second: the loop answers nothing meanwhile
             self.step_cost_s = 1.0
         return {"echo": command, "steps": self.steps}
 
     def step(self) -> None:
+        if self.slow_steps:
+            self.slow_steps -= 1
+            self.step_cost_s = 0.05
         if self.step_cost_s:
             import time
 
