@@ -70,7 +70,11 @@ def test_closed_form_satisfies_3_18_3_20_3_22_and_3_34_to_3_37(joints):
 def test_numerical_parallel_fk_inverts_the_closed_form_ik(joints):
     for seed in (None, joints):
         found = slave.parallel_forward_kinematics(joints.actuators, seed=seed)
-        np.testing.assert_allclose(found.serial, joints.serial, atol=1e-9)
+        # Angles as angles: a ball angle at the +-pi seam may come back on its other side (the same rotation).
+        diff = np.subtract(found.serial, joints.serial)
+        angles = [0, 1, 2, 4, 5]  # theta_s4 is the insertion, in m
+        diff[angles] = np.remainder(diff[angles] + math.pi, 2 * math.pi) - math.pi
+        np.testing.assert_allclose(diff, 0.0, atol=1e-9)
         fk = slave.forward_kinematics
         np.testing.assert_allclose(fk(found), fk(joints), atol=1e-9)
         assert found.actuators == joints.actuators
