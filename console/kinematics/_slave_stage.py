@@ -57,13 +57,19 @@ def _solved(x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, g
     """The stage at platform joints ``x = (t_p1, t_p2, t_p4, t_p5)``; the shaft turned by the roll ``t6``,
     ``R_ball = R_fm R_mw Rz(t6)`` (3.36)."""
     n_f, _, x_f, y_f = frame
-    c, s = _cos(t6), _sin(t6)
-    Rb = (
-        c * x_f[0] + s * y_f[0], c * y_f[0] - s * x_f[0], n_f[0],
-        c * x_f[1] + s * y_f[1], c * y_f[1] - s * x_f[1], n_f[1],
-        c * x_f[2] + s * y_f[2], c * y_f[2] - s * x_f[2], n_f[2],
-    )  # fmt: skip
+    Rb = turned_ball(t6, *n_f, *x_f, *y_f)
     return solved_stage(x, t3, l1, l2, t6, exact, frame, Rb, geometry)
+
+
+def turned_ball(t6: float, n0, n1, n2, x0, x1, x2, y0, y1, y2) -> tuple[float, ...]:
+    """``R_ball`` (row-major) of the shaft frame ``n_f, x_f, y_f`` turned by the tool roll ``t6`` (3.36);
+    also compiled in the slave's tick (:mod:`console.sim.measure_kernel`)."""
+    c, s = _cos(t6), _sin(t6)
+    return (
+        c * x0 + s * y0, c * y0 - s * x0, n0,
+        c * x1 + s * y1, c * y1 - s * x1, n1,
+        c * x2 + s * y2, c * y2 - s * x2, n2,
+    )  # fmt: skip
 
 
 def solved_stage(

@@ -288,11 +288,19 @@ def _lag_floats(lag, arrived, position_si) -> tuple[list[float], list[bool]]:
     """The lag, rate limit and stops of :func:`step` per axis (its array operations, in floats)."""
     held, at_stop = [], []
     for (gain, max_dy, lo, hi), u, y in zip(lag, arrived, position_si, strict=True):
-        dy = gain * (float(u) - y)
-        dy = -max_dy if dy < -max_dy else dy
-        y_free = y + (max_dy if dy > max_dy else dy)
-        y_new = lo if y_free < lo else y_free
-        y_new = hi if y_new > hi else y_new
+        y_new, stopped = lag_axis(gain, max_dy, lo, hi, float(u), y)
         held.append(y_new)
-        at_stop.append(y_free != y_new)
+        at_stop.append(stopped)
     return held, at_stop
+
+
+def lag_axis(gain: float, max_dy: float, lo: float, hi: float, u: float, y: float) -> tuple[float, bool]:
+    """One axis of :func:`_lag_floats` (its constants as :func:`_constants` gives them): the new position
+    from the arrived command ``u`` and the last position ``y``, and whether a stop holds it; also compiled
+    in the slave's tick (:mod:`console.sim.measure_kernel`)."""
+    dy = gain * (u - y)
+    dy = -max_dy if dy < -max_dy else dy
+    y_free = y + (max_dy if dy > max_dy else dy)
+    y_new = lo if y_free < lo else y_free
+    y_new = hi if y_new > hi else y_new
+    return y_new, y_free != y_new

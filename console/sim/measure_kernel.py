@@ -6,10 +6,11 @@ float code that defines it, so the kernel gives the numbers that code gives in P
 
 1. the four PID + lead-screw axes (:func:`console.sim.servo_kernel.step`);
 2. the hydraulic wrist and gripper lines: the command enters the delay line, the sample that left it
-   goes through the tube-bladder lag, rate limit and stops (:func:`console.plant.hydraulics.step_lists`);
+   goes through the tube-bladder lag, rate limit and stops (:func:`console.plant.hydraulics.lag_axis`);
 3. the gross stage's forward Newton solve from last tick's solution
-   (:func:`console.kinematics._slave_stage.newton`), the shaft turned by the tool roll, and the tool-tip
-   pose from the ball-joint rotation and the wrist (:func:`console.kinematics._slave_serial.tool_pose`).
+   (:func:`console.kinematics._slave_stage.newton`), the shaft turned by the tool roll
+   (:func:`~console.kinematics._slave_stage.turned_ball`), and the tool-tip pose from the ball-joint
+   rotation and the wrist (:func:`console.kinematics._slave_serial.tool_pose`).
 
 Step 3 also applies the acceptance and the limit checks of
 :func:`console.kinematics.slave.parallel_forward_kinematics_from` (the in-range tests of
@@ -28,6 +29,7 @@ import numpy as np
 from console._jit import kernel
 from console.kinematics import _slave_inverse, _slave_stage
 from console.kinematics._slave_serial import tool_pose
+from console.plant import hydraulics
 from console.sim import servo_kernel as sk
 
 #: Slots of the ``info`` array: wrist and gripper positions after the lines (3), the wrist rates (2),
@@ -36,6 +38,8 @@ from console.sim import servo_kernel as sk
 WRIST, RATE, HEAD, OK, STAGE, EXACT, FRAME, BALL_R, INFO_SIZE = 0, 3, 5, 6, 7, 11, 12, 22, 31
 
 _tool_pose = kernel(tool_pose)
+_lag = kernel(hydraulics.lag_axis)
+_turned_ball = kernel(_slave_stage.turned_ball)
 _actuated_ok, _shaft_ok, _gripper_ok = (
     _slave_inverse.actuated_ok,
     _slave_inverse.shaft_ok,
@@ -63,13 +67,7 @@ def step(
             line[head, k] = u
         else:
             arrived = u
-        gain, max_dy, lo, hi = lag_c[k, 0], lag_c[k, 1], lag_c[k, 2], lag_c[k, 3]
-        y = wrist[k]
-        dy = gain * (arrived - y)
-        dy = -max_dy if dy < -max_dy else dy
-        y_free = y + (max_dy if dy > max_dy else dy)
-        y_new = lo if y_free < lo else y_free
-        info[WRIST + k] = hi if y_new > hi else y_new
+        info[WRIST + k], _ = _lag(lag_c[k, 0], lag_c[k, 1], lag_c[k, 2], lag_c[k, 3], arrived, wrist[k])
     if n:
         head = head + 1 if head + 1 < n else 0
     info[HEAD] = head
@@ -89,13 +87,8 @@ def step(
         return servo, T, info
     if not _shaft_ok(n0, n1, n2, d, lim):
         return servo, T, info
-    # The shaft turned by the roll (_slave_stage._solved), then the tool tip.
-    c, s = math.cos(t6), math.sin(t6)
-    Rb = (
-        c * x0 + s * y0, c * y0 - s * x0, n0,
-        c * x1 + s * y1, c * y1 - s * x1, n1,
-        c * x2 + s * y2, c * y2 - s * x2, n2,
-    )  # fmt: skip
+    # The shaft turned by the roll, then the tool tip.
+    Rb = _turned_ball(t6, n0, n1, n2, x0, x1, x2, y0, y1, y2)
     R, p = _tool_pose(Rb, d, t5, t_roll, gripper_offset_m)
     for i in range(3):
         T[i, 0], T[i, 1], T[i, 2], T[i, 3] = R[3 * i], R[3 * i + 1], R[3 * i + 2], p[i]

@@ -34,6 +34,8 @@ from console.sim import measure_kernel as mk
 from console.sim import servo_kernel as sk
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
+#: Position of the delay line among the arguments of :func:`console.sim.measure_kernel.step`.
+_LINE = 5
 
 
 def default_servo() -> PIDParams:
@@ -217,43 +219,44 @@ class SlaveArm:
         return self._lag
 
     def _warm_up(self) -> None:
-        saved = (self._servo_x, self._screws, self._servo, self._screws_f, self._hydro, self._hydro_f)
-        saved += (self._hydro_rate, self.joints, self.T_measured, self._stage, self._stage_of)
-        hydro = self._hydro_floats()
-        if hydro is not None:
-            self._hydro_f = (hydro[0].copy(), *hydro[1:])
-        try:
-            self._step_compiled(self.target)
-        finally:
-            (self._servo_x, self._screws, self._servo, self._screws_f, self._hydro, self._hydro_f,
-             self._hydro_rate, self.joints, self.T_measured, self._stage, self._stage_of) = saved  # fmt: skip
+        """One call of the tick's kernel on a copy of the delay line, the arm's state kept as it is."""
+        args = self._kernel_args(self.target)
+        if args is not None:
+            mk.step(*args[:_LINE], args[_LINE].copy(), *args[_LINE + 1 :])
 
-    def _step_compiled(self, target: np.ndarray) -> bool:
-        """The tick in :mod:`console.sim.measure_kernel`; False when the parameters or states have no float
-        form there (then :meth:`step` uses the array steps)."""
+    def _kernel_args(self, target: np.ndarray) -> tuple | None:
+        """The arguments of :func:`console.sim.measure_kernel.step` for this tick; None when the parameters or
+        states have no float form there."""
         if not self.dt_s > 0:
-            return False
-        consts, x, hydro, lag = self._servo_constants(), self._servo_array(), self._hydro_floats(), None
-        if consts is None or x is None or hydro is None or (lag := self._lag_constants()) is None:
-            return False
+            return None
+        consts, x, hydro, lag = (
+            self._servo_constants(), self._servo_array(), self._hydro_floats(), self._lag_constants(),
+        )  # fmt: skip
+        if consts is None or x is None or hydro is None or lag is None:
+            return None
         line, head, wrist = hydro
-        seed = self._stage_seed()
-        geom = self.geometry
-        opening = float(self.setpoint.gripper_opening_m)
-        servo, T, info = mk.step(
-            x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag, opening,
+        seed, geom = self._stage_seed(), self.geometry
+        return (
+            x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag,
+            float(self.setpoint.gripper_opening_m),
             (float(seed[0]), float(seed[1]), float(seed[3]), float(seed[4])), geom._stage_constants,
             PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats,
             float(geom.gripper_offset_m),
         )  # fmt: skip
+
+    def _step_compiled(self, target: np.ndarray) -> bool:
+        """The tick in :mod:`console.sim.measure_kernel`; False when the parameters or states have no float
+        form there (then :meth:`step` uses the array steps)."""
+        args = self._kernel_args(target)
+        if args is None:
+            return False
+        servo, T, info = mk.step(*args)
+        self._servo_x, self._screws, self._servo, self._screws_f = servo, None, None, None
         i = info.tolist()
-        flat = servo[sk.X_MOTOR :].tolist()
-        screws = self._screws_f = (flat[0:4], flat[4:8], flat[8:12], flat[12:16])
-        self._servo_x, self._screws, self._servo = servo, None, None
         y = (i[mk.WRIST], i[mk.WRIST + 1], i[mk.WRIST + 2])
-        self._hydro, self._hydro_f = None, (line, int(i[mk.HEAD]), y)
+        self._hydro, self._hydro_f = None, (args[_LINE], int(i[mk.HEAD]), y)
         self._hydro_rate = (i[mk.RATE], i[mk.RATE + 1])
-        t3, l1, l2, t6 = screws[2]
+        t3, l1, l2, t6 = self._screw_floats()[2]
         if not i[mk.OK]:
             self._measure((t3, l1, l2, t6, y[0], y[1]), y[2])  # the Python checks name what failed
             return True
@@ -266,7 +269,7 @@ class SlaveArm:
         )
         stage = solved_stage(
             i[mk.STAGE : mk.STAGE + 4], t3, l1, l2, t6, i[mk.EXACT] == 1.0, frame,
-            tuple(i[mk.BALL_R : mk.BALL_R + 9]), geom,
+            tuple(i[mk.BALL_R : mk.BALL_R + 9]), self.geometry,
         )  # fmt: skip
         joints = slave_kin.stage_joints(stage, (t3, l1, l2, t6, y[0], y[1]), y[2])
         self._stage, self._stage_of, self.joints, self.T_measured = stage, joints, joints, T
