@@ -28,12 +28,6 @@ WRIST_SINGULAR_M = 1e-12
 Rot = tuple[float, float, float, float, float, float, float, float, float]
 
 
-def _wrap(angle: float) -> float:
-    """Angle in (-pi, pi]."""
-    a = math.remainder(angle, math.tau)
-    return math.pi if a == -math.pi else a
-
-
 def wrist_angles(
     R: Rot, p_w, previous: tuple[float, float] | None, limits: SlaveLimits
 ) -> tuple[float, float]:
@@ -75,9 +69,9 @@ def wrist_floats(R, px: float, py: float, pz: float, has_previous: bool, p5: flo
         t6 = p6 if has_previous else 0.0
         return (p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi), t5, t6
     t6 = math.atan2(-by, bx)
-    # _wrap(t6 + pi) without math.remainder, which the kernels lack: t6 + pi is in [0, 2 pi], where the
-    # remainder is x up to pi (pi itself included: the tie rounds to the even quotient 0) and the exact
-    # x - 2 pi above.
+    # t6 + pi wrapped into (-pi, pi] without math.remainder, which the kernels lack: t6 + pi is in
+    # [0, 2 pi], where the remainder is x up to pi (pi itself included: the tie rounds to the even quotient
+    # 0) and the exact x - 2 pi above.
     t5b, t6b = -t5, t6 + math.pi
     t6b = t6b - math.tau if t6b > math.pi else t6b
     ok = p_lo <= t5 <= p_hi and r_lo <= t6 <= r_hi

@@ -206,7 +206,12 @@ def test_no_nan_leaves_inverse_kinematics(R, p, opening):
 
 def _wrist_angles_reference(R, p_w, previous, lim):
     """The branch rule of ``wrist_angles`` as candidate lists and ``min`` with keys (its first form)."""
-    from console.kinematics._slave_serial import WRIST_SINGULAR_M, _wrap
+    from console.kinematics._slave_serial import WRIST_SINGULAR_M
+
+    def _wrap(angle):  # into (-pi, pi]
+        a = math.remainder(angle, math.tau)
+        return math.pi if a == -math.pi else a
+
     from console.kinematics.limits import LIMIT_TOL as tol
 
     px, py, pz = p_w
