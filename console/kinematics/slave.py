@@ -147,6 +147,33 @@ def _geometry(geometry: SlaveGeometry | None) -> SlaveGeometry:
     return default_slave_geometry() if geometry is None else geometry
 
 
+#: :func:`rigid_code` results: a valid pose, and what is wrong with another.
+RIGID_OK, NOT_FINITE, NOT_ORTHONORMAL, NOT_RIGID = 0, 1, 2, 3
+
+
+def rigid_code(a, b, c, x, d, e, f, y, g, h, i, z, l0, l1, l2, l3, tol) -> int:
+    """Whether the 4x4 pose of these entries (row by row) is finite, orthonormal and rigid: a
+    :data:`RIGID_OK` ... :data:`NOT_RIGID` code (floats only: the compiled tick checks its pose with it)."""
+    # NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either); row by row,
+    # as sum() of each row would add them.
+    if not math.isfinite((a + b + c + x) + (d + e + f + y) + (g + h + i + z) + (l0 + l1 + l2 + l3)):
+        return NOT_FINITE
+    # Chained comparisons rather than max() of abs(): no calls, and every entry is finite here (an overflow
+    # to inf fails them as it exceeds the tolerance).
+    if not (
+        -tol <= a * a + d * d + g * g - 1.0 <= tol and -tol <= b * b + e * e + h * h - 1.0 <= tol
+        and -tol <= c * c + f * f + i * i - 1.0 <= tol and -tol <= a * b + d * e + g * h <= tol
+        and -tol <= a * c + d * f + g * i <= tol and -tol <= b * c + e * f + h * i <= tol
+    ):  # fmt: skip
+        return NOT_ORTHONORMAL
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if det < 0 or not (
+        -tol <= l0 <= tol and -tol <= l1 <= tol and -tol <= l2 <= tol and -tol <= l3 - 1.0 <= tol
+    ):
+        return NOT_RIGID
+    return RIGID_OK
+
+
 def _pose(T) -> tuple[tuple[float, ...], tuple[float, float, float]]:
     """Rotation (row-major) and position of a 4x4 pose, checked finite, orthonormal and rigid."""
     if isinstance(T, np.ndarray) and T.shape == (4, 4):  # the loop's case: no per-row checks needed
@@ -156,23 +183,12 @@ def _pose(T) -> tuple[tuple[float, ...], tuple[float, float, float]]:
         if len(rows) != 4 or any(len(r) != 4 for r in rows):
             raise ValueError("T_fulcrum_tool: shape should be (4, 4)")
     (a, b, c, x), (d, e, f, y), (g, h, i, z), (l0, l1, l2, l3) = rows
-    # NaN or inf as soon as one entry is (a finite overflow to inf is no valid pose either); row by row,
-    # as sum() of each row would add them.
-    if not math.isfinite((a + b + c + x) + (d + e + f + y) + (g + h + i + z) + (l0 + l1 + l2 + l3)):
+    code = rigid_code(a, b, c, x, d, e, f, y, g, h, i, z, l0, l1, l2, l3, ORTHONORMAL_TOL)
+    if code == NOT_FINITE:
         raise ValueError(f"T_fulcrum_tool must be finite, got {rows!r}")
-    # Chained comparisons rather than max() of abs(): no calls, and every entry is finite here (an overflow
-    # to inf fails them as it exceeds the tolerance).
-    tol = ORTHONORMAL_TOL
-    if not (
-        -tol <= a * a + d * d + g * g - 1.0 <= tol and -tol <= b * b + e * e + h * h - 1.0 <= tol
-        and -tol <= c * c + f * f + i * i - 1.0 <= tol and -tol <= a * b + d * e + g * h <= tol
-        and -tol <= a * c + d * f + g * i <= tol and -tol <= b * c + e * f + h * i <= tol
-    ):  # fmt: skip
+    if code == NOT_ORTHONORMAL:
         raise ValueError("T_fulcrum_tool: rotation part is not orthonormal")
-    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if det < 0 or not (
-        -tol <= l0 <= tol and -tol <= l1 <= tol and -tol <= l2 <= tol and -tol <= l3 - 1.0 <= tol
-    ):
+    if code == NOT_RIGID:
         raise ValueError("T_fulcrum_tool: not a rigid transform (last row or handedness)")
     return (a, b, c, d, e, f, g, h, i), (x, y, z)
 
@@ -243,6 +259,12 @@ def inverse_kinematics(
     )
     if code != _slave_inverse.OK:
         _refuse_inverse(code, v, lim)
+    return solved_joints(v, opening)
+
+
+def solved_joints(v, opening: float) -> SlaveJoints:
+    """The joint state of :func:`~._slave_inverse.inverse_floats`' ten values (theta_s1..theta_s6, t_p3, l1,
+    l2, t_p6) and a gripper opening already checked."""
     t1, t2, t3, t4, t5, t6, t_p3, l1, l2, t_p6 = v
     serial = _tuple_new(SerialJoints, (t1, t2, t3, t4, t5, t6))
     return _joints(serial, _tuple_new(SlaveActuators, (t_p3, l1, l2, t_p6, t5, t6)), opening)

@@ -224,9 +224,9 @@ class SlaveArm:
         if args is not None:
             mk.step(*args[:_LINE], args[_LINE].copy(), *args[_LINE + 1 :])
 
-    def _kernel_args(self, target: np.ndarray) -> tuple | None:
-        """The arguments of :func:`console.sim.measure_kernel.step` for this tick; None when the parameters or
-        states have no float form there."""
+    def _kernel_args(self, target: np.ndarray, opening_m: float | None = None) -> tuple | None:
+        """The arguments of :func:`console.sim.measure_kernel.step` for this tick (the gripper command
+        ``opening_m``, or the setpoint's); None when the parameters or states have no float form there."""
         if not self.dt_s > 0:
             return None
         consts, x, hydro, lag = (
@@ -238,7 +238,7 @@ class SlaveArm:
         seed, geom = self._stage_seed(), self.geometry
         return (
             x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag,
-            float(self.setpoint.gripper_opening_m),
+            float(self.setpoint.gripper_opening_m if opening_m is None else opening_m),
             (float(seed[0]), float(seed[1]), float(seed[3]), float(seed[4])), geom._stage_constants,
             PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats,
             float(geom.gripper_offset_m),
@@ -250,16 +250,20 @@ class SlaveArm:
         args = self._kernel_args(target)
         if args is None:
             return False
-        servo, T, info = mk.step(*args)
+        self._take_step(args[_LINE], *mk.step(*args))
+        return True
+
+    def _take_step(self, line: np.ndarray, servo: np.ndarray, T: np.ndarray, info: np.ndarray) -> None:
+        """The state after :func:`console.sim.measure_kernel.step` (which advanced ``line``)."""
         self._servo_x, self._screws, self._servo, self._screws_f = servo, None, None, None
         i = info.tolist()
         y = (i[mk.WRIST], i[mk.WRIST + 1], i[mk.WRIST + 2])
-        self._hydro, self._hydro_f = None, (args[_LINE], int(i[mk.HEAD]), y)
+        self._hydro, self._hydro_f = None, (line, int(i[mk.HEAD]), y)
         self._hydro_rate = (i[mk.RATE], i[mk.RATE + 1])
         t3, l1, l2, t6 = self._screw_floats()[2]
         if not i[mk.OK]:
             self._measure((t3, l1, l2, t6, y[0], y[1]), y[2])  # the Python checks name what failed
-            return True
+            return
         f = mk.FRAME
         frame = (
             (i[f], i[f + 1], i[f + 2]),
@@ -273,7 +277,6 @@ class SlaveArm:
         )  # fmt: skip
         joints = slave_kin.stage_joints(stage, (t3, l1, l2, t6, y[0], y[1]), y[2])
         self._stage, self._stage_of, self.joints, self.T_measured = stage, joints, joints, T
-        return True
 
     def step(self) -> None:
         target = self.target = _six(self.target)  # also an assigned one: the kernel reads six values

@@ -35,12 +35,14 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import world_commands
+from console.sim import command_kernel, world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
+from console.sim import world_move
+from console.sim.world_move import compiled_move
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -147,6 +149,7 @@ class World:
         tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
+        world_move.warm_up(self)
         self.mode = "following"
         self.workspace_limit: str | None = None
         self._build_channels()
@@ -471,10 +474,21 @@ class World:
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
-        T = _EYE4.copy()  # a new pose each tick: the slave keeps it as its setpoint
-        T[:3, :3] = R_cmd
-        T[:3, 3] = x_new
-        limit = self.slave.solve(T, gripper_m)
+        # Almost every tick is one compiled call; otherwise the steps below (see console.sim.world_move).
+        done = compiled_move(self, x_new, R_cmd, gripper_m, command_time_s)
+        if done == command_kernel.DONE:
+            self.workspace_limit = None
+            self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
+            self.estop_requested = self.reset_requested = False
+            self._set_mode("following")
+            return
+        if done == command_kernel.GATE:
+            limit = None  # solved: the monitor decides below
+        else:
+            T = _EYE4.copy()  # a new pose each tick: the slave keeps it as its setpoint
+            T[:3, :3] = R_cmd
+            T[:3, 3] = x_new
+            limit = self.slave.solve(T, gripper_m)
         if limit is not None:
             # Unreachable: the tip stays where it was; the monitor logs the refused command.
             if self.workspace_limit != limit:

@@ -166,14 +166,14 @@ import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
-from console.sim import master_kernel, measure_kernel, orientation, servo_kernel
+from console.sim import command_kernel, master_kernel, measure_kernel, orientation, servo_kernel
 from console.sim.world import World
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
         for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
-                  hybrid, monitor_floats, orientation)
+                  hybrid, monitor_floats, orientation, command_kernel)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -198,7 +198,7 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
-               "console.safety.monitor_floats._steps_compiled")  # fmt: skip
+               "console.safety.monitor_floats._steps_compiled", "console.sim.command_kernel.step")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
@@ -381,6 +381,8 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     float paths, and a moving world stays on the monitor's quiet path."""
     from console.safety import monitor_floats as fl
     from console.safety import multidof
+    from console.sim import command_kernel
+    from console.sim import world as world_mod
     from console.sim.world import World
     from console.teleop.controllers._base import float_axes
     from console.teleop.messages import MSG_LEN
@@ -394,9 +396,13 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     world.set_target(world.master.position_m + np.array([0.02, 0.01, -0.04]))
     for _ in range(300):  # the first few hundred ticks rate-limit the jump to the target: events
         world.step()
-    answers = []
-    quiet_tick = fl.quiet_tick
+    answers, moves = [], []
+    quiet_tick, compiled_move = fl.quiet_tick, world_mod.compiled_move
     monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
+    monkeypatch.setattr(world_mod, "compiled_move", lambda *a: moves.append(compiled_move(*a)) or moves[-1])
     for _ in range(500):
         world.step()
-    assert len(answers) == 500 and sum(a is None for a in answers) < 25  # measured 18 (by identity: 259)
+    # The compiled tick (console.sim.world_move) or the monitor's quiet path on all but the ticks with
+    # events (measured 18; by identity: 259).
+    assert len(moves) == 500 and len(answers) == moves.count(command_kernel.GATE)
+    assert moves.count(command_kernel.DONE) + sum(a is not None for a in answers) > 475

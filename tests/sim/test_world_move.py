@@ -1,0 +1,187 @@
+"""The slave's tick in one compiled call (console.sim.world_move, console.sim.command_kernel): the same
+world, bit for bit, as the Python steps; taken on the quiet ticks, left to the Python steps otherwise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from console.safety import monitor_floats as fl
+from console.safety.monitor import MonitorLimits, MonitorState
+from console.sim import command_kernel as ck
+from console.sim import commands as cmd
+from console.sim import world as world_mod
+from console.sim import world_move
+from console.sim.world import World
+
+
+def _script(w: World, k: int) -> None:
+    """A session touching every branch: free motion, pressing on the tissue, a target beyond the
+    workspace, a delay change, the clutch, an e-stop and its reset, a controller switch."""
+    home = w._script_home
+    if k == 0:
+        w.set_target(home + np.array([0.02, 0.01, 0.0]))
+    elif k == 300:
+        w.set_target(home + np.array([0.0, 0.0, -0.06]))  # into the tissue
+    elif k == 700:
+        w.handle(cmd.PatchConfig({"delay_ms": {"forward": 40}}))
+    elif k == 900:
+        w.set_target(home + np.array([0.2, 0.0, 0.1]))  # far outside the workspace
+    elif k == 1300:
+        w.set_target(home + np.array([-0.01, 0.0, -0.01]))
+        w.handle(cmd.Clutch(engaged=False))
+    elif k == 1450:
+        w.handle(cmd.Clutch(engaged=True))
+    elif k == 1600:
+        w.handle(cmd.EStop())
+    elif k == 1700:
+        w.handle(cmd.Reset())
+    elif k == 1750:
+        w.handle(cmd.Enable())
+    elif k == 1800:
+        w.handle(cmd.PatchConfig({"controller": "wave"}))
+
+
+def _run(monkeypatch, compiled: bool, n: int = 2200):
+    answers = []
+
+    def move(*args):
+        out = world_move.compiled_move(*args) if compiled else None
+        answers.append(out)
+        return out
+
+    monkeypatch.setattr(world_mod, "compiled_move", move)
+    w = World()
+    w._script_home = w.master.position_m.copy()
+    for k in range(n):
+        _script(w, k)
+        try:
+            w.step()
+        except ValueError:
+            pass
+    monkeypatch.undo()
+    return w, answers
+
+
+def test_the_compiled_slave_tick_leaves_the_world_of_the_python_steps_to_the_bit(monkeypatch):
+    fast, answers = _run(monkeypatch, compiled=True)
+    slow, _ = _run(monkeypatch, compiled=False)
+    # The record: every column of every tick (positions, quaternions, actuators, forces, energy, mode).
+    a, b = fast.samples.rows[: fast.samples.n], slow.samples.rows[: slow.samples.n]
+    assert a.shape == b.shape and a.shape[0] == 2200
+    assert np.array_equal(a.view(np.int64), b.view(np.int64))
+    assert [e.to_json() for e in fast.events.events] == [e.to_json() for e in slow.events.events]
+    for name in ("x_s", "v_s", "R_s", "f_tissue", "f_applied"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+    fs, ss = fast.slave, slow.slave
+    assert fs.setpoint == ss.setpoint and fs.joints == ss.joints
+    assert np.array_equal(fs.T_setpoint, ss.T_setpoint) and np.array_equal(fs.T_measured, ss.T_measured)
+    assert np.array_equal(fs._servo_x, ss._servo_x) and np.array_equal(fs.target, ss.target)
+    assert np.array_equal(fs.hydro.in_flight.buffer, ss.hydro.in_flight.buffer)
+    assert np.array_equal(fast.monitor_state.setpoint_jp, slow.monitor_state.setpoint_jp)
+    assert fast.monitor_state.last_command_time_s == slow.monitor_state.last_command_time_s
+    # The session had workspace limits, an e-stop and its reset, and the compiled call took most ticks.
+    kinds = {e.kind for e in fast.events.events}
+    assert {"workspace_limit", "estop", "estop_reset"} <= kinds
+    # (Rate-limited setpoints log a velocity limit: the monitor's array code; refused poses: Python.)
+    assert answers.count(ck.DONE) > 1000 and answers.count(ck.GATE) > 100 and answers.count(None) > 100
+
+
+def test_a_world_moving_and_pressing_on_the_tissue_takes_the_compiled_call_on_every_tick(monkeypatch):
+    """The benchmark's world (console.bench.loop): nothing to log, so no tick needs the Python steps."""
+    from console.bench.loop import _world_in_motion
+
+    w = _world_in_motion()
+    for _ in range(400):  # past its last rate-limited setpoint (a velocity-limit event)
+        w.step()
+    answers = []
+
+    def move(*args):
+        answers.append(world_move.compiled_move(*args))
+        return answers[-1]
+
+    monkeypatch.setattr(world_mod, "compiled_move", move)
+    for _ in range(1000):
+        w.step()
+    assert w.contact.in_contact and answers == [ck.DONE] * 1000
+
+
+def test_a_refused_pose_is_left_to_the_python_steps_with_nothing_changed():
+    w = World()
+    for _ in range(50):
+        w.step()
+    s = w.slave
+    before = (s.setpoint, s.T_setpoint.copy(), s._servo_x.copy(), s.hydro.in_flight.buffer.copy())
+    bad_R = np.diag([1.0, 1.0, -1.0])  # a reflection: not a rigid pose
+    assert world_move.compiled_move(w, w.x_s.copy(), bad_R, 0.004, w.t_s + 1.0) is None
+    unreachable = w.x_s + np.array([0.3, 0.0, 0.0])
+    assert world_move.compiled_move(w, unreachable, w.R_s.copy(), 0.004, w.t_s + 1.0) is None
+    assert world_move.compiled_move(w, w.x_s.copy(), w.R_s.copy(), 1.0, w.t_s + 1.0) is None  # gripper
+    assert s.setpoint is before[0] and np.array_equal(s.T_setpoint, before[1])
+    assert np.array_equal(s._servo_x, before[2]) and np.array_equal(s.hydro.in_flight.buffer, before[3])
+    with pytest.raises(ValueError, match="not a rigid transform"):
+        w._move_slave(w.x_s.copy(), w.v_s.copy(), bad_R, 0.004, w.t_s + 1.0)
+
+
+def test_a_stale_command_or_an_odd_state_is_left_to_the_python_steps():
+    w = World()
+    for _ in range(20):
+        w.step()
+    x, R = w.x_s.copy(), w.R_s.copy()
+    assert world_move.compiled_move(w, x, R, 0.004, w.monitor_state.last_command_time_s) is None  # stale
+    assert world_move.compiled_move(w, x.astype(np.float32), R, 0.004, w.t_s + 1.0) is None
+    assert world_move.compiled_move(w, x, np.asfortranarray(R[:, ::-1]), 0.004, w.t_s + 1.0) is None
+    w.estop_requested = True
+    assert world_move.compiled_move(w, x, R, 0.004, w.t_s + 1.0) is None
+
+
+def _limits(rng) -> MonitorLimits:
+    lo = rng.uniform(-1.0, 0.0, 6)
+    hi = lo + rng.uniform(0.5, 2.0, 6)
+    if rng.random() < 0.2:
+        lo[rng.integers(6)] = -math.inf
+    w_lo, w_hi = np.array([-0.1, -0.1, 0.0]), np.array([0.1, 0.1, 0.2])
+    if rng.random() < 0.2:
+        w_lo, w_hi = np.full(3, -math.inf), np.full(3, math.inf)
+    return MonitorLimits(
+        joint_lower=lo, joint_upper=hi, joint_velocity_max=rng.uniform(0.1, 2.0, 6),
+        workspace_lower_m=w_lo, workspace_upper_m=w_hi,
+        force_max_n=math.inf if rng.random() < 0.2 else 8.0,
+    )  # fmt: skip
+
+
+def test_the_monitors_fresh_gate_decides_as_its_quiet_tick():
+    """3000 random ticks with a fresh command, in and out of every bound: the compiled gate gives the
+    quiet tick's setpoint to the bit, or declines exactly when the quiet tick does."""
+    rng = np.random.default_rng(7)
+    declined = 0
+    limits = None
+    for trial in range(3000):
+        limits = _limits(rng) if trial % 50 == 0 else limits
+        lf = limits._floats
+        lo, hi = limits.joint_lower, limits.joint_upper
+        mid = np.where(np.isfinite(lo), (lo + hi) / 2, hi - 0.5)
+        q = mid + rng.normal(0, 0.15, 6)
+        qd = rng.normal(0, 0.3, 6) * limits.joint_velocity_max
+        tip = rng.normal([0, 0, 0.1], 0.03)
+        force = rng.normal(0, 2.0, 3)
+        cmd_q = q + rng.normal(0, 1e-4, 6) + rng.normal(0, 0.05, 6) * (rng.random() < 0.1)
+        cmd_tip = rng.normal([0, 0, 0.1], 0.03)
+        hold = None if rng.random() < 0.1 else q + rng.normal(0, 1e-4, 6)
+        for arr in (q, qd, tip, force, cmd_q, cmd_tip):
+            if rng.random() < 0.02:
+                arr[rng.integers(arr.size)] = rng.choice([math.nan, math.inf, -math.inf])
+        state = MonitorState(last_command_time_s=0.5, setpoint_jp=hold)
+        want = fl.quiet_tick(lf, state, 1.0, 1e-3, 1.0, cmd_q, cmd_tip, q, qd, tip, force)
+        got = fl.fresh_gate_compiled(
+            q, qd, tip, force, cmd_q, cmd_tip, q if hold is None else hold, 1e-3, lf.gate
+        )
+        if want is None:
+            declined += 1
+            assert got.size == 0, trial
+        else:
+            assert want[1] == "following" and got.size == 6, trial
+            assert np.array_equal(got.view(np.int64), want[0].view(np.int64)), trial
+    assert 600 < declined < 2400, declined  # both answers well represented
