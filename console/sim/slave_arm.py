@@ -79,6 +79,8 @@ class SlaveArm:
         self._hydro_f: tuple | None = None
         self._lag_src: tuple | None = None
         self._lag: np.ndarray | None = None
+        # The compiled tick's measured stage, kept as its floats until the joints are read (see _settle).
+        self._measured: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -235,11 +237,17 @@ class SlaveArm:
         if consts is None or x is None or hydro is None or lag is None:
             return None
         line, head, wrist = hydro
-        seed, geom = self._stage_seed(), self.geometry
+        geom, measured = self.geometry, self._measured
+        if measured is not None:  # the stage the compiled tick solved last: its floats are the seed
+            i = measured[0]
+            seed = (i[mk.STAGE], i[mk.STAGE + 1], i[mk.STAGE + 2], i[mk.STAGE + 3])
+        else:
+            stage = self._stage_seed()
+            seed = (float(stage[0]), float(stage[1]), float(stage[3]), float(stage[4]))
         return (
             x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag,
             float(self.setpoint.gripper_opening_m if opening_m is None else opening_m),
-            (float(seed[0]), float(seed[1]), float(seed[3]), float(seed[4])), geom._stage_constants,
+            seed, geom._stage_constants,
             PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats,
             float(geom.gripper_offset_m),
         )  # fmt: skip
@@ -264,6 +272,23 @@ class SlaveArm:
         if not i[mk.OK]:
             self._measure((t3, l1, l2, t6, y[0], y[1]), y[2])  # the Python checks name what failed
             return
+        self._measured, self.T_measured = (i, t3, l1, l2, t6, y), T
+
+    @property
+    def joints(self) -> slave_kin.SlaveJoints:
+        """The measured joint state (built from the compiled tick's floats when first read)."""
+        if self._measured is not None:
+            self._settle()
+        return self._joints
+
+    @joints.setter
+    def joints(self, value: slave_kin.SlaveJoints) -> None:
+        self._measured, self._joints = None, value
+
+    def _settle(self) -> None:
+        """The stage and joint state of the compiled tick's last measurement, from its floats."""
+        i, t3, l1, l2, t6, y = self._measured
+        self._measured = None
         f = mk.FRAME
         frame = (
             (i[f], i[f + 1], i[f + 2]),
@@ -276,7 +301,7 @@ class SlaveArm:
             tuple(i[mk.BALL_R : mk.BALL_R + 9]), self.geometry,
         )  # fmt: skip
         joints = slave_kin.stage_joints(stage, (t3, l1, l2, t6, y[0], y[1]), y[2])
-        self._stage, self._stage_of, self.joints, self.T_measured = stage, joints, joints, T
+        self._stage, self._stage_of, self._joints = stage, joints, joints
 
     def step(self) -> None:
         target = self.target = _six(self.target)  # also an assigned one: the kernel reads six values
@@ -323,6 +348,8 @@ class SlaveArm:
         """Start of the gross stage's Newton solve: its last solution, or, when :attr:`joints` was set from
         elsewhere (a device link, a reset), the stage joints of that state. (Extrapolating the last two
         solutions was tried: the screws' stick-slip leaves the start ~1e-6 m off, still two iterations.)"""
+        if self._measured is not None:
+            self._settle()
         if self._stage is None or self._stage_of is not self.joints:
             return slave_kin.parallel_joints(self.joints, self.geometry)
         return self._stage

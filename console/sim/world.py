@@ -35,13 +35,12 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import command_kernel, world_commands
+from console.sim import command_kernel, world_commands, world_move
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
-from console.sim import world_move
 from console.sim.world_move import compiled_move
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan

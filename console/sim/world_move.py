@@ -86,7 +86,8 @@ def _kernel_args(w, x_new, R_cmd, gripper_m: float, hold: np.ndarray) -> tuple |
         geom._stage_constants, float(geom.gripper_offset_m), slave_kin.ORTHONORMAL_TOL,
         hold, s._hydro_rate, s.T_measured, w.f_tissue, w.monitor_limits._floats.gate, float(w.params.dt_s),
         # _ARM: measure_kernel.step's arguments but the target and the gripper command.
-        arm[0], arm[2], arm[3], arm[4], arm[_LINE], arm[6], arm[7], arm[8], arm[10], arm[12], arm[13], arm[14],
+        arm[0], arm[2], arm[3], arm[4], arm[_LINE], arm[6], arm[7], arm[8], arm[10], arm[12], arm[13],
+        arm[14],
     )  # fmt: skip
 
 

@@ -198,7 +198,8 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
-               "console.safety.monitor_floats._steps_compiled", "console.sim.command_kernel.step")  # fmt: skip
+               "console.safety.monitor_floats._steps_compiled",
+               "console.sim.command_kernel.step")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
