@@ -58,10 +58,17 @@ def mass_damper_zoh_floats(
     keep = 1.0 - a * phi1
     x_new, v_new = [], []
     for xi, vi, fi in zip(x, v, force, strict=True):
-        acc = fi / mass
-        x_new.append(xi + vi * phi1 + acc * phi2)
-        v_new.append(vi * keep + acc * phi1)
+        xn, vn = zoh_axis(xi, vi, fi, mass, phi1, phi2, keep)
+        x_new.append(xn)
+        v_new.append(vn)
     return x_new, v_new
+
+
+def zoh_axis(x: float, v: float, force: float, mass: float, phi1: float, phi2: float, keep: float):
+    """One axis of :func:`mass_damper_zoh_floats` (``keep = 1 - a phi1``): ``(x_new, v_new)``; floats only,
+    so a compiled tick calls it as well."""
+    acc = force / mass
+    return x + v * phi1 + acc * phi2, v * keep + acc * phi1
 
 
 @functools.lru_cache(maxsize=64)

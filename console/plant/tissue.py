@@ -110,16 +110,23 @@ def contact(
             sd = surface.signed_distance(p)
             dn = float(sd.distance_m), sd.normal.tolist()
         d, n = dn
-        x = -d
         vx, vy, vz = v.tolist()
-        push = k * x + b * -(vx * n[0] + vy * n[1] + vz * n[2])
-        f = (push if push > 0.0 or push != push else 0.0) if x > 0 else 0.0  # NaN as np.maximum keeps it
+        f, x = spring_floats(d, n[0], n[1], n[2], vx, vy, vz, k, b)
         return Contact(np.array([f * n[0], f * n[1], f * n[2]]), np.float64(x), np.array(n), np.bool_(x > 0))
     sd = surface.signed_distance(p)
     penetration = -sd.distance_m
     rate = -np.einsum("...i,...i->...", v, sd.normal)
     magnitude = spring_force_n(penetration, params, rate)
     return Contact(magnitude[..., None] * sd.normal, penetration, sd.normal, penetration > 0)
+
+
+def spring_floats(d: float, nx: float, ny: float, nz: float, vx: float, vy: float, vz: float, k, b):
+    """:func:`contact`'s law for one tip in floats: ``(force along the normal, penetration)`` for the signed
+    distance ``d`` and outward normal ``n`` (floats only, so a compiled tick calls it as well)."""
+    x = -d
+    push = k * x + b * -(vx * nx + vy * ny + vz * nz)
+    f = (push if push > 0.0 or push != push else 0.0) if x > 0 else 0.0  # NaN as np.maximum keeps it
+    return f, x
 
 
 def gap_m(surface: Surface, p_m) -> float:
@@ -221,22 +228,18 @@ class _HeightField:
     def _distance_normal_floats(self, p) -> tuple[float, list[float]] | None:
         """Signed distance and outward unit normal of one point ``(x, y, z)``, floats; None when the
         height has no float form."""
-        R, o = self._R_rows, self._origin
-        dx, dy, dz = p[0] - o[0], p[1] - o[1], p[2] - o[2]
-        u = dx * R[0][0] + dy * R[1][0] + dz * R[2][0]
-        v = dx * R[0][1] + dy * R[1][1] + dz * R[2][1]
-        z = dx * R[0][2] + dy * R[1][2] + dz * R[2][2]
+        R, o = self._R_flat, self._origin
+        u, v, z = patch_coordinates(R, o[0], o[1], o[2], p[0], p[1], p[2])
         hh = self._height_floats(u, v)
         if hh is None:
             return None
-        h, hu, hv = hh
-        g = math.sqrt(1.0 + hu * hu + hv * hv)
-        nu, nv, nz = -hu / g, -hv / g, 1.0 / g
-        return (z - h) / g, [r[0] * nu + r[1] * nv + r[2] * nz for r in R]
+        d, nx, ny, nz = patch_distance_normal(R, z, *hh)
+        return d, [nx, ny, nz]
 
     @functools.cached_property
-    def _R_rows(self) -> list[list[float]]:
-        return self.R_fulcrum_patch.tolist()
+    def _R_flat(self) -> tuple[float, ...]:
+        """``R_fulcrum_patch`` row by row, nine floats."""
+        return tuple(self.R_fulcrum_patch.ravel().tolist())
 
     @functools.cached_property
     def _origin(self) -> list[float]:
@@ -257,9 +260,7 @@ class BumpPatch(_HeightField):
     def _height_floats(self, u: float, v: float) -> tuple[float, float, float] | None:
         if not (isinstance(self.height_m, float) and isinstance(self.width_m, float)):
             return None
-        w2 = self.width_m**2
-        h = self.height_m * math.exp(-(u * u + v * v) / (2.0 * w2))  # u * u: float ** raises on overflow
-        return h, -u / w2 * h, -v / w2 * h
+        return bump_height(u, v, self.height_m, self.width_m**2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,7 +275,45 @@ class ParaboloidPatch(_HeightField):
 
     def _height_floats(self, u: float, v: float) -> tuple[float, float, float] | None:
         c = self.curvature_per_m
-        return (-0.5 * c * (u * u + v * v), -c * u, -c * v) if isinstance(c, float) else None
+        return paraboloid_height(u, v, c) if isinstance(c, float) else None
+
+
+# The height fields' float forms as plain functions of floats: the classes above use them, and so does the
+# loop's compiled tick (console.sim.slave_kernel), which gets the same numbers.
+
+
+def patch_coordinates(R, ox: float, oy: float, oz: float, x: float, y: float, z: float):
+    """``(u, v, z)`` of a point in the patch frame: ``R`` is ``R_fulcrum_patch`` row by row (nine floats),
+    ``o`` the patch origin."""
+    dx, dy, dz = x - ox, y - oy, z - oz
+    u = dx * R[0] + dy * R[3] + dz * R[6]
+    v = dx * R[1] + dy * R[4] + dz * R[7]
+    w = dx * R[2] + dy * R[5] + dz * R[8]
+    return u, v, w
+
+
+def patch_distance_normal(R, z: float, h: float, hu: float, hv: float):
+    """Signed distance and outward unit normal (fulcrum frame) of a point at height ``z`` in the patch frame
+    over a surface point of height ``h`` and slopes ``(hu, hv)``: ``(d, nx, ny, nz)``."""
+    g = math.sqrt(1.0 + hu * hu + hv * hv)
+    nu, nv, nz = -hu / g, -hv / g, 1.0 / g
+    return (
+        (z - h) / g,
+        R[0] * nu + R[1] * nv + R[2] * nz,
+        R[3] * nu + R[4] * nv + R[5] * nz,
+        R[6] * nu + R[7] * nv + R[8] * nz,
+    )
+
+
+def bump_height(u: float, v: float, height_m: float, w2: float):
+    """:class:`BumpPatch`'s ``(h, h_u, h_v)`` in floats (``w2`` the width squared)."""
+    h = height_m * math.exp(-(u * u + v * v) / (2.0 * w2))  # u * u: float ** raises on overflow
+    return h, -u / w2 * h, -v / w2 * h
+
+
+def paraboloid_height(u: float, v: float, c: float):
+    """:class:`ParaboloidPatch`'s ``(h, h_u, h_v)`` in floats."""
+    return -0.5 * c * (u * u + v * v), -c * u, -c * v
 
 
 # Region codes of the closest feature on a triangle (a, b, c): face, vertices, edges ab, bc, ca.

@@ -234,25 +234,29 @@ def _filter_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
     v, normal, f_env, f_cmd = _three(v), _three(normal), _three(f_env), _three(f_cmd)
     if v is None or normal is None or f_env is None or f_cmd is None:
         return None
-    nx, ny, nz = normal
+    fx, fy, fz, contact, hit = bound_floats(c, bool(in_contact), release, *v, *normal, *f_env, *f_cmd)
+    if in_contact is not (np.True_ if contact else np.False_) or type(state) is not SafetyState:
+        state = SafetyState(np.True_ if contact else np.False_)
+    return fx, fy, fz, state, hit
+
+
+def bound_floats(c, in_contact: bool, release: bool, vx, vy, vz, nx, ny, nz, ex, ey, ez, cx, cy, cz):
+    """The law of :func:`_filter_floats` on floats: the tip's velocity ``v``, the normal ``n``, the
+    environment force ``e`` and the command ``c.``; ``c`` the law's constants (``hybrid._constants``):
+    ``(fx, fy, fz, in_contact, intervened)``. Floats only, so a compiled tick calls it as well."""
     norm = math.sqrt(nx * nx + ny * ny + nz * nz)
     if norm > 0.0:
         nx, ny, nz = nx / norm, ny / norm, nz / norm
-    cx, cy, cz = f_cmd
     cmd_finite = math.isfinite(cx) and math.isfinite(cy) and math.isfinite(cz)
     if not cmd_finite:
         cx = cy = cz = 0.0
     tau_cmd = cx * nx + cy * ny + cz * nz  # m n^T M^-1 f with M = m I
-    ex, ey, ez = f_env
-    vx, vy, vz = v
     f_normal = max(-(ex * nx + ey * ny + ez * nz), 0.0)  # a NaN stays (first argument), as np.maximum
     v_normal = vx * nx + vy * ny + vz * nz
     cmd_normal = tau_cmd if cmd_finite else math.nan
-    tau, contact, hit = _step_floats(c, bool(in_contact), v_normal, f_normal, cmd_normal, release)
+    tau, contact, hit = _step_floats(c, in_contact, v_normal, f_normal, cmd_normal, release)
     d = tau - tau_cmd
-    if in_contact is not (np.True_ if contact else np.False_) or type(state) is not SafetyState:
-        state = SafetyState(np.True_ if contact else np.False_)
-    return cx + d * nx, cy + d * ny, cz + d * nz, state, hit
+    return cx + d * nx, cy + d * ny, cz + d * nz, contact, hit
 
 
 def _filter_speed(p: SafetyParams, v, f_cmd, dt_s):

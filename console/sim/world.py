@@ -41,7 +41,7 @@ from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
-from console.sim.world_move import compiled_move
+from console.sim.world_move import RELEASE_MARGIN_M, compiled_move
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -53,13 +53,13 @@ from console.teleop.messages import MSG_LEN, Local, initial_message
 P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
 #: Largest delay plus jitter the channels are built for (samples at 1 kHz).
 CHANNEL_CAPACITY = 2000 + 200
-#: The mapped master this far outside the tissue ends the safety layer's contact phase (see _operator_leaves).
-RELEASE_MARGIN_M = 0.002
 #: Shared read-only zeros for the unmeasured slots of the local records (a write would raise, not leak).
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _R_MASTER_FULCRUM = np.ascontiguousarray(R_FULCRUM_MASTER.T)
 _EYE4 = np.eye(4)
+#: ``_move_slave``'s default: no compiled call was tried for this tick.
+_UNTRIED = object()
 
 
 @dataclass(frozen=True)
@@ -148,7 +148,6 @@ class World:
         tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
-        world_move.warm_up(self)
         self.mode = "following"
         self.workspace_limit: str | None = None
         self._build_channels()
@@ -157,6 +156,7 @@ class World:
         self._last_arrival_s = 0.0
         # The first packet arrives after the forward delay: that wait is not a lost link.
         self._grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
+        world_move.warm_up(self)  # the compiled slave side, now rather than in the first tick
 
     def _make_device(self, role: str, T_home=None):
         """The in-process models, or a device behind a link: the loop sees the same interface either way.
@@ -377,22 +377,23 @@ class World:
         if mode_hold or not all(map(math.isfinite, f_s.tolist())):
             f_s = -p.slave_damping_n_s_per_m * self.v_s * 4.0  # brake to a stop
         self.f_s = f_s
-        self.f_applied, self.safety_active = self._bound_force(f_s)
-        lim = p.slave_force_limit_n
-        f_total = [
-            (-lim if f < -lim else lim if f > lim else f) + ft  # np.clip: NaN passes
-            for f, ft in zip(self.f_applied.tolist(), self.f_tissue.tolist(), strict=True)
-        ]
-        x_new, v_new = mass_damper_zoh_floats(
-            self.x_s.tolist(), self.v_s.tolist(), f_total, p.slave_mass_kg, p.slave_damping_n_s_per_m, dt
-        )
-        x_new, v_new = np.array(x_new), np.array(v_new)
-        R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
         g = row[4]
         gripper = (0.0 if g < 0.0 else 1.0 if g > 1.0 else g) * p.gripper_max_m
-        self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
-        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
-        self.f_tissue = self.contact.force_n
+        # Almost every tick, the rest of the slave's side is one compiled call (console.sim.world_move).
+        if not world_move.slave_side(self, f_s, mode_hold, row, gripper, fresh_time):
+            self.f_applied, self.safety_active = self._bound_force(f_s)
+            lim = p.slave_force_limit_n
+            f_total = [
+                (-lim if f < -lim else lim if f > lim else f) + ft  # np.clip: NaN passes
+                for f, ft in zip(self.f_applied.tolist(), self.f_tissue.tolist(), strict=True)
+            ]
+            x_new, v_new = mass_damper_zoh_floats(
+                self.x_s.tolist(), self.v_s.tolist(), f_total, p.slave_mass_kg, p.slave_damping_n_s_per_m, dt
+            )
+            x_new, v_new = np.array(x_new), np.array(v_new)
+            R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
+            self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
+            self._touch()
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
         back = self._back
         back[:3] = out_s
@@ -447,15 +448,24 @@ class World:
             release=self._operator_leaves(),
         )
         if intervened and not self.safety_active:
-            ft = self.f_tissue.tolist()
-            f_n = max(-(ft[0] * inward[0] + ft[1] * inward[1] + ft[2] * inward[2]), 0.0)
-            f_cmd_n = float(f_cmd @ np.array(inward))
-            f_applied_n = f[0] * inward[0] + f[1] * inward[1] + f[2] * inward[2]
-            v_n = float(self.v_s @ np.array(inward))
-            self._log(Event(self.t_s, "force_bound", "force bound overrides the command",
-                            {"f_cmd_n": f_cmd_n, "f_applied_n": f_applied_n, "v_normal_m_s": v_n,
-                             "f_normal_n": f_n}))  # fmt: skip
+            self._log_force_bound(f_cmd, inward, f)
         return np.array(f), intervened
+
+    def _log_force_bound(self, f_cmd: np.ndarray, inward: tuple, f: tuple) -> None:
+        """The event of the force bound taking over (logged when it starts to)."""
+        ft = self.f_tissue.tolist()
+        f_n = max(-(ft[0] * inward[0] + ft[1] * inward[1] + ft[2] * inward[2]), 0.0)
+        f_cmd_n = float(f_cmd @ np.array(inward))
+        f_applied_n = f[0] * inward[0] + f[1] * inward[1] + f[2] * inward[2]
+        v_n = float(self.v_s @ np.array(inward))
+        self._log(Event(self.t_s, "force_bound", "force bound overrides the command",
+                        {"f_cmd_n": f_cmd_n, "f_applied_n": f_applied_n, "v_normal_m_s": v_n,
+                         "f_normal_n": f_n}))  # fmt: skip
+
+    def _touch(self) -> None:
+        """The tissue's contact with the tool tip where it is now."""
+        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
+        self.f_tissue = self.contact.force_n
 
     def _operator_leaves(self) -> bool:
         """The operator lifts the tool off on purpose: the contact phase (``F_min`` held) ends.
@@ -472,14 +482,13 @@ class World:
         gap = tissue_mod.gap_m(self.surface, x_m)
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
-    def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
-        # Almost every tick is one compiled call; otherwise the steps below (see console.sim.world_move).
-        done = compiled_move(self, x_new, R_cmd, gripper_m, command_time_s)
+    def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s, done=_UNTRIED) -> None:
+        """The slave toward the command; ``done``: what a compiled call made of this tick already (see
+        console.sim.world_move), none tried by default."""
+        if done is _UNTRIED:
+            done = compiled_move(self, x_new, R_cmd, gripper_m, command_time_s)
         if done == command_kernel.DONE:
-            self.workspace_limit = None
-            self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
-            self.estop_requested = self.reset_requested = False
-            self._set_mode("following")
+            self._moved(x_new, v_new, R_cmd)
             return
         if done == command_kernel.GATE:
             limit = None  # solved: the monitor decides below
@@ -513,6 +522,13 @@ class World:
         self._set_mode(out.mode)
         self.slave.apply(out.setpoint_jp)
         self.slave.step()
+
+    def _moved(self, x_new, v_new, R_cmd) -> None:
+        """The world after a compiled tick took the slave to the command (a quiet monitor: following)."""
+        self.workspace_limit = None
+        self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
+        self.estop_requested = self.reset_requested = False
+        self._set_mode("following")
 
     def _set_mode(self, monitor_mode: str) -> None:
         if self._link_lost():

@@ -166,14 +166,14 @@ import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
-from console.sim import command_kernel, master_kernel, measure_kernel, orientation, servo_kernel
+from console.sim import command_kernel, master_kernel, measure_kernel, orientation, servo_kernel, slave_kernel
 from console.sim.world import World
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
         for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
-                  hybrid, monitor_floats, orientation, command_kernel)
+                  hybrid, monitor_floats, orientation, command_kernel, slave_kernel)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -199,7 +199,7 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
                "console.safety.monitor_floats._steps_compiled",
-               "console.sim.command_kernel.step")  # fmt: skip
+               "console.sim.command_kernel.step", "console.sim.slave_kernel.step")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue
@@ -382,8 +382,7 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     float paths, and a moving world stays on the monitor's quiet path."""
     from console.safety import monitor_floats as fl
     from console.safety import multidof
-    from console.sim import command_kernel
-    from console.sim import world as world_mod
+    from console.sim import command_kernel, world_move
     from console.sim.world import World
     from console.teleop.controllers._base import float_axes
     from console.teleop.messages import MSG_LEN
@@ -398,9 +397,9 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     for _ in range(300):  # the first few hundred ticks rate-limit the jump to the target: events
         world.step()
     answers, moves = [], []
-    quiet_tick, compiled_move = fl.quiet_tick, world_mod.compiled_move
+    quiet_tick, take = fl.quiet_tick, world_move._take
     monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
-    monkeypatch.setattr(world_mod, "compiled_move", lambda *a: moves.append(compiled_move(*a)) or moves[-1])
+    monkeypatch.setattr(world_move, "_take", lambda *a: moves.append(take(*a)) or moves[-1])
     for _ in range(500):
         world.step()
     # The compiled tick (console.sim.world_move) or the monitor's quiet path on all but the ticks with

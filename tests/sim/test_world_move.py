@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from console.plant import tissue
 from console.safety import monitor_floats as fl
 from console.safety.monitor import MonitorLimits, MonitorState
 from console.sim import command_kernel as ck
@@ -42,18 +43,34 @@ def _script(w: World, k: int) -> None:
         w.handle(cmd.Enable())
     elif k == 1800:
         w.handle(cmd.PatchConfig({"controller": "wave"}))
+    elif k == 1900:
+        w.set_target(home + np.array([0.01, -0.01, -0.07]))
+        w.handle(cmd.PatchConfig({"safety": {"enabled": False}}))
+    elif k == 2050:
+        w.handle(cmd.PatchConfig({"safety": {"enabled": True}, "tissue": {"stiffness_n_per_m": 600}}))
 
 
-def _run(monkeypatch, compiled: bool, n: int = 2200):
-    answers = []
+def _run(monkeypatch, compiled: bool, n: int = 2200, surface=None):
+    """The scripted session; with ``compiled`` False neither compiled call is made. The answers of the
+    compiled tick from the command (DONE, GATE, or None: refused) and of the slave-side call."""
+    answers, sides, codes = [], [], []
+    slave_side, take = world_move.slave_side, world_move._take
 
-    def move(*args):
+    def move(*args, **kwargs):
         out = world_move.compiled_move(*args) if compiled else None
         answers.append(out)
         return out
 
+    def side(*args):
+        sides.append(slave_side(*args) if compiled else False)
+        return sides[-1]
+
     monkeypatch.setattr(world_mod, "compiled_move", move)
+    monkeypatch.setattr(world_move, "slave_side", side)
+    monkeypatch.setattr(world_move, "_take", lambda *a: codes.append(take(*a)) or codes[-1])
     w = World()
+    if surface is not None:
+        w.surface = surface
     w._script_home = w.master.position_m.copy()
     for k in range(n):
         _script(w, k)
@@ -62,15 +79,13 @@ def _run(monkeypatch, compiled: bool, n: int = 2200):
         except ValueError:
             pass
     monkeypatch.undo()
-    return w, answers
+    return w, codes, sides
 
 
-def test_the_compiled_slave_tick_leaves_the_world_of_the_python_steps_to_the_bit(monkeypatch):
-    fast, answers = _run(monkeypatch, compiled=True)
-    slow, _ = _run(monkeypatch, compiled=False)
+def _same_worlds(fast: World, slow: World, n: int = 2200) -> None:
     # The record: every column of every tick (positions, quaternions, actuators, forces, energy, mode).
     a, b = fast.samples.rows[: fast.samples.n], slow.samples.rows[: slow.samples.n]
-    assert a.shape == b.shape and a.shape[0] == 2200
+    assert a.shape == b.shape and a.shape[0] == n
     assert np.array_equal(a.view(np.int64), b.view(np.int64))
     assert [e.to_json() for e in fast.events.events] == [e.to_json() for e in slow.events.events]
     for name in ("x_s", "v_s", "R_s", "f_tissue", "f_applied"):
@@ -82,11 +97,37 @@ def test_the_compiled_slave_tick_leaves_the_world_of_the_python_steps_to_the_bit
     assert np.array_equal(fs.hydro.in_flight.buffer, ss.hydro.in_flight.buffer)
     assert np.array_equal(fast.monitor_state.setpoint_jp, slow.monitor_state.setpoint_jp)
     assert fast.monitor_state.last_command_time_s == slow.monitor_state.last_command_time_s
-    # The session had workspace limits, an e-stop and its reset, and the compiled call took most ticks.
+    assert fast.safety_state == slow.safety_state and fast.safety_active == slow.safety_active
+    assert fast.contact.penetration_m == slow.contact.penetration_m
+    assert np.array_equal(fast.contact.normal, slow.contact.normal)
+
+
+def test_the_compiled_slave_side_leaves_the_world_of_the_python_steps_to_the_bit(monkeypatch):
+    fast, codes, sides = _run(monkeypatch, compiled=True)
+    slow, _, _ = _run(monkeypatch, compiled=False)
+    _same_worlds(fast, slow)
+    # The session had workspace limits, force-bound takeovers, an e-stop and its reset; the compiled calls
+    # took most ticks: rate-limited setpoints log a velocity limit (the monitor's array code), refused poses
+    # and an e-stop are the Python steps'.
     kinds = {e.kind for e in fast.events.events}
-    assert {"workspace_limit", "estop", "estop_reset"} <= kinds
-    # (Rate-limited setpoints log a velocity limit: the monitor's array code; refused poses: Python.)
-    assert answers.count(ck.DONE) > 1000 and answers.count(ck.GATE) > 100 and answers.count(None) > 100
+    assert {"workspace_limit", "force_bound", "estop", "estop_reset", "velocity_limit"} <= kinds
+    assert sides.count(True) > 1500 and sides.count(False) > 50  # the e-stop: 100 ticks
+    assert codes.count(ck.DONE) > 900 and codes.count(ck.GATE) > 100 and codes.count(None) > 100
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        tissue.ParaboloidPatch(origin_m=[0.0, 0.0, 0.125], R_fulcrum_patch=np.diag([1.0, -1.0, -1.0])),
+        tissue.Plane(point_m=[0.0, 0.0, 0.115], normal=[0.1, 0.0, -1.0]),  # no float form: Python's
+    ],
+)
+def test_other_surfaces_give_the_world_of_the_python_steps_to_the_bit(monkeypatch, surface):
+    fast, _, sides = _run(monkeypatch, compiled=True, n=1200, surface=surface)
+    slow, _, _ = _run(monkeypatch, compiled=False, n=1200, surface=surface)
+    _same_worlds(fast, slow, 1200)
+    assert fast.contact.in_contact or fast.events.total
+    assert sides.count(True) > 600 if isinstance(surface, tissue.ParaboloidPatch) else True not in sides
 
 
 def test_a_world_moving_and_pressing_on_the_tissue_takes_the_compiled_call_on_every_tick(monkeypatch):
@@ -96,16 +137,14 @@ def test_a_world_moving_and_pressing_on_the_tissue_takes_the_compiled_call_on_ev
     w = _world_in_motion()
     for _ in range(400):  # past its last rate-limited setpoint (a velocity-limit event)
         w.step()
-    answers = []
-
-    def move(*args):
-        answers.append(world_move.compiled_move(*args))
-        return answers[-1]
-
-    monkeypatch.setattr(world_mod, "compiled_move", move)
+    sides, codes = [], []
+    slave_side, take = world_move.slave_side, world_move._take
+    monkeypatch.setattr(world_move, "slave_side", lambda *a: sides.append(slave_side(*a)) or sides[-1])
+    monkeypatch.setattr(world_move, "_take", lambda *a: codes.append(take(*a)) or codes[-1])
     for _ in range(1000):
         w.step()
-    assert w.contact.in_contact and answers == [ck.DONE] * 1000
+    assert w.contact.in_contact and w.safety_state.in_contact
+    assert sides == [True] * 1000 and codes == [ck.DONE] * 1000
 
 
 def test_a_refused_pose_is_left_to_the_python_steps_with_nothing_changed():
@@ -185,3 +224,14 @@ def test_the_monitors_fresh_gate_decides_as_its_quiet_tick():
             assert want[1] == "following" and got.size == 6, trial
             assert np.array_equal(got.view(np.int64), want[0].view(np.int64)), trial
     assert 600 < declined < 2400, declined  # both answers well represented
+
+
+def test_the_slave_sides_arguments_hand_the_kernel_the_arms_own_delay_line():
+    """The kernel advances the hydraulic line in place: the one the arm holds, at the slot it reads."""
+    w = World()
+    for _ in range(30):
+        w.step()
+    hold = world_move._monitor_hold(w, 0.004, w.t_s + 1.0)
+    args = world_move._side_args(w, w.f_s, False, [1.0, 0.0, 0.0, 0.0], 0.004, hold)
+    assert args[world_move._SIDE_LINE] is w.slave._hydro_floats()[0]
+    assert args[world_move._SIDE_CMD] == 0.004 and args[world_move._SIDE_CMD + 7] is hold
