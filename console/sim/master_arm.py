@@ -26,6 +26,7 @@ from console.plant import master as master_plant
 from console.plant.master import MasterParams, MasterState
 from console.sim import master_kernel as mk
 from console.sim.master_kernel import log_so3_floats
+from console.sim.samples import quat_floats
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,15 @@ class MasterArm:
         v = self._views.get("R")
         if v is None:
             v = self._views["R"] = self.T_base_handle[:3, :3]
+        return v
+
+    def record_floats(self) -> list[float]:
+        """The record's master columns: joints (6), handle position (3) and orientation quaternion (4)."""
+        v = self._views.get("record")
+        if v is None:
+            x = self._x[mk.Q : mk.QD].tolist()
+            a, b, c, px, d, e, f, py, g, h, i, pz = self._x[mk.T : mk.T + 12].tolist()
+            v = self._views["record"] = [*x, px, py, pz, *quat_floats(a, b, c, d, e, f, g, h, i)]
         return v
 
     def twist_body(self) -> np.ndarray:

@@ -83,6 +83,12 @@ def quat_wxyz(R) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z), w >= 0, of one 3x3 rotation: the scalar hot-path twin of
     :func:`console.kinematics.se3.matrix_to_quaternion_wxyz` (Shepperd's method, tested equal)."""
     (a, b, c), (d, e, f), (g, h, i) = R.tolist() if hasattr(R, "tolist") else R
+    return quat_floats(a, b, c, d, e, f, g, h, i)
+
+
+def quat_floats(a, b, c, d, e, f, g, h, i) -> tuple[float, float, float, float]:
+    """:func:`quat_wxyz` of the rotation with these entries, row by row (floats only: a compiled tick
+    computes its quaternions with it)."""
     tr = a + e + i
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)

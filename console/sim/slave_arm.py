@@ -229,28 +229,47 @@ class SlaveArm:
     def _kernel_args(self, target: np.ndarray, opening_m: float | None = None) -> tuple | None:
         """The arguments of :func:`console.sim.measure_kernel.step` for this tick (the gripper command
         ``opening_m``, or the setpoint's); None when the parameters or states have no float form there."""
+        consts, state = self._kernel_constants(), self._kernel_state()
+        if consts is None or state is None:
+            return None
+        pid_c, screw_c, dt, lag, stage_c, tol, accept, max_iter, lim, offset = consts
+        x, line, head, wrist, seed = state
+        opening = float(self.setpoint.gripper_opening_m if opening_m is None else opening_m)
+        return (
+            x, target, pid_c, screw_c, dt, line, head, wrist, lag, opening, seed, stage_c, tol, accept,
+            max_iter, lim, offset,
+        )  # fmt: skip
+
+    def _kernel_constants(self) -> tuple | None:
+        """The parameters the compiled tick takes, ``(pid_c, screw_c, dt_s, lag_c, stage_c, tol_m, accept_m,
+        max_iter, lim, gripper_offset_m)``: functions of ``servo``, ``screw_params``, ``hydraulic_params``,
+        ``dt_s`` and ``geometry`` only; None when they have no float form there."""
         if not self.dt_s > 0:
             return None
-        consts, x, hydro, lag = (
-            self._servo_constants(), self._servo_array(), self._hydro_floats(), self._lag_constants(),
+        consts, lag = self._servo_constants(), self._lag_constants()
+        if consts is None or lag is None:
+            return None
+        geom = self.geometry
+        return (
+            consts[0], consts[1], float(self.dt_s), lag, geom._stage_constants, PARALLEL_FK_TOL_M,
+            PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats, float(geom.gripper_offset_m),
         )  # fmt: skip
-        if consts is None or x is None or hydro is None or lag is None:
+
+    def _kernel_state(self) -> tuple | None:
+        """The state the compiled tick takes, ``(servo array, delay line, head, wrist, stage seed)``; None
+        when it has no float form there."""
+        x, hydro = self._servo_array(), self._hydro_floats()
+        if x is None or hydro is None:
             return None
         line, head, wrist = hydro
-        geom, measured = self.geometry, self._measured
+        measured = self._measured
         if measured is not None:  # the stage the compiled tick solved last: its floats are the seed
             i = measured[0]
             seed = (i[mk.STAGE], i[mk.STAGE + 1], i[mk.STAGE + 2], i[mk.STAGE + 3])
         else:
             stage = self._stage_seed()
             seed = (float(stage[0]), float(stage[1]), float(stage[3]), float(stage[4]))
-        return (
-            x, target, consts[0], consts[1], float(self.dt_s), line, head, wrist, lag,
-            float(self.setpoint.gripper_opening_m if opening_m is None else opening_m),
-            seed, geom._stage_constants,
-            PARALLEL_FK_TOL_M, PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats,
-            float(geom.gripper_offset_m),
-        )  # fmt: skip
+        return x, line, head, wrist, seed
 
     def _step_compiled(self, target: np.ndarray) -> bool:
         """The tick in :mod:`console.sim.measure_kernel`; False when the parameters or states have no float

@@ -31,14 +31,16 @@ from console._jit import kernel
 from console.plant import _integrate, tissue
 from console.safety import multidof
 from console.sim import command_kernel as ck
-from console.sim import orientation
+from console.sim import orientation, samples
 
 #: Slots of the ``front`` array: the bounded force (3), the contact phase and the bound's intervention
 #: (1.0 or 0.0), the new tip position and velocity (3 each), the contact (:data:`~ck.DONE` only: tissue
-#: force (3), penetration, outward normal (3)), and whether the bound ran (1.0; 0.0: the force passed).
-F_APPLIED, IN_CONTACT, INTERVENED, X_NEW, V_NEW, F_TISSUE, PENETRATION, NORMAL, BOUND_RAN, FRONT_SIZE = (
-    0, 3, 4, 5, 8, 11, 14, 15, 18, 19,
+#: force (3), penetration, outward normal (3)), whether the bound ran (1.0; 0.0: the force passed), and
+#: (:data:`~ck.DONE` only) the quaternions (w, x, y, z) of the commanded and the measured tool orientation.
+F_APPLIED, IN_CONTACT, INTERVENED, X_NEW, V_NEW, F_TISSUE, PENETRATION, NORMAL, BOUND_RAN = (
+    0, 3, 4, 5, 8, 11, 14, 15, 18,
 )  # fmt: skip
+Q_CMD, Q_MEASURED, FRONT_SIZE = 19, 23, 27
 
 #: ``surface[KIND]``: a Gaussian bump (``A`` its height, ``B`` its width squared) or a paraboloid (``A``
 #: its curvature); then the patch origin (3) and ``R_fulcrum_patch`` row by row (9).
@@ -52,6 +54,7 @@ _coordinates = kernel(tissue.patch_coordinates)
 _distance_normal = kernel(tissue.patch_distance_normal)
 _bump = kernel(tissue.bump_height)
 _paraboloid = kernel(tissue.paraboloid_height)
+_quat = kernel(samples.quat_floats)
 
 
 @kernel
@@ -134,4 +137,11 @@ def step(
         f, pen = _spring(d, n0, n1, n2, front[V_NEW], front[V_NEW + 1], front[V_NEW + 2], k_tissue, b_tissue)
         front[F_TISSUE], front[F_TISSUE + 1], front[F_TISSUE + 2] = f * n0, f * n1, f * n2
         front[PENETRATION], front[NORMAL], front[NORMAL + 1], front[NORMAL + 2] = pen, n0, n1, n2
+        # The record's quaternions of the two orientations (samples.quat_wxyz).
+        q = _quat(R_cmd[0, 0], R_cmd[0, 1], R_cmd[0, 2], R_cmd[1, 0], R_cmd[1, 1], R_cmd[1, 2],
+                  R_cmd[2, 0], R_cmd[2, 1], R_cmd[2, 2])  # fmt: skip
+        r = _quat(T_meas[0, 0], T_meas[0, 1], T_meas[0, 2], T_meas[1, 0], T_meas[1, 1], T_meas[1, 2],
+                  T_meas[2, 0], T_meas[2, 1], T_meas[2, 2])  # fmt: skip
+        for i in range(4):
+            front[Q_CMD + i], front[Q_MEASURED + i] = q[i], r[i]
     return code, front, R_cmd, T, solved, servo, T_meas, info

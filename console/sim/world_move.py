@@ -168,6 +168,10 @@ def slave_side(w, f_s: np.ndarray, hold_pose: bool, row: list, gripper_m: float,
         w._touch()
         return True
     w._moved(x_new, v_new, R_cmd)
+    q = fr[sk.Q_CMD : sk.FRONT_SIZE]
+    # For the record row, while these are the poses (the measured one is T_meas unless the Python checks
+    # of the stage solve took over).
+    w._record_quats = (R_cmd, tuple(q[:4]), T_meas, tuple(q[4:]))
     # 3. The contact of the new tip, as tissue.contact gives it.
     pen = fr[sk.PENETRATION]
     w.contact = tissue_mod.Contact(
@@ -187,12 +191,8 @@ _SIDE_LINE = _SIDE_CMD + _ARM_LINE - 3
 def _side_args(w, f_s, hold_pose: bool, row, gripper_m: float, hold: np.ndarray) -> tuple | None:
     """The arguments of :func:`console.sim.slave_kernel.step`, or None when the states or parameters have no
     float form there."""
-    surface = _surface_floats(w.surface)
-    if surface is None:
-        return None
-    tissue = w._tissue_params()
-    k, b = tissue.stiffness_n_per_m, tissue.damping_n_s_per_m
-    if not (isinstance(k, float | int) and isinstance(b, float | int)):
+    k = _side_constants(w)
+    if k is None:
         return None
     safety, in_contact = w.safety_state, w.safety_state.in_contact
     kind = type(in_contact)  # as multidof._filter_floats takes it
@@ -200,30 +200,72 @@ def _side_args(w, f_s, hold_pose: bool, row, gripper_m: float, hold: np.ndarray)
         kind is np.bool_ or kind is bool or (kind is np.ndarray and in_contact.ndim == 0)
     ):
         return None
-    p = w.params
-    bound_on = bool(w.config.safety.enabled)
-    c = hybrid_mod._constants(w._safety_params(), p.dt_s) if bound_on else _NO_BOUND
-    if not (c[12] and c[13]) and bound_on:  # the array law (or its error) decides
-        return None
-    x_s, v_s, f_tissue, normal = w.x_s, w.v_s, w.f_tissue, w.contact.normal
+    s, x_s, v_s, f_tissue, normal = w.slave, w.x_s, w.v_s, w.f_tissue, w.contact.normal
     if not (
         _plain(f_s, (3,)) and _plain(x_s, (3,)) and _plain(v_s, (3,)) and _plain(f_tissue, (3,))
         and _plain(normal, (3,)) and _plain(w.R_s, (3, 3))
     ):  # fmt: skip
         return None
-    cargs = _kernel_args(w, None, None, gripper_m, hold)
-    if cargs is None:
+    state = s._kernel_state()
+    if state is None:
         return None
-    mass, damping = float(p.slave_mass_kg), float(p.slave_damping_n_s_per_m)
-    a, phi1, phi2 = _integrate._coefficients(mass, damping, float(p.dt_s))
-    m = w.msg_from_master
+    x, line, head, wrist, seed = state
+    (bound_on, c, surface, f_limit, mass, phi1, phi2, keep, k_t, b_t, lim, stage_c, offset, gate, dt_monitor,
+     pid_c, screw_c, dt, lag, tol_m, accept_m, max_iter) = k  # fmt: skip
+    m, prev = w.msg_from_master, s.setpoint.serial
     return (
         bound_on, c, bool(in_contact), bool(w.clutched), normal, v_s, f_tissue, f_s,
         (float(m[0, 0]), float(m[1, 0]), float(m[2, 0])), RELEASE_MARGIN_M, surface,
-        float(p.slave_force_limit_n), mass, phi1, phi2, 1.0 - a * phi1, x_s, bool(hold_pose),
-        w.R_s, (row[0], row[1], row[2], row[3]), float(k), float(b),
+        f_limit, mass, phi1, phi2, keep, x_s, bool(hold_pose), w.R_s, (row[0], row[1], row[2], row[3]),
+        k_t, b_t,
         # _SIDE_CMD: the command kernel's arguments from the opening on, without the tissue force.
-        *cargs[2:12], *cargs[13:],
+        gripper_m, float(prev.theta_s5_rad), float(prev.theta_s6_rad), lim, stage_c, offset,
+        slave_kin.ORTHONORMAL_TOL, hold, s._hydro_rate, s.T_measured, gate, dt_monitor,
+        x, pid_c, screw_c, dt, line, head, wrist, lag, seed, tol_m, accept_m, max_iter,
+    )  # fmt: skip
+
+
+def _side_constants(w) -> tuple | None:
+    """The parameters :func:`_side_args` passes, kept until the world's parameters, config, tissue surface,
+    monitor limits or the arm's parameters are replaced (all immutable); None without a float form."""
+    s = w.slave
+    key = (w.params, w.config, w.surface, w.monitor_limits, s.geometry, s.servo, s.screw_params,
+           s.hydraulic_params, s.dt_s)  # fmt: skip
+    cached = w.__dict__.get("_side_constants")
+    if cached is not None:
+        old = cached[0]
+        if (
+            old[0] is key[0] and old[1] is key[1] and old[2] is key[2] and old[3] is key[3]
+            and old[4] is key[4] and old[5] is key[5] and old[6] is key[6] and old[7] is key[7]
+            and old[8] is key[8]
+        ):  # fmt: skip
+            return cached[1]
+    consts = _build_side_constants(w)
+    w._side_constants = (key, consts)
+    return consts
+
+
+def _build_side_constants(w) -> tuple | None:
+    surface = _surface_floats(w.surface)
+    arm = w.slave._kernel_constants()
+    if surface is None or arm is None:
+        return None
+    tissue = w._tissue_params()
+    k, b = tissue.stiffness_n_per_m, tissue.damping_n_s_per_m
+    if not (isinstance(k, float | int) and isinstance(b, float | int)):
+        return None
+    p = w.params
+    bound_on = bool(w.config.safety.enabled)
+    c = hybrid_mod._constants(w._safety_params(), p.dt_s) if bound_on else _NO_BOUND
+    if not (c[12] and c[13]) and bound_on:  # the array law (or its error) decides
+        return None
+    mass, damping = float(p.slave_mass_kg), float(p.slave_damping_n_s_per_m)
+    a, phi1, phi2 = _integrate._coefficients(mass, damping, float(p.dt_s))
+    pid_c, screw_c, dt, lag, stage_c, tol_m, accept_m, max_iter, lim, offset = arm
+    return (
+        bound_on, c, surface, float(p.slave_force_limit_n), mass, phi1, phi2, 1.0 - a * phi1, float(k),
+        float(b), lim, stage_c, offset, w.monitor_limits._floats.gate, float(p.dt_s), pid_c, screw_c, dt, lag,
+        tol_m, accept_m, max_iter,
     )  # fmt: skip
 
 

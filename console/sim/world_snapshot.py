@@ -113,17 +113,28 @@ def record_row(w, r: np.ndarray) -> None:
     T = w.slave.T_measured
     master = w.master
     vals = [w.t_s]
-    vals += master.state.q_si.tolist()
-    vals += master.position_m.tolist()
-    vals += quat_wxyz(master.rotation)
+    record_floats = getattr(master, "record_floats", None)
+    if record_floats is not None:
+        vals += record_floats()
+    else:
+        vals += np.asarray(master.state.q_si, dtype=float).tolist()
+        vals += np.asarray(master.position_m, dtype=float).tolist()
+        vals += quat_wxyz(master.rotation)
     vals += _floats(w.target_p)
     vals += _target_quat(w)
     vals.append(w.gripper_cmd)
     vals += x_m.tolist()
     vals += w.x_s.tolist()
-    vals += quat_wxyz(w.R_s)
-    vals += T[:3, 3].tolist()
-    vals += quat_wxyz(T[:3, :3])
+    # The orientations' quaternions: the compiled tick's when it left these very poses.
+    known = w.__dict__.get("_record_quats")
+    if known is not None and known[0] is w.R_s and known[2] is T:
+        vals += known[1]
+        vals += T[:3, 3].tolist()
+        vals += known[3]
+    else:
+        vals += quat_wxyz(w.R_s)
+        vals += T[:3, 3].tolist()
+        vals += quat_wxyz(T[:3, :3])
     vals += _floats(w.slave.actuators_measured)
     vals += _floats(w.slave.target)
     vals += w.f_tissue.tolist()
