@@ -35,7 +35,7 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import command_kernel, world_commands, world_move
+from console.sim import command_kernel, master_kernel, world_commands, world_move
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
@@ -47,6 +47,7 @@ from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
 from console.teleop import switching
 from console.teleop.controllers import get_controller, validate_gains
+from console.teleop.mapping import _affine_rows
 from console.teleop.messages import MSG_LEN, Local, initial_message
 
 #: Tool tip at rest, in the fulcrum frame: 10 cm into the body, tool pointing straight in.
@@ -295,11 +296,17 @@ class World:
             m, c = self.mapping, self.clutch
             terms = self._affine
             if terms is None or terms[0] is not m or terms[1] is not c:
-                terms = self._affine = (m, c, teleop_mapping.affine_command(m, c))
-            aff = terms[2]
-            p, R = teleop_mapping.apply_affine(aff, self.master.position_m, self.master.rotation)
-            v = np.zeros(3) if aff.clutched else aff.A @ self.master.velocity_m_per_s()
-            self._map_cache = (p, v, R)
+                aff = teleop_mapping.affine_command(m, c)
+                terms = self._affine = (m, c, aff, teleop_mapping.affine_floats(aff))
+            master = self.master
+            if type(master) is MasterArm:  # its state array holds the pose and velocity in that layout
+                out = _affine_rows(terms[3], master._x, master_kernel.T, master_kernel.VEL)
+            else:
+                pose = np.zeros(teleop_mapping.AFFINE_POSE_SIZE)
+                pose[:12] = np.column_stack([master.rotation, master.position_m]).ravel()
+                pose[12:] = master.velocity_m_per_s()
+                out = _affine_rows(terms[3], pose, 0, 12)
+            self._map_cache = (out[:3], out[3:6], out[6:].reshape(3, 3))
         return self._map_cache
 
     def _freeze(self) -> None:

@@ -28,6 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console._jit import kernel
+
 #: Default motion scaling, slave displacement per master displacement (the report's workstation: 1:3).
 MOTION_SCALE = 1.0 / 3.0
 
@@ -113,10 +115,59 @@ def affine_command(m: Mapping, st: ClutchState) -> AffineCommand:
 
 
 def apply_affine(terms: AffineCommand, p_master, R_master) -> tuple[np.ndarray, np.ndarray]:
-    """``(p_slave, R_slave)`` of :func:`slave_command` from its :func:`affine_command` terms."""
-    if terms.clutched:
-        return terms.b, terms.C
-    return terms.A @ p_master + terms.b, terms.R_slave_master @ R_master @ terms.C
+    """``(p_slave, R_slave)`` of :func:`slave_command` from its :func:`affine_command` terms (in floats, by
+    :func:`affine_rows`, as the loop maps every sample)."""
+    pose = np.zeros(AFFINE_POSE_SIZE)
+    p, R = np.asarray(p_master, dtype=float), np.asarray(R_master, dtype=float)
+    if p.shape != (3,) or R.shape != (3, 3):
+        raise ValueError(f"apply_affine maps one pose: shapes (3,) and (3, 3), got {p.shape} and {R.shape}")
+    pose[:12] = np.column_stack([R, p]).ravel()
+    out = _affine_rows(affine_floats(terms), pose, 0, 12)
+    return out[:3], out[6:].reshape(3, 3)
+
+
+#: The pose layout :func:`affine_rows` reads: ``T`` (the top three rows of the 4x4, row by row) at ``t``,
+#: the linear velocity at ``vel`` (the master arm's state array is one such layout).
+AFFINE_POSE_SIZE = 15
+
+
+def affine_floats(terms: AffineCommand) -> np.ndarray:
+    """The terms as :func:`affine_rows` takes them: ``(clutched, A, b, R_slave_master, C)``, 31 floats."""
+    parts = [np.atleast_1d(float(terms.clutched))]
+    parts += [np.asarray(a, dtype=float).ravel() for a in (terms.A, terms.b, terms.R_slave_master, terms.C)]
+    k = np.concatenate(parts)
+    if k.shape != (31,):
+        raise ValueError("affine_floats maps one pose: A, R_slave_master and C (3, 3), b (3,)")
+    return k
+
+
+def affine_rows(k, x, t: int, vel: int) -> np.ndarray:
+    """``(p (3), v (3), R (9, row by row))`` of the slave command for the handle pose in ``x[t:t + 12]``
+    (the top three rows of ``T_base_handle``) and velocity ``x[vel:vel + 3]``, with the terms ``k`` of
+    :func:`affine_floats`: ``p = A p_m + b``, ``v = A v_m`` (zero while clutched),
+    ``R = (R_slave_master R_m) C``, each sum left to right. Floats only: the loop calls it compiled."""
+    out = np.zeros(15)
+    if k[0] != 0.0:  # clutched: the held pose, at rest
+        for i in range(3):
+            out[i] = k[10 + i]
+        for i in range(9):
+            out[6 + i] = k[22 + i]
+        return out
+    for i in range(3):
+        a0, a1, a2 = k[1 + 3 * i], k[2 + 3 * i], k[3 + 3 * i]
+        out[i] = (a0 * x[t + 3] + a1 * x[t + 7] + a2 * x[t + 11]) + k[10 + i]
+        out[3 + i] = a0 * x[vel] + a1 * x[vel + 1] + a2 * x[vel + 2]
+    for i in range(3):
+        r0, r1, r2 = k[13 + 3 * i], k[14 + 3 * i], k[15 + 3 * i]
+        m0 = r0 * x[t] + r1 * x[t + 4] + r2 * x[t + 8]
+        m1 = r0 * x[t + 1] + r1 * x[t + 5] + r2 * x[t + 9]
+        m2 = r0 * x[t + 2] + r1 * x[t + 6] + r2 * x[t + 10]
+        for j in range(3):
+            out[6 + 3 * i + j] = m0 * k[22 + j] + m1 * k[25 + j] + m2 * k[28 + j]
+    return out
+
+
+_affine_rows = kernel(affine_rows)
 
 
 def press(m: Mapping, st: ClutchState, p_master, R_master) -> ClutchState:

@@ -168,12 +168,13 @@ from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
 from console.sim import command_kernel, master_kernel, measure_kernel, orientation, servo_kernel, slave_kernel
 from console.sim.world import World
+from console.teleop import mapping
 
 def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
         for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
-                  hybrid, monitor_floats, orientation, command_kernel, slave_kernel)
+                  hybrid, monitor_floats, orientation, command_kernel, slave_kernel, mapping)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -199,7 +200,8 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
                "console.safety.monitor_floats._steps_compiled",
-               "console.sim.command_kernel.step", "console.sim.slave_kernel.step")  # fmt: skip
+               "console.sim.command_kernel.step", "console.sim.slave_kernel.step",
+               "console.teleop.mapping._affine_rows")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
     assert np.linalg.norm(result["f_tissue_n"]) > 0.0  # the run reached the tissue

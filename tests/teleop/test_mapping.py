@@ -110,3 +110,27 @@ def test_affine_command_equals_slave_command(seed, scale, clutched):
     p_ref, R_ref = mp.slave_command(m, state, p_m, R_m)
     p, R = mp.apply_affine(mp.affine_command(m, state), p_m, R_m)
     assert np.allclose(p, p_ref, atol=1e-12) and np.allclose(R, R_ref, atol=1e-12)
+
+
+def test_the_compiled_affine_rows_give_the_bits_of_their_python_source():
+    """The loop's mapping (compiled) and its Python source agree to the bit, clutched or not, and match the
+    matrix form of slave_command."""
+    rng = np.random.default_rng(3)
+    for seed in range(300):
+        m = mp.Mapping(rot(seed), motion_scale=float(rng.uniform(0.1, 3.0)))
+        state = mp.engage(rng.normal(size=3), rot(seed + 1), rng.normal(size=3), rot(seed + 2))
+        if seed % 5 == 0:
+            state = mp.press(m, state, rng.normal(size=3), rot(seed + 3))
+        k = mp.affine_floats(mp.affine_command(m, state))
+        x = np.zeros(40)
+        R_m, p_m, v_m = rot(seed + 4), rng.normal(size=3), rng.normal(size=3)
+        x[7:19] = np.column_stack([R_m, p_m]).ravel()
+        x[25:28] = v_m
+        got = mp._affine_rows(k, x, 7, 25)
+        want = mp.affine_rows(k, x, 7, 25)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        p_ref, R_ref = mp.slave_command(m, state, p_m, R_m)
+        assert np.allclose(got[:3], p_ref, atol=1e-12)
+        assert np.allclose(got[6:].reshape(3, 3), R_ref, atol=1e-12)
+        v_ref = np.zeros(3) if state.clutched else mp.velocity_to_slave(m, v_m)
+        assert np.allclose(got[3:6], v_ref, atol=1e-12)
