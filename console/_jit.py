@@ -98,6 +98,21 @@ if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
     _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 
+#: A kernel the loop's world compiles when it is built, last among them: its index file in the cache says
+#: the tick's kernels were compiled for these sources (and this Python).
+_PROBE = "slave_kernel.step-*.nbi"
+
+
+def cache_is_warm(directory: str | os.PathLike | None = None) -> bool:
+    """Whether the cache (``NUMBA_CACHE_DIR`` by default) holds the loop's kernels for these sources: when
+    not, the next world built compiles them (about half a minute, once)."""
+    root = Path(directory if directory is not None else os.environ["NUMBA_CACHE_DIR"])
+    try:
+        return next(root.rglob(_PROBE), None) is not None
+    except OSError:
+        return False
+
+
 def kernel(fn):
     """``fn`` compiled (lazily, on its first call) by numba in nopython mode, cached."""
     return numba.njit(cache=True, nogil=True)(fn)

@@ -12,6 +12,7 @@ import itertools
 import multiprocessing as mp
 import multiprocessing.connection as mp_connection
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -23,6 +24,25 @@ from console.sim.commands import Request
 from console.sim.runner import loop_main
 
 DEFAULT_WORLD = "console.sim.world:World"
+
+
+def warm_kernels(out=None) -> bool:
+    """Compile the loop's kernels here, with a note on ``out`` (standard error), when the cache does not
+    hold them yet (a first run of these sources): the loop process then loads them in a fraction of a
+    second instead of compiling for half a minute under its real-time priority. True when it compiled."""
+    from console import _jit
+
+    if _jit.cache_is_warm():
+        return False
+    out = sys.stderr if out is None else out
+    print("telesurgery console: compiling the 1 kHz loop's kernels for this machine "
+          "(once for these sources, about 30 s)...", file=out, flush=True)  # fmt: skip
+    t0 = time.monotonic()
+    from console.sim.world import World
+
+    World()
+    print(f"telesurgery console: kernels compiled in {time.monotonic() - t0:.0f} s", file=out, flush=True)
+    return True
 
 
 class LoopError(RuntimeError):
@@ -74,6 +94,8 @@ class LoopClient:
 
     # lifecycle -------------------------------------------------------------------------------------
     def start(self, timeout_s: float = 30.0) -> LoopClient:
+        if self._factory == DEFAULT_WORLD:
+            warm_kernels()
         self._proc = self._ctx.Process(
             target=loop_main,
             args=(

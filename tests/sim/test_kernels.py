@@ -408,3 +408,32 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     # events (measured 18; by identity: 259).
     assert len(moves) == 500 and len(answers) == moves.count(command_kernel.GATE)
     assert moves.count(command_kernel.DONE) + sum(a is not None for a in answers) > 475
+
+
+def test_the_cache_says_whether_the_loops_kernels_are_compiled(tmp_path):
+    assert not _jit.cache_is_warm(tmp_path)
+    (tmp_path / "sim_abc").mkdir()
+    (tmp_path / "sim_abc" / "command_kernel.step-44.py311.nbi").touch()
+    assert not _jit.cache_is_warm(tmp_path)  # another kernel's
+    (tmp_path / "sim_abc" / "slave_kernel.step-76.py311.nbi").touch()
+    assert _jit.cache_is_warm(tmp_path)
+    assert not _jit.cache_is_warm(tmp_path / "missing")
+
+
+def test_a_cold_cache_is_filled_before_the_loop_process_starts_with_a_note(tmp_path):
+    """A first run compiles the kernels in the starting process, saying so, so that the loop process (and
+    its start timeout) meets a warm cache; a warm cache is left alone. A fresh process with an empty cache."""
+    script = (
+        "import io, sys\n"
+        "from console import _jit\n"
+        "from console.sim.client import warm_kernels\n"
+        "print(_jit.cache_is_warm())\n"
+        "note = io.StringIO()\n"
+        "print(warm_kernels(note), repr(note.getvalue()))\n"
+        "print(_jit.cache_is_warm(), warm_kernels(io.StringIO()))\n"
+    )
+    lines = _python(script, NUMBA_CACHE_DIR=str(tmp_path)).splitlines()
+    assert lines[0] == "False"
+    assert lines[1].startswith("True") and "compiling the 1 kHz loop's kernels" in lines[1]
+    assert "kernels compiled in" in lines[1]
+    assert lines[2] == "True False"
