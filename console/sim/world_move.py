@@ -140,11 +140,13 @@ def slave_side(w, f_s: np.ndarray, hold_pose: bool, row: list, gripper_m: float,
     if args is None:
         return False
     normal, in_contact = w.contact.normal, w.safety_state.in_contact
+    line = args[_SIDE_LINE]
+    kept = line.copy()  # the kernel's only write; put back if it raises
     try:
         code, front, R_out, T, solved, servo, T_meas, info = sk.step(*args)
     except ArithmeticError:
-        # Raised before the arm's step (which is the kernel's only write): the Python steps raise it again,
-        # from the step that meets it, with the states that step leaves.
+        # The Python steps raise it again, from the step that meets it, with the states that step leaves.
+        line[...] = kept
         return False
     fr = front.tolist()
     # 1. The force bound, as World._bound_force leaves it.

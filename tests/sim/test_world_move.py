@@ -235,3 +235,24 @@ def test_the_slave_sides_arguments_hand_the_kernel_the_arms_own_delay_line():
     args = world_move._side_args(w, w.f_s, False, [1.0, 0.0, 0.0, 0.0], 0.004, hold)
     assert args[world_move._SIDE_LINE] is w.slave._hydro_floats()[0]
     assert args[world_move._SIDE_CMD] == 0.004 and args[world_move._SIDE_CMD + 7] is hold
+
+
+def test_an_error_inside_the_compiled_call_leaves_the_python_steps_the_world_as_it_was(monkeypatch):
+    """A kernel that raises (a division by zero deep in a solve) hands the tick to the Python steps with
+    the hydraulic line as it was, so they raise the same error from the same state."""
+    w = World()
+    for _ in range(50):
+        w.step()
+    line_before = w.slave._hydro_floats()[0].copy()
+
+    calls = []
+
+    def raising(*args):
+        calls.append(args[world_move._SIDE_LINE])
+        args[world_move._SIDE_LINE][:] = 99.0  # written, as the arm's step writes it, then the error
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(world_move.sk, "step", raising)
+    assert world_move.slave_side(w, w.f_s.copy(), False, [1.0, 0.0, 0.0, 0.0], 0.004, w.t_s + 1.0) is False
+    assert len(calls) == 1 and calls[0] is w.slave._hydro_floats()[0]
+    assert np.array_equal(w.slave._hydro_floats()[0], line_before)
