@@ -50,7 +50,7 @@ def test_thick_section_delay_matches_report_28_6_ms():
 
 
 @pytest.mark.parametrize(
-    ("modulus_pa", "report_s"), zip(PTFE_MODULUS_RANGE_PA, (1.6e-3, 1.3e-3), strict=True)
+    ("modulus_pa", "report_s"), list(zip(PTFE_MODULUS_RANGE_PA, (1.6e-3, 1.3e-3), strict=True))
 )
 def test_thin_section_delay_matches_report_1_3_to_1_6_ms(modulus_pa, report_s):
     section = dataclasses.replace(PTFE_THIN, youngs_modulus_pa=modulus_pa)
