@@ -203,24 +203,26 @@ def test_a_call_waiting_when_the_loop_dies_is_told_it_stopped_at_once():
 
     client = LoopClient(factory=FACTORY).start()
     cancelled = threading.Event()
+    killed_at = []
 
     def kill_soon():
         # Off the loop's CPU: the stall spins there under SCHED_FIFO, and a thread the kernel places behind
-        # it waits most of that second (the kill would land after the answer).
+        # it waits for the spin (the kill would land after the answer). The stall lasts five seconds, so
+        # the kill lands inside it even when the loop's CPU could not be kept (no CPU of its own).
         cpus.keep_off(client.cpu)
         if not cancelled.wait(0.1):
             os.kill(client._proc.pid, signal.SIGKILL)
+            killed_at.append(time.monotonic())
 
     killer = threading.Thread(target=kill_soon, daemon=True)
     try:
-        client.send("stall")  # a one-second step: the call below is still waiting when the kill lands
+        client.send("stall5")  # a five-second step: the call below is still waiting when the kill lands
         time.sleep(0.1)
         killer.start()
-        t0 = time.monotonic()
         with pytest.raises(LoopError) as exc:
             asyncio.run(client.call_async("never answered", timeout_s=10.0))
         assert exc.value.type == "Stopped"
-        assert time.monotonic() - t0 < 2.0  # not the 10 s timeout
+        assert killed_at and time.monotonic() - killed_at[0] < 1.0  # at once, not the 10 s timeout
         with pytest.raises(LoopError) as again:  # and a new call is refused without waiting
             client.call("too late", timeout_s=10.0)
         assert again.value.type == "Stopped"

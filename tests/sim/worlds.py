@@ -27,6 +27,8 @@ class CounterWorld:
             self.slow_steps = 2
         if command == "stall":  # one step of a second: the loop answers nothing meanwhile
             self.step_cost_s = 1.0
+        if command == "stall5":  # one step of five seconds
+            self.step_cost_s = 5.0
         return {"echo": command, "steps": self.steps}
 
     def step(self) -> None:
