@@ -118,14 +118,24 @@ def kernel(fn):
     return numba.njit(cache=True, nogil=True)(fn)
 
 
+_F64 = np.dtype(np.float64)  # compared by equality: a kernel loaded from the cache makes an equal copy
+
+
+def kernel_layout(a, shape: tuple[int, ...]) -> bool:
+    """``a`` is a writeable C-ordered float64 array of ``shape``: the one layout the kernels are compiled
+    for (another would compile another signature, in the middle of a run)."""
+    if type(a) is not np.ndarray or a.shape != shape or a.dtype != _F64:
+        return False
+    flags = a.flags
+    return flags.c_contiguous and flags.writeable
+
+
 def kernel_array(values, shape: tuple[int, ...], what: str) -> np.ndarray:
     """``values`` as a kernel takes them, so that it meets one signature and never compiles another in a
     tick: ``values`` itself when already a writeable C-contiguous float64 array of ``shape``, else a copy
     that is; ValueError naming ``what`` for another shape."""
-    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == shape:
-        flags = values.flags
-        if flags.c_contiguous and flags.writeable:
-            return values
+    if kernel_layout(values, shape):
+        return values
     a = np.array(values, dtype=float, order="C")
     if a.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")

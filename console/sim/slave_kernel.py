@@ -75,10 +75,10 @@ def _surface_point(surface, x, y, z):
 
 @kernel
 def step(
-    bound_on, c, in_contact, clutched, normal, v_s, f_tissue, f_cmd, x_master, release_margin_m, surface,
+    bound_on, c, in_contact, clutched, normal, v_s, f_cmd, x_master, release_margin_m, surface,
     f_limit_n, mass_kg, phi1, phi2, keep, x_s, hold_pose, R_s, q_rel, k_tissue, b_tissue,
     opening, p5, p6, lim, stage_c, gripper_offset_m, tol_rigid,
-    hold, rate, tip_T, gate_c, dt_monitor_s,
+    hold, rate, tip_T, f_tissue, gate_c, dt_monitor_s,
     x, pid_c, screw_c, dt_s, line, head, wrist, lag_c, seed, tol_m, accept_m, max_iter,
 ):  # fmt: skip
     """``(code, front, R_cmd, T_setpoint, solved, servo state, T_measured, info)``: ``code`` and the last five
@@ -86,11 +86,11 @@ def step(
     tool orientation (``R_s`` itself when ``hold_pose``).
 
     The bound (when ``bound_on``): its constants ``c``, last tick's phase ``in_contact``, the clutch, the
-    contact ``normal`` (outward), the tip's velocity ``v_s``, the tissue force, the controller's force
-    ``f_cmd``, and the delayed master position ``x_master`` for the release. Then the dynamics' constants
+    contact ``normal`` (outward), the tip's velocity ``v_s``, the controller's force ``f_cmd``, and the
+    delayed master position ``x_master`` for the release. Then the dynamics' constants
     (``keep = 1 - a phi1``), the tip ``x_s``, the master's shaft-relative orientation ``q_rel`` (w, x, y, z),
-    the tissue's spring, and :func:`console.sim.command_kernel.step`'s arguments but the command pose and
-    the tissue force (it is ``f_tissue``).
+    the tissue's spring, and :func:`console.sim.command_kernel.step`'s arguments but the command pose (its
+    tissue force ``f_tissue`` is the bound's and the dynamics' too).
     """
     front = np.zeros(FRONT_SIZE)
     # 1. The force bound (World._bound_force): along the inward normal, when the normal is one.

@@ -302,9 +302,8 @@ class World:
             if type(master) is MasterArm:  # its state array holds the pose and velocity in that layout
                 out = _affine_rows(terms[3], master._x, master_kernel.T, master_kernel.VEL)
             else:
-                pose = np.zeros(teleop_mapping.AFFINE_POSE_SIZE)
-                pose[:12] = np.column_stack([master.rotation, master.position_m]).ravel()
-                pose[12:] = master.velocity_m_per_s()
+                v = master.velocity_m_per_s()
+                pose = teleop_mapping.affine_pose(master.position_m, master.rotation, v)
                 out = _affine_rows(terms[3], pose, 0, 12)
             self._map_cache = (out[:3], out[3:6], out[6:].reshape(3, 3))
         return self._map_cache

@@ -1,17 +1,23 @@
-"""The slave's part of the world's tick in one compiled call (:mod:`console.sim.command_kernel`), when the
-states and parameters have the float form the kernel takes.
+"""The slave's part of the world's tick in compiled calls, when the states and parameters have the float
+form the kernels take.
 
-:func:`compiled_move` is what :meth:`console.sim.world.World._move_slave` tries first. It answers
-:data:`~console.sim.command_kernel.DONE` when the kernel did the inverse kinematics, the monitor's quiet
-tick and the arm's step (the same states as the Python steps would leave); ``GATE`` when only the inverse
-kinematics was taken (the monitor's array code then decides the tick); None when the Python steps must do
-everything (a simulated arm of other parameters, a device link, an e-stop, a refused pose).
+:func:`slave_side` is what :meth:`console.sim.world.World.step` tries first: everything below the slave
+controller in one call of :mod:`console.sim.slave_kernel`. When that cannot be taken (a plane or mesh
+tissue, parameters without a float form), :meth:`~console.sim.world.World._move_slave` tries
+:func:`compiled_move`, the part from the Cartesian command down (:mod:`console.sim.command_kernel`). Both
+answer :data:`~console.sim.command_kernel.DONE` when the kernel did the inverse kinematics, the monitor's
+quiet tick and the arm's step (the same states as the Python steps would leave); ``GATE`` when only the
+inverse kinematics was taken (the monitor's array code then decides the tick); None when the Python steps
+must do that part (a device link, an e-stop, a refused pose).
 """
 
 from __future__ import annotations
 
+import operator
+
 import numpy as np
 
+from console._jit import kernel_layout
 from console.kinematics import slave as slave_kin
 from console.plant import _integrate
 from console.plant import tissue as tissue_mod
@@ -21,22 +27,14 @@ from console.safety.hybrid import SafetyState
 from console.safety.monitor_floats import NONE_ACTIVE
 from console.sim import command_kernel as ck
 from console.sim import slave_kernel as sk
-from console.sim.slave_arm import _LINE, SlaveArm
+from console.sim.slave_arm import SlaveArm
 
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (see
 #: ``World._operator_leaves``; ``console.sim.world.RELEASE_MARGIN_M`` is this value).
 RELEASE_MARGIN_M = 0.002
 
-_F64 = np.dtype(np.float64)
 _NO_HOLD = np.empty(0)
-
-
-def _plain(a, shape: tuple[int, ...]) -> bool:
-    """``a`` is a writeable C-ordered float64 array of ``shape``: the layout the kernel is compiled for."""
-    if type(a) is not np.ndarray or a.shape != shape or a.dtype != _F64:
-        return False
-    flags = a.flags
-    return flags.c_contiguous and flags.writeable
+_plain = kernel_layout
 
 
 def compiled_move(w, x_new: np.ndarray, R_cmd: np.ndarray, gripper_m: float, command_time_s: float):
@@ -86,27 +84,55 @@ def _take(w, code, T, solved, servo, T_meas, info, line, gripper_m: float, comma
     return ck.DONE
 
 
-#: Where :func:`_kernel_args` puts the arm's arguments (those of :func:`console.sim.measure_kernel.step`),
-#: and the delay line among them.
-_ARM = 15
-_ARM_LINE = _ARM + 4
+#: Where :func:`_kernel_args` puts the delay line.
+_ARM_LINE = 19
 
 
 def _kernel_args(w, x_new, R_cmd, gripper_m: float, hold: np.ndarray) -> tuple | None:
     """The arguments of :func:`console.sim.command_kernel.step`, or None when the arm has no float form."""
+    tail = _command_tail(w, _constants(w)[0], gripper_m, hold)
+    return None if tail is None else (R_cmd, x_new, *tail)
+
+
+def _command_tail(w, consts: tuple | None, gripper_m: float, hold: np.ndarray) -> tuple | None:
+    """:func:`_kernel_args` from the gripper opening on (what the slave kernel passes on), with the command
+    part of :func:`_constants`; None without a float form."""
     s = w.slave
-    arm = s._kernel_args(None, gripper_m)
+    state = s._kernel_state()
+    if consts is None or state is None:
+        return None
+    lim, stage_c, offset, gate, dt_monitor, pid_c, screw_c, dt, lag, tol_m, accept_m, max_iter = consts
+    x, line, head, wrist, seed = state
+    prev = s.setpoint.serial
+    return (
+        gripper_m, float(prev.theta_s5_rad), float(prev.theta_s6_rad), lim, stage_c, offset,
+        slave_kin.ORTHONORMAL_TOL, hold, s._hydro_rate, s.T_measured, w.f_tissue, gate, dt_monitor,
+        x, pid_c, screw_c, dt, line, head, wrist, lag, seed, tol_m, accept_m, max_iter,
+    )  # fmt: skip
+
+
+def _constants(w) -> tuple:
+    """``(command, side)``: the parameters :func:`_command_tail` and :func:`_side_args` pass, each None
+    without a float form; kept until the world's parameters, config, tissue surface or monitor limits or the
+    arm's parameters are replaced (all immutable)."""
+    s = w.slave
+    key = (w.params, w.config, w.surface, w.monitor_limits, s.geometry, s.servo, s.screw_params,
+           s.hydraulic_params, s.dt_s)  # fmt: skip
+    cached = w.__dict__.get("_kernel_constants")
+    if cached is not None and all(map(operator.is_, cached[0], key)):
+        return cached[1]
+    value = (_build_command_constants(w), _build_side_constants(w))
+    w._kernel_constants = (key, value)
+    return value
+
+
+def _build_command_constants(w) -> tuple | None:
+    arm = w.slave._kernel_constants()
     if arm is None:
         return None
-    geom, prev = s.geometry, s.setpoint.serial
-    return (
-        R_cmd, x_new, gripper_m, float(prev.theta_s5_rad), float(prev.theta_s6_rad), geom.limits.floats,
-        geom._stage_constants, float(geom.gripper_offset_m), slave_kin.ORTHONORMAL_TOL,
-        hold, s._hydro_rate, s.T_measured, w.f_tissue, w.monitor_limits._floats.gate, float(w.params.dt_s),
-        # _ARM: measure_kernel.step's arguments but the target and the gripper command.
-        arm[0], arm[2], arm[3], arm[4], arm[_LINE], arm[6], arm[7], arm[8], arm[10], arm[12], arm[13],
-        arm[14],
-    )  # fmt: skip
+    pid_c, screw_c, dt, lag, stage_c, tol_m, accept_m, max_iter, lim, offset = arm
+    gate, dt_monitor = w.monitor_limits._floats.gate, float(w.params.dt_s)
+    return lim, stage_c, offset, gate, dt_monitor, pid_c, screw_c, dt, lag, tol_m, accept_m, max_iter
 
 
 def warm_up(w) -> None:
@@ -184,16 +210,15 @@ def slave_side(w, f_s: np.ndarray, hold_pose: bool, row: list, gripper_m: float,
     return True
 
 
-#: Where :func:`_side_args` puts :func:`_kernel_args`' arguments from the gripper opening on (all but the
-#: tissue force), and the delay line among them.
-_SIDE_CMD = 22
-_SIDE_LINE = _SIDE_CMD + _ARM_LINE - 3
+#: Where :func:`_side_args` puts :func:`_command_tail`, and the delay line in it.
+_SIDE_CMD = 21
+_SIDE_LINE = _SIDE_CMD + _ARM_LINE - 2
 
 
 def _side_args(w, f_s, hold_pose: bool, row, gripper_m: float, hold: np.ndarray) -> tuple | None:
     """The arguments of :func:`console.sim.slave_kernel.step`, or None when the states or parameters have no
     float form there."""
-    k = _side_constants(w)
+    command, k = _constants(w)
     if k is None:
         return None
     safety, in_contact = w.safety_state, w.safety_state.in_contact
@@ -202,55 +227,29 @@ def _side_args(w, f_s, hold_pose: bool, row, gripper_m: float, hold: np.ndarray)
         kind is np.bool_ or kind is bool or (kind is np.ndarray and in_contact.ndim == 0)
     ):
         return None
-    s, x_s, v_s, f_tissue, normal = w.slave, w.x_s, w.v_s, w.f_tissue, w.contact.normal
+    x_s, v_s, normal = w.x_s, w.v_s, w.contact.normal
     if not (
-        _plain(f_s, (3,)) and _plain(x_s, (3,)) and _plain(v_s, (3,)) and _plain(f_tissue, (3,))
+        _plain(f_s, (3,)) and _plain(x_s, (3,)) and _plain(v_s, (3,)) and _plain(w.f_tissue, (3,))
         and _plain(normal, (3,)) and _plain(w.R_s, (3, 3))
     ):  # fmt: skip
         return None
-    state = s._kernel_state()
-    if state is None:
+    tail = _command_tail(w, command, gripper_m, hold)
+    if tail is None:
         return None
-    x, line, head, wrist, seed = state
-    (bound_on, c, surface, f_limit, mass, phi1, phi2, keep, k_t, b_t, lim, stage_c, offset, gate, dt_monitor,
-     pid_c, screw_c, dt, lag, tol_m, accept_m, max_iter) = k  # fmt: skip
-    m, prev = w.msg_from_master, s.setpoint.serial
+    bound_on, c, surface, f_limit, mass, phi1, phi2, keep, k_t, b_t = k
+    m = w.msg_from_master
     return (
-        bound_on, c, bool(in_contact), bool(w.clutched), normal, v_s, f_tissue, f_s,
+        bound_on, c, bool(in_contact), bool(w.clutched), normal, v_s, f_s,
         (float(m[0, 0]), float(m[1, 0]), float(m[2, 0])), RELEASE_MARGIN_M, surface,
         f_limit, mass, phi1, phi2, keep, x_s, bool(hold_pose), w.R_s, (row[0], row[1], row[2], row[3]),
         k_t, b_t,
-        # _SIDE_CMD: the command kernel's arguments from the opening on, without the tissue force.
-        gripper_m, float(prev.theta_s5_rad), float(prev.theta_s6_rad), lim, stage_c, offset,
-        slave_kin.ORTHONORMAL_TOL, hold, s._hydro_rate, s.T_measured, gate, dt_monitor,
-        x, pid_c, screw_c, dt, line, head, wrist, lag, seed, tol_m, accept_m, max_iter,
+        *tail,  # _SIDE_CMD: the command kernel's arguments from the opening on
     )  # fmt: skip
-
-
-def _side_constants(w) -> tuple | None:
-    """The parameters :func:`_side_args` passes, kept until the world's parameters, config, tissue surface,
-    monitor limits or the arm's parameters are replaced (all immutable); None without a float form."""
-    s = w.slave
-    key = (w.params, w.config, w.surface, w.monitor_limits, s.geometry, s.servo, s.screw_params,
-           s.hydraulic_params, s.dt_s)  # fmt: skip
-    cached = w.__dict__.get("_side_constants")
-    if cached is not None:
-        old = cached[0]
-        if (
-            old[0] is key[0] and old[1] is key[1] and old[2] is key[2] and old[3] is key[3]
-            and old[4] is key[4] and old[5] is key[5] and old[6] is key[6] and old[7] is key[7]
-            and old[8] is key[8]
-        ):  # fmt: skip
-            return cached[1]
-    consts = _build_side_constants(w)
-    w._side_constants = (key, consts)
-    return consts
 
 
 def _build_side_constants(w) -> tuple | None:
     surface = _surface_floats(w.surface)
-    arm = w.slave._kernel_constants()
-    if surface is None or arm is None:
+    if surface is None:
         return None
     tissue = w._tissue_params()
     k, b = tissue.stiffness_n_per_m, tissue.damping_n_s_per_m
@@ -263,12 +262,8 @@ def _build_side_constants(w) -> tuple | None:
         return None
     mass, damping = float(p.slave_mass_kg), float(p.slave_damping_n_s_per_m)
     a, phi1, phi2 = _integrate._coefficients(mass, damping, float(p.dt_s))
-    pid_c, screw_c, dt, lag, stage_c, tol_m, accept_m, max_iter, lim, offset = arm
-    return (
-        bound_on, c, surface, float(p.slave_force_limit_n), mass, phi1, phi2, 1.0 - a * phi1, float(k),
-        float(b), lim, stage_c, offset, w.monitor_limits._floats.gate, float(p.dt_s), pid_c, screw_c, dt, lag,
-        tol_m, accept_m, max_iter,
-    )  # fmt: skip
+    keep = 1.0 - a * phi1
+    return bound_on, c, surface, float(p.slave_force_limit_n), mass, phi1, phi2, keep, float(k), float(b)
 
 
 def _surface_floats(surface) -> np.ndarray | None:

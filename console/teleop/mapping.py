@@ -117,18 +117,19 @@ def affine_command(m: Mapping, st: ClutchState) -> AffineCommand:
 def apply_affine(terms: AffineCommand, p_master, R_master) -> tuple[np.ndarray, np.ndarray]:
     """``(p_slave, R_slave)`` of :func:`slave_command` from its :func:`affine_command` terms (in floats, by
     :func:`affine_rows`, as the loop maps every sample)."""
-    pose = np.zeros(AFFINE_POSE_SIZE)
-    p, R = np.asarray(p_master, dtype=float), np.asarray(R_master, dtype=float)
-    if p.shape != (3,) or R.shape != (3, 3):
-        raise ValueError(f"apply_affine maps one pose: shapes (3,) and (3, 3), got {p.shape} and {R.shape}")
-    pose[:12] = np.column_stack([R, p]).ravel()
-    out = _affine_rows(affine_floats(terms), pose, 0, 12)
+    out = _affine_rows(affine_floats(terms), affine_pose(p_master, R_master), 0, 12)
     return out[:3], out[6:].reshape(3, 3)
 
 
-#: The pose layout :func:`affine_rows` reads: ``T`` (the top three rows of the 4x4, row by row) at ``t``,
-#: the linear velocity at ``vel`` (the master arm's state array is one such layout).
-AFFINE_POSE_SIZE = 15
+def affine_pose(p_master, R_master, v_master=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """A handle pose and velocity in the layout :func:`affine_rows` reads at ``t = 0``, ``vel = 12``: the
+    top three rows of ``T_base_handle`` row by row, then the velocity (the master arm's state array holds
+    them so at its own offsets)."""
+    p, R = np.asarray(p_master, dtype=float), np.asarray(R_master, dtype=float)
+    v = np.asarray(v_master, dtype=float)
+    if p.shape != (3,) or R.shape != (3, 3) or v.shape != (3,):
+        raise ValueError(f"one pose: shapes (3,), (3, 3) and (3,), got {p.shape}, {R.shape} and {v.shape}")
+    return np.concatenate([np.column_stack([R, p]).ravel(), v])
 
 
 def affine_floats(terms: AffineCommand) -> np.ndarray:
