@@ -26,6 +26,7 @@ class Console:
     ui: Any = None
     api: Any = None
     recorder: Any = None
+    origin_policy: Any = None
     _stopped: threading.Event = field(default_factory=threading.Event)
 
     @property
@@ -72,13 +73,14 @@ class Console:
         self.loop.add_sample_sink(self.recorder.sink)
 
     def _start_viewer(self) -> None:
-        import viser
-
         from console.ui.console_ui import ConsoleUI
+        from console.ui.origin import OriginPolicy, gated_viser_server
 
         s = self.settings
-        self.viewer = viser.ViserServer(
-            host=s.host, port=s.viewer_port, label="Telesurgery console", verbose=False
+        # A page from any other origin open in the operator's browser must not reach the robot.
+        self.origin_policy = OriginPolicy(s.host, s.allowed_origins)
+        self.viewer = gated_viser_server(
+            self.origin_policy, host=s.host, port=s.viewer_port, label="Telesurgery console", verbose=False
         )
         if s.viewer_port != 0 and self.viewer.get_port() != s.viewer_port:
             port = self.viewer.get_port()

@@ -16,6 +16,9 @@ MAX_SYNC_LAG_S = 0.02
 SNAPSHOT_EVERY_TICKS = 10
 #: The scene publishes at this rate, never at the loop rate (one atomic frame each).
 SCENE_RATE_HZ = 50.0
+#: The force the slave can apply at the tool tip (N): the force bound's actuator limit ``tau_m``, so also the
+#: largest force bound ``f_max_n`` a config may ask for (holding ``F_max`` statically takes ``F_max``).
+SLAVE_FORCE_LIMIT_N = 20.0
 #: No fresh master command for this long: the slave holds (dVRK and Raven II use a 30 ms watchdog).
 WATCHDOG_S = 0.030
 
@@ -35,3 +38,6 @@ class Settings:
     record: bool = True
     slave_link: str = "sim"
     master_link: str = "sim"
+    #: Browser origins besides the viewer's own that may open its websocket (``http(s)://HOST[:PORT]``):
+    #: the name the console is reached by through a proxy or from another machine (console.ui.origin).
+    allowed_origins: tuple[str, ...] = ()

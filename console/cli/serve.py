@@ -19,7 +19,11 @@ controller, gains and delay in the side panel. Script it over REST with the prin
 Drive real devices (or emulated ones in another process) with --slave/--master udp://HOST:PORT, or speak
 the Raven II's ITP with itp://HOST:PORT; a lost link holds the slave until Enable (console/link/PROTOCOL.md).
 Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly. Binds 127.0.0.1 unless --host
-says otherwise (the API then still requires the token; the viewer has no authentication).
+says otherwise (the API then still requires the token; the viewer has no sign-in yet, so a non-loopback
+--host is warned about). The viewer's websocket accepts browser pages only from its own address
+(127.0.0.1, localhost, [::1] or the --host address, on --port): a page from any other site open in the
+same browser cannot drive the robot. Reaching it under another name (a proxy, a host name) needs
+--allow-origin http://NAME:PORT (repeatable, or CONSOLE_ALLOWED_ORIGINS=comma,separated).
 
 The loop asks for real-time scheduling (CONSOLE_LOOP_SCHEDULER=fifo|nice|normal, default fifo, which needs
 root or CAP_SYS_NICE) and, with two CPUs or more, a CPU of its own that the API keeps off
@@ -51,6 +55,14 @@ def register(subparsers) -> None:
         help="master device: sim (default), udp://HOST:PORT, or itp://HOST:PORT (the console as an ITP "
         "slave, listening on HOST:PORT)",
     )
+    p.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="a browser origin (http(s)://HOST[:PORT]) besides the viewer's own that may open the viewer "
+        "(repeatable; also CONSOLE_ALLOWED_ORIGINS)",
+    )
     p.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--recordings-dir", default="recordings", help="where recordings go (default recordings/)")
     p.set_defaults(func=run)
@@ -66,6 +78,35 @@ def _check_udp_free(host: str, port: int, what: str) -> None:
             s.bind((socket.gethostbyname(host), port))
         except OSError as exc:
             raise CliError(f"{what}: cannot listen on UDP {host}:{port}: {exc.strerror or exc}") from None
+
+
+def _allowed_origins(flags: list[str]) -> tuple[str, ...]:
+    import os
+
+    from console.ui.origin import normalize_origin
+
+    env = [o for o in os.environ.get("CONSOLE_ALLOWED_ORIGINS", "").split(",") if o.strip()]
+    out = []
+    for origin in [*flags, *env]:
+        try:
+            out.append(normalize_origin(origin))
+        except ValueError as exc:
+            raise CliError(f"--allow-origin: {exc}") from None
+    return tuple(out)
+
+
+def _warn_if_exposed(host: str, port: int) -> None:
+    from console.ui.origin import is_loopback
+
+    if is_loopback(host):
+        return
+    print(
+        f"warning: --host {host} is not a loopback address. The viewer has no sign-in: anyone who can reach "
+        f"port {port} with a websocket client can drive the robot (browser pages from other origins are "
+        f"refused). Put it behind a proxy that authenticates, or keep it on 127.0.0.1.",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--{role}: {exc}") from None
         if role == "master" and url.scheme == "itp":
             _check_udp_free(url.host, url.port, f"--master {url}")
+    origins = _allowed_origins(args.allow_origin)
     settings = Settings(
+        allowed_origins=origins,
         host=args.host,
         viewer_port=args.port,
         api_port=args.api_port,
@@ -104,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    _warn_if_exposed(args.host, args.port)
     try:
         console.start()
     except OSError as exc:

@@ -53,7 +53,9 @@ def serve():
             if time.monotonic() > deadline:
                 pytest.fail(f"serve did not answer on {base} within {START_TIMEOUT_S:g} s")
             time.sleep(0.2)
-        yield httpx.Client(base_url=base, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=5.0)
+        client = httpx.Client(base_url=base, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=5.0)
+        client.viewer_port = port
+        yield client
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -89,3 +91,21 @@ def test_a_script_sets_delay_drives_the_master_and_reads_state(serve):
 def test_landing_page_links_the_3d_console(serve):
     page = httpx.get(f"{base(serve)}/").text
     assert "/docs" in page and "3D console" in page
+
+
+def test_a_page_from_another_origin_cannot_open_the_viewer(serve):
+    """A web page open in the operator's browser must not reach the robot through the viewer's websocket."""
+    import viser
+    import websockets.exceptions
+    import websockets.sync.client
+
+    url = f"ws://127.0.0.1:{serve.viewer_port}"
+    sub = [f"viser-v{viser.__version__}"]
+    before = serve.get("/api/config").json()
+    with pytest.raises(websockets.exceptions.InvalidStatus) as info:
+        websockets.sync.client.connect(url, origin="http://evil.example", subprotocols=sub, proxy=None)
+    assert info.value.response.status_code == 403
+    own = f"http://127.0.0.1:{serve.viewer_port}"
+    with websockets.sync.client.connect(url, origin=own, subprotocols=sub, proxy=None) as ws:
+        assert ws.subprotocol == sub[0]  # the console's own page still connects
+    assert serve.get("/api/config").json() == before

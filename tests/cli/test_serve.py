@@ -106,3 +106,18 @@ def test_the_session_is_recorded_and_listed_over_rest(tmp_path):
             proc.kill()
     assert "Recording:" in out and str(tmp_path) in out
     assert list(tmp_path.glob("*.mcap"))
+
+
+def test_a_non_loopback_host_is_warned_about(capsys):
+    from console.cli.serve import _allowed_origins, _warn_if_exposed
+
+    _warn_if_exposed("127.0.0.1", 8080)
+    assert capsys.readouterr().err == ""
+    _warn_if_exposed("0.0.0.0", 8080)
+    err = capsys.readouterr().err
+    assert "warning" in err and "no sign-in" in err and "8080" in err
+    assert _allowed_origins(["HTTPS://Lab.Example:8443/"]) == ("https://lab.example:8443",)
+    from console.cli import CliError
+
+    with pytest.raises(CliError, match="allow-origin"):
+        _allowed_origins(["lab.example"])
