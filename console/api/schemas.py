@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from console.config import SLAVE_FORCE_LIMIT_N
 from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES
 from console.sim.snapshot import MODES
 
@@ -52,8 +53,22 @@ class DelayPatch(Incoming):
 
 class SafetyPatch(Incoming):
     enabled: bool | None = Field(None, description="Force-bounding safety layer on or off.")
-    f_min_n: float | None = ranged("f_min_n", "Force below which motion is never restricted")
-    f_max_n: float | None = ranged("f_max_n", "Force bound the safety layer enforces")
+    f_min_n: float | None = ranged(
+        "f_min_n", "Least contact force the safety layer keeps once in contact (0: it keeps none)"
+    )
+    f_max_n: float | None = ranged(
+        "f_max_n", "Force bound the safety layer enforces, at most the slave's force limit tau_max_n"
+    )
+
+    @field_validator("f_min_n", "f_max_n", mode="before")
+    @classmethod
+    def _within_the_actuator(cls, value: Any) -> Any:
+        """Named for what it is: a bound the slave's actuators cannot enforce (before the range check)."""
+        if isinstance(value, int | float) and not isinstance(value, bool) and value > SLAVE_FORCE_LIMIT_N:
+            raise ValueError(
+                f"{value:g} N exceeds the slave's force limit (tau_max_n = {SLAVE_FORCE_LIMIT_N:g} N)"
+            )
+        return value
 
 
 class TissuePatch(Incoming):
@@ -203,11 +218,19 @@ class LoopPublic(Outgoing):
     cpu: int | None = Field(None, description="The CPU the loop process is pinned to (null: not pinned).")
 
 
+class FaultPublic(Outgoing):
+    time_s: float
+    error: str
+
+
 class StatePublic(Outgoing):
     """The loop's latest snapshot (published at 100 Hz)."""
 
     time_s: float
     mode: str = Field(description=f"Operating state: one of {', '.join(MODES)}.")
+    fault: FaultPublic | None = Field(
+        None, description="Set when a tick raised: the robot holds (mode estop) until POST /api/reset."
+    )
     controller: str
     delay_ms: DelayPublic
     config: ConfigPublic
@@ -254,7 +277,10 @@ class ResetRequest(Incoming):
 class CommandAck(Outgoing):
     accepted: Literal[True] = True
     command: str
-    mode: str = Field(description="Operating state in the latest snapshot (may predate the command).")
+    mode: str = Field(
+        description="Operating state after the command where the loop says (e-stop, reset), else in the "
+        "latest snapshot (which may predate the command)."
+    )
     time_s: float = Field(description="Loop time of that snapshot (s).")
 
 
@@ -308,9 +334,12 @@ class TasksPublic(Outgoing):
 
 # -- misc ----------------------------------------------------------------------------------------------
 class HealthPublic(Outgoing):
-    status: Literal["ok"] = "ok"
+    status: Literal["ok", "fault", "down"] = Field(
+        "ok", description="ok; fault: a tick raised and the robot holds until a reset; down: no loop."
+    )
     version: str
     loop_alive: bool
+    fault: str | None = Field(None, description="What raised, when status is fault.")
 
 
 class Message(Outgoing):

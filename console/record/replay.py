@@ -85,6 +85,7 @@ class ReplaySource:
         return {
             "time_s": float(row[0]),
             "mode": mode,
+            "fault": None,  # a recording keeps the fault as its event
             "controller": config.get("controller", ""),
             "delay_ms": {"forward": delay.get("forward", 0), "backward": delay.get("backward", 0)},
             "config": config,

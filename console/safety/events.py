@@ -29,6 +29,7 @@ KINDS = (
     "estop_reset",
     "reset_refused",
     "force_bound",
+    "fault",  # a tick of the loop raised: the robot holds until a reset
 )
 
 #: Events the console keeps by default (about a minute of a busy session).

@@ -75,7 +75,8 @@ class SafetyParams:
     substeps: int = 20
     #: Tighten the boundary by the worst case over one sample; False is the plain zero-order-hold law.
     sampled: bool = True
-    #: Enforce the ``F_min`` part once in contact (False: bound the force from above only).
+    #: Enforce the ``F_min`` part once in contact (False: bound the force from above only). ``f_min_n = 0``
+    #: switches it off too (see :attr:`keeps_contact`).
     maintain_contact: bool = True
     enabled: bool = True
 
@@ -96,6 +97,14 @@ class SafetyParams:
             raise ValueError(f"smoothing_m_s must be >= 0, got {self.smoothing_m_s}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ValueError(f"substeps must be a positive integer, got {self.substeps}")
+
+    @property
+    def keeps_contact(self) -> bool | np.ndarray:
+        """Whether the ``F_min`` part acts once in contact. ``f_min_n = 0`` asks for no least force, so it
+        does not: taken literally, "keep at least 0 N" would still forbid breaking contact, and since a
+        contact force of 0 N is also free space, the latch would close there and push the tool into the
+        tissue at ``tau_m`` whenever it retracts."""
+        return bool(self.maintain_contact) and np.asarray(self.f_min_n) > 0.0  # per item for array params
 
     def check_dt(self, dt_s: float) -> None:
         """The box bound needs ``k_max h^2 / m < 1`` (a sample well below the contact period)."""
@@ -123,7 +132,7 @@ def switching_law(p: SafetyParams, in_contact, f_n, v_m_s, tau_cmd_n) -> np.ndar
     """
     tm = p.tau_max_n
     tau = np.clip(tau_cmd_n, -tm, tm)
-    low = np.asarray(in_contact) & p.maintain_contact & (lower_margin_n(p, f_n, v_m_s) <= 0.0)
+    low = np.asarray(in_contact) & p.keeps_contact & (lower_margin_n(p, f_n, v_m_s) <= 0.0)
     tau = np.where(low, tm, tau)
     return np.where(upper_margin_n(p, f_n, v_m_s) >= 0.0, -tm, tau)
 
@@ -218,11 +227,12 @@ def step(
     finite_cmd = np.isfinite(cmd)
     tau_cmd = np.minimum(np.maximum(np.where(finite_cmd, cmd, 0.0), -tm), tm)
 
-    contact = (state.in_contact | (f >= p.f_min_n)) & ~np.asarray(release, dtype=bool)
+    # Contact is a measured force of at least F_min, and above zero: 0 N is also free space.
+    contact = (state.in_contact | ((f >= p.f_min_n) & (f > 0.0))) & ~np.asarray(release, dtype=bool)
     tau = _smooth(p, contact, f, v, tau_cmd) if p.smoothing_m_s > 0.0 else tau_cmd
     if p.sampled:
         tau_lo, tau_hi = admissible_force_range(p, f, v, dt_s)
-        tau_lo = np.where(contact & p.maintain_contact, tau_lo, -tm)
+        tau_lo = np.where(contact & p.keeps_contact, tau_lo, -tm)
         tau = np.minimum(np.maximum(tau, tau_lo), tau_hi)
     else:
         tau = switching_law(p, contact, f, v, tau)
@@ -249,7 +259,7 @@ _last_constants: tuple = (None, None, None)
 
 
 def _constants(p: SafetyParams, dt_s: float) -> tuple:
-    """``(h, m, tm, k h, 2 k h, 1 - k h^2 / m, k m, (tm + F_max)^2, (tm - F_min)^2, F_min, maintain_contact,
+    """``(h, m, tm, k h, 2 k h, 1 - k h^2 / m, k m, (tm + F_max)^2, (tm - F_min)^2, F_min, keeps_contact,
     intervention tolerance, float path, dt valid)``: each computed by the operations (and in the order) of
     :func:`admissible_force_range`, so the same numbers."""
     global _last_constants
@@ -265,10 +275,10 @@ def _constants(p: SafetyParams, dt_s: float) -> tuple:
     values = (h, m, tm, kh, 2.0 * k * h, 1.0 - kh * h / m, k * m, (tm + p.f_max_n) ** 2,
               (tm - p.f_min_n) ** 2, p.f_min_n)  # fmt: skip
     try:
-        c = (*map(float, values), bool(p.maintain_contact), float(_INTERVENTION_TOL * tm),
+        c = (*map(float, values), bool(p.keeps_contact), float(_INTERVENTION_TOL * tm),
              bool(p.enabled and _has_float_path(p)), bool(dt_valid))  # fmt: skip
     except (TypeError, ValueError):  # array-valued parameters (a sweep): the array law only
-        c = (*values, p.maintain_contact, _INTERVENTION_TOL * tm, False, False)
+        c = (*values, p.keeps_contact, _INTERVENTION_TOL * tm, False, False)
     _last_constants = (p, dt_s, c)
     return c
 
@@ -330,7 +340,7 @@ def _step_floats(c: tuple, in_contact: bool, v: float, f: float, cmd: float, rel
         v = f = 0.0
     finite_cmd = math.isfinite(cmd)
     tau_cmd = min(max(cmd if finite_cmd else 0.0, -tm), tm)
-    contact = (in_contact or f >= f_min) and not release
+    contact = (in_contact or (f >= f_min and f > 0.0)) and not release
     tau_lo, tau_hi = _range_floats(c, f, v)
     if not (contact and maintain_contact):
         tau_lo = -tm

@@ -41,21 +41,27 @@ def run_experiment(
     duration_s: float | None = None,
     progress: Callable[[float], None] | None = None,
     safety: bool = True,
+    config_patch: dict | None = None,
 ) -> dict:
-    """Run ``task`` and return its metrics (JSON-ready). Raises ValueError for bad arguments."""
+    """Run ``task`` and return its metrics (JSON-ready). Raises ValueError for bad arguments.
+
+    ``config_patch``: more of the live config, as ``PATCH /api/config`` takes it (e.g. the safety bounds),
+    applied after the controller, delay and gains."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
     if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 120.0):
         raise ValueError("duration_s must be in (0, 120] s")
     if controller is None and task in ("approach", "contact-sine"):
         return _report_scenario(task, seed, duration_s, progress)
-    config = _config(controller, delay_ms, gains or {}, safety)
+    config = _config(controller, delay_ms, gains or {}, safety, config_patch)
     world = World(WorldParams(seed=seed), config)
     duration = duration_s or DURATION_S[task]
     return _run_world(world, task, duration, progress)
 
 
-def _config(controller: str | None, delay_ms: float, gains: dict, safety: bool) -> LiveConfig:
+def _config(
+    controller: str | None, delay_ms: float, gains: dict, safety: bool, more: dict | None = None
+) -> LiveConfig:
     base = default_config()
     patch: dict = {"delay_ms": {"forward": delay_ms, "backward": delay_ms}, "safety": {"enabled": safety}}
     if controller is not None:
@@ -63,7 +69,8 @@ def _config(controller: str | None, delay_ms: float, gains: dict, safety: bool) 
     if gains:
         patch["gains"] = gains
     try:
-        return apply_patch(base, patch)
+        config = apply_patch(base, patch)
+        return apply_patch(config, more) if more else config
     except ValueError as exc:
         raise ValueError(str(exc)) from None
 

@@ -12,14 +12,17 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-#: Ranges of the scalar fields: (min, max, unit). Delays: 0-2000 ms per direction.
+from console.config import SLAVE_FORCE_LIMIT_N
+
+#: Ranges of the scalar fields: (min, max, unit). Delays: 0-2000 ms per direction. The force bound goes up
+#: to the slave's force limit, ``f_min_n = 0`` switches the bound's contact keeping off.
 RANGES: dict[str, tuple[float, float, str]] = {
     "delay_ms": (0.0, 2000.0, "ms"),
     "jitter_ms": (0.0, 200.0, "ms"),
     "loss": (0.0, 0.5, "fraction of packets"),
     "scale": (0.01, 10.0, "slave motion per master motion"),
-    "f_min_n": (0.0, 20.0, "N"),
-    "f_max_n": (0.1, 200.0, "N"),
+    "f_min_n": (0.0, SLAVE_FORCE_LIMIT_N, "N"),
+    "f_max_n": (0.1, SLAVE_FORCE_LIMIT_N, "N"),
     "stiffness_n_per_m": (10.0, 1e5, "N/m"),
 }
 
@@ -205,7 +208,11 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
             safety = replace(safety, enabled=_bool("safety.enabled", s["enabled"]))
         for key in ("f_min_n", "f_max_n"):
             if key in s:
-                safety = replace(safety, **{key: _number(f"safety.{key}", s[key], key)})
+                x = _number(f"safety.{key}", s[key])
+                if x > SLAVE_FORCE_LIMIT_N:
+                    raise ConfigError(f"safety.{key}", f"{x:g} N exceeds the slave's force limit "
+                                      f"(tau_max_n = {SLAVE_FORCE_LIMIT_N:g} N)")  # fmt: skip
+                safety = replace(safety, **{key: _number(f"safety.{key}", x, key)})
         if safety.f_min_n >= safety.f_max_n:
             raise ConfigError("safety.f_min_n", f"must be below f_max_n ({safety.f_max_n:g} N)")
         new = replace(new, safety=safety)

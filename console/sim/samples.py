@@ -71,6 +71,10 @@ class SampleBuffer:
         self.n += 1
         return r
 
+    def discard_row(self) -> None:
+        """Take back the row :meth:`row` handed out last (it could not be filled)."""
+        self.n = max(self.n - 1, 0)
+
     def drain(self) -> np.ndarray | None:
         if self.n == 0:
             return None

@@ -68,9 +68,15 @@ class LoopJson(TypedDict):
     ]  # the CPU the loop process is pinned to (None: not pinned): set by the runner
 
 
+class FaultJson(TypedDict):
+    time_s: float  # when the tick raised
+    error: str  # what raised
+
+
 class Snapshot(TypedDict):
     time_s: float
     mode: str
+    fault: FaultJson | None  # set while the world holds after a tick raised (until a reset)
     controller: str
     delay_ms: dict  # {"forward": int, "backward": int}
     config: dict  # LiveConfig.to_json()

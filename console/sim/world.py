@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from console.config import SLAVE_FORCE_LIMIT_N
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import hybrid as hybrid_mod
@@ -70,7 +71,7 @@ class WorldParams:
     slave_mass_kg: float = 0.5
     slave_damping_n_s_per_m: float = 5.0
     #: Force the slave can apply at the tip (the force-bounding layer's tau_m).
-    slave_force_limit_n: float = 20.0
+    slave_force_limit_n: float = SLAVE_FORCE_LIMIT_N
     #: Stiffness range the force-bounding layer is robust to (the tissue's true stiffness is unknown to it).
     safety_k_min_n_per_m: float = 100.0
     safety_k_max_n_per_m: float = 1e4
@@ -113,6 +114,9 @@ class World:
         #: Live-config changes and events since the last drain (recordings keep them beside the rows).
         self._changes: list[dict] = []
         self._events_drained = 0
+        #: Set when a tick raised (see :meth:`fault`): the world holds until a reset, every face reports it.
+        self.fault_info: dict | None = None
+        self._last_snapshot: dict | None = None
         self._home()
 
     # construction -------------------------------------------------------------------------------------
@@ -223,8 +227,8 @@ class World:
             self._safety_cache = (key, self._build_safety_params())
         return self._safety_cache[1]
 
-    def _build_safety_params(self) -> SafetyParams:
-        s = self.config.safety
+    def _build_safety_params(self, config: LiveConfig | None = None) -> SafetyParams:
+        s = (config or self.config).safety
         p = self.params
         return SafetyParams(
             m_kg=p.slave_mass_kg, tau_max_n=p.slave_force_limit_n, k_min_n_per_m=p.safety_k_min_n_per_m,
@@ -352,6 +356,9 @@ class World:
     # the tick -----------------------------------------------------------------------------------------
     def step(self) -> None:
         if not self.config.running:
+            return
+        if self.fault_info is not None:
+            self._hold_faulted()
             return
         p = self.params
         dt = p.dt_s
@@ -586,7 +593,22 @@ class World:
             self.gripper_cmd = float(gripper)
 
     def fault(self, exc: Exception, latch: bool = True) -> None:
+        """A tick (``latch``) or a fire-and-forget command raised: log it; a tick's fault latches the
+        e-stop and holds the world (:meth:`_hold_faulted`) until a reset clears it."""
         world_commands.fault(self, exc, latch)
+
+    def _hold_faulted(self) -> None:
+        """A tick after a fault: nothing is stepped that raised, the robot holds where it stopped (a
+        simulated arm stands still; a linked device gets no commands, so its own watchdog holds it) and time
+        goes on, so snapshots and the record show the fault instead of stopping."""
+        self.mode = "estop"
+        self.f_m = self.f_handle = np.zeros(3)
+        self.t_s += self.params.dt_s
+        self.tick += 1
+        try:
+            record_row(self, self.samples.row())
+        except Exception:  # a world too broken to record: the fault event says why
+            self.samples.discard_row()
 
     def _measured_now(self) -> monitor_mod.Measured:
         s = self.slave
@@ -595,9 +617,18 @@ class World:
 
     # reading ------------------------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        from console.sim.world_snapshot import build_snapshot
+        """The latest state for every reader; a world whose state cannot be read faults, and readers then
+        get the last good snapshot marked with the fault, never nothing."""
+        from console.sim.world_snapshot import build_snapshot, faulted_snapshot
 
-        return build_snapshot(self)
+        try:
+            snap = build_snapshot(self)
+        except Exception as exc:
+            if self.fault_info is None:
+                self.fault(exc)
+            return faulted_snapshot(self, self._last_snapshot)
+        self._last_snapshot = snap
+        return snap
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:

@@ -16,7 +16,7 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
 from console.sim import commands as cmd
-from console.sim.liveconfig import apply_patch
+from console.sim.liveconfig import ConfigError, apply_patch
 from console.teleop import channel as chan
 
 #: Master target positions farther than this from the base are refused (the device's reach).
@@ -43,8 +43,11 @@ def handle(w, command):
     if isinstance(command, cmd.Reset):
         return _reset(w, command.home)
     if isinstance(command, cmd.Enable):
-        if w.mode == "estop":
+        if w.mode == "estop" or w.fault_info is not None:
             raise ValueError("the e-stop is latched: reset it first")
+        if w.link_health()["status"] != "ok":
+            # Not remembered for later: resuming takes an Enable once the device answers again.
+            raise ValueError("the device link is lost: Enable once it is back")
         w.holding = False
         w._realign()
         return {"mode": w.mode}
@@ -99,6 +102,8 @@ def _set_target(w, c: cmd.SetMasterTarget) -> dict:
 
 
 def _reset(w, home: bool) -> dict:
+    if w.fault_info is not None:
+        return _reset_fault(w)
     faults = monitor_mod.measured_faults(w.monitor_limits, w._measured_now())
     if w.mode == "estop" and faults:
         raise ValueError(f"reset refused while {', '.join(sorted(faults))} persists")
@@ -114,9 +119,40 @@ def _reset(w, home: bool) -> dict:
     return {"mode": "following"}
 
 
+def _check_bound(w, config) -> None:
+    """The force bound this world can enforce with ``config``, or ConfigError (this world's slave may be
+    weaker than the range's limit): a bound the tick would refuse is refused here, where nothing changed."""
+    try:
+        params = w._build_safety_params(config)
+        params.check_dt(w.params.dt_s)
+    except ValueError as exc:
+        field = "safety.f_max_n" if "f_max_n" in str(exc) else "safety.f_min_n"
+        raise ConfigError(field, str(exc)) from None
+
+
+def _reset_fault(w) -> dict:
+    """Out of a tick fault: the whole world goes home (its state when the tick raised is not to be
+    trusted), with the config in force. If the home state itself cannot be built the fault stays."""
+    config = w.config
+    error = w.fault_info
+    try:
+        w._home()
+    except Exception as exc:
+        w.fault_info = error
+        w.mode = "estop"
+        raise ValueError(f"reset refused: the world cannot be rebuilt ({type(exc).__name__}: {exc})") from exc
+    w.config = config
+    w.fault_info = None
+    w.estop_requested = False  # an e-stop pressed while held: this reset is what clears it
+    w._log(Event(w.t_s, "estop_reset", "reset after a fault: the robot is home", {"home": True}, "info"))
+    return {"mode": w.mode}
+
+
 def _patch(w, patch) -> dict:
     old = w.config
     new = apply_patch(old, patch)  # raises ConfigError: nothing changes
+    if new.safety != old.safety:
+        _check_bound(w, new)
     w.config = new
     w._changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
     if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
@@ -139,6 +175,19 @@ def _patch(w, patch) -> dict:
 def fault(w, exc: Exception, latch: bool = True) -> None:
     kind = "estop" if latch else "non_finite_command"
     sev = "critical" if latch else "error"
-    w._log(Event(w.t_s, kind, f"{type(exc).__name__}: {exc}"[:300], {}, sev))
-    if latch:
-        w.estop_requested = True
+    text = f"{type(exc).__name__}: {exc}"[:300]
+    if not latch:
+        w._log(Event(w.t_s, kind, text, {}, sev))
+        return
+    w.estop_requested = True
+    if w.fault_info is not None:
+        return  # already holding: one event per fault, not one per tick
+    w.fault_info = {"time_s": float(w.t_s), "error": text}
+    w._log(Event(w.t_s, "fault", f"the loop faulted and holds the robot until a reset: {text}"[:300],
+                 {}, "critical"))  # fmt: skip
+    w.mode = "estop"
+    w.holding = True
+    try:
+        w._freeze()
+    except Exception:  # the mapping itself may be what broke; the hold does not depend on it
+        pass

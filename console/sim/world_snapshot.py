@@ -35,9 +35,11 @@ def tissue_json(w) -> dict:
 
 
 def _safety_params_json(w) -> dict:
-    p = w._safety_params()
-    return {"m_kg": p.m_kg, "tau_max_n": p.tau_max_n, "k_min_n_per_m": p.k_min_n_per_m,
-            "k_max_n_per_m": p.k_max_n_per_m}  # fmt: skip
+    """The force bound's plant parameters, read from the world's own (building the law's parameters may
+    refuse a config, and the snapshot must still be readable then)."""
+    p = w.params
+    return {"m_kg": p.slave_mass_kg, "tau_max_n": p.slave_force_limit_n,
+            "k_min_n_per_m": p.safety_k_min_n_per_m, "k_max_n_per_m": p.safety_k_max_n_per_m}  # fmt: skip
 
 
 def _list(a) -> list[float]:
@@ -57,6 +59,7 @@ def build_snapshot(w) -> dict:
     return {
         "time_s": float(w.t_s),
         "mode": w.mode if c.running else "paused",
+        "fault": dict(w.fault_info) if w.fault_info is not None else None,
         "controller": c.controller,
         "delay_ms": {"forward": c.delay_forward_ms, "backward": c.delay_backward_ms},
         "config": c.to_json(),
@@ -101,6 +104,23 @@ def build_snapshot(w) -> dict:
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},
     }
+
+
+def faulted_snapshot(w, last: dict | None) -> dict:
+    """What readers get when the world's state cannot be read: the last good snapshot, marked with the
+    fault, the e-stop, the time and the events (a fault before any snapshot: the fields that can be read)."""
+    snap = dict(last) if last is not None else {}
+    snap["time_s"] = float(w.t_s)
+    snap["mode"] = "estop"
+    snap["fault"] = dict(w.fault_info) if w.fault_info is not None else {"time_s": float(w.t_s), "error": "?"}
+    safety = dict(snap.get("safety", {}))
+    safety["events"] = [e.to_json() for e in w.events.latest(SNAPSHOT_EVENTS)]
+    safety["events_total"] = w.events.total
+    snap["safety"] = safety
+    loop = dict(snap.get("loop", {}))
+    loop["ticks"] = w.tick
+    snap["loop"] = loop
+    return snap
 
 
 def record_row(w, r: np.ndarray) -> None:

@@ -40,10 +40,16 @@ def status_markdown(snap: dict) -> str:
     f_env = float(np.linalg.norm(snap["forces"]["environment_n"]))
     f_fb = float(np.linalg.norm(snap["forces"]["feedback_n"]))
     link = snap["link"]
+    fault = snap.get("fault")
     lines = [
         f"**{MODE_BADGE.get(snap['mode'], snap['mode'])}** · {snap['controller']} · "
         f"t = {snap['time_s']:.1f} s",
         "",
+        *(
+            [f"**FAULT: the loop stopped the robot ({fault['error']}). Reset to go on.**", ""]
+            if fault
+            else []
+        ),
         "| | |",
         "|---|---|",
         f"| loop | {loop['rate_hz']:.1f} Hz, step p99 {loop['step_p99_ms']:.2f} ms |",

@@ -17,7 +17,7 @@ from console.sim.snapshot import MODES, Snapshot, check_snapshot
 def test_health_reports_ok_and_version(anon):
     r = anon.get("/api/health")
     assert r.status_code == 200
-    assert r.json() == {"status": "ok", "version": __version__, "loop_alive": True}
+    assert r.json() == {"status": "ok", "version": __version__, "loop_alive": True, "fault": None}
 
 
 def test_state_has_every_documented_field(client):

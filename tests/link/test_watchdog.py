@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from console.sim import commands as cmd
-from console.sim.client import DEFAULT_WORLD, LoopClient
+from console.sim.client import DEFAULT_WORLD, LoopClient, LoopError
 from tests.link.peers import Emulator, udp_port
 
 #: The watchdog is 30 ms; the contract is that the loop notices within 50 ms.
@@ -103,6 +103,8 @@ def test_kill_trips_the_watchdog_and_reenable_resumes_without_a_jump(rig):
     trip_ms = (lost["link"]["slave"]["lost_since_ns"] - t_kill_ns) * 1e-6
     assert 0.0 < trip_ms <= TRIP_WITHIN_MS, trip_ms  # after the kill (the link was up), within 50 ms
     assert any(e["kind"] == "watchdog" for e in lost["safety"]["events"])
+    with pytest.raises(LoopError, match="link is lost"):  # refused, not remembered for later
+        loop.call(cmd.Enable())
 
     _target(loop, p + np.array([0.02, 0.0, 0.0]))  # the operator's hand moves while the link is down
     time.sleep(0.2)

@@ -57,3 +57,20 @@ class CounterWorld:
 
     def fault(self, exc: Exception, latch: bool = True) -> None:
         self.faults.append(f"{type(exc).__name__}: {exc}")
+
+
+def faulty_world(**kwargs):
+    """The real :class:`~console.sim.world.World` whose ticks raise from 0.2 s on, once per life of the
+    process (a reset brings back a healthy world): the runner's fault path end to end."""
+    from console.sim.world import World
+
+    class FaultyWorld(World):
+        faults_left = 1
+
+        def step(self):
+            if self.t_s >= 0.2 and FaultyWorld.faults_left > 0 and self.fault_info is None:
+                FaultyWorld.faults_left -= 1
+                raise ValueError("f_max_n (25.0) exceeds the actuator's tau_max_n (20.0)")
+            super().step()
+
+    return FaultyWorld(**kwargs)

@@ -64,3 +64,12 @@ def test_link_round_trip_and_loss_are_plotted_for_a_linked_device():
     assert plots._link_stats(link) == (0.15, 0.4, 1.0)
     sim = plots._link_stats({"status": "ok", "kind": "sim"})
     assert all(v != v for v in sim)  # NaN: nothing to plot for in-process devices
+
+
+def test_status_says_when_the_loop_faulted(loop):
+    snap = loop.run(5)
+    snap["loop"] = {"rate_hz": 1000.0, "step_p99_ms": 1.0, "compute_p99_ms": 0.2, "overruns": 0, "ticks": 5}
+    assert "FAULT" not in status_markdown(snap)
+    snap.update(mode="estop", fault={"time_s": 1.0, "error": "ValueError: boom"})
+    text = status_markdown(snap)
+    assert "E-STOP" in text and "FAULT" in text and "ValueError: boom" in text and "Reset" in text

@@ -1,7 +1,8 @@
 """Commands to the loop: master target, clutch, e-stop, reset, enable.
 
 Each waits for the loop to take the command (so a refusal is an error, not silence) and answers with the
-mode of the latest snapshot; that snapshot may predate the command by up to one publish period.
+mode the loop gave in its answer (the mode after the command: e-stop, reset) or, where it gave none, the
+mode of the latest snapshot, which may predate the command by up to one publish period.
 """
 
 from typing import Annotated
@@ -23,9 +24,10 @@ _REFUSED = {
 
 
 async def _run(loop, command, name: str) -> CommandAck:
-    await ask_async(loop, command)
+    answer = await ask_async(loop, command)
     snap = latest_snapshot(loop)
-    return CommandAck(command=name, mode=snap["mode"], time_s=snap["time_s"])
+    mode = answer.get("mode") if isinstance(answer, dict) else None
+    return CommandAck(command=name, mode=mode or snap["mode"], time_s=snap["time_s"])
 
 
 @router.post("/master/target", response_model=CommandAck, responses=_REFUSED, summary="Move the master")
