@@ -100,7 +100,7 @@ if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
 
 #: A kernel the loop's world compiles when it is built, last among them: its index file in the cache says
 #: the tick's kernels were compiled for these sources (and this Python).
-_PROBE = "slave_kernel.step-*.nbi"
+_PROBE = "orientation._tool_rotation_floats-*.nbi"
 
 
 def cache_is_warm(directory: str | os.PathLike | None = None) -> bool:

@@ -36,13 +36,12 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import command_kernel, master_kernel, world_commands, world_move
+from console.sim import master_kernel, world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.samples import SampleBuffer, quat_wxyz
 from console.sim.slave_arm import SlaveArm
-from console.sim.world_move import RELEASE_MARGIN_M, compiled_move
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -60,8 +59,9 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _R_MASTER_FULCRUM = np.ascontiguousarray(R_FULCRUM_MASTER.T)
 _EYE4 = np.eye(4)
-#: ``_move_slave``'s default: no compiled call was tried for this tick.
-_UNTRIED = object()
+#: The mapped master this far outside the tissue ends the safety layer's contact phase
+#: (:meth:`World._operator_leaves`).
+RELEASE_MARGIN_M = 0.002
 
 
 @dataclass(frozen=True)
@@ -147,10 +147,6 @@ class World:
         self.energy_j = 0.0
         self.safety_state = SafetyState.initial(())
         self.safety_active = False
-        # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact;
-        # the tool orientation's, not in the first tick.
-        hybrid_mod.step_floats(self._safety_params(), False, 0.0, 0.0, 0.0, p.dt_s)
-        tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
         self.mode = "following"
@@ -161,7 +157,11 @@ class World:
         self._last_arrival_s = 0.0
         # The first packet arrives after the forward delay: that wait is not a lost link.
         self._grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
-        world_move.warm_up(self)  # the compiled slave side, now rather than in the first tick
+        # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact;
+        # the tool orientation's, not in the first tick. The tool orientation's comes last: its entry in the
+        # cache is what console._jit.cache_is_warm looks for.
+        hybrid_mod.step_floats(self._safety_params(), False, 0.0, 0.0, 0.0, p.dt_s)
+        tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
 
     def _make_device(self, role: str, T_home=None):
         """The in-process models, or a device behind a link: the loop sees the same interface either way.
@@ -392,21 +392,19 @@ class World:
         self.f_s = f_s
         g = row[4]
         gripper = (0.0 if g < 0.0 else 1.0 if g > 1.0 else g) * p.gripper_max_m
-        # Almost every tick, the rest of the slave's side is one compiled call (console.sim.world_move).
-        if not world_move.slave_side(self, f_s, mode_hold, row, gripper, fresh_time):
-            self.f_applied, self.safety_active = self._bound_force(f_s)
-            lim = p.slave_force_limit_n
-            f_total = [
-                (-lim if f < -lim else lim if f > lim else f) + ft  # np.clip: NaN passes
-                for f, ft in zip(self.f_applied.tolist(), self.f_tissue.tolist(), strict=True)
-            ]
-            x_new, v_new = mass_damper_zoh_floats(
-                self.x_s.tolist(), self.v_s.tolist(), f_total, p.slave_mass_kg, p.slave_damping_n_s_per_m, dt
-            )
-            x_new, v_new = np.array(x_new), np.array(v_new)
-            R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
-            self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
-            self._touch()
+        self.f_applied, self.safety_active = self._bound_force(f_s)
+        lim = p.slave_force_limit_n
+        f_total = [
+            (-lim if f < -lim else lim if f > lim else f) + ft  # np.clip: NaN passes
+            for f, ft in zip(self.f_applied.tolist(), self.f_tissue.tolist(), strict=True)
+        ]
+        x_new, v_new = mass_damper_zoh_floats(
+            self.x_s.tolist(), self.v_s.tolist(), f_total, p.slave_mass_kg, p.slave_damping_n_s_per_m, dt
+        )
+        x_new, v_new = np.array(x_new), np.array(v_new)
+        R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
+        self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
+        self._touch()
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
         back = self._back
         back[:3] = out_s
@@ -495,21 +493,12 @@ class World:
         gap = tissue_mod.gap_m(self.surface, x_m)
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M
 
-    def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s, done=_UNTRIED) -> None:
-        """The slave toward the command; ``done``: what a compiled call made of this tick already (see
-        console.sim.world_move), none tried by default."""
-        if done is _UNTRIED:
-            done = compiled_move(self, x_new, R_cmd, gripper_m, command_time_s)
-        if done == command_kernel.DONE:
-            self._moved(x_new, v_new, R_cmd)
-            return
-        if done == command_kernel.GATE:
-            limit = None  # solved: the monitor decides below
-        else:
-            T = _EYE4.copy()  # a new pose each tick: the slave keeps it as its setpoint
-            T[:3, :3] = R_cmd
-            T[:3, 3] = x_new
-            limit = self.slave.solve(T, gripper_m)
+    def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
+        """The slave toward the command: inverse kinematics, the safety monitor, the servos."""
+        T = _EYE4.copy()  # a new pose each tick: the slave keeps it as its setpoint
+        T[:3, :3] = R_cmd
+        T[:3, 3] = x_new
+        limit = self.slave.solve(T, gripper_m)
         if limit is not None:
             # Unreachable: the tip stays where it was; the monitor logs the refused command.
             if self.workspace_limit != limit:
@@ -535,13 +524,6 @@ class World:
         self._set_mode(out.mode)
         self.slave.apply(out.setpoint_jp)
         self.slave.step()
-
-    def _moved(self, x_new, v_new, R_cmd) -> None:
-        """The world after a compiled tick took the slave to the command (a quiet monitor: following)."""
-        self.workspace_limit = None
-        self.x_s, self.v_s, self.R_s = x_new, v_new, R_cmd
-        self.estop_requested = self.reset_requested = False
-        self._set_mode("following")
 
     def _set_mode(self, monitor_mode: str) -> None:
         if self._link_lost():

@@ -145,16 +145,9 @@ def record_row(w, r: np.ndarray) -> None:
     vals.append(w.gripper_cmd)
     vals += x_m.tolist()
     vals += w.x_s.tolist()
-    # The orientations' quaternions: the compiled tick's when it left these very poses.
-    known = w.__dict__.get("_record_quats")
-    if known is not None and known[0] is w.R_s and known[2] is T:
-        vals += known[1]
-        vals += T[:3, 3].tolist()
-        vals += known[3]
-    else:
-        vals += quat_wxyz(w.R_s)
-        vals += T[:3, 3].tolist()
-        vals += quat_wxyz(T[:3, :3])
+    vals += quat_wxyz(w.R_s)
+    vals += T[:3, 3].tolist()
+    vals += quat_wxyz(T[:3, :3])
     vals += _floats(w.slave.actuators_measured)
     vals += _floats(w.slave.target)
     vals += w.f_tissue.tolist()

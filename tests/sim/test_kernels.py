@@ -166,7 +166,7 @@ import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
-from console.sim import command_kernel, master_kernel, measure_kernel, orientation, servo_kernel, slave_kernel
+from console.sim import master_kernel, measure_kernel, orientation, servo_kernel
 from console.sim.world import World
 from console.teleop import mapping
 
@@ -174,7 +174,7 @@ def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
         for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
-                  hybrid, monitor_floats, orientation, command_kernel, slave_kernel, mapping)
+                  hybrid, monitor_floats, orientation, mapping)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -200,7 +200,6 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_parallel._inverse_compiled",
                "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
                "console.safety.monitor_floats._steps_compiled",
-               "console.sim.command_kernel.step", "console.sim.slave_kernel.step",
                "console.teleop.mapping._affine_rows")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
@@ -384,7 +383,6 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     float paths, and a moving world stays on the monitor's quiet path."""
     from console.safety import monitor_floats as fl
     from console.safety import multidof
-    from console.sim import command_kernel, world_move
     from console.sim.world import World
     from console.teleop.controllers._base import float_axes
     from console.teleop.messages import MSG_LEN
@@ -398,24 +396,21 @@ def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
     world.set_target(world.master.position_m + np.array([0.02, 0.01, -0.04]))
     for _ in range(300):  # the first few hundred ticks rate-limit the jump to the target: events
         world.step()
-    answers, moves = [], []
-    quiet_tick, take = fl.quiet_tick, world_move._take
+    answers = []
+    quiet_tick = fl.quiet_tick
     monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
-    monkeypatch.setattr(world_move, "_take", lambda *a: moves.append(take(*a)) or moves[-1])
     for _ in range(500):
         world.step()
-    # The compiled tick (console.sim.world_move) or the monitor's quiet path on all but the ticks with
-    # events (measured 18; by identity: 259).
-    assert len(moves) == 500 and len(answers) == moves.count(command_kernel.GATE)
-    assert moves.count(command_kernel.DONE) + sum(a is not None for a in answers) > 475
+    # The monitor's quiet path on all but the ticks with events (measured 18; by identity: 259).
+    assert len(answers) == 500 and sum(a is not None for a in answers) > 475
 
 
 def test_the_cache_says_whether_the_loops_kernels_are_compiled(tmp_path):
     assert not _jit.cache_is_warm(tmp_path)
     (tmp_path / "sim_abc").mkdir()
-    (tmp_path / "sim_abc" / "command_kernel.step-44.py311.nbi").touch()
+    (tmp_path / "sim_abc" / "measure_kernel.step-44.py311.nbi").touch()
     assert not _jit.cache_is_warm(tmp_path)  # another kernel's
-    (tmp_path / "sim_abc" / "slave_kernel.step-76.py311.nbi").touch()
+    (tmp_path / "sim_abc" / "orientation._tool_rotation_floats-76.py311.nbi").touch()
     assert _jit.cache_is_warm(tmp_path)
     assert not _jit.cache_is_warm(tmp_path / "missing")
 
