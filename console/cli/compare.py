@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from console.cli import CliError
+from console.teleop.channel import MAX_DELAY_MS
 
 HELP = """\
 Take the operator's intended motion from a recording (made by `serve`) and run it again, headless, through
@@ -65,8 +66,8 @@ def _delays(text: str) -> list[float]:
             d = float(item)
         except ValueError:
             raise CliError(f"--delay-ms: {item!r} is not a number") from None
-        if not (math.isfinite(d) and 0.0 <= d <= 2000.0):
-            raise CliError(f"--delay-ms: {item} is outside [0, 2000] ms")
+        if not (math.isfinite(d) and 0.0 <= d <= MAX_DELAY_MS):
+            raise CliError(f"--delay-ms: {item} is outside [0, {MAX_DELAY_MS}] ms")
         out.append(d)
     return out
 

@@ -27,6 +27,7 @@ import numpy as np
 from console.record.metrics import row_metrics, trace
 from console.record.reader import Recording
 from console.sim.samples import MODE_CODES, columns
+from console.teleop.channel import MAX_DELAY_MS  # delays a comparison accepts (ms, one way)
 
 #: Config fields a comparison sets itself; recorded changes of these are not replayed.
 RUN_FIELDS = frozenset({"controller", "gains", "tdpa", "delay_ms", "delay_linked", "running", "recording"})
@@ -34,8 +35,6 @@ RUN_FIELDS = frozenset({"controller", "gains", "tdpa", "delay_ms", "delay_linked
 DRAIN_EVERY = 1000
 #: Progress is reported every this many ticks.
 PROGRESS_EVERY = 500
-#: Delays a comparison accepts (ms, one way): the live config's range.
-MAX_DELAY_MS = 2000.0
 _CLUTCHED = MODE_CODES.index("clutched")
 
 

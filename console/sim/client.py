@@ -64,7 +64,11 @@ class LoopClient:
         snapshot_every_ticks: int = SNAPSHOT_EVERY_TICKS,
     ):
         self._factory = factory
-        self._kwargs = kwargs or {}
+        self._kwargs = dict(kwargs or {})
+        if factory == DEFAULT_WORLD:  # one step for the pacing and the physics
+            if self._kwargs.setdefault("dt_s", dt_s) != dt_s:
+                world_dt = self._kwargs["dt_s"]
+                raise ValueError(f"the world's dt_s ({world_dt}) differs from the loop's ({dt_s})")
         self._dt_s = dt_s
         self._every = snapshot_every_ticks
         ctx = mp.get_context("spawn")  # never fork a process that may already run viser's threads

@@ -13,12 +13,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from console.config import SLAVE_FORCE_LIMIT_N
+from console.teleop.channel import MAX_DELAY_MS, MAX_JITTER_MS
 
-#: Ranges of the scalar fields: (min, max, unit). Delays: 0-2000 ms per direction. The force bound goes up
-#: to the slave's force limit, ``f_min_n = 0`` switches the bound's contact keeping off.
+#: Ranges of the scalar fields: (min, max, unit). Delays: 0 to MAX_DELAY_MS per direction. The force bound
+#: goes up to the slave's force limit; ``f_min_n = 0`` switches the bound's contact keeping off.
 RANGES: dict[str, tuple[float, float, str]] = {
-    "delay_ms": (0.0, 2000.0, "ms"),
-    "jitter_ms": (0.0, 200.0, "ms"),
+    "delay_ms": (0.0, float(MAX_DELAY_MS), "ms"),
+    "jitter_ms": (0.0, float(MAX_JITTER_MS), "ms"),
     "loss": (0.0, 0.5, "fraction of packets"),
     "scale": (0.01, 10.0, "slave motion per master motion"),
     "f_min_n": (0.0, SLAVE_FORCE_LIMIT_N, "N"),

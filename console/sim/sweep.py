@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.sim.onedof import OneDofPlant, simulate
+from console.teleop.channel import MAX_DELAY_MS
 
 #: A settled contact force swings less than this fraction of its mean (plus 1 N) at the end of the run.
 STABLE_SWING_FRACTION = 0.2
@@ -74,8 +75,8 @@ def run_sweep(
     ks = np.asarray(stiffness_n_per_m, dtype=float)
     if delays.ndim != 1 or ks.ndim != 1 or not len(delays) or not len(ks):
         raise ValueError("delays and stiffnesses must be non-empty lists")
-    if np.any(delays < 0) or np.any(delays > 2000) or not np.all(np.isfinite(delays)):
-        raise ValueError("delay_ms must be within [0, 2000]")
+    if np.any(delays < 0) or np.any(delays > MAX_DELAY_MS) or not np.all(np.isfinite(delays)):
+        raise ValueError(f"delay_ms must be within [0, {MAX_DELAY_MS}]")
     if np.any(ks <= 0) or not np.all(np.isfinite(ks)):
         raise ValueError("stiffness_n_per_m must be positive")
     if not 0.1 <= duration_s <= 120:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from console.config import SLAVE_FORCE_LIMIT_N
+from console.config import LOOP_DT_S, SLAVE_FORCE_LIMIT_N
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import hybrid as hybrid_mod
@@ -52,8 +52,6 @@ from console.teleop.messages import MSG_LEN, Local, initial_message
 
 #: Tool tip at rest, in the fulcrum frame: 10 cm into the body, tool pointing straight in.
 P_FULCRUM_TIP_HOME = np.array([0.0, 0.0, 0.10])
-#: Largest delay plus jitter the channels are built for (samples at 1 kHz).
-CHANNEL_CAPACITY = 2000 + 200
 #: Shared read-only zeros for the unmeasured slots of the local records (a write would raise, not leak).
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
@@ -66,7 +64,8 @@ RELEASE_MARGIN_M = 0.002
 
 @dataclass(frozen=True)
 class WorldParams:
-    dt_s: float = 1e-3
+    #: The tick; a loop process paces the world at this step (LoopClient hands it the console's).
+    dt_s: float = LOOP_DT_S
     #: The slave's interaction port: the tool tip's apparent mass and damping (Cartesian, per axis).
     slave_mass_kg: float = 0.5
     slave_damping_n_s_per_m: float = 5.0
@@ -240,9 +239,13 @@ class World:
         m_local, s_local = self._master_local(), self._slave_local()
         init_f = np.concatenate([initial_message(m_local), self._orientation_row()[None]], axis=0)
         init_b = np.concatenate([initial_message(s_local), np.zeros((1, MSG_LEN))], axis=0)
-        kw = {"capacity_samples": CHANNEL_CAPACITY, "rng": self.rng, "max_skip": 1}
-        self.ch_fwd = chan.make_channel(init_f, c.delay_forward_ms, **kw)
-        self.ch_bwd = chan.make_channel(init_b, c.delay_backward_ms, **kw)
+        dt = self.params.dt_s
+        # The largest delay plus jitter the config may ask for later, in this world's samples.
+        jitter = round(chan.MAX_JITTER_MS * 1e-3 / dt)
+        capacity = int(chan.delay_samples_from_ms(chan.MAX_DELAY_MS, dt)) + jitter
+        kw = {"capacity_samples": capacity, "rng": self.rng, "max_skip": 1}
+        self.ch_fwd = chan.make_channel(init_f, chan.delay_samples_from_ms(c.delay_forward_ms, dt), **kw)
+        self.ch_bwd = chan.make_channel(init_b, chan.delay_samples_from_ms(c.delay_backward_ms, dt), **kw)
         self._apply_channel_noise()
         self.msg_from_slave = init_b
         self.msg_from_master = init_f

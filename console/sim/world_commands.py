@@ -159,8 +159,8 @@ def _patch(w, patch) -> dict:
         w._switch_controller()
     dt = w.params.dt_s
     if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
-        chan.set_delay(w.ch_fwd, round(new.delay_forward_ms * 1e-3 / dt))
-        chan.set_delay(w.ch_bwd, round(new.delay_backward_ms * 1e-3 / dt))
+        chan.set_delay(w.ch_fwd, chan.delay_samples_from_ms(new.delay_forward_ms, dt))
+        chan.set_delay(w.ch_bwd, chan.delay_samples_from_ms(new.delay_backward_ms, dt))
         grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
         w._grace_until_s = max(w._grace_until_s, w.t_s + grow_s + 2 * dt)
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):

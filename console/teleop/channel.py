@@ -35,6 +35,8 @@ import numpy as np
 
 #: Largest delay the console accepts at its edges, in milliseconds (2 s covers transcontinental links).
 MAX_DELAY_MS = 2000
+#: Largest delay jitter the console accepts at its edges, in milliseconds.
+MAX_JITTER_MS = 200
 #: Extra slots searched below the playback clock for the newest arrived packet: a run of lost packets
 #: longer than this makes the receiver hold until a newer packet arrives, instead of scanning further back.
 LOSS_SCAN_SAMPLES = 8

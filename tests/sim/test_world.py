@@ -7,7 +7,7 @@ from console.sim import commands as cmd
 from console.sim.liveconfig import ConfigError
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.snapshot import check_snapshot
-from console.sim.world import World
+from console.sim.world import World, WorldParams
 
 
 def run(world, n, target_offset=None):
@@ -200,3 +200,17 @@ def test_passivity_layer_switches_on_and_off_on_any_controller(world, name):
     world.handle(cmd.PatchConfig({"tdpa": False}))
     run(world, 100)
     assert world.snapshot()["config"]["tdpa"] is False
+
+
+@pytest.mark.parametrize("dt_s", [1e-3, 0.5e-3])
+def test_the_configured_delay_is_the_delay_in_time_whatever_the_sample_rate(dt_s):
+    """The world converts ms to its own samples once (console.teleop.channel.delay_samples_from_ms): a
+    world at 2 kHz with 10 ms configured delays by 20 samples, from its start and after a change."""
+    from console.sim.liveconfig import apply_patch, default_config
+
+    config = apply_patch(default_config(), {"delay_ms": {"forward": 10, "backward": 10}})
+    w = World(WorldParams(dt_s=dt_s), config)
+    assert int(w.ch_fwd.delay[0]) == int(w.ch_bwd.delay[0]) == round(10e-3 / dt_s)
+    w.handle(cmd.PatchConfig({"delay_ms": {"forward": 30}}))
+    assert int(w.ch_fwd.delay[0]) == round(30e-3 / dt_s)
+    assert w.ch_fwd.capacity >= round(2.2 / dt_s)  # the largest delay plus jitter the config allows
