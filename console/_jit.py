@@ -118,6 +118,16 @@ def kernel(fn):
     return numba.njit(cache=True, nogil=True)(fn)
 
 
+def elementwise(fn):
+    """``fn``, a function of scalars, as a numpy ufunc compiled by numba (``numba.vectorize``): it broadcasts
+    over arrays as numpy's own ufuncs do, and is the same source as the scalar law the kernels call.
+
+    Compiled once per process and argument types (a fraction of a second), not cached on disk: numba files a
+    ufunc's compiled loop under the same key as the :func:`kernel` of the same function, and loading one as
+    the other crashes the interpreter."""
+    return numba.vectorize(nopython=True)(fn)
+
+
 _F64 = np.dtype(np.float64)  # compared by equality: a kernel loaded from the cache makes an equal copy
 
 

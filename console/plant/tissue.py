@@ -42,6 +42,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
+from console._jit import elementwise, kernel
+
 #: A soft-tissue lower bound chosen for sweeps (the report gives only the upper example).
 K_MIN_N_PER_M = 1.0e2
 #: Section 6.2.3's example wall stiffness, k_e = 1e4 N/m, the disturbance's upper bound there.
@@ -73,13 +75,31 @@ class Surface(Protocol):
     def signed_distance(self, p_m: np.ndarray) -> SignedDistance: ...
 
 
+def spring_n(penetration_m: float, penetration_rate_m_per_s: float, k_n_per_m: float, b_n_s_per_m: float):
+    """Eq. (6.4), the one tissue law of the console: ``max(k x + b x', 0)`` for a penetration ``x > 0``,
+    else 0 (the spring only pushes; a NaN force stays NaN, so the monitor sees it).
+
+    A function of floats: the 6-DOF world calls it as it is, the compiled kernels call its compiled form
+    (:data:`spring_compiled`) and arrays (the batched 1-DOF sweeps) its ufunc (:data:`spring_batch`)."""
+    if not penetration_m > 0.0:
+        return 0.0
+    push = k_n_per_m * penetration_m + b_n_s_per_m * penetration_rate_m_per_s
+    return push if push > 0.0 or push != push else 0.0
+
+
+#: :func:`spring_n` compiled, for kernels; and as a ufunc over arrays (broadcasting, any batch shape).
+spring_compiled = kernel(spring_n)
+spring_batch = elementwise(spring_n)
+
+
 def spring_force_n(
     penetration_m: np.ndarray, params: TissueParams, penetration_rate_m_per_s: np.ndarray | float = 0.0
 ) -> np.ndarray:
-    """Eq. (6.4) with optional damping: ``max(k x + b x', 0)`` for ``x > 0``, else 0."""
-    x = np.asarray(penetration_m, dtype=float)
-    push = params.stiffness_n_per_m * x + params.damping_n_s_per_m * np.asarray(penetration_rate_m_per_s)
-    return np.where(x > 0, np.maximum(push, 0.0), 0.0)
+    """Eq. (6.4) with optional damping (:func:`spring_n`) over arrays."""
+    return spring_batch(
+        np.asarray(penetration_m, dtype=float), np.asarray(penetration_rate_m_per_s, dtype=float),
+        np.asarray(params.stiffness_n_per_m, dtype=float), np.asarray(params.damping_n_s_per_m, dtype=float),
+    )  # fmt: skip
 
 
 def wall_force_1dof(
@@ -121,12 +141,10 @@ def contact(
 
 
 def spring_floats(d: float, nx: float, ny: float, nz: float, vx: float, vy: float, vz: float, k, b):
-    """:func:`contact`'s law for one tip in floats: ``(force along the normal, penetration)`` for the signed
-    distance ``d`` and outward normal ``n`` (floats only, so a compiled tick calls it as well)."""
+    """:func:`contact` for one tip in floats: ``(force along the normal, penetration)`` for the signed
+    distance ``d`` and outward normal ``n``, by :func:`spring_n`."""
     x = -d
-    push = k * x + b * -(vx * nx + vy * ny + vz * nz)
-    f = (push if push > 0.0 or push != push else 0.0) if x > 0 else 0.0  # NaN as np.maximum keeps it
-    return f, x
+    return spring_n(x, -(vx * nx + vy * ny + vz * nz), k, b), x
 
 
 def gap_m(surface: Surface, p_m) -> float:

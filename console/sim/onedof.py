@@ -35,6 +35,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from console.plant.tissue import spring_batch
 from console.sim import onedof_kernel as ok
 from console.teleop import channel as chan
 from console.teleop import metrics as met
@@ -216,17 +217,11 @@ def simulate(
     vm_prev, vs_prev = v_m, v_s
     zeros = np.zeros(shape)
 
-    undamped = not np.any(b_e)
     kx_w = k_e * x_w
 
     def env_force(x, v):
-        if undamped:
-            f = np.maximum(k_e * (x - x_w), 0.0)
-            return f, f > 0
-        pen = x - x_w
-        f = k_e * pen + b_e * v
-        contact = (pen > 0) & (f > 0)
-        return np.where(contact, f, 0.0), contact
+        f = spring_batch(x - x_w, v, k_e, b_e)  # eq. (6.4), the world's tissue law
+        return f, f > 0
 
     f_e, contact = env_force(x_s, v_s)
     f_h = f_d[0] + k_h * (x_d[0] - x_m) + b_h * (v_d[0] - v_m)
@@ -275,7 +270,7 @@ def simulate(
         out = np.empty((n_rec, ok.REC_ROWS, int(np.prod(shape))))
         ok.run_kff(
             np.ascontiguousarray(np.broadcast_to(u_h, (n_steps, *shape)).reshape(n_steps, -1)),
-            coef.reshape(ok.COEF_ROWS, -1), *delays, dt, int(record_every), not undamped, out,
+            coef.reshape(ok.COEF_ROWS, -1), *delays, dt, int(record_every), out,
         )  # fmt: skip
         names = ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e", "f_s", "energy_j")
         rec = {name: np.ascontiguousarray(out[:, r]).reshape(n_rec, *shape) for r, name in enumerate(names)}

@@ -10,7 +10,7 @@ operations on each element, so with the same numbers (the tests hold the two to 
   message: the master at rest where it started);
 - the slave's PD on the delayed master, ``F_s = Kp (x_m(t-T) - x_s) + Kd (x_m'(t-T) - x_s')``;
 - both devices advance by their zero-order-hold coefficients, the slave's picked by the contact state at
-  the start of the sample; the tissue force of eq. (6.4), with damping when ``damped``.
+  the start of the sample; the tissue force of eq. (6.4) (:func:`console.plant.tissue.spring_n`).
 
 References: Cavusoglu 1997, sections 5.2.1-5.2.2.
 """
@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from console._jit import kernel
+from console.plant.tissue import spring_compiled
 
 #: Rows of ``coef``: the master's ZOH ``(p11, p12, p21, p22, g1, g2)``, the slave's in contact, the slave's
 #: free; then the hand's ``k_h, b_h, m_h``, the tissue's ``k_e, b_e, x_w, k_e x_w``, the gains ``Kp, Kd,
@@ -32,20 +33,14 @@ R_XM, R_XS, R_VM, R_VS, R_FH, R_FM, R_FE, R_FS, R_ENERGY, REC_ROWS = range(10)
 
 
 @kernel
-def _env(x, v, k_e, b_e, x_w, damped):
-    """``(F_e, in contact)`` as ``simulate``'s ``env_force`` (np.maximum keeps a NaN and a -0.0)."""
-    if not damped:
-        f = k_e * (x - x_w)
-        f = f if (f >= 0.0 or f != f) else 0.0
-        return f, f > 0
-    pen = x - x_w
-    f = k_e * pen + b_e * v
-    contact = pen > 0 and f > 0
-    return (f if contact else 0.0), contact
+def _env(x, v, k_e, b_e, x_w):
+    """``(F_e, in contact)`` as ``simulate``'s ``env_force``: eq. (6.4), the world's tissue law."""
+    f = spring_compiled(x - x_w, v, k_e, b_e)
+    return f, f > 0
 
 
 @kernel
-def run_kff(u_h, coef, d_f, d_b, dt_s, record_every, damped, rec):
+def run_kff(u_h, coef, d_f, d_b, dt_s, record_every, rec):
     """Fill ``rec`` ``(n_records, REC_ROWS, N)`` for ``N`` elements over ``n_steps`` samples: ``u_h``
     ``(n_steps, N)`` the hand's held drive ``f_d + k_h x_d + b_h x_d'``, ``coef`` ``(COEF_ROWS, N)``, the
     delays ``d_f``, ``d_b`` ``(N,)`` in samples (>= 0)."""
@@ -55,7 +50,7 @@ def run_kff(u_h, coef, d_f, d_b, dt_s, record_every, damped, rec):
     v_m, v_s, vm_prev, f_h, energy = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     f_e, contact = np.empty(n), np.zeros(n, dtype=np.bool_)
     for e in range(n):
-        f_e[e], contact[e] = _env(x_s[e], 0.0, coef[K_E, e], coef[B_E, e], coef[X_W, e], damped)
+        f_e[e], contact[e] = _env(x_s[e], 0.0, coef[K_E, e], coef[B_E, e], coef[X_W, e])
     rx_b = f_e.copy()  # the backward channel's last delivery: the slave's initial message, its F_e
     # Ring buffers of what was sent, one row per sample: the master's (x, v), the slave's F_e.
     L = max(d_f.max(), d_b.max()) + 1 if n else 1
@@ -97,4 +92,4 @@ def run_kff(u_h, coef, d_f, d_b, dt_s, record_every, damped, rec):
             energy[e] = energy[e] + f_m * (xm_new - xm) - f_s * (xs_new - xs)
             vm_prev[e] = vm
             x_m[e], v_m[e], x_s[e], v_s[e] = xm_new, vm_new, xs_new, vs_new
-            f_e[e], contact[e] = _env(xs_new, vs_new, coef[K_E, e], coef[B_E, e], coef[X_W, e], damped)
+            f_e[e], contact[e] = _env(xs_new, vs_new, coef[K_E, e], coef[B_E, e], coef[X_W, e])
