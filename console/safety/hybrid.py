@@ -35,6 +35,17 @@ chattering against ``F_max`` that follows, and loses contact on the rebound when
    can only call the layer once per teleoperation sample (the 1-DOF simulator's hook) still gets exact
    bounds, at the 1-ms speed.
 
+The guarantee holds from any state inside the set. The contact phase starts at the first sample that
+measures ``F >= F_min`` (and ``F > 0``); when the force crossed ``F_min`` within the sample before while the
+command pulled the tool away, that first state can already lie outside the lower set (leaving faster than
+``+tau_m`` can stop): the law then plays the saddle control at once, the force may dip below ``F_min`` for
+that sample (by 1.2 % in the case the property tests found), and from the next state inside the set
+the bound holds again.
+
+The law has one form: :func:`_step_floats`, a function of floats, compiled; :func:`step` calls it directly
+for one tool tip and, for a batch, through a compiled loop over the elements (:func:`_step_batch`), so the
+loop's tick, the sweeps and the tests run the same arithmetic.
+
 Smoothing (``smoothing_m_s > 0``) blends the command toward the saddle control as the velocity comes within
 that distance of a boundary, as in the report's simulation (less jerk, slightly earlier braking); the clip
 above still has the last word.
@@ -137,50 +148,20 @@ def switching_law(p: SafetyParams, in_contact, f_n, v_m_s, tau_cmd_n) -> np.ndar
     return np.where(upper_margin_n(p, f_n, v_m_s) >= 0.0, -tm, tau)
 
 
-def _largest_force(v, f_lo, budget, h: float, m: float, tm: float) -> np.ndarray:
-    """Largest ``tau`` with ``(tau + tm) max(0, v + h max(0, tau - f_lo) / m) <= budget``; ``-tm`` if none.
-
-    The second factor bounds the inward speed over the sample (the speed now, or what pushing beyond the
-    smallest force can add). While ``tau <= f_lo`` it is ``max(v, 0)`` and the bound is linear in ``tau``;
-    beyond, the product is ``(h / m)(tau + tm)(tau - tau0)`` with ``tau0 = f_lo - m v / h``, whose larger root
-    is taken in the cancellation-free form.
-    """
-    s = f_lo - m * v / h + tm  # tau0 + tm
-    q = 4.0 * np.maximum(budget, 0.0) * m / h
-    root = np.sqrt(s * s + q)
-    # Each branch's division gets a harmless denominator where the other branch is taken; a huge budget
-    # over a tiny speed may overflow to inf, which the clip to tm below turns into "anything goes".
-    with np.errstate(over="ignore"):
-        quadratic = np.where(s >= 0.0, 0.5 * (s + root), q / (2.0 * np.where(s >= 0.0, 1.0, root - s))) - tm
-        linear = np.maximum(budget, 0.0) / np.where(v > 0.0, v, 1.0) - tm
-    tau = np.where((v > 0.0) & (linear <= f_lo), linear, quadratic)
-    return np.where(budget >= 0.0, np.minimum(tau, tm), -tm)
-
-
 def admissible_force_range(p: SafetyParams, f_n, v_m_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """``(tau_lo, tau_hi)``: held for ``dt_s``, any force in this range keeps the state in the safe set.
 
     ``tau_hi = -tau_m`` means only the saddle control is admissible against the upper bound (it keeps the
-    set invariant on its own), ``tau_lo = +tau_m`` likewise for the lower bound. See the module docstring.
+    set invariant on its own), ``tau_lo = +tau_m`` likewise for the lower bound. See the module docstring;
+    computed element by element by the law's one form (:func:`_range_floats`).
     """
     f = np.maximum(np.asarray(f_n, dtype=float), 0.0)
     v = np.asarray(v_m_s, dtype=float)
-    m, tm, k = p.m_kg, p.tau_max_n, p.k_max_n_per_m
-    h = float(dt_s)
-    two_kh = 2.0 * k * h
-    speed_bound = (np.abs(v) + h * (tm + f) / m) / (1.0 - k * h * h / m)
-    f_lo = np.maximum(f - k * h * speed_bound, 0.0)
-    f_hi = f + k * h * speed_bound
-
-    w_up = k * m * np.maximum(v, 0.0) ** 2 + (tm + f) ** 2
-    tau_hi = _largest_force(v, f_lo, ((tm + p.f_max_n) ** 2 - w_up) / two_kh, h, m, tm)
-
-    # Mirror image: tau -> -tau, v -> -v, and F's lower bound becomes -F_hi. Above tau_m the force term
-    # (tau_m - F)^2 grows with F in either direction of motion, which the extra term pays for.
-    w_lo = k * m * np.minimum(v, 0.0) ** 2 + (tm - f) ** 2
-    above = two_kh * speed_bound * np.maximum(f_hi - tm, 0.0)
-    tau_lo = -_largest_force(-v, -f_hi, ((tm - p.f_min_n) ** 2 - w_lo - above) / two_kh, h, m, tm)
-    return tau_lo, tau_hi
+    shape = np.broadcast_shapes(f.shape, v.shape)
+    rows = _constant_rows(p, dt_s, shape)
+    lo, hi = np.empty(math.prod(shape)), np.empty(math.prod(shape))
+    _range_batch(rows, _flat(f, shape), _flat(v, shape), lo, hi)
+    return lo.reshape(shape), hi.reshape(shape)
 
 
 def _smooth(p: SafetyParams, contact, f, v, tau):
@@ -222,32 +203,71 @@ def step(
                                               bool(release))  # fmt: skip
         return np.asarray(tau_f), SafetyState(np.bool_(contact_f)), np.bool_(hit_f)
     measured = np.isfinite(v) & np.isfinite(f)
+    finite_cmd = np.isfinite(cmd)
+    if p.sampled and not p.smoothing_m_s > 0.0:
+        return _step_arrays(p, state, v, f, cmd, dt_s, release, shape)
     v = np.where(measured, v, 0.0)
     f = np.where(measured, np.maximum(f, 0.0), 0.0)
-    finite_cmd = np.isfinite(cmd)
     tau_cmd = np.minimum(np.maximum(np.where(finite_cmd, cmd, 0.0), -tm), tm)
-
     # Contact is a measured force of at least F_min, and above zero: 0 N is also free space.
     contact = (state.in_contact | ((f >= p.f_min_n) & (f > 0.0))) & ~np.asarray(release, dtype=bool)
-    tau = _smooth(p, contact, f, v, tau_cmd) if p.smoothing_m_s > 0.0 else tau_cmd
     if p.sampled:
-        tau_lo, tau_hi = admissible_force_range(p, f, v, dt_s)
-        tau_lo = np.where(contact & p.keeps_contact, tau_lo, -tm)
-        tau = np.minimum(np.maximum(tau, tau_lo), tau_hi)
+        # Smoothing blends the command toward the saddle controls first; the sampled law then has the last
+        # word on the blended command, and the intervention is measured against the operator's.
+        smoothed = _smooth(p, contact, f, v, tau_cmd)
+        tau, new_state, _ = _step_arrays(p, state, v, f, np.where(finite_cmd, smoothed, np.nan), dt_s,
+                                         release, shape)  # fmt: skip
+        tau = np.where(measured, tau, 0.0)
     else:
-        tau = switching_law(p, contact, f, v, tau)
-    tau = np.where(measured, tau, 0.0)
+        tau = np.where(measured, switching_law(p, contact, f, v, tau_cmd), 0.0)
+        new_state = SafetyState(_fit(contact, shape))
     intervened = (np.abs(tau - tau_cmd) > _INTERVENTION_TOL * tm) | ~finite_cmd | ~measured
-    return _fit(tau, shape), SafetyState(_fit(contact, shape)), _fit(intervened, shape)
+    return _fit(tau, shape), new_state, _fit(intervened, shape)
+
+
+def _step_arrays(p, state, v, f, cmd, dt_s, release, shape):
+    """The sampled law over a batch, element by element by its one form (:func:`_step_floats`)."""
+    rows = _constant_rows(p, dt_s, shape)
+    n = math.prod(shape)
+    tau, contact, hit = np.empty(n), np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    in_contact = _flat(np.asarray(state.in_contact, dtype=np.bool_), shape)
+    rel = _flat(np.asarray(release, dtype=np.bool_), shape)
+    _step_batch(rows, in_contact, _flat(v, shape), _flat(f, shape), _flat(cmd, shape), rel, tau, contact, hit)
+    return tau.reshape(shape), SafetyState(contact.reshape(shape)), hit.reshape(shape)
+
+
+def _flat(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` broadcast to ``shape``, as a contiguous 1-d array (the batch kernels' layout)."""
+    return np.ascontiguousarray(np.broadcast_to(a, shape)).reshape(-1)
+
+
+#: The law's constants per batch element for the last ``(params, dt_s, shape)`` seen (a sweep calls the layer
+#: every sample with the same ones).
+_last_rows: tuple = (None, None, None, None)
+
+
+def _constant_rows(p: SafetyParams, dt_s: float, shape: tuple[int, ...]) -> np.ndarray:
+    """The law's constants (:func:`_constants`, floats; the flags as 1.0 or 0.0) as rows, one column per batch
+    element, or a single column when the parameters are scalars."""
+    global _last_rows
+    last = _last_rows
+    if last[0] is p and last[1] == dt_s and last[2] == shape:
+        return last[3]
+    c = _constants(p, dt_s)
+    if c[12] or all(np.ndim(x) == 0 for x in c[:12]):  # scalar parameters
+        rows = np.array([[float(x)] for x in c[:12]])
+    else:  # per-element parameters (a sweep over bounds or masses)
+        rows = np.stack([_flat(np.asarray(x, dtype=float), shape) for x in c[:12]])
+    _last_rows = (p, dt_s, shape, rows)
+    return rows
 
 
 def _fit(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return a if a.shape == shape else np.broadcast_to(a, shape).copy()
 
 
-# The loop's case in floats: one tool tip, the sampled law without smoothing. On 0-d arrays every numpy
-# call costs far more than its arithmetic, and this runs every tick. tests/safety check it against the
-# array path above.
+# The sampled law in floats: the one form of the law (see the module docstring). A single tool tip calls it
+# as it is; batches through the compiled loops at the end of the module.
 
 
 def _has_float_path(p: SafetyParams) -> bool:
@@ -358,3 +378,27 @@ def _step_floats(c: tuple, in_contact: bool, v: float, f: float, cmd: float, rel
 _largest_force_float = kernel(_largest_force_float)
 _range_floats = kernel(_range_floats)
 _step_floats = kernel(_step_floats)
+
+
+@kernel
+def _row_constants(rows, j):
+    """Column ``j`` of :func:`_constant_rows` as the law's constants tuple (the float path's types)."""
+    return (rows[0, j], rows[1, j], rows[2, j], rows[3, j], rows[4, j], rows[5, j], rows[6, j], rows[7, j],
+            rows[8, j], rows[9, j], rows[10, j] != 0.0, rows[11, j], True, True)  # fmt: skip
+
+
+@kernel
+def _step_batch(rows, in_contact, v, f, cmd, release, tau, contact, hit):
+    """:func:`_step_floats` for every element (outputs written in place)."""
+    per_element = rows.shape[1] > 1
+    for i in range(v.size):
+        c = _row_constants(rows, i if per_element else 0)
+        tau[i], contact[i], hit[i] = _step_floats(c, in_contact[i], v[i], f[i], cmd[i], release[i])
+
+
+@kernel
+def _range_batch(rows, f, v, lo, hi):
+    """:func:`_range_floats` for every element (outputs written in place)."""
+    per_element = rows.shape[1] > 1
+    for i in range(v.size):
+        lo[i], hi[i] = _range_floats(_row_constants(rows, i if per_element else 0), f[i], v[i])

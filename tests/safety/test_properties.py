@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from console.safety import SafetyParams, SafetyState, lower_speed_m_s, step, upper_speed_m_s
+from console.safety.boundary import lower_margin_n
 from console.safety.contact_model import step_contact
 
 BATCH = 256
@@ -51,15 +52,21 @@ def _commands(rng, policy, p, f, v, n):
     return np.take_along_axis(options, policy[None], axis=0)[0]
 
 
-def _run(p, h, k, x, v, contact, policy, rng, n_steps):
-    """Simulate; return the largest force, and the least force after the layer's contact phase began."""
+def _run(p, h, k, x, v, contact, policy, rng, n_steps, from_inside=False):
+    """Simulate; return the largest force, and the least force after the layer's contact phase began (with
+    ``from_inside``: after it was first in contact inside the lower safe set (6.21), where the guarantee
+    starts; a contact first seen outside it, the tool already pulling away faster than ``+tau_m`` can stop,
+    is fought with the saddle control but may dip below ``F_min`` for a sample)."""
     state = SafetyState(contact.copy())
     f_peak = k * np.maximum(x, 0.0)
     f_least = np.where(contact, k * np.maximum(x, 0.0), np.inf)
+    inside = contact.copy()
     for n in range(n_steps):
         f = k * np.maximum(x, 0.0)
         cmd = _commands(rng, policy, p, f, v, n)
-        was_contact = state.in_contact | (f >= p.f_min_n)
+        latched = state.in_contact | ((f >= p.f_min_n) & (f > 0.0))
+        inside = inside | (latched & (lower_margin_n(p, f, v) >= 0.0))
+        was_contact = inside if from_inside else latched
         tau, state, _ = step(p, state, v, f, cmd, h)
         x, v, x_hi, x_lo = step_contact(x, v, tau, h, p.m_kg, k)
         f_peak = np.maximum(f_peak, k * np.maximum(x_hi, 0.0))
@@ -101,10 +108,33 @@ def test_approach_never_exceeds_f_max_and_keeps_contact_once_made(p, h_s, seed):
     n_steps = 150
     x0 = -rng.uniform(0.0, 0.5 * v_app * n_steps * h, BATCH)  # close enough to touch within the run
     policy = rng.integers(0, 6, BATCH)
-    f_peak, f_least = _run(p, h, k, x0, v0, np.zeros(BATCH, bool), policy, rng, n_steps)
+    f_peak, f_least = _run(p, h, k, x0, v0, np.zeros(BATCH, bool), policy, rng, n_steps, from_inside=True)
     assert np.all(f_peak <= p.f_max_n * (1.0 + 1e-9) + 1e-9), f_peak.max()
     assert np.all(f_least >= p.f_min_n * (1.0 - 1e-9) - 1e-9), f_least.min()
     assert np.all(f_peak <= p.f_max_n * (1.0 + TOL))
+
+
+def test_a_contact_first_seen_outside_the_lower_set_is_fought_not_guaranteed():
+    """The case hypothesis found (seed 38): the force crosses F_min within a sample while the command pulls
+    away, so the layer first sees contact with the tool already leaving faster than +tau_m can stop it. It
+    plays the saddle control at once, the force dips below F_min for that sample only, and from the next
+    state inside the set the bound holds."""
+    p = SafetyParams(m_kg=0.203125, tau_max_n=10.0, k_min_n_per_m=4498.5, k_max_n_per_m=17994.0, f_min_n=1.25,
+                     f_max_n=10.0)  # fmt: skip
+    k, f0, v0 = 6055.577222562031, 1.2745, -0.0236  # as the layer first saw it: F >= F_min, leaving
+    assert lower_margin_n(p, f0, v0) < 0.0  # outside the lower safe set
+    state = SafetyState(np.zeros((), bool))
+    tau, state, _ = step(p, state, v0, f0, -10.0, 1e-3)
+    assert float(tau) == p.tau_max_n and bool(state.in_contact)  # the saddle control, contact latched
+    x, v, _, x_lo = step_contact(np.array(f0 / k), np.array(v0), tau, 1e-3, p.m_kg, k)
+    assert p.f_min_n * 0.98 < k * float(x_lo) < p.f_min_n  # a dip (1.2 %) for one sample
+    f_least = np.inf
+    for _ in range(200):  # pulling away all the while
+        f = k * max(float(x), 0.0)
+        tau, state, _ = step(p, state, v, f, -10.0, 1e-3)
+        x, v, _, x_lo = step_contact(x, v, tau, 1e-3, p.m_kg, k)
+        f_least = min(f_least, k * float(x_lo))
+    assert f_least >= p.f_min_n * (1.0 - 1e-9)
 
 
 @settings(max_examples=50, deadline=None)
