@@ -27,7 +27,7 @@ _wrist = kernel(_slave_serial.wrist_floats)
 _ball_rotation = kernel(_slave_serial.ball_joint_rotation)
 _ball_angles = kernel(_slave_serial.ball_joint_angles)
 _parallel = _slave_parallel._inverse_compiled
-#: The in-range tests of :mod:`.limits`, compiled (also for :mod:`console.sim.measure_kernel`).
+#: The in-range tests of :mod:`.limits`, compiled (also for :mod:`console.devices.measure_kernel`).
 shaft_ok = kernel(_limits.shaft_ok)
 actuated_ok = kernel(_limits.actuated_ok)
 gripper_ok = kernel(_limits.gripper_ok)

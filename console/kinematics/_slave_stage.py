@@ -63,7 +63,7 @@ def _solved(x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, g
 
 def turned_ball(t6: float, n0, n1, n2, x0, x1, x2, y0, y1, y2) -> tuple[float, ...]:
     """``R_ball`` (row-major) of the shaft frame ``n_f, x_f, y_f`` turned by the tool roll ``t6`` (3.36);
-    also compiled in the slave's tick (:mod:`console.sim.measure_kernel`)."""
+    also compiled in the slave's tick (:mod:`console.devices.measure_kernel`)."""
     c, s = _cos(t6), _sin(t6)
     return (
         c * x0 + s * y0, c * y0 - s * x0, n0,
@@ -76,7 +76,7 @@ def solved_stage(
     x, t3: float, l1: float, l2: float, t6: float, exact: bool, frame, Rb, geometry
 ) -> SolvedStage:
     """The :class:`SolvedStage` of :func:`_solved` with the turned ball rotation ``Rb`` given, as the
-    slave's compiled tick (:mod:`console.sim.measure_kernel`) computes it."""
+    slave's compiled tick (:mod:`console.devices.measure_kernel`) computes it."""
     stage = SolvedStage(x[0], x[1], t3, x[2], x[3], l1, l2, t6)
     stage.exact, stage.frame, stage.shaft, stage.geometry = exact, frame, (frame[0], frame[1], Rb), geometry
     stage.ball = ball_joint_angles(Rb)

@@ -239,3 +239,75 @@ def pose_to_wxyz_xyz(T: np.ndarray) -> np.ndarray:
     """``(*, 4, 4) -> (*, 7)``: ``(w, x, y, z, px, py, pz)``, the layout viser's ``SE3`` uses."""
     T = _check(T, (4, 4), "pose_to_wxyz_xyz")
     return np.concatenate([matrix_to_quaternion_wxyz(T[..., :3, :3]), T[..., :3, 3]], axis=-1)
+
+
+# One rotation in floats: the forms the 1 kHz loop and its kernels use (a numpy call on a 3x3 costs more than
+# the arithmetic), beside the array forms above; the tests hold the two equal.
+
+
+def log_so3_floats(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float]:
+    """Rotation vector (axis times angle, angle in [0, pi]) of a rotation given row-major as nine floats."""
+    cos = max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0)))
+    angle = math.acos(cos)
+    if angle < 1e-6:
+        return 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    if angle > math.pi - 1e-6:
+        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part, the column of
+        # R + I with the largest diagonal entry (the first of equals, as np.argmax).
+        if r00 >= r11 and r00 >= r22:
+            x, y, z = r00 + 1.0, r10, r20
+        elif r11 >= r22:
+            x, y, z = r01, r11 + 1.0, r21
+        else:
+            x, y, z = r02, r12, r22 + 1.0
+        norm = math.sqrt(x * x + y * y + z * z)
+        return angle * x / norm, angle * y / norm, angle * z / norm
+    k = angle / (2.0 * math.sin(angle))
+    return k * (r21 - r12), k * (r02 - r20), k * (r10 - r01)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of a 3x3 rotation matrix (axis times angle, angle in [0, pi])."""
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3):
+        raise ValueError(f"log_so3: shape should be (3, 3), got {R.shape}")
+    return np.array(log_so3_floats(*R.ravel().tolist()))
+
+
+def quat_wxyz(R) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z), w >= 0, of one 3x3 rotation: the scalar hot-path twin of
+    :func:`console.kinematics.se3.matrix_to_quaternion_wxyz` (Shepperd's method, tested equal)."""
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist() if hasattr(R, "tolist") else R
+    return quat_floats(a, b, c, d, e, f, g, h, i)
+
+
+def quat_floats(a, b, c, d, e, f, g, h, i) -> tuple[float, float, float, float]:
+    """:func:`quat_wxyz` of the rotation with these entries, row by row (floats only: a compiled tick
+    computes its quaternions with it)."""
+    tr = a + e + i
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s)
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = ((h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s)
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        q = ((c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        q = ((d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s)
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def matrix_from_wxyz(q) -> np.ndarray:
+    """3x3 rotation of a (not necessarily unit) quaternion (w, x, y, z): scalar twin of
+    :func:`console.kinematics.se3.quaternion_wxyz_to_matrix` for the hot path (tested equal)."""
+    w, x, y, z = (float(v) for v in q)
+    n = w * w + x * x + y * y + z * z
+    s = 2.0 / n
+    return np.array([
+        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
+    ])  # fmt: skip

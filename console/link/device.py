@@ -1,68 +1,22 @@
 """The device interface the loop drives, and the factories that build a device from its URL.
 
-Two implementations of each role: the in-process models (``sim``: :class:`~console.sim.master_arm.MasterArm`
-and :class:`~console.sim.slave_arm.SlaveArm`, the default) and devices behind a link (``udp://``, the
-console's protocol; ``itp://``, the Raven II's). The linked ones subclass the models and replace only the
-plant: the loop calls the same methods and reads the same attributes, and tells them apart only through
-``link_health()``.
+Two implementations of each role: the in-process models (``sim``:
+:class:`~console.devices.master_arm.MasterArm` and :class:`~console.devices.slave_arm.SlaveArm`, the
+default) and devices behind a link (``udp://``, the console's protocol; ``itp://``, the Raven II's). The
+linked ones subclass the models and replace only the plant: the loop calls the same methods and reads the
+same attributes (the Protocols of :mod:`console.devices.protocol`), and tells them apart only through
+``link_health()``. :func:`link_devices` is the device factory the composition root
+(:func:`console.worlds.console_world`) hands a linked world.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
-
 import numpy as np
 
+from console.devices.protocol import Linked, MasterDevice, SlaveDevice
 from console.link.url import LinkUrl, parse_link_url
 
-
-@runtime_checkable
-class MasterDevice(Protocol):
-    """What the loop uses of a master (the handle in the master base frame; SI units)."""
-
-    state: object  # MasterState(q_si, qd_si)
-    T_base_handle: np.ndarray
-    J_b: np.ndarray
-    hand_force_base_n: np.ndarray
-    saturated: np.ndarray
-
-    @property
-    def position_m(self) -> np.ndarray: ...
-    @property
-    def rotation(self) -> np.ndarray: ...
-    def velocity_m_per_s(self) -> np.ndarray: ...
-    def twist_body(self) -> np.ndarray: ...
-    def step(self, target_p, target_R, force_base_n, roll_torque_nm: float, dt_s: float) -> None: ...
-
-
-@runtime_checkable
-class SlaveDevice(Protocol):
-    """What the loop uses of a slave (the tool tip in the fulcrum frame; actuators t_p3, l1, l2, t_p6,
-    t_s5, t_s6)."""
-
-    target: np.ndarray
-    setpoint: object  # SlaveJoints
-    joints: object  # SlaveJoints
-    T_measured: np.ndarray
-    geometry: object
-
-    def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None: ...
-    def apply(self, actuators_setpoint) -> None: ...
-    def step(self) -> None: ...
-    def actuator_velocity(self) -> np.ndarray: ...
-    def reset(self) -> None: ...
-    @property
-    def actuators_measured(self) -> list[float]: ...
-    @property
-    def actuators_setpoint(self) -> list[float]: ...
-
-
-@runtime_checkable
-class Linked(Protocol):
-    """A device behind a link adds these; ``status`` is "ok" or "lost", ``kind`` "udp" or "itp"."""
-
-    def link_health(self) -> dict: ...
-    def close(self) -> None: ...
+__all__ = ["Linked", "MasterDevice", "SlaveDevice", "link_devices", "make_master", "make_slave"]
 
 
 def _bind(url: LinkUrl) -> tuple[str, int] | None:
@@ -76,7 +30,7 @@ def make_master(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: fl
     """The master device for ``url`` (``T_home`` and ``gripper_home_m`` are the slave's: unused here)."""
     u = parse_link_url(url)
     if u.scheme == "sim":
-        from console.sim.master_arm import MasterArm
+        from console.devices.master_arm import MasterArm
 
         return MasterArm()
     if u.scheme == "udp":
@@ -95,7 +49,7 @@ def make_slave(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: flo
         T_home = np.eye(4)
         T_home[:3, 3] = (0.0, 0.0, 0.10)
     if u.scheme == "sim":
-        from console.sim.slave_arm import SlaveArm
+        from console.devices.slave_arm import SlaveArm
 
         return SlaveArm(dt_s, T_home, gripper_home_m=gripper_home_m)
     if u.scheme == "udp":
@@ -108,3 +62,14 @@ def make_slave(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: flo
 
     return ItpSlave(u.host, u.port, dt_s=dt_s, T_home=T_home, gripper_home_m=gripper_home_m, arm=u.arm,
                     bind=_bind(u), feedback=u.feedback)  # fmt: skip
+
+
+def link_devices(master_url: str, slave_url: str):
+    """The :data:`~console.devices.DeviceFactory` of a workstation whose devices are at these URLs."""
+
+    def build(role: str, dt_s: float, T_home: np.ndarray, gripper_home_m: float):
+        if role == "master":
+            return make_master(master_url, dt_s=dt_s)
+        return make_slave(slave_url, dt_s=dt_s, T_home=T_home, gripper_home_m=gripper_home_m)
+
+    return build

@@ -6,9 +6,10 @@ telemetry datagram, sent back to the command's source, and follows the device ru
 starts disabled, ENABLE makes it track, HOLD or ``WATCHDOG_S`` without a valid command disables it again
 (the watchdog fault stays set until the next ENABLE). Bad datagrams are counted, never answered.
 
-:class:`EmulatedSlave` is the :class:`~console.sim.slave_arm.SlaveArm` (servos, lead screws, hydraulics) at
-the console's home pose; :class:`EmulatedMaster` is the :class:`~console.sim.master_arm.MasterArm` with the
-simulated hand on it, idle, on a scripted circle, or pulled to the HAND_TARGET the console forwards.
+:class:`EmulatedSlave` is the :class:`~console.devices.slave_arm.SlaveArm` (servos, lead screws,
+hydraulics) at the console's home pose; :class:`EmulatedMaster` is the
+:class:`~console.devices.master_arm.MasterArm` with the simulated hand on it, idle, on a scripted
+circle, or pulled to the HAND_TARGET the console forwards.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import time
 import numpy as np
 
 from console.config import LOOP_DT_S, WATCHDOG_S
+from console.devices.master_arm import MasterArm
+from console.devices.slave_arm import SlaveArm
 from console.kinematics import slave as slave_kin
 from console.link import wire
 from console.link.client import new_session
@@ -30,8 +33,6 @@ from console.link.endpoint import Endpoint
 from console.link.seq import SequenceWindow
 from console.link.wire import DeviceState, Fault, MsgType
 from console.plant import hydraulics, leadscrew, pid
-from console.sim.master_arm import MasterArm
-from console.sim.slave_arm import SlaveArm
 
 #: The emulated slave's home: the console's (``console.sim.world``: tip 10 cm in, gripper half open).
 HOME_TIP_M = (0.0, 0.0, 0.10)

@@ -2,14 +2,14 @@
 
 :class:`ItpSlaveEmulator` listens like a Raven (port 36000 by default on a Raven), applies each valid
 ``u_struct``'s increments to its tool-tip target while surgeon_mode is 1 (the console's
-:class:`~console.sim.slave_arm.SlaveArm` follows it through its IK and servos) and answers each packet at
+:class:`~console.devices.slave_arm.SlaveArm` follows it through its IK and servos) and answers each packet at
 once with a ``v_struct`` (zero forces: the emulator has no tissue; runlevel pedal down/up; a flag per
 actuator within 1% of its range's end). Pedal up, or no packet for ``WATCHDOG_S`` (the Raven's master
 timeout, shortened), holds the arm and re-anchors the target where it stands, as the Raven's
 ``updateMasterRelativeOrigin`` does, so re-engaging never jumps.
 
-:class:`ItpMasterEmulator` runs the :class:`~console.sim.master_arm.MasterArm` with a simulated hand (idle,
-a scripted circle, or the console protocol's HAND_TARGET datagrams sent to its socket) and sends its
+:class:`ItpMasterEmulator` runs the :class:`~console.devices.master_arm.MasterArm` with a simulated hand
+(idle, a scripted circle, or the console protocol's HAND_TARGET datagrams sent to its socket) and sends its
 handle's increments (master base frame) at 1 kHz to an ITP slave; it renders the slave's v_struct forces
 while they keep arriving.
 """
@@ -19,13 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from console.config import LOOP_DT_S, WATCHDOG_S
+from console.devices.slave_arm import SlaveArm
 from console.link import itp, wire
 from console.link.emulator import HOME_GRIPPER_M, HOME_TIP_M, EmulatedMaster, run_paced
 from console.link.endpoint import Endpoint
 from console.link.itp_pose import IncrementReceiver, IncrementSender
 from console.link.seq import itp_check
 from console.link.wire import DeviceState
-from console.sim.slave_arm import SlaveArm
 
 
 class _PacedPeer:

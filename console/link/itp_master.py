@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from console.config import WATCHDOG_S
+from console.devices.master_arm import MasterArm, log_so3
 from console.kinematics import master as master_kin
 from console.link import itp
 from console.link.client import CONNECT_WAIT_S
@@ -27,7 +28,6 @@ from console.link.itp_pose import IncrementReceiver
 from console.link.seq import itp_check
 from console.link.stats import LinkStats
 from console.plant.master import MasterState
-from console.sim.master_arm import MasterArm, log_so3
 
 _Q_LO = np.array([lo for lo, _ in master_kin.JOINT_LIMITS])
 _Q_HI = np.array([hi for _, hi in master_kin.JOINT_LIMITS])

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from console.config import WATCHDOG_S
+from console.devices.slave_arm import SlaveArm
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.link import itp
@@ -29,7 +30,6 @@ from console.link.endpoint import Endpoint, addr_str
 from console.link.itp_pose import IncrementSender
 from console.link.seq import itp_check
 from console.link.stats import RING, LinkStats
-from console.sim.slave_arm import SlaveArm
 
 
 class ItpSlave(SlaveArm):

@@ -1,4 +1,4 @@
-"""A slave device behind the UDP link: the loop's :class:`~console.sim.slave_arm.SlaveArm`, remote.
+"""A slave device behind the UDP link: the loop's :class:`~console.devices.slave_arm.SlaveArm`, remote.
 
 The inverse kinematics stays local (``solve``); ``step`` sends the supervisor's actuator setpoint and takes
 the measured actuators from the telemetry, from which the local parallel-stage forward kinematics gives the
@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.devices.master_arm import log_so3
+from console.devices.slave_arm import SlaveArm
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
 from console.link.udp_device import UdpDeviceMixin
 from console.link.wire import DeviceState, MsgType
-from console.sim.master_arm import log_so3
-from console.sim.slave_arm import SlaveArm
 
 #: Largest setpoint-to-measured differences at which the console enables the device: lead screws (m), tool
 #: roll (not compared), wrist pitch, wrist roll (not compared; rad). A servo's tracking error is well

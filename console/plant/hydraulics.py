@@ -297,7 +297,7 @@ def _lag_floats(lag, arrived, position_si) -> tuple[list[float], list[bool]]:
 def lag_axis(gain: float, max_dy: float, lo: float, hi: float, u: float, y: float) -> tuple[float, bool]:
     """One axis of :func:`_lag_floats` (its constants as :func:`_constants` gives them): the new position
     from the arrived command ``u`` and the last position ``y``, and whether a stop holds it; also compiled
-    in the slave's tick (:mod:`console.sim.measure_kernel`)."""
+    in the slave's tick (:mod:`console.devices.measure_kernel`)."""
     dy = gain * (u - y)
     dy = -max_dy if dy < -max_dy else dy
     y_free = y + (max_dy if dy > max_dy else dy)

@@ -310,7 +310,7 @@ def axis_step(
     x_m, v_m, x_l, v_l, tau_cmd, f_load, dt_s,
 ):  # fmt: skip
     """One axis of :func:`step_lists` (its constants as :func:`_axes` gives them), in floats; also compiled
-    as it is into the loop's servo kernel (:mod:`console.sim.servo_kernel`).
+    as it is into the loop's servo kernel (:mod:`console.devices.servo_kernel`).
 
     Returns ``(x_motor, v_motor, x_load, v_load, torque, saturated, engaged, gap, at_stop)``.
     """

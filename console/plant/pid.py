@@ -178,7 +178,7 @@ def step_lists(params: PIDParams, integral, derivative, y_prev, setpoint, measur
 
 def axis_step(kp, ki, kd, tf, u_min, u_max, lim, cond, w, integ, d_prev, yp, r, y, f, dt_s):
     """One joint of :func:`step_lists` (its parameters as :func:`_per_joint` gives them), in floats; also
-    compiled as it is into the loop's servo kernel (:mod:`console.sim.servo_kernel`).
+    compiled as it is into the loop's servo kernel (:mod:`console.devices.servo_kernel`).
 
     Returns ``(integral, derivative, y, u, u_unsaturated, saturated, error)``.
     """

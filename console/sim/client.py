@@ -23,7 +23,8 @@ from console.sim import cpus
 from console.sim.commands import Request
 from console.sim.runner import loop_main
 
-DEFAULT_WORLD = "console.sim.world:World"
+#: The world the loop process builds by default: the console's composition of the workstation and its devices.
+DEFAULT_WORLD = "console.worlds:console_world"
 
 
 def warm_kernels(out=None) -> bool:

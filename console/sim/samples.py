@@ -7,9 +7,9 @@ snapshot (every 10 ticks) and hands the chunk to whoever records. The columns ar
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from console.kinematics.se3 import matrix_from_wxyz, quat_floats, quat_wxyz  # noqa: F401  (their old place)
 
 #: Operating modes as numbers in the record (index into this tuple).
 MODE_CODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
@@ -81,45 +81,6 @@ class SampleBuffer:
         out = self.rows[: self.n].copy()
         self.n = 0
         return out
-
-
-def quat_wxyz(R) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z), w >= 0, of one 3x3 rotation: the scalar hot-path twin of
-    :func:`console.kinematics.se3.matrix_to_quaternion_wxyz` (Shepperd's method, tested equal)."""
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist() if hasattr(R, "tolist") else R
-    return quat_floats(a, b, c, d, e, f, g, h, i)
-
-
-def quat_floats(a, b, c, d, e, f, g, h, i) -> tuple[float, float, float, float]:
-    """:func:`quat_wxyz` of the rotation with these entries, row by row (floats only: a compiled tick
-    computes its quaternions with it)."""
-    tr = a + e + i
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = (0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s)
-    elif a > e and a > i:
-        s = 2.0 * math.sqrt(1.0 + a - e - i)
-        q = ((h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s)
-    elif e > i:
-        s = 2.0 * math.sqrt(1.0 + e - a - i)
-        q = ((c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + i - a - e)
-        q = ((d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s)
-    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
-
-
-def matrix_from_wxyz(q) -> np.ndarray:
-    """3x3 rotation of a (not necessarily unit) quaternion (w, x, y, z): scalar twin of
-    :func:`console.kinematics.se3.quaternion_wxyz_to_matrix` for the hot path (tested equal)."""
-    w, x, y, z = (float(v) for v in q)
-    n = w * w + x * x + y * y + z * z
-    s = 2.0 / n
-    return np.array([
-        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
-        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
-        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
-    ])  # fmt: skip
 
 
 def offset(group: str) -> slice:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.config import LOOP_DT_S, SLAVE_FORCE_LIMIT_N
+from console.devices import DeviceFactory, master_kernel, sim_devices
+from console.devices.master_arm import MasterArm
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import hybrid as hybrid_mod
@@ -36,12 +38,10 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import master_kernel, world_commands
+from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
-from console.sim.master_arm import MasterArm
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.samples import SampleBuffer, quat_wxyz
-from console.sim.slave_arm import SlaveArm
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -77,8 +77,8 @@ class WorldParams:
     #: Gripper opening for a fully open master gripper (m); table 2.3 asks for 8 mm.
     gripper_max_m: float = 0.008
     seed: int = 0
-    #: Devices: "sim" (in-process models) or a link URL (``udp://host:port``, ``itp://host:port``), built by
-    #: :func:`console.link.make_master` / :func:`console.link.make_slave`.
+    #: Devices: "sim" (in-process models) or a link URL (``udp://host:port``, ``itp://host:port``); a world
+    #: with a link URL takes its devices from the composition root (:func:`console.worlds.console_world`).
     slave_link: str = "sim"
     master_link: str = "sim"
 
@@ -94,8 +94,20 @@ def default_surface() -> tissue_mod.BumpPatch:
 class World:
     """Owns all mutable state of the simulated workstation; see the module docstring for one tick."""
 
-    def __init__(self, params: WorldParams | None = None, config: LiveConfig | None = None, **kwargs):
+    def __init__(
+        self,
+        params: WorldParams | None = None,
+        config: LiveConfig | None = None,
+        *,
+        devices: DeviceFactory | None = None,
+        **kwargs,
+    ):
         self.params = params or WorldParams(**kwargs)
+        if devices is None:
+            if (self.params.master_link, self.params.slave_link) != ("sim", "sim"):
+                raise ValueError("a world with linked devices is built by console.worlds.console_world")
+            devices = sim_devices
+        self._devices = devices
         self.config = config or default_config()
         self.surface = default_surface()
         self._tissue_cache = None
@@ -163,26 +175,17 @@ class World:
         tool_rotation(self.x_s, (1.0, 0.0, 0.0, 0.0))
 
     def _make_device(self, role: str, T_home=None):
-        """The in-process models, or a device behind a link: the loop sees the same interface either way.
-
-        A master device has ``step(target_p, target_R, force_base_n, roll_torque_nm, dt_s)``, ``state``,
-        ``position_m``, ``rotation``, ``velocity_m_per_s()``; a slave device has ``solve``, ``apply``,
-        ``step``, ``actuators_measured``, ``actuator_velocity()``, ``joints``, ``T_measured``. Linked devices
-        add ``link_health() -> dict`` with at least ``status`` ("ok" or "lost").
-        """
+        """The device of ``role`` from the world's device factory (:mod:`console.devices`): the in-process
+        models or a device behind a link, the same interface either way (:class:`console.devices.
+        MasterDevice`, :class:`console.devices.SlaveDevice`); linked devices add ``link_health()``."""
         p = self.params
-        url = p.master_link if role == "master" else p.slave_link
         old = getattr(self, role, None)
         if old is not None and hasattr(old, "close"):
             old.close()
-        if url == "sim":
-            if role == "master":
-                return MasterArm()
-            return SlaveArm(p.dt_s, T_home, gripper_home_m=0.5 * p.gripper_max_m)
-        from console import link
-
-        make = link.make_master if role == "master" else link.make_slave
-        return make(url, dt_s=p.dt_s, T_home=T_home, gripper_home_m=0.5 * p.gripper_max_m)
+        if T_home is None:
+            T_home = np.eye(4)
+            T_home[:3, 3] = P_FULCRUM_TIP_HOME
+        return self._devices(role, p.dt_s, T_home, 0.5 * p.gripper_max_m)
 
     def link_health(self) -> dict:
         """Health of the device links: ``status`` "lost" if either linked device is lost."""

@@ -19,7 +19,7 @@ from collections import Counter, deque
 import numpy as np
 
 from console.link import wire
-from console.sim.world import World
+from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MAX_INJECTED = 3000

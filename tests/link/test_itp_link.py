@@ -16,7 +16,7 @@ import pytest
 from console.kinematics import master as master_kin
 from console.link import itp, wire
 from console.sim.samples import quat_wxyz
-from console.sim.world import World
+from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 

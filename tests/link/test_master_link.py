@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from console.kinematics import master as master_kin
-from console.sim.world import World
+from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MOVE_M = np.array([0.01, 0.0, 0.005])

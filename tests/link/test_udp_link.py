@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from console.sim import commands as cmd
-from console.sim.world import World
+from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MOVE_M = np.array([0.01, 0.0, -0.01])

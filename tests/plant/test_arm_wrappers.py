@@ -1,4 +1,4 @@
-"""The loop's wrappers of the plants (console.sim.master_arm, console.sim.slave_arm) against the pure
+"""The loop's wrappers of the plants (console.devices.master_arm, console.devices.slave_arm) against the pure
 plant steps they stand for: same equations, parameters converted once, element-wise parts in floats."""
 
 from __future__ import annotations
@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
+from console.devices.master_arm import HandParams, MasterArm, log_so3
 from console.kinematics import master as master_kin
 from console.kinematics.se3 import exp_so3
 from console.plant import hydraulics, leadscrew, pid
 from console.plant import master as master_plant
 from console.plant.leadscrew import LeadScrewParams
-from console.sim.master_arm import HandParams, MasterArm, log_so3
 
 DT = 1e-3
 
@@ -228,7 +228,7 @@ def test_master_arm_accepts_lists_and_numpy_scalars():
 
 
 def test_slave_arm_measurements_are_the_screw_and_hydraulic_states():
-    from console.sim.slave_arm import SlaveArm
+    from console.devices.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.01, -0.02, 0.1]
@@ -252,7 +252,7 @@ def _as_arrays(params):
 def test_slave_arm_float_servos_equal_the_array_steps():
     """Default (tuple) parameters run the servos, screws and hydraulics on floats; array-valued ones the
     array steps."""
-    from console.sim.slave_arm import SlaveArm, default_servo
+    from console.devices.slave_arm import SlaveArm, default_servo
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
@@ -293,11 +293,11 @@ _NO_DELAY_RATE_LIMITED = {"sections": (), "viscous_bladder_delay_s": 0.0, "rate_
     "lines", [{}, _NO_DELAY_RATE_LIMITED], ids=["default-lines", "no-delay-rate-limited"]
 )
 def test_slave_arm_compiled_tick_equals_its_python_steps_to_the_bit(lines):
-    """The compiled tick (console.sim.measure_kernel) against the same arm stepping in Python: the same
+    """The compiled tick (console.devices.measure_kernel) against the same arm stepping in Python: the same
     servo, line and stage states, measured joints and pose, bit for bit; also past a lead screw's stroke,
     where the kernel leaves the decision to the Python checks (the last pose is kept). With the default
     lines, and with lines of no delay (an empty delay line) and a rate limit."""
-    from console.sim.slave_arm import SlaveArm
+    from console.devices.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
@@ -335,8 +335,8 @@ def test_slave_arm_compiled_tick_equals_its_python_steps_to_the_bit(lines):
 def test_slave_arm_seeded_with_its_last_stage_pose_measures_as_the_joint_state_seed(monkeypatch):
     """SlaveArm starts each forward solve from its last solved stage pose; re-deriving the start from the
     joint state (the public seed) must give the same measured pose to the solver's tolerance."""
+    from console.devices.slave_arm import SlaveArm
     from console.kinematics import slave as slave_kin
-    from console.sim.slave_arm import SlaveArm
 
     def run():
         T = np.eye(4)
@@ -360,7 +360,7 @@ def test_slave_arm_seeded_with_its_last_stage_pose_measures_as_the_joint_state_s
 
 
 def test_slave_arm_with_array_valued_servo_parameters_takes_the_array_steps():
-    from console.sim.slave_arm import SlaveArm
+    from console.devices.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]
@@ -374,8 +374,8 @@ def test_slave_arm_with_array_valued_servo_parameters_takes_the_array_steps():
 def test_slave_arm_measured_pose_is_the_forward_kinematics_of_its_joints():
     """The measured pose is built from the stage solve's ball rotation, not from its angles: the same pose
     to the last bits."""
+    from console.devices.slave_arm import SlaveArm
     from console.kinematics import slave as slave_kin
-    from console.sim.slave_arm import SlaveArm
 
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 0.1]

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from console import _jit
+from console.devices import master_kernel as mk
+from console.devices import servo_kernel as sk
+from console.devices.master_arm import MasterArm
 from console.kinematics.se3 import exp_so3
-from console.sim import master_kernel as mk
-from console.sim import servo_kernel as sk
-from console.sim.master_arm import MasterArm
 
 DT = 1e-3
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,7 +29,7 @@ _TRAJECTORY = """
 import json, math, sys
 import numpy as np
 from console.kinematics.se3 import exp_so3
-from console.sim.master_arm import MasterArm
+from console.devices.master_arm import MasterArm
 arm = MasterArm()
 home_p, home_R = arm.position_m.copy(), arm.rotation.copy()
 for k in range(300):
@@ -38,7 +38,7 @@ for k in range(300):
     target_R = home_R @ exp_so3([0.4 * math.sin(2 * t), 0.2, -0.3 * t])
     f_dev = np.array([6.0 * math.sin(5 * t), -1.0, 9.0 * math.cos(t)])
     arm.step(target_p, target_R, f_dev, 0.01, 1e-3)
-from console.sim.slave_arm import SlaveArm
+from console.devices.slave_arm import SlaveArm
 T = np.eye(4)
 T[:3, 3] = [0.0, 0.0, 0.1]
 slave = SlaveArm(1e-3, T.copy())
@@ -166,7 +166,8 @@ import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
 from console.safety import hybrid, monitor_floats
-from console.sim import master_kernel, measure_kernel, orientation, servo_kernel
+from console.devices import master_kernel, measure_kernel, servo_kernel
+from console.sim import orientation
 from console.sim.world import World
 from console.teleop import mapping
 
@@ -194,7 +195,7 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
     so that no earlier test has compiled them."""
     result = json.loads(_python(_FIRST_TICKS))
     assert len(result["before"]) >= 8
-    entries = ("console.sim.master_kernel.step", "console.sim.measure_kernel.step",
+    entries = ("console.devices.master_kernel.step", "console.devices.measure_kernel.step",
                "console.kinematics._slave_inverse.inverse_floats", "console.sim.orientation._tool_rotation",
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
@@ -326,7 +327,7 @@ def test_the_compiled_stage_solve_gives_the_bits_of_its_python_source():
 
 
 def test_published_state_is_read_only_and_bad_input_changes_nothing():
-    from console.sim.slave_arm import SlaveArm
+    from console.devices.slave_arm import SlaveArm
 
     arm = MasterArm()
     for view in (arm.state.q_si, arm.state.qd_si, arm.T_base_handle, arm.J_b, arm.position_m, arm.rotation):
@@ -355,8 +356,8 @@ def test_published_state_is_read_only_and_bad_input_changes_nothing():
 def test_read_only_or_transposed_inputs_compile_no_new_signature():
     """A target from a snapshot (read-only) or a transposed rotation (Fortran order) is copied into the
     kernels' one layout: no compile in the middle of a run."""
-    from console.sim import servo_kernel
-    from console.sim.slave_arm import SlaveArm
+    from console.devices import servo_kernel
+    from console.devices.slave_arm import SlaveArm
 
     arm = MasterArm()
     arm.step(arm.position_m + 0.01, arm.rotation.copy(), np.zeros(3), 0.0, DT)

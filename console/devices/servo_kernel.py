@@ -3,7 +3,7 @@
 Each axis: the PID with anti-windup and dead-band of report section 4.2 on the load-side measurement, then
 the lead screw with backlash it drives (:func:`console.plant.pid.axis_step`,
 :func:`console.plant.leadscrew.axis_step`, compiled here as they are, so the kernel computes the numbers
-their float steps compute). :class:`console.sim.slave_arm.SlaveArm` keeps the state in one float array.
+their float steps compute). :class:`console.devices.slave_arm.SlaveArm` keeps the state in one float array.
 
 References: Cavusoglu 1997, section 4.2.
 """

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from console._jit import kernel_array
+from console.devices import measure_kernel as mk
+from console.devices import servo_kernel as sk
 from console.kinematics import slave as slave_kin
 from console.kinematics._slave_parallel import PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, PARALLEL_FK_TOL_M
 from console.kinematics._slave_serial import tool_pose
@@ -30,11 +32,9 @@ from console.plant import hydraulics, leadscrew, pid
 from console.plant.delay_line import DelayLineState
 from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewState
 from console.plant.pid import PIDParams, PIDState
-from console.sim import measure_kernel as mk
-from console.sim import servo_kernel as sk
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
-#: Position of the delay line among the arguments of :func:`console.sim.measure_kernel.step`.
+#: Position of the delay line among the arguments of :func:`console.devices.measure_kernel.step`.
 _LINE = 5
 
 
@@ -69,7 +69,7 @@ class SlaveArm:
     def __post_init__(self) -> None:
         self._screws: LeadScrewState | None = None
         self._servo: PIDState | None = None
-        # Servo and screw state as the servo kernel's float array (console.sim.servo_kernel), and its
+        # Servo and screw state as the servo kernel's float array (console.devices.servo_kernel), and its
         # screw columns as lists, built when first read.
         self._servo_x: np.ndarray | None = None
         self._screws_f: tuple | None = None
@@ -227,7 +227,7 @@ class SlaveArm:
             mk.step(*args[:_LINE], args[_LINE].copy(), *args[_LINE + 1 :])
 
     def _kernel_args(self, target: np.ndarray, opening_m: float | None = None) -> tuple | None:
-        """The arguments of :func:`console.sim.measure_kernel.step` for this tick (the gripper command
+        """The arguments of :func:`console.devices.measure_kernel.step` for this tick (the gripper command
         ``opening_m``, or the setpoint's); None when the parameters or states have no float form there."""
         consts, state = self._kernel_constants(), self._kernel_state()
         if consts is None or state is None:
@@ -272,8 +272,8 @@ class SlaveArm:
         return x, line, head, wrist, seed
 
     def _step_compiled(self, target: np.ndarray) -> bool:
-        """The tick in :mod:`console.sim.measure_kernel`; False when the parameters or states have no float
-        form there (then :meth:`step` uses the array steps)."""
+        """The tick in :mod:`console.devices.measure_kernel`; False when the parameters or states have
+        no float form there (then :meth:`step` uses the array steps)."""
         args = self._kernel_args(target)
         if args is None:
             return False
@@ -281,7 +281,7 @@ class SlaveArm:
         return True
 
     def _take_step(self, line: np.ndarray, servo: np.ndarray, T: np.ndarray, info: np.ndarray) -> None:
-        """The state after :func:`console.sim.measure_kernel.step` (which advanced ``line``)."""
+        """The state after :func:`console.devices.measure_kernel.step` (which advanced ``line``)."""
         self._servo_x, self._screws, self._servo, self._screws_f = servo, None, None, None
         i = info.tolist()
         y = (i[mk.WRIST], i[mk.WRIST + 1], i[mk.WRIST + 2])

@@ -1,6 +1,6 @@
 """One tick of the master device with the operator's hand on it, as one compiled kernel.
 
-:class:`console.sim.master_arm.MasterArm` keeps its measured state in arrays and hands them to
+:class:`console.devices.master_arm.MasterArm` keeps its measured state in arrays and hands them to
 :func:`step`: the hand's wrench toward the intended pose, the motors' wrench (the force feedback), both
 through ``J_b^T``; the joint-space step ``(M + dt B) qd' = M qd + dt tau`` with the hand's inertia reflected
 (``M = M_joints + J_b^T M_h J_b``), solved by Cholesky; then the forward kinematics and body Jacobian of the
@@ -18,6 +18,7 @@ import math
 from console._jit import kernel
 from console.kinematics import master as master_kin
 from console.kinematics import master_jacobian as mj
+from console.kinematics.se3 import log_so3_floats
 from console.plant import master as master_plant
 from console.plant._spd6 import solve_spd6
 
@@ -40,27 +41,6 @@ ACTUATED, TORQUE_LIMIT, Q_MIN, Q_MAX, STOP_STIFFNESS, STOP_DAMPING, MASS, DAMPIN
 #: ``consts[GRAVITY:GRAVITY + 6]``: gx, gy, gz, arm moment, slider mass, slider COM (zeros for none); then
 #: the gravity compensation's gain and the geometry's h and w.
 HAND, GRAVITY, GAIN, H, W, CONSTS_SIZE = 48, 54, 60, 61, 62, 63
-
-
-def log_so3_floats(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float]:
-    """Rotation vector (axis times angle, angle in [0, pi]) of a rotation given row-major as nine floats."""
-    cos = max(-1.0, min(1.0, 0.5 * (r00 + r11 + r22 - 1.0)))
-    angle = math.acos(cos)
-    if angle < 1e-6:
-        return 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
-    if angle > math.pi - 1e-6:
-        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part, the column of
-        # R + I with the largest diagonal entry (the first of equals, as np.argmax).
-        if r00 >= r11 and r00 >= r22:
-            x, y, z = r00 + 1.0, r10, r20
-        elif r11 >= r22:
-            x, y, z = r01, r11 + 1.0, r21
-        else:
-            x, y, z = r02, r12, r22 + 1.0
-        norm = math.sqrt(x * x + y * y + z * z)
-        return angle * x / norm, angle * y / norm, angle * z / norm
-    k = angle / (2.0 * math.sin(angle))
-    return k * (r21 - r12), k * (r02 - r20), k * (r10 - r01)
 
 
 _log_so3 = kernel(log_so3_floats)

@@ -6,7 +6,7 @@ mapped to joint torques by ``J_b^T``; the motors act only on the actuated joints
 is rigidly coupled to the handle (added inertia ``J^T M_h J``), so a heavy hand cannot make the coupling
 unstable.
 
-The step is one compiled kernel (:mod:`console.sim.master_kernel`) on one float array holding the whole
+The step is one compiled kernel (:mod:`console.devices.master_kernel`) on one float array holding the whole
 measured state: on 3- and 6-element vectors each numpy call costs more than the arithmetic it does. The
 state is published as read-only views of that array (``state``, ``T_base_handle``, ``J_b``, ...), which a
 step replaces with a new one; an assigned array (a device link's measurement) is copied into a new state.
@@ -21,12 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from console._jit import kernel_array
+from console.devices import master_kernel as mk
 from console.kinematics import master as master_kin
+from console.kinematics.se3 import log_so3, quat_floats  # noqa: F401  (log_so3: its old place)
 from console.plant import master as master_plant
 from console.plant.master import MasterParams, MasterState
-from console.sim import master_kernel as mk
-from console.sim.master_kernel import log_so3_floats
-from console.sim.samples import quat_floats
 
 
 @dataclass(frozen=True)
@@ -41,21 +40,13 @@ class HandParams:
     rot_damping_nm_s_per_rad: float = 4e-3
 
 
-def log_so3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of a 3x3 rotation matrix (axis times angle, angle in [0, pi])."""
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3):
-        raise ValueError(f"log_so3: shape should be (3, 3), got {R.shape}")
-    return np.array(log_so3_floats(*R.ravel().tolist()))
-
-
 #: Entries of ``J_b`` that are zero in every configuration (the float products leave them out).
 _JACOBIAN_ZEROS = ((2, 3), (2, 4), (2, 5), (3, 1), (4, 1), (4, 4), (5, 0), (5, 1), (5, 2), (5, 3), (5, 5))
 _ZEROS_ROWS, _ZEROS_COLS = (np.array(ix) for ix in zip(*((i, j) for j, i in _JACOBIAN_ZEROS), strict=True))
 
 
 class MasterArm:
-    """Stateful wrapper (owned by the loop) around the master's kernel (:mod:`console.sim.master_kernel`).
+    """Stateful wrapper (owned by the loop) around the master's kernel (:mod:`console.devices.master_kernel`).
 
     The measured state is one float array that each step replaces with a new one; the published arrays
     (``state``, ``T_base_handle``, ``J_b``, ...) are views of it, so they never change under a reader. An

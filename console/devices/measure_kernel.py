@@ -1,10 +1,10 @@
 """One tick of the slave below its actuator targets, as one compiled kernel: servos, hydraulic lines, and
 the measured tool pose.
 
-The three steps :class:`console.sim.slave_arm.SlaveArm` takes every tick, each the compiled form of the
+The three steps :class:`console.devices.slave_arm.SlaveArm` takes every tick, each the compiled form of the
 float code that defines it, so the kernel gives the numbers that code gives in Python:
 
-1. the four PID + lead-screw axes (:func:`console.sim.servo_kernel.step`);
+1. the four PID + lead-screw axes (:func:`console.devices.servo_kernel.step`);
 2. the hydraulic wrist and gripper lines: the command enters the delay line, the sample that left it
    goes through the tube-bladder lag, rate limit and stops (:func:`console.plant.hydraulics.lag_axis`);
 3. the gross stage's forward Newton solve from last tick's solution
@@ -27,10 +27,10 @@ import math
 import numpy as np
 
 from console._jit import kernel
+from console.devices import servo_kernel as sk
 from console.kinematics import _slave_inverse, _slave_stage
 from console.kinematics._slave_serial import tool_pose
 from console.plant import hydraulics
-from console.sim import servo_kernel as sk
 
 #: Slots of the ``info`` array: wrist and gripper positions after the lines (3), the wrist rates (2),
 #: the delay line's new head, the OK flag, the stage iterate ``(t_p1, t_p2, t_p4, t_p5)``, Newton's
