@@ -23,37 +23,23 @@ def mass_damper_zoh(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance ``mass x'' + damping x' = force`` by ``dt_s`` with ``force`` held constant (exact).
 
-    All arguments broadcast element-wise; ``mass > 0``, ``damping >= 0``. Returns ``(x_new, v_new)``.
+    All arguments broadcast element-wise; ``mass > 0``, ``damping >= 0``. Returns ``(x_new, v_new)``. The
+    law is :func:`zoh_coefficients` and :func:`zoh_axis`, whatever the shapes.
     """
     if isinstance(mass, float | int) and isinstance(damping, float | int):
         # Scalar parameters (the loop's tool tip, every tick): the coefficients once per parameter set.
         a, phi1, phi2 = _coefficients(float(mass), float(damping), float(dt_s))
-        acc = np.asarray(force, dtype=float) / mass
-        v = np.asarray(v, dtype=float)
-        return x + v * phi1 + acc * phi2, v * (1.0 - a * phi1) + acc * phi1
-    mass = np.asarray(mass, dtype=float)
-    a = np.asarray(damping, dtype=float) / mass  # decay rate 1/s
-    adt = a * dt_s
-    if np.all(adt >= _SMALL_DECAY):
-        # phi1 = (1 - e^{-a dt}) / a, phi2 = (dt - phi1) / a
-        phi1 = -np.expm1(-adt) / a
-        phi2 = (dt_s - phi1) / a
-    else:  # series for a -> 0: dt - a dt^2/2, dt^2/2
-        small = adt < _SMALL_DECAY
-        safe_a = np.where(small, 1.0, a)
-        phi1 = np.where(small, dt_s - 0.5 * a * dt_s**2, -np.expm1(-adt) / safe_a)
-        phi2 = np.where(small, 0.5 * dt_s**2, (dt_s - phi1) / safe_a)
-    acc = force / mass
-    v_new = v * (1.0 - a * phi1) + acc * phi1  # e^{-a dt} = 1 - a phi1
-    x_new = x + v * phi1 + acc * phi2
-    return x_new, v_new
+        force, v = np.asarray(force, dtype=float), np.asarray(v, dtype=float)
+    else:
+        a, phi1, phi2 = zoh_coefficients(mass, damping, dt_s)
+        mass = np.asarray(mass, dtype=float)
+    return zoh_axis(x, v, force, mass, phi1, phi2, 1.0 - a * phi1)  # e^{-a dt} = 1 - a phi1
 
 
 def mass_damper_zoh_floats(
     x: list[float], v: list[float], force: list[float], mass: float, damping: float, dt_s: float
 ) -> tuple[list[float], list[float]]:
-    """:func:`mass_damper_zoh` for scalar parameters on lists of floats (bit-identical: the same
-    operations in the same order, without the arrays)."""
+    """:func:`mass_damper_zoh` for scalar parameters on lists of floats (the same law, axis by axis)."""
     a, phi1, phi2 = _coefficients(float(mass), float(damping), float(dt_s))
     keep = 1.0 - a * phi1
     x_new, v_new = [], []
@@ -64,21 +50,27 @@ def mass_damper_zoh_floats(
     return x_new, v_new
 
 
-def zoh_axis(x: float, v: float, force: float, mass: float, phi1: float, phi2: float, keep: float):
-    """One axis of :func:`mass_damper_zoh_floats` (``keep = 1 - a phi1``): ``(x_new, v_new)``; floats only,
-    so a compiled tick calls it as well."""
+def zoh_axis(x, v, force, mass, phi1, phi2, keep):
+    """The exact zero-order-hold step (``keep = 1 - a phi1``): ``(x_new, v_new)``, for floats or arrays
+    alike (plain arithmetic, so a compiled kernel calls it as well)."""
     acc = force / mass
     return x + v * phi1 + acc * phi2, v * keep + acc * phi1
 
 
+def zoh_coefficients(mass, damping, dt_s: float):
+    """``(a, phi1, phi2)`` of the step, element-wise: the decay rate ``a = b / m``, ``phi1 = (1 - e^{-a dt})
+    / a`` and ``phi2 = (dt - phi1) / a``, by their series where ``a dt`` is tiny (no 0/0 at ``b = 0``)."""
+    a = np.asarray(damping, dtype=float) / np.asarray(mass, dtype=float)  # decay rate 1/s
+    adt = a * dt_s
+    small = adt < _SMALL_DECAY  # NaN is not small: it takes the exponential branch
+    safe_a = np.where(small, 1.0, a)
+    phi1 = np.where(small, dt_s - 0.5 * a * dt_s**2, -np.expm1(-adt) / safe_a)
+    phi2 = np.where(small, 0.5 * dt_s**2, (dt_s - phi1) / safe_a)
+    return a, phi1, phi2
+
+
 @functools.lru_cache(maxsize=64)
 def _coefficients(mass: float, damping: float, dt_s: float) -> tuple[float, float, float]:
-    """``(a, phi1, phi2)`` of :func:`mass_damper_zoh` for scalar parameters, computed by its array path."""
-    a = np.asarray(damping, dtype=float) / np.asarray(mass, dtype=float)
-    adt = a * dt_s
-    if not adt < _SMALL_DECAY:  # NaN takes this branch too, as in the array path
-        phi1 = -np.expm1(-adt) / a
-        phi2 = (dt_s - phi1) / a
-    else:
-        phi1, phi2 = dt_s - 0.5 * a * dt_s**2, 0.5 * dt_s**2
+    """:func:`zoh_coefficients` for scalar parameters, as floats, remembered per parameter set."""
+    a, phi1, phi2 = zoh_coefficients(mass, damping, dt_s)
     return float(a), float(phi1), float(phi2)
