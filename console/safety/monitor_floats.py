@@ -58,24 +58,10 @@ class LimitFloats:
             tuple(float(v) for v in b) for b in (q_fail_lo, q_fail_hi, qd_fail, tip_fail_lo, tip_fail_hi)
         )
         self.step_bounds = tuple(tuple(float(v) for v in b) for b in (lo, hi, vmax))
-        # Everything :func:`fresh_gate` reads, in one array (layout: the G_ slots).
-        flags = (self.force_bounded, self.command_bounded, self.command_tip_bounded, self.tip_open)
-        self.gate = np.array(
-            [self.force_clear_n, *map(float, flags), *q_fail_lo, *q_fail_hi, *qd_fail, *lo, *hi, *vmax,
-             *tip_fail_lo, *tip_fail_hi, *w_lo, *w_hi],
-            dtype=float,
-        )  # fmt: skip
-        self.gate.flags.writeable = False
         # Compiled (or loaded from the cache) for this joint count now, not in the loop's first tick.
         zeros = (0.0,) * self.n
         _clear_compiled(zeros, zeros, (0.0,) * len(w_lo), *self.clear_bounds)
         _steps_compiled(0.0, zeros, zeros, *self.step_bounds)
-
-
-#: Slots of :attr:`LimitFloats.gate`: the force bound and the four flags, then blocks of ``n`` (the failure
-#: bounds of q and qd, the command's joint and velocity limits), then blocks of 3 (the tip's failure box,
-#: the command box).
-G_FORCE_CLEAR, G_FORCE_BOUNDED, G_COMMAND_BOUNDED, G_TIP_BOUNDED, G_TIP_OPEN, G_VECTORS = 0, 1, 2, 3, 4, 5
 
 
 def floats(a) -> list[float] | tuple[float, ...] | None:
@@ -161,58 +147,8 @@ def steps_floats(dt, cmd_q, hold, lower, upper, velocity_max):
     return out
 
 
-def _finite_seq(a) -> bool:
-    """:func:`finite` of one sequence, as a loop (the same sums, so the same verdicts)."""
-    s = 0.0
-    for x in a:
-        s += x
-    return s - s == 0.0
-
-
-def fresh_gate(q, qd, tip, force, cmd_q, cmd_tip, hold, dt_s, gate):
-    """:func:`quiet_tick`'s case of a fresh command on float arrays, for a compiled caller: the new
-    setpoint (rate-limited from ``hold``), or an empty array when the tick needs the array code.
-
-    The caller has checked the rest of that case: no e-stop latched or requested, a command newer than the
-    last and than the accept time, no watchdog flagged, ``hold`` the state's setpoint (or ``q`` when it has
-    none). ``gate`` is :attr:`LimitFloats.gate`; the comparisons are those of :func:`quiet_tick`, in floats.
-    """
-    none = np.empty(0)
-    n, v = len(q), G_VECTORS
-    if not (gate[G_FORCE_BOUNDED] != 0.0 or _finite_seq(force)):
-        return none
-    fx, fy, fz = force[0], force[1], force[2]
-    if not math.sqrt(fx * fx + fy * fy + fz * fz) <= gate[G_FORCE_CLEAR]:
-        return none
-    t = v + 6 * n
-    if not _clear_compiled(
-        q, qd, tip, gate[v : v + n], gate[v + n : v + 2 * n], gate[v + 2 * n : v + 3 * n],
-        gate[t : t + 3], gate[t + 3 : t + 6],
-    ):  # fmt: skip
-        return none
-    if not (gate[G_COMMAND_BOUNDED] != 0.0 or _finite_seq(cmd_q)):
-        return none
-    # Within the box itself (no margin): a command tip must be finite either way.
-    if gate[G_TIP_OPEN] != 0.0:
-        if not _finite_seq(cmd_tip):
-            return none
-    else:
-        if not (gate[G_TIP_BOUNDED] != 0.0 or _finite_seq(cmd_tip)):
-            return none
-        for i in range(3):
-            if not gate[t + 6 + i] <= cmd_tip[i] <= gate[t + 9 + i]:
-                return none
-    stepped = _steps_compiled(
-        max(dt_s, 0.0), cmd_q, hold, gate[v + 3 * n : v + 4 * n], gate[v + 4 * n : v + 5 * n],
-        gate[v + 5 * n : v + 6 * n],
-    )  # fmt: skip
-    return none if stepped is None else stepped
-
-
 _clear_compiled = kernel(clear_floats)
 _steps_compiled = kernel(steps_floats)
-_finite_seq = kernel(_finite_seq)
-fresh_gate_compiled = kernel(fresh_gate)
 
 
 def quiet_tick(lf: LimitFloats, state, t_s, dt_s, cmd_time_s, cmd_q, cmd_tip, q, qd, tip, force):
