@@ -10,7 +10,6 @@ few primitives posed from the Cartesian poses in the snapshot, so the console st
 from __future__ import annotations
 
 import functools
-import importlib
 import io
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,11 +18,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from console.kinematics import master as master_kin
+from console.kinematics import slave as slave_kin
 from console.ui import layout, primitives
-from console.ui.frames import pose_json_matrix
-
-#: Pose-only fallback: this much of the tool shaft sticks out of the trocar (m).
-SHAFT_OUTSIDE_M = 0.10
 
 
 @dataclass(frozen=True)
@@ -81,13 +78,9 @@ def _split_glb(path: str, mtime_ns: int) -> dict[str, bytes]:
     return out
 
 
-def _kinematic(robot: str, joints_of, stand_ins, assets_dir: Path | None) -> RobotModel | None:
-    try:
-        module = importlib.import_module(f"console.kinematics.{robot}")
-        link_poses = module.link_poses
-        names = tuple(link_poses(joints_of(None)))
-    except Exception:  # not written yet, or not in the shape expected here
-        return None
+def _kinematic(robot: str, joints_of, stand_ins, assets_dir: Path | None) -> RobotModel:
+    link_poses = {"master": master_kin, "slave": slave_kin}[robot].link_poses
+    names = tuple(link_poses(joints_of(None)))
     glbs = _glb_meshes(assets_dir, robot, names)
     bodies = {}
     for name in names:
@@ -102,7 +95,7 @@ def _kinematic(robot: str, joints_of, stand_ins, assets_dir: Path | None) -> Rob
         nonlocal last
         try:
             last = {k: T for k, T in link_poses(joints_of(snap)).items() if k in bodies}
-        except Exception:
+        except ValueError:
             pass  # joints the model refuses (out of its workspace): keep the last drawable pose
         return last
 
@@ -129,59 +122,8 @@ def _slave_joints(snap: dict | None):
 
 
 def master_model(assets_dir: Path | None) -> RobotModel:
-    return _kinematic("master", _master_joints, primitives.master_links(), assets_dir) or _pose_master()
+    return _kinematic("master", _master_joints, primitives.master_links(), assets_dir)
 
 
 def slave_model(assets_dir: Path | None) -> RobotModel:
-    return _kinematic("slave", _slave_joints, primitives.slave_links(), assets_dir) or _pose_slave()
-
-
-def _prim(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32)
-
-
-def _pose_master() -> RobotModel:
-    """A stylus at the handle pose over a base box: enough to see the handle move."""
-    stylus = trimesh.creation.cylinder(radius=0.006, segment=((0, -0.05, 0), (0, 0.05, 0)))
-    base = trimesh.creation.box(extents=(0.16, 0.16, 0.06))
-    base.apply_translation((0.0, 0.0, -0.07))
-    bodies = {
-        "base": Body("base", layout.COLOR_MASTER, None, *_prim(base)),
-        "stylus": Body("stylus", layout.COLOR_TOOL, None, *_prim(stylus)),
-    }
-
-    def poses(snap: dict) -> dict[str, np.ndarray]:
-        return {"base": np.eye(4), "stylus": pose_json_matrix(snap["master"]["pose"])}
-
-    return RobotModel("master", bodies, poses)
-
-
-def _pose_slave() -> RobotModel:
-    """A shaft from outside the trocar through the fulcrum towards the tool tip, and the jaws."""
-    shaft = trimesh.creation.cylinder(radius=0.005, segment=((0, 0, 0), (0, 0, 1)), sections=16)
-    jaws = trimesh.creation.box(extents=(0.004, 0.008, 0.02))
-    jaws.apply_translation((0.0, 0.0, -0.01))
-    bodies = {
-        "shaft": Body("shaft", layout.COLOR_TOOL, None, *_prim(shaft)),
-        "jaws": Body("jaws", layout.COLOR_TOOL, None, *_prim(jaws)),
-    }
-
-    def _shaft(snap: dict) -> tuple[np.ndarray, float]:
-        p = np.asarray(snap["slave"]["pose"]["position_m"], dtype=float)
-        depth = float(np.linalg.norm(p))
-        n = p / depth if depth > 1e-6 else np.array([0.0, 0.0, 1.0])
-        # Any frame with z along the tool line will do: the shaft is round.
-        x = np.cross([0.0, 1.0, 0.0], n)
-        x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
-        T = np.eye(4)
-        T[:3, :3] = np.column_stack([x, np.cross(n, x), n])
-        T[:3, 3] = -SHAFT_OUTSIDE_M * n
-        return T, depth + SHAFT_OUTSIDE_M
-
-    def poses(snap: dict) -> dict[str, np.ndarray]:
-        return {"shaft": _shaft(snap)[0], "jaws": pose_json_matrix(snap["slave"]["pose"])}
-
-    def scales(snap: dict) -> dict[str, tuple[float, float, float]]:
-        return {"shaft": (1.0, 1.0, _shaft(snap)[1])}
-
-    return RobotModel("slave", bodies, poses, scales)
+    return _kinematic("slave", _slave_joints, primitives.slave_links(), assets_dir)

@@ -5,52 +5,32 @@ only asks it and reshapes the answer to what uPlot's aligned mode draws: one sor
 ``F_max`` with the largest safe velocity into the tissue (approach and contact) and the smallest one (contact
 only: NaN below ``F_min``). The layer's parameters are the bounds in force plus the fields of the snapshot's
 ``safety.params`` object when the world publishes one, else the simulated world's defaults (tool mass,
-force limit, stiffness range). Without the safety layer the curves are NaN and the plot shows the state
-point alone.
+force limit, stiffness range). Bounds the layer refuses leave NaN curves, and the plot shows the state point
+alone.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 
 import numpy as np
+
+from console.safety.boundary import safe_set_boundary
+from console.safety.hybrid import SafetyParams
+from console.sim.world import WorldParams
 
 #: Points along the force axis (contact part; the approach part gets a tenth).
 N_POINTS = 64
 
 
-def _safety_api():
-    for name in ("console.safety", "console.safety.boundary"):
-        try:
-            module = importlib.import_module(name)
-        except ImportError:
-            continue
-        fn = getattr(module, "safe_set_boundary", None)
-        if fn is not None:
-            break
-    else:
-        return None, None
-    params = getattr(importlib.import_module("console.safety"), "SafetyParams", None)
-    if params is None:
-        try:
-            params = importlib.import_module("console.safety.hybrid").SafetyParams
-        except (ImportError, AttributeError):
-            return None, None
-    return fn, params
-
-
 def _world_defaults() -> dict:
-    try:
-        p = importlib.import_module("console.sim.world").WorldParams()
-        return {
-            "m_kg": p.slave_mass_kg,
-            "tau_max_n": p.slave_force_limit_n,
-            "k_min_n_per_m": p.safety_k_min_n_per_m,
-            "k_max_n_per_m": p.safety_k_max_n_per_m,
-        }
-    except Exception:  # no simulated world here: the layer's own defaults
-        return {}
+    p = WorldParams()
+    return {
+        "m_kg": p.slave_mass_kg,
+        "tau_max_n": p.slave_force_limit_n,
+        "k_min_n_per_m": p.safety_k_min_n_per_m,
+        "k_max_n_per_m": p.safety_k_max_n_per_m,
+    }
 
 
 def safety_params(params_cls, safety: dict):
@@ -63,12 +43,12 @@ def safety_params(params_cls, safety: dict):
 
 def phase_curves(safety: dict, n: int = N_POINTS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(force_n, v_min_m_s, v_max_m_s)`` over ``[0, F_max]`` for the safety settings in force."""
-    fn, params_cls = _safety_api()
-    if fn is not None:
-        try:
-            return _curves(fn(safety_params(params_cls, safety), n=n))
-        except Exception:
-            pass  # a boundary the plot cannot draw leaves the plot, not the console, without it
+    try:
+        params = safety_params(SafetyParams, safety)
+    except ValueError:  # bounds the layer refuses (a snapshot of another build): no curves
+        params = None
+    if params is not None:
+        return _curves(safe_set_boundary(params, n=n))
     f = np.linspace(0.0, float(safety["f_max_n"]), n)
     return f, np.full(n, np.nan), np.full(n, np.nan)
 

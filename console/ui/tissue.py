@@ -15,12 +15,13 @@ Normals point out of the tissue, towards the tool.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from console.plant import tissue as tissue_mod
+from console.sim.world import default_surface
 from console.ui import layout
 
 
@@ -96,8 +97,7 @@ def height_field_patch(surface, size_m: float, res: int) -> Patch:
 
 
 def _plant_surface(kind: str, fields: dict):
-    module = importlib.import_module("console.plant.tissue")
-    cls = {"bump": module.BumpPatch, "paraboloid": module.ParaboloidPatch}[kind]
+    cls = {"bump": tissue_mod.BumpPatch, "paraboloid": tissue_mod.ParaboloidPatch}[kind]
     # The snapshot may carry more about the tissue (its stiffness, ...) than the shape takes.
     shape = {f.name for f in dataclasses.fields(cls)}
     return cls(**{k: np.asarray(v, dtype=float) if isinstance(v, list) else v
@@ -105,10 +105,7 @@ def _plant_surface(kind: str, fields: dict):
 
 
 def _world_default():
-    try:
-        return importlib.import_module("console.sim.world").default_surface()
-    except Exception:  # no simulated world in this build: the plane below
-        return None
+    return default_surface()
 
 
 def current(
