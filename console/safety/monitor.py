@@ -19,9 +19,10 @@ Every intervention is an :class:`~console.safety.events.Event` on its rising edg
 is logged once, not once per tick). Modes follow the console's operating states: ``following``,
 ``holding``, ``link_lost``, ``estop``. The limits are parameters: the robot's own come from its kinematics.
 
-A tick with nothing to log is decided in Python floats (:mod:`console.safety.monitor_floats`), every other
-tick by the array code here; :func:`monitor_step_floats` takes the command's and the measurement's fields
-as plain sequences, for a loop that keeps its state in floats.
+One form: every check runs on Python floats (on 3- to 6-vectors a numpy call costs more than all of its
+arithmetic), and the values an event names are gathered only when it is logged. :func:`monitor_step` takes
+a :class:`Command` and a :class:`Measured`; :func:`monitor_step_floats` takes their fields as plain
+sequences or arrays, for a loop that keeps its state in floats.
 
 References: Cavusoglu 1997, section 4.3 and fig. 4.2; dVRK / Raven II watchdog practice.
 """
@@ -33,7 +34,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from console.safety import monitor_floats as fl
 from console.safety.events import DEFAULT_CAPACITY, Event, EventLog
 
 #: No fresh master command for longer than this: the slave holds (same as ``console.config.WATCHDOG_S``).
@@ -88,7 +88,7 @@ class MonitorLimits:
             object.__setattr__(self, name, value)
         object.__setattr__(self, "workspace_lower_m", wlo)
         object.__setattr__(self, "workspace_upper_m", whi)
-        object.__setattr__(self, "_floats", fl.LimitFloats(self))
+        object.__setattr__(self, "_floats", LimitFloats(self))
 
 
 @dataclass(frozen=True)
@@ -135,51 +135,90 @@ class MonitorOutput:
     events: tuple[Event, ...]
 
 
+class LimitFloats:
+    """The bounds of a :class:`MonitorLimits` as lists of floats, margins applied: built once per limits
+    object, whose arrays are read-only, so the two cannot drift apart."""
+
+    def __init__(self, limits: MonitorLimits):
+        lo, hi = limits.joint_lower.tolist(), limits.joint_upper.tolist()
+        vmax, margin = limits.joint_velocity_max.tolist(), limits.measured_margin
+        w_lo, w_hi = limits.workspace_lower_m.tolist(), limits.workspace_upper_m.tolist()
+        self.n = len(lo)
+        self.lower, self.upper, self.velocity_max = lo, hi, vmax
+        self.box_lo, self.box_hi = w_lo, w_hi
+        # Measured values beyond these are failures (the margin tolerates noise and overshoot).
+        self.q_fail_lo = [a - margin * (b - a) for a, b in zip(lo, hi, strict=True)]
+        self.q_fail_hi = [b + margin * (b - a) for a, b in zip(lo, hi, strict=True)]
+        self.qd_fail = [limits.overspeed * v for v in vmax]
+        w_tol = [margin * (b - a if math.isfinite(b - a) else 0.0) for a, b in zip(w_lo, w_hi, strict=True)]
+        self.tip_fail_lo = [a - t for a, t in zip(w_lo, w_tol, strict=True)]
+        self.tip_fail_hi = [b + t for b, t in zip(w_hi, w_tol, strict=True)]
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _floats(a, what: str, n: int | None = None) -> list[float]:
+    """A sequence of numbers (array, list or tuple) as a list of floats, of length ``n`` when given."""
+    if type(a) is np.ndarray:
+        out = (a if a.ndim == 1 and a.dtype == _F64 else np.asarray(a, dtype=float).ravel()).tolist()
+    else:
+        out = [float(x) for x in a]
+    if n is not None and len(out) != n:
+        raise ValueError(f"{what}: expected {n} values, got {len(out)}")
+    return out
+
+
+def _finite(*seqs: list[float]) -> bool:
+    """Every value finite. A sum of finite values is finite unless it overflows: only then (or for a NaN or an
+    infinity) are the values looked at one by one."""
+    total = 0.0
+    for a in seqs:
+        total += sum(a)
+    return math.isfinite(total) or all(math.isfinite(x) for a in seqs for x in a)
+
+
 def measured_faults(
     limits: MonitorLimits, measured: Measured, estop_pressed: bool = False
 ) -> dict[str, dict]:
     """Causes of an emergency stop present in this measurement: ``{cause: values}`` (empty: all clear)."""
+    m = measured
+    values = _measured_floats(limits, m.joints, m.joint_velocity, m.tip_position_m, m.force_n)
+    return _faults(limits._floats, limits.force_max_n, *values, estop_pressed)
+
+
+def _measured_floats(limits: MonitorLimits, q, qd, tip, force) -> tuple[list[float], ...]:
+    n = limits._floats.n
+    return (_floats(q, "joints", n), _floats(qd, "joint velocity", n), _floats(tip, "tip position", 3),
+            _floats(force, "force", 3))  # fmt: skip
+
+
+def _faults(lf: LimitFloats, force_max_n: float, q, qd, tip, force, estop_pressed: bool) -> dict[str, dict]:
     faults: dict[str, dict] = {}
     if estop_pressed:
         faults["operator"] = {}
-    q, qd, tip, force = (
-        np.asarray(a, dtype=float)
-        for a in (measured.joints, measured.joint_velocity, measured.tip_position_m, measured.force_n)
-    )
-    flat = force.ravel()
-    f_mag = math.sqrt(float(flat.dot(flat)))  # what np.linalg.norm computes for a real vector
-    if math.isfinite(f_mag) and f_mag <= limits.force_max_n and _all_clear(limits, q, qd, tip):
-        return faults
-    if not all(np.all(np.isfinite(a)) for a in (q, qd, tip, force)):
+    if not _finite(q, qd, tip, force):
         faults["non_finite_measurement"] = {}
         return faults
-    lower, upper = limits.joint_lower, limits.joint_upper
-    tol = limits.measured_margin * (upper - lower)
-    beyond = (q < lower - tol) | (q > upper + tol)
-    if beyond.any():
-        faults["joint_limit"] = {"joints": np.flatnonzero(beyond), "q": q[beyond]}
-    fast = np.abs(qd) > limits.overspeed * limits.joint_velocity_max
-    if fast.any():
-        faults["overspeed"] = {"joints": np.flatnonzero(fast), "qd": qd[fast]}
-    w_lo, w_hi = limits.workspace_lower_m, limits.workspace_upper_m
-    size = w_hi - w_lo
-    size = np.where(np.isfinite(size), size, 0.0)
-    wtol = limits.measured_margin * size
-    if (tip < w_lo - wtol).any() or (tip > w_hi + wtol).any():
-        faults["workspace"] = {"tip_position_m": tip}
-    if f_mag > limits.force_max_n:
-        faults["force_limit"] = {"force_n": f_mag, "force_max_n": limits.force_max_n}
+    beyond, fast = [], []
+    for i, (x, v, lo, hi, v_fail) in enumerate(
+        zip(q, qd, lf.q_fail_lo, lf.q_fail_hi, lf.qd_fail, strict=True)
+    ):
+        if not lo <= x <= hi:
+            beyond.append(i)
+        if abs(v) > v_fail:
+            fast.append(i)
+    if beyond:
+        faults["joint_limit"] = {"joints": beyond, "q": [q[i] for i in beyond]}
+    if fast:
+        faults["overspeed"] = {"joints": fast, "qd": [qd[i] for i in fast]}
+    if not all(lo <= x <= hi for x, lo, hi in zip(tip, lf.tip_fail_lo, lf.tip_fail_hi, strict=True)):
+        faults["workspace"] = {"tip_position_m": list(tip)}
+    fx, fy, fz = force
+    f_mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if f_mag > force_max_n:
+        faults["force_limit"] = {"force_n": f_mag, "force_max_n": force_max_n}
     return faults
-
-
-def _all_clear(limits: MonitorLimits, q: np.ndarray, qd: np.ndarray, tip: np.ndarray) -> bool:
-    """True when the joint, speed and workspace tests of :func:`measured_faults` all pass (finite values
-    within every bound), decided in floats: the every-tick case, without a dozen numpy calls on 3-6
-    elements. Anything else (a fault, a NaN, other shapes) is left to the array code, which names it."""
-    shape = limits.joint_lower.shape
-    if q.shape != shape or qd.shape != shape or tip.shape != (3,):
-        return False
-    return fl.clear(limits._floats, q.tolist(), qd.tolist(), tip.tolist())
 
 
 def monitor_step(
@@ -194,15 +233,12 @@ def monitor_step(
     reset: bool = False,
 ) -> tuple[MonitorOutput, MonitorState]:
     """One supervisor tick: the setpoint the slave may use, the operating mode, and the new events."""
-    if not (estop_pressed or state.estop):
-        c = command
-        quiet = _quiet(limits, state, t_s, dt_s, None if c is None else c.time_s,
-                       None if c is None else c.setpoint_jp, None if c is None else c.tip_position_m,
-                       measured.joints, measured.joint_velocity, measured.tip_position_m,
-                       measured.force_n)  # fmt: skip
-        if quiet is not None:
-            return quiet
-    return _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset)
+    c = command
+    return monitor_step_floats(
+        limits, state, t_s, dt_s, None if c is None else c.time_s, None if c is None else c.setpoint_jp,
+        None if c is None else c.tip_position_m, measured.joints, measured.joint_velocity,
+        measured.tip_position_m, measured.force_n, estop_pressed=estop_pressed, reset=reset,
+    )  # fmt: skip
 
 
 def monitor_step_floats(
@@ -222,67 +258,23 @@ def monitor_step_floats(
     reset: bool = False,
 ) -> tuple[MonitorOutput, MonitorState]:
     """:func:`monitor_step` with the fields of the :class:`Command` and the :class:`Measured` passed
-    directly (lists or tuples of floats, or arrays): the same results without building the two objects.
+    directly (lists or tuples of floats, or arrays).
 
     ``command_time_s=None`` means no command (``setpoint_jp`` and ``command_tip_m`` are then ignored);
     ``command_tip_m`` may be None (tip unknown).
     """
-    if not (estop_pressed or state.estop):
-        quiet = _quiet(limits, state, t_s, dt_s, command_time_s, setpoint_jp, command_tip_m,
-                       joints, joint_velocity, tip_position_m, force_n)  # fmt: skip
-        if quiet is not None:
-            return quiet
-    command = None if command_time_s is None else Command(command_time_s, setpoint_jp, command_tip_m)
-    measured = Measured(joints, joint_velocity, tip_position_m, force_n)
-    return _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset)
-
-
-def _quiet(limits, state, t_s, dt_s, *values) -> tuple[MonitorOutput, MonitorState] | None:
-    """The tick in floats when nothing is to be logged (:mod:`console.safety.monitor_floats`), or None."""
-    if type(state) is not MonitorState:
-        return None
-    quiet = fl.quiet_tick(limits._floats, state, t_s, dt_s, *values)
-    if quiet is None:
-        return None
-    setpoint, mode, active, last_time = quiet
-    if setpoint is None:
-        return _new_output(state.setpoint_jp.copy(), mode), state
-    return _new_output(setpoint.copy(), mode), _new_state(last_time, setpoint, state, active)
-
-
-# The frozen dataclasses' __init__ pays one object.__setattr__ per field; neither class has a
-# __post_init__, so filling __dict__ gives the same objects in half the time.
-
-
-def _new_state(last_time, setpoint, state: MonitorState, active) -> MonitorState:
-    """The state after a quiet tick: no e-stop, nothing logged."""
-    s = object.__new__(MonitorState)
-    d = s.__dict__
-    d["last_command_time_s"], d["setpoint_jp"], d["estop"], d["estop_causes"] = last_time, setpoint, False, ()
-    d["accept_after_s"], d["active"], d["log"] = state.accept_after_s, active, state.log
-    return s
-
-
-def _new_output(setpoint: np.ndarray, mode: str) -> MonitorOutput:
-    out = object.__new__(MonitorOutput)
-    d = out.__dict__
-    d["setpoint_jp"], d["mode"], d["holding"], d["events"] = setpoint, mode, mode != "following", ()
-    return out
-
-
-def _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, reset):
-    """:func:`monitor_step` on arrays: every case, and the events that name what happened."""
+    lf = limits._floats
+    q, qd, tip, force = _measured_floats(limits, joints, joint_velocity, tip_position_m, force_n)
     events: list[Event] = []
     active: set[str] = set()
-    q_meas = np.asarray(measured.joints, dtype=float)
-    hold = state.setpoint_jp if state.setpoint_jp is not None else q_meas.copy()
+    hold = _floats(state.setpoint_jp, "setpoint", lf.n) if state.setpoint_jp is not None else q
     estop, causes, accept_after = state.estop, state.estop_causes, state.accept_after_s
 
-    faults = measured_faults(limits, measured, estop_pressed)
+    faults = _faults(lf, limits.force_max_n, q, qd, tip, force, estop_pressed)
     if faults and not estop:
         estop, causes = True, tuple(sorted(faults))
         # Stop where the robot is, not where a lagging setpoint would take it.
-        hold = q_meas.copy() if np.all(np.isfinite(q_meas)) else hold
+        hold = q if _finite(q) else hold
         values = {"causes": list(causes)} | {f"{c}.{k}": v for c, d in faults.items() for k, v in d.items()}
         events.append(Event(t_s, "estop", f"emergency stop: {', '.join(causes)}", values, "critical"))
     elif estop and reset:
@@ -294,28 +286,30 @@ def _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, rese
             estop, causes, accept_after = False, (), t_s
     if estop:
         last = state.last_command_time_s
-        return _finish(state, events, active, t_s, hold, "estop", estop, causes, accept_after, last)
+        return _finish(state, events, active, hold, "estop", estop, causes, accept_after, last)
 
     last_time = state.last_command_time_s
-    fresh = command is not None and command.time_s > last_time and command.time_s > accept_after
+    fresh = command_time_s is not None and command_time_s > last_time and command_time_s > accept_after
     setpoint, mode = hold, "holding"
     if fresh:
-        cmd_q = np.asarray(command.setpoint_jp, dtype=float)
-        tip = None if command.tip_position_m is None else np.asarray(command.tip_position_m, dtype=float)
-        if not np.isfinite(cmd_q).all() or (tip is not None and not np.isfinite(tip).all()):
+        cmd_q = _floats(setpoint_jp, "setpoint_jp")
+        cmd_tip = None if command_tip_m is None else _floats(command_tip_m, "command tip", 3)
+        if not _finite(cmd_q) or (cmd_tip is not None and not _finite(cmd_tip)):
             # Refused commands are not fresh: the watchdog keeps counting from the last good one.
             fresh = False
             msg = "non-finite command rejected: holding"
-            _edge(state, events, active, "non_finite_command", t_s, msg, {"time_s": command.time_s}, "error")
-        elif tip is not None and (
-            (tip < limits.workspace_lower_m).any() or (tip > limits.workspace_upper_m).any()
+            _edge(state, events, active, "non_finite_command", t_s, msg, {"time_s": command_time_s}, "error")
+        elif cmd_tip is not None and any(
+            not lf.box_lo[i] <= x <= lf.box_hi[i] for i, x in enumerate(cmd_tip)
         ):
             fresh = False
             msg = "command outside the workspace refused: holding"
-            _edge(state, events, active, "workspace_limit", t_s, msg, {"tip_position_m": tip}, "error")
+            _edge(state, events, active, "workspace_limit", t_s, msg, {"tip_position_m": cmd_tip}, "error")
         else:
-            last_time = command.time_s
-            setpoint, mode = _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold), "following"
+            if len(cmd_q) != lf.n:
+                raise ValueError(f"setpoint_jp: expected {lf.n} values, got {len(cmd_q)}")
+            last_time = command_time_s
+            setpoint, mode = _limit_joints(lf, state, events, active, t_s, dt_s, cmd_q, hold), "following"
     refused = active & {"non_finite_command", "workspace_limit"}
     if not fresh and last_time > accept_after:
         age_s = t_s - last_time
@@ -329,7 +323,7 @@ def _array_step(limits, state, t_s, dt_s, command, measured, estop_pressed, rese
             mode = "following"
     if "watchdog" in state.active and fresh:
         events.append(Event(t_s, "watchdog_cleared", "commands flowing again", {}, "info"))
-    return _finish(state, events, active, t_s, setpoint, mode, estop, causes, accept_after, last_time)
+    return _finish(state, events, active, setpoint, mode, estop, causes, accept_after, last_time)
 
 
 def _edge(
@@ -341,64 +335,57 @@ def _edge(
         events.append(Event(t_s, kind, message, values, severity))
 
 
-def _limit_joints(limits, state, events, active, t_s, dt_s, cmd_q, hold):
+def _limit_joints(lf: LimitFloats, state, events, active, t_s, dt_s, cmd_q, hold) -> list[float]:
     """Clamp a finite setpoint to the joint limits, then rate-limit it from the last allowed setpoint."""
-    quiet = _within_limits(limits, dt_s, cmd_q, hold)
-    if quiet is not None:
-        return quiet
-    # np.minimum(np.maximum(...)) is np.clip without its Python-level wrapper (it runs every tick).
-    clamped = np.minimum(np.maximum(cmd_q, limits.joint_lower), limits.joint_upper)
-    over = clamped != cmd_q
-    if over.any():
-        values = {"joints": np.flatnonzero(over), "commanded": cmd_q[over], "clamped": clamped[over]}
-        _edge(
-            state,
-            events,
-            active,
-            "joint_limit",
-            t_s,
-            "setpoint clamped to the joint limits",
-            values,
-            "warning",
-        )
-    max_step = limits.joint_velocity_max * max(float(dt_s), 0.0)
-    stepped = hold + np.minimum(np.maximum(clamped - hold, -max_step), max_step)
-    slowed = np.abs(stepped - clamped) > 1e-12 * (1.0 + np.abs(clamped))
-    if slowed.any():
-        speed = (clamped - hold)[slowed] / max(float(dt_s), 1e-12)
+    clamped = [
+        hi if c > hi else lo if c < lo else c for c, lo, hi in zip(cmd_q, lf.lower, lf.upper, strict=True)
+    ]
+    over = [i for i, (a, b) in enumerate(zip(clamped, cmd_q, strict=True)) if a != b]
+    if over:
+        values = {
+            "joints": over,
+            "commanded": [cmd_q[i] for i in over],
+            "clamped": [clamped[i] for i in over],
+        }
+        _edge(state, events, active, "joint_limit", t_s, "setpoint clamped to the joint limits", values,
+              "warning")  # fmt: skip
+    dt = max(float(dt_s), 0.0)
+    stepped = []
+    for c, h, vmax in zip(clamped, hold, lf.velocity_max, strict=True):
+        max_step = vmax * dt
+        d = c - h
+        stepped.append(h + (-max_step if d < -max_step else max_step if d > max_step else d))
+    slowed = [i for i, (s_i, c) in enumerate(zip(stepped, clamped, strict=True))
+              if abs(s_i - c) > 1e-12 * (1.0 + abs(c))]  # fmt: skip
+    if slowed:
+        speed = [(clamped[i] - hold[i]) / max(float(dt_s), 1e-12) for i in slowed]
         msg = "setpoint rate-limited to the joint velocity limits"
         _edge(
-            state,
-            events,
-            active,
-            "velocity_limit",
-            t_s,
-            msg,
-            {"joints": np.flatnonzero(slowed), "speed": speed},
-            "warning",
+            state, events, active, "velocity_limit", t_s, msg, {"joints": slowed, "speed": speed}, "warning"
         )
     return stepped
 
 
-def _within_limits(limits, dt_s, cmd_q, hold) -> np.ndarray | None:
-    """:func:`_limit_joints`' result in floats when neither limit acts (the every-tick case; same IEEE
-    operations per joint, so the same numbers); None when one does, so the array code logs it."""
-    if not (cmd_q.ndim == 1 and cmd_q.shape == hold.shape == limits.joint_lower.shape):
-        return None
-    stepped = fl.steps(limits._floats, dt_s, cmd_q.tolist(), hold.tolist())
-    return None if stepped is None else np.array(stepped)
-
-
-def _finish(state, events, active, t_s, setpoint, mode, estop, causes, accept_after, last_time):
-    # The constructor, not dataclasses.replace: same state, a few microseconds less every tick.
-    new_state = type(state)(
-        last_command_time_s=last_time,
-        setpoint_jp=np.array(setpoint, dtype=float),
-        estop=estop,
-        estop_causes=causes,
-        accept_after_s=accept_after,
-        active=frozenset(active | ({"estop"} if estop else set())),
-        log=state.log.append(*events),
-    )
-    out = MonitorOutput(np.array(setpoint, dtype=float), mode, mode != "following", tuple(events))
+def _finish(state, events, active, setpoint, mode, estop, causes, accept_after, last_time):
+    new_active = frozenset(active | ({"estop"} if estop else set()))
+    if (not events and new_active == state.active and last_time == state.last_command_time_s
+            and estop == state.estop and state.setpoint_jp is not None
+            and setpoint == state.setpoint_jp.tolist()):  # fmt: skip
+        new_state = state  # nothing changed: the same state object
+    else:
+        log = state.log.append(*events) if events else state.log
+        new_state = _frozen(type(state), last_command_time_s=last_time, setpoint_jp=np.array(setpoint),
+                            estop=estop, estop_causes=causes, accept_after_s=accept_after, active=new_active,
+                            log=log)  # fmt: skip
+    out = _frozen(MonitorOutput, setpoint_jp=np.array(setpoint), mode=mode, holding=mode != "following",
+                  events=tuple(events))  # fmt: skip
     return out, new_state
+
+
+def _frozen(cls, **fields):
+    """An instance of the frozen dataclass ``cls`` with these fields (all of them): its ``__init__`` pays one
+    ``object.__setattr__`` per field, and neither class here has a ``__post_init__``, so filling
+    ``__dict__`` gives the same object in a fraction of the time."""
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj

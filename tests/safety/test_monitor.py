@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 
-from console.safety import monitor
 from console.safety.events import Event, EventLog, force_bound_event
 from console.safety.monitor import Command, Measured, MonitorLimits, MonitorState, monitor_step
 
@@ -234,56 +233,3 @@ def test_limits_are_checked():
         dataclasses.replace(LIMITS, joint_velocity_max=np.array([1.0, 1.0]))
     with pytest.raises(ValueError):
         dataclasses.replace(LIMITS, watchdog_s=0.0)
-
-
-def _same_faults(a, b):
-    assert a.keys() == b.keys()
-    for cause in a:
-        assert a[cause].keys() == b[cause].keys()
-        for k in a[cause]:
-            np.testing.assert_array_equal(a[cause][k], b[cause][k])
-
-
-@pytest.mark.parametrize(
-    "limits", [LIMITS, dataclasses.replace(LIMITS, force_max_n=np.inf)], ids=["box", "open"]
-)
-def test_all_clear_shortcut_gives_the_faults_of_the_array_checks(limits, monkeypatch):
-    """The float shortcut only ever answers "no fault"; it must agree with the array checks everywhere."""
-    rng = np.random.default_rng(18)
-    cases = []
-    for _ in range(3000):
-        q = rng.uniform(-1.1, 1.1, 3) * np.array([1.0, 1.0, 0.11]) + np.array([0.0, 0.0, 0.1])
-        qd = rng.uniform(-3.2, 3.2, 3) * np.array([1.0, 1.0, 0.25])
-        tip = rng.uniform(-0.11, 0.11, 3) - np.array([0.0, 0.0, 0.1])
-        force = rng.normal(0, 6.0, 3)
-        for a in (q, qd, tip, force):
-            if rng.random() < 0.02:
-                a[rng.integers(3)] = rng.choice([np.nan, np.inf, -np.inf])
-        cases.append((_meas(q, qd, tip, force), bool(rng.random() < 0.05)))
-    fast = [monitor.measured_faults(limits, m, pressed) for m, pressed in cases]
-    monkeypatch.setattr(monitor, "_all_clear", lambda *a: False)
-    for (m, pressed), f in zip(cases, fast, strict=True):
-        _same_faults(f, monitor.measured_faults(limits, m, pressed))
-    assert sum(not f for f in fast) > 300 and sum(bool(f) for f in fast) > 300  # both sides exercised
-
-
-def test_quiet_tick_shortcut_gives_the_setpoints_and_events_of_the_array_code(monkeypatch):
-    """Commands inside and beyond the joint limits, slow and fast: with and without the float shortcut."""
-    rng = np.random.default_rng(22)
-    ticks = []
-    q = np.array([0.0, 0.0, 0.1])
-    for i in range(3000):
-        step = rng.normal(0, 1.0, 3) * np.array([1.0, 1.0, 0.25]) * DT * rng.choice([0.5, 1.5, 3.0])
-        q = np.clip(q + step, [-1.0, -1.0, 0.0], [1.0, 1.0, 0.2])
-        cmd_q = q + (rng.random(3) < 0.02) * rng.normal(0, 0.5, 3)  # now and then beyond a limit
-        ticks.append(((i + 1) * DT, _cmd((i + 1) * DT, cmd_q), _meas(), {}))
-    fast, fast_state = _run(ticks)
-    monkeypatch.setattr(monitor, "_quiet", lambda *a: None)
-    monkeypatch.setattr(monitor, "_within_limits", lambda *a: None)
-    ref, ref_state = _run(ticks)
-    for a, b in zip(fast, ref, strict=True):
-        np.testing.assert_array_equal(a.setpoint_jp, b.setpoint_jp)
-        assert a.mode == b.mode and [e.to_json() for e in a.events] == [e.to_json() for e in b.events]
-    np.testing.assert_array_equal(fast_state.setpoint_jp, ref_state.setpoint_jp)
-    assert fast_state.active == ref_state.active and fast_state.log.total == ref_state.log.total
-    assert {"joint_limit", "velocity_limit"} <= {e.kind for o in ref for e in o.events}

@@ -165,7 +165,7 @@ import json
 import numba.core.registry
 import numpy as np
 from console.kinematics import _slave_inverse, _slave_parallel, _slave_stage
-from console.safety import hybrid, monitor_floats
+from console.safety import hybrid
 from console.devices import master_kernel, measure_kernel, servo_kernel
 from console.sim import orientation
 from console.sim.world import World
@@ -175,7 +175,7 @@ def signatures():
     return {
         f"{m.__name__}.{name}": [str(s) for s in obj.signatures]
         for m in (master_kernel, measure_kernel, servo_kernel, _slave_inverse, _slave_parallel, _slave_stage,
-                  hybrid, monitor_floats, orientation, mapping)
+                  hybrid, orientation, mapping)
         for name, obj in vars(m).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -199,8 +199,7 @@ def test_a_world_compiles_its_kernels_when_built_not_in_its_ticks():
                "console.kinematics._slave_inverse.inverse_floats", "console.sim.orientation._tool_rotation",
                "console.kinematics._slave_stage._newton_compiled",
                "console.kinematics._slave_parallel._inverse_compiled",
-               "console.safety.hybrid._step_floats", "console.safety.monitor_floats._clear_compiled",
-               "console.safety.monitor_floats._steps_compiled",
+               "console.safety.hybrid._step_floats",
                "console.teleop.mapping._affine_rows")  # fmt: skip
     assert all(result["before"][name] for name in entries)  # the ticks' entry points, from the start
     assert result["after"] == result["before"]
@@ -378,32 +377,19 @@ def test_read_only_or_transposed_inputs_compile_no_new_signature():
     assert (list(mk.step.signatures), list(servo_kernel.step.signatures)) == before
 
 
-def test_arrays_made_by_the_kernels_take_the_float_paths(monkeypatch):
+def test_arrays_made_by_the_kernels_take_the_float_paths():
     """A kernel loaded from the cache makes arrays whose float64 dtype (unpickled) equals numpy's but is not
     the same object: checks by identity sent half the ticks down the slow array code. Such arrays take the
-    float paths, and a moving world stays on the monitor's quiet path."""
-    from console.safety import monitor_floats as fl
+    float paths."""
     from console.safety import multidof
-    from console.sim.world import World
     from console.teleop.controllers._base import float_axes
     from console.teleop.messages import MSG_LEN
 
     unpickled = pickle.loads(pickle.dumps(np.dtype(np.float64)))  # as numba's cache gives it
     made = np.zeros(3).view(unpickled)
     assert made.dtype == np.float64 and made.dtype is not np.dtype(np.float64)  # the case itself
-    assert fl.floats(made) == [0.0, 0.0, 0.0] and multidof._three(made) == [0.0, 0.0, 0.0]
+    assert multidof._three(made) == [0.0, 0.0, 0.0]
     assert float_axes(np.zeros((3, MSG_LEN)), made)
-    world = World()
-    world.set_target(world.master.position_m + np.array([0.02, 0.01, -0.04]))
-    for _ in range(300):  # the first few hundred ticks rate-limit the jump to the target: events
-        world.step()
-    answers = []
-    quiet_tick = fl.quiet_tick
-    monkeypatch.setattr(fl, "quiet_tick", lambda *a: answers.append(quiet_tick(*a)) or answers[-1])
-    for _ in range(500):
-        world.step()
-    # The monitor's quiet path on all but the ticks with events (measured 18; by identity: 259).
-    assert len(answers) == 500 and sum(a is not None for a in answers) > 475
 
 
 def test_the_cache_says_whether_the_loops_kernels_are_compiled(tmp_path):
