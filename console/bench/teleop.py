@@ -39,7 +39,7 @@ def onedof_kff() -> float:
     return _sweep("kff", per_item_delay=False)
 
 
-@row("teleop: batched 1-DOF sim, wave", unit="sample-steps/s", op=">=", target=5e6, group="teleop")
+@row("teleop: batched 1-DOF sim, wave", unit="sample-steps/s", op=">=", target=1e7, group="teleop")
 def onedof_wave() -> float:
     """The wave law keeps two energy books per side (the reservoir): about 1.5x the work of kff."""
     return _sweep("wave", per_item_delay=False)
