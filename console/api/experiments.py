@@ -21,6 +21,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
 
+from console.lifetime import exit_with_parent
+
 DEFAULT_RUNNER = "console.sim.experiment:run_experiment"
 #: Runs at once: one leaves the second core of a two-core machine to the loop and the servers.
 MAX_WORKERS = 1
@@ -186,7 +188,10 @@ class ExperimentManager:
                 self._reader = threading.Thread(target=self._read_progress, daemon=True, name="exp-progress")
                 self._reader.start()
             self._pool = ProcessPoolExecutor(
-                self.max_workers, mp_context=ctx, initializer=_init_worker, initargs=(self._progress_q,)
+                self.max_workers,
+                mp_context=ctx,
+                initializer=_init_worker,
+                initargs=(self._progress_q, os.getpid()),
             )
         return self._pool
 
@@ -239,9 +244,10 @@ class ExperimentManager:
 _progress_q: Any = None
 
 
-def _init_worker(progress_q) -> None:
+def _init_worker(progress_q, parent_pid: int) -> None:
     global _progress_q
     _progress_q = progress_q
+    exit_with_parent(parent_pid)  # a console killed outright leaves no worker behind
     try:
         os.nice(WORKER_NICE)
     except OSError:

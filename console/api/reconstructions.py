@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from console.api.experiments import QueueFull, load
+from console.lifetime import exit_with_parent
 
 DEFAULT_RUNNER = "console.api.reconstructions:run_reconstruction"
 #: Jobs at once: one leaves the second core of a two-core machine to the loop and the servers.
@@ -200,7 +201,10 @@ class ReconstructionManager:
                 self._running[job.id] = job
             # Started outside the lock: spawning takes ~0.1 s, which GETs should not wait for.
             proc = self._ctx.Process(
-                target=_work, args=(self.runner, job.id, spec, self._q), daemon=True, name=f"rec-{job.id}"
+                target=_work,
+                args=(self.runner, job.id, spec, self._q, os.getpid()),
+                daemon=True,
+                name=f"rec-{job.id}",
             )
             proc.start()
             job.proc = proc
@@ -317,7 +321,8 @@ class ReconstructionManager:
 
 
 # worker side -----------------------------------------------------------------------------------------
-def _work(runner: str, job_id: str, spec: dict[str, Any], q) -> None:
+def _work(runner: str, job_id: str, spec: dict[str, Any], q, parent_pid: int) -> None:
+    exit_with_parent(parent_pid)  # a console killed outright leaves no worker behind
     try:
         os.nice(WORKER_NICE)
     except OSError:

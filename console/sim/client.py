@@ -11,6 +11,7 @@ import asyncio
 import itertools
 import multiprocessing as mp
 import multiprocessing.connection as mp_connection
+import os
 import queue
 import sys
 import threading
@@ -114,6 +115,7 @@ class LoopClient:
                 self._stop,
                 self._sample_q,
                 cpus.loop_cpus(),
+                os.getpid(),
             ),
             name="console-loop",
             daemon=True,

@@ -63,6 +63,7 @@ def loop_main(
     stop,
     sample_q=None,
     cpus_wanted=(),
+    parent_pid: int | None = None,
 ) -> None:
     """Entry point of the loop process.
 
@@ -84,10 +85,13 @@ def loop_main(
     next_t = time.perf_counter()
     last_start = next_t
     tick = 0
-    parent = os.getppid()
+    # The process that started the loop (passed in: it may have died while the world was being built).
+    parent = os.getppid() if parent_pid is None else parent_pid
+    orphaned = False
     while not stop.is_set():
         if tick % ORPHAN_CHECK_TICKS == 0 and os.getppid() != parent:
-            break  # the console died without stopping us (e.g. SIGKILL): do not spin on forever
+            orphaned = True  # the console died without stopping us (e.g. SIGKILL): do not spin on forever
+            break
         start = time.perf_counter()
         _drain_commands(world, cmd_q, reply_q)
         try:
@@ -126,6 +130,13 @@ def loop_main(
     close = getattr(world, "close", None)
     if close is not None:
         close()
+    if orphaned:
+        # Nobody reads the queues any more, and this process holds their pipes' read ends too, so the
+        # queues' feeder threads would wait at exit for ever on a full pipe: leave without them.
+        for q in (snap_q, reply_q, sample_q):
+            if q is not None:
+                q.cancel_join_thread()
+        os._exit(0)
 
 
 def _raise_priority(wanted: str | None = None) -> str:

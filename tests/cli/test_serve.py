@@ -121,3 +121,55 @@ def test_a_non_loopback_host_is_warned_about(capsys):
 
     with pytest.raises(CliError, match="allow-origin"):
         _allowed_origins(["lab.example"])
+
+
+def _descendants(pid: int) -> set[int]:
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        children = []
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):  # each thread's children (a pool spawns from its own)
+                children += open(f"/proc/{p}/task/{task}/children").read().split()
+        except OSError:
+            continue
+        for c in map(int, children):
+            out.add(c)
+            todo.append(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigkill_of_serve_leaves_no_process_behind():
+    """The loop process and the experiment worker notice their parent's death and end (no orphans at 1 kHz
+    or holding a few hundred MB)."""
+    port, api_port = free_port(), free_port()
+    proc = start(port, api_port)
+    try:
+        wait_healthy(proc, api_port)
+        auth = {"Authorization": "Bearer serve-test-token"}
+        r = httpx.post(f"http://127.0.0.1:{api_port}/api/experiments", headers=auth, timeout=5.0,
+                       json={"task": "pointing", "controller": "pd", "delay_ms": 0})  # fmt: skip
+        assert r.status_code in (200, 201, 202), r.text
+        deadline = time.monotonic() + 30.0
+        while len(_descendants(proc.pid)) < 3 and time.monotonic() < deadline:  # loop, worker, tracker
+            time.sleep(0.2)
+        children = _descendants(proc.pid)
+        assert len(children) >= 3, children
+    finally:
+        proc.kill()
+        proc.wait(10)
+    deadline = time.monotonic() + 8.0
+    while any(map(_alive, children)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [c for c in children if _alive(c)]
+    for c in left:
+        os.kill(c, signal.SIGKILL)
+    assert not left, [open(f"/proc/{c}/cmdline").read() for c in left if _alive(c)]
