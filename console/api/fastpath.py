@@ -16,7 +16,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 from console.api.deps import authorization, token_matches
-from console.api.snapshots import latest_snapshot
+from console.api.snapshots import latest_snapshot, with_age
 
 STATE_PATH = "/api/state"
 _JSON = b"application/json"
@@ -47,6 +47,6 @@ def state_body(state, headers) -> bytes | None:
     if not token_matches(authorization(headers), state.token):
         return None
     try:
-        return state.encoder.encode(latest_snapshot(state.loop))
+        return with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop)
     except Exception:  # 503 (loop stopped, no snapshot yet) or anything else: the route answers it
         return None

@@ -231,6 +231,11 @@ class StatePublic(Outgoing):
     fault: FaultPublic | None = Field(
         None, description="Set when a tick raised: the robot holds (mode estop) until POST /api/reset."
     )
+    age_ms: float | None = Field(
+        None,
+        description="How long ago the loop published this snapshot (ms; it publishes every 10 ms, paused or "
+        "not): more than 500 ms means the loop is stalled, and GET /api/health fails.",
+    )
     controller: str
     delay_ms: DelayPublic
     config: ConfigPublic
@@ -334,12 +339,15 @@ class TasksPublic(Outgoing):
 
 # -- misc ----------------------------------------------------------------------------------------------
 class HealthPublic(Outgoing):
-    status: Literal["ok", "fault", "down"] = Field(
-        "ok", description="ok; fault: a tick raised and the robot holds until a reset; down: no loop."
+    status: Literal["ok", "fault", "stale", "down"] = Field(
+        "ok",
+        description="ok; fault: a tick raised and the robot holds until a reset; stale: the loop has "
+        "published no snapshot for over 500 ms (stalled or frozen); down: no loop process.",
     )
     version: str
     loop_alive: bool
     fault: str | None = Field(None, description="What raised, when status is fault.")
+    snapshot_age_ms: float | None = Field(None, description="Age of the loop's latest snapshot (ms).")
 
 
 class Message(Outgoing):

@@ -40,6 +40,22 @@ async def ask_async(loop, command):
     return await call_async(command, timeout_s=CALL_TIMEOUT_S)
 
 
+#: Snapshots older than this mean a stalled loop: health fails (the loop publishes every 10 ms).
+STALE_AFTER_S = 0.5
+
+
+def snapshot_age_s(loop) -> float | None:
+    """Age of the loop's latest snapshot (None: unknown, as for a stand-in loop without the clock)."""
+    age = getattr(loop, "snapshot_age_s", None)
+    return None if age is None else age()
+
+
+def with_age(body: bytes, loop) -> bytes:
+    """The encoded snapshot ``body`` with its age in ms added (per request: the bytes are cached)."""
+    age = snapshot_age_s(loop)
+    return body[:-1] + (b',"age_ms":null}' if age is None else b',"age_ms":%.1f}' % (1e3 * age))
+
+
 def latest_snapshot(loop) -> dict:
     _require_alive(loop)
     try:
@@ -60,7 +76,7 @@ class SnapshotEncoder:
         with self._lock:
             if snap is self._source:
                 return self._encoded
-        encoded = StatePublic.model_validate(snap).model_dump_json().encode()
+        encoded = StatePublic.model_validate(snap).model_dump_json(exclude={"age_ms"}).encode()
         with self._lock:
             self._source, self._encoded = snap, encoded
         return encoded

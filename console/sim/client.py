@@ -82,6 +82,7 @@ class LoopClient:
         self._stop = ctx.Event()
         self._proc: mp.Process | None = None
         self._latest: dict | None = None
+        self._latest_at = 0.0  # time.monotonic() when the latest snapshot arrived
         self._latest_lock = threading.Lock()
         self._first = threading.Event()
         self._ids = itertools.count(1)
@@ -169,6 +170,12 @@ class LoopClient:
         return self._proc is not None and not self._exited.is_set()
 
     # reading ---------------------------------------------------------------------------------------
+    def snapshot_age_s(self) -> float | None:
+        """How long ago the latest snapshot arrived (None: none yet). The loop publishes one every 10 ms,
+        paused or not: an age well beyond that means the loop is stalled, frozen or gone."""
+        with self._latest_lock:
+            return None if self._latest is None else time.monotonic() - self._latest_at
+
     def snapshot(self) -> dict:
         with self._latest_lock:
             if self._latest is None:
@@ -262,7 +269,7 @@ class LoopClient:
                 continue
             if kind == "snapshot":
                 with self._latest_lock:
-                    self._latest = item
+                    self._latest, self._latest_at = item, time.monotonic()
                 self._first.set()
 
     def _watch_exit(self) -> None:

@@ -80,3 +80,30 @@ def test_a_fault_before_any_snapshot_still_gives_readers_a_snapshot():
     snap = w.snapshot()
     assert snap["mode"] == "estop" and snap["fault"]["error"] == "RuntimeError: boom"
     assert snap["safety"]["events"][-1]["kind"] == "fault"
+
+
+def test_a_frozen_loop_is_stale_in_state_and_health_and_recovers(experiments):
+    """SIGSTOP of the loop process: snapshots stop, their age grows, health fails; SIGCONT: both recover."""
+    import os
+    import signal
+
+    with LoopClient() as loop, api(loop, experiments) as c:
+        c.headers.update(AUTH)
+        state = c.get("/api/state").json()
+        assert state["age_ms"] is not None and state["age_ms"] < 200.0
+        assert c.get("/api/health").status_code == 200
+        pid = loop._proc.pid
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.8)
+            frozen = c.get("/api/state").json()
+            health = c.get("/api/health")
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        assert frozen["age_ms"] > 500.0
+        assert health.status_code == 503 and health.json()["status"] == "stale"
+        assert health.json()["snapshot_age_ms"] > 500.0
+        loop.wait_snapshot(lambda s: s["time_s"] > frozen["time_s"], timeout_s=5.0)
+        time.sleep(0.05)
+        assert c.get("/api/health").status_code == 200
+        assert c.get("/api/state").json()["age_ms"] < 200.0

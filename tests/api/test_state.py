@@ -17,7 +17,8 @@ from console.sim.snapshot import MODES, Snapshot, check_snapshot
 def test_health_reports_ok_and_version(anon):
     r = anon.get("/api/health")
     assert r.status_code == 200
-    assert r.json() == {"status": "ok", "version": __version__, "loop_alive": True, "fault": None}
+    assert r.json() == {"status": "ok", "version": __version__, "loop_alive": True, "fault": None,
+                        "snapshot_age_ms": None}  # fmt: skip
 
 
 def test_state_has_every_documented_field(client):
@@ -132,7 +133,10 @@ def test_the_fast_path_sends_what_the_route_sends(client, loop):
     fast = _asgi_get(app)
     routed = _asgi_get(lambda *a: FastAPI.__call__(app, *a))
     assert fast[0] == routed[0] == 200
-    assert fast[2] == routed[2] == app.state.encoder.encode(loop.snapshot())
+    expected = (
+        app.state.encoder.encode(loop.snapshot())[:-1] + b',"age_ms":null}'
+    )  # a stand-in loop: no clock
+    assert fast[2] == routed[2] == expected
     assert fast[1][b"content-type"] == routed[1][b"content-type"] == b"application/json"
     assert fast[1][b"content-length"] == routed[1][b"content-length"] == str(len(fast[2])).encode()
 

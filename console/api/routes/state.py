@@ -4,7 +4,7 @@ from fastapi import APIRouter, Request, Response
 
 from console.api.deps import BEARER_SECURITY, check_token
 from console.api.schemas import StatePublic
-from console.api.snapshots import latest_snapshot
+from console.api.snapshots import latest_snapshot, with_age
 
 router = APIRouter(tags=["state"])
 
@@ -24,4 +24,5 @@ async def read_state(request: Request) -> Response:
     """Mode, poses, forces, safety, link and loop timing. Config changes show here within ~10 ms."""
     check_token(request, request.headers.get("authorization"))
     state = request.app.state
-    return Response(state.encoder.encode(latest_snapshot(state.loop)), media_type="application/json")
+    body = with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop)
+    return Response(body, media_type="application/json")
