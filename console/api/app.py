@@ -16,6 +16,7 @@ from fastapi.staticfiles import StaticFiles
 
 from console import __version__
 from console.api import errors
+from console.api.bodylimit import BodyLimit
 from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
 from console.api.experiments import ExperimentManager
 from console.api.fastpath import ConsoleApi
@@ -123,7 +124,9 @@ def create_app(
     app.state.recorder = recorder
 
     # Added first, so it runs inside the token check: a stranger's upload is answered 401, not 413.
-    app.add_middleware(reconstructions_routes.UploadLimit)
+    uploads = {("POST", reconstructions_routes.PATH): (reconstructions_routes.MAX_BODY_BYTES,
+                                                       reconstructions_routes.upload_message)}  # fmt: skip
+    app.add_middleware(BodyLimit, routes=uploads)
     app.add_middleware(BearerAuthMiddleware, token=token)
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")

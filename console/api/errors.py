@@ -8,6 +8,7 @@ current state) is 409.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Mapping
@@ -75,6 +76,24 @@ def allowed_methods(app: FastAPI, path: str) -> list[str]:
     return next((methods for pattern, methods in table if pattern.match(path)), [])
 
 
+#: An offending input longer than this (as JSON text) is not echoed back in a 422, only described.
+MAX_ECHO_CHARS = 200
+
+
+def short_input(value: Any) -> Any:
+    """``value`` as a 422 may echo it: itself when short, else what it was (a 30 MB string sent back whole
+    would cost the server and the client as much again)."""
+    try:
+        text = json.dumps(value, default=str)
+    except (TypeError, ValueError):
+        text = repr(value)
+    if len(text) <= MAX_ECHO_CHARS:
+        return value
+    kind = type(value).__name__
+    size = f"{len(value)} items" if isinstance(value, dict | list | tuple) else f"{len(text)} characters"
+    return f"<{kind} of {size}, not echoed>"
+
+
 def finite_json(value: Any) -> Any:
     """``value`` with every NaN or infinity replaced by its name: JSON cannot carry them, and a 422 that
     echoes the offending input must not itself fail to encode."""
@@ -106,7 +125,12 @@ def install(app: FastAPI) -> None:
         return await http_exception_handler(request, exc)
 
     async def on_validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse({"detail": finite_json(jsonable_encoder(exc.errors()))}, status_code=422)
+        errors = [
+            {**e, "loc": [short_input(part) for part in e.get("loc", ())]}
+            | ({"input": short_input(e["input"])} if "input" in e else {})
+            for e in finite_json(jsonable_encoder(exc.errors()))
+        ]
+        return JSONResponse({"detail": errors}, status_code=422)
 
     app.add_exception_handler(LoopError, on_loop_error)
     app.add_exception_handler(RequestValidationError, on_validation_error)

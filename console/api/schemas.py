@@ -41,6 +41,11 @@ def ranged(key: str, what: str) -> Any:
     return Field(None, ge=lo, le=hi, description=f"{what}, in [{lo:g}, {hi:g}] {unit}.")
 
 
+#: Names (controllers, tasks, gains) are short: a longer string is refused before it goes anywhere.
+Name = Annotated[str, Field(max_length=64)]
+#: A controller has a handful of gains.
+Gains = Annotated[dict[Name, float], Field(max_length=32)]
+
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
@@ -82,8 +87,8 @@ class ConfigPatch(Incoming):
     ``delay_linked`` true, setting one direction of ``delay_ms`` sets both.
     """
 
-    controller: str | None = Field(None, description="Controller name, one of GET /api/controllers.")
-    gains: dict[str, float] | None = Field(
+    controller: Name | None = Field(None, description="Controller name, one of GET /api/controllers.")
+    gains: Gains | None = Field(
         None, description="Gains of the (new) controller, each within its schema (GET /api/controllers)."
     )
     tdpa: bool | None = Field(None, description="Time-domain passivity controller on the channel.")
@@ -296,8 +301,8 @@ _DELAY_MIN_MS, _DELAY_MAX_MS, _ = RANGES["delay_ms"]
 class ExperimentCreate(Incoming):
     """A headless run: the same parameters as ``python -m console experiment``."""
 
-    task: str = Field(description="Task name, one of GET /api/experiments/tasks.")
-    controller: str | None = Field(
+    task: Name = Field(description="Task name, one of GET /api/experiments/tasks.")
+    controller: Name | None = Field(
         None,
         description=(
             f"Controller name, one of GET /api/controllers. Omitted: {DEFAULT_CONTROLLER}, except that the"
@@ -305,9 +310,7 @@ class ExperimentCreate(Incoming):
         ),
     )
     delay_ms: float = Field(0.0, ge=_DELAY_MIN_MS, le=_DELAY_MAX_MS, description="One-way delay (ms).")
-    gains: dict[str, float] = Field(
-        default_factory=dict, description="Gains, within the controller's schema."
-    )
+    gains: Gains = Field(default_factory=dict, description="Gains, within the controller's schema.")
     seed: int = Field(0, ge=0, le=2**32 - 1)
     duration_s: float | None = Field(None, gt=0.0, le=MAX_DURATION_S, description="Simulated duration (s).")
 

@@ -109,3 +109,18 @@ def test_a_page_from_another_origin_cannot_open_the_viewer(serve):
     with websockets.sync.client.connect(url, origin=own, subprotocols=sub, proxy=None) as ws:
         assert ws.subprotocol == sub[0]  # the console's own page still connects
     assert serve.get("/api/config").json() == before
+
+
+def test_huge_bodies_are_refused_at_once_and_the_loop_keeps_its_rate(serve):
+    """Over real sockets: a 1 MB controller name and a 50 MB e-stop body are 413 without being read, and
+    the loop neither slows nor sees them."""
+    big_name = b'{"controller": "' + b"x" * 2**20 + b'"}'
+    t0 = time.monotonic()
+    r = serve.patch("/api/config", content=big_name, headers=JSON)
+    assert r.status_code == 413 and len(r.content) < 300
+    r = serve.post("/api/estop", content=b"z" * (50 * 2**20), headers=JSON)
+    assert r.status_code == 413 and len(r.content) < 300
+    assert time.monotonic() - t0 < 3.0
+    state = serve.get("/api/state").json()
+    assert state["mode"] != "estop"  # the e-stop body never reached the loop
+    assert state["loop"]["rate_hz"] > 900

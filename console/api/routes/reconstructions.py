@@ -40,51 +40,10 @@ IMAGES = ("image1", "image2")
 router = APIRouter(prefix="/reconstructions", tags=["reconstructions"])
 
 
-class UploadLimit:
-    """ASGI middleware: a ``POST /api/reconstructions`` body over ``max_bytes`` is answered 413 at once.
-
-    A declared ``Content-Length`` is refused before any byte is read; a chunked body is counted as it
-    arrives, answered 413 when it crosses the limit, and the app sees a disconnect (its own answer dropped).
-    """
-
-    def __init__(self, app, max_bytes: int = MAX_BODY_BYTES, path: str = PATH):
-        self.app, self.max_bytes, self.path = app, max_bytes, path
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] != "http" or scope["method"] != "POST" or scope["path"].rstrip("/") != self.path:
-            await self.app(scope, receive, send)
-            return
-        length = dict(scope["headers"]).get(b"content-length")
-        if length is not None and length.isdigit() and int(length) > self.max_bytes:
-            await self._refuse(send, f"{int(length) / 2**20:.1f} MB")
-            return
-        seen, refused = 0, False
-
-        async def limited_receive():
-            nonlocal seen, refused
-            message = await receive()
-            if message["type"] == "http.request" and not refused:
-                seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
-                    refused = True
-                    await self._refuse(send, f"more than {seen / 2**20:.1f} MB")
-                    return {"type": "http.disconnect"}
-            return message
-
-        async def guarded_send(message):
-            if not refused:
-                await send(message)
-
-        await self.app(scope, limited_receive, guarded_send)
-
-    async def _refuse(self, send, size: str) -> None:
-        body = json.dumps({"detail": (
-            f"the upload is {size}; at most {self.max_bytes / 2**20:.0f} MB (two images of at most "
-            f"{MAX_IMAGE_BYTES / 2**20:.0f} MB and the fields)"
-        )}).encode()  # fmt: skip
-        headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
-        await send({"type": "http.response.start", "status": 413, "headers": headers})
-        await send({"type": "http.response.body", "body": body})
+def upload_message(size: str) -> str:
+    """What a 413 of this route says (console.api.bodylimit bounds the body)."""
+    return (f"the upload is {size}; at most {MAX_BODY_BYTES / 2**20:.0f} MB (two images of at most "
+            f"{MAX_IMAGE_BYTES / 2**20:.0f} MB and the fields)")  # fmt: skip
 
 
 class UploadParams(BaseModel):
