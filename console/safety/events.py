@@ -30,6 +30,7 @@ KINDS = (
     "reset_refused",
     "force_bound",
     "fault",  # a tick of the loop raised: the robot holds until a reset
+    "loop_stall",  # the loop itself stopped for longer than the watchdog: the robot holds until Enable
 )
 
 #: Events the console keeps by default (about a minute of a busy session).

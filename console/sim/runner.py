@@ -22,7 +22,7 @@ import time
 import traceback
 from typing import Any
 
-from console.config import MAX_SYNC_LAG_S
+from console.config import MAX_SYNC_LAG_S, WATCHDOG_S
 from console.sim import cpus
 from console.sim.commands import Request
 from console.sim.timing import TickStats
@@ -82,6 +82,7 @@ def loop_main(
     world = load_factory(factory)(**kwargs)
     stats = TickStats()
     drain_samples = getattr(world, "drain_samples", None)
+    stalled = getattr(world, "stalled", None)
     next_t = time.perf_counter()
     last_start = next_t
     tick = 0
@@ -93,6 +94,13 @@ def loop_main(
             orphaned = True  # the console died without stopping us (e.g. SIGKILL): do not spin on forever
             break
         start = time.perf_counter()
+        if tick > 0 and stalled is not None and start - last_start > WATCHDOG_S:
+            # The loop itself stood still (frozen, starved): a linked device's own watchdog has tripped,
+            # and whatever the hand did meanwhile has not reached the slave. The world holds until Enable.
+            try:
+                stalled(start - last_start)
+            except Exception as exc:
+                _fault(world, exc)
         _drain_commands(world, cmd_q, reply_q)
         try:
             world.step()

@@ -585,6 +585,23 @@ class World:
         e-stop and holds the world (:meth:`_hold_faulted`) until a reset clears it."""
         world_commands.fault(self, exc, latch)
 
+    def stalled(self, gap_s: float) -> None:
+        """The loop stood still for ``gap_s`` (longer than the watchdog, console.sim.runner): log it and hold,
+        and keep linked devices holding too (their own watchdog has tripped: they are not re-enabled behind
+        the operator's back), until an Enable."""
+        if self.mode == "estop" or self.fault_info is not None:
+            return
+        msg = f"the loop stood still for {1e3 * gap_s:.0f} ms: holding, Enable to resume"
+        self._log(Event(self.t_s, "loop_stall", msg, {"gap_s": gap_s}, "error"))
+        if not self.holding:
+            self._freeze()
+            self.holding = True
+        self.mode = "holding"
+        for dev in (self.master, self.slave):
+            hold = getattr(dev, "hold", None)
+            if hold is not None:
+                hold()
+
     def _hold_faulted(self) -> None:
         """A tick after a fault: nothing is stepped that raised, the robot holds where it stopped (a
         simulated arm stands still; a linked device gets no commands, so its own watchdog holds it) and time

@@ -49,6 +49,10 @@ def handle(w, command):
             # Not remembered for later: resuming takes an Enable once the device answers again.
             raise ValueError("the device link is lost: Enable once it is back")
         w.holding = False
+        for dev in (w.master, w.slave):  # linked devices held after a stall may enable again
+            enable = getattr(dev, "enable", None)
+            if enable is not None:
+                enable()
         w._realign()
         return {"mode": w.mode}
     if isinstance(command, cmd.SetTissueMesh):

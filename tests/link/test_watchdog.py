@@ -125,3 +125,29 @@ def test_kill_trips_the_watchdog_and_reenable_resumes_without_a_jump(rig):
     assert np.max(np.linalg.norm(tips - before, axis=1)) < NO_JUMP_M  # no jump toward the moved master
     # motion resumes from there
     _drive_until_moved(loop, before, p + np.array([0.02, 0.0, 0.0]), [-1.0, 0.0, 0.0])
+
+
+def test_a_stall_of_the_loop_past_the_watchdog_holds_logs_and_needs_enable(rig):
+    """SIGSTOP of the console's loop for 200 ms: the device's own watchdog trips; the console logs the stall,
+    holds, and keeps the device held (not re-enabled behind the operator's back) until Enable."""
+    import os
+    import signal
+
+    loop, _emu = rig
+    _following(loop)
+    pid = loop._proc.pid
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.2)
+    os.kill(pid, signal.SIGCONT)
+    snap = loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+    stall = next(e for e in snap["safety"]["events"] if e["kind"] == "loop_stall")
+    assert stall["values"]["gap_s"] >= 0.19
+    time.sleep(0.5)  # long enough for the device to have been re-enabled, were it allowed
+    held = loop.snapshot()
+    assert held["mode"] == "holding"
+    assert held["link"]["slave"]["device_state"] != "enabled"
+    loop.call(cmd.Enable())
+    after = loop.wait_snapshot(
+        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
+    )
+    assert after["link"]["status"] == "ok"
