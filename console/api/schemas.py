@@ -204,6 +204,12 @@ class SafetyPublic(Outgoing):
     normal_force_n: float | None
     distance_m: float | None = Field(description="Tool tip to tissue along the normal (negative: inside).")
     events: list[SafetyEventPublic] = Field(description="Most recent events, newest last.")
+    guaranteed: bool | None = Field(
+        None,
+        description="The bound is on and the tissue's stiffness is inside the range it is exact for "
+        "(k_range_n_per_m); false: a stiffer (or softer) tissue may see the bound overshot.",
+    )
+    k_range_n_per_m: list[float] | None = Field(None, description="The bound's robust stiffness range.")
 
 
 class LinkPublic(Outgoing):

@@ -31,6 +31,7 @@ KINDS = (
     "force_bound",
     "fault",  # a tick of the loop raised: the robot holds until a reset
     "loop_stall",  # the loop itself stopped for longer than the watchdog: the robot holds until Enable
+    "bound_not_guaranteed",  # the tissue is stiffer (or softer) than the force bound's robust range
 )
 
 #: Events the console keeps by default (about a minute of a busy session).

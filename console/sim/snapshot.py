@@ -49,6 +49,8 @@ class SafetyJson(TypedDict):
     normal_force_n: float  # and contact force along the normal
     distance_m: float  # distance from the tool tip to the tissue along the normal (negative: penetration)
     events: list[dict]  # most recent events, newest last: {time_s, kind, message, values}
+    guaranteed: NotRequired[bool]  # on, and the tissue within the bound's robust stiffness range
+    k_range_n_per_m: NotRequired[list[float]]  # that range [k_min, k_max]
 
 
 class LinkJson(TypedDict):

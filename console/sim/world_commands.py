@@ -17,6 +17,7 @@ from console.safety.events import Event
 from console.safety.hybrid import SafetyState
 from console.sim import commands as cmd
 from console.sim.liveconfig import ConfigError, apply_patch
+from console.sim.world_snapshot import bound_covers
 from console.teleop import channel as chan
 
 #: Master target positions farther than this from the base are refused (the device's reach).
@@ -173,6 +174,13 @@ def _patch(w, patch) -> dict:
         w._rescale()
     if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
         w.safety_state = SafetyState.initial(())
+    k = new.tissue.stiffness_n_per_m
+    if k != old.tissue.stiffness_n_per_m and not bound_covers(w, k):
+        lo, hi = w.params.safety_k_min_n_per_m, w.params.safety_k_max_n_per_m
+        msg = (f"tissue stiffness {k:g} N/m is outside the force bound's robust range [{lo:g}, {hi:g}] N/m: "
+               "the bound is not guaranteed")  # fmt: skip
+        values = {"stiffness_n_per_m": k, "k_range_n_per_m": [lo, hi]}
+        w._log(Event(w.t_s, "bound_not_guaranteed", msg, values))
     return new.to_json()
 
 

@@ -34,6 +34,11 @@ def tissue_json(w) -> dict:
     return out
 
 
+def bound_covers(w, stiffness_n_per_m: float) -> bool:
+    """Whether the force bound's robust stiffness range holds a tissue of this stiffness."""
+    return w.params.safety_k_min_n_per_m <= stiffness_n_per_m <= w.params.safety_k_max_n_per_m
+
+
 def _safety_params_json(w) -> dict:
     """The force bound's plant parameters, read from the world's own (building the law's parameters may
     refuse a config, and the snapshot must still be readable then)."""
@@ -97,6 +102,9 @@ def build_snapshot(w) -> dict:
             "normal": _list(inward) if finite else None,
             "events": events,
             "events_total": w.events.total,
+            # The bound is exact only for tissue within the stiffness range it was designed for.
+            "guaranteed": bool(c.safety.enabled and bound_covers(w, c.tissue.stiffness_n_per_m)),
+            "k_range_n_per_m": [w.params.safety_k_min_n_per_m, w.params.safety_k_max_n_per_m],
             "params": _safety_params_json(w),
         },
         "tissue": tissue_json(w),

@@ -33,6 +33,15 @@ def _distance(d) -> str:
     return f", {1e3 * d:.1f} mm to tissue" if d is not None and np.isfinite(d) else ""
 
 
+def _not_guaranteed(safety: dict) -> str:
+    if not safety.get("enabled") or safety.get("guaranteed", True):
+        return ""
+    lo, hi = safety.get("k_range_n_per_m", (None, None))
+    if hi is None:
+        return ", **not guaranteed**"
+    return f", **not guaranteed** (tissue outside {lo:g}-{hi:g} N/m)"
+
+
 def status_markdown(snap: dict) -> str:
     loop = snap["loop"]
     delay = snap["delay_ms"]
@@ -57,7 +66,7 @@ def status_markdown(snap: dict) -> str:
         f"| link | {link['status']} ({link['kind']}) |",
         f"| force | {f_env:.2f} N on tissue, {f_fb:.2f} N felt |",
         f"| safety | {'on' if safety['enabled'] else 'off'}{', **active**' if safety['active'] else ''}"
-        f"{_distance(safety.get('distance_m'))} |",
+        f"{_not_guaranteed(safety)}{_distance(safety.get('distance_m'))} |",
         f"| passivity | {snap['passivity_energy_j']:.4f} J |",
     ]
     events = safety.get("events") or []

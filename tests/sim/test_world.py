@@ -214,3 +214,42 @@ def test_the_configured_delay_is_the_delay_in_time_whatever_the_sample_rate(dt_s
     w.handle(cmd.PatchConfig({"delay_ms": {"forward": 30}}))
     assert int(w.ch_fwd.delay[0]) == round(30e-3 / dt_s)
     assert w.ch_fwd.capacity >= round(2.2 / dt_s)  # the largest delay plus jitter the config allows
+
+
+def test_a_tissue_stiffer_than_the_bounds_range_is_flagged_in_state_events_and_gui():
+    """The force bound is exact for tissue up to safety_k_max_n_per_m (1e4 N/m); the tissue may be set to
+    1e5 N/m, where the same law overshoots: the state, an event and the status say that the bound is not
+    guaranteed, and say it no more once the tissue is back in range."""
+    from console.safety import SafetyParams, SafetyState, step, upper_speed_m_s
+    from console.safety.contact_model import step_contact
+    from console.ui.status import status_markdown
+
+    # Why the flag: the world's slave (0.5 kg, 20 N) at the approach speed, pushing, on the sampled 1-DOF
+    # plant: exact at k_max, overshot beyond it (at 1e5 N/m: 31 N against 5 N).
+    p = SafetyParams(m_kg=0.5, tau_max_n=20.0, k_min_n_per_m=100.0, k_max_n_per_m=1e4, f_min_n=0.5,
+                     f_max_n=5.0, substeps=1)  # fmt: skip
+    peaks = {}
+    for k in (1e4, 5e4):
+        x, v, state, peak = -0.001, float(upper_speed_m_s(p, 0.0)), SafetyState.initial(), 0.0
+        for _ in range(1000):
+            tau, state, _ = step(p, state, v, k * max(x, 0.0), 20.0, 1e-3)
+            x, v, x_hi, _ = (float(a) for a in step_contact(np.array(x), np.array(v), tau, 1e-3, 0.5, k))
+            peak = max(peak, k * max(x_hi, 0.0))
+        peaks[k] = peak
+    assert peaks[1e4] <= 5.0 * (1 + 1e-9) and peaks[5e4] > 1.5 * 5.0
+
+    w = World()
+    snap = w.snapshot()
+    assert snap["safety"]["guaranteed"] is True and snap["safety"]["k_range_n_per_m"] == [100.0, 1e4]
+    w.handle(cmd.PatchConfig({"tissue": {"stiffness_n_per_m": 5e4}}))
+    w.step()
+    snap = w.snapshot()
+    assert snap["safety"]["guaranteed"] is False
+    event = snap["safety"]["events"][-1]
+    assert event["kind"] == "bound_not_guaranteed" and event["values"]["stiffness_n_per_m"] == 5e4
+    snap["loop"] = {"rate_hz": 1000.0, "step_p99_ms": 1.0, "compute_p99_ms": 0.1, "overruns": 0, "ticks": 1}
+    assert "not guaranteed" in status_markdown(snap)
+    w.handle(cmd.PatchConfig({"tissue": {"stiffness_n_per_m": 2000}}))
+    assert w.snapshot()["safety"]["guaranteed"] is True
+    w.handle(cmd.PatchConfig({"safety": {"enabled": False}}))
+    assert w.snapshot()["safety"]["guaranteed"] is False  # off: nothing is guaranteed
