@@ -12,7 +12,13 @@ HELP = """\
 Compare teleoperation controllers on the report's 1-DOF approach-and-contact task over a grid of one-way
 delays and tissue stiffnesses. Each controller's whole grid is one batched simulation (numpy batch axis),
 so a few hundred configurations take about a second. Prints a table (or --json), and --plot writes a PNG of
-peak contact force against delay (crosses mark configurations whose contact force does not settle).
+peak contact force against delay (crosses mark configurations that are not stable).
+
+Stability is measured as growth: once the hand holds still and the delay's round trip has passed, the
+envelope of the slave's motion is fit by A e^(lambda t) over 0.5 s windows; the table's "growth 1/s" is
+lambda. Stable means the motion dies out (lambda < -0.05/s, or already at rest); a growing oscillation and
+a sustained one (a bouncing limit cycle) are not. Long delays need a long enough --duration-s to see two
+windows after the round trip (else "n/a", not stable).
 
 Example:
   python -m console sweep --controllers pd,kff,kff_rsc,wave --delay-ms 0,5,10,20,50,100 \\
@@ -71,11 +77,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"rows": rows, "seconds": result.seconds, "plot": args.plot}))
         return 0
-    print(f"{'controller':<24} {'delay ms':>8} {'k N/m':>8} {'peak N':>9} {'final N':>8} {'stable':>6}")
+    print(f"{'controller':<24} {'delay ms':>8} {'k N/m':>8} {'peak N':>9} {'final N':>8} {'growth 1/s':>10} "
+          f"{'stable':>6}")  # fmt: skip
     for r in rows:
         stable = "yes" if r["stable"] else "NO"
+        g = r["growth_rate_per_s"]
+        growth = "settled" if g is None and r["stable"] else ("n/a" if g is None else f"{g:+.3f}")
         print(f"{r['controller']:<24} {r['delay_ms']:>8g} {r['stiffness_n_per_m']:>8g} "
-              f"{r['peak_force_n']:>9.3g} {r['final_force_n']:>8.3g} {stable:>6}")  # fmt: skip
+              f"{r['peak_force_n']:>9.3g} {r['final_force_n']:>8.3g} {growth:>10} {stable:>6}")  # fmt: skip
     n = len(rows)
     print(f"{n} configurations in {result.seconds:.2f} s" + (f"; plot: {args.plot}" if args.plot else ""))
     return 0

@@ -1,10 +1,14 @@
 """Batched 1-DOF sweeps: every controller over a grid of delays and tissue stiffnesses, one numpy call each.
 
 The task is the report's "approach and contact" in one dimension: the operator's hand pushes the master
-toward a wall at ``x_wall`` and past it by ``push_m`` (at ``speed_m_s``), then holds. A configuration counts
-as *stable* when the contact force settles: over the last quarter of the run its peak-to-peak swing stays
-below ``STABLE_SWING_FRACTION`` of its mean plus 1 N, and the slave never overshoots the wall by more than
-``MAX_OVERSHOOT_M`` beyond the commanded push.
+toward a wall at ``x_wall`` and past it by ``push_m`` (at ``speed_m_s``), then holds. Once the hand holds
+still (and the round trip of the delay has passed), the loop is left to itself, and whether it is stable is
+a question of growth: the amplitude of the slave's velocity in successive windows of ``WINDOW_S`` is fit by
+``A e^{lambda t}``, and ``growth_rate_per_s`` (lambda) is reported. A configuration counts as *stable* when
+its motion dies out (``lambda < -MIN_DECAY_PER_S``, or already below ``SETTLED_M_S``), stays finite and the
+slave never overshoots the wall by more than ``MAX_OVERSHOOT_M`` beyond the commanded push: a growing
+oscillation (``lambda > 0``, however slowly) and a sustained one (a bouncing limit cycle, ``lambda ~ 0``)
+are not. Too short a run to see two windows after the hold leaves the growth NaN and the flag false.
 
 References: Cavusoglu 1997, section 5.2.2 (comparing controllers under delay); TELEOPERATION.md.
 """
@@ -18,10 +22,16 @@ import numpy as np
 from console.sim.onedof import OneDofPlant, simulate
 from console.teleop.channel import MAX_DELAY_MS
 
-#: A settled contact force swings less than this fraction of its mean (plus 1 N) at the end of the run.
-STABLE_SWING_FRACTION = 0.2
 #: Beyond the commanded push, a slave this much further into the wall is a divergence.
 MAX_OVERSHOOT_M = 0.05
+#: Windows over which the amplitude of the slave's motion is taken (s): a few contact periods.
+WINDOW_S = 0.5
+#: Motion below this speed has died out (m/s): rounding, not an oscillation.
+SETTLED_M_S = 1e-7
+#: A decay slower than this (1/s: the amplitude halving in ~14 s) is not told from a sustained oscillation.
+MIN_DECAY_PER_S = 0.05
+#: After the hold and the delay's round trip, this long is left to the transient of the push's end (s).
+SETTLE_GAP_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -35,6 +45,7 @@ class SweepResult:
     position_rms_m: np.ndarray
     passivity_energy_j: np.ndarray
     stable: np.ndarray  # bool (C, D, K)
+    growth_rate_per_s: np.ndarray  # (C, D, K) lambda of the motion's envelope after the hold; NaN: too short
     duration_s: float
     seconds: float
 
@@ -51,6 +62,7 @@ class SweepResult:
                         "position_rms_m": float(self.position_rms_m[ci, di, ki]),
                         "passivity_energy_j": float(self.passivity_energy_j[ci, di, ki]),
                         "stable": bool(self.stable[ci, di, ki]),
+                        "growth_rate_per_s": _finite_or_none(self.growth_rate_per_s[ci, di, ki]),
                     })  # fmt: skip
         return out
 
@@ -89,6 +101,10 @@ def run_sweep(
     shape = (len(controllers), len(delays), len(ks))
     out = {k: np.zeros(shape) for k in ("peak", "final", "swing", "rms", "energy")}
     stable = np.zeros(shape, dtype=bool)
+    growth = np.full(shape, np.nan)
+    t_hold = (x_wall_m + push_m) / speed_m_s
+    # Each delay's own start of the free motion: the hand holds, and the round trip has passed.
+    t_from = t_hold + 2.0 * D * dt_s + SETTLE_GAP_S
     t0 = time.perf_counter()
     for ci, name in enumerate(controllers):
         r = simulate(name, (gains or {}).get(name), plant, n_steps=n, dt_s=dt_s,
@@ -102,15 +118,54 @@ def run_sweep(
         out["energy"][ci] = r.energy_j[-1][..., 0]
         over = np.nanmax(r.x_s[..., 0], axis=0) > x_wall_m + push_m + MAX_OVERSHOOT_M
         finite = np.all(np.isfinite(f), axis=0)
-        stable[ci] = (
-            finite & ~over & (out["swing"][ci] <= STABLE_SWING_FRACTION * np.abs(out["final"][ci]) + 1.0)
-        )
+        rate, settled = growth_rate(r.v_s[..., 0], dt_s * (len(t) // len(r.v_s)), t_from)
+        growth[ci] = rate
+        stable[ci] = finite & ~over & (settled | (rate < -MIN_DECAY_PER_S))
         if progress is not None:
             progress((ci + 1) / len(controllers))
     return SweepResult(
         tuple(controllers), delays, ks, out["peak"], out["final"], out["swing"], out["rms"], out["energy"],
-        stable, duration_s, time.perf_counter() - t0,
+        stable, growth, duration_s, time.perf_counter() - t0,
     )  # fmt: skip
+
+
+def growth_rate(v: np.ndarray, dt_s: float, t_from_s) -> tuple[np.ndarray, np.ndarray]:
+    """``(lambda, settled)`` of records ``v`` ``(n_samples, *batch)`` sampled every ``dt_s`` from 0: the
+    least-squares slope (1/s) of the log of the peak ``|v|`` in successive windows of :data:`WINDOW_S` from
+    ``t_from_s`` (per element, broadcasting over the batch) on, and whether that motion is below
+    :data:`SETTLED_M_S` in the last window. NaN where fewer than two windows fit; a settled element's windows
+    below the floor are left out of the fit (their log is rounding)."""
+    n = v.shape[0]
+    w = max(round(WINDOW_S / dt_s), 1)
+    start = np.broadcast_to(np.ceil(np.asarray(t_from_s) / dt_s).astype(int), v.shape[1:])
+    n_win = (n - start) // w
+    max_win = int(n_win.max()) if n_win.size else 0
+    amp = np.full((max(max_win, 1), *v.shape[1:]), np.nan)
+    speed = np.abs(v)
+    for i in range(max_win):
+        lo = start + i * w
+        ok = i < n_win
+        idx = np.clip(lo[..., None] + np.arange(w), 0, n - 1)  # (*batch, w)
+        window = np.take_along_axis(np.moveaxis(speed, 0, -1), idx, axis=-1)
+        amp[i] = np.where(ok, window.max(axis=-1), np.nan)
+    last = np.take_along_axis(amp, np.clip(n_win - 1, 0, None)[None], axis=0)[0]
+    settled = (n_win >= 1) & (last < SETTLED_M_S)
+    t_mid = (np.arange(amp.shape[0])[:, None] + 0.5) * w * dt_s
+    t_mid = t_mid.reshape(-1, *([1] * (amp.ndim - 1)))
+    use = np.isfinite(amp) & (amp >= SETTLED_M_S)
+    y = np.log(np.where(use, amp, 1.0))
+    k = use.sum(axis=0)
+    tm = np.where(use, t_mid, 0.0)
+    mean_t = tm.sum(axis=0) / np.maximum(k, 1)
+    mean_y = np.where(use, y, 0.0).sum(axis=0) / np.maximum(k, 1)
+    dt_c = np.where(use, t_mid - mean_t, 0.0)
+    slope = (dt_c * np.where(use, y - mean_y, 0.0)).sum(axis=0) / np.maximum((dt_c**2).sum(axis=0), 1e-300)
+    rate = np.where(k >= 2, slope, np.nan)
+    return np.where(settled & ~(k >= 2), -np.inf, rate), settled
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def plot_sweep(result: SweepResult, path: str) -> None:
@@ -132,7 +187,7 @@ def plot_sweep(result: SweepResult, path: str) -> None:
         ax.set_xlabel("one-way delay (ms)")
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("peak contact force (N)\n(x: not settled)")
+    axes[0][0].set_ylabel("peak contact force (N)\n(x: not stable: growing or sustained)")
     axes[0][-1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

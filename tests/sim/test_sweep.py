@@ -55,3 +55,35 @@ def test_cli_json_and_plot(tmp_path):
 def test_cli_bad_input_is_a_clear_error(args):
     p = subprocess.run([sys.executable, "-m", "console", "sweep", *args], capture_output=True, text=True)
     assert p.returncode == 2 and p.stderr.startswith("error:")
+
+
+def test_the_stability_flag_agrees_with_a_60_s_run_across_the_margin():
+    """The flag of a 4 s sweep, measured as growth, against what a 60 s run shows: a motion that is still
+    there at the end, as large as half a minute before, is not stable (growing, or a sustained limit cycle);
+    one that died out is. KFF and KFF+RSC over delays that cross their margins, on two stiffnesses."""
+    from console.sim.onedof import OneDofPlant, simulate
+
+    delays, ks = [0, 2, 4, 6, 8, 10, 12, 16], [500.0, 2000.0]
+    sweep = run_sweep(["kff", "kff_rsc"], delays, ks, duration_s=4.0)
+    n = 60_000
+    x_d = np.minimum(0.05 * np.arange(n) * 1e-3, 0.07)  # the sweep's push: 5 cm/s to 2 cm past the wall
+    D, K = np.meshgrid(delays, ks, indexing="ij")
+    plant = OneDofPlant(k_env_n_per_m=K[..., None], x_wall_m=0.05)
+    for ci, name in enumerate(sweep.controllers):
+        r = simulate(name, None, plant, n_steps=n, x_d=x_d[:, None, None, None], delay_fwd=D, delay_bwd=D)
+        speed = np.abs(r.v_s[..., 0])
+        early, late = speed[30_000:35_000].max(axis=0), speed[55_000:60_000].max(axis=0)
+        truth = (late < 1e-7) | (late < 0.5 * early)
+        assert np.array_equal(sweep.stable[ci], truth), (name, sweep.stable[ci], truth)
+        assert truth.any() and not truth.all()  # the grid crosses the margin
+    # The issue's case: KFF on 500 N/m at 8 ms one way grows (about 4x in 8 s), and the flag says so.
+    assert not sweep.stable[0, 4, 0] and 0.1 < sweep.growth_rate_per_s[0, 4, 0] < 0.3
+
+
+def test_wave_variables_at_long_delays_are_stable_though_not_yet_settled_in_8_s():
+    """At 0.5-1 s of delay the wave controller's motion is still decaying at the end of an 8 s run; the old
+    settling test called that unstable, the growth says it dies out."""
+    r = run_sweep(["wave"], [500, 1000], [500, 10000], duration_s=8.0)
+    assert r.stable.all()
+    assert np.all(r.growth_rate_per_s < -0.1)
+    assert all(row["growth_rate_per_s"] is not None for row in r.rows())
