@@ -92,3 +92,17 @@ def test_layer_leaves_a_passive_controller_alone():
     kw = dict(n_steps=n, x_d=0.03 * np.minimum(np.arange(n) / 500, 1.0), delay_fwd=30, delay_bwd=30)
     a, b = simulate("wave", **kw), simulate("wave+tdpa", **kw)
     np.testing.assert_allclose(a.f_e, b.f_e, atol=1e-9)
+
+
+def test_the_damping_cap_range_stops_where_the_explicit_damping_would_diverge():
+    """alpha_max up to 2 M / dt (1000 N s/m for the 0.5 kg master at 1 kHz) keeps a stiff, delayed KFF run
+    finite; a larger cap is refused by the gains schema instead of diverging to NaN."""
+    from console.teleop.controllers import validate_gains
+
+    with pytest.raises(ValueError, match="alpha_max"):
+        validate_gains("kff+tdpa", {"alpha_max_n_s_per_m": 2500.0})
+    plant = OneDofPlant(k_env_n_per_m=1e4, x_wall_m=0.01)
+    x_d = 0.03 * np.minimum(np.arange(3000) / 1000, 1.0)
+    r = simulate("kff+tdpa", {"alpha_max_n_s_per_m": 1000.0}, plant, n_steps=3000, x_d=x_d, delay_fwd=20,
+                 delay_bwd=20)  # fmt: skip
+    assert np.all(np.isfinite(r.f_e)) and np.all(np.isfinite(r.x_s))

@@ -22,6 +22,14 @@ convention: see ``_base`` (``F_m`` resists the operator, so the master outputs e
 the slave outputs energy when ``F_s x_s' > 0``). A controller that gives the master no force (``pd``,
 ``rsc``) puts no energy in at the master, so under this layer its slave can only do as much work as the
 environment returns: passivity of such a law is bought with tracking.
+Where the energy is measured: each side's observer books what its own port did, the force held over the
+last sample times the displacement it produced, and keeps its output below what the other side reported
+putting in, one delay ago. The network energy a run reports (``energy_j`` of the 1-DOF simulation,
+``passivity_energy_j`` of the world) is summed differently: the master port's minus the slave port's, the
+force of each sample with the displacement of that same sample. The two books disagree by the energy of
+the force changes within the samples, so the summed figure can end slightly negative with the layer on:
+KFF+TDPA on the 1-DOF approach task (2e3-1e4 N/m, 10-50 ms one way) ends 0.014-0.027 J below zero. That
+residue is not yet accounted for term by term.
 References: Hannaford & Ryu 2002, IEEE T-RA 18(1); Ryu, Kwon & Hannaford 2004, IEEE T-RA 20(2); Artigas,
 Ryu & Preusche 2010, Presence 19(5).
 """
@@ -36,13 +44,17 @@ from console.teleop.controllers._base import Controller
 from console.teleop.gains import GainSpec
 from console.teleop.messages import F_ACT, PORT_E, Local
 
+#: Largest cap the range admits: damping applied as a force held over a sample is itself stable only below
+#: ``2 M / dt``; for the console's lighter device (0.5 kg, the master and the 6-DOF slave port) at 1 kHz
+#: that is 1000 N s/m (a 1-DOF sweep with alpha_max = 2500 diverged to NaN).
+ALPHA_MAX_LIMIT_N_S_PER_M = 2 * 0.5 / 1e-3
 ALPHA_MAX = GainSpec(
     "alpha_max_n_s_per_m",
     "N s/m",
     0.0,
-    1e7,
+    ALPHA_MAX_LIMIT_N_S_PER_M,
     500.0,
-    "cap on the passivity controller's added damping; keep below 2 M / dt of the lighter device",
+    "cap on the passivity controller's added damping; at most 2 M / dt of the lighter device (0.5 kg, 1 kHz)",
 )
 #: Below this speed the passivity controller does not act: alpha = -E/(v^2 dt) would be unbounded.
 V_EPS_M_PER_S = 1e-9
