@@ -318,6 +318,12 @@ class World:
             self._map_cache = (out[:3], out[3:6], out[6:].reshape(3, 3))
         return self._map_cache
 
+    def _reseat(self) -> None:
+        """The slave's Cartesian setpoint on its measured pose, at rest, and the mapping anchored there."""
+        T = self.slave.T_measured
+        self.x_s, self.v_s, self.R_s = T[:3, 3].copy(), np.zeros(3), T[:3, :3].copy()
+        self._engage()
+
     def _freeze(self) -> None:
         """Hold the mapped command where it is (clutch, hold, e-stop): the master moves freely meanwhile."""
         self.clutch = teleop_mapping.press(

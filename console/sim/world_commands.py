@@ -119,7 +119,9 @@ def _reset(w, home: bool) -> dict:
     else:
         w.reset_requested = True
         w.holding = False
-        w._realign()
+        # While the joints were held the Cartesian setpoint kept moving under the brake: resume from where
+        # the tool is, with the master anchored there, so nothing jumps.
+        w._reseat()
     w._log(Event(w.t_s, "estop_reset", "reset", {"home": home}, "info"))
     return {"mode": "following"}
 

@@ -253,3 +253,24 @@ def test_a_tissue_stiffer_than_the_bounds_range_is_flagged_in_state_events_and_g
     assert w.snapshot()["safety"]["guaranteed"] is True
     w.handle(cmd.PatchConfig({"safety": {"enabled": False}}))
     assert w.snapshot()["safety"]["guaranteed"] is False  # off: nothing is guaranteed
+
+
+def test_resuming_after_an_estop_without_homing_does_not_move_the_tip():
+    """reset {"home": false}: the Cartesian setpoint is re-seated on the measured pose (it drifted under the
+    brake while the joints were held), so the tool stays where it is when motion resumes."""
+    w = World()
+    w.set_target(w.master.position_m + np.array([0.01, 0.0, -0.01]))
+    for _ in range(400):
+        w.step()
+    w.handle(cmd.EStop())
+    for _ in range(300):
+        w.step()
+    assert w.mode == "estop"
+    before = w.slave.T_measured[:3, 3].copy()
+    w.handle(cmd.Reset(home=False))
+    tips = []
+    for _ in range(30):
+        w.step()
+        tips.append(w.slave.T_measured[:3, 3].copy())
+    assert w.mode == "following"
+    assert np.max(np.linalg.norm(np.array(tips) - before, axis=1)) < 2e-4
