@@ -227,6 +227,14 @@ class LoopPublic(Outgoing):
         "normal", description='How the loop process is scheduled: "fifo" (real-time), "nice" or "normal".'
     )
     cpu: int | None = Field(None, description="The CPU the loop process is pinned to (null: not pinned).")
+    real_time_factor: float | None = Field(
+        None, description="Simulated seconds per second of the clock over the last second (1: real time)."
+    )
+    degraded: bool = Field(
+        False,
+        description="The loop runs below 99 % of its rate: simulated time lags the clock, so delays are felt "
+        "longer than set. Every browser shows a banner.",
+    )
 
 
 class FaultPublic(Outgoing):

@@ -80,7 +80,7 @@ def loop_main(
         cpu_lock.close()  # not pinned after all (a cpuset, an offline CPU): leave the CPU to another console
     spin_s = SPIN_FIFO_S if scheduler == "fifo" else SPIN_S
     world = load_factory(factory)(**kwargs)
-    stats = TickStats()
+    stats = TickStats(nominal_dt_s=dt_s)
     drain_samples = getattr(world, "drain_samples", None)
     stalled = getattr(world, "stalled", None)
     next_t = time.perf_counter()
@@ -129,10 +129,13 @@ def loop_main(
         if now - next_t > MAX_SYNC_LAG_S:
             stats.overruns += int((now - next_t) / dt_s)
             next_t = now
+            _yield()
             continue
         remaining = next_t - now
         if remaining > spin_s:
             time.sleep(remaining - spin_s)
+        else:
+            _yield()
         while time.perf_counter() < next_t:
             pass
     close = getattr(world, "close", None)
@@ -145,6 +148,16 @@ def loop_main(
             if q is not None:
                 q.cancel_join_thread()
         os._exit(0)
+
+
+def _yield() -> None:
+    """Let this process's other threads run once. The queues' feeder threads carry the snapshots and samples
+    out; under SCHED_FIFO they have the loop's priority on its CPU, so a loop that never sleeps (ticks longer
+    than the step) would starve them, and every reader would see the console frozen instead of slow."""
+    try:
+        os.sched_yield()
+    except (AttributeError, OSError):
+        time.sleep(0)
 
 
 def _raise_priority(wanted: str | None = None) -> str:

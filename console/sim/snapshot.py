@@ -65,6 +65,8 @@ class LoopJson(TypedDict):
     overruns: int
     ticks: int
     scheduler: NotRequired[str]  # "fifo" (real-time), "nice" or "normal": set by the runner
+    real_time_factor: NotRequired[float]  # simulated seconds per clock second over the last second
+    degraded: NotRequired[bool]  # the loop runs below 99 % of its rate: delays are felt longer than set
     cpu: NotRequired[
         int | None
     ]  # the CPU the loop process is pinned to (None: not pinned): set by the runner

@@ -6,12 +6,18 @@ import numpy as np
 
 #: Statistics cover the last this many ticks (one second at 1 kHz).
 WINDOW_TICKS = 1000
+#: Below this fraction of its nominal rate the loop is degraded: simulated time falls behind the clock, so a
+#: delay of D ms is felt as more than D ms, and every reader is told (``loop.degraded``).
+DEGRADED_BELOW_FRACTION = 0.99
+#: Ticks measured before the rate is judged (a start-up is not a degradation).
+DEGRADED_AFTER_TICKS = 200
 
 
 class TickStats:
     """Ring buffers of tick-to-tick periods and step compute times (seconds)."""
 
-    def __init__(self, window: int = WINDOW_TICKS):
+    def __init__(self, window: int = WINDOW_TICKS, nominal_dt_s: float | None = None):
+        self.nominal_dt_s = nominal_dt_s
         self.period_s = np.zeros(window)
         self.compute_s = np.zeros(window)
         self.count = 0
@@ -36,10 +42,16 @@ class TickStats:
             }
         period = self.period_s[:n]
         mean = float(period.mean())
-        return {
-            "rate_hz": 1.0 / mean if mean > 0 else 0.0,
+        rate = 1.0 / mean if mean > 0 else 0.0
+        out = {
+            "rate_hz": rate,
             "step_p99_ms": float(np.percentile(period, 99) * 1e3),
             "compute_p99_ms": float(np.percentile(self.compute_s[:n], 99) * 1e3),
             "overruns": self.overruns,
             "ticks": self.count,
         }
+        if self.nominal_dt_s:
+            factor = rate * self.nominal_dt_s  # simulated seconds per second of the clock
+            out["real_time_factor"] = factor
+            out["degraded"] = bool(n >= DEGRADED_AFTER_TICKS and factor < DEGRADED_BELOW_FRACTION)
+        return out

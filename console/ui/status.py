@@ -50,7 +50,12 @@ def status_markdown(snap: dict) -> str:
     f_fb = float(np.linalg.norm(snap["forces"]["feedback_n"]))
     link = snap["link"]
     fault = snap.get("fault")
+    degraded = bool(loop.get("degraded"))
+    factor = loop.get("real_time_factor", 0.0)
+    rate = loop["rate_hz"]
+    banner = f"**LOOP DEGRADED: {rate:.0f} Hz, {factor:.2f}x real time: delays last longer than set**"
     lines = [
+        *([banner, ""] if degraded else []),
         f"**{MODE_BADGE.get(snap['mode'], snap['mode'])}** · {snap['controller']} · "
         f"t = {snap['time_s']:.1f} s",
         "",

@@ -238,3 +238,16 @@ def test_a_call_after_stop_is_refused_not_left_waiting():
         client.call("hello", timeout_s=5.0)
     assert exc.value.type == "Stopped"
     assert not client._waiting
+
+
+def test_a_loop_below_its_rate_is_reported_degraded_and_recovers(loop):
+    """Ticks of 1.5 ms: simulated time falls behind the clock, loop.degraded says so with the real-time
+    factor; light ticks again: it clears within the one-second window."""
+    time.sleep(0.5)
+    assert loop.wait_snapshot(lambda s: s["loop"].get("degraded") is False, 3.0)
+    loop.send("heavy")
+    slow = loop.wait_snapshot(lambda s: s["loop"].get("real_time_factor", 1.0) < 0.9, 5.0)
+    assert slow["loop"]["degraded"] is True and slow["loop"]["rate_hz"] < 900
+    loop.send("light")
+    back = loop.wait_snapshot(lambda s: s["loop"].get("degraded") is False, 5.0)
+    assert back["loop"]["real_time_factor"] > 0.99

@@ -29,6 +29,10 @@ class CounterWorld:
             self.step_cost_s = 1.0
         if command == "stall5":  # one step of five seconds
             self.step_cost_s = 5.0
+        if command == "heavy":  # every step 1.5 ms from now on: the loop cannot keep 1 kHz
+            self.step_cost_s = 0.0015
+        if command == "light":
+            self.step_cost_s = 0.0
         return {"echo": command, "steps": self.steps}
 
     def step(self) -> None:

@@ -73,3 +73,13 @@ def test_status_says_when_the_loop_faulted(loop):
     snap.update(mode="estop", fault={"time_s": 1.0, "error": "ValueError: boom"})
     text = status_markdown(snap)
     assert "E-STOP" in text and "FAULT" in text and "ValueError: boom" in text and "Reset" in text
+
+
+def test_status_raises_a_banner_when_the_loop_is_degraded(loop):
+    snap = loop.run(5)
+    snap["loop"] = {"rate_hz": 612.0, "step_p99_ms": 2.0, "compute_p99_ms": 1.5, "overruns": 40, "ticks": 5,
+                    "real_time_factor": 0.612, "degraded": True}  # fmt: skip
+    text = status_markdown(snap)
+    assert "LOOP DEGRADED" in text and "612 Hz" in text and "0.61x" in text
+    snap["loop"]["degraded"] = False
+    assert "DEGRADED" not in status_markdown(snap)
