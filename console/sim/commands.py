@@ -24,6 +24,9 @@ class SetMasterTarget:
     position_m: tuple[float, float, float]
     wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     gripper: float | None = None  # 0 closed .. 1 open
+    #: Refused (an error to the sender) while the e-stop is latched: a script is told that nothing moves.
+    #: The viewer's drags are not: the hand on the master moves whatever the slave does.
+    refuse_in_estop: bool = False
 
 
 @dataclass(frozen=True)

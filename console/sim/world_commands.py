@@ -87,6 +87,8 @@ def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
 
 
 def _set_target(w, c: cmd.SetMasterTarget) -> dict:
+    if c.refuse_in_estop and (w.mode == "estop" or w.fault_info is not None):
+        raise ValueError("the e-stop is latched: the master target is refused until a reset")
     p = np.asarray(c.position_m, dtype=float)
     q = np.asarray(c.wxyz, dtype=float)
     if p.shape != (3,) or q.shape != (4,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):

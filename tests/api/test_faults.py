@@ -107,3 +107,16 @@ def test_a_frozen_loop_is_stale_in_state_and_health_and_recovers(experiments):
         time.sleep(0.05)
         assert c.get("/api/health").status_code == 200
         assert c.get("/api/state").json()["age_ms"] < 200.0
+
+
+def test_a_master_target_during_an_estop_is_refused_over_rest(experiments):
+    with LoopClient() as loop, api(loop, experiments) as c:
+        c.headers.update(AUTH)
+        p = c.get("/api/state").json()["master"]["pose"]["position_m"]
+        assert c.post("/api/master/target", json={"position_m": p}).status_code == 200
+        assert c.post("/api/estop", json={"reason": "test"}).status_code == 200
+        loop.wait_snapshot(lambda s: s["mode"] == "estop", 2.0)
+        r = c.post("/api/master/target", json={"position_m": [p[0] + 0.005, p[1], p[2]]})
+        assert r.status_code == 409 and "e-stop" in r.json()["detail"]
+        assert c.post("/api/reset", json={"home": False}).status_code == 200
+        assert c.post("/api/master/target", json={"position_m": p}).status_code == 200

@@ -33,7 +33,9 @@ async def _run(loop, command, name: str) -> CommandAck:
 @router.post("/master/target", response_model=CommandAck, responses=_REFUSED, summary="Move the master")
 async def master_target(target: MasterTargetRequest, loop: LoopDep) -> CommandAck:
     """Set the intended master handle pose (master base frame); the slave follows through the controller."""
-    command = SetMasterTarget(tuple(target.position_m), tuple(target.wxyz), target.gripper)
+    command = SetMasterTarget(
+        tuple(target.position_m), tuple(target.wxyz), target.gripper, refuse_in_estop=True
+    )
     return await _run(loop, command, "master_target")
 
 
