@@ -19,6 +19,8 @@ SCENE_RATE_HZ = 50.0
 #: The force the slave can apply at the tool tip (N): the force bound's actuator limit ``tau_m``, so also the
 #: largest force bound ``f_max_n`` a config may ask for (holding ``F_max`` statically takes ``F_max``).
 SLAVE_FORCE_LIMIT_N = 20.0
+#: Master handle targets farther than this from the master's base are out of its reach (m).
+MASTER_REACH_M = 0.35
 #: No fresh master command for this long: the slave holds (dVRK and Raven II use a 30 ms watchdog).
 WATCHDOG_S = 0.030
 

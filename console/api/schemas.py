@@ -14,13 +14,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from console.config import SLAVE_FORCE_LIMIT_N
+from console.config import MASTER_REACH_M, SLAVE_FORCE_LIMIT_N
 from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES
 from console.sim.snapshot import MODES
 
-#: Largest master target offset accepted, per axis (m): far outside any surgical workspace, so a script
-#: that sends millimetres as metres is told at once.
-MAX_POSITION_M = 1.0
+#: Largest master target coordinate accepted, per axis (m): the master's reach, so a script that sends
+#: millimetres as metres is told at once (the loop also checks the distance from the base).
+MAX_POSITION_M = MASTER_REACH_M
 #: A quaternion this far from unit norm is a bug in the caller rather than rounding; closer ones are
 #: normalized.
 QUAT_NORM_TOLERANCE = 0.1
@@ -64,6 +64,12 @@ class SafetyPatch(Incoming):
     f_max_n: float | None = ranged(
         "f_max_n", "Force bound the safety layer enforces, at most the slave's force limit tau_max_n"
     )
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SafetyPatch:
+        if self.f_min_n is not None and self.f_max_n is not None and not self.f_min_n < self.f_max_n:
+            raise ValueError(f"f_min_n ({self.f_min_n:g} N) must be below f_max_n ({self.f_max_n:g} N)")
+        return self
 
     @field_validator("f_min_n", "f_max_n", mode="before")
     @classmethod
@@ -271,7 +277,10 @@ class StatePublic(Outgoing):
 class MasterTargetRequest(Incoming):
     """The intended master handle pose in the master base frame."""
 
-    position_m: Vec3 = Field(description=f"Handle position (m), each within +-{MAX_POSITION_M:g} m.")
+    position_m: Vec3 = Field(
+        description=f"Handle position (m), each coordinate within +-{MAX_POSITION_M:g} m and at most "
+        f"{MASTER_REACH_M:g} m from the base (else 409)."
+    )
     wxyz: Vec4 = Field([1.0, 0.0, 0.0, 0.0], description="Handle orientation, unit quaternion (w, x, y, z).")
     gripper: float | None = Field(None, ge=0.0, le=1.0, description="Gripper, 0 closed .. 1 open.")
 

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from console.config import MASTER_REACH_M
 from console.kinematics import se3
 from console.plant import tissue as tissue_mod
 from console.plant.tissue_grid import height_grid_from_mesh
@@ -19,9 +20,6 @@ from console.sim import commands as cmd
 from console.sim.liveconfig import ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
 from console.teleop import channel as chan
-
-#: Master target positions farther than this from the base are refused (the device's reach).
-MASTER_REACH_M = 0.35
 
 
 def handle(w, command):

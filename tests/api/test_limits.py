@@ -51,3 +51,14 @@ def test_a_long_name_under_the_body_limit_is_422_and_not_echoed(client, calls):
 def test_normal_commands_still_pass(client):
     assert client.post("/api/estop", json={"reason": "a short reason"}).status_code == 200
     assert client.patch("/api/config", json={"delay_ms": {"forward": 5}}).status_code == 200
+
+
+def test_the_schema_says_what_the_server_checks(client, calls):
+    """f_min_n below f_max_n and a master target within the master's reach are the schema's business too."""
+    r = client.patch("/api/config", json={"safety": {"f_min_n": 5.0, "f_max_n": 3.0}})
+    assert r.status_code == 422 and "below f_max_n" in r.text
+    r = client.post("/api/master/target", json={"position_m": [0.0, 0.5, 0.0]})
+    assert r.status_code == 422 and "0.35" in r.text
+    assert calls == []
+    props = client.get("/openapi.json").json()["components"]["schemas"]["MasterTargetRequest"]["properties"]
+    assert "0.35" in props["position_m"]["description"]
