@@ -111,6 +111,43 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from exc
 
 
+#: Mesh formats ``--mesh`` writes (trimesh's exporters for a triangle mesh with vertex colours).
+MESH_FORMATS = ("ply", "obj", "glb", "gltf", "stl", "off")
+
+
+def _outputs(out_arg: str, mesh_arg: str | None):
+    """``(depth path, mesh path or None)``: ``.npy`` added as numpy adds it, the folders made, a folder that
+    cannot be written or a mesh format that cannot be written refused (CliError) before any work."""
+    import os
+
+    from console.cli import CliError
+
+    out = Path(out_arg)
+    if out.is_dir():
+        raise CliError(f"--out {out} is a directory; give a file name")
+    if out.suffix != ".npy":
+        out = out.with_name(out.name + ".npy")  # what numpy writes: say so
+    paths = [("--out", out)]
+    mesh = None
+    if mesh_arg is not None:
+        mesh = Path(mesh_arg)
+        ext = mesh.suffix.lower().lstrip(".")
+        if ext not in MESH_FORMATS:
+            raise CliError(f"--mesh {mesh_arg}: cannot write .{ext or '(none)'}; use one of "
+                           f"{', '.join('.' + f for f in MESH_FORMATS)}")  # fmt: skip
+        paths.append(("--mesh", mesh))
+    for flag, p in paths:
+        if p.is_dir():
+            raise CliError(f"{flag} {p} is a directory; give a file name")
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CliError(f"{flag} {p}: cannot make its folder ({exc.strerror or exc})") from None
+        if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+            raise CliError(f"{flag} {p}: not writable")
+    return out, mesh
+
+
 def _parse_size(text: str) -> tuple[int, int]:
     from console.cli import CliError
 
@@ -176,6 +213,7 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         raise CliError("give the camera: --fov-deg DEG (e.g. 68) or --intrinsics K.json")
     if args.motion and args.baseline_mm:
         raise CliError("--baseline-mm scales an estimated motion; with --motion the baseline is the motion's")
+    out, mesh_path = _outputs(args.out, args.mesh)  # refused before any work, not after
     img1, img2 = load_image(args.left), load_image(args.right)
     if img1.shape != img2.shape:
         raise ReconstructionError(
@@ -209,11 +247,9 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         if isinstance(exc, ReconstructionError):
             raise
         raise CliError(str(exc)) from exc
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(out, np.asarray(rec.depth_m, dtype=np.float32))
     mesh_info = None
-    if args.mesh:
+    mesh = None
+    if mesh_path is not None:
         T = None
         if args.pose:
             try:
@@ -223,14 +259,18 @@ def run_reconstruct(args: argparse.Namespace) -> int:
             if T.shape != (4, 4):
                 raise CliError(f"--pose T_fulcrum_cam must be 4x4, got {T.shape}")
         mesh = rec.mesh(T_fulcrum_cam=T)
-        Path(args.mesh).parent.mkdir(parents=True, exist_ok=True)
-        mesh.export(args.mesh)
         mesh_info = {
-            "path": args.mesh,
+            "path": str(mesh_path),
             "vertices": len(mesh.vertices),
             "triangles": len(mesh.faces),
             "frame": "fulcrum" if T is not None else "camera1",
         }
+    try:
+        np.save(out, np.asarray(rec.depth_m, dtype=np.float32))
+        if mesh is not None:
+            mesh.export(mesh_path)
+    except OSError as exc:
+        raise CliError(f"cannot write the result: {exc.strerror or exc} ({exc.filename or out})") from None
     summary = {
         "method": rec.method,
         "out": str(out),

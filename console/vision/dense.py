@@ -244,7 +244,8 @@ def check_range_edges(
         near, far = depth_range_m
         raise ReconstructionError(
             f"the scene lies (partly) outside the depth range {near:g}-{far:g}: {100 * edge:.0f} % of the "
-            "matches sit at the limits of the search; widen the depth range"
+            "matches sit at the limits of the search; widen the depth range (or check the order of the "
+            "images: LEFT is the first view of the motion)"
         )
 
 

@@ -95,6 +95,8 @@ class Reconstruction:
 def load_image(path: str | Path) -> np.ndarray:
     """Read an image file (BGR uint8), or raise :class:`ReconstructionError` saying why not."""
     p = Path(path)
+    if p.is_dir():
+        raise ReconstructionError(f"cannot read image {p}: it is a directory, not an image file")
     if not p.is_file():
         raise ReconstructionError(f"cannot read image {p}: no such file")
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)

@@ -65,6 +65,8 @@ class Motion:
         t = np.array(self.t_cam2_cam1_m, dtype=float).reshape(-1)
         if R.shape != (3, 3) or t.shape != (3,):
             raise ValueError(f"R must be 3x3 and t a 3-vector, got {R.shape} and {t.shape}")
+        if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            raise ValueError("R and t must be finite numbers (no NaN or infinity)")
         if not is_rotation(R, tol=1e-4):
             raise ValueError("R is not a rotation matrix (R^T R != I or det R != 1)")
         # Re-orthonormalise: JSON round trips lose the last digits.

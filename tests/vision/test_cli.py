@@ -104,3 +104,44 @@ def test_help_explains_the_conventions():
     )
     for word in ("X2 = R X1 + t", "metres", "NaN", "--synthetic", "OpenCV"):
         assert word in res.stdout
+
+
+def _clean_error(res, *words):
+    assert res.returncode == 2, (res.returncode, res.stderr)
+    assert res.stderr.startswith("error: ") and "Traceback" not in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    for w in words:
+        assert w in res.stderr, res.stderr
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(files, tmp_path):
+    """An --out in a folder that cannot be made, an --out that is a folder and a --mesh format trimesh
+    cannot write: one line, exit 2, and nothing written (the depth map was written before the mesh failed)."""
+    k = ("--intrinsics", files / "k.json", "--motion", files / "motion.json")
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    _clean_error(run(files / "left.png", files / "right.png", *k, "--out", blocker / "d.npy"), "--out")
+    _clean_error(run(files / "left.png", files / "right.png", *k, "--out", tmp_path), "directory")
+    out = tmp_path / "d.npy"
+    res = run(files / "left.png", files / "right.png", *k, "--out", out, "--mesh", tmp_path / "s.xyz3")
+    _clean_error(res, "--mesh", ".ply")
+    assert not out.exists()
+
+
+def test_the_reported_out_path_is_the_file_written(files, tmp_path):
+    res = run(files / "left.png", files / "right.png", "--intrinsics", files / "k.json", "--motion",
+              files / "motion.json", "--out", tmp_path / "depth", "--json")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)["out"]
+    assert out.endswith("depth.npy") and np.load(out).ndim == 2
+
+
+def test_a_nan_in_the_motion_and_a_folder_as_an_image_are_clear_errors(files, tmp_path):
+    bad = tmp_path / "motion.json"
+    m = json.loads((files / "motion.json").read_text())
+    m["t_m"][0] = float("nan")
+    bad.write_text(json.dumps(m))
+    k = ("--intrinsics", files / "k.json")
+    res = run(files / "left.png", files / "right.png", *k, "--motion", bad, "--out", tmp_path / "d.npy")
+    _clean_error(res, "finite")
+    _clean_error(run(tmp_path, files / "right.png", *k, "--out", tmp_path / "d.npy"), "directory")
