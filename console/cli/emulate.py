@@ -60,9 +60,11 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--realtime",
-        action="store_true",
-        help="run under SCHED_FIFO (Linux, needs CAP_SYS_NICE), as a device's servo loop would; falls back "
-        "to normal scheduling with a note",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="run under SCHED_FIFO (Linux, needs CAP_SYS_NICE), as a device's servo loop would and as the "
+        "console's loop does (default; at normal priority a busy host starves it and its watchdog trips); "
+        "falls back to normal scheduling with a note. --no-realtime: normal scheduling",
     )
     p.add_argument("--stats", action="store_true", help="print a JSON line of counters every --stats-every-s")
     p.add_argument("--stats-every-s", type=float, default=5.0, help="seconds between --stats lines (5)")

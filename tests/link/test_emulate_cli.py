@@ -51,3 +51,17 @@ def test_a_busy_port_is_a_clear_error():
 def test_bad_arguments_say_why(args, message, capsys):
     assert main(["emulate", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, expected", [((), "SCHED_FIFO"), (("--no-realtime",), "normal scheduling")])
+def test_the_emulator_runs_real_time_by_default(flag, expected):
+    """As a device's servo loop would, and as the console's loop does: at normal priority a busy host starves
+    it and its watchdog trips. --no-realtime opts out."""
+    from console.net import free_port
+
+    port = free_port()
+    cmd = [sys.executable, "-m", "console", "emulate", "--role", "slave", "--port", str(port), "--duration-s",
+           "0.3", *flag]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert expected in r.stdout.splitlines()[0], r.stdout
