@@ -76,6 +76,21 @@ def test_sigkill_mid_recording_keeps_all_but_the_last_flush(tmp_path):
     expected[:, 0] = np.arange(1, rec.n + 1) * 1e-3
     assert np.array_equal(rec.rows, expected)
     assert FLUSH_PERIOD_S < LOSS_BOUND_S
+    # With the mcap package itself, as CHANNELS.md says: its default reader needs the summary a killed file
+    # lacks; its non-seeking reader streams the chunks that made it to disk.
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import NonSeekingReader, make_reader
+
+    with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017  (mcap raises its own errors)
+        list(make_reader(f).iter_messages())
+    streamed = 0
+    with open(path, "rb") as f:
+        try:
+            for _ in NonSeekingReader(f).iter_messages():
+                streamed += 1
+        except EndOfFile:  # at the cut
+            pass
+    assert streamed > 0
 
 
 @settings(max_examples=40, deadline=None)
