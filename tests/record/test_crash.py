@@ -76,21 +76,24 @@ def test_sigkill_mid_recording_keeps_all_but_the_last_flush(tmp_path):
     expected[:, 0] = np.arange(1, rec.n + 1) * 1e-3
     assert np.array_equal(rec.rows, expected)
     assert FLUSH_PERIOD_S < LOSS_BOUND_S
-    # With the mcap package itself, as CHANNELS.md says: its default reader needs the summary a killed file
-    # lacks; its non-seeking reader streams the chunks that made it to disk.
+    # With the mcap package itself, as CHANNELS.md says: its readers need the summary a killed file lacks
+    # (make_reader fails; NonSeekingReader yields nothing before EndOfFile), its stream reader gives the
+    # messages that reached the disk (their chunks opened) up to EndOfFile at the cut.
     from mcap.exceptions import EndOfFile
-    from mcap.reader import NonSeekingReader, make_reader
+    from mcap.reader import make_reader
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
 
     with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017  (mcap raises its own errors)
         list(make_reader(f).iter_messages())
-    streamed = 0
+    messages = 0
     with open(path, "rb") as f:
         try:
-            for _ in NonSeekingReader(f).iter_messages():
-                streamed += 1
+            for record in StreamReader(f).records:
+                messages += isinstance(record, Message)
         except EndOfFile:  # at the cut
             pass
-    assert streamed > 0
+    assert messages > 0
 
 
 @settings(max_examples=40, deadline=None)
