@@ -7,7 +7,11 @@ a newer one is dropped (never applied backwards). What was dropped is told apart
 * **out of order**: older than the newest but not seen before (overtaken on the way);
 * **late**: older than the 64-datagram window, too old to tell; the caller also calls stale telemetry late
   (it answers a command sent longer ago than the watchdog);
-* **gap**: sequence numbers skipped by an accepted datagram (lost, or still on the way).
+* **gap**: sequence numbers skipped by an accepted datagram (lost, or still on the way);
+* **far ahead**: more than :data:`MAX_JUMP` ahead of the newest while the peer is live. A live peer's
+  numbers advance by one per datagram, so such a jump is a forgery or corruption: taken, it would make every
+  genuine datagram after it "late" for good. After a silence (a real outage, during which the peer kept
+  counting) the jump is taken: the window resynchronises only when the stream it protects is quiet.
 
 Sequence numbers are per sender *session* (a random id each process start), so a restarted peer is not
 mistaken for a replay. A new session is adopted only after the current one has been silent for the watchdog
@@ -25,6 +29,8 @@ from enum import StrEnum
 
 WINDOW = 64
 _MASK = (1 << WINDOW) - 1
+#: Largest forward jump taken from a live peer: a second of datagrams at 1 kHz.
+MAX_JUMP = 1000
 
 
 class Verdict(StrEnum):
@@ -33,6 +39,7 @@ class Verdict(StrEnum):
     DUPLICATE = "duplicate"
     OUT_OF_ORDER = "out_of_order"
     LATE = "late"
+    FAR_AHEAD = "far_ahead"
     FOREIGN_SESSION = "foreign_session"
 
     @property
@@ -68,6 +75,8 @@ class SequenceWindow:
             self.restarts += int(restarted)
             return Verdict.NEW_SESSION if restarted else Verdict.ACCEPT
         d = seq_diff(sequence, self.highest)
+        if d > MAX_JUMP and not peer_silent:
+            return Verdict.FAR_AHEAD
         if d > 0:
             self.last_gap = d - 1
             self._seen = ((self._seen << d) | 1) & _MASK if d < WINDOW else 1

@@ -38,6 +38,7 @@ COUNTERS = (
     "dropped_duplicate",
     "dropped_out_of_order",
     "dropped_late",
+    "dropped_far_ahead",
     "gaps",
     "peer_restarts",
     "watchdog_trips",

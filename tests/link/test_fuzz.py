@@ -3,7 +3,8 @@
 A fault-injecting proxy sits between the console (a World stepping in real time) and the emulated slave
 (its own process). It forwards all traffic and injects, toward both ends, a bounded number of bad
 datagrams: random bytes, truncations, flipped CRCs, wrong versions, replays of old sequence numbers,
-duplicates and swapped pairs. A third socket sprays the console's port from a foreign address. Loopback only.
+duplicates, swapped pairs and forged sequence numbers far ahead. A third socket sprays the console's port
+from a foreign address. Loopback only.
 """
 
 from __future__ import annotations
@@ -23,7 +24,15 @@ from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 
 MAX_INJECTED = 3000
-KINDS = ("random", "truncated", "bad_crc", "wrong_version", "replay", "duplicate", "swap")
+KINDS = ("random", "truncated", "bad_crc", "wrong_version", "replay", "duplicate", "swap", "far_ahead")
+
+
+def _far_ahead(data: bytes) -> bytes:
+    """The datagram with its sequence number 2^31 - 1 ahead, CRC made good: a forgery that, taken, would
+    make every genuine datagram after it look late."""
+    (seq,) = struct.unpack_from("<I", data, 8)
+    body = data[:8] + struct.pack("<I", (seq + (1 << 31) - 1) & 0xFFFFFFFF) + data[12:-4]
+    return body + struct.pack("<I", zlib.crc32(body))
 
 
 def _wrong_version(data: bytes) -> bytes:
@@ -70,6 +79,8 @@ class FaultyProxy(threading.Thread):
             return [self.history[self.rng.randrange(0, 100)]]  # 100..200 datagrams old
         if kind == "duplicate":
             return [data]
+        if kind == "far_ahead" and len(data) >= wire.OVERHEAD:
+            return [_far_ahead(data)]
         return []
 
     def run(self) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
-from console.link.seq import WINDOW, SequenceWindow, Verdict, itp_check, seq_diff
+from console.link.seq import MAX_JUMP, WINDOW, SequenceWindow, Verdict, itp_check, seq_diff
 
 
 def _window(first: int = 10, session: int = 1) -> SequenceWindow:
@@ -82,3 +82,16 @@ def test_itp_rule_follows_the_raven_network_layer():
     assert itp_check(5000, 10) == ("reset", 10)
     assert itp_check(900, 10) == ("out_of_order", 900)  # no reset below 1000
     assert itp_check(0, 1) == ("accept", 1)  # the first packet
+
+
+def test_a_far_ahead_datagram_cannot_poison_a_live_window():
+    """One forged datagram 2^31 ahead, while the peer is live, is refused; the genuine stream goes on. After
+    a silence the window takes a real jump (the peer kept counting through an outage)."""
+    w = _window(1000)
+    assert w.check(1, 1000 + (1 << 31) - 1) is Verdict.FAR_AHEAD
+    assert w.check(1, 1000 + MAX_JUMP + 1) is Verdict.FAR_AHEAD
+    for s in range(1001, 1010):
+        assert w.check(1, s) is Verdict.ACCEPT
+    assert w.check(1, 1009 + MAX_JUMP) is Verdict.ACCEPT  # a burst of losses within a second: a gap
+    assert w.check(1, 9000, peer_silent=True) is Verdict.ACCEPT  # after an outage: resynchronised
+    assert w.check(1, 9001) is Verdict.ACCEPT
