@@ -66,6 +66,13 @@ def register(subparsers) -> None:
         "console's loop does (default; at normal priority a busy host starves it and its watchdog trips); "
         "falls back to normal scheduling with a note. --no-realtime: normal scheduling",
     )
+    p.add_argument(
+        "--key-file",
+        metavar="PATH",
+        help="udp: the link's shared key (hex digits or raw bytes, at least 16): every datagram is then "
+        "authenticated (HMAC-SHA256) and one without a valid tag is dropped; give the console the same key "
+        "with --slave udp://HOST:PORT?key_file=PATH",
+    )
     p.add_argument("--stats", action="store_true", help="print a JSON line of counters every --stats-every-s")
     p.add_argument("--stats-every-s", type=float, default=5.0, help="seconds between --stats lines (5)")
     p.set_defaults(func=run)
@@ -73,6 +80,16 @@ def register(subparsers) -> None:
 
 def build(args: argparse.Namespace):
     """The emulator object for the parsed arguments (tests build it in-process the same way)."""
+    key = None
+    if getattr(args, "key_file", None):
+        if args.protocol != "udp":
+            raise CliError("--key-file applies to the udp protocol (the ITP has no authentication)")
+        from console.link.wire import load_key
+
+        try:
+            key = load_key(args.key_file)
+        except ValueError as exc:
+            raise CliError(f"--key-file: {exc}") from None
     if args.protocol == "udp":
         from console.link.emulator import EmulatedMaster, EmulatedSlave, EmulatorServer
 
@@ -80,7 +97,7 @@ def build(args: argparse.Namespace):
             device = EmulatedSlave(state_file=args.state_file)
         else:
             device = EmulatedMaster(hand=args.hand)
-        return EmulatorServer(device, args.host, args.port)
+        return EmulatorServer(device, args.host, args.port, key=key)
     if args.state_file:
         raise CliError("--state-file applies to the udp slave only")
     from console.link.itp_emulator import ItpMasterEmulator, ItpSlaveEmulator

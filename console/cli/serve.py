@@ -45,8 +45,9 @@ def register(subparsers) -> None:
         "--slave",
         default="sim",
         metavar="URL",
-        help="slave device: sim (default), udp://HOST:PORT (the console's protocol, e.g. python -m console "
-        "emulate --role slave) or itp://HOST:PORT (the console as a Raven II ITP master)",
+        help="slave device: sim (default), udp://HOST:PORT[?key_file=PATH] (the console's protocol, e.g. "
+        "python -m console emulate --role slave; with a key file shared with the device every datagram is "
+        "authenticated) or itp://HOST:PORT (the console as a Raven II ITP master)",
     )
     p.add_argument(
         "--master",

@@ -43,7 +43,10 @@ class LinkClient:
         kind: str = "udp",
         watchdog_s: float = WATCHDOG_S,
         clock_ns=time.monotonic_ns,
+        key: bytes | None = None,
     ):
+        #: The link's shared key: with one, every datagram out is authenticated and every one in must be.
+        self.key = key
         local = "127.0.0.1" if peer[0] in ("127.0.0.1", "localhost") else "0.0.0.0"
         self.endpoint = Endpoint(bind or (local, 0), peer)
         self.telemetry = telemetry
@@ -71,6 +74,7 @@ class LinkClient:
         data = wire.encode(
             msg_type, self.session, self.sequence, values,
             ack=last.sequence if last else 0, t_send_ns=t_ns, t_echo_ns=last.t_send_ns if last else 0,
+            key=self.key,
         )  # fmt: skip
         self.stats.on_send(self.sequence, t_ns)
         if self._unanswered_since_ns is None:
@@ -98,7 +102,7 @@ class LinkClient:
     def _accept(self, data: bytes, t_rx_ns: int) -> wire.Datagram | None:
         st = self.stats
         try:
-            d = wire.decode(data)
+            d = wire.decode(data, self.key)
         except wire.WireError as exc:
             st.bump(f"rejected_{exc.kind}")
             return None

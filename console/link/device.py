@@ -36,7 +36,7 @@ def make_master(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: fl
     if u.scheme == "udp":
         from console.link.udp_master import UdpMaster
 
-        return UdpMaster(u.host, u.port, bind=_bind(u))
+        return UdpMaster(u.host, u.port, bind=_bind(u), key=u.key)
     from console.link.itp_master import ItpMaster
 
     return ItpMaster(u.host, u.port, dt_s=dt_s, arm=u.arm)
@@ -56,7 +56,7 @@ def make_slave(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: flo
         from console.link.udp_slave import UdpSlave
 
         return UdpSlave(
-            u.host, u.port, dt_s=dt_s, T_home=T_home, gripper_home_m=gripper_home_m, bind=_bind(u)
+            u.host, u.port, dt_s=dt_s, T_home=T_home, gripper_home_m=gripper_home_m, bind=_bind(u), key=u.key
         )
     from console.link.itp_slave import ItpSlave
 

@@ -190,14 +190,25 @@ class EmulatedMaster:
 class EmulatorServer:
     """The socket side: decode, sequence-check, apply, answer; the plant ticks at ``dt_s`` in between."""
 
-    def __init__(self, device, host: str = "127.0.0.1", port: int = 0, dt_s: float = LOOP_DT_S):
+    def __init__(
+        self,
+        device,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        dt_s: float = LOOP_DT_S,
+        key: bytes | None = None,
+    ):
         self.device = device
+        #: The link's shared key: with one, only datagrams authenticated under it are taken, and every
+        #: answer is authenticated (a sender without it cannot take the session over).
+        self.key = key
         self.dt_s = dt_s
         self.endpoint = Endpoint((host, port))
         self.session = new_session()
         self.sequence = 0
         self.window = SequenceWindow()
-        self.counters = {"rx": 0, "tx": 0, "rejected": 0, "dropped": 0, "watchdog_trips": 0, "ticks": 0}
+        names = ("rx", "tx", "rejected", "rejected_auth", "dropped", "watchdog_trips", "ticks")
+        self.counters = dict.fromkeys(names, 0)
         self._last_cmd_s = -math.inf
 
     @property
@@ -224,9 +235,10 @@ class EmulatorServer:
     def _receive(self, now: float) -> None:
         for data, src, _t in self.endpoint.drain(only_peer=False):
             try:
-                d = wire.decode(data)
-            except wire.WireError:
+                d = wire.decode(data, self.key)
+            except wire.WireError as exc:
                 self.counters["rejected"] += 1
+                self.counters["rejected_auth"] += exc.kind == "auth"
                 continue
             if d.type not in wire.COMMANDS:
                 self.counters["rejected"] += 1
@@ -256,7 +268,7 @@ class EmulatorServer:
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF or 1
         data = wire.encode(
             self.device.telemetry_type, self.session, self.sequence, self.device.telemetry(),
-            ack=d.sequence, t_send_ns=time.time_ns(), t_echo_ns=d.t_send_ns,
+            ack=d.sequence, t_send_ns=time.time_ns(), t_echo_ns=d.t_send_ns, key=self.key,
         )  # fmt: skip
         if self.endpoint.send(data, src):
             self.counters["tx"] += 1

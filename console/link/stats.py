@@ -35,6 +35,7 @@ COUNTERS = (
     "rejected_checksum",
     "rejected_foreign",
     "rejected_session",
+    "rejected_auth",
     "dropped_duplicate",
     "dropped_out_of_order",
     "dropped_late",

@@ -42,6 +42,7 @@ class UdpMaster(UdpDeviceMixin, MasterArm):
         bind: tuple[str, int] | None = None,
         connect_wait_s: float = CONNECT_WAIT_S,
         forward_hand: bool = True,
+        key: bytes | None = None,
     ):
         super().__init__()
         self.url = f"udp://{host}:{port}"
@@ -51,7 +52,7 @@ class UdpMaster(UdpDeviceMixin, MasterArm):
         self._hold_requested = False
         self._hand_sent: tuple | None = None
         self._hand_sent_ns = 0
-        self._link = LinkClient((host, port), MsgType.MASTER_STATE, bind=bind, kind=self.kind)
+        self._link = LinkClient((host, port), MsgType.MASTER_STATE, bind=bind, kind=self.kind, key=key)
         self._link.wait_first(lambda: self._link.send(MsgType.HOLD), connect_wait_s)
         self._adopt(self._link.last)
 

@@ -55,10 +55,11 @@ class UdpSlave(UdpDeviceMixin, SlaveArm):
         gripper_home_m: float = 0.004,
         bind: tuple[str, int] | None = None,
         connect_wait_s: float = CONNECT_WAIT_S,
+        key: bytes | None = None,
     ):
         SlaveArm.__init__(self, dt_s, T_home, gripper_home_m)
         self.url = f"udp://{host}:{port}"
-        self._link = LinkClient((host, port), MsgType.SLAVE_STATE, bind=bind, kind=self.kind)
+        self._link = LinkClient((host, port), MsgType.SLAVE_STATE, bind=bind, kind=self.kind, key=key)
         self._hold_requested = False
         self._link.wait_first(lambda: self._link.send(MsgType.HOLD), connect_wait_s)
         self._adopt(self._link.last)

@@ -1,16 +1,20 @@
-"""Device link URLs: ``sim``, ``udp://HOST:PORT``, ``itp://HOST:PORT[?arm=0|1&bind=PORT&feedback=none]``.
+"""Device link URLs: ``sim``, ``udp://HOST:PORT[?bind=PORT&key_file=PATH]``,
+``itp://HOST:PORT[?arm=0|1&bind=PORT&feedback=none]``.
+
+``key_file`` names the shared key of an authenticated udp link (console.link.wire: hex digits or raw bytes,
+at least 16); the Raven II's ITP has its own, unauthenticated wire format and takes none.
 
 Checked once at the edge (the CLI), so a typo is a clear error before any process starts.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from urllib.parse import parse_qs, urlsplit
 
 SCHEMES = ("udp", "itp")
 #: Query options each scheme accepts (``bind``: local port to send from, for peers that answer a fixed port).
-OPTIONS = {"udp": {"bind"}, "itp": {"arm", "bind", "feedback"}}
+OPTIONS = {"udp": {"bind", "key_file"}, "itp": {"arm", "bind", "feedback"}}
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,7 @@ class LinkUrl:
     arm: int = 0
     bind_port: int = 0
     feedback: bool = True
+    key: bytes | None = field(default=None, repr=False)  # the link's shared key (udp, from key_file)
 
     def __str__(self) -> str:
         return "sim" if self.scheme == "sim" else f"{self.scheme}://{self.host}:{self.port}"
@@ -58,4 +63,9 @@ def parse_link_url(text: str) -> LinkUrl:
     feedback = opts.get("feedback", "v_struct")
     if feedback not in ("v_struct", "none"):
         raise ValueError(f"{text!r}: feedback must be v_struct or none")
-    return LinkUrl(parts.scheme, host, port, int(arm), int(bind), feedback != "none")
+    key = None
+    if "key_file" in opts:
+        from console.link.wire import load_key
+
+        key = load_key(opts["key_file"])  # ValueError saying what is wrong with it
+    return LinkUrl(parts.scheme, host, port, int(arm), int(bind), feedback != "none", key)

@@ -4,14 +4,19 @@ Layout (byte tables, units and rules in ``console/link/PROTOCOL.md``)::
 
     header  36 bytes   magic "TL", version, type, session, sequence, ack, t_send_ns, t_echo_ns, length, flags
     payload  n bytes   fixed per message type (float64 SI values, then integer status fields)
-    crc32    4 bytes   zlib/IEEE CRC-32 of header + payload
+    tag     16 bytes   keyed links only (flag AUTH): HMAC-SHA256(key, header + payload), first 16 bytes
+    crc32    4 bytes   zlib/IEEE CRC-32 of header + payload (+ tag)
 
-Decoding never raises anything but :class:`WireError`, whose ``kind`` names the counter the receiver bumps
-(``truncated``, ``magic``, ``version``, ``length``, ``crc``, ``type``, ``non_finite``).
+A link with a shared key authenticates every datagram: a sender without the key can neither forge a command
+nor a telemetry packet, take over the session, nor push the sequence numbers. Decoding never raises anything
+but :class:`WireError`, whose ``kind`` names the counter the receiver bumps (``truncated``, ``magic``,
+``version``, ``length``, ``crc``, ``type``, ``non_finite``, ``auth``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import struct
 import zlib
@@ -28,6 +33,36 @@ HEADER_SIZE = HEADER.size  # 36
 OVERHEAD = HEADER_SIZE + CRC.size  # 40
 #: Large enough for every message and far below the loopback/ethernet MTU: a datagram is never fragmented.
 MAX_DATAGRAM = 512
+#: ``flags`` bit: the datagram carries an authentication tag after its payload.
+FLAG_AUTH = 0x0001
+#: Bytes of the truncated HMAC-SHA256 tag (128 bits, as RFC 4868's truncation to half the output).
+TAG_SIZE = 16
+#: Shortest key a link accepts (bytes).
+MIN_KEY_BYTES = 16
+
+
+def tag(key: bytes, data) -> bytes:
+    """The authentication tag of ``data`` (header + payload) under ``key``."""
+    return hmac.new(key, data, hashlib.sha256).digest()[:TAG_SIZE]
+
+
+def load_key(path: str) -> bytes:
+    """A link key from a file: hex digits (64 for 32 bytes) or raw bytes, at least :data:`MIN_KEY_BYTES`;
+    ValueError saying what is wrong."""
+    from pathlib import Path
+
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read the link key {path}: {exc.strerror or exc}") from None
+    text = raw.strip()
+    try:
+        key = bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        key = raw
+    if len(key) < MIN_KEY_BYTES:
+        raise ValueError(f"the link key in {path} has {len(key)} bytes; at least {MIN_KEY_BYTES} are needed")
+    return key
 
 
 class MsgType(IntEnum):
@@ -126,43 +161,31 @@ def encode(
     ack: int = 0,
     t_send_ns: int = 0,
     t_echo_ns: int = 0,
-    flags: int = 0,
+    key: bytes | None = None,
 ) -> bytes:
-    """One datagram. ``values`` follow :data:`PAYLOADS` (floats, then the integer status fields)."""
+    """One datagram. ``values`` follow :data:`PAYLOADS` (floats, then the integer status fields); with
+    ``key``, authenticated (flag :data:`FLAG_AUTH` and the tag)."""
     body = PAYLOADS[msg_type].pack(*values)
+    flags = FLAG_AUTH if key is not None else 0
+    seq = sequence & 0xFFFFFFFF
     head = HEADER.pack(
-        MAGIC,
-        VERSION,
-        int(msg_type),
-        session,
-        sequence & 0xFFFFFFFF,
-        ack,
-        t_send_ns,
-        t_echo_ns,
-        len(body),
-        flags,
+        MAGIC, VERSION, int(msg_type), session, seq, ack, t_send_ns, t_echo_ns, len(body), flags
     )
     data = head + body
+    if key is not None:
+        data += tag(key, data)
     return data + CRC.pack(zlib.crc32(data))
 
 
-def decode(data: bytes) -> Datagram:
-    """Parse and validate one datagram; raise :class:`WireError` naming what is wrong."""
-    n = len(data)
-    if n < OVERHEAD:
-        raise WireError("truncated", f"{n} bytes is shorter than the {OVERHEAD}-byte minimum")
-    magic, version, type_code, session, seq, ack, t_send, t_echo, length, flags = HEADER.unpack_from(data)
-    if magic != MAGIC:
-        raise WireError("magic", f"bad magic {magic!r}")
-    # The version is checked before anything else is trusted: another version may lay out the rest anew.
-    if version != VERSION:
-        raise WireError("version", f"version {version}, this console speaks {VERSION}")
-    if n != OVERHEAD + length:
-        kind = "truncated" if n < OVERHEAD + length else "length"
-        raise WireError(kind, f"{n} bytes but the header announces a {length}-byte payload")
-    (crc,) = CRC.unpack_from(data, n - CRC.size)
-    if zlib.crc32(memoryview(data)[: n - CRC.size]) != crc:
-        raise WireError("crc", "CRC-32 mismatch")
+def decode(data: bytes, key: bytes | None = None) -> Datagram:
+    """Parse and validate one datagram; raise :class:`WireError` naming what is wrong. With ``key`` the
+    datagram must carry a valid tag under it (``auth``); without, a tag is skipped unread."""
+    _, _, type_code, session, seq, ack, t_send, t_echo, length, flags = _frame(data)
+    if key is not None:
+        end = HEADER_SIZE + length
+        if not flags & FLAG_AUTH or not hmac.compare_digest(tag(key, memoryview(data)[:end]),
+                                                           data[end : end + TAG_SIZE]):  # fmt: skip
+            raise WireError("auth", "no valid authentication tag for this link's key")
     try:
         msg_type = MsgType(type_code)
     except ValueError:
@@ -175,3 +198,26 @@ def decode(data: bytes) -> Datagram:
         if not math.isfinite(v):
             raise WireError("non_finite", f"{msg_type.name} carries a non-finite value")
     return Datagram(msg_type, session, seq, ack, t_send, t_echo, flags, values)
+
+
+def _frame(data: bytes) -> tuple:
+    """The header's fields once the frame is sound: magic, version, the length (with a tag when flagged)
+    and the CRC."""
+    n = len(data)
+    if n < OVERHEAD:
+        raise WireError("truncated", f"{n} bytes is shorter than the {OVERHEAD}-byte minimum")
+    fields = HEADER.unpack_from(data)
+    magic, version, length, flags = fields[0], fields[1], fields[8], fields[9]
+    if magic != MAGIC:
+        raise WireError("magic", f"bad magic {magic!r}")
+    # The version is checked before anything else is trusted: another version may lay out the rest anew.
+    if version != VERSION:
+        raise WireError("version", f"version {version}, this console speaks {VERSION}")
+    expected = OVERHEAD + length + (TAG_SIZE if flags & FLAG_AUTH else 0)
+    if n != expected:
+        kind = "truncated" if n < expected else "length"
+        raise WireError(kind, f"{n} bytes but the header announces a {length}-byte payload")
+    (crc,) = CRC.unpack_from(data, n - CRC.size)
+    if zlib.crc32(memoryview(data)[: n - CRC.size]) != crc:
+        raise WireError("crc", "CRC-32 mismatch")
+    return fields
