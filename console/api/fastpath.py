@@ -47,6 +47,6 @@ def state_body(state, headers) -> bytes | None:
     if not token_matches(authorization(headers), state.token):
         return None
     try:
-        return with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop)
+        return with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop, state.recorder)
     except Exception:  # 503 (loop stopped, no snapshot yet) or anything else: the route answers it
         return None

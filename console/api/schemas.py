@@ -243,6 +243,12 @@ class LoopPublic(Outgoing):
     )
 
 
+class RecorderBrief(Outgoing):
+    backlog_s: float = Field(description="Session time handed to the recorder and not yet written (s).")
+    dropped_rows: int = Field(description="Rows not recorded (after a failure of the recording).")
+    error: bool = Field(description="The recording stopped on an error (GET /api/recordings says which).")
+
+
 class FaultPublic(Outgoing):
     time_s: float
     error: str
@@ -255,6 +261,9 @@ class StatePublic(Outgoing):
     mode: str = Field(description=f"Operating state: one of {', '.join(MODES)}.")
     fault: FaultPublic | None = Field(
         None, description="Set when a tick raised: the robot holds (mode estop) until POST /api/reset."
+    )
+    recorder: RecorderBrief | None = Field(
+        None, description="The session recorder, when one records: how far behind the loop it is."
     )
     age_ms: float | None = Field(
         None,

@@ -50,10 +50,19 @@ def snapshot_age_s(loop) -> float | None:
     return None if age is None else age()
 
 
-def with_age(body: bytes, loop) -> bytes:
-    """The encoded snapshot ``body`` with its age in ms added (per request: the bytes are cached)."""
+def with_age(body: bytes, loop, recorder=None) -> bytes:
+    """The encoded snapshot ``body`` with its age in ms added (per request: the bytes are cached), and the
+    recorder's backlog when one records."""
     age = snapshot_age_s(loop)
-    return body[:-1] + (b',"age_ms":null}' if age is None else b',"age_ms":%.1f}' % (1e3 * age))
+    extra = b',"age_ms":null' if age is None else b',"age_ms":%.1f' % (1e3 * age)
+    if recorder is not None and hasattr(recorder, "backlog_s"):
+        backlog, dropped = recorder.backlog_s, recorder.dropped_rows
+        extra += b',"recorder":{"backlog_s":%.3f,"dropped_rows":%d,"error":%s}' % (
+            backlog,
+            dropped,
+            b"true" if recorder.error else b"false",
+        )
+    return body[:-1] + extra + b"}"
 
 
 def latest_snapshot(loop) -> dict:
@@ -76,7 +85,7 @@ class SnapshotEncoder:
         with self._lock:
             if snap is self._source:
                 return self._encoded
-        encoded = StatePublic.model_validate(snap).model_dump_json(exclude={"age_ms"}).encode()
+        encoded = StatePublic.model_validate(snap).model_dump_json(exclude={"age_ms", "recorder"}).encode()
         with self._lock:
             self._source, self._encoded = snap, encoded
         return encoded

@@ -43,6 +43,11 @@ LINK_PERIOD_S = 1.0
 MAX_QUEUED_CHUNKS = 60_000
 #: A jump in loop time larger than this many steps between chunks is counted as a gap (lost rows).
 GAP_STEPS = 1.5
+#: The writer this far behind the loop (s of session not yet on disk) is a warning: logged, and reported as
+#: ``falling_behind`` in the status (GET /api/recordings, GET /api/state's ``recorder``, the panel).
+BACKLOG_WARN_S = 2.0
+#: Closing waits for the writer as long as it makes progress; it gives up after this long without any.
+CLOSE_STALL_S = 10.0
 
 #: The writer thread runs this much nicer than the rest of the process (Linux: per thread): on a busy
 #: machine the 1 kHz loop process should win the CPU, and the queue absorbs a writer that runs late. Not
@@ -109,6 +114,10 @@ class Recorder:
         self.skipped_rows = 0  # while the config's recording flag was off
         self.gaps = 0
         self.started_at: str | None = None
+        self._queued = 0  # chunks handed over and not yet taken by the writer
+        self._queued_rows = 0
+        self._count_lock = threading.Lock()  # the reader thread adds, the writer thread takes
+        self._warned = False
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._writer: RecordingWriter | None = None
         self._thread: threading.Thread | None = None
@@ -162,23 +171,40 @@ class Recorder:
         if self._failed:
             self.dropped_rows += len(chunk["rows"])
             return
-        if self._q.qsize() >= MAX_QUEUED_CHUNKS:
+        if self._queued >= MAX_QUEUED_CHUNKS:
             self._fail(RuntimeError(f"the writer fell {MAX_QUEUED_CHUNKS} chunks behind"))
             return
+        with self._count_lock:
+            self._queued += 1
+            self._queued_rows += len(chunk["rows"])
         self._q.put((time.time_ns(), chunk))
+        if not self._warned and self.backlog_s > BACKLOG_WARN_S:
+            self._warned = True
+            log.warning("recorder: the writer is %.1f s behind the loop (%s)", self.backlog_s, self.path)
 
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Write what is queued, then the file's summary and footer; idempotent."""
+    @property
+    def backlog_s(self) -> float:
+        """Session time handed to the recorder and not yet written (s): what a kill would lose now."""
+        return self._queued_rows * LOOP_DT_S
+
+    def close(self, timeout_s: float = CLOSE_STALL_S) -> None:
+        """Write what is queued, then the file's summary and footer; idempotent. Waits as long as the writer
+        makes progress (a backlog of minutes is written out, not dropped); gives up only after ``timeout_s``
+        without any, when the file keeps what was flushed and has no summary."""
         if self._closing:
             return
         self._closing = True
         if self._thread is not None:
             self._q.put(_STOP)
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                log.error(
-                    "recorder: the writer did not finish within %g s; %s has no summary", timeout_s, self.path
-                )
+            last, still = self._queued_rows, time.monotonic()
+            while self._thread.is_alive():
+                self._thread.join(0.5)
+                if self._queued_rows < last:
+                    last, still = self._queued_rows, time.monotonic()
+                elif time.monotonic() - still > timeout_s:
+                    log.error("recorder: the writer made no progress for %g s; %s keeps what was flushed "
+                              "and has no summary", timeout_s, self.path)  # fmt: skip
+                    return
 
     def __enter__(self) -> Recorder:
         return self.start()
@@ -219,6 +245,8 @@ class Recorder:
             "dropped_rows": self.dropped_rows,
             "skipped_rows": self.skipped_rows,
             "gaps": self.gaps,
+            "backlog_s": self.backlog_s,
+            "falling_behind": self.backlog_s > BACKLOG_WARN_S,
             "error": self.error,
             "started_at": self.started_at,
         }
@@ -247,10 +275,7 @@ class Recorder:
             if item is _STOP:
                 break
             if item is not None:
-                if self._failed:
-                    self.dropped_rows += len(item[1]["rows"])
-                    continue
-                self._guard(self._write_chunk, *item)
+                self._take(*item)
             now = time.monotonic()
             if self._snapshot is not None and not self._failed and self._on:
                 due = now - last_link >= LINK_PERIOD_S
@@ -262,6 +287,19 @@ class Recorder:
                 last_flush, flushed_rows = now, self.rows
         if not self._failed and self._writer is not None:
             self._guard(self._writer.close)
+
+    def _take(self, log_ns: int, chunk: dict) -> None:
+        """One chunk off the queue: out of the backlog, then written (or, after a failure, dropped)."""
+        n = len(chunk["rows"])
+        with self._count_lock:
+            self._queued -= 1
+            self._queued_rows -= n
+        if self._warned and self.backlog_s < 0.5 * BACKLOG_WARN_S:
+            self._warned = False
+        if self._failed:
+            self.dropped_rows += n
+            return
+        self._guard(self._write_chunk, log_ns, chunk)
 
     def _guard(self, fn, *args) -> bool:
         try:

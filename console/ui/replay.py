@@ -301,6 +301,12 @@ class ReplayPanel:
                 lines.append(f"**Recording failed:** {s['error']}")
             elif s["recording"]:
                 lines.append(f"**REC** {s['id']} · {s['duration_s']:.1f} s · {s['size_bytes'] / 1e6:.1f} MB")
+                if s.get("falling_behind"):
+                    behind = s["backlog_s"]
+                    lines.append(f"**the recorder is {behind:.1f} s behind the loop** (a slow disk or a busy "
+                                 "host: a crash now would lose that much)")  # fmt: skip
+            if s.get("dropped_rows"):
+                lines.append(f"*{s['dropped_rows']} rows not recorded*")
             else:
                 lines.append(f"recording paused ({s['id']})" if s["active"] else "not recording")
         src = self.source

@@ -99,6 +99,10 @@ def test_the_session_is_recorded_and_listed_over_rest(tmp_path):
         listed = r.json()
         items = listed["data"]
         assert any(item.get("active") for item in items), listed
+        assert listed["recorder"]["backlog_s"] < 2.0 and listed["recorder"]["falling_behind"] is False
+        auth = {"Authorization": "Bearer serve-test-token"}
+        state = httpx.get(f"http://127.0.0.1:{api_port}/api/state", headers=auth, timeout=5.0).json()
+        assert state["recorder"]["backlog_s"] < 2.0 and state["recorder"]["error"] is False
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)
     finally:

@@ -130,3 +130,35 @@ def test_a_file_cut_inside_its_closing_magic_is_not_complete(session, missing_by
     rec = read_recording(session.path.read_bytes()[:-missing_bytes])
     assert rec.truncated and not rec.complete and rec.note
     assert np.array_equal(rec.rows, session.rows)
+
+
+def test_a_writer_that_falls_behind_says_so_and_closing_writes_everything(tmp_path, monkeypatch):
+    """A slow disk (each chunk's write takes 40 ms while chunks come every 10 ms): the status reports the
+    backlog and falling_behind, and close waits for the writer to finish, so no row handed over is lost and
+    the file gets its summary."""
+    from console.record import Recorder, read_recording
+    from console.record import recorder as recorder_mod
+    from console.record.writer import RecordingWriter
+
+    real = RecordingWriter.write_samples
+
+    def slow(self, rows, log_ns):
+        time.sleep(0.04)
+        return real(self, rows, log_ns)
+
+    monkeypatch.setattr(RecordingWriter, "write_samples", slow)
+    monkeypatch.setattr(recorder_mod, "BACKLOG_WARN_S", 0.5)
+    rec = Recorder(path=tmp_path / "slow.mcap", config={"recording": True}).start()
+    rng = np.random.default_rng(1)
+    n_chunks = 150
+    for k in range(n_chunks):
+        rows = rng.normal(size=(10, WIDTH))
+        rows[:, 0] = (np.arange(10) + 1 + 10 * k) * 1e-3
+        rec.sink({"rows": rows, "events": [], "config_changes": []})
+        time.sleep(0.002)
+    status = rec.status()
+    assert status["backlog_s"] > 0.5 and status["falling_behind"], status
+    rec.close(timeout_s=5.0)  # about 6 s of writing left: close must wait, it is making progress
+    assert rec.status()["backlog_s"] == 0.0
+    back = read_recording(tmp_path / "slow.mcap")
+    assert back.complete and back.n == 10 * n_chunks

@@ -47,6 +47,8 @@ class RecorderPublic(BaseModel):
     size_bytes: int
     dropped_rows: int = Field(description="samples lost after an error")
     gaps: int = Field(description="jumps in the loop time between chunks (samples the loop did not deliver)")
+    backlog_s: float = Field(0.0, description="session time handed over and not yet written (s)")
+    falling_behind: bool = Field(False, description="the backlog is over 2 s: a slow disk or a busy host")
     error: str | None = Field(description="why recording stopped, if it did")
 
 
@@ -95,7 +97,7 @@ def list_recordings(directory: RecordingsDirDep, recorder: RecorderDep) -> Recor
     rec = None
     if recorder is not None:
         s = recorder.status()
-        rec = RecorderPublic(**{k: s[k] for k in RecorderPublic.model_fields})
+        rec = RecorderPublic(**{k: s[k] for k in RecorderPublic.model_fields if k in s})
     return RecordingsPublic(data=[RecordingPublic(**d) for d in data], count=len(data), recorder=rec)
 
 
