@@ -37,7 +37,10 @@ class Console:
     def api_url(self) -> str:
         return self.api.url
 
-    def start(self) -> Console:
+    def start(self, progress=None) -> Console:
+        """Start the loop, the recorder, the viewer and the API, in that order; ``progress(text)`` is told
+        each stage as it begins (the first run's compile and a busy host can make a start take a while)."""
+        say = progress or (lambda _text: None)
         s = self.settings
         # Busy ports are refused up front: viser would silently move to the next free port.
         check_port_free(s.host, s.viewer_port, "viewer")
@@ -45,10 +48,15 @@ class Console:
         if s.viewer_port != 0 and s.viewer_port == s.api_port:
             raise PortBusyError(s.host, s.api_port, "API (same as the viewer)")
         try:
+            say("starting the 1 kHz loop process")
             self.loop = LoopClient(DEFAULT_WORLD, self.world_kwargs, s.loop_dt_s, s.snapshot_every_ticks)
             self.loop.start()
+            if s.record:
+                say("opening the session recording")
             self._start_recorder()
+            say("starting the 3D viewer")
             self._start_viewer()
+            say("starting the REST API")
             self._start_api()
             # Everything that lives as long as the console exists now: out of the collector's way.
             from console.api.server import freeze_startup_objects

@@ -6,6 +6,7 @@ import argparse
 import signal
 import sys
 import threading
+import time
 
 from console.cli import CliError
 
@@ -149,8 +150,13 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     _warn_if_exposed(args.host, args.port)
+    t0 = time.monotonic()
+
+    def stage(text: str) -> None:
+        print(f"[{time.monotonic() - t0:5.1f} s] {text}...", file=sys.stderr, flush=True)
+
     try:
-        console.start()
+        console.start(progress=stage)
     except OSError as exc:
         raise CliError(str(exc)) from None
     try:

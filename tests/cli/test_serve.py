@@ -64,6 +64,10 @@ def test_signal_stops_everything_and_frees_the_ports(sig):
     assert "3D console:" in out_head and "API token:" in out_head and "stopped." in out_head
     assert "Traceback" not in err
     assert port_free(port) and port_free(api_port)
+    # Each stage of the start is said as it begins, in order (a first run's compile takes a while).
+    stages = ["the 1 kHz loop process", "the session recording", "the 3D viewer", "the REST API"]
+    at = [err.find(text) for text in stages]
+    assert all(i >= 0 for i in at) and at == sorted(at), err
 
 
 @pytest.mark.parametrize("which", ["viewer", "api"])
