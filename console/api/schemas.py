@@ -14,8 +14,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from console.config import MASTER_REACH_M, SLAVE_FORCE_LIMIT_N
-from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES
+from console.config import MASTER_REACH_M
+from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES, force_over_limit
 from console.sim.snapshot import MODES
 
 #: Largest master target coordinate accepted, per axis (m): the master's reach, so a script that sends
@@ -75,10 +75,11 @@ class SafetyPatch(Incoming):
     @classmethod
     def _within_the_actuator(cls, value: Any) -> Any:
         """Named for what it is: a bound the slave's actuators cannot enforce (before the range check)."""
-        if isinstance(value, int | float) and not isinstance(value, bool) and value > SLAVE_FORCE_LIMIT_N:
-            raise ValueError(
-                f"{value:g} N exceeds the slave's force limit (tau_max_n = {SLAVE_FORCE_LIMIT_N:g} N)"
-            )
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return value  # not a number: the field's own validation says so
+        over = force_over_limit(value)
+        if over:
+            raise ValueError(over)
         return value
 
 

@@ -55,7 +55,7 @@ def with_age(body: bytes, loop, recorder=None) -> bytes:
     recorder's backlog when one records."""
     age = snapshot_age_s(loop)
     extra = b',"age_ms":null' if age is None else b',"age_ms":%.1f' % (1e3 * age)
-    if recorder is not None and hasattr(recorder, "backlog_s"):
+    if recorder is not None:
         backlog, dropped = recorder.backlog_s, recorder.dropped_rows
         extra += b',"recorder":{"backlog_s":%.3f,"dropped_rows":%d,"error":%s}' % (
             backlog,

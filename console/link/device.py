@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.devices import sim_devices
 from console.devices.protocol import Linked, MasterDevice, SlaveDevice
 from console.link.url import LinkUrl, parse_link_url
 
@@ -30,9 +31,7 @@ def make_master(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: fl
     """The master device for ``url`` (``T_home`` and ``gripper_home_m`` are the slave's: unused here)."""
     u = parse_link_url(url)
     if u.scheme == "sim":
-        from console.devices.master_arm import MasterArm
-
-        return MasterArm()
+        return sim_devices("master", dt_s, T_home, gripper_home_m or 0.0)  # the last two: the slave's
     if u.scheme == "udp":
         from console.link.udp_master import UdpMaster
 
@@ -49,9 +48,7 @@ def make_slave(url: str, *, dt_s: float = 1e-3, T_home=None, gripper_home_m: flo
         T_home = np.eye(4)
         T_home[:3, 3] = (0.0, 0.0, 0.10)
     if u.scheme == "sim":
-        from console.devices.slave_arm import SlaveArm
-
-        return SlaveArm(dt_s, T_home, gripper_home_m=gripper_home_m)
+        return sim_devices("slave", dt_s, T_home, gripper_home_m)
     if u.scheme == "udp":
         from console.link.udp_slave import UdpSlave
 

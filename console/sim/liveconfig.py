@@ -30,6 +30,13 @@ RANGES: dict[str, tuple[float, float, str]] = {
 DEFAULT_CONTROLLER = "kff_rsc"
 
 
+def force_over_limit(force_n: float) -> str | None:
+    """Why a force bound of ``force_n`` cannot be enforced (the slave's actuators cannot hold it), or None."""
+    if force_n > SLAVE_FORCE_LIMIT_N:
+        return f"{force_n:g} N exceeds the slave's force limit (tau_max_n = {SLAVE_FORCE_LIMIT_N:g} N)"
+    return None
+
+
 class ConfigError(ValueError):
     """A rejected patch: ``field`` is the dotted path of the offending field."""
 
@@ -210,9 +217,9 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
         for key in ("f_min_n", "f_max_n"):
             if key in s:
                 x = _number(f"safety.{key}", s[key])
-                if x > SLAVE_FORCE_LIMIT_N:
-                    raise ConfigError(f"safety.{key}", f"{x:g} N exceeds the slave's force limit "
-                                      f"(tau_max_n = {SLAVE_FORCE_LIMIT_N:g} N)")  # fmt: skip
+                over = force_over_limit(x)
+                if over:
+                    raise ConfigError(f"safety.{key}", over)
                 safety = replace(safety, **{key: _number(f"safety.{key}", x, key)})
         if safety.f_min_n >= safety.f_max_n:
             raise ConfigError("safety.f_min_n", f"must be below f_max_n ({safety.f_max_n:g} N)")

@@ -42,7 +42,7 @@ def handle(w, command):
     if isinstance(command, cmd.Reset):
         return _reset(w, command.home)
     if isinstance(command, cmd.Enable):
-        if w.mode == "estop" or w.fault_info is not None:
+        if _estopped(w):
             raise ValueError("the e-stop is latched: reset it first")
         if w.link_health()["status"] != "ok":
             # Not remembered for later: resuming takes an Enable once the device answers again.
@@ -57,6 +57,11 @@ def handle(w, command):
     if isinstance(command, cmd.SetTissueMesh):
         return _set_tissue_mesh(w, command)
     raise ValueError(f"unknown command {type(command).__name__}")
+
+
+def _estopped(w) -> bool:
+    """The e-stop is latched, by the monitor or by a tick that raised: only a reset ends it."""
+    return w.mode == "estop" or w.fault_info is not None
 
 
 #: A tissue mesh larger than this is refused (the contact query must stay cheap at 1 kHz).
@@ -85,7 +90,7 @@ def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
 
 
 def _set_target(w, c: cmd.SetMasterTarget) -> dict:
-    if c.refuse_in_estop and (w.mode == "estop" or w.fault_info is not None):
+    if c.refuse_in_estop and _estopped(w):
         raise ValueError("the e-stop is latched: the master target is refused until a reset")
     p = np.asarray(c.position_m, dtype=float)
     q = np.asarray(c.wxyz, dtype=float)
@@ -187,11 +192,9 @@ def _patch(w, patch) -> dict:
 
 
 def fault(w, exc: Exception, latch: bool = True) -> None:
-    kind = "estop" if latch else "non_finite_command"
-    sev = "critical" if latch else "error"
     text = f"{type(exc).__name__}: {exc}"[:300]
-    if not latch:
-        w._log(Event(w.t_s, kind, text, {}, sev))
+    if not latch:  # a fire-and-forget command the world refused
+        w._log(Event(w.t_s, "non_finite_command", text, {}, "error"))
         return
     w.estop_requested = True
     if w.fault_info is not None:

@@ -18,10 +18,14 @@ class FakeRecorder:
     def __init__(self, rec_id: str):
         self.id = rec_id
         self.active = True
+        self.backlog_s = 0.0
+        self.dropped_rows = 0
+        self.error = None
 
     def status(self) -> dict:
         counts = {"rows": 1200, "duration_s": 1.2, "size_bytes": 1, "messages": 3, "dropped_rows": 0}
-        more = {"skipped_rows": 0, "gaps": 0, "error": None, "started_at": "now"}
+        more = {"skipped_rows": 0, "gaps": 0, "error": None, "started_at": "now", "backlog_s": 0.0,
+                "falling_behind": False}  # fmt: skip
         return {"id": self.id, "path": None, "active": True, "recording": True, **counts, **more}
 
 

@@ -97,7 +97,7 @@ def list_recordings(directory: RecordingsDirDep, recorder: RecorderDep) -> Recor
     rec = None
     if recorder is not None:
         s = recorder.status()
-        rec = RecorderPublic(**{k: s[k] for k in RecorderPublic.model_fields if k in s})
+        rec = RecorderPublic(**{k: s[k] for k in RecorderPublic.model_fields})
     return RecordingsPublic(data=[RecordingPublic(**d) for d in data], count=len(data), recorder=rec)
 
 
