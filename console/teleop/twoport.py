@@ -123,8 +123,10 @@ def delay_margin_s(l0: np.ndarray, omega_rad_s) -> float:
     """Largest extra loop delay that keeps ``L = L0 e^{-j omega T}`` from encircling -1.
 
     ``l0`` is the delay-free return ratio on a frequency grid (``-G`` of eq. 5.9 without the delay) whose
-    closed loop is stable. At each gain crossover ``|L0| = 1`` the delay may eat the phase margin
-    ``pm = pi + arg L0`` (mod 2 pi): ``T = pm / omega``; the smallest over crossovers is the margin. Returns
+    closed loop is stable: the formula cannot check that (KFF with no operator impedance is unstable at zero
+    delay and still gets a number here); :func:`loop_delay_margin_s` checks it. At each gain crossover
+    ``|L0| = 1`` the delay may eat the phase margin ``pm = pi + arg L0`` (mod 2 pi): ``T = pm / omega``; the
+    smallest over crossovers is the margin. Returns
     inf when ``|L0| < 1`` everywhere (no delay destabilizes it) and 0 when already at the limit.
     """
     omega = np.asarray(omega_rad_s, dtype=float)
@@ -150,6 +152,128 @@ def encirclements(l: np.ndarray) -> np.ndarray:
     return np.rint(-2.0 * (phase[..., -1] - phase[..., 0]) / (2 * np.pi)).astype(int)
 
 
+def characteristic(
+    controller: str,
+    gains: dict | None,
+    z_op,
+    z_env,
+    omega_rad_s,
+    *,
+    devices: Devices | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(a, b)`` over ``omega_rad_s``: the closed loop's poles are the roots of ``a(s) + b(s) e^{-sT}`` for a
+    round-trip delay ``T``.
+
+    The loop's determinant ``D = (h11 + Z_op)(1 + h22 Z_env) - h12 h21 Z_env`` (eq. 5.9 cleared of its
+    fractions) depends on the delays only through the round-trip factor ``z = e^{-sT}``, and for every law
+    of the family as ``D = (a + b z) / (1 + d z)``: ``a + b z`` is the characteristic function, ``1 + d z``
+    the channel's own denominator (wave variables, the four-channel loops; ``d = 0`` for the others).
+    The factors are found from ``D`` at ``z = 0, 1, -1`` and checked at ``z = j``. Raises ``ValueError`` for
+    a law whose loop is not of that form.
+    """
+    ctrl = get_controller(controller)
+    model = ctrl.linear_model
+    if model is None:
+        raise ValueError(f"{controller} has no linear two-port model (the passivity layer is nonlinear)")
+    g = validate_gains(ctrl.name, gains)
+    dev = devices or Devices()
+    s = laplace(omega_rad_s)
+    zm = dev.m_master_kg * s + dev.b_master_n_s_per_m
+    zs = dev.m_slave_kg * s + dev.b_slave_n_s_per_m
+    one = np.ones_like(s)
+
+    def det(z: complex) -> np.ndarray:
+        h = _stack(*model(g, s, zm, zs, z * one, one))
+        h11, h12, h21, h22 = h[..., 0, 0], h[..., 0, 1], h[..., 1, 0], h[..., 1, 1]
+        return (h11 + z_op) * (1 + h22 * z_env) - h12 * h21 * z_env
+
+    a, d_plus, d_minus = det(0.0), det(1.0), det(-1.0)
+    spread = d_plus - d_minus
+    tiny = np.abs(spread) <= 1e-12 * np.maximum(np.abs(a), 1e-300)
+    d = np.where(tiny, 0.0, (2 * a - d_plus - d_minus) / np.where(tiny, 1.0, spread))
+    b = np.where(tiny, 0.0, d_plus * (1 + d) - a)
+    check = det(1j)
+    if np.any(np.abs(check * (1 + 1j * d) - (a + 1j * b)) > 1e-8 * (np.abs(a) + np.abs(b))):
+        raise ValueError(f"the closed loop of {controller} is not first order in the round-trip delay")
+    return a, b
+
+
+def rhp_root_count(f: np.ndarray, omega_rad_s, *, far: np.ndarray | None = None) -> int:
+    """Number of roots in the open right half-plane of a function known on ``s = j omega`` (argument
+    principle).
+
+    ``f`` must have no poles in the open right half-plane (stable devices and controllers); a pole or zero
+    at ``s = 0`` and polynomial growth at high frequency are allowed: their orders are read from the slopes
+    of ``log |f|`` at the ends of the grid and taken out exactly (the indented contour). The grid must start
+    below and end above the loop's dynamics and resolve its phase; a count that does not come out near an
+    integer raises ``ValueError`` saying so. ``far`` is what ``f`` tends to on the big arc when that differs
+    from ``f`` on the axis: for ``a + b e^{-sT}`` it is ``a`` (the delay term dies out inside the half-plane),
+    which must dominate at the grid's end (``|b / a| < 1``, a retarded or strongly stable neutral loop).
+    """
+    omega = np.asarray(omega_rad_s, dtype=float)
+    f = np.asarray(f, dtype=complex)
+    if omega.ndim != 1 or omega.size < 4 or omega[0] <= 0 or np.any(np.diff(omega) <= 0):
+        raise ValueError("omega_rad_s must be an ascending grid of at least 4 positive frequencies")
+    if f.shape != omega.shape:
+        raise ValueError(f"f has shape {f.shape}, the grid {omega.shape}")
+    if not np.all(np.isfinite(f)) or np.any(f == 0):
+        raise ValueError("the characteristic function is zero or not finite on the grid (a root on the axis)")
+    tail = f if far is None else np.asarray(far, dtype=complex)
+    log_w = np.log(omega)
+    order_at_zero = -(np.log(abs(f[1])) - np.log(abs(f[0]))) / (log_w[1] - log_w[0])
+    order_at_inf = (np.log(abs(tail[-1])) - np.log(abs(tail[-2]))) / (log_w[-1] - log_w[-2])
+    phase = np.unwrap(np.angle(f))
+    end_phase = phase[-1]
+    if far is not None:
+        rest = f[-1] / tail[-1]
+        if not abs(rest - 1.0) < 1.0:
+            raise ValueError("the delayed term does not die out at the grid's end (|b / a| >= 1): neutral")
+        end_phase -= np.angle(rest)  # the big arc takes f back to far
+    # Clockwise around the right half-plane: 2 x the positive half axis (conjugate symmetry) plus the small
+    # and the big arc, which an exact pole of order m at 0 and growth s^n turn by (n + m) pi together.
+    count = (round(order_at_zero) + round(order_at_inf)) / 2 - (end_phase - phase[0]) / np.pi
+    if abs(count - round(count)) > 0.2:
+        raise ValueError(
+            f"the root count came out {count:.2f}, not an integer: widen omega_rad_s (from lower and to "
+            "higher frequency than the loop's dynamics) or make it finer"
+        )
+    return round(count)
+
+
+def _neutral(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the delayed term keeps ``|b / a| >= 1`` at the grid's end: a neutral loop with roots in the
+    right half-plane, or arbitrarily close to the axis, for every delay above zero (the ideal four-channel
+    coupling, whose transparency holds at all frequencies, is one)."""
+    return bool(abs(b[-1]) >= abs(a[-1]) * (1 - 1e-9))
+
+
+def loop_delay_margin_s(
+    controller: str,
+    gains: dict | None,
+    z_op,
+    z_env,
+    omega_rad_s,
+    *,
+    devices: Devices | None = None,
+) -> float:
+    """Round-trip delay at which the closed loop first loses stability, by the exact crossing method.
+
+    Roots of ``a + b e^{-sT}`` (:func:`characteristic`) cross the imaginary axis only at ``|b / a| = 1``, at
+    the delays of :func:`delay_margin_s` applied to ``b / a``. This checks what that formula assumes: the
+    loop must be stable at zero delay (:func:`rhp_root_count`), else the margin is ``nan``. ``inf`` when no
+    delay destabilizes it, 0 for a neutral loop that any delay destabilizes. Unlike ``delay_margin_s(-G)``,
+    it holds when the delay also enters ``h11`` (P+d force feedback) and with no operator impedance.
+    """
+    a, b = characteristic(controller, gains, z_op, z_env, omega_rad_s, devices=devices)
+    if rhp_root_count(a + b, omega_rad_s) != 0:
+        return np.nan
+    if _neutral(a, b):
+        return 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(a != 0, b / np.where(a != 0, a, 1.0), np.inf)
+    return delay_margin_s(ratio, omega_rad_s)
+
+
 def max_stable_delay_s(
     controller: str,
     gains: dict | None,
@@ -162,23 +286,30 @@ def max_stable_delay_s(
     devices: Devices | None = None,
 ) -> float:
     """Largest round-trip delay on the grid ``delays_s`` (ascending, from 0) up to which the loop with
-    operator ``z_op`` and environment ``z_env`` (arrays over ``omega_rad_s``) stays Nyquist-stable.
+    operator ``z_op`` and environment ``z_env`` (arrays over ``omega_rad_s``) stays stable.
 
-    The round trip splits ``fwd_fraction`` forward, the rest backward. The frequency grid must resolve the
-    delay's phase where ``|L|`` is near 1 (``d omega < pi / (4 T)``). Returns the last stable grid delay,
-    ``inf`` if every delay on the grid is stable, and ``nan`` if the loop is unstable at the first one.
+    Each grid delay is tested by counting the closed-loop roots in the right half-plane
+    (:func:`rhp_root_count` of :func:`characteristic`), so neither a pole at the origin (no operator
+    impedance) nor a delay inside ``h11`` (P+d force feedback) misleads it. Only the round trip enters the
+    loop of these laws, so ``fwd_fraction`` does not change the answer (it is kept for existing scripts).
+    A neutral loop (``|b / a| >= 1`` at high frequency) is unstable at every delay above zero. The
+    frequency grid must resolve the delay's phase (``d omega < pi / (4 T)``). Returns the last stable
+    grid delay, ``inf`` if every delay on the grid is stable, and ``nan`` if the loop is unstable at the
+    first one.
     """
+    if not 0.0 <= fwd_fraction <= 1.0:
+        raise ValueError("fwd_fraction must be within [0, 1]")
+    omega = np.asarray(omega_rad_s, dtype=float)
+    a, b = characteristic(controller, gains, z_op, z_env, omega, devices=devices)
+    neutral = _neutral(a, b)
+    felt = np.abs(b) > 1e-3 * np.abs(a)  # where the delayed term can turn the phase
     last = np.nan
     for t in np.asarray(delays_s, dtype=float):
-        h = h_params(
-            controller,
-            gains,
-            omega_rad_s,
-            delay_fwd_s=t * fwd_fraction,
-            delay_bwd_s=t * (1 - fwd_fraction),
-            devices=devices,
-        )
-        if encirclements(-loop_gain(h, z_op, z_env)) != 0:
+        if t > 0 and neutral:
+            return last
+        if np.any(np.diff(omega)[felt[1:]] * t > np.pi / 4):
+            raise ValueError(f"the frequency grid is too coarse for a {t * 1e3:g} ms delay (d omega < pi/4T)")
+        if rhp_root_count(a + b * np.exp(-1j * omega * t), omega, far=a if t > 0 else None) != 0:
             return last
         last = float(t)
     return np.inf

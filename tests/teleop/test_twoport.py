@@ -119,7 +119,7 @@ def test_nyquist_scan_agrees_with_the_phase_margin_formula_for_kff():
 
 
 def test_wave_controller_loop_stays_stable_for_long_delays():
-    w = np.linspace(0.05, 400.0, 40000)
+    w = np.linspace(0.05, 4000.0, 400000)
     z_op, z_env = tp.impedance(w, 0.5, 8.0, 300.0), tp.impedance(w, k_n_per_m=1e4)
     delays = np.array([0.0, 0.01, 0.05, 0.1, 0.25, 0.5])
     assert tp.max_stable_delay_s("wave", None, z_op, z_env, w, delays) == np.inf
@@ -129,3 +129,102 @@ def test_wave_controller_loop_stays_stable_for_long_delays():
 def test_passivity_layer_has_no_linear_model():
     with pytest.raises(ValueError, match="no linear two-port"):
         tp.h_params("kff+tdpa", None, W)
+
+
+# The loop's stability under delay, three ways: the root count, the crossing formula, the simulator.
+
+WIDE = np.geomspace(0.01, 1e4, 100000)
+HAND = tp.impedance(WIDE, 0.5, 8.0, 300.0)
+
+
+def test_root_count_finds_known_roots_through_a_pole_at_the_origin_and_growth():
+    s = 1j * WIDE
+    assert tp.rhp_root_count((s - 1.0) * (s + 2.0) / s, WIDE) == 1
+    assert tp.rhp_root_count((s**2 - 2 * s + 5.0) * (s + 3.0) / s**2, WIDE) == 2
+    assert tp.rhp_root_count((s + 1.0) ** 3 / s, WIDE) == 0
+    delayed = (s + 1.0) + 0.5 * np.exp(-0.3 * s)  # |b/a| < 1 everywhere: no root can cross
+    assert tp.rhp_root_count(delayed, WIDE, far=s + 1.0) == 0
+    with pytest.raises(ValueError, match="not an integer"):
+        short = np.linspace(0.01, 1.0, 500)
+        tp.rhp_root_count((1j * short - 1.0) / (1j * short / 0.05 + 1.0) ** 3, short)
+    with pytest.raises(ValueError, match="too coarse"):
+        hand = tp.impedance(W, 0.5, 8.0, 300.0)
+        tp.max_stable_delay_s("kff", None, hand, tp.impedance(W, k_n_per_m=500.0), W, [0.0, 2.0])
+
+
+def test_kff_with_no_operator_impedance_is_unstable_at_zero_delay():
+    """The free master on a 2 kN/m tissue: the characteristic polynomial of the undelayed loop,
+    ``(m_m s^2 + b_m s)(m_s s^2 + (b_s + kd) s + kp + k) + kf k (kd s + kp)``, has two roots in the right
+    half-plane. The root count agrees, both margins say nan, while the bare crossing formula on ``-G`` still
+    gives a number (it assumes a stable loop)."""
+    from console.teleop.controllers import validate_gains
+
+    g, dev, k = validate_gains("kff", None), tp.Devices(), 2000.0
+    master = np.array([dev.m_master_kg, dev.b_master_n_s_per_m, 0.0])
+    slave = np.array([dev.m_slave_kg, dev.b_slave_n_s_per_m + g["kd_n_s_per_m"], g["kp_n_per_m"] + k])
+    poly = np.polyadd(np.polymul(master, slave), g["kf"] * k * np.array([g["kd_n_s_per_m"], g["kp_n_per_m"]]))
+    roots = np.roots(poly)
+    assert np.sum(roots.real > 0) == 2
+    z_op, z_env = np.zeros_like(WIDE), tp.impedance(WIDE, k_n_per_m=k)
+    a, b = tp.characteristic("kff", None, z_op, z_env, WIDE)
+    assert tp.rhp_root_count(a + b, WIDE) == 2
+    assert np.isnan(tp.loop_delay_margin_s("kff", None, z_op, z_env, WIDE))
+    assert np.isnan(tp.max_stable_delay_s("kff", None, z_op, z_env, WIDE, [0.0, 0.005]))
+    assert np.isfinite(tp.delay_margin_s(-tp.loop_gain(tp.h_params("kff", None, WIDE), z_op, z_env), WIDE))
+
+
+def test_the_ideal_four_channel_coupling_loses_stability_at_any_delay():
+    """Transparent at every frequency, the undelayed loop without an operator is stable, but its delayed term
+    does not die out (a neutral loop): any delay destabilizes it."""
+    z_op, z_env = np.zeros_like(WIDE), tp.impedance(WIDE, k_n_per_m=500.0)
+    assert tp.loop_delay_margin_s("four_channel", None, z_op, z_env, WIDE) == 0.0
+    assert tp.max_stable_delay_s("four_channel", None, z_op, z_env, WIDE, [0.0, 0.001]) == 0.0
+
+
+def _simulated_growth(name: str, k: float, round_trips_s, dt_s: float = 1e-4) -> np.ndarray:
+    """Growth rate (1/s) of the contact oscillation in the time domain (step ``dt_s``, round trip
+    ``d_fwd + d_bwd + 1`` samples) after a 2 mm nudge from rest in contact; inf where contact was lost."""
+    from console.sim.onedof import OneDofPlant, simulate
+    from console.sim.sweep import growth_rate
+
+    plant = OneDofPlant(x_wall_m=0.0, k_env_n_per_m=k)
+    rest = simulate(name, n_steps=10000, x_d=np.full(10000, 0.2), plant=plant)  # the contact equilibrium
+    total = np.round(np.asarray(round_trips_s) / dt_s).astype(int) - 1
+    n, every = round(5.0 / dt_s), round(1e-3 / dt_s)
+    r = simulate(
+        name, n_steps=n, dt_s=dt_s, x_d=np.full(n, 0.2), plant=plant, delay_fwd=total // 2,
+        delay_bwd=total - total // 2, x0_m=rest.x_m[-1, 0] + 0.002, x0_s=rest.x_s[-1, 0], record_every=every,
+    )  # fmt: skip
+    lost = ~np.all(r.x_s[..., 0] > 0, axis=0)
+    return np.where(lost, np.inf, growth_rate(r.v_s[..., 0], 1e-3, 1.0)[0])
+
+
+MARGINS_MS = {  # round trip, hand 0.5 kg / 8 N s/m / 300 N/m, default gains
+    ("kff", 500.0): 16.56,
+    ("kff", 2000.0): 3.42,
+    ("peff", 500.0): 82.79,
+    ("peff", 2000.0): 87.85,
+    ("kff_rsc", 500.0): 35.40,
+    ("kff_rsc", 2000.0): 28.36,
+}
+
+
+@pytest.mark.parametrize(("name", "k"), list(MARGINS_MS))
+def test_delay_margin_agrees_three_ways(name, k):
+    """The crossing formula, the root count on a 0.5 ms grid of delays and a bisection of the simulator
+    (stable 1 ms below, growing 1 ms above, at a 0.1 ms step) give one margin for KFF, P+d force feedback
+    and KFF with remote site compliance on two tissues. For KFF the delay is a factor of ``G`` and the bare
+    formula on ``-G`` agrees too; for P+d it also enters ``h11``, where a Nyquist test of ``-G`` alone
+    misses the zeros of ``h11 + Z_op`` that the delay moves."""
+    z_env = tp.impedance(WIDE, k_n_per_m=k)
+    margin = tp.loop_delay_margin_s(name, None, HAND, z_env, WIDE)
+    assert margin * 1e3 == pytest.approx(MARGINS_MS[(name, k)], abs=0.01)
+    step = 5e-4
+    grid = np.arange(0.0, 0.12, step)
+    scanned = tp.max_stable_delay_s(name, None, HAND, z_env, WIDE, grid)
+    assert scanned <= margin < scanned + step
+    if name == "kff":
+        l0 = -tp.loop_gain(tp.h_params(name, None, WIDE), HAND, z_env)
+        assert tp.delay_margin_s(l0, WIDE) == pytest.approx(margin, rel=1e-6)
+    below, above = _simulated_growth(name, k, [margin - 1e-3, margin + 1e-3])
+    assert below < 0 < above
