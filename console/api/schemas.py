@@ -202,6 +202,24 @@ class SafetyEventPublic(Outgoing):
     values: dict[str, Any] = Field(default_factory=dict)
 
 
+class RenderingPublic(Outgoing):
+    """Whether the master renders the tissue passively at the loop's rate (Colgate: b > K T / 2)."""
+
+    felt_stiffness_n_per_m: float = Field(
+        description="Stiffness felt at the handle: the law's low-frequency transmitted stiffness on this "
+        "tissue times the motion scale squared (0 without force feedback)."
+    )
+    sample_time_s: float
+    handle_damping_n_s_per_m: float | None = Field(
+        description="The master's own least damping at the handle in its current pose (None: linked device)."
+    )
+    max_passive_stiffness_n_per_m: float | None = Field(description="2 b / T: the stiffest passive wall.")
+    passive: bool | None = Field(
+        description="felt stiffness below 2 b / T; false: the sampled wall adds energy, and only the hand's "
+        "damping keeps it stable."
+    )
+
+
 class SafetyPublic(Outgoing):
     enabled: bool
     f_min_n: float
@@ -278,6 +296,7 @@ class StatePublic(Outgoing):
     slave: SlavePublic
     forces: ForcesPublic
     safety: SafetyPublic
+    rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
     passivity_energy_j: float
     link: LinkPublic
     loop: LoopPublic

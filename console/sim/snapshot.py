@@ -77,6 +77,14 @@ class FaultJson(TypedDict):
     error: str  # what raised
 
 
+class RenderingJson(TypedDict):
+    felt_stiffness_n_per_m: float  # at the handle: the law's low-frequency stiffness x scale^2
+    sample_time_s: float
+    handle_damping_n_s_per_m: float | None  # the master's least damping at the handle (None: linked device)
+    max_passive_stiffness_n_per_m: float | None  # Colgate: 2 b / T
+    passive: bool | None  # felt stiffness below it
+
+
 class Snapshot(TypedDict):
     time_s: float
     mode: str
@@ -88,6 +96,7 @@ class Snapshot(TypedDict):
     slave: SlaveJson
     forces: ForcesJson
     safety: SafetyJson
+    rendering: NotRequired[RenderingJson | None]  # live worlds; None or absent in a replay
     passivity_energy_j: float
     link: LinkJson
     loop: LoopJson

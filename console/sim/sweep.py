@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.sim.onedof import OneDofPlant, simulate
+from console.teleop import twoport, virtual_wall
 from console.teleop.channel import MAX_DELAY_MS
 
 #: Beyond the commanded push, a slave this much further into the wall is a divergence.
@@ -48,6 +49,8 @@ class SweepResult:
     growth_rate_per_s: np.ndarray  # (C, D, K) lambda of the motion's envelope after the hold; NaN: too short
     duration_s: float
     seconds: float
+    #: (C, K) Colgate's condition for the master device rendering the felt stiffness at the sample rate
+    passive_rendering: np.ndarray | None = None
 
     def rows(self) -> list[dict]:
         out = []
@@ -63,6 +66,8 @@ class SweepResult:
                         "passivity_energy_j": float(self.passivity_energy_j[ci, di, ki]),
                         "stable": bool(self.stable[ci, di, ki]),
                         "growth_rate_per_s": _finite_or_none(self.growth_rate_per_s[ci, di, ki]),
+                        "passive_rendering": None if self.passive_rendering is None
+                        else bool(self.passive_rendering[ci, ki]),
                     })  # fmt: skip
         return out
 
@@ -126,7 +131,19 @@ def run_sweep(
     return SweepResult(
         tuple(controllers), delays, ks, out["peak"], out["final"], out["swing"], out["rms"], out["energy"],
         stable, growth, duration_s, time.perf_counter() - t0,
+        passive_rendering=passive_rendering(controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s),
     )  # fmt: skip
+
+
+def passive_rendering(controllers, stiffness_n_per_m, gains, b_master_n_s_per_m, dt_s) -> np.ndarray:
+    """``(C, K)``: whether the master (damping ``b``) renders each law's felt stiffness on each tissue
+    passively at the sample time (Colgate, ``b > K_felt T / 2``; :func:`console.teleop.twoport.
+    felt_stiffness_n_per_m`). Where it does not, what the sweep sees is the sampled wall, not the law."""
+    felt = np.array([
+        [twoport.felt_stiffness_n_per_m(c, (gains or {}).get(c), float(k)) for k in stiffness_n_per_m]
+        for c in controllers
+    ])  # fmt: skip
+    return np.asarray(virtual_wall.colgate_passive(b_master_n_s_per_m, felt, 0.0, dt_s))
 
 
 def growth_rate(v: np.ndarray, dt_s: float, t_from_s) -> tuple[np.ndarray, np.ndarray]:

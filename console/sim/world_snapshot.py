@@ -5,8 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.kinematics.master import ACTUATED_JOINTS
 from console.plant import tissue as tissue_mod
 from console.sim.samples import MODE_CODES, quat_wxyz
+from console.teleop import twoport, virtual_wall
+
+#: The master joints that carry the force feedback (the actuated ones that move the handle's position).
+_FEEDBACK_JOINTS = [j for j in ACTUATED_JOINTS if j < 3]
 
 #: Events kept in snapshots.
 SNAPSHOT_EVENTS = 8
@@ -32,6 +37,28 @@ def tissue_json(w) -> dict:
     else:
         out.update(kind="mesh", name=w.tissue_name)
     return out
+
+
+def rendering_json(w) -> dict:
+    """Whether the master can render the tissue passively at the loop's rate: Colgate's condition
+    ``b > K T / 2`` with ``K`` the stiffness felt at the handle (the two-port's low-frequency value times the
+    motion scale squared, as force feedback is scaled with the motion), ``b`` the master's own damping at the
+    handle in its current pose and ``T`` the sample time. A stiffer tissue may still feel stable to a
+    damping hand, but the sampled wall is then not passive. ``passive`` is None for a device whose damping
+    the console does not know (a linked master)."""
+    c = w.config
+    k_tissue = c.tissue.stiffness_n_per_m
+    felt = c.scale**2 * twoport.felt_stiffness_n_per_m(w._controller_name(), c.gains, k_tissue)
+    damping = getattr(getattr(w.master, "params", None), "damping_si", None)
+    out: dict = {"felt_stiffness_n_per_m": felt, "sample_time_s": w.params.dt_s}
+    if damping is None:
+        unknown = {"handle_damping_n_s_per_m": None, "max_passive_stiffness_n_per_m": None, "passive": None}
+        return {**out, **unknown}
+    j = np.asarray(w.master.J_b)[:3, _FEEDBACK_JOINTS]
+    b = virtual_wall.handle_damping_n_s_per_m(j, np.asarray(damping)[_FEEDBACK_JOINTS])
+    k_max = float(virtual_wall.colgate_kmax(b, 0.0, w.params.dt_s))
+    passive = bool(virtual_wall.colgate_passive(b, felt, 0.0, w.params.dt_s))
+    return {**out, "handle_damping_n_s_per_m": b, "max_passive_stiffness_n_per_m": k_max, "passive": passive}
 
 
 def bound_covers(w, stiffness_n_per_m: float) -> bool:
@@ -108,6 +135,7 @@ def build_snapshot(w) -> dict:
             "params": _safety_params_json(w),
         },
         "tissue": tissue_json(w),
+        "rendering": rendering_json(w),
         "passivity_energy_j": float(w.energy_j),
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},

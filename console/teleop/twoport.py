@@ -18,6 +18,7 @@ References: Cavusoglu 1997 eqs. 5.6-5.12; Hannaford 1989, IEEE T-RA 5(4); Llewel
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -313,3 +314,19 @@ def max_stable_delay_s(
             return last
         last = float(t)
     return np.inf
+
+
+def felt_stiffness_n_per_m(controller: str, gains: dict | None, k_env_n_per_m: float) -> float:
+    """The stiffness the operator feels on a tissue of ``k_env_n_per_m`` at low frequency: ``K_felt`` of
+    ``Z_t(j omega) -> K_felt / (j omega)`` (:func:`transmitted_impedance`, 0.01 rad/s). KFF gives ``kf K``
+    in series with the slave's PD, position control (no force feedback) 0. A passivity layer (``+tdpa``) is
+    read as its base law. Remembered per argument set (a live snapshot asks every 10 ms)."""
+    return _felt(controller.split("+")[0], tuple(sorted((gains or {}).items())), float(k_env_n_per_m))
+
+
+@functools.lru_cache(maxsize=256)
+def _felt(base: str, gains: tuple, k_env_n_per_m: float) -> float:
+    g = {k: v for k, v in gains if k in {spec.name for spec in get_controller(base).gains}}
+    omega = np.array([0.01])
+    z_t = transmitted_impedance(h_params(base, g, omega), impedance(omega, k_n_per_m=k_env_n_per_m))
+    return max(float((1j * omega * z_t).real[0]), 0.0)

@@ -28,6 +28,16 @@ def colgate_kmax(b_n_s_per_m, b_wall_n_s_per_m, dt_s) -> np.ndarray:
     return 2 * (np.asarray(b_n_s_per_m) - np.abs(b_wall_n_s_per_m)) / dt_s
 
 
+def handle_damping_n_s_per_m(jacobian_linear, joint_damping_si) -> float:
+    """The least viscous damping (N s/m) at a handle moved by joints with damping ``B_i``: the smallest
+    eigenvalue of ``(J B^-1 J^T)^-1`` for the handle's linear velocity ``v = J q'`` (``J``: 3 x n, the joints
+    that carry the force feedback). This is the ``b`` of Colgate's condition for a wall felt at the handle."""
+    j = np.asarray(jacobian_linear, dtype=float)
+    b = np.asarray(joint_damping_si, dtype=float)
+    mobility = j @ np.diag(1.0 / b) @ j.T
+    return float(1.0 / np.linalg.eigvalsh(mobility)[-1])
+
+
 def _zoh_mass_damper(m: float, b: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH model of ``m x'' + b x' = F``: state ``(x, v)``."""
     if b == 0:

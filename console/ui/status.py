@@ -42,6 +42,14 @@ def _not_guaranteed(safety: dict) -> str:
     return f", **not guaranteed** (tissue outside {lo:g}-{hi:g} N/m)"
 
 
+def _rendering(rendering: dict | None) -> list[str]:
+    """A row only when the master cannot render the tissue passively (Colgate's condition fails)."""
+    if not rendering or rendering.get("passive") is not False:
+        return []
+    felt, k_max = rendering["felt_stiffness_n_per_m"], rendering["max_passive_stiffness_n_per_m"]
+    return [f"| rendering | **not passive**: {felt:.0f} N/m felt > {k_max:.0f} N/m (2 b / T) |"]
+
+
 def status_markdown(snap: dict) -> str:
     loop = snap["loop"]
     delay = snap["delay_ms"]
@@ -73,6 +81,7 @@ def status_markdown(snap: dict) -> str:
         f"| safety | {'on' if safety['enabled'] else 'off'}{', **active**' if safety['active'] else ''}"
         f"{_not_guaranteed(safety)}{_distance(safety.get('distance_m'))} |",
         f"| passivity | {snap['passivity_energy_j']:.4f} J |",
+        *_rendering(snap.get("rendering")),
     ]
     events = safety.get("events") or []
     if events:

@@ -136,6 +136,13 @@ class FakeWorld:
                 "distance_m": 0.01,
                 "events": list(self.events),
             },
+            "rendering": {
+                "felt_stiffness_n_per_m": 50.0,
+                "sample_time_s": 1e-3,
+                "handle_damping_n_s_per_m": 0.4,
+                "max_passive_stiffness_n_per_m": 800.0,
+                "passive": True,
+            },
             "passivity_energy_j": 0.0,
             "link": {"status": "lost" if self.mode == "link_lost" else "ok", "kind": "sim"},
         }

@@ -172,3 +172,21 @@ def test_a_kff_sweep_with_a_switch_or_a_hook_takes_the_numpy_loop(monkeypatch):
     simulate("kff", n_steps=50, switches=[(10, "pd", None)])
     simulate("kff", n_steps=50, delay_changes=[(10, 3, 3)])
     assert calls == []
+
+
+def test_a_stiff_wall_changes_the_bounce_energy_by_at_most_k_t2_over_m_per_crossing():
+    """The contact state is taken at the start of each sample, so each crossing of the tissue surface at speed
+    v adds or removes at most 1/2 K (v T)^2: a fraction K T^2 / m of the kinetic energy there. A slave let go
+    1 mm deep (no damping, no controller force) leaves with its spring energy to within that: under 1.5 % at
+    1e4 N/m, but up to 59 % at 1e6 N/m, where a contact lasts three samples."""
+    errors = {}
+    for k0 in (1e4, 1e6):
+        k = k0 * np.linspace(1.0, 1.5, 41)  # the crossing falls at every phase of a sample
+        plant = OneDofPlant(b_slave_n_s_per_m=0.0, k_env_n_per_m=k[:, None], x_wall_m=-1e-3)
+        r = simulate("pd", {"kp_n_per_m": 0.0, "kd_n_s_per_m": 0.0}, plant, n_steps=300)
+        assert np.all(r.x_s[-1, :, 0] < -1e-3), "left the tissue"
+        spring_j = 0.5 * k * 1e-3**2
+        rel = (0.5 * 1.0 * r.v_s[-1, :, 0] ** 2 - spring_j) / spring_j
+        assert np.all(np.abs(rel) <= k * 1e-3**2 / 1.0)
+        errors[k0] = np.abs(rel).max()
+    assert errors[1e4] < 0.015 < 0.5 < errors[1e6]

@@ -87,3 +87,13 @@ def test_wave_variables_at_long_delays_are_stable_though_not_yet_settled_in_8_s(
     assert r.stable.all()
     assert np.all(r.growth_rate_per_s < -0.1)
     assert all(row["growth_rate_per_s"] is not None for row in r.rows())
+
+
+def test_rows_say_where_the_master_cannot_render_the_felt_stiffness_passively():
+    """Colgate with the 1-DOF master's 2 N s/m at 1 kHz: 4000 N/m felt at most. KFF's felt stiffness is capped
+    by its PD coupling (1667 N/m on 1e4 N/m), the practical four-channel coupling passes the tissue through
+    (1e4 N/m felt): only that one is flagged."""
+    r = run_sweep(["kff", "four_channel_practical"], [0], [500, 10000], duration_s=0.5)
+    assert r.passive_rendering.tolist() == [[True, True], [True, False]]
+    rows = {(row["controller"], row["stiffness_n_per_m"]): row["passive_rendering"] for row in r.rows()}
+    assert rows[("four_channel_practical", 10000.0)] is False and rows[("kff", 10000.0)] is True

@@ -255,6 +255,34 @@ def test_a_tissue_stiffer_than_the_bounds_range_is_flagged_in_state_events_and_g
     assert w.snapshot()["safety"]["guaranteed"] is False  # off: nothing is guaranteed
 
 
+def test_a_tissue_the_master_cannot_render_passively_is_flagged_in_state_and_gui():
+    """Colgate's condition b > K T / 2 at the handle: the master's least damping there (~0.37 N s/m with the
+    default joints) allows 747 N/m felt at 1 kHz. At the default scale (1/3) KFF's felt stiffness stays far
+    below it on any tissue; at scale 1 a 1e4 N/m tissue is felt at 1667 N/m (KFF's PD in series): not
+    passive."""
+    from console.teleop import twoport, virtual_wall
+    from console.ui.status import status_markdown
+
+    w = World()
+    r = w.snapshot()["rendering"]
+    assert r["passive"] is True and r["sample_time_s"] == w.params.dt_s
+    b = r["handle_damping_n_s_per_m"]
+    assert 0.3 < b < 0.5
+    assert r["max_passive_stiffness_n_per_m"] == pytest.approx(2 * b / w.params.dt_s)
+    assert virtual_wall.handle_damping_n_s_per_m(np.eye(3), [0.2, 0.5, 3.0]) == pytest.approx(0.2)
+    stiff = {"controller": "kff", "gains": {}, "scale": 1.0, "tissue": {"stiffness_n_per_m": 1e4}}
+    w.handle(cmd.PatchConfig(stiff))
+    snap = w.snapshot()
+    r = snap["rendering"]
+    assert r["felt_stiffness_n_per_m"] == pytest.approx(twoport.felt_stiffness_n_per_m("kff", None, 1e4))
+    assert r["felt_stiffness_n_per_m"] == pytest.approx(1666.67, rel=1e-3)
+    assert r["passive"] is False
+    snap["loop"] = {"rate_hz": 1000.0, "step_p99_ms": 1.0, "compute_p99_ms": 0.1, "overruns": 0, "ticks": 1}
+    assert "not passive" in status_markdown(snap)
+    w.handle(cmd.PatchConfig({"controller": "pd", "gains": {}}))
+    assert w.snapshot()["rendering"] == {**r, "felt_stiffness_n_per_m": 0.0, "passive": True}  # no feedback
+
+
 def test_resuming_after_an_estop_without_homing_does_not_move_the_tip():
     """reset {"home": false}: the Cartesian setpoint is re-seated on the measured pose (it drifted under the
     brake while the joints were held), so the tool stays where it is when motion resumes."""
