@@ -24,12 +24,14 @@ the slave outputs energy when ``F_s x_s' > 0``). A controller that gives the mas
 environment returns: passivity of such a law is bought with tracking.
 Where the energy is measured: each side's observer books what its own port did, the force held over the
 last sample times the displacement it produced, and keeps its output below what the other side reported
-putting in, one delay ago. The network energy a run reports (``energy_j`` of the 1-DOF simulation,
-``passivity_energy_j`` of the world) is summed differently: the master port's minus the slave port's, the
-force of each sample with the displacement of that same sample. The two books disagree by the energy of
-the force changes within the samples, so the summed figure can end slightly negative with the layer on:
-KFF+TDPA on the 1-DOF approach task (2e3-1e4 N/m, 10-50 ms one way) ends 0.014-0.027 J below zero. That
-residue is not yet accounted for term by term.
+putting in, one delay ago. The network energy a 1-DOF run reports (``energy_j``) is the same book summed
+over both ports. Why it can still dip below zero with the layer on: the passivity controller can only brake
+its own port, by at most ``alpha_max v^2 dt`` a sample (and not at all at rest). Under KFF the master port
+takes energy in only against the felt force, so on a fast approach the slave's PD gives the slave kinetic
+and damping energy that nobody put in; the slave's controller brakes at its cap and the rest stays a
+deficit, ``W_s < 0``, that no later motion pays back. On the 1-DOF approach task at 0.05 m/s (2e3-1e4 N/m,
+10-50 ms one way) the network ends 0.03-0.06 J below zero, 55-88 % of it on the slave's side and the rest
+the master's the same way; at 2 mm/s into the same tissue it does not dip (tests/teleop/test_tdpa.py).
 References: Hannaford & Ryu 2002, IEEE T-RA 18(1); Ryu, Kwon & Hannaford 2004, IEEE T-RA 20(2); Artigas,
 Ryu & Preusche 2010, Presence 19(5).
 """
