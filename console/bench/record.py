@@ -142,6 +142,44 @@ def writer_chunks_per_s() -> float:
         return len(chunks) / (time.perf_counter() - t0)
 
 
+#: The loaded writer row: how long the busy processes spin at most (s), whatever happens to the bench.
+SPIN_LIMIT_S = 30.0
+SPINNER = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < {limit}: pass\n"
+
+
+@row("record: writer throughput, every core busy", unit="chunks/s", op=">=", target=200.0, group="record")
+def writer_chunks_per_s_loaded() -> float:
+    """The writer at its own lowered priority (as the recorder runs it) while one spinning process per CPU
+    competes at normal priority: it must still outpace the loop's 100 chunks a second, twice over."""
+    import subprocess
+    import sys
+
+    from console.record.recorder import _lower_priority
+
+    spinners = [
+        subprocess.Popen([sys.executable, "-c", SPINNER.format(limit=SPIN_LIMIT_S)])
+        for _ in range(os.cpu_count() or 1)
+    ]
+    result: list[float] = []
+    try:
+        time.sleep(0.5)  # the spinners are up
+
+        def run() -> None:
+            _lower_priority()
+            result.append(writer_chunks_per_s())
+
+        t = threading.Thread(target=run)
+        t.start()
+        t.join(SPIN_LIMIT_S)
+    finally:
+        for p in spinners:
+            p.kill()
+            p.wait()
+    if not result:
+        raise RuntimeError("the writer did not finish while the host was loaded")
+    return result[0]
+
+
 def _synthetic_recording(duration_s: float):
     """A recording of an operator only (targets; the rest of each row is at rest): what a re-run needs."""
     from console.record.reader import Recording

@@ -1,4 +1,4 @@
-"""Crash safety: a recording process killed with SIGKILL leaves a readable file that lost at most ~1 s.
+"""Crash safety: a recording killed with SIGKILL leaves a readable file that lost at most the last flush.
 
 The child feeds chunks to a real :class:`~console.record.Recorder` at the loop's pace (10 rows every
 10 ms) and reports each chunk it handed over; the parent kills it mid-recording, without warning.
@@ -20,8 +20,13 @@ from hypothesis import strategies as st
 from console.record import FLUSH_PERIOD_S, RecordingError, read_recording
 from console.sim.samples import WIDTH
 
-#: The contract: a killed session keeps everything handed to the recorder more than this long before.
-LOSS_BOUND_S = 1.0
+#: The contract (CHANNELS.md): a killed session keeps everything handed to the recorder before the last
+#: flush (FLUSH_PERIOD_S) and what it reported as backlog; this much more is the test's own slack (the
+#: report lines reach the parent through a pipe, on a loaded host too).
+SLACK_S = 0.25
+#: A loaded host: this many processes spin at normal priority (each for at most SPIN_S) during the recording.
+SPIN_S = 20.0
+SPINNER = f"import time\nt = time.monotonic()\nwhile time.monotonic() - t < {SPIN_S}: pass\n"
 
 CHILD = """
 import sys, time
@@ -37,45 +42,55 @@ while True:
     rows[:, 0] = (np.arange(10) + k + 1) * 1e-3
     r.sink({"rows": rows, "events": [], "config_changes": []})
     k += 10
-    print(k, time.monotonic(), flush=True)
+    print(k, time.monotonic(), r.backlog_s, flush=True)
     next_t += 0.01
     time.sleep(max(next_t - time.monotonic(), 0.0))
 """
 
 
-def test_sigkill_mid_recording_keeps_all_but_the_last_flush(tmp_path):
+@pytest.mark.parametrize("spinners", [0, 2], ids=["idle", "every-core-busy"])
+def test_sigkill_mid_recording_keeps_all_but_the_last_flush(tmp_path, spinners):
+    """On an idle host and with both cores busy (two processes spinning at normal priority, the writer
+    at its lowered one): what was handed over before the last flush, or the reported backlog, is on disk."""
     path = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
-    fed: list[tuple[int, float]] = []
+    load = [subprocess.Popen([sys.executable, "-c", SPINNER]) for _ in range(spinners)]
+    fed: list[tuple[int, float, float]] = []
     try:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline:
-            line = child.stdout.readline()
-            if not line:
-                break
-            k, t = line.split()
-            fed.append((int(k), float(t)))
-            if fed[-1][1] - fed[0][1] > 2.5:  # a few flush periods into the recording
-                break
-        assert fed, "the recording child produced nothing"
-        os.kill(child.pid, signal.SIGKILL)
-        killed_at = time.monotonic()
+        child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline:
+                line = child.stdout.readline()
+                if not line:
+                    break
+                k, t, backlog = line.split()
+                fed.append((int(k), float(t), float(backlog)))
+                if fed[-1][1] - fed[0][1] > 3.0:  # a few flush periods into the recording
+                    break
+            assert fed, "the recording child produced nothing"
+            os.kill(child.pid, signal.SIGKILL)
+            killed_at = time.monotonic()
+        finally:
+            if child.poll() is None:
+                child.kill()
+            child.wait(10)
     finally:
-        if child.poll() is None:
-            child.kill()
-        child.wait(10)
+        for p in load:
+            p.kill()
+            p.wait()
     assert child.returncode == -signal.SIGKILL
     rec = read_recording(path)
     assert not rec.complete  # no summary, no footer: the sequential reader recovered it
-    # Everything handed over more than LOSS_BOUND_S before the kill is on disk, in order, intact.
-    safe = max((k for k, t in fed if t <= killed_at - LOSS_BOUND_S), default=0)
-    assert rec.n >= safe, f"lost rows handed over more than {LOSS_BOUND_S} s before the kill"
+    # Everything handed over before the last flush and the reported backlog is on disk, in order, intact.
+    bound_s = FLUSH_PERIOD_S + fed[-1][2] + SLACK_S
+    safe = max((k for k, t, _ in fed if t <= killed_at - bound_s), default=0)
+    assert safe > 0 and max(b for _, _, b in fed) < 0.5, "the writer kept up"
+    assert rec.n >= safe, f"lost rows handed over more than {bound_s:.2f} s before the kill"
     assert rec.n % 10 == 0 and rec.n <= fed[-1][0]
     rng = np.random.default_rng(0)
     expected = rng.normal(size=(rec.n // 10, 10, WIDTH)).reshape(rec.n, WIDTH)
     expected[:, 0] = np.arange(1, rec.n + 1) * 1e-3
     assert np.array_equal(rec.rows, expected)
-    assert FLUSH_PERIOD_S < LOSS_BOUND_S
     # With the mcap package itself, as CHANNELS.md says: its readers need the summary a killed file lacks
     # (make_reader fails; NonSeekingReader yields nothing before EndOfFile), its stream reader gives the
     # messages that reached the disk (their chunks opened) up to EndOfFile at the cut.
