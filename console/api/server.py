@@ -90,8 +90,11 @@ class ApiServer:
     def start(self, timeout_s: float = 10.0) -> ApiServer:
         self._sock = bind(self.host, self.port)
         self.port = self._sock.getsockname()[1]
+        from console.api import estop_first
+
         config = uvicorn.Config(
             self.app,
+            http=estop_first.for_app(self.app) or "auto",  # the e-stop ahead of queued requests
             log_level=self.log_level,
             timeout_graceful_shutdown=GRACEFUL_S,
             access_log=False,  # scripts poll at 100 Hz: an access line each would swamp the terminal

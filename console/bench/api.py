@@ -119,14 +119,59 @@ def run_clients(port: int, clients: int = CLIENTS, requests: int = REQUESTS_PER_
     return out
 
 
+#: During the load an operator presses the REST e-stop this often (s), and resets it after each answer.
+ESTOP_EVERY_S = 0.05
+
+
+def _press_estops(port: int, stop: threading.Event, out: list, loop_heard: list) -> None:
+    """POST /api/estop (then /api/reset) on one keep-alive connection until ``stop``: per press, the time
+    to the answer and the time until the e-stop was handed to the loop (``loop_heard``, set by the send)."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=10.0) as sock:
+        reader = sock.makefile("rb")
+
+        def ask(path: str, body: dict) -> int:
+            sock.sendall(_request("POST", path, json.dumps(body).encode()))
+            head = b""
+            while not head.endswith(b"\r\n\r\n"):
+                line = reader.readline()
+                if not line:
+                    raise ConnectionError("the server closed the connection")
+                head += line
+            at = head.lower().find(b"\r\ncontent-length:")
+            reader.read(int(head[at + 17 : head.index(b"\r\n", at + 2)]))
+            return int(head[9:12])
+
+        while not stop.is_set():
+            loop_heard.clear()
+            t0 = time.perf_counter()
+            status = ask("/api/estop", {"reason": "bench"})
+            answered = time.perf_counter() - t0
+            heard = loop_heard[0] - t0 if loop_heard else float("nan")
+            out.append((answered, heard, status))
+            ask("/api/reset", {"home": False})
+            time.sleep(ESTOP_EVERY_S)
+
+
 @functools.cache
 def load_run() -> dict:
     """Start the loop, the API on a free loopback port and the clients; gather every number once."""
     from console.api import ApiServer, ExperimentManager, create_app
     from console.api.server import freeze_startup_objects
     from console.sim.client import LoopClient
+    from console.sim.commands import EStop
 
     with LoopClient() as loop:
+        loop_heard: list[float] = []
+        send = loop.send
+
+        def timed_send(command) -> None:  # when an e-stop is handed to the loop (the first of a press)
+            if isinstance(command, EStop) and not loop_heard:
+                loop_heard.append(time.perf_counter())
+            send(command)
+
+        loop.send = timed_send  # type: ignore[method-assign]
         experiments = ExperimentManager()
         app = create_app(loop, token=TOKEN, viewer_url="http://127.0.0.1:0", experiments=experiments)
         with ApiServer(app, "127.0.0.1", 0, avoid_cpu=loop.cpu) as server:
@@ -142,16 +187,31 @@ def load_run() -> dict:
                     time.sleep(RATE_SAMPLE_S)
 
             sampler = threading.Thread(target=sample, daemon=True)
+            idle_estops: list = []
+            pressing = threading.Event()
+            args = (server.port, pressing, idle_estops, loop_heard)
+            presser = threading.Thread(target=_press_estops, args=args)
+            presser.start()
+            time.sleep(1.0)
+            pressing.set()
+            presser.join()
+            estops: list = []
+            pressing = threading.Event()
+            presser = threading.Thread(target=_press_estops, args=(server.port, pressing, estops, loop_heard))
             with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
                 future = pool.submit(run_clients, server.port)
                 sampler.start()
+                presser.start()
                 out = future.result(timeout=RUN_TIMEOUT_S)
+            pressing.set()
+            presser.join()
             time.sleep(0.2)  # one more window edge: the rate covers the last second of the load
             done.set()
             sampler.join()
         experiments.close()
     out["rates_hz"] = rates
     out["idle_hz"] = idle_hz
+    out["estops"], out["idle_estops"] = estops, idle_estops
     return out
 
 
@@ -194,6 +254,32 @@ def loop_idle_rate_hz() -> float:
 @row("loop rate during the API load (lowest 1 s mean)", unit="Hz", op=">=", target=999.0, group="api")
 def loop_rate_hz() -> float:
     return float(min(load_run()["rates_hz"]))
+
+
+def _estop_ms(which: str, column: int, stat: str) -> float:
+    presses = load_run()[which]
+    if not presses or any(status != 200 for *_, status in presses):
+        raise RuntimeError(f"e-stop presses failed: {[p[-1] for p in presses]}")
+    values = np.array([p[column] for p in presses]) * 1e3
+    return float(np.max(values) if stat == "max" else np.percentile(values, 99))
+
+
+@row("REST e-stop handed to the loop, idle (slowest)", unit="ms", op="<=", target=5.0, group="api")
+def estop_heard_idle_ms() -> float:
+    return _estop_ms("idle_estops", 1, "max")
+
+
+@row("REST e-stop handed to the loop, under that load (slowest)", unit="ms", op="<=", target=20.0,
+     group="api")  # fmt: skip
+def estop_heard_loaded_ms() -> float:
+    """From the request's first byte sent to the e-stop handed to the loop process (which takes it on its
+    next tick): the server looks at each packet before queueing it (:mod:`console.api.estop_first`)."""
+    return _estop_ms("estops", 1, "max")
+
+
+@row("REST e-stop answered, under that load (p99)", unit="ms", op="<=", target=50.0, group="api")
+def estop_answer_loaded_ms() -> float:
+    return _estop_ms("estops", 0, "p99")
 
 
 class _SnapshotLoop:

@@ -36,8 +36,9 @@ def handle(w, command):
             w._realign()  # re-anchors unless a hold or e-stop still freezes the command
         return {"clutched": w.clutched}
     if isinstance(command, cmd.EStop):
-        w.estop_requested = True
-        w._log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
+        if not (w.estop_requested or _estopped(w)):  # a press while latched (or about to be) adds nothing
+            w.estop_requested = True
+            w._log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
         return {"mode": "estop"}
     if isinstance(command, cmd.Reset):
         return _reset(w, command.home)

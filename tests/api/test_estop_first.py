@@ -1,0 +1,87 @@
+"""The REST e-stop is handed to the loop as its packet arrives, ahead of the requests the server has queued;
+the route then answers as before. Only a whole, authorised, valid e-stop request is taken early."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+from api_fake_world import TOKEN
+
+from console.api import ApiServer
+from console.api.estop_first import estop_in_packet
+from console.sim.commands import EStop
+
+
+def _packet(body: bytes | None = b'{"reason": "bleeding"}', token: str = TOKEN, path: str = "/api/estop"):
+    head = f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer {token}\r\n"
+    if body is not None:
+        head += f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n"
+    return (head + "\r\n").encode() + (body or b"")
+
+
+def test_a_whole_authorised_estop_packet_is_recognised():
+    assert estop_in_packet(_packet(), TOKEN) == EStop("bleeding")
+    assert estop_in_packet(_packet(None), TOKEN) == EStop("e-stop from the REST API")
+    assert estop_in_packet(_packet(b""), TOKEN) == EStop("e-stop from the REST API")
+
+
+@pytest.mark.parametrize(
+    "packet",
+    [
+        _packet(token="wrong-token"),
+        _packet(path="/api/estopx"),
+        _packet(path="/api/reset"),
+        _packet(json.dumps({"reason": "x" * 201}).encode()),  # the schema's limit: the route says 422
+        _packet(b'{"reason": 3}'),
+        _packet(b'{"reason": "cut'),  # not JSON
+        _packet()[:-5],  # the body is not all there yet: the route takes it
+        _packet().replace(b"Authorization: Bearer", b"X-Authorization: Bearer"),
+        b"GET /api/estop HTTP/1.1\r\n\r\n",
+        _packet(b" " * 5000),
+    ],
+)
+def test_anything_else_is_left_to_the_route(packet):
+    assert estop_in_packet(packet, TOKEN) is None
+
+
+def _post(port: int, packet: bytes) -> tuple[int, bytes]:
+    with socket.create_connection(("127.0.0.1", port), timeout=5.0) as s:
+        s.sendall(packet)
+        data = b""
+        while b"\r\n\r\n" not in data:
+            data += s.recv(65536)
+        head, _, body = data.partition(b"\r\n\r\n")
+        lines = head.split(b"\r\n")
+        length = int(next(ln.split(b":")[1] for ln in lines if ln.lower().startswith(b"content-length")))
+        while len(body) < length:
+            body += s.recv(65536)
+        return int(head[9:12]), body
+
+
+def test_over_http_the_loop_gets_the_estop_from_the_packet_and_the_route_answers(app, loop):
+    sent: list = []
+    real_send = loop.send
+    loop.send = lambda command: (sent.append(command), real_send(command))[1]
+    with ApiServer(app, port=0) as server:
+        status, body = _post(server.port, _packet())
+        assert status == 200 and json.loads(body)["mode"] == "estop"
+        assert sent == [EStop("bleeding")]  # early, from the packet; the route's own press goes through call
+        sent.clear()
+        status, _ = _post(server.port, _packet(token="wrong"))
+        assert status == 401 and sent == []
+        status, _ = _post(server.port, _packet(json.dumps({"reason": "x" * 201}).encode()))
+        assert status == 422 and sent == []  # a refused request stopped nothing
+
+
+def test_the_world_logs_one_estop_for_the_early_and_the_routes_press():
+    from console.sim.world import World
+
+    w = World()
+    assert w.handle(EStop("bleeding")) == {"mode": "estop"}
+    assert w.handle(EStop("bleeding")) == {"mode": "estop"}  # before the tick took the first
+    w.step()
+    assert w.handle(EStop("bleeding")) == {"mode": "estop"}  # latched
+    presses = [e for e in w.events.latest(10) if e.message.startswith("e-stop requested")]
+    assert len(presses) == 1
