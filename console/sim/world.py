@@ -118,6 +118,7 @@ class World:
         self.tissue_name = "default"
         self.events = EventLog(256)
         self.estop_requested = False
+        self.paused_at_s: float | None = None  # monotonic clock when running was set false
         self.reset_requested = False
         self.rng = np.random.default_rng(self.params.seed)
         self._link_was_lost = False
@@ -591,13 +592,14 @@ class World:
         e-stop and holds the world (:meth:`_hold_faulted`) until a reset clears it."""
         world_commands.fault(self, exc, latch)
 
-    def stalled(self, gap_s: float) -> None:
-        """The loop stood still for ``gap_s`` (longer than the watchdog, console.sim.runner): log it and hold,
-        and keep linked devices holding too (their own watchdog has tripped: they are not re-enabled behind
-        the operator's back), until an Enable."""
+    def stalled(self, gap_s: float, how: str = "stood still") -> None:
+        """The loop stood still (or ``was paused``) for ``gap_s``, longer than the watchdog
+        (console.sim.runner; a pause with linked devices): log it and hold, and keep linked devices holding
+        too (their own watchdog has tripped: they are not re-enabled behind the operator's back), until an
+        Enable."""
         if self.mode == "estop" or self.fault_info is not None:
             return
-        msg = f"the loop stood still for {1e3 * gap_s:.0f} ms: holding, Enable to resume"
+        msg = f"the loop {how} for {1e3 * gap_s:.0f} ms: holding, Enable to resume"
         self._log(Event(self.t_s, "loop_stall", msg, {"gap_s": gap_s}, "error"))
         if not self.holding:
             self._freeze()

@@ -6,10 +6,11 @@ References: ARCHITECTURE.md (single owner of state: commands are the only way in
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
-from console.config import MASTER_REACH_M
+from console.config import MASTER_REACH_M, WATCHDOG_S
 from console.kinematics import se3
 from console.plant import tissue as tissue_mod
 from console.plant.tissue_grid import height_grid_from_mesh
@@ -161,6 +162,21 @@ def _reset_fault(w) -> dict:
     return {"mode": w.mode}
 
 
+def _pause_or_resume(w, running: bool) -> None:
+    """A pause sends linked devices nothing, so past the watchdog they hold themselves with a latched
+    fault: resuming then is a stall like any other (event, hold, the devices kept holding until Enable),
+    never a silent re-enable. Simulated arms just resume."""
+    if not running:
+        w.paused_at_s = time.monotonic()
+        return
+    since, w.paused_at_s = w.paused_at_s, None
+    if since is None:
+        return
+    gap_s = time.monotonic() - since
+    if gap_s > WATCHDOG_S and any(hasattr(dev, "hold") for dev in (w.master, w.slave)):
+        w.stalled(gap_s, "was paused")
+
+
 def _patch(w, patch) -> dict:
     old = w.config
     new = apply_patch(old, patch)  # raises ConfigError: nothing changes
@@ -168,6 +184,8 @@ def _patch(w, patch) -> dict:
         _check_bound(w, new)
     w.config = new
     w._changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
+    if new.running != old.running:
+        _pause_or_resume(w, new.running)
     if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
         w._switch_controller()
     dt = w.params.dt_s

@@ -151,3 +151,23 @@ def test_a_stall_of_the_loop_past_the_watchdog_holds_logs_and_needs_enable(rig):
         lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
     )
     assert after["link"]["status"] == "ok"
+
+
+def test_a_pause_past_the_watchdog_with_a_linked_device_holds_on_resume_until_enable(rig):
+    """running: false sends the device nothing, so its own watchdog trips; resuming is then a stall (logged,
+    holding, the device kept held) until Enable, as after a SIGSTOP."""
+    loop, _emu = rig
+    _following(loop)
+    loop.call(cmd.PatchConfig({"running": False}))
+    time.sleep(0.2)
+    loop.call(cmd.PatchConfig({"running": True}))
+    snap = loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+    stall = next(e for e in snap["safety"]["events"] if e["kind"] == "loop_stall")
+    assert "was paused" in stall["message"] and stall["values"]["gap_s"] >= 0.19
+    time.sleep(0.5)
+    held = loop.snapshot()
+    assert held["mode"] == "holding" and held["link"]["slave"]["device_state"] != "enabled"
+    loop.call(cmd.Enable())
+    loop.wait_snapshot(
+        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
+    )

@@ -302,3 +302,15 @@ def test_resuming_after_an_estop_without_homing_does_not_move_the_tip():
         tips.append(w.slave.T_measured[:3, 3].copy())
     assert w.mode == "following"
     assert np.max(np.linalg.norm(np.array(tips) - before, axis=1)) < 2e-4
+
+
+def test_a_pause_of_the_simulated_arms_resumes_without_a_hold():
+    import time
+
+    w = World()
+    w.handle(cmd.PatchConfig({"running": False}))
+    time.sleep(0.05)
+    w.handle(cmd.PatchConfig({"running": True}))
+    w.step()
+    assert w.mode == "following"
+    assert not any(e.kind == "loop_stall" for e in w.events.latest(10))
