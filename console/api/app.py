@@ -139,6 +139,19 @@ def create_app(
     return app
 
 
+def _gain_names(models: dict, registry: dict) -> None:
+    """Every gain name a controller declares (and the passivity layer's), as the ``gains`` objects' key
+    enum: the server checks each name against the controller the patch is for."""
+    from console.teleop.controllers.tdpa import ALPHA_MAX
+
+    names = sorted({g.name for spec in registry.values() for g in spec.gains_schema} | {ALPHA_MAX.name})
+    for model in ("ConfigPatch", "ExperimentCreate"):
+        prop = models.get(model, {}).get("properties", {}).get("gains")
+        for branch in (prop or {}).get("anyOf", [prop] if prop else []):
+            if branch.get("type") == "object":
+                branch["propertyNames"] = {"enum": names, "maxLength": 64}
+
+
 def _with_catalogue(app: FastAPI, base):
     """The OpenAPI document with the valid controller and task names as enums (docs, client generators).
 
@@ -161,6 +174,7 @@ def _with_catalogue(app: FastAPI, base):
         except (ImportError, AttributeError):
             return schema
         models = schema.get("components", {}).get("schemas", {})
+        _gain_names(models, registry)
         for model, field, names in (
             ("ConfigPatch", "controller", sorted(registry)),
             ("ExperimentCreate", "controller", sorted(registry)),

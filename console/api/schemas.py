@@ -43,7 +43,7 @@ def ranged(key: str, what: str) -> Any:
 
 #: Names (controllers, tasks, gains) are short: a longer string is refused before it goes anywhere.
 Name = Annotated[str, Field(max_length=64)]
-#: A controller has a handful of gains.
+#: A controller has a handful of gains (the OpenAPI document lists their names: console.api.app).
 Gains = Annotated[dict[Name, float], Field(max_length=32)]
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]

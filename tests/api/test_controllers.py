@@ -28,3 +28,29 @@ def test_openapi_lists_the_valid_names(anon, fake_registry):
     enum = next(b["enum"] for b in models["ConfigPatch"]["properties"]["controller"]["anyOf"] if "enum" in b)
     assert enum == sorted(fake_registry)
     assert models["ExperimentCreate"]["properties"]["task"]["enum"] == list(api_fake_world.TASKS)
+
+
+def test_openapi_lists_the_gain_names_and_the_server_refuses_any_other(client, anon, fake_registry):
+    from console.teleop.controllers.tdpa import ALPHA_MAX
+
+    models = anon.get("/openapi.json").json()["components"]["schemas"]
+    names = {g.name for spec in fake_registry.values() for g in spec.gains_schema}
+    declared = sorted(names | {ALPHA_MAX.name})
+    for model in ("ConfigPatch", "ExperimentCreate"):
+        prop = models[model]["properties"]["gains"]
+        branch = next(b for b in prop.get("anyOf", [prop]) if b.get("type") == "object")
+        assert branch["propertyNames"]["enum"] == declared
+    assert "no_such_gain" not in declared
+    before = client.get("/api/config").json()
+    r = client.patch("/api/config", json={"gains": {"no_such_gain": 1.0}})
+    assert r.status_code == 422 and "no_such_gain" in r.text
+    assert client.get("/api/config").json() == before
+
+
+def test_openapi_says_an_upload_gives_the_camera_one_way(anon):
+    spec = anon.get("/openapi.json").json()
+    form = spec["paths"]["/api/reconstructions"]["post"]["requestBody"]["content"]["multipart/form-data"]
+    assert form["schema"]["oneOf"] == [
+        {"required": ["fov_deg"], "not": {"required": ["intrinsics"]}},
+        {"required": ["intrinsics"], "not": {"required": ["fov_deg"]}},
+    ]

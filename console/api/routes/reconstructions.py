@@ -79,7 +79,10 @@ def _upload_schema() -> dict[str, Any]:
     }  # fmt: skip
     for name, f in UploadParams.model_fields.items():
         props[name] = {"type": "string", "description": f.description or ""}
-    return {"type": "object", "required": list(IMAGES), "properties": props}
+    # The camera is given one way: the field of view or the intrinsics, never both (else 422).
+    camera = [{"required": ["fov_deg"], "not": {"required": ["intrinsics"]}},
+              {"required": ["intrinsics"], "not": {"required": ["fov_deg"]}}]  # fmt: skip
+    return {"type": "object", "required": list(IMAGES), "properties": props, "oneOf": camera}
 
 
 def _inline(schema: dict[str, Any]) -> dict[str, Any]:
