@@ -50,7 +50,5 @@ def test_openapi_lists_the_gain_names_and_the_server_refuses_any_other(client, a
 def test_openapi_says_an_upload_gives_the_camera_one_way(anon):
     spec = anon.get("/openapi.json").json()
     form = spec["paths"]["/api/reconstructions"]["post"]["requestBody"]["content"]["multipart/form-data"]
-    assert form["schema"]["oneOf"] == [
-        {"required": ["fov_deg"], "not": {"required": ["intrinsics"]}},
-        {"required": ["intrinsics"], "not": {"required": ["fov_deg"]}},
-    ]
+    assert form["schema"]["anyOf"] == [{"required": ["fov_deg"]}, {"required": ["intrinsics"]}]
+    assert "not both" in form["schema"]["properties"]["fov_deg"]["description"]

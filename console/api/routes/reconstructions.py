@@ -51,7 +51,9 @@ class UploadParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    fov_deg: float | None = Field(None, gt=1.0, lt=179.0, description="Diagonal field of view (report: 68).")
+    fov_deg: float | None = Field(
+        None, gt=1.0, lt=179.0, description="Diagonal field of view (report: 68); or intrinsics, not both."
+    )
     intrinsics: Json[schemas.IntrinsicsIn] | None = Field(
         None, description='JSON {"K": 3x3, "width": W, "height": H}.'
     )
@@ -79,10 +81,9 @@ def _upload_schema() -> dict[str, Any]:
     }  # fmt: skip
     for name, f in UploadParams.model_fields.items():
         props[name] = {"type": "string", "description": f.description or ""}
-    # The camera is given one way: the field of view or the intrinsics, never both (else 422).
-    camera = [{"required": ["fov_deg"], "not": {"required": ["intrinsics"]}},
-              {"required": ["intrinsics"], "not": {"required": ["fov_deg"]}}]  # fmt: skip
-    return {"type": "object", "required": list(IMAGES), "properties": props, "oneOf": camera}
+    # The camera is given one way: the field of view or the intrinsics (both: 422, as the descriptions say).
+    camera = [{"required": ["fov_deg"]}, {"required": ["intrinsics"]}]
+    return {"type": "object", "required": list(IMAGES), "properties": props, "anyOf": camera}
 
 
 def _inline(schema: dict[str, Any]) -> dict[str, Any]:
