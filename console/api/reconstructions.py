@@ -367,6 +367,7 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     t0 = time.perf_counter()
     timing: dict[str, float] = {}
     truth = None
+    kw_rig: dict[str, Any] = {}
     if spec["source"] == "synthetic":
         progress(0.02, "rendering the synthetic scene")
         w, h = spec["size"]
@@ -378,6 +379,8 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     else:
         img1, img2 = decode_image(spec["image1"]), decode_image(spec["image2"])
         intr = Intrinsics.from_json(spec["intrinsics"])
+        if spec.get("intrinsics2") is not None:
+            kw_rig["intrinsics2"] = Intrinsics.from_json(spec["intrinsics2"])
         motion = None if spec["motion"] is None else Motion.from_json(spec["motion"])
         T = None if spec["T_fulcrum_cam"] is None else np.asarray(spec["T_fulcrum_cam"], float)
         baseline_m, start = spec["baseline_m"], 0.05
@@ -385,7 +388,7 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     kw = {"method": spec["method"], "measure": spec["measure"], "baseline_m": baseline_m}
     kw["depth_range_m"] = None if near_far is None else tuple(near_far)
     say = lambda f, stage: progress(start + (0.9 - start) * f, "mesh" if stage == "done" else stage)  # noqa: E731
-    rec = reconstruct(img1, img2, intr, motion, progress=say, **kw)
+    rec = reconstruct(img1, img2, intr, motion, progress=say, **kw, **kw_rig)
     progress(0.92, "mesh")
     t1 = time.perf_counter()
     scale_known = rec.scale_source != SCALE_UNKNOWN

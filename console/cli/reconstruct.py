@@ -15,7 +15,10 @@ depth was validated. Camera axes are OpenCV's (x right, y down, z forward).
 
 Camera: --intrinsics K.json ({"K": 3x3, "width": W, "height": H}, a calibrated scope) or --fov-deg DEG
 (the report's calibration: square pixels, focal length from the diagonal field of view, image centre from
-the circular field of view's rim).
+the circular field of view's rim). A stereo rig (two cameras, e.g. a stereo endoscope or a benchmark pair
+rectified beforehand): --stereo-calib CALIB, both cameras and the motion between them, from a Middlebury
+calib.txt (its doffs is the principal points' offset), a .json {"K1", "K2", "R", "T_m" or "T_mm", "width",
+"height"} or an OpenCV .yml/.yaml/.xml (K1, K2, R, T in mm unless units: m).
 
 Motion: --motion MOTION.json ({"R": 3x3, "t_m": [x, y, z]}, X2 = R X1 + t, camera 1 to camera 2, metres),
 e.g. from the scope holder's kinematics: depth is then metric, and only as good as that baseline (a 10 %
@@ -33,6 +36,8 @@ examples:
       --out /tmp/depth.npy --mesh /tmp/surface.ply --json
   python -m console reconstruct /tmp/pair/left.png /tmp/pair/right.png --fov-deg 68 --method report \\
       --out /tmp/depth_report.npy
+  python -m console reconstruct im0.png im1.png --stereo-calib calib.txt --depth-range-mm 1000 6000 \\
+      --out /tmp/depth.npy                                     a Middlebury pair, metric depth
 """
 
 
@@ -49,6 +54,12 @@ def register(subparsers) -> None:
     cam.add_argument("--fov-deg", type=float, metavar="DEG", help="diagonal field of view (report: 68)")
     cam.add_argument(
         "--intrinsics", metavar="K.json", help='calibration: {"K": 3x3, "width": W, "height": H}'
+    )
+    cam.add_argument(
+        "--stereo-calib",
+        metavar="CALIB",
+        help="a stereo rig's calibration (both cameras and their motion): Middlebury calib.txt, .json or "
+        "OpenCV .yml/.yaml/.xml",
     )
     p.add_argument(
         "--motion", metavar="MOTION.json", help='camera motion {"R": 3x3, "t_m": [x, y, z]} (metres)'
@@ -209,8 +220,10 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         raise CliError("give two images, LEFT and RIGHT (or --synthetic DIR to make a pair)")
     if args.out is None:
         raise CliError("--out DEPTH.npy is required")
-    if args.fov_deg is None and args.intrinsics is None:
-        raise CliError("give the camera: --fov-deg DEG (e.g. 68) or --intrinsics K.json")
+    if args.fov_deg is None and args.intrinsics is None and args.stereo_calib is None:
+        raise CliError("give the camera: --fov-deg DEG (e.g. 68), --intrinsics K.json or --stereo-calib FILE")
+    if args.stereo_calib and (args.motion or args.baseline_mm):
+        raise CliError("--stereo-calib gives the motion between the cameras: no --motion or --baseline-mm")
     if args.motion and args.baseline_mm:
         raise CliError("--baseline-mm scales an estimated motion; with --motion the baseline is the motion's")
     out, mesh_path = _outputs(args.out, args.mesh)  # refused before any work, not after
@@ -219,13 +232,19 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         raise ReconstructionError(
             f"the images differ in size: {img1.shape[1]}x{img1.shape[0]} and {img2.shape[1]}x{img2.shape[0]}"
         )
-    if args.intrinsics:
+    intr2 = None
+    if args.stereo_calib:
+        from console.vision.stereo_calib import StereoCalibration
+
+        rig = StereoCalibration.load(args.stereo_calib)
+        intr, intr2 = rig.intrinsics1, rig.intrinsics2
+    elif args.intrinsics:
         intr = Intrinsics.from_json(args.intrinsics)
     else:
         if not 1.0 < args.fov_deg < 179.0:
             raise CliError(f"--fov-deg must be between 1 and 179, got {args.fov_deg}")
         intr = intrinsics_from_fov_image(img1, math.radians(args.fov_deg))
-    motion = Motion.from_json(args.motion) if args.motion else None
+    motion = rig.motion if args.stereo_calib else Motion.from_json(args.motion) if args.motion else None
     depth_range = None
     if args.depth_range_mm:
         near, far = args.depth_range_mm
@@ -242,6 +261,7 @@ def run_reconstruct(args: argparse.Namespace) -> int:
             depth_range_m=depth_range,
             baseline_m=None if args.baseline_mm is None else 1e-3 * args.baseline_mm,
             measure=args.measure,
+            intrinsics2=intr2,
         )
     except ValueError as exc:
         if isinstance(exc, ReconstructionError):

@@ -97,10 +97,15 @@ def check_motion(motion: Motion) -> None:
         )
 
 
-def rectify(intrinsics: Intrinsics, motion: Motion) -> Rectification:
+def rectify(intrinsics: Intrinsics, motion: Motion, intrinsics2: Intrinsics | None = None) -> Rectification:
     """Rectifying rotations in the style of Fusiello et al. (2000): new x along the baseline (towards camera
-    2), new z closest to the mean optical axis; each view's cx chosen so its image centre stays centred."""
+    2), new z closest to the mean optical axis; each view's cx chosen so its image centre stays centred.
+    ``intrinsics2``: camera 2's own calibration (a stereo rig; e.g. a pre-rectified pair whose principal
+    points differ by Middlebury's ``doffs``), by default the same camera as ``intrinsics``."""
     check_motion(motion)
+    cam2 = intrinsics if intrinsics2 is None else intrinsics2
+    if cam2.size != intrinsics.size:
+        raise ValueError(f"the two cameras' images differ in size: {intrinsics.size} and {cam2.size}")
     c2 = motion.c2_in_cam1_m
     R21 = motion.R_cam2_cam1
     e1 = c2 / np.linalg.norm(c2)
@@ -111,7 +116,7 @@ def rectify(intrinsics: Intrinsics, motion: Motion) -> Rectification:
     R_rect1_cam1 = np.stack([e1, e2, e3])
     # Camera-2 coordinates to camera 1: X1 = R21^T (X2 - t); the rectified frames share their orientation.
     R_rect2_cam2 = R_rect1_cam1 @ R21.T
-    f = 0.5 * (intrinsics.fx_px + intrinsics.fy_px)
+    f = 0.25 * (intrinsics.fx_px + intrinsics.fy_px + cam2.fx_px + cam2.fy_px)
     w, h = intrinsics.size
     axis1, axis2 = R_rect1_cam1[:, 2], R_rect2_cam2[:, 2]
     cx1 = (w - 1) / 2.0 - f * axis1[0] / axis1[2]
@@ -128,14 +133,23 @@ def rectifying_homography(K: np.ndarray, R_rect_cam: np.ndarray, K_rect: np.ndar
 
 
 def rectify_images(
-    rect: Rectification, intrinsics: Intrinsics, img1: np.ndarray, img2: np.ndarray
+    rect: Rectification,
+    intrinsics: Intrinsics,
+    img1: np.ndarray,
+    img2: np.ndarray,
+    intrinsics2: Intrinsics | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Warp both images into their rectified frames (no lens distortion: a homography each); also returns
-    masks of rectified pixels that come from inside each original image's circular field of view."""
-    inside = intrinsics.fov_mask().astype(np.uint8)
+    masks of rectified pixels that come from inside each original image's circular field of view.
+    ``intrinsics2``: camera 2's calibration when it is not camera 1's (see :func:`rectify`)."""
+    cam2 = intrinsics if intrinsics2 is None else intrinsics2
     out = []
-    for img, R, Kr in ((img1, rect.R_rect1_cam1, rect.K_rect1), (img2, rect.R_rect2_cam2, rect.K_rect2)):
-        H = rectifying_homography(intrinsics.K, R, Kr)
+    for img, cam, R, Kr in (
+        (img1, intrinsics, rect.R_rect1_cam1, rect.K_rect1),
+        (img2, cam2, rect.R_rect2_cam2, rect.K_rect2),
+    ):
+        inside = cam.fov_mask().astype(np.uint8)
+        H = rectifying_homography(cam.K, R, Kr)
         warped = cv2.warpPerspective(
             img, H, rect.size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
         )
@@ -305,14 +319,16 @@ def dense_depth(
     depth_range_m: tuple[float, float] = DEFAULT_DEPTH_RANGE_M,
     block_px: int = 3,
     textured: np.ndarray | None = None,
+    intrinsics2: Intrinsics | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Depth (camera-1 z, float32 (H, W), NaN where invalid) from a calibrated pair and known motion, in
     the units of ``motion``'s translation (metres from the kinematics). Scale comes only from the baseline
     ``B = |t|``: a baseline off by x % gives depth off by x %. ``textured``: the texture mask of ``img1``
-    (inside the field of view) when the caller has it already."""
-    rect = rectify(intrinsics, motion)
+    (inside the field of view) when the caller has it already. ``intrinsics2``: camera 2's calibration
+    when it is not camera 1's (a stereo rig)."""
+    rect = rectify(intrinsics, motion, intrinsics2)
     g1, g2 = to_gray(img1), to_gray(img2)
-    r1, r2, cover1, cover2 = rectify_images(rect, intrinsics, g1, g2)
+    r1, r2, cover1, cover2 = rectify_images(rect, intrinsics, g1, g2, intrinsics2)
     d_min, n_disp = rect.disparity_range(depth_range_m)
     disp = keep_covered(match_rectified(r1, r2, d_min, n_disp, block_px=block_px), cover1, cover2)
     check_range_edges(disp, d_min, d_min + n_disp - 1, depth_range_m)

@@ -150,6 +150,7 @@ def reconstruct(
     depth_range_m: tuple[float, float] | None = None,
     baseline_m: float | None = None,
     measure: str = "report",
+    intrinsics2: Intrinsics | None = None,
 ) -> Reconstruction:
     """Reconstruct the surface seen in ``img1`` (BGR or grey uint8) from the pair ``img1``, ``img2``.
 
@@ -157,14 +158,16 @@ def reconstruct(
     it from the images (scale then unknown unless ``baseline_m``). ``depth_range_m``: the search range in
     camera-1 depth (default 50-150 mm with a given motion, from the feature matches otherwise).
     ``measure`` picks the report method's correlation (``"report"`` or ``"zncc"``). ``progress(fraction,
-    message)`` is called between stages. Raises :class:`ReconstructionError` on input that cannot give a
-    trustworthy surface."""
+    message)`` is called between stages. ``intrinsics2``: the second image's camera when it is not the
+    first's (a stereo rig, :mod:`console.vision.stereo_calib`). Raises :class:`ReconstructionError` on input
+    that cannot give a trustworthy surface."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     say = progress if progress is not None else (lambda _f, _m: None)
     t_start = time.perf_counter()
     timing: dict[str, float] = {}
     g1, g2 = (dense.to_gray(a) for a in check_images(img1, img2, intrinsics))
+    _check_rig(img1, img2, intrinsics2, motion)
     textured = dense.texture_mask(g1) & intrinsics.fov_mask()
     tex_frac = float(textured.sum()) / max(int(intrinsics.fov_mask().sum()), 1)
     if tex_frac < MIN_TEXTURED_FRACTION:
@@ -202,11 +205,12 @@ def reconstruct(
     t0 = time.perf_counter()
     if method == "sgbm":
         depth, dstats = dense.dense_depth(
-            g1, g2, intrinsics, used, depth_range_m=depth_range_m, textured=textured
+            g1, g2, intrinsics, used, depth_range_m=depth_range_m, textured=textured, intrinsics2=intrinsics2
         )
         stats.update(dstats)
     else:
-        depth = _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats, say)
+        cams = (intrinsics, intrinsics2)
+        depth = _report_stereo(g1, g2, cams, used, depth_range_m, measure, textured, stats, say)
     timing["stereo_s"] = time.perf_counter() - t0
 
     valid = np.isfinite(depth)
@@ -246,10 +250,21 @@ def reconstruct(
     )
 
 
-def _report_stereo(g1, g2, intrinsics, used, depth_range_m, measure, textured, stats, say) -> np.ndarray:
-    """Correlation stereo on the rectified pair, then interpolation of the validated (sparse) depths."""
-    rect = dense.rectify(intrinsics, used)
-    r1, r2, cover1, cover2 = dense.rectify_images(rect, intrinsics, g1, g2)
+def _check_rig(img1, img2, intrinsics2: Intrinsics | None, motion: Motion | None) -> None:
+    """A second camera must fit the images, and a rig comes with the motion between its cameras."""
+    if intrinsics2 is None:
+        return
+    check_images(img1, img2, intrinsics2)
+    if motion is None:
+        raise ValueError("a stereo rig's two cameras need the motion between them (its calibration)")
+
+
+def _report_stereo(g1, g2, cams, used, depth_range_m, measure, textured, stats, say) -> np.ndarray:
+    """Correlation stereo on the rectified pair, then interpolation of the validated (sparse) depths.
+    ``cams``: the two cameras' intrinsics (the second None: the same camera)."""
+    intrinsics, intrinsics2 = cams
+    rect = dense.rectify(intrinsics, used, intrinsics2)
+    r1, r2, cover1, cover2 = dense.rectify_images(rect, intrinsics, g1, g2, intrinsics2)
     d_lo, n = rect.disparity_range(depth_range_m)
     disp, _ = correlate.correlation_stereo(
         r1,

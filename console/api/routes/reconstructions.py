@@ -57,6 +57,9 @@ class UploadParams(BaseModel):
     intrinsics: Json[schemas.IntrinsicsIn] | None = Field(
         None, description='JSON {"K": 3x3, "width": W, "height": H}.'
     )
+    intrinsics2: Json[schemas.IntrinsicsIn] | None = Field(
+        None, description="A stereo rig's second camera, when not the first's (needs intrinsics and motion)."
+    )
     motion: Json[schemas.MotionIn] | None = Field(
         None, description='JSON {"R": 3x3, "t_m": [x, y, z]}: X2 = R X1 + t (m). Omitted: estimated.'
     )
@@ -205,6 +208,7 @@ def check_upload(form: FormData) -> tuple[dict[str, Any], dict[str, Any]]:
     else:
         intr = vision.intrinsics_from_fov_image(img1, math.radians(p.fov_deg))
 
+    intr2 = _second_camera(p, (w, h))
     motion = None
     if p.motion is not None:
         try:
@@ -241,6 +245,7 @@ def check_upload(form: FormData) -> tuple[dict[str, Any], dict[str, Any]]:
 
     spec = {
         "source": "upload", "image1": data1, "image2": data2, "intrinsics": intr.to_json(),
+        "intrinsics2": None if intr2 is None else intr2.to_json(),
         "motion": None if motion is None else motion.to_json(), "baseline_m": p.baseline_m,
         "T_fulcrum_cam": None if T is None else T.tolist(), "pose_source": pose_source,
         "method": p.method, "measure": p.measure, "depth_range_m": p.depth_range_m,
@@ -250,10 +255,28 @@ def check_upload(form: FormData) -> tuple[dict[str, Any], dict[str, Any]]:
         "method": p.method, "measure": p.measure, "use_as_tissue": p.use_as_tissue, "size_px": [w, h],
         "images": {n: {"filename": files[n].filename, "size_bytes": len(d)}
                    for n, d in (("image1", data1), ("image2", data2))},
-        "fov_deg": p.fov_deg, "intrinsics": intr.to_json(), "motion": spec["motion"],
+        "fov_deg": p.fov_deg, "intrinsics": intr.to_json(), "intrinsics2": spec["intrinsics2"],
+        "motion": spec["motion"],
         "baseline_m": p.baseline_m, "depth_range_m": p.depth_range_m, "pose_source": pose_source,
     }  # fmt: skip
     return spec, params
+
+
+def _second_camera(p: UploadParams, size: tuple[int, int]):
+    """A stereo rig's second camera (None: the same camera moved), checked like the first."""
+    from console import vision
+
+    if p.intrinsics2 is None:
+        return None
+    if p.intrinsics is None or p.motion is None:
+        raise invalid("intrinsics2", "a second camera needs the first's intrinsics and the motion to it")
+    try:
+        intr2 = vision.Intrinsics.from_json(p.intrinsics2.model_dump(exclude_none=True))
+    except vision.ReconstructionError as exc:
+        raise invalid("intrinsics2", str(exc)) from None
+    if intr2.size != size:
+        raise invalid("intrinsics2", "for {}x{} px, but the images are {}x{}".format(*intr2.size, *size))
+    return intr2
 
 
 def _check_texture(name: str, img: np.ndarray, intr) -> None:
