@@ -15,7 +15,8 @@ depth was validated. Camera axes are OpenCV's (x right, y down, z forward).
 
 Camera: --intrinsics K.json ({"K": 3x3, "width": W, "height": H}, a calibrated scope) or --fov-deg DEG
 (the report's calibration: square pixels, focal length from the diagonal field of view, image centre from
-the circular field of view's rim). A stereo rig (two cameras, e.g. a stereo endoscope or a benchmark pair
+the circular field of view's rim when the frame has one, a black border reaching its corners; else the
+frame's centre). A stereo rig (two cameras, e.g. a stereo endoscope or a benchmark pair
 rectified beforehand): --stereo-calib CALIB, both cameras and the motion between them, from a Middlebury
 calib.txt (its doffs is the principal points' offset), a .json {"K1", "K2", "R", "T_m" or "T_mm", "width",
 "height"} or an OpenCV .yml/.yaml/.xml (K1, K2, R, T in mm unless units: m).

@@ -22,6 +22,10 @@ FOV_DARK_FRACTION = 0.25
 #: At least this many boundary pixels must be seen to fit the circle; fewer means the circle lies outside
 #: the frame (or there is none) and the image centre is used.
 MIN_CIRCLE_POINTS = 40
+#: The fitted circle must pass within 2 px of this fraction of the border's edge ...
+MIN_CIRCLE_INLIERS = 0.6
+#: ... over at least this fraction of the full turn (the rest may be cut off by the frame).
+MIN_CIRCLE_ARC = 0.1
 
 
 @dataclass(frozen=True)
@@ -168,41 +172,48 @@ def fit_circle(points_px: np.ndarray) -> tuple[float, float, float]:
 
 def estimate_fov_circle(image: np.ndarray) -> tuple[float, float, float] | None:
     """Centre and radius ``(cx, cy, r)`` of the circular field of view, from its boundary (section 7.1:
-    "camera center was recovered from the circular field of view").
+    "camera center was recovered from the circular field of view"); None when the frame has no such border.
 
-    The dark outside of the circle is found by a threshold relative to the bright region; boundary pixels
-    on the frame's edge are dropped (they belong to the frame, not the circle), and the circle is fitted to
-    the rest, twice, discarding boundary points more than 2 px off the first fit (specular patches or dark
-    folds touching the rim). Returns None when too little of the boundary is visible.
+    A circular field of view leaves a black border that reaches the frame's corners. So: pixels darker than
+    :data:`FOV_DARK_FRACTION` of the bright region's median are dark; the border is the dark region
+    connected to the corners, and all four corners must be in it (a rectangular frame without a border has
+    none, and gets None, whatever dark content it shows). The circle is fitted to the border's inner edge
+    (frame-edge pixels left out), with the points more than 2 px inside or outside the fit dropped and the
+    fit repeated: dark content touching the border bulges it inward, never outward. The result must
+    explain most of the edge (:data:`MIN_CIRCLE_INLIERS`) over a wide arc, or it is None.
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     gray = cv2.GaussianBlur(gray, (5, 5), 1.0)
     bright = gray[gray >= np.percentile(gray, 50)]
     if bright.size == 0 or float(np.median(bright)) <= 0:
         return None
-    inside = (gray > FOV_DARK_FRACTION * float(np.median(bright))).astype(np.uint8)
-    contours, _ = cv2.findContours(inside, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    pts = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(float)
+    dark = (gray <= FOV_DARK_FRACTION * float(np.median(bright))).astype(np.uint8)
     h, w = gray.shape
-    margin = 2
-    on_frame = (
-        (pts[:, 0] < margin)
-        | (pts[:, 1] < margin)
-        | (pts[:, 0] > w - 1 - margin)
-        | (pts[:, 1] > h - 1 - margin)
-    )
-    pts = pts[~on_frame]
+    corners = ((0, 0), (0, w - 1), (h - 1, 0), (h - 1, w - 1))
+    if not all(dark[r, c] for r, c in corners):
+        return None
+    _, labels = cv2.connectedComponents(dark, connectivity=8)
+    border = np.isin(labels, [labels[r, c] for r, c in corners])
+    edge = border & ~(cv2.erode(border.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+    edge[:2, :] = edge[-2:, :] = False
+    edge[:, :2] = edge[:, -2:] = False
+    vs, us = np.nonzero(edge)
+    pts = np.column_stack([us, vs]).astype(float)
     if len(pts) < MIN_CIRCLE_POINTS:
         return None
-    cx, cy, r = fit_circle(pts)
-    resid = np.abs(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r)
-    keep = resid < 2.0
-    if keep.sum() >= MIN_CIRCLE_POINTS:
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(4):
+        if keep.sum() < MIN_CIRCLE_POINTS:
+            return None
         cx, cy, r = fit_circle(pts[keep])
-    # The contour runs along the last bright pixel: the dark/bright edge is half a pixel further out.
-    return cx, cy, r + 0.5
+        keep = np.abs(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r) < 2.0
+    angles = np.arctan2(pts[keep, 1] - cy, pts[keep, 0] - cx)
+    covered = np.unique(np.floor((angles + np.pi) / (2 * np.pi) * 36).astype(int)).size / 36
+    if keep.mean() < MIN_CIRCLE_INLIERS or covered < MIN_CIRCLE_ARC or not r > 0:
+        return None
+    # The edge runs along the border's innermost dark pixel, which the 5 px blur puts about a pixel outside
+    # the rim (measured on masked photographs: 0.6-0.8 px with half a pixel taken off).
+    return cx, cy, r - 1.0
 
 
 def intrinsics_from_fov_image(image: np.ndarray, fov_diagonal_rad: float) -> Intrinsics:

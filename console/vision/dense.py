@@ -37,8 +37,12 @@ TEXTURE_REFERENCE_WIDTH_PX = 640
 #: sensor clipped, so whatever texture was there is gone, even at a patch's rim.
 SATURATED_DN = 248
 #: ... and so are pixels this close to glare: a highlight moves with the scope's light, so its rim is no
-#: surface feature, and the band-pass above still sees a clipped rim ~6 px away.
-GLARE_MARGIN_PX = 6
+#: surface feature. 4 px is the least that keeps 95 % of a synthetic highlight's rim refused; on the real
+#: Middlebury Motorcycle pair the whole mask (texture and glare) then drops 6.6 % of the matcher's
+#: validated pixels, at 0.42 px end-point error against 0.98 px on those it keeps (6 px dropped 7.8 %): the
+#: mask costs real pairs a little accurate density for the guarantee that no depth is a guess.
+#: Reconstructions report the density with and without it (``density_before_texture_mask``).
+GLARE_MARGIN_PX = 4
 #: When more than this fraction of the matches sit at the limits of the disparity search, the winners are
 #: piling up against a wall: the scene lies (partly) outside the depth range (measured: 0.2 % at the edges
 #: with a right range, 25-40 % with a wrong one).
@@ -335,8 +339,10 @@ def dense_depth(
     depth = disparity_to_depth(disp, rect, intrinsics, depth_range_m)
     if textured is None:
         textured = texture_mask(g1) & intrinsics.fov_mask()
+    unmasked = float(np.isfinite(depth)[intrinsics.fov_mask()].mean())
     depth[~textured] = np.nan
     stats = {
+        "density_before_texture_mask": unmasked,
         "baseline": rect.baseline_m,
         "disparity_range_px": [d_min, d_min + n_disp],
         "textured_fraction": float(textured.mean()),

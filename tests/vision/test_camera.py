@@ -79,3 +79,39 @@ def test_scaled_intrinsics_keep_the_field_of_view():
     assert small.size == (214, 162)
     assert small.fx_px == pytest.approx(intr.fx_px / 3)
     assert (small.cx_px, small.cy_px) == pytest.approx((106.5, 80.5))
+
+
+REAL_FRAMES = ("astronaut", "coffee", "chelsea", "rocket")
+
+
+def _photo(name: str) -> np.ndarray:
+    skdata = pytest.importorskip("skimage.data")
+    return getattr(skdata, name)()[..., ::-1].copy()
+
+
+@pytest.mark.parametrize("name", REAL_FRAMES)
+def test_a_rectangular_real_frame_has_no_circle_and_keeps_its_centre(name):
+    """Photographs fill their frame: no black border, so no circle, whatever dark content they show; the
+    report's calibration then keeps the frame's centre (the issue: a real endoscope frame had its centre
+    moved by (-33, +23) px and 10-28 % of it masked)."""
+    img = _photo(name)
+    h, w = img.shape[:2]
+    assert estimate_fov_circle(img) is None
+    intr = intrinsics_from_fov_image(img, math.radians(68))
+    assert (intr.cx_px, intr.cy_px) == ((w - 1) / 2, (h - 1) / 2) and intr.fov_radius_px is None
+
+
+@pytest.mark.parametrize("name", REAL_FRAMES)
+def test_the_same_frames_behind_a_circular_field_of_view_give_its_circle_or_none(name):
+    """Masked by a black circle off the centre: the circle comes back within half a pixel, or, where dark
+    content touches the border so that no fit explains it, not at all; never a wrong one."""
+    img = _photo(name)
+    h, w = img.shape[:2]
+    cx, cy, r = w / 2 + 7.3, h / 2 - 4.1, 0.55 * min(w, h)
+    yy, xx = np.mgrid[0:h, 0:w]
+    img[(xx - cx) ** 2 + (yy - cy) ** 2 > r * r] = 0
+    found = estimate_fov_circle(img)
+    if name in ("chelsea", "rocket"):
+        assert found is not None
+    if found is not None:
+        assert np.allclose(found, (cx, cy, r), atol=0.5)

@@ -182,3 +182,28 @@ def test_texture_is_judged_at_the_same_angular_scale_on_finer_sensors(pair640):
     upsampled = texture_mask(fine)
     assert upsampled.shape == fine.shape
     assert upsampled.mean() == pytest.approx(coarse, abs=0.03)
+
+
+def test_the_texture_mask_on_a_real_pair_drops_little_and_says_how_much():
+    """Middlebury Motorcycle (real, rectified, textured): the texture and glare mask drops under 7 % of what
+    the matcher validated, and the reconstruction reports its density with and without the mask."""
+    skdata = pytest.importorskip("skimage.data")
+    left, right, gt = skdata.stereo_motorcycle()
+    gl, gr = to_gray(left[..., ::-1].copy()), to_gray(right[..., ::-1].copy())
+    disp = match_rectified(gl, gr, 0, 64)
+    valid = np.isfinite(disp) & np.isfinite(gt)
+    dropped = valid & ~texture_mask(gl)
+    assert dropped.sum() / valid.sum() < 0.07
+    err = np.abs(disp - gt)
+    assert err[dropped].mean() < err[valid & ~dropped].mean()  # what it drops was accurate: a cost, stated
+    from console.vision.stereo_calib import StereoCalibration
+
+    f, cx0, cy, doffs = 994.978, 311.193, 254.877, 31.086
+    rig = StereoCalibration.from_middlebury(
+        f"cam0=[{f} 0 {cx0}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx0 + doffs}; 0 {f} {cy}; 0 0 1]\n"
+        "baseline=193.001\nwidth=741\nheight=500\n"
+    )
+    rec = reconstruct(left[..., ::-1].copy(), right[..., ::-1].copy(), rig.intrinsics1, rig.motion,
+                      depth_range_m=(1.0, 6.0), intrinsics2=rig.intrinsics2)  # fmt: skip
+    before, after = rec.stats["density_before_texture_mask"], rec.density
+    assert 0 < before - after < 0.07 * before
