@@ -73,7 +73,8 @@ def protocol_class(base: type, send: Callable[[EStop], None], token: str) -> typ
 def for_app(app) -> type | None:
     """The protocol class for a console app (its loop and token in ``app.state``), or None for another
     app or without uvicorn's C parser (uvicorn then picks its own)."""
-    loop, token = getattr(app.state, "loop", None), getattr(app.state, "token", None)
+    state = getattr(app, "state", None)
+    loop, token = getattr(state, "loop", None), getattr(state, "token", None)
     if loop is None or not token:
         return None
     try:

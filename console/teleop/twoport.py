@@ -76,15 +76,23 @@ def h_params(
     devices: Devices | None = None,
 ) -> np.ndarray:
     """h-parameters ``(..., 2, 2)`` of the linear 1-DOF teleoperator (devices + controller + delays)."""
+    s = laplace(omega_rad_s)
+    return _h_of(controller, gains, omega_rad_s, devices)(np.exp(-s * delay_fwd_s), np.exp(-s * delay_bwd_s))
+
+
+def _h_of(controller: str, gains: dict | None, omega_rad_s, devices: Devices | None):
+    """The law's h-parameters over ``omega_rad_s`` as a function of the two delay factors ``(df, db)``."""
     ctrl = get_controller(controller)
-    if ctrl.linear_model is None:
+    model = ctrl.linear_model
+    if model is None:
         raise ValueError(f"{controller} has no linear two-port model (the passivity layer is nonlinear)")
     g = validate_gains(ctrl.name, gains)
     dev = devices or Devices()
     s = laplace(omega_rad_s)
     zm = dev.m_master_kg * s + dev.b_master_n_s_per_m
     zs = dev.m_slave_kg * s + dev.b_slave_n_s_per_m
-    return _stack(*ctrl.linear_model(g, s, zm, zs, np.exp(-s * delay_fwd_s), np.exp(-s * delay_bwd_s)))
+    one = np.ones_like(s)
+    return lambda df, db: _stack(*model(g, s, zm, zs, df * one, db * one))
 
 
 def loop_gain(h: np.ndarray, z_op, z_env, omega_rad_s=None, delay_s: float = 0.0) -> np.ndarray:
@@ -172,19 +180,10 @@ def characteristic(
     The factors are found from ``D`` at ``z = 0, 1, -1`` and checked at ``z = j``. Raises ``ValueError`` for
     a law whose loop is not of that form.
     """
-    ctrl = get_controller(controller)
-    model = ctrl.linear_model
-    if model is None:
-        raise ValueError(f"{controller} has no linear two-port model (the passivity layer is nonlinear)")
-    g = validate_gains(ctrl.name, gains)
-    dev = devices or Devices()
-    s = laplace(omega_rad_s)
-    zm = dev.m_master_kg * s + dev.b_master_n_s_per_m
-    zs = dev.m_slave_kg * s + dev.b_slave_n_s_per_m
-    one = np.ones_like(s)
+    h_of = _h_of(controller, gains, omega_rad_s, devices)
 
     def det(z: complex) -> np.ndarray:
-        h = _stack(*model(g, s, zm, zs, z * one, one))
+        h = h_of(z, 1.0)
         h11, h12, h21, h22 = h[..., 0, 0], h[..., 0, 1], h[..., 1, 0], h[..., 1, 1]
         return (h11 + z_op) * (1 + h22 * z_env) - h12 * h21 * z_env
 
