@@ -212,32 +212,55 @@ def rhp_root_count(f: np.ndarray, omega_rad_s, *, far: np.ndarray | None = None)
     """
     omega = np.asarray(omega_rad_s, dtype=float)
     f = np.asarray(f, dtype=complex)
-    if omega.ndim != 1 or omega.size < 4 or omega[0] <= 0 or np.any(np.diff(omega) <= 0):
-        raise ValueError("omega_rad_s must be an ascending grid of at least 4 positive frequencies")
-    if f.shape != omega.shape:
-        raise ValueError(f"f has shape {f.shape}, the grid {omega.shape}")
-    if not np.all(np.isfinite(f)) or np.any(f == 0):
-        raise ValueError("the characteristic function is zero or not finite on the grid (a root on the axis)")
     tail = f if far is None else np.asarray(far, dtype=complex)
+    _check_grid(omega, f)
     log_w = np.log(omega)
-    order_at_zero = -(np.log(abs(f[1])) - np.log(abs(f[0]))) / (log_w[1] - log_w[0])
-    order_at_inf = (np.log(abs(tail[-1])) - np.log(abs(tail[-2]))) / (log_w[-1] - log_w[-2])
+    orders = (
+        -(np.log(abs(f[1])) - np.log(abs(f[0]))) / (log_w[1] - log_w[0]),  # the pole order at 0
+        (np.log(abs(tail[-1])) - np.log(abs(tail[-2]))) / (log_w[-1] - log_w[-2]),  # the growth at infinity
+    )
+    for end, order in zip(("start", "end"), orders, strict=True):
+        if abs(order - round(order)) > 0.1:  # not yet a power of s there: dynamics beyond the grid
+            raise ValueError(
+                f"the grid's {end} does not reach the function's asymptote (slope {order:.2f}, not an "
+                "integer): widen omega_rad_s past the loop's dynamics"
+            )
     phase = np.unwrap(np.angle(f))
     end_phase = phase[-1]
     if far is not None:
-        rest = f[-1] / tail[-1]
-        if not abs(rest - 1.0) < 1.0:
-            raise ValueError("the delayed term does not die out at the grid's end (|b / a| >= 1): neutral")
-        end_phase -= np.angle(rest)  # the big arc takes f back to far
+        end_phase -= _delayed_turn(f, tail)  # the big arc takes f back to far
     # Clockwise around the right half-plane: 2 x the positive half axis (conjugate symmetry) plus the small
     # and the big arc, which an exact pole of order m at 0 and growth s^n turn by (n + m) pi together.
-    count = (round(order_at_zero) + round(order_at_inf)) / 2 - (end_phase - phase[0]) / np.pi
+    count = (round(orders[0]) + round(orders[1])) / 2 - (end_phase - phase[0]) / np.pi
     if abs(count - round(count)) > 0.2:
         raise ValueError(
             f"the root count came out {count:.2f}, not an integer: widen omega_rad_s (from lower and to "
             "higher frequency than the loop's dynamics) or make it finer"
         )
     return round(count)
+
+
+def _check_grid(omega: np.ndarray, f: np.ndarray) -> None:
+    if omega.ndim != 1 or omega.size < 4 or omega[0] <= 0 or np.any(np.diff(omega) <= 0):
+        raise ValueError("omega_rad_s must be an ascending grid of at least 4 positive frequencies")
+    if f.shape != omega.shape:
+        raise ValueError(f"f has shape {f.shape}, the grid {omega.shape}")
+    if not np.all(np.isfinite(f)) or np.any(f == 0):
+        raise ValueError("the characteristic function is zero or not finite on the grid (a root on the axis)")
+
+
+def _delayed_turn(f: np.ndarray, far: np.ndarray) -> float:
+    """The phase of ``f / far`` at the grid's end, which the big arc undoes; checks first that the grid
+    follows the delayed term ``f - far`` (it turns by ``omega T``) and that it dies out at the end."""
+    delayed = f - far
+    felt = np.abs(delayed) > 1e-3 * np.abs(far)
+    turn = np.abs(np.angle(delayed[1:] / np.where(delayed[:-1] == 0, 1.0, delayed[:-1])))
+    if np.any(turn[felt[1:] & felt[:-1]] > np.pi / 4):
+        raise ValueError("the frequency grid is too coarse for the delayed term (it turns over pi/4 a step)")
+    rest = f[-1] / far[-1]
+    if not abs(rest - 1.0) < 1.0:
+        raise ValueError("the delayed term does not die out at the grid's end (|b / a| >= 1): neutral")
+    return float(np.angle(rest))
 
 
 def _neutral(a: np.ndarray, b: np.ndarray) -> bool:

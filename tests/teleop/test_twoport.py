@@ -152,6 +152,27 @@ def test_root_count_finds_known_roots_through_a_pole_at_the_origin_and_growth():
         tp.max_stable_delay_s("kff", None, hand, tp.impedance(W, k_n_per_m=500.0), W, [0.0, 2.0])
 
 
+def test_root_count_refuses_a_grid_that_misses_the_dynamics_or_the_delay():
+    """Roots beyond the grid's ends, a delayed term the grid cannot follow: an error, never a wrong count.
+    ``s + 1 + 2 e^{-sT}`` gains its first two right-half-plane roots at T = 2 pi / (3 sqrt 3) = 1.209 s."""
+    s = 1j * WIDE
+    for f in (s - 0.005, s - 2e4):  # a root below the grid's start, one above its end
+        with pytest.raises(ValueError, match="asymptote"):
+            tp.rhp_root_count(f, WIDE)
+    fine = np.geomspace(0.01, 1e4, 400000)
+    sf = 1j * fine
+    counts = [tp.rhp_root_count(sf + 1 + 2 * np.exp(-t * sf), fine, far=sf + 1) for t in (1.0, 1.3)]
+    assert counts == [0, 2]
+    coarse = np.linspace(0.01, 1e4, 200000)
+    sc = 1j * coarse
+    with pytest.raises(ValueError, match="too coarse"):
+        tp.rhp_root_count(sc + 1 + 2 * np.exp(-20 * sc), coarse, far=sc + 1)
+    short = np.geomspace(0.01, 50, 20000)  # P+d force feedback's dynamics reach past 50 rad/s
+    with pytest.raises(ValueError, match="asymptote"):
+        tp.loop_delay_margin_s("peff", None, tp.impedance(short, 0.5, 8.0, 300.0),
+                               tp.impedance(short, k_n_per_m=500.0), short)  # fmt: skip
+
+
 def test_kff_with_no_operator_impedance_is_unstable_at_zero_delay():
     """The free master on a 2 kN/m tissue: the characteristic polynomial of the undelayed loop,
     ``(m_m s^2 + b_m s)(m_s s^2 + (b_s + kd) s + kp + k) + kf k (kd s + kp)``, has two roots in the right
@@ -227,4 +248,15 @@ def test_delay_margin_agrees_three_ways(name, k):
         l0 = -tp.loop_gain(tp.h_params(name, None, WIDE), HAND, z_env)
         assert tp.delay_margin_s(l0, WIDE) == pytest.approx(margin, rel=1e-6)
     below, above = _simulated_growth(name, k, [margin - 1e-3, margin + 1e-3])
+    assert below < 0 < above
+
+
+@pytest.mark.parametrize(
+    ("name", "stable_ms", "growing_ms"),
+    [("kff", 15, 17), ("kff_rsc", 34, 36), ("peff", 77, 80)],
+)
+def test_at_the_consoles_1_khz_the_margins_are_what_the_readme_says(name, stable_ms, growing_ms):
+    """500 N/m, the hand on the master: sampling at 1 kHz costs KFF and KFF+RSC under one sample of their
+    continuous margins (16.56 and 35.40 ms) and P+d force feedback about 4 ms (82.79 ms continuous)."""
+    below, above = _simulated_growth(name, 500.0, [stable_ms * 1e-3, growing_ms * 1e-3], dt_s=1e-3)
     assert below < 0 < above
