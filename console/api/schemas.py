@@ -203,19 +203,25 @@ class SafetyEventPublic(Outgoing):
 
 
 class RenderingPublic(Outgoing):
-    """Whether the master renders the tissue passively at the loop's rate (Colgate: b > K T / 2)."""
+    """Whether the master renders the tissue passively at the loop's rate (Colgate with the loop's latency
+    d: b > K T (1/2 + d))."""
 
     felt_stiffness_n_per_m: float = Field(
         description="Stiffness felt at the handle: the law's low-frequency transmitted stiffness on this "
         "tissue times the motion scale squared (0 without force feedback)."
     )
     sample_time_s: float
+    latency_samples: int = Field(
+        description="Samples from a master position to the force it comes back as (2 plus the delays)."
+    )
     handle_damping_n_s_per_m: float | None = Field(
         description="The master's own least damping at the handle in its current pose (None: linked device)."
     )
-    max_passive_stiffness_n_per_m: float | None = Field(description="2 b / T: the stiffest passive wall.")
+    max_passive_stiffness_n_per_m: float | None = Field(
+        description="2 b / ((1 + 2 d) T): the stiffest passive wall."
+    )
     passive: bool | None = Field(
-        description="felt stiffness below 2 b / T; false: the sampled wall adds energy, and only the hand's "
+        description="felt stiffness below that; false: the sampled wall adds energy, and only the hand's "
         "damping keeps it stable."
     )
 

@@ -13,8 +13,10 @@ way a 1 kHz controller drives its amplifiers): the hand's spring and damper belo
 continuous dynamics, the tissue's to the slave's while in contact (the contact state is taken at the start of
 the sample). Between crossings of the tissue surface the flow is exact and adds no numerical energy. A
 crossing inside a sample is seen at the next sample's start, so each one at speed ``v`` adds or removes at
-most ``K (v T)^2 / 2``: a fraction ``K T^2 / m_s`` of the slave's kinetic energy there (1 % at 1e4 N/m with
-1 kg at 1 kHz, up to 100 % at 1e6 N/m, where a contact lasts about three samples; the tests check it).
+most the spring's ``K (v T)^2 / 2`` and the damper's ``b_e v^2 T``: a fraction ``(K T^2 + 2 b_e T) / m_s``
+of the slave's kinetic energy there (1 % at 1e4 N/m with 1 kg at 1 kHz and no damping; at 1e6 N/m, where a
+contact lasts about three samples, the bound is 100 % and a bounce loses up to 70 %; a test checks the exit
+crossing).
 Instability seen on tissue well below ``m_s / T^2`` belongs to the controller, the delay and the sampling.
 Whether the master can render the stiffness it feels passively at the sample rate (Colgate, ``b > K T / 2``)
 is reported by the sweeps (:func:`console.sim.sweep.passive_rendering`) and the live state (``rendering``).

@@ -80,8 +80,9 @@ class FaultJson(TypedDict):
 class RenderingJson(TypedDict):
     felt_stiffness_n_per_m: float  # at the handle: the law's low-frequency stiffness x scale^2
     sample_time_s: float
+    latency_samples: int  # from a master position to its force: the loop's 2 plus both channels' delays
     handle_damping_n_s_per_m: float | None  # the master's least damping at the handle (None: linked device)
-    max_passive_stiffness_n_per_m: float | None  # Colgate: 2 b / T
+    max_passive_stiffness_n_per_m: float | None  # Colgate with latency d: 2 b / ((1 + 2 d) T)
     passive: bool | None  # felt stiffness below it
 
 

@@ -31,6 +31,9 @@ WINDOW_S = 0.5
 SETTLED_M_S = 1e-7
 #: A decay slower than this (1/s: the amplitude halving in ~14 s) is not told from a sustained oscillation.
 MIN_DECAY_PER_S = 0.05
+#: Samples from a master position to its force beyond the two channels' delays (the slave's step, then the
+#: master reads the reply a tick later; the world's console.sim.world_snapshot.LOOP_LATENCY_SAMPLES).
+LATENCY_SAMPLES = 2
 #: After the hold and the delay's round trip, this long is left to the transient of the push's end (s).
 SETTLE_GAP_S = 0.25
 
@@ -49,7 +52,7 @@ class SweepResult:
     growth_rate_per_s: np.ndarray  # (C, D, K) lambda of the motion's envelope after the hold; NaN: too short
     duration_s: float
     seconds: float
-    #: (C, K) Colgate's condition for the master device rendering the felt stiffness at the sample rate
+    #: (C, D, K) Colgate's condition, with the loop's latency, for the master rendering the felt stiffness
     passive_rendering: np.ndarray | None = None
 
     def rows(self) -> list[dict]:
@@ -67,7 +70,7 @@ class SweepResult:
                         "stable": bool(self.stable[ci, di, ki]),
                         "growth_rate_per_s": _finite_or_none(self.growth_rate_per_s[ci, di, ki]),
                         "passive_rendering": None if self.passive_rendering is None
-                        else bool(self.passive_rendering[ci, ki]),
+                        else bool(self.passive_rendering[ci, di, ki]),
                     })  # fmt: skip
         return out
 
@@ -131,19 +134,24 @@ def run_sweep(
     return SweepResult(
         tuple(controllers), delays, ks, out["peak"], out["final"], out["swing"], out["rms"], out["energy"],
         stable, growth, duration_s, time.perf_counter() - t0,
-        passive_rendering=passive_rendering(controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s),
+        passive_rendering=passive_rendering(
+            controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s, 2 * D[:, 0] + LATENCY_SAMPLES
+        ),
     )  # fmt: skip
 
 
-def passive_rendering(controllers, stiffness_n_per_m, gains, b_master_n_s_per_m, dt_s) -> np.ndarray:
-    """``(C, K)``: whether the master (damping ``b``) renders each law's felt stiffness on each tissue
-    passively at the sample time (Colgate, ``b > K_felt T / 2``; :func:`console.teleop.twoport.
-    felt_stiffness_n_per_m`). Where it does not, what the sweep sees is the sampled wall, not the law."""
+def passive_rendering(controllers, stiffness_n_per_m, gains, b_master_n_s_per_m, dt_s, latency_samples):
+    """``(C, D, K)``: whether the master (damping ``b``) renders each law's felt stiffness on each tissue
+    passively at the sample time with each latency ``d`` (samples from a master position to its force, per
+    delay): Colgate with latency, ``b > K_felt T (1/2 + d)`` (:func:`console.teleop.virtual_wall.
+    colgate_kmax`, :func:`console.teleop.twoport.felt_stiffness_n_per_m`). Where it does not, what the
+    sweep sees is the sampled wall as much as the law."""
     felt = np.array([
         [twoport.felt_stiffness_n_per_m(c, (gains or {}).get(c), float(k)) for k in stiffness_n_per_m]
         for c in controllers
     ])  # fmt: skip
-    return np.asarray(virtual_wall.colgate_passive(b_master_n_s_per_m, felt, 0.0, dt_s))
+    k_max = virtual_wall.colgate_kmax(b_master_n_s_per_m, 0.0, dt_s, np.asarray(latency_samples))
+    return felt[:, None, :] < np.asarray(k_max)[None, :, None]
 
 
 def growth_rate(v: np.ndarray, dt_s: float, t_from_s) -> tuple[np.ndarray, np.ndarray]:

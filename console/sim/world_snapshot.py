@@ -8,6 +8,7 @@ import numpy as np
 from console.kinematics.master import ACTUATED_JOINTS
 from console.plant import tissue as tissue_mod
 from console.sim.samples import MODE_CODES, quat_wxyz
+from console.teleop import channel as chan
 from console.teleop import twoport, virtual_wall
 
 #: The master joints that carry the force feedback (the actuated ones that move the handle's position).
@@ -39,25 +40,37 @@ def tissue_json(w) -> dict:
     return out
 
 
+#: Samples between a master position and the force it comes back as, beyond the channels' delays: the slave
+#: acts on it in the same tick, its tissue force is measured after its step, and the master reads that
+#: message one tick later.
+LOOP_LATENCY_SAMPLES = 2
+
+
 def rendering_json(w) -> dict:
-    """Whether the master can render the tissue passively at the loop's rate: Colgate's condition
-    ``b > K T / 2`` with ``K`` the stiffness felt at the handle (the two-port's low-frequency value times the
-    motion scale squared, as force feedback is scaled with the motion), ``b`` the master's own damping at the
-    handle in its current pose and ``T`` the sample time. A stiffer tissue may still feel stable to a
-    damping hand, but the sampled wall is then not passive. ``passive`` is None for a device whose damping
-    the console does not know (a linked master)."""
+    """Whether the master can render the tissue passively at the loop's rate: Colgate's condition with the
+    loop's latency, ``b > K T (1/2 + d)``, with ``K`` the stiffness felt at the handle (the two-port's
+    low-frequency value times the motion scale squared, as force feedback is scaled with the motion), ``b``
+    the master's own damping at the handle in its current pose (through the joints that carry the force:
+    the unactuated wrist joints move the handle point too, with far less damping), ``T`` the sample time and
+    ``d`` the samples from a master position to its force (:data:`LOOP_LATENCY_SAMPLES` plus both channels'
+    delays). A stiffer tissue may still feel stable to a damping hand, but the sampled wall is then not
+    passive. ``passive`` is None for a device whose damping the console does not know (a linked master)."""
     c = w.config
     k_tissue = c.tissue.stiffness_n_per_m
     felt = c.scale**2 * twoport.felt_stiffness_n_per_m(w._controller_name(), c.gains, k_tissue)
     damping = getattr(getattr(w.master, "params", None), "damping_si", None)
-    out: dict = {"felt_stiffness_n_per_m": felt, "sample_time_s": w.params.dt_s}
+    dt = w.params.dt_s
+    delay = LOOP_LATENCY_SAMPLES + sum(
+        int(chan.delay_samples_from_ms(ms, dt)) for ms in (c.delay_forward_ms, c.delay_backward_ms)
+    )
+    out: dict = {"felt_stiffness_n_per_m": felt, "sample_time_s": dt, "latency_samples": delay}
     if damping is None:
         unknown = {"handle_damping_n_s_per_m": None, "max_passive_stiffness_n_per_m": None, "passive": None}
         return {**out, **unknown}
     j = np.asarray(w.master.J_b)[:3, _FEEDBACK_JOINTS]
     b = virtual_wall.handle_damping_n_s_per_m(j, np.asarray(damping)[_FEEDBACK_JOINTS])
-    k_max = float(virtual_wall.colgate_kmax(b, 0.0, w.params.dt_s))
-    passive = bool(virtual_wall.colgate_passive(b, felt, 0.0, w.params.dt_s))
+    k_max = float(virtual_wall.colgate_kmax(b, 0.0, dt, delay))
+    passive = bool(felt < k_max)
     return {**out, "handle_damping_n_s_per_m": b, "max_passive_stiffness_n_per_m": k_max, "passive": passive}
 
 

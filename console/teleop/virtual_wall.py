@@ -10,7 +10,8 @@ convention: the wall pushes back, ``F(k) = -(K x(k-d) + B (x(k-d) - x(k-d-1)) / 
   ~4000 N/m) and with ``d`` samples of extra delay ``K_max ~ 2 b / ((1 + 2d) T)`` (~667, 400, 182 N/m for
   d = 1, 2, 5). :func:`sampled_wall_kmax` computes it exactly from the closed-loop eigenvalues.
 References: Colgate & Schenkel 1997, J. Robotic Systems 14(1); Gillespie & Cutkosky 1996; Hannaford & Ryu
-2002 (the same bound seen from the energy side).
+2002 (the same bound seen from the energy side); Hulin, Preusche & Hirzinger 2006, IROS (physical damping
+and delay).
 """
 
 from __future__ import annotations
@@ -18,14 +19,19 @@ from __future__ import annotations
 import numpy as np
 
 
-def colgate_passive(b_n_s_per_m, k_n_per_m, b_wall_n_s_per_m, dt_s) -> np.ndarray:
-    """Colgate's condition ``b > K T / 2 + |B|``."""
-    return np.asarray(b_n_s_per_m) > np.asarray(k_n_per_m) * dt_s / 2 + np.abs(b_wall_n_s_per_m)
+def colgate_passive(b_n_s_per_m, k_n_per_m, b_wall_n_s_per_m, dt_s, delay_samples=0) -> np.ndarray:
+    """Colgate's condition ``b > K T / 2 + |B|``; with the force ``d`` samples behind the position it acts
+    on, ``b > K T (1/2 + d) + |B|`` (the bound of :func:`colgate_kmax`)."""
+    return np.asarray(k_n_per_m) < colgate_kmax(b_n_s_per_m, b_wall_n_s_per_m, dt_s, delay_samples)
 
 
-def colgate_kmax(b_n_s_per_m, b_wall_n_s_per_m, dt_s) -> np.ndarray:
-    """Largest passive wall stiffness ``2 (b - |B|) / T`` (N/m)."""
-    return 2 * (np.asarray(b_n_s_per_m) - np.abs(b_wall_n_s_per_m)) / dt_s
+def colgate_kmax(b_n_s_per_m, b_wall_n_s_per_m, dt_s, delay_samples=0) -> np.ndarray:
+    """Largest passive wall stiffness ``2 (b - |B|) / ((1 + 2 d) T)`` (N/m): Colgate's ``2 (b - |B|) / T``
+    for a force computed from the current sample, shrunk by ``d`` samples of latency between the position
+    and the force (Hulin, Preusche & Hirzinger 2006; :func:`sampled_wall_kmax` gives the exact stability
+    limit: with a 1 kg mass, b = 2 N s/m and d = 2 at 1 kHz, 801 N/m against this 800)."""
+    d = np.asarray(delay_samples, dtype=float)
+    return 2 * (np.asarray(b_n_s_per_m) - np.abs(b_wall_n_s_per_m)) / ((1 + 2 * d) * dt_s)
 
 
 def handle_damping_n_s_per_m(jacobian_linear, joint_damping_si) -> float:

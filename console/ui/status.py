@@ -47,7 +47,9 @@ def _rendering(rendering: dict | None) -> list[str]:
     if not rendering or rendering.get("passive") is not False:
         return []
     felt, k_max = rendering["felt_stiffness_n_per_m"], rendering["max_passive_stiffness_n_per_m"]
-    return [f"| rendering | **not passive**: {felt:.0f} N/m felt > {k_max:.0f} N/m (2 b / T) |"]
+    d = rendering.get("latency_samples", 0)
+    why = f"2 b / ((1 + 2 d) T), d = {d}"
+    return [f"| rendering | **not passive**: {felt:.0f} N/m felt > {k_max:.0f} N/m ({why}) |"]
 
 
 def status_markdown(snap: dict) -> str:

@@ -139,6 +139,7 @@ class FakeWorld:
             "rendering": {
                 "felt_stiffness_n_per_m": 50.0,
                 "sample_time_s": 1e-3,
+                "latency_samples": 2,
                 "handle_damping_n_s_per_m": 0.4,
                 "max_passive_stiffness_n_per_m": 800.0,
                 "passive": True,

@@ -187,6 +187,6 @@ def test_a_stiff_wall_changes_the_bounce_energy_by_at_most_k_t2_over_m_per_cross
         assert np.all(r.x_s[-1, :, 0] < -1e-3), "left the tissue"
         spring_j = 0.5 * k * 1e-3**2
         rel = (0.5 * 1.0 * r.v_s[-1, :, 0] ** 2 - spring_j) / spring_j
-        assert np.all(np.abs(rel) <= k * 1e-3**2 / 1.0)
+        assert np.all(np.abs(rel) <= k * 1e-3**2 / 1.0)  # binding at 1e4 N/m (1.3 % against 1-1.5 %)
         errors[k0] = np.abs(rel).max()
-    assert errors[1e4] < 0.015 < 0.5 < errors[1e6]
+    assert errors[1e4] < 0.015 and errors[1e6] > 0.5  # small where K T^2 / m is, large where it is not

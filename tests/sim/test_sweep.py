@@ -90,10 +90,11 @@ def test_wave_variables_at_long_delays_are_stable_though_not_yet_settled_in_8_s(
 
 
 def test_rows_say_where_the_master_cannot_render_the_felt_stiffness_passively():
-    """Colgate with the 1-DOF master's 2 N s/m at 1 kHz: 4000 N/m felt at most. KFF's felt stiffness is capped
-    by its PD coupling (1667 N/m on 1e4 N/m), the practical four-channel coupling passes the tissue through
-    (1e4 N/m felt): only that one is flagged."""
-    r = run_sweep(["kff", "four_channel_practical"], [0], [500, 10000], duration_s=0.5)
-    assert r.passive_rendering.tolist() == [[True, True], [True, False]]
-    rows = {(row["controller"], row["stiffness_n_per_m"]): row["passive_rendering"] for row in r.rows()}
-    assert rows[("four_channel_practical", 10000.0)] is False and rows[("kff", 10000.0)] is True
+    """Colgate with latency, the 1-DOF master's 2 N s/m at 1 kHz and the loop's 2 samples: 800 N/m felt at
+    most without delay (the exact stability limit of that sampled wall is 801 N/m), 4000 / 45 = 89 N/m with
+    10 ms each way. KFF feels 400 N/m on 500 N/m tissue (its PD in series), 1667 N/m on 1e4 N/m."""
+    r = run_sweep(["kff", "four_channel_practical"], [0, 10], [500, 10000], duration_s=0.5)
+    assert r.passive_rendering.tolist() == [[[True, False], [False, False]], [[True, False], [False, False]]]
+    rows = {(row["controller"], row["delay_ms"], row["stiffness_n_per_m"]): row["passive_rendering"]
+            for row in r.rows()}  # fmt: skip
+    assert rows[("kff", 0.0, 500.0)] is True and rows[("kff", 0.0, 10000.0)] is False

@@ -256,10 +256,11 @@ def test_a_tissue_stiffer_than_the_bounds_range_is_flagged_in_state_events_and_g
 
 
 def test_a_tissue_the_master_cannot_render_passively_is_flagged_in_state_and_gui():
-    """Colgate's condition b > K T / 2 at the handle: the master's least damping there (~0.37 N s/m with the
-    default joints) allows 747 N/m felt at 1 kHz. At the default scale (1/3) KFF's felt stiffness stays far
-    below it on any tissue; at scale 1 a 1e4 N/m tissue is felt at 1667 N/m (KFF's PD in series): not
-    passive."""
+    """Colgate's condition with the loop's latency, b > K T (1/2 + d), at the handle: the master's least
+    damping there (~0.37 N s/m through the joints that carry the force) and the loop's 2 samples from a
+    position to its force allow 149 N/m felt at 1 kHz (747 N/m without latency), less with delay. The
+    default (KFF+RSC at scale 1/3 on 500 N/m) is felt at 32 N/m; KFF at scale 1 on a 1e4 N/m tissue at
+    1667 N/m (its PD in series): not passive."""
     from console.teleop import twoport, virtual_wall
     from console.ui.status import status_markdown
 
@@ -268,7 +269,13 @@ def test_a_tissue_the_master_cannot_render_passively_is_flagged_in_state_and_gui
     assert r["passive"] is True and r["sample_time_s"] == w.params.dt_s
     b = r["handle_damping_n_s_per_m"]
     assert 0.3 < b < 0.5
-    assert r["max_passive_stiffness_n_per_m"] == pytest.approx(2 * b / w.params.dt_s)
+    assert r["latency_samples"] == 2
+    assert r["max_passive_stiffness_n_per_m"] == pytest.approx(2 * b / (5 * w.params.dt_s))
+    w.handle(cmd.PatchConfig({"delay_ms": {"forward": 10, "backward": 10}}))
+    delayed = w.snapshot()["rendering"]
+    assert delayed["latency_samples"] == 22
+    assert delayed["max_passive_stiffness_n_per_m"] == pytest.approx(2 * b / (45 * w.params.dt_s))
+    w.handle(cmd.PatchConfig({"delay_ms": {"forward": 0, "backward": 0}}))
     assert virtual_wall.handle_damping_n_s_per_m(np.eye(3), [0.2, 0.5, 3.0]) == pytest.approx(0.2)
     stiff = {"controller": "kff", "gains": {}, "scale": 1.0, "tissue": {"stiffness_n_per_m": 1e4}}
     w.handle(cmd.PatchConfig(stiff))
