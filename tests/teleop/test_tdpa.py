@@ -108,34 +108,35 @@ def test_the_damping_cap_range_stops_where_the_explicit_damping_would_diverge():
     assert np.all(np.isfinite(r.f_e)) and np.all(np.isfinite(r.x_s))
 
 
-def _books(r, n: int, d_fwd: int, d_bwd: int):
-    """The two sides' passivity books from the records: each port's energy in and out (the force held over a
-    sample times the displacement it produced), and ``W_s = E_m_in(k - T_f) - E_s_out(k)``,
-    ``W_m = E_s_in(k - T_b) - E_m_out(k)`` at the end."""
+def _slave_book(r, n: int, d_fwd: int) -> np.ndarray:
+    """``W_s(k) = E_m_in(k - T_f) - E_s_out(k)`` from the records: each port's energy in and out (the force
+    held over a sample times the displacement it produced)."""
     fm, fs, xm, xs = (a.reshape(n) for a in (r.f_m, r.f_s, r.x_m, r.x_s))
     de_m, de_s = fm[:-1] * np.diff(xm), -fs[:-1] * np.diff(xs)
-    m_in, m_out = np.cumsum(np.maximum(de_m, 0)), np.cumsum(np.maximum(-de_m, 0))
-    s_in, s_out = np.cumsum(np.maximum(de_s, 0)), np.cumsum(np.maximum(-de_s, 0))
-    return (m_in - m_out + s_in - s_out)[-1], m_in[-1 - d_fwd] - s_out[-1], s_in[-1 - d_bwd] - m_out[-1]
+    m_in, s_out = np.cumsum(np.maximum(de_m, 0)), np.cumsum(np.maximum(-de_s, 0))
+    return m_in[: len(m_in) - d_fwd] - s_out[d_fwd:]
 
 
-def test_the_network_energy_dips_where_the_slaves_passivity_controller_cannot_keep_up():
-    """KFF's master port takes energy in only against the felt force, so on the approach the slave's PD gives
-    the slave energy nobody put in; the slave's passivity controller brakes with at most alpha_max v^2 dt a
-    sample and the rest stays a deficit on the slave's side. The reported network energy is the same book as
-    the observers' (held force times the displacement it produced): the dip is that deficit, and it goes as
-    the approach speed (0.05 m/s: about -0.05 J, most of it W_s; 2 mm/s into the same tissue: none)."""
+def test_the_network_energy_dips_from_the_first_free_space_motion_and_not_on_a_slow_approach():
+    """KFF's master port takes energy in only against the felt force, so in free space the slave's side
+    is in deficit from the first samples of motion, long before contact, and the reported network energy
+    ends below zero after a fast approach; a larger damping cap does not shrink it. A slow approach into
+    the same tissue does not dip."""
     n, d = 6000, 10
     t = np.arange(n) * 1e-3
-    dips = {}
-    for speed, wall_m in ((0.05, 0.05), (0.002, 0.004)):  # in contact after 1 s and 2 s, 1 cm deep by 6 s
-        plant = OneDofPlant(k_env_n_per_m=2e3, x_wall_m=wall_m)
-        x_d = np.minimum(speed * t, wall_m + 0.02)
-        r = simulate("kff+tdpa", None, plant, n_steps=n, x_d=x_d, delay_fwd=d, delay_bwd=d)
-        net, w_s, w_m = _books(r, n, d, d)
-        assert r.energy_j.reshape(n)[-1] == pytest.approx(net, abs=1e-12)
-        dips[speed] = (net, w_s, w_m)
-    net, w_s, w_m = dips[0.05]
-    assert net < -0.02 and w_s < 0 and w_s < 4 * w_m
-    assert dips[0.002][0] > -2e-4  # no dip
+    plant = OneDofPlant(k_env_n_per_m=2e3, x_wall_m=0.05)
+    x_d = np.minimum(0.05 * t, 0.07)
+    ends = {}
+    for cap in (100.0, 500.0):
+        r = simulate("kff+tdpa", {"alpha_max_n_s_per_m": cap}, plant, n_steps=n, x_d=x_d, delay_fwd=d,
+                     delay_bwd=d)  # fmt: skip
+        w_s = _slave_book(r, n, d)
+        contact = int(np.argmax(r.f_e.reshape(n) > 0))
+        assert contact > 500 and np.all(w_s[100 : contact - d] < 0)  # in deficit before any contact
+        ends[cap] = r.energy_j.reshape(n)[-1]
+    assert ends[500.0] < ends[100.0] < -0.005
+    slow_plant = OneDofPlant(k_env_n_per_m=2e3, x_wall_m=0.004)
+    r = simulate("kff+tdpa", None, slow_plant, n_steps=n, x_d=np.minimum(0.002 * t, 0.024), delay_fwd=d,
+                 delay_bwd=d)  # fmt: skip
     assert np.max(r.f_e) > 1.0, "the slow approach presses the tissue too"
+    assert r.energy_j.reshape(n)[-1] > -2e-4

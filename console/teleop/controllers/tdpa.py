@@ -24,14 +24,17 @@ the slave outputs energy when ``F_s x_s' > 0``). A controller that gives the mas
 environment returns: passivity of such a law is bought with tracking.
 Where the energy is measured: each side's observer books what its own port did, the force held over the
 last sample times the displacement it produced, and keeps its output below what the other side reported
-putting in, one delay ago. The network energy a 1-DOF run reports (``energy_j``) is the same book summed
-over both ports. Why it can still dip below zero with the layer on: the passivity controller can only brake
-its own port, by at most ``alpha_max v^2 dt`` a sample (and not at all at rest). Under KFF the master port
-takes energy in only against the felt force, so on a fast approach the slave's PD gives the slave kinetic
-and damping energy that nobody put in; the slave's controller brakes at its cap and the rest stays a
-deficit, ``W_s < 0``, that no later motion pays back. On the 1-DOF approach task at 0.05 m/s (2e3-1e4 N/m,
-10-50 ms one way) the network ends 0.03-0.06 J below zero, 55-88 % of it on the slave's side and the rest
-the master's the same way; at 2 mm/s into the same tissue it does not dip (tests/teleop/test_tdpa.py).
+putting in, one delay ago. The network energy a 1-DOF run reports (``energy_j``) sums the same products
+(force held over a sample times the displacement it produced) over both ports. Why it can still dip below
+zero with the layer on: the controller sees an output one sample after it happened and can then only stop
+more of it, never take it back. Under KFF the master port takes energy in only against the felt force, so
+in free space it takes none, while the slave's PD spends energy moving the slave: the slave's book,
+``W_s = E_m_in(k - T_f) - E_s_out(k)``, is below zero from the first free-space sample on, and what each
+sample's braking comes too late for stays. A larger cap brakes harder but does not shrink the deficit (at
+2e3 N/m, 10 ms one way, 0.05 m/s: -0.013 J at alpha_max 100, -0.048 J at 500, -0.054 J at 1000; the cause
+of that trend is not pinned down). On the 1-DOF approach task at 0.05 m/s (2e3-1e4 N/m, 10-50 ms one way)
+the network ends 0.03-0.06 J below zero; a slow approach (2 mm/s) into the same tissue does not dip
+(tests/teleop/test_tdpa.py).
 References: Hannaford & Ryu 2002, IEEE T-RA 18(1); Ryu, Kwon & Hannaford 2004, IEEE T-RA 20(2); Artigas,
 Ryu & Preusche 2010, Presence 19(5).
 """
