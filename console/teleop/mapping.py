@@ -77,16 +77,24 @@ def engage(p_master, R_master, p_slave, R_slave) -> ClutchState:
 
 
 def slave_command(m: Mapping, st: ClutchState, p_master, R_master) -> tuple[np.ndarray, np.ndarray]:
-    """Slave position and orientation commanded by the handle pose (the held anchors while clutched)."""
+    """Slave position and orientation commanded by the handle pose (the held anchors while clutched): the
+    handle's displacement since the anchor, scaled and registered (``R_slave_master``), moves the anchored
+    slave position, and the handle's rotation since the anchor, expressed in the slave frame, turns the
+    anchored tool. One pose ``(3,)``, ``(3, 3)`` or a stack ``(..., 3)``, ``(..., 3, 3)``. The law is
+    :func:`affine_rows`, the loop's own (compiled), applied pose by pose."""
     if st.clutched:
         return st.p_slave_anchor, st.R_slave_anchor
-    r = m.R_slave_master
-    dp = np.asarray(p_master) - st.p_master_anchor
-    p = st.p_slave_anchor + m.motion_scale * np.einsum("...ij,...j->...i", r, dp)
-    # Handle rotation since the anchor, expressed in the slave frame, applied to the anchored tool.
-    dR_master = np.asarray(R_master) @ np.swapaxes(st.R_master_anchor, -1, -2)
-    dR_slave = r @ dR_master @ np.swapaxes(r, -1, -2)
-    return p, dR_slave @ st.R_slave_anchor
+    vectors = [np.asarray(a, dtype=float) for a in (p_master, st.p_master_anchor, st.p_slave_anchor)]
+    rotations = [np.asarray(a, dtype=float) for a in (R_master, st.R_master_anchor, st.R_slave_anchor)]
+    batch = np.broadcast_shapes(*(v.shape[:-1] for v in vectors), *(r.shape[:-2] for r in rotations))
+    p_m, p_ma, p_sa = (np.broadcast_to(v, (*batch, 3)) for v in vectors)
+    R_m, R_ma, R_sa = (np.broadcast_to(r, (*batch, 3, 3)) for r in rotations)
+    p_out, R_out = np.empty((*batch, 3)), np.empty((*batch, 3, 3))
+    for i in np.ndindex(*batch):
+        terms = affine_floats(affine_command(m, ClutchState(False, p_ma[i], R_ma[i], p_sa[i], R_sa[i])))
+        out = _affine_rows(terms, affine_pose(p_m[i], R_m[i]), 0, 12)
+        p_out[i], R_out[i] = out[:3], out[6:].reshape(3, 3)
+    return p_out, R_out
 
 
 class AffineCommand(NamedTuple):
@@ -166,6 +174,8 @@ def affine_rows(k, x, t: int, vel: int) -> np.ndarray:
         for j in range(3):
             out[6 + 3 * i + j] = m0 * k[22 + j] + m1 * k[25 + j] + m2 * k[28 + j]
     return out
+
+
 
 
 _affine_rows = kernel(affine_rows)

@@ -107,9 +107,17 @@ def test_affine_command_equals_slave_command(seed, scale, clutched):
     if clutched:
         state = mp.press(m, state, p_m, R_m)
     p_m, R_m = p_m + rng.normal(size=3), rot(seed + 4)
-    p_ref, R_ref = mp.slave_command(m, state, p_m, R_m)
-    p, R = mp.apply_affine(mp.affine_command(m, state), p_m, R_m)
+    p, R = mp.slave_command(m, state, p_m, R_m)
+    # The mapping by its definition: displacement and rotation since the anchors, in the slave frame.
+    r = m.R_slave_master
+    if clutched:
+        p_ref, R_ref = state.p_slave_anchor, state.R_slave_anchor
+    else:
+        p_ref = state.p_slave_anchor + scale * r @ (p_m - state.p_master_anchor)
+        R_ref = r @ R_m @ state.R_master_anchor.T @ r.T @ state.R_slave_anchor
     assert np.allclose(p, p_ref, atol=1e-12) and np.allclose(R, R_ref, atol=1e-12)
+    p2, R2 = mp.apply_affine(mp.affine_command(m, state), p_m, R_m)
+    assert np.array_equal(p2, p) and np.array_equal(R2, R)
 
 
 def test_the_compiled_affine_rows_give_the_bits_of_their_python_source():
