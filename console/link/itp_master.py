@@ -25,7 +25,7 @@ from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
 from console.link.itp_pose import IncrementReceiver
-from console.link.seq import itp_check
+from console.link.seq import itp_intake, itp_sequence
 from console.link.stats import LinkStats
 from console.plant.master import MasterState
 
@@ -120,16 +120,8 @@ class ItpMaster(MasterArm):
         got = False
         silent = not self.ok
         for data, src, t_rx in self.endpoint.drain(only_peer=False):
-            try:
-                u = itp.UStruct.unpack(data)
-            except ValueError:
-                st.bump("rejected_length")
-                continue
-            if not u.checksum_ok():
-                st.bump("rejected_checksum")
-                continue
-            if not u.finite():
-                st.bump("rejected_non_finite")
+            u = itp_intake(st, data, itp.UStruct, finite=True)
+            if u is None:
                 continue
             if src != self.peer:
                 if self.peer is not None and not silent:
@@ -139,13 +131,9 @@ class ItpMaster(MasterArm):
                     st.bump("peer_restarts")
                 self.peer, self.u_last, silent = src, 0, False
                 st.restart_receive()
-            verdict, self.u_last = itp_check(self.u_last, u.sequence)
-            if verdict not in ("accept", "gap"):
-                st.bump({"duplicate": "dropped_duplicate", "reset": "peer_restarts"}.get(verdict,
-                        "dropped_out_of_order"))  # fmt: skip
+            taken, self.u_last = itp_sequence(st, self.u_last, u.sequence)
+            if not taken:
                 continue
-            if verdict == "gap":
-                st.bump("gaps")
             st.on_receive(u.sequence, t_rx)
             self.surgeon_mode = u.surgeon_mode if not self._hold_requested else itp.SURGEON_DISENGAGED
             self.buttons = list(u.buttonstate)

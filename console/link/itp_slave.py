@@ -28,7 +28,7 @@ from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
 from console.link.itp_pose import IncrementSender
-from console.link.seq import itp_check
+from console.link.seq import itp_intake, itp_sequence
 from console.link.stats import RING, LinkStats
 
 
@@ -179,21 +179,12 @@ class ItpSlave(SlaveArm):
         st = self.stats
         newest = None
         for data, _src, t_rx in self.endpoint.drain():
-            try:
-                v = itp.VStruct.unpack(data)
-            except ValueError:
-                st.bump("rejected_length")
+            v = itp_intake(st, data, itp.VStruct)
+            if v is None:
                 continue
-            if not v.checksum_ok():
-                st.bump("rejected_checksum")
+            taken, self.v_last = itp_sequence(st, self.v_last, v.sequence)
+            if not taken:
                 continue
-            verdict, self.v_last = itp_check(self.v_last, v.sequence)
-            if verdict not in ("accept", "gap"):
-                st.bump({"duplicate": "dropped_duplicate", "reset": "peer_restarts"}.get(verdict,
-                        "dropped_out_of_order"))  # fmt: skip
-                continue
-            if verdict == "gap":
-                st.bump("gaps")
             st.on_receive(v.sequence, t_rx)
             st.on_reply(v.last_sequence, st.sent_time_ns(v.last_sequence), t_rx)
             newest = v

@@ -113,3 +113,34 @@ def itp_check(last: int, sequence: int) -> tuple[str, int]:
     if last > 1000 and sequence < last - 1000:
         return "reset", sequence
     return "out_of_order", last
+
+
+def itp_intake(stats, data: bytes, struct, *, finite: bool = False):
+    """One ITP datagram through the checks both ends make first, counting each refusal in ``stats``: its
+    length (``struct.unpack``), its checksum and (``finite``: the surgeon's packets carry poses) finite
+    values. The packet, or None."""
+    try:
+        packet = struct.unpack(data)
+    except ValueError:
+        stats.bump("rejected_length")
+        return None
+    if not packet.checksum_ok():
+        stats.bump("rejected_checksum")
+        return None
+    if finite and not packet.finite():
+        stats.bump("rejected_non_finite")
+        return None
+    return packet
+
+
+def itp_sequence(stats, last: int, sequence: int) -> tuple[bool, int]:
+    """Whether a checked ITP packet's ``sequence`` is taken after ``last`` (a gap is counted and taken; a
+    duplicate, a restart and an out-of-order packet are counted and dropped), and the new last."""
+    verdict, last = itp_check(last, sequence)
+    if verdict not in ("accept", "gap"):
+        stats.bump({"duplicate": "dropped_duplicate", "reset": "peer_restarts"}.get(verdict,
+                   "dropped_out_of_order"))  # fmt: skip
+        return False, last
+    if verdict == "gap":
+        stats.bump("gaps")
+    return True, last

@@ -176,8 +176,6 @@ def affine_rows(k, x, t: int, vel: int) -> np.ndarray:
     return out
 
 
-
-
 _affine_rows = kernel(affine_rows)
 
 
