@@ -16,7 +16,27 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from console.config import MASTER_REACH_M
 from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES, force_over_limit
-from console.sim.snapshot import MODES
+from console.sim.snapshot import (  # noqa: F401  (the snapshot's models, re-exported for the API)
+    MODES,
+    ConfigPublic,
+    DelayPublic,
+    FaultPublic,
+    ForcesPublic,
+    LinkPublic,
+    LoopPublic,
+    MasterPublic,
+    Outgoing,
+    PosePublic,
+    RenderingPublic,
+    SafetyConfigPublic,
+    SafetyEventPublic,
+    SafetyPublic,
+    SlavePublic,
+    Snapshot,
+    TissueConfigPublic,
+    Vec3,
+    Vec4,
+)
 
 #: Largest master target coordinate accepted, per axis (m): the master's reach, so a script that sends
 #: millimetres as metres is told at once (the loop also checks the distance from the base).
@@ -32,10 +52,6 @@ class Incoming(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
-class Outgoing(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
-
 def ranged(key: str, what: str) -> Any:
     lo, hi, unit = RANGES[key]
     return Field(None, ge=lo, le=hi, description=f"{what}, in [{lo:g}, {hi:g}] {unit}.")
@@ -45,9 +61,6 @@ def ranged(key: str, what: str) -> Any:
 Name = Annotated[str, Field(max_length=64)]
 #: A controller has a handful of gains (the OpenAPI document lists their names: console.api.app).
 Gains = Annotated[dict[Name, float], Field(max_length=32)]
-
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
 # -- config -------------------------------------------------------------------------------------------
@@ -113,38 +126,6 @@ class ConfigPatch(Incoming):
         return self.model_dump(exclude_none=True)
 
 
-class DelayPublic(Outgoing):
-    forward: int = Field(description="Master-to-slave delay (ms).")
-    backward: int = Field(description="Slave-to-master delay (ms).")
-
-
-class SafetyConfigPublic(Outgoing):
-    enabled: bool
-    f_min_n: float
-    f_max_n: float
-
-
-class TissueConfigPublic(Outgoing):
-    stiffness_n_per_m: float
-
-
-class ConfigPublic(Outgoing):
-    """The full live config, as the loop holds it."""
-
-    controller: str
-    gains: dict[str, float]
-    tdpa: bool
-    delay_ms: DelayPublic
-    delay_linked: bool
-    jitter_ms: float
-    loss: float
-    scale: float
-    safety: SafetyConfigPublic
-    tissue: TissueConfigPublic
-    running: bool
-    recording: bool
-
-
 # -- controllers ---------------------------------------------------------------------------------------
 class GainSpecPublic(Outgoing):
     name: str
@@ -167,126 +148,16 @@ class ControllersPublic(Outgoing):
     default: str = Field(DEFAULT_CONTROLLER, description="Controller the console starts with.")
 
 
-# -- state (mirrors console.sim.snapshot; tests check every field is covered) -------------------------
-class PosePublic(Outgoing):
-    position_m: Vec3
-    wxyz: Vec4
-
-
-class MasterPublic(Outgoing):
-    joints_rad: list[float] = Field(description="m0..m5 (m2 is prismatic, in metres).")
-    pose: PosePublic = Field(description="Handle pose in the master base frame (measured_cp).")
-    target: PosePublic = Field(description="Operator's intended handle pose.")
-    gripper: float = Field(description="0 closed .. 1 open.")
-
-
-class SlavePublic(Outgoing):
-    serial: list[float] = Field(description="theta_s1..theta_s6 (s4 in metres).")
-    actuators: list[float]
-    actuators_setpoint: list[float]
-    gripper_opening_m: float
-    pose: PosePublic = Field(description="Tool tip in the fulcrum frame (measured_cp).")
-    setpoint: PosePublic = Field(description="Commanded tool tip (setpoint_cp).")
-
-
-class ForcesPublic(Outgoing):
-    environment_n: Vec3 = Field(description="Contact force on the tool tip, fulcrum frame.")
-    feedback_n: Vec3 = Field(description="Force displayed to the operator, master base frame.")
-    commanded_n: Vec3 = Field(description="Slave controller output before the safety layer.")
-
-
-class SafetyEventPublic(Outgoing):
-    time_s: float
-    kind: str
-    message: str
-    values: dict[str, Any] = Field(default_factory=dict)
-
-
-class RenderingPublic(Outgoing):
-    """Whether the master renders the tissue passively at the loop's rate (Colgate with the loop's latency
-    d: b > K T (1/2 + d))."""
-
-    felt_stiffness_n_per_m: float = Field(
-        description="Stiffness felt at the handle: the law's low-frequency transmitted stiffness on this "
-        "tissue times the motion scale squared (0 without force feedback)."
-    )
-    sample_time_s: float
-    latency_samples: int = Field(
-        description="Samples from a master position to the force it comes back as (2 plus the delays)."
-    )
-    handle_damping_n_s_per_m: float | None = Field(
-        description="The master's own least damping at the handle in its current pose (None: linked device)."
-    )
-    max_passive_stiffness_n_per_m: float | None = Field(
-        description="2 b / ((1 + 2 d) T): the stiffest passive wall."
-    )
-    passive: bool | None = Field(
-        description="felt stiffness below that; false: the sampled wall adds energy, and only the hand's "
-        "damping keeps it stable."
-    )
-
-
-class SafetyPublic(Outgoing):
-    enabled: bool
-    f_min_n: float
-    f_max_n: float
-    active: bool = Field(description="The force-bounding law is overriding the teleoperation command.")
-    normal_velocity_m_s: float | None
-    normal_force_n: float | None
-    distance_m: float | None = Field(description="Tool tip to tissue along the normal (negative: inside).")
-    events: list[SafetyEventPublic] = Field(description="Most recent events, newest last.")
-    guaranteed: bool | None = Field(
-        None,
-        description="The bound is on and the tissue's stiffness is inside the range it is exact for "
-        "(k_range_n_per_m); false: a stiffer (or softer) tissue may see the bound overshot.",
-    )
-    k_range_n_per_m: list[float] | None = Field(None, description="The bound's robust stiffness range.")
-
-
-class LinkPublic(Outgoing):
-    status: Literal["ok", "lost"]
-    kind: str = Field(description='"sim", "udp" or "itp".')
-
-
-class LoopPublic(Outgoing):
-    rate_hz: float
-    step_p99_ms: float = Field(description="p99 of the tick-to-tick period over the last second.")
-    compute_p99_ms: float
-    overruns: int
-    ticks: int
-    scheduler: str = Field(
-        "normal", description='How the loop process is scheduled: "fifo" (real-time), "nice" or "normal".'
-    )
-    cpu: int | None = Field(None, description="The CPU the loop process is pinned to (null: not pinned).")
-    real_time_factor: float | None = Field(
-        None, description="Simulated seconds per second of the clock over the last second (1: real time)."
-    )
-    degraded: bool = Field(
-        False,
-        description="The loop runs below 99 % of its rate: simulated time lags the clock, so delays are felt "
-        "longer than set. Every browser shows a banner.",
-    )
-
-
 class RecorderBrief(Outgoing):
     backlog_s: float = Field(description="Session time handed to the recorder and not yet written (s).")
     dropped_rows: int = Field(description="Rows not recorded (after a failure of the recording).")
     error: bool = Field(description="The recording stopped on an error (GET /api/recordings says which).")
 
 
-class FaultPublic(Outgoing):
-    time_s: float
-    error: str
+class StatePublic(Snapshot):
+    """The loop's latest snapshot (published at 100 Hz), with what the API adds: the recorder's backlog and
+    the snapshot's age. The snapshot itself is declared once, in :mod:`console.sim.snapshot`."""
 
-
-class StatePublic(Outgoing):
-    """The loop's latest snapshot (published at 100 Hz)."""
-
-    time_s: float
-    mode: str = Field(description=f"Operating state: one of {', '.join(MODES)}.")
-    fault: FaultPublic | None = Field(
-        None, description="Set when a tick raised: the robot holds (mode estop) until POST /api/reset."
-    )
     recorder: RecorderBrief | None = Field(
         None, description="The session recorder, when one records: how far behind the loop it is."
     )
@@ -295,17 +166,6 @@ class StatePublic(Outgoing):
         description="How long ago the loop published this snapshot (ms; it publishes every 10 ms, paused or "
         "not): more than 500 ms means the loop is stalled, and GET /api/health fails.",
     )
-    controller: str
-    delay_ms: DelayPublic
-    config: ConfigPublic
-    master: MasterPublic
-    slave: SlavePublic
-    forces: ForcesPublic
-    safety: SafetyPublic
-    rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
-    passivity_energy_j: float
-    link: LinkPublic
-    loop: LoopPublic
 
 
 # -- commands ------------------------------------------------------------------------------------------

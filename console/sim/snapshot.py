@@ -2,119 +2,194 @@
 
 The loop publishes one at 100 Hz as a plain JSON-ready dict (it crosses a process boundary by pickle and
 leaves the REST API as JSON unchanged). The shape is a contract for scripts; fields may be added, never
-renamed. ``TypedDict`` declarations below document it; :func:`check_snapshot` asserts it in tests.
+renamed. It is declared once, here, as pydantic models: the REST API serves and documents them
+(``console.api.schemas.StatePublic`` adds the API's own fields), the builders (``console.sim.world_snapshot``,
+a recording's replay) fill them, and :func:`check_snapshot` holds a snapshot against them in tests. Extra
+fields are kept (a newer loop may add some).
 """
 
 from __future__ import annotations
 
-from typing import NotRequired, TypedDict, get_args, get_origin, get_type_hints, is_typeddict
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 #: Operating states, after CRTK/dVRK (``mode`` field).
 MODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
 
 
-class PoseJson(TypedDict):
-    position_m: list[float]  # 3
-    wxyz: list[float]  # 4
+class Outgoing(BaseModel):
+    model_config = ConfigDict(extra="allow")
 
 
-class MasterJson(TypedDict):
-    joints_rad: list[float]  # m0..m5 (m2 is prismatic, metres)
-    pose: PoseJson  # handle in the master base frame (measured_cp)
-    target: PoseJson  # operator's intended handle pose
-    gripper: float  # 0 closed .. 1 open
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
-class SlaveJson(TypedDict):
-    serial: list[float]  # theta_s1..theta_s6 (s4 in metres)
-    actuators: list[float]  # t_p3, l1, l2 (m), tool roll t_p6, wrist pitch t_s5, wrist roll t_s6 (rad)
-    actuators_setpoint: list[float]  # same order, what the joint controllers were asked for
-    gripper_opening_m: float
-    pose: PoseJson  # tool tip in the fulcrum frame (measured_cp)
-    setpoint: PoseJson  # commanded tool tip (setpoint_cp)
+# -- the live config, as the snapshot carries it (console.sim.liveconfig.LiveConfig.to_json) -------------
+class DelayPublic(Outgoing):
+    forward: int = Field(description="Master-to-slave delay (ms).")
+    backward: int = Field(description="Slave-to-master delay (ms).")
 
 
-class ForcesJson(TypedDict):
-    environment_n: list[float]  # contact force on the tool tip, fulcrum frame
-    feedback_n: list[float]  # force displayed to the operator, master base frame
-    commanded_n: list[float]  # slave-side controller output before the safety layer, fulcrum frame
-
-
-class SafetyJson(TypedDict):
+class SafetyConfigPublic(Outgoing):
     enabled: bool
     f_min_n: float
     f_max_n: float
-    active: bool  # the force-bounding law is overriding the teleoperation command
-    normal_velocity_m_s: float  # state point of the safe-set plot: velocity into the tissue
-    normal_force_n: float  # and contact force along the normal
-    distance_m: float  # distance from the tool tip to the tissue along the normal (negative: penetration)
-    events: list[dict]  # most recent events, newest last: {time_s, kind, message, values}
-    guaranteed: NotRequired[bool]  # on, and the tissue within the bound's robust stiffness range
-    k_range_n_per_m: NotRequired[list[float]]  # that range [k_min, k_max]
 
 
-class LinkJson(TypedDict):
-    status: str  # "ok" or "lost"
-    kind: str  # "sim", "udp", "itp"
+class TissueConfigPublic(Outgoing):
+    stiffness_n_per_m: float
 
 
-class LoopJson(TypedDict):
+class ConfigPublic(Outgoing):
+    """The full live config, as the loop holds it."""
+
+    controller: str
+    gains: dict[str, float]
+    tdpa: bool
+    delay_ms: DelayPublic
+    delay_linked: bool
+    jitter_ms: float
+    loss: float
+    scale: float
+    safety: SafetyConfigPublic
+    tissue: TissueConfigPublic
+    running: bool
+    recording: bool
+
+
+# -- state (mirrors console.sim.snapshot; tests check every field is covered) -------------------------
+class PosePublic(Outgoing):
+    position_m: Vec3
+    wxyz: Vec4
+
+
+class MasterPublic(Outgoing):
+    joints_rad: list[float] = Field(description="m0..m5 (m2 is prismatic, in metres).")
+    pose: PosePublic = Field(description="Handle pose in the master base frame (measured_cp).")
+    target: PosePublic = Field(description="Operator's intended handle pose.")
+    gripper: float = Field(description="0 closed .. 1 open.")
+
+
+class SlavePublic(Outgoing):
+    serial: list[float] = Field(description="theta_s1..theta_s6 (s4 in metres).")
+    actuators: list[float]
+    actuators_setpoint: list[float]
+    gripper_opening_m: float
+    pose: PosePublic = Field(description="Tool tip in the fulcrum frame (measured_cp).")
+    setpoint: PosePublic = Field(description="Commanded tool tip (setpoint_cp).")
+
+
+class ForcesPublic(Outgoing):
+    environment_n: Vec3 = Field(description="Contact force on the tool tip, fulcrum frame.")
+    feedback_n: Vec3 = Field(description="Force displayed to the operator, master base frame.")
+    commanded_n: Vec3 = Field(description="Slave controller output before the safety layer.")
+
+
+class SafetyEventPublic(Outgoing):
+    time_s: float
+    kind: str
+    message: str
+    values: dict[str, Any] = Field(default_factory=dict)
+
+
+class RenderingPublic(Outgoing):
+    """Whether the master renders the tissue passively at the loop's rate (Colgate with the loop's latency
+    d: b > K T (1/2 + d))."""
+
+    felt_stiffness_n_per_m: float = Field(
+        description="Stiffness felt at the handle: the law's low-frequency transmitted stiffness on this "
+        "tissue times the motion scale squared (0 without force feedback)."
+    )
+    sample_time_s: float
+    latency_samples: int = Field(
+        description="Samples from a master position to the force it comes back as (2 plus the delays)."
+    )
+    handle_damping_n_s_per_m: float | None = Field(
+        description="The master's own least damping at the handle in its current pose (None: linked device)."
+    )
+    max_passive_stiffness_n_per_m: float | None = Field(
+        description="2 b / ((1 + 2 d) T): the stiffest passive wall."
+    )
+    passive: bool | None = Field(
+        description="felt stiffness below that; false: the sampled wall adds energy, and only the hand's "
+        "damping keeps it stable."
+    )
+
+
+class SafetyPublic(Outgoing):
+    enabled: bool
+    f_min_n: float
+    f_max_n: float
+    active: bool = Field(description="The force-bounding law is overriding the teleoperation command.")
+    normal_velocity_m_s: float | None
+    normal_force_n: float | None
+    distance_m: float | None = Field(description="Tool tip to tissue along the normal (negative: inside).")
+    events: list[SafetyEventPublic] = Field(description="Most recent events, newest last.")
+    guaranteed: bool | None = Field(
+        None,
+        description="The bound is on and the tissue's stiffness is inside the range it is exact for "
+        "(k_range_n_per_m); false: a stiffer (or softer) tissue may see the bound overshot.",
+    )
+    k_range_n_per_m: list[float] | None = Field(None, description="The bound's robust stiffness range.")
+
+
+class LinkPublic(Outgoing):
+    status: Literal["ok", "lost"]
+    kind: str = Field(description='"sim", "udp" or "itp".')
+
+
+class LoopPublic(Outgoing):
     rate_hz: float
-    step_p99_ms: float  # p99 of the tick-to-tick period over the last second
-    compute_p99_ms: float  # p99 of the step's own compute time
+    step_p99_ms: float = Field(description="p99 of the tick-to-tick period over the last second.")
+    compute_p99_ms: float
     overruns: int
     ticks: int
-    scheduler: NotRequired[str]  # "fifo" (real-time), "nice" or "normal": set by the runner
-    real_time_factor: NotRequired[float]  # simulated seconds per clock second over the last second
-    degraded: NotRequired[bool]  # the loop runs below 99 % of its rate: delays are felt longer than set
-    cpu: NotRequired[
-        int | None
-    ]  # the CPU the loop process is pinned to (None: not pinned): set by the runner
+    scheduler: str = Field(
+        "normal", description='How the loop process is scheduled: "fifo" (real-time), "nice" or "normal".'
+    )
+    cpu: int | None = Field(None, description="The CPU the loop process is pinned to (null: not pinned).")
+    real_time_factor: float | None = Field(
+        None, description="Simulated seconds per second of the clock over the last second (1: real time)."
+    )
+    degraded: bool = Field(
+        False,
+        description="The loop runs below 99 % of its rate: simulated time lags the clock, so delays are felt "
+        "longer than set. Every browser shows a banner.",
+    )
 
 
-class FaultJson(TypedDict):
-    time_s: float  # when the tick raised
-    error: str  # what raised
-
-
-class RenderingJson(TypedDict):
-    felt_stiffness_n_per_m: float  # at the handle: the law's low-frequency stiffness x scale^2
-    sample_time_s: float
-    latency_samples: int  # from a master position to its force: the loop's 2 plus both channels' delays
-    handle_damping_n_s_per_m: float | None  # the master's least damping at the handle (None: linked device)
-    max_passive_stiffness_n_per_m: float | None  # Colgate with latency d: 2 b / ((1 + 2 d) T)
-    passive: bool | None  # felt stiffness below it
-
-
-class Snapshot(TypedDict):
+class FaultPublic(Outgoing):
     time_s: float
-    mode: str
-    fault: FaultJson | None  # set while the world holds after a tick raised (until a reset)
+    error: str
+
+
+class Snapshot(Outgoing):
+    """The loop's latest snapshot (published at 100 Hz)."""
+
+    time_s: float
+    mode: str = Field(description=f"Operating state: one of {', '.join(MODES)}.")
+    fault: FaultPublic | None = Field(
+        None, description="Set when a tick raised: the robot holds (mode estop) until POST /api/reset."
+    )
     controller: str
-    delay_ms: dict  # {"forward": int, "backward": int}
-    config: dict  # LiveConfig.to_json()
-    master: MasterJson
-    slave: SlaveJson
-    forces: ForcesJson
-    safety: SafetyJson
-    rendering: NotRequired[RenderingJson | None]  # live worlds; None or absent in a replay
+    delay_ms: DelayPublic
+    config: ConfigPublic
+    master: MasterPublic
+    slave: SlavePublic
+    forces: ForcesPublic
+    safety: SafetyPublic
+    rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
     passivity_energy_j: float
-    link: LinkJson
-    loop: LoopJson
+    link: LinkPublic
+    loop: LoopPublic
 
 
 def check_snapshot(snap: dict) -> None:
-    """Assert ``snap`` has every documented field (recursively for the nested TypedDicts)."""
-    _check(snap, Snapshot, "snapshot")
-
-
-def _check(value: dict, spec: type, path: str) -> None:
-    assert isinstance(value, dict), f"{path} must be an object"
-    for key, typ in get_type_hints(spec, include_extras=True).items():
-        if get_origin(typ) is NotRequired:
-            if key not in value:
-                continue
-            typ = get_args(typ)[0]
-        assert key in value, f"{path}.{key} missing"
-        if is_typeddict(typ):
-            _check(value[key], typ, f"{path}.{key}")
+    """Assert ``snap`` is a snapshot: every declared field there, each of its declared type."""
+    assert isinstance(snap, dict), "a snapshot must be an object"
+    try:
+        Snapshot.model_validate(snap)
+    except ValidationError as exc:
+        raise AssertionError(f"not a snapshot: {exc}") from None

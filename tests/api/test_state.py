@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import get_type_hints, is_typeddict
-
 import pytest
 from api_fake_world import AUTH, TOKEN, VIEWER_URL
 from fastapi.testclient import TestClient
@@ -88,17 +86,10 @@ def test_no_snapshot_is_503(experiments, fake_registry, alive):
         assert c.get("/api/health").json()["loop_alive"] is alive
 
 
-def _models_cover(model, spec, path):
-    fields = model.model_fields
-    for key, typ in get_type_hints(spec).items():
-        assert key in fields, f"{path}.{key} missing from {model.__name__}"
-        if is_typeddict(typ):
-            sub = fields[key].annotation
-            _models_cover(sub, typ, f"{path}.{key}")
-
-
-def test_state_schema_covers_the_snapshot_contract():
-    _models_cover(s.StatePublic, Snapshot, "snapshot")
+def test_the_state_schema_is_the_snapshot_plus_the_apis_own_fields():
+    """One declaration: the REST model is the snapshot's (console.sim.snapshot) with recorder and age_ms."""
+    assert issubclass(s.StatePublic, Snapshot)
+    assert set(s.StatePublic.model_fields) - set(Snapshot.model_fields) == {"recorder", "age_ms"}
 
 
 def _asgi_get(app_call, path="/api/state", headers=AUTH, method="GET"):
