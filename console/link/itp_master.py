@@ -167,6 +167,11 @@ class ItpMaster(MasterArm):
         """Ignore the remote master's motion (as pedal up) until :meth:`enable`."""
         self._hold_requested = True
 
+    @property
+    def held(self) -> bool:
+        """Held by :meth:`hold` and not yet enabled again."""
+        return self._hold_requested
+
     def link_health(self) -> dict:
         self._receive()  # judge the link by what has arrived, not by when the loop last read
         ok = self.ok

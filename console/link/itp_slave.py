@@ -133,6 +133,11 @@ class ItpSlave(SlaveArm):
     def hold(self) -> None:
         self._hold_requested = True
 
+    @property
+    def held(self) -> bool:
+        """Held by :meth:`hold` and not yet enabled again."""
+        return self._hold_requested
+
     def link_health(self) -> dict:
         if self.feedback:
             self._receive()  # judge the link by what has arrived, not by when the loop last read

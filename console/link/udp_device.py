@@ -21,6 +21,11 @@ class UdpDeviceMixin:
         """Keep the device holding (outputs off) until :meth:`enable`."""
         self._hold_requested = True
 
+    @property
+    def held(self) -> bool:
+        """Held by :meth:`hold` and not yet enabled again."""
+        return self._hold_requested
+
     def _health_extra(self) -> dict:
         """Role-specific fields of :meth:`link_health`."""
         return {}

@@ -597,15 +597,16 @@ class World:
         (console.sim.runner; a pause with linked devices): log it and hold, and keep linked devices holding
         too (their own watchdog has tripped: they are not re-enabled behind the operator's back), until an
         Enable."""
-        if self.mode == "estop" or self.fault_info is not None:
-            return
-        msg = f"the loop {how} for {1e3 * gap_s:.0f} ms: holding, Enable to resume"
+        latched = self.mode == "estop" or self.fault_info is not None
+        then = "held after the reset until Enable" if latched else "holding, Enable to resume"
+        msg = f"the loop {how} for {1e3 * gap_s:.0f} ms: {then}"
         self._log(Event(self.t_s, "loop_stall", msg, {"gap_s": gap_s}, "error"))
-        if not self.holding:
-            self._freeze()
-            self.holding = True
-        self.mode = "holding"
-        for dev in (self.master, self.slave):
+        if not latched:
+            if not self.holding:
+                self._freeze()
+                self.holding = True
+            self.mode = "holding"
+        for dev in (self.master, self.slave):  # in an e-stop too: the device's own latched fault stays
             hold = getattr(dev, "hold", None)
             if hold is not None:
                 hold()

@@ -37,9 +37,11 @@ def handle(w, command):
             w._realign()  # re-anchors unless a hold or e-stop still freezes the command
         return {"clutched": w.clutched}
     if isinstance(command, cmd.EStop):
-        if not (w.estop_requested or _estopped(w)):  # a press while latched (or about to be) adds nothing
-            w.estop_requested = True
+        # Every press stands (one between a reset and the next tick included); a press while the e-stop is
+        # latched, or already pressed for this tick, is not logged twice.
+        if not w.estop_requested and (w.reset_requested or not _estopped(w)):
             w._log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
+        w.estop_requested = True
         return {"mode": "estop"}
     if isinstance(command, cmd.Reset):
         return _reset(w, command.home)
@@ -129,8 +131,17 @@ def _reset(w, home: bool) -> dict:
         # While the joints were held the Cartesian setpoint kept moving under the brake: resume from where
         # the tool is, with the master anchored there, so nothing jumps.
         w._reseat()
+    if _devices_held(w):  # a linked device held by a stall or a pause stays held until Enable
+        w.holding = True
+        w._log(Event(w.t_s, "estop_reset", "reset: a linked device is held, Enable to resume", {"home": home},
+                     "info"))  # fmt: skip
+        return {"mode": "holding"}
     w._log(Event(w.t_s, "estop_reset", "reset", {"home": home}, "info"))
     return {"mode": "following"}
+
+
+def _devices_held(w) -> bool:
+    return any(getattr(dev, "held", False) for dev in (w.master, w.slave))
 
 
 def _check_bound(w, config) -> None:

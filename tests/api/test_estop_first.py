@@ -85,3 +85,21 @@ def test_the_world_logs_one_estop_for_the_early_and_the_routes_press():
     assert w.handle(EStop("bleeding")) == {"mode": "estop"}  # latched
     presses = [e for e in w.events.latest(10) if e.message.startswith("e-stop requested")]
     assert len(presses) == 1
+
+
+def test_a_press_between_a_reset_and_the_next_tick_stands_and_is_logged():
+    """Two sources (a script and the panel): a reset, then an e-stop before the tick takes the reset: the
+    robot stays stopped, and the press is in the log."""
+    from console.sim import commands as cmd
+    from console.sim.world import World
+
+    w = World()
+    w.step()
+    w.handle(EStop("first"))
+    w.step()
+    w.handle(cmd.Reset(home=False))
+    assert w.handle(EStop("second")) == {"mode": "estop"}
+    w.step()
+    w.step()
+    assert w.mode == "estop"
+    assert "e-stop requested: second" in [e.message for e in w.events.latest(10)]

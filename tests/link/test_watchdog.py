@@ -171,3 +171,26 @@ def test_a_pause_past_the_watchdog_with_a_linked_device_holds_on_resume_until_en
     loop.wait_snapshot(
         lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
     )
+
+
+def test_a_pause_during_an_estop_keeps_the_device_held_through_the_reset(rig):
+    """E-stop, a pause past the watchdog (the device trips), resume: the stall is logged, the device is not
+    re-enabled behind the operator's back, and the reset leaves it holding until Enable."""
+    loop, _emu = rig
+    _following(loop)
+    loop.call(cmd.EStop("test"))
+    loop.call(cmd.PatchConfig({"running": False}))
+    time.sleep(0.2)
+    loop.call(cmd.PatchConfig({"running": True}))
+    snap = loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+    assert snap["mode"] == "estop"
+    time.sleep(0.5)
+    assert loop.snapshot()["link"]["slave"]["device_state"] != "enabled"
+    assert loop.call(cmd.Reset(home=False))["mode"] == "holding"
+    time.sleep(0.5)
+    held = loop.snapshot()
+    assert held["mode"] == "holding" and held["link"]["slave"]["device_state"] != "enabled"
+    loop.call(cmd.Enable())
+    loop.wait_snapshot(
+        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
+    )
