@@ -94,13 +94,26 @@ def short_input(value: Any) -> Any:
     return f"<{kind} of {size}, not echoed>"
 
 
+def _encodable(text: str) -> str:
+    """``text`` as UTF-8 can carry it: a lone surrogate (valid in JSON's escapes, not in UTF-8) is shown as
+    its escape instead of failing the answer."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+    return text
+
+
 def finite_json(value: Any) -> Any:
-    """``value`` with every NaN or infinity replaced by its name: JSON cannot carry them, and a 422 that
-    echoes the offending input must not itself fail to encode."""
+    """``value`` with every NaN or infinity replaced by its name and every lone surrogate by its escape:
+    JSON cannot carry the first, UTF-8 not the second, and a 422 that echoes the offending input must not
+    itself fail to encode."""
     if isinstance(value, float) and not math.isfinite(value):
         return repr(value)  # 'nan', 'inf', '-inf'
+    if isinstance(value, str):
+        return _encodable(value)
     if isinstance(value, dict):
-        return {k: finite_json(v) for k, v in value.items()}
+        return {_encodable(k) if isinstance(k, str) else k: finite_json(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [finite_json(v) for v in value]
     return value

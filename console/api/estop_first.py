@@ -6,13 +6,16 @@ HTTP protocol of the API server looks at each packet as it arrives, before any r
 ``POST /api/estop`` whose headers carry the right token and whose body (if any) is a valid e-stop request
 is sent to the loop there and then, in the same event-loop callback that read it. The request then goes
 through the framework as any other: the route sends the e-stop again (the loop acknowledges a second one
-without logging it twice) and answers with the mode after it. Anything the check does not recognise (a
-request split over packets, a wrong token, a bad body) is left to the route, which answers as usual, so a
-request that gets an error never stopped the robot.
+without logging it twice) and answers with the mode after it. A request whose body comes in a packet after
+its headers (most clients write them so) is looked at again with that packet. Anything the check does not
+take for a plain e-stop the route accepts (a wrong or second token, a bad body, another content type, a
+query string, malformed or unusual headers) is left to the route, which answers as usual: a request that
+gets an error never stopped the robot.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 
 from pydantic import ValidationError
@@ -21,46 +24,73 @@ from console.api.deps import token_matches
 from console.api.schemas import EStopRequest
 from console.sim.commands import EStop
 
-REQUEST_LINE = b"POST /api/estop "
-#: Larger packets are not looked at here (an e-stop request is a few hundred bytes).
+REQUEST_LINES = (b"POST /api/estop HTTP/1.1\r\n", b"POST /api/estop HTTP/1.0\r\n")
+#: Larger requests are not looked at here (an e-stop request is a few hundred bytes).
 MAX_PACKET_BYTES = 4096
+#: A request whose headers (or body) have not all arrived yet: the next packet may complete it.
+INCOMPLETE = object()
+_HEADER_NAME = re.compile(rb"[!#$%&'*+.^_`|~0-9A-Za-z-]+")
+_REFUSED_HEADERS = {b"transfer-encoding", b"upgrade", b"expect"}
 
 
-def estop_in_packet(data: bytes, token: str) -> EStop | None:
-    """The e-stop a packet asks for, when it holds one whole authorised e-stop request; else None."""
-    if not data.startswith(REQUEST_LINE) or len(data) > MAX_PACKET_BYTES:
+def estop_in_packet(data: bytes, token: str):
+    """The e-stop ``data`` asks for when it is one whole request the route would take as it is: the exact
+    request line, well-formed headers with exactly one ``Authorization`` (the right token), at most one
+    ``Content-Length``, JSON or no content type, and an empty or valid body. :data:`INCOMPLETE` while the
+    headers or the body have not all arrived; None for anything else (the route answers it)."""
+    if len(data) > MAX_PACKET_BYTES or not data.startswith(REQUEST_LINES):
         return None
     head, sep, body = data.partition(b"\r\n\r\n")
     if not sep:
+        return INCOMPLETE
+    fields = _headers(head)
+    if fields is None or _REFUSED_HEADERS & fields.keys():
         return None
-    auth, length = None, 0
-    for line in head.split(b"\r\n")[1:]:
-        name, _, value = line.partition(b":")
-        name = name.strip().lower()
-        if name == b"authorization":
-            auth = value.strip().decode("latin-1")
-        elif name == b"content-length":
-            if not value.strip().isdigit():
-                return None
-            length = int(value)
-        elif name == b"transfer-encoding":
-            return None
-    if not token_matches(auth, token) or len(body) != length:
+    auth = fields.get(b"authorization", [])
+    length = fields.get(b"content-length", [b"0"])
+    kind = fields.get(b"content-type", [b"application/json"])
+    if len(auth) != 1 or len(length) != 1 or len(kind) != 1 or not length[0].isdigit():
         return None
+    if kind[0].split(b";")[0].strip().lower() != b"application/json":
+        return None
+    if not token_matches(auth[0].decode("latin-1"), token):
+        return None
+    if len(body) < int(length[0]):
+        return INCOMPLETE
+    if len(body) != int(length[0]):
+        return None  # a pipelined request after it: the route takes both
     try:
-        request = EStopRequest.model_validate_json(body if body.strip() else b"{}")
+        request = EStopRequest.model_validate_json(body) if body else EStopRequest.model_validate({})
     except ValidationError:
         return None
     return EStop(request.reason)
 
 
+def _headers(head: bytes) -> dict[bytes, list[bytes]] | None:
+    """The header fields (lower-case names, every value of each), or None for a malformed line."""
+    fields: dict[bytes, list[bytes]] = {}
+    for line in head.split(b"\r\n")[1:]:
+        name, colon, value = line.partition(b":")
+        bad = any((c < 0x20 and c != 0x09) or c == 0x7F for c in value)
+        if not colon or bad or not _HEADER_NAME.fullmatch(name):
+            return None
+        fields.setdefault(name.lower(), []).append(value.strip())
+    return fields
+
+
 def protocol_class(base: type, send: Callable[[EStop], None], token: str) -> type:
-    """``base`` (uvicorn's HTTP protocol) with the e-stop check in front of its ``data_received``."""
+    """``base`` (uvicorn's HTTP protocol) with the e-stop check in front of its ``data_received``; a request
+    whose headers and body come in separate packets (as most HTTP clients write them) is looked at again
+    with the next packet."""
 
     class EStopFirst(base):  # type: ignore[misc, valid-type]
+        _estop_head = b""
+
         def data_received(self, data: bytes) -> None:
-            command = estop_in_packet(data, token)
-            if command is not None:
+            seen = self._estop_head + data if self._estop_head else data
+            command = estop_in_packet(seen, token)
+            self._estop_head = seen if command is INCOMPLETE else b""
+            if isinstance(command, EStop):
                 try:
                     send(command)
                 except Exception:  # the route still sends it, and reports what fails

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import socket
+import time
 
 import pytest
 from api_fake_world import TOKEN
@@ -36,19 +37,43 @@ def test_a_whole_authorised_estop_packet_is_recognised():
         _packet(json.dumps({"reason": "x" * 201}).encode()),  # the schema's limit: the route says 422
         _packet(b'{"reason": 3}'),
         _packet(b'{"reason": "cut'),  # not JSON
-        _packet()[:-5],  # the body is not all there yet: the route takes it
         _packet().replace(b"Authorization: Bearer", b"X-Authorization: Bearer"),
         b"GET /api/estop HTTP/1.1\r\n\r\n",
         _packet(b" " * 5000),
+        _packet(b"   "),  # whitespace is no JSON: the route says 422
+        _packet().replace(b"Host:", b"Authorization: Bearer wrong\r\nHost:"),  # two tokens, the first wrong
+        _packet().replace(b"application/json", b"text/plain"),
+        _packet().replace(b"HTTP/1.1", b"HTTP/9.9"),
+        _packet().replace(b"Host:", b"Host :"),
+        _packet().replace(b"Host:", b"Content-Length: 3\r\nHost:"),
+        _packet().replace(b"Host:", b"NoColonHere\r\nHost:"),
+        _packet().replace(b"127.0.0.1", b"127.0\x01.0.1"),
+        _packet().replace(b"Host:", b"Upgrade: websocket\r\nHost:"),
+        _packet().replace(b"Host:", b"Transfer-Encoding: chunked\r\nHost:"),
+        _packet() + b"GET /api/state HTTP/1.1\r\n\r\n",  # pipelined: the route takes both
+        _packet(path="/api/estop?x=1"),
     ],
 )
 def test_anything_else_is_left_to_the_route(packet):
     assert estop_in_packet(packet, TOKEN) is None
 
 
-def _post(port: int, packet: bytes) -> tuple[int, bytes]:
+def test_a_request_not_all_there_yet_is_incomplete():
+    from console.api.estop_first import INCOMPLETE
+
+    assert estop_in_packet(_packet()[:-5], TOKEN) is INCOMPLETE  # the body is still coming
+    assert estop_in_packet(_packet()[:40], TOKEN) is INCOMPLETE  # the headers are
+
+
+def _post(port: int, packet: bytes, split: bool = False) -> tuple[int, bytes]:
     with socket.create_connection(("127.0.0.1", port), timeout=5.0) as s:
-        s.sendall(packet)
+        if split:  # headers and body in two writes, as requests and httpx send them
+            head, _, body = packet.partition(b"\r\n\r\n")
+            s.sendall(head + b"\r\n\r\n")
+            time.sleep(0.05)
+            s.sendall(body)
+        else:
+            s.sendall(packet)
         data = b""
         while b"\r\n\r\n" not in data:
             data += s.recv(65536)
@@ -73,6 +98,11 @@ def test_over_http_the_loop_gets_the_estop_from_the_packet_and_the_route_answers
         assert status == 401 and sent == []
         status, _ = _post(server.port, _packet(json.dumps({"reason": "x" * 201}).encode()))
         assert status == 422 and sent == []  # a refused request stopped nothing
+        status, _ = _post(server.port, _packet(b'{"reason": "split"}'), split=True)
+        assert status == 200 and sent == [EStop("split")]  # the body's packet completed it
+        sent.clear()
+        status, _ = _post(server.port, _packet(b'{"reason": "\\ud800"}'))
+        assert status == 422 and sent == []  # a lone surrogate: refused cleanly, nothing stopped
 
 
 def test_the_world_logs_one_estop_for_the_early_and_the_routes_press():
