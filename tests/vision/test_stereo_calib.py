@@ -106,6 +106,11 @@ def test_json_and_opencv_yaml_give_the_same_rig(tmp_path):
         ("calib.txt", CALIB_TXT.replace(f"doffs={DOFFS}", "doffs=3"), "doffs"),
         ("rig.json", "{}", "not a usable"),
         ("rig.json", "{not json", "cannot read"),
+        ("calib.txt", CALIB_TXT.replace("baseline=193.001", "baseline=nan"), "baseline"),
+        ("calib.txt", CALIB_TXT.replace("baseline=193.001", "baseline=-5"), "baseline"),
+        ("rig.yml", "%YAML:1.0\n---\nK1: [1, 2\n", "OpenCV FileStorage"),  # truncated
+        ("rig.yml", "not yaml at all: [", "OpenCV FileStorage"),
+        ("rig.yml", "%YAML:1.0\n---\nK1: 3\nK2: 3\nR: 3\nT: 3\nwidth: 4\nheight: 4\n", "OpenCV FileStorage"),
     ],
 )
 def test_a_bad_calibration_file_is_a_clear_error(tmp_path, name, text, message):
@@ -115,3 +120,21 @@ def test_a_bad_calibration_file_is_a_clear_error(tmp_path, name, text, message):
         StereoCalibration.load(path)
     with pytest.raises(ReconstructionError, match="no such"):
         StereoCalibration.load(tmp_path / "missing.txt")
+
+
+def test_an_opencv_calibration_with_lens_distortion_is_refused_with_what_to_do(tmp_path):
+    rig = StereoCalibration.from_middlebury(CALIB_TXT)
+    fs = cv2.FileStorage(str(tmp_path / "rig.yml"), cv2.FILE_STORAGE_WRITE)
+    for name, value in (
+        ("K1", rig.intrinsics1.K),
+        ("K2", rig.intrinsics2.K),
+        ("R", np.eye(3)),
+        ("T", np.array([[-193.0], [0.0], [0.0]])),
+        ("D1", np.array([[0.1, 0, 0, 0, 0]])),
+    ):
+        fs.write(name, value)
+    fs.write("width", W)
+    fs.write("height", H)
+    fs.release()
+    with pytest.raises(ReconstructionError, match="undistort"):
+        StereoCalibration.load(tmp_path / "rig.yml")
