@@ -24,6 +24,12 @@ FOV_DARK_FRACTION = 0.25
 MIN_CIRCLE_POINTS = 40
 #: The fitted circle must pass within 2 px of this fraction of the border's edge ...
 MIN_CIRCLE_INLIERS = 0.6
+#: Grey levels at or below this are black whatever the picture: left out of the bright reference.
+FOV_BLACK_DN = 8
+#: The corners are looked at this far in (px): a capture card's frame line or a ragged edge is not border.
+CORNER_INSET_PX = 4
+#: The fitted lit edge lies this far inside the rim (px, measured on photographs masked by a circle).
+FIELD_EDGE_PX = 0.0
 #: ... over at least this fraction of the full turn (the rest may be cut off by the frame).
 MIN_CIRCLE_ARC = 0.1
 
@@ -184,19 +190,27 @@ def estimate_fov_circle(image: np.ndarray) -> tuple[float, float, float] | None:
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     gray = cv2.GaussianBlur(gray, (5, 5), 1.0)
-    bright = gray[gray >= np.percentile(gray, 50)]
-    if bright.size == 0 or float(np.median(bright)) <= 0:
+    lit = gray[gray > FOV_BLACK_DN]  # the border may be most of the frame (an HD tower's 16:9 picture)
+    if lit.size == 0:
         return None
-    dark = (gray <= FOV_DARK_FRACTION * float(np.median(bright))).astype(np.uint8)
+    dark = (gray <= FOV_DARK_FRACTION * float(np.median(lit))).astype(np.uint8)
     h, w = gray.shape
-    corners = ((0, 0), (0, w - 1), (h - 1, 0), (h - 1, w - 1))
+    inset = CORNER_INSET_PX  # a capture card's thin frame line is not the border
+    corners = ((inset, inset), (inset, w - 1 - inset), (h - 1 - inset, inset), (h - 1 - inset, w - 1 - inset))
     if not all(dark[r, c] for r, c in corners):
         return None
     _, labels = cv2.connectedComponents(dark, connectivity=8)
     border = np.isin(labels, [labels[r, c] for r, c in corners])
-    edge = border & ~(cv2.erode(border.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
-    edge[:2, :] = edge[-2:, :] = False
-    edge[:, :2] = edge[:, -2:] = False
+    # The field of view is the largest region the border leaves; text printed in the border is not in it.
+    n_view, view = cv2.connectedComponents((~border).astype(np.uint8), connectivity=4)
+    if n_view < 2:
+        return None
+    sizes = np.bincount(view.ravel(), minlength=n_view)
+    sizes[0] = 0  # label 0 is the border itself
+    field = view == int(np.argmax(sizes))
+    edge = field & ~(cv2.erode(field.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+    edge[: inset + 2, :] = edge[-inset - 2 :, :] = False
+    edge[:, : inset + 2] = edge[:, -inset - 2 :] = False
     vs, us = np.nonzero(edge)
     pts = np.column_stack([us, vs]).astype(float)
     if len(pts) < MIN_CIRCLE_POINTS:
@@ -211,9 +225,9 @@ def estimate_fov_circle(image: np.ndarray) -> tuple[float, float, float] | None:
     covered = np.unique(np.floor((angles + np.pi) / (2 * np.pi) * 36).astype(int)).size / 36
     if keep.mean() < MIN_CIRCLE_INLIERS or covered < MIN_CIRCLE_ARC or not r > 0:
         return None
-    # The edge runs along the border's innermost dark pixel, which the 5 px blur puts about a pixel outside
-    # the rim (measured on masked photographs: 0.6-0.8 px with half a pixel taken off).
-    return cx, cy, r - 1.0
+    # The edge runs along the field's outermost lit pixel, which the 5 px blur puts about a pixel inside the
+    # rim's darkest neighbour.
+    return cx, cy, r + FIELD_EDGE_PX
 
 
 def intrinsics_from_fov_image(image: np.ndarray, fov_diagonal_rad: float) -> Intrinsics:

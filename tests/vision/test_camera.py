@@ -115,3 +115,35 @@ def test_the_same_frames_behind_a_circular_field_of_view_give_its_circle_or_none
         assert found is not None
     if found is not None:
         assert np.allclose(found, (cx, cy, r), atol=0.5)
+
+
+def _tissue(w: int, h: int) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    t = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 6)
+    t = t / t.std()
+    return np.clip(np.stack([90 + 25 * t, 100 + 25 * t, 190 + 30 * t], -1), 0, 255).astype(np.uint8)
+
+
+def _behind_circle(img: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
+    h, w = img.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    out = img.copy()
+    out[(xx - cx) ** 2 + (yy - cy) ** 2 > r * r] = 0
+    return out
+
+
+@pytest.mark.parametrize("layout", ["text in the border", "hd tower", "grey frame line"])
+def test_the_circle_of_usual_endoscope_layouts(layout):
+    """A tower's text in the black border, a 16:9 HD picture that is mostly border, a capture card's thin
+    grey line around the frame: the circle still comes back within half a pixel."""
+    w, h, r = (1920, 1080, 530) if layout == "hd tower" else (1280, 1024, 480)
+    cx, cy = w / 2 + 5, h / 2 - 3
+    img = _behind_circle(_tissue(w, h), cx, cy, r)
+    if layout == "text in the border":
+        cv2.putText(img, "OLYMPUS 12:34:56", (20, 60), cv2.FONT_HERSHEY_SIMPLEX, 1.5, (255, 255, 255), 3)
+        cv2.putText(img, "ZOOM x1.5  P:12", (860, 1000), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (255, 255, 255), 3)
+    elif layout == "grey frame line":
+        img[:2, :] = img[-2:, :] = 128
+        img[:, :2] = img[:, -2:] = 128
+    found = estimate_fov_circle(img)
+    assert found is not None and np.allclose(found, (cx, cy, r), atol=0.5)
