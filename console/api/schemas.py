@@ -41,6 +41,8 @@ from console.sim.snapshot import (  # noqa: F401  (the snapshot's models, re-exp
 #: Largest master target coordinate accepted, per axis (m): the master's reach, so a script that sends
 #: millimetres as metres is told at once (the loop also checks the distance from the base).
 MAX_POSITION_M = MASTER_REACH_M
+#: One coordinate of a master target (m).
+Coordinate = Annotated[float, Field(ge=-MAX_POSITION_M, le=MAX_POSITION_M)]
 #: A quaternion this far from unit norm is a bug in the caller rather than rounding; closer ones are
 #: normalized.
 QUAT_NORM_TOLERANCE = 0.1
@@ -172,7 +174,7 @@ class StatePublic(Snapshot):
 class MasterTargetRequest(Incoming):
     """The intended master handle pose in the master base frame."""
 
-    position_m: Vec3 = Field(
+    position_m: Annotated[list[Coordinate], Field(min_length=3, max_length=3)] = Field(
         description=f"Handle position (m), each coordinate within +-{MAX_POSITION_M:g} m and at most "
         f"{MASTER_REACH_M:g} m from the base (else 409)."
     )

@@ -24,7 +24,7 @@ def test_a_nearly_unit_quaternion_is_normalized(client, loop):
 BAD_TARGETS = {
     "nan": ('{"position_m": [NaN, 0, 0]}', "finite"),
     "inf": ('{"position_m": [0, Infinity, 0]}', "finite"),
-    "metres for millimetres": ({"position_m": [0, 0, 50]}, "within"),
+    "metres for millimetres": ({"position_m": [0, 0, 50]}, "less than or equal to 0.35"),
     "two coordinates": ({"position_m": [0, 0]}, "at least 3"),
     "zero quaternion": ({"position_m": [0, 0, 0], "wxyz": [0, 0, 0, 0]}, "unit quaternion"),
     "gripper > 1": ({"position_m": [0, 0, 0], "gripper": 1.5}, "less than or equal"),

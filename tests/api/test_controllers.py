@@ -52,3 +52,12 @@ def test_openapi_says_an_upload_gives_the_camera_one_way(anon):
     form = spec["paths"]["/api/reconstructions"]["post"]["requestBody"]["content"]["multipart/form-data"]
     assert form["schema"]["anyOf"] == [{"required": ["fov_deg"]}, {"required": ["intrinsics"]}]
     assert "not both" in form["schema"]["properties"]["fov_deg"]["description"]
+
+
+def test_openapi_bounds_a_master_target_and_ties_a_second_camera_to_the_first(anon):
+    spec = anon.get("/openapi.json").json()
+    target = spec["components"]["schemas"]["MasterTargetRequest"]["properties"]["position_m"]
+    assert target["items"]["maximum"] == 0.35 and target["items"]["minimum"] == -0.35
+    form = spec["paths"]["/api/reconstructions"]["post"]["requestBody"]["content"]["multipart/form-data"]
+    assert form["schema"]["dependentRequired"] == {"intrinsics2": ["intrinsics", "motion"]}
+    assert "between 1 and 179" in form["schema"]["properties"]["fov_deg"]["description"]

@@ -84,9 +84,14 @@ def _upload_schema() -> dict[str, Any]:
     }  # fmt: skip
     for name, f in UploadParams.model_fields.items():
         props[name] = {"type": "string", "description": f.description or ""}
+    # Form fields are text: the number's range is said in words, as the server checks it.
+    props["fov_deg"]["description"] += " A number between 1 and 179 (exclusive)."
     # The camera is given one way: the field of view or the intrinsics (both: 422, as the descriptions say).
     camera = [{"required": ["fov_deg"]}, {"required": ["intrinsics"]}]
-    return {"type": "object", "required": list(IMAGES), "properties": props, "anyOf": camera}
+    return {
+        "type": "object", "required": list(IMAGES), "properties": props, "anyOf": camera,
+        "dependentRequired": {"intrinsics2": ["intrinsics", "motion"]},
+    }  # fmt: skip
 
 
 def _inline(schema: dict[str, Any]) -> dict[str, Any]:
