@@ -297,6 +297,7 @@ def run_reconstruct(args: argparse.Namespace) -> int:
         "out": str(out),
         "shape": list(rec.depth_m.shape),
         "density": rec.density,
+        "density_before_texture_mask": rec.stats.get("density_before_texture_mask"),
         "valid_pixels": int(rec.valid.sum()),
         "timing_s": rec.stats["timing"],
         "scale_source": rec.scale_source,
@@ -316,8 +317,10 @@ def run_reconstruct(args: argparse.Namespace) -> int:
     else:
         d = rec.depth_m[rec.valid]
         unit = "m" if summary["scale_known"] else "baselines"
+        unmasked = rec.stats.get("density_before_texture_mask")
+        before = "" if unmasked is None else f" ({100 * unmasked:.1f} % before the texture mask)"
         print(
-            f"{rec.method}: {100 * rec.density:.1f} % of the field of view valid, depth "
+            f"{rec.method}: {100 * rec.density:.1f} % of the field of view valid{before}, depth "
             f"{np.min(d):.4g}-{np.max(d):.4g} {unit}, {1e3 * rec.stats['timing']['total_s']:.0f} ms -> {out}"
         )
         if not summary["scale_known"]:

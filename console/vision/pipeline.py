@@ -277,11 +277,13 @@ def _report_stereo(g1, g2, cams, used, depth_range_m, measure, textured, stats, 
     disp = dense.keep_covered(disp, cover1, cover2)
     dense.check_range_edges(disp, d_lo, d_lo + n, depth_range_m)
     depth = dense.disparity_to_depth(disp, rect, intrinsics, depth_range_m)
+    unmasked = float(np.isfinite(depth)[intrinsics.fov_mask()].mean())
     depth[~textured] = np.nan
     measured = np.isfinite(depth)
     gap = max(2, round(intrinsics.width_px / 40))
     depth = correlate.interpolate_sparse(depth, textured, gap).astype(np.float32)
     stats.update(
+        density_before_texture_mask=unmasked,
         measure=measure,
         measured_fraction=float(measured[intrinsics.fov_mask()].mean()),
         interpolated_fraction=float((np.isfinite(depth) & ~measured)[intrinsics.fov_mask()].mean()),

@@ -145,3 +145,14 @@ def test_a_nan_in_the_motion_and_a_folder_as_an_image_are_clear_errors(files, tm
     res = run(files / "left.png", files / "right.png", *k, "--motion", bad, "--out", tmp_path / "d.npy")
     _clean_error(res, "finite")
     _clean_error(run(tmp_path, files / "right.png", *k, "--out", tmp_path / "d.npy"), "directory")
+
+
+@pytest.mark.parametrize("method", ["sgbm", "report"])
+def test_the_summary_gives_the_density_with_and_without_the_texture_mask(files, tmp_path, method):
+    res = run(files / "left.png", files / "right.png", "--intrinsics", files / "k.json", "--motion",
+              files / "motion.json", "--out", tmp_path / "d.npy", "--method", method, "--json")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert 0 < summary["density_before_texture_mask"] <= 1
+    if method == "sgbm":
+        assert summary["density"] <= summary["density_before_texture_mask"]
