@@ -64,8 +64,8 @@ class Channel:
     jitter: np.ndarray  # (L, B) int extra samples of each slot's packet
     lost: np.ndarray  # (L, B) bool
     delay: np.ndarray  # (B,) int samples
-    _clock: np.ndarray  # (B,) int playback clock p (array mode)
-    _last: np.ndarray  # (B,) int stamp of the delivered message (array mode)
+    clock_array: np.ndarray  # (B,) int playback clock p (array mode)
+    last_array: np.ndarray  # (B,) int stamp of the delivered message (array mode)
     out: np.ndarray  # (MSG_LEN, B, n_axes) delivered message (possibly a view)
     batch_shape: tuple[int, ...]
     jitter_max: int
@@ -74,19 +74,19 @@ class Channel:
     rng: np.random.Generator | None
     k: int = 0  # next sample index to send
     # Integer mode: the clock is a Python int and the delivered packet one slot (the 1 kHz loop's case).
-    _scalar: bool = False
-    _c: int = 0
-    _l: int = -1
-    _uniform_delay: bool = True
-    _rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
-    _clock_slot: np.ndarray = field(default=None, repr=False)  # _clock % L (array mode, on-time packets)
+    scalar: bool = False
+    clock_int: int = 0
+    last_int: int = -1
+    uniform_delay: bool = True
+    item_rows: np.ndarray = field(default=None, repr=False)  # arange(B), cached for gathers
+    clock_slot: np.ndarray = field(default=None, repr=False)  # clock_array % L (array mode, on-time packets)
     # Integer mode's views, rebuilt when the buffer or the sender's array changes: the last message sent
     # and its slot-major view, and every buffer slot seen as a message.
-    _sent: np.ndarray = field(default=None, repr=False)
-    _sent_shape: tuple = field(default=None, repr=False)
-    _sent_sm: np.ndarray = field(default=None, repr=False)
-    _slots_of: np.ndarray = field(default=None, repr=False)
-    _slots: np.ndarray = field(default=None, repr=False)
+    sent: np.ndarray = field(default=None, repr=False)
+    sent_shape: tuple = field(default=None, repr=False)
+    sent_sm: np.ndarray = field(default=None, repr=False)
+    slots_of: np.ndarray = field(default=None, repr=False)
+    slots: np.ndarray = field(default=None, repr=False)
 
     @property
     def capacity(self) -> int:
@@ -96,12 +96,12 @@ class Channel:
     @property
     def clock(self) -> np.ndarray:
         """Receiver playback clock per batch item (flat)."""
-        return np.full_like(self._clock, self._c) if self._scalar else self._clock
+        return np.full_like(self.clock_array, self.clock_int) if self.scalar else self.clock_array
 
     @property
     def last(self) -> np.ndarray:
         """Send stamp of the delivered message per batch item (flat)."""
-        return np.full_like(self._last, self._l) if self._scalar else self._last
+        return np.full_like(self.last_array, self.last_int) if self.scalar else self.last_array
 
 
 def make_channel(
@@ -142,17 +142,17 @@ def make_channel(
         jitter=np.zeros((L, B), dtype=np.int64),
         lost=np.zeros((L, B), dtype=bool),
         delay=delay,
-        _clock=-1 - delay,
-        _last=np.full(B, -1, dtype=np.int64),
+        clock_array=-1 - delay,
+        last_array=np.full(B, -1, dtype=np.int64),
         out=flat.copy(),  # not a buffer slot: the first sends overwrite those
         batch_shape=batch_shape,
         jitter_max=int(jitter_max_samples),
         loss_prob=float(loss_prob),
         max_skip=int(max_skip),
         rng=rng,
-        _uniform_delay=bool(B == 0 or delay.min() == delay.max()),
-        _rows=np.arange(B),
-        _clock_slot=(-1 - delay) % L,
+        uniform_delay=bool(B == 0 or delay.min() == delay.max()),
+        item_rows=np.arange(B),
+        clock_slot=(-1 - delay) % L,
     )
     _try_scalar(ch)
     return ch
@@ -160,17 +160,17 @@ def make_channel(
 
 def _try_scalar(ch: Channel) -> None:
     """Enter integer mode when the whole batch shares delay, clock and stamp and packets are on time."""
-    if ch._scalar or ch.jitter_max or ch.loss_prob or ch.delay.size == 0 or not ch._uniform_delay:
+    if ch.scalar or ch.jitter_max or ch.loss_prob or ch.delay.size == 0 or not ch.uniform_delay:
         return
-    c, l = ch._clock, ch._last
+    c, l = ch.clock_array, ch.last_array
     if c.min() == c.max() and l.min() == l.max():
-        ch._scalar, ch._c, ch._l = True, int(c[0]), int(l[0])
+        ch.scalar, ch.clock_int, ch.last_int = True, int(c[0]), int(l[0])
         ch.buf = np.ascontiguousarray(ch.buf.transpose(0, 2, 1, 3))  # to slot-major
 
 
 def _leave_scalar(ch: Channel) -> None:
-    ch._clock[:], ch._last[:], ch._scalar = ch._c, ch._l, False
-    ch._clock_slot = ch._clock % ch.buf.shape[0]
+    ch.clock_array[:], ch.last_array[:], ch.scalar = ch.clock_int, ch.last_int, False
+    ch.clock_slot = ch.clock_array % ch.buf.shape[0]
     ch.buf = np.ascontiguousarray(ch.buf.transpose(0, 2, 1, 3))  # to item-major
     ch.out = ch.out.copy()  # it was a slot of the old buffer
 
@@ -180,8 +180,8 @@ def set_delay(ch: Channel, delay_samples) -> None:
     d = np.broadcast_to(np.asarray(delay_samples, dtype=np.int64), ch.batch_shape).reshape(-1)
     if np.any(d < 0) or np.any(d > ch.capacity - ch.jitter_max):
         raise ValueError(f"delay must be within [0, {ch.capacity - ch.jitter_max}] samples for this channel")
-    ch._uniform_delay = bool(d.min() == d.max())
-    if ch._scalar and not ch._uniform_delay:
+    ch.uniform_delay = bool(d.min() == d.max())
+    if ch.scalar and not ch.uniform_delay:
         _leave_scalar(ch)
     ch.delay[:] = d
     _try_scalar(ch)
@@ -198,21 +198,21 @@ def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
     buf = ch.buf
     L = buf.shape[0]
     slot = k % L
-    if ch._scalar:
+    if ch.scalar:
         # A sender that fills one array in place every sample (the workstation's packet) gets its view reused.
-        sm = ch._sent_sm if msg is ch._sent and msg.shape == ch._sent_shape else _slot_major(ch, msg)
+        sm = ch.sent_sm if msg is ch.sent and msg.shape == ch.sent_shape else _slot_major(ch, msg)
         ch.k = k + 1
         buf[slot] = sm
-        c = ch._c
+        c = ch.clock_int
         c = max(c, min(c + 1 + ch.max_skip, k - int(ch.delay[0])))
-        ch._c = c
-        if c > ch._l:
-            ch._l = c
+        ch.clock_int = c
+        if c > ch.last_int:
+            ch.last_int = c
             s = c % L
             ch.out = buf[s]
-            if ch._slots_of is not buf:
+            if ch.slots_of is not buf:
                 _slot_messages(ch)
-            return ch._slots[s]
+            return ch.slots[s]
         return _as_message(ch)
     nd = msg.ndim
     M, n = msg.shape[-1], msg.shape[-2]
@@ -225,30 +225,30 @@ def step(ch: Channel, msg: np.ndarray) -> np.ndarray:
             ch.jitter[slot] = ch.rng.integers(0, ch.jitter_max + 1, size=B)
         if ch.loss_prob:
             ch.lost[slot] = ch.rng.random(B) < ch.loss_prob
-    clock = np.maximum(ch._clock, np.minimum(ch._clock + (1 + ch.max_skip), k - ch.delay))
+    clock = np.maximum(ch.clock_array, np.minimum(ch.clock_array + (1 + ch.max_skip), k - ch.delay))
     if ch.jitter_max == 0 and ch.loss_prob == 0.0:
         # Every packet up to the clock has arrived: deliver the clock's own packet. Its slot follows the
         # clock by increments (an integer modulo per item costs more than the rest of this branch).
-        slot_of = ch._clock_slot + (clock - ch._clock)
+        slot_of = ch.clock_slot + (clock - ch.clock_array)
         slot_of -= L * (slot_of >= L)
-        ch._clock_slot = slot_of
+        ch.clock_slot = slot_of
         stamp = clock
     else:
         stamp = _newest_arrived(ch, clock, k)
         slot_of = stamp % L
-    ch._clock = clock
-    fresh = stamp > ch._last
+    ch.clock_array = clock
+    fresh = stamp > ch.last_array
     all_fresh = fresh.all()
     if not all_fresh:
-        stamp = np.where(fresh, stamp, ch._last)
-    ch._last = stamp
+        stamp = np.where(fresh, stamp, ch.last_array)
+    ch.last_array = stamp
     # Held items fetch a stale row here and get their kept message back just below.
-    rows = np.take(buf.reshape(L * B, M, n), slot_of * B + ch._rows, axis=0)  # (B, MSG_LEN, n)
+    rows = np.take(buf.reshape(L * B, M, n), slot_of * B + ch.item_rows, axis=0)  # (B, MSG_LEN, n)
     if not all_fresh:
         # A held item keeps its earlier message, which may since have been overwritten in the buffer.
         rows[~fresh] = ch.out.transpose(1, 0, 2)[~fresh]
     ch.out = rows.transpose(1, 0, 2)
-    if ch._uniform_delay:
+    if ch.uniform_delay:
         _try_scalar(ch)
     return _as_message(ch)
 
@@ -260,15 +260,15 @@ def _slot_major(ch: Channel, msg: np.ndarray) -> np.ndarray:
     M, n = msg.shape[-1], msg.shape[-2]
     sm = msg.transpose((nd - 1, *range(nd - 1))).reshape(M, -1, n)
     if np.may_share_memory(sm, msg):  # a copy would not follow the sender's later writes
-        ch._sent, ch._sent_shape, ch._sent_sm = msg, msg.shape, sm
+        ch.sent, ch.sent_shape, ch.sent_sm = msg, msg.shape, sm
     return sm
 
 
 def _slot_messages(ch: Channel) -> None:
     """Every slot of the integer-mode buffer as a message ``(L, *batch, n_axes, MSG_LEN)``, one view."""
     L, M, _, n = ch.buf.shape
-    ch._slots = np.reshape(ch.buf.transpose(0, 2, 3, 1), (L, *ch.batch_shape, n, M), copy=False)
-    ch._slots_of = ch.buf
+    ch.slots = np.reshape(ch.buf.transpose(0, 2, 3, 1), (L, *ch.batch_shape, n, M), copy=False)
+    ch.slots_of = ch.buf
 
 
 def _as_message(ch: Channel) -> np.ndarray:
@@ -283,13 +283,13 @@ def _newest_arrived(ch: Channel, clock: np.ndarray, k: int) -> np.ndarray:
     window = ch.jitter_max + 1 + LOSS_SCAN_SAMPLES
     s = clock[None, :] - np.arange(window)[:, None]  # (window, B), newest first
     idx = s % L
-    cols = ch._rows[None, :]
+    cols = ch.item_rows[None, :]
     arrived = (s + ch.delay[None, :] + ch.jitter[idx, cols] <= k) & ~ch.lost[idx, cols]
     # Stamps before the first send are the initial fill: always there.
     arrived |= s < 0
     first = np.argmax(arrived, axis=0)
-    found = arrived[first, ch._rows]
-    return np.where(found, s[first, ch._rows], np.iinfo(np.int64).min)
+    found = arrived[first, ch.item_rows]
+    return np.where(found, s[first, ch.item_rows], np.iinfo(np.int64).min)
 
 
 def delivered_stamp(ch: Channel) -> np.ndarray:

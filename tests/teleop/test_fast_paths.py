@@ -230,5 +230,5 @@ def test_channel_integer_mode_equals_array_mode(case):
             chan.set_delay(pair, [c["changes"][k], 7])
         packet[...] = sent[k, 0]
         rx = chan.step(alone, packet)
-        assert alone._scalar and not pair._scalar
+        assert alone.scalar and not pair.scalar
         same(rx, chan.step(pair, sent[k])[0])
