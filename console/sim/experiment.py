@@ -121,7 +121,7 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
         t = k * dt
         world.set_target(_intended(task, t, home, world, state))
         world.step()
-        x_m, _, _ = world._mapped()
+        x_m, _, _ = world.mapped()
         f_env[k] = world.f_tissue
         f_felt[k] = world.f_m  # F_m: force resisting the operator, slave coordinates, before power scaling
         err[k] = x_m - world.slave.T_measured[:3, 3]

@@ -124,15 +124,15 @@ class World:
         self._link_was_lost = False
         self.samples = SampleBuffer()
         #: Live-config changes and events since the last drain (recordings keep them beside the rows).
-        self._changes: list[dict] = []
+        self.changes: list[dict] = []
         self._events_drained = 0
         #: Set when a tick raised (see :meth:`fault`): the world holds until a reset, every face reports it.
         self.fault_info: dict | None = None
         self._last_snapshot: dict | None = None
-        self._home()
+        self.home()
 
     # construction -------------------------------------------------------------------------------------
-    def _home(self) -> None:
+    def home(self) -> None:
         p = self.params
         self.t_s = 0.0
         self.tick = 0
@@ -168,7 +168,7 @@ class World:
         self._last_sent_s = -1.0
         self._last_arrival_s = 0.0
         # The first packet arrives after the forward delay: that wait is not a lost link.
-        self._grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
+        self.grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
         # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact;
         # the tool orientation's, not in the first tick. The tool orientation's comes last: its entry in the
         # cache is what console._jit.cache_is_warm looks for.
@@ -227,10 +227,10 @@ class World:
         """The force bound's parameters, rebuilt (and validated) only when the config's bounds change."""
         key = self.config.safety
         if self._safety_cache is None or (self._safety_cache[0] is not key and self._safety_cache[0] != key):
-            self._safety_cache = (key, self._build_safety_params())
+            self._safety_cache = (key, self.build_safety_params())
         return self._safety_cache[1]
 
-    def _build_safety_params(self, config: LiveConfig | None = None) -> SafetyParams:
+    def build_safety_params(self, config: LiveConfig | None = None) -> SafetyParams:
         s = (config or self.config).safety
         p = self.params
         return SafetyParams(
@@ -250,33 +250,33 @@ class World:
         kw = {"capacity_samples": capacity, "rng": self.rng, "max_skip": 1}
         self.ch_fwd = chan.make_channel(init_f, chan.delay_samples_from_ms(c.delay_forward_ms, dt), **kw)
         self.ch_bwd = chan.make_channel(init_b, chan.delay_samples_from_ms(c.delay_backward_ms, dt), **kw)
-        self._apply_channel_noise()
+        self.apply_channel_noise()
         self.msg_from_slave = init_b
         self.msg_from_master = init_f
         self._packet = init_f.copy()
         self._back = np.zeros_like(init_b)
 
-    def _apply_channel_noise(self) -> None:
+    def apply_channel_noise(self) -> None:
         jitter = round(self.config.jitter_ms * 1e-3 / self.params.dt_s)
         for ch in (self.ch_fwd, self.ch_bwd):
             ch.jitter_max = int(jitter)
             ch.loss_prob = float(self.config.loss)
 
-    def _controller_name(self) -> str:
+    def controller_name(self) -> str:
         return self.config.controller + ("+tdpa" if self.config.tdpa else "")
 
     def _gains(self) -> dict:
         """The live gains, completed with the defaults of layers the config does not list (TDPA's)."""
-        return dict(validate_gains(self._controller_name(), self.config.gains))
+        return dict(validate_gains(self.controller_name(), self.config.gains))
 
     def _start_controller(self) -> None:
-        ctrl = get_controller(self._controller_name())
+        ctrl = get_controller(self.controller_name())
         gains = self._gains()
         self.master_rt = switching.start(ctrl, gains, self._master_local(), self.msg_from_slave[:3], "master")
         self.slave_rt = switching.start(ctrl, gains, self._slave_local(), self.msg_from_master[:3], "slave")
 
-    def _switch_controller(self) -> None:
-        ctrl = get_controller(self._controller_name())
+    def switch_controller(self) -> None:
+        ctrl = get_controller(self.controller_name())
         gains = self._gains()
         m, s = self._master_local(), self._slave_local()
         self.master_rt = switching.switch(self.master_rt, ctrl, gains, m, self.msg_from_slave[:3], "master")
@@ -296,7 +296,7 @@ class World:
         R_rel = shaft_rotation(self.x_s).T @ self.R_s
         self.clutch = teleop_mapping.engage(self.master.position_m, self.master.rotation, self.x_s, R_rel)
 
-    def _mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def mapped(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Mapped master position, velocity (fulcrum frame, scaled) and tool orientation (shaft frame).
 
         :func:`console.teleop.mapping.slave_command` in its affine form, whose terms are kept until the
@@ -319,20 +319,20 @@ class World:
             self._map_cache = (out[:3], out[3:6], out[6:].reshape(3, 3))
         return self._map_cache
 
-    def _reseat(self) -> None:
+    def reseat(self) -> None:
         """The slave's Cartesian setpoint on its measured pose, at rest, and the mapping anchored there."""
         T = self.slave.T_measured
         self.x_s, self.v_s, self.R_s = T[:3, 3].copy(), np.zeros(3), T[:3, :3].copy()
         self._engage()
 
-    def _freeze(self) -> None:
+    def freeze(self) -> None:
         """Hold the mapped command where it is (clutch, hold, e-stop): the master moves freely meanwhile."""
         self.clutch = teleop_mapping.press(
             self.mapping, self.clutch, self.master.position_m, self.master.rotation
         )
         self._map_cache = None
 
-    def _realign(self) -> None:
+    def realign(self) -> None:
         """Re-engage without a jump, unless something still holds: the command continues where it froze."""
         if self.clutched or self.holding:  # an e-stop or a lost link sets holding until Enable/Reset
             return
@@ -341,16 +341,16 @@ class World:
         )
         self._map_cache = None
 
-    def _rescale(self) -> None:
+    def rescale(self) -> None:
         """A new motion scale: freeze with the old mapping, re-anchor with the new one (no jump)."""
-        self._freeze()
+        self.freeze()
         s = self.config.scale
         self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
         self._map_cache = None
-        self._realign()
+        self.realign()
 
     def _master_local(self) -> Local:
-        x, v, _ = self._mapped()
+        x, v, _ = self.mapped()
         return Local(x, v, _ZERO3, _ZERO3)
 
     def _slave_local(self) -> Local:
@@ -359,7 +359,7 @@ class World:
 
     def _orientation_row(self, R: np.ndarray | None = None) -> np.ndarray:
         if R is None:
-            _, _, R = self._mapped()
+            _, _, R = self.mapped()
         row = np.zeros(MSG_LEN)
         row[:4] = quat_wxyz(R)
         row[4] = self.gripper_cmd
@@ -376,7 +376,7 @@ class World:
         p = self.params
         dt = p.dt_s
         # 1. Master side.
-        x_m, v_m, R_m = self._mapped()
+        x_m, v_m, R_m = self.mapped()
         f_m, out_m, self.master_rt = switching.master_step(
             self.master_rt, Local(x_m, v_m, _ZERO3, _ZERO3), self.msg_from_slave[:3], dt
         )
@@ -422,7 +422,7 @@ class World:
         back = self._back
         back[:3] = out_s
         self.msg_from_slave = chan.step(self.ch_bwd, back)
-        x_m_new, _, _ = self._mapped()
+        x_m_new, _, _ = self.mapped()
         self.energy_j += _dot(f_m, x_m_new - x_m) - _dot(self.f_s, self.x_s - x_s_prev)
         self.t_s += dt
         self.tick += 1
@@ -436,7 +436,7 @@ class World:
         new_events = self.events.total - self._events_drained
         events = [e.to_json() for e in self.events.latest(min(new_events, len(self.events.events)))]
         self._events_drained = self.events.total
-        changes, self._changes = self._changes, []
+        changes, self.changes = self.changes, []
         return {"rows": rows, "events": events, "config_changes": changes}
 
     def _command_time(self, sent_s: float) -> float:
@@ -445,7 +445,7 @@ class World:
         A new packet arrived this tick when its send time advanced. A delay increase of D samples holds the
         stream for D samples by design (nothing is lost), so the watchdog is told it is fresh meanwhile.
         """
-        if sent_s > self._last_sent_s or self.t_s < self._grace_until_s:
+        if sent_s > self._last_sent_s or self.t_s < self.grace_until_s:
             self._last_sent_s = max(sent_s, self._last_sent_s)
             self._last_arrival_s = self.t_s
         return self._last_arrival_s
@@ -482,7 +482,7 @@ class World:
         f_cmd_n = float(f_cmd @ np.array(inward))
         f_applied_n = f[0] * inward[0] + f[1] * inward[1] + f[2] * inward[2]
         v_n = float(self.v_s @ np.array(inward))
-        self._log(Event(self.t_s, "force_bound", "force bound overrides the command",
+        self.log(Event(self.t_s, "force_bound", "force bound overrides the command",
                         {"f_cmd_n": f_cmd_n, "f_applied_n": f_applied_n, "v_normal_m_s": v_n,
                          "f_normal_n": f_n}))  # fmt: skip
 
@@ -516,7 +516,7 @@ class World:
             # Unreachable: the tip stays where it was; the monitor logs the refused command.
             if self.workspace_limit != limit:
                 msg = f"tool tip held at the workspace limit ({limit})"
-                self._log(Event(self.t_s, "workspace_limit", msg, {"limit": limit, "tip_position_m": x_new}))
+                self.log(Event(self.t_s, "workspace_limit", msg, {"limit": limit, "tip_position_m": x_new}))
             self.workspace_limit = limit
             v_new = np.zeros(3)
             x_new = self.x_s
@@ -533,7 +533,7 @@ class World:
         )  # fmt: skip
         self.estop_requested = self.reset_requested = False
         for e in out.events:
-            self._log(e)
+            self.log(e)
         self._set_mode(out.mode)
         self.slave.apply(out.setpoint_jp)
         self.slave.step()
@@ -554,7 +554,7 @@ class World:
         else:
             mode = "following"
         if mode in ("estop", "link_lost") and self.mode not in ("estop", "link_lost"):
-            self._freeze()
+            self.freeze()
             self.holding = True  # motion resumes only after an explicit Enable (or Reset)
         self.mode = mode
 
@@ -565,13 +565,13 @@ class World:
             if health is not None and health().get("status") != "ok":
                 lost = True
         if lost and not self._link_was_lost:
-            self._log(Event(self.t_s, "watchdog", "device link lost: holding", self.link_health(), "error"))
+            self.log(Event(self.t_s, "watchdog", "device link lost: holding", self.link_health(), "error"))
         elif not lost and self._link_was_lost:
-            self._log(Event(self.t_s, "watchdog_cleared", "device link back: Enable to resume", {}, "info"))
+            self.log(Event(self.t_s, "watchdog_cleared", "device link back: Enable to resume", {}, "info"))
         self._link_was_lost = lost
         return lost
 
-    def _log(self, event: Event) -> None:
+    def log(self, event: Event) -> None:
         self.events = self.events.append(event)
 
     # commands -----------------------------------------------------------------------------------------
@@ -600,10 +600,10 @@ class World:
         latched = self.mode == "estop" or self.fault_info is not None
         then = "held after the reset until Enable" if latched else "holding, Enable to resume"
         msg = f"the loop {how} for {1e3 * gap_s:.0f} ms: {then}"
-        self._log(Event(self.t_s, "loop_stall", msg, {"gap_s": gap_s}, "error"))
+        self.log(Event(self.t_s, "loop_stall", msg, {"gap_s": gap_s}, "error"))
         if not latched:
             if not self.holding:
-                self._freeze()
+                self.freeze()
                 self.holding = True
             self.mode = "holding"
         for dev in (self.master, self.slave):  # in an e-stop too: the device's own latched fault stays
@@ -624,7 +624,7 @@ class World:
         except Exception:  # a world too broken to record: the fault event says why
             self.samples.discard_row()
 
-    def _measured_now(self) -> monitor_mod.Measured:
+    def measured_now(self) -> monitor_mod.Measured:
         s = self.slave
         q = np.array(s.actuators_measured)
         return monitor_mod.Measured(q, s.actuator_velocity(), s.T_measured[:3, 3], self.f_tissue)

@@ -30,17 +30,17 @@ def handle(w, command):
         return _set_target(w, command)
     if isinstance(command, cmd.Clutch):
         if not command.engaged and not w.clutched:
-            w._freeze()
+            w.freeze()
             w.clutched = True
         elif command.engaged and w.clutched:
             w.clutched = False
-            w._realign()  # re-anchors unless a hold or e-stop still freezes the command
+            w.realign()  # re-anchors unless a hold or e-stop still freezes the command
         return {"clutched": w.clutched}
     if isinstance(command, cmd.EStop):
         # Every press stands (one between a reset and the next tick included); a press while the e-stop is
         # latched, or already pressed for this tick, is not logged twice.
         if not w.estop_requested and (w.reset_requested or not _estopped(w)):
-            w._log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
+            w.log(Event(w.t_s, "estop", f"e-stop requested: {command.reason}", {}, "critical"))
         w.estop_requested = True
         return {"mode": "estop"}
     if isinstance(command, cmd.Reset):
@@ -56,7 +56,7 @@ def handle(w, command):
             enable = getattr(dev, "enable", None)
             if enable is not None:
                 enable()
-        w._realign()
+        w.realign()
         return {"mode": w.mode}
     if isinstance(command, cmd.SetTissueMesh):
         return _set_tissue_mesh(w, command)
@@ -118,25 +118,25 @@ def _set_target(w, c: cmd.SetMasterTarget) -> dict:
 def _reset(w, home: bool) -> dict:
     if w.fault_info is not None:
         return _reset_fault(w)
-    faults = monitor_mod.measured_faults(w.monitor_limits, w._measured_now())
+    faults = monitor_mod.measured_faults(w.monitor_limits, w.measured_now())
     if w.mode == "estop" and faults:
         raise ValueError(f"reset refused while {', '.join(sorted(faults))} persists")
     config = w.config
     if home:
-        w._home()
+        w.home()
         w.config = config
     else:
         w.reset_requested = True
         w.holding = False
         # While the joints were held the Cartesian setpoint kept moving under the brake: resume from where
         # the tool is, with the master anchored there, so nothing jumps.
-        w._reseat()
+        w.reseat()
     if _devices_held(w):  # a linked device held by a stall or a pause stays held until Enable
         w.holding = True
-        w._log(Event(w.t_s, "estop_reset", "reset: a linked device is held, Enable to resume", {"home": home},
+        w.log(Event(w.t_s, "estop_reset", "reset: a linked device is held, Enable to resume", {"home": home},
                      "info"))  # fmt: skip
         return {"mode": "holding"}
-    w._log(Event(w.t_s, "estop_reset", "reset", {"home": home}, "info"))
+    w.log(Event(w.t_s, "estop_reset", "reset", {"home": home}, "info"))
     return {"mode": "following"}
 
 
@@ -148,7 +148,7 @@ def _check_bound(w, config) -> None:
     """The force bound this world can enforce with ``config``, or ConfigError (this world's slave may be
     weaker than the range's limit): a bound the tick would refuse is refused here, where nothing changed."""
     try:
-        params = w._build_safety_params(config)
+        params = w.build_safety_params(config)
         params.check_dt(w.params.dt_s)
     except ValueError as exc:
         field = "safety.f_max_n" if "f_max_n" in str(exc) else "safety.f_min_n"
@@ -161,7 +161,7 @@ def _reset_fault(w) -> dict:
     config = w.config
     error = w.fault_info
     try:
-        w._home()
+        w.home()
     except Exception as exc:
         w.fault_info = error
         w.mode = "estop"
@@ -169,7 +169,7 @@ def _reset_fault(w) -> dict:
     w.config = config
     w.fault_info = None
     w.estop_requested = False  # an e-stop pressed while held: this reset is what clears it
-    w._log(Event(w.t_s, "estop_reset", "reset after a fault: the robot is home", {"home": True}, "info"))
+    w.log(Event(w.t_s, "estop_reset", "reset after a fault: the robot is home", {"home": True}, "info"))
     return {"mode": w.mode}
 
 
@@ -194,21 +194,21 @@ def _patch(w, patch) -> dict:
     if new.safety != old.safety:
         _check_bound(w, new)
     w.config = new
-    w._changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
+    w.changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
     if new.running != old.running:
         _pause_or_resume(w, new.running)
     if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
-        w._switch_controller()
+        w.switch_controller()
     dt = w.params.dt_s
     if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
         chan.set_delay(w.ch_fwd, chan.delay_samples_from_ms(new.delay_forward_ms, dt))
         chan.set_delay(w.ch_bwd, chan.delay_samples_from_ms(new.delay_backward_ms, dt))
         grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
-        w._grace_until_s = max(w._grace_until_s, w.t_s + grow_s + 2 * dt)
+        w.grace_until_s = max(w.grace_until_s, w.t_s + grow_s + 2 * dt)
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
-        w._apply_channel_noise()
+        w.apply_channel_noise()
     if new.scale != old.scale:
-        w._rescale()
+        w.rescale()
     if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
         w.safety_state = SafetyState.initial(())
     k = new.tissue.stiffness_n_per_m
@@ -217,24 +217,24 @@ def _patch(w, patch) -> dict:
         msg = (f"tissue stiffness {k:g} N/m is outside the force bound's robust range [{lo:g}, {hi:g}] N/m: "
                "the bound is not guaranteed")  # fmt: skip
         values = {"stiffness_n_per_m": k, "k_range_n_per_m": [lo, hi]}
-        w._log(Event(w.t_s, "bound_not_guaranteed", msg, values))
+        w.log(Event(w.t_s, "bound_not_guaranteed", msg, values))
     return new.to_json()
 
 
 def fault(w, exc: Exception, latch: bool = True) -> None:
     text = f"{type(exc).__name__}: {exc}"[:300]
     if not latch:  # a fire-and-forget command the world refused
-        w._log(Event(w.t_s, "non_finite_command", text, {}, "error"))
+        w.log(Event(w.t_s, "non_finite_command", text, {}, "error"))
         return
     w.estop_requested = True
     if w.fault_info is not None:
         return  # already holding: one event per fault, not one per tick
     w.fault_info = {"time_s": float(w.t_s), "error": text}
-    w._log(Event(w.t_s, "fault", f"the loop faulted and holds the robot until a reset: {text}"[:300],
+    w.log(Event(w.t_s, "fault", f"the loop faulted and holds the robot until a reset: {text}"[:300],
                  {}, "critical"))  # fmt: skip
     w.mode = "estop"
     w.holding = True
     try:
-        w._freeze()
+        w.freeze()
     except Exception:  # the mapping itself may be what broke; the hold does not depend on it
         pass

@@ -57,7 +57,7 @@ def rendering_json(w) -> dict:
     passive. ``passive`` is None for a device whose damping the console does not know (a linked master)."""
     c = w.config
     k_tissue = c.tissue.stiffness_n_per_m
-    felt = c.scale**2 * twoport.felt_stiffness_n_per_m(w._controller_name(), c.gains, k_tissue)
+    felt = c.scale**2 * twoport.felt_stiffness_n_per_m(w.controller_name(), c.gains, k_tissue)
     damping = getattr(getattr(w.master, "params", None), "damping_si", None)
     dt = w.params.dt_s
     delay = LOOP_LATENCY_SAMPLES + sum(
@@ -93,7 +93,7 @@ def _list(a) -> list[float]:
 
 def build_snapshot(w) -> dict:
     c = w.config
-    x_m, _, R_m = w._mapped()
+    x_m, _, R_m = w.mapped()
     T_meas = w.slave.T_measured
     inward = -w.contact.normal
     finite = bool(np.all(np.isfinite(inward)))
@@ -178,7 +178,7 @@ def record_row(w, r: np.ndarray) -> None:
     The row is gathered as floats and written with one assignment (a slice assignment per group costs
     more than the whole gathering).
     """
-    x_m, _, _ = w._mapped()
+    x_m, _, _ = w.mapped()
     T = w.slave.T_measured
     master = w.master
     vals = [w.t_s]
@@ -211,7 +211,7 @@ def _target_quat(w) -> tuple:
     """The operator's intended orientation as a quaternion, converted again only when it is replaced."""
     cached = w.__dict__.get("_target_quat")
     if cached is None or cached[0] is not w.target_R:
-        cached = w._target_quat = (w.target_R, quat_wxyz(w.target_R))
+        cached = w.target_quat = (w.target_R, quat_wxyz(w.target_R))
     return cached[1]
 
 

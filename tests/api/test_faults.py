@@ -76,7 +76,7 @@ def test_a_tick_that_raises_holds_the_robot_and_every_face_says_so(experiments):
 def test_a_fault_before_any_snapshot_still_gives_readers_a_snapshot():
     w = World(config=default_config())
     w.fault(RuntimeError("boom"))
-    w._mapped = None  # the state cannot be read any more
+    w.mapped = None  # the state cannot be read any more
     snap = w.snapshot()
     assert snap["mode"] == "estop" and snap["fault"]["error"] == "RuntimeError: boom"
     assert snap["safety"]["events"][-1]["kind"] == "fault"
