@@ -24,6 +24,7 @@ from console.kinematics import master as master_kin
 from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
+from console.link.hold import HoldSwitch
 from console.link.itp_pose import IncrementReceiver
 from console.link.seq import itp_intake, itp_sequence
 from console.link.stats import LinkStats
@@ -49,7 +50,7 @@ def master_ik(T_target: np.ndarray, q0: np.ndarray, iterations: int = 4, damping
     return q
 
 
-class ItpMaster(MasterArm):
+class ItpMaster(HoldSwitch, MasterArm):
     kind = "itp"
 
     def __init__(
@@ -159,18 +160,6 @@ class ItpMaster(MasterArm):
             self.stats.bump("tx")
         else:
             self.stats.bump("tx_errors")
-
-    def enable(self) -> None:
-        self._hold_requested = False
-
-    def hold(self) -> None:
-        """Ignore the remote master's motion (as pedal up) until :meth:`enable`."""
-        self._hold_requested = True
-
-    @property
-    def held(self) -> bool:
-        """Held by :meth:`hold` and not yet enabled again."""
-        return self._hold_requested
 
     def link_health(self) -> dict:
         self._receive()  # judge the link by what has arrived, not by when the loop last read

@@ -27,12 +27,13 @@ from console.kinematics.limits import WorkspaceError
 from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
+from console.link.hold import HoldSwitch
 from console.link.itp_pose import IncrementSender
 from console.link.seq import itp_intake, itp_sequence
 from console.link.stats import RING, LinkStats
 
 
-class ItpSlave(SlaveArm):
+class ItpSlave(HoldSwitch, SlaveArm):
     kind = "itp"
 
     def __init__(
@@ -126,17 +127,6 @@ class ItpSlave(SlaveArm):
         return (
             now - self._last_rx_ns <= self.watchdog_ns or waiting is None or now - waiting <= self.watchdog_ns
         )
-
-    def enable(self) -> None:
-        self._hold_requested = False
-
-    def hold(self) -> None:
-        self._hold_requested = True
-
-    @property
-    def held(self) -> bool:
-        """Held by :meth:`hold` and not yet enabled again."""
-        return self._hold_requested
 
     def link_health(self) -> dict:
         if self.feedback:

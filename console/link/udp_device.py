@@ -7,24 +7,12 @@ Both subclass their in-process model (MasterArm, SlaveArm) and mix this in; they
 
 from __future__ import annotations
 
+from console.link.hold import HoldSwitch
 from console.link.wire import DeviceState, Fault
 
 
-class UdpDeviceMixin:
+class UdpDeviceMixin(HoldSwitch):
     ROLE = "device"
-
-    def enable(self) -> None:
-        """Allow the device to be enabled again (it still waits for the link, and a slave for its capture)."""
-        self._hold_requested = False
-
-    def hold(self) -> None:
-        """Keep the device holding (outputs off) until :meth:`enable`."""
-        self._hold_requested = True
-
-    @property
-    def held(self) -> bool:
-        """Held by :meth:`hold` and not yet enabled again."""
-        return self._hold_requested
 
     def _health_extra(self) -> dict:
         """Role-specific fields of :meth:`link_health`."""
