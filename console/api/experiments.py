@@ -14,13 +14,12 @@ import os
 import queue
 import threading
 import time
-import uuid
-from collections import OrderedDict, deque
 from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
 
+from console.api.jobs import JobBook, new_id
 from console.lifetime import exit_with_parent
 
 DEFAULT_RUNNER = "console.sim.experiment:run_experiment"
@@ -34,10 +33,6 @@ HISTORY = 200
 WORKER_NICE = 10
 #: A worker reports progress at most this often (s), however often the runner calls back.
 PROGRESS_EVERY_S = 0.1
-
-
-class QueueFull(RuntimeError):
-    pass
 
 
 class NotCancellable(RuntimeError):
@@ -93,10 +88,11 @@ class ExperimentManager:
         self.max_workers = max_workers
         self.max_pending = max_pending
         self.history = history
-        self._jobs: OrderedDict[str, Job] = OrderedDict()
-        # re-entrant: a future that is already done runs its done-callback (which locks) in place
-        self._lock = threading.RLock()
-        self._pending: deque[str] = deque()  # ids of queued jobs, oldest first
+        self._book: JobBook[Job] = JobBook(
+            "experiments", max_pending=max_pending, history=history,
+            finished=lambda j: j.status in ("done", "failed", "cancelled"),
+        )  # fmt: skip
+        self._lock = self._book.lock
         self._running = 0
         self._pool: ProcessPoolExecutor | None = None
         self._progress_q: Any = None
@@ -116,37 +112,28 @@ class ExperimentManager:
         with self._lock:
             if self._closed.is_set():
                 raise RuntimeError("the experiment manager is closed")
-            if len(self._pending) >= self.max_pending:
-                raise QueueFull(
-                    f"{len(self._pending)} experiments are already queued (limit {self.max_pending})"
-                )
-            job = Job(id=uuid.uuid4().hex[:12], params=dict(params), created_s=time.time())
-            self._jobs[job.id] = job
-            self._pending.append(job.id)
-            self._trim()
+            job = Job(id=new_id(), params=dict(params), created_s=time.time())
+            self._book.add(job)
             self._dispatch()
             return job.public()
 
     def get(self, job_id: str) -> dict[str, Any] | None:
-        with self._lock:
-            job = self._jobs.get(job_id)
-            return None if job is None else job.public()
+        return self._book.public(job_id)
 
     def list(self) -> list[dict[str, Any]]:
-        with self._lock:
-            return [job.public() for job in reversed(self._jobs.values())]
+        return self._book.listing()
 
     def cancel(self, job_id: str) -> dict[str, Any] | None:
         """Cancel a queued job; a running or finished one raises :class:`NotCancellable`."""
         with self._lock:
-            job = self._jobs.get(job_id)
+            job = self._book.jobs.get(job_id)
             if job is None:
                 return None
             if job.status != "queued":
                 raise NotCancellable(
                     f"experiment {job_id} is {job.status}; only a queued one can be cancelled"
                 )
-            self._pending.remove(job_id)
+            self._book.pending.remove(job_id)
             job.status = "cancelled"
             job.finished_s = time.time()
             return job.public()
@@ -174,8 +161,9 @@ class ExperimentManager:
         The pool would pre-load its call queue and so make waiting jobs uncancellable; holding them here
         keeps them cancellable until a worker actually takes them.
         """
-        while self._pending and self._running < self.max_workers:
-            job = self._jobs[self._pending.popleft()]
+        while self._book.pending and self._running < self.max_workers:
+            job = self._book.next_pending()
+            assert job is not None
             job.future = self._ensure_pool().submit(_run_job, self.runner, job.id, job.params)
             self._running += 1
             job.future.add_done_callback(lambda fut, job_id=job.id: self._finish(job_id, fut))
@@ -195,11 +183,6 @@ class ExperimentManager:
             )
         return self._pool
 
-    def _trim(self) -> None:
-        finished = [j for j in self._jobs.values() if j.status in ("done", "failed", "cancelled")]
-        for job in finished[: max(0, len(finished) - self.history)]:
-            del self._jobs[job.id]
-
     def _read_progress(self) -> None:
         while not self._closed.is_set():
             try:
@@ -207,7 +190,7 @@ class ExperimentManager:
             except (queue.Empty, EOFError, OSError, ValueError):
                 continue
             with self._lock:
-                job = self._jobs.get(job_id)
+                job = self._book.jobs.get(job_id)
                 if job is None or job.status not in ("queued", "running"):
                     continue
                 if kind == "started":
@@ -220,7 +203,7 @@ class ExperimentManager:
     def _finish(self, job_id: str, fut: Future) -> None:
         with self._lock:
             self._running -= 1
-            job = self._jobs.get(job_id)
+            job = self._book.jobs.get(job_id)
             if job is not None:
                 job.finished_s = time.time()
                 try:
@@ -235,7 +218,7 @@ class ExperimentManager:
                 else:
                     job.status, job.progress, job.metrics = "done", 1.0, metrics
                     job.started_s = job.started_s or job.finished_s
-                self._trim()
+                self._book.trim()
             if not self._closed.is_set():
                 self._dispatch()
 

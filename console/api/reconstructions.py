@@ -18,15 +18,14 @@ import os
 import queue
 import threading
 import time
-import uuid
-from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from console.api.experiments import QueueFull, load
+from console.api.experiments import load
+from console.api.jobs import JobBook, new_id
 from console.lifetime import exit_with_parent
 
 DEFAULT_RUNNER = "console.api.reconstructions:run_reconstruction"
@@ -116,9 +115,11 @@ class ReconstructionManager:
         self.loop, self.on_surface, self.runner = loop, on_surface, runner
         self.max_pending, self.history, self.max_stored_bytes = max_pending, history, max_stored_bytes
         self.job_timeout_s = job_timeout_s
-        self._jobs: OrderedDict[str, Job] = OrderedDict()
-        self._lock = threading.Lock()
-        self._pending: deque[str] = deque()
+        self._book: JobBook[Job] = JobBook(
+            "reconstructions", max_pending=max_pending, history=history, finished=lambda j: j.finished,
+            weight=lambda j: j.stored_bytes, max_weight=max_stored_bytes, retry_hint="; poll them and retry",
+        )  # fmt: skip
+        self._lock = self._book.lock
         self._running: dict[str, Job] = {}
         self._ctx = mp.get_context("spawn")
         self._q: Any = None
@@ -130,15 +131,8 @@ class ReconstructionManager:
         with self._lock:
             if self._closed.is_set():
                 raise RuntimeError("the reconstruction manager is closed")
-            if len(self._pending) >= self.max_pending:
-                raise QueueFull(
-                    f"{len(self._pending)} reconstructions are already waiting (limit {self.max_pending}); "
-                    "poll them and retry"
-                )
-            job = Job(uuid.uuid4().hex[:12], source, dict(params), time.time(), spec=spec)
-            self._jobs[job.id] = job
-            self._pending.append(job.id)
-            self._trim()
+            job = Job(new_id(), source, dict(params), time.time(), spec=spec)
+            self._book.add(job)
             if self._supervisor is None:
                 self._q = self._ctx.Queue()
                 self._supervisor = threading.Thread(
@@ -148,18 +142,15 @@ class ReconstructionManager:
             return job.public()
 
     def get(self, job_id: str) -> dict[str, Any] | None:
-        with self._lock:
-            job = self._jobs.get(job_id)
-            return None if job is None else job.public()
+        return self._book.public(job_id)
 
     def list(self) -> list[dict[str, Any]]:
-        with self._lock:
-            return [job.public() for job in reversed(self._jobs.values())]
+        return self._book.listing()
 
     def download(self, job_id: str, name: str) -> bytes | None:
         """A finished job's file (``mesh.ply``, ``depth.npy``); None for an unknown job, NotReady before."""
         with self._lock:
-            job = self._jobs.get(job_id)
+            job = self._book.jobs.get(job_id)
             if job is None:
                 return None
             if job.status != "done":
@@ -173,8 +164,8 @@ class ReconstructionManager:
             self._supervisor.join(timeout_s)
         with self._lock:
             running, self._running = list(self._running.values()), {}
-            waiting = [self._jobs[i] for i in self._pending]
-            self._pending.clear()
+            waiting = [self._book.jobs[i] for i in self._book.pending]
+            self._book.pending.clear()
             for job in running + waiting:
                 job.spec = None
                 self._fail(job, "the console shut down before this reconstruction finished")
@@ -192,9 +183,11 @@ class ReconstructionManager:
     def _start_pending(self) -> None:
         while True:
             with self._lock:
-                if not self._pending or len(self._running) >= MAX_RUNNING or self._closed.is_set():
+                if len(self._running) >= MAX_RUNNING or self._closed.is_set():
                     return
-                job = self._jobs[self._pending.popleft()]
+                job = self._book.next_pending()
+                if job is None:
+                    return
                 spec, job.spec = job.spec, None
                 job.status, job.stage, job.started_s = "running", "starting the worker", time.time()
                 job.deadline = time.monotonic() + STARTUP_TIMEOUT_S
@@ -264,7 +257,7 @@ class ReconstructionManager:
             job.out = {k: result.get(k) for k in ("stats", "mesh", "depth", "pose")}
             job.out.update(scene=scene, tissue=tissue)
             job.status, job.progress, job.stage, job.finished_s = "done", 1.0, "done", time.time()
-            self._trim()
+            self._book.trim()
 
     def _show(self, arrays, refusal: str | None) -> dict[str, Any]:
         out: dict[str, Any] = {"shown": False, "name": SCENE_NAME, "error": None}
@@ -307,17 +300,7 @@ class ReconstructionManager:
     def _fail(self, job: Job, error: str) -> None:
         """(lock held)"""
         job.status, job.stage, job.error, job.finished_s = "failed", "failed", error, time.time()
-        self._trim()
-
-    def _trim(self) -> None:
-        """(lock held) Forget the oldest finished jobs beyond the history or the stored-bytes budget; the
-        newest stays, whatever its size, so that it can be downloaded."""
-        finished = deque(j for j in self._jobs.values() if j.finished)
-        total = sum(j.stored_bytes for j in finished)
-        while len(finished) > 1 and (len(finished) > self.history or total > self.max_stored_bytes):
-            job = finished.popleft()
-            total -= job.stored_bytes
-            del self._jobs[job.id]
+        self._book.trim()  # the newest finished stays, whatever its size, so that it can be downloaded
 
 
 # worker side -----------------------------------------------------------------------------------------

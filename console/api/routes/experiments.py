@@ -6,7 +6,8 @@ from fastapi import APIRouter, HTTPException, Response, status
 from fastapi.exceptions import RequestValidationError
 
 from console.api.deps import ControllersDep, ExperimentsDep
-from console.api.experiments import NotCancellable, QueueFull
+from console.api.experiments import NotCancellable
+from console.api.jobs import QueueFull
 from console.api.schemas import ExperimentCreate, ExperimentPublic, ExperimentsPublic, TasksPublic
 from console.sim.liveconfig import DEFAULT_CONTROLLER
 

@@ -23,7 +23,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from console.api import schemas
-from console.api.experiments import QueueFull
+from console.api.jobs import QueueFull
 from console.api.reconstructions import NotReady, ReconstructionManager, decode_image
 
 #: Largest image file accepted (bytes): a 4096x4096 PNG of tissue is ~15 MB.
