@@ -26,7 +26,6 @@ from console.teleop.controllers._base import (
     Controller,
     float_axes,
     no_state,
-    slave_pd,
     tag_of,
 )
 from console.teleop.controllers.pd import slave_h
@@ -42,45 +41,38 @@ def slave_init(gains, local: Local, msg, f_prev=None) -> SlaveState:
     return SlaveState(local.f / gains["kc_n_per_m"])
 
 
+def slave_law(g, master, slave, x_c, a):
+    """Remote site compliance (Cavusoglu 1997, section 5.2.1): ``(F_s, x_c next)`` from the gains
+    ``g = (Kp, Kd, Kc, Bc)``, the delayed master ``(x_m, v_m)``, the slave ``(x_s, v_s, F_e)``, the
+    compliance offset ``x_c`` and its decay over the sample ``a = exp(-Kc dt / Bc)``: the PD tracks the master
+    backed off by ``x_c``, which follows ``F_e / Kc`` with time constant ``Bc / Kc``. Plain arithmetic: arrays
+    (a batch) and floats (one axis) alike, the one form of the law."""
+    kp, kd, kc, bc = g
+    x_m, v_m = master
+    x, v, f = slave
+    v_c = (f - kc * x_c) / bc
+    f_s = kp * ((x_m - x) - x_c) + kd * ((v_m - v) - v_c)
+    return f_s, a * x_c + (1.0 - a) * f / kc
+
+
 def _slave(tag):
     def slave_step(gains, state: SlaveState, local: Local, msg, dt):
-        kp, kd = gains["kp_n_per_m"], gains["kd_n_s_per_m"]
-        kc, bc = gains["kc_n_per_m"], gains["bc_n_s_per_m"]
-        scalar = type(kp) is type(kd) is type(kc) is type(bc) is float
-        if scalar and float_axes(msg, local.x, local.v, local.f, state.x_c):
-            f_s, x_c = _slave_floats(kp, kd, kc, bc, local, msg, state.x_c, dt)
+        g = (gains["kp_n_per_m"], gains["kd_n_s_per_m"], gains["kc_n_per_m"], gains["bc_n_s_per_m"])
+        decay = -g[2] * dt / g[3]
+        if all(type(k) is float for k in g) and float_axes(msg, local.x, local.v, local.f, state.x_c):
+            # One unbatched record: axis by axis in floats (a dozen array operations on three values cost
+            # several times the arithmetic), the same law and so the same numbers.
+            a = math.exp(decay)
+            axes = zip(msg[:, X].tolist(), msg[:, V].tolist(), local.x.tolist(), local.v.tolist(),
+                       local.f.tolist(), state.x_c.tolist(), strict=True)  # fmt: skip
+            out = [slave_law(g, (mx, mv), (x, v, f), c, a) for mx, mv, x, v, f, c in axes]
+            f_s, x_c = np.array([o[0] for o in out]), np.array([o[1] for o in out])
         else:
-            v_c = (local.f - kc * state.x_c) / bc
-            f_s = slave_pd(gains, local, msg, state.x_c, v_c)
-            decay = -kc * dt / bc
-            a = (
-                math.exp(decay) if type(decay) is float else np.exp(decay)
-            )  # scalar gains: no array round trip
-            x_c = a * state.x_c + (1.0 - a) * local.f / kc
+            a = math.exp(decay) if type(decay) is float else np.exp(decay)
+            f_s, x_c = slave_law(g, (msg[..., X], msg[..., V]), (local.x, local.v, local.f), state.x_c, a)
         return f_s, pack(local, f_s, tag), SlaveState(x_c)
 
     return slave_step
-
-
-def _slave_floats(kp, kd, kc, bc, local: Local, msg, x_c, dt):
-    """The slave law above (Cavusoglu 1997, section 5.2.1) for one unbatched record, axis by axis in floats
-    and in the same order of operations, so with the same results: a dozen array operations on three values
-    cost several times the arithmetic."""
-    a = math.exp(-kc * dt / bc)
-    b = 1.0 - a
-    f_s, x_c_new = [], []
-    for mx, mv, x, v, f, c in zip(
-        msg[:, X].tolist(),
-        msg[:, V].tolist(),
-        local.x.tolist(),
-        local.v.tolist(),
-        local.f.tolist(),
-        x_c.tolist(),
-        strict=True,
-    ):
-        f_s.append(kp * (mx - x - c) + kd * (mv - v - (f - kc * c) / bc))
-        x_c_new.append(a * c + b * f / kc)
-    return np.array(f_s), np.array(x_c_new)
 
 
 def _rsc_master(gains, state, local: Local, msg, dt):
