@@ -43,18 +43,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from console.plant.tissue import spring_batch
-from console.sim import onedof_kernel as ok
 from console.teleop import channel as chan
 from console.teleop import metrics as met
 from console.teleop import switching
-from console.teleop.controllers import CONTROLLERS, Controller, get_controller, validate_gains
+from console.teleop.controllers import Controller, get_controller, validate_gains
 from console.teleop.messages import Local, initial_message
 
 Safety = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]
-
-#: A plain KFF run (no switch, delay change, jitter, loss or safety hook) goes through the compiled kernel
-#: of :mod:`console.sim.onedof_kernel`, which gives the numbers of the numpy loop; False: the numpy loop.
-COMPILED_KFF = True
 
 
 @dataclass(frozen=True)
@@ -257,31 +252,6 @@ def simulate(
     need_acc = any(c.needs_acceleration for c in laws)
 
     n_rec = (n_steps + record_every - 1) // record_every
-    if (
-        COMPILED_KFF and ctrl is CONTROLLERS["kff"] and not switches and not delay_changes and safety is None
-        and jitter_max_samples == 0 and loss_prob == 0.0 and record_every >= 1
-    ):  # fmt: skip
-        # The plain KFF sweep: one compiled call (console.sim.onedof_kernel), the same numbers.
-        coef = np.zeros((ok.COEF_ROWS, *shape))
-        for row, values in (
-            (ok.CM, cm), (ok.CS_CONT, cs_cont), (ok.CS_FREE, cs_free),
-            (ok.K_H, (k_h, b_h, m_h, k_e, b_e, x_w, kx_w, gains["kp_n_per_m"], gains["kd_n_s_per_m"],
-                      gains["kf"], x_m, x_s)),
-        ):  # fmt: skip
-            for r, v in enumerate(values):
-                coef[row + r] = v
-        u_h = f_d + k_h * x_d + b_h * v_d
-        delays = [
-            np.broadcast_to(np.asarray(d, dtype=np.int64)[..., None], shape).ravel() for d in (dfwd, dbwd)
-        ]
-        out = np.empty((n_rec, ok.REC_ROWS, int(np.prod(shape))))
-        ok.run_kff(
-            np.ascontiguousarray(np.broadcast_to(u_h, (n_steps, *shape)).reshape(n_steps, -1)),
-            coef.reshape(ok.COEF_ROWS, -1), *delays, dt, int(record_every), out,
-        )  # fmt: skip
-        names = ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e", "f_s", "energy_j")
-        rec = {name: np.ascontiguousarray(out[:, r]).reshape(n_rec, *shape) for r, name in enumerate(names)}
-        return _result(rec, n_rec, record_every, dt, force_limit_n)
     rec = {name: np.empty((n_rec, *shape)) for name in ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e")}
     rec["f_s"] = np.empty((n_rec, *shape))
     rec["energy_j"] = np.empty((n_rec, *shape))

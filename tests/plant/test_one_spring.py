@@ -1,6 +1,6 @@
-"""Eq. (6.4) is one function (console.plant.tissue.spring_n): the 6-DOF world's contact, the batched 1-DOF
-sweep's numpy loop and its compiled KFF kernel all call it, so a change of the tissue law reaches every one.
-Each path is called as it runs, with the same numbers, and must give the law's values."""
+"""Eq. (6.4) is one function (console.plant.tissue.spring_n): the 6-DOF world's contact and the batched
+1-DOF sweeps call it, so a change of the tissue law reaches both. Each path is called as it runs, with the
+same numbers, and must give the law's values."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from console.plant import tissue
-from console.sim import onedof, onedof_kernel
 from console.sim.onedof import OneDofPlant, simulate
 
 RNG = np.random.default_rng(3)
@@ -28,8 +27,6 @@ def test_the_arrays_and_the_compiled_form_are_the_law():
     pairs = list(zip(PEN.tolist(), RATE.tolist(), strict=True))
     compiled = [tissue.spring_compiled(x, r, K, B) for x, r in pairs]
     assert np.array_equal(compiled, expected, equal_nan=True)
-    kernel_env = [onedof_kernel._env(x, r, K, B, 0.0)[0] for x, r in pairs]
-    assert np.array_equal(kernel_env, expected, equal_nan=True)
     assert np.nanmin(expected) >= 0.0  # it only pushes
 
 
@@ -44,11 +41,8 @@ def test_the_6dof_contact_is_the_law_along_the_normal():
         assert float(c.force_n @ normal) == pytest.approx(tissue.spring_n(x, r, K, B), rel=1e-12, abs=1e-12)
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_the_1dof_sweep_records_the_law_of_its_own_states(monkeypatch, compiled):
-    """The sweep's recorded tissue force is eq. (6.4) of its recorded slave state, sample by sample, in the
-    numpy loop and in the compiled KFF kernel alike."""
-    monkeypatch.setattr(onedof, "COMPILED_KFF", compiled)
+def test_the_1dof_sweep_records_the_law_of_its_own_states():
+    """The sweep's recorded tissue force is eq. (6.4) of its recorded slave state, sample by sample."""
     k = np.geomspace(500.0, 2e4, 6)[:, None]
     plant = OneDofPlant(k_env_n_per_m=k, x_wall_m=0.01, b_env_n_s_per_m=2.0)
     x_d = 0.03 * np.sin(np.arange(800) / 120.0)[:, None]

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from console.sim import onedof
 from console.sim.onedof import OneDofPlant, simulate, zoh_coefficients
 
 N = 800
@@ -125,53 +124,6 @@ def test_recording_can_be_decimated_and_metrics_come_with_units():
 def test_bad_intent_length_is_refused():
     with pytest.raises(ValueError, match="n_steps"):
         simulate("pd", n_steps=10, x_d=np.zeros(9))
-
-
-def _fields(_result):
-    return ("x_m", "x_s", "v_m", "v_s", "f_h", "f_m", "f_e", "f_s", "energy_j")
-
-
-@pytest.mark.parametrize(
-    "case",
-    [
-        dict(delay_fwd=20, delay_bwd=20, record_every=10),
-        dict(delay_fwd=np.arange(12) % 5, delay_bwd=(np.arange(12) * 7) % 9, record_every=1),
-        dict(delay_fwd=0, delay_bwd=3, record_every=7, damped=True, x0=0.01),
-        dict(delay_fwd=2, delay_bwd=0, record_every=3, axes=2),
-    ],
-)
-def test_the_compiled_kff_sweep_gives_the_numbers_of_the_numpy_loop(monkeypatch, case):
-    """A plain KFF sweep runs as one compiled kernel (console.sim.onedof_kernel): every recorded array and
-    metric equals the numpy loop's to the bit, whatever the delays, decimation, tissue damping, start and
-    axes."""
-    case = dict(case)
-    damped, x0, axes = case.pop("damped", False), case.pop("x0", 0.0), case.pop("axes", 1)
-    n = 12
-    k = np.geomspace(200.0, 2e4, n)[:, None]
-    plant = OneDofPlant(k_env_n_per_m=k, x_wall_m=0.015, b_env_n_s_per_m=3.0 if damped else 0.0)
-    gains = {"kp_n_per_m": np.linspace(200.0, 600.0, n)[:, None], "kf": 0.8}
-    x_d = 0.03 * np.sin(np.arange(900) / 150.0)[:, None] * np.ones(axes)
-    kw = dict(gains=gains, plant=plant, n_steps=900, x_d=x_d, x0_m=x0, x0_s=x0, **case)
-    fast = simulate("kff", **kw)
-    monkeypatch.setattr(onedof, "COMPILED_KFF", False)
-    slow = simulate("kff", **kw)
-    for name in _fields(fast):
-        a, b = getattr(fast, name), getattr(slow, name)
-        assert a.shape == b.shape and a.flags.c_contiguous, name
-        assert np.array_equal(a.view(np.int64), b.view(np.int64)), name
-    assert fast.metrics.keys() == slow.metrics.keys()
-    for m in fast.metrics:
-        assert np.array_equal(np.asarray(fast.metrics[m]), np.asarray(slow.metrics[m]), equal_nan=True), m
-    assert np.ptp(fast.f_e) > 1.0  # the sweep reached the tissue
-
-
-def test_a_kff_sweep_with_a_switch_or_a_hook_takes_the_numpy_loop(monkeypatch):
-    calls = []
-    monkeypatch.setattr(onedof.ok, "run_kff", lambda *a: calls.append(a))
-    simulate("kff", n_steps=50, safety=lambda x, v, f, c, dt: c)
-    simulate("kff", n_steps=50, switches=[(10, "pd", None)])
-    simulate("kff", n_steps=50, delay_changes=[(10, 3, 3)])
-    assert calls == []
 
 
 def test_a_stiff_wall_changes_the_bounce_energy_by_at_most_k_t2_over_m_per_crossing():
