@@ -86,8 +86,6 @@ class ExperimentManager:
         self.runner = runner
         self._tasks = tasks
         self.max_workers = max_workers
-        self.max_pending = max_pending
-        self.history = history
         self._book: JobBook[Job] = JobBook(
             "experiments", max_pending=max_pending, history=history,
             finished=lambda j: j.status in ("done", "failed", "cancelled"),
@@ -98,6 +96,14 @@ class ExperimentManager:
         self._progress_q: Any = None
         self._reader: threading.Thread | None = None
         self._closed = threading.Event()
+
+    @property
+    def max_pending(self) -> int:
+        return self._book.max_pending
+
+    @property
+    def history(self) -> int:
+        return self._book.history
 
     # catalogue -------------------------------------------------------------------------------------
     def tasks(self) -> tuple[str, ...]:

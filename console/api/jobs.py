@@ -43,11 +43,12 @@ class JobBook(Generic[J]):
         finished: Callable[[J], bool],
         weight: Callable[[J], int] | None = None,
         max_weight: int = 0,
+        waiting: str = "queued",
         retry_hint: str = "",
     ):
         self.what, self.max_pending, self.history = what, max_pending, history
         self._finished, self._weight, self.max_weight = finished, weight, max_weight
-        self._retry_hint = retry_hint
+        self._waiting, self._retry_hint = waiting, retry_hint
         self.lock = threading.RLock()
         self.jobs: OrderedDict[str, J] = OrderedDict()
         self.pending: deque[str] = deque()
@@ -55,7 +56,7 @@ class JobBook(Generic[J]):
     def add(self, job: J) -> None:
         """Queue ``job`` (lock held), or :class:`QueueFull`."""
         if len(self.pending) >= self.max_pending:
-            queued = f"{len(self.pending)} {self.what} are already queued (limit {self.max_pending})"
+            queued = f"{len(self.pending)} {self.what} are already {self._waiting} (limit {self.max_pending})"
             raise QueueFull(queued + self._retry_hint)
         self.jobs[job.id] = job
         self.pending.append(job.id)

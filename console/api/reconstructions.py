@@ -113,11 +113,11 @@ class ReconstructionManager:
         job_timeout_s: float = JOB_TIMEOUT_S,
     ):
         self.loop, self.on_surface, self.runner = loop, on_surface, runner
-        self.max_pending, self.history, self.max_stored_bytes = max_pending, history, max_stored_bytes
         self.job_timeout_s = job_timeout_s
         self._book: JobBook[Job] = JobBook(
             "reconstructions", max_pending=max_pending, history=history, finished=lambda j: j.finished,
-            weight=lambda j: j.stored_bytes, max_weight=max_stored_bytes, retry_hint="; poll them and retry",
+            weight=lambda j: j.stored_bytes, max_weight=max_stored_bytes, waiting="waiting",
+            retry_hint="; poll them and retry",
         )  # fmt: skip
         self._lock = self._book.lock
         self._running: dict[str, Job] = {}
@@ -125,6 +125,18 @@ class ReconstructionManager:
         self._q: Any = None
         self._supervisor: threading.Thread | None = None
         self._closed = threading.Event()
+
+    @property
+    def max_pending(self) -> int:
+        return self._book.max_pending
+
+    @property
+    def history(self) -> int:
+        return self._book.history
+
+    @property
+    def max_stored_bytes(self) -> int:
+        return self._book.max_weight
 
     # jobs ------------------------------------------------------------------------------------------
     def submit(self, source: str, spec: dict[str, Any], params: dict[str, Any]) -> dict[str, Any]:

@@ -70,7 +70,7 @@ class ReplaySource:
         i = int(min(max(i, 0), self.n - 1))
         rec = self.recording
         row = rec.rows[i]
-        config = rec.configs[int(self._config_of_row[i])]["config"]
+        config = _complete(rec.configs[int(self._config_of_row[i])]["config"])
         code = row[offset("mode_code")][0]
         mode = MODE_CODES[int(code)] if math.isfinite(code) and 0 <= code < len(MODE_CODES) else "following"
         if not config.get("running", True):
@@ -218,3 +218,15 @@ class ReplaySource:
             "master_depth_m": r[:, offset("mapped_position_m")][:, 2],
             "passivity_energy_j": r[:, offset("passivity_energy_j")][:, 0],
         }
+
+
+def _complete(config: dict) -> dict:
+    """A recorded config with the fields an older (or partial) recording lacks taken from the defaults, so
+    that its snapshots have the snapshot's shape: what it recorded wins, nested groups merged."""
+    from console.sim.liveconfig import default_config
+
+    out = default_config().to_json()
+    for key, value in config.items():
+        both = isinstance(out.get(key), dict) and isinstance(value, dict)
+        out[key] = {**out[key], **value} if both else value
+    return out

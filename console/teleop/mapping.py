@@ -84,17 +84,31 @@ def slave_command(m: Mapping, st: ClutchState, p_master, R_master) -> tuple[np.n
     :func:`affine_rows`, the loop's own (compiled), applied pose by pose."""
     if st.clutched:
         return st.p_slave_anchor, st.R_slave_anchor
+    r = np.asarray(m.R_slave_master, dtype=float)
+    # The position and the rotation each over their own batch (the position depends on no rotation but the
+    # registration's, the rotation on no position), broadcast with the mapping's as numpy would.
     vectors = [np.asarray(a, dtype=float) for a in (p_master, st.p_master_anchor, st.p_slave_anchor)]
     rotations = [np.asarray(a, dtype=float) for a in (R_master, st.R_master_anchor, st.R_slave_anchor)]
-    batch = np.broadcast_shapes(*(v.shape[:-1] for v in vectors), *(r.shape[:-2] for r in rotations))
-    p_m, p_ma, p_sa = (np.broadcast_to(v, (*batch, 3)) for v in vectors)
-    R_m, R_ma, R_sa = (np.broadcast_to(r, (*batch, 3, 3)) for r in rotations)
-    p_out, R_out = np.empty((*batch, 3)), np.empty((*batch, 3, 3))
-    for i in np.ndindex(*batch):
-        terms = affine_floats(affine_command(m, ClutchState(False, p_ma[i], R_ma[i], p_sa[i], R_sa[i])))
-        out = _affine_rows(terms, affine_pose(p_m[i], R_m[i]), 0, 12)
-        p_out[i], R_out[i] = out[:3], out[6:].reshape(3, 3)
+    p_batch = np.broadcast_shapes(r.shape[:-2], *(v.shape[:-1] for v in vectors))
+    R_batch = np.broadcast_shapes(r.shape[:-2], *(x.shape[:-2] for x in rotations))
+    eye, zero = np.eye(3), np.zeros(3)
+    r_p, r_R = np.broadcast_to(r, (*p_batch, 3, 3)), np.broadcast_to(r, (*R_batch, 3, 3))
+    p_m, p_ma, p_sa = (np.broadcast_to(v, (*p_batch, 3)) for v in vectors)
+    R_m, R_ma, R_sa = (np.broadcast_to(x, (*R_batch, 3, 3)) for x in rotations)
+    p_out, R_out = np.empty((*p_batch, 3)), np.empty((*R_batch, 3, 3))
+    for i in np.ndindex(*p_batch):
+        p_out[i] = _command(r_p[i], m.motion_scale, (p_ma[i], eye, p_sa[i], eye), p_m[i], eye)[:3]
+    for i in np.ndindex(*R_batch):
+        R_out[i] = _command(r_R[i], m.motion_scale, (zero, R_ma[i], zero, R_sa[i]), zero, R_m[i])[6:].reshape(
+            3, 3
+        )
     return p_out, R_out
+
+
+def _command(r, scale: float, anchors, p_master, R_master) -> np.ndarray:
+    """:func:`affine_rows` of one pose under one registration ``r`` and anchors ``(p_m, R_m, p_s, R_s)``."""
+    terms = affine_command(Mapping(r, motion_scale=scale), ClutchState(False, *anchors))
+    return _affine_rows(affine_floats(terms), affine_pose(p_master, R_master), 0, 12)
 
 
 class AffineCommand(NamedTuple):

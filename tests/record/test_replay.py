@@ -161,3 +161,20 @@ def test_the_console_scene_draws_replay_snapshots(server, panel):
         assert ui.errors == 0 and ui.frames >= 2
     finally:
         ui.stop()
+
+
+def test_a_recording_with_a_partial_config_replays_as_snapshots(tmp_path):
+    """An older or partial recording's config lacks fields: the replay fills them from the defaults, what
+    was recorded wins, and every snapshot has the snapshot's shape."""
+    from console.record import Recorder, ReplaySource, read_recording
+    from console.sim.samples import WIDTH
+
+    r = Recorder(path=tmp_path / "p.mcap", config={"controller": "pd", "gains": {}, "delay_ms": {}}).start()
+    rows = np.zeros((10, WIDTH))
+    rows[:, 0] = np.arange(1, 11) * 1e-3
+    r.sink({"rows": rows, "events": [], "config_changes": []})
+    r.close()
+    snap = ReplaySource(read_recording(tmp_path / "p.mcap")).snapshot_at(0.005)
+    check_snapshot(snap)
+    config = snap["config"]
+    assert config["controller"] == "pd" and config["delay_ms"] == {"forward": 0, "backward": 0}

@@ -142,3 +142,23 @@ def test_the_compiled_affine_rows_give_the_bits_of_their_python_source():
         assert np.allclose(got[6:].reshape(3, 3), R_ref, atol=1e-12)
         v_ref = np.zeros(3) if state.clutched else mp.velocity_to_slave(m, v_m)
         assert np.allclose(got[3:6], v_ref, atol=1e-12)
+
+
+def test_batches_broadcast_as_the_mapping_law_written_in_numpy_would():
+    """Mappings, handle positions and handle rotations each may carry their own batch: the position's
+    batch comes from the positions and the registration, the rotation's from the rotations and the
+    registration, each matching the law written out."""
+    rng = np.random.default_rng(5)
+    home = mp.engage(np.zeros(3), np.eye(3), np.zeros(3), np.eye(3))
+    cases = [
+        (mp.Mapping(np.stack([rot(1), rot(2)])), rng.normal(size=3), rot(3)),  # a batch of mappings
+        (mp.Mapping(rot(4)), rng.normal(size=(4, 3)), rot(5)),  # positions batched, one rotation
+        (mp.Mapping(rot(6)), rng.normal(size=(4, 3)), np.stack([rot(7), rot(8), rot(9)])),  # own batches
+    ]
+    for m, p_m, R_m in cases:
+        p, R = mp.slave_command(m, home, p_m, R_m)
+        r = m.R_slave_master
+        want_p = m.motion_scale * np.einsum("...ij,...j->...i", r, p_m)
+        want_R = r @ R_m @ np.swapaxes(r, -1, -2)
+        assert p.shape == want_p.shape and R.shape == want_R.shape
+        assert np.allclose(p, want_p, atol=1e-12) and np.allclose(R, want_R, atol=1e-12)
