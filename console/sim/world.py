@@ -57,6 +57,11 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 _R_MASTER_FULCRUM = np.ascontiguousarray(R_FULCRUM_MASTER.T)
 _EYE4 = np.eye(4)
+#: After a pause the handle counts as caught up with its target within this distance and speed (m, m/s),
+#: or after RESYNC_MAX_S at the latest.
+RESYNC_M = 0.5e-3
+RESYNC_SPEED_M_S = 5e-3
+RESYNC_MAX_S = 1.0
 #: The mapped master this far outside the tissue ends the safety layer's contact phase
 #: (:meth:`World._operator_leaves`).
 RELEASE_MARGIN_M = 0.002
@@ -119,6 +124,9 @@ class World:
         self.events = EventLog(256)
         self.estop_requested = False
         self.paused_at_s: float | None = None  # monotonic clock when running was set false
+        #: Simulated time until which the mapping stays frozen after a pause (the handle catching up with a
+        #: target moved meanwhile); None: not resyncing.
+        self.resync_until_s: float | None = None
         self.reset_requested = False
         self.rng = np.random.default_rng(self.params.seed)
         self._link_was_lost = False
@@ -341,6 +349,15 @@ class World:
         )
         self._map_cache = None
 
+    def _resync(self) -> None:
+        """After a pause the mapping stays frozen while the handle catches up with where the operator put
+        the target meanwhile, then re-anchors there: the slave does not jump on Start."""
+        settled = np.linalg.norm(self.target_p - self.master.position_m) < RESYNC_M and np.linalg.norm(
+            self.master.velocity_m_per_s()) < RESYNC_SPEED_M_S  # fmt: skip
+        if settled or self.t_s >= self.resync_until_s or self.clutched or self.holding:
+            self.resync_until_s = None
+            self.realign()
+
     def rescale(self) -> None:
         """A new motion scale: freeze with the old mapping, re-anchor with the new one (no jump)."""
         self.freeze()
@@ -390,6 +407,8 @@ class World:
         packet[3, :6] = (*quat_wxyz(R_m), self.gripper_cmd, self.t_s)
         self.master.step(self.target_p, self.target_R, f_handle, 0.0, dt)
         self._map_cache = None
+        if self.resync_until_s is not None:
+            self._resync()
         # 2. Forward channel.
         self.msg_from_master = chan.step(self.ch_fwd, packet)
         # 3. Slave side.

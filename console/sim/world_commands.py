@@ -174,13 +174,21 @@ def _reset_fault(w) -> dict:
 
 
 def _pause_or_resume(w, running: bool) -> None:
-    """A pause sends linked devices nothing, so past the watchdog they hold themselves with a latched
-    fault: resuming then is a stall like any other (event, hold, the devices kept holding until Enable),
-    never a silent re-enable. Simulated arms just resume."""
+    """A pause freezes the mapping (as a clutch does), so a target moved meanwhile moves the handle first
+    and the slave follows only from where it stood (:meth:`World._resync`). A pause sends linked devices
+    nothing, so past the watchdog they hold themselves with a latched fault: resuming then is a stall like
+    any other (event, hold, the devices kept holding until Enable), never a silent re-enable."""
     if not running:
         w.paused_at_s = time.monotonic()
+        if not (w.clutched or w.holding):
+            w.freeze()  # a target moved while paused moves the handle first, not the slave
+            w.resync_until_s = math.inf
         return
     since, w.paused_at_s = w.paused_at_s, None
+    if w.resync_until_s is not None:
+        from console.sim.world import RESYNC_MAX_S
+
+        w.resync_until_s = w.t_s + RESYNC_MAX_S
     if since is None:
         return
     gap_s = time.monotonic() - since

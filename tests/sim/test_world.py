@@ -321,3 +321,26 @@ def test_a_pause_of_the_simulated_arms_resumes_without_a_hold():
     w.step()
     assert w.mode == "following"
     assert not any(e.kind == "loop_stall" for e in w.events.latest(10))
+
+
+def test_a_target_moved_while_paused_does_not_make_the_slave_jump_on_start():
+    """Pause, move the master target 10 mm, Start: the handle catches up with the target while the mapping
+    stays frozen (as under the clutch), so the tool stays within 0.5 mm (it moved ~5 mm at once before);
+    the next motion moves it again."""
+    w = World()
+    for _ in range(300):
+        w.step()
+    tip0 = w.slave.T_measured[:3, 3].copy()
+    w.handle(cmd.PatchConfig({"running": False}))
+    w.handle(cmd.SetMasterTarget(tuple(w.target_p + np.array([0.01, 0.0, 0.0])), (1.0, 0.0, 0.0, 0.0)))
+    w.handle(cmd.PatchConfig({"running": True}))
+    tips = []
+    for _ in range(400):
+        w.step()
+        tips.append(w.slave.T_measured[:3, 3].copy())
+    assert np.max(np.linalg.norm(np.array(tips) - tip0, axis=1)) < 0.5e-3
+    assert w.resync_until_s is None and w.mode == "following"
+    w.handle(cmd.SetMasterTarget(tuple(w.target_p + np.array([0.01, 0.0, 0.0])), (1.0, 0.0, 0.0, 0.0)))
+    for _ in range(500):
+        w.step()
+    assert np.linalg.norm(w.slave.T_measured[:3, 3] - tips[-1]) > 2e-3
