@@ -83,6 +83,15 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
+        with self.panel.tab_teleop:
+            self.rotate = server.gui.add_checkbox(
+                "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
+            )
+
+        @self.rotate.on_update
+        def _(_event) -> None:
+            self.gizmo.allow_rotation(bool(self.rotate.value))
+
         self.replay = None
         if recordings_dir is not None:
             from console.ui.replay import ReplayPanel

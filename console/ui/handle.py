@@ -30,11 +30,22 @@ class HandleGizmo:
         self._lock = threading.Lock()
         self._dragging: set[int | None] = set()
         self._last_sent: tuple[np.ndarray, float] | None = None
+        # Translation only by default: a first drag that catches a rotation ring turns the handle (and the
+        # tool) by tens of degrees; rotating is a choice (:meth:`allow_rotation`, the panel's checkbox).
         self.controls = server.scene.add_transform_controls(
-            f"{MASTER_BASE}/operator_target", scale=scale_m, line_width=2.0, depth_test=False, opacity=0.9
-        )
+            f"{MASTER_BASE}/operator_target", scale=scale_m, line_width=2.0, depth_test=False, opacity=0.9,
+            disable_rotations=True,
+        )  # fmt: skip
         self.sent = 0  # commands sent (tests, benchmarks)
         self.controls.on_update(self._on_update)
+
+    def allow_rotation(self, allowed: bool) -> None:
+        """Show (True) or hide the gizmo's rotation rings in every browser."""
+        self.controls.disable_rotations = not allowed
+
+    @property
+    def rotation_allowed(self) -> bool:
+        return not self.controls.disable_rotations
 
     async def _on_update(self, event: viser.TransformControlsEvent) -> None:
         # async: runs on viser's event loop in arrival order, so "end" never overtakes an "update".

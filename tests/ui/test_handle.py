@@ -54,3 +54,15 @@ def test_force_feedback_holds_the_handle_back_from_the_gizmo(ui, loop):
     handle = np.asarray(snap["master"]["pose"]["position_m"])
     assert handle[2] - goal[2] > 0.002  # pushed back up by the displayed force
     assert ui.scene.hand_offset.visible
+
+
+def test_the_gizmo_translates_only_until_rotation_is_asked_for(ui):
+    """A first drag cannot turn the handle by catching a rotation ring: the rings are off until the panel's
+    'Rotate the handle too' is ticked, and off again when it is cleared."""
+    assert ui.gizmo.controls.disable_rotations and not ui.gizmo.rotation_allowed
+    assert ui.rotate.value is False
+    ui.rotate.value = True
+    ui.gizmo.allow_rotation(True)  # what the checkbox's callback does
+    assert not ui.gizmo.controls.disable_rotations and ui.gizmo.rotation_allowed
+    ui.gizmo.allow_rotation(False)
+    assert ui.gizmo.controls.disable_rotations
