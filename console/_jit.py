@@ -105,7 +105,7 @@ _PROBE = "orientation._tool_rotation_floats-*.nbi"
 
 def cache_is_warm(directory: str | os.PathLike | None = None) -> bool:
     """Whether the cache (``NUMBA_CACHE_DIR`` by default) holds the loop's kernels for these sources: when
-    not, the next world built compiles them (about half a minute, once)."""
+    not, the next world built compiles them (10 s to a minute, once)."""
     root = Path(directory if directory is not None else os.environ["NUMBA_CACHE_DIR"])
     try:
         return next(root.rglob(_PROBE), None) is not None

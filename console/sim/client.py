@@ -31,14 +31,15 @@ DEFAULT_WORLD = "console.worlds:console_world"
 def warm_kernels(out=None) -> bool:
     """Compile the loop's kernels here, with a note on ``out`` (standard error), when the cache does not
     hold them yet (a first run of these sources): the loop process then loads them in a fraction of a
-    second instead of compiling for half a minute under its real-time priority. True when it compiled."""
+    second instead of compiling for up to a minute under its real-time priority. True when it compiled."""
     from console import _jit
 
     if _jit.cache_is_warm():
         return False
     out = sys.stderr if out is None else out
     print("telesurgery console: compiling the 1 kHz loop's kernels for this machine "
-          "(once for these sources, about 30 s)...", file=out, flush=True)  # fmt: skip
+          "(once for these sources: 10 s to a minute, by the machine and its load)...", file=out,
+          flush=True)  # fmt: skip
     t0 = time.monotonic()
     from console.sim.world import World
 

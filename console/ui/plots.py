@@ -101,7 +101,7 @@ class LivePlots:
                     _series("round trip p99 (ms)", "#d62728"),
                     _series("loss (%)", "#7f7f7f", dash=[4, 4]),
                 ),
-                title="Device link: round trip (ms) and loss (%)",
+                title="Device link (linked devices only; none in simulation): round trip (ms), loss (%)",
                 scales=_T,
                 aspect=2.0,
             )
