@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from console.config import LOOP_DT_S, SLAVE_FORCE_LIMIT_N
+from console.config import LOOP_DT_S, RELEASE_MARGIN_M, SLAVE_FORCE_LIMIT_N
 from console.devices import DeviceFactory, master_kernel, sim_devices
 from console.devices.master_arm import MasterArm
 from console.plant import tissue as tissue_mod
@@ -62,9 +62,6 @@ _EYE4 = np.eye(4)
 RESYNC_M = 0.5e-3
 RESYNC_SPEED_M_S = 5e-3
 RESYNC_MAX_S = 1.0
-#: The mapped master this far outside the tissue ends the safety layer's contact phase
-#: (:meth:`World._operator_leaves`).
-RELEASE_MARGIN_M = 0.002
 
 
 @dataclass(frozen=True)

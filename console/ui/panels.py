@@ -11,6 +11,7 @@ from typing import Any
 
 import viser
 
+from console.config import RELEASE_MARGIN_M
 from console.sim.commands import Clutch, Enable, EStop, PatchConfig, Reset
 from console.sim.liveconfig import RANGES
 from console.ui.bindings import ConfigBindings
@@ -124,7 +125,12 @@ class ControlPanel:
         )
         b.bind(self.safety_enabled, ("safety", "enabled"))
         lo, hi = _range("f_min_n")
-        self.f_min = gui.add_slider("F_min: keep contact (N)", lo, hi, 0.1, float(s["f_min_n"]))
+        release_mm = 1e3 * RELEASE_MARGIN_M
+        self.f_min = gui.add_slider(
+            "F_min: keep contact (N)", lo, hi, 0.1, float(s["f_min_n"]),
+            hint=f"In contact the layer keeps at least this force on the tissue; it lets go once the handle "
+            f"is {release_mm:g} mm (slave units) off the surface, or under the clutch; 0 keeps none",
+        )  # fmt: skip
         b.bind(self.f_min, ("safety", "f_min_n"), to_cfg=float)
         lo, hi = _range("f_max_n")
         self.f_max = gui.add_slider("F_max: force bound (N)", lo, hi, 0.1, float(s["f_max_n"]))

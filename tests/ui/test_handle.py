@@ -66,3 +66,10 @@ def test_the_gizmo_translates_only_until_rotation_is_asked_for(ui):
     assert not ui.gizmo.controls.disable_rotations and ui.gizmo.rotation_allowed
     ui.gizmo.allow_rotation(False)
     assert ui.gizmo.controls.disable_rotations
+
+
+def test_the_f_min_slider_says_how_the_layer_lets_go(ui):
+    """The minimum force holds the tool on the tissue while the operator pulls away: the slider says when
+    it lets go."""
+    hint = ui.panel.f_min.hint
+    assert "lets go" in hint and "2 mm" in hint and "clutch" in hint
