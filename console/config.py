@@ -43,6 +43,8 @@ class Settings:
     #: Browser origins besides the viewer's own that may open its websocket (``http(s)://HOST[:PORT]``):
     #: the name the console is reached by through a proxy or from another machine (console.ui.origin).
     allowed_origins: tuple[str, ...] = ()
+
+
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (its F_min hold):
 #: the operator lifts the tool off on purpose (console.sim.world, the panel's F_min hint).
 RELEASE_MARGIN_M = 0.002
