@@ -51,6 +51,8 @@ DEFAULT_SAFETY_MARGIN_M = 0.005
 
 #: Force arrows: metres of arrow per newton (5 N -> 15 cm), and their thickness.
 FORCE_ARROW_M_PER_N = 0.03
+#: Arrows are drawn this far to the side of the point a force acts at (m), out of the tool shaft.
+FORCE_ARROW_OFFSET_M = 0.015
 FORCE_ARROW_SHAFT_M = 0.004
 FORCE_ARROW_HEAD_M = 0.01
 #: Forces smaller than this are not drawn (a zero-length arrow renders as a stray cone).

@@ -29,8 +29,21 @@ MASTER_BASE = "/master_base"
 POSE_TOL = 1e-5
 
 
-def _arrow_points(start: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+def _arrow_points(at: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+    """The arrow of ``force_n`` acting at ``at``, drawn :data:`layout.FORCE_ARROW_OFFSET_M` to the side of it
+    (across the force, level where it can be): a force along the tool shaft would otherwise sit inside the
+    shaft, unseen."""
+    start = at + layout.FORCE_ARROW_OFFSET_M * _across(force_n)
     return np.stack([start, start + layout.FORCE_ARROW_M_PER_N * force_n])[None].astype(np.float32)
+
+
+def _across(force_n: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to ``force_n``, horizontal unless the force is vertical."""
+    side = np.cross(force_n, (0.0, 0.0, 1.0))
+    if np.linalg.norm(side) < 1e-9 * max(float(np.linalg.norm(force_n)), 1e-300):
+        side = np.cross(force_n, (1.0, 0.0, 0.0))
+    norm = float(np.linalg.norm(side))
+    return side / norm if norm > 0 else np.array([1.0, 0.0, 0.0])
 
 
 class SceneView:
@@ -63,6 +76,9 @@ class SceneView:
         self.force_feedback = s.add_arrows(
             f"{MASTER_BASE}/force_feedback", zero, layout.COLOR_FORCE_FEEDBACK, visible=False, **arrow
         )
+        # Each arrow's magnitude at its head: the scale the arrow's length alone does not give.
+        self.force_env_label = s.add_label(f"{FULCRUM}/force_environment_label", "", visible=False)
+        self.force_feedback_label = s.add_label(f"{MASTER_BASE}/force_feedback_label", "", visible=False)
         self.hand_offset = s.add_line_segments(
             f"{MASTER_BASE}/hand_offset",
             zero,
@@ -183,17 +199,24 @@ class SceneView:
             receive_shadow=False,
         )
 
+    @staticmethod
+    def _show_force(arrow, label, at: np.ndarray, force_n: np.ndarray, what: str) -> None:
+        magnitude = float(np.linalg.norm(force_n))
+        shown = magnitude > layout.FORCE_ARROW_MIN_N
+        arrow.visible = label.visible = shown
+        if shown:
+            points = _arrow_points(at, force_n)
+            arrow.points = points
+            label.position = points[0, 1]
+            label.text = f"{magnitude:.2f} N {what}"
+
     def _update_forces(self, snap: dict) -> None:
         tip = np.asarray(snap["slave"]["pose"]["position_m"], dtype=float)
         f_env = np.asarray(snap["forces"]["environment_n"], dtype=float)
-        self.force_env.visible = bool(np.linalg.norm(f_env) > layout.FORCE_ARROW_MIN_N)
-        if self.force_env.visible:
-            self.force_env.points = _arrow_points(tip, f_env)
+        self._show_force(self.force_env, self.force_env_label, tip, f_env, "on tissue")
         handle = np.asarray(snap["master"]["pose"]["position_m"], dtype=float)
         f_fb = np.asarray(snap["forces"]["feedback_n"], dtype=float)
-        self.force_feedback.visible = bool(np.linalg.norm(f_fb) > layout.FORCE_ARROW_MIN_N)
-        if self.force_feedback.visible:
-            self.force_feedback.points = _arrow_points(handle, f_fb)
+        self._show_force(self.force_feedback, self.force_feedback_label, handle, f_fb, "felt")
         # The hand's pull: from where the operator means the handle to be to where it is.
         target = np.asarray(snap["master"]["target"]["position_m"], dtype=float)
         self.hand_offset.visible = bool(np.linalg.norm(target - handle) > 1e-3)

@@ -40,15 +40,23 @@ def test_contact_force_arrow_starts_at_the_tip_and_scales_with_the_force(ui, loo
     f = np.asarray(snap["forces"]["environment_n"])
     assert np.linalg.norm(f) > 0.5
     start, end = ui.scene.force_env.points[0]
-    np.testing.assert_allclose(start, snap["slave"]["pose"]["position_m"], atol=1e-6)
+    side = start - np.asarray(snap["slave"]["pose"]["position_m"])
+    # Beside the tip, across the force (out of the tool shaft it pushes along), and labelled with its size.
+    assert np.linalg.norm(side) == pytest.approx(layout.FORCE_ARROW_OFFSET_M, abs=1e-6)
+    assert abs(side @ f) < 1e-6 * np.linalg.norm(f)
     np.testing.assert_allclose(end - start, layout.FORCE_ARROW_M_PER_N * f, atol=1e-6)
+    assert (
+        ui.scene.force_env_label.visible
+        and ui.scene.force_env_label.text == f"{np.linalg.norm(f):.2f} N on tissue"
+    )
 
 
 def test_displayed_force_arrow_sits_at_the_master_handle(ui, loop):
     snap = press_into_tissue(ui, loop)
     assert ui.scene.force_feedback.visible
     start, end = ui.scene.force_feedback.points[0]
-    np.testing.assert_allclose(start, snap["master"]["pose"]["position_m"], atol=1e-6)
+    side = start - np.asarray(snap["master"]["pose"]["position_m"])
+    assert np.linalg.norm(side) == pytest.approx(layout.FORCE_ARROW_OFFSET_M, abs=1e-6)
     # The operator feels the tissue push back: up, against the hand pushing down.
     assert end[2] > start[2]
 
