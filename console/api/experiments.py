@@ -19,7 +19,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
 
-from console.api.jobs import JobBook, new_id
+from console.api.jobs import BookedManager, JobBook, new_id
 from console.lifetime import exit_with_parent
 
 DEFAULT_RUNNER = "console.sim.experiment:run_experiment"
@@ -71,7 +71,7 @@ class Job:
         }
 
 
-class ExperimentManager:
+class ExperimentManager(BookedManager):
     """Submit, watch and cancel headless experiments. Thread-safe; the pool starts on first submit."""
 
     def __init__(
@@ -97,14 +97,6 @@ class ExperimentManager:
         self._reader: threading.Thread | None = None
         self._closed = threading.Event()
 
-    @property
-    def max_pending(self) -> int:
-        return self._book.max_pending
-
-    @property
-    def history(self) -> int:
-        return self._book.history
-
     # catalogue -------------------------------------------------------------------------------------
     def tasks(self) -> tuple[str, ...]:
         """Task names the runner knows (its module's ``TASKS``), loaded on first use."""
@@ -122,12 +114,6 @@ class ExperimentManager:
             self._book.add(job)
             self._dispatch()
             return job.public()
-
-    def get(self, job_id: str) -> dict[str, Any] | None:
-        return self._book.public(job_id)
-
-    def list(self) -> list[dict[str, Any]]:
-        return self._book.listing()
 
     def cancel(self, job_id: str) -> dict[str, Any] | None:
         """Cancel a queued job; a running or finished one raises :class:`NotCancellable`."""

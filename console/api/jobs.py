@@ -89,3 +89,23 @@ class JobBook(Generic[J]):
             job = done.popleft()
             total -= weigh(job)
             del self.jobs[job.id]
+
+
+class BookedManager:
+    """What a job manager reads from its :class:`JobBook` (``self._book``): the limits, one job, the list."""
+
+    _book: JobBook
+
+    @property
+    def max_pending(self) -> int:
+        return self._book.max_pending
+
+    @property
+    def history(self) -> int:
+        return self._book.history
+
+    def get(self, job_id: str) -> dict[str, Any] | None:
+        return self._book.public(job_id)
+
+    def list(self) -> list[dict[str, Any]]:
+        return self._book.listing()

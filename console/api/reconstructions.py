@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from console.api.experiments import load
-from console.api.jobs import JobBook, new_id
+from console.api.jobs import BookedManager, JobBook, new_id
 from console.lifetime import exit_with_parent
 
 DEFAULT_RUNNER = "console.api.reconstructions:run_reconstruction"
@@ -94,7 +94,7 @@ class NotReady(RuntimeError):
     pass
 
 
-class ReconstructionManager:
+class ReconstructionManager(BookedManager):
     """Submit and watch reconstructions. Thread-safe; the supervisor starts on the first submit.
 
     ``loop`` (``call(command)``) receives the tissue mesh of a job that asks for it; ``on_surface`` shows
@@ -127,14 +127,6 @@ class ReconstructionManager:
         self._closed = threading.Event()
 
     @property
-    def max_pending(self) -> int:
-        return self._book.max_pending
-
-    @property
-    def history(self) -> int:
-        return self._book.history
-
-    @property
     def max_stored_bytes(self) -> int:
         return self._book.max_weight
 
@@ -152,12 +144,6 @@ class ReconstructionManager:
                 )
                 self._supervisor.start()
             return job.public()
-
-    def get(self, job_id: str) -> dict[str, Any] | None:
-        return self._book.public(job_id)
-
-    def list(self) -> list[dict[str, Any]]:
-        return self._book.listing()
 
     def download(self, job_id: str, name: str) -> bytes | None:
         """A finished job's file (``mesh.ply``, ``depth.npy``); None for an unknown job, NotReady before."""
