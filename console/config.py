@@ -48,3 +48,7 @@ class Settings:
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (its F_min hold):
 #: the operator lifts the tool off on purpose (console.sim.world, the panel's F_min hint).
 RELEASE_MARGIN_M = 0.002
+#: Samples between a master position and the force it comes back as, beyond the channels' delays: the slave
+#: acts on it in the same tick, its tissue force is measured after its step, and the master reads that
+#: message one tick later (the 6-DOF world and the 1-DOF sweeps alike; Colgate's bound with latency).
+LOOP_LATENCY_SAMPLES = 2

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from console.config import LOOP_LATENCY_SAMPLES
 from console.sim.onedof import OneDofPlant, simulate
 from console.teleop import twoport, virtual_wall
 from console.teleop.channel import MAX_DELAY_MS
@@ -31,9 +32,6 @@ WINDOW_S = 0.5
 SETTLED_M_S = 1e-7
 #: A decay slower than this (1/s: the amplitude halving in ~14 s) is not told from a sustained oscillation.
 MIN_DECAY_PER_S = 0.05
-#: Samples from a master position to its force beyond the two channels' delays (the slave's step, then the
-#: master reads the reply a tick later; the world's console.sim.world_snapshot.LOOP_LATENCY_SAMPLES).
-LATENCY_SAMPLES = 2
 #: After the hold and the delay's round trip, this long is left to the transient of the push's end (s).
 SETTLE_GAP_S = 0.25
 
@@ -135,7 +133,7 @@ def run_sweep(
         tuple(controllers), delays, ks, out["peak"], out["final"], out["swing"], out["rms"], out["energy"],
         stable, growth, duration_s, time.perf_counter() - t0,
         passive_rendering=passive_rendering(
-            controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s, 2 * D[:, 0] + LATENCY_SAMPLES
+            controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s, 2 * D[:, 0] + LOOP_LATENCY_SAMPLES
         ),
     )  # fmt: skip
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.config import LOOP_LATENCY_SAMPLES
 from console.kinematics.master import ACTUATED_JOINTS
 from console.plant import tissue as tissue_mod
 from console.sim.samples import MODE_CODES, quat_wxyz
@@ -40,21 +41,16 @@ def tissue_json(w) -> dict:
     return out
 
 
-#: Samples between a master position and the force it comes back as, beyond the channels' delays: the slave
-#: acts on it in the same tick, its tissue force is measured after its step, and the master reads that
-#: message one tick later.
-LOOP_LATENCY_SAMPLES = 2
-
-
 def rendering_json(w) -> dict:
     """Whether the master can render the tissue passively at the loop's rate: Colgate's condition with the
     loop's latency, ``b > K T (1/2 + d)``, with ``K`` the stiffness felt at the handle (the two-port's
     low-frequency value times the motion scale squared, as force feedback is scaled with the motion), ``b``
     the master's own damping at the handle in its current pose (through the joints that carry the force:
     the unactuated wrist joints move the handle point too, with far less damping), ``T`` the sample time and
-    ``d`` the samples from a master position to its force (:data:`LOOP_LATENCY_SAMPLES` plus both channels'
-    delays). A stiffer tissue may still feel stable to a damping hand, but the sampled wall is then not
-    passive. ``passive`` is None for a device whose damping the console does not know (a linked master)."""
+    ``d`` the samples from a master position to its force (``LOOP_LATENCY_SAMPLES`` of ``console.config``
+    plus both channels' delays). A stiffer tissue may still feel stable to a damping hand, but the sampled
+    wall is then not passive. ``passive`` is None for a device whose damping the console does not know (a
+    linked master)."""
     c = w.config
     k_tissue = c.tissue.stiffness_n_per_m
     felt = c.scale**2 * twoport.felt_stiffness_n_per_m(w.controller_name(), c.gains, k_tissue)
