@@ -122,7 +122,7 @@ class World:
         self.estop_requested = False
         self.paused_at_s: float | None = None  # monotonic clock when running was set false
         #: Simulated time until which the mapping stays frozen after a pause (the handle catching up with a
-        #: target moved meanwhile); None: not resyncing.
+        #: target moved meanwhile); inf while paused (set on the first tick after Start); None: not resyncing.
         self.resync_until_s: float | None = None
         self.reset_requested = False
         self.rng = np.random.default_rng(self.params.seed)
@@ -349,6 +349,8 @@ class World:
     def _resync(self) -> None:
         """After a pause the mapping stays frozen while the handle catches up with where the operator put
         the target meanwhile, then re-anchors there: the slave does not jump on Start."""
+        if self.resync_until_s == math.inf:  # the first tick after Start: the catching up may take this long
+            self.resync_until_s = self.t_s + RESYNC_MAX_S
         settled = np.linalg.norm(self.target_p - self.master.position_m) < RESYNC_M and np.linalg.norm(
             self.master.velocity_m_per_s()) < RESYNC_SPEED_M_S  # fmt: skip
         if settled or self.t_s >= self.resync_until_s or self.clutched or self.holding:

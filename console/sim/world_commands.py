@@ -185,10 +185,6 @@ def _pause_or_resume(w, running: bool) -> None:
             w.resync_until_s = math.inf
         return
     since, w.paused_at_s = w.paused_at_s, None
-    if w.resync_until_s is not None:
-        from console.sim.world import RESYNC_MAX_S
-
-        w.resync_until_s = w.t_s + RESYNC_MAX_S
     if since is None:
         return
     gap_s = time.monotonic() - since
