@@ -359,20 +359,17 @@ def test_a_stereo_rig_upload_gives_metric_depth_on_the_motorcycle_pair(scene_cli
     them; the depth map served is within 2 % of the ground truth."""
     skdata = pytest.importorskip("skimage.data")
     from console.vision.stereo_calib import StereoCalibration
+    from tests.vision.motorcycle import CALIB_TXT, DEPTH_RANGE_M, depth_truth
 
     client, _, _ = scene_client
     left, right, disp = skdata.stereo_motorcycle()
-    f, cx0, cy, doffs, baseline_mm = 994.978, 311.193, 254.877, 31.086, 193.001
-    rig = StereoCalibration.from_middlebury(
-        f"cam0=[{f} 0 {cx0}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx0 + doffs}; 0 {f} {cy}; 0 0 1]\n"
-        f"baseline={baseline_mm}\nwidth=741\nheight=500\n"
-    )
+    rig = StereoCalibration.from_middlebury(CALIB_TXT)
     files = {"image1": ("im0.png", png(left[..., ::-1])), "image2": ("im1.png", png(right[..., ::-1]))}
     fields = {
         "intrinsics": json.dumps(rig.intrinsics1.to_json()),
         "intrinsics2": json.dumps(rig.intrinsics2.to_json()),
         "motion": json.dumps(rig.motion.to_json()),
-        "depth_range_m": json.dumps([1.0, 6.0]),
+        "depth_range_m": json.dumps(list(DEPTH_RANGE_M)),
     }
     no_motion = {k: v for k, v in fields.items() if k != "motion"}
     bad = client.post("/api/reconstructions", files=files, data=no_motion)
@@ -382,6 +379,6 @@ def test_a_stereo_rig_upload_gives_metric_depth_on_the_motorcycle_pair(scene_cli
     done = wait_done(client, r.json()["id"])
     assert done["status"] == "done", done["error"]
     depth = np.load(io.BytesIO(client.get(done["depth"]["url"]).content))
-    gt = f * baseline_mm * 1e-3 / (np.where(np.isfinite(disp), disp, np.nan) + doffs)
+    gt = depth_truth(disp)
     both = np.isfinite(depth) & np.isfinite(gt)
     assert np.abs(depth - gt)[both].mean() / gt[both].mean() < 0.02

@@ -197,13 +197,10 @@ def test_the_texture_mask_on_a_real_pair_drops_little_and_says_how_much():
     err = np.abs(disp - gt)
     assert err[dropped].mean() < err[valid & ~dropped].mean()  # what it drops was accurate: a cost, stated
     from console.vision.stereo_calib import StereoCalibration
+    from tests.vision.motorcycle import CALIB_TXT, DEPTH_RANGE_M
 
-    f, cx0, cy, doffs = 994.978, 311.193, 254.877, 31.086
-    rig = StereoCalibration.from_middlebury(
-        f"cam0=[{f} 0 {cx0}; 0 {f} {cy}; 0 0 1]\ncam1=[{f} 0 {cx0 + doffs}; 0 {f} {cy}; 0 0 1]\n"
-        "baseline=193.001\nwidth=741\nheight=500\n"
-    )
+    rig = StereoCalibration.from_middlebury(CALIB_TXT)
     rec = reconstruct(left[..., ::-1].copy(), right[..., ::-1].copy(), rig.intrinsics1, rig.motion,
-                      depth_range_m=(1.0, 6.0), intrinsics2=rig.intrinsics2)  # fmt: skip
+                      depth_range_m=DEPTH_RANGE_M, intrinsics2=rig.intrinsics2)  # fmt: skip
     before, after = rec.stats["density_before_texture_mask"], rec.density
     assert 0 < before - after < 0.07 * before

@@ -14,20 +14,9 @@ import pytest
 from console.vision import ReconstructionError
 from console.vision.pipeline import reconstruct
 from console.vision.stereo_calib import StereoCalibration
+from tests.vision.motorcycle import BASELINE_MM, CALIB_TXT, DEPTH_RANGE_M, DOFFS, H, W, depth_truth
 
 skdata = pytest.importorskip("skimage.data")
-
-# The calibration of the down-sampled pair that scikit-image ships (its stereo_motorcycle docstring).
-F_PX, CX0, CY, DOFFS, BASELINE_MM, W, H = 994.978, 311.193, 254.877, 31.086, 193.001, 741, 500
-CALIB_TXT = f"""cam0=[{F_PX} 0 {CX0}; 0 {F_PX} {CY}; 0 0 1]
-cam1=[{F_PX} 0 {CX0 + DOFFS}; 0 {F_PX} {CY}; 0 0 1]
-doffs={DOFFS}
-baseline={BASELINE_MM}
-width={W}
-height={H}
-ndisp=270
-"""
-DEPTH_RANGE_M = (1.0, 6.0)
 
 
 @pytest.fixture(scope="module")
@@ -37,9 +26,7 @@ def motorcycle(tmp_path_factory):
     cv2.imwrite(str(d / "im0.png"), left[..., ::-1])
     cv2.imwrite(str(d / "im1.png"), right[..., ::-1])
     (d / "calib.txt").write_text(CALIB_TXT)
-    disp = np.where(np.isfinite(disp), disp, np.nan)  # inf: no ground truth there
-    depth_gt = F_PX * BASELINE_MM * 1e-3 / (disp + DOFFS)  # Middlebury: Z = f B / (d + doffs)
-    return d, left[..., ::-1].copy(), right[..., ::-1].copy(), depth_gt
+    return d, left[..., ::-1].copy(), right[..., ::-1].copy(), depth_truth(disp)
 
 
 def _mae_fraction(depth, depth_gt) -> tuple[float, float]:
