@@ -153,24 +153,33 @@ def test_a_stall_of_the_loop_past_the_watchdog_holds_logs_and_needs_enable(rig):
     assert after["link"]["status"] == "ok"
 
 
+def _pause_past_the_watchdog(loop) -> dict:
+    """Pause 200 ms (the device's 30 ms watchdog trips), Start: the snapshot with the stall logged."""
+    loop.call(cmd.PatchConfig({"running": False}))
+    time.sleep(0.2)
+    loop.call(cmd.PatchConfig({"running": True}))
+    return loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+
+
+def _enable_and_follow(loop) -> None:
+    loop.call(cmd.Enable())
+    loop.wait_snapshot(
+        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
+    )
+
+
 def test_a_pause_past_the_watchdog_with_a_linked_device_holds_on_resume_until_enable(rig):
     """running: false sends the device nothing, so its own watchdog trips; resuming is then a stall (logged,
     holding, the device kept held) until Enable, as after a SIGSTOP."""
     loop, _emu = rig
     _following(loop)
-    loop.call(cmd.PatchConfig({"running": False}))
-    time.sleep(0.2)
-    loop.call(cmd.PatchConfig({"running": True}))
-    snap = loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+    snap = _pause_past_the_watchdog(loop)
     stall = next(e for e in snap["safety"]["events"] if e["kind"] == "loop_stall")
     assert "was paused" in stall["message"] and stall["values"]["gap_s"] >= 0.19
     time.sleep(0.5)
     held = loop.snapshot()
     assert held["mode"] == "holding" and held["link"]["slave"]["device_state"] != "enabled"
-    loop.call(cmd.Enable())
-    loop.wait_snapshot(
-        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
-    )
+    _enable_and_follow(loop)
 
 
 def test_a_pause_during_an_estop_keeps_the_device_held_through_the_reset(rig):
@@ -179,10 +188,7 @@ def test_a_pause_during_an_estop_keeps_the_device_held_through_the_reset(rig):
     loop, _emu = rig
     _following(loop)
     loop.call(cmd.EStop("test"))
-    loop.call(cmd.PatchConfig({"running": False}))
-    time.sleep(0.2)
-    loop.call(cmd.PatchConfig({"running": True}))
-    snap = loop.wait_snapshot(lambda s: any(e["kind"] == "loop_stall" for e in s["safety"]["events"]), 5.0)
+    snap = _pause_past_the_watchdog(loop)
     assert snap["mode"] == "estop"
     time.sleep(0.5)
     assert loop.snapshot()["link"]["slave"]["device_state"] != "enabled"
@@ -190,7 +196,4 @@ def test_a_pause_during_an_estop_keeps_the_device_held_through_the_reset(rig):
     time.sleep(0.5)
     held = loop.snapshot()
     assert held["mode"] == "holding" and held["link"]["slave"]["device_state"] != "enabled"
-    loop.call(cmd.Enable())
-    loop.wait_snapshot(
-        lambda s: s["mode"] == "following" and s["link"]["slave"]["device_state"] == "enabled", 10.0
-    )
+    _enable_and_follow(loop)
