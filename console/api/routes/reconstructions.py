@@ -204,12 +204,7 @@ def check_upload(form: FormData) -> tuple[dict[str, Any], dict[str, Any]]:
     if p.fov_deg is None and p.intrinsics is None:
         raise invalid("fov_deg", "give the camera: fov_deg (diagonal field of view, e.g. 68) or intrinsics")
     if p.intrinsics is not None:
-        try:
-            intr = vision.Intrinsics.from_json(p.intrinsics.model_dump(exclude_none=True))
-        except vision.ReconstructionError as exc:
-            raise invalid("intrinsics", str(exc)) from None
-        if intr.size != (w, h):
-            raise invalid("intrinsics", "for {}x{} px, but the images are {}x{}".format(*intr.size, w, h))
+        intr = _intrinsics("intrinsics", p.intrinsics, (w, h))
     else:
         intr = vision.intrinsics_from_fov_image(img1, math.radians(p.fov_deg))
 
@@ -269,19 +264,24 @@ def check_upload(form: FormData) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def _second_camera(p: UploadParams, size: tuple[int, int]):
     """A stereo rig's second camera (None: the same camera moved), checked like the first."""
-    from console import vision
-
     if p.intrinsics2 is None:
         return None
     if p.intrinsics is None or p.motion is None:
         raise invalid("intrinsics2", "a second camera needs the first's intrinsics and the motion to it")
+    return _intrinsics("intrinsics2", p.intrinsics2, size)
+
+
+def _intrinsics(field: str, given, size: tuple[int, int]):
+    """The camera of an upload's ``field``, for images of ``size`` (else the 422 naming the field)."""
+    from console import vision
+
     try:
-        intr2 = vision.Intrinsics.from_json(p.intrinsics2.model_dump(exclude_none=True))
+        intr = vision.Intrinsics.from_json(given.model_dump(exclude_none=True))
     except vision.ReconstructionError as exc:
-        raise invalid("intrinsics2", str(exc)) from None
-    if intr2.size != size:
-        raise invalid("intrinsics2", "for {}x{} px, but the images are {}x{}".format(*intr2.size, *size))
-    return intr2
+        raise invalid(field, str(exc)) from None
+    if intr.size != size:
+        raise invalid(field, "for {}x{} px, but the images are {}x{}".format(*intr.size, *size))
+    return intr
 
 
 def _check_texture(name: str, img: np.ndarray, intr) -> None:
