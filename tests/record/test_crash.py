@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from console.bench.record import SPINNER as BENCH_SPINNER
 from console.record import FLUSH_PERIOD_S, RecordingError, read_recording
 from console.sim.samples import WIDTH
 
@@ -24,9 +25,10 @@ from console.sim.samples import WIDTH
 #: flush (FLUSH_PERIOD_S) and what it reported as backlog; this much more is the test's own slack (the
 #: report lines reach the parent through a pipe, on a loaded host too).
 SLACK_S = 0.25
-#: A loaded host: this many processes spin at normal priority (each for at most SPIN_S) during the recording.
+#: A loaded host: processes spin at normal priority (each for at most SPIN_S) during the recording, as in the
+#: loaded writer's benchmark row.
 SPIN_S = 20.0
-SPINNER = f"import time\nt = time.monotonic()\nwhile time.monotonic() - t < {SPIN_S}: pass\n"
+SPINNER = BENCH_SPINNER.format(limit=SPIN_S)
 
 CHILD = """
 import sys, time
