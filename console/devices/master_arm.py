@@ -22,10 +22,10 @@ import numpy as np
 
 from console._jit import kernel_array
 from console.devices import master_kernel as mk
+from console.devices.master_reading import MasterReading
 from console.kinematics import master as master_kin
-from console.kinematics.se3 import log_so3, quat_floats  # noqa: F401  (log_so3: its old place)
 from console.plant import master as master_plant
-from console.plant.master import MasterParams, MasterState
+from console.plant.master import MasterParams
 
 
 @dataclass(frozen=True)
@@ -40,18 +40,9 @@ class HandParams:
     rot_damping_nm_s_per_rad: float = 4e-3
 
 
-#: Entries of ``J_b`` that are zero in every configuration (the float products leave them out).
-_JACOBIAN_ZEROS = ((2, 3), (2, 4), (2, 5), (3, 1), (4, 1), (4, 4), (5, 0), (5, 1), (5, 2), (5, 3), (5, 5))
-_ZEROS_ROWS, _ZEROS_COLS = (np.array(ix) for ix in zip(*((i, j) for j, i in _JACOBIAN_ZEROS), strict=True))
-
-
-class MasterArm:
-    """Stateful wrapper (owned by the loop) around the master's kernel (:mod:`console.devices.master_kernel`).
-
-    The measured state is one float array that each step replaces with a new one; the published arrays
-    (``state``, ``T_base_handle``, ``J_b``, ...) are views of it, so they never change under a reader. An
-    assigned array (a device link's measurement) is copied into a new state array.
-    """
+class MasterArm(MasterReading):
+    """The simulated master: :class:`~console.devices.master_reading.MasterReading` advanced by the master's
+    kernel (:mod:`console.devices.master_kernel`), each step replacing the state array with a new one."""
 
     def __init__(self, params: MasterParams | None = None, hand: HandParams | None = None, q0=None):
         self.params = params or MasterParams()
@@ -60,9 +51,10 @@ class MasterArm:
         self.torque_limit = np.asarray(self.params.torque_limit_si)
         # The hand's inertia at the handle, for inspection: the step takes its mass and inertia from ``hand``.
         self.hand_inertia = np.diag([self.hand.mass_kg] * 3 + [self.hand.inertia_kg_m2] * 3)
+        super().__init__(master_plant.init(self.params, q0).q_si)
         # Parameters converted once: the plant's pure step converts them every call (~50 us).
         p = self.params
-        consts = np.zeros(mk.CONSTS_SIZE)
+        consts = self._consts
         consts[mk.ACTUATED : mk.HAND] = np.array(  # the table's rows in the order of their offsets
             [master_plant.actuated_mask(p.actuated_joints, 6), self.torque_limit, p.q_min_si, p.q_max_si,
              p.stop_stiffness_si, p.stop_damping_si, p.inertia_si, p.damping_si],
@@ -72,118 +64,9 @@ class MasterArm:
             g = p.gravity
             consts[mk.GRAVITY : mk.GRAVITY + 6] = (*g.gravity_m_per_s2, g.arm_moment_kg_m, g.slider_mass_kg,
                                                    g.slider_com_m)  # fmt: skip
-        geometry = master_kin.DEFAULT_GEOMETRY
-        consts[mk.GAIN], consts[mk.H], consts[mk.W] = p.gravity_compensation_gain, geometry.h_m, geometry.w_m
-        self._consts = consts
-        self._x = np.zeros(mk.STATE_SIZE)
-        self.state = master_plant.init(self.params, q0)
-        master_kin.pose_and_jacobian_floats(self._x[mk.Q : mk.QD].tolist())  # raises for joints not finite
-        mk.kinematics(self._x, consts)
-        self._views: dict = {}
+        consts[mk.GAIN] = p.gravity_compensation_gain
         # Compiled (or loaded from the cache) now, not in the loop's first tick.
         mk.step(self._x, np.zeros(3), np.eye(3), np.zeros(3), 0.0, 1e-3, self._hand_consts())
-
-    # measurements ---------------------------------------------------------------------------------------
-    def _view(self, name: str, lo: int, hi: int, shape: tuple | None = None) -> np.ndarray:
-        """A read-only view of the current state array, made once per state."""
-        v = self._views.get(name)
-        if v is None:
-            v = self._x[lo:hi]
-            if shape is not None:
-                v = v.reshape(shape)
-            v.flags.writeable = False
-            self._views[name] = v
-        return v
-
-    def _assign(self, lo: int, hi: int, value, shape: tuple) -> None:
-        """A new state array with ``value`` (checked for ``shape``) in ``[lo, hi)`` and the motion redone."""
-        a = np.asarray(value, dtype=float)
-        if a.shape != shape:
-            raise ValueError(f"expected shape {shape}, got {a.shape}")
-        x = self._x.copy()
-        x[lo:hi] = a.ravel()
-        mk.motion(x)
-        self._x, self._views = x, {}
-
-    @property
-    def state(self) -> MasterState:
-        s = self._views.get("state")
-        if s is None:
-            q, qd = self._view("q", mk.Q, mk.QD), self._view("qd", mk.QD, mk.T)
-            s = self._views["state"] = MasterState(q, qd)
-        return s
-
-    @state.setter
-    def state(self, value: MasterState) -> None:
-        self._assign(mk.Q, mk.T, np.concatenate([np.ravel(value.q_si), np.ravel(value.qd_si)]), (12,))
-
-    @property
-    def T_base_handle(self) -> np.ndarray:
-        return self._view("T", mk.T, mk.J, (4, 4))
-
-    @T_base_handle.setter
-    def T_base_handle(self, value: np.ndarray) -> None:
-        self._assign(mk.T, mk.J, value, (4, 4))
-
-    @property
-    def J_b(self) -> np.ndarray:
-        return self._view("J", mk.J, mk.TWIST, (6, 6))
-
-    @J_b.setter
-    def J_b(self, value: np.ndarray) -> None:
-        J = np.asarray(value, dtype=float)
-        if J.shape == (6, 6) and np.any(J[_ZEROS_ROWS, _ZEROS_COLS] != 0.0):
-            raise ValueError("J_b of a MasterArm must be the master's body Jacobian (its zeros)")
-        self._assign(mk.J, mk.TWIST, J, (6, 6))
-
-    @property
-    def saturated(self) -> np.ndarray:
-        s = self._views.get("saturated")
-        if s is None:
-            s = self._views["saturated"] = self._x[mk.SATURATED : mk.LHS] != 0.0
-        return s
-
-    @saturated.setter
-    def saturated(self, value: np.ndarray) -> None:
-        self._assign(mk.SATURATED, mk.LHS, np.asarray(value, dtype=bool), (6,))
-
-    @property
-    def hand_force_base_n(self) -> np.ndarray:
-        return self._view("f_hand", mk.F_HAND, mk.SATURATED)
-
-    @hand_force_base_n.setter
-    def hand_force_base_n(self, value: np.ndarray) -> None:
-        self._assign(mk.F_HAND, mk.SATURATED, value, (3,))
-
-    @property
-    def position_m(self) -> np.ndarray:
-        v = self._views.get("p")
-        if v is None:
-            v = self._views["p"] = self.T_base_handle[:3, 3]
-        return v
-
-    @property
-    def rotation(self) -> np.ndarray:
-        v = self._views.get("R")
-        if v is None:
-            v = self._views["R"] = self.T_base_handle[:3, :3]
-        return v
-
-    def record_floats(self) -> list[float]:
-        """The record's master columns: joints (6), handle position (3) and orientation quaternion (4)."""
-        v = self._views.get("record")
-        if v is None:
-            x = self._x[mk.Q : mk.QD].tolist()
-            a, b, c, px, d, e, f, py, g, h, i, pz = self._x[mk.T : mk.T + 12].tolist()
-            v = self._views["record"] = [*x, px, py, pz, *quat_floats(a, b, c, d, e, f, g, h, i)]
-        return v
-
-    def twist_body(self) -> np.ndarray:
-        return self._x[mk.TWIST : mk.VEL].copy()
-
-    def velocity_m_per_s(self) -> np.ndarray:
-        """Handle linear velocity in the base frame."""
-        return self._x[mk.VEL : mk.F_HAND].copy()
 
     # dynamics -------------------------------------------------------------------------------------------
     def step(

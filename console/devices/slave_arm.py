@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from console._jit import kernel_array
 from console.devices import measure_kernel as mk
 from console.devices import servo_kernel as sk
+from console.devices.slave_command import SlaveCommand, six_actuators
 from console.kinematics import slave as slave_kin
 from console.kinematics._slave_parallel import PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, PARALLEL_FK_TOL_M
 from console.kinematics._slave_serial import tool_pose
@@ -57,11 +57,9 @@ def default_servo() -> PIDParams:
 
 
 @dataclass
-class SlaveArm:
-    dt_s: float
-    T_home: np.ndarray
-    gripper_home_m: float = 0.004
-    geometry: slave_kin.SlaveGeometry = field(default_factory=slave_kin.default_slave_geometry)
+class SlaveArm(SlaveCommand):
+    """The simulated slave: :class:`~console.devices.slave_command.SlaveCommand` with its plant below."""
+
     screw_params: LeadScrewParams = field(default_factory=LeadScrewParams)
     servo: PIDParams = field(default_factory=default_servo)
     hydraulic_params: hydraulics.HydraulicParams = field(default_factory=hydraulics.HydraulicParams)
@@ -81,22 +79,17 @@ class SlaveArm:
         self._lag: np.ndarray | None = None
         # The compiled tick's measured stage, kept as its floats until the joints are read (see _settle).
         self._measured: tuple | None = None
-        self.reset()
+        super().__post_init__()
 
     def reset(self) -> None:
-        j = slave_kin.inverse_kinematics(self.T_home, self.geometry, self.gripper_home_m)
-        self.setpoint = j
-        self.joints = j
+        super().reset()
+        j = self.setpoint
         a = j.actuators
         self.screws = leadscrew.init(self.screw_params, np.array([a.t_p3_m, a.l1_m, a.l2_m, a.t_p6_rad]))
         self.servo_state = pid.init(self.screws.x_load_si)
         self.hydro = hydraulics.init(
             self.hydraulic_params, self.dt_s, np.array([a.t_s5_rad, a.t_s6_rad, j.gripper_opening_m])
         )
-        self.T_setpoint = np.array(self.T_home, dtype=float)
-        self.T_measured = slave_kin.forward_kinematics(j, self.geometry)
-        self.limit: str | None = None
-        self.target = np.array(self.actuators_setpoint)
         # The gross stage's last solved pose and the joint state it belongs to (see _stage_seed).
         self._stage: slave_kin.ParallelJoints | None = None
         self._stage_of: slave_kin.SlaveJoints | None = None
@@ -108,22 +101,6 @@ class SlaveArm:
             slave_kin.parallel_forward_kinematics(j.actuators, self.geometry, j, j.gripper_opening_m)
         except WorkspaceError:
             pass  # a home the stage cannot assemble: the first step keeps the pose, as it would anyway
-
-    def solve(self, T_setpoint: np.ndarray, gripper_m: float) -> str | None:
-        """Inverse kinematics of a tool-tip setpoint into :attr:`setpoint`; the violated limit's name (and the
-        old setpoint kept) if it is unreachable."""
-        try:
-            self.setpoint = slave_kin.inverse_kinematics(T_setpoint, self.geometry, gripper_m, self.setpoint)
-            self.T_setpoint = T_setpoint
-            self.limit = None
-        except WorkspaceError as exc:
-            self.limit = exc.limit
-        return self.limit
-
-    def apply(self, actuators_setpoint: np.ndarray) -> None:
-        """The actuator targets the servos track (the safety monitor's, possibly clamped or held): six values,
-        as :attr:`actuators_setpoint`; anything else is refused and the targets stay."""
-        self.target = _six(actuators_setpoint)
 
     def actuator_velocity(self) -> np.ndarray:
         return np.array([*self._screw_floats()[3], *self._hydro_rate])
@@ -323,7 +300,7 @@ class SlaveArm:
         self._stage, self._stage_of, self._joints = stage, joints, joints
 
     def step(self) -> None:
-        target = self.target = _six(self.target)  # also an assigned one: the kernel reads six values
+        target = self.target = six_actuators(self.target)  # also an assigned one: the kernel reads six values
         if self._step_compiled(target):
             return
         self.servo_state, out = pid.step(
@@ -378,15 +355,6 @@ class SlaveArm:
         y = self._hydro_floats()
         wrist = y[2][:2] if y is not None else self.hydro.position_si[:2].tolist()
         return [*self._screw_floats()[2], *wrist]
-
-    @property
-    def actuators_setpoint(self) -> list[float]:
-        return list(map(float, self.setpoint.actuators))
-
-
-def _six(values) -> np.ndarray:
-    """Six actuator values as the servo kernel takes them (:func:`console._jit.kernel_array`)."""
-    return kernel_array(values, (6,), "actuator targets: six values (t_p3, l1, l2, t_p6, t_s5, t_s6)")
 
 
 def _read_only(x: np.ndarray, bounds: tuple[int, ...]) -> list[np.ndarray]:

@@ -3,9 +3,10 @@
 Two implementations of each role: the in-process models (``sim``:
 :class:`~console.devices.master_arm.MasterArm` and :class:`~console.devices.slave_arm.SlaveArm`, the
 default) and devices behind a link (``udp://``, the console's protocol; ``itp://``, the Raven II's). The
-linked ones subclass the models and replace only the plant: the loop calls the same methods and reads the
-same attributes (the Protocols of :mod:`console.devices.protocol`), and tells them apart only through
-``link_health()``. :func:`link_devices` is the device factory the composition root
+linked ones share the models' kinematic state (:class:`~console.devices.master_reading.MasterReading`,
+:class:`~console.devices.slave_command.SlaveCommand`) but not their plants: the loop calls the same methods
+and reads the same attributes (the Protocols of :mod:`console.devices.protocol`), and tells them apart only
+through ``link_health()``. :func:`link_devices` is the device factory the composition root
 (:func:`console.worlds.console_world`) hands a linked world.
 """
 

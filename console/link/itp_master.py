@@ -19,8 +19,9 @@ import time
 import numpy as np
 
 from console.config import WATCHDOG_S
-from console.devices.master_arm import MasterArm, log_so3
+from console.devices.master_reading import MasterReading
 from console.kinematics import master as master_kin
+from console.kinematics.se3 import log_so3
 from console.link import itp
 from console.link.client import CONNECT_WAIT_S
 from console.link.endpoint import Endpoint, addr_str
@@ -50,7 +51,7 @@ def master_ik(T_target: np.ndarray, q0: np.ndarray, iterations: int = 4, damping
     return q
 
 
-class ItpMaster(HoldSwitch, MasterArm):
+class ItpMaster(HoldSwitch, MasterReading):
     kind = "itp"
 
     def __init__(
@@ -98,6 +99,10 @@ class ItpMaster(HoldSwitch, MasterArm):
 
     def velocity_m_per_s(self) -> np.ndarray:
         return self._v_lin.copy()
+
+    def mapping_floats(self) -> tuple[np.ndarray, int, int]:
+        """As the device's: the pose's top rows, then the filtered velocity (ITP carries no joint rates)."""
+        return np.concatenate([self.T_base_handle[:3].ravel(), self._v_lin]), 0, 12
 
     def step(self, target_position_m, target_rotation, device_force_base_n, roll_torque_nm, dt_s) -> None:
         self._receive()

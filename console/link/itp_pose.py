@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from console.kinematics import se3
+from console.kinematics.se3 import quat_wxyz
 from console.link.itp import (
     GRASP_RAD_PER_M,
     MICRON_PER_M,
@@ -23,7 +24,6 @@ from console.link.itp import (
     SURGEON_ENGAGED,
     UStruct,
 )
-from console.sim.samples import quat_wxyz
 
 
 def _normalised(R: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from console.config import WATCHDOG_S
-from console.devices.slave_arm import SlaveArm
+from console.devices.slave_command import SlaveCommand
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
 from console.link import itp
@@ -33,7 +33,7 @@ from console.link.seq import itp_intake, itp_sequence
 from console.link.stats import RING, LinkStats
 
 
-class ItpSlave(HoldSwitch, SlaveArm):
+class ItpSlave(HoldSwitch, SlaveCommand):
     kind = "itp"
 
     def __init__(
@@ -49,7 +49,7 @@ class ItpSlave(HoldSwitch, SlaveArm):
         feedback: bool = True,
         connect_wait_s: float = CONNECT_WAIT_S,
     ):
-        SlaveArm.__init__(self, dt_s, T_home, gripper_home_m)
+        SlaveCommand.__init__(self, dt_s, T_home, gripper_home_m)
         if arm not in (0, 1):
             raise ValueError(f"ITP carries arms 0 and 1, got {arm}")
         self.url = f"itp://{host}:{port}"

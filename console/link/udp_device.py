@@ -1,7 +1,7 @@
 """What the console's UDP master and slave share: the enable/hold switch and the health report.
 
-Both subclass their in-process model (MasterArm, SlaveArm) and mix this in; they set ``ROLE``, ``url``,
-``_link`` (a :class:`~console.link.client.LinkClient`), ``_hold_requested``, ``device_state`` and
+Both build on the devices' shared state (MasterReading, SlaveCommand) and mix this in; they set ``ROLE``,
+``url``, ``_link`` (a :class:`~console.link.client.LinkClient`), ``_hold_requested``, ``device_state`` and
 ``device_faults``, and provide ``_adopt(telemetry)``.
 """
 

@@ -1,4 +1,5 @@
-"""A master device behind the UDP link: the loop's :class:`~console.devices.master_arm.MasterArm`, remote.
+"""A master device behind the UDP link: a :class:`~console.devices.master_reading.MasterReading` that its
+telemetry fills.
 
 ``step`` sends the force feedback (handle force in the master base frame and the stylus roll torque) and
 takes the measured joints from the telemetry; the local forward kinematics and body Jacobian give the handle
@@ -16,20 +17,20 @@ import time
 
 import numpy as np
 
-from console.devices.master_arm import MasterArm
+from console.devices.master_reading import MasterReading
 from console.kinematics import master as master_kin
+from console.kinematics.se3 import quat_wxyz
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
 from console.link.udp_device import UdpDeviceMixin
 from console.link.wire import DeviceState, MsgType
 from console.plant.master import MasterState
-from console.sim.samples import quat_wxyz
 
 #: The hand target is re-sent this often even when unchanged (a lost datagram must not leave it stale).
 HAND_REFRESH_NS = 100_000_000
 
 
-class UdpMaster(UdpDeviceMixin, MasterArm):
+class UdpMaster(UdpDeviceMixin, MasterReading):
     ROLE = "master"
 
     kind = "udp"

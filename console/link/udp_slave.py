@@ -1,4 +1,5 @@
-"""A slave device behind the UDP link: the loop's :class:`~console.devices.slave_arm.SlaveArm`, remote.
+"""A slave device behind the UDP link: a :class:`~console.devices.slave_command.SlaveCommand` whose device is
+remote.
 
 The inverse kinematics stays local (``solve``); ``step`` sends the supervisor's actuator setpoint and takes
 the measured actuators from the telemetry, from which the local parallel-stage forward kinematics gives the
@@ -19,10 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.devices.master_arm import log_so3
-from console.devices.slave_arm import SlaveArm
+from console.devices.slave_command import SlaveCommand
 from console.kinematics import slave as slave_kin
 from console.kinematics.limits import WorkspaceError
+from console.kinematics.se3 import log_so3
 from console.link import wire
 from console.link.client import CONNECT_WAIT_S, LinkClient
 from console.link.udp_device import UdpDeviceMixin
@@ -40,7 +41,7 @@ CAPTURE_ROT_RAD = 0.1
 RAMP_RATE = np.array([0.01, 0.01, 0.01, 1.0, 1.0, 1.0])
 
 
-class UdpSlave(UdpDeviceMixin, SlaveArm):
+class UdpSlave(UdpDeviceMixin, SlaveCommand):
     ROLE = "slave"
 
     kind = "udp"
@@ -57,7 +58,7 @@ class UdpSlave(UdpDeviceMixin, SlaveArm):
         connect_wait_s: float = CONNECT_WAIT_S,
         key: bytes | None = None,
     ):
-        SlaveArm.__init__(self, dt_s, T_home, gripper_home_m)
+        SlaveCommand.__init__(self, dt_s, T_home, gripper_home_m)
         self.url = f"udp://{host}:{port}"
         self._link = LinkClient((host, port), MsgType.SLAVE_STATE, bind=bind, kind=self.kind, key=key)
         self._hold_requested = False

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.kinematics.se3 import matrix_from_wxyz, quat_floats, quat_wxyz  # noqa: F401  (their old place)
-
 #: Operating modes as numbers in the record (index into this tuple).
 MODE_CODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
 

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from console.config import LOOP_DT_S, RELEASE_MARGIN_M, SLAVE_FORCE_LIMIT_N
-from console.devices import DeviceFactory, master_kernel, sim_devices
-from console.devices.master_arm import MasterArm
+from console.devices import DeviceFactory, sim_devices
+from console.kinematics.se3 import quat_wxyz
 from console.plant import tissue as tissue_mod
 from console.plant._integrate import mass_damper_zoh_floats
 from console.safety import hybrid as hybrid_mod
@@ -41,7 +41,7 @@ from console.safety.multidof import filter_cartesian_floats
 from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
-from console.sim.samples import SampleBuffer, quat_wxyz
+from console.sim.samples import SampleBuffer
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -314,13 +314,7 @@ class World:
             if terms is None or terms[0] is not m or terms[1] is not c:
                 aff = teleop_mapping.affine_command(m, c)
                 terms = self._affine = (m, c, aff, teleop_mapping.affine_floats(aff))
-            master = self.master
-            if type(master) is MasterArm:  # its state array holds the pose and velocity in that layout
-                out = _affine_rows(terms[3], master._x, master_kernel.T, master_kernel.VEL)
-            else:
-                v = master.velocity_m_per_s()
-                pose = teleop_mapping.affine_pose(master.position_m, master.rotation, v)
-                out = _affine_rows(terms[3], pose, 0, 12)
+            out = _affine_rows(terms[3], *self.master.mapping_floats())
             self._map_cache = (out[:3], out[3:6], out[6:].reshape(3, 3))
         return self._map_cache
 

@@ -7,8 +7,9 @@ import numpy as np
 
 from console.config import LOOP_LATENCY_SAMPLES
 from console.kinematics.master import ACTUATED_JOINTS
+from console.kinematics.se3 import quat_wxyz
 from console.plant import tissue as tissue_mod
-from console.sim.samples import MODE_CODES, quat_wxyz
+from console.sim.samples import MODE_CODES
 from console.teleop import channel as chan
 from console.teleop import twoport, virtual_wall
 

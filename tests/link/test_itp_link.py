@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from console.kinematics import master as master_kin
+from console.kinematics.se3 import quat_wxyz
 from console.link import itp, wire
-from console.sim.samples import quat_wxyz
 from console.worlds import console_world as World
 from tests.link.peers import Emulator, step_realtime, tip, udp_port, without_flaps
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from console.devices.master_arm import HandParams, MasterArm, log_so3
+from console.devices.master_arm import HandParams, MasterArm
 from console.kinematics import master as master_kin
-from console.kinematics.se3 import exp_so3
+from console.kinematics.se3 import exp_so3, log_so3
 from console.plant import hydraulics, leadscrew, pid
 from console.plant import master as master_plant
 from console.plant.leadscrew import LeadScrewParams

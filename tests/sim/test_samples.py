@@ -3,9 +3,10 @@
 import numpy as np
 
 from console.kinematics import se3
+from console.kinematics.se3 import quat_wxyz
 from console.sim import commands as cmd
 from console.sim.orientation import R_FULCRUM_MASTER
-from console.sim.samples import FIELDS, MODE_CODES, WIDTH, SampleBuffer, columns, quat_wxyz
+from console.sim.samples import FIELDS, MODE_CODES, WIDTH, SampleBuffer, columns
 from console.sim.world import World
 
 
@@ -70,7 +71,7 @@ def test_scalar_quaternion_equals_the_batched_one():
 
 
 def test_scalar_rotation_matrix_equals_the_batched_one():
-    from console.sim.samples import matrix_from_wxyz
+    from console.kinematics.se3 import matrix_from_wxyz
 
     rng = np.random.default_rng(2)
     for _ in range(500):
