@@ -31,6 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from console._jit import kernel
 from console.safety.hybrid import SafetyParams, SafetyState, _constants, _step_floats, step
 
 #: Below this speed the direction of motion is undefined and nothing can raise the force yet.
@@ -156,25 +157,100 @@ def filter_cartesian(
 
 
 def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
-    """The 1-DOF law on the normal row (6.28); the tangential actuation is left as commanded."""
-    n = _unit(normal)
-    if m_cart is None:
-        f_dir, pn = n, p
-    else:
+    """The 1-DOF law on the normal row (6.28); the tangential actuation is left as commanded.
+
+    The projection onto the normal and back is :func:`_to_normal` and :func:`_from_normal`, tip by tip; the
+    law between them is :func:`console.safety.hybrid.step`, whichever form the parameters ask for."""
+    n = _unit(np.asarray(normal, dtype=float))
+    v, normal, f_env, f_cmd = np.broadcast_arrays(v, normal, f_env, f_cmd)
+    batch, d = v.shape[:-1], v.shape[-1]
+    x = np.empty((*batch, _ROWS, d))
+    x[..., _V, :], x[..., _N, :], x[..., _E, :], x[..., _CMD, :] = v, normal, f_env, f_cmd
+    pn = p
+    if m_cart is not None:
         if n.ndim != 1 or not np.linalg.norm(n) > 0.0:
             raise ValueError(f"with m_cart the normal must be one nonzero vector (d,), got {normal!r}")
-        f_dir = normal_force_direction(m_cart, n)
-        pn = replace(p, m_kg=float(normal_mass_kg(m_cart, n)))
-    m_inv = np.eye(n.shape[-1]) / p.m_kg if m_cart is None else np.linalg.inv(m_cart)
-    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
-    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
-    tau_cmd = pn.m_kg * np.einsum("...i,ij,...j->...", n, m_inv, safe_cmd)
-    f_normal = np.maximum(-np.einsum("...i,...i->...", f_env, n), 0.0)
-    v_normal = np.einsum("...i,...i->...", v, n)
-    tau, new_state, intervened = step(
-        pn, state, v_normal, f_normal, np.where(cmd_finite, tau_cmd, np.nan), dt_s, release=release
-    )
-    return safe_cmd + (tau - tau_cmd)[..., None] * f_dir, new_state, intervened
+        m_n = float(normal_mass_kg(m_cart, n))
+        pn = replace(p, m_kg=m_n)
+        x[..., _W, :] = m_n * np.linalg.solve(m_cart, n)  # tau_n = m_n n^T M~^-1 f (M~ symmetric)
+        x[..., _DIR, :] = normal_force_direction(m_cart, n)
+    rows = x.reshape(-1, _ROWS, d)
+    coords = np.empty((rows.shape[0], 4))
+    _to_normal_rows(rows, m_cart is None, coords)
+    vn, fn, cmd_n = (coords[:, i].reshape(batch) for i in (0, 1, 3))
+    tau, new_state, intervened = step(pn, state, vn, fn, cmd_n, dt_s, release=release)
+    out = np.empty((rows.shape[0], d))
+    _from_normal_rows(rows, _flat(np.asarray(tau, dtype=float), batch), coords[:, 2].copy(), out)
+    return out.reshape(*batch, d), new_state, intervened
+
+
+#: Rows of the projection's working block, one vector of the tip's dimension each: velocity, normal (made
+#: unit), environment force, command (zeroed when not finite), the weights of the normal actuation
+#: ``tau_n = w . f`` and the force direction of a unit of it (both the unit normal for an isotropic mass).
+_V, _N, _E, _CMD, _W, _DIR, _ROWS = range(7)
+
+
+def _to_normal(x, isotropic: bool) -> tuple[float, float, float, float]:
+    """The tip's block ``x`` (rows :data:`_V` ...) in the law's coordinates ``(v_normal, f_normal, tau_cmd,
+    cmd_normal)``: velocity into the surface, contact force along the normal (the tissue pushes along
+    ``-n``), the command's normal actuation, and that actuation as the law takes it (NaN for a command not
+    finite). Makes the normal unit, zeroes a non-finite command and fills the isotropic rows (in place)."""
+    d = x.shape[1]
+    s = x[_N, 0] * x[_N, 0]
+    for i in range(1, d):
+        s += x[_N, i] * x[_N, i]
+    norm = math.sqrt(s)
+    if norm > 0.0:
+        for i in range(d):
+            x[_N, i] = x[_N, i] / norm
+    if isotropic:  # m n^T M^-1 f with M = m I, and the force along n
+        for i in range(d):
+            x[_W, i] = x[_N, i]
+            x[_DIR, i] = x[_N, i]
+    finite = True
+    for i in range(d):
+        finite = finite and math.isfinite(x[_CMD, i])
+    if not finite:
+        for i in range(d):
+            x[_CMD, i] = 0.0
+    tau_cmd, e_n, v_n = x[_CMD, 0] * x[_W, 0], x[_E, 0] * x[_N, 0], x[_V, 0] * x[_N, 0]
+    for i in range(1, d):
+        tau_cmd += x[_CMD, i] * x[_W, i]
+        e_n += x[_E, i] * x[_N, i]
+        v_n += x[_V, i] * x[_N, i]
+    f_n = -e_n
+    f_n = f_n if f_n >= 0.0 or f_n != f_n else 0.0  # np.maximum(-e.n, 0): a NaN stays
+    return v_n, f_n, tau_cmd, tau_cmd if finite else math.nan
+
+
+def _from_normal(x, tau: float, tau_cmd: float, out) -> None:
+    """The Cartesian force of the law's normal actuation ``tau``: the command with its normal actuation
+    ``tau_cmd`` replaced, along the force direction (written into ``out``)."""
+    delta = tau - tau_cmd
+    for i in range(x.shape[1]):
+        out[i] = x[_CMD, i] + delta * x[_DIR, i]
+
+
+_to_normal = kernel(_to_normal)
+_from_normal = kernel(_from_normal)
+
+
+@kernel
+def _to_normal_rows(rows, isotropic, coords):
+    """:func:`_to_normal` of every tip's block, into the rows of ``coords``."""
+    for r in range(rows.shape[0]):
+        coords[r, 0], coords[r, 1], coords[r, 2], coords[r, 3] = _to_normal(rows[r], isotropic)
+
+
+@kernel
+def _from_normal_rows(rows, tau, tau_cmd, out):
+    """:func:`_from_normal` of every tip, into the rows of ``out``."""
+    for r in range(rows.shape[0]):
+        _from_normal(rows[r], tau[r], tau_cmd[r], out[r])
+
+
+def _flat(a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(a, batch), dtype=float).reshape(-1)
 
 
 def filter_cartesian_floats(
@@ -215,9 +291,10 @@ def _three(a) -> list[float] | tuple[float, ...] | None:
 
 
 def _filter_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
-    """:func:`_filter_normal` for one tool tip with an isotropic mass, in floats (the loop's case, every
-    tick): ``(fx, fy, fz, new_state, intervened)``, or None where the float law does not apply (see
-    :func:`console.safety.hybrid.step_floats`) or the inputs are not three floats each."""
+    """:func:`_filter_normal` for one tool tip with an isotropic mass and the sampled law (the loop's case,
+    every tick), by the same projection with the law's float form between: ``(fx, fy, fz, new_state,
+    intervened)``, or None where the float law does not apply (see :func:`console.safety.hybrid.step_floats`)
+    or the inputs are not three floats each."""
     c = _constants(p, dt_s)
     if not c[12]:  # disabled, unsampled or smoothed: the array law
         return None
@@ -234,46 +311,30 @@ def _filter_floats(p, state, v, normal, f_env, f_cmd, dt_s, release):
     v, normal, f_env, f_cmd = _three(v), _three(normal), _three(f_env), _three(f_cmd)
     if v is None or normal is None or f_env is None or f_cmd is None:
         return None
-    fx, fy, fz, contact, hit = bound_floats(c, bool(in_contact), release, *v, *normal, *f_env, *f_cmd)
+    x = np.array([v, normal, f_env, f_cmd, _ZERO3, _ZERO3])
+    v_n, f_n, tau_cmd, cmd_n = _to_normal(x, True)
+    tau, contact, hit = _step_floats(c, bool(in_contact), v_n, f_n, cmd_n, release)
+    out = np.empty(3)
+    _from_normal(x, tau, tau_cmd, out)
     if in_contact is not (np.True_ if contact else np.False_) or type(state) is not SafetyState:
         state = SafetyState(np.True_ if contact else np.False_)
+    fx, fy, fz = out.tolist()
     return fx, fy, fz, state, hit
 
 
-def bound_floats(c, in_contact: bool, release: bool, vx, vy, vz, nx, ny, nz, ex, ey, ez, cx, cy, cz):
-    """The law of :func:`_filter_floats` on floats: the tip's velocity ``v``, the normal ``n``, the
-    environment force ``e`` and the command ``c.``; ``c`` the law's constants (``hybrid._constants``):
-    ``(fx, fy, fz, in_contact, intervened)``. Floats only, so a compiled tick calls it as well."""
-    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if norm > 0.0:
-        nx, ny, nz = nx / norm, ny / norm, nz / norm
-    cmd_finite = math.isfinite(cx) and math.isfinite(cy) and math.isfinite(cz)
-    if not cmd_finite:
-        cx = cy = cz = 0.0
-    tau_cmd = cx * nx + cy * ny + cz * nz  # m n^T M^-1 f with M = m I
-    f_normal = max(-(ex * nx + ey * ny + ez * nz), 0.0)  # a NaN stays (first argument), as np.maximum
-    v_normal = vx * nx + vy * ny + vz * nz
-    cmd_normal = tau_cmd if cmd_finite else math.nan
-    tau, contact, hit = _step_floats(c, in_contact, v_normal, f_normal, cmd_normal, release)
-    d = tau - tau_cmd
-    return cx + d * nx, cy + d * ny, cz + d * nz, contact, hit
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 def _filter_speed(p: SafetyParams, v, f_cmd, dt_s):
     """Free space, normal unknown: the approach-phase law along the direction of motion (report 6.3).
 
     Whatever way the surface faces, the speed into it is at most the speed, so holding the speed below the
-    approach bound keeps every touch-down below ``F_max``.
+    approach bound keeps every touch-down below ``F_max``. Standing still (no direction) the command passes.
     """
     speed = np.linalg.norm(v, axis=-1)
     moving = speed > _MIN_SPEED_M_S
-    u = v / np.where(moving, speed, 1.0)[..., None]
-    cmd_finite = np.all(np.isfinite(f_cmd), axis=-1)
-    safe_cmd = np.where(cmd_finite[..., None], f_cmd, 0.0)
-    tau_cmd = np.einsum("...i,...i->...", safe_cmd, u)
+    u = np.where(moving[..., None], v / np.where(moving, speed, 1.0)[..., None], 0.0)
     free = SafetyState(np.zeros(speed.shape, dtype=bool))
     pu = replace(p, maintain_contact=False)
-    zero = np.zeros(speed.shape)
-    tau, _, intervened = step(pu, free, speed, zero, np.where(cmd_finite, tau_cmd, np.nan), dt_s)
-    f_out = safe_cmd + np.where(moving, tau - tau_cmd, 0.0)[..., None] * u
-    return f_out, intervened & (moving | ~cmd_finite)
+    f_out, _, intervened = _filter_normal(pu, free, v, u, np.zeros_like(v), f_cmd, dt_s, None, False)
+    return f_out, intervened & (moving | ~np.all(np.isfinite(f_cmd), axis=-1))
