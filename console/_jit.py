@@ -9,10 +9,12 @@ its source gives in Python; numba's default ``error_model`` ("python": a float d
 ``ZeroDivisionError``); ``cache=True``.
 
 The compiled code is cached on disk, so a new process (the loop's, a worker's, a test's) loads it in a few
-milliseconds instead of compiling for seconds. numba keys a cached function on its own file only, not on
-the files of the functions it calls; so the cache directory is named after a hash of the whole
-``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh; directories of other sources
-untouched for 30 days are removed. ``NUMBA_CACHE_DIR``, when set, is used as given instead.
+milliseconds instead of compiling for seconds. Importing a module that defines kernels touches no disk and
+no environment: the cache is set up (:func:`use_disk_cache`) when the first kernel is first compiled, and
+every kernel's cache is switched on then, before anything is compiled. numba keys a cached function on its
+own file only, not on the files of the functions it calls; so the cache directory is named after a hash of
+the whole ``console`` package's sources (:func:`cache_dir`), and any edit compiles afresh; directories of
+other sources untouched for 30 days are removed. ``NUMBA_CACHE_DIR``, when set, is used as given instead.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pathlib import Path
 import numba
 import numpy as np
 from numba.core import config as _numba_config
+from numba.core.dispatcher import Dispatcher
 
 _PACKAGE = Path(__file__).resolve().parent
 
@@ -90,12 +93,31 @@ def _writable(path: Path) -> bool:
     return True
 
 
-# numba reads NUMBA_CACHE_DIR when it is first imported, and again whenever a NUMBA_* variable changes:
-# both the variable (for later re-reads and child processes) and the live config are set.
-if not os.environ.get("NUMBA_CACHE_DIR"):
-    os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
-if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
-    _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+#: The dispatcher method numba calls to compile for a call from Python with new argument types.
+_FIRST_COMPILE = "_compile_for_args"
+#: Kernels defined before the cache was set up; :func:`use_disk_cache` switches their caches on.
+_UNCACHED: list = []
+_cache_ready = False
+
+
+def use_disk_cache() -> str:
+    """Set up the compiled-code cache (once per process) and switch it on for every kernel; its directory.
+
+    numba reads ``NUMBA_CACHE_DIR`` when it is first imported, and again whenever a ``NUMBA_*`` variable
+    changes: both the variable (for later re-reads and child processes) and the live config are set. Called
+    by the first compile of any kernel, so a caller needs it only to read the directory."""
+    global _cache_ready
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+    if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
+        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+    if not _cache_ready:
+        _cache_ready = True
+        for d in _UNCACHED:
+            d.enable_caching()
+            d.__dict__.pop(_FIRST_COMPILE, None)  # the class's own again
+        _UNCACHED.clear()
+    return os.environ["NUMBA_CACHE_DIR"]
 
 
 #: A kernel the loop's world compiles when it is built, last among them: its index file in the cache says
@@ -106,7 +128,7 @@ _PROBE = "orientation._tool_rotation_floats-*.nbi"
 def cache_is_warm(directory: str | os.PathLike | None = None) -> bool:
     """Whether the cache (``NUMBA_CACHE_DIR`` by default) holds the loop's kernels for these sources: when
     not, the next world built compiles them (10 s to a minute, once)."""
-    root = Path(directory if directory is not None else os.environ["NUMBA_CACHE_DIR"])
+    root = Path(directory if directory is not None else use_disk_cache())
     try:
         return next(root.rglob(_PROBE), None) is not None
     except OSError:
@@ -114,8 +136,27 @@ def cache_is_warm(directory: str | os.PathLike | None = None) -> bool:
 
 
 def kernel(fn):
-    """``fn`` compiled (lazily, on its first call) by numba in nopython mode, cached."""
-    return numba.njit(cache=True, nogil=True)(fn)
+    """``fn`` compiled (lazily, on its first call) by numba in nopython mode, cached on disk.
+
+    numba fixes a function's cache directory when its cache is switched on, so until the cache is set up
+    the kernel is built without one, and its first compile from Python (numba's ``_compile_for_args``, where
+    every compile from Python starts; a kernel called by a kernel is compiled inside that) sets the cache up
+    for all kernels first (:func:`use_disk_cache`)."""
+    d = numba.njit(nogil=True)(fn)
+    if not isinstance(d, Dispatcher):  # NUMBA_DISABLE_JIT: the Python function itself
+        return d
+    if _cache_ready:
+        d.enable_caching()
+        return d
+    compile_for_args = getattr(d, _FIRST_COMPILE)
+
+    def first_compile(*args, **kws):
+        use_disk_cache()
+        return compile_for_args(*args, **kws)
+
+    setattr(d, _FIRST_COMPILE, first_compile)
+    _UNCACHED.append(d)
+    return d
 
 
 def elementwise(fn):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pathlib
 import pickle
 import subprocess
 import sys
@@ -154,10 +155,29 @@ def test_cache_directories_of_other_sources_are_pruned_after_a_month(tmp_path, m
 
 def test_numba_imported_before_the_console_still_caches_in_the_consoles_directory(tmp_path):
     script = (
-        "import numba; import console._jit as j; print(numba.core.config.CACHE_DIR); print(j.cache_dir())"
+        "import numba; import console._jit as j; j.use_disk_cache(); print(numba.core.config.CACHE_DIR); "
+        "print(j.cache_dir())"
     )
     used, expected = _python(script, drop=("NUMBA_CACHE_DIR",), XDG_CACHE_HOME=str(tmp_path)).split()
     assert used == expected and Path(used).is_relative_to(tmp_path)
+
+
+def test_importing_the_kernels_touches_no_disk_until_the_first_compile(tmp_path):
+    """A module of kernels imports without hashing sources, creating directories or setting the environment;
+    the first compile sets the cache up, for the kernel it compiles and for the kernels that kernel calls."""
+    script = (
+        "import os, pathlib\n"
+        "from console.safety import hybrid\n"
+        "print(os.environ.get('NUMBA_CACHE_DIR'), pathlib.Path(os.environ['XDG_CACHE_HOME']).exists())\n"
+        "hybrid.step_floats(hybrid.SafetyParams(), False, 0.1, 0.0, 1.0, 5e-5)\n"
+        "print(os.environ['NUMBA_CACHE_DIR'])\n"
+    )
+    home = tmp_path / "home"
+    before, after = _python(script, drop=("NUMBA_CACHE_DIR",), XDG_CACHE_HOME=str(home)).splitlines()
+    assert before == "None False"
+    assert pathlib.Path(after).is_relative_to(home)
+    cached = {p.name.split("-")[0] for p in pathlib.Path(after).rglob("*.nbi")}
+    assert {"hybrid._step_floats", "hybrid._range_floats", "hybrid._largest_force_float"} <= cached
 
 
 _FIRST_TICKS = """
