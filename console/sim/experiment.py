@@ -150,7 +150,7 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
         tail = np.linalg.norm(f_env[n // 2 :], axis=1)
         out["force_hold_rms_n"] = float(np.sqrt(np.mean((tail - TARGET_FORCE_N) ** 2)))
     out.update(
-        task=task, model="6dof", controller=c.controller, delay_ms=c.delay_forward_ms, gains=c.gains,
+        task=task, model="6dof", controller=c.controller, delay_ms=c.delay_ms.forward, gains=c.gains,
         duration_s=duration_s, safety_enabled=c.safety.enabled, safety_override_samples=overrides,
         events=world.events.total, final_mode=world.mode,
     )  # fmt: skip

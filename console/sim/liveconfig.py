@@ -9,8 +9,9 @@ and the allowed range, and the old config stays in force.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
 from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from console.config import SLAVE_FORCE_LIMIT_N
 from console.teleop.channel import MAX_DELAY_MS, MAX_JITTER_MS
@@ -46,53 +47,56 @@ class ConfigError(ValueError):
         self.message = message
 
 
-@dataclass(frozen=True)
-class SafetyConfig:
-    enabled: bool = True
-    f_min_n: float = 0.5
-    f_max_n: float = 5.0
+class _Frozen(BaseModel):
+    """The live config's models: frozen (a change is a new config, :func:`apply_patch`); extra fields are
+    kept, as the snapshot's models keep them (a newer loop may add some)."""
+
+    model_config = ConfigDict(frozen=True, extra="allow")
 
 
-@dataclass(frozen=True)
-class TissueConfig:
-    stiffness_n_per_m: float = 500.0
+class Delay(_Frozen):
+    forward: int = Field(0, description="Master-to-slave delay (ms).")
+    backward: int = Field(0, description="Slave-to-master delay (ms).")
 
 
-@dataclass(frozen=True)
-class LiveConfig:
-    controller: str = DEFAULT_CONTROLLER
-    gains: dict[str, float] = field(default_factory=dict)
-    tdpa: bool = False
-    delay_forward_ms: int = 0
-    delay_backward_ms: int = 0
-    delay_linked: bool = True
-    jitter_ms: float = 0.0
-    loss: float = 0.0
-    scale: float = 1.0 / 3.0
-    safety: SafetyConfig = SafetyConfig()
-    tissue: TissueConfig = TissueConfig()
-    running: bool = True
-    recording: bool = True
+class SafetyConfig(_Frozen):
+    enabled: bool = Field(True, description="Force-bounding safety layer on or off.")
+    f_min_n: float = Field(0.5, description="Least contact force the layer keeps once in contact (0: none).")
+    f_max_n: float = Field(5.0, description="Force bound the layer enforces (N).")
+
+
+class TissueConfig(_Frozen):
+    stiffness_n_per_m: float = Field(500.0, description="Tissue stiffness (N/m).")
+
+
+class LiveConfig(_Frozen):
+    """The full live config, as the loop holds it; its JSON (:meth:`to_json`) is what the snapshot carries,
+    ``GET /api/config`` returns and a patch has the shape of. Declared once: the REST API's response model is
+    this model (:mod:`console.sim.snapshot`), its patch model names these fields (``console.api.schemas``)."""
+
+    controller: str = Field(DEFAULT_CONTROLLER, description="Controller name, one of GET /api/controllers.")
+    gains: dict[str, float] = Field(default_factory=dict, description="Gains of the controller.")
+    tdpa: bool = Field(False, description="Time-domain passivity controller on the channel.")
+    delay_ms: Delay = Field(default_factory=Delay)
+    delay_linked: bool = Field(True, description="One delay for both directions.")
+    jitter_ms: float = Field(0.0, description="Delay jitter (ms).")
+    loss: float = Field(0.0, description="Packet loss (fraction).")
+    scale: float = Field(1.0 / 3.0, description="Motion scale (slave motion per master motion).")
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    tissue: TissueConfig = Field(default_factory=TissueConfig)
+    running: bool = Field(True, description="Pause (false) or run the simulation.")
+    recording: bool = Field(True, description="Record 1 kHz samples.")
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            "controller": self.controller,
-            "gains": dict(self.gains),
-            "tdpa": self.tdpa,
-            "delay_ms": {"forward": self.delay_forward_ms, "backward": self.delay_backward_ms},
-            "delay_linked": self.delay_linked,
-            "jitter_ms": self.jitter_ms,
-            "loss": self.loss,
-            "scale": self.scale,
-            "safety": {
-                "enabled": self.safety.enabled,
-                "f_min_n": self.safety.f_min_n,
-                "f_max_n": self.safety.f_max_n,
-            },
-            "tissue": {"stiffness_n_per_m": self.tissue.stiffness_n_per_m},
-            "running": self.running,
-            "recording": self.recording,
-        }
+        return self.model_dump()
+
+
+#: The live config's top-level fields: a patch may name these only.
+TOP_FIELDS = frozenset(LiveConfig.model_fields)
+
+
+def _fields(model: type[BaseModel]) -> set[str]:
+    return set(model.model_fields)
 
 
 def controller_specs() -> dict[str, Any]:
@@ -141,22 +145,6 @@ def _object(path: str, value: Any, allowed: set[str]) -> dict[str, Any]:
     return value
 
 
-TOP_FIELDS = {
-    "controller",
-    "gains",
-    "tdpa",
-    "delay_ms",
-    "delay_linked",
-    "jitter_ms",
-    "loss",
-    "scale",
-    "safety",
-    "tissue",
-    "running",
-    "recording",
-}
-
-
 def validate_gains(controller: str, gains: dict[str, Any]) -> dict[str, float]:
     """Check every gain against the controller's schema; returns them as floats."""
     schema = {g.name: g for g in controller_specs()[controller].gains_schema}
@@ -187,49 +175,48 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
         if not isinstance(name, str) or name not in valid:
             raise ConfigError("controller", f"unknown controller {name!r}; valid: {', '.join(valid)}")
         if name != config.controller:
-            new = replace(new, controller=name, gains=default_gains(name))
+            new = new.model_copy(update={"controller": name, "gains": default_gains(name)})
     if "gains" in patch:
         gains = validate_gains(new.controller, _object("gains", patch["gains"], set(patch["gains"] or {})))
-        new = replace(new, gains={**new.gains, **gains})
+        new = new.model_copy(update={"gains": {**new.gains, **gains}})
     if "tdpa" in patch:
-        new = replace(new, tdpa=_bool("tdpa", patch["tdpa"]))
+        new = new.model_copy(update={"tdpa": _bool("tdpa", patch["tdpa"])})
     if "delay_linked" in patch:
-        new = replace(new, delay_linked=_bool("delay_linked", patch["delay_linked"]))
+        new = new.model_copy(update={"delay_linked": _bool("delay_linked", patch["delay_linked"])})
     if "delay_ms" in patch:
-        d = _object("delay_ms", patch["delay_ms"], {"forward", "backward"})
-        fwd = new.delay_forward_ms
-        bwd = new.delay_backward_ms
+        d = _object("delay_ms", patch["delay_ms"], _fields(Delay))
+        fwd, bwd = new.delay_ms.forward, new.delay_ms.backward
         if "forward" in d:
             fwd = round(_number("delay_ms.forward", d["forward"], "delay_ms"))
         if "backward" in d:
             bwd = round(_number("delay_ms.backward", d["backward"], "delay_ms"))
         if new.delay_linked and len(d) == 1:
             fwd = bwd = fwd if "forward" in d else bwd
-        new = replace(new, delay_forward_ms=int(fwd), delay_backward_ms=int(bwd))
+        new = new.model_copy(update={"delay_ms": Delay(forward=int(fwd), backward=int(bwd))})
     for key in ("jitter_ms", "loss", "scale"):
         if key in patch:
-            new = replace(new, **{key: _number(key, patch[key], key)})
+            new = new.model_copy(update={key: _number(key, patch[key], key)})
     if "safety" in patch:
-        s = _object("safety", patch["safety"], {"enabled", "f_min_n", "f_max_n"})
+        s = _object("safety", patch["safety"], _fields(SafetyConfig))
         safety = new.safety
         if "enabled" in s:
-            safety = replace(safety, enabled=_bool("safety.enabled", s["enabled"]))
+            safety = safety.model_copy(update={"enabled": _bool("safety.enabled", s["enabled"])})
         for key in ("f_min_n", "f_max_n"):
             if key in s:
                 x = _number(f"safety.{key}", s[key])
                 over = force_over_limit(x)
                 if over:
                     raise ConfigError(f"safety.{key}", over)
-                safety = replace(safety, **{key: _number(f"safety.{key}", x, key)})
+                safety = safety.model_copy(update={key: _number(f"safety.{key}", x, key)})
         if safety.f_min_n >= safety.f_max_n:
             raise ConfigError("safety.f_min_n", f"must be below f_max_n ({safety.f_max_n:g} N)")
-        new = replace(new, safety=safety)
+        new = new.model_copy(update={"safety": safety})
     if "tissue" in patch:
-        t = _object("tissue", patch["tissue"], {"stiffness_n_per_m"})
+        t = _object("tissue", patch["tissue"], _fields(TissueConfig))
         if "stiffness_n_per_m" in t:
             k = _number("tissue.stiffness_n_per_m", t["stiffness_n_per_m"], "stiffness_n_per_m")
-            new = replace(new, tissue=TissueConfig(stiffness_n_per_m=k))
+            new = new.model_copy(update={"tissue": TissueConfig(stiffness_n_per_m=k)})
     for key in ("running", "recording"):
         if key in patch:
-            new = replace(new, **{key: _bool(key, patch[key])})
+            new = new.model_copy(update={key: _bool(key, patch[key])})
     return new

@@ -14,6 +14,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from console.sim.liveconfig import Delay, LiveConfig, SafetyConfig, TissueConfig
+
 #: Operating states, after CRTK/dVRK (``mode`` field).
 MODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
 
@@ -26,37 +28,11 @@ Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
-# -- the live config, as the snapshot carries it (console.sim.liveconfig.LiveConfig.to_json) -------------
-class DelayPublic(Outgoing):
-    forward: int = Field(description="Master-to-slave delay (ms).")
-    backward: int = Field(description="Slave-to-master delay (ms).")
-
-
-class SafetyConfigPublic(Outgoing):
-    enabled: bool
-    f_min_n: float
-    f_max_n: float
-
-
-class TissueConfigPublic(Outgoing):
-    stiffness_n_per_m: float
-
-
-class ConfigPublic(Outgoing):
-    """The full live config, as the loop holds it."""
-
-    controller: str
-    gains: dict[str, float]
-    tdpa: bool
-    delay_ms: DelayPublic
-    delay_linked: bool
-    jitter_ms: float
-    loss: float
-    scale: float
-    safety: SafetyConfigPublic
-    tissue: TissueConfigPublic
-    running: bool
-    recording: bool
+# -- the live config, as the snapshot carries it: its own models (console.sim.liveconfig) ----------------
+DelayPublic = Delay
+SafetyConfigPublic = SafetyConfig
+TissueConfigPublic = TissueConfig
+ConfigPublic = LiveConfig
 
 
 # -- state (mirrors console.sim.snapshot; tests check every field is covered) -------------------------

@@ -173,7 +173,7 @@ class World:
         self._last_sent_s = -1.0
         self._last_arrival_s = 0.0
         # The first packet arrives after the forward delay: that wait is not a lost link.
-        self.grace_until_s = self.config.delay_forward_ms * 1e-3 + 2 * p.dt_s
+        self.grace_until_s = self.config.delay_ms.forward * 1e-3 + 2 * p.dt_s
         # The force bound's compiled law compiled (or loaded from the cache) now, not at the first contact;
         # the tool orientation's, not in the first tick. The tool orientation's comes last: its entry in the
         # cache is what console._jit.cache_is_warm looks for.
@@ -253,8 +253,8 @@ class World:
         jitter = round(chan.MAX_JITTER_MS * 1e-3 / dt)
         capacity = int(chan.delay_samples_from_ms(chan.MAX_DELAY_MS, dt)) + jitter
         kw = {"capacity_samples": capacity, "rng": self.rng, "max_skip": 1}
-        self.ch_fwd = chan.make_channel(init_f, chan.delay_samples_from_ms(c.delay_forward_ms, dt), **kw)
-        self.ch_bwd = chan.make_channel(init_b, chan.delay_samples_from_ms(c.delay_backward_ms, dt), **kw)
+        self.ch_fwd = chan.make_channel(init_f, chan.delay_samples_from_ms(c.delay_ms.forward, dt), **kw)
+        self.ch_bwd = chan.make_channel(init_b, chan.delay_samples_from_ms(c.delay_ms.backward, dt), **kw)
         self.apply_channel_noise()
         self.msg_from_slave = init_b
         self.msg_from_master = init_f

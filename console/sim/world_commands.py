@@ -204,10 +204,10 @@ def _patch(w, patch) -> dict:
     if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
         w.switch_controller()
     dt = w.params.dt_s
-    if (new.delay_forward_ms, new.delay_backward_ms) != (old.delay_forward_ms, old.delay_backward_ms):
-        chan.set_delay(w.ch_fwd, chan.delay_samples_from_ms(new.delay_forward_ms, dt))
-        chan.set_delay(w.ch_bwd, chan.delay_samples_from_ms(new.delay_backward_ms, dt))
-        grow_s = max(new.delay_forward_ms - old.delay_forward_ms, 0) * 1e-3
+    if (new.delay_ms.forward, new.delay_ms.backward) != (old.delay_ms.forward, old.delay_ms.backward):
+        chan.set_delay(w.ch_fwd, chan.delay_samples_from_ms(new.delay_ms.forward, dt))
+        chan.set_delay(w.ch_bwd, chan.delay_samples_from_ms(new.delay_ms.backward, dt))
+        grow_s = max(new.delay_ms.forward - old.delay_ms.forward, 0) * 1e-3
         w.grace_until_s = max(w.grace_until_s, w.t_s + grow_s + 2 * dt)
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
         w.apply_channel_noise()

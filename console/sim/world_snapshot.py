@@ -58,7 +58,7 @@ def rendering_json(w) -> dict:
     damping = getattr(getattr(w.master, "params", None), "damping_si", None)
     dt = w.params.dt_s
     delay = LOOP_LATENCY_SAMPLES + sum(
-        int(chan.delay_samples_from_ms(ms, dt)) for ms in (c.delay_forward_ms, c.delay_backward_ms)
+        int(chan.delay_samples_from_ms(ms, dt)) for ms in (c.delay_ms.forward, c.delay_ms.backward)
     )
     out: dict = {"felt_stiffness_n_per_m": felt, "sample_time_s": dt, "latency_samples": delay}
     if damping is None:
@@ -103,7 +103,7 @@ def build_snapshot(w) -> dict:
         "mode": w.mode if c.running else "paused",
         "fault": dict(w.fault_info) if w.fault_info is not None else None,
         "controller": c.controller,
-        "delay_ms": {"forward": c.delay_forward_ms, "backward": c.delay_backward_ms},
+        "delay_ms": c.delay_ms.model_dump(),
         "config": c.to_json(),
         "master": {
             "joints_rad": _list(w.master.state.q_si),

@@ -114,7 +114,7 @@ class FakeWorld:
             "time_s": self.time_s,
             "mode": self.mode,
             "controller": c.controller,
-            "delay_ms": {"forward": c.delay_forward_ms, "backward": c.delay_backward_ms},
+            "delay_ms": c.delay_ms.model_dump(),
             "config": c.to_json(),
             "master": {"joints_rad": [0.0] * 6, "pose": pose, "target": pose, "gripper": self.gripper},
             "slave": {

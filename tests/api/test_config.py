@@ -6,7 +6,31 @@ import json
 
 import pytest
 
-from console.sim.liveconfig import RANGES
+from console.api.schemas import ConfigPatch
+from console.sim.liveconfig import RANGES, LiveConfig, apply_patch, default_config
+
+
+def _nested_fields(model) -> dict:
+    """``{field: its nested fields or None}`` of a pydantic model, through optional sub-models."""
+    out = {}
+    for name, info in model.model_fields.items():
+        sub = [
+            a for a in getattr(info.annotation, "__args__", (info.annotation,)) if hasattr(a, "model_fields")
+        ]
+        out[name] = _nested_fields(sub[0]) if sub else None
+    return out
+
+
+def test_the_patch_names_exactly_the_live_configs_fields():
+    """The live config is declared once (LiveConfig); the REST patch model, which adds descriptions and
+    ranges, names the same fields at every level, so a field added to the config without its patch fails."""
+    assert _nested_fields(ConfigPatch) == _nested_fields(LiveConfig)
+
+
+def test_a_patch_of_the_full_config_gives_the_same_config():
+    cfg = apply_patch(default_config(), {"delay_ms": {"forward": 40, "backward": 70}, "delay_linked": False})
+    assert apply_patch(default_config(), cfg.to_json()) == cfg
+    assert LiveConfig.model_validate(cfg.to_json()) == cfg
 
 
 def test_get_config_has_the_full_shape(client):

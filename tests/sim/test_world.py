@@ -75,7 +75,7 @@ def test_delay_change_does_not_jump_the_slave(world, delays):
     # motion's own (a jump would be the whole 1.3 cm of the move).
     assert step_after <= 1.5 * step_before + 1e-5
     assert world.mode in ("following", "safety_override")
-    assert world.config.delay_backward_ms == delays[1]  # linked by default
+    assert world.config.delay_ms.backward == delays[1]  # linked by default
 
 
 def test_controller_switch_is_bumpless(world):

@@ -188,7 +188,7 @@ class FakeWorld:
         self.p_m = self.p_m + (rest - self.p_m) * (dt / TAU_HAND_S)
         self.k += 1
         self.hist_m[self.k % HISTORY] = self.p_m
-        p_m_delayed = self.hist_m[(self.k - cfg.delay_forward_ms) % HISTORY]
+        p_m_delayed = self.hist_m[(self.k - cfg.delay_ms.forward) % HISTORY]
         if self.mode == "following" or self.mode == "safety_override":
             self.setpoint = cfg.scale * self.R @ p_m_delayed + self.offset
         if self.mode != "estop":
@@ -204,7 +204,7 @@ class FakeWorld:
         self.f_env = np.array([0.0, 0.0, -cfg.tissue.stiffness_n_per_m * pen]) if pen > 0 else np.zeros(3)
         self.energy += float(f_prev[2] * self.v_n * dt)  # energy the tissue force did on the tool
         self.hist_f[self.k % HISTORY] = self.f_env
-        f_delayed = self.hist_f[(self.k - cfg.delay_backward_ms) % HISTORY]
+        f_delayed = self.hist_f[(self.k - cfg.delay_ms.backward) % HISTORY]
         gain = cfg.gains.get("kf", 1.0)
         self.f_fb = gain * self.R.T @ f_delayed if self.mode != "clutched" else np.zeros(3)
         active = cfg.safety.enabled and np.linalg.norm(self.f_env) > cfg.safety.f_max_n
@@ -221,7 +221,7 @@ class FakeWorld:
             "time_s": self.t,
             "mode": self.mode if cfg.running else "paused",
             "controller": cfg.controller,
-            "delay_ms": {"forward": cfg.delay_forward_ms, "backward": cfg.delay_backward_ms},
+            "delay_ms": cfg.delay_ms.model_dump(),
             "config": cfg.to_json(),
             "master": {
                 "joints_rad": self._master_joints(),

@@ -42,7 +42,7 @@ def test_gain_change_patches_the_running_loop(ui, loop):
 
 def test_linked_delay_sets_both_directions_and_both_sliders(ui, loop):
     ui.panel.delay_forward.value = 120
-    assert (loop.world.config.delay_forward_ms, loop.world.config.delay_backward_ms) == (120, 120)
+    assert (loop.world.config.delay_ms.forward, loop.world.config.delay_ms.backward) == (120, 120)
     publish(ui, loop)
     assert ui.panel.delay_backward.value == 120
 
@@ -52,7 +52,7 @@ def test_unlinked_delays_differ(ui, loop):
     ui.panel.delay_forward.value = 50
     ui.panel.delay_backward.value = 300
     cfg = loop.world.config
-    assert (cfg.delay_forward_ms, cfg.delay_backward_ms, cfg.delay_linked) == (50, 300, False)
+    assert (cfg.delay_ms.forward, cfg.delay_ms.backward, cfg.delay_linked) == (50, 300, False)
 
 
 @pytest.mark.parametrize(
@@ -119,7 +119,7 @@ def test_racing_events_send_the_latest_value_last(ui, loop):
     widget._impl.value = 400  # two browser events arrived; their callbacks run late, in any order
     ui.bindings.send(binding, None)
     ui.bindings.send(binding, None)
-    assert loop.world.config.delay_forward_ms == 400
+    assert loop.world.config.delay_ms.forward == 400
 
 
 def test_run_buttons_pause_start_and_reset(ui, loop):
