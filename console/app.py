@@ -109,6 +109,7 @@ class Console:
             viewer_url=self.viewer_url,
             recordings_dir=s.recordings_dir,
             recorder=self.recorder,
+            maps_dir=s.maps_dir,
             # A finished reconstruction (fulcrum frame, vertex colours) replaces the one in the 3D scene.
             on_surface=lambda name, mesh: self.ui.show_surface(
                 name, mesh.vertices, mesh.faces, mesh.visual.vertex_colors[:, :3]

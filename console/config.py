@@ -37,6 +37,8 @@ class Settings:
     scene_rate_hz: float = SCENE_RATE_HZ
     token: str | None = None
     recordings_dir: str = "recordings"
+    #: Where maps run through the REST API keep their stores and pictures (console.api.maps).
+    maps_dir: str = "maps"
     record: bool = True
     slave_link: str = "sim"
     master_link: str = "sim"

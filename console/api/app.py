@@ -20,6 +20,7 @@ from console.api.bodylimit import BodyLimit
 from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
 from console.api.experiments import ExperimentManager
 from console.api.fastpath import ConsoleApi
+from console.api.maps import MapManager
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
 from console.api.routes import commands as commands_routes
@@ -27,6 +28,7 @@ from console.api.routes import config as config_routes
 from console.api.routes import controllers as controllers_routes
 from console.api.routes import experiments as experiments_routes
 from console.api.routes import health as health_routes
+from console.api.routes import maps as maps_routes
 from console.api.routes import pages as pages_routes
 from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import recordings as recordings_routes
@@ -45,6 +47,7 @@ PROTECTED_ROUTERS = (
     experiments_routes.router,
     reconstructions_routes.router,
     recordings_routes.router,
+    maps_routes.router,
 )
 
 #: Routers whose routes check the token themselves (scripts call them at high rates, and FastAPI's
@@ -81,17 +84,23 @@ def create_app(
     on_surface: SurfaceCallback | None = None,
     recordings_dir: str | Path | None = None,
     recorder: Any = None,
+    maps: MapManager | None = None,
+    maps_dir: str | Path = "maps",
 ) -> FastAPI:
     """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
 
     An ``experiments`` or ``reconstructions`` manager made here is closed with the app; one passed in
     belongs to the caller. ``on_surface(name, mesh)`` shows a finished reconstruction in the 3D scene.
-    ``recordings_dir`` and ``recorder`` (the running session's) serve ``/api/recordings``.
+    ``recordings_dir`` and ``recorder`` (the running session's) serve ``/api/recordings``; ``maps`` (by
+    default one over ``maps_dir``, closed with the app) runs ``/api/maps``.
     """
     if not token:
         raise ValueError("token must be a non-empty string")
     owned = experiments is None
     manager = ExperimentManager() if experiments is None else experiments
+    owned_maps = maps is None
+    if maps is None:
+        maps = MapManager(maps_dir)
     owned_rec = reconstructions is None
     if reconstructions is None:
         reconstructions = ReconstructionManager(loop, on_surface=on_surface)
@@ -103,6 +112,8 @@ def create_app(
             manager.close()
         if owned_rec:
             reconstructions.close()
+        if owned_maps:
+            maps.close()
 
     app = ConsoleApi(
         title="Telesurgery console API",
@@ -122,6 +133,7 @@ def create_app(
     app.state.web_dir = Path(web_dir)
     app.state.recordings_dir = None if recordings_dir is None else Path(recordings_dir)
     app.state.recorder = recorder
+    app.state.maps = maps
 
     # Added first, so it runs inside the token check: a stranger's upload is answered 401, not 413.
     uploads = {("POST", reconstructions_routes.PATH): (reconstructions_routes.MAX_BODY_BYTES,

@@ -260,6 +260,51 @@ class TasksPublic(Outgoing):
     count: int
 
 
+# -- maps ----------------------------------------------------------------------------------------------
+#: An axis: a list of numbers, or a range ``START:STOP:STEP`` (inclusive) / ``START:STOP:logN``.
+Axis = Annotated[list[float], Field(min_length=1, max_length=2001)] | Annotated[str, Field(max_length=64)]
+
+
+class MapCreate(Incoming):
+    """A stability map's grid (``python -m console map``): every cell the 1-DOF approach-and-contact task."""
+
+    controllers: Annotated[list[Name], Field(min_length=1, max_length=16)] = Field(
+        description="Controller names (GET /api/controllers)."
+    )
+    delay_ms: Axis = Field(description="One-way delays (ms), both directions, within [0, 2000].")
+    stiffness_n_per_m: Axis = Field(description="Tissue stiffnesses (N/m).")
+    gains: Annotated[dict[Name, Axis], Field(max_length=8)] = Field(
+        default_factory=dict, description="Gain axes: a gain name of some controller of the map, its values."
+    )
+    duration_s: float = Field(4.0, ge=0.5, le=120.0, description="Length of each cell's run (s).")
+    force: bool = Field(False, description="Run a grid larger than the size limit (500,000 cells).")
+
+
+MapStatus = Literal["queued", "running", "done", "failed", "cancelled", "stopped"]
+
+
+class MapPublic(Outgoing):
+    id: str
+    status: MapStatus = Field(description="stopped: an earlier server's run that did not finish.")
+    progress: float = Field(ge=0.0, le=1.0, description="Cells done over cells in the grid.")
+    cells_done: int
+    cells_total: int
+    grid: dict[str, Any]
+    force: bool = False
+    created_s: float | None = None
+    started_s: float | None = None
+    finished_s: float | None = None
+    error: str | None = None
+    summary: dict[str, Any] | None = Field(None, description="When done: time, cells/s, disagreements.")
+    plot_url: str | None = None
+    data_url: str | None = Field(None, description="The Zarr store, zipped (xarray.open_zarr opens it).")
+
+
+class MapsPublic(Outgoing):
+    data: list[MapPublic] = Field(description="Newest first.")
+    count: int
+
+
 # -- misc ----------------------------------------------------------------------------------------------
 class HealthPublic(Outgoing):
     status: Literal["ok", "fault", "stale", "down"] = Field(

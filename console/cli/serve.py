@@ -67,6 +67,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--recordings-dir", default="recordings", help="where recordings go (default recordings/)")
+    p.add_argument("--maps-dir", default="maps", help="where maps run from the REST API go (default maps/)")
     p.set_defaults(func=run)
 
 
@@ -137,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         api_port=args.api_port,
         record=not args.no_record,
         recordings_dir=args.recordings_dir,
+        maps_dir=args.maps_dir,
         slave_link=args.slave,
         master_link=args.master,
     )

@@ -99,34 +99,18 @@ def run_sweep(
         raise ValueError("stiffness_n_per_m must be positive")
     if not 0.1 <= duration_s <= 120:
         raise ValueError("duration_s must be in [0.1, 120]")
-    n = round(duration_s / dt_s)
-    t = np.arange(n) * dt_s
-    x_d = np.minimum(speed_m_s * t, x_wall_m + push_m)
     D, K = np.meshgrid(np.rint(delays * 1e-3 / dt_s).astype(int), ks, indexing="ij")
-    plant = OneDofPlant(k_env_n_per_m=K[..., None], x_wall_m=x_wall_m)
     shape = (len(controllers), len(delays), len(ks))
     out = {k: np.zeros(shape) for k in ("peak", "final", "swing", "rms", "energy")}
     stable = np.zeros(shape, dtype=bool)
     growth = np.full(shape, np.nan)
-    t_hold = (x_wall_m + push_m) / speed_m_s
-    # Each delay's own start of the free motion: the hand holds, and the round trip has passed.
-    t_from = t_hold + 2.0 * D * dt_s + SETTLE_GAP_S
     t0 = time.perf_counter()
     for ci, name in enumerate(controllers):
-        r = simulate(name, (gains or {}).get(name), plant, n_steps=n, dt_s=dt_s,
-                     x_d=x_d[:, None, None, None], delay_fwd=D, delay_bwd=D)  # fmt: skip
-        f = r.f_e[..., 0]
-        tail = f[-n // 4 :]
-        out["peak"][ci] = np.nanmax(np.abs(f), axis=0)
-        out["final"][ci] = tail.mean(axis=0)
-        out["swing"][ci] = tail.max(axis=0) - tail.min(axis=0)
-        out["rms"][ci] = np.sqrt(np.mean((r.x_m - r.x_s)[..., 0] ** 2, axis=0))
-        out["energy"][ci] = r.energy_j[-1][..., 0]
-        over = np.nanmax(r.x_s[..., 0], axis=0) > x_wall_m + push_m + MAX_OVERSHOOT_M
-        finite = np.all(np.isfinite(f), axis=0)
-        rate, settled = growth_rate(r.v_s[..., 0], dt_s * (len(t) // len(r.v_s)), t_from)
-        growth[ci] = rate
-        stable[ci] = finite & ~over & (settled | (rate < -MIN_DECAY_PER_S))
+        cells = simulate_cells(name, (gains or {}).get(name), D, K, duration_s=duration_s, dt_s=dt_s,
+                               x_wall_m=x_wall_m, push_m=push_m, speed_m_s=speed_m_s)  # fmt: skip
+        for key in out:
+            out[key][ci] = cells[key]
+        stable[ci], growth[ci] = cells["stable"], cells["growth"]
         if progress is not None:
             progress((ci + 1) / len(controllers))
     return SweepResult(
@@ -136,6 +120,55 @@ def run_sweep(
             controllers, ks, gains, OneDofPlant().b_master_n_s_per_m, dt_s, 2 * D[:, 0] + LOOP_LATENCY_SAMPLES
         ),
     )  # fmt: skip
+
+
+def simulate_cells(
+    name: str,
+    gains: dict | None,
+    delay_samples: np.ndarray,
+    stiffness_n_per_m: np.ndarray,
+    *,
+    duration_s: float = 4.0,
+    dt_s: float = 1e-3,
+    x_wall_m: float = 0.05,
+    push_m: float = 0.02,
+    speed_m_s: float = 0.05,
+) -> dict[str, np.ndarray]:
+    """The approach-and-contact task for one controller over a batch of cells, one batched run: one-way
+    delays (samples, both directions), tissue stiffnesses and the gains (scalars or arrays) broadcast to the
+    batch. Returns the batch's ``peak``, ``final`` and ``swing`` contact force (N), ``rms`` position error
+    (m), ``energy`` (J), ``growth`` (1/s) and ``stable`` (see the module docstring). A cell's numbers depend
+    on that cell alone, whatever else is in the batch."""
+    D = np.asarray(delay_samples)
+    K = np.asarray(stiffness_n_per_m, dtype=float)
+    batch = np.broadcast_shapes(D.shape, K.shape, *(np.shape(v) for v in (gains or {}).values()))
+    D, K = np.broadcast_to(D, batch), np.broadcast_to(K, batch)
+    axis_gains = {
+        g: np.asarray(v, dtype=float)[..., None] if np.ndim(v) else v for g, v in (gains or {}).items()
+    }
+    n = round(duration_s / dt_s)
+    t = np.arange(n) * dt_s
+    x_d = np.minimum(speed_m_s * t, x_wall_m + push_m)
+    plant = OneDofPlant(k_env_n_per_m=K[..., None], x_wall_m=x_wall_m)
+    t_hold = (x_wall_m + push_m) / speed_m_s
+    # Each delay's own start of the free motion: the hand holds, and the round trip has passed.
+    t_from = t_hold + 2.0 * D * dt_s + SETTLE_GAP_S
+    r = simulate(name, axis_gains, plant, n_steps=n, dt_s=dt_s,
+                 x_d=x_d.reshape(n, *(1,) * (len(batch) + 1)), delay_fwd=D, delay_bwd=D)  # fmt: skip
+    f = r.f_e[..., 0]
+    tail = f[-n // 4 :]
+    over = np.nanmax(r.x_s[..., 0], axis=0) > x_wall_m + push_m + MAX_OVERSHOOT_M
+    finite = np.all(np.isfinite(f), axis=0)
+    rate, settled = growth_rate(r.v_s[..., 0], dt_s * (len(t) // len(r.v_s)), t_from)
+    return {
+        "peak": np.nanmax(np.abs(f), axis=0),
+        "final": tail.mean(axis=0),
+        "swing": tail.max(axis=0) - tail.min(axis=0),
+        "rms": np.sqrt(np.mean((r.x_m - r.x_s)[..., 0] ** 2, axis=0)),
+        "energy": r.energy_j[-1][..., 0],
+        "growth": rate,
+        "stable": finite & ~over & (settled | (rate < -MIN_DECAY_PER_S)),
+    }
 
 
 def passive_rendering(controllers, stiffness_n_per_m, gains, b_master_n_s_per_m, dt_s, latency_samples):

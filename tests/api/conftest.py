@@ -18,6 +18,7 @@ from api_fake_world import AUTH, FAKE_RUNNER, TOKEN, VIEWER_URL  # noqa: E402
 from fastapi.testclient import TestClient  # noqa: E402
 
 from console.api import ExperimentManager, create_app  # noqa: E402
+from console.api.maps import MapManager  # noqa: E402
 from console.sim import liveconfig  # noqa: E402
 
 
@@ -40,10 +41,26 @@ def experiments():
     manager.close()
 
 
+#: Stands in for the map CLI where a test only exercises the API around it: exits at once, writes nothing.
+FAKE_MAP_COMMAND = [sys.executable, "-c", "pass"]
+
+
 @pytest.fixture
-def app(loop, experiments, fake_registry):
+def maps(tmp_path):
+    manager = MapManager(tmp_path / "maps", workers=1, command=FAKE_MAP_COMMAND)
+    yield manager
+    manager.close()
+
+
+@pytest.fixture
+def app(loop, experiments, fake_registry, maps):
     return create_app(
-        loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments, controllers=fake_registry
+        loop,
+        token=TOKEN,
+        viewer_url=VIEWER_URL,
+        experiments=experiments,
+        controllers=fake_registry,
+        maps=maps,
     )
 
 

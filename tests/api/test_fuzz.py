@@ -20,9 +20,14 @@ MAX_EXAMPLES = 25
 
 
 @pytest.fixture
-def api_schema(loop, experiments, fake_registry):
+def api_schema(loop, experiments, fake_registry, maps):
     app = create_app(
-        loop, token=TOKEN, viewer_url=VIEWER_URL, experiments=experiments, controllers=fake_registry
+        loop,
+        token=TOKEN,
+        viewer_url=VIEWER_URL,
+        experiments=experiments,
+        controllers=fake_registry,
+        maps=maps,
     )
     return schemathesis.openapi.from_asgi("/openapi.json", app)
 

@@ -1,0 +1,253 @@
+"""Stability maps for the REST API: one map at a time, each run by ``python -m console map`` in its own niced
+process group, its store, plots and summary kept in a folder of the maps directory.
+
+The folder is the job's record: ``grid.json`` (what was asked), ``map.zarr`` (the cells, written chunk by
+chunk: progress is read from it), ``plots/`` and ``summary.json`` (when it finished), ``log.txt`` (the
+run's messages). A server started again lists the maps of earlier runs from their folders, and a map that
+was stopped is finished by submitting the same grid again under the same folder (the store keeps its
+chunks). Cancelling ends the whole process group, the local Dask cluster with it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from console.api.jobs import QueueFull, new_id
+
+#: Maps waiting beyond this are refused (HTTP 429).
+MAX_PENDING = 4
+#: Maps run at this niceness, below the loop and the servers.
+WORKER_NICE = 10
+#: The pictures a map's folder has when it finished (``GET /api/maps/{id}/plot.png?metric=``).
+PLOTS = ("overview", "growth_rate_per_s", "peak_force_n", "position_rms_m", "transparency_error", "zwidth")
+#: A folder name is a job id (new_id) or this pattern's match only: nothing else of the disk is reachable.
+_ID_CHARS = set("0123456789abcdef")
+
+
+def default_workers() -> int:
+    """Local cluster processes for a map run beside the console: every core but one (the loop's)."""
+    return max(1, (os.cpu_count() or 1) - 1)
+
+
+class MapManager:
+    """Maps under ``directory`` (created on the first submission), each run by ``command`` (the map CLI of
+    this interpreter; its options are appended) on ``workers`` local processes."""
+
+    def __init__(
+        self,
+        directory: str | Path = "maps",
+        *,
+        workers: int | None = None,
+        command: Sequence[str] | None = None,
+    ):
+        self.directory = Path(directory)
+        self.workers = default_workers() if workers is None else workers
+        self.command = list(command) if command is not None else [sys.executable, "-m", "console", "map"]
+        self._lock = threading.Lock()
+        self._pending: deque[str] = deque()
+        self._running: tuple[str, subprocess.Popen] | None = None
+        self._state: dict[str, dict[str, Any]] = {}  # id -> status, times, error (this server's jobs)
+        self._closed = False
+        self._thread: threading.Thread | None = None
+
+    # submitting ---------------------------------------------------------------------------------------
+    def submit(self, grid_json: dict[str, Any], *, force: bool = False) -> dict[str, Any]:
+        """Queue a map of ``grid_json`` (checked: :class:`console.sim.maps.MapError` names the fault)."""
+        from console.sim.maps import MapGrid
+
+        grid = MapGrid.from_json(grid_json, force=force)
+        with self._lock:
+            if len(self._pending) >= MAX_PENDING:
+                raise QueueFull(f"{len(self._pending)} maps are already queued (limit {MAX_PENDING})")
+            job_id = new_id()
+            folder = self.directory / job_id
+            folder.mkdir(parents=True)
+            (folder / "grid.json").write_text(
+                json.dumps({**grid.to_json(), "force": force}), encoding="utf-8"
+            )
+            self._state[job_id] = {"status": "queued", "created_s": time.time(), "cells_total": grid.n_cells}
+            self._pending.append(job_id)
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._work, name="maps", daemon=True)
+                self._thread.start()
+        return self.get(job_id) or {}
+
+    def cancel(self, job_id: str) -> dict[str, Any] | None:
+        """End a queued or running map (the store keeps the finished chunks); None if unknown."""
+        with self._lock:
+            state = self._state.get(job_id)
+            if state is None:
+                return self.get(job_id)
+            if job_id in self._pending:
+                self._pending.remove(job_id)
+                state.update(status="cancelled", finished_s=time.time())
+            elif self._running is not None and self._running[0] == job_id:
+                state["status"] = "cancelled"
+                _end(self._running[1])
+        return self.get(job_id)
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        with self._lock:
+            self._closed = True
+            self._pending.clear()
+            running = self._running
+        if running is not None:
+            _end(running[1])
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    # reading ------------------------------------------------------------------------------------------
+    def folder(self, job_id: str) -> Path | None:
+        """The map's folder, or None for an id that names none (or is not an id)."""
+        if not job_id or set(job_id) - _ID_CHARS or len(job_id) > 32:
+            return None
+        folder = self.directory / job_id
+        return folder if (folder / "grid.json").is_file() else None
+
+    def get(self, job_id: str) -> dict[str, Any] | None:
+        folder = self.folder(job_id)
+        if folder is None:
+            return None
+        with self._lock:
+            state = dict(self._state.get(job_id, {}))
+        return _public(job_id, folder, state)
+
+    def list(self) -> list[dict[str, Any]]:
+        """Every map in the directory, newest first."""
+        if not self.directory.is_dir():
+            return []
+        folders = [p for p in self.directory.iterdir() if self.folder(p.name) is not None]
+        folders.sort(key=lambda p: (p / "grid.json").stat().st_mtime, reverse=True)
+        return [m for m in (self.get(p.name) for p in folders) if m is not None]
+
+    def data_archive(self, job_id: str) -> Path | None:
+        """A zip of the map's Zarr store (written next to it once, then reused), or None."""
+        folder = self.folder(job_id)
+        if folder is None or not (folder / "map.zarr").is_dir():
+            return None
+        archive = folder / "map.zarr.zip"
+        if not archive.exists() or archive.stat().st_mtime < (folder / "map.zarr").stat().st_mtime:
+            with tempfile.TemporaryDirectory(dir=folder) as tmp:
+                made = shutil.make_archive(str(Path(tmp) / "map.zarr"), "zip", folder, "map.zarr")
+                os.replace(made, archive)
+        return archive
+
+    # running ------------------------------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            with self._lock:
+                if self._closed or not self._pending:
+                    self._thread = None
+                    return
+                job_id = self._pending.popleft()
+                state = self._state[job_id]
+                state.update(status="running", started_s=time.time())
+                folder = self.directory / job_id
+                proc = self._start(folder)
+                self._running = (job_id, proc)
+            code = proc.wait()
+            with self._lock:
+                self._running = None
+                state["finished_s"] = time.time()
+                if state["status"] == "cancelled":
+                    continue
+                if code == 0 and (folder / "summary.json").is_file():
+                    state["status"] = "done"
+                else:
+                    state.update(
+                        status="failed", error=_last_line(folder / "log.txt") or f"exit status {code}"
+                    )
+
+    def _start(self, folder: Path) -> subprocess.Popen:
+        grid = json.loads((folder / "grid.json").read_text(encoding="utf-8"))
+        cmd = [*self.command, "--grid", str(folder / "grid.json"),
+               "--out", str(folder / "map.zarr"), "--plot", str(folder / "plots"), "--workers",
+               str(self.workers), "--json", "--summary", str(folder / "summary.json")]  # fmt: skip
+        if grid.get("force"):
+            cmd.append("--force")
+        env = {**os.environ, "CONSOLE_EXIT_WITH_PARENT": str(os.getpid()), "TQDM_DISABLE": "1"}
+        log = open(folder / "log.txt", "ab")
+        try:
+            return subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=log, env=env, start_new_session=True,
+                preexec_fn=lambda: os.nice(WORKER_NICE),
+            )  # fmt: skip
+        finally:
+            log.close()
+
+
+def _end(proc: subprocess.Popen) -> None:
+    """End the run's whole process group (the map and its local cluster)."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except (ProcessLookupError, PermissionError):
+        return
+    try:
+        proc.wait(5.0)
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def _last_line(path: Path) -> str | None:
+    try:
+        lines = [ln for ln in path.read_text(encoding="utf-8", errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return None
+    errors = [ln for ln in lines if ln.startswith("error:")]
+    return (errors or lines)[-1] if lines else None
+
+
+def _cells_done(store: Path) -> int:
+    """Cells the store marks computed (0 before it exists)."""
+    if not (store / "computed" / ".zarray").is_file():
+        return 0
+    try:
+        import zarr
+
+        return int(np.asarray(zarr.open_array(str(store / "computed"), mode="r")[...]).sum())
+    except Exception:  # a store being created right now: read again next time
+        return 0
+
+
+def _public(job_id: str, folder: Path, state: dict[str, Any]) -> dict[str, Any]:
+    grid = json.loads((folder / "grid.json").read_text(encoding="utf-8"))
+    force = bool(grid.pop("force", False))
+    summary = None
+    if (folder / "summary.json").is_file():
+        try:
+            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        except ValueError:
+            summary = None
+    total = state.get("cells_total")
+    if total is None:
+        from console.sim.maps import MapGrid
+
+        total = MapGrid.from_json(grid, force=True).n_cells
+    done = _cells_done(folder / "map.zarr")
+    status = state.get("status") or ("done" if summary is not None else "stopped")
+    base = f"/api/maps/{job_id}"
+    return {
+        "id": job_id, "status": status, "progress": done / total if total else 0.0, "cells_done": done,
+        "cells_total": total, "grid": grid, "force": force, "created_s": state.get("created_s"),
+        "started_s": state.get("started_s"), "finished_s": state.get("finished_s"),
+        "error": state.get("error"),
+        "summary": summary, "plot_url": f"{base}/plot.png" if summary is not None else None,
+        "data_url": f"{base}/data" if done else None,
+    }  # fmt: skip

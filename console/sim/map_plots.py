@@ -1,0 +1,142 @@
+"""Pictures of a stability map (:mod:`console.sim.maps`): heat maps of each metric over two axes with the
+two-port boundary drawn over them, and the Z-width plot (largest stable stiffness against delay).
+
+Axes other than the two shown are fixed at one value (``fix``) or reduced (``reduce``: ``max`` or ``min``
+over them; for the stability flags ``max`` reads "stable for some setting", ``min`` "for every setting").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: The metrics drawn, with their colour-bar labels.
+METRICS = {
+    "stable": "stable (simulated)",
+    "growth_rate_per_s": "growth rate (1/s)",
+    "peak_force_n": "peak contact force (N)",
+    "position_rms_m": "position error, rms (m)",
+    "transparency_error": "transparency error |Zt - Ze|/|Ze|, 0.5-10 Hz",
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def reduced(da, keep: tuple[str, ...], reduce: str = "max", fix: dict | None = None):
+    """``da`` with the dimensions outside ``keep`` fixed (``fix``: ``{dim: value}``, nearest) or reduced."""
+    if fix:
+        da = da.sel({d: v for d, v in fix.items() if d in da.dims}, method="nearest")
+    others = [d for d in da.dims if d not in keep]
+    if not others:
+        return da
+    if reduce not in ("max", "min"):
+        raise ValueError(f"reduce must be max or min, got {reduce!r}")
+    return getattr(da, reduce)(dim=others, skipna=True)
+
+
+def _masked(da):
+    """The values with the cells not yet computed (and the -1 of 'no answer') hidden."""
+    v = np.asarray(da.values, dtype=float)
+    return np.ma.masked_invalid(np.where(v < 0, np.nan, v) if da.dtype.kind == "i" else v)
+
+
+def _log_axis(values) -> bool:
+    v = np.asarray(values, dtype=float)
+    return v.size > 2 and v[0] > 0 and v[-1] / v[0] > 30
+
+
+def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: str = "stiffness_n_per_m",
+                reduce: str = "max", fix: dict | None = None) -> Path:  # fmt: skip
+    """One panel per controller of ``metric`` over ``x`` and ``y``, the analytic boundary (continuous,
+    dashed; at the sample time, dotted) over it when ``x`` is the delay and ``y`` the stiffness."""
+    plt = _plt()
+    names = [str(c) for c in ds["controller"].values]
+    fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names) + 1.2, 3.6), squeeze=False)
+    kind = "binary_r" if metric == "stable" else "viridis"
+    for ax, name in zip(axes[0], names, strict=True):
+        da = reduced(ds[metric].sel(controller=name), (y, x), reduce, fix).transpose(y, x)
+        flag = metric == "stable"
+        mesh = ax.pcolormesh(ds[x].values, ds[y].values, _masked(da), shading="nearest", cmap=kind,
+                             vmin=0 if flag else None, vmax=1 if flag else None)  # fmt: skip
+        if (x, y) == ("delay_ms", "stiffness_n_per_m"):
+            _boundary(ax, ds, name, reduce, fix)
+        ax.set_title(name)
+        ax.set_xlabel(x)
+        if _log_axis(ds[y].values):
+            ax.set_yscale("log")
+        fig.colorbar(mesh, ax=ax, label=METRICS.get(metric, metric) if ax is axes[0][-1] else None)
+    axes[0][0].set_ylabel(y)
+    fig.suptitle(f"{METRICS.get(metric, metric)}; other axes: {reduce}", fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def _boundary(ax, ds, name: str, reduce: str, fix: dict | None) -> None:
+    """The largest stable one-way delay by the two-port analysis, per stiffness: half the round-trip margin,
+    and at the sample time half of it less two samples."""
+    margin = reduced(ds["margin_ms"].sel(controller=name), ("stiffness_n_per_m",), reduce, fix).values
+    dt_ms = _dt_ms(ds)
+    ks = ds["stiffness_n_per_m"].values
+    finite = np.isfinite(margin)
+    if finite.any():
+        ax.plot(margin[finite] / 2, ks[finite], "r--", lw=1.2, label="two-port, continuous")
+        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], "r:", lw=1.2, label="two-port, sampled")
+        ax.set_xlim(ds["delay_ms"].values[0], ds["delay_ms"].values[-1])
+        ax.legend(fontsize=7, loc="upper right")
+
+
+def _dt_ms(ds) -> float:
+    import json
+
+    return float(json.loads(ds.attrs.get("grid", "{}")).get("dt_s", 1e-3)) * 1e3
+
+
+def plot_zwidth(ds, path: str | Path, *, reduce: str = "max", fix: dict | None = None) -> Path:
+    """Largest stable stiffness against delay, one line per controller: the simulation (solid) and the
+    sampled two-port boundary (dashed); a controller stable on every stiffness of the grid is drawn at its
+    top."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    ks = ds["stiffness_n_per_m"].values
+    delays = ds["delay_ms"].values
+    for name in (str(c) for c in ds["controller"].values):
+        for var, style in (("stable", "-o"), ("analytic_stable_1khz", "--")):
+            flag = reduced(ds[var].sel(controller=name), ("delay_ms", "stiffness_n_per_m"), reduce, fix)
+            flag = flag.transpose("delay_ms", "stiffness_n_per_m").values
+            best = [ks[row == 1].max() if np.any(row == 1) else np.nan for row in flag]
+            label = name if var == "stable" else f"{name}, two-port"
+            ax.plot(delays, best, style, ms=3, label=label)
+    ax.set_xlabel("one-way delay (ms)")
+    ax.set_ylabel("largest stable tissue stiffness (N/m)")
+    if _log_axis(ks):
+        ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title("Z-width: the stiffness each controller holds stable under delay", fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def plot_all(ds, directory: str | Path, *, reduce: str = "max", fix: dict | None = None) -> list[Path]:
+    """``overview.png`` (the simulated stability with the boundaries), one PNG per metric and
+    ``zwidth.png`` into ``directory``."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    out = [plot_metric(ds, "stable", d / "overview.png", reduce=reduce, fix=fix)]
+    out += [plot_metric(ds, m, d / f"{m}.png", reduce=reduce, fix=fix) for m in METRICS if m != "stable"]
+    out.append(plot_zwidth(ds, d / "zwidth.png", reduce=reduce, fix=fix))
+    return out
