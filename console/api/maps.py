@@ -100,6 +100,12 @@ class MapManager:
                 _end(self._running[1])
         return self.get(job_id)
 
+    def process_group(self, job_id: str) -> int | None:
+        """The process group of the map ``job_id`` while it runs (the CLI and its local cluster)."""
+        with self._lock:
+            running = self._running
+        return running[1].pid if running is not None and running[0] == job_id else None
+
     def close(self, timeout_s: float = 5.0) -> None:
         with self._lock:
             self._closed = True

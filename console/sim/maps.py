@@ -137,7 +137,7 @@ class MapGrid:
             raise MapError("chunk_cells must be within [1, 1000000]")
         if self.n_cells > MAX_CELLS and not self.force:
             raise MapError(
-                f"the grid has {self.n_cells:,} cells, more than {MAX_CELLS:,}: pass force to run it"
+                f"the grid has {self.n_cells:,} cells, more than {MAX_CELLS:,}: --force (REST: force) runs it"
             )
 
     @property
