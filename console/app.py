@@ -96,7 +96,7 @@ class Console:
         self.ui = ConsoleUI(
             self.viewer, self.loop, rate_hz=s.scene_rate_hz, recordings_dir=s.recordings_dir,
             recorder=self.recorder,
-        ).start()  # fmt: skip
+        ).add_maps(s.maps_dir).start()  # fmt: skip
 
     def _start_api(self) -> None:
         from console.api.app import create_app

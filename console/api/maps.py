@@ -1,11 +1,7 @@
 """Stability maps for the REST API: one map at a time, each run by ``python -m console map`` in its own niced
-process group, its store, plots and summary kept in a folder of the maps directory.
-
-The folder is the job's record: ``grid.json`` (what was asked), ``map.zarr`` (the cells, written chunk by
-chunk: progress is read from it), ``plots/`` and ``summary.json`` (when it finished), ``log.txt`` (the
-run's messages). A server started again lists the maps of earlier runs from their folders, and a map that
-was stopped is finished by submitting the same grid again under the same folder (the store keeps its
-chunks). Cancelling ends the whole process group, the local Dask cluster with it.
+process group, its store, plots and summary kept in a folder of the maps directory
+(:mod:`console.sim.map_folders`), which is the job's record: a server started again lists the maps of
+earlier runs from their folders. Cancelling ends the whole process group, the local Dask cluster with it.
 """
 
 from __future__ import annotations
@@ -24,18 +20,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from console.api.jobs import QueueFull, new_id
+from console.sim.map_folders import PLOTS, describe, map_folder, map_folders, read_state, write_state
+
+__all__ = ["PLOTS", "MapManager", "default_workers"]
 
 #: Maps waiting beyond this are refused (HTTP 429).
 MAX_PENDING = 4
 #: Maps run at this niceness, below the loop and the servers.
 WORKER_NICE = 10
-#: The pictures a map's folder has when it finished (``GET /api/maps/{id}/plot.png?metric=``).
-PLOTS = ("overview", "growth_rate_per_s", "peak_force_n", "position_rms_m", "transparency_error", "zwidth")
-#: A folder name is a job id (new_id) or this pattern's match only: nothing else of the disk is reachable.
-_ID_CHARS = set("0123456789abcdef")
 
 
 def default_workers() -> int:
@@ -63,6 +56,10 @@ class MapManager:
         self._state: dict[str, dict[str, Any]] = {}  # id -> status, times, error (this server's jobs)
         self._closed = False
         self._thread: threading.Thread | None = None
+        for folder in map_folders(self.directory):  # left queued or running by a server that is gone
+            state = read_state(folder)
+            if state.get("status") in ("queued", "running"):
+                write_state(folder, {**state, "status": "stopped"})
 
     # submitting ---------------------------------------------------------------------------------------
     def submit(self, grid_json: dict[str, Any], *, force: bool = False) -> dict[str, Any]:
@@ -80,6 +77,7 @@ class MapManager:
                 json.dumps({**grid.to_json(), "force": force}), encoding="utf-8"
             )
             self._state[job_id] = {"status": "queued", "created_s": time.time(), "cells_total": grid.n_cells}
+            self._save(job_id)
             self._pending.append(job_id)
             if self._thread is None or not self._thread.is_alive():
                 self._thread = threading.Thread(target=self._work, name="maps", daemon=True)
@@ -95,8 +93,10 @@ class MapManager:
             if job_id in self._pending:
                 self._pending.remove(job_id)
                 state.update(status="cancelled", finished_s=time.time())
+                self._save(job_id)
             elif self._running is not None and self._running[0] == job_id:
                 state["status"] = "cancelled"
+                self._save(job_id)
                 _end(self._running[1])
         return self.get(job_id)
 
@@ -119,10 +119,7 @@ class MapManager:
     # reading ------------------------------------------------------------------------------------------
     def folder(self, job_id: str) -> Path | None:
         """The map's folder, or None for an id that names none (or is not an id)."""
-        if not job_id or set(job_id) - _ID_CHARS or len(job_id) > 32:
-            return None
-        folder = self.directory / job_id
-        return folder if (folder / "grid.json").is_file() else None
+        return map_folder(self.directory, job_id)
 
     def get(self, job_id: str) -> dict[str, Any] | None:
         folder = self.folder(job_id)
@@ -130,15 +127,11 @@ class MapManager:
             return None
         with self._lock:
             state = dict(self._state.get(job_id, {}))
-        return _public(job_id, folder, state)
+        return describe(job_id, folder, state or None)
 
     def list(self) -> list[dict[str, Any]]:
         """Every map in the directory, newest first."""
-        if not self.directory.is_dir():
-            return []
-        folders = [p for p in self.directory.iterdir() if self.folder(p.name) is not None]
-        folders.sort(key=lambda p: (p / "grid.json").stat().st_mtime, reverse=True)
-        return [m for m in (self.get(p.name) for p in folders) if m is not None]
+        return [m for m in (self.get(p.name) for p in map_folders(self.directory)) if m is not None]
 
     def data_archive(self, job_id: str) -> Path | None:
         """A zip of the map's Zarr store (written next to it once, then reused), or None."""
@@ -162,6 +155,7 @@ class MapManager:
                 job_id = self._pending.popleft()
                 state = self._state[job_id]
                 state.update(status="running", started_s=time.time())
+                self._save(job_id)
                 folder = self.directory / job_id
                 proc = self._start(folder)
                 self._running = (job_id, proc)
@@ -170,6 +164,7 @@ class MapManager:
                 self._running = None
                 state["finished_s"] = time.time()
                 if state["status"] == "cancelled":
+                    self._save(job_id)
                     continue
                 if code == 0 and (folder / "summary.json").is_file():
                     state["status"] = "done"
@@ -177,6 +172,11 @@ class MapManager:
                     state.update(
                         status="failed", error=_last_line(folder / "log.txt") or f"exit status {code}"
                     )
+                self._save(job_id)
+
+    def _save(self, job_id: str) -> None:
+        """The job's state into its folder (lock held), where the browser's Maps panel reads it."""
+        write_state(self.directory / job_id, self._state[job_id])
 
     def _start(self, folder: Path) -> subprocess.Popen:
         grid = json.loads((folder / "grid.json").read_text(encoding="utf-8"))
@@ -218,42 +218,3 @@ def _last_line(path: Path) -> str | None:
         return None
     errors = [ln for ln in lines if ln.startswith("error:")]
     return (errors or lines)[-1] if lines else None
-
-
-def _cells_done(store: Path) -> int:
-    """Cells the store marks computed (0 before it exists)."""
-    if not (store / "computed" / ".zarray").is_file():
-        return 0
-    try:
-        import zarr
-
-        return int(np.asarray(zarr.open_array(str(store / "computed"), mode="r")[...]).sum())
-    except Exception:  # a store being created right now: read again next time
-        return 0
-
-
-def _public(job_id: str, folder: Path, state: dict[str, Any]) -> dict[str, Any]:
-    grid = json.loads((folder / "grid.json").read_text(encoding="utf-8"))
-    force = bool(grid.pop("force", False))
-    summary = None
-    if (folder / "summary.json").is_file():
-        try:
-            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-        except ValueError:
-            summary = None
-    total = state.get("cells_total")
-    if total is None:
-        from console.sim.maps import MapGrid
-
-        total = MapGrid.from_json(grid, force=True).n_cells
-    done = _cells_done(folder / "map.zarr")
-    status = state.get("status") or ("done" if summary is not None else "stopped")
-    base = f"/api/maps/{job_id}"
-    return {
-        "id": job_id, "status": status, "progress": done / total if total else 0.0, "cells_done": done,
-        "cells_total": total, "grid": grid, "force": force, "created_s": state.get("created_s"),
-        "started_s": state.get("started_s"), "finished_s": state.get("finished_s"),
-        "error": state.get("error"),
-        "summary": summary, "plot_url": f"{base}/plot.png" if summary is not None else None,
-        "data_url": f"{base}/data" if done else None,
-    }  # fmt: skip

@@ -88,7 +88,7 @@ def grid_from_args(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from console.sim.maps import MapError, disagreements, local_client, remote_client, run_map
+    from console.sim.maps import MapError, disagreements, local_client, remote_client, run_map, undetermined
 
     grid = grid_from_args(args)
     _exit_with_parent()
@@ -125,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         "out": args.out, "cells": grid.n_cells, "seconds": round(seconds, 2),
         "cells_per_s": round(grid.n_cells / seconds, 1) if seconds > 0 else None,
         "stable_fraction": float((ds["stable"] == 1).mean()), "disagreements": len(diff),
+        "undetermined": undetermined(ds),
         "disagreeing_cells": diff[:20], "plots": plots,
     }  # fmt: skip
     if args.summary:
@@ -140,6 +141,8 @@ def _print_summary(summary: dict, diff: list[dict]) -> None:
     print(f"{summary['cells']:,} cells in {summary['seconds']:.1f} s -> {summary['out']}")
     print(f"stable: {summary['stable_fraction']:.0%} of the cells; simulation and 1 kHz two-port disagree on "
           f"{len(diff)}")  # fmt: skip
+    if summary["undetermined"]:
+        print(f"{summary['undetermined']:,} cells too short to judge: give a longer --duration-s")
     flags = ("simulated_stable", "analytic_stable", "growth_rate_per_s")
     for cell in diff[:10]:
         axes = [(k, v) for k, v in cell.items() if k not in flags]

@@ -470,9 +470,11 @@ def _run_on(client, spec: dict, todo: list[Chunk], take, stop) -> None:
 
 def disagreements(ds, which: str = "analytic_stable_1khz") -> list[dict[str, Any]]:
     """The computed cells where the simulation and the analysis (``which``) disagree on stability, with
-    their coordinates: the places to look at (a boundary cell, a limit cycle, the sampling)."""
+    their coordinates: the places to look at (a boundary cell, a limit cycle, the sampling). Cells whose run
+    was too short to judge (no growth rate: :func:`undetermined`) are not listed."""
     sim, theory = ds["stable"], ds[which]
-    mask = ds["computed"] & (theory >= 0) & (sim >= 0) & (sim != theory)
+    judged = np.isfinite(ds["growth_rate_per_s"]) | (sim == 1)
+    mask = ds["computed"] & (theory >= 0) & (sim >= 0) & (sim != theory) & judged
     out = []
     for idx in zip(*np.nonzero(mask.values), strict=True):
         cell = {d: ds[d].values[i].item() for d, i in zip(mask.dims, idx, strict=True)}
@@ -480,6 +482,12 @@ def disagreements(ds, which: str = "analytic_stable_1khz") -> list[dict[str, Any
                     growth_rate_per_s=float(ds["growth_rate_per_s"].values[idx]))  # fmt: skip
         out.append(cell)
     return out
+
+
+def undetermined(ds) -> int:
+    """Computed cells whose run ended before two windows of motion after the hold (no growth rate): not
+    stable by the sweep's rule, but not judged either; a longer ``duration_s`` judges them."""
+    return int((ds["computed"] & ~np.isfinite(ds["growth_rate_per_s"]) & (ds["stable"] != 1)).sum())
 
 
 def local_client(workers: int):

@@ -25,6 +25,7 @@ import viser
 from console.config import SCENE_RATE_HZ
 from console.ui.bindings import ConfigBindings
 from console.ui.handle import HandleGizmo
+from console.ui.maps_panel import MapsPanel
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
 from console.ui.scene import SceneView
@@ -100,6 +101,7 @@ class ConsoleUI:
             tab = self.panel.tabs.add_tab("Recordings")
             self.replay = ReplayPanel(server, recordings_dir, loop=loop, recorder=recorder, container=tab)
             self.loop = self.replay.wrap(loop)
+        self.maps: MapsPanel | None = None
         self.frames = 0  # frames published (tests, benchmarks)
         self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
         self.errors = 0
@@ -107,6 +109,11 @@ class ConsoleUI:
         self._thread: threading.Thread | None = None
         self._last_snap: dict | None = None
         self.publish(snap)
+
+    def add_maps(self, maps_dir: Path | str) -> ConsoleUI:
+        """A Maps tab over ``maps_dir`` (the stability maps run through the REST API)."""
+        self.maps = MapsPanel(self.server, maps_dir, container=self.panel.tabs.add_tab("Maps"))
+        return self
 
     # lifecycle --------------------------------------------------------------------------------------
     def start(self) -> ConsoleUI:
@@ -118,6 +125,8 @@ class ConsoleUI:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
+        if self.maps is not None:
+            self.maps.close()
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
