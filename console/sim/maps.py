@@ -492,10 +492,21 @@ def undetermined(ds) -> int:
 
 def local_client(workers: int):
     """A ``distributed`` client of a new ``LocalCluster`` on this machine: ``workers`` processes of one
-    thread each (the chunks are numpy, one core each), no dashboard."""
+    thread each (the chunks are numpy, one core each), no dashboard.
+
+    Its workers keep glibc's own allocator thresholds: distributed's default ``MALLOC_TRIM_THRESHOLD_`` (64
+    KiB, to hand memory back sooner) also freezes the threshold above which blocks are mapped afresh, and
+    the simulator's per-sample temporaries, a few hundred KiB each, then cost a page-faulting map and unmap
+    every time (a chunk ran 1.6x slower in a worker than in this process)."""
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
     return Client(cluster)
 
 
