@@ -93,46 +93,59 @@ def task_overhead() -> float:
 
 
 def kff_state_space(k_env_n_per_m: float, delay_samples: int, dt_s: float = 1e-3):
-    """The 1-DOF KFF loop in contact (console.sim.onedof's plant, default gains), sampled, as ``(A, B, C, D)``
-    for ``scipy.signal.dlsim``: devices by their exact zero-order-hold step, the delays as shift registers of
-    the master's position and velocity (forward) and the contact force (backward); input the hand's
-    intended position, output the contact force."""
+    """The 1-DOF KFF loop pressing on the tissue (console.sim.onedof's plant and sample order, default
+    gains, the wall at 0), sampled, as ``(A, B, C, D)`` for ``scipy.signal.dlsim``: the devices by their exact
+    zero-order-hold step, the delays as shift registers: the master's position and velocity reach the slave
+    ``d`` samples later, the contact force reaches the master ``d + 1`` samples later (the master reads before
+    the slave sends). Input: the hand's intended position; output: the contact force. State: ``x_m, v_m,
+    x_s, v_s``, then ``d`` (x_m, v_m) pairs (newest first), then ``d + 1`` forces (newest first)."""
     from console.sim.onedof import OneDofPlant, zoh_coefficients
     from console.teleop.controllers import validate_gains
 
     p, g = OneDofPlant(), validate_gains("kff", None)
-    kp, kd, kf = g["kp_n_per_m"], g["kd_n_s_per_m"], g["kf"]
+    kp, kd, kf, k = g["kp_n_per_m"], g["kd_n_s_per_m"], g["kf"], float(k_env_n_per_m)
     m_m, b_m = p.m_master_kg + p.m_hand_kg, p.b_master_n_s_per_m + p.b_hand_n_s_per_m
     cm = [float(c) for c in zoh_coefficients(m_m, b_m, p.k_hand_n_per_m, dt_s)]
-    cs = [float(c) for c in zoh_coefficients(p.m_slave_kg, p.b_slave_n_s_per_m, k_env_n_per_m, dt_s)]
-    d = max(int(delay_samples), 1)
-    # State: x_m, v_m, x_s, v_s, then d delayed (x_m, v_m) pairs, then d delayed contact forces.
-    n = 4 + 3 * d
+    cs = [float(c) for c in zoh_coefficients(p.m_slave_kg, p.b_slave_n_s_per_m, k, dt_s)]
+    d = int(delay_samples)
+    f0 = 4 + 2 * d
+    n = f0 + d + 1
     A, B = np.zeros((n, n)), np.zeros((n, 1))
-    xm_d, vm_d, fe_d = 4 + 2 * (d - 1), 5 + 2 * (d - 1), 4 + 2 * d + d - 1  # the oldest entries
-    # Master: u = k_h x_d - kf f_e(t - T)   (the hand's spring is in the master's dynamics)
+    xm_d, vm_d = (4 + 2 * (d - 1), 5 + 2 * (d - 1)) if d else (0, 1)  # what the slave reads now
+    fe_d = f0 + d  # what the master reads now
+    # Master: u = k_h x_d - kf f_e(sent d + 1 samples ago)   (the hand's spring is in the master's dynamics)
     A[0, 0], A[0, 1], A[1, 0], A[1, 1] = cm[0], cm[1], cm[2], cm[3]
-    A[0, fe_d], A[1, fe_d] = -cm[4] * kf, -cm[5] * kf
+    A[0, fe_d] -= cm[4] * kf
+    A[1, fe_d] -= cm[5] * kf
     B[0, 0], B[1, 0] = cm[4] * p.k_hand_n_per_m, cm[5] * p.k_hand_n_per_m
-    # Slave: u = kp (x_m(t - T) - x_s) + kd (v_m(t - T) - v_s)  (wall at 0, the tissue in its dynamics)
-    A[2, 2], A[2, 3], A[3, 2], A[3, 3] = (
-        cs[0] - cs[4] * kp,
-        cs[1] - cs[4] * kd,
-        cs[2] - cs[5] * kp,
-        cs[3] - cs[5] * kd,
-    )
-    A[2, xm_d], A[2, vm_d], A[3, xm_d], A[3, vm_d] = cs[4] * kp, cs[4] * kd, cs[5] * kp, cs[5] * kd
+    # Slave: u = kp (x_m(t - T) - x_s) + kd (v_m(t - T) - v_s)   (the tissue is in the slave's dynamics)
+    A[2, 2], A[2, 3] = cs[0] - cs[4] * kp, cs[1] - cs[4] * kd
+    A[3, 2], A[3, 3] = cs[2] - cs[5] * kp, cs[3] - cs[5] * kd
+    A[2, xm_d] += cs[4] * kp
+    A[2, vm_d] += cs[4] * kd
+    A[3, xm_d] += cs[5] * kp
+    A[3, vm_d] += cs[5] * kd
     # Shift registers: the newest slot takes the present value, each older one the slot before it.
-    A[4, 0], A[5, 1] = 1.0, 1.0
+    if d:
+        A[4, 0], A[5, 1] = 1.0, 1.0
     for i in range(1, d):
         A[4 + 2 * i, 4 + 2 * (i - 1)] = A[5 + 2 * i, 5 + 2 * (i - 1)] = 1.0
-    f0 = 4 + 2 * d
-    A[f0, 2] = k_env_n_per_m
-    for i in range(1, d):
+    A[f0, 2] = k
+    for i in range(1, d + 1):
         A[f0 + i, f0 + i - 1] = 1.0
     C = np.zeros((1, n))
-    C[0, 2] = k_env_n_per_m
+    C[0, 2] = k
     return A, B, C, np.zeros((1, 1))
+
+
+def kff_initial_state(k_env_n_per_m: float, delay_samples: int, x_m: float, x_s: float) -> np.ndarray:
+    """At rest at ``x_m``, ``x_s``, the channels holding those (as the simulator's channels start)."""
+    d = int(delay_samples)
+    x0 = np.zeros(4 + 3 * d + 1)
+    x0[0], x0[2] = x_m, x_s
+    x0[4 : 4 + 2 * d : 2] = x_m
+    x0[4 + 2 * d :] = k_env_n_per_m * x_s
+    return x0
 
 
 @row("maps: speed over scipy.signal.dlsim per cell", unit="x", op=">=", target=1.0, group="maps")
@@ -145,7 +158,8 @@ def over_dlsim() -> float:
     u = np.full((n, 1), 0.02)
     t0 = time.perf_counter()
     for i in range(BASELINE_CELLS):
-        A, B, C, D = kff_state_space(STIFFNESS[i % len(STIFFNESS)], int(DELAYS_MS[i % len(DELAYS_MS)]))
-        signal.dlsim((A, B, C, D, 1e-3), u)
+        k, d = STIFFNESS[i % len(STIFFNESS)], int(DELAYS_MS[i % len(DELAYS_MS)])
+        A, B, C, D = kff_state_space(k, d)
+        signal.dlsim((A, B, C, D, 1e-3), u, x0=kff_initial_state(k, d, 0.02, 0.001))
     baseline = BASELINE_CELLS / (time.perf_counter() - t0)
     return cells_in_process() / baseline
