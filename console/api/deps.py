@@ -131,7 +131,7 @@ def check_token(request: Request, header: str | None) -> None:
 
 #: The OpenAPI security requirement :data:`Authenticated` declares, for a route that checks the token
 #: itself (see ``routes/state.py``).
-BEARER_SECURITY = [{_bearer.scheme_name: []}]
+BEARER_SECURITY: list[dict[str, list[str]]] = [{_bearer.scheme_name: []}]
 
 
 async def get_loop(request: Request) -> Loop:

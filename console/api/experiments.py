@@ -8,6 +8,7 @@ worker can import it; it has the signature of :func:`console.sim.experiment.run_
 
 from __future__ import annotations
 
+import functools
 import importlib
 import multiprocessing as mp
 import os
@@ -158,7 +159,7 @@ class ExperimentManager(BookedManager):
             assert job is not None
             job.future = self._ensure_pool().submit(_run_job, self.runner, job.id, job.params)
             self._running += 1
-            job.future.add_done_callback(lambda fut, job_id=job.id: self._finish(job_id, fut))
+            job.future.add_done_callback(functools.partial(self._finish, job.id))
 
     def _ensure_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
