@@ -77,6 +77,7 @@ class Console:
             return
         from console.record import Recorder
 
+        assert self.loop is not None, "the loop starts before the recorder"
         self.recorder = Recorder(self.settings.recordings_dir, snapshot=self.loop.snapshot).start()
         self.loop.add_sample_sink(self.recorder.sink)
 
@@ -103,6 +104,7 @@ class Console:
         from console.api.server import ApiServer
 
         s = self.settings
+        assert self.loop is not None, "the loop starts before the API"
         app = create_app(
             self.loop,
             token=self.token,

@@ -170,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print("Recording:   off (--no-record)", flush=True)
         print("Ctrl-C to stop.", flush=True)
+        assert console.loop is not None, "a started console has its loop"
         while not stop.wait(0.2):
             if not console.loop.alive:
                 print("error: the loop process died", file=sys.stderr)
