@@ -93,6 +93,7 @@ def build(args: argparse.Namespace):
     if args.protocol == "udp":
         from console.link.emulator import EmulatedMaster, EmulatedSlave, EmulatorServer
 
+        device: EmulatedSlave | EmulatedMaster
         if args.role == "slave":
             device = EmulatedSlave(state_file=args.state_file)
         else:

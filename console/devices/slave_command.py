@@ -13,6 +13,7 @@ References: Cavusoglu 1997, chapter 3 (kinematics).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,7 +58,7 @@ class SlaveCommand:
             self.limit = exc.limit
         return self.limit
 
-    def apply(self, actuators_setpoint: np.ndarray) -> None:
+    def apply(self, actuators_setpoint: np.ndarray | Sequence[float]) -> None:
         """The actuator targets the device tracks (the safety monitor's, maybe clamped or held): six values,
         as :attr:`actuators_setpoint`; anything else is refused and the targets stay."""
         self.target = six_actuators(actuators_setpoint)
