@@ -27,6 +27,7 @@ import math
 import re
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -167,7 +168,11 @@ class SlaveGeometry:
         )
 
     def to_json(self) -> str:
-        d = {"format": FORMAT, "units": "SI: metres, radians", "frames": "see console.kinematics.slave"}
+        d: dict[str, Any] = {
+            "format": FORMAT,
+            "units": "SI: metres, radians",
+            "frames": "see console.kinematics.slave",
+        }
         for f in fields(self):
             value = getattr(self, f.name)
             d[f.name] = asdict(value) if f.name == "limits" else value

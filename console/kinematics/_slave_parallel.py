@@ -8,6 +8,7 @@ constraint that the shaft passes through the fulcrum (2 equations), t_p3 being k
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -282,6 +283,7 @@ def solve_platform(t3: float, l1: float, l2: float, seed, geometry: SlaveGeometr
     for _ in range(PARALLEL_FK_MAX_ITER):
         if not worst >= PARALLEL_FK_TOL_M:  # converged (a NaN residual is caught by the acceptance below)
             break
+        step: Sequence[float] | None  # the solve's tuple, then halved into a list
         try:
             step = _solve4(_jacobian(x, t3, geometry), [-r[0], -r[1], -r[2], -r[3]])
         except ZeroDivisionError:  # a leg of zero length: no direction to move it in
