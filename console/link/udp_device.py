@@ -7,12 +7,21 @@ Both build on the devices' shared state (MasterReading, SlaveCommand) and mix th
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+from console.link.client import LinkClient
 from console.link.hold import HoldSwitch
-from console.link.wire import DeviceState, Fault
+from console.link.wire import Datagram, DeviceState, Fault
 
 
 class UdpDeviceMixin(HoldSwitch):
     ROLE = "device"
+    # Set by the device (declared only, no class value): see the module's docstring.
+    url: str
+    _link: LinkClient
+    device_state: int  # the device's code as sent, a DeviceState
+    device_faults: int
+    _adopt: Callable[[Datagram | None], None]
 
     def _health_extra(self) -> dict:
         """Role-specific fields of :meth:`link_health`."""
