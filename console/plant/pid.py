@@ -75,7 +75,7 @@ def init(y0_si: np.ndarray, integral_si: np.ndarray | float = 0.0) -> PIDState:
     )
 
 
-def deadband(error: np.ndarray, half_width: np.ndarray | float) -> np.ndarray:
+def deadband(error: np.ndarray, half_width: np.ndarray | float | tuple[float, ...]) -> np.ndarray:
     """Continuous dead-band: zero inside ``[-w, w]``, ``e -+ w`` outside."""
     e = np.asarray(error, dtype=float)
     return np.sign(e) * np.maximum(np.abs(e) - np.asarray(half_width, dtype=float), 0.0)

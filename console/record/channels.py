@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -188,6 +189,7 @@ def parse_groups(text: str) -> tuple[tuple[str, int], ...]:
 
 
 # encoders ------------------------------------------------------------------------------------------------
+_orjson: ModuleType | None
 try:  # The same numbers ~15x faster (numpy arrays straight to shortest round-trip decimals; exponents are
     # spelled differently): the recorder's main cost is formatting 66 000 floats a second.
     import orjson as _orjson
@@ -221,7 +223,8 @@ def encode_samples(rows: np.ndarray, first_index: int, groups: tuple[tuple[str, 
         return _encode_samples_orjson(rows, first_index, groups)
     block: np.ndarray = rows
     if not np.isfinite(rows).all():
-        block = np.where(np.isfinite(rows), rows, None)  # object array: tolist() gives None there
+        # An object array: tolist() gives None there (None spelled as the 0-d array np.where makes of it).
+        block = np.where(np.isfinite(rows), rows, np.array(None, dtype=object))
     msg: dict[str, Any] = {"first_index": int(first_index), "n": int(rows.shape[0])}
     o = 0
     for name, width in groups:
@@ -232,6 +235,7 @@ def encode_samples(rows: np.ndarray, first_index: int, groups: tuple[tuple[str, 
 
 def _encode_samples_orjson(rows: np.ndarray, first_index: int, groups) -> bytes:
     # orjson writes NaN and infinities as null, as the json path does explicitly.
+    assert _orjson is not None, "called only when orjson imported"
     msg: dict[str, Any] = {"first_index": int(first_index), "n": int(rows.shape[0])}
     rows = np.asarray(rows, dtype=np.float64)
     o = 0
