@@ -25,8 +25,8 @@ class OneDofFilter:
         self.state: SafetyState | None = None
         #: Samples in which the layer changed the command, per batch element.
         self.intervention_samples: np.ndarray = np.zeros((), dtype=int)
-        #: Whether it changed the command in the latest sample, per batch element.
-        self.last_intervened: np.ndarray = np.zeros((), dtype=bool)
+        #: Whether it changed the command in the latest sample, per batch element (a numpy bool for one).
+        self.last_intervened: np.ndarray | np.bool_ = np.zeros((), dtype=bool)
 
     def reset(self) -> None:
         self.state = None
@@ -34,7 +34,7 @@ class OneDofFilter:
         self.last_intervened = np.zeros((), dtype=bool)
 
     @property
-    def in_contact(self) -> np.ndarray:
+    def in_contact(self) -> np.ndarray | np.bool_:
         return np.zeros((), dtype=bool) if self.state is None else self.state.in_contact
 
     def __call__(self, x_s, v_s, f_e, f_cmd, dt) -> np.ndarray:

@@ -129,7 +129,8 @@ class SafetyParams:
 class SafetyState:
     """Explicit state of the layer: whether the contact phase (``F_min`` part) is on, per batch element."""
 
-    in_contact: np.ndarray = field(default_factory=lambda: np.zeros((), dtype=bool))
+    #: A numpy bool (not a 0-d array) when the scalar float path made it.
+    in_contact: np.ndarray | np.bool_ = field(default_factory=lambda: np.zeros((), dtype=bool))
 
     @staticmethod
     def initial(shape: tuple[int, ...] = (), in_contact: bool = False) -> SafetyState:
@@ -185,7 +186,7 @@ def step(
     dt_s: float,
     *,
     release=False,
-) -> tuple[np.ndarray, SafetyState, np.ndarray]:
+) -> tuple[np.ndarray, SafetyState, np.ndarray | np.bool_]:
     """One local sample of the layer: ``(force_n, new_state, intervened)``, all shaped like the batch.
 
     ``dt_s`` is how long the returned force will be held (the layer's own sample, not the teleoperation
@@ -294,6 +295,7 @@ def _constants(p: SafetyParams, dt_s: float) -> tuple:
     # signature, never a new one (a compile) in the middle of a run.
     values = (h, m, tm, kh, 2.0 * k * h, 1.0 - kh * h / m, k * m, (tm + p.f_max_n) ** 2,
               (tm - p.f_min_n) ** 2, p.f_min_n)  # fmt: skip
+    c: tuple
     try:
         c = (*map(float, values), bool(p.keeps_contact), float(_INTERVENTION_TOL * tm),
              bool(p.enabled and _has_float_path(p)), bool(dt_valid))  # fmt: skip

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -66,6 +67,8 @@ class MonitorLimits:
     #: A measured joint speed this many times its limit is a failure.
     overspeed: float = 1.5
     event_capacity: int = DEFAULT_CAPACITY
+    if TYPE_CHECKING:  # set by __post_init__; declared for the checker only, not a dataclass field
+        _floats: LimitFloats = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         lo, hi = _vec(self.joint_lower, "joint_lower"), _vec(self.joint_upper, "joint_upper")
@@ -187,7 +190,9 @@ def measured_faults(
     return _faults(limits._floats, limits.force_max_n, *values, estop_pressed)
 
 
-def _measured_floats(limits: MonitorLimits, q, qd, tip, force) -> tuple[list[float], ...]:
+def _measured_floats(
+    limits: MonitorLimits, q, qd, tip, force
+) -> tuple[list[float], list[float], list[float], list[float]]:
     n = limits._floats.n
     return (_floats(q, "joints", n), _floats(qd, "joint velocity", n), _floats(tip, "tip position", 3),
             _floats(force, "force", 3))  # fmt: skip
@@ -292,6 +297,7 @@ def monitor_step_floats(
     fresh = command_time_s is not None and command_time_s > last_time and command_time_s > accept_after
     setpoint, mode = hold, "holding"
     if fresh:
+        assert command_time_s is not None  # fresh: there is a command
         cmd_q = _floats(setpoint_jp, "setpoint_jp")
         cmd_tip = None if command_tip_m is None else _floats(command_tip_m, "command tip", 3)
         if not _finite(cmd_q) or (cmd_tip is not None and not _finite(cmd_tip)):

@@ -119,7 +119,7 @@ def filter_cartesian(
     *,
     m_cart: np.ndarray | None = None,
     release=False,
-) -> tuple[np.ndarray, SafetyState, np.ndarray]:
+) -> tuple[np.ndarray, SafetyState, np.ndarray | np.bool_]:
     """Bound the contact force of a tool tip: ``(f_applied_n, new_state, intervened)``.
 
     ``v_tip_m_s``, ``f_contact_n`` (force of the tissue on the tip) and ``f_cmd_n`` (commanded Cartesian
