@@ -109,8 +109,10 @@ def use_disk_cache() -> str:
     global _cache_ready
     if not os.environ.get("NUMBA_CACHE_DIR"):
         os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
-    if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:
-        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+    # numba.core.config makes its NUMBA_* settings at import through globals(): numba's own type information
+    # (py.typed) does not declare them.
+    if _numba_config.CACHE_DIR != os.environ["NUMBA_CACHE_DIR"]:  # type: ignore[attr-defined]
+        _numba_config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]  # type: ignore[attr-defined]
     if not _cache_ready:
         _cache_ready = True
         for d in _UNCACHED:
