@@ -5,7 +5,7 @@ mode the loop gave in its answer (the mode after the command: e-stop, reset) or,
 mode of the latest snapshot, which may predate the command by up to one publish period.
 """
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
 
@@ -16,7 +16,7 @@ from console.sim.commands import Clutch, Enable, EStop, Reset, SetMasterTarget
 
 router = APIRouter(tags=["commands"])
 
-_REFUSED = {
+_REFUSED: dict[int | str, dict[str, Any]] = {
     409: {
         "description": "The loop refused the command (e-stop latched, target out of the master's reach, ...)."
     }
@@ -33,8 +33,9 @@ async def _run(loop, command, name: str) -> CommandAck:
 @router.post("/master/target", response_model=CommandAck, responses=_REFUSED, summary="Move the master")
 async def master_target(target: MasterTargetRequest, loop: LoopDep) -> CommandAck:
     """Set the intended master handle pose (master base frame); the slave follows through the controller."""
+    p, q = target.position_m, target.wxyz  # three and four values: the request model checks the lengths
     command = SetMasterTarget(
-        tuple(target.position_m), tuple(target.wxyz), target.gripper, refuse_in_estop=True
+        (p[0], p[1], p[2]), (q[0], q[1], q[2], q[3]), target.gripper, refuse_in_estop=True
     )
     return await _run(loop, command, "master_target")
 

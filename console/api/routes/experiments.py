@@ -13,7 +13,9 @@ from console.sim.liveconfig import DEFAULT_CONTROLLER
 
 router = APIRouter(prefix="/experiments", tags=["experiments"])
 
-_NOT_FOUND = {404: {"description": "No such experiment (or forgotten: history is bounded)."}}
+_NOT_FOUND: dict[int | str, dict[str, Any]] = {
+    404: {"description": "No such experiment (or forgotten: history is bounded)."}
+}
 
 
 def _tasks(experiments) -> tuple[str, ...]:

@@ -383,7 +383,9 @@ def list_reconstructions(jobs: ReconstructionsDep) -> schemas.ReconstructionsPub
     return schemas.ReconstructionsPublic(data=data, count=len(data))
 
 
-_NOT_FOUND = {404: {"description": "No such reconstruction (or forgotten: history is bounded)."}}
+_NOT_FOUND: dict[int | str, dict[str, Any]] = {
+    404: {"description": "No such reconstruction (or forgotten: history is bounded)."}
+}
 
 
 @router.get(

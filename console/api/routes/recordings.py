@@ -60,7 +60,7 @@ class RecordingsPublic(BaseModel):
     )
 
 
-_NOT_FOUND = {404: {"description": "No such recording."}}
+_NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "No such recording."}}
 
 
 async def get_recordings_dir(request: Request) -> FsPath | None:
@@ -127,6 +127,7 @@ def download_recording(rec_id: RecordingId, directory: RecordingsDirDep) -> File
 )
 def delete_recording(rec_id: RecordingId, directory: RecordingsDirDep, recorder: RecorderDep) -> Response:
     _file(directory, rec_id)
+    assert directory is not None  # else _file answered 404
     try:
         store.delete(directory, rec_id, _active_id(recorder))
     except store.RecordingBusy as exc:
