@@ -70,10 +70,10 @@ def run(args: argparse.Namespace) -> int:
         from console.sim.liveconfig import controller_specs
 
         for name, ctrl in controller_specs().items():
-            gains = ", ".join(
+            described = ", ".join(
                 f"{g.name} [{g.min:g}, {g.max:g}] {g.unit} (default {g.default:g})" for g in ctrl.gains_schema
             )
-            print(f"{name}: {gains}")
+            print(f"{name}: {described}")
         return 0
     if args.task not in experiment.TASKS:
         raise CliError(f"unknown task {args.task!r}; valid: {', '.join(experiment.TASKS)}")
