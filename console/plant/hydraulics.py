@@ -249,10 +249,10 @@ def _constants(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> 
         np.asarray(params.position_max_si),
     )
     try:
-        cols = [np.broadcast_to(c, shape).astype(float).tolist() for c in cols]
+        columns = [np.broadcast_to(c, shape).astype(float).tolist() for c in cols]
     except ValueError:
         return ()
-    return tuple(zip(*cols, strict=True))
+    return tuple(zip(*columns, strict=True))
 
 
 #: :func:`_constants` for the loop: its last answer by the parameters' identity, () for array-valued ones.
