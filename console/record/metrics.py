@@ -63,7 +63,7 @@ def row_metrics(
         force_limit_n=np.broadcast_to(np.asarray(f_max_n, dtype=float), (n,)),
         contact_threshold_n=CONTACT_THRESHOLD_N, dt_s=dt_s, vector=True,
     )  # fmt: skip
-    out = {k: _number(v) for k, v in m.items()}
+    out: dict[str, float | int | str | None] = {k: _number(v) for k, v in m.items()}
     codes = columns(rows, "mode_code")
     last = codes[-1]
     out["safety_override_samples"] = int(np.sum(columns(rows, "safety_active") > 0.5))

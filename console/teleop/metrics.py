@@ -47,7 +47,7 @@ def sum_sq_force_n2_s(force: np.ndarray, dt_s: float, vector: bool = False) -> n
 
 def error_count(
     force: np.ndarray,
-    force_limit_n: float = np.inf,
+    force_limit_n: np.ndarray | float = np.inf,
     contact_threshold_n: float | None = None,
     vector: bool = False,
 ) -> np.ndarray:
@@ -75,7 +75,7 @@ def task_metrics(
     target_error: np.ndarray | None = None,
     tol_m: float = 1e-3,
     energy: np.ndarray | None = None,
-    force_limit_n: float = np.inf,
+    force_limit_n: np.ndarray | float = np.inf,
     contact_threshold_n: float | None = None,
     dt_s: float | None = None,
     vector: bool = False,
