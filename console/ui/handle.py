@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import cast
 
 import numpy as np
 import viser
@@ -61,7 +62,10 @@ class HandleGizmo:
             p = np.asarray(position, dtype=float)
             q = np.asarray(wxyz, dtype=float)
             self._last_sent = (p, time.monotonic())
-        self._loop.send(SetMasterTarget(tuple(map(float, p)), tuple(map(float, q))))
+        # viser's drag gives a 3-vector position and a wxyz quaternion.
+        position_m = cast(tuple[float, float, float], tuple(map(float, p)))
+        wxyz_q = cast(tuple[float, float, float, float], tuple(map(float, q)))
+        self._loop.send(SetMasterTarget(position_m, wxyz_q))
         self.sent += 1
 
     @property
