@@ -187,7 +187,7 @@ def _texture_mask(gray: np.ndarray, window_px: int, threshold_dn: float) -> np.n
     s1, s2 = TEXTURE_SIGMAS_PX
     band = cv2.GaussianBlur(g, (0, 0), s1) - cv2.GaussianBlur(g, (0, 0), s2)
     energy = cv2.boxFilter(band * band, -1, (window_px, window_px))
-    glare = (gray >= SATURATED_DN).astype(np.uint8)
+    glare: np.ndarray = (gray >= SATURATED_DN).astype(np.uint8)
     if glare.any():
         r = max(2, min(GLARE_MARGIN_PX, round(GLARE_MARGIN_PX * gray.shape[1] / TEXTURE_REFERENCE_WIDTH_PX)))
         k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
@@ -223,7 +223,7 @@ def match_rectified(
     lp = cv2.copyMakeBorder(left, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
     rp = cv2.copyMakeBorder(right, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
     cn = 1 if left.ndim == 2 else left.shape[2]
-    sgbm = cv2.StereoSGBM_create(
+    sgbm = cv2.StereoSGBM.create(
         minDisparity=min_disparity,
         numDisparities=num_disparities,
         blockSize=block_px,

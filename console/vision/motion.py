@@ -62,7 +62,7 @@ def detect_and_match(
 ):
     """SIFT keypoints matched both ways with Lowe's ratio test: pixel coordinates ``(pts1, pts2)`` (N, 2).
     The contrast threshold is low because tissue images are (chapter 7: "low contrast")."""
-    sift = cv2.SIFT_create(nfeatures=max_features, contrastThreshold=0.01)
+    sift = cv2.SIFT.create(nfeatures=max_features, contrastThreshold=0.01)
     m1 = None if mask1 is None else mask1.astype(np.uint8) * 255
     m2 = None if mask2 is None else mask2.astype(np.uint8) * 255
     k1, d1 = sift.detectAndCompute(gray1, m1)
@@ -134,6 +134,7 @@ def decompose(E: np.ndarray, m1: np.ndarray, m2: np.ndarray) -> tuple[np.ndarray
             count = int(np.sum((s1 > 0) & (s2 > 0)))
             if count > best_count:
                 best, best_count = (R, tt / np.linalg.norm(tt)), count
+    assert best is not None  # the first of the four candidates is always taken
     return best
 
 

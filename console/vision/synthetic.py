@@ -72,7 +72,7 @@ def _octave(rng: np.random.Generator, n: int, feature_texels: float) -> np.ndarr
     """Unit-variance smooth noise with blobs about ``feature_texels`` across, on an (n, n) grid (made on a
     coarse grid and upsampled, so coarse octaves cost no more than fine ones)."""
     coarse = max(4, round(n / max(feature_texels / 3.0, 1.0)))
-    noise = rng.standard_normal((coarse, coarse)).astype(np.float32)
+    noise: np.ndarray = rng.standard_normal((coarse, coarse)).astype(np.float32)
     noise = cv2.GaussianBlur(noise, (0, 0), 1.0, borderType=cv2.BORDER_REFLECT)
     up = cv2.resize(noise, (n, n), interpolation=cv2.INTER_CUBIC)
     return (up - up.mean()) / (up.std() + 1e-12)
@@ -104,7 +104,7 @@ def make_tissue(
     base_bgr = np.array([0.09, 0.11, 0.70], dtype=np.float32)
     gain_bgr = np.array([1.6, 1.6, 0.7], dtype=np.float32)
     albedo = base_bgr * (1.0 + (blotch + fine)[..., None] * gain_bgr)
-    vessels = np.zeros((n, n), np.float32)
+    vessels: np.ndarray = np.zeros((n, n), np.float32)
     for _ in range(14):
         pts = np.cumsum(rng.normal(0, 0.006 / texel_m, (12, 2)), axis=0) + rng.uniform(0.3, 0.7, 2) * n
         cv2.polylines(
