@@ -60,8 +60,11 @@ class Endpoint:
         self.send_errors = 0
 
     def send(self, data: bytes, addr: tuple[str, int] | None = None) -> bool:
+        target = addr or self.peer
+        if target is None:  # as sendto() would raise for a missing address
+            raise TypeError("send: no address given and no peer")
         try:
-            self.sock.sendto(data, addr or self.peer)
+            self.sock.sendto(data, target)
             return True
         except OSError:  # buffer full, or the peer's host unreachable: the watchdog notices the rest
             self.send_errors += 1
@@ -70,10 +73,11 @@ class Endpoint:
     def drain(self, max_n: int = MAX_PER_DRAIN, only_peer: bool = True) -> list[tuple[bytes, tuple, int]]:
         """Datagrams waiting now, as ``(data, source, arrival_ns)`` with ``arrival_ns`` on ``time.time_ns``'s
         clock; with ``only_peer`` those from other addresses are counted in :attr:`foreign` and dropped."""
-        out = []
+        out: list[tuple[bytes, tuple, int]] = []
         if self.closed:  # a closed device still answers link_health(): nothing more arrives
             return out
         for _ in range(max_n):
+            anc: list[tuple[int, int, bytes]] | tuple[()]
             try:
                 if self._kernel_time:
                     n, anc, _flags, src = self.sock.recvmsg_into([self._buf], self._anc)
