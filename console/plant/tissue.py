@@ -59,14 +59,16 @@ class TissueParams:
 
 
 class Contact(NamedTuple):
+    # One tip's floats path gives numpy scalars (np.float64, np.bool_) where a batch has arrays.
     force_n: np.ndarray  # (*batch, 3) force of the tissue on the tool tip, along the outward normal
-    penetration_m: np.ndarray  # (*batch,) normal deformation: > 0 in contact, < 0 the gap to the surface
+    #: (*batch,) normal deformation: > 0 in contact, < 0 the gap to the surface
+    penetration_m: np.ndarray | np.float64
     normal: np.ndarray  # (*batch, 3) outward unit normal at the closest surface point
-    in_contact: np.ndarray  # (*batch,) bool
+    in_contact: np.ndarray | np.bool_  # (*batch,) bool
 
 
 class SignedDistance(NamedTuple):
-    distance_m: np.ndarray  # (*batch,) positive on the free side
+    distance_m: np.ndarray | np.float64  # (*batch,) positive on the free side
     normal: np.ndarray  # (*batch, 3) outward unit normal
     closest_m: np.ndarray  # (*batch, 3) closest surface point
 
@@ -93,7 +95,9 @@ spring_batch = elementwise(spring_n)
 
 
 def spring_force_n(
-    penetration_m: np.ndarray, params: TissueParams, penetration_rate_m_per_s: np.ndarray | float = 0.0
+    penetration_m: np.ndarray | float,
+    params: TissueParams,
+    penetration_rate_m_per_s: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     """Eq. (6.4) with optional damping (:func:`spring_n`) over arrays."""
     return spring_batch(
