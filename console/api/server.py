@@ -96,7 +96,8 @@ class ApiServer:
             self.app,
             http=estop_first.for_app(self.app) or "auto",  # the e-stop ahead of queued requests
             log_level=self.log_level,
-            timeout_graceful_shutdown=GRACEFUL_S,
+            # uvicorn annotates an int but hands it to asyncio.timeout(), which takes any number of seconds.
+            timeout_graceful_shutdown=GRACEFUL_S,  # type: ignore[arg-type]
             access_log=False,  # scripts poll at 100 Hz: an access line each would swamp the terminal
         )
         self._server = uvicorn.Server(config)
@@ -122,6 +123,7 @@ class ApiServer:
             pass
         cpus.keep_off(self.avoid_cpu)
         try:
+            assert self._server is not None and self._sock is not None  # start() made both first
             self._server.run(sockets=[self._sock])
         except BaseException as exc:  # reported by start(); a thread cannot raise into its caller
             self._error = exc
