@@ -32,6 +32,7 @@ COUNTERS = (
     "rejected_crc",
     "rejected_type",
     "rejected_non_finite",
+    "rejected_state",
     "rejected_checksum",
     "rejected_foreign",
     "rejected_session",

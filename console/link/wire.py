@@ -10,7 +10,7 @@ Layout (byte tables, units and rules in ``console/link/PROTOCOL.md``)::
 A link with a shared key authenticates every datagram: a sender without the key can neither forge a command
 nor a telemetry packet, take over the session, nor push the sequence numbers. Decoding never raises anything
 but :class:`WireError`, whose ``kind`` names the counter the receiver bumps (``truncated``, ``magic``,
-``version``, ``length``, ``crc``, ``type``, ``non_finite``, ``auth``).
+``version``, ``length``, ``crc``, ``type``, ``non_finite``, ``state``, ``auth``).
 """
 
 from __future__ import annotations
@@ -114,6 +114,9 @@ class DeviceState(IntEnum):
     FAULT = 2  # a device-side fault stops it; an ENABLE clears it once the cause is gone
 
 
+_DEVICE_STATES = frozenset(int(s) for s in DeviceState)
+
+
 class Fault:
     """Bits of the telemetry ``faults`` field (latched until the next ENABLE unless stated)."""
 
@@ -194,9 +197,12 @@ def decode(data: bytes, key: bytes | None = None) -> Datagram:
     if length != layout.size:
         raise WireError("length", f"{msg_type.name} payload is {layout.size} bytes, got {length}")
     values = layout.unpack_from(data, HEADER_SIZE)
-    for v in values[: N_FLOATS[msg_type]]:
+    n_floats = N_FLOATS[msg_type]
+    for v in values[:n_floats]:
         if not math.isfinite(v):
             raise WireError("non_finite", f"{msg_type.name} carries a non-finite value")
+    if msg_type in TELEMETRY and values[n_floats + 1] not in _DEVICE_STATES:  # after the fault bits
+        raise WireError("state", f"{msg_type.name} carries an unknown device state {values[n_floats + 1]}")
     return Datagram(msg_type, session, seq, ack, t_send, t_echo, flags, values)
 
 

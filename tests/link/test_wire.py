@@ -132,6 +132,19 @@ def test_non_finite_values_are_rejected():
     assert exc.value.kind == "non_finite"
 
 
+@pytest.mark.parametrize("msg_type", [MsgType.SLAVE_STATE, MsgType.MASTER_STATE])
+def test_an_unknown_device_state_is_rejected(msg_type):
+    """A device that reports a state the console does not know (a newer firmware, a corrupted field that
+    passed the CRC) is not believed: its telemetry is refused and counted, never turned into a crash."""
+    n = wire.N_FLOATS[msg_type]
+    values = [0.0] * n + [0, 7] + ([0] if msg_type is MsgType.MASTER_STATE else [])
+    with pytest.raises(WireError) as exc:
+        wire.decode(wire.encode(msg_type, 1, 1, values))
+    assert exc.value.kind == "state"
+    values[n + 1] = 2  # FAULT: known
+    assert wire.decode(wire.encode(msg_type, 1, 1, values)).values[n + 1] == 2
+
+
 @given(st.binary(max_size=300))
 def test_random_bytes_raise_only_wire_errors(data):
     try:
