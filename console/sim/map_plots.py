@@ -60,10 +60,16 @@ def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: st
     plt = _plt()
     names = [str(c) for c in ds["controller"].values]
     fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names) + 1.2, 3.6), squeeze=False)
-    kind = "binary_r" if metric == "stable" else "viridis"
+    flag = metric == "stable"
+    if flag:
+        from matplotlib.colors import ListedColormap
+        from matplotlib.patches import Patch
+
+        kind = ListedColormap(["#7a1f1f", "#e6f2e6"])  # not stable, stable
+    else:
+        kind = "viridis"
     for ax, name in zip(axes[0], names, strict=True):
         da = reduced(ds[metric].sel(controller=name), (y, x), reduce, fix).transpose(y, x)
-        flag = metric == "stable"
         mesh = ax.pcolormesh(ds[x].values, ds[y].values, _masked(da), shading="nearest", cmap=kind,
                              vmin=0 if flag else None, vmax=1 if flag else None)  # fmt: skip
         if (x, y) == ("delay_ms", "stiffness_n_per_m"):
@@ -72,7 +78,11 @@ def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: st
         ax.set_xlabel(x)
         if _log_axis(ds[y].values):
             ax.set_yscale("log")
-        fig.colorbar(mesh, ax=ax, label=METRICS.get(metric, metric) if ax is axes[0][-1] else None)
+        if not flag:
+            fig.colorbar(mesh, ax=ax, label=METRICS.get(metric, metric) if ax is axes[0][-1] else None)
+    if flag:
+        patches = [Patch(color="#e6f2e6", label="stable"), Patch(color="#7a1f1f", label="not stable")]
+        fig.legend(handles=patches, loc="upper right", fontsize=8, ncol=2)
     axes[0][0].set_ylabel(y)
     fig.suptitle(f"{METRICS.get(metric, metric)}; other axes: {reduce}", fontsize=9)
     fig.tight_layout()
@@ -90,8 +100,9 @@ def _boundary(ax, ds, name: str, reduce: str, fix: dict | None) -> None:
     ks = ds["stiffness_n_per_m"].values
     finite = np.isfinite(margin)
     if finite.any():
-        ax.plot(margin[finite] / 2, ks[finite], "r--", lw=1.2, label="two-port, continuous")
-        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], "r:", lw=1.2, label="two-port, sampled")
+        line = {"color": "#1f4fd8", "lw": 1.4}
+        ax.plot(margin[finite] / 2, ks[finite], "--", label="two-port, continuous", **line)
+        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], ":", label="two-port, sampled", **line)
         ax.set_xlim(ds["delay_ms"].values[0], ds["delay_ms"].values[-1])
         ax.legend(fontsize=7, loc="upper right")
 
