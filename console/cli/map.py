@@ -55,6 +55,10 @@ def register(subparsers) -> None:
     p.add_argument("--plot", metavar="DIR", help="write overview.png, one PNG per metric and zwidth.png")
     p.add_argument("--reduce", choices=("max", "min"), default="max",
                    help="how the plots reduce the axes they do not show (default: %(default)s)")  # fmt: skip
+    p.add_argument("--axes", default="delay_ms,stiffness_n_per_m", metavar="X,Y",
+                   help="the two axes of the heat maps (default: %(default)s)")  # fmt: skip
+    p.add_argument("--fix", action="append", default=[], metavar="AXIS=VALUE",
+                   help="hold an axis the pictures do not show at its nearest value")  # fmt: skip
     p.add_argument("--force", action="store_true", help="run a grid larger than the size limit")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--summary", metavar="JSON", help="also write the summary into this file")
@@ -91,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     from console.sim.maps import MapError, disagreements, local_client, remote_client, run_map, undetermined
 
     grid = grid_from_args(args)
+    pictures = _pictures(args, grid) if args.plot else None
     _exit_with_parent()
     if args.workers < 0:
         raise CliError("--workers must be 0 or more")
@@ -119,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from console.sim.map_plots import plot_all
 
-        plots = [str(p) for p in plot_all(ds, args.plot, reduce=args.reduce)]
+        plots = [str(p) for p in plot_all(ds, args.plot, reduce=args.reduce, **(pictures or {}))]
     diff = disagreements(ds)
     summary = {
         "out": args.out, "cells": grid.n_cells, "seconds": round(seconds, 2),
@@ -135,6 +140,27 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_summary(summary, diff)
     return 0
+
+
+def _pictures(args: argparse.Namespace, grid) -> dict:
+    """``--axes`` and ``--fix`` checked against the grid before anything runs."""
+    axes = tuple(a.strip() for a in args.axes.split(","))
+    dims = [d for d in grid.dims if d != "controller"]
+    if len(axes) != 2 or axes[0] == axes[1] or not set(axes) <= set(dims):
+        raise CliError(f"--axes takes two different axes of the map, X,Y; its axes: {', '.join(dims)}")
+    fix = {}
+    for item in args.fix:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = None
+        if not sep or name not in dims or number is None:
+            raise CliError(
+                f"--fix takes AXIS=VALUE with an axis of the map ({', '.join(dims)}), got {item!r}"
+            )
+        fix[name] = number
+    return {"axes": axes, "fix": fix or None}
 
 
 def _print_summary(summary: dict, diff: list[dict]) -> None:

@@ -8,6 +8,7 @@ over them; for the stability flags ``max`` reads "stable for some setting", ``mi
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,9 +32,11 @@ def _plt():
 
 
 def reduced(da, keep: tuple[str, ...], reduce: str = "max", fix: dict | None = None):
-    """``da`` with the dimensions outside ``keep`` fixed (``fix``: ``{dim: value}``, nearest) or reduced."""
-    if fix:
-        da = da.sel({d: v for d, v in fix.items() if d in da.dims}, method="nearest")
+    """``da`` with the dimensions outside ``keep`` fixed (``fix``: ``{dim: value}``, nearest) or reduced (a
+    fix on a kept dimension is ignored: the picture shows that axis)."""
+    held = {d: v for d, v in (fix or {}).items() if d in da.dims and d not in keep}
+    if held:
+        da = da.sel(held, method="nearest")
     others = [d for d in da.dims if d not in keep]
     if not others:
         return da
@@ -61,6 +64,7 @@ def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: st
     names = [str(c) for c in ds["controller"].values]
     fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names) + 1.2, 3.6), squeeze=False)
     flag = metric == "stable"
+    kind: Any
     if flag:
         from matplotlib.colors import ListedColormap
         from matplotlib.patches import Patch
@@ -84,7 +88,10 @@ def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: st
         patches = [Patch(color="#e6f2e6", label="stable"), Patch(color="#7a1f1f", label="not stable")]
         fig.legend(handles=patches, loc="upper right", fontsize=8, ncol=2)
     axes[0][0].set_ylabel(y)
-    fig.suptitle(f"{METRICS.get(metric, metric)}; other axes: {reduce}", fontsize=9)
+    held = ", ".join(f"{d} = {v:g}" for d, v in (fix or {}).items() if d not in (x, y))
+    fig.suptitle(
+        f"{METRICS.get(metric, metric)}; {held + '; ' if held else ''}other axes: {reduce}", fontsize=9
+    )
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out, dpi=100)
@@ -142,12 +149,26 @@ def plot_zwidth(ds, path: str | Path, *, reduce: str = "max", fix: dict | None =
     return out
 
 
-def plot_all(ds, directory: str | Path, *, reduce: str = "max", fix: dict | None = None) -> list[Path]:
-    """``overview.png`` (the simulated stability with the boundaries), one PNG per metric and
-    ``zwidth.png`` into ``directory``."""
+def plot_all(
+    ds,
+    directory: str | Path,
+    *,
+    axes: tuple[str, str] = ("delay_ms", "stiffness_n_per_m"),
+    reduce: str = "max",
+    fix: dict | None = None,
+) -> list[Path]:
+    """``overview.png`` (the simulated stability, with the boundaries over delay x stiffness), one PNG per
+    metric over ``axes`` (x, y) and ``zwidth.png`` into ``directory``."""
+    x, y = axes
+    for name in (x, y, *(fix or {})):
+        if name not in ds.dims or name == "controller":
+            raise ValueError(f"{name!r} is not an axis of this map; its axes: {', '.join(ds.dims)}")
+    if x == y:
+        raise ValueError("the two axes of a picture must differ")
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    out = [plot_metric(ds, "stable", d / "overview.png", reduce=reduce, fix=fix)]
-    out += [plot_metric(ds, m, d / f"{m}.png", reduce=reduce, fix=fix) for m in METRICS if m != "stable"]
+    kw: dict[str, Any] = {"x": x, "y": y, "reduce": reduce, "fix": fix}
+    out = [plot_metric(ds, "stable", d / "overview.png", **kw)]
+    out += [plot_metric(ds, m, d / f"{m}.png", **kw) for m in METRICS if m != "stable"]
     out.append(plot_zwidth(ds, d / "zwidth.png", reduce=reduce, fix=fix))
     return out

@@ -38,6 +38,8 @@ def test_a_small_map_in_process_writes_its_store_summary_and_pictures(tmp_path, 
         (["--delay-ms", "0:2000:1", "--stiffness", "1:1e4:log300"], "--force"),
         (["--workers", "-1"], "--workers"),
         (["--grid", "/nonexistent.json"], "--grid"),
+        (["--plot", "p", "--axes", "delay_ms,kf"], "--axes takes two different axes"),
+        (["--plot", "p", "--fix", "kf=1"], "--fix takes AXIS=VALUE"),
     ],
 )
 def test_a_bad_grid_exits_2_with_the_reason_and_writes_nothing(tmp_path, capsys, args, message):
@@ -45,3 +47,14 @@ def test_a_bad_grid_exits_2_with_the_reason_and_writes_nothing(tmp_path, capsys,
     assert main(["map", "--workers", "0", "--out", str(out), *args]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_pictures_over_other_axes_with_one_held(tmp_path):
+    plots = tmp_path / "plots"
+    grid = ["--controllers", "kff", "--delay-ms", "0:10:5", "--stiffness", "500,1000", "--gain", "kf=0.5,1"]
+    pictures = ["--plot", str(plots), "--axes", "kf,delay_ms", "--fix", "stiffness_n_per_m=1000"]
+    code = main(
+        ["map", *grid, "--duration-s", "1", "--workers", "0", "--out", str(tmp_path / "m.zarr"), *pictures]
+    )
+    assert code == 0
+    assert (plots / "peak_force_n.png").stat().st_size > 5000 and (plots / "zwidth.png").is_file()
