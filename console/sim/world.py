@@ -144,6 +144,8 @@ class World:
         self.master = self._make_device("master")
         self.target_p = self.master.position_m.copy()
         self.target_R = self.master.rotation.copy()
+        #: ``(target_R, its wxyz)``: the record's quaternion, converted again only when target_R is replaced.
+        self.target_quat: tuple | None = None
         self.gripper_cmd = 0.5
         T_home = np.eye(4)
         T_home[:3, 3] = P_FULCRUM_TIP_HOME

@@ -206,7 +206,7 @@ def record_row(w, r: np.ndarray) -> None:
 
 def _target_quat(w) -> tuple:
     """The operator's intended orientation as a quaternion, converted again only when it is replaced."""
-    cached = w.__dict__.get("target_quat")
+    cached = w.target_quat
     if cached is None or cached[0] is not w.target_R:
         cached = w.target_quat = (w.target_R, quat_wxyz(w.target_R))
     return cached[1]
