@@ -63,20 +63,26 @@ class MapManager:
 
     # submitting ---------------------------------------------------------------------------------------
     def submit(self, grid_json: dict[str, Any], *, force: bool = False) -> dict[str, Any]:
-        """Queue a map of ``grid_json`` (checked: :class:`console.sim.maps.MapError` names the fault)."""
+        """Queue a map of ``grid_json`` (checked: :class:`console.sim.maps.MapError` names the fault). The
+        grid of a map that did not finish (stopped, cancelled, failed) resumes that map: same id, its store
+        keeps the chunks it has (``resumed`` in the answer)."""
         from console.sim.maps import MapGrid
 
         grid = MapGrid.from_json(grid_json, force=force)
         with self._lock:
             if len(self._pending) >= MAX_PENDING:
                 raise QueueFull(f"{len(self._pending)} maps are already queued (limit {MAX_PENDING})")
-            job_id = new_id()
-            folder = self.directory / job_id
-            folder.mkdir(parents=True)
-            (folder / "grid.json").write_text(
-                json.dumps({**grid.to_json(), "force": force}), encoding="utf-8"
-            )
-            self._state[job_id] = {"status": "queued", "created_s": time.time(), "cells_total": grid.n_cells}
+            job_id = self._unfinished(grid.key())
+            resumed = job_id is not None
+            if job_id is None:
+                job_id = new_id()
+                folder = self.directory / job_id
+                folder.mkdir(parents=True)
+                (folder / "grid.json").write_text(
+                    json.dumps({**grid.to_json(), "force": force}), encoding="utf-8"
+                )
+            self._state[job_id] = {"status": "queued", "created_s": time.time(), "cells_total": grid.n_cells,
+                                   "resumed": resumed}  # fmt: skip
             self._save(job_id)
             self._pending.append(job_id)
             if self._thread is None or not self._thread.is_alive():
@@ -84,8 +90,29 @@ class MapManager:
                 self._thread.start()
         return self.get(job_id) or {}
 
+    def _unfinished(self, key: str) -> str | None:
+        """The id of a map of the grid ``key`` that did not finish, and is neither queued nor running (lock
+        held)."""
+        from console.sim.maps import MapError, MapGrid
+
+        for folder in map_folders(self.directory):
+            state = self._state.get(folder.name) or read_state(folder)
+            if (
+                state.get("status") not in ("stopped", "cancelled", "failed")
+                or (folder / "summary.json").exists()
+            ):
+                continue
+            try:
+                spec = json.loads((folder / "grid.json").read_text(encoding="utf-8"))
+                if MapGrid.from_json(spec, force=True).key() == key:
+                    return folder.name
+            except (OSError, ValueError, MapError):
+                continue
+        return None
+
     def cancel(self, job_id: str) -> dict[str, Any] | None:
         """End a queued or running map (the store keeps the finished chunks); None if unknown."""
+        proc = None
         with self._lock:
             state = self._state.get(job_id)
             if state is None:
@@ -97,7 +124,9 @@ class MapManager:
             elif self._running is not None and self._running[0] == job_id:
                 state["status"] = "cancelled"
                 self._save(job_id)
-                _end(self._running[1])
+                proc = self._running[1]
+        if proc is not None:
+            _end(proc)  # outside the lock: readers of the other maps do not wait for it
         return self.get(job_id)
 
     def process_group(self, job_id: str) -> int | None:
@@ -107,10 +136,18 @@ class MapManager:
         return running[1].pid if running is not None and running[0] == job_id else None
 
     def close(self, timeout_s: float = 5.0) -> None:
+        """End the running map and drop the queued ones, all recorded as ``stopped``: submitting the same
+        grid later resumes them."""
         with self._lock:
             self._closed = True
+            for job_id in self._pending:
+                self._state[job_id]["status"] = "stopped"
+                self._save(job_id)
             self._pending.clear()
             running = self._running
+            if running is not None:
+                self._state[running[0]]["status"] = "stopped"
+                self._save(running[0])
         if running is not None:
             _end(running[1])
         if self._thread is not None:
@@ -134,12 +171,14 @@ class MapManager:
         return [m for m in (self.get(p.name) for p in map_folders(self.directory)) if m is not None]
 
     def data_archive(self, job_id: str) -> Path | None:
-        """A zip of the map's Zarr store (written next to it once, then reused), or None."""
+        """A zip of the map's Zarr store, or None. A finished map's zip is made once and kept beside the
+        store; a map in progress is zipped afresh each time (the cells so far, ``computed`` marking them)."""
         folder = self.folder(job_id)
         if folder is None or not (folder / "map.zarr").is_dir():
             return None
-        archive = folder / "map.zarr.zip"
-        if not archive.exists() or archive.stat().st_mtime < (folder / "map.zarr").stat().st_mtime:
+        finished = (folder / "summary.json").is_file()
+        archive = folder / ("map.zarr.zip" if finished else "map.partial.zarr.zip")
+        if not finished or not archive.exists():
             with tempfile.TemporaryDirectory(dir=folder) as tmp:
                 made = shutil.make_archive(str(Path(tmp) / "map.zarr"), "zip", folder, "map.zarr")
                 os.replace(made, archive)
@@ -157,13 +196,20 @@ class MapManager:
                 state.update(status="running", started_s=time.time())
                 self._save(job_id)
                 folder = self.directory / job_id
-                proc = self._start(folder)
+                try:
+                    proc = self._start(folder)
+                except OSError as exc:
+                    state.update(
+                        status="failed", error=f"the map could not start: {exc}", finished_s=time.time()
+                    )
+                    self._save(job_id)
+                    continue
                 self._running = (job_id, proc)
             code = proc.wait()
             with self._lock:
                 self._running = None
                 state["finished_s"] = time.time()
-                if state["status"] == "cancelled":
+                if state["status"] in ("cancelled", "stopped"):
                     self._save(job_id)
                     continue
                 if code == 0 and (folder / "summary.json").is_file():
@@ -185,13 +231,14 @@ class MapManager:
                str(self.workers), "--json", "--summary", str(folder / "summary.json")]  # fmt: skip
         if grid.get("force"):
             cmd.append("--force")
-        env = {**os.environ, "CONSOLE_EXIT_WITH_PARENT": str(os.getpid()), "TQDM_DISABLE": "1"}
+        env = {**os.environ, "CONSOLE_EXIT_WITH_PARENT": str(os.getpid()), "CONSOLE_NICE": str(WORKER_NICE),
+               "TQDM_DISABLE": "1"}  # fmt: skip
         log = open(folder / "log.txt", "ab")
         try:
+            # No preexec_fn (unsafe in a threaded server): the CLI lowers its own priority (CONSOLE_NICE).
             return subprocess.Popen(
-                cmd, stdout=subprocess.DEVNULL, stderr=log, env=env, start_new_session=True,
-                preexec_fn=lambda: os.nice(WORKER_NICE),
-            )  # fmt: skip
+                cmd, stdout=subprocess.DEVNULL, stderr=log, env=env, start_new_session=True
+            )
         finally:
             log.close()
 

@@ -266,7 +266,8 @@ Axis = Annotated[list[float], Field(min_length=1, max_length=2001)] | Annotated[
 
 
 class MapCreate(Incoming):
-    """A stability map's grid (``python -m console map``): every cell the 1-DOF approach-and-contact task."""
+    """A stability map's grid (``python -m console map``): every cell the 1-DOF approach-and-contact task. The
+    grid of a map that did not finish resumes it (same id, the cells it has kept)."""
 
     controllers: Annotated[list[Name], Field(min_length=1, max_length=16)] = Field(
         description="Controller names (GET /api/controllers)."
@@ -295,6 +296,7 @@ class MapPublic(Outgoing):
     started_s: float | None = None
     finished_s: float | None = None
     error: str | None = None
+    resumed: bool = Field(False, description="This run completes an earlier one of the same grid (same id).")
     summary: dict[str, Any] | None = Field(None, description="When done: time, cells/s, disagreements.")
     plot_url: str | None = None
     data_url: str | None = Field(None, description="The Zarr store, zipped (xarray.open_zarr opens it).")

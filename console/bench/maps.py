@@ -27,12 +27,12 @@ def _grid():
     return MapGrid(CONTROLLERS, DELAYS_MS, STIFFNESS, chunk_cells=CHUNK)
 
 
-def _timed_chunk(spec, ci, k_lo, k_hi):
+def _timed_chunk(spec, *chunk):
     """A chunk and the seconds its task computed (a cluster task: module level, so it pickles)."""
     from console.sim.maps import compute_chunk
 
     t0 = time.perf_counter()
-    compute_chunk(spec, ci, k_lo, k_hi)
+    compute_chunk(spec, *chunk)
     return time.perf_counter() - t0
 
 
@@ -41,21 +41,21 @@ def _runs() -> dict[str, float]:
     """Both runs of the benchmark's map, measured once for the rows that read them."""
     from distributed import as_completed
 
-    from console.sim.maps import chunks, compute_chunk, local_client
+    from console.sim.maps import chunks, compute_chunk, local_cluster
 
     grid = _grid()
     spec = grid.to_json()
     todo = chunks(grid)
-    compute_chunk(spec, todo[0].ci, todo[0].k_lo, todo[0].k_lo + 1)  # compiled and imported: not timed
+    compute_chunk(spec, *todo[0].args)  # imported and warm: not timed
     t0 = time.perf_counter()
     for c in todo:
-        compute_chunk(spec, c.ci, c.k_lo, c.k_hi)
+        compute_chunk(spec, *c.args)
     here_s = time.perf_counter() - t0
     workers = os.cpu_count() or 1
-    with local_client(workers) as client:
-        client.run(compute_chunk, spec, todo[0].ci, todo[0].k_lo, todo[0].k_hi)  # every worker warm
+    with local_cluster(workers) as client:
+        client.run(compute_chunk, spec, *todo[0].args)  # every worker warm
         t0 = time.perf_counter()
-        futures = [client.submit(_timed_chunk, spec, c.ci, c.k_lo, c.k_hi, pure=False) for c in todo]
+        futures = [client.submit(_timed_chunk, spec, *c.args, pure=False) for c in todo]
         task_s = sum(f.result() for f in as_completed(futures))
         cluster_s = time.perf_counter() - t0
     return {"cells": grid.n_cells, "here_s": here_s, "cluster_s": cluster_s, "task_s": task_s,

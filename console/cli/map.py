@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -14,9 +15,10 @@ from console.cli import CliError
 HELP = """\
 Map where each teleoperation controller is stable, how transparent it is and how hard it hits the tissue,
 over a grid of one-way delays, tissue stiffnesses and gains. Every cell is the report's 1-DOF
-approach-and-contact task (the task of `sweep`, same metrics); the two-port analysis's stability boundary
-(continuous, and at the 1 kHz sample time) is computed beside it and the cells where the two disagree are
-listed.
+approach-and-contact task (the task of `sweep`, same metrics); the two-port analysis's stability boundary is
+computed beside it, continuous and at the sample time (read as two samples of extra delay: an approximation,
+exact for KFF, one to three samples optimistic for P+d force feedback), and the cells where the simulation
+and that boundary disagree are listed.
 
 The grid is cut into chunks (one controller, a block of stiffnesses) and run on Dask: by default a local
 cluster of --workers processes on this machine, or an existing cluster with --scheduler. Each finished
@@ -92,22 +94,23 @@ def grid_from_args(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from console.sim.maps import MapError, disagreements, local_client, remote_client, run_map, undetermined
+    from console.sim.maps import MapError, disagreements, local_cluster, remote_client, run_map, undetermined
 
     grid = grid_from_args(args)
     pictures = _pictures(args, grid) if args.plot else None
     _exit_with_parent()
     if args.workers < 0:
         raise CliError("--workers must be 0 or more")
-    client = None
     bar = tqdm(total=grid.n_cells, desc="map", unit="cell", file=sys.stderr, disable=None, smoothing=0.1)
     t0 = time.perf_counter()
     try:
-        if args.scheduler:
-            client = remote_client(args.scheduler)
-        elif args.workers > 0:
-            client = local_client(args.workers)
-        ds = run_map(grid, client, store=args.out, progress=lambda done, total: bar.update(done - bar.n))
+        with contextlib.ExitStack() as stack:
+            client = None
+            if args.scheduler:
+                client = stack.enter_context(contextlib.closing(remote_client(args.scheduler)))
+            elif args.workers > 0:
+                client = stack.enter_context(local_cluster(args.workers))
+            ds = run_map(grid, client, store=args.out, progress=lambda done, total: bar.update(done - bar.n))
     except MapError as exc:
         raise CliError(str(exc)) from None
     except KeyboardInterrupt:
@@ -117,8 +120,6 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         bar.close()
-        if client is not None:
-            _close(client)
     seconds = time.perf_counter() - t0
     plots = []
     if args.plot:
@@ -181,10 +182,13 @@ def _print_summary(summary: dict, diff: list[dict]) -> None:
 
 def _exit_with_parent() -> None:
     """A map started by the console's REST API (``CONSOLE_EXIT_WITH_PARENT``: its process id) ends with it,
-    its whole process group (the local cluster) too."""
+    its whole process group (the local cluster) too; ``CONSOLE_NICE`` lowers its priority by that much."""
     import signal
     import threading
 
+    nice = os.environ.get("CONSOLE_NICE")
+    if nice and nice.isdigit():
+        os.nice(int(nice))  # below the console's loop and servers; the local cluster's workers inherit it
     parent = os.environ.get("CONSOLE_EXIT_WITH_PARENT")
     if not parent or not parent.isdigit():
         return
@@ -195,10 +199,3 @@ def _exit_with_parent() -> None:
         os.killpg(os.getpgid(0), signal.SIGKILL)
 
     threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
-
-
-def _close(client) -> None:
-    cluster = getattr(client, "cluster", None)
-    client.close()
-    if cluster is not None:
-        cluster.close()

@@ -88,7 +88,7 @@ def describe(job_id: str, folder: Path, state: dict[str, Any] | None = None) -> 
         "id": job_id, "status": status, "progress": done / total if total else 0.0, "cells_done": done,
         "cells_total": total, "grid": grid, "force": force, "created_s": state.get("created_s"),
         "started_s": state.get("started_s"), "finished_s": state.get("finished_s"),
-        "error": state.get("error"),
-        "summary": summary, "plot_url": f"{base}/plot.png" if summary is not None else None,
+        "error": state.get("error"), "resumed": bool(state.get("resumed", False)), "summary": summary,
+        "plot_url": f"{base}/plot.png" if summary is not None else None,
         "data_url": f"{base}/data" if done else None,
     }  # fmt: skip

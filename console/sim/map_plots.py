@@ -46,9 +46,15 @@ def reduced(da, keep: tuple[str, ...], reduce: str = "max", fix: dict | None = N
 
 
 def _masked(da):
-    """The values with the cells not yet computed (and the -1 of 'no answer') hidden."""
+    """The values with the cells not yet computed (and the -1 of 'no answer') hidden; a growth rate of -inf
+    (the motion died out entirely) is drawn as the map's fastest decay."""
     v = np.asarray(da.values, dtype=float)
-    return np.ma.masked_invalid(np.where(v < 0, np.nan, v) if da.dtype.kind == "i" else v)
+    if da.dtype.kind == "i":
+        v = np.where(v < 0, np.nan, v)
+    finite = v[np.isfinite(v)]
+    if finite.size:
+        v = np.where(v == -np.inf, finite.min(), v)
+    return np.ma.masked_invalid(v)
 
 
 def _log_axis(values) -> bool:
@@ -108,8 +114,8 @@ def _boundary(ax, ds, name: str, reduce: str, fix: dict | None) -> None:
     finite = np.isfinite(margin)
     if finite.any():
         line = {"color": "#1f4fd8", "lw": 1.4}
-        ax.plot(margin[finite] / 2, ks[finite], "--", label="two-port, continuous", **line)
-        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], ":", label="two-port, sampled", **line)
+        ax.plot(margin[finite] / 2, ks[finite], "--", label="two-port margin, continuous", **line)
+        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], ":", label="two-port margin + 2 samples", **line)
         ax.set_xlim(ds["delay_ms"].values[0], ds["delay_ms"].values[-1])
         ax.legend(fontsize=7, loc="upper right")
 

@@ -29,12 +29,13 @@ chunks it lacks. Attributes carry the provenance: console version, the grid, the
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,10 @@ CELL_VARIABLES: dict[str, tuple[type, Any]] = {
 }
 #: A grid of more cells than this needs ``force`` (CLI ``--force``).
 MAX_CELLS = 500_000
+#: An axis has at most this many values (a range string is refused before it makes them).
+MAX_AXIS = 10_000
+#: A task simulates at most this many cells at once (its records take ~0.3 MB a cell at 4 s and 1 kHz).
+MAX_TASK_CELLS = 8192
 #: A chunk holds about this many cells by default (one controller, a block of stiffnesses).
 CHUNK_CELLS = 1024
 #: Frequency band of the transparency metric (Hz): the band of deliberate hand motion.
@@ -78,26 +83,17 @@ class MapError(ValueError):
 
 def parse_axis(text: str, name: str) -> tuple[float, ...]:
     """Values of an axis from ``start:stop:step`` (inclusive of ``stop`` within rounding), ``start:stop:logN``
-    (N log-spaced points) or a comma-separated list; :class:`MapError` for an empty or reversed range."""
+    (N log-spaced points) or a comma-separated list; :class:`MapError` for an empty, reversed, non-finite or
+    over-long one (more than :data:`MAX_AXIS` values), before any value is made."""
     m = _RANGE.match(text)
     try:
         if m is None:
-            values = tuple(float(v) for v in text.split(",") if v.strip())
+            parts = [v for v in text.split(",") if v.strip()]
+            if len(parts) > MAX_AXIS:
+                raise MapError(f"{name}: {len(parts):,} values, more than {MAX_AXIS:,}")
+            values = tuple(float(v) for v in parts)
         else:
-            start, stop, log, step = float(m[1]), float(m[2]), m[3], m[4]
-            if stop < start:
-                raise MapError(f"{name}: the range {text!r} is reversed (stop {stop:g} < start {start:g})")
-            if log:
-                count = int(step)
-                if count < 1 or start <= 0:
-                    raise MapError(f"{name}: {text!r} needs a positive start and at least one point")
-                values = tuple(float(v) for v in np.geomspace(start, stop, count))
-            else:
-                size = float(step)
-                if not size > 0:
-                    raise MapError(f"{name}: the step of {text!r} must be positive")
-                n = math.floor((stop - start) / size + 1e-9) + 1
-                values = tuple(float(start + i * size) for i in range(n))
+            values = _range(text, name, float(m[1]), float(m[2]), bool(m[3]), m[4])
     except ValueError as exc:
         if isinstance(exc, MapError):
             raise
@@ -106,7 +102,30 @@ def parse_axis(text: str, name: str) -> tuple[float, ...]:
         ) from None
     if not values:
         raise MapError(f"{name}: {text!r} gives no values")
+    if not all(math.isfinite(v) for v in values):
+        raise MapError(f"{name}: values must be finite, got {text!r}")
     return values
+
+
+def _range(text: str, name: str, start: float, stop: float, log: bool, step: str) -> tuple[float, ...]:
+    if not (math.isfinite(start) and math.isfinite(stop)):
+        raise MapError(f"{name}: the range {text!r} needs a finite start and stop")
+    if stop < start:
+        raise MapError(f"{name}: the range {text!r} is reversed (stop {stop:g} < start {start:g})")
+    if log:
+        count = int(step)
+        if count < 1 or start <= 0:
+            raise MapError(f"{name}: {text!r} needs a positive start and at least one point")
+        if count > MAX_AXIS:
+            raise MapError(f"{name}: {text!r} asks for {count:,} values, more than {MAX_AXIS:,}")
+        return tuple(float(v) for v in np.geomspace(start, stop, count))
+    size = float(step)
+    if not (size > 0 and math.isfinite(size)):
+        raise MapError(f"{name}: the step of {text!r} must be positive and finite")
+    n = (stop - start) / size
+    if n + 1 > MAX_AXIS:
+        raise MapError(f"{name}: {text!r} gives about {n + 1:.3g} values, more than {MAX_AXIS:,}")
+    return tuple(float(start + i * size) for i in range(math.floor(n + 1e-9) + 1))
 
 
 @dataclass(frozen=True)
@@ -127,14 +146,19 @@ class MapGrid:
     def __post_init__(self) -> None:
         _check_controllers(self.controllers)
         _check_axis("delay_ms", self.delay_ms, 0.0, float(MAX_DELAY_MS))
+        if not 1e-4 <= self.dt_s <= 1e-2:
+            raise MapError("dt_s must be within [1e-4, 1e-2]")
+        for d in self.delay_ms:
+            samples = d * 1e-3 / self.dt_s
+            if abs(samples - round(samples)) > 1e-6:
+                raise MapError(f"delay_ms: {d:g} ms is not a whole number of {self.dt_s * 1e3:g} ms samples")
         _check_axis("stiffness_n_per_m", self.stiffness_n_per_m, 1e-9, 1e7)
         _check_gains(self.controllers, self.gains)
         if not 0.5 <= self.duration_s <= 120.0:
             raise MapError("duration_s must be within [0.5, 120]")
-        if not 1e-4 <= self.dt_s <= 1e-2:
-            raise MapError("dt_s must be within [1e-4, 1e-2]")
         if not 1 <= self.chunk_cells <= 1_000_000:
             raise MapError("chunk_cells must be within [1, 1000000]")
+        blocks(self)  # a grid no task can hold is refused now, not in a worker
         if self.n_cells > MAX_CELLS and not self.force:
             raise MapError(
                 f"the grid has {self.n_cells:,} cells, more than {MAX_CELLS:,}: --force (REST: force) runs it"
@@ -177,7 +201,9 @@ class MapGrid:
                 duration_s=float(d.get("duration_s", 4.0)), dt_s=float(d.get("dt_s", 1e-3)),
                 chunk_cells=int(d.get("chunk_cells", CHUNK_CELLS)), force=force,
             )  # fmt: skip
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, MapError):
+                raise
             raise MapError(f"not a map grid: {exc}") from None
 
     def key(self) -> str:
@@ -232,38 +258,62 @@ def _check_axis(name: str, values: Sequence[float], lo: float, hi: float) -> Non
 
 @dataclass(frozen=True)
 class Chunk:
-    """One task: controller ``ci`` over the stiffnesses ``[k_lo, k_hi)`` and every other axis (so each
-    stiffness and gain setting's analysis is done once, by one task)."""
+    """One task: controller ``ci`` over the stiffnesses ``[k_lo, k_hi)``, the delays ``[d_lo, d_hi)`` and
+    every gain setting. A chunk holds all the delays of its stiffnesses when they fit (so each stiffness and
+    gain setting's analysis is done once, by one task), else one stiffness and a block of delays."""
 
     ci: int
     k_lo: int
     k_hi: int
+    d_lo: int
+    d_hi: int
+
+    @property
+    def region(self) -> tuple:
+        """The chunk's cells in the dataset's arrays."""
+        return (self.ci, slice(self.d_lo, self.d_hi), slice(self.k_lo, self.k_hi))
+
+    @property
+    def args(self) -> tuple[int, int, int, int, int]:
+        return (self.ci, self.k_lo, self.k_hi, self.d_lo, self.d_hi)
 
 
-def stiffness_block(grid: MapGrid) -> int:
-    """Stiffnesses per chunk: about ``grid.chunk_cells`` cells, at least one."""
-    per_k = len(grid.delay_ms) * math.prod(grid.shape[3:])
-    return max(1, min(len(grid.stiffness_n_per_m), grid.chunk_cells // max(per_k, 1)))
+def blocks(grid: MapGrid) -> tuple[int, int]:
+    """``(delays, stiffnesses)`` per chunk: about ``grid.chunk_cells`` cells; :class:`MapError` when the gain
+    axes alone give one delay and stiffness more than :data:`MAX_TASK_CELLS` cells (a task's memory)."""
+    per_cell_row = math.prod(grid.shape[3:])  # the gain settings of one delay and stiffness
+    if per_cell_row > MAX_TASK_CELLS:
+        raise MapError(f"gains: {per_cell_row:,} gain settings per delay and stiffness, more than a task "
+                       f"holds ({MAX_TASK_CELLS:,}); give the gain axes fewer values")  # fmt: skip
+    n_d, n_k = len(grid.delay_ms), len(grid.stiffness_n_per_m)
+    per_k = n_d * per_cell_row
+    if per_k <= grid.chunk_cells:
+        return n_d, max(1, min(n_k, grid.chunk_cells // per_k))
+    return max(1, grid.chunk_cells // per_cell_row), 1
 
 
 def chunks(grid: MapGrid) -> list[Chunk]:
-    block, n_k = stiffness_block(grid), len(grid.stiffness_n_per_m)
+    d_block, k_block = blocks(grid)
+    n_d, n_k = len(grid.delay_ms), len(grid.stiffness_n_per_m)
     return [
-        Chunk(ci, lo, min(lo + block, n_k))
+        Chunk(ci, k, min(k + k_block, n_k), d, min(d + d_block, n_d))
         for ci in range(len(grid.controllers))
-        for lo in range(0, n_k, block)
+        for k in range(0, n_k, k_block)
+        for d in range(0, n_d, d_block)
     ]
 
 
-def compute_chunk(grid_json: dict[str, Any], ci: int, k_lo: int, k_hi: int) -> dict[str, np.ndarray]:
-    """The cells of one chunk: ``{variable: (D, k_hi - k_lo, *gain sizes)}``, plus ``margin_ms``
-    ``(k_hi - k_lo, *gain sizes)``. A pure function of its arguments (a Dask task)."""
+def compute_chunk(
+    grid_json: dict[str, Any], ci: int, k_lo: int, k_hi: int, d_lo: int = 0, d_hi: int | None = None
+) -> dict[str, np.ndarray]:
+    """The cells of one chunk (:class:`Chunk`): ``{variable: (d_hi - d_lo, k_hi - k_lo, *gain sizes)}``,
+    plus ``margin_ms`` ``(k_hi - k_lo, *gain sizes)``. A pure function of its arguments (a Dask task)."""
     from console.teleop.controllers import CONTROLLERS
 
     grid = MapGrid.from_json(grid_json, force=True)
     name = grid.controllers[ci]
     own = {s.name for s in CONTROLLERS[name].gains_schema}
-    delays = np.asarray(grid.delay_ms)
+    delays = np.asarray(grid.delay_ms[d_lo:d_hi])
     ks = np.asarray(grid.stiffness_n_per_m[k_lo:k_hi])
     # The controller's own gain axes vary; the others it lacks are one slot, repeated afterwards.
     axes = [np.asarray(v) if g in own else np.zeros(1) for g, v in grid.gains]
@@ -280,13 +330,24 @@ def compute_chunk(grid_json: dict[str, Any], ci: int, k_lo: int, k_hi: int) -> d
     margin, transparency = _analysis(name, gains, ks, mesh[0][0], delays)
     out["transparency_error"] = transparency
     round_trip_ms = 2.0 * (mesh[0] * grid.dt_s * 1e3)
-    out["analytic_stable"] = np.where(np.isnan(margin), -1, round_trip_ms < margin).astype(np.int8)
-    sampled = round_trip_ms + 2.0 * grid.dt_s * 1e3
-    out["analytic_stable_1khz"] = np.where(np.isnan(margin), -1, sampled < margin).astype(np.int8)
+    modelled = CONTROLLERS[name].linear_model is not None
+    out["analytic_stable"] = _flags(modelled, margin, round_trip_ms)
+    out["analytic_stable_1khz"] = _flags(modelled, margin, round_trip_ms + 2.0 * grid.dt_s * 1e3)
     out["margin_ms"] = margin[0]
     full = (len(delays), len(ks), *(len(v) for _, v in grid.gains))
     return {k: np.ascontiguousarray(np.broadcast_to(v, full if k != "margin_ms" else full[1:]))
             for k, v in out.items()}  # fmt: skip
+
+
+def _flags(modelled: bool, margin_ms: np.ndarray, round_trip_ms: np.ndarray) -> np.ndarray:
+    """Analytic stability per cell: 1 while the round trip is below the margin (a neutral loop, margin 0, is
+    stable at no delay only), 0 beyond it and everywhere for a loop unstable without delay (margin NaN), -1
+    (no answer) for a law without a linear model."""
+    if not modelled:
+        return np.full(np.shape(round_trip_ms), -1, dtype=np.int8)
+    with np.errstate(invalid="ignore"):
+        stable = (round_trip_ms < margin_ms) | ((round_trip_ms == 0) & (margin_ms == 0))
+    return np.where(np.isnan(margin_ms), False, stable).astype(np.int8)
 
 
 def _analysis(name: str, gains: dict, ks, delay0, delays_ms) -> tuple[np.ndarray, np.ndarray]:
@@ -335,7 +396,7 @@ def empty_dataset(grid: MapGrid):
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "task": "approach and contact, 1-DOF (console.sim.sweep.simulate_cells)",
         "seeds": "none: the map's runs draw no random numbers (no jitter, no loss)",
-        "stiffness_block": stiffness_block(grid),
+        "chunk_blocks": json.dumps(dict(zip(("delay_ms", "stiffness_n_per_m"), blocks(grid), strict=True))),
         "band_hz": list(BAND_HZ),
         "analytic_1khz": "round trip 2 d + 2 T against the continuous margin (equivalent-delay reading)",
     }
@@ -343,41 +404,60 @@ def empty_dataset(grid: MapGrid):
 
 
 def _open_store(grid: MapGrid, store: Path):
-    """The store's zarr group, created for ``grid`` if it does not exist; :class:`MapError` if it holds
-    another grid."""
+    """The store's zarr group, created for ``grid`` if it does not exist (whole or not at all: it is made
+    beside and renamed into place); :class:`MapError` if it holds another grid or is no store."""
+    import shutil
+    import tempfile
+
     import zarr
 
+    if store.exists() and not store.is_dir():
+        raise MapError(f"{store} is a file, not a map store")
     if (store / ".zgroup").exists():
-        group = zarr.open_group(str(store), mode="r+")
-        key = group.attrs.get("grid_key")
-        if key != grid.key():
+        try:
+            group = zarr.open_group(str(store), mode="r+")
+            key = group.attrs.get("grid_key")
+            whole = all(name in group for name in (*CELL_VARIABLES, "margin_ms", "computed"))
+        except Exception as exc:  # a store zarr cannot read
+            raise MapError(f"{store} is not a map store zarr can open ({exc})") from None
+        if key != grid.key() or not whole:
             raise MapError(f"{store} holds another map (grid {key}); give a new output or remove it")
         return group
     if store.exists() and any(store.iterdir()):
         raise MapError(f"{store} exists and is not a map store")
-    ds = empty_dataset(grid)
-    block = stiffness_block(grid)
-    enc = {
-        name: {"chunks": (1, grid.shape[1], block, *grid.shape[3:])} for name in (*CELL_VARIABLES, "computed")
-    }
-    enc["margin_ms"] = {"chunks": (1, block, *grid.shape[3:])}
-    # Zarr's format 2: the axes' names (fixed-width strings) have no stable encoding in format 3 yet.
-    ds.to_zarr(str(store), mode="w", encoding=enc, consolidated=False, zarr_format=2)
+    d_block, k_block = blocks(grid)
+    gains = grid.shape[3:]
+    enc = {name: {"chunks": (1, d_block, k_block, *gains)} for name in (*CELL_VARIABLES, "computed")}
+    enc["margin_ms"] = {"chunks": (1, k_block, *gains)}
+    store.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{store.name}.", dir=store.parent))
+    try:
+        # Zarr's format 2: the axes' names (fixed-width strings) have no stable encoding in format 3 yet.
+        empty_dataset(grid).to_zarr(
+            str(tmp / "store"), mode="w", encoding=enc, consolidated=False, zarr_format=2
+        )
+        if store.exists():
+            store.rmdir()  # empty (checked above)
+        (tmp / "store").rename(store)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     return zarr.open_group(str(store), mode="r+")
 
 
-def _write(group, chunk: Chunk, cells: dict[str, np.ndarray]) -> None:
-    """One chunk's cells into the store, ``computed`` last (a chunk is done once that is written)."""
-    sl = (chunk.ci, slice(None), slice(chunk.k_lo, chunk.k_hi))
+def _write(target, chunk: Chunk, cells: dict[str, np.ndarray]) -> None:
+    """One chunk's cells into ``target`` (the zarr group, or the arrays of an in-memory dataset),
+    ``computed`` last: a chunk is done once that is written. Every delay block of a stiffness writes the
+    same ``margin_ms``."""
+    sl = chunk.region
     for name in CELL_VARIABLES:
-        group[name][sl] = cells[name]
-    group["margin_ms"][chunk.ci, chunk.k_lo : chunk.k_hi] = cells["margin_ms"]
-    group["computed"][sl] = np.ones(cells["stable"].shape, dtype=bool)
+        target[name][sl] = cells[name]
+    target["margin_ms"][chunk.ci, chunk.k_lo : chunk.k_hi] = cells["margin_ms"]
+    target["computed"][sl] = np.ones(cells["stable"].shape, dtype=bool)
 
 
 def missing_chunks(grid: MapGrid, group) -> list[Chunk]:
     computed = np.asarray(group["computed"][...]) if group is not None else None
-    return [c for c in chunks(grid) if computed is None or not computed[c.ci, :, c.k_lo : c.k_hi].all()]
+    return [c for c in chunks(grid) if computed is None or not computed[c.region].all()]
 
 
 Progress = Callable[[int, int], None]
@@ -397,35 +477,36 @@ def run_map(
     ``progress(cells_done, cells_total)`` after each chunk; ``stop()`` true ends the run after the chunks in
     flight (the store keeps them)."""
     group = _open_store(grid, Path(store)) if store is not None else None
-    ds = empty_dataset(grid) if group is None else None
+    ds = None
+    if group is None:
+        ds = empty_dataset(grid)
+        target: Any = {name: ds[name].values for name in ds.data_vars}
+    else:
+        target = group
     todo = missing_chunks(grid, group)
-    total = grid.n_cells
-    per_k = len(grid.delay_ms) * math.prod(grid.shape[3:])
-    done = total - sum((c.k_hi - c.k_lo) * per_k for c in todo)
+    per_cell_row = math.prod(grid.shape[3:])
+
+    def size(c: Chunk) -> int:
+        return (c.k_hi - c.k_lo) * (c.d_hi - c.d_lo) * per_cell_row
+
+    done = grid.n_cells - sum(size(c) for c in todo)
     if progress is not None:
-        progress(done, total)
-    spec = grid.to_json()
+        progress(done, grid.n_cells)
 
     def take(chunk: Chunk, cells: dict[str, np.ndarray]) -> None:
         nonlocal done
-        if group is not None:
-            _write(group, chunk, cells)
-        elif ds is not None:
-            sl = (chunk.ci, slice(None), slice(chunk.k_lo, chunk.k_hi))
-            for name in CELL_VARIABLES:
-                ds[name].values[sl] = cells[name]
-            ds["margin_ms"].values[chunk.ci, chunk.k_lo : chunk.k_hi] = cells["margin_ms"]
-            ds["computed"].values[sl] = True
-        done += (chunk.k_hi - chunk.k_lo) * per_k
+        _write(target, chunk, cells)
+        done += size(chunk)
         if progress is not None:
-            progress(done, total)
+            progress(done, grid.n_cells)
 
+    spec = grid.to_json()
     if client is not None:
         _run_on(client, spec, todo, take, stop)
     for chunk in todo if client is None else ():
         if stop is not None and stop():
             break
-        take(chunk, compute_chunk(spec, chunk.ci, chunk.k_lo, chunk.k_hi))
+        take(chunk, compute_chunk(spec, *chunk.args))
     return ds if group is None or store is None else _finish(group, Path(store))
 
 
@@ -454,7 +535,7 @@ def _run_on(client, spec: dict, todo: list[Chunk], take, stop) -> None:
 
     def submit_next() -> None:
         chunk = queue.pop(0)
-        fut = client.submit(compute_chunk, spec, chunk.ci, chunk.k_lo, chunk.k_hi, pure=False)
+        fut = client.submit(compute_chunk, spec, *chunk.args, pure=False)
         by_key[fut.key] = chunk
         running.add(fut)
 
@@ -490,9 +571,12 @@ def undetermined(ds) -> int:
     return int((ds["computed"] & ~np.isfinite(ds["growth_rate_per_s"]) & (ds["stable"] != 1)).sum())
 
 
-def local_client(workers: int):
-    """A ``distributed`` client of a new ``LocalCluster`` on this machine: ``workers`` processes of one
-    thread each (the chunks are numpy, one core each), no dashboard.
+@contextlib.contextmanager
+def local_cluster(workers: int) -> Iterator[Any]:
+    """``with local_cluster(n) as client``: a ``distributed`` client of a new ``LocalCluster`` on this
+    machine, ``workers`` processes of one thread each (the chunks are numpy, one core each), no dashboard;
+    the cluster and its processes end with the block (a client closed alone leaves a cluster it was handed
+    running).
 
     Its workers keep glibc's own allocator thresholds: distributed's default ``MALLOC_TRIM_THRESHOLD_`` (64
     KiB, to hand memory back sooner) also freezes the threshold above which blocks are mapped afresh, and
@@ -507,7 +591,11 @@ def local_client(workers: int):
         cluster = LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
         )
-    return Client(cluster)
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
 
 
 def remote_client(address: str, timeout_s: float = 5.0):
@@ -519,3 +607,5 @@ def remote_client(address: str, timeout_s: float = 5.0):
         return Client(address, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError) as exc:
         raise MapError(f"no Dask scheduler answers at {address} within {timeout_s:g} s ({exc})") from None
+    except ValueError as exc:  # not an address distributed can use
+        raise MapError(f"{address!r} is not a Dask scheduler address (tcp://HOST:8786): {exc}") from None

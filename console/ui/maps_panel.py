@@ -94,12 +94,13 @@ class MapsPanel:
         line = f"**{m['status']}**: {m['cells_done']:,} of {m['cells_total']:,} cells ({m['progress']:.0%})"
         summary = m.get("summary")
         if summary:
-            line += (f"; {summary['seconds']:.1f} s, {summary['cells_per_s']:,.0f} cells/s; simulation and "
-                     f"two-port disagree on {summary['disagreements']} cells")  # fmt: skip
+            rate = summary.get("cells_per_s")
+            line += f"; {summary.get('seconds', 0.0):.1f} s" + (f", {rate:,.0f} cells/s" if rate else "")
+            line += f"; simulation and two-port disagree on {summary.get('disagreements', 0)} cells"
             if summary.get("undetermined"):
                 line += f"; {summary['undetermined']} cells too short to judge (longer duration_s)"
         elif m["status"] == "stopped":
-            line += "; not finished: submitting the same grid finishes it"
+            line += "; not finished: submitting the same grid (POST /api/maps) finishes it"
         self.status.content = line
         path = folder / "plots" / f"{self.picture.value}.png"
         if path.is_file():
@@ -118,7 +119,11 @@ class MapsPanel:
             folder = map_folder(self.directory, map_id) if map_id else None
             try:
                 count = len(map_folders(self.directory))
-                if count != known or folder is None or not (folder / "summary.json").is_file():
+                active = folder is not None and describe(folder.name, folder)["status"] in (
+                    "queued",
+                    "running",
+                )
+                if count != known or active:
                     self.refresh()  # a new map, or the chosen one's progress
                 known = count
             except Exception:  # a folder being written right now: read again next time

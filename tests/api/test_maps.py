@@ -107,6 +107,9 @@ def test_a_running_map_is_stopped_with_its_process_group(real):
         ({"delay_ms": "0:2000:1", "stiffness_n_per_m": "1:1e4:log300"}, "", "more than 500,000"),
         ({"duration_s": 0.1}, "duration_s", ""),
         ({"delay_ms": [float("nan")]}, "delay_ms", ""),
+        ({"delay_ms": "1:inf:1"}, "delay_ms", "finite"),
+        ({"delay_ms": "0:1:1e-300"}, "delay_ms", "more than"),
+        ({"stiffness_n_per_m": "1:2:log100000000000"}, "stiffness_n_per_m", "more than"),
     ],
 )
 def test_a_bad_grid_is_422_naming_the_field_and_creates_nothing(client, maps, change, loc, match):
@@ -126,9 +129,27 @@ def _json(body: dict) -> str:
     return json.dumps(body, allow_nan=True)
 
 
+def test_the_grid_of_a_map_that_did_not_finish_resumes_it(client, maps):
+    """The stand-in CLI exits without a summary: the map failed; its grid again resumes it, same id."""
+    first = client.post("/api/maps", json=GRID).json()
+    _wait(client, first["id"], {"failed"}, timeout_s=30)
+    again = client.post("/api/maps", json=GRID)
+    assert again.status_code == 202
+    assert again.json()["id"] == first["id"] and again.json()["resumed"] is True
+    other = client.post("/api/maps", json={**GRID, "stiffness_n_per_m": [700.0]}).json()
+    assert other["id"] != first["id"] and other["resumed"] is False
+
+
+def test_an_id_reaches_only_its_own_folder(maps, tmp_path):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "grid.json").write_text("{}")
+    assert maps.folder("../outside") is None and maps.folder("outside") is None
+    assert maps.folder("0123456789ab") is None
+
+
 def test_unknown_maps_and_plots_are_404_and_422(client):
     assert client.get("/api/maps/0123456789ab").status_code == 404
-    assert client.get("/api/maps/..%2F..").status_code == 404
     assert client.get("/api/maps/0123456789ab/plot.png").status_code == 404
     assert client.get("/api/maps/0123456789ab/data").status_code == 404
     assert client.delete("/api/maps/0123456789ab").status_code == 404

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -33,8 +34,10 @@ def test_axes_are_ranges_log_ranges_or_lists():
     assert parse_axis("0:1:0.1", "d")[-1] == pytest.approx(1.0)  # the stop is in, within rounding
     assert parse_axis("100:10000:log3", "k") == pytest.approx((100.0, 1000.0, 10000.0))
     assert parse_axis("1,2.5,4", "x") == (1.0, 2.5, 4.0)
-    for bad, match in [("10:0:5", "reversed"), ("0:10:0", "positive"), ("", "no values"), ("a:b:c", "range"),
-                       ("0:10:log0", "at least one")]:  # fmt: skip
+    bad_ones = [("10:0:5", "reversed"), ("0:10:0", "positive"), ("", "no values"), ("a:b:c", "range"),
+                ("0:10:log0", "at least one"), ("1:inf:1", "finite"), ("0:1:1e-300", "more than"),
+                ("1:2:log100000000000", "more than"), ("nan,1", "finite"), ("0:10:inf", "finite")]  # fmt: skip
+    for bad, match in bad_ones:
         with pytest.raises(MapError, match=match):
             parse_axis(bad, "d")
 
@@ -49,6 +52,9 @@ def test_a_grid_refuses_what_it_cannot_run():
         ({"stiffness_n_per_m": (float("nan"),)}, "finite"),
         ({"gains": (("bogus", (1.0,)),)}, "no controller of the map has a gain 'bogus'"),
         ({"gains": (("kf", (20.0,)),)}, "outside the allowed range"),
+        ({"delay_ms": (0.0, 2.5)}, "not a whole number of 1 ms samples"),
+        ({"gains": (("kp_n_per_m", tuple(range(1, 100))), ("kd_n_s_per_m", tuple(range(1, 100))))},
+         "more than a task holds"),
         ({"delay_ms": tuple(float(d) for d in range(2000)), "stiffness_n_per_m": tuple(range(1, 300))},
          "more than 500,000"),
     ]  # fmt: skip
@@ -73,15 +79,17 @@ def test_a_gain_axis_varies_only_the_controllers_that_have_the_gain():
 @pytest.mark.slow
 def test_the_dask_run_gives_the_in_process_numbers_to_the_bit():
     """A LocalCluster of two worker processes against the same grid run here, chunk for chunk."""
-    from console.sim.maps import local_client
+    from console.sim.maps import local_cluster
 
     grid = MapGrid(("kff", "wave"), (0.0, 10.0, 20.0), tuple(np.geomspace(200.0, 5000.0, 5)),
                    gains=(("kp_n_per_m", (1000.0, 2000.0)),), duration_s=3.0, chunk_cells=12)  # fmt: skip
     assert len(maps.chunks(grid)) == 6  # two stiffnesses per chunk: three chunks per controller
     here = run_map(grid)
-    with local_client(2) as client:
+    with local_cluster(2) as client:
         there = run_map(grid, client)
+        cluster = client.cluster
     _same(here, there)
+    assert cluster.status.name == "closed"  # its worker processes with it
 
 
 def _boundary(flags: np.ndarray) -> int:
@@ -91,26 +99,38 @@ def _boundary(flags: np.ndarray) -> int:
 
 
 def test_simulated_margins_agree_with_the_sampled_two_port_boundary_within_one_step():
-    """KFF and P+d force feedback on soft and stiff tissue at 1 kHz: the last stable one-way delay of the
-    simulation is within one grid step of the sampled two-port boundary; the wave controller is stable in
-    every cell (and the analysis says so)."""
-    delays = tuple(float(d) for d in range(0, 61, 2))
-    grid = MapGrid(("kff", "peff", "wave"), delays, (500.0, 2000.0))
+    """KFF and P+d force feedback on soft and stiff tissue at 1 kHz, on a 1 ms grid of one-way delays and
+    runs long enough (12 s) for a slow growth to show. The sampled reading of the two-port margin (the round
+    trip plus two samples) gives KFF's last stable delay exactly, where the continuous margin is a sample
+    late; for P+d, whose sampling costs it more than two samples, it is one to three samples late (the
+    reading is not a z-domain analysis), still closer than the continuous margin. On a grid of 5 ms steps
+    (the map's example grid) both are within one step."""
+    delays = tuple(float(d) for d in range(0, 50))
+    grid = MapGrid(("kff", "peff"), delays, (500.0, 2000.0), duration_s=12.0)
     ds = run_map(grid)
     for name in ("kff", "peff"):
         for k in (500.0, 2000.0):
             cell = {"controller": name, "stiffness_n_per_m": k}
             sim = _boundary(ds["stable"].sel(cell).values)
-            theory = _boundary(ds["analytic_stable_1khz"].sel(cell).values)
-            assert abs(sim - theory) <= 1, (name, k, delays[sim], delays[theory])
+            sampled = _boundary(ds["analytic_stable_1khz"].sel(cell).values)
+            continuous = _boundary(ds["analytic_stable"].sel(cell).values)
             assert sim < len(delays) - 1  # the grid reaches past the boundary
-    assert bool((ds["stable"].sel(controller="wave") == 1).all())
-    assert bool((ds["analytic_stable"].sel(controller="wave") == 1).all())
-    assert np.isinf(ds["margin_ms"].sel(controller="wave")).all()
+            assert abs(sampled - sim) < abs(continuous - sim), (name, k, sim, sampled, continuous)
+            assert abs(sampled - sim) <= (0 if name == "kff" else 3), (name, k, sim, sampled)
+            assert abs(sim // 5 - sampled // 5) <= 1  # on a grid of 5 ms steps
     listed = maps.disagreements(ds)
-    assert all(c["controller"] in ("kff", "peff") for c in listed)
     flips = int(((ds["stable"] != ds["analytic_stable_1khz"]) & (ds["analytic_stable_1khz"] >= 0)).sum())
-    assert len(listed) == flips
+    assert len(listed) == flips > 0
+
+
+def test_the_wave_controller_is_stable_in_every_cell():
+    grid = MapGrid(
+        ("wave",), tuple(float(d) for d in range(0, 201, 20)), (100.0, 1000.0, 1e4), duration_s=4.0
+    )
+    ds = run_map(grid)
+    assert bool((ds["stable"] == 1).all())
+    assert bool((ds["analytic_stable"] == 1).all()) and np.isinf(ds["margin_ms"]).all()
+    assert maps.disagreements(ds) == []
 
 
 def _map_cli(out: Path, *args: str) -> subprocess.Popen:
@@ -151,7 +171,7 @@ def test_a_killed_run_started_again_computes_only_the_missing_chunks(tmp_path, m
     real = maps.compute_chunk
     monkeypatch.setattr(maps, "compute_chunk", lambda *a: ran.append(a[1:]) or real(*a))
     finished = run_map(grid, store=store)
-    assert sorted(ran) == sorted((c.ci, c.k_lo, c.k_hi) for c in missing)
+    assert sorted(ran) == sorted(c.args for c in missing)
     monkeypatch.setattr(maps, "compute_chunk", real)
     _same(finished.drop_attrs(), run_map(grid).drop_attrs())
     assert "finished" in finished.attrs
@@ -206,3 +226,38 @@ def test_the_benchmarks_dlsim_peer_is_the_simulators_loop(k, d):
     _, y, _ = signal.dlsim((*kff_state_space(k, d), 1e-3), np.full((n, 1), 0.02),
                            x0=kff_initial_state(k, d, 0.02, 0.01))  # fmt: skip
     np.testing.assert_allclose(y[:, 0], r.f_e.reshape(n), rtol=0, atol=1e-9)
+
+
+def test_a_grid_too_wide_for_one_stiffness_per_task_is_cut_along_the_delays_too():
+    """With more delays x gains per stiffness than a task holds, chunks are blocks of delays of one
+    stiffness: the numbers are those of chunks holding everything."""
+    axes = ((0.0, 5.0, 10.0, 15.0), (500.0, 2000.0))
+    fine = MapGrid(("kff",), *axes, gains=(("kf", (0.5, 1.0)),), duration_s=2.0, chunk_cells=4)
+    coarse = MapGrid(("kff",), *axes, gains=(("kf", (0.5, 1.0)),), duration_s=2.0)
+    assert [(c.k_lo, c.k_hi, c.d_lo, c.d_hi) for c in maps.chunks(fine)] == [
+        (0, 1, 0, 2), (0, 1, 2, 4), (1, 2, 0, 2), (1, 2, 2, 4)
+    ]  # fmt: skip
+    assert len(maps.chunks(coarse)) == 1
+    _same(run_map(fine).drop_attrs(), run_map(coarse).drop_attrs())
+
+
+def test_a_stopped_run_keeps_what_it_finished(tmp_path):
+    grid = MapGrid(("kff",), (0.0, 5.0), (300.0, 1000.0, 3000.0), duration_s=1.0, chunk_cells=2)
+    calls = []
+    partial = run_map(grid, store=tmp_path / "m.zarr", stop=lambda: len(calls) > 1,
+                      progress=lambda done, total: calls.append(done))  # fmt: skip
+    assert 0 < int(partial["computed"].sum()) < grid.n_cells and "finished" not in partial.attrs
+    assert int(partial["computed"].sum()) == calls[-1]
+
+
+def test_a_store_that_is_a_file_or_half_made_is_refused(tmp_path):
+    grid = MapGrid(("kff",), (0.0,), (500.0,), duration_s=1.0)
+    (tmp_path / "file.zarr").write_text("")
+    with pytest.raises(MapError, match="is a file"):
+        run_map(grid, store=tmp_path / "file.zarr")
+    half = tmp_path / "half.zarr"
+    half.mkdir()
+    (half / ".zgroup").write_text('{"zarr_format": 2}')
+    (half / ".zattrs").write_text(json.dumps({"grid_key": grid.key()}))
+    with pytest.raises(MapError, match="holds another map"):
+        run_map(grid, store=half)
