@@ -36,7 +36,8 @@ def test_axes_are_ranges_log_ranges_or_lists():
     assert parse_axis("1,2.5,4", "x") == (1.0, 2.5, 4.0)
     bad_ones = [("10:0:5", "reversed"), ("0:10:0", "positive"), ("", "no values"), ("a:b:c", "range"),
                 ("0:10:log0", "at least one"), ("1:inf:1", "finite"), ("0:1:1e-300", "more than"),
-                ("1:2:log100000000000", "more than"), ("nan,1", "finite"), ("0:10:inf", "finite")]  # fmt: skip
+                ("1:2:log100000000000", "more than"), ("nan,1", "finite"),
+                ("0:10:inf", "finite")]  # fmt: skip
     for bad, match in bad_ones:
         with pytest.raises(MapError, match=match):
             parse_axis(bad, "d")
