@@ -23,6 +23,7 @@ References: Cavusoglu 1997, sections 3.1.2 and 4.2.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,6 +38,35 @@ from console.plant import hydraulics
 #: convergence flag, the shaft frame ``n_f, d, x_f, y_f`` (10) and the turned ball rotation (9).
 WRIST, RATE, HEAD, OK, STAGE, EXACT, FRAME, BALL_R, INFO_SIZE = 0, 3, 5, 6, 7, 11, 12, 22, 31
 
+
+class TickConstants(NamedTuple):
+    """What the tick takes that only the arm's parameters change (a named record: numba compiles
+    named tuples, and a field added here is added by name, not by shifting positions)."""
+
+    pid: np.ndarray  # servo_kernel.pid_constants
+    screw: np.ndarray  # servo_kernel.screw_constants
+    dt_s: float
+    lag: np.ndarray  # the lines' per-axis (1 - a, rate_limit dt, lo, hi), 3 x 4
+    stage: tuple  # the geometry's stage constants
+    tol_m: float
+    accept_m: float
+    max_iter: int
+    limits: tuple  # console.kinematics.limits.SlaveLimits.floats
+    gripper_offset_m: float
+
+
+class TickState(NamedTuple):
+    """The arm's state the tick reads: the servo kernel's array, the hydraulic delay line (one row of three
+    commands per sample, the oldest at ``head``; advanced in place), the lines' output before the sample,
+    and the stage's last solution ``(t_p1, t_p2, t_p4, t_p5)`` that seeds the Newton solve."""
+
+    servo: np.ndarray
+    line: np.ndarray
+    head: int
+    wrist: tuple
+    seed: tuple
+
+
 _tool_pose = kernel(tool_pose)
 _lag = kernel(hydraulics.lag_axis)
 _turned_ball = kernel(_slave_stage.turned_ball)
@@ -48,15 +78,13 @@ _actuated_ok, _shaft_ok, _gripper_ok = (
 
 
 @kernel
-def step(
-    x, target, pid_c, screw_c, dt_s, line, head, wrist, lag_c, gripper_cmd,
-    seed, stage_c, tol_m, accept_m, max_iter, lim, gripper_offset_m,
-):  # fmt: skip
-    """``(servo state, T_fulcrum_tool 4x4, info)`` after one sample. ``line`` (the delay line, one row of
-    three commands per sample, the oldest at ``head``) is advanced in place; ``wrist`` is the lines'
-    output before the sample, ``lag_c`` their per-axis ``(1 - a, rate_limit dt, lo, hi)``; ``lim`` the
-    limits as :attr:`console.kinematics.limits.SlaveLimits.floats`."""
-    servo = sk.step(x, target, pid_c, screw_c, dt_s)
+def step(state, c, target, gripper_cmd):
+    """``(servo state, T_fulcrum_tool 4x4, info)`` after one sample of the arm in ``state``
+    (:class:`TickState`, its delay line advanced in place) with the constants ``c`` (:class:`TickConstants`)
+    toward the six actuator ``target`` values and the gripper command."""
+    line, head, wrist, lag_c, lim, dt_s = state.line, state.head, state.wrist, c.lag, c.limits, c.dt_s
+    seed = state.seed
+    servo = sk.step(state.servo, target, c.pid, c.screw, dt_s)
     info = np.zeros(INFO_SIZE)
     # 2. The lines: what leaves the delay line now, through the lag.
     n = line.shape[0]
@@ -81,15 +109,15 @@ def step(
     if not (_actuated_ok(t3, l1, l2, t6, lim) and _gripper_ok(opening, lim) and math.isfinite(t5 + t_roll)):
         return servo, T, info
     worst, b1, b2, b4, b5, exact, n0, n1, n2, d, x0, x1, x2, y0, y1, y2 = _slave_stage._newton_compiled(
-        t3, l1, l2, seed[0], seed[1], seed[2], seed[3], stage_c, tol_m, accept_m, max_iter
+        t3, l1, l2, seed[0], seed[1], seed[2], seed[3], c.stage, c.tol_m, c.accept_m, c.max_iter
     )
-    if not worst <= accept_m:
+    if not worst <= c.accept_m:
         return servo, T, info
     if not _shaft_ok(n0, n1, n2, d, lim):
         return servo, T, info
     # The shaft turned by the roll, then the tool tip.
     Rb = _turned_ball(t6, n0, n1, n2, x0, x1, x2, y0, y1, y2)
-    R, p = _tool_pose(Rb, d, t5, t_roll, gripper_offset_m)
+    R, p = _tool_pose(Rb, d, t5, t_roll, c.gripper_offset_m)
     for i in range(3):
         T[i, 0], T[i, 1], T[i, 2], T[i, 3] = R[3 * i], R[3 * i + 1], R[3 * i + 2], p[i]
     info[STAGE], info[STAGE + 1], info[STAGE + 2], info[STAGE + 3] = b1, b2, b4, b5

@@ -34,8 +34,6 @@ from console.plant.leadscrew import LeadScrewInputs, LeadScrewParams, LeadScrewS
 from console.plant.pid import PIDParams, PIDState
 
 _R = 2e-3 / (2 * math.pi)  # m of carriage per motor rad (2 mm lead)
-#: Position of the delay line among the arguments of :func:`console.devices.measure_kernel.step`.
-_LINE = 5
 
 
 def default_servo() -> PIDParams:
@@ -199,42 +197,39 @@ class SlaveArm(SlaveCommand):
 
     def _warm_up(self) -> None:
         """One call of the tick's kernel on a copy of the delay line, the arm's state kept as it is."""
-        args = self._kernel_args(self.target)
-        if args is not None:
-            mk.step(*args[:_LINE], args[_LINE].copy(), *args[_LINE + 1 :])
+        inputs = self._kernel_inputs()
+        if inputs is not None:
+            state, consts = inputs
+            mk.step(state._replace(line=state.line.copy()), consts, self.target, self._opening())
 
-    def _kernel_args(self, target: np.ndarray, opening_m: float | None = None) -> tuple | None:
-        """The arguments of :func:`console.devices.measure_kernel.step` for this tick (the gripper command
-        ``opening_m``, or the setpoint's); None when the parameters or states have no float form there."""
+    def _opening(self) -> float:
+        return float(self.setpoint.gripper_opening_m)
+
+    def _kernel_inputs(self) -> tuple[mk.TickState, mk.TickConstants] | None:
+        """The compiled tick's state and constants records; None when the parameters or states have no
+        float form there."""
         consts, state = self._kernel_constants(), self._kernel_state()
         if consts is None or state is None:
             return None
-        pid_c, screw_c, dt, lag, stage_c, tol, accept, max_iter, lim, offset = consts
-        x, line, head, wrist, seed = state
-        opening = float(self.setpoint.gripper_opening_m if opening_m is None else opening_m)
-        return (
-            x, target, pid_c, screw_c, dt, line, head, wrist, lag, opening, seed, stage_c, tol, accept,
-            max_iter, lim, offset,
-        )  # fmt: skip
+        return state, consts
 
-    def _kernel_constants(self) -> tuple | None:
-        """The parameters the compiled tick takes, ``(pid_c, screw_c, dt_s, lag_c, stage_c, tol_m, accept_m,
-        max_iter, lim, gripper_offset_m)``: functions of ``servo``, ``screw_params``, ``hydraulic_params``,
-        ``dt_s`` and ``geometry`` only; None when they have no float form there."""
+    def _kernel_constants(self) -> mk.TickConstants | None:
+        """The constants the compiled tick takes: functions of ``servo``, ``screw_params``,
+        ``hydraulic_params``, ``dt_s`` and ``geometry`` only; None when they have no float form there."""
         if not self.dt_s > 0:
             return None
         consts, lag = self._servo_constants(), self._lag_constants()
         if consts is None or lag is None:
             return None
         geom = self.geometry
-        return (
-            consts[0], consts[1], float(self.dt_s), lag, geom._stage_constants, PARALLEL_FK_TOL_M,
-            PARALLEL_FK_ACCEPT_M, PARALLEL_FK_MAX_ITER, geom.limits.floats, float(geom.gripper_offset_m),
+        return mk.TickConstants(
+            pid=consts[0], screw=consts[1], dt_s=float(self.dt_s), lag=lag, stage=geom._stage_constants,
+            tol_m=PARALLEL_FK_TOL_M, accept_m=PARALLEL_FK_ACCEPT_M, max_iter=PARALLEL_FK_MAX_ITER,
+            limits=geom.limits.floats, gripper_offset_m=float(geom.gripper_offset_m),
         )  # fmt: skip
 
-    def _kernel_state(self) -> tuple | None:
-        """The state the compiled tick takes, ``(servo array, delay line, head, wrist, stage seed)``; None
-        when it has no float form there."""
+    def _kernel_state(self) -> mk.TickState | None:
+        """The state the compiled tick takes; None when it has no float form there."""
         x, hydro = self._servo_array(), self._hydro_floats()
         if x is None or hydro is None:
             return None
@@ -246,15 +241,16 @@ class SlaveArm(SlaveCommand):
         else:
             stage = self._stage_seed()
             seed = (float(stage[0]), float(stage[1]), float(stage[3]), float(stage[4]))
-        return x, line, head, wrist, seed
+        return mk.TickState(servo=x, line=line, head=head, wrist=wrist, seed=seed)
 
     def _step_compiled(self, target: np.ndarray) -> bool:
         """The tick in :mod:`console.devices.measure_kernel`; False when the parameters or states have
         no float form there (then :meth:`step` uses the array steps)."""
-        args = self._kernel_args(target)
-        if args is None:
+        inputs = self._kernel_inputs()
+        if inputs is None:
             return False
-        self._take_step(args[_LINE], *mk.step(*args))
+        state, consts = inputs
+        self._take_step(state.line, *mk.step(state, consts, target, self._opening()))
         return True
 
     def _take_step(self, line: np.ndarray, servo: np.ndarray, T: np.ndarray, info: np.ndarray) -> None:
