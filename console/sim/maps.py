@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from console.sim.sweep import simulate_cells
+from console.sim.sweep import ContactTask, simulate_cells
 from console.teleop.channel import MAX_DELAY_MS
 
 #: Axes every map has, in the dataset's order; gain axes follow.
@@ -319,7 +319,8 @@ def compute_chunk(
     axes = [np.asarray(v) if g in own else np.zeros(1) for g, v in grid.gains]
     mesh = np.meshgrid(np.rint(delays * 1e-3 / grid.dt_s).astype(int), ks, *axes, indexing="ij")
     gains = {g: m for (g, _), m in zip(grid.gains, mesh[2:], strict=True) if g in own}
-    cells = simulate_cells(name, gains, mesh[0], mesh[1], duration_s=grid.duration_s, dt_s=grid.dt_s)
+    task = ContactTask(duration_s=grid.duration_s, dt_s=grid.dt_s)
+    cells = simulate_cells(name, gains, mesh[0], mesh[1], task)
     out = {
         "stable": cells["stable"].astype(np.int8),
         "growth_rate_per_s": cells["growth"],

@@ -106,8 +106,8 @@ def run_sweep(
     growth = np.full(shape, np.nan)
     t0 = time.perf_counter()
     for ci, name in enumerate(controllers):
-        cells = simulate_cells(name, (gains or {}).get(name), D, K, duration_s=duration_s, dt_s=dt_s,
-                               x_wall_m=x_wall_m, push_m=push_m, speed_m_s=speed_m_s)  # fmt: skip
+        task = ContactTask(duration_s, dt_s, x_wall_m, push_m, speed_m_s)
+        cells = simulate_cells(name, (gains or {}).get(name), D, K, task)
         for key in out:
             out[key][ci] = cells[key]
         stable[ci], growth[ci] = cells["stable"], cells["growth"]
@@ -122,19 +122,26 @@ def run_sweep(
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class ContactTask:
+    """The approach-and-contact task: the hand pushes ``push_m`` past the wall at ``x_wall_m`` at
+    ``speed_m_s`` and holds, for ``duration_s`` at the sample time ``dt_s``."""
+
+    duration_s: float = 4.0
+    dt_s: float = 1e-3
+    x_wall_m: float = 0.05
+    push_m: float = 0.02
+    speed_m_s: float = 0.05
+
+
 def simulate_cells(
     name: str,
     gains: dict | None,
     delay_samples: np.ndarray,
     stiffness_n_per_m: np.ndarray,
-    *,
-    duration_s: float = 4.0,
-    dt_s: float = 1e-3,
-    x_wall_m: float = 0.05,
-    push_m: float = 0.02,
-    speed_m_s: float = 0.05,
+    task: ContactTask = ContactTask(),
 ) -> dict[str, np.ndarray]:
-    """The approach-and-contact task for one controller over a batch of cells, one batched run: one-way
+    """The approach-and-contact ``task`` for one controller over a batch of cells, one batched run: one-way
     delays (samples, both directions), tissue stiffnesses and the gains (scalars or arrays) broadcast to the
     batch. Returns the batch's ``peak``, ``final`` and ``swing`` contact force (N), ``rms`` position error
     (m), ``energy`` (J), ``growth`` (1/s) and ``stable`` (see the module docstring). A cell's numbers depend
@@ -146,7 +153,8 @@ def simulate_cells(
     axis_gains = {
         g: np.asarray(v, dtype=float)[..., None] if np.ndim(v) else v for g, v in (gains or {}).items()
     }
-    n = round(duration_s / dt_s)
+    dt_s, x_wall_m, push_m, speed_m_s = task.dt_s, task.x_wall_m, task.push_m, task.speed_m_s
+    n = round(task.duration_s / dt_s)
     t = np.arange(n) * dt_s
     x_d = np.minimum(speed_m_s * t, x_wall_m + push_m)
     plant = OneDofPlant(k_env_n_per_m=K[..., None], x_wall_m=x_wall_m)
