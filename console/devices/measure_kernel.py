@@ -68,7 +68,7 @@ class TickState(NamedTuple):
 
 
 _tool_pose = kernel(tool_pose)
-_lag = kernel(hydraulics.lag_axis)
+_lag = hydraulics.compiled_lag_axis
 _turned_ball = kernel(_slave_stage.turned_ball)
 _actuated_ok, _shaft_ok, _gripper_ok = (
     _slave_inverse.actuated_ok,

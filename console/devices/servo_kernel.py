@@ -24,8 +24,8 @@ PID_COLUMNS = 9
 #: Columns of the screw constants (one row per axis): :func:`console.plant.leadscrew.axis_step`'s first 14.
 SCREW_COLUMNS = 14
 
-_pid = kernel(pid.axis_step)
-_screw = kernel(leadscrew.axis_step)
+_pid = pid.compiled_axis_step
+_screw = leadscrew.compiled_axis_step
 
 
 def pid_constants(joints: tuple) -> np.ndarray:

@@ -45,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import brentq
 
+from console._jit import kernel
 from console.plant._memo import last_by_identity
 from console.plant.delay_line import DelayLineState, delay_init, delay_step
 
@@ -225,15 +226,17 @@ def step(
         held, at_stop = _lag_floats(lag, arrived.tolist(), state.position_si.tolist())
         y_new = np.array(held)
         return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, np.array(at_stop))
-    a = lag_pole(params, dt_s)
-    y = state.position_si
-    dy = (1.0 - a) * (arrived - y)
+    # A batch (or array-valued parameters): the same law, element by element, compiled.
+    y = np.asarray(state.position_si, dtype=float)
     max_dy = np.asarray(params.rate_limit_si, dtype=float) * dt_s
-    dy = np.clip(dy, -max_dy, max_dy)
-    lo, hi = np.asarray(params.position_min_si), np.asarray(params.position_max_si)
-    y_free = y + dy
-    y_new = np.clip(y_free, lo, hi)
-    return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, y_free != y_new)
+    limits = (1.0 - lag_pole(params, dt_s), max_dy, params.position_min_si, params.position_max_si)
+    cols = [np.asarray(c, dtype=float) for c in limits]
+    shape = np.broadcast_shapes(y.shape, *(c.shape for c in cols))
+    out = np.empty((2, math.prod(shape)))
+    _lag_batch(np.stack([np.broadcast_to(c, shape).ravel() for c in cols]),
+               np.broadcast_to(arrived, shape).ravel(), np.broadcast_to(y, shape).ravel(), out)  # fmt: skip
+    y_new = out[0].reshape(shape)
+    return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, out[1].reshape(shape) != 0.0)
 
 
 @functools.lru_cache(maxsize=16)
@@ -304,3 +307,17 @@ def lag_axis(gain: float, max_dy: float, lo: float, hi: float, u: float, y: floa
     y_new = lo if y_free < lo else y_free
     y_new = hi if y_new > hi else y_new
     return y_new, y_free != y_new
+
+
+#: :func:`lag_axis` compiled (console._jit): the batch below and the slave's tick call it.
+compiled_lag_axis = kernel(lag_axis)
+
+
+@kernel
+def _lag_batch(constants, arrived, y, out):
+    """:func:`lag_axis` for every element: ``constants`` its four (rows), the arrived commands and the last
+    positions; ``out`` the new positions and the stop flags (1.0 or 0.0)."""
+    c = constants
+    for i in range(y.size):
+        y_new, stopped = compiled_lag_axis(c[0, i], c[1, i], c[2, i], c[3, i], arrived[i], y[i])
+        out[0, i], out[1, i] = y_new, 1.0 if stopped else 0.0

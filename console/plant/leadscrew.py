@@ -36,6 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console._jit import kernel
 from console.plant._memo import last_by_identity
 
 #: Axis order of every per-axis array in this module.
@@ -150,22 +151,6 @@ def _arrays(params: LeadScrewParams) -> _Arrays:
         return _compute_arrays(params)
 
 
-def _viscous_velocity(v: np.ndarray, force: np.ndarray, mass: np.ndarray, damping: np.ndarray, dt_s: float):
-    """Velocity after a sample of ``m v' + b v = f`` (exact for constant f; b = 0 allowed)."""
-    if np.all(damping > 0):
-        steady = force / damping
-        return steady + (v - steady) * np.exp(-damping / mass * dt_s)
-    decay = np.exp(-damping / mass * dt_s)
-    steady = np.where(damping > 0, force / np.where(damping > 0, damping, 1.0), 0.0)
-    return np.where(damping > 0, steady + (v - steady) * decay, v + force / mass * dt_s)
-
-
-def _coulomb(v: np.ndarray, impulse_max: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    """Apply at most ``impulse_max`` of friction against ``v``; sticks when that is enough to stop it."""
-    dv = impulse_max / mass
-    return np.where(np.abs(v) <= dv, 0.0, v - np.sign(v) * dv)
-
-
 def step(
     params: LeadScrewParams, state: LeadScrewState, inputs: LeadScrewInputs, dt_s: float
 ) -> tuple[LeadScrewState, LeadScrewOutput]:
@@ -173,56 +158,33 @@ def step(
     fast = _step_floats(params, state, inputs, dt_s)
     if fast is not None:
         return fast
+    # A batch (or array-valued parameters): the same law, element by element, compiled.
+    x = [np.asarray(v, dtype=float) for v in (*state, inputs.motor_torque_cmd_nm, inputs.load_force_si)]
+    constants = _constant_rows(params, dt_s)
+    shape = np.broadcast_shapes(*(v.shape for v in x), *(c.shape for c in constants))
+    out = np.empty((9, math.prod(shape)))
+    _axes_batch(
+        np.stack([np.broadcast_to(c, shape).ravel() for c in constants]),
+        np.stack([np.broadcast_to(v, shape).ravel() for v in x]), float(dt_s), out,
+    )  # fmt: skip
+    x_m, v_m, x_l, v_l, tau, saturated, engaged, gap, at_stop = (row.reshape(shape) for row in out)
+    flags = (saturated != 0.0, engaged != 0.0, at_stop != 0.0)
+    return LeadScrewState(x_m, v_m, x_l, v_l), LeadScrewOutput(tau, flags[0], flags[1], gap, flags[2])
+
+
+def _constant_rows(params: LeadScrewParams, dt_s: float) -> list[np.ndarray]:
+    """:func:`axis_step`'s first 14 arguments as arrays, computed as :func:`_axes` computes them."""
     a = _arrays(params)
-    m_m, m_l, half = a.m_motor, a.m_load, a.half_gap
-    tau_cmd = np.asarray(inputs.motor_torque_cmd_nm, dtype=float)
-    tau = np.clip(tau_cmd, -a.tau_limit, a.tau_limit)
-    x_m, v_m, x_l, v_l = state
-
-    # 1. Free motion of each body: viscous forces, and the load's own Coulomb friction.
-    friction_impulse = a.friction * dt_s
-    vm = _viscous_velocity(v_m, tau / a.ratio, m_m, a.b_motor, dt_s)
-    vl_no_friction = _viscous_velocity(
-        v_l, np.asarray(inputs.load_force_si, dtype=float), m_l, a.b_load, dt_s
-    )
-    vl = _coulomb(vl_no_friction, friction_impulse, m_l)
-
-    # 2. Contact where free motion would carry the gap past an end of [-w/2, w/2] (push only, inelastic):
-    # the pair moves as one body with the load's friction and closes the gap exactly at that end.
-    gap = x_m - x_l
-    predicted = gap + dt_s * (vm - vl)
-    over, under = predicted > half, predicted < -half
-    engaged = over | under
-    m_pair = m_m + m_l
-    v_pair = _coulomb((m_m * vm + m_l * vl_no_friction) / m_pair, friction_impulse, m_pair)
-    v_rel = (np.where(over, half, -half) - gap) / dt_s
-    vm = np.where(engaged, v_pair + m_l / m_pair * v_rel, vm)
-    vl = np.where(engaged, v_pair - m_m / m_pair * v_rel, vl)
-
-    # 3. Positions, with the stroke and the gap enforced exactly.
-    x_m_new = x_m + dt_s * vm
-    x_l_new = x_l + dt_s * vl
-    lo, hi = a.lo, a.hi
-    at_stop = (x_l_new <= lo) | (x_l_new >= hi)
-    vl = np.where((x_l_new <= lo) & (vl < 0) | (x_l_new >= hi) & (vl > 0), 0.0, vl)
-    x_l_new = np.clip(x_l_new, lo, hi)
-    gap_new = x_m_new - x_l_new
-    clamped_gap = np.clip(gap_new, -half, half)
-    hit = gap_new != clamped_gap
-    # A motor pushing the load into its stop is blocked w/2 beyond it.
-    blocked = hit & at_stop
-    vm = np.where(blocked, vl, vm)
-    # Elsewhere the gap only drifts by round-off: split the correction by mass (keeps the centre of mass).
-    correction = np.where(hit & ~at_stop, gap_new - clamped_gap, 0.0)
-    x_m_new = np.where(blocked, x_l_new + clamped_gap, x_m_new - correction * m_l / m_pair)
-    x_l_new = x_l_new + correction * m_m / m_pair
-    out = LeadScrewOutput(tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop)
-    return LeadScrewState(x_m_new, vm, x_l_new, vl), out
+    decay_m, decay_l = np.exp(-a.b_motor / a.m_motor * dt_s), np.exp(-a.b_load / a.m_load * dt_s)
+    impulse = a.friction * dt_s
+    m_pair = a.m_motor + a.m_load
+    return [a.ratio, a.tau_limit, a.m_motor, a.m_load, m_pair, a.b_motor, decay_m, a.b_load, decay_l,
+            impulse / a.m_load, impulse / m_pair, a.half_gap, a.lo, a.hi]  # fmt: skip
 
 
-# Fast path for the loop: one unbatched set of axes with hashable (tuple) parameters, in floats. On arrays
-# of four elements each numpy call costs more than the arithmetic, and this step runs every tick.
-# tests/plant check it against the array path above.
+# The law is axis_step, in floats. One unbatched set of axes with hashable (tuple) parameters (the loop's
+# case) runs it as Python floats (on arrays of four elements each numpy call costs more than the
+# arithmetic); a batch runs it compiled, element by element (_axes_batch).
 
 
 class _Axis(NamedTuple):
@@ -365,3 +327,26 @@ def axis_step(
             x_m_new = x_m_new - correction * m_l / m_pair
             x_l_new = x_l_new + correction * m_m / m_pair
     return x_m_new, vm, x_l_new, vl, tau, tau != tau_cmd, engaged, x_m_new - x_l_new, at_stop
+
+
+#: :func:`axis_step` compiled (console._jit): the batch below and the loop's servo kernel call it.
+compiled_axis_step = kernel(axis_step)
+
+
+@kernel
+def _axes_batch(constants, x, dt_s, out):
+    """:func:`axis_step` for every column: ``constants`` its 14 constant arguments (rows), ``x`` the motor
+    and load positions and velocities, the torque command and the load force (6 rows); ``out`` its 9
+    results (the flags as 1.0 or 0.0)."""
+    c = constants
+    for i in range(x.shape[1]):
+        x_m, v_m, x_l, v_l, tau, saturated, engaged, gap, at_stop = compiled_axis_step(
+            c[0, i], c[1, i], c[2, i], c[3, i], c[4, i], c[5, i], c[6, i], c[7, i], c[8, i], c[9, i],
+            c[10, i], c[11, i], c[12, i], c[13, i], x[0, i], x[1, i], x[2, i], x[3, i], x[4, i], x[5, i],
+            dt_s,
+        )  # fmt: skip
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = x_m, v_m, x_l, v_l, tau
+        out[5, i] = 1.0 if saturated else 0.0
+        out[6, i] = 1.0 if engaged else 0.0
+        out[7, i] = gap
+        out[8, i] = 1.0 if at_stop else 0.0

@@ -29,6 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from console._jit import kernel
 from console.plant._memo import last_by_identity
 
 
@@ -75,12 +76,6 @@ def init(y0_si: np.ndarray, integral_si: np.ndarray | float = 0.0) -> PIDState:
     )
 
 
-def deadband(error: np.ndarray, half_width: np.ndarray | float | tuple[float, ...]) -> np.ndarray:
-    """Continuous dead-band: zero inside ``[-w, w]``, ``e -+ w`` outside."""
-    e = np.asarray(error, dtype=float)
-    return np.sign(e) * np.maximum(np.abs(e) - np.asarray(half_width, dtype=float), 0.0)
-
-
 def step(
     params: PIDParams,
     state: PIDState,
@@ -95,23 +90,21 @@ def step(
     fast = _step_floats(params, state, setpoint_si, measurement_si, dt_s, feedforward_si)
     if fast is not None:
         return fast
-    y = np.asarray(measurement_si, dtype=float)
-    e = deadband(np.asarray(setpoint_si, dtype=float) - y, params.deadband_si)
-    tf = np.asarray(params.derivative_filter_s, dtype=float)
-    d = (tf * state.derivative_si - np.asarray(params.kd, dtype=float) * (y - state.y_prev_si)) / (tf + dt_s)
-    u_star = np.asarray(params.kp, dtype=float) * e + state.integral_si + d + feedforward_si
-    u = np.clip(u_star, params.output_min_si, params.output_max_si)
-    high, low = u_star > u, u_star < u
-    grow = np.asarray(params.ki, dtype=float) * e * dt_s
-    hold = np.asarray(params.conditional_integration, dtype=bool) & ((high & (grow > 0)) | (low & (grow < 0)))
-    grow = np.where(hold, 0.0, grow)
-    lim = np.asarray(params.integrator_limit_si, dtype=float)
-    integral = np.clip(state.integral_si + grow, -lim, lim)
-    return PIDState(integral, d, y.copy()), PIDOutput(u, u_star, high | low, e)
+    # A batch (or array-valued parameters): the same law, element by element, compiled.
+    inputs = [np.asarray(a, dtype=float) for a in (*state, setpoint_si, measurement_si, feedforward_si)]
+    fields = [np.asarray(getattr(params, f), dtype=float) for f in _FIELDS]
+    shape = np.broadcast_shapes(*(a.shape for a in inputs), *(f.shape for f in fields))
+    x = np.stack([np.broadcast_to(a, shape).ravel() for a in inputs])
+    constants = np.stack([np.broadcast_to(f, shape).ravel() for f in fields])
+    out = np.empty((7, x.shape[1]))
+    _axes_batch(constants, x, float(dt_s), out)
+    integral, d, y, u, u_star, saturated, e = (row.reshape(shape) for row in out)
+    return PIDState(integral, d, y), PIDOutput(u, u_star, saturated != 0.0, e)
 
 
-# Fast path for the loop: one unbatched ``(n,)`` controller with hashable parameters, in floats (on four
-# joints each numpy call costs more than its arithmetic). tests/plant check it against the array path.
+# The law is axis_step, in floats. One unbatched ``(n,)`` controller with hashable parameters (the loop's
+# case) runs it as Python floats (on four joints each numpy call costs more than its arithmetic); a batch runs
+# it compiled, element by element (_axes_batch).
 
 _FIELDS = ("kp", "ki", "kd", "derivative_filter_s", "output_min_si", "output_max_si", "integrator_limit_si",
            "conditional_integration", "deadband_si")  # fmt: skip
@@ -201,3 +194,22 @@ def axis_step(kp, ki, kd, tf, u_min, u_max, lim, cond, w, integ, d_prev, yp, r, 
     if integ < -lim:
         integ = -lim
     return (lim if integ > lim else integ), d, y, u, u_star, high or low, e
+
+
+#: :func:`axis_step` compiled (console._jit): the batch below and the loop's servo kernel call it.
+compiled_axis_step = kernel(axis_step)
+
+
+@kernel
+def _axes_batch(constants, x, dt_s, out):
+    """:func:`axis_step` for every column: ``constants`` the fields of :data:`_FIELDS` (9 rows), ``x`` the
+    integral, derivative, last measurement, setpoint, measurement and feedforward (6 rows); ``out`` the 7
+    results (the saturation flag as 1.0 or 0.0)."""
+    c = constants
+    for i in range(x.shape[1]):
+        integ, d, y, u, u_star, saturated, e = compiled_axis_step(
+            c[0, i], c[1, i], c[2, i], c[3, i], c[4, i], c[5, i], c[6, i], c[7, i] != 0.0, c[8, i],
+            x[0, i], x[1, i], x[2, i], x[3, i], x[4, i], x[5, i], dt_s,
+        )  # fmt: skip
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = integ, d, y, u, u_star
+        out[5, i], out[6, i] = 1.0 if saturated else 0.0, e

@@ -117,7 +117,12 @@ def test_output_and_integrator_stay_within_their_limits(setpoints, measurements)
 
 @given(st.floats(-1, 1), st.floats(0, 0.5))
 def test_deadband_is_zero_inside_and_shrinks_the_error_outside(e, w):
-    out = float(pid.deadband(np.array(e), w))
+    """The law's error after the dead-band, as one axis and as a batch of two (the compiled path)."""
+    params = PIDParams(kp=1.0, ki=0.0, kd=0.0, output_min_si=-10.0, output_max_si=10.0, deadband_si=w)
+    _, one = pid.step(params, pid.init(np.zeros(1)), np.array([e]), np.zeros(1), DT)
+    _, batch = pid.step(params, pid.init(np.zeros((2, 1))), np.full((2, 1), e), np.zeros((2, 1)), DT)
+    assert np.all(batch.error_si == one.error_si[0])
+    out = float(one.error_si[0])
     if abs(e) <= w:
         assert out == 0.0
     else:
