@@ -209,7 +209,7 @@ def _axes(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
     a = _Arrays(*np.broadcast_arrays(*_compute_arrays(params)))
     if a.ratio.ndim != 1:
         return ()
-    # The decays as the array path computes them (np.exp on the same arrays), so both agree to the bit.
+    # The decays as _constant_rows computes them (np.exp on the same arrays), so both give the same bits.
     decay_m, decay_l = np.exp(-a.b_motor / a.m_motor * dt_s), np.exp(-a.b_load / a.m_load * dt_s)
     out = []
     for i in range(len(a.ratio)):
@@ -276,7 +276,7 @@ def axis_step(
 
     Returns ``(x_motor, v_motor, x_load, v_load, torque, saturated, engaged, gap, at_stop)``.
     """
-    # Viscous decay, Coulomb friction and clips written out: the array path's operations, in its order.
+    # Viscous decay, Coulomb friction and clips written out.
     tau = -tau_limit if tau_cmd < -tau_limit else tau_limit if tau_cmd > tau_limit else tau_cmd
     force = tau / ratio
     if b_m > 0:

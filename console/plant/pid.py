@@ -175,7 +175,7 @@ def axis_step(kp, ki, kd, tf, u_min, u_max, lim, cond, w, integ, d_prev, yp, r, 
 
     Returns ``(integral, derivative, y, u, u_unsaturated, saturated, error)``.
     """
-    # Dead-band and clips written out: the array path's operations in its order, so the same bits.
+    # Dead-band and clips written out (the sign of a zero error kept as np.sign would keep it).
     e = r - y
     if e > 0:
         e = e - w if e > w else 0.0
