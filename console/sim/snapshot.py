@@ -70,6 +70,16 @@ class SafetyEventPublic(Outgoing):
     values: dict[str, Any] = Field(default_factory=dict)
 
 
+class OscillationPublic(Outgoing):
+    """The contact force swinging by more than 0.5 N, three cycles and more in 1.5 s, not dying out."""
+
+    active: bool
+    since_s: float | None = Field(None, description="Session time the oscillation began (s).")
+    frequency_hz: float | None = None
+    swing_n: float | None = Field(None, description="Peak-to-peak swing of the contact force (N).")
+    cause: str | None = Field(None, description="Why, by the two-port estimate of the law's delay margin.")
+
+
 class RenderingPublic(Outgoing):
     """Whether the master renders the tissue passively at the loop's rate (Colgate with the loop's latency
     d: b > K T (1/2 + d))."""
@@ -157,6 +167,9 @@ class Snapshot(Outgoing):
     forces: ForcesPublic
     safety: SafetyPublic
     rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
+    oscillation: OscillationPublic | None = Field(
+        None, description="A sustained oscillation of the contact force, and its likely cause."
+    )
     passivity_energy_j: float
     link: LinkPublic
     loop: LoopPublic

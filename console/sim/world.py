@@ -41,6 +41,7 @@ from console.safety.multidof import filter_cartesian_floats
 from console.sim import world_commands
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
+from console.sim.oscillation import OscillationWatch
 from console.sim.samples import SampleBuffer
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
@@ -164,6 +165,7 @@ class World:
         self.f_s = np.zeros(3)
         self.f_applied = np.zeros(3)
         self.energy_j = 0.0
+        self.oscillation = OscillationWatch()
         self.safety_state = SafetyState.initial(())
         self.safety_active = False
         self.monitor_limits = self._monitor_limits()
@@ -650,6 +652,7 @@ class World:
         from console.sim.world_snapshot import build_snapshot, faulted_snapshot
 
         try:
+            self.oscillation.update(self.t_s, float(np.linalg.norm(self.f_tissue)))
             snap = build_snapshot(self)
         except Exception as exc:
             if self.fault_info is None:

@@ -9,6 +9,7 @@ from console.config import LOOP_LATENCY_SAMPLES
 from console.kinematics.master import ACTUATED_JOINTS
 from console.kinematics.se3 import quat_wxyz
 from console.plant import tissue as tissue_mod
+from console.sim import oscillation
 from console.sim.samples import MODE_CODES
 from console.teleop import channel as chan
 from console.teleop import twoport, virtual_wall
@@ -69,6 +70,17 @@ def rendering_json(w) -> dict:
     k_max = float(virtual_wall.colgate_kmax(b, 0.0, dt, delay))
     passive = bool(felt < k_max)
     return {**out, "handle_damping_n_s_per_m": b, "max_passive_stiffness_n_per_m": k_max, "passive": passive}
+
+
+def oscillation_json(w) -> dict:
+    """The sustained-oscillation warning (:mod:`console.sim.oscillation`), its cause said when it is on."""
+    watch, c = w.oscillation, w.config
+    why = None
+    if watch.active(w.t_s):
+        round_trip = float(c.delay_ms.forward + c.delay_ms.backward)
+        why = oscillation.cause(c.controller, dict(c.gains), c.tissue.stiffness_n_per_m, round_trip,
+                                w.params.dt_s, bool(w.safety_active))  # fmt: skip
+    return watch.to_json(w.t_s, why)
 
 
 def bound_covers(w, stiffness_n_per_m: float) -> bool:
@@ -146,6 +158,7 @@ def build_snapshot(w) -> dict:
         },
         "tissue": tissue_json(w),
         "rendering": rendering_json(w),
+        "oscillation": oscillation_json(w),
         "passivity_energy_j": float(w.energy_j),
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},

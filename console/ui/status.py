@@ -64,8 +64,13 @@ def status_markdown(snap: dict) -> str:
     factor = loop.get("real_time_factor", 0.0)
     rate = loop["rate_hz"]
     banner = f"**LOOP DEGRADED: {rate:.0f} Hz, {factor:.2f}x real time: delays last longer than set**"
+    osc = snap.get("oscillation") or {}
+    hz, swing = osc.get("frequency_hz") or 0.0, osc.get("swing_n") or 0.0
+    ringing = [f"**OSCILLATING at {hz:.1f} Hz, {swing:.1f} N swing: {osc.get('cause')}**", ""]
+    ringing = ringing if osc.get("active") else []
     lines = [
         *([banner, ""] if degraded else []),
+        *ringing,
         f"**{MODE_BADGE.get(snap['mode'], snap['mode'])}** · {snap['controller']} · "
         f"t = {snap['time_s']:.1f} s",
         "",
