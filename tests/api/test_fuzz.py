@@ -9,26 +9,17 @@ import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
 
-from api_fake_world import AUTH, TOKEN, VIEWER_URL  # noqa: E402
+from api_fake_world import AUTH  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 from schemathesis.checks import positive_data_acceptance  # noqa: E402
-
-from console.api import create_app  # noqa: E402
 
 #: Examples per operation: enough to hit each field's edges, few enough to stay well under a minute.
 MAX_EXAMPLES = 25
 
 
 @pytest.fixture
-def api_schema(loop, experiments, fake_registry, maps):
-    app = create_app(
-        loop,
-        token=TOKEN,
-        viewer_url=VIEWER_URL,
-        experiments=experiments,
-        controllers=fake_registry,
-        maps=maps,
-    )
+def api_schema(app):
+    """The suite's app (tests/api/conftest.py): the fake world, the test's experiments and maps managers."""
     return schemathesis.openapi.from_asgi("/openapi.json", app)
 
 
