@@ -28,6 +28,7 @@ from console.ui.handle import HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
+from console.ui.presence import Presence
 from console.ui.scene import SceneView
 from console.ui.status import StatusView
 
@@ -88,6 +89,7 @@ class ConsoleUI:
             self.rotate = server.gui.add_checkbox(
                 "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
             )
+            self.presence = Presence(server, self.gizmo)
 
         @self.rotate.on_update
         def _(_event) -> None:
@@ -168,6 +170,7 @@ class ConsoleUI:
             self.gizmo.update(snap)
             self.panel.sync(snap)
             self.status.update(snap)
+            self.presence.tick()
             self.plots.push(snap)
         self.server.flush()
         self._last_snap = snap

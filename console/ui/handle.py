@@ -4,12 +4,17 @@ Dragging the gizmo sets where the operator *means* the handle to be (``SetMaster
 the simulated hand pulls the handle towards it through its own impedance, so the force displayed to the
 operator visibly holds the handle back from the gizmo. While nobody drags, the gizmo follows the loop's
 target (so a reset, a clutch re-alignment or a script moves it in every browser).
+
+One browser drives at a time: the one that grabbed the gizmo last, while nobody else holds it. A drag that
+starts while another browser holds the gizmo moves nothing (that browser is told who drives); a grab when
+nobody holds it makes that browser the driver, and the one that drove before is told.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import cast
 
 import numpy as np
@@ -31,6 +36,13 @@ class HandleGizmo:
         self._lock = threading.Lock()
         self._dragging: set[int | None] = set()
         self._last_sent: tuple[np.ndarray, float] | None = None
+        #: The browser (viser client id) whose drags move the master, since when (monotonic s).
+        self.driver: int | None = None
+        self.driver_since: float | None = None
+        self.refused = 0  # drag events of a browser that was not driving (tests)
+        #: ``on_refused(who, driver)`` and ``on_driver(previous, new)``: for the browsers' notices.
+        self.on_refused: Callable[[int | None, int | None], None] | None = None
+        self.on_driver: Callable[[int | None, int | None], None] | None = None
         # Translation only by default: a first drag that catches a rotation ring turns the handle (and the
         # tool) by tens of degrees; rotating is a choice (:meth:`allow_rotation`, the panel's checkbox).
         self.controls = server.scene.add_transform_controls(
@@ -54,19 +66,43 @@ class HandleGizmo:
         self.drag(event.phase, event.client_id, event.target.position, event.target.wxyz)
 
     def drag(self, phase: str, who: int | None, position, wxyz) -> None:
+        """A drag event of browser ``who``: sent to the loop if that browser drives (see the module)."""
+        notice = refused = None
         with self._lock:
-            if phase == "start":
-                self._dragging.add(who)
-            elif phase == "end":
-                self._dragging.discard(who)
-            p = np.asarray(position, dtype=float)
-            q = np.asarray(wxyz, dtype=float)
-            self._last_sent = (p, time.monotonic())
+            held_by_other = bool(self._dragging - {who})
+            if phase == "start" and not held_by_other:
+                if self.driver != who:
+                    notice = (self.driver, who)
+                    self.driver, self.driver_since = who, time.monotonic()
+                self._dragging = {who}
+            allowed = who == self.driver and not held_by_other
+            if not allowed:
+                self.refused += 1
+                refused = (who, self.driver) if phase == "start" else None
+            else:
+                if phase == "end":
+                    self._dragging.discard(who)
+                p = np.asarray(position, dtype=float)
+                q = np.asarray(wxyz, dtype=float)
+                self._last_sent = (p, time.monotonic())
+        if not allowed:
+            if refused is not None and self.on_refused is not None:
+                self.on_refused(*refused)
+            return
         # viser's drag gives a 3-vector position and a wxyz quaternion.
         position_m = cast(tuple[float, float, float], tuple(map(float, p)))
         wxyz_q = cast(tuple[float, float, float, float], tuple(map(float, q)))
         self._loop.send(SetMasterTarget(position_m, wxyz_q))
         self.sent += 1
+        if notice is not None and self.on_driver is not None:
+            self.on_driver(*notice)
+
+    def forget(self, who: int) -> None:
+        """A browser that left: it neither holds the gizmo nor drives any longer."""
+        with self._lock:
+            self._dragging.discard(who)
+            if self.driver == who:
+                self.driver, self.driver_since = None, None
 
     @property
     def dragging(self) -> bool:

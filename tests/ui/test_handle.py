@@ -73,3 +73,29 @@ def test_the_f_min_slider_says_how_the_layer_lets_go(ui):
     it lets go."""
     hint = ui.panel.f_min.hint
     assert "lets go" in hint and "2 mm" in hint and "clutch" in hint
+
+
+def test_one_browser_drives_at_a_time(ui, loop):
+    """Browser 2 grabbing while browser 1 holds the gizmo moves nothing and is told who drives; once browser
+    1 lets go, browser 2's grab makes it the driver and browser 1 is told."""
+    told = []
+    ui.gizmo.on_refused = lambda who, driver: told.append(("refused", who, driver))
+    ui.gizmo.on_driver = lambda previous, new: told.append(("driver", previous, new))
+    a, b = MASTER_HOME_M + np.array([0.0, 0.02, 0.0]), MASTER_HOME_M - np.array([0.0, 0.02, 0.0])
+    ui.gizmo.drag("start", 1, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.drag("update", 1, a, (1, 0, 0, 0))
+    sent = len(loop.sent)
+    ui.gizmo.drag("start", 2, MASTER_HOME_M, (1, 0, 0, 0))
+    ui.gizmo.drag("update", 2, b, (1, 0, 0, 0))
+    assert len(loop.sent) == sent and ui.gizmo.driver == 1  # browser 2 moved nothing
+    assert ("refused", 2, 1) in told
+    ui.gizmo.drag("update", 1, a + 0.001, (1, 0, 0, 0))
+    assert len(loop.sent) == sent + 1
+    ui.gizmo.drag("end", 1, a + 0.001, (1, 0, 0, 0))
+    ui.gizmo.drag("start", 2, a, (1, 0, 0, 0))
+    ui.gizmo.drag("update", 2, b, (1, 0, 0, 0))
+    assert ui.gizmo.driver == 2 and ("driver", 1, 2) in told
+    np.testing.assert_allclose(loop.sent[-1].position_m, b)
+    ui.gizmo.forget(2)  # browser 2 left: nobody drives, nobody holds the gizmo
+    assert ui.gizmo.driver is None and not ui.gizmo.dragging
+    np.testing.assert_allclose(publish(ui, loop, 100)["master"]["target"]["position_m"], b, atol=1e-9)

@@ -87,7 +87,9 @@ def test_a_rejected_change_is_told_to_that_browser(browsers, loop):
     a.set_value(a.gui_uuid("F_min: keep contact (N)"), 30.0)  # above F_max: refused
     a.wait_for(lambda m: m["type"] == "NotificationShowMessage" and "f_min" in m["props"]["title"], since=t0)
     time.sleep(0.2)
-    assert not b.find(lambda m: m["type"] == "NotificationShowMessage", since=t0)
+    assert not b.find(
+        lambda m: m["type"] == "NotificationShowMessage" and "f_min" in m["props"]["title"], since=t0
+    )
     assert loop.snapshot()["config"]["safety"]["f_min_n"] == pytest.approx(0.5)
 
 
