@@ -341,9 +341,14 @@ class ReplayPanel:
             return
         limit = float(self.limit.value) or None
 
+        runs = len(controllers) * len(delays)
+        seconds = min(limit or src.duration_s, src.duration_s)
+        self.table.content = f"*comparing {runs} runs of {seconds:.0f} s of recording…*"
+        started = time.monotonic()
+
         def run() -> None:
             def progress(f: float) -> None:
-                self.table.content = f"*comparing… {100 * f:.0f} %*"
+                self.table.content = f"*{progress_text(f, time.monotonic() - started)}*"
 
             try:
                 result = compare(
@@ -397,3 +402,13 @@ class ReplayingLoop:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._loop, name)  # send, call, alive, wait_snapshot, ...
+
+
+def progress_text(fraction: float, elapsed_s: float) -> str:
+    """``comparing… 40 % (about 1 min 20 s left)``: the time left at the rate so far (none before 5 %)."""
+    text = f"comparing… {100 * fraction:.0f} %"
+    if 0.05 <= fraction < 1.0 and elapsed_s > 0:
+        left = elapsed_s * (1.0 - fraction) / fraction
+        minutes, secs = divmod(round(left), 60)
+        text += f" (about {minutes} min {secs:02d} s left)" if minutes else f" (about {secs} s left)"
+    return text

@@ -149,6 +149,16 @@ def test_panel_compares_the_open_recording(panel):
     assert "| recorded |" in p.table.content and p.plot.visible
 
 
+def test_a_comparison_says_how_long_it_has_left():
+    from console.ui.replay import progress_text
+
+    assert progress_text(0.0, 0.0) == "comparing… 0 %"
+    assert progress_text(0.02, 3.0) == "comparing… 2 %"  # too early to tell
+    assert progress_text(0.25, 10.0) == "comparing… 25 % (about 30 s left)"
+    assert progress_text(0.4, 60.0) == "comparing… 40 % (about 1 min 30 s left)"
+    assert progress_text(1.0, 99.0) == "comparing… 100 %"
+
+
 def test_the_console_scene_draws_replay_snapshots(server, panel):
     from console.ui import ConsoleUI
 
