@@ -102,3 +102,30 @@ def test_dragging_the_gizmo_moves_the_slave(page, console, loop):
     )
     assert snap["master"]["target"]["position_m"][2] > MASTER_HOME_M[2] + 0.01  # the hand went up
     assert snap["slave"]["pose"]["position_m"][2] < start[2]  # so did the tool (-z in the fulcrum frame)
+
+
+def _luminance(rgb: str) -> float:
+    """WCAG relative luminance of a CSS ``rgb(r, g, b)`` colour."""
+    r, g, b = (int(v) / 255 for v in rgb[rgb.index("(") + 1 : rgb.index(")")].split(",")[:3])
+
+    def lin(c: float) -> float:
+        return c / 12.92 if c <= 0.03928 else ((c + 0.055) / 1.055) ** 2.4
+
+    return 0.2126 * lin(r) + 0.7152 * lin(g) + 0.0722 * lin(b)
+
+
+def test_the_panels_labels_are_readable(page):
+    """Labels at WCAG AA contrast (4.5:1) against the panel, not in the grey that reads as disabled."""
+    colours = page.evaluate(
+        """() => ['Controller', 'Run'].map(t => {
+            const el = Array.from(document.querySelectorAll('label')).find(e => e.textContent.trim() === t);
+            let bg = el, c = 'rgba(0, 0, 0, 0)';
+            while (bg && (c === 'rgba(0, 0, 0, 0)' || c === 'transparent')) {
+                c = getComputedStyle(bg).backgroundColor; bg = bg.parentElement;
+            }
+            return [getComputedStyle(el).color, c];
+        })"""
+    )
+    for fg, bg in colours:
+        hi, lo = sorted((_luminance(fg), _luminance(bg)), reverse=True)
+        assert (hi + 0.05) / (lo + 0.05) >= 4.5, (fg, bg)
