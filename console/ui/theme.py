@@ -9,11 +9,7 @@ import viser
 #: The labels' colour: Mantine's dark grey 8.
 LABEL_COLOR = "#343a40"
 
-READABLE_CSS = (
-    "<style>"
-    f".mantine-Text-root > label {{ color: {LABEL_COLOR} !important; }}"
-    "</style>"
-)
+READABLE_CSS = f"<style>.mantine-Text-root > label {{ color: {LABEL_COLOR} !important; }}</style>"
 
 
 def readable_labels(server: viser.ViserServer) -> None:
