@@ -31,7 +31,7 @@ from console.ui.plots import LivePlots
 from console.ui.presence import Presence
 from console.ui.scene import SceneView
 from console.ui.status import StatusView
-from console.ui.theme import readable_labels
+from console.ui.theme import panel_style
 
 DEFAULT_ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
 
@@ -80,7 +80,7 @@ class ConsoleUI:
         snap = loop.snapshot()
         controllers = _controllers() if controllers is None else controllers
         assets = Path(assets_dir) if assets_dir is not None else None
-        readable_labels(server)
+        panel_style(server)
         self.bindings = ConfigBindings(server, loop)
         self.status = StatusView(server)
         self.panel = ControlPanel(server, self.bindings, controllers, snap["config"])
