@@ -32,7 +32,7 @@ from dataclasses import replace
 import numpy as np
 
 from console._jit import kernel
-from console.safety.hybrid import SafetyParams, SafetyState, _constants, _step_floats, step
+from console.safety.hybrid import SafetyParams, SafetyState, _constants, _flat, _step_floats, step
 
 #: Below this speed the direction of motion is undefined and nothing can raise the force yet.
 _MIN_SPEED_M_S = 1e-9
@@ -161,13 +161,13 @@ def _filter_normal(p, state, v, normal, f_env, f_cmd, dt_s, m_cart, release):
 
     The projection onto the normal and back is :func:`_to_normal` and :func:`_from_normal`, tip by tip; the
     law between them is :func:`console.safety.hybrid.step`, whichever form the parameters ask for."""
-    n = _unit(np.asarray(normal, dtype=float))
-    v, normal, f_env, f_cmd = np.broadcast_arrays(v, normal, f_env, f_cmd)
-    batch, d = v.shape[:-1], v.shape[-1]
+    vb, nb, eb, cb = np.broadcast_arrays(v, normal, f_env, f_cmd)
+    batch, d = vb.shape[:-1], vb.shape[-1]
     x = np.empty((*batch, _ROWS, d))
-    x[..., _V, :], x[..., _N, :], x[..., _E, :], x[..., _CMD, :] = v, normal, f_env, f_cmd
+    x[..., _V, :], x[..., _N, :], x[..., _E, :], x[..., _CMD, :] = vb, nb, eb, cb
     pn = p
     if m_cart is not None:
+        n = _unit(np.asarray(normal, dtype=float))
         if n.ndim != 1 or not np.linalg.norm(n) > 0.0:
             raise ValueError(f"with m_cart the normal must be one nonzero vector (d,), got {normal!r}")
         m_n = float(normal_mass_kg(m_cart, n))
@@ -247,10 +247,6 @@ def _from_normal_rows(rows, tau, tau_cmd, out):
     """:func:`_from_normal` of every tip, into the rows of ``out``."""
     for r in range(rows.shape[0]):
         _from_normal(rows[r], tau[r], tau_cmd[r], out[r])
-
-
-def _flat(a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
-    return np.ascontiguousarray(np.broadcast_to(a, batch), dtype=float).reshape(-1)
 
 
 def filter_cartesian_floats(
