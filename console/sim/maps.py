@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from console.sim.onedof import delay_margin_ms
 from console.sim.sweep import ContactTask, simulate_cells
 from console.teleop.channel import MAX_DELAY_MS
 
@@ -71,8 +72,6 @@ BAND_HZ = (0.5, 10.0)
 #: The two-port's frequency grid: wide and fine enough for the crossing method over the delays of a map.
 _OMEGA = np.geomspace(0.01, 1e4, 20_000)
 _BAND = np.geomspace(2 * math.pi * BAND_HZ[0], 2 * math.pi * BAND_HZ[1], 40)
-#: The operator's hand as the simulated task has it (console.sim.onedof.OneDofPlant).
-_HAND = (0.5, 8.0, 300.0)
 #: A range is ``start:stop:step`` (inclusive), ``start:stop:logN`` (N points, log-spaced) or ``a,b,c``.
 _RANGE = re.compile(r"^\s*([^:]+):([^:]+):(log)?([^:]+)\s*$")
 
@@ -363,12 +362,10 @@ def _analysis(name: str, gains: dict, ks, delay0, delays_ms) -> tuple[np.ndarray
     transparency = np.full(shape, np.nan)
     if CONTROLLERS[name].linear_model is None:
         return margin, transparency
-    hand = tp.impedance(_OMEGA, *_HAND)
     for idx in np.ndindex(np.shape(delay0)):
         k = float(ks[idx[0]])
         g = {n: float(v[(0, *idx)]) for n, v in gains.items()}
-        m = tp.loop_delay_margin_s(name, g, hand, tp.impedance(_OMEGA, k_n_per_m=k), _OMEGA)
-        margin[(slice(None), *idx)] = m * 1e3
+        margin[(slice(None), *idx)] = delay_margin_ms(name, g, k, _OMEGA)
         z_env = tp.impedance(_BAND, k_n_per_m=k)
         for di, d in enumerate(delays_ms):
             h = tp.h_params(name, g, _BAND, delay_fwd_s=d * 1e-3, delay_bwd_s=d * 1e-3)

@@ -85,6 +85,22 @@ class OneDofResult:
     metrics: dict
 
 
+def delay_margin_ms(controller: str, gains: dict | None, k_env_n_per_m: float, omega_rad_s,
+                    plant: OneDofPlant | None = None) -> float:  # fmt: skip
+    """The round trip (ms) at which the linear model of this loop first loses stability: the two-port's
+    exact crossing (:func:`console.teleop.twoport.loop_delay_margin_s`) with the plant's devices, its hand on
+    the master and its tissue as the environment, on the frequency grid ``omega_rad_s``. inf: no delay
+    destabilizes it; NaN: unstable without delay. The maps' analysis and the live oscillation warning."""
+    from console.teleop import twoport
+
+    p = plant or OneDofPlant()
+    devices = twoport.Devices(p.m_master_kg, p.b_master_n_s_per_m, p.m_slave_kg, p.b_slave_n_s_per_m)
+    hand = twoport.impedance(omega_rad_s, p.m_hand_kg, p.b_hand_n_s_per_m, p.k_hand_n_per_m)
+    tissue = twoport.impedance(omega_rad_s, 0.0, p.b_env_n_s_per_m, k_env_n_per_m)
+    margin_s = twoport.loop_delay_margin_s(controller, gains, hand, tissue, omega_rad_s, devices=devices)
+    return float(margin_s) * 1e3
+
+
 def _expm(a: np.ndarray) -> np.ndarray:
     """Matrix exponential of a stack ``(N, n, n)``: scaling and squaring with a 14-term Taylor series.
 

@@ -27,8 +27,6 @@ MIN_SWING_N = 0.5
 MIN_CYCLES = 3
 #: The warning stays this long after the last oscillating window (s).
 HOLD_S = 1.0
-#: The operator's hand in the two-port estimate (mass kg, damping N s/m, stiffness N/m): the simulator's.
-_HAND = (0.5, 8.0, 300.0)
 #: A grid fine enough for the crossing method and cheap enough to run once per configuration (~1 ms).
 _OMEGA = np.geomspace(0.01, 1e4, 5000)
 
@@ -128,7 +126,7 @@ def cause(controller: str, gains: dict, stiffness_n_per_m: float, round_trip_ms:
 def delay_margin_ms(controller: str, gains: tuple, stiffness_n_per_m: float) -> float | None:
     """The law's round-trip delay margin on the tissue (ms; inf: none; NaN: unstable without delay), or None
     for a law without a linear model. Remembered per argument set (computed once, ~1 ms)."""
-    from console.teleop import twoport
+    from console.sim.onedof import delay_margin_ms as margin_of
     from console.teleop.controllers import get_controller
 
     base = controller.split("+")[0]
@@ -136,10 +134,6 @@ def delay_margin_ms(controller: str, gains: tuple, stiffness_n_per_m: float) -> 
         return None
     own = {g.name for g in get_controller(base).gains_schema}
     try:
-        m = twoport.loop_delay_margin_s(
-            base, {k: v for k, v in gains if k in own}, twoport.impedance(_OMEGA, *_HAND),
-            twoport.impedance(_OMEGA, k_n_per_m=stiffness_n_per_m), _OMEGA,
-        )  # fmt: skip
+        return margin_of(base, {k: v for k, v in gains if k in own}, stiffness_n_per_m, _OMEGA)
     except ValueError:  # a grid the root count refuses for this law: no estimate
         return None
-    return float(m) * 1e3
