@@ -173,7 +173,7 @@ def step(
 
 
 def _constant_rows(params: LeadScrewParams, dt_s: float) -> list[np.ndarray]:
-    """:func:`axis_step`'s first 14 arguments as arrays, computed as :func:`_axes` computes them."""
+    """:func:`axis_step`'s first 14 arguments as arrays (:func:`_axes` takes them per axis)."""
     a = _arrays(params)
     decay_m, decay_l = np.exp(-a.b_motor / a.m_motor * dt_s), np.exp(-a.b_load / a.m_load * dt_s)
     impulse = a.friction * dt_s
@@ -206,20 +206,15 @@ class _Axis(NamedTuple):
 @functools.lru_cache(maxsize=16)
 def _axes(params: LeadScrewParams, dt_s: float) -> tuple[_Axis, ...]:
     """Per-axis constants; empty when the parameters do not broadcast to one ``(n,)`` set of axes."""
-    a = _Arrays(*np.broadcast_arrays(*_compute_arrays(params)))
-    if a.ratio.ndim != 1:
+    rows = np.broadcast_arrays(*_constant_rows(params, dt_s))
+    if rows[0].ndim != 1:
         return ()
-    # The decays as _constant_rows computes them (np.exp on the same arrays), so both give the same bits.
-    decay_m, decay_l = np.exp(-a.b_motor / a.m_motor * dt_s), np.exp(-a.b_load / a.m_load * dt_s)
     out = []
-    for i in range(len(a.ratio)):
-        m_m, m_l, b_m, b_l = float(a.m_motor[i]), float(a.m_load[i]), float(a.b_motor[i]), float(a.b_load[i])
-        impulse = float(a.friction[i]) * dt_s
-        visc = ((b_m, m_m, float(decay_m[i])), (b_l, m_l, float(decay_l[i])))
-        out.append(
-            _Axis(float(a.ratio[i]), float(a.tau_limit[i]), m_m, m_l, m_m + m_l, visc, impulse / m_l,
-                  impulse / (m_m + m_l), float(a.half_gap[i]), float(a.lo[i]), float(a.hi[i]))
-        )  # fmt: skip
+    for ratio, tau_limit, m_m, m_l, m_pair, b_m, decay_m, b_l, decay_l, dv_load, dv_pair, half, lo, hi in zip(
+        *(r.tolist() for r in rows), strict=True
+    ):
+        visc = ((b_m, m_m, decay_m), (b_l, m_l, decay_l))
+        out.append(_Axis(ratio, tau_limit, m_m, m_l, m_pair, visc, dv_load, dv_pair, half, lo, hi))
     return tuple(out)
 
 
