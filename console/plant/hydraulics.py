@@ -228,9 +228,7 @@ def step(
         return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, np.array(at_stop))
     # A batch (or array-valued parameters): the same law, element by element, compiled.
     y = np.asarray(state.position_si, dtype=float)
-    max_dy = np.asarray(params.rate_limit_si, dtype=float) * dt_s
-    limits = (1.0 - lag_pole(params, dt_s), max_dy, params.position_min_si, params.position_max_si)
-    cols = [np.asarray(c, dtype=float) for c in limits]
+    cols = _lag_columns(params, dt_s)
     shape = np.broadcast_shapes(y.shape, *(c.shape for c in cols))
     out = np.empty((2, math.prod(shape)))
     _lag_batch(np.stack([np.broadcast_to(c, shape).ravel() for c in cols]),
@@ -239,20 +237,22 @@ def step(
     return HydraulicState(in_flight, y_new), HydraulicOutput(y_new, out[1].reshape(shape) != 0.0)
 
 
+def _lag_columns(params: HydraulicParams, dt_s: float) -> list[np.ndarray]:
+    """:func:`lag_axis`'s constants ``(1 - a, rate_limit dt, lo, hi)`` as float arrays (per axis, or per
+    batch element for array-valued parameters)."""
+    limits = (1.0 - lag_pole(params, dt_s), np.asarray(params.rate_limit_si, dtype=float) * dt_s,
+              params.position_min_si, params.position_max_si)  # fmt: skip
+    return [np.asarray(c, dtype=float) for c in limits]
+
+
 @functools.lru_cache(maxsize=16)
 def _constants(params: HydraulicParams, dt_s: float, shape: tuple[int, ...]) -> tuple[tuple[float, ...], ...]:
     """Per axis ``(1 - a, rate_limit dt, lo, hi)`` as :func:`step` computes them; () unless ``shape`` is one
     ``(n,)`` set of axes the parameters broadcast to."""
     if len(shape) != 1:
         return ()
-    cols = (
-        1.0 - lag_pole(params, dt_s),
-        np.asarray(params.rate_limit_si, dtype=float) * dt_s,
-        np.asarray(params.position_min_si),
-        np.asarray(params.position_max_si),
-    )
     try:
-        columns = [np.broadcast_to(c, shape).astype(float).tolist() for c in cols]
+        columns = [np.broadcast_to(c, shape).tolist() for c in _lag_columns(params, dt_s)]
     except ValueError:
         return ()
     return tuple(zip(*columns, strict=True))
