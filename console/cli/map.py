@@ -183,19 +183,11 @@ def _print_summary(summary: dict, diff: list[dict]) -> None:
 def _exit_with_parent() -> None:
     """A map started by the console's REST API (``CONSOLE_EXIT_WITH_PARENT``: its process id) ends with it,
     its whole process group (the local cluster) too; ``CONSOLE_NICE`` lowers its priority by that much."""
-    import signal
-    import threading
+    from console.lifetime import exit_with_parent
 
     nice = os.environ.get("CONSOLE_NICE")
     if nice and nice.isdigit():
         os.nice(int(nice))  # below the console's loop and servers; the local cluster's workers inherit it
     parent = os.environ.get("CONSOLE_EXIT_WITH_PARENT")
-    if not parent or not parent.isdigit():
-        return
-
-    def watch() -> None:
-        while os.getppid() == int(parent):
-            time.sleep(0.5)
-        os.killpg(os.getpgid(0), signal.SIGKILL)
-
-    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+    if parent and parent.isdigit():
+        exit_with_parent(int(parent), group=True)
