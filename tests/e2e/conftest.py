@@ -4,6 +4,7 @@ Software WebGL renders a few frames a second here: tests wait real time for the 
 small and never wait for more frames than they need.
 """
 
+import contextlib
 import shutil
 import time
 from pathlib import Path
@@ -52,20 +53,35 @@ def console(loop):
     server.stop()
 
 
-@pytest.fixture(scope="module")
-def page(console):
-    chromium = shutil.which("chromium")
-    if chromium is None:
+@contextlib.contextmanager
+def chromium():
+    """Debian's Chromium under Playwright, closed after the block (the test is skipped without it)."""
+    path = shutil.which("chromium")
+    if path is None:
         pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport=VIEWPORT)
-        page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-        page.get_by_text("Controller", exact=True).wait_for(timeout=90_000)  # slow when the machine is busy
-        deadline = time.monotonic() + 60
-        while not console.server.get_clients() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        dismiss_software_webgl_warning(page)
-        yield page
-        browser.close()
+        browser = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+def open_console(browser, server: viser.ViserServer, clients: int = 1):
+    """A new page (a context of its own) on the console's viewer, once its panel is there and the server
+    counts ``clients`` browsers; the software-WebGL toast dismissed."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto(f"http://127.0.0.1:{server.get_port()}")
+    page.get_by_text("Controller", exact=True).wait_for(timeout=90_000)  # slow when the machine is busy
+    deadline = time.monotonic() + 60
+    while len(server.get_clients()) < clients and time.monotonic() < deadline:
+        time.sleep(0.1)
+    dismiss_software_webgl_warning(page)
+    return page
+
+
+@pytest.fixture(scope="module")
+def page(console):
+    with chromium() as browser:
+        yield open_console(browser, console.server)

@@ -33,6 +33,19 @@ def to_pixels(camera, p_world, box) -> tuple[float, float]:
     return box["x"] + 0.5 * box["width"] + f * x / z, box["y"] + 0.5 * box["height"] + f * y / z
 
 
+def pull(page, x: float, y: float, dy_px: float, steps: int, *, release: bool = True) -> None:
+    """Press at ``(x, y)`` and pull vertically by ``dy_px`` per step, a tenth of a second apart (held down
+    after the last step unless ``release``)."""
+    page.mouse.move(x, y)
+    time.sleep(0.3)
+    page.mouse.down()
+    for i in range(1, steps + 1):
+        page.mouse.move(x, y + dy_px * i)
+        time.sleep(0.1)
+    if release:
+        page.mouse.up()
+
+
 def screenshot_array(page) -> np.ndarray:
     from PIL import Image
 
@@ -90,13 +103,7 @@ def test_dragging_the_gizmo_moves_the_slave(page, console, loop):
     start = np.asarray(loop.snapshot()["slave"]["pose"]["position_m"])
     # Grab the gizmo's vertical (blue) arrow near its tip and pull it up.
     x, y = to_pixels(camera, centre + np.array([0.0, 0.0, 0.8 * 0.07]), box)
-    page.mouse.move(x, y)
-    time.sleep(0.3)
-    page.mouse.down()
-    for i in range(1, 16):
-        page.mouse.move(x, y - 3 * i)
-        time.sleep(0.1)
-    page.mouse.up()
+    pull(page, x, y, -3, 15)
     snap = loop.wait_snapshot(
         lambda s: np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.005, timeout_s=5.0
     )

@@ -3,7 +3,6 @@ its drag moves nothing; every page lists the browsers connected."""
 
 from __future__ import annotations
 
-import shutil
 import time
 
 import numpy as np
@@ -11,8 +10,8 @@ import pytest
 
 from console.sim.commands import PatchConfig, Reset
 from console.ui import layout
-from tests.e2e.conftest import ARTIFACTS, CHROMIUM_ARGS, VIEWPORT, dismiss_software_webgl_warning
-from tests.e2e.test_browser import scene_canvas_box, to_pixels
+from tests.e2e.conftest import ARTIFACTS, chromium, open_console
+from tests.e2e.test_browser import pull, scene_canvas_box, to_pixels
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
@@ -20,25 +19,8 @@ pytestmark = pytest.mark.browser
 
 @pytest.fixture(scope="module")
 def pages(console):
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
-        opened = []
-        for _ in range(2):
-            page = browser.new_context(viewport=VIEWPORT).new_page()
-            page.goto(f"http://127.0.0.1:{console.server.get_port()}")
-            page.get_by_text("Controller", exact=True).wait_for(timeout=90_000)
-            opened.append(page)
-        deadline = time.monotonic() + 60
-        while len(console.server.get_clients()) < 2 and time.monotonic() < deadline:
-            time.sleep(0.1)
-        for page in opened:
-            dismiss_software_webgl_warning(page)
-        yield opened
-        browser.close()
+    with chromium() as browser:
+        yield [open_console(browser, console.server, clients=n) for n in (1, 2)]
 
 
 def _grab_point(console, page) -> tuple[float, float]:
@@ -59,25 +41,13 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     x, y = _grab_point(console, a)
     home_z = loop.snapshot()["master"]["target"]["position_m"][2]
     # A grabs the arrow and pulls up, holding on.
-    a.mouse.move(x, y)
-    time.sleep(0.3)
-    a.mouse.down()
-    for i in range(1, 8):
-        a.mouse.move(x, y - 3 * i)
-        time.sleep(0.1)
+    pull(a, x, y, -3, 7, release=False)
     loop.wait_snapshot(lambda s: s["master"]["target"]["position_m"][2] > home_z + 0.005, timeout_s=10.0)
     driver = console.gizmo.driver
     assert driver is not None
     # B grabs the same arrow while A holds it and pulls down: nothing of it reaches the loop.
     refused = console.gizmo.refused
-    bx, by = _grab_point(console, b)
-    b.mouse.move(bx, by)
-    time.sleep(0.3)
-    b.mouse.down()
-    for i in range(1, 10):
-        b.mouse.move(bx, by + 4 * i)
-        time.sleep(0.1)
-    b.mouse.up()
+    pull(b, *_grab_point(console, b), 4, 9)
     b.get_by_text("Another browser drives", exact=False).wait_for(timeout=15_000)
     assert console.gizmo.refused > refused and console.gizmo.driver == driver
     time.sleep(0.5)
@@ -89,14 +59,7 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     a.mouse.up()
     # A let go: B's next grab makes B the driver, and A is told.
     time.sleep(1.0)
-    bx, by = _grab_point(console, b)
-    b.mouse.move(bx, by)
-    time.sleep(0.3)
-    b.mouse.down()
-    for i in range(1, 10):
-        b.mouse.move(bx, by + 4 * i)
-        time.sleep(0.1)
-    b.mouse.up()
+    pull(b, *_grab_point(console, b), 4, 9)
     a.get_by_text("drives now", exact=False).wait_for(timeout=15_000)
     assert console.gizmo.driver not in (None, driver)
     snap = loop.wait_snapshot(
