@@ -104,9 +104,9 @@ def run_sweep(
     out = {k: np.zeros(shape) for k in ("peak", "final", "swing", "rms", "energy")}
     stable = np.zeros(shape, dtype=bool)
     growth = np.full(shape, np.nan)
+    task = ContactTask(duration_s, dt_s, x_wall_m, push_m, speed_m_s)
     t0 = time.perf_counter()
     for ci, name in enumerate(controllers):
-        task = ContactTask(duration_s, dt_s, x_wall_m, push_m, speed_m_s)
         cells = simulate_cells(name, (gains or {}).get(name), D, K, task)
         for key in out:
             out[key][ci] = cells[key]
