@@ -16,9 +16,8 @@ HELP = """\
 Map where each teleoperation controller is stable, how transparent it is and how hard it hits the tissue,
 over a grid of one-way delays, tissue stiffnesses and gains. Every cell is the report's 1-DOF
 approach-and-contact task (the task of `sweep`, same metrics); the two-port analysis's stability boundary is
-computed beside it, continuous and at the sample time (read as two samples of extra delay: an approximation,
-exact for KFF, one to three samples optimistic for P+d force feedback), and the cells where the simulation
-and that boundary disagree are listed.
+computed beside it, continuous and at the sample time (the z-domain roots of the sampled loop the simulator
+runs, linearized in contact), and the cells where the simulation and that boundary disagree are listed.
 
 The grid is cut into chunks (one controller, a block of stiffnesses) and run on Dask: by default a local
 cluster of --workers processes on this machine, or an existing cluster with --scheduler. Each finished

@@ -106,24 +106,51 @@ def plot_metric(ds, metric: str, path: str | Path, *, x: str = "delay_ms", y: st
 
 
 def _boundary(ax, ds, name: str, reduce: str, fix: dict | None) -> None:
-    """The largest stable one-way delay by the two-port analysis, per stiffness: half the round-trip margin,
-    and at the sample time half of it less two samples."""
+    """The largest stable one-way delay by the two-port analysis, per stiffness: half the continuous
+    round-trip margin (dashed) and, at the sample time, the last delay of the grid before the sampled loop's
+    first unstable one (dotted steps)."""
     margin = reduced(ds["margin_ms"].sel(controller=name), ("stiffness_n_per_m",), reduce, fix).values
-    dt_ms = _dt_ms(ds)
     ks = ds["stiffness_n_per_m"].values
+    delays = ds["delay_ms"].values
+    sampled = reduced(ds["analytic_stable_1khz"].sel(controller=name), ("delay_ms", "stiffness_n_per_m"),
+                      reduce, fix).transpose("stiffness_n_per_m", "delay_ms").values  # fmt: skip
+    line = {"color": "#1f4fd8", "lw": 1.4}
     finite = np.isfinite(margin)
+    drawn = False
     if finite.any():
-        line = {"color": "#1f4fd8", "lw": 1.4}
         ax.plot(margin[finite] / 2, ks[finite], "--", label="two-port margin, continuous", **line)
-        ax.plot(margin[finite] / 2 - dt_ms, ks[finite], ":", label="two-port margin + 2 samples", **line)
-        ax.set_xlim(ds["delay_ms"].values[0], ds["delay_ms"].values[-1])
+        drawn = True
+    edge = np.array([_stable_edge(row, delays) for row in sampled])
+    if np.isfinite(edge).any():
+        # Along the cells' own edges (midpoints, as the heat map draws them): a staircase per stiffness row.
+        y_edges = _edges(ks)
+        xs = np.repeat(edge, 2)
+        ys = np.column_stack([y_edges[:-1], y_edges[1:]]).ravel()
+        ax.plot(xs, ys, ":", label="two-port margin, sampled", **line)
+        drawn = True
+    if drawn:
+        ax.set_xlim(delays[0], delays[-1])
         ax.legend(fontsize=7, loc="upper right")
 
 
-def _dt_ms(ds) -> float:
-    import json
+def _stable_edge(flags: np.ndarray, delays: np.ndarray) -> float:
+    """The cell edge between the last stable delay and the first unstable one (NaN: no boundary on the grid,
+    or no answer)."""
+    if np.any(flags < 0) or delays.size < 2:
+        return np.nan
+    bad = np.flatnonzero(flags != 1)
+    if not bad.size:
+        return np.nan
+    return float(_edges(delays)[bad[0]])
 
-    return float(json.loads(ds.attrs.get("grid", "{}")).get("dt_s", 1e-3)) * 1e3
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges of a ``shading="nearest"`` mesh: the midpoints, and half a step beyond each end."""
+    v = np.asarray(values, dtype=float)
+    if v.size < 2:
+        return np.array([v[0] - 0.5, v[0] + 0.5]) if v.size else v
+    mid = (v[1:] + v[:-1]) / 2
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
 
 
 def plot_zwidth(ds, path: str | Path, *, reduce: str = "max", fix: dict | None = None) -> Path:

@@ -14,11 +14,11 @@ sweep's metrics, :mod:`console.sim.sweep`); ``transparency_error`` (the mean of 
 NaN for a law without one); ``analytic_stable`` and ``analytic_stable_1khz``: the two-port boundary,
 continuous and at the grid's sample time. Per controller, stiffness and gains: ``margin_ms``, the round-trip
 delay at which the continuous loop first loses stability (:func:`console.teleop.twoport.loop_delay_margin_s`:
-exact, hand on the master). A cell is analytically stable while its round trip ``2 d`` is below the margin;
-at the sample time ``T`` the loop also waits one sample between a measurement and the far side's action and
-holds both forces for a sample (half a sample each, on average), so the sampled round trip counted against
-the margin is ``2 d + 2 T``: the equivalent-delay reading of the sampled loop, not its z-domain analysis
-(which would also see how sampling changes the loop's gains). The cells where simulation and analysis
+exact, hand on the master). A cell is analytically stable while its round trip ``2 d`` is below the margin.
+At the sample time, ``analytic_stable_1khz`` is the z-domain answer for the loop the simulator runs
+(:mod:`console.sim.sampled`: the simulator's sample linearized in contact, its closed-loop roots counted
+outside the unit circle at the sampled round trip ``2 d + 1`` samples), so it sees what sampling does to
+the loop's phase and gains, not only its extra delay. The cells where simulation and analysis
 disagree are listed by :func:`disagreements`.
 
 The dataset (:func:`run_map`) is an ``xarray.Dataset`` over those axes, kept in a Zarr store whose chunks are
@@ -327,12 +327,12 @@ def compute_chunk(
         "final_force_n": cells["final"],
         "position_rms_m": cells["rms"],
     }
-    margin, transparency = _analysis(name, gains, ks, mesh[0][0], delays)
+    margin, transparency, sampled = _analysis(name, gains, ks, mesh[0], grid.dt_s)
     out["transparency_error"] = transparency
     round_trip_ms = 2.0 * (mesh[0] * grid.dt_s * 1e3)
     modelled = CONTROLLERS[name].linear_model is not None
     out["analytic_stable"] = _flags(modelled, margin, round_trip_ms)
-    out["analytic_stable_1khz"] = _flags(modelled, margin, round_trip_ms + 2.0 * grid.dt_s * 1e3)
+    out["analytic_stable_1khz"] = sampled
     out["margin_ms"] = margin[0]
     full = (len(delays), len(ks), *(len(v) for _, v in grid.gains))
     return {k: np.ascontiguousarray(np.broadcast_to(v, full if k != "margin_ms" else full[1:]))
@@ -350,27 +350,32 @@ def _flags(modelled: bool, margin_ms: np.ndarray, round_trip_ms: np.ndarray) -> 
     return np.where(np.isnan(margin_ms), False, stable).astype(np.int8)
 
 
-def _analysis(name: str, gains: dict, ks, delay0, delays_ms) -> tuple[np.ndarray, np.ndarray]:
-    """``(margin_ms, transparency)``: the continuous round-trip margin per stiffness and gains (broadcast over
-    the delays; NaN where the loop has no linear model or is unstable without delay), and the band's mean
-    transparency error per cell."""
+def _analysis(name: str, gains: dict, ks, delay_samples: np.ndarray, dt_s: float):
+    """``(margin_ms, transparency, sampled)`` per cell (``delay_samples``: the chunk's one-way delays): the
+    continuous round-trip margin per stiffness and gains (broadcast over the delays; NaN where the loop
+    has no linear model or is unstable without delay), the band's mean transparency error, and the sampled
+    loop's stability at the sample time (:func:`console.sim.sampled.stable`, -1 without a linear model)."""
+    from console.sim import sampled as zdomain
     from console.teleop import twoport as tp
     from console.teleop.controllers import CONTROLLERS
 
-    shape = (len(delays_ms), *np.shape(delay0))
+    shape = np.shape(delay_samples)
     margin = np.full(shape, np.nan)
     transparency = np.full(shape, np.nan)
+    flags = np.full(shape, -1, dtype=np.int8)
     if CONTROLLERS[name].linear_model is None:
-        return margin, transparency
-    for idx in np.ndindex(np.shape(delay0)):
+        return margin, transparency, flags
+    delays = delay_samples[(slice(None), *(0,) * (len(shape) - 1))]
+    for idx in np.ndindex(shape[1:]):
         k = float(ks[idx[0]])
         g = {n: float(v[(0, *idx)]) for n, v in gains.items()}
         margin[(slice(None), *idx)] = delay_margin_ms(name, g, k, _OMEGA)
+        flags[(slice(None), *idx)] = zdomain.stable(name, g, k, 2 * delays + 1, dt_s=dt_s)
         z_env = tp.impedance(_BAND, k_n_per_m=k)
-        for di, d in enumerate(delays_ms):
-            h = tp.h_params(name, g, _BAND, delay_fwd_s=d * 1e-3, delay_bwd_s=d * 1e-3)
+        for di, d in enumerate(delays * dt_s):
+            h = tp.h_params(name, g, _BAND, delay_fwd_s=d, delay_bwd_s=d)
             transparency[(di, *idx)] = float(np.mean(tp.transparency_error(h, z_env)))
-    return margin, transparency
+    return margin, transparency, flags
 
 
 def empty_dataset(grid: MapGrid):
@@ -396,7 +401,7 @@ def empty_dataset(grid: MapGrid):
         "seeds": "none: the map's runs draw no random numbers (no jitter, no loss)",
         "chunk_blocks": json.dumps(dict(zip(("delay_ms", "stiffness_n_per_m"), blocks(grid), strict=True))),
         "band_hz": list(BAND_HZ),
-        "analytic_1khz": "round trip 2 d + 2 T against the continuous margin (equivalent-delay reading)",
+        "analytic_1khz": "z-domain roots of the sampled loop in contact (console.sim.sampled)",
     }
     return xr.Dataset(data, coords=grid.coords(), attrs=attrs)
 

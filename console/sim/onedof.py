@@ -139,6 +139,37 @@ def zoh_coefficients(m, b, k, dt: float) -> tuple[np.ndarray, ...]:
     return tuple(e[:, i, j].reshape(m.shape) for i, j in picks)
 
 
+def device_coefficients(p: dict, dt: float) -> tuple[tuple[np.ndarray, ...], ...]:
+    """``(master, slave_free, slave_contact)``: the exact sampled models (:func:`zoh_coefficients`) of the
+    master with the hand's mass, spring and damper, of the slave in free flight, and of the slave with the
+    tissue's spring and damper, from the plant's fields ``p`` (:class:`OneDofPlant` as a dict)."""
+    mm = p["m_master_kg"] + p["m_hand_kg"]
+    cm = zoh_coefficients(mm, p["b_master_n_s_per_m"] + p["b_hand_n_s_per_m"], p["k_hand_n_per_m"], dt)
+    cs_free = zoh_coefficients(p["m_slave_kg"], p["b_slave_n_s_per_m"], 0.0, dt)
+    cs_cont = zoh_coefficients(
+        p["m_slave_kg"], p["b_slave_n_s_per_m"] + p["b_env_n_s_per_m"], p["k_env_n_per_m"], dt
+    )
+    return cm, cs_free, cs_cont
+
+
+def advance(c, x, v, u) -> tuple[np.ndarray, np.ndarray]:
+    """A device's position and velocity one sample on, its input ``u`` held (coefficients of
+    :func:`zoh_coefficients`)."""
+    return c[0] * x + c[1] * v + c[4] * u, c[2] * x + c[3] * v + c[5] * u
+
+
+def hand_force(u_h, x_m, v_m, a_m, p: dict):
+    """The hand's force on the master: its drive ``u_h`` (feed-forward, spring and damper about the intended
+    path) less its spring, damper and mass at the master's motion."""
+    return u_h - p["k_hand_n_per_m"] * x_m - p["b_hand_n_s_per_m"] * v_m - p["m_hand_kg"] * a_m
+
+
+def tissue_force(x_s, v_s, p: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(F_e, in_contact)``: the tissue's force on the slave (eq. 6.4 with damping)."""
+    f = spring_batch(x_s - p["x_wall_m"], v_s, p["k_env_n_per_m"], p["b_env_n_s_per_m"])
+    return f, f > 0
+
+
 def _series(a, n_steps: int, name: str) -> np.ndarray:
     """A scalar, or an array with time on axis 0, as an ``(n_steps, ...)`` array."""
     a = np.asarray(a, dtype=float)
@@ -213,21 +244,9 @@ def simulate(
         a.reshape(n_steps, *(1,) * (len(shape) + 1 - a.ndim), *a.shape[1:]) for a in (x_d, v_d, f_d)
     )
 
-    mm = p["m_master_kg"] + p["m_hand_kg"]
-    cm = zoh_coefficients(mm, p["b_master_n_s_per_m"] + p["b_hand_n_s_per_m"], p["k_hand_n_per_m"], dt)
-    cs_free = zoh_coefficients(p["m_slave_kg"], p["b_slave_n_s_per_m"], 0.0, dt)
-    cs_cont = zoh_coefficients(
-        p["m_slave_kg"], p["b_slave_n_s_per_m"] + p["b_env_n_s_per_m"], p["k_env_n_per_m"], dt
-    )
+    cm, cs_free, cs_cont = device_coefficients(p, dt)
 
-    m_h, k_h, b_h, k_e, b_e, x_w = (
-        p["m_hand_kg"],
-        p["k_hand_n_per_m"],
-        p["b_hand_n_s_per_m"],
-        p["k_env_n_per_m"],
-        p["b_env_n_s_per_m"],
-        p["x_wall_m"],
-    )
+    k_h, b_h = p["k_hand_n_per_m"], p["b_hand_n_s_per_m"]
 
     x_m = np.broadcast_to(np.asarray(x0_m, float), shape).copy()
     x_s = np.broadcast_to(np.asarray(x0_s, float), shape).copy()
@@ -235,13 +254,9 @@ def simulate(
     vm_prev, vs_prev = v_m, v_s
     zeros = np.zeros(shape)
 
-    kx_w = k_e * x_w
+    kx_w = p["k_env_n_per_m"] * p["x_wall_m"]
 
-    def env_force(x, v):
-        f = spring_batch(x - x_w, v, k_e, b_e)  # eq. (6.4), the world's tissue law
-        return f, f > 0
-
-    f_e, contact = env_force(x_s, v_s)
+    f_e, contact = tissue_force(x_s, v_s, p)
     f_h = f_d[0] + k_h * (x_d[0] - x_m) + b_h * (v_d[0] - v_m)
     loc_m, loc_s = Local(x_m, v_m, zeros, f_h), Local(x_s, v_s, zeros, f_e)
 
@@ -300,7 +315,7 @@ def simulate(
         if need_acc or record:
             a_m, a_s = (v_m - vm_prev) * inv_dt, (v_s - vs_prev) * inv_dt
         if need_f_h or record:
-            f_h = u_h - k_h * x_m - b_h * v_m - m_h * a_m
+            f_h = hand_force(u_h, x_m, v_m, a_m, p)
         loc_m = Local(x_m, v_m, a_m if need_acc else zeros, f_h if need_f_h else zeros)
         loc_s = Local(x_s, v_s, a_s if need_acc else zeros, f_e)
         if k in switch_at:
@@ -330,21 +345,17 @@ def simulate(
             rec["energy_j"][i] = energy
 
         # Master with the hand's spring and damper inside the held input.
-        u = u_h - f_m
-        xm_new = cm[0] * x_m + cm[1] * v_m + cm[4] * u
-        vm_new = cm[2] * x_m + cm[3] * v_m + cm[5] * u
+        xm_new, vm_new = advance(cm, x_m, v_m, u_h - f_m)
         # Slave: free flight or the tissue's spring and damper, by the contact state at the sample start
         # (coefficients re-selected only when some item touches or leaves the tissue).
         if (contact != contact_c).any():
             c, contact_c = np.where(contact, cs_cont, cs_free), contact
-        u = f_s + kx_w * contact
-        xs_new = c[0] * x_s + c[1] * v_s + c[4] * u
-        vs_new = c[2] * x_s + c[3] * v_s + c[5] * u
+        xs_new, vs_new = advance(c, x_s, v_s, f_s + kx_w * contact)
 
         energy = energy + f_m * (xm_new - x_m) - f_s * (xs_new - x_s)
         vm_prev, vs_prev = v_m, v_s
         x_m, v_m, x_s, v_s = xm_new, vm_new, xs_new, vs_new
-        f_e, contact = env_force(x_s, v_s)
+        f_e, contact = tissue_force(x_s, v_s, p)
 
     return _result(rec, n_rec, record_every, dt, force_limit_n)
 

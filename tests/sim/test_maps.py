@@ -101,14 +101,14 @@ def _boundary(flags: np.ndarray) -> int:
 
 def test_simulated_margins_agree_with_the_sampled_two_port_boundary_within_one_step():
     """KFF and P+d force feedback on soft and stiff tissue at 1 kHz, on a 1 ms grid of one-way delays and
-    runs long enough (12 s) for a slow growth to show. The sampled reading of the two-port margin (the round
-    trip plus two samples) gives KFF's last stable delay exactly, where the continuous margin is a sample
-    late; for P+d, whose sampling costs it more than two samples, it is one to three samples late (the
-    reading is not a z-domain analysis), still closer than the continuous margin. On a grid of 5 ms steps
-    (the map's example grid) both are within one step."""
+    runs long enough (12 s) for a slow growth to show. The z-domain analysis of the sampled loop gives the
+    simulation's last stable delay within one sample (exactly, but where the loop decays too slowly for a
+    12 s run to call it settled), where the continuous margin is up to three samples late; on a grid of
+    5 ms steps (the map's example grid) both are within one step."""
     delays = tuple(float(d) for d in range(0, 50))
     grid = MapGrid(("kff", "peff"), delays, (500.0, 2000.0), duration_s=12.0)
     ds = run_map(grid)
+    exact = 0
     for name in ("kff", "peff"):
         for k in (500.0, 2000.0):
             cell = {"controller": name, "stiffness_n_per_m": k}
@@ -116,12 +116,14 @@ def test_simulated_margins_agree_with_the_sampled_two_port_boundary_within_one_s
             sampled = _boundary(ds["analytic_stable_1khz"].sel(cell).values)
             continuous = _boundary(ds["analytic_stable"].sel(cell).values)
             assert sim < len(delays) - 1  # the grid reaches past the boundary
-            assert abs(sampled - sim) < abs(continuous - sim), (name, k, sim, sampled, continuous)
-            assert abs(sampled - sim) <= (0 if name == "kff" else 3), (name, k, sim, sampled)
+            assert abs(sampled - sim) <= 1, (name, k, sim, sampled)
+            assert abs(sampled - sim) <= abs(continuous - sim), (name, k, sim, sampled, continuous)
             assert abs(sim // 5 - sampled // 5) <= 1  # on a grid of 5 ms steps
+            exact += sampled == sim
+    assert exact >= 3
     listed = maps.disagreements(ds)
     flips = int(((ds["stable"] != ds["analytic_stable_1khz"]) & (ds["analytic_stable_1khz"] >= 0)).sum())
-    assert len(listed) == flips > 0
+    assert len(listed) == flips <= 1
 
 
 def test_the_wave_controller_is_stable_in_every_cell():
@@ -131,6 +133,7 @@ def test_the_wave_controller_is_stable_in_every_cell():
     ds = run_map(grid)
     assert bool((ds["stable"] == 1).all())
     assert bool((ds["analytic_stable"] == 1).all()) and np.isinf(ds["margin_ms"]).all()
+    assert bool((ds["analytic_stable_1khz"] == 1).all())
     assert maps.disagreements(ds) == []
 
 
