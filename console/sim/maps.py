@@ -365,7 +365,7 @@ def _analysis(name: str, gains: dict, ks, delay_samples: np.ndarray, dt_s: float
     flags = np.full(shape, -1, dtype=np.int8)
     if CONTROLLERS[name].linear_model is None:
         return margin, transparency, flags
-    delays = delay_samples[(slice(None), *(0,) * (len(shape) - 1))]
+    delays = np.asarray(delay_samples).reshape(shape[0], -1)[:, 0]
     for idx in np.ndindex(shape[1:]):
         k = float(ks[idx[0]])
         g = {n: float(v[(0, *idx)]) for n, v in gains.items()}
