@@ -1,9 +1,15 @@
-"""Live plots: master vs slave position, contact vs displayed force, passivity energy, and the safe set.
+"""Live plots: master vs slave motion, felt vs applied force, passivity energy, the device link, the safe set.
 
-Samples are buffered at the publisher's rate; the charts' ``.data`` is replaced only a few times a second
-(:data:`PLOT_RATE_HZ`) with the last :data:`WINDOW_S` seconds on a time axis that ends at now, which keeps
-the browser light. Positions are compared as heights in the scene's world frame (both machines' frames
-are placed by :mod:`console.ui.layout`), on two axes so that the motion scale does not hide the lag.
+Samples are buffered at :data:`SAMPLES_HZ`; the charts' ``.data`` is replaced only a few times a second
+(:data:`PLOT_RATE_HZ`) with the last ``window_s`` seconds (chosen in the Plots tab, up to
+:data:`MAX_WINDOW_S`) on a time axis that ends at now, at most :data:`MAX_POINTS` points a series, which
+keeps the browser light.
+
+Motion is compared the way teleoperation is judged: the master's motion mapped into the slave's frame (its
+displacement times the motion scale, ``master.mapped``), the slave's setpoint and its tool tip, each as a
+displacement (mm) from where it was when the session (or the last reset) started, along one axis of the
+fulcrum frame, all on one axis: perfect tracking draws one line, and the communication delay shows as the
+slave's lag behind the master. Forces share one axis from 0.
 """
 
 from __future__ import annotations
@@ -14,21 +20,24 @@ import time
 import numpy as np
 import viser
 
-from console.ui import layout
 from console.ui.safeset import phase_curves
 
-#: Charts scroll over this many seconds.
+#: The history windows offered (s); the first chart shows the default.
+WINDOWS_S = (4.0, 8.0, 15.0, 30.0, 60.0)
 WINDOW_S = 8.0
+MAX_WINDOW_S = max(WINDOWS_S)
 #: Chart data is replaced at this rate (Hz).
 PLOT_RATE_HZ = 4.0
 #: Samples kept per second (the publisher's frames are decimated to this).
 SAMPLES_HZ = 25.0
+#: A series sends at most this many points (a long window is decimated).
+MAX_POINTS = 500
+#: Axes of the fulcrum frame the motion plot can show; z runs along the tool into the body.
+AXES = {"z (insertion)": 2, "x": 0, "y": 1}
 
 _T = {"x": {"time": False, "range": (-WINDOW_S, 0.0)}}
-
-
-def _height_mm(T_world_frame: np.ndarray, p) -> float:
-    return 1e3 * float(T_world_frame[2, :3] @ np.asarray(p, dtype=float) + T_world_frame[2, 3])
+# Buffer columns.
+_T_S, _MASTER, _SETPOINT, _TOOL, _F_ENV, _F_FELT, _F_MAX, _ENERGY, _RTT50, _RTT99, _LOSS = range(11)
 
 
 def _link_stats(link: dict) -> tuple[float, float, float]:
@@ -49,61 +58,89 @@ def _series(label: str, color: str, **kw) -> dict:
     return {"label": label, "stroke": color, "width": 1.5, **kw}
 
 
+def _positions_m(snap: dict) -> np.ndarray:
+    """``(3, 3)``: the mapped master, the slave's setpoint and its tool tip, in the fulcrum frame (m)."""
+    return np.array([
+        snap["master"]["mapped"]["position_m"],
+        snap["slave"]["setpoint"]["position_m"],
+        snap["slave"]["pose"]["position_m"],
+    ], dtype=float)  # fmt: skip
+
+
 class LivePlots:
     """Time plots (in ``tab``) and the safe-set phase plot (in ``phase_tab``)."""
 
     def __init__(self, server: viser.ViserServer, tab, phase_tab):
-        n = int(2 * WINDOW_S * SAMPLES_HZ)  # a cap; draw() cuts by time
+        n = int(MAX_WINDOW_S * SAMPLES_HZ) + 8  # a cap; draw() cuts by time
         self._buf: collections.deque = collections.deque(maxlen=n)
         self._last_sample = -np.inf
         self._last_plot = 0.0
+        self._origin_m: np.ndarray | None = None  # positions at the session's start, (3, 3)
+        self.window_s = WINDOW_S
+        self.axis = 2
         empty = (np.zeros(2), np.zeros(2))
+        start = (np.array([-WINDOW_S, 0.0]), *[np.zeros(2)] * 3)
         with tab:
+            self.window = server.gui.add_dropdown(
+                "History (s)", tuple(f"{w:g}" for w in WINDOWS_S), initial_value=f"{WINDOW_S:g}",
+                hint="How many seconds the charts show",
+            )  # fmt: skip
+            self.axis_choice = server.gui.add_dropdown(
+                "Motion axis", tuple(AXES), initial_value="z (insertion)",
+                hint="The fulcrum-frame axis of the motion chart (z runs along the tool into the body)",
+            )  # fmt: skip
             self.position = server.gui.add_uplot(
-                (np.array([-WINDOW_S, 0.0]), *[np.zeros(2)] * 3),
+                start,
                 (
                     {"label": "t (s)"},
-                    _series("master handle", "#4a6fa5", scale="master"),
-                    _series("slave setpoint", "#7fbf7f", scale="slave", dash=[4, 4]),
-                    _series("slave tool tip", "#2e8b57", scale="slave"),
+                    _series("master x scale", "#4a6fa5"),
+                    _series("slave setpoint", "#7fbf7f", dash=[4, 4]),
+                    _series("slave tool tip", "#2e8b57"),
                 ),
-                title="Height: master (left, mm) vs slave (right, mm)",
-                scales={**_T, "master": {"auto": True}, "slave": {"auto": True}},
-                axes=({}, {"scale": "master"}, {"scale": "slave", "side": 1, "grid": {"show": False}}),
+                title="Motion from the start (mm): master (scaled) vs slave",
+                scales={**_T, "y": {"auto": True}},
+                axes=({}, {"size": 56}),
                 aspect=1.6,
             )
+            self.readout = server.gui.add_markdown("")
             self.force = server.gui.add_uplot(
-                (np.array([-WINDOW_S, 0.0]), *[np.zeros(2)] * 3),
+                start,
                 (
                     {"label": "t (s)"},
                     _series("|F| on the tissue", "#dc1e1e"),
                     _series("|F| felt", "#f58c00"),
                     _series("F_max", "#999999", dash=[6, 4], width=1),
                 ),
-                title="Force (N)",
-                scales=_T,
+                title="Force (N): applied to the tissue vs felt at the master",
+                scales={**_T, "y": {"range": (0.0, None)}},  # from 0, the top follows the data
+                axes=({}, {"size": 56}),
                 aspect=1.6,
             )
             self.energy = server.gui.add_uplot(
                 (np.array([-WINDOW_S, 0.0]), np.zeros(2)),
-                ({"label": "t (s)"}, _series("passivity energy", "#6a3d9a")),
-                title="Passivity observer energy (J)",
+                ({"label": "t (s)"}, _series("passivity energy (mJ)", "#6a3d9a")),
+                title="Passivity observer energy (mJ; below 0: the loop gave out energy)",
                 scales=_T,
+                axes=({}, {"size": 64}),
                 aspect=2.0,
             )
-            # The device link's own round trip and loss (a hardware or emulated device; empty in simulation),
-            # measured apart from the simulated communication delay.
+            # The device link's own round trip and loss (a hardware or emulated device), measured apart from
+            # the simulated communication delay; in simulation there is no link, and the chart says so.
+            self.link_note = server.gui.add_markdown(
+                "**Device link:** none in simulation (in-process devices)."
+            )
             self.link = server.gui.add_uplot(
-                (np.array([-WINDOW_S, 0.0]), *[np.zeros(2)] * 3),
+                start,
                 (
                     {"label": "t (s)"},
                     _series("round trip p50 (ms)", "#1f77b4"),
                     _series("round trip p99 (ms)", "#d62728"),
                     _series("loss (%)", "#7f7f7f", dash=[4, 4]),
                 ),
-                title="Device link (linked devices only; none in simulation): round trip (ms), loss (%)",
+                title="Device link: round trip (ms), loss (%)",
                 scales=_T,
                 aspect=2.0,
+                visible=False,
             )
         with phase_tab:
             self.phase = server.gui.add_uplot(
@@ -125,6 +162,26 @@ class LivePlots:
             )
         self._phase_key: tuple | None = None
         self._phase_curves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._linked: bool | None = None
+
+        @self.window.on_update
+        def _(_event) -> None:
+            self.set_window(float(self.window.value))
+
+        @self.axis_choice.on_update
+        def _(_event) -> None:
+            self.axis = AXES[str(self.axis_choice.value)]
+            self._last_plot = 0.0  # redraw at the next frame
+
+    def set_window(self, window_s: float) -> None:
+        """Show the last ``window_s`` seconds (one of :data:`WINDOWS_S`)."""
+        if window_s not in WINDOWS_S:
+            raise ValueError(f"window must be one of {WINDOWS_S} s, got {window_s!r}")
+        self.window_s = float(window_s)
+        x = {"time": False, "range": (-self.window_s, 0.0)}
+        for chart in (self.position, self.force, self.energy, self.link):
+            chart.scales = {**(chart.scales or {}), "x": x}
+        self._last_plot = 0.0
 
     def push(self, snap: dict, now: float | None = None) -> bool:
         """Buffer one snapshot; replace the charts' data when due. Returns whether it did."""
@@ -132,18 +189,20 @@ class LivePlots:
         if t - self._last_sample >= 0.9 / SAMPLES_HZ or t < self._last_sample:
             if t < self._last_sample:
                 self._buf.clear()  # the loop was reset: time starts over
+                self._origin_m = None
             self._last_sample = t
+            positions = _positions_m(snap)
+            if self._origin_m is None:
+                self._origin_m = positions
             safety = snap["safety"]
             self._buf.append(
                 (
                     t,
-                    _height_mm(layout.T_WORLD_MASTER_BASE, snap["master"]["pose"]["position_m"]),
-                    _height_mm(layout.T_WORLD_FULCRUM, snap["slave"]["setpoint"]["position_m"]),
-                    _height_mm(layout.T_WORLD_FULCRUM, snap["slave"]["pose"]["position_m"]),
+                    *(1e3 * (positions - self._origin_m)[:, self.axis]),
                     float(np.linalg.norm(snap["forces"]["environment_n"])),
                     float(np.linalg.norm(snap["forces"]["feedback_n"])),
                     float(safety["f_max_n"]) if safety["enabled"] else np.nan,
-                    float(snap["passivity_energy_j"]),
+                    1e3 * float(snap["passivity_energy_j"]),
                     *_link_stats(snap.get("link") or {}),
                 )
             )
@@ -156,12 +215,19 @@ class LivePlots:
 
     def draw(self, snap: dict) -> None:
         a = np.asarray(self._buf, dtype=float)
-        a = a[a[:, 0] >= a[-1, 0] - WINDOW_S]
-        x = a[:, 0] - a[-1, 0]
-        self.position.data = (x, a[:, 1], a[:, 2], a[:, 3])
-        self.force.data = (x, a[:, 4], a[:, 5], a[:, 6])
-        self.energy.data = (x, a[:, 7])
-        self.link.data = (x, a[:, 8], a[:, 9], a[:, 10])
+        a = a[a[:, _T_S] >= a[-1, _T_S] - self.window_s]
+        a = a[:: max(1, -(-len(a) // MAX_POINTS))] if len(a) > MAX_POINTS else a
+        x = a[:, _T_S] - a[-1, _T_S]
+        self.position.data = (x, a[:, _MASTER], a[:, _SETPOINT], a[:, _TOOL])
+        self.force.data = (x, a[:, _F_ENV], a[:, _F_FELT], a[:, _F_MAX])
+        self.energy.data = (x, a[:, _ENERGY])
+        linked = bool(np.isfinite(a[:, _RTT50]).any())
+        if linked != self._linked:
+            self._linked = linked
+            self.link.visible, self.link_note.visible = linked, not linked
+        if linked:
+            self.link.data = (x, a[:, _RTT50], a[:, _RTT99], a[:, _LOSS])
+        self.readout.content = _readout(a[-1], snap)
         self._draw_phase(snap["safety"])
 
     def _draw_phase(self, safety: dict) -> None:
@@ -191,3 +257,15 @@ class LivePlots:
             np.insert(lo, i, np.interp(f0, f, lo)),
             state,
         )
+
+
+def _readout(row: np.ndarray, snap: dict) -> str:
+    """The latest values under the motion chart: what the charts' lines are now, and the delay that shows
+    as the slave's lag."""
+    delay = snap.get("delay_ms") or {}
+    return (
+        f"now: master x scale **{row[_MASTER]:+.1f} mm**, slave **{row[_TOOL]:+.1f} mm** "
+        f"(error {row[_MASTER] - row[_TOOL]:+.1f} mm) · |F| tissue {row[_F_ENV]:.2f} N, "
+        f"felt {row[_F_FELT]:.2f} N · delay {delay.get('forward', 0):g} ms → / "
+        f"{delay.get('backward', 0):g} ms ←"
+    )

@@ -136,3 +136,19 @@ def test_the_panels_labels_are_readable(page):
     for fg, bg in colours:
         hi, lo = sorted((_luminance(fg), _luminance(bg)), reverse=True)
         assert (hi + 0.05) / (lo + 0.05) >= 4.5, (fg, bg)
+
+
+def test_hovering_the_motion_chart_reads_its_values_out(page, loop):
+    """The charts' legends give the values under the cursor, and the readout the latest ones."""
+    loop.call(SetMasterTarget(tuple(MASTER_HOME_M + np.array([0.0, 0.0, 0.01]))))
+    page.get_by_text("Plots", exact=True).click()
+    chart = page.locator(".uplot:visible").first  # the motion chart, the tab's first
+    chart.locator(".u-over").wait_for(timeout=30_000)
+    time.sleep(1.5)  # a few plot updates
+    box = chart.locator(".u-over").bounding_box()
+    page.mouse.move(box["x"] + 0.8 * box["width"], box["y"] + 0.5 * box["height"])
+    time.sleep(0.5)
+    values = chart.locator(".u-legend .u-value").all_inner_texts()
+    assert len(values) == 4 and all(v.strip() not in ("", "--") for v in values), values
+    assert page.get_by_text("now: master x scale", exact=False).first.is_visible()
+    page.get_by_text("Teleoperation", exact=True).click()

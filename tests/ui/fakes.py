@@ -227,6 +227,7 @@ class FakeWorld:
                 "joints_rad": self._master_joints(),
                 "pose": _pose(self.p_m, self.target_q),
                 "target": _pose(self.target, self.target_q),
+                "mapped": _pose(self.config.scale * self.R @ self.p_m + self.offset, self.target_q),
                 "gripper": 1.0,
             },
             "slave": {

@@ -83,3 +83,46 @@ def test_status_raises_a_banner_when_the_loop_is_degraded(loop):
     assert "LOOP DEGRADED" in text and "612 Hz" in text and "0.61x" in text
     snap["loop"]["degraded"] = False
     assert "DEGRADED" not in status_markdown(snap)
+
+
+def _crossing_s(t: np.ndarray, y: np.ndarray, level: float) -> float:
+    """First time ``y`` passes ``level`` (linear between samples)."""
+    i = int(np.flatnonzero(np.sign(y - level) != np.sign(y[0] - level))[0])
+    return float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
+
+
+@pytest.mark.parametrize("delay_ms", [0, 200])
+def test_the_motion_chart_shows_master_and_slave_on_one_axis_with_the_delay_as_lag(server, delay_ms):
+    """The real loop: a 10 mm move of the handle along the tool, in free space. On the chart the master's
+    trace (times the motion scale) and the slave's both move by 10 mm x scale, and the slave's lags the
+    master's by the forward delay."""
+    from console.sim import commands as cmd
+    from console.sim.world import World
+
+    w = World()
+    w.handle(cmd.PatchConfig({"delay_ms": {"forward": delay_ms, "backward": delay_ms}}))
+    chart = plots.LivePlots(server, server.gui.add_folder("plots"), server.gui.add_folder("phase"))
+    chart.set_window(8.0)
+    scale = float(w.snapshot()["config"]["scale"])
+    steps = round(1.0 / plots.SAMPLES_HZ / w.params.dt_s)
+    move_at = 1.0
+    for i in range(int(4.0 / w.params.dt_s)):
+        if i == int(move_at / w.params.dt_s):
+            # Up the master's z: the mapping turns it into the slave's withdrawal along the tool (-z).
+            up = tuple(w.target_p + np.array([0.0, 0.0, 0.010]))
+            w.handle(cmd.SetMasterTarget(up, (1.0, 0.0, 0.0, 0.0)))
+        w.step()
+        if i % steps == 0:
+            snap = w.snapshot()
+            chart.push(snap, now=snap["time_s"])
+    chart.draw(w.snapshot())
+    t, master, setpoint, tool = (np.asarray(a) for a in chart.position.data)
+    moved = 10.0 * scale
+    for trace in (master, tool):
+        assert abs(trace[-1] - trace[0]) == pytest.approx(moved, rel=0.1)
+    half = master[0] + (master[-1] - master[0]) / 2
+    lag_ms = 1e3 * (_crossing_s(t, tool, half) - _crossing_s(t, master, half))
+    assert lag_ms == pytest.approx(delay_ms, abs=20.0)
+    setpoint_lag_ms = 1e3 * (_crossing_s(t, setpoint, half) - _crossing_s(t, master, half))
+    assert setpoint_lag_ms == pytest.approx(delay_ms, abs=20.0)
+    assert f"delay {delay_ms} ms" in chart.readout.content
