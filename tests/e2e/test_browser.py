@@ -151,4 +151,10 @@ def test_hovering_the_motion_chart_reads_its_values_out(page, loop):
     values = chart.locator(".u-legend .u-value").all_inner_texts()
     assert len(values) == 4 and all(v.strip() not in ("", "--") for v in values), values
     assert page.get_by_text("now: master x scale", exact=False).first.is_visible()
+    scales = page.evaluate(
+        """() => Object.values(window.__viserTestpoints?.uplots || {}).map(u => ({
+            title: u.chart.root.querySelector('.u-title')?.textContent || '', min: u.chart.scales.y?.min}))"""
+    )
+    force = [s for s in scales if s["title"].startswith("Force")]
+    assert force and force[0]["min"] == 0, scales  # forces from 0
     page.get_by_text("Teleoperation", exact=True).click()
