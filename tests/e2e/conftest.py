@@ -5,7 +5,6 @@ small and never wait for more frames than they need.
 """
 
 import contextlib
-import shutil
 import time
 from pathlib import Path
 
@@ -14,17 +13,10 @@ import viser
 
 from console.sim.client import LoopClient
 from console.ui import ConsoleUI
+from console.ui.page import CHROMIUM_ARGS, VIEWPORT, chromium_path
 from tests.ui.fakes import registry
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
-VIEWPORT = {"width": 1100, "height": 750}
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def dismiss_software_webgl_warning(page, wait_ms: int = 10_000) -> None:
@@ -56,7 +48,7 @@ def console(loop):
 @contextlib.contextmanager
 def chromium():
     """Debian's Chromium under Playwright, closed after the block (the test is skipped without it)."""
-    path = shutil.which("chromium")
+    path = chromium_path()
     if path is None:
         pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
     sync_api = pytest.importorskip("playwright.sync_api")

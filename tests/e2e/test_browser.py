@@ -5,45 +5,13 @@ import time
 
 import numpy as np
 import pytest
-import viser.transforms as vtf
 
 from console.sim.commands import PatchConfig, Reset, SetMasterTarget
-from console.ui import layout
+from console.ui.page import gizmo_up_arrow_px, pull, scene_canvas_box
 from tests.e2e.conftest import ARTIFACTS, dismiss_software_webgl_warning
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
-
-
-def scene_canvas_box(page) -> dict:
-    """The three.js canvas: the largest one (uPlot charts draw on canvases too)."""
-    rects = page.evaluate(
-        "() => Array.from(document.querySelectorAll('canvas')).map(c => {"
-        " const r = c.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; })"
-    )
-    x, y, w, h = max(rects, key=lambda r: r[2] * r[3])
-    return {"x": x, "y": y, "width": w, "height": h}
-
-
-def to_pixels(camera, p_world, box) -> tuple[float, float]:
-    """Project a world point with the browser's camera (OpenCV axes, vertical fov) to page pixels."""
-    R = vtf.SO3(np.asarray(camera.wxyz)).as_matrix()
-    x, y, z = R.T @ (np.asarray(p_world) - np.asarray(camera.position))
-    f = 0.5 * box["height"] / np.tan(0.5 * camera.fov)
-    return box["x"] + 0.5 * box["width"] + f * x / z, box["y"] + 0.5 * box["height"] + f * y / z
-
-
-def pull(page, x: float, y: float, dy_px: float, steps: int, *, release: bool = True) -> None:
-    """Press at ``(x, y)`` and pull vertically by ``dy_px`` per step, a tenth of a second apart (held down
-    after the last step unless ``release``)."""
-    page.mouse.move(x, y)
-    time.sleep(0.3)
-    page.mouse.down()
-    for i in range(1, steps + 1):
-        page.mouse.move(x, y + dy_px * i)
-        time.sleep(0.1)
-    if release:
-        page.mouse.up()
 
 
 def screenshot_array(page) -> np.ndarray:
@@ -97,12 +65,9 @@ def test_dragging_the_gizmo_moves_the_slave(page, console, loop):
     time.sleep(1.0)  # the gizmo settles at the home target in the browser
     page.mouse.move(5, 5)
     camera = next(iter(console.server.get_clients().values())).camera
-    box = scene_canvas_box(page)
-    T = layout.T_WORLD_MASTER_BASE
-    centre = T[:3, :3] @ console.gizmo.controls.position + T[:3, 3]
     start = np.asarray(loop.snapshot()["slave"]["pose"]["position_m"])
     # Grab the gizmo's vertical (blue) arrow near its tip and pull it up.
-    x, y = to_pixels(camera, centre + np.array([0.0, 0.0, 0.8 * 0.07]), box)
+    x, y = gizmo_up_arrow_px(camera, console.gizmo.controls.position, scene_canvas_box(page))
     pull(page, x, y, -3, 15)
     snap = loop.wait_snapshot(
         lambda s: np.linalg.norm(np.asarray(s["slave"]["pose"]["position_m"]) - start) > 0.005, timeout_s=5.0

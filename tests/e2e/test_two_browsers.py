@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 import pytest
 
 from console.sim.commands import PatchConfig, Reset
-from console.ui import layout
+from console.ui.page import gizmo_up_arrow_px, pull, scene_canvas_box
 from tests.e2e.conftest import ARTIFACTS, chromium, open_console
-from tests.e2e.test_browser import pull, scene_canvas_box, to_pixels
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
@@ -26,9 +24,7 @@ def pages(console):
 def _grab_point(console, page) -> tuple[float, float]:
     """Page pixels of the gizmo's vertical arrow near its tip (both pages share the default camera)."""
     camera = next(iter(console.server.get_clients().values())).camera
-    T = layout.T_WORLD_MASTER_BASE
-    centre = T[:3, :3] @ console.gizmo.controls.position + T[:3, 3]
-    return to_pixels(camera, centre + np.array([0.0, 0.0, 0.8 * 0.07]), scene_canvas_box(page))
+    return gizmo_up_arrow_px(camera, console.gizmo.controls.position, scene_canvas_box(page))
 
 
 def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
