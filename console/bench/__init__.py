@@ -21,6 +21,7 @@ MODULES = (
     "console.bench.vision",
     "console.bench.api",
     "console.bench.ui",
+    "console.bench.page",
     "console.bench.record",
     "console.bench.link",
 )
