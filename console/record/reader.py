@@ -1,44 +1,54 @@
-"""Read a console recording back: every row, config change, event and link report, in order.
+"""Read a console recording back: its rows, config changes, events and link reports, in order.
 
-The file is read sequentially (MCAP's stream reader), never through its summary, so a session that was
-killed (no summary, no footer, a half-written last chunk) reads back up to its last complete chunk; the
-cut is reported in :attr:`Recording.truncated` and :attr:`Recording.note`. Rows come back in the current
-layout of :mod:`console.sim.samples`: a column group the file does not have is NaN (and named in
+Opening a file indexes its chunks (:mod:`console.record.chunks`) and keeps everything but the rows; the
+rows are decoded when asked for: :meth:`Recording.window`, :meth:`Recording.row` and :meth:`Recording.take`
+decode only the chunks (or messages) they need, so a long recording opens in seconds and in little memory,
+and :attr:`Recording.rows` decodes all of them once, on first use, into one ``(n, WIDTH)`` array.
+
+A file closed cleanly is indexed from its summary; one that never got it (a killed session: no summary,
+no footer, a half-written last chunk) is read sequentially up to its last complete chunk, and the cut is
+reported in :attr:`Recording.truncated` and :attr:`Recording.note`. Rows come back in the current layout
+of :mod:`console.sim.samples`: a column group the file does not have is NaN (and named in
 :attr:`Recording.missing`), a group only the file has is ignored.
 """
 
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass, field
-from itertools import chain
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
-from mcap.exceptions import EndOfFile, InvalidMagic
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
 from console.config import LOOP_DT_S
 from console.record import channels as ch
-from console.sim.samples import GROUPS, WIDTH, offset
+from console.record.chunks import (
+    CACHE_BYTES,
+    MAGIC_SIZE,
+    RECORD_LIMIT_BYTES,
+    ChunkRows,
+    FileBytes,
+    Progress,
+    index_file,
+)
+from console.record.rows import ArrayRows, RecordingError, RowSource, missing_groups
+from console.sim.samples import GROUPS, offset
+
+__all__ = ["CACHE_BYTES", "RECORD_LIMIT_BYTES", "Recording", "RecordingError", "read_recording"]
 
 _MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
-#: A record claiming more than this is corruption, not data (a chunk holds ~1 s, about 1 MB).
-RECORD_LIMIT_BYTES = 256 * 1024 * 1024
-
-
-class RecordingError(ValueError):
-    """The file is not a readable console recording; the message says why."""
 
 
 @dataclass
 class Recording:
-    """A recorded session. ``rows`` is ``(n, WIDTH)`` in the layout of :mod:`console.sim.samples`."""
+    """A recorded session. ``rows`` is ``(n, WIDTH)`` in the layout of :mod:`console.sim.samples`.
 
-    rows: np.ndarray
+    ``samples`` is the rows themselves (an array) or where to read them from (a
+    :class:`~console.record.rows.RowSource`, e.g. an opened file's chunks).
+    """
+
+    samples: np.ndarray | RowSource = field(repr=False, compare=False)
     configs: list[dict]  # {"sample_index", "time_s", "patch", "config"}; the first is the initial config
     events: list[dict]  # console.Event messages, each with its sample_index
     link: list[dict]  # console.Link messages
@@ -50,25 +60,56 @@ class Recording:
     note: str | None = None
     path: Path | None = None
     dt_s: float = LOOP_DT_S
+    source: RowSource = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        s = self.samples
+        self.source = s if isinstance(s, RowSource) else ArrayRows(np.asarray(s, dtype=float))
+
+    @property
+    def rows(self) -> np.ndarray:
+        """Every row, ``(n, WIDTH)``; read from the file on first use (all of it: prefer :meth:`window`)."""
+        return self.source.array()
 
     @property
     def n(self) -> int:
-        return len(self.rows)
+        return self.source.n
 
     @property
     def duration_s(self) -> float:
         return self.n * self.dt_s
+
+    def window(self, start: int, stop: int) -> np.ndarray:
+        """Rows ``start:stop`` (clamped to the recording), decoding only the chunks they lie in."""
+        return self.source.window(int(start), int(stop))
+
+    def row(self, i: int) -> np.ndarray:
+        """Row ``i`` (``0 <= i < n``)."""
+        if not 0 <= i < self.n:
+            raise IndexError(f"row {i} is outside the recording's {self.n} rows")
+        return self.window(i, i + 1)[0]
+
+    def take(self, indices) -> np.ndarray:
+        """The rows at ``indices`` (each in ``[0, n)``): a few rows spread over a long recording (an
+        overview) decode only the messages holding them."""
+        return self.source.take(np.asarray(indices, dtype=int))
+
+    def close(self) -> None:
+        """Close the file the rows are read from (rows already decoded stay usable); idempotent."""
+        close = getattr(self.source, "close", None)
+        if close is not None:
+            close()
 
     def column(self, group: str) -> np.ndarray:
         block = self.rows[:, offset(group)]
         return block[:, 0] if block.shape[1] == 1 else block
 
     def head(self, n: int) -> Recording:
-        """The first ``n`` rows with the configs, events and link reports that belong to them."""
+        """The first ``n`` rows (in memory) with the configs, events and link reports that belong to them."""
         n = max(0, min(int(n), self.n))
         keep = [c for c in self.configs if c["sample_index"] < n] or self.configs[:1]
         return Recording(
-            self.rows[:n], keep, [e for e in self.events if e.get("sample_index", 0) < n],
+            self.window(0, n), keep, [e for e in self.events if e.get("sample_index", 0) < n],
             [m for m in self.link if m.get("sample_index", 0) < n], self.session, self.groups, self.missing,
             self.truncated, self.complete, self.note, self.path, self.dt_s,
         )  # fmt: skip
@@ -84,99 +125,83 @@ class Recording:
         return self.configs[i]["config"]
 
 
-def _open(source) -> tuple[IO[bytes], Path | None, bool]:
+def _open(source) -> tuple[FileBytes, Path | None, bool]:
+    """The source's bytes, its path (if it has one) and whether the recording owns them."""
     if isinstance(source, bytes | bytearray | memoryview):
-        return io.BytesIO(bytes(source)), None, True
+        return FileBytes(io.BytesIO(bytes(source)), owned=True), None, True
     if isinstance(source, str | Path):
         path = Path(source)
         try:
-            return open(path, "rb"), path, True  # closed by read_recording
+            return FileBytes(open(path, "rb"), owned=True), path, True  # closed with the recording
         except FileNotFoundError:
             raise RecordingError(f"{path}: no such file") from None
         except IsADirectoryError:
             raise RecordingError(f"{path}: is a directory, not a recording") from None
         except OSError as exc:
             raise RecordingError(f"{path}: cannot open: {exc.strerror or exc}") from None
-    return source, None, False
+    return FileBytes(source, owned=False), None, False
 
 
-def read_recording(source: str | Path | bytes | IO[bytes]) -> Recording:
-    """Read a recording from a path, bytes or a binary stream; raises :class:`RecordingError`."""
-    stream, path, owned = _open(source)
+def read_recording(
+    source: str | Path | bytes | IO[bytes],
+    progress: Progress | None = None,
+    cache_bytes: int = CACHE_BYTES,
+) -> Recording:
+    """Open a recording from a path, bytes or a binary stream; raises :class:`RecordingError`.
+
+    A path or bytes give a lazy recording (rows decoded on demand, at most ``cache_bytes`` of decoded
+    chunks kept; a path's file stays open until :meth:`Recording.close` or the recording is dropped). A
+    stream the caller owns is read whole at once, so the recording does not depend on it staying open.
+    ``progress(fraction)`` is called as the file is indexed (the fraction of its bytes), ending with 1.0.
+    """
+    data, path, owned = _open(source)
     name = str(path) if path is not None else "recording"
     try:
-        return _read(stream, path, name)
-    finally:
-        if owned:
-            stream.close()
+        rec = _read(data, path, name, progress, cache_bytes)
+        if not owned:
+            rec = Recording(rec.rows, *_fields(rec))
+    except BaseException:
+        data.close()
+        raise
+    if not owned:
+        data.close()  # FileBytes leaves a caller's stream open
+    return rec
 
 
-def _read(stream: IO[bytes], path: Path | None, name: str) -> Recording:
-    head = stream.read(MAGIC_SIZE)
+def _fields(rec: Recording) -> tuple:
+    """Everything of a recording but its rows, in the constructor's order."""
+    return (rec.configs, rec.events, rec.link, rec.session, rec.groups, rec.missing, rec.truncated,
+            rec.complete, rec.note, rec.path, rec.dt_s)  # fmt: skip
+
+
+def _read(data: FileBytes, path: Path | None, name: str, progress: Progress | None, cache_bytes: int):
+    head = data.read_at(0, min(MAGIC_SIZE, data.size))
     if len(head) < MAGIC_SIZE or head != _MAGIC:
         what = "empty" if not head else "not an MCAP file (no MCAP magic at the start)"
         raise RecordingError(f"{name}: {what}")
-    stream.seek(0)
-    records = StreamReader(stream, validate_crcs=True, record_size_limit=RECORD_LIMIT_BYTES).records
-    schemas: dict[int, str] = {}
-    topics: dict[int, tuple[str, str, dict]] = {}
-    session: dict[str, str] = {}
-    samples: list[dict] = []
-    configs: list[dict] = []
-    events: list[dict] = []
-    link: list[dict] = []
-    by_topic = {ch.CONFIG: configs, ch.EVENTS: events, ch.LINK: link}
-    complete = False
-    truncated, note = False, None
-    header = None
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            break
-        except InvalidMagic as exc:  # a bad closing magic: the footer itself is damaged
-            truncated, note, complete = True, f"damaged end of file ({exc})", False
-            break
-        except Exception as exc:
-            # A record cut short shows up as whatever its parser trips on: McapError (end of file),
-            # struct.error (a cut length), zstandard's ZstdError or a CRC error (a cut chunk).
-            # A footer read before the cut (only the closing magic missing) does not make the file whole.
-            truncated, note, complete = True, _cut_note(exc), False
-            break
-        if isinstance(record, Message):
-            topic = topics.get(record.channel_id, ("",))[0]
-            if topic == ch.SAMPLES:
-                samples.append(_loads(record.data, topic, name))
-            elif topic in by_topic:
-                by_topic[topic].append(_loads(record.data, topic, name))
-        elif isinstance(record, Channel):
-            topics[record.id] = (record.topic, schemas.get(record.schema_id, ""), dict(record.metadata))
-        elif isinstance(record, Schema):
-            schemas[record.id] = record.name
-        elif isinstance(record, Metadata) and record.name == ch.SESSION_METADATA:
-            session = dict(record.metadata)
-        elif isinstance(record, Header):
-            header = record
-        elif isinstance(record, Footer):
-            complete = True
-    if header is None:
+    index = index_file(data, name, progress)
+    if not index.header:
         raise RecordingError(f"{name}: an MCAP file cut off before its header")
+    topics = index.topics
     sample_channels = [t for t in topics.values() if t[0] == ch.SAMPLES]
     if not sample_channels:
         found = ", ".join(sorted({t[0] for t in topics.values()})) or "none"
-        cut = " (the file is cut off early)" if truncated else ""
+        cut = " (the file is cut off early)" if index.truncated else ""
         raise RecordingError(
             f"{name}: not a console recording: no {ch.SAMPLES} channel (channels: {found}){cut}"
         )
     _, schema_name, metadata = sample_channels[0]
     if schema_name != ch.samples_schema()["title"]:
         raise RecordingError(f"{name}: {ch.SAMPLES} has schema {schema_name!r}, not console.LoopSamples")
+    session = index.session
     try:
         groups = ch.parse_groups(metadata.get("groups") or session.get("groups") or ch.groups_text())
     except ValueError as exc:
         raise RecordingError(f"{name}: {exc}") from None
-    rows, missing = _rows(samples, groups, name)
-    configs.sort(key=lambda c: c.get("sample_index", 0))
+    rows = ChunkRows(data, index, groups, cache_bytes)
+    rows.window(0, 1)  # the first chunk decoded now: rows not in the console's layout are refused at once
+    configs = sorted(index.configs, key=lambda c: c.get("sample_index", 0))
+    note = index.note
     if not configs:
         from console.sim.liveconfig import default_config
 
@@ -184,46 +209,6 @@ def _read(stream: IO[bytes], path: Path | None, name: str) -> Recording:
         note = (note + "; " if note else "") + "no /config message: assuming the default config"
     dt = float(session.get("dt_s", LOOP_DT_S))
     return Recording(
-        rows, configs, events, link, session, groups, missing, truncated, complete, note, path, dt
-    )
-
-
-def _cut_note(exc: BaseException) -> str:
-    if isinstance(exc, EndOfFile):  # nothing at all where the next field should be: no footer
-        return "the file has no footer (the session was not closed cleanly): read up to its last whole chunk"
-    text = str(exc) or type(exc).__name__
-    return f"the file ends inside a record (not closed cleanly): read up to the last whole chunk [{text}]"
-
-
-def _loads(data: bytes, topic: str, name: str) -> Any:
-    try:
-        return json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise RecordingError(f"{name}: a {topic} message is not valid JSON ({exc})") from None
-
-
-def _rows(samples: list[dict], groups, name: str) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Stack the chunk messages into rows of the current layout."""
-    counts = []
-    for k, m in enumerate(samples):
-        n = m.get("n") if isinstance(m, dict) else None
-        if not isinstance(n, int) or n < 1:
-            raise RecordingError(f"{name}: {ch.SAMPLES} message {k} has no row count")
-        counts.append(n)
-    total = sum(counts)
-    rows = np.full((total, WIDTH), np.nan)
-    file_width = dict(groups)
-    missing = []
-    for group, width in GROUPS:
-        if file_width.get(group) != width:
-            missing.append(group)
-            continue
-        try:
-            parts = [m[group] for m in samples]
-            if any(len(p) != n for p, n in zip(parts, counts, strict=True)):
-                raise ValueError("row counts differ")
-            block = np.array(list(chain.from_iterable(parts)), dtype=float)  # null -> NaN
-            rows[:, offset(group)] = block.reshape(total, width)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise RecordingError(f"{name}: column group {group!r} is malformed ({exc})") from None
-    return rows, tuple(missing)
+        rows, configs, index.events, index.link, session, groups, missing_groups(groups), index.truncated,
+        index.complete, note, path, dt,
+    )  # fmt: skip
