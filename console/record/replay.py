@@ -6,6 +6,10 @@ recording exactly as it renders the live loop. Replay time runs from 0 to :attr:
 over the recorded rows (one per loop tick), so pauses of the recording and resets of the loop clock do not
 break the timeline; each snapshot's ``time_s`` is still the loop time that was recorded.
 
+The rows are read from the recording as they are shown (:meth:`Recording.window`): a snapshot decodes the
+chunk it lies in (kept in the recording's cache while playback runs through it), and the overview
+(:meth:`ReplaySource.series`) decodes only the rows it plots, so a long recording never sits in memory whole.
+
 Fields the record does not hold are rebuilt: the slave's serial joints by inverse kinematics of the measured
 tool pose, the safety state point from the world's default tissue surface at the commanded tip (a mesh set
 during the session is not in the recording), the gripper opening from the gripper command.
@@ -44,7 +48,7 @@ class ReplaySource:
         self.name = name or (recording.path.name if recording.path is not None else "recording")
         self.dt_s = recording.dt_s
         self.n = recording.n
-        self._config_of_row = recording.config_index()
+        self._config_rows = np.array([c["sample_index"] for c in recording.configs], dtype=int)
         self._event_rows = np.array([e.get("sample_index", 0) for e in recording.events], dtype=int)
         self._link_rows = np.array([m.get("sample_index", 0) for m in recording.link], dtype=int)
         self._ik_cache: tuple[int, object] | None = None
@@ -69,8 +73,10 @@ class ReplaySource:
     def snapshot(self, i: int) -> dict:
         i = int(min(max(i, 0), self.n - 1))
         rec = self.recording
-        row = rec.rows[i]
-        config = _complete(rec.configs[int(self._config_of_row[i])]["config"])
+        rows = rec.window(max(i - 1, 0), i + 1)  # the row and the one before it (for the tip's velocity)
+        row, prev = rows[-1], rows[0]
+        c = max(int(np.searchsorted(self._config_rows, i, side="right")) - 1, 0)
+        config = _complete(rec.configs[c]["config"])
         code = row[offset("mode_code")][0]
         mode = MODE_CODES[int(code)] if math.isfinite(code) and 0 <= code < len(MODE_CODES) else "following"
         if not config.get("running", True):
@@ -112,7 +118,7 @@ class ReplaySource:
                 "commanded_n": row[offset("commanded_force_n")].tolist(),
                 "applied_n": row[offset("applied_force_n")].tolist(),
             },
-            "safety": self._safety(i, row, config, safety_cfg),
+            "safety": self._safety(i, (prev, row), config, safety_cfg),
             "passivity_energy_j": float(row[offset("passivity_energy_j")][0]),
             "link": self._link(i, mode),
             "loop": self._loop(i),
@@ -149,15 +155,16 @@ class ReplaySource:
         self._ik_cache = (i, joints)
         return [float(v) for v in joints.serial], float(joints.gripper_opening_m)
 
-    def _safety(self, i: int, row: np.ndarray, config: dict, safety_cfg: dict) -> dict:
+    def _safety(self, i: int, rows: tuple[np.ndarray, np.ndarray], config: dict, safety_cfg: dict) -> dict:
         from console.plant import tissue
 
+        prev_row, row = rows
         if self._surface is None:
             from console.sim.world import default_surface
 
             self._surface = default_surface()
         x = row[offset("slave_setpoint_position_m")]
-        prev = self.recording.rows[max(i - 1, 0)][offset("slave_setpoint_position_m")]
+        prev = prev_row[offset("slave_setpoint_position_m")]
         v = (x - prev) / self.dt_s if i > 0 else np.zeros(3)
         f_env = row[offset("environment_force_n")]
         k = float(config.get("tissue", {}).get("stiffness_n_per_m", 500.0))
@@ -206,10 +213,12 @@ class ReplaySource:
     # whole-recording views --------------------------------------------------------------------------
     def series(self, max_points: int = 2000) -> dict[str, np.ndarray]:
         """Decimated curves over the whole recording, for overview plots: replay time (s), contact and
-        felt force magnitudes (N), slave tip depth (m, fulcrum z) and passivity energy (J)."""
-        rows = self.recording.rows
+        felt force magnitudes (N), slave tip depth (m, fulcrum z) and passivity energy (J).
+
+        Every ``ceil(n / max_points)``-th row, read alone (:meth:`Recording.take`: only the messages
+        holding them are decoded)."""
         step = max(1, math.ceil(self.n / max_points))
-        r = rows[::step]
+        r = self.recording.take(np.arange(0, self.n, step))
         return {
             "t_s": np.arange(0, self.n, step) * self.dt_s,
             "environment_force_n": np.linalg.norm(r[:, offset("environment_force_n")], axis=1),
