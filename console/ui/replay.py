@@ -7,7 +7,9 @@ replay is open, and the live one otherwise; the console's publisher draws whiche
 readouts and plots show the session as it was. Commands still go to the live loop.
 
 Loading a recording and comparing controllers run on background threads (the latter in a low-priority
-process, so the live loop keeps its core). Pure data lives in :mod:`console.record`.
+process, so the live loop keeps its core). Loading indexes the file's chunks (the status shows how much of
+the file is indexed) and reads only the rows the overview plots; replay then decodes the chunk being shown.
+Pure data lives in :mod:`console.record`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 import viser
 
 from console.record import (
+    RecordingError,
     ReplaySource,
     compare,
     format_table,
@@ -59,6 +62,7 @@ class ReplayPanel:
         self._playing = False
         self.speed = 1.0
         self.error: str | None = None
+        self.loading: str | None = None  # what opening a recording is doing now, for the status
         self.result: dict | None = None  # the last comparison
         self._lock = threading.RLock()
         self._anchor = (0.0, time.monotonic())  # (replay time, wall time) when playback last (re)started
@@ -175,18 +179,28 @@ class ReplayPanel:
         return ids
 
     def open(self, rec_id: str, wait: bool = False) -> None:
-        """Load a recording (on a background thread) and show its first frame, paused."""
+        """Load a recording (on a background thread) and show its first frame, paused. The status shows
+        the fraction of the file indexed while it loads."""
         if rec_id == NO_RECORDING:
             return
-        self.status.content = f"*loading {rec_id}…*"
+        self._loading(loading_text(rec_id, 0.0))
+        shown = [-1]
+
+        def progress(fraction: float) -> None:
+            percent = int(100 * fraction)
+            if percent != shown[0]:  # one status message per percent, however many chunks
+                shown[0] = percent
+                self._loading(loading_text(rec_id, fraction))
 
         def load() -> None:
             try:
-                rec = read_recording(store.resolve(self.directory, rec_id))
+                rec = read_recording(store.resolve(self.directory, rec_id), progress=progress)
                 source = ReplaySource(rec, name=rec_id)
+                self._loading(f"*{rec_id}: reading the overview…*")
+                s = source.series(OVERVIEW_POINTS)
             except Exception as exc:  # RecordingError, or a file that vanished: say it, keep going live
                 self.error = f"cannot open {rec_id}: {exc}"
-                self._update_status()
+                self._loading(None)
                 return
             with self._lock:
                 self.source, self._playing, self.error = source, False, rec.note
@@ -194,11 +208,14 @@ class ReplayPanel:
             self.time.max = max(round(source.duration_s, 2), 0.01)
             self.time.disabled = False
             self._set(self.time, 0.0)
-            s = source.series(OVERVIEW_POINTS)
             self.overview.data = (s["t_s"], s["environment_force_n"], s["feedback_force_n"])
-            self._update_status()
+            self._loading(None)
 
         self._background(load, wait)
+
+    def _loading(self, text: str | None) -> None:
+        self.loading = text
+        self._update_status()
 
     def delete(self, rec_id: str, event=None) -> bool:
         try:
@@ -267,7 +284,13 @@ class ReplayPanel:
             if source is None:
                 return None
             t = self.position_s()
-        snap = source.snapshot_at(t)
+        try:
+            snap = source.snapshot_at(t)
+        except RecordingError as exc:  # the file changed or went away under the replay: back to live
+            self.close()
+            self.error = f"replay stopped: {exc}"
+            self._update_status()
+            return None
         self._follow()
         return snap
 
@@ -309,6 +332,8 @@ class ReplayPanel:
                 lines.append(f"*{s['dropped_rows']} rows not recorded*")
             else:
                 lines.append(f"recording paused ({s['id']})" if s["active"] else "not recording")
+        if self.loading:
+            lines.append(self.loading)
         src = self.source
         if src is not None:
             state = "playing" if self._playing else "paused"
@@ -402,6 +427,11 @@ class ReplayingLoop:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._loop, name)  # send, call, alive, wait_snapshot, ...
+
+
+def loading_text(rec_id: str, fraction: float) -> str:
+    """``*opening session-….mcap: 40 % indexed…*``: how far opening a recording has got."""
+    return f"*opening {rec_id}: {100 * min(max(fraction, 0.0), 1.0):.0f} % indexed…*"
 
 
 def progress_text(fraction: float, elapsed_s: float) -> str:
