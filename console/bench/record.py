@@ -8,6 +8,11 @@ The same run gives the bytes per second of a recording of a moving operator.
 Comparison throughput is measured on a synthetic operator motion (a press into the tissue with a slow
 wave) through controller-delay pairs in parallel processes, and scaled to a 60 s recording: re-run time
 is linear in the recording's length (one world step per recorded tick).
+
+A long recording (20 minutes of a moving session, written once per run by the real writer into a temporary
+directory, about 700 MB) is opened in a fresh process, closed cleanly and killed (cut inside a late chunk):
+the time until replay can show it (index, a snapshot half-way, the overview), the growth of the process's
+peak memory over that, and a scrub into a chunk not decoded yet.
 """
 
 from __future__ import annotations
@@ -222,3 +227,131 @@ def compare_pairs_per_s() -> float:
             raise RuntimeError(failed[0])
     per_s = (elapsed[1] - elapsed[0]) / (COMPARE_MOTION_S - 0.1)
     return len(COMPARE_CONTROLLERS) / (elapsed[0] + per_s * (SCALE_TO_S - 0.1))
+
+
+# a long recording --------------------------------------------------------------------------------------
+#: The long-recording rows: a synthetic session this long, written by the real writer as the recorder
+#: writes (10-row messages, a chunk every 0.5 s, link reports at 1 Hz), opened in a fresh process.
+LONG_S = 20 * 60.0
+#: A killed session's file: the same one cut this far into the file (inside a late chunk, no summary).
+KILLED_FRACTION = 0.99
+OPEN_SCRIPT = """
+import json, resource, sys, time
+import numpy as np
+from console.record import ReplaySource, read_recording
+from console.ui.replay import OVERVIEW_POINTS
+
+def peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+base = peak_mb()
+t0 = time.perf_counter()
+rec = read_recording(sys.argv[1])
+t1 = time.perf_counter()
+index_mb = peak_mb() - base
+source = ReplaySource(rec)
+source.snapshot_at(source.duration_s / 2)
+t2 = time.perf_counter()
+source.series(OVERVIEW_POINTS)
+t3 = time.perf_counter()
+source.snapshot_at(source.duration_s / 3)  # a scrub into a chunk not decoded yet
+t4 = time.perf_counter()
+print(json.dumps({"index_s": t1 - t0, "snapshot_s": t2 - t1, "overview_s": t3 - t2, "open_s": t3 - t0,
+                  "scrub_ms": 1e3 * (t4 - t3), "peak_mb": peak_mb() - base, "index_mb": index_mb, "n": rec.n,
+                  "indexed_from": rec.source.index.indexed_from}))
+"""
+
+
+def write_session(path: Path, duration_s: float) -> None:
+    """A moving session of ``duration_s`` through :class:`~console.record.writer.RecordingWriter`: every
+    column follows a slow sine of its own (full-precision floats, as a moving operator's do), a config
+    change half-way, an event every minute."""
+    from console.record.writer import RecordingWriter
+    from console.sim.liveconfig import default_config
+    from console.sim.samples import WIDTH, offset
+
+    rng = np.random.default_rng(0)
+    base, freq_hz = rng.normal(size=WIDTH), rng.uniform(0.05, 2.0, size=WIDTH)
+    config = default_config().to_json()
+    n = round(duration_s / 1e-3)
+    w = RecordingWriter(path, {"dt_s": "0.001"})
+    w.write_config(0, 0.0, None, config, 0)
+    for start in range(0, n, 10):
+        t = np.arange(start + 1, start + 11) * 1e-3
+        rows = base + 0.01 * np.sin(2 * np.pi * np.outer(t, freq_hz))
+        rows[:, 0] = t
+        rows[:, offset("mode_code")] = rows[:, offset("safety_active")] = 0.0
+        ns = start * 1_000_000
+        if start == n // 2:
+            w.write_config(start, t[0], {"scale": 0.5}, {**config, "scale": 0.5}, ns)
+        w.write_samples(rows, ns)
+        if start % 60_000 == 30_000:
+            event = {"time_s": t[0], "kind": "force_bound", "message": "synthetic", "severity": "warning"}
+            w.write_event(start, event, ns)
+        if start % 1000 == 0:
+            w.write_link(
+                start, t[0], {"status": "ok", "kind": "sim"}, {"rate_hz": 1000.0, "ticks": start}, ns
+            )
+        if start % 500 == 490:
+            w.flush()
+    w.close()
+
+
+@functools.lru_cache(maxsize=1)
+def _long_files() -> dict[str, Path]:
+    """The long recording, closed and killed, written once per bench run (removed when it ends)."""
+    import atexit
+    import shutil
+
+    directory = Path(tempfile.mkdtemp(prefix="console-bench-long-"))
+    atexit.register(shutil.rmtree, directory, ignore_errors=True)
+    closed, killed = directory / "closed.mcap", directory / "killed.mcap"
+    write_session(closed, LONG_S)
+    with open(closed, "rb") as src, open(killed, "wb") as dst:
+        shutil.copyfileobj(src, dst, 16 * 1024 * 1024)
+        dst.truncate(round(KILLED_FRACTION * closed.stat().st_size))
+    return {"closed": closed, "killed": killed}
+
+
+@functools.lru_cache(maxsize=2)
+def _open_long(kind: str) -> dict:
+    import json
+    import subprocess
+    import sys
+
+    path = _long_files()[kind]
+    out = subprocess.run([sys.executable, "-c", OPEN_SCRIPT, str(path)], capture_output=True, text=True,
+                         timeout=600, check=False)  # fmt: skip
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "open failed")
+    result = json.loads(out.stdout)
+    expected = "summary" if kind == "closed" else "scan"
+    if result["indexed_from"] != expected or result["n"] < 0.9 * LONG_S / 1e-3:
+        raise RuntimeError(f"the {kind} recording read as {result}")
+    return result
+
+
+@row("record: open a 20-minute recording (index, snapshot, overview)", unit="s", op="<=", target=5.0,
+     group="record")  # fmt: skip
+def open_long_s() -> float:
+    """Until the replay panel can show it: the file indexed, a snapshot half-way and the overview plot."""
+    return _open_long("closed")["open_s"]
+
+
+@row("record: open a killed 20-minute recording (no summary)", unit="s", op="<=", target=5.0, group="record")
+def open_killed_s() -> float:
+    """The same, for a file cut inside a late chunk (no summary: indexed by one sequential pass)."""
+    return _open_long("killed")["open_s"]
+
+
+@row("record: peak memory opening a 20-minute recording", unit="MB", op="<=", target=500.0, group="record")
+def open_long_mb() -> float:
+    """Growth of the opening process's peak resident memory over the open, snapshot and overview (the
+    larger of the closed and the killed file)."""
+    return max(_open_long(kind)["peak_mb"] for kind in ("closed", "killed"))
+
+
+@row("record: scrub a 20-minute recording to a new place", unit="ms", op="<=", target=50.0, group="record")
+def scrub_long_ms() -> float:
+    """A snapshot in a chunk not decoded yet (decode it, rebuild the joints)."""
+    return _open_long("closed")["scrub_ms"]

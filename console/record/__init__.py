@@ -3,7 +3,7 @@
 - :class:`Recorder`: fed the loop's sample chunks (``LoopClient.add_sample_sink(recorder.sink)``), writes
   one MCAP file per session on its own thread; crash-safe to the last flushed chunk.
 - :func:`read_recording` -> :class:`Recording`: every row, config change, event and link report, also from
-  a file that was never closed.
+  a file that was never closed; the rows are decoded chunk by chunk as they are asked for.
 - :class:`ReplaySource`: the recording as snapshot dicts over replay time (what the browser console draws).
 - :func:`compare`: the recorded operator motion re-run headless through controllers and delays, scored
   with the report's task metrics; :func:`format_table` and :func:`plot_comparison` show the result.
