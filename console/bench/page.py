@@ -6,7 +6,8 @@ Chromium (headless, software WebGL: what a laptop without a GPU gets) on the con
 Playwright. The operator's target circles while the streaming rows are read, so every body moves every
 frame. A drag is a mouse press on the gizmo's vertical arrow and moves of a few pixels; its latency is from
 the mouse event to the loop's snapshot showing the new target (viser's websocket, the gizmo callback, the
-loop's command queue and tick).
+loop's command queue and tick). ``CONSOLE_BENCH_PAGE_QUERY`` (e.g. ``?fixedDpr=0.5``) is added to the page's
+address, to time viser's render options.
 """
 
 from __future__ import annotations

@@ -163,6 +163,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     try:
         print(f"3D console:  {console.viewer_url}", flush=True)
+        print(f"             (a browser without a GPU: {console.viewer_url.rstrip('/')}/?fixedDpr=0.5 draws"
+              " fewer pixels, at about 2.5x the frame rate)", flush=True)  # fmt: skip
         print(f"REST API:    {console.api_url}/api  (docs: {console.api_url}/docs)", flush=True)
         print(f"API token:   {console.token}", flush=True)
         rec = console.recorder
