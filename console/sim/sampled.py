@@ -149,6 +149,8 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
                 dt_s: float = 1e-3) -> tuple[SideModel, SideModel]:  # fmt: skip
     """``(master, slave)``: the two sides of the simulator's sample, linearized with the slave in contact with
     tissue of stiffness ``k_env_n_per_m`` (the plant's other fields as given)."""
+    if not float(k_env_n_per_m) > 0:
+        raise ValueError(f"in contact only: tissue stiffness must be > 0 N/m, not {k_env_n_per_m!r}")
     ctrl = get_controller(controller)
     g = validate_gains(ctrl.name, gains)
     base_plant = plant or OneDofPlant()
@@ -181,8 +183,8 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
                 x_new, v_new = advance(cm, x, v, -force)
             else:
                 f, contact = tissue_force(x, v, p)
-                if not contact.all():
-                    raise AssertionError("the linearization left the tissue")
+                if not contact.all():  # the probe's depth keeps every perturbation inside the tissue
+                    raise RuntimeError("the linearization left the tissue")
                 force, sent, law = ctrl.slave_step(g, law, Local(x, v, a, f), msg, dt_s)
                 x_new, v_new = advance(cs_cont, x, v, force + p["k_env_n_per_m"] * p["x_wall_m"])
             leaves = [np.broadcast_to(leaf, x.shape) for leaf in _flatten(law)]

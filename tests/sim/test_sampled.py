@@ -77,3 +77,8 @@ def test_the_linearization_uses_the_plant_it_is_given():
     assert sampled.stable("kff", None, 2000.0, round_trips, plant=plant).tolist() == [1, 1, 1, 1, 1]
     master, slave = sampled.side_models("kff", None, 2000.0, plant)
     assert _direct(master, slave, 4, 4) == 0
+
+
+def test_no_tissue_is_refused_with_a_reason():
+    with pytest.raises(ValueError, match="stiffness must be > 0"):
+        sampled.side_models("kff", None, 0.0)
