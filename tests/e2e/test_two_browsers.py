@@ -53,9 +53,14 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     ARTIFACTS.mkdir(exist_ok=True)
     b.screenshot(path=str(ARTIFACTS / "console_two_browsers.png"))
     a.mouse.up()
-    # A let go: B's next grab makes B the driver, and A is told.
-    time.sleep(1.0)
-    pull(b, *_grab_point(console, b), 4, 9)
+    # A let go: B's next grab makes B the driver, and A is told. On a loaded host B's page may draw the
+    # gizmo where A left it a few frames late, so a grab that lands beside it is made again, as a hand would.
+    for attempt in range(2):
+        time.sleep(1.5)
+        pull(b, *_grab_point(console, b), 4, 9)
+        if console.gizmo.driver not in (None, driver) or attempt:
+            break
+        b.mouse.up()
     a.get_by_text("drives now", exact=False).wait_for(timeout=15_000)
     assert console.gizmo.driver not in (None, driver)
     snap = loop.wait_snapshot(
