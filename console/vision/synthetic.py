@@ -12,6 +12,7 @@ field of view. Deterministic for a seed.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -98,6 +99,16 @@ def make_tissue(
     z = mid + half * np.tanh((z - mid) / half)
     height = z.astype(np.float32)
 
+    albedo, aux = tissue_appearance(rng, height, texel_m)
+    return TissueScene(height, albedo, aux, extent_m, seed)
+
+
+def tissue_appearance(
+    rng: np.random.Generator, height: np.ndarray, texel_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo and the sampled extras (slopes, glare, texture-free) of tissue over the (n, n) ``height`` grid:
+    blotchy and reddish with vessels, a few saturating wet patches and a few uniform matte ones."""
+    n = height.shape[0]
     # Blotchy reddish albedo: octaves from 0.5 mm to 15 mm, stronger in green/blue (haemoglobin absorbs).
     blotch = 0.14 * _octave(rng, n, 0.015 / texel_m) + 0.09 * _octave(rng, n, 0.004 / texel_m)
     fine = 0.10 * _octave(rng, n, 0.0012 / texel_m) + 0.06 * _octave(rng, n, 0.0005 / texel_m)
@@ -131,7 +142,7 @@ def make_tissue(
     albedo = np.clip(albedo, 0.02, 1.0).astype(np.float32)
     hy, hx = np.gradient(height, texel_m)
     aux = np.dstack([hx, hy, specular, np.maximum(specular, matte)]).astype(np.float32)
-    return TissueScene(height, albedo, aux, extent_m, seed)
+    return albedo, aux
 
 
 def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -147,9 +158,17 @@ def _sample(grid: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out.reshape(rows * cols, *grid.shape[2:])[:n]
 
 
-def cast_rays(scene: TissueScene, origin_m: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+#: ``progress(fraction)`` of a long render, fraction in [0, 1].
+Fraction = Callable[[float], None]
+
+
+def cast_rays(
+    scene: TissueScene, origin_m: np.ndarray, dirs: np.ndarray, progress: Fraction | None = None
+) -> np.ndarray:
     """Ray parameter ``t`` of the first crossing of ``o + t d`` with the surface, NaN for no hit.
-    ``dirs`` (N, 3) in the fulcrum frame; with camera rays of unit camera-z, ``t`` is the camera depth."""
+    ``dirs`` (N, 3) in the fulcrum frame; with camera rays of unit camera-z, ``t`` is the camera depth.
+    ``progress`` is told after each march step the fraction of rays that found their crossing (or left the
+    range): the march is nearly all of a render's time, so a job's progress moves through it."""
     ox, oy, oz = (float(v) for v in origin_m)
     dx, dy, dz = (np.ascontiguousarray(dirs[:, i], dtype=np.float32) for i in range(3))
 
@@ -167,6 +186,8 @@ def cast_rays(scene: TissueScene, origin_m: np.ndarray, dirs: np.ndarray) -> np.
     t_cur = np.clip(t_cur, MARCH_RANGE_M[0], np.inf)
     active = np.flatnonzero(t_cur < MARCH_RANGE_M[1])
     while active.size:
+        if progress is not None:
+            progress(0.9 * (1.0 - active.size / max(n, 1)))
         t_next = t_cur[active] + MARCH_STEP_M
         crossed = f(t_next, active) > 0
         lo[active[crossed]] = t_cur[active[crossed]]
@@ -180,6 +201,8 @@ def cast_rays(scene: TissueScene, origin_m: np.ndarray, dirs: np.ndarray) -> np.
         b = np.where(above, m, b)
         a = np.where(above, a, m)
     t_hit[found] = 0.5 * (a + b)
+    if progress is not None:
+        progress(1.0)
     return t_hit
 
 
@@ -202,9 +225,10 @@ def render_view(
     noise_seed: int = 0,
     supersample: int = 2,
     noise_dn: float = 1.2,
+    progress: Fraction | None = None,
 ) -> View:
     """Ray-cast one view. Pixels are averaged over ``supersample``^2 rays (anti-aliasing the texture and the
-    rim); depth is taken from the centre ray."""
+    rim); depth is taken from the centre ray. ``progress``: see :func:`cast_rays`."""
     W, H, s = intrinsics.width_px, intrinsics.height_px, supersample
     offs = (np.arange(s) + 0.5) / s - 0.5
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
@@ -222,7 +246,7 @@ def render_view(
     )
     R, o = T_fulcrum_cam[:3, :3], T_fulcrum_cam[:3, 3]
     dirs = rays_cam @ R.T
-    t = cast_rays(scene, o, dirs)
+    t = cast_rays(scene, o, dirs, progress)
     hit = np.isfinite(t)
     P = o + np.where(hit, t, 0.0)[:, None] * dirs
     tu, tv = scene.to_texel(P[:, 0], P[:, 1])
@@ -327,9 +351,12 @@ def synthetic_pair(
     supersample: int = 2,
     scene: TissueScene | None = None,
     holder: ScopeHolder | None = None,
+    progress: Fraction | None = None,
 ) -> SyntheticPair:
     """Two views from the scope holder: the scope pivots about the fulcrum, mostly sideways (pan) with a
-    little tilt and roll, so that the lens moves by exactly ``baseline_m`` (a chord of the pivot sphere)."""
+    little tilt and roll, so that the lens moves by exactly ``baseline_m`` (a chord of the pivot sphere).
+    The pair is centred on the scope at ``insertion_m`` along the fulcrum's axis. ``progress(fraction)``
+    follows the two renders (the first view is the first half)."""
     scene = scene if scene is not None else make_tissue(seed, lens_depth_m=insertion_m)
     holder = holder if holder is not None else ScopeHolder()
     intr = laparoscope_intrinsics(width_px, height_px)
@@ -345,6 +372,9 @@ def synthetic_pair(
     q1 = ScopeJoints(-half, tau, insertion_m, 0.0)
     q2 = ScopeJoints(half, -tau, insertion_m, math.radians(roll_deg))
     T1, T2 = holder.T_fulcrum_cam(q1), holder.T_fulcrum_cam(q2)
-    v1 = render_view(scene, intr, T1, noise_seed=seed * 2 + 1, supersample=supersample)
-    v2 = render_view(scene, intr, T2, noise_seed=seed * 2 + 2, supersample=supersample)
+    say = progress if progress is not None else (lambda _f: None)
+    v1 = render_view(scene, intr, T1, noise_seed=seed * 2 + 1, supersample=supersample,
+                     progress=lambda f: say(0.5 * f))  # fmt: skip
+    v2 = render_view(scene, intr, T2, noise_seed=seed * 2 + 2, supersample=supersample,
+                     progress=lambda f: say(0.5 + 0.5 * f))  # fmt: skip
     return SyntheticPair(v1, v2, intr, Motion.from_poses(T1, T2), q1, q2, covisible_mask(v1, v2, intr), scene)
