@@ -63,6 +63,14 @@ class SetTissueMesh:
 
 
 @dataclass(frozen=True)
+class RestoreDefaultTissue:
+    """Make the world's default tissue (``console.sim.world.default_surface``) the tissue again.
+
+    A reset does not: it homes the robot and clears an e-stop, and leaves the environment as it was set
+    (a reconstructed tissue stays until this command, or until another tissue replaces it)."""
+
+
+@dataclass(frozen=True)
 class Request:
     """A command that wants a reply: the loop answers ``(request_id, ok, payload)``."""
 

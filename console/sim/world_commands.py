@@ -60,6 +60,8 @@ def handle(w, command):
         return {"mode": w.mode}
     if isinstance(command, cmd.SetTissueMesh):
         return _set_tissue_mesh(w, command)
+    if isinstance(command, cmd.RestoreDefaultTissue):
+        return _restore_default_tissue(w)
     raise ValueError(f"unknown command {type(command).__name__}")
 
 
@@ -90,6 +92,16 @@ def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
     w.surface = grid if grid is not None else tissue_mod.MeshSurface.from_arrays(v, f.astype(int))
     w.tissue_revision += 1
     w.tissue_name = str(c.name)[:64]
+    return {"tissue": w.tissue_name, "revision": w.tissue_revision}
+
+
+def _restore_default_tissue(w) -> dict:
+    """The tissue the world starts with, under a new revision (the viewer redraws it)."""
+    from console.sim.world import default_surface
+
+    w.surface = default_surface()
+    w.tissue_revision += 1
+    w.tissue_name = "default"
     return {"tissue": w.tissue_name, "revision": w.tissue_revision}
 
 
