@@ -6,6 +6,10 @@ and a process per job hands a 4096x4096 job's memory back when it ends, can be e
 dies alone if OpenCV does. A supervisor thread starts the workers, folds their progress into the job table
 and, when one finishes, shows the surface in the scene and (when asked) sends it to the loop as the tissue.
 Only then is the job ``done``, so a client that sees ``done`` also sees the new tissue in ``/api/state``.
+
+Every registered, metric surface is kept with its job (its scene mesh and its decimated tissue mesh), so a
+finished surface can become the tissue later (:meth:`ReconstructionManager.use_as_tissue`), and a tissue
+mesh set here can itself be rendered as a synthetic scene (:meth:`ReconstructionManager.current_tissue`).
 """
 
 from __future__ import annotations
@@ -49,13 +53,25 @@ PROGRESS_EVERY_S = 0.1
 #: the loop builds its search trees inside a tick (~40 ms) and queries them twice a tick, at a cost that
 #: grows with the triangles near the tool (0.5 ms at this size, 2 ms at 20 k, far from the surface).
 TISSUE_MAX_TRIANGLES = 4_000
-#: The scene shows one reconstructed surface, the latest, under this name.
+#: Each reconstructed surface is shown in the scene under this name and its job's id:
+#: ``reconstruction-<id>`` (the browser's Reconstruction tab lists them and shows or hides each).
 SCENE_NAME = "reconstruction"
 #: How long the loop may take to accept the tissue mesh (it builds the search trees first).
 TISSUE_CALL_TIMEOUT_S = 5.0
 
+#: Tissue meshes set by this manager remembered by name, so a synthetic scene can render them.
+TISSUES_KEPT = 4
+#: Where a synthetic job's stages end in its progress: the scene, the two renders (the march reports
+#: inside them), the stereo, the meshes. Measured at 640x480 on two cores: 0.4 s, 2.8 s, 0.05 s, 0.1 s.
+SYNTHETIC_STAGES = {"scene": 0.10, "render": 0.85, "stereo": 0.93}
+
 #: ``on_surface(name, mesh)``: show a vertex-coloured ``trimesh.Trimesh`` given in the fulcrum frame.
 SurfaceCallback = Callable[[str, Any], Any]
+
+
+def scene_name(job_id: str) -> str:
+    """The scene node name of a job's surface."""
+    return f"{SCENE_NAME}-{job_id}"
 
 
 @dataclass
@@ -75,6 +91,9 @@ class Job:
     files: dict[str, bytes] = field(default_factory=dict, repr=False)  # "mesh.ply", "depth.npy"
     proc: Any = field(default=None, repr=False)
     deadline: float = math.inf
+    #: Registered metric results only: (vertices, faces, colours) as shown, (vertices, faces) decimated.
+    surface: Any = field(default=None, repr=False)
+    tissue_arrays: Any = field(default=None, repr=False)
 
     def public(self) -> dict[str, Any]:
         own = ("id", "status", "progress", "stage", "source", "created_s", "started_s", "finished_s", "error")
@@ -92,6 +111,11 @@ class Job:
 
 class NotReady(RuntimeError):
     pass
+
+
+class NotUsable(RuntimeError):
+    """A finished reconstruction that cannot be what was asked (not registered, not metric), or a loop
+    that refused it; the message says which."""
 
 
 class ReconstructionManager(BookedManager):
@@ -125,6 +149,7 @@ class ReconstructionManager(BookedManager):
         self._q: Any = None
         self._supervisor: threading.Thread | None = None
         self._closed = threading.Event()
+        self._tissues: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def max_stored_bytes(self) -> int:
@@ -248,17 +273,19 @@ class ReconstructionManager(BookedManager):
     def _complete(self, job: Job, result: dict[str, Any]) -> None:
         """Show the surface and hand it to the loop (outside the lock: both may take a while), then done."""
         refusal = result.get("scene_refusal")
-        scene = self._show(result.pop("scene_mesh", None), refusal)
-        tissue = self._tissue(job, result.pop("tissue_mesh", None), refusal)
+        surface, tissue_arrays = result.pop("scene_mesh", None), result.pop("tissue_mesh", None)
+        scene = self._show(scene_name(job.id), surface, refusal)
+        tissue = self._tissue(job, tissue_arrays, refusal) if job.params.get("use_as_tissue") else None
         with self._lock:
+            job.surface, job.tissue_arrays = surface, tissue_arrays
             job.files = {"mesh.ply": result["ply"], "depth.npy": result["depth_npy"]}
             job.out = {k: result.get(k) for k in ("stats", "mesh", "depth", "pose")}
             job.out.update(scene=scene, tissue=tissue)
             job.status, job.progress, job.stage, job.finished_s = "done", 1.0, "done", time.time()
             self._book.trim()
 
-    def _show(self, arrays, refusal: str | None) -> dict[str, Any]:
-        out: dict[str, Any] = {"shown": False, "name": SCENE_NAME, "error": None}
+    def _show(self, name: str, arrays, refusal: str | None) -> dict[str, Any]:
+        out: dict[str, Any] = {"shown": False, "name": name, "error": None}
         if arrays is None:
             out["error"] = refusal or "the surface is not registered in the robot frame"
         elif self.on_surface is None:
@@ -269,15 +296,13 @@ class ReconstructionManager(BookedManager):
             vertices, faces, colors = arrays
             mesh = trimesh.Trimesh(vertices, faces, vertex_colors=colors, process=False)
             try:
-                self.on_surface(SCENE_NAME, mesh)
+                self.on_surface(name, mesh)
                 out["shown"] = True
             except Exception as exc:  # the scene is a view: its failure must not fail the reconstruction
                 out["error"] = f"{type(exc).__name__}: {exc}"
         return out
 
-    def _tissue(self, job: Job, arrays, refusal: str | None) -> dict[str, Any] | None:
-        if not job.params.get("use_as_tissue"):
-            return None
+    def _tissue(self, job: Job, arrays, refusal: str | None) -> dict[str, Any]:
         name = f"reconstruction {job.id}"
         out = {"applied": False, "name": name, "triangles": 0, "revision": None, "error": refusal}
         if arrays is None or self.loop is None:
@@ -293,7 +318,70 @@ class ReconstructionManager(BookedManager):
             return out
         out["applied"] = True
         out["revision"] = reply.get("revision") if isinstance(reply, dict) else None
+        with self._lock:
+            self._tissues[name] = arrays
+            while len(self._tissues) > TISSUES_KEPT:
+                del self._tissues[next(iter(self._tissues))]
         return out
+
+    # surfaces and the tissue -------------------------------------------------------------------------
+    def surface(self, job_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """A done job's surface as shown (fulcrum frame: vertices, faces, RGB), None if it has none."""
+        with self._lock:
+            job = self._book.jobs.get(job_id)
+            return None if job is None or job.status != "done" else job.surface
+
+    def use_as_tissue(self, job_id: str) -> dict[str, Any] | None:
+        """Make a done job's surface (decimated) the slave's tissue: its public record with ``tissue`` set,
+        None for an unknown job. Raises NotReady before it is done, NotUsable when it has no registered,
+        metric surface or the loop refuses it (the tissue is then unchanged)."""
+        with self._lock:
+            job = self._book.jobs.get(job_id)
+            if job is None:
+                return None
+            if job.status != "done":
+                why = f": {job.error}" if job.error else "; poll it until its status is done"
+                raise NotReady(f"reconstruction {job_id} is {job.status}{why}")
+            arrays, refusal = job.tissue_arrays, (job.out.get("scene") or {}).get("error")
+        if arrays is None:
+            raise NotUsable(f"reconstruction {job_id} cannot be the tissue: {refusal or 'no surface'}")
+        out = self._tissue(job, arrays, None)
+        if not out["applied"]:
+            raise NotUsable(str(out["error"]))
+        with self._lock:
+            job.out["tissue"] = out
+            return job.public()
+
+    def current_tissue(self, tissue: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The tissue a snapshot describes (``tissue``, by default the attached loop's now), a mesh set by
+        this manager with its vertices and faces added. Raises ValueError for a tissue that cannot be
+        rendered (no loop, a mesh this manager did not set)."""
+        if tissue is None:
+            if self.loop is None:
+                raise ValueError("no loop is attached: there is no tissue to render")
+            tissue = self.loop.snapshot().get("tissue")
+        tissue = dict(tissue or {})
+        if tissue.get("kind") == "mesh":
+            with self._lock:
+                arrays = self._tissues.get(str(tissue.get("name")))
+            if arrays is None:
+                raise ValueError(
+                    f"the tissue is the mesh {tissue.get('name')!r}, which this console cannot render: "
+                    "restore the default tissue, or ask for the generated scene (synthetic.scene)"
+                )
+            tissue.update(vertices_m=arrays[0], faces=arrays[1])
+        from console.vision.tissue_scene import surface_of
+
+        surface_of(tissue)  # a tissue the worker could not rebuild is refused now, not in the worker
+        return tissue
+
+    def restore_default_tissue(self) -> dict[str, Any]:
+        """The world's default tissue again (the loop's answer: ``tissue``, ``revision``)."""
+        if self.loop is None:
+            raise NotUsable("no loop is attached to this API")
+        from console.sim.commands import RestoreDefaultTissue
+
+        return self.loop.call(RestoreDefaultTissue(), timeout_s=TISSUE_CALL_TIMEOUT_S)
 
     def _fail(self, job: Job, error: str) -> None:
         """(lock held)"""
@@ -341,8 +429,9 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
 
     ``spec`` is what the route checked: ``source`` "upload" (``image1``, ``image2`` bytes, ``intrinsics``
     JSON, ``motion`` JSON or None, ``baseline_m``, ``T_fulcrum_cam`` or None) or "synthetic" (``seed``,
-    ``size``, ``baseline_m``), and ``method``, ``measure``, ``depth_range_m``, ``use_as_tissue``."""
-    from console.vision import Intrinsics, Motion, reconstruct, synthetic_pair
+    ``size``, ``baseline_m``, ``scene``: "tissue" with the loop's ``tissue``, or "generated"), and
+    ``method``, ``measure``, ``depth_range_m``, ``use_as_tissue``."""
+    from console.vision import Intrinsics, Motion, reconstruct
     from console.vision.pipeline import SCALE_UNKNOWN
 
     t0 = time.perf_counter()
@@ -350,13 +439,11 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     truth = None
     kw_rig: dict[str, Any] = {}
     if spec["source"] == "synthetic":
-        progress(0.02, "rendering the synthetic scene")
-        w, h = spec["size"]
-        pair = synthetic_pair(spec["seed"], width_px=w, height_px=h, baseline_m=spec["baseline_m"])
+        pair = _synthetic_pair(spec, progress)
         img1, img2, intr, motion = pair.image1, pair.image2, pair.intrinsics, pair.motion
         T, baseline_m, truth = pair.view1.T_fulcrum_cam, None, (pair.view1.depth_m, pair.covisible1)
         timing["render_s"] = time.perf_counter() - t0
-        start = 0.4
+        start, end = SYNTHETIC_STAGES["render"], SYNTHETIC_STAGES["stereo"]
     else:
         img1, img2 = decode_image(spec["image1"]), decode_image(spec["image2"])
         intr = Intrinsics.from_json(spec["intrinsics"])
@@ -364,13 +451,13 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
             kw_rig["intrinsics2"] = Intrinsics.from_json(spec["intrinsics2"])
         motion = None if spec["motion"] is None else Motion.from_json(spec["motion"])
         T = None if spec["T_fulcrum_cam"] is None else np.asarray(spec["T_fulcrum_cam"], float)
-        baseline_m, start = spec["baseline_m"], 0.05
+        baseline_m, start, end = spec["baseline_m"], 0.05, 0.9
     near_far = spec.get("depth_range_m")
     kw = {"method": spec["method"], "measure": spec["measure"], "baseline_m": baseline_m}
     kw["depth_range_m"] = None if near_far is None else tuple(near_far)
-    say = lambda f, stage: progress(start + (0.9 - start) * f, "mesh" if stage == "done" else stage)  # noqa: E731
+    say = lambda f, stage: progress(start + (end - start) * f, "mesh" if stage == "done" else stage)  # noqa: E731
     rec = reconstruct(img1, img2, intr, motion, progress=say, **kw, **kw_rig)
-    progress(0.92, "mesh")
+    progress(end + 0.02, "mesh")
     t1 = time.perf_counter()
     scale_known = rec.scale_source != SCALE_UNKNOWN
     mesh = rec.mesh(T_fulcrum_cam=T)
@@ -385,9 +472,9 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     else:
         colors = np.asarray(mesh.visual.vertex_colors)[:, :3]
         out["scene_mesh"] = (np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32), colors)
-        if spec["use_as_tissue"]:
-            tissue = rec.mesh(T_fulcrum_cam=T, max_triangles=TISSUE_MAX_TRIANGLES)
-            out["tissue_mesh"] = (np.asarray(tissue.vertices, float), np.asarray(tissue.faces, np.int64))
+        # Kept with the job whether or not asked for now: the surface can become the tissue later.
+        tissue = rec.mesh(T_fulcrum_cam=T, max_triangles=TISSUE_MAX_TRIANGLES)
+        out["tissue_mesh"] = (np.asarray(tissue.vertices, float), np.asarray(tissue.faces, np.int64))
     timing.update({k: v for k, v in rec.stats["timing"].items() if k != "total_s"})
     timing.update(reconstruct_s=rec.stats["timing"]["total_s"], mesh_s=time.perf_counter() - t1)
     timing["total_s"] = time.perf_counter() - t0
@@ -400,6 +487,28 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
         if spec["source"] == "synthetic":
             out["pose"]["scope_joints"] = dataclasses.asdict(pair.joints1)
     return out
+
+
+def _synthetic_pair(spec: dict[str, Any], progress: Callable[[float, str], None]):
+    """The synthetic job's pair: the loop's tissue from the default scope pose (``scene`` "tissue", the
+    tissue in ``spec["tissue"]``), or the generated organ 60-110 mm beyond a lens 120 mm in."""
+    from console.vision import synthetic_pair
+    from console.vision.synthetic import make_tissue
+
+    progress(0.0, "building the synthetic scene")
+    if spec.get("scene", "generated") == "tissue":
+        from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS, tissue_scene
+
+        scene, insertion_m = tissue_scene(spec["tissue"], spec["seed"]), DEFAULT_SCOPE_JOINTS.insertion_m
+    else:
+        scene, insertion_m = make_tissue(spec["seed"], lens_depth_m=0.12), 0.12
+    lo, hi = SYNTHETIC_STAGES["scene"], SYNTHETIC_STAGES["render"]
+    progress(lo, "rendering the synthetic scene")
+    w, h = spec["size"]
+    return synthetic_pair(
+        spec["seed"], width_px=w, height_px=h, baseline_m=spec["baseline_m"], insertion_m=insertion_m,
+        scene=scene, progress=lambda f: progress(lo + (hi - lo) * f, "rendering the synthetic scene"),
+    )  # fmt: skip
 
 
 def _stats(rec, scale_known: bool, timing: dict[str, float], truth) -> dict[str, Any]:

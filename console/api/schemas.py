@@ -380,6 +380,11 @@ class SyntheticSceneIn(Incoming):
         [640, 480], description=f"Image [width, height] (px), each 64..{SYNTHETIC_MAX_SIDE_PX}."
     )
     baseline_m: float = Field(0.010, ge=0.002, le=0.030, description="How far the lens moves (m).")
+    scene: Literal["tissue", "generated"] = Field(
+        "tissue",
+        description="tissue: the slave's current tissue, seen from the scope's default pose (the surface "
+        "lands on it); generated: an organ drawn from the seed, 60-110 mm beyond a lens 120 mm in.",
+    )
 
     @model_validator(mode="after")
     def _check_size(self) -> SyntheticSceneIn:

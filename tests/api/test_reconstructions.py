@@ -153,7 +153,8 @@ def test_an_upload_is_shown_in_the_scene_and_sent_to_the_loop_decimated(scene_cl
     assert done["status"] == "done", done["error"]
     assert done["pose"]["source"] == "T_fulcrum_cam" and done["scene"]["shown"] is True
     ((name, mesh),) = shown
-    assert name == "reconstruction" and len(mesh.vertices) == done["mesh"]["vertices"]
+    assert name == done["scene"]["name"] == f"reconstruction-{done['id']}"
+    assert len(mesh.vertices) == done["mesh"]["vertices"]
     # In the fulcrum frame: the lens sits 120 mm past the fulcrum, the tissue 60-110 mm beyond it.
     assert 0.17 < np.median(mesh.vertices[:, 2]) < 0.24
     (cmd,) = [c for c in loop.calls if isinstance(c, SetTissueMesh)]
@@ -336,7 +337,9 @@ def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_regi
     try:
         with TestClient(app) as client:
             client.headers.update(AUTH)
-            post = lambda seed: client.post("/api/reconstructions", json={"synthetic": {"seed": seed}})  # noqa: E731
+            # The fake world describes no tissue to render: the generated scene (the runner renders nothing).
+            body = lambda seed: {"synthetic": {"seed": seed, "scene": "generated"}}  # noqa: E731
+            post = lambda seed: client.post("/api/reconstructions", json=body(seed))  # noqa: E731
             stuck = post(1).json()
             deadline = time.monotonic() + 90  # a spawned worker imports the vision stack first
             while client.get(f"/api/reconstructions/{stuck['id']}").json()["stage"] != "pretending":

@@ -1,4 +1,4 @@
-"""Commands to the loop: master target, clutch, e-stop, reset, enable.
+"""Commands to the loop: master target, clutch, e-stop, reset, enable, the default tissue.
 
 Each waits for the loop to take the command (so a refusal is an error, not silence) and answers with the
 mode the loop gave in its answer (the mode after the command: e-stop, reset) or, where it gave none, the
@@ -12,7 +12,7 @@ from fastapi import APIRouter, Body
 from console.api.deps import LoopDep
 from console.api.schemas import ClutchRequest, CommandAck, EStopRequest, MasterTargetRequest, ResetRequest
 from console.api.snapshots import ask_async, latest_snapshot
-from console.sim.commands import Clutch, Enable, EStop, Reset, SetMasterTarget
+from console.sim.commands import Clutch, Enable, EStop, Reset, RestoreDefaultTissue, SetMasterTarget
 
 router = APIRouter(tags=["commands"])
 
@@ -59,3 +59,12 @@ async def reset(loop: LoopDep, body: Annotated[ResetRequest | None, Body()] = No
 async def enable(loop: LoopDep) -> CommandAck:
     """Resume motion after a link loss or a hold, re-aligning the master-slave offset."""
     return await _run(loop, Enable(), "enable")
+
+
+@router.post(
+    "/tissue/default", response_model=CommandAck, responses=_REFUSED, summary="Restore the default tissue"
+)
+async def restore_default_tissue(loop: LoopDep) -> CommandAck:
+    """The world's default tissue replaces whatever tissue was set (a reconstruction made the tissue).
+    ``POST /api/reset`` leaves the tissue as it is: it homes the robot, not the environment."""
+    return await _run(loop, RestoreDefaultTissue(), "tissue_default")

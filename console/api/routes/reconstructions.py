@@ -24,7 +24,8 @@ from starlette.requests import ClientDisconnect
 
 from console.api import schemas
 from console.api.jobs import QueueFull
-from console.api.reconstructions import NotReady, ReconstructionManager, decode_image
+from console.api.reconstructions import NotReady, NotUsable, ReconstructionManager, decode_image
+from console.api.snapshots import latest_snapshot
 
 #: Largest image file accepted (bytes): a 4096x4096 PNG of tissue is ~15 MB.
 MAX_IMAGE_BYTES = 20 * 2**20
@@ -298,10 +299,20 @@ def _check_texture(name: str, img: np.ndarray, intr) -> None:
         ))  # fmt: skip
 
 
-def synthetic_job(body: schemas.ReconstructionCreate) -> tuple[dict[str, Any], dict[str, Any]]:
+def synthetic_job(
+    body: schemas.ReconstructionCreate, jobs: ReconstructionManager, tissue: dict[str, Any] | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The worker's spec and the public parameters of a synthetic scene; the "tissue" scene renders
+    ``tissue`` (a snapshot's, by default the manager's loop's now; a 422 when it cannot be rendered)."""
     s = body.synthetic
     common = {"method": body.method, "measure": body.measure, "use_as_tissue": body.use_as_tissue}
     spec = {"source": "synthetic", "seed": s.seed, "size": list(s.size), "baseline_m": s.baseline_m}
+    spec["scene"] = s.scene
+    if s.scene == "tissue":
+        try:
+            spec["tissue"] = jobs.current_tissue(tissue)
+        except ValueError as exc:
+            raise invalid("synthetic.scene", str(exc)) from None
     return {**spec, **common, "depth_range_m": None}, {"synthetic": s.model_dump(), **common}
 
 
@@ -355,7 +366,9 @@ async def create_reconstruction(request: Request, jobs: ReconstructionsDep, resp
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     try:
         if media == "application/json":
-            spec, params = synthetic_job(parse(schemas.ReconstructionCreate, await _json_body(request)))
+            body = parse(schemas.ReconstructionCreate, await _json_body(request))
+            tissue = latest_snapshot(request.app.state.loop).get("tissue") or {}
+            spec, params = await run_in_threadpool(synthetic_job, body, jobs, tissue)
         elif media == "multipart/form-data":
             form = await _form(request)
             try:
@@ -439,3 +452,21 @@ def download_mesh(rec_id: ReconstructionId, jobs: ReconstructionsDep) -> Respons
 )
 def download_depth(rec_id: ReconstructionId, jobs: ReconstructionsDep) -> Response:
     return _download(jobs, rec_id, "depth.npy")
+
+
+@router.post(
+    "/{rec_id}/tissue",
+    response_model=schemas.ReconstructionPublic,
+    responses={**_NOT_FOUND, 409: {"description": "Not done, not registered or not metric, or refused."}},
+    summary="Make a finished surface the slave's tissue",
+)
+async def use_as_tissue(rec_id: ReconstructionId, jobs: ReconstructionsDep) -> Any:
+    """The surface (decimated, as ``use_as_tissue`` at submission would) becomes the tissue the slave
+    touches; ``tissue`` in the answer says so. ``POST /api/tissue/default`` restores the default one."""
+    try:
+        job = await run_in_threadpool(jobs.use_as_tissue, rec_id)
+    except (NotReady, NotUsable) as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
+    if job is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"no reconstruction {rec_id!r}")
+    return _links(job)
