@@ -25,6 +25,7 @@ class Console:
     viewer: Any = None
     ui: Any = None
     api: Any = None
+    reconstructions: Any = None
     recorder: Any = None
     origin_policy: Any = None
     _stopped: threading.Event = field(default_factory=threading.Event)
@@ -101,10 +102,17 @@ class Console:
 
     def _start_api(self) -> None:
         from console.api.app import create_app
+        from console.api.reconstruction_desk import ReconstructionDesk
+        from console.api.reconstructions import ReconstructionManager
         from console.api.server import ApiServer
 
         s = self.settings
         assert self.loop is not None, "the loop starts before the API"
+        assert self.ui is not None, "the viewer starts before the API"
+        # Finished reconstructions (fulcrum frame, vertex colours) show in the 3D scene; the browser's
+        # Reconstruction tab and the REST API share the one manager.
+        self.reconstructions = ReconstructionManager(self.loop, on_surface=self.ui.show_reconstruction)
+        self.ui.add_reconstructions(ReconstructionDesk(self.reconstructions))
         app = create_app(
             self.loop,
             token=self.token,
@@ -112,10 +120,7 @@ class Console:
             recordings_dir=s.recordings_dir,
             recorder=self.recorder,
             maps_dir=s.maps_dir,
-            # A finished reconstruction (fulcrum frame, vertex colours) replaces the one in the 3D scene.
-            on_surface=lambda name, mesh: self.ui.show_surface(
-                name, mesh.vertices, mesh.faces, mesh.visual.vertex_colors[:, :3]
-            ),
+            reconstructions=self.reconstructions,
         )
         self.api = ApiServer(app, s.host, s.api_port, avoid_cpu=getattr(self.loop, "cpu", None)).start()
 
@@ -125,6 +130,7 @@ class Console:
         self._stopped.set()
         for part, method in (
             (self.api, "stop"),
+            (self.reconstructions, "close"),
             (self.ui, "stop"),
             (self.viewer, "stop"),
             (self.recorder, "close"),

@@ -29,6 +29,7 @@ from console.ui.maps_panel import MapsPanel
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
 from console.ui.presence import Presence
+from console.ui.reconstruction_panel import ReconstructionPanel
 from console.ui.scene import SceneView
 from console.ui.status import StatusView
 from console.ui.theme import panel_style
@@ -106,6 +107,7 @@ class ConsoleUI:
             self.replay = ReplayPanel(server, recordings_dir, loop=loop, recorder=recorder, container=tab)
             self.loop = self.replay.wrap(loop)
         self.maps: MapsPanel | None = None
+        self.reconstructions: ReconstructionPanel | None = None
         self.frames = 0  # frames published (tests, benchmarks)
         self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
         self.errors = 0
@@ -119,6 +121,13 @@ class ConsoleUI:
         self.maps = MapsPanel(self.server, maps_dir, container=self.panel.tabs.add_tab("Maps"))
         return self
 
+    def add_reconstructions(self, desk) -> ConsoleUI:
+        """A Reconstruction tab over ``desk`` (a ``console.api.reconstruction_desk.ReconstructionDesk``: the
+        REST API's reconstructions), whose surfaces the scene shows through :meth:`show_reconstruction`."""
+        tab = self.panel.tabs.add_tab("Reconstruction")
+        self.reconstructions = ReconstructionPanel(self.server, desk, self.scene, container=tab)
+        return self
+
     # lifecycle --------------------------------------------------------------------------------------
     def start(self) -> ConsoleUI:
         if self._thread is None:
@@ -129,8 +138,9 @@ class ConsoleUI:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
-        if self.maps is not None:
-            self.maps.close()
+        for panel in (self.maps, self.reconstructions):
+            if panel is not None:
+                panel.close()
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
@@ -183,6 +193,11 @@ class ConsoleUI:
     def show_surface(self, name: str, vertices, faces, colors=None, T_world_mesh=None):
         """Show or replace a surface mesh (e.g. a depth reconstruction) registered at ``T_world_mesh``."""
         return self.scene.show_surface(name, vertices, faces, colors, T_world_mesh)
+
+    def show_reconstruction(self, name: str, mesh) -> None:
+        """A reconstruction manager's scene callback: a vertex-coloured ``trimesh.Trimesh`` in the fulcrum
+        frame, shown under ``/surfaces/<name>``."""
+        self.show_surface(name, mesh.vertices, mesh.faces, np.asarray(mesh.visual.vertex_colors)[:, :3])
 
     def remove_surface(self, name: str) -> None:
         self.scene.remove_surface(name)

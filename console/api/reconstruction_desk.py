@@ -1,0 +1,102 @@
+"""What the browser's Reconstruction tab asks of the reconstructions, through the REST API's own checks.
+
+The tab (:mod:`console.ui.reconstruction_panel`) is in the layer beside the API and cannot import it; the
+console hands it a :class:`ReconstructionDesk`. A synthetic take and an upload go through the same checks
+as ``POST /api/reconstructions`` (the same 422 reasons, as a :class:`Refused` message), into the same job
+manager, so the tab and scripts see the same jobs.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import asdict
+from typing import Any
+
+from fastapi import HTTPException
+from fastapi.exceptions import RequestValidationError
+from starlette.datastructures import FormData, UploadFile
+
+from console.api import schemas
+from console.api.reconstructions import NotReady, NotUsable, ReconstructionManager
+from console.api.routes.reconstructions import check_upload, synthetic_job
+
+#: The tab's upload: the report's laparoscope (68 degrees diagonal), a 10 mm sideways move of the scope.
+UPLOAD_FOV_DEG = 68.0
+UPLOAD_BASELINE_M = 0.010
+
+
+class Refused(ValueError):
+    """Input the reconstructions refuse (the message says which field and why); nothing was started."""
+
+
+def _reason(exc: Exception) -> str:
+    if isinstance(exc, RequestValidationError):
+        parts = []
+        for e in exc.errors():
+            field = ".".join(str(p) for p in e.get("loc", ()) if p != "body")
+            parts.append(f"{field}: {e.get('msg')}" if field else str(e.get("msg")))
+        return "; ".join(parts)
+    if isinstance(exc, HTTPException):
+        return str(exc.detail)
+    return str(exc)
+
+
+class ReconstructionDesk:
+    """Submit, list and use reconstructions for the browser; every refusal is a :class:`Refused`."""
+
+    def __init__(self, manager: ReconstructionManager):
+        self.manager = manager
+
+    def take_synthetic(self, size_px: tuple[int, int], seed: int = 0) -> dict[str, Any]:
+        """A synthetic pair of the current tissue from the scope's default pose, reconstructed."""
+        body = {"synthetic": {"seed": seed, "size": list(size_px), "scene": "tissue"}}
+        try:
+            spec, params = synthetic_job(schemas.ReconstructionCreate.model_validate(body), self.manager)
+            return self.manager.submit("synthetic", spec, params)
+        except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
+            raise Refused(_reason(exc)) from None
+
+    def upload(
+        self, image1: tuple[str, bytes], image2: tuple[str, bytes], baseline_m: float
+    ) -> dict[str, Any]:
+        """Two uploaded images ``(filename, bytes)`` seen from the scope's default pose, the motion between
+        them estimated and scaled to ``baseline_m``, reconstructed."""
+        from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS
+
+        pose = {"scope_joints": asdict(DEFAULT_SCOPE_JOINTS)}
+        fields = {
+            "fov_deg": str(UPLOAD_FOV_DEG),
+            "baseline_m": repr(float(baseline_m)),
+            "pose": json.dumps(pose),
+        }
+        items: list[tuple[str, Any]] = list(fields.items())
+        for key, (name, data) in (("image1", image1), ("image2", image2)):
+            items.append((key, UploadFile(io.BytesIO(data), filename=name, size=len(data))))
+        try:
+            spec, params = check_upload(FormData(items))
+            return self.manager.submit("upload", spec, params)
+        except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
+            raise Refused(_reason(exc)) from None
+
+    def jobs(self) -> list[dict[str, Any]]:
+        """All jobs the manager remembers, newest first (as ``GET /api/reconstructions`` lists them)."""
+        return self.manager.list()
+
+    def surface(self, job_id: str):
+        return self.manager.surface(job_id)
+
+    def use_as_tissue(self, job_id: str) -> dict[str, Any]:
+        try:
+            job = self.manager.use_as_tissue(job_id)
+        except (NotReady, NotUsable) as exc:
+            raise Refused(str(exc)) from None
+        if job is None:
+            raise Refused(f"no reconstruction {job_id!r} (history is bounded)")
+        return job
+
+    def restore_default_tissue(self) -> dict[str, Any]:
+        try:
+            return self.manager.restore_default_tissue()
+        except Exception as exc:  # NotUsable, or the loop's refusal or timeout
+            raise Refused(f"the default tissue was not restored: {exc}") from None
