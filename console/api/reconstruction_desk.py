@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import asdict
 from typing import Any
 
 from fastapi import HTTPException
@@ -21,9 +20,8 @@ from console.api import schemas
 from console.api.reconstructions import NotReady, NotUsable, ReconstructionManager
 from console.api.routes.reconstructions import check_upload, synthetic_job
 
-#: The tab's upload: the report's laparoscope (68 degrees diagonal), a 10 mm sideways move of the scope.
+#: The tab's upload: the report's laparoscope (68 degrees diagonal).
 UPLOAD_FOV_DEG = 68.0
-UPLOAD_BASELINE_M = 0.010
 
 
 class Refused(ValueError):
@@ -60,16 +58,22 @@ class ReconstructionDesk:
     def upload(
         self, image1: tuple[str, bytes], image2: tuple[str, bytes], baseline_m: float
     ) -> dict[str, Any]:
-        """Two uploaded images ``(filename, bytes)`` seen from the scope's default pose, the motion between
-        them estimated and scaled to ``baseline_m``, reconstructed."""
+        """Two uploaded images ``(filename, bytes)`` taken as a synthetic pair is (the scope about its
+        default pose, the lens moved sideways by ``baseline_m``), reconstructed with that motion and
+        registered at the first image's pose."""
+        from console.vision import Motion, ScopeHolder
+        from console.vision.synthetic import stereo_joints
         from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS
 
-        pose = {"scope_joints": asdict(DEFAULT_SCOPE_JOINTS)}
-        fields = {
-            "fov_deg": str(UPLOAD_FOV_DEG),
-            "baseline_m": repr(float(baseline_m)),
-            "pose": json.dumps(pose),
-        }
+        try:
+            q1, q2 = stereo_joints(float(baseline_m), DEFAULT_SCOPE_JOINTS.insertion_m)
+        except ValueError as exc:
+            raise Refused(f"baseline_m: {exc}") from None
+        holder = ScopeHolder()
+        T1, T2 = holder.T_fulcrum_cam(q1), holder.T_fulcrum_cam(q2)
+        motion = Motion.from_poses(T1, T2).to_json()
+        fields = {"fov_deg": str(UPLOAD_FOV_DEG), "motion": json.dumps(motion),
+                  "pose": json.dumps({"T_fulcrum_cam": T1.tolist()})}  # fmt: skip
         items: list[tuple[str, Any]] = list(fields.items())
         for key, (name, data) in (("image1", image1), ("image2", image2)):
             items.append((key, UploadFile(io.BytesIO(data), filename=name, size=len(data))))

@@ -26,8 +26,8 @@ SIZES = ("160x120", "320x240", "640x480")
 HELP = (
     "Reconstruct the tissue's surface from two laparoscope images. **Take a synthetic pair** renders the "
     "current tissue as the scope sees it from its default pose; or upload a left and a right image taken "
-    "from that pose (68° scope, the lens moved sideways by the baseline). The surface lands where the scope "
-    "saw it; **Use as tissue** makes it the tissue the slave touches."
+    "about that pose (68° scope pivoting about the fulcrum, the lens moved sideways by the baseline). The "
+    "surface lands where the scope saw it; **Use as tissue** makes it the tissue the slave touches."
 )
 #: A framed surface fills about this fraction of the view's height.
 FRAME_FILL = 0.6
@@ -38,6 +38,19 @@ FRAME_FROM = np.array(layout.CAMERA_POSITION) - np.array(layout.CAMERA_LOOK_AT)
 def _label(job: dict[str, Any]) -> str:
     mesh = job.get("mesh") or {}
     return f"{job['id']} · {job['source']} · {mesh.get('vertices', 0):,} vertices"
+
+
+def status_line(job: dict[str, Any]) -> str:
+    """One job in words: its stage and progress while it runs, its result or its reason when it ended."""
+    head = f"**{job['id']}** {job['status']}"
+    if job["status"] == "failed":
+        return f"{head}: {job.get('error')}"
+    if job["status"] == "done":
+        total_s = ((job.get("stats") or {}).get("timing_s") or {}).get("total_s") or 0.0
+        line = f"{head} in {total_s:.1f} s: {(job.get('mesh') or {}).get('vertices', 0):,} vertices"
+        scene = job.get("scene") or {}
+        return line if scene.get("shown") else f"{line}; not shown: {scene.get('error')}"
+    return f"{head}: {job.get('stage') or ''} ({job['progress']:.0%})"
 
 
 def framing(vertices_world: np.ndarray, fov_rad: float) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +85,7 @@ class ReconstructionPanel:
             self.right = gui.add_upload_button(
                 "Upload right image", mime_type="image/*", hint="Same size, the lens moved sideways"
             )
-            self.baseline = gui.add_number("Baseline (mm)", 10.0, min=2.0, max=100.0, step=0.5,
+            self.baseline = gui.add_number("Baseline (mm)", 10.0, min=2.0, max=30.0, step=0.5,
                                            hint="How far the lens moved between the two images")  # fmt: skip
             self.run_upload = gui.add_button("Reconstruct the upload", disabled=True)
             # Any: viser types these values as read-only, though it sets them
@@ -199,11 +212,7 @@ class ReconstructionPanel:
             return
         newest = jobs[0]
         self.progress.value = round(100.0 * float(newest["progress"]), 1)
-        stage = newest.get("stage") or ""
-        line = f"**{newest['id']}**: {newest['status']}, {stage} ({newest['progress']:.0%})"
-        if newest.get("error"):
-            line += f": {newest['error']}"
-        self.status.content = line
+        self.status.content = status_line(newest)
         for job in reversed(jobs):  # oldest first, so the newest is shown last
             scene = job.get("scene") or {}
             if job["status"] == "done" and scene.get("shown") and job["id"] not in self._known:

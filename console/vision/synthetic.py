@@ -339,6 +339,26 @@ def covisible_mask(view1: View, view2: View, intrinsics: Intrinsics, tol_m: floa
     return ok.reshape(view1.depth_m.shape)
 
 
+def stereo_joints(
+    baseline_m: float, insertion_m: float, *, roll_deg: float = 1.5, tilt_deg: float = 0.3
+) -> tuple[ScopeJoints, ScopeJoints]:
+    """The scope holder's two poses of a stereo pair about the scope at ``insertion_m`` on the fulcrum's
+    axis: pivots mostly sideways (pan) with a little tilt and roll, the lens moving by exactly
+    ``baseline_m`` (a chord of the pivot sphere)."""
+    # Lens at d (sin pan cos tilt, -sin tilt, cos pan cos tilt): with pan = -+h and tilt = +-tau the chord
+    # is 2 d sqrt(sin^2 h cos^2 tau + sin^2 tau).
+    tau = 0.5 * math.radians(tilt_deg)
+    chord = 0.5 * baseline_m / insertion_m
+    if chord <= abs(math.sin(tau)) or chord >= 1.0:
+        raise ValueError(
+            f"baseline {baseline_m} m cannot be made with tilt {tilt_deg} deg at {insertion_m} m"
+        )
+    half = math.asin(math.sqrt(chord**2 - math.sin(tau) ** 2) / math.cos(tau))
+    return ScopeJoints(-half, tau, insertion_m, 0.0), ScopeJoints(
+        half, -tau, insertion_m, math.radians(roll_deg)
+    )
+
+
 def synthetic_pair(
     seed: int = 0,
     *,
@@ -360,17 +380,7 @@ def synthetic_pair(
     scene = scene if scene is not None else make_tissue(seed, lens_depth_m=insertion_m)
     holder = holder if holder is not None else ScopeHolder()
     intr = laparoscope_intrinsics(width_px, height_px)
-    # Lens at d (sin pan cos tilt, -sin tilt, cos pan cos tilt): with pan = -+h and tilt = +-tau the chord
-    # is 2 d sqrt(sin^2 h cos^2 tau + sin^2 tau).
-    tau = 0.5 * math.radians(tilt_deg)
-    chord = 0.5 * baseline_m / insertion_m
-    if chord <= abs(math.sin(tau)) or chord >= 1.0:
-        raise ValueError(
-            f"baseline {baseline_m} m cannot be made with tilt {tilt_deg} deg at {insertion_m} m"
-        )
-    half = math.asin(math.sqrt(chord**2 - math.sin(tau) ** 2) / math.cos(tau))
-    q1 = ScopeJoints(-half, tau, insertion_m, 0.0)
-    q2 = ScopeJoints(half, -tau, insertion_m, math.radians(roll_deg))
+    q1, q2 = stereo_joints(baseline_m, insertion_m, roll_deg=roll_deg, tilt_deg=tilt_deg)
     T1, T2 = holder.T_fulcrum_cam(q1), holder.T_fulcrum_cam(q2)
     say = progress if progress is not None else (lambda _f: None)
     v1 = render_view(scene, intr, T1, noise_seed=seed * 2 + 1, supersample=supersample,

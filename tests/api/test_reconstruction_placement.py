@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import time
 
+import cv2
 import numpy as np
 import pytest
 import trimesh
@@ -13,11 +14,14 @@ from api_fake_world import AUTH, TOKEN, VIEWER_URL
 from fastapi.testclient import TestClient
 
 from console.api import create_app
-from console.api.reconstructions import run_reconstruction
+from console.api.reconstruction_desk import ReconstructionDesk, Refused
+from console.api.reconstructions import ReconstructionManager, run_reconstruction
 from console.plant import tissue as tissue_mod
 from console.sim.commands import RestoreDefaultTissue, SetTissueMesh
 from console.sim.world import P_FULCRUM_TIP_HOME, World, default_surface
 from console.sim.world_snapshot import tissue_json
+from console.vision import synthetic_pair
+from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS, tissue_scene
 
 SIZE = [320, 240]
 #: The tissue under the resting tool: its top, 12 mm below the tip.
@@ -133,3 +137,30 @@ def test_a_synthetic_jobs_progress_moves_through_the_render():
     assert fractions == sorted(fractions) and fractions[-1] >= 0.9
     render = [f for f, stage in seen if stage == "rendering the synthetic scene"]
     assert len(set(render)) >= 10 and max(render) - min(render) > 0.6, render
+
+
+def test_the_tabs_upload_of_a_pair_about_the_default_pose_lands_on_the_tissue_and_junk_is_refused(loop):
+    scene = tissue_scene(loop.snapshot()["tissue"], seed=3)
+    lens_m = DEFAULT_SCOPE_JOINTS.insertion_m
+    pair = synthetic_pair(3, width_px=SIZE[0], height_px=SIZE[1], insertion_m=lens_m, scene=scene)
+    png = [cv2.imencode(".png", im)[1].tobytes() for im in (pair.image1, pair.image2)]
+    manager = ReconstructionManager(loop)
+    desk = ReconstructionDesk(manager)
+    try:
+        with pytest.raises(Refused, match=r"image1.*not an image file"):
+            desk.upload(("left.png", b"not a png"), ("right.png", png[1]), 0.010)
+        with pytest.raises(Refused, match="baseline_m"):
+            desk.upload(("left.png", png[0]), ("right.png", png[1]), 0.5)
+        assert manager.list() == []  # refused: no job
+        job = desk.upload(("left.png", png[0]), ("right.png", png[1]), pair.motion.baseline_m)
+        deadline = time.monotonic() + 120
+        while manager.get(job["id"])["status"] not in ("done", "failed"):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        done = manager.get(job["id"])
+        assert done["status"] == "done", done["error"]
+        vertices = np.asarray(manager.surface(job["id"])[0], float)
+        d_m = np.abs(default_surface().signed_distance(vertices).distance_m)
+        assert np.median(d_m) < 0.5e-3 and np.mean(d_m < 2e-3) > 0.99, np.percentile(d_m, [50, 99])
+    finally:
+        manager.close()
