@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from typing import Any
 
 from fastapi import HTTPException
@@ -65,6 +66,8 @@ class ReconstructionDesk:
         from console.vision.synthetic import stereo_joints
         from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS
 
+        if not (math.isfinite(baseline_m) and baseline_m > 0):
+            raise Refused(f"baseline_m: need a positive distance, got {baseline_m}")
         try:
             q1, q2 = stereo_joints(float(baseline_m), DEFAULT_SCOPE_JOINTS.insertion_m)
         except ValueError as exc:

@@ -359,9 +359,10 @@ async def create_reconstruction(request: Request, jobs: ReconstructionsDep, resp
 
     Upload (multipart/form-data): ``image1``, ``image2`` and the text fields below; or JSON
     ``{"synthetic": {"seed": 0, "size": [640, 480]}}``: a tissue scene rendered by the robot-held scope,
-    with its motion and pose from the holder's kinematics. The result is shown in the 3D scene when it is
-    registered (a pose) and metric (a motion or ``baseline_m``); ``use_as_tissue`` makes it, decimated,
-    the surface the slave touches.
+    with its motion and pose from the holder's kinematics; by default (``"scene": "tissue"``) the slave's
+    current tissue seen from the scope's default pose, so the surface lands on it. The result is shown in
+    the 3D scene when it is registered (a pose) and metric (a motion or ``baseline_m``); ``use_as_tissue``
+    makes it, decimated, the surface the slave touches.
     """
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     try:
