@@ -71,7 +71,7 @@ class ReconstructionPanel:
         self._known: dict[str, str] = {}  # job id -> scene name, surfaces labelled and listed
         self._labels: dict[str, str] = {}  # dropdown label -> job id
         self._uploads: dict[str, tuple[str, bytes]] = {}
-        self.message = ""
+        self._last: tuple[float, str] | None = None
         gui = server.gui
         with container if container is not None else gui.add_folder("Reconstruction"):
             gui.add_markdown(HELP)
@@ -187,7 +187,6 @@ class ReconstructionPanel:
             self._tissue_text(f"Refused: {exc}")
 
     def _say(self, text: str) -> None:
-        self.message = text
         self.status.content = text
 
     def _tissue_text(self, text: str) -> None:
@@ -211,8 +210,11 @@ class ReconstructionPanel:
         if not jobs:
             return
         newest = jobs[0]
-        self.progress.value = round(100.0 * float(newest["progress"]), 1)
-        self.status.content = status_line(newest)
+        percent, line = round(100.0 * float(newest["progress"]), 1), status_line(newest)
+        if (percent, line) != self._last:  # nothing is sent to the browsers while nothing changes
+            self._last = percent, line
+            self.progress.value = percent
+            self.status.content = line
         for job in reversed(jobs):  # oldest first, so the newest is shown last
             scene = job.get("scene") or {}
             if job["status"] == "done" and scene.get("shown") and job["id"] not in self._known:
