@@ -8,6 +8,8 @@ as a whole) and flushes, so a change reaches the browser in a couple of millisec
 next send window. It publishes at :data:`~console.config.SCENE_RATE_HZ`, never at the loop rate.
 
 The UI talks to the loop only through its client: callbacks send commands, the publisher reads snapshots.
+With a recordings directory the publisher also draws each browser's replay (:mod:`~console.ui.replay`) to
+that browser alone; the shared scene and readouts always show the live loop.
 """
 
 from __future__ import annotations
@@ -99,12 +101,15 @@ class ConsoleUI:
 
         self.replay = None
         if recordings_dir is not None:
-            from console.ui.replay import ReplayPanel
+            from console.ui.replay import ReplayPanel, replay_scene
 
-            # The publisher draws replay frames while a recording is open; commands still reach the loop.
+            # A recording replays in the browser that opened it (its banner, above the live status, and its
+            # scene); the publisher draws those too. The live scene and commands stay the loop's.
             tab = self.panel.tabs.add_tab("Recordings")
-            self.replay = ReplayPanel(server, recordings_dir, loop=loop, recorder=recorder, container=tab)
-            self.loop = self.replay.wrap(loop)
+            self.replay = ReplayPanel(
+                server, recordings_dir, loop=loop, recorder=recorder, container=tab,
+                draw=replay_scene(assets, shadows), banner_order=self.status.markdown.order - 0.5,
+            )  # fmt: skip
         self.maps: MapsPanel | None = None
         self.frames = 0  # frames published (tests, benchmarks)
         self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
@@ -153,16 +158,24 @@ class ConsoleUI:
                 if snap is not self._last_snap:
                     self.publish(snap)
             except Exception:
-                # One bad frame must not end the console: count it, say why once in a while.
-                self.errors += 1
-                if self.errors <= 3 or self.errors % 500 == 0:
-                    traceback.print_exc()
+                self._count_error()
+            if self.replay is not None:
+                try:
+                    self.replay.step(self._last_snap)  # each replaying browser's frame, to it alone
+                except Exception:
+                    self._count_error()
             next_t += period
             delay = next_t - time.perf_counter()
             if delay < -period:
                 next_t = time.perf_counter()  # fell behind (e.g. a big mesh went out): do not burst
             elif delay > 0:
                 self._stop.wait(delay)
+
+    def _count_error(self) -> None:
+        """One bad frame must not end the console: count it, say why once in a while."""
+        self.errors += 1
+        if self.errors <= 3 or self.errors % 500 == 0:
+            traceback.print_exc()
 
     def publish(self, snap: dict) -> None:
         """Draw one snapshot: scene, gizmo, widgets, readouts, plots; one atomic frame, then flush."""

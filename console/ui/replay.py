@@ -1,10 +1,23 @@
-"""Recordings in the browser: the record switch, the list of recordings, replay and comparison.
+"""Recordings in the browser: the record switch, the list of recordings, and replay in the browser that
+opened it.
 
-:class:`ReplayPanel` builds its widgets on a server it is given (inside ``container``, e.g. a tab) and
-keeps the replay clock. The scene does not know about replay: :meth:`ReplayPanel.wrap` returns a stand-in
-for the loop client whose ``snapshot()`` is the recording's snapshot at the replay position while a
-replay is open, and the live one otherwise; the console's publisher draws whichever it gets, so the scene,
-readouts and plots show the session as it was. Commands still go to the live loop.
+:class:`ReplayPanel` builds the Recordings tab on a server it is given (inside ``container``): the record
+switch, the list with Refresh, Open and Delete, and the comparison's inputs, shared by every browser like the
+rest of the panel. "Open" starts a :class:`ReplaySession` for the browser that clicked it, and only that
+browser sees the replay (viser's per-client GUI and scene, :class:`viser.ClientHandle`):
+
+* a REPLAY banner at the top of its panel (recording, time, playing or paused; Play, Pause, Live, the time
+  slider, the speed), with the live status still below it;
+* the recording's machines drawn under :data:`REPLAY_ROOT` in its scene with a REPLAY label over them, and
+  the live machines and the handle gizmo hidden in that browser only: an invisible client-scoped node
+  shadows each of :data:`LIVE_ROOTS` for that browser, and removing it shows the live one again;
+* the loading progress, the whole-recording overview and the comparison's results, in its Recordings tab.
+
+The console's publisher calls :meth:`ReplayPanel.step` each frame, and each session draws its frame to its
+own browser. "Live", a recording that fails under the replay, or the browser leaving ends the session. The
+live loop runs on meanwhile and the panel's controls still act on it (the banner says so); every other
+browser keeps the live view. Scripts and tests may drive a session without a browser (``client=None``): it
+has the clock and the frames, and draws nothing.
 
 Loading a recording and comparing controllers run on background threads (the latter in a low-priority
 process, so the live loop keeps its core). Loading indexes the file's chunks (the status shows how much of
@@ -14,11 +27,12 @@ Pure data lives in :mod:`console.record`.
 
 from __future__ import annotations
 
+import math
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import viser
@@ -33,52 +47,209 @@ from console.record import (
     read_recording,
     store,
 )
+from console.ui.scene import FULCRUM, MASTER_BASE, MODE_LABEL, SceneView
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
-#: The time slider and the status follow playback at this rate (Hz): each update is a message per browser.
+#: The time slider and the banner follow playback at this rate (Hz): each update is a message.
 FOLLOW_RATE_HZ = 4.0
 #: Points of the whole-recording overview plot.
 OVERVIEW_POINTS = 800
 #: Compare runs at this niceness beside the live loop.
 COMPARE_NICE = 10
 NO_RECORDING = "(none)"
+#: A replaying browser's scene draws the recording under this root.
+REPLAY_ROOT = "/replay"
+#: The live scene's roots a replaying browser does not show (the machines, the gizmo, the mode label).
+LIVE_ROOTS = (FULCRUM, MASTER_BASE, MODE_LABEL)
+#: Where the in-scene REPLAY label sits (world, m): above the room.
+MARKER_POSITION = (0.0, 0.0, 1.62)
+#: What a replaying browser is told about the controls it still has.
+LIVE_CONTROLS_NOTE = (
+    "*The status below and the panel's controls are the **live** loop's: they act on it while you "
+    "watch the recording. The live machines and the handle gizmo are hidden here until **Live**.*"
+)
+
+#: Draws a recording's machines in one browser's scene.
+SceneFactory = Callable[[viser.ClientHandle], SceneView]
 
 
-class ReplayPanel:
-    def __init__(
-        self,
-        server: viser.ViserServer,
-        recordings_dir: str | Path,
-        *,
-        loop=None,
-        recorder=None,
-        container=None,
-    ):
-        self.server = server
-        self.directory = Path(recordings_dir)
-        self.loop = loop
-        self.recorder = recorder
-        self.source: ReplaySource | None = None
-        self._playing = False
+def replay_scene(assets_dir: Path | None, shadows: bool = False) -> SceneFactory:
+    """The factory of replay drawings: a :class:`SceneView` under :data:`REPLAY_ROOT`, without the room."""
+
+    def draw(client: viser.ClientHandle) -> SceneView:
+        return SceneView(client, assets_dir, shadows=shadows, root=REPLAY_ROOT, room=False)
+
+    return draw
+
+
+def _parse_speed(label: str) -> float:
+    return float(label.rstrip("x"))
+
+
+class ReplayClock:
+    """Where a replay is in its recording: paused or playing at a speed, stopped at the end."""
+
+    def __init__(self, duration_s: float, dt_s: float):
+        self.duration_s = float(duration_s)
+        self.dt_s = float(dt_s)
         self.speed = 1.0
-        self.error: str | None = None
-        self.loading: str | None = None  # what opening a recording is doing now, for the status
-        self.result: dict | None = None  # the last comparison
-        self._lock = threading.RLock()
+        self._playing = False
         self._anchor = (0.0, time.monotonic())  # (replay time, wall time) when playback last (re)started
+        self._lock = threading.RLock()
+
+    @property
+    def playing(self) -> bool:
+        self.position_s()  # reaching the end stops playback
+        return self._playing
+
+    def position_s(self) -> float:
+        with self._lock:
+            t0, wall0 = self._anchor
+            t = t0 + (time.monotonic() - wall0) * self.speed if self._playing else t0
+            if t >= self.duration_s:  # the end: stop there
+                t = self.duration_s
+                self._playing, self._anchor = False, (t, time.monotonic())
+            return t
+
+    def play(self) -> None:
+        with self._lock:
+            t = self.position_s()
+            if t >= self.duration_s - self.dt_s:
+                t = 0.0  # play again from the start
+            self._anchor, self._playing = (t, time.monotonic()), True
+
+    def pause(self) -> None:
+        with self._lock:
+            self._anchor, self._playing = (self.position_s(), time.monotonic()), False
+
+    def seek(self, t_s: float) -> None:
+        t_s = float(t_s)
+        if not math.isfinite(t_s):
+            raise ValueError(f"a replay time is a finite number of seconds, got {t_s}")
+        with self._lock:
+            self._anchor = (min(max(t_s, 0.0), self.duration_s), time.monotonic())
+
+    def set_speed(self, speed: float) -> None:
+        speed = float(speed)
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"a replay speed is a positive number, got {speed}")
+        with self._lock:
+            self._anchor, self.speed = (self.position_s(), time.monotonic()), speed
+
+
+class _Quiet:
+    """Sets widgets from code without running their callbacks as a user's change (per thread)."""
+
+    def __init__(self) -> None:
         self._local = threading.local()
+
+    @property
+    def on(self) -> bool:
+        return getattr(self._local, "quiet", False)
+
+    def set(self, handle, value) -> None:
+        self._local.quiet = True
+        try:
+            handle.value = value
+        finally:
+            self._local.quiet = False
+
+
+class ReplayView:
+    """What a replaying browser sees of its session: the banner at the top of its panel, the recording's
+    machines in its scene, a REPLAY label, and the live machines hidden. Built and removed as a whole."""
+
+    def __init__(self, session: ReplaySession, draw: SceneFactory, order: float | None):
+        client, source = session.client, session.source
+        assert client is not None and source is not None
+        self.session = session
+        self.quiet = _Quiet()
+        gui = client.gui
+        with client.atomic():
+            self.folder = gui.add_folder(f"REPLAY · {source.name}", order=order)
+            with self.folder:
+                self.banner = gui.add_markdown(session.banner_markdown())
+                self.transport = gui.add_button_group("Replay", ("Play", "Pause", "Live"))
+                self.time = gui.add_slider("Time (s)", 0.0, max(round(source.duration_s, 2), 0.01), 0.01, 0.0)
+                self.speed = gui.add_dropdown("Speed", SPEEDS, initial_value="1x")
+            # Invisible client-scoped nodes shadow the live roots in this browser only (and their children:
+            # the live machines, arrows, tissue and the gizmo); removing them shows the live scene again.
+            self.hidden = [
+                client.scene.add_frame(name, show_axes=False, visible=False) for name in LIVE_ROOTS
+            ]
+            self.scene = draw(client)
+            self.marker = client.scene.add_label(
+                f"{REPLAY_ROOT}/marker", f"REPLAY · {source.name}", position=MARKER_POSITION,
+                anchor="bottom-center", font_screen_scale=2.2,
+            )  # fmt: skip
+        self._wire()
+
+    def _wire(self) -> None:
+        session = self.session
+
+        @self.transport.on_click
+        def _(event) -> None:
+            {"Play": session.play, "Pause": session.pause, "Live": session.close}[event.target.value]()
+
+        @self.time.on_update
+        def _(event) -> None:
+            if not self.quiet.on:
+                session.seek(float(self.time.value))
+
+        @self.speed.on_update
+        def _(event) -> None:
+            session.set_speed(_parse_speed(self.speed.value))
+
+    def follow(self, t_s: float) -> None:
+        """The slider and the banner at replay time ``t_s``."""
+        self.quiet.set(self.time, round(t_s, 2))
+        text = self.session.banner_markdown()
+        if text != self.banner.content:
+            self.banner.content = text
+
+    def remove(self) -> None:
+        """Take the banner, the recording's drawing and the marker away; the live roots show again."""
+        self.folder.remove()
+        self.scene.remove()
+        self.marker.remove()
+        for hidden in self.hidden:
+            hidden.remove()
+
+
+class ReplaySession:
+    """One browser's replay (``client``; None: a script's, drawn nowhere): its recording, clock and view.
+
+    Its Recordings-tab widgets (loading progress and replay line, the overview, the comparison's results)
+    are that browser's own and last as long as the session object; the view (banner, scene) exists while a
+    recording is open.
+    """
+
+    def __init__(self, panel: ReplayPanel, client: viser.ClientHandle | None):
+        self.panel = panel
+        self.client = client
+        self.source: ReplaySource | None = None
+        self.clock: ReplayClock | None = None
+        self.loading: str | None = None  # what opening a recording is doing now
+        self.error: str | None = None
+        self.result: dict | None = None  # the last comparison
+        self.compare_text = ""
+        self.view: ReplayView | None = None
+        self.frames = 0  # replay frames drawn (tests)
+        self._lock = threading.RLock()
+        self._drawn_t: float | None = None
         self._last_follow = 0.0
-        self._workers: list[threading.Thread] = []
-        gui = server.gui
-        with container if container is not None else gui.add_folder("Recordings"):
-            self.status = gui.add_markdown("")
-            self.record = gui.add_checkbox("Record this session", True, hint="Write the loop to an MCAP file")
-            self.record.visible = loop is not None and recorder is not None
-            self.choice = gui.add_dropdown("Recording", (NO_RECORDING,))
-            self.actions = gui.add_button_group("Files", ("Refresh", "Open", "Delete"))
-            self.transport = gui.add_button_group("Replay", ("Play", "Pause", "Live"))
-            self.time = gui.add_slider("Time (s)", 0.0, 1.0, 0.01, 0.0, disabled=True)
-            self.speed_choice = gui.add_dropdown("Speed", SPEEDS, initial_value="1x")
+        self.status: viser.GuiMarkdownHandle | None = None
+        self.overview: viser.GuiUplotHandle | None = None
+        self.table: viser.GuiMarkdownHandle | None = None
+        self.plot: viser.GuiImageHandle | None = None
+        if client is not None:
+            with client.atomic():
+                self._add_tab_widgets(client)
+
+    def _add_tab_widgets(self, client: viser.ClientHandle) -> None:
+        gui = client.gui
+        with self.panel.container:  # this browser's widgets inside the shared tab
+            self.status = gui.add_markdown(self.status_markdown())
             self.overview = gui.add_uplot(
                 (np.zeros(2), np.zeros(2), np.zeros(2)),
                 (
@@ -89,29 +260,261 @@ class ReplayPanel:
                 title="Whole recording: force (N)",
                 scales={"x": {"time": False}},
                 aspect=2.0,
+                visible=False,
             )
-            with gui.add_folder("Compare controllers", expand_by_default=False):
+        with self.panel.compare_folder:
+            self.table = gui.add_markdown("")
+            self.plot = gui.add_image(np.zeros((2, 2, 3), np.uint8), label="Re-runs", visible=False)
+
+    @property
+    def client_id(self) -> int | None:
+        return None if self.client is None else self.client.client_id
+
+    # opening and closing ----------------------------------------------------------------------------
+    def start(self, source: ReplaySource, overview: dict, note: str | None) -> None:
+        """Show ``source`` from its first frame, paused (after :meth:`stop` of what was open)."""
+        self.stop()
+        with self._lock:
+            self.source, self.clock, self.error = source, ReplayClock(source.duration_s, source.dt_s), note
+            self._drawn_t = None
+        if self.client is not None:
+            assert self.overview is not None
+            self.overview.data = (
+                overview["t_s"],
+                overview["environment_force_n"],
+                overview["feedback_force_n"],
+            )
+            self.overview.visible = True
+            self.view = ReplayView(self, self.panel.draw, self.panel.banner_order)
+        self.update_status()
+
+    def stop(self, error: str | None = None) -> None:
+        """Back to the live loop: the view goes, the live machines show again (``error``: why)."""
+        with self._lock:
+            view, self.view = self.view, None
+            self.source = self.clock = None
+            self._drawn_t = None
+            if error is not None:
+                self.error = error
+        if view is not None:
+            view.remove()
+        self.update_status()
+        if self.client is not None:
+            self.client.flush()  # the live scene back in this browser now, not at the next send window
+
+    def close(self) -> None:
+        """Live: this browser back to the live loop."""
+        self.stop()
+
+    def remove(self) -> None:
+        """The browser left: drop everything (its widgets go with its connection)."""
+        with self._lock:
+            self.view = None
+            self.source = self.clock = None
+
+    # the clock --------------------------------------------------------------------------------------
+    def _clock(self) -> ReplayClock | None:
+        with self._lock:
+            return self.clock
+
+    @property
+    def playing(self) -> bool:
+        clock = self._clock()
+        return clock is not None and clock.playing
+
+    def position_s(self) -> float:
+        clock = self._clock()
+        return 0.0 if clock is None else clock.position_s()
+
+    def play(self) -> None:
+        clock = self._clock()
+        if clock is not None:
+            clock.play()
+            self.follow(force=True)
+
+    def pause(self) -> None:
+        clock = self._clock()
+        if clock is not None:
+            clock.pause()
+            self.follow(force=True)
+
+    def seek(self, t_s: float) -> None:
+        clock = self._clock()
+        if clock is not None:
+            clock.seek(t_s)
+
+    def set_speed(self, speed: float) -> None:
+        clock = self._clock()
+        if clock is not None:
+            clock.set_speed(speed)
+
+    # frames -----------------------------------------------------------------------------------------
+    def frame(self) -> dict | None:
+        """The replay snapshot now, or None when no recording is open."""
+        with self._lock:
+            source, clock = self.source, self.clock
+        if source is None or clock is None:
+            return None
+        try:
+            return source.snapshot_at(clock.position_s())
+        except RecordingError as exc:  # the file changed or went away under the replay: back to live
+            self.stop(f"replay stopped: {exc}")
+            return None
+
+    def draw(self) -> bool:
+        """Draw the frame now in this browser if the replay moved (one atomic frame, flushed); True if it
+        drew. A session without a browser draws nothing."""
+        view, client = self.view, self.client
+        if view is None or client is None:
+            return False
+        t = self.position_s()
+        if t == self._drawn_t:
+            self.follow()
+            return False
+        snap = self.frame()
+        if snap is None:
+            return False
+        with client.atomic():
+            view.scene.update(snap)
+            self.follow()
+        client.flush()
+        self._drawn_t = t
+        self.frames += 1
+        return True
+
+    def follow(self, force: bool = False) -> None:
+        """The slider, banner and status follow playback, a few times a second."""
+        now = time.monotonic()
+        if not force and now - self._last_follow < 1.0 / FOLLOW_RATE_HZ:
+            return
+        self._last_follow = now
+        view = self.view
+        if view is not None:
+            view.follow(self.position_s())
+        self.update_status()
+
+    # text -------------------------------------------------------------------------------------------
+    def replay_line(self) -> str:
+        src = self.source
+        if src is None:
+            return "showing the live loop"
+        state = "playing" if self.playing else "paused"
+        cut = " (cut short)" if src.recording.truncated else ""
+        return f"replay: **{src.name}**{cut}, {state}, {self.position_s():.2f} / {src.duration_s:.2f} s"
+
+    def banner_markdown(self) -> str:
+        """``**REPLAY** · session-….mcap · t = 1.20 / 5.00 s · paused``, and what the controls act on."""
+        src = self.source
+        if src is None:
+            return ""
+        state = "playing" if self.playing else "paused"
+        t = self.position_s()
+        head = f"**REPLAY** · {src.name} · t = {t:.2f} / {src.duration_s:.2f} s · {state}"
+        return f"{head}\n\n{LIVE_CONTROLS_NOTE}"
+
+    def status_lines(self) -> list[str]:
+        lines = [self.loading] if self.loading else []
+        lines.append(self.replay_line())
+        if self.error:
+            lines.append(f"*{self.error}*")
+        return lines
+
+    def status_markdown(self) -> str:
+        return "\n\n".join(self.status_lines())
+
+    def update_status(self) -> None:
+        if self.status is not None:
+            text = self.status_markdown()
+            if text != self.status.content:
+                self.status.content = text
+
+    def set_loading(self, text: str | None) -> None:
+        self.loading = text
+        self.update_status()
+
+    def set_compare_text(self, text: str) -> None:
+        self.compare_text = text
+        if self.table is not None:
+            self.table.content = text
+
+    def show_plot(self, image: np.ndarray) -> None:
+        if self.plot is not None:
+            self.plot.image = image
+            self.plot.visible = True
+
+
+class ReplayPanel:
+    """The Recordings tab and the replay sessions of the browsers (see the module).
+
+    Methods that act on a replay take ``client``, the browser's :class:`viser.ClientHandle`; without one
+    they act on the default session, which draws nowhere (scripts, tests). ``draw`` makes a browser's
+    replay drawing (default: :func:`replay_scene` with the stand-in meshes); ``banner_order`` places the
+    REPLAY banner in the panel (viser's GUI order: smaller is higher).
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        recordings_dir: str | Path,
+        *,
+        loop=None,
+        recorder=None,
+        container=None,
+        draw: SceneFactory | None = None,
+        banner_order: float | None = None,
+    ):
+        self.server = server
+        self.directory = Path(recordings_dir)
+        self.loop = loop
+        self.recorder = recorder
+        self.draw = draw if draw is not None else replay_scene(None)
+        self.banner_order = banner_order
+        self.error: str | None = None  # the last error of the shared widgets
+        self.sessions: dict[int | None, ReplaySession] = {}
+        self._lock = threading.RLock()
+        self._quiet = _Quiet()
+        self._last_follow = 0.0
+        self._workers: list[threading.Thread] = []
+        gui = server.gui
+        self.container = container if container is not None else gui.add_folder("Recordings")
+        with self.container:
+            self.status = gui.add_markdown("")
+            self.record = gui.add_checkbox("Record this session", True, hint="Write the loop to an MCAP file")
+            self.record.visible = loop is not None and recorder is not None
+            self.choice = gui.add_dropdown("Recording", (NO_RECORDING,))
+            self.actions = gui.add_button_group(
+                "Files", ("Refresh", "Open", "Delete"), hint="Open replays the recording in this browser only"
+            )
+            self.compare_folder = gui.add_folder("Compare controllers", expand_by_default=False)
+            with self.compare_folder:
                 self.controllers = gui.add_text("Controllers", "pd,peff,kff,wave")
                 self.delays = gui.add_text("Delays (ms)", "0,50,200")
                 self.limit = gui.add_number("First seconds (0: all)", 0.0, min=0.0, step=1.0)
-                self.run = gui.add_button("Compare", hint="Re-run the recorded motion through each pair")
-                self.table = gui.add_markdown("")
-                self.plot = gui.add_image(np.zeros((2, 2, 3), np.uint8), label="Re-runs", visible=False)
+                self.run = gui.add_button(
+                    "Compare", hint="Re-run this browser's open recording through each pair"
+                )
         self._wire()
         self.refresh()
+
+        @server.on_client_disconnect
+        def _(client: viser.ClientHandle) -> None:
+            with self._lock:
+                session = self.sessions.pop(client.client_id, None)
+            if session is not None:
+                session.remove()
 
     # widgets ----------------------------------------------------------------------------------------
     def _wire(self) -> None:
         @self.record.on_update
         def _(event) -> None:
-            if self._quiet or self.loop is None:
+            if self._quiet.on or self.loop is None:
                 return
             from console.sim.commands import PatchConfig
 
             try:
                 self.loop.call(PatchConfig({"recording": bool(self.record.value)}))
             except Exception as exc:
-                self._notify(event, f"recording switch refused: {exc}")
+                self._notify(event.client, f"recording switch refused: {exc}")
 
         @self.actions.on_click
         def _(event) -> None:
@@ -119,47 +522,71 @@ class ReplayPanel:
             if choice == "Refresh":
                 self.refresh()
             elif choice == "Open":
-                self.open(self.choice.value)
+                self.open(self.choice.value, client=event.client)
             elif choice == "Delete":
-                self.delete(self.choice.value, event)
-
-        @self.transport.on_click
-        def _(event) -> None:
-            {"Play": self.play, "Pause": self.pause, "Live": self.close}[event.target.value]()
-
-        @self.time.on_update
-        def _(event) -> None:
-            if not self._quiet:
-                self.seek(float(self.time.value))
-
-        @self.speed_choice.on_update
-        def _(event) -> None:
-            self.set_speed(float(self.speed_choice.value.rstrip("x")))
+                self.delete(self.choice.value, event.client)
 
         @self.run.on_click
         def _(event) -> None:
-            self.start_compare()
+            self.start_compare(client=event.client)
 
-    @property
-    def _quiet(self) -> bool:
-        return getattr(self._local, "quiet", False)
-
-    def _set(self, handle, value) -> None:
-        """Set a widget from code without running it as a user's change."""
-        self._local.quiet = True
-        try:
-            handle.value = value
-        finally:
-            self._local.quiet = False
-
-    def _notify(self, event, message: str) -> None:
-        self.error = message
-        clients = [event.client] if event is not None and event.client is not None else []
-        for c in clients or list(self.server.get_clients().values()):
+    def _notify(self, client: viser.ClientHandle | None, message: str) -> None:
+        """Tell ``client`` what went wrong; None: every browser, and the shared status says it too."""
+        if client is None:
+            self.error = message
+            self._update_status()
+        for c in [client] if client is not None else list(self.server.get_clients().values()):
             try:
                 c.add_notification("Recordings", message, color="red", auto_close_seconds=6.0)
             except Exception:
                 pass  # a browser that just left
+
+    # sessions ---------------------------------------------------------------------------------------
+    def session(self, client: viser.ClientHandle | None = None, create: bool = False) -> ReplaySession | None:
+        """``client``'s session (None: the default one), made if ``create``; None if it has none."""
+        key = None if client is None else client.client_id
+        if client is not None and key not in self.server.get_clients():
+            return None  # a browser that has left gets no session
+        with self._lock:
+            s = self.sessions.get(key)
+            if s is None and create:
+                s = self.sessions[key] = ReplaySession(self, client)
+            return s
+
+    def replaying(self) -> list[int | None]:
+        """The browsers (client ids; None: the default session) with a recording open."""
+        with self._lock:
+            return [k for k, s in self.sessions.items() if s.source is not None]
+
+    def step(self, live: dict | None = None) -> int:
+        """One publisher frame: follow the live recording flag (``live``, a live snapshot), then draw each
+        browser's replay frame. A session whose frame fails is ended with the error; the others go on.
+        Returns the replay frames drawn."""
+        if live is not None:
+            self.heartbeat(live)
+        with self._lock:
+            sessions = list(self.sessions.values())
+        drawn = 0
+        for s in sessions:
+            try:
+                drawn += s.draw()
+            except Exception as exc:
+                self._end_failed(s, exc)
+        return drawn
+
+    def _end_failed(self, session: ReplaySession, exc: Exception) -> None:
+        """A session whose frame could not be drawn goes back to live and its browser is told why; one
+        that cannot even do that (its browser gone mid-frame) is dropped."""
+        message = f"replay stopped: {type(exc).__name__}: {exc}"
+        try:
+            session.stop(message)
+        except Exception:
+            with self._lock:
+                if self.sessions.get(session.client_id) is session:
+                    del self.sessions[session.client_id]
+            session.remove()
+        if session.client is not None:
+            self._notify(session.client, message)
 
     # files ------------------------------------------------------------------------------------------
     def recordings(self) -> list[dict]:
@@ -174,134 +601,88 @@ class ReplayPanel:
         options = tuple(ids) or (NO_RECORDING,)
         current = self.choice.value
         self.choice.options = options
-        self._set(self.choice, current if current in options else options[0])
+        self._quiet.set(self.choice, current if current in options else options[0])
         self._update_status()
         return ids
 
-    def open(self, rec_id: str, wait: bool = False) -> None:
-        """Load a recording (on a background thread) and show its first frame, paused. The status shows
-        the fraction of the file indexed while it loads."""
+    def open(self, rec_id: str, wait: bool = False, client: viser.ClientHandle | None = None) -> None:
+        """Load a recording (on a background thread) and show its first frame, paused, in ``client``'s
+        browser only. That browser's Recordings tab shows the fraction of the file indexed while it loads."""
         if rec_id == NO_RECORDING:
             return
-        self._loading(loading_text(rec_id, 0.0))
+        session = self.session(client, create=True)
+        if session is None:
+            return  # the browser left
+        session.set_loading(loading_text(rec_id, 0.0))
         shown = [-1]
 
         def progress(fraction: float) -> None:
             percent = int(100 * fraction)
             if percent != shown[0]:  # one status message per percent, however many chunks
                 shown[0] = percent
-                self._loading(loading_text(rec_id, fraction))
+                session.set_loading(loading_text(rec_id, fraction))
 
         def load() -> None:
             try:
                 rec = read_recording(store.resolve(self.directory, rec_id), progress=progress)
                 source = ReplaySource(rec, name=rec_id)
-                self._loading(f"*{rec_id}: reading the overview…*")
-                s = source.series(OVERVIEW_POINTS)
+                session.set_loading(f"*{rec_id}: reading the overview…*")
+                overview = source.series(OVERVIEW_POINTS)
             except Exception as exc:  # RecordingError, or a file that vanished: say it, keep going live
-                self.error = f"cannot open {rec_id}: {exc}"
-                self._loading(None)
+                session.error = f"cannot open {rec_id}: {exc}"
+                session.set_loading(None)
                 return
-            with self._lock:
-                self.source, self._playing, self.error = source, False, rec.note
-                self._anchor = (0.0, time.monotonic())
-            self.time.max = max(round(source.duration_s, 2), 0.01)
-            self.time.disabled = False
-            self._set(self.time, 0.0)
-            self.overview.data = (s["t_s"], s["environment_force_n"], s["feedback_force_n"])
-            self._loading(None)
+            session.loading = None
+            session.start(source, overview, rec.note)
 
         self._background(load, wait)
 
-    def _loading(self, text: str | None) -> None:
-        self.loading = text
-        self._update_status()
-
-    def delete(self, rec_id: str, event=None) -> bool:
+    def delete(self, rec_id: str, client: viser.ClientHandle | None = None) -> bool:
+        """Delete a recording (not the one being written); a browser replaying it goes back to live."""
         try:
             store.delete(self.directory, rec_id, self._active_id())
         except (store.RecordingBusy, store.BadRecordingId, store.UnknownRecording, OSError) as exc:
-            self._notify(event, str(exc))
+            self._notify(client, str(exc))
             return False
         with self._lock:
-            if self.source is not None and self.source.name == rec_id:
-                self.source, self._playing = None, False
+            sessions = list(self.sessions.values())
+        for s in sessions:
+            if s.source is not None and s.source.name == rec_id:
+                s.stop(f"{rec_id} was deleted")
         self.refresh()
         return True
 
-    # replay clock -----------------------------------------------------------------------------------
-    @property
-    def playing(self) -> bool:
-        self.position_s()  # reaching the end stops playback
-        return self._playing
+    # replay of one browser --------------------------------------------------------------------------
+    def play(self, client: viser.ClientHandle | None = None) -> None:
+        s = self.session(client)
+        if s is not None:
+            s.play()
 
-    def position_s(self) -> float:
-        with self._lock:
-            t0, wall0 = self._anchor
-            if self.source is None:
-                return 0.0
-            t = t0 + (time.monotonic() - wall0) * self.speed if self._playing else t0
-            if t >= self.source.duration_s:  # the end: stop there
-                t = self.source.duration_s
-                self._playing, self._anchor = False, (t, time.monotonic())
-            return t
+    def pause(self, client: viser.ClientHandle | None = None) -> None:
+        s = self.session(client)
+        if s is not None:
+            s.pause()
 
-    def play(self) -> None:
-        with self._lock:
-            if self.source is None:
-                return
-            t = self.position_s()
-            if t >= self.source.duration_s - self.source.dt_s:
-                t = 0.0  # play again from the start
-            self._anchor, self._playing = (t, time.monotonic()), True
+    def seek(self, t_s: float, client: viser.ClientHandle | None = None) -> None:
+        s = self.session(client)
+        if s is not None:
+            s.seek(t_s)
 
-    def pause(self) -> None:
-        with self._lock:
-            self._anchor, self._playing = (self.position_s(), time.monotonic()), False
-        self._follow(force=True)
+    def set_speed(self, speed: float, client: viser.ClientHandle | None = None) -> None:
+        s = self.session(client)
+        if s is not None:
+            s.set_speed(speed)
 
-    def seek(self, t_s: float) -> None:
-        with self._lock:
-            if self.source is not None:
-                t = min(max(float(t_s), 0.0), self.source.duration_s)
-                self._anchor = (t, time.monotonic())
+    def close(self, client: viser.ClientHandle | None = None) -> None:
+        """``client``'s browser back to the live loop."""
+        s = self.session(client)
+        if s is not None:
+            s.close()
 
-    def set_speed(self, speed: float) -> None:
-        with self._lock:
-            self._anchor, self.speed = (self.position_s(), time.monotonic()), float(speed)
-
-    def close(self) -> None:
-        """Back to the live loop."""
-        with self._lock:
-            self.source, self._playing = None, False
-        self.time.disabled = True
-        self._update_status()
-
-    def frame(self) -> dict | None:
-        """The replay snapshot now, or None when no recording is open."""
-        with self._lock:
-            source = self.source
-            if source is None:
-                return None
-            t = self.position_s()
-        try:
-            snap = source.snapshot_at(t)
-        except RecordingError as exc:  # the file changed or went away under the replay: back to live
-            self.close()
-            self.error = f"replay stopped: {exc}"
-            self._update_status()
-            return None
-        self._follow()
-        return snap
-
-    def _follow(self, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last_follow < 1.0 / FOLLOW_RATE_HZ:
-            return
-        self._last_follow = now
-        if self.source is not None:
-            self._set(self.time, round(self.position_s(), 2))
-        self._update_status()
+    def frame(self, client: viser.ClientHandle | None = None) -> dict | None:
+        """``client``'s replay snapshot now, or None when it has no recording open."""
+        s = self.session(client)
+        return None if s is None else s.frame()
 
     # status -----------------------------------------------------------------------------------------
     def heartbeat(self, live: dict) -> None:
@@ -312,68 +693,72 @@ class ReplayPanel:
         self._last_follow = now
         flag = bool(live.get("config", {}).get("recording", True))
         if flag != self.record.value:
-            self._set(self.record, flag)
+            self._quiet.set(self.record, flag)
         self._update_status()
 
-    def status_markdown(self) -> str:
-        lines = []
+    def recorder_lines(self) -> list[str]:
+        """What the recorder is doing, for every browser."""
+        lines: list[str] = []
         r = self.recorder
-        if r is not None:
-            s = r.status()
-            if s["error"]:
-                lines.append(f"**Recording failed:** {s['error']}")
-            elif s["recording"]:
-                lines.append(f"**REC** {s['id']} · {s['duration_s']:.1f} s · {s['size_bytes'] / 1e6:.1f} MB")
-                if s.get("falling_behind"):
-                    behind = s["backlog_s"]
-                    lines.append(f"**the recorder is {behind:.1f} s behind the loop** (a slow disk or a busy "
-                                 "host: a crash now would lose that much)")  # fmt: skip
-            if s.get("dropped_rows"):
-                lines.append(f"*{s['dropped_rows']} rows not recorded*")
-            else:
-                lines.append(f"recording paused ({s['id']})" if s["active"] else "not recording")
-        if self.loading:
-            lines.append(self.loading)
-        src = self.source
-        if src is not None:
-            state = "playing" if self._playing else "paused"
-            cut = " (cut short)" if src.recording.truncated else ""
-            lines.append(
-                f"replay: **{src.name}**{cut}, {state}, {self.position_s():.2f} / {src.duration_s:.2f} s"
-            )
+        if r is None:
+            return lines
+        s = r.status()
+        if s["error"]:
+            lines.append(f"**Recording failed:** {s['error']}")
+        elif s["recording"]:
+            lines.append(f"**REC** {s['id']} · {s['duration_s']:.1f} s · {s['size_bytes'] / 1e6:.1f} MB")
+            if s.get("falling_behind"):
+                behind = s["backlog_s"]
+                lines.append(f"**the recorder is {behind:.1f} s behind the loop** (a slow disk or a busy "
+                             "host: a crash now would lose that much)")  # fmt: skip
+        if s.get("dropped_rows"):
+            lines.append(f"*{s['dropped_rows']} rows not recorded*")
         else:
-            lines.append("showing the live loop")
-        if self.error:
-            lines.append(f"*{self.error}*")
+            lines.append(f"recording paused ({s['id']})" if s["active"] else "not recording")
+        return lines
+
+    def status_markdown(self, client: viser.ClientHandle | None = None) -> str:
+        """The recorder's lines, then ``client``'s replay (loading, position, errors)."""
+        s = self.session(client)
+        lines = self.recorder_lines() + (s.status_lines() if s is not None else ["showing the live loop"])
         return "\n\n".join(lines)
 
     def _update_status(self) -> None:
-        text = self.status_markdown()
+        lines = self.recorder_lines()
+        if self.error:
+            lines.append(f"*{self.error}*")
+        text = "\n\n".join(lines)
         if text != self.status.content:
             self.status.content = text
 
     # comparison -------------------------------------------------------------------------------------
-    def start_compare(self, wait: bool = False) -> None:
-        src = self.source
-        if src is None:
-            self.table.content = "*open a recording first*"
+    def start_compare(self, wait: bool = False, client: viser.ClientHandle | None = None) -> None:
+        """Re-run ``client``'s open recording through each controller and delay of the Compare inputs; the
+        table and the plot show in that browser."""
+        session = self.session(client)
+        src = None if session is None else session.source
+        if session is None or src is None:
+            if session is not None:
+                session.set_compare_text("*open a recording first*")
+            elif client is not None:
+                self._notify(client, "open a recording first")
             return
         try:
             controllers = [c.strip() for c in self.controllers.value.split(",") if c.strip()]
             delays = [float(d) for d in self.delays.value.split(",") if d.strip()]
         except ValueError as exc:
-            self.table.content = f"*bad delays: {exc}*"
+            session.set_compare_text(f"*bad delays: {exc}*")
             return
         limit = float(self.limit.value) or None
 
         runs = len(controllers) * len(delays)
         seconds = min(limit or src.duration_s, src.duration_s)
-        self.table.content = f"*comparing {runs} runs of {seconds:.0f} s of recording…*"
+        session.set_compare_text(f"*comparing {runs} runs of {seconds:.0f} s of recording…*")
         started = time.monotonic()
 
         def run() -> None:
             def progress(f: float) -> None:
-                self.table.content = f"*{progress_text(f, time.monotonic() - started)}*"
+                session.set_compare_text(f"*{progress_text(f, time.monotonic() - started)}*")
 
             try:
                 result = compare(
@@ -381,22 +766,14 @@ class ReplayPanel:
                     duration_s=limit,
                 )  # fmt: skip
             except Exception as exc:
-                self.table.content = f"*compare failed: {exc}*"
+                session.set_compare_text(f"*compare failed: {exc}*")
                 return
-            self.result = result
-            self.table.content = format_table(result, markdown=True)
-            self._show_plot(result)
+            session.result = result
+            session.set_compare_text(format_table(result, markdown=True))
+            if session.client is not None:
+                session.show_plot(_comparison_image(result))
 
         self._background(run, wait)
-
-    def _show_plot(self, result: dict) -> None:
-        import matplotlib.image
-
-        with tempfile.TemporaryDirectory() as d:
-            png = plot_comparison(result, Path(d) / "compare.png", dpi=80)
-            image = (matplotlib.image.imread(png)[..., :3] * 255).astype(np.uint8)
-        self.plot.image = image
-        self.plot.visible = True
 
     def _background(self, fn, wait: bool) -> None:
         t = threading.Thread(target=fn, daemon=True, name="console-replay-worker")
@@ -405,28 +782,14 @@ class ReplayPanel:
         if wait:
             t.join()
 
-    # the loop as the publisher sees it --------------------------------------------------------------
-    def wrap(self, loop) -> ReplayingLoop:
-        return ReplayingLoop(loop, self)
 
+def _comparison_image(result: dict) -> np.ndarray:
+    """The comparison's plot as an RGB image."""
+    import matplotlib.image
 
-class ReplayingLoop:
-    """The loop client, except that ``snapshot()`` is the replay frame while a recording is open."""
-
-    def __init__(self, loop, panel: ReplayPanel):
-        self._loop = loop
-        self._panel = panel
-
-    def snapshot(self) -> dict:
-        frame = self._panel.frame()
-        if frame is not None:
-            return frame
-        live = self._loop.snapshot()
-        self._panel.heartbeat(live)
-        return live
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._loop, name)  # send, call, alive, wait_snapshot, ...
+    with tempfile.TemporaryDirectory() as d:
+        png = plot_comparison(result, Path(d) / "compare.png", dpi=80)
+        return (matplotlib.image.imread(png)[..., :3] * 255).astype(np.uint8)
 
 
 def loading_text(rec_id: str, fraction: float) -> str:

@@ -6,6 +6,7 @@ Scene tree (names carry the frame their children are expressed in)::
     /fulcrum                      T_world_fulcrum: slave bodies, tissue, shell, contact-force arrow
     /master_base                  T_world_master_base: master bodies, displayed-force arrow, hand offset
     /surfaces/<name>              reconstructed surfaces, each at its own T_world_mesh
+    /replay/fulcrum, ...          a recording replayed in one browser (that browser's scene only)
 
 Everything that moves is updated in :meth:`SceneView.update`, called by the publisher inside one
 ``server.atomic()`` block per frame; viser skips setters whose value did not change.
@@ -25,6 +26,8 @@ from console.ui.frames import wxyz_position
 
 FULCRUM = "/fulcrum"
 MASTER_BASE = "/master_base"
+#: The label that names the operating state, above the room.
+MODE_LABEL = "/room/mode"
 #: A body pose that changed less than this (m, or quaternion components) is not re-sent.
 POSE_TOL = 1e-5
 
@@ -47,18 +50,42 @@ def _across(force_n: np.ndarray) -> np.ndarray:
 
 
 class SceneView:
-    def __init__(self, server: viser.ViserServer, assets_dir: Path | None, *, shadows: bool = False):
+    """The scene of one session, drawn from its snapshots.
+
+    ``server`` is the :class:`viser.ViserServer` (every browser sees the scene) or one browser's
+    :class:`viser.ClientHandle` (only that browser does: a replay). ``root`` prefixes the machines' frames
+    (``""``: :data:`FULCRUM` and :data:`MASTER_BASE` as they are; ``"/replay"``: ``/replay/fulcrum`` ...) so
+    a second drawing can sit beside the live one; ``room=False`` leaves out what is drawn once for everyone
+    (room, lights, up direction, initial camera) and puts the mode label under ``root``.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer | viser.ClientHandle,
+        assets_dir: Path | None,
+        *,
+        shadows: bool = False,
+        root: str = "",
+        room: bool = True,
+    ):
+        if root and (not root.startswith("/") or root.endswith("/")):
+            raise ValueError(f"a scene root is empty or '/name' without a trailing slash, got {root!r}")
         self._server = server
         self._scene = server.scene
-        # Shadow maps cost every browser a render pass per light per frame: off unless asked for.
-        self._scene.configure_default_lights(cast_shadow=shadows)
+        self.fulcrum = f"{root}{FULCRUM}"
+        self.master_base = f"{root}{MASTER_BASE}"
         self._shadows = shadows
+        if room:
+            # Shadow maps cost every browser a render pass per light per frame: off unless asked for.
+            self._scene.configure_default_lights(cast_shadow=shadows)
         self.master = models.master_model(assets_dir)
         self.slave = models.slave_model(assets_dir)
-        self._add_room()
+        if room:
+            self._add_room()
+        self._add_frames()
         self._bodies = {
             robot.name: self._add_bodies(frame, robot)
-            for frame, robot in ((FULCRUM, self.slave), (MASTER_BASE, self.master))
+            for frame, robot in ((self.fulcrum, self.slave), (self.master_base, self.master))
         }
         self._last_state: dict[str, tuple[list[str], np.ndarray]] = {}
         self._tissue_key: tuple | None = None
@@ -72,16 +99,16 @@ class SceneView:
             "head_length": 2 * layout.FORCE_ARROW_HEAD_M,
         }
         self.force_env = s.add_arrows(
-            f"{FULCRUM}/force_environment", zero, layout.COLOR_FORCE_ENV, visible=False, **arrow
+            f"{self.fulcrum}/force_environment", zero, layout.COLOR_FORCE_ENV, visible=False, **arrow
         )
         self.force_feedback = s.add_arrows(
-            f"{MASTER_BASE}/force_feedback", zero, layout.COLOR_FORCE_FEEDBACK, visible=False, **arrow
+            f"{self.master_base}/force_feedback", zero, layout.COLOR_FORCE_FEEDBACK, visible=False, **arrow
         )
         # Each arrow's magnitude at its head: the scale the arrow's length alone does not give.
-        self.force_env_label = s.add_label(f"{FULCRUM}/force_environment_label", "", visible=False)
-        self.force_feedback_label = s.add_label(f"{MASTER_BASE}/force_feedback_label", "", visible=False)
+        self.force_env_label = s.add_label(f"{self.fulcrum}/force_environment_label", "", visible=False)
+        self.force_feedback_label = s.add_label(f"{self.master_base}/force_feedback_label", "", visible=False)
         self.hand_offset = s.add_line_segments(
-            f"{MASTER_BASE}/hand_offset",
+            f"{self.master_base}/hand_offset",
             zero,
             layout.COLOR_TARGET,
             thickness=2.0,
@@ -89,16 +116,18 @@ class SceneView:
             visible=False,
         )
         self.mode_label = s.add_label(
-            "/room/mode", "", position=(-0.02, 0.0, 1.45), anchor="bottom-center", font_screen_scale=1.4
-        )
+            MODE_LABEL if room else f"{root}/mode", "", position=(-0.02, 0.0, 1.45), anchor="bottom-center",
+            font_screen_scale=1.4,
+        )  # fmt: skip
         self.surfaces: dict[str, viser.SceneNodeHandle] = {}
 
     # building ---------------------------------------------------------------------------------------
     def _add_room(self) -> None:
         s = self._scene
         s.set_up_direction("+z")
-        self._server.initial_camera.position = layout.CAMERA_POSITION
-        self._server.initial_camera.look_at = layout.CAMERA_LOOK_AT
+        if isinstance(self._server, viser.ViserServer):  # a browser's own camera is that browser's
+            self._server.initial_camera.position = layout.CAMERA_POSITION
+            self._server.initial_camera.look_at = layout.CAMERA_LOOK_AT
         # Without shadows the floor's shadow-catching plane and the boxes' shadow passes draw nothing but
         # still cost a software-rendering browser most of its frame rate (4.8 -> 9.2 frames/s measured).
         shadow = self._shadows
@@ -111,22 +140,30 @@ class SceneView:
         ):
             s.add_box(f"/room/{name}", dimensions=size, color=color, position=center, opacity=opacity,
                       cast_shadow=shadow, receive_shadow=shadow)  # fmt: skip
-        for frame, T in ((FULCRUM, layout.T_WORLD_FULCRUM), (MASTER_BASE, layout.T_WORLD_MASTER_BASE)):
+        s.add_label("/room/slave_label", "slave", position=(0.30, 0.19, 1.05))
+        s.add_label("/room/master_label", "master", position=(-0.35, 0.19, 1.05))
+
+    def _add_frames(self) -> None:
+        """The machines' base frames, and the trocar the slave's tool passes through."""
+        s = self._scene
+        frames = ((self.fulcrum, layout.T_WORLD_FULCRUM), (self.master_base, layout.T_WORLD_MASTER_BASE))
+        self._frames: dict[str, viser.SceneNodeHandle] = {}
+        for frame, T in frames:
             wxyz, p = wxyz_position(T)
-            s.add_frame(frame, wxyz=wxyz, position=p, axes_length=0.04, axes_radius=0.0015)
+            self._frames[frame] = s.add_frame(
+                frame, wxyz=wxyz, position=p, axes_length=0.04, axes_radius=0.0015
+            )
         # The trocar: a short ring around the fulcrum, in the abdominal wall.
         ring = trimesh.creation.annulus(r_min=0.007, r_max=0.014, height=0.012)
         s.add_mesh_simple(
-            f"{FULCRUM}/trocar",
+            f"{self.fulcrum}/trocar",
             np.asarray(ring.vertices, np.float32),
             np.asarray(ring.faces, np.uint32),
             color=layout.COLOR_TROCAR,
             cast_shadow=self._shadows,
             receive_shadow=self._shadows,
         )
-        s.add_label(f"{FULCRUM}/trocar_label", "trocar (fulcrum)", position=(0.03, 0.0, -0.01))
-        s.add_label("/room/slave_label", "slave", position=(0.30, 0.19, 1.05))
-        s.add_label("/room/master_label", "master", position=(-0.35, 0.19, 1.05))
+        s.add_label(f"{self.fulcrum}/trocar_label", "trocar (fulcrum)", position=(0.03, 0.0, -0.01))
 
     def _add_bodies(self, frame: str, robot: models.RobotModel) -> dict[str, viser.SceneNodeHandle]:
         handles = {}
@@ -196,12 +233,12 @@ class SceneView:
         if patch is None:
             return
         self._tissue_mesh = self._scene.add_mesh_simple(
-            f"{FULCRUM}/tissue", patch.vertices, patch.faces, color=layout.COLOR_TISSUE, side="double",
+            f"{self.fulcrum}/tissue", patch.vertices, patch.faces, color=layout.COLOR_TISSUE, side="double",
             cast_shadow=self._shadows, receive_shadow=self._shadows,
         )  # fmt: skip
         self._shell_margin = layout.DEFAULT_SAFETY_MARGIN_M
         self._shell = self._scene.add_mesh_simple(
-            f"{FULCRUM}/safety_shell",
+            f"{self.fulcrum}/safety_shell",
             patch.offset(self._shell_margin),
             patch.faces,
             color=layout.COLOR_SHELL_IDLE,
@@ -234,6 +271,14 @@ class SceneView:
         self.hand_offset.visible = bool(np.linalg.norm(target - handle) > 1e-3)
         if self.hand_offset.visible:
             self.hand_offset.points = np.stack([target, handle])[None].astype(np.float32)
+
+    def remove(self) -> None:
+        """Take this drawing out of its scene (the machines, their arrows, tissue, labels and surfaces)."""
+        for name in list(self.surfaces):
+            self.remove_surface(name)
+        # Removing a frame removes what hangs from it in the same scope.
+        for handle in (self.mode_label, *self._frames.values()):
+            handle.remove()
 
     # surfaces ---------------------------------------------------------------------------------------
     def show_surface(
