@@ -203,10 +203,21 @@ def _replay_nodes(client) -> set[str]:
     return {m["name"] for m in client.messages() if str(m.get("name", "")).startswith("/replay/")}
 
 
-def test_a_recording_opened_in_one_browser_replays_there_only(console):
+def test_a_recording_opened_in_one_browser_replays_there_only(console, monkeypatch):
+    from console.ui.replay import ReplaySession
+
     ui, loop, a, b = console
     assert ui.loop is loop  # the publisher always reads the live loop
     replay = ui.replay
+    shown: list[str] = []
+    set_loading = ReplaySession.set_loading
+
+    def spy(self, text):
+        if self.client is a.handle and text:
+            shown.append(text)
+        set_loading(self, text)
+
+    monkeypatch.setattr(ReplaySession, "set_loading", spy)
     ui.publish(loop.run(10))
     a.clear(), b.clear()
     replay.open("session-1.mcap", wait=True, client=a.handle)
@@ -225,7 +236,8 @@ def test_a_recording_opened_in_one_browser_replays_there_only(console):
     assert {"/fulcrum", "/master_base", "/room/mode"} <= hidden
     # B sees none of it, and both keep the live status.
     assert _received(b, lambda c: live_t in c.texts()) and _received(a, lambda c: live_t in c.texts())
-    assert "REPLAY" not in b.texts() and not _replay_nodes(b) and "session-1.mcap: " not in b.texts()
+    assert any("% indexed" in t for t in shown)  # the loading progress went to A's Recordings tab...
+    assert "REPLAY" not in b.texts() and not _replay_nodes(b) and "indexed" not in b.texts()  # ...not B's
     assert all(m.get("owner") in (None, "") for m in b.messages())
     assert ui.status.markdown.content.startswith("**") and "REPLAY" not in ui.status.markdown.content
     # The banner is above the live status in A's panel.
