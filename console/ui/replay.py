@@ -290,14 +290,14 @@ class ReplaySession:
 
     def stop(self, error: str | None = None) -> None:
         """Back to the live loop: the view goes, the live machines show again (``error``: why)."""
-        with self._lock:
+        with self._lock:  # not while the publisher draws this session's frame
             view, self.view = self.view, None
             self.source = self.clock = None
             self._drawn_t = None
             if error is not None:
                 self.error = error
-        if view is not None:
-            view.remove()
+            if view is not None:
+                view.remove()
         self.update_status()
         if self.client is not None:
             self.client.flush()  # the live scene back in this browser now, not at the next send window
@@ -363,24 +363,26 @@ class ReplaySession:
 
     def draw(self) -> bool:
         """Draw the frame now in this browser if the replay moved (one atomic frame, flushed); True if it
-        drew. A session without a browser draws nothing."""
-        view, client = self.view, self.client
-        if view is None or client is None:
-            return False
-        t = self.position_s()
-        if t == self._drawn_t:
-            self.follow()
-            return False
-        snap = self.frame()
-        if snap is None:
-            return False
-        with client.atomic():
-            view.scene.update(snap)
-            self.follow()
-        client.flush()
-        self._drawn_t = t
-        self.frames += 1
-        return True
+        drew. A session without a browser draws nothing. Holds the session's lock, so "Live" from the browser
+        waits for the frame instead of removing the drawing under it."""
+        with self._lock:
+            view, client = self.view, self.client
+            if view is None or client is None:
+                return False
+            t = self.position_s()
+            if t == self._drawn_t:
+                self.follow()
+                return False
+            snap = self.frame()
+            if snap is None:
+                return False
+            with client.atomic():
+                view.scene.update(snap)
+                self.follow()
+            client.flush()
+            self._drawn_t = t
+            self.frames += 1
+            return True
 
     def follow(self, force: bool = False) -> None:
         """The slider, banner and status follow playback, a few times a second."""
