@@ -93,59 +93,44 @@ def task_overhead() -> float:
 
 
 def kff_state_space(k_env_n_per_m: float, delay_samples: int, dt_s: float = 1e-3):
-    """The 1-DOF KFF loop pressing on the tissue (console.sim.onedof's plant and sample order, default
-    gains, the wall at 0), sampled, as ``(A, B, C, D)`` for ``scipy.signal.dlsim``: the devices by their exact
-    zero-order-hold step, the delays as shift registers: the master's position and velocity reach the slave
-    ``d`` samples later, the contact force reaches the master ``d + 1`` samples later (the master reads before
-    the slave sends). Input: the hand's intended position; output: the contact force. State: ``x_m, v_m,
-    x_s, v_s``, then ``d`` (x_m, v_m) pairs (newest first), then ``d + 1`` forces (newest first)."""
-    from console.sim.onedof import OneDofPlant, zoh_coefficients
-    from console.teleop.controllers import validate_gains
+    """The 1-DOF KFF loop pressing on the tissue (console.sim.onedof's plant and default gains, the wall at
+    0), sampled, as ``(A, B, C, D)`` for ``scipy.signal.dlsim``: the simulator's own sample linearized in
+    contact (:func:`console.sim.sampled.closed_loop`; every piece is linear there, the wall at 0 leaves no
+    offset), the delays as lines of messages. Input: the hand's intended position (the hand's drive is its
+    spring times it); output: the contact force."""
+    from console.sim import sampled
+    from console.sim.onedof import OneDofPlant
 
-    p, g = OneDofPlant(), validate_gains("kff", None)
-    kp, kd, kf, k = g["kp_n_per_m"], g["kd_n_s_per_m"], g["kf"], float(k_env_n_per_m)
-    m_m, b_m = p.m_master_kg + p.m_hand_kg, p.b_master_n_s_per_m + p.b_hand_n_s_per_m
-    cm = [float(c) for c in zoh_coefficients(m_m, b_m, p.k_hand_n_per_m, dt_s)]
-    cs = [float(c) for c in zoh_coefficients(p.m_slave_kg, p.b_slave_n_s_per_m, k, dt_s)]
-    d = int(delay_samples)
-    f0 = 4 + 2 * d
-    n = f0 + d + 1
-    A, B = np.zeros((n, n)), np.zeros((n, 1))
-    xm_d, vm_d = (4 + 2 * (d - 1), 5 + 2 * (d - 1)) if d else (0, 1)  # what the slave reads now
-    fe_d = f0 + d  # what the master reads now
-    # Master: u = k_h x_d - kf f_e(sent d + 1 samples ago)   (the hand's spring is in the master's dynamics)
-    A[0, 0], A[0, 1], A[1, 0], A[1, 1] = cm[0], cm[1], cm[2], cm[3]
-    A[0, fe_d] -= cm[4] * kf
-    A[1, fe_d] -= cm[5] * kf
-    B[0, 0], B[1, 0] = cm[4] * p.k_hand_n_per_m, cm[5] * p.k_hand_n_per_m
-    # Slave: u = kp (x_m(t - T) - x_s) + kd (v_m(t - T) - v_s)   (the tissue is in the slave's dynamics)
-    A[2, 2], A[2, 3] = cs[0] - cs[4] * kp, cs[1] - cs[4] * kd
-    A[3, 2], A[3, 3] = cs[2] - cs[5] * kp, cs[3] - cs[5] * kd
-    A[2, xm_d] += cs[4] * kp
-    A[2, vm_d] += cs[4] * kd
-    A[3, xm_d] += cs[5] * kp
-    A[3, vm_d] += cs[5] * kd
-    # Shift registers: the newest slot takes the present value, each older one the slot before it.
-    if d:
-        A[4, 0], A[5, 1] = 1.0, 1.0
-    for i in range(1, d):
-        A[4 + 2 * i, 4 + 2 * (i - 1)] = A[5 + 2 * i, 5 + 2 * (i - 1)] = 1.0
-    A[f0, 2] = k
-    for i in range(1, d + 1):
-        A[f0 + i, f0 + i - 1] = 1.0
-    C = np.zeros((1, n))
-    C[0, 2] = k
-    return A, B, C, np.zeros((1, 1))
+    plant = OneDofPlant(k_env_n_per_m=float(k_env_n_per_m), x_wall_m=0.0)
+    master, slave = sampled.side_models("kff", None, k_env_n_per_m, plant, dt_s)
+    A, B = sampled.closed_loop(master, slave, delay_samples, delay_samples)
+    at = sampled.state_slices(master, slave, delay_samples)["slave"].start
+    C = np.zeros((1, A.shape[0]))
+    C[0, at + slave.names.index("x")] = k_env_n_per_m
+    C[0, at + slave.names.index("v")] = plant.b_env_n_s_per_m
+    return A, B * plant.k_hand_n_per_m, C, np.zeros((1, 1))
 
 
 def kff_initial_state(k_env_n_per_m: float, delay_samples: int, x_m: float, x_s: float) -> np.ndarray:
-    """At rest at ``x_m``, ``x_s``, the channels holding those (as the simulator's channels start)."""
-    d = int(delay_samples)
-    x0 = np.zeros(4 + 3 * d + 1)
-    x0[0], x0[2] = x_m, x_s
-    x0[4 : 4 + 2 * d : 2] = x_m
-    x0[4 + 2 * d :] = k_env_n_per_m * x_s
-    return x0
+    """At rest at ``x_m``, ``x_s``, the channels holding those as the simulator's channels start (each
+    side's first message: its position, and the slave's its contact force)."""
+    from console.sim import sampled
+    from console.sim.onedof import OneDofPlant
+    from console.teleop.messages import F_SENSE, X
+
+    plant = OneDofPlant(k_env_n_per_m=float(k_env_n_per_m), x_wall_m=0.0)
+    master, slave = sampled.side_models("kff", None, k_env_n_per_m, plant)
+    at = sampled.state_slices(master, slave, delay_samples)
+    z = np.zeros(sampled.closed_loop_matrix(master, slave, delay_samples, delay_samples).shape[0])
+    z[at["master"].start + master.names.index("x")] = x_m
+    z[at["slave"].start + slave.names.index("x")] = x_s
+    forward, backward = sampled.line_slots(master, slave)
+    first = {"forward": {X: x_m}, "backward": {X: x_s, F_SENSE: k_env_n_per_m * x_s}}
+    for line, slots in (("forward", forward), ("backward", backward)):
+        held = z[at[line]]
+        for i, slot in enumerate(slots):
+            held[i :: len(slots)] = first[line].get(slot, 0.0)
+    return z
 
 
 @row("maps: speed over scipy.signal.dlsim per cell", unit="x", op=">=", target=1.0, group="maps")

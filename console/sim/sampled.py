@@ -64,13 +64,18 @@ _SPLIT = 16
 
 @dataclass(frozen=True)
 class SideModel:
-    """One side's sample with the channel cut: ``s+ = a s + b r``, ``t = c s + d r`` over the motion slots
-    (:data:`MOTION_SLOTS`) of the received message ``r`` and the sent message ``t``."""
+    """One side's sample with the channel cut: ``s+ = a s + b r + e u``, ``t = c s + d r + f u`` over the
+    motion slots (:data:`MOTION_SLOTS`) of the received message ``r`` and the sent message ``t``; ``u`` is
+    the side's outside input (the master's: the hand's drive about its intended path, N; the slave has
+    none). ``names`` are the states kept: ``x``, ``v``, ``v_prev``, then the law's, ``law0``, ``law1``..."""
 
     a: np.ndarray
     b: np.ndarray
     c: np.ndarray
     d: np.ndarray
+    e: np.ndarray
+    f: np.ndarray
+    names: tuple[str, ...]
 
     @property
     def poles(self) -> np.ndarray:
@@ -117,21 +122,24 @@ def _rebuild(template, leaves: list[np.ndarray]):
     return leaves.pop(0)
 
 
-def _probe(step, n_state: int, base: np.ndarray) -> SideModel:
-    """Central differences of ``step(states (P, n_state), received (P, MSG_LEN)) -> (states+, sent)`` about
-    ``base`` (the state's base point; the message's is zero motion and a full reservoir)."""
-    n_in = len(MOTION_SLOTS)
-    n = n_state + n_in
+def _probe(step, names: tuple[str, ...], base: np.ndarray, n_ext: int) -> SideModel:
+    """Central differences of ``step(states (P, n_state), received (P, MSG_LEN), outside (P, n_ext)) ->
+    (states+, sent)`` about ``base`` (the state's base point; the message's is zero motion and a full
+    reservoir, the outside input's zero)."""
+    n_state, n_in = len(names), len(MOTION_SLOTS)
+    n = n_state + n_in + n_ext
     delta = np.concatenate([np.eye(n), -np.eye(n)]) * _H
     states = base + delta[:, :n_state]
     received = np.zeros((2 * n, MSG_LEN))
-    received[:, list(MOTION_SLOTS)] = delta[:, n_state:]
+    received[:, list(MOTION_SLOTS)] = delta[:, n_state : n_state + n_in]
     received[:, [WAVE_E, PORT_E]] = _FULL_RESERVOIR_J
-    new, sent = step(states, received)
+    new, sent = step(states, received, delta[:, n_state + n_in :])
     out = np.concatenate([new, sent[:, list(MOTION_SLOTS)]], axis=1)
-    jac = ((out[:n] - out[n:]) / (2 * _H)).T  # (n_state + n_out, n_state + n_in)
-    return SideModel(jac[:n_state, :n_state], jac[:n_state, n_state:], jac[n_state:, :n_state],
-                     jac[n_state:, n_state:])  # fmt: skip
+    jac = ((out[:n] - out[n:]) / (2 * _H)).T  # (n_state + n_out, n_state + n_in + n_ext)
+    ins, ext = slice(n_state, n_state + n_in), slice(n_state + n_in, n)
+    top, bottom = jac[:n_state], jac[n_state:]
+    return SideModel(top[:, :n_state], top[:, ins], bottom[:, :n_state], bottom[:, ins], top[:, ext],
+                     bottom[:, ext], names)  # fmt: skip
 
 
 def _reduced(m: SideModel) -> SideModel:
@@ -141,7 +149,8 @@ def _reduced(m: SideModel) -> SideModel:
         a, c = m.a[np.ix_(keep, keep)], m.c[:, keep]
         silent = ~(np.any(a - np.diag(np.diag(a)), axis=0) | np.any(c, axis=0))
         if not silent.any():
-            return SideModel(a, m.b[keep], c, m.d)
+            names = tuple(n for n, k in zip(m.names, keep, strict=True) if k)
+            return SideModel(a, m.b[keep], c, m.d, m.e[keep], m.f, names)
         keep[np.flatnonzero(keep)[silent]] = False
 
 
@@ -170,7 +179,7 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
         depth = 4 * _H * (1.0 + float(p["b_env_n_s_per_m"]) / max(float(k_env_n_per_m), 1e-300))
         x0 = 0.0 if master else float(p["x_wall_m"]) + depth
 
-        def step(states: np.ndarray, received: np.ndarray):
+        def step(states: np.ndarray, received: np.ndarray, outside: np.ndarray):
             col = [states[:, i : i + 1] for i in range(states.shape[1])]
             x, v, v_prev = col[:3]
             law = _rebuild(template, col[3:])
@@ -178,9 +187,10 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
             msg[..., TAG] = ctrl.tag
             a = (v - v_prev) / dt_s if ctrl.needs_acceleration else np.zeros_like(x)
             if master:
-                f = hand_force(0.0, x, v, a, p) if ctrl.needs_hand_force else np.zeros_like(x)
+                u_h = outside[:, :1]
+                f = hand_force(u_h, x, v, a, p) if ctrl.needs_hand_force else np.zeros_like(x)
                 force, sent, law = ctrl.master_step(g, law, Local(x, v, a, f), msg, dt_s)
-                x_new, v_new = advance(cm, x, v, -force)
+                x_new, v_new = advance(cm, x, v, u_h - force)
             else:
                 f, contact = tissue_force(x, v, p)
                 if not contact.all():  # the probe's depth keeps every perturbation inside the tissue
@@ -191,9 +201,10 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
             new = np.concatenate([x_new, v_new, v, *leaves], axis=1)
             return new, sent[:, 0, :]
 
-        base = np.zeros(3 + n_law)
+        names = ("x", "v", "v_prev", *(f"law{i}" for i in range(n_law)))
+        base = np.zeros(len(names))
         base[0] = x0
-        return _reduced(_probe(step, 3 + n_law, base))
+        return _reduced(_probe(step, names, base, 1 if master else 0))
 
     return side(True), side(False)
 
@@ -284,47 +295,67 @@ def unstable_roots(
     return out
 
 
-def closed_loop_matrix(master: SideModel, slave: SideModel, delay_fwd: int, delay_bwd: int) -> np.ndarray:
-    """The whole sampled loop's state matrix: both sides and the channel's delay lines (``d_f`` samples of
-    forward messages, ``d_b + 1`` of backward ones), for a direct eigenvalue check of :func:`unstable_roots`
-    (its size grows with the delays)."""
-    nm, ns_, p = master.a.shape[0], slave.a.shape[0], len(MOTION_SLOTS)
+def _reads(side: SideModel) -> np.ndarray:
+    """Indices into :data:`MOTION_SLOTS` of the received slots ``side`` acts on."""
+    return np.flatnonzero(np.any(side.b, axis=0) | np.any(side.d, axis=0))
+
+
+def line_slots(master: SideModel, slave: SideModel) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The message slots (:mod:`console.teleop.messages` indices) each delay line of :func:`closed_loop`
+    carries: ``(forward, backward)``, the slots the slave and the master read (the others reach nothing)."""
+    return (tuple(MOTION_SLOTS[i] for i in _reads(slave)), tuple(MOTION_SLOTS[i] for i in _reads(master)))
+
+
+def closed_loop(
+    master: SideModel, slave: SideModel, delay_fwd: int, delay_bwd: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of the whole sampled loop, ``z+ = A z + B u``: both sides and the channel's delay lines
+    (``d_f`` samples of forward messages, ``d_b + 1`` of backward ones, oldest first, each holding the slots
+    of :func:`line_slots`), ``u`` the master's outside input. The state's layout: :func:`state_slices`. Its
+    size grows with the delays; it serves direct eigenvalue checks of :func:`unstable_roots`, the growth rate
+    ``ln(rho) / T``, and simulation of the linear loop (``scipy.signal.dlsim``)."""
+    nm, ns_ = master.a.shape[0], slave.a.shape[0]
+    reads_s, reads_m = _reads(slave), _reads(master)
+    pf, pb = len(reads_s), len(reads_m)
     lf, lb = int(delay_fwd), int(delay_bwd) + 1
-    size = nm + ns_ + p * (lf + lb)
-    a = np.zeros((size, size))
-    om, os_ = 0, nm
-    of, ob = nm + ns_, nm + ns_ + p * lf  # line slots: oldest first; each line shifts by one per sample
-    rb = slice(ob, ob + p)  # what the master reads now: the oldest backward message
-    # Master: reads the backward line's oldest, sends t_f = C_m s_m + D_m r_b.
-    a[om:os_, om:os_] = master.a
-    a[om:os_, rb] = master.b
-    tf_s, tf_r = master.c, master.d  # t_f in terms of s_m and r_b
-    # The forward message reaching the slave now: d_f samples old, or this sample's when d_f = 0.
-    if lf:
-        rf = np.zeros((p, size))
-        rf[:, of : of + p] = np.eye(p)
-    else:
-        rf = np.zeros((p, size))
-        rf[:, om:os_], rf[:, rb] = tf_s, tf_r
-    # Slave: s_s+ = A_s s_s + B_s r_f, t_b = C_s s_s + D_s r_f.
-    a[os_:of, os_:of] += slave.a
-    a[os_:of] += slave.b @ rf
-    tb = slave.d @ rf
-    tb[:, os_:of] += slave.c
-    # The forward line shifts and takes this sample's t_f at its end.
-    for j in range(lf):
-        rows = slice(of + p * j, of + p * (j + 1))
-        if j + 1 < lf:
-            a[rows, of + p * (j + 1) : of + p * (j + 2)] = np.eye(p)
-        else:
-            a[rows, om:os_], a[rows, rb] = tf_s, tf_r
-    for j in range(lb):
-        rows = slice(ob + p * j, ob + p * (j + 1))
-        if j + 1 < lb:
-            a[rows, ob + p * (j + 1) : ob + p * (j + 2)] = np.eye(p)
-        else:
-            a[rows] = tb
-    return a
+    size = nm + ns_ + pf * lf + pb * lb
+    ne = master.e.shape[1]
+    of, ob = nm + ns_, nm + ns_ + pf * lf
+
+    def pick(start: int, n: int) -> np.ndarray:  # rows reading ``n`` entries of [z, u] from ``start``
+        m = np.zeros((n, size + ne))
+        m[:, start : start + n] = np.eye(n)
+        return m
+
+    s_m, s_s, u = pick(0, nm), pick(nm, ns_), pick(size, ne)
+    r_b = pick(ob, pb)  # what the master reads now: the backward line's oldest
+    t_f = (master.c @ s_m + master.d[:, reads_m] @ r_b + master.f @ u)[reads_s]
+    r_f = pick(of, pf) if lf else t_f  # the forward message reaching the slave now
+    t_b = (slave.c @ s_s + slave.d[:, reads_s] @ r_f)[reads_m]
+    rows = np.zeros((size, size + ne))
+    rows[:nm] = master.a @ s_m + master.b[:, reads_m] @ r_b + master.e @ u
+    rows[nm:of] = slave.a @ s_s + slave.b[:, reads_s] @ r_f
+    for line, width, length, newest in ((of, pf, lf, t_f), (ob, pb, lb, t_b)):  # shift; the newest last
+        for j in range(length):
+            taken = pick(line + width * (j + 1), width) if j + 1 < length else newest
+            rows[line + width * j : line + width * (j + 1)] = taken
+    return rows[:, :size], rows[:, size:]
+
+
+def closed_loop_matrix(master: SideModel, slave: SideModel, delay_fwd: int, delay_bwd: int) -> np.ndarray:
+    """The state matrix ``A`` of :func:`closed_loop`."""
+    return closed_loop(master, slave, delay_fwd, delay_bwd)[0]
+
+
+def state_slices(master: SideModel, slave: SideModel, delay_fwd: int) -> dict[str, slice]:
+    """Where each part of :func:`closed_loop`'s state sits: ``master``, ``slave`` (their :attr:`SideModel.
+    names`), ``forward`` and ``backward`` (the lines' messages, oldest first, each the slots of
+    :func:`line_slots`)."""
+    nm, ns_ = master.a.shape[0], slave.a.shape[0]
+    of = nm + ns_
+    ob = of + len(_reads(slave)) * int(delay_fwd)
+    return {"master": slice(0, nm), "slave": slice(nm, of), "forward": slice(of, ob),
+            "backward": slice(ob, None)}  # fmt: skip
 
 
 def stable(controller: str, gains: dict | None, k_env_n_per_m: float, round_trip_samples,
