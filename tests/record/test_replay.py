@@ -204,7 +204,7 @@ def _replay_nodes(client) -> set[str]:
 
 
 def test_a_recording_opened_in_one_browser_replays_there_only(console, monkeypatch):
-    from console.ui.replay import ReplaySession
+    from console.ui.replay_session import ReplaySession
 
     ui, loop, a, b = console
     assert ui.loop is loop  # the publisher always reads the live loop

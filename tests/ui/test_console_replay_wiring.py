@@ -2,7 +2,7 @@
 the publisher always reads the live loop."""
 
 from console.ui import ConsoleUI
-from console.ui.replay import REPLAY_ROOT
+from console.ui.replay_session import REPLAY_ROOT
 from tests.ui.fakes import InlineLoop, registry
 
 
