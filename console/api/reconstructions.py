@@ -170,16 +170,19 @@ class ReconstructionManager(BookedManager):
                 self._supervisor.start()
             return job.public()
 
+    def _done(self, job_id: str):
+        """The job (None if unknown) once it is done; NotReady, saying why, before. Under the lock."""
+        job = self._book.jobs.get(job_id)
+        if job is not None and job.status != "done":
+            why = f": {job.error}" if job.error else "; poll it until its status is done"
+            raise NotReady(f"reconstruction {job_id} is {job.status}{why}")
+        return job
+
     def download(self, job_id: str, name: str) -> bytes | None:
         """A finished job's file (``mesh.ply``, ``depth.npy``); None for an unknown job, NotReady before."""
         with self._lock:
-            job = self._book.jobs.get(job_id)
-            if job is None:
-                return None
-            if job.status != "done":
-                why = f": {job.error}" if job.error else "; poll it until its status is done"
-                raise NotReady(f"reconstruction {job_id} is {job.status}{why}")
-            return job.files[name]
+            job = self._done(job_id)
+            return None if job is None else job.files[name]
 
     def close(self, timeout_s: float = 5.0) -> None:
         self._closed.set()
@@ -336,12 +339,9 @@ class ReconstructionManager(BookedManager):
         None for an unknown job. Raises NotReady before it is done, NotUsable when it has no registered,
         metric surface or the loop refuses it (the tissue is then unchanged)."""
         with self._lock:
-            job = self._book.jobs.get(job_id)
+            job = self._done(job_id)
             if job is None:
                 return None
-            if job.status != "done":
-                why = f": {job.error}" if job.error else "; poll it until its status is done"
-                raise NotReady(f"reconstruction {job_id} is {job.status}{why}")
             arrays, refusal = job.tissue_arrays, (job.out.get("scene") or {}).get("error")
         if arrays is None:
             raise NotUsable(f"reconstruction {job_id} cannot be the tissue: {refusal or 'no surface'}")

@@ -12,6 +12,7 @@ import pytest
 import trimesh
 from api_fake_world import AUTH, TOKEN, VIEWER_URL
 from fastapi.testclient import TestClient
+from test_reconstructions import wait_done
 
 from console.api import create_app
 from console.api.reconstruction_desk import ReconstructionDesk, Refused
@@ -26,16 +27,6 @@ from console.vision.tissue_scene import DEFAULT_SCOPE_JOINTS, tissue_scene
 SIZE = [320, 240]
 #: The tissue under the resting tool: its top, 12 mm below the tip.
 DEFAULT_GAP_M = 0.012
-
-
-def wait_done(client, rec_id, timeout_s=120.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        job = client.get(f"/api/reconstructions/{rec_id}").json()
-        if job["status"] in ("done", "failed"):
-            return job
-        time.sleep(0.05)
-    raise AssertionError(f"reconstruction {rec_id} did not finish")
 
 
 def without_revision(tissue: dict) -> dict:
