@@ -205,8 +205,10 @@ class ReconstructionPanel:
                 continue
 
     def refresh(self) -> None:
-        """The newest job's progress and status, and any newly finished surface listed, shown and framed."""
+        """The newest job's progress and status, any newly finished surface listed, shown and framed, and the
+        surfaces of forgotten jobs removed."""
         jobs = self.desk.jobs()
+        self._forget({job["id"] for job in jobs})
         if not jobs:
             return
         newest = jobs[0]
@@ -219,6 +221,20 @@ class ReconstructionPanel:
             scene = job.get("scene") or {}
             if job["status"] == "done" and scene.get("shown") and job["id"] not in self._known:
                 self._add(job, scene["name"])
+
+    def _forget(self, kept: set[str]) -> None:
+        """Surfaces of jobs the manager no longer keeps leave the list and the scene (a tissue made from one
+        stays the tissue)."""
+        gone = [job_id for job_id in self._known if job_id not in kept]
+        if not gone:
+            return
+        for job_id in gone:
+            self.scene.remove_surface(self._known.pop(job_id))
+        self._labels = {label: job_id for label, job_id in self._labels.items() if job_id not in gone}
+        options = tuple(self._labels)[::-1] or (NO_SURFACE,)
+        self.choice.options = options
+        if self.choice.value not in options:
+            self.choice.value = options[0]
 
     def _add(self, job: dict[str, Any], name: str) -> None:
         handle = self.scene.surfaces.get(name)
