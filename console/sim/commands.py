@@ -30,6 +30,16 @@ class SetMasterTarget:
 
 
 @dataclass(frozen=True)
+class SetCamera:
+    """A partial update of the camera (``PATCH /api/camera``): ``mode``, ``lens_angle_deg``, ``fov_deg``,
+    ``video_latency_ms`` (the live config's ``camera``) and a ``joints`` target for the camera arm; applied
+    whole or not at all. An empty patch reads the camera. A joint target is refused while the e-stop is
+    latched."""
+
+    patch: dict[str, Any]
+
+
+@dataclass(frozen=True)
 class Clutch:
     """Press (``engaged=False``: slave holds, master moves freely) or release (re-engage without a jump)."""
 

@@ -14,6 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from console.config import SLAVE_FORCE_LIMIT_N
+from console.kinematics.scope import FOV_RANGE_DEG, LENS_ANGLES_DEG
 from console.teleop.channel import MAX_DELAY_MS, MAX_JITTER_MS
 
 #: Ranges of the scalar fields: (min, max, unit). Delays: 0 to MAX_DELAY_MS per direction. The force bound
@@ -26,7 +27,12 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "f_min_n": (0.0, SLAVE_FORCE_LIMIT_N, "N"),
     "f_max_n": (0.1, SLAVE_FORCE_LIMIT_N, "N"),
     "stiffness_n_per_m": (10.0, 1e5, "N/m"),
+    "fov_deg": (*FOV_RANGE_DEG, "degrees (diagonal)"),
+    "video_latency_ms": (0.0, 500.0, "ms"),
 }
+#: Camera modes the console runs now, and those it names but does not run yet (issue 18).
+CAMERA_MODES = ("fixed",)
+CAMERA_MODES_PLANNED = ("clutch", "follow", "look_at")
 
 DEFAULT_CONTROLLER = "kff_rsc"
 
@@ -69,6 +75,17 @@ class TissueConfig(_Frozen):
     stiffness_n_per_m: float = Field(500.0, description="Tissue stiffness (N/m).")
 
 
+class CameraConfig(_Frozen):
+    """The laparoscope on the camera arm: how it is driven and what it sees."""
+
+    mode: str = Field("fixed", description="Camera mode: fixed (the arm holds its joint target).")
+    lens_angle_deg: float = Field(0.0, description="Scope angulation: 0, 30 or 45 degrees.")
+    fov_deg: float = Field(68.0, description="Diagonal field of view (degrees; report 7: 68).")
+    video_latency_ms: float = Field(
+        0.0, description="Camera-to-display latency added to the backward delay for the operator's view (ms)."
+    )
+
+
 class LiveConfig(_Frozen):
     """The full live config, as the loop holds it; its JSON (:meth:`to_json`) is what the snapshot carries,
     ``GET /api/config`` returns and a patch has the shape of. Declared once: the REST API's response model is
@@ -84,6 +101,7 @@ class LiveConfig(_Frozen):
     scale: float = Field(1.0 / 3.0, description="Motion scale (slave motion per master motion).")
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     tissue: TissueConfig = Field(default_factory=TissueConfig)
+    camera: CameraConfig = Field(default_factory=CameraConfig)
     running: bool = Field(True, description="Pause (false) or run the simulation.")
     recording: bool = Field(True, description="Record 1 kHz samples.")
 
@@ -216,7 +234,46 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
         if "stiffness_n_per_m" in t:
             k = _number("tissue.stiffness_n_per_m", t["stiffness_n_per_m"], "stiffness_n_per_m")
             new = new.model_copy(update={"tissue": TissueConfig(stiffness_n_per_m=k)})
+    if "camera" in patch:
+        new = new.model_copy(update={"camera": _camera(new.camera, patch["camera"])})
     for key in ("running", "recording"):
         if key in patch:
             new = new.model_copy(update={key: _bool(key, patch[key])})
     return new
+
+
+def camera_mode_error(mode: Any) -> str | None:
+    """Why ``mode`` is not a camera mode the console runs now, or None."""
+    if mode in CAMERA_MODES:
+        return None
+    now = ", ".join(CAMERA_MODES)
+    if mode in CAMERA_MODES_PLANNED:
+        return f"camera mode {mode!r} is not built yet; the modes now: {now}"
+    return f"unknown camera mode {mode!r}; the modes now: {now}"
+
+
+def lens_angle_error(value: Any) -> str | None:
+    """Why ``value`` is not a lens angle scopes come in, or None."""
+    allowed = ", ".join(f"{a:g}" for a in LENS_ANGLES_DEG)
+    if isinstance(value, bool) or not isinstance(value, int | float) or float(value) not in LENS_ANGLES_DEG:
+        return f"{value!r} is not a scope's lens angle; allowed: {allowed} degrees"
+    return None
+
+
+def _camera(camera: CameraConfig, value: Any) -> CameraConfig:
+    c = _object("camera", value, _fields(CameraConfig))
+    update: dict[str, Any] = {}
+    if "mode" in c:
+        error = camera_mode_error(c["mode"])
+        if error:
+            raise ConfigError("camera.mode", error)
+        update["mode"] = c["mode"]
+    if "lens_angle_deg" in c:
+        error = lens_angle_error(c["lens_angle_deg"])
+        if error:
+            raise ConfigError("camera.lens_angle_deg", error)
+        update["lens_angle_deg"] = float(c["lens_angle_deg"])
+    for key in ("fov_deg", "video_latency_ms"):
+        if key in c:
+            update[key] = _number(f"camera.{key}", c[key], key)
+    return camera.model_copy(update=update)

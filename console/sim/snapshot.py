@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from console.sim.liveconfig import Delay, LiveConfig, SafetyConfig, TissueConfig
+from console.sim.liveconfig import CameraConfig, Delay, LiveConfig, SafetyConfig, TissueConfig
 
 #: Operating states, after CRTK/dVRK (``mode`` field).
 MODES = ("following", "clutched", "safety_override", "link_lost", "estop", "paused", "holding")
@@ -32,6 +32,7 @@ Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 DelayPublic = Delay
 SafetyConfigPublic = SafetyConfig
 TissueConfigPublic = TissueConfig
+CameraConfigPublic = CameraConfig
 ConfigPublic = LiveConfig
 
 
@@ -146,6 +147,29 @@ class LoopPublic(Outgoing):
     )
 
 
+class ScopeJointsPublic(Outgoing):
+    pan_rad: float = Field(description="Pivot about the scope trocar's y axis.")
+    tilt_rad: float = Field(description="Pivot about the scope trocar's x axis.")
+    insertion_m: float = Field(description="Lens past the scope's trocar (m).")
+    roll_rad: float = Field(description="Roll about the scope's axis.")
+
+
+class CameraPublic(Outgoing):
+    """The laparoscope on its 4-DOF holder, whose trocar sits 50 mm beside the instrument's."""
+
+    mode: str = Field(description="Camera mode: fixed (the arm holds its joint target).")
+    joints: ScopeJointsPublic = Field(description="The arm's joints now.")
+    target: ScopeJointsPublic = Field(description="The joint target the arm moves to at its top speeds.")
+    moving: bool
+    pose: PosePublic = Field(description="The camera (OpenCV axes: z along the view) in the fulcrum frame.")
+    trocar: PosePublic = Field(description="The scope's trocar frame in the fulcrum frame.")
+    lens_angle_deg: float
+    fov_deg: float = Field(description="Diagonal field of view (degrees).")
+    video_latency_ms: float
+    tool_in_view: bool = Field(description="The instrument tip projects inside the circular field of view.")
+    limits: dict[str, list[float]] = Field(description="Each joint's [min, max].")
+
+
 class FaultPublic(Outgoing):
     time_s: float
     error: str
@@ -166,6 +190,7 @@ class Snapshot(Outgoing):
     slave: SlavePublic
     forces: ForcesPublic
     safety: SafetyPublic
+    camera: CameraPublic | None = Field(None, description="The camera arm (none in older recordings).")
     rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
     oscillation: OscillationPublic | None = Field(
         None, description="A sustained oscillation of the contact force, and its likely cause."

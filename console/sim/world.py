@@ -39,6 +39,7 @@ from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
 from console.sim import world_commands
+from console.sim.camera_arm import CameraArm, camera_json
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
 from console.sim.oscillation import OscillationWatch
@@ -156,6 +157,8 @@ class World:
         self.R_s = np.eye(3)
         self.clutched = False
         self.holding = False
+        #: The scope holder beside the instrument (console.sim.camera_arm); it moves no instrument joint.
+        self.camera = CameraArm()
         self._engage()
         self.f_tissue = np.zeros(3)
         self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
@@ -434,6 +437,12 @@ class World:
         R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
         self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
         self._touch()
+        cam = self.camera
+        if cam.moving:  # the e-stop holds the camera arm too
+            if self.mode == "estop":
+                cam.halt()
+            else:
+                cam.step(dt)
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
         back = self._back
         back[:3] = out_s
@@ -646,6 +655,10 @@ class World:
         return monitor_mod.Measured(q, s.actuator_velocity(), s.T_measured[:3, 3], self.f_tissue)
 
     # reading ------------------------------------------------------------------------------------------
+    def camera_json(self) -> dict:
+        """The camera arm and its scope (``snapshot()["camera"]``, ``GET /api/camera``)."""
+        return camera_json(self.camera, self.config.camera, self.slave.T_measured[:3, 3])
+
     def snapshot(self) -> dict:
         """The latest state for every reader; a world whose state cannot be read faults, and readers then
         get the last good snapshot marked with the fault, never nothing."""

@@ -17,8 +17,9 @@ from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
+from console.sim import camera_arm
 from console.sim import commands as cmd
-from console.sim.liveconfig import ConfigError, apply_patch
+from console.sim.liveconfig import CameraConfig, ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
 from console.teleop import channel as chan
 
@@ -28,6 +29,8 @@ def handle(w, command):
         return _patch(w, command.patch)
     if isinstance(command, cmd.SetMasterTarget):
         return _set_target(w, command)
+    if isinstance(command, cmd.SetCamera):
+        return _set_camera(w, command.patch)
     if isinstance(command, cmd.Clutch):
         if not command.engaged and not w.clutched:
             w.freeze()
@@ -125,6 +128,32 @@ def _set_target(w, c: cmd.SetMasterTarget) -> dict:
     w.target_p = p
     w.target_R = se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q))
     return {"accepted": True}
+
+
+#: The fields of a camera patch besides the live config's camera fields.
+_CAMERA_FIELDS = frozenset({"joints", *CameraConfig.model_fields})
+
+
+def _set_camera(w, patch) -> dict:
+    """Validate the whole camera patch, then apply it: the config's camera fields and the arm's target."""
+    if not isinstance(patch, dict):
+        raise ConfigError("camera", f"must be an object, got {type(patch).__name__}")
+    unknown = sorted(set(patch) - _CAMERA_FIELDS)
+    if unknown:
+        raise ConfigError(unknown[0], f"unknown field; allowed: {', '.join(sorted(_CAMERA_FIELDS))}")
+    fields = {k: v for k, v in patch.items() if k != "joints"}
+    try:
+        new = apply_patch(w.config, {"camera": fields}) if fields else w.config
+    except ConfigError as exc:  # the camera's own fields, as PATCH /api/camera names them
+        raise ConfigError(exc.field.removeprefix("camera."), exc.message) from None
+    target = camera_arm.target_from_patch(w.camera, patch["joints"]) if "joints" in patch else None
+    if target is not None and _estopped(w):
+        raise ValueError("the e-stop is latched: the camera target is refused until a reset")
+    if new is not w.config:
+        _patch(w, {"camera": fields})
+    if target is not None:
+        w.camera.set_target(target)
+    return w.camera_json()
 
 
 def _reset(w, home: bool) -> dict:

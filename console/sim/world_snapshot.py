@@ -157,6 +157,7 @@ def build_snapshot(w) -> dict:
             "params": _safety_params_json(w),
         },
         "tissue": tissue_json(w),
+        "camera": w.camera_json(),
         "rendering": rendering_json(w),
         "oscillation": oscillation_json(w),
         "passivity_energy_j": float(w.energy_j),

@@ -1,0 +1,127 @@
+"""The camera arm in the world: the 4-DOF scope holder (``console.kinematics.scope.LIVE_SCOPE``) beside the
+instrument, its joints moving toward a joint target at bounded speeds.
+
+The tick only moves joints (a few float operations, and nothing at all once the arm stands at its target);
+the camera's pose and whether the instrument is in view are computed when a snapshot is read (100 Hz).
+The e-stop holds the arm where it stands and drops its target, so nothing resumes after the reset; a joint
+target is refused while the e-stop is latched, as a script's master target is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from console.kinematics.scope import (
+    JOINT_NAMES,
+    LIVE_SCOPE,
+    LIVE_SCOPE_HOME,
+    ScopeHolder,
+    ScopeJoints,
+    in_view,
+)
+from console.kinematics.se3 import quat_wxyz
+from console.sim.liveconfig import CameraConfig, ConfigError
+
+#: Top joint speeds (pan, tilt: rad/s; insertion: m/s; roll: rad/s): a scope holder moves the view
+#: calmly (30 degrees/s, 50 mm/s, 60 degrees/s), as a camera assistant would.
+JOINT_SPEED = (math.radians(30.0), math.radians(30.0), 0.05, math.radians(60.0))
+
+
+class CameraArm:
+    """The arm's joints and joint target, as plain floats (order of :data:`JOINT_NAMES`)."""
+
+    def __init__(self, home: ScopeJoints = LIVE_SCOPE_HOME):
+        self.joints = [getattr(home, n) for n in JOINT_NAMES]
+        self.target = list(self.joints)
+        self.moving = False
+
+    def step(self, dt_s: float) -> None:
+        """One tick toward the target, each joint at most its top speed (each stops when it arrives)."""
+        arrived = True
+        q = self.joints
+        for i, (x, goal, v) in enumerate(zip(q, self.target, JOINT_SPEED, strict=True)):
+            d = goal - x
+            step = v * dt_s
+            if d > step:
+                q[i] = x + step
+                arrived = False
+            elif d < -step:
+                q[i] = x - step
+                arrived = False
+            else:
+                q[i] = goal
+        self.moving = not arrived
+
+    def halt(self) -> None:
+        """Stand still where the arm is, with no target left to resume."""
+        self.target = list(self.joints)
+        self.moving = False
+
+    def set_target(self, q: ScopeJoints) -> None:
+        self.target = [getattr(q, n) for n in JOINT_NAMES]
+        self.moving = self.target != self.joints
+
+    def scope_joints(self) -> ScopeJoints:
+        return ScopeJoints(*self.joints)
+
+
+def holder(config: CameraConfig) -> ScopeHolder:
+    """The live scope holder with the config's lens angle."""
+    return replace(LIVE_SCOPE, lens_angle_rad=math.radians(config.lens_angle_deg))
+
+
+def target_from_patch(arm: CameraArm, joints: Any) -> ScopeJoints:
+    """The joint target a ``joints`` object asks for (joints it omits keep their current target), or
+    :class:`ConfigError` naming the joint (``joints.<name>``) and the limit."""
+    if not isinstance(joints, dict):
+        raise ConfigError("joints", f"must be an object, got {type(joints).__name__}")
+    unknown = sorted(set(joints) - set(JOINT_NAMES))
+    if unknown:
+        raise ConfigError(f"joints.{unknown[0]}", f"unknown joint; allowed: {', '.join(JOINT_NAMES)}")
+    values = dict(zip(JOINT_NAMES, arm.target, strict=True))
+    for name, x in joints.items():
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise ConfigError(f"joints.{name}", f"must be a finite number, got {x!r}")
+        values[name] = float(x)
+    q = ScopeJoints(**values)
+    error = LIVE_SCOPE.limit_error(q)
+    if error is not None:
+        name = next((n for n in JOINT_NAMES if n in error), JOINT_NAMES[0])
+        raise ConfigError(f"joints.{name}", f"outside the camera arm's limits: {error}")
+    return q
+
+
+def limits_json() -> dict[str, list[float]]:
+    s = LIVE_SCOPE
+    pivot = [-s.max_pivot_rad, s.max_pivot_rad]
+    return {"pan_rad": pivot, "tilt_rad": pivot, "insertion_m": list(s.insertion_range_m),
+            "roll_rad": [-s.max_roll_rad, s.max_roll_rad]}  # fmt: skip
+
+
+def camera_json(arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarray) -> dict[str, Any]:
+    """The camera for the snapshot and ``GET /api/camera``: joints, target, the camera's pose in the
+    fulcrum frame (OpenCV axes), its config, and whether the instrument's tip is in the field of view."""
+    scope = holder(config)
+    T = scope.T_fulcrum_cam(arm.scope_joints())
+    T_trocar = scope.T_fulcrum_trocar
+    return {
+        "mode": config.mode,
+        "joints": dict(zip(JOINT_NAMES, arm.joints, strict=True)),
+        "target": dict(zip(JOINT_NAMES, arm.target, strict=True)),
+        "moving": arm.moving,
+        "pose": _pose(T),
+        "trocar": _pose(T_trocar),
+        "lens_angle_deg": config.lens_angle_deg,
+        "fov_deg": config.fov_deg,
+        "video_latency_ms": config.video_latency_ms,
+        "tool_in_view": in_view(T, p_fulcrum_tip_m, config.fov_deg),
+        "limits": limits_json(),
+    }
+
+
+def _pose(T: np.ndarray) -> dict[str, list[float]]:
+    return {"position_m": [float(v) for v in T[:3, 3]], "wxyz": [float(v) for v in quat_wxyz(T[:3, :3])]}
