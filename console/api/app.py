@@ -23,6 +23,7 @@ from console.api.fastpath import ConsoleApi
 from console.api.maps import MapManager
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
+from console.api.routes import camera as camera_routes
 from console.api.routes import commands as commands_routes
 from console.api.routes import config as config_routes
 from console.api.routes import controllers as controllers_routes
@@ -44,6 +45,7 @@ PROTECTED_ROUTERS = (
     config_routes.router,
     controllers_routes.router,
     commands_routes.router,
+    camera_routes.router,
     experiments_routes.router,
     reconstructions_routes.router,
     recordings_routes.router,

@@ -21,8 +21,9 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from console.kinematics.scope import LENS_ANGLES_DEG
 from console.sim.client import LoopError
-from console.sim.liveconfig import RANGES
+from console.sim.liveconfig import CAMERA_MODES, RANGES
 
 
 def config_error_detail(field: str, message: str, controllers: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -44,6 +45,10 @@ def _allowed(parts: list[str], controllers: Mapping[str, Any] | None) -> dict[st
         return {"min": lo, "max": hi, "unit": unit}
     if parts[0] == "controller" and controllers is not None:
         return {"allowed": sorted(controllers)}
+    if key == "lens_angle_deg":
+        return {"allowed": list(LENS_ANGLES_DEG), "unit": "degrees"}
+    if key == "mode" and parts[0] in ("camera", "mode"):
+        return {"allowed": list(CAMERA_MODES)}
     return None
 
 

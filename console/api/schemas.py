@@ -15,9 +15,18 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from console.config import MASTER_REACH_M
-from console.sim.liveconfig import DEFAULT_CONTROLLER, RANGES, force_over_limit
+from console.kinematics.scope import LIVE_SCOPE
+from console.sim.liveconfig import (
+    DEFAULT_CONTROLLER,
+    RANGES,
+    camera_mode_error,
+    force_over_limit,
+    lens_angle_error,
+)
 from console.sim.snapshot import (  # noqa: F401  (the snapshot's models, re-exported for the API)
     MODES,
+    CameraConfigPublic,
+    CameraPublic,
     ConfigPublic,
     DelayPublic,
     FaultPublic,
@@ -102,6 +111,66 @@ class TissuePatch(Incoming):
     stiffness_n_per_m: float | None = ranged("stiffness_n_per_m", "Tissue stiffness")
 
 
+class CameraConfigPatch(Incoming):
+    """The live config's camera fields (``PATCH /api/camera`` takes them too, beside the arm's joints)."""
+
+    mode: Name | None = Field(None, description="Camera mode; the console runs fixed now.")
+    lens_angle_deg: float | None = Field(None, description="Scope angulation: 0, 30 or 45 degrees.")
+    fov_deg: float | None = ranged("fov_deg", "Diagonal field of view")
+    video_latency_ms: float | None = ranged("video_latency_ms", "Camera-to-display latency")
+
+    @field_validator("mode")
+    @classmethod
+    def _built_mode(cls, value: str | None) -> str | None:
+        error = None if value is None else camera_mode_error(value)
+        if error:
+            raise ValueError(error)
+        return value
+
+    @field_validator("lens_angle_deg")
+    @classmethod
+    def _scope_lens(cls, value: float | None) -> float | None:
+        error = None if value is None else lens_angle_error(value)
+        if error:
+            raise ValueError(error)
+        return value
+
+
+_PIVOT_RAD = LIVE_SCOPE.max_pivot_rad
+_INSERTION_M = LIVE_SCOPE.insertion_range_m
+_ROLL_RAD = LIVE_SCOPE.max_roll_rad
+_PIVOT = f"within +-{math.degrees(_PIVOT_RAD):.0f} degrees"
+
+
+class CameraJointsPatch(Incoming):
+    """A joint target for the camera arm; omitted joints keep their target."""
+
+    pan_rad: float | None = Field(
+        None, ge=-_PIVOT_RAD, le=_PIVOT_RAD, description=f"Pivot about the trocar's y axis, {_PIVOT}."
+    )
+    tilt_rad: float | None = Field(
+        None, ge=-_PIVOT_RAD, le=_PIVOT_RAD, description=f"Pivot about the trocar's x axis, {_PIVOT}."
+    )
+    insertion_m: float | None = Field(
+        None, ge=_INSERTION_M[0], le=_INSERTION_M[1],
+        description=f"Lens past the scope's trocar, in [{_INSERTION_M[0]:g}, {_INSERTION_M[1]:g}] m.",
+    )  # fmt: skip
+    roll_rad: float | None = Field(None, ge=-_ROLL_RAD, le=_ROLL_RAD, description="Roll about the scope.")
+
+    def to_patch(self) -> dict[str, Any]:
+        return self.model_dump(exclude_none=True)
+
+
+class CameraPatch(CameraConfigPatch):
+    """``PATCH /api/camera``: the camera's config fields and the arm's joint target, all or nothing. The arm
+    moves to the target at its top joint speeds; a target is refused (409) while the e-stop is latched."""
+
+    joints: CameraJointsPatch | None = None
+
+    def to_patch(self) -> dict[str, Any]:
+        return self.model_dump(exclude_none=True)
+
+
 class ConfigPatch(Incoming):
     """A partial update of the live config: omitted (or null) fields keep their value.
 
@@ -121,6 +190,7 @@ class ConfigPatch(Incoming):
     scale: float | None = ranged("scale", "Motion scale")
     safety: SafetyPatch | None = None
     tissue: TissuePatch | None = None
+    camera: CameraConfigPatch | None = None
     running: bool | None = Field(None, description="Pause (false) or run the simulation.")
     recording: bool | None = Field(None, description="Record 1 kHz samples.")
 
