@@ -4,6 +4,7 @@ Scene tree (names carry the frame their children are expressed in)::
 
     /room/...                     patient, table, console desk (world)
     /fulcrum                      T_world_fulcrum: slave bodies, tissue, shell, contact-force arrow
+    /fulcrum/scope                the camera arm: its trocar ring, and the scope's shaft posed at the lens
     /master_base                  T_world_master_base: master bodies, displayed-force arrow, hand offset
     /surfaces/<name>              reconstructed surfaces, each at its own T_world_mesh
     /replay/fulcrum, ...          a recording replayed in one browser (that browser's scene only)
@@ -21,6 +22,7 @@ import trimesh
 import viser
 import viser.transforms as vtf
 
+from console.kinematics.scope import LIVE_SCOPE, ScopeJoints
 from console.ui import layout, models, tissue
 from console.ui.frames import wxyz_position
 
@@ -30,6 +32,9 @@ MASTER_BASE = "/master_base"
 MODE_LABEL = "/room/mode"
 #: A body pose that changed less than this (m, or quaternion components) is not re-sent.
 POSE_TOL = 1e-5
+#: The drawn laparoscope: a 10 mm scope, its rigid shaft this long from the lens back out of the body.
+SCOPE_RADIUS_M = 0.005
+SCOPE_LENGTH_M = 0.30
 
 
 def _arrow_points(at: np.ndarray, force_n: np.ndarray) -> np.ndarray:
@@ -83,6 +88,7 @@ class SceneView:
         if room:
             self._add_room()
         self._add_frames()
+        self._add_scope()
         self._bodies = {
             robot.name: self._add_bodies(frame, robot)
             for frame, robot in ((self.fulcrum, self.slave), (self.master_base, self.master))
@@ -165,6 +171,25 @@ class SceneView:
         )
         s.add_label(f"{self.fulcrum}/trocar_label", "trocar (fulcrum)", position=(0.03, 0.0, -0.01))
 
+    def _add_scope(self) -> None:
+        """The camera arm: a ring for the scope's own trocar beside the instrument's, and the scope's shaft
+        (a cylinder ending at the lens, sliding through that trocar), posed in :meth:`_update_scope`."""
+        s = self._scene
+        shadow = {"cast_shadow": self._shadows, "receive_shadow": self._shadows}
+        self.scope = s.add_frame(f"{self.fulcrum}/scope", show_axes=False, visible=False)
+        wxyz, p = wxyz_position(LIVE_SCOPE.T_fulcrum_trocar)
+        ring = trimesh.creation.annulus(r_min=0.0065, r_max=0.012, height=0.010)
+        s.add_mesh_simple(f"{self.fulcrum}/scope/trocar", np.asarray(ring.vertices, np.float32),
+                          np.asarray(ring.faces, np.uint32), color=layout.COLOR_TROCAR, wxyz=wxyz, position=p,
+                          **shadow)  # fmt: skip
+        shaft = trimesh.creation.cylinder(radius=SCOPE_RADIUS_M, height=SCOPE_LENGTH_M, sections=24)
+        shaft.apply_translation((0.0, 0.0, -0.5 * SCOPE_LENGTH_M))  # from the lens back along -z
+        self.scope_shaft = s.add_mesh_simple(
+            f"{self.fulcrum}/scope/shaft", np.asarray(shaft.vertices, np.float32),
+            np.asarray(shaft.faces, np.uint32), color=layout.COLOR_SCOPE, **shadow,
+        )  # fmt: skip
+        self._scope_joints: tuple | None = None
+
     def _add_bodies(self, frame: str, robot: models.RobotModel) -> dict[str, viser.SceneNodeHandle]:
         handles = {}
         shadow = {"cast_shadow": self._shadows, "receive_shadow": self._shadows}
@@ -188,6 +213,7 @@ class SceneView:
                     handles[name].scale = scale
         self._update_tissue(snap)
         self._update_forces(snap)
+        self._update_scope(snap.get("camera"))
         self.mode_label.text = mode_text(snap["mode"])
 
     def _pose_bodies(self, robot: models.RobotModel, poses: dict[str, np.ndarray]) -> None:
@@ -208,6 +234,19 @@ class SceneView:
             handles[names[i]].wxyz = state[i, :4]
             handles[names[i]].position = state[i, 4:]
         self._last_state[robot.name] = (names, state)
+
+    def _update_scope(self, camera: dict | None) -> None:
+        """Pose the scope's shaft from the camera arm's joints (hidden for a snapshot without a camera, as
+        an older recording's)."""
+        self.scope.visible = camera is not None
+        if camera is None:
+            return
+        joints = tuple(camera["joints"].values())
+        if joints == self._scope_joints:
+            return
+        self._scope_joints = joints
+        wxyz, p = wxyz_position(LIVE_SCOPE.T_fulcrum_shaft(ScopeJoints(**camera["joints"])))
+        self.scope_shaft.wxyz, self.scope_shaft.position = wxyz, p
 
     def _update_tissue(self, snap: dict) -> None:
         key, build = tissue.current(snap)
