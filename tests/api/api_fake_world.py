@@ -10,9 +10,18 @@ import threading
 import time
 from collections import namedtuple
 
-from console.sim import liveconfig
+from console.sim import camera_arm, liveconfig
 from console.sim.client import LoopError
-from console.sim.commands import Clutch, Enable, EStop, PatchConfig, Reset, SetMasterTarget, SetTissueMesh
+from console.sim.commands import (
+    Clutch,
+    Enable,
+    EStop,
+    PatchConfig,
+    Reset,
+    SetCamera,
+    SetMasterTarget,
+    SetTissueMesh,
+)
 from console.sim.runner import _error_payload
 
 TOKEN = "test-token-0123456789"
@@ -64,6 +73,7 @@ class FakeWorld:
         self.events: list[dict] = []
         self.stall_s = stall_s
         self.patches = 0
+        self.camera = camera_arm.CameraArm()
 
     def _event(self, kind, message):
         event = {"time_s": self.time_s, "kind": kind, "message": message, "values": {}}
@@ -102,7 +112,24 @@ class FakeWorld:
             return None
         if isinstance(cmd, SetTissueMesh):
             return None
+        if isinstance(cmd, SetCamera):
+            return self._set_camera(cmd.patch)
         raise TypeError(f"unknown command {type(cmd).__name__}")
+
+    def _set_camera(self, patch: dict) -> dict:
+        """The world's camera patch, all or nothing (without the motion: the fake arm stands still)."""
+        fields = {k: v for k, v in patch.items() if k != "joints"}
+        config = liveconfig.apply_patch(self.config, {"camera": fields}) if fields else self.config
+        target = camera_arm.target_from_patch(self.camera, patch["joints"]) if "joints" in patch else None
+        if target is not None and self.mode == "estop":
+            raise RuntimeError("e-stop latched: reset first")
+        self.config = config
+        if target is not None:
+            self.camera.set_target(target)
+        return self.camera_json()
+
+    def camera_json(self) -> dict:
+        return camera_arm.camera_json(self.camera, self.config.camera, HOME)
 
     def step(self):
         self.time_s += 0.001
@@ -144,6 +171,7 @@ class FakeWorld:
                 "max_passive_stiffness_n_per_m": 800.0,
                 "passive": True,
             },
+            "camera": self.camera_json(),
             "passivity_energy_j": 0.0,
             "link": {"status": "lost" if self.mode == "link_lost" else "ok", "kind": "sim"},
         }
