@@ -38,6 +38,9 @@ class CameraArm:
         self.joints = [getattr(home, n) for n in JOINT_NAMES]
         self.target = list(self.joints)
         self.moving = False
+        #: ``(joints, lens angle, T_fulcrum_cam, pose JSON)`` of the last pose read: an arm standing still
+        #: is not recomputed at every snapshot.
+        self._pose_cache: tuple | None = None
 
     def step(self, dt_s: float) -> None:
         """One tick toward the target, each joint at most its top speed (each stops when it arrives)."""
@@ -67,6 +70,15 @@ class CameraArm:
 
     def scope_joints(self) -> ScopeJoints:
         return ScopeJoints(*self.joints)
+
+    def pose(self, config: CameraConfig) -> tuple[np.ndarray, dict[str, list[float]]]:
+        """``T_fulcrum_cam`` of the scope with the config's lens angle, and its pose JSON."""
+        key = (tuple(self.joints), config.lens_angle_deg)
+        cached = self._pose_cache
+        if cached is None or cached[:2] != key:
+            T = holder(config).T_fulcrum_cam(self.scope_joints())
+            cached = self._pose_cache = (*key, T, _pose(T))
+        return cached[2], cached[3]
 
 
 def holder(config: CameraConfig) -> ScopeHolder:
@@ -105,16 +117,14 @@ def limits_json() -> dict[str, list[float]]:
 def camera_json(arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarray) -> dict[str, Any]:
     """The camera for the snapshot and ``GET /api/camera``: joints, target, the camera's pose in the
     fulcrum frame (OpenCV axes), its config, and whether the instrument's tip is in the field of view."""
-    scope = holder(config)
-    T = scope.T_fulcrum_cam(arm.scope_joints())
-    T_trocar = scope.T_fulcrum_trocar
+    T, pose = arm.pose(config)
     return {
         "mode": config.mode,
         "joints": dict(zip(JOINT_NAMES, arm.joints, strict=True)),
         "target": dict(zip(JOINT_NAMES, arm.target, strict=True)),
         "moving": arm.moving,
-        "pose": _pose(T),
-        "trocar": _pose(T_trocar),
+        "pose": _copy(pose),  # readers get their own lists: the cached ones stay as computed
+        "trocar": _copy(_TROCAR_POSE),
         "lens_angle_deg": config.lens_angle_deg,
         "fov_deg": config.fov_deg,
         "video_latency_ms": config.video_latency_ms,
@@ -125,3 +135,10 @@ def camera_json(arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarra
 
 def _pose(T: np.ndarray) -> dict[str, list[float]]:
     return {"position_m": [float(v) for v in T[:3, 3]], "wxyz": [float(v) for v in quat_wxyz(T[:3, :3])]}
+
+
+def _copy(pose: dict[str, list[float]]) -> dict[str, list[float]]:
+    return {k: list(v) for k, v in pose.items()}
+
+
+_TROCAR_POSE = _pose(LIVE_SCOPE.T_fulcrum_trocar)

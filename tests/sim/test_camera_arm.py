@@ -97,6 +97,11 @@ def test_the_snapshot_has_the_camera():
     assert cam["joints"] == LIVE_SCOPE_HOME.to_json()
     assert cam["tool_in_view"] is True
     assert len(cam["pose"]["position_m"]) == 3 and len(cam["pose"]["wxyz"]) == 4
+    # The lens angle turns the camera about its x axis, at the same lens.
+    w.handle(cmd.SetCamera({"lens_angle_deg": 0}))
+    straight = w.snapshot()["camera"]["pose"]
+    assert straight["position_m"] == cam["pose"]["position_m"] and straight["wxyz"] != cam["pose"]["wxyz"]
+    w.handle(cmd.SetCamera({"lens_angle_deg": 30}))
     # Panned far aside with a narrow view, the tool leaves the picture.
     w.handle(cmd.SetCamera({"joints": {"pan_rad": -0.69}, "fov_deg": 68}))
     _run(w, 2000)
