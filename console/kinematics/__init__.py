@@ -5,6 +5,8 @@
 - :mod:`console.kinematics.slave`: slave inverse/forward kinematics, parallel-stage forward kinematics,
   geometry (``assets/slave_geometry.json``), link poses.
 - :mod:`console.kinematics.limits`: the slave's limits and :class:`WorkspaceError`.
+- :mod:`console.kinematics.scope`: the 4-DOF laparoscope holder about its own trocar (forward and inverse
+  kinematics, limits, lens angle, field of view) and the live camera arm's placement.
 - :mod:`console.kinematics.meshes`: link meshes (trimesh), written to ``assets/*.glb``.
 
 Pure math: no viewer, threads or clocks. SI units, frames in pose names (``T_fulcrum_tool``).
