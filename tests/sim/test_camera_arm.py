@@ -123,3 +123,15 @@ def test_the_camera_moves_no_instrument_number():
     n = a.samples.n
     np.testing.assert_array_equal(a.samples.rows[:n], b.samples.rows[:n])
     np.testing.assert_array_equal(a.slave.T_measured, b.slave.T_measured)
+
+
+def test_a_reset_with_home_brings_the_arm_home_too():
+    w = World()
+    w.handle(cmd.SetCamera({"joints": {"pan_rad": 0.2, "roll_rad": 0.5}}))
+    _run(w, 300)
+    assert w.camera.joints[0] > 0.0
+    w.handle(cmd.Reset(home=True))
+    _run(w, 5)
+    home = [LIVE_SCOPE_HOME.pan_rad, LIVE_SCOPE_HOME.tilt_rad, LIVE_SCOPE_HOME.insertion_m,
+            LIVE_SCOPE_HOME.roll_rad]  # fmt: skip
+    assert w.camera.joints == pytest.approx(home, abs=1e-12) and not w.camera.moving
