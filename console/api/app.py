@@ -166,6 +166,17 @@ def _gain_names(models: dict, registry: dict) -> None:
                 branch["propertyNames"] = {"enum": names, "maxLength": 64}
 
 
+def _body_limits(schema: dict[str, Any]) -> None:
+    """Every operation that takes a body may answer 413 (:mod:`console.api.bodylimit`): say so."""
+    for operations in schema.get("paths", {}).values():
+        for operation in operations.values():
+            if isinstance(operation, dict) and "requestBody" in operation:
+                operation.setdefault("responses", {}).setdefault(
+                    "413",
+                    {"description": "The body is over this route's size limit (answered before it is read)."},
+                )
+
+
 def _with_catalogue(app: FastAPI, base):
     """The OpenAPI document with the valid controller and task names as enums (docs, client generators).
 
@@ -178,6 +189,7 @@ def _with_catalogue(app: FastAPI, base):
             return app.openapi_schema
         schema = base()
         app.openapi_schema = None  # base() caches; keep the decision here
+        _body_limits(schema)
         try:
             registry = app.state.controllers
             if registry is None:

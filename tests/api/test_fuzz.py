@@ -11,7 +11,7 @@ schemathesis = pytest.importorskip("schemathesis")
 
 from api_fake_world import AUTH  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
-from schemathesis.checks import positive_data_acceptance  # noqa: E402
+from schemathesis.checks import negative_data_rejection, positive_data_acceptance  # noqa: E402
 
 #: Examples per operation: enough to hit each field's edges, few enough to stay well under a minute.
 MAX_EXAMPLES = 25
@@ -35,4 +35,8 @@ STATE_DEPENDENT = [positive_data_acceptance]
 @schema.parametrize()
 @settings(max_examples=MAX_EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
 def test_no_server_errors_and_conforming_responses(case):
-    case.call_and_validate(headers=AUTH, excluded_checks=STATE_DEPENDENT)
+    response = case.call(headers=AUTH)
+    # A body over the route's size limit is refused 413 before it is read (documented for every operation
+    # with a body): a rejection, whatever else was wrong with it.
+    too_big = [negative_data_rejection] if response.status_code == 413 else []
+    case.validate_response(response, headers=AUTH, excluded_checks=STATE_DEPENDENT + too_big)
