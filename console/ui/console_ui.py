@@ -28,6 +28,7 @@ from console.config import SCENE_RATE_HZ
 from console.ui.bindings import ConfigBindings
 from console.ui.handle import HandleGizmo
 from console.ui.maps_panel import MapsPanel
+from console.ui.operator_view import OperatorViews, operator_scene
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
 from console.ui.presence import Presence
@@ -90,7 +91,9 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
+        self.operator = OperatorViews(server, operator_scene(assets, shadows))
         with self.panel.tab_teleop:
+            self.view_choice = server.gui.add_button_group("View (this browser)", ("Lab", "Operator's"))
             self.rotate = server.gui.add_checkbox(
                 "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
             )
@@ -99,6 +102,12 @@ class ConsoleUI:
         @self.rotate.on_update
         def _(_event) -> None:
             self.gizmo.allow_rotation(bool(self.rotate.value))
+
+        @self.view_choice.on_click
+        def _(event) -> None:
+            # Each browser chooses its own: the lab's all-seeing view or the scope's, as late as its video.
+            if event.client is not None:
+                self.operator.choose(event.client, event.target.value == "Operator's")
 
         self.replay = None
         if recordings_dir is not None:
@@ -198,6 +207,7 @@ class ConsoleUI:
             self.presence.tick()
             self.plots.push(snap)
         self.server.flush()
+        self.operator.step(snap)  # the history, and each operator's browser its delayed site
         self._last_snap = snap
         self.frame_s[self.frames % len(self.frame_s)] = time.perf_counter() - t0
         self.frames += 1

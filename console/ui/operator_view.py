@@ -1,0 +1,180 @@
+"""The operator's view: one browser sees the site through the robot-held laparoscope, as late as its video.
+
+A surgeon at a console sees the instrument and the tissue on a screen, through the scope, and under delay
+that picture is late too: by the backward channel's delay plus the video's own latency
+(``camera.video_latency_ms``). :class:`SnapshotHistory` keeps the publisher's recent snapshots (the loop's
+own states, no second simulation), and :func:`seen` picks the one the video shows now. A browser that
+chooses the operator's view (:class:`OperatorViews`) gets, in its own scene only, the slave and tissue of
+that snapshot drawn under :data:`OPERATOR_ROOT`, the live ones hidden (a client-scoped invisible node
+shadows the live ``/fulcrum``), and its camera locked to the scope's pose and field of view at that time.
+Every other browser keeps the all-seeing lab view.
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import math
+from collections.abc import Callable
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+
+from console.ui import layout
+from console.ui.scene import FULCRUM, SceneView
+
+#: Loop time the history spans (s): the longest backward delay plus the largest video latency, and margin.
+HISTORY_S = 3.0
+#: An operator's browser draws the delayed site under this root.
+OPERATOR_ROOT = "/operator"
+#: Loop times are multiples of the sample time: a time this close to a snapshot's is that snapshot's.
+_TIME_TOL_S = 1e-9
+#: The scope's diagonal field of view over a 4:3 picture: the vertical one is 3/5 of the diagonal's tangent.
+_VERTICAL_OF_DIAGONAL = 3.0 / 5.0
+
+#: Draws the delayed site in one browser's scene.
+SceneFactory = Callable[[viser.ClientHandle], SceneView]
+
+
+class SnapshotHistory:
+    """The publisher's recent snapshots by loop time (``time_s``), oldest first, :data:`HISTORY_S` of them;
+    cleared when the loop's time goes back (a reset)."""
+
+    def __init__(self, span_s: float = HISTORY_S):
+        self.span_s = float(span_s)
+        self._times: collections.deque[float] = collections.deque()
+        self._snaps: collections.deque[dict] = collections.deque()
+
+    def push(self, snap: dict) -> None:
+        t = float(snap["time_s"])
+        if self._times and t < self._times[-1]:
+            self._times.clear()
+            self._snaps.clear()
+        if self._times and t == self._times[-1]:
+            self._snaps[-1] = snap
+            return
+        self._times.append(t)
+        self._snaps.append(snap)
+        while self._times[0] < t - self.span_s - _TIME_TOL_S:
+            self._times.popleft()
+            self._snaps.popleft()
+
+    def at(self, t_s: float) -> dict | None:
+        """The latest snapshot taken at or before loop time ``t_s`` (the oldest kept if ``t_s`` is older; None
+        when empty)."""
+        if not self._times:
+            return None
+        i = bisect.bisect_right(self._times, float(t_s) + _TIME_TOL_S) - 1
+        return self._snaps[max(i, 0)]
+
+    def __len__(self) -> int:
+        return len(self._times)
+
+
+def video_delay_s(snap: dict) -> float:
+    """How late the operator's video is: the backward channel's delay plus the video's latency (s)."""
+    camera = snap.get("camera") or {}
+    return 1e-3 * (float(snap["delay_ms"]["backward"]) + float(camera.get("video_latency_ms", 0.0)))
+
+
+def seen(history: SnapshotHistory, live: dict) -> dict | None:
+    """The snapshot the operator's video shows while the loop is at ``live``."""
+    return history.at(float(live["time_s"]) - video_delay_s(live))
+
+
+def scope_camera(snap: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """``(position, look_at, up, vertical fov rad)`` of the scope in the world at ``snap`` (None without a
+    camera arm): OpenCV axes, looking along +z with -y up, as viser's cameras."""
+    camera = snap.get("camera")
+    if not camera:
+        return None
+    R_fulcrum_cam = vtf.SO3(np.asarray(camera["pose"]["wxyz"], dtype=float)).as_matrix()
+    T = layout.T_WORLD_FULCRUM
+    R = T[:3, :3] @ R_fulcrum_cam
+    position = T[:3, :3] @ np.asarray(camera["pose"]["position_m"], dtype=float) + T[:3, 3]
+    half = math.radians(float(camera["fov_deg"])) / 2
+    fov = 2 * math.atan(math.tan(half) * _VERTICAL_OF_DIAGONAL)
+    return position, position + 0.05 * R[:, 2], -R[:, 1], fov
+
+
+class OperatorView:
+    """One browser's operator's view: the live site hidden, the delayed one drawn, the camera on the scope."""
+
+    def __init__(self, client: viser.ClientHandle, draw: SceneFactory):
+        self.client = client
+        self.shown_time_s: float | None = None  # loop time of the snapshot drawn last
+        with client.atomic():
+            self.hidden = client.scene.add_frame(FULCRUM, show_axes=False, visible=False)
+            self.scene = draw(client)
+        self._camera: tuple | None = None
+
+    def draw(self, snap: dict) -> None:
+        if snap["time_s"] == self.shown_time_s:
+            return
+        self.shown_time_s = float(snap["time_s"])
+        with self.client.atomic():
+            self.scene.update(snap)
+            pose = scope_camera(snap)
+            if pose is not None and not _same(pose, self._camera):
+                self._camera = pose
+                position, look_at, up, fov = pose
+                camera = self.client.camera
+                camera.up_direction = tuple(up)
+                camera.position = tuple(position)
+                camera.look_at = tuple(look_at)
+                camera.fov = fov
+        self.client.flush()
+
+    def remove(self) -> None:
+        self.scene.remove()
+        self.hidden.remove()
+
+
+def _same(a: tuple | None, b: tuple | None) -> bool:
+    return a is not None and b is not None and all(np.allclose(x, y) for x, y in zip(a, b, strict=True))
+
+
+class OperatorViews:
+    """The browsers in the operator's view. :meth:`choose` switches one browser; :meth:`step` (the
+    publisher, each frame) draws each one's delayed site."""
+
+    def __init__(self, server: viser.ViserServer, draw: SceneFactory):
+        self.server = server
+        self.draw = draw
+        self.history = SnapshotHistory()
+        self.views: dict[int, OperatorView] = {}
+
+        @server.on_client_disconnect
+        def _(client: viser.ClientHandle) -> None:
+            self.views.pop(client.client_id, None)
+
+    def choose(self, client: viser.ClientHandle, operator: bool) -> None:
+        """The operator's view for ``client`` (True) or the lab view again (False)."""
+        view = self.views.pop(client.client_id, None)
+        if view is not None:
+            view.remove()
+        if operator:
+            self.views[client.client_id] = OperatorView(client, self.draw)
+
+    def step(self, live: dict) -> None:
+        self.history.push(live)
+        if not self.views:
+            return
+        snap = seen(self.history, live)
+        if snap is None:
+            return
+        for client_id, view in list(self.views.items()):
+            try:
+                view.draw(snap)
+            except Exception:  # a browser that just left: forget it, the others go on
+                self.views.pop(client_id, None)
+
+
+def operator_scene(assets_dir, shadows: bool = False) -> SceneFactory:
+    """The factory of operator drawings: a :class:`SceneView` under :data:`OPERATOR_ROOT`, no room."""
+
+    def draw(client: viser.ClientHandle) -> SceneView:
+        return SceneView(client, assets_dir, shadows=shadows, root=OPERATOR_ROOT, room=False)
+
+    return draw
