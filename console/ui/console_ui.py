@@ -26,6 +26,7 @@ import viser
 
 from console.config import SCENE_RATE_HZ
 from console.ui.bindings import ConfigBindings
+from console.ui.camera_panel import CameraPanel
 from console.ui.handle import HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OperatorViews, operator_scene
@@ -92,6 +93,11 @@ class ConsoleUI:
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
         self.operator = OperatorViews(server, operator_scene(assets, shadows))
+        self.camera: CameraPanel | None = None
+        if snap.get("camera"):  # a loop with a camera arm
+            self.camera = CameraPanel(
+                server, self.bindings, snap["camera"], container=self.panel.tabs.add_tab("Camera")
+            )
         with self.panel.tab_teleop:
             self.view_choice = server.gui.add_button_group("View (this browser)", ("Lab", "Operator's"))
             self.rotate = server.gui.add_checkbox(
@@ -206,6 +212,8 @@ class ConsoleUI:
             self.status.update(snap)
             self.presence.tick()
             self.plots.push(snap)
+            if self.camera is not None:
+                self.camera.sync(snap)
         self.server.flush()
         self.operator.step(snap)  # the history, and each operator's browser its delayed site
         self._last_snap = snap

@@ -1,0 +1,51 @@
+"""The Camera tab over the real world: its sliders drive the camera arm and its config, and follow them."""
+
+import math
+
+import pytest
+
+from console.sim import commands as cmd
+from console.sim.world import World
+from console.teleop.controllers import CONTROLLERS
+from console.ui import ConsoleUI
+from tests.ui.fakes import InlineLoop, registry
+
+
+@pytest.fixture
+def world_ui(server):
+    loop = InlineLoop(World())
+    ui = ConsoleUI(server, loop, controllers=CONTROLLERS)
+    yield ui, loop
+    ui.stop()
+
+
+def test_a_loop_without_a_camera_arm_has_no_camera_tab(server):
+    ui = ConsoleUI(server, InlineLoop(), controllers=registry())
+    try:
+        assert ui.camera is None
+    finally:
+        ui.stop()
+
+
+def test_the_sliders_drive_the_arm_and_the_config_and_follow_a_change_made_elsewhere(world_ui):
+    ui, loop = world_ui
+    panel = ui.camera
+    panel.sliders["pan_rad"].value = 10.0  # a browser's move (callbacks run, as for a user's change)
+    assert loop.world.camera.target[0] == pytest.approx(math.radians(10.0))
+    snap = loop.run(2000)  # the arm gets there at its bounded speed
+    assert snap["camera"]["joints"]["pan_rad"] == pytest.approx(math.radians(10.0))
+    loop.call(cmd.SetCamera({"joints": {"insertion_m": 0.08}, "video_latency_ms": 120.0}))  # over REST
+    ui.publish(loop.run(10))
+    assert panel.sliders["insertion_m"].value == pytest.approx(80.0)
+    bound = {b.path[-1]: b.handle for b in ui.bindings._bindings if b.path[0] == "camera"}
+    assert bound["video_latency_ms"].value == pytest.approx(120.0)  # the change made elsewhere, shown
+    bound["fov_deg"].value = 80.0
+    assert loop.world.config.camera.fov_deg == 80.0
+
+
+def test_a_target_beyond_the_limits_is_refused_and_nothing_moves(world_ui):
+    ui, loop = world_ui
+    before = list(loop.world.camera.target)
+    ui.camera.sliders["tilt_rad"].value = 80.0  # beyond the slider's own range, as a script could set it
+    assert loop.world.camera.target == before
+    assert ui.bindings.last_error is not None
