@@ -29,12 +29,12 @@ from console.ui.bindings import ConfigBindings
 from console.ui.camera_panel import CameraPanel
 from console.ui.handle import HandleGizmo
 from console.ui.maps_panel import MapsPanel
-from console.ui.operator_view import OperatorViews, operator_scene
+from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
 from console.ui.presence import Presence
 from console.ui.reconstruction_panel import ReconstructionPanel
-from console.ui.scene import SceneView
+from console.ui.scene import SceneView, client_scene
 from console.ui.status import StatusView
 from console.ui.theme import panel_style
 
@@ -92,7 +92,7 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
-        self.operator = OperatorViews(server, operator_scene(assets, shadows))
+        self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows))
         self.camera: CameraPanel | None = None
         if snap.get("camera"):  # a loop with a camera arm
             self.camera = CameraPanel(
@@ -117,14 +117,16 @@ class ConsoleUI:
 
         self.replay = None
         if recordings_dir is not None:
-            from console.ui.replay import ReplayPanel, replay_scene
+            from console.ui.replay import ReplayPanel
+            from console.ui.replay_session import REPLAY_ROOT
 
             # A recording replays in the browser that opened it (its banner, above the live status, and its
             # scene); the publisher draws those too. The live scene and commands stay the loop's.
             tab = self.panel.tabs.add_tab("Recordings")
             self.replay = ReplayPanel(
                 server, recordings_dir, loop=loop, recorder=recorder, container=tab,
-                draw=replay_scene(assets, shadows), banner_order=self.status.markdown.order - 0.5,
+                draw=client_scene(assets, REPLAY_ROOT, shadows),
+                banner_order=self.status.markdown.order - 0.5,
             )  # fmt: skip
         self.maps: MapsPanel | None = None
         self.reconstructions: ReconstructionPanel | None = None

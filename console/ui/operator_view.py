@@ -15,14 +15,13 @@ from __future__ import annotations
 import bisect
 import collections
 import math
-from collections.abc import Callable
 
 import numpy as np
 import viser
 import viser.transforms as vtf
 
 from console.ui import layout
-from console.ui.scene import FULCRUM, SceneView
+from console.ui.scene import FULCRUM, SceneFactory, hide_for
 
 #: Loop time the history spans (s): the longest backward delay plus the largest video latency, and margin.
 HISTORY_S = 3.0
@@ -32,9 +31,6 @@ OPERATOR_ROOT = "/operator"
 _TIME_TOL_S = 1e-9
 #: The scope's diagonal field of view over a 4:3 picture: the vertical one is 3/5 of the diagonal's tangent.
 _VERTICAL_OF_DIAGONAL = 3.0 / 5.0
-
-#: Draws the delayed site in one browser's scene.
-SceneFactory = Callable[[viser.ClientHandle], SceneView]
 
 
 class SnapshotHistory:
@@ -105,7 +101,7 @@ class OperatorView:
         self.client = client
         self.shown_time_s: float | None = None  # loop time of the snapshot drawn last
         with client.atomic():
-            self.hidden = client.scene.add_frame(FULCRUM, show_axes=False, visible=False)
+            self.hidden = hide_for(client, (FULCRUM,))
             self.scene = draw(client)
         self._camera: tuple | None = None
 
@@ -128,7 +124,8 @@ class OperatorView:
 
     def remove(self) -> None:
         self.scene.remove()
-        self.hidden.remove()
+        for hidden in self.hidden:
+            hidden.remove()
 
 
 def _same(a: tuple | None, b: tuple | None) -> bool:
@@ -169,12 +166,3 @@ class OperatorViews:
                 view.draw(snap)
             except Exception:  # a browser that just left: forget it, the others go on
                 self.views.pop(client_id, None)
-
-
-def operator_scene(assets_dir, shadows: bool = False) -> SceneFactory:
-    """The factory of operator drawings: a :class:`SceneView` under :data:`OPERATOR_ROOT`, no room."""
-
-    def draw(client: viser.ClientHandle) -> SceneView:
-        return SceneView(client, assets_dir, shadows=shadows, root=OPERATOR_ROOT, room=False)
-
-    return draw

@@ -46,11 +46,11 @@ from console.record import (
 )
 from console.ui.replay_session import (
     FOLLOW_RATE_HZ,
+    REPLAY_ROOT,
     Quiet,
     ReplaySession,
-    SceneFactory,
-    replay_scene,
 )
+from console.ui.scene import SceneFactory, client_scene
 
 #: Points of the whole-recording overview plot.
 OVERVIEW_POINTS = 800
@@ -64,8 +64,9 @@ class ReplayPanel:
 
     Methods that act on a replay take ``client``, the browser's :class:`viser.ClientHandle`; without one
     they act on the default session, which draws nowhere (scripts, tests). ``draw`` makes a browser's
-    replay drawing (default: :func:`replay_scene` with the stand-in meshes); ``banner_order`` places the
-    REPLAY banner in the panel (viser's GUI order: smaller is higher).
+    replay drawing (default: :func:`~console.ui.scene.client_scene` under :data:`REPLAY_ROOT`, with the
+    stand-in meshes); ``banner_order`` places the REPLAY banner in the panel (viser's GUI order: smaller is
+    higher).
     """
 
     def __init__(
@@ -83,7 +84,7 @@ class ReplayPanel:
         self.directory = Path(recordings_dir)
         self.loop = loop
         self.recorder = recorder
-        self.draw = draw if draw is not None else replay_scene(None)
+        self.draw = draw if draw is not None else client_scene(None, REPLAY_ROOT)
         self.banner_order = banner_order
         self.error: str | None = None  # the last error of the shared widgets
         self.sessions: dict[int | None, ReplaySession] = {}

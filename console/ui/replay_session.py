@@ -12,15 +12,13 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
 from console.record import RecordingError, ReplaySource
-from console.ui.scene import FULCRUM, MASTER_BASE, MODE_LABEL, SceneView
+from console.ui.scene import FULCRUM, MASTER_BASE, MODE_LABEL, SceneFactory, hide_for
 
 if TYPE_CHECKING:
     from console.ui.replay import ReplayPanel
@@ -39,18 +37,6 @@ LIVE_CONTROLS_NOTE = (
     "*The status below and the panel's controls are the **live** loop's: they act on it while you "
     "watch the recording. The live machines and the handle gizmo are hidden here until **Live**.*"
 )
-
-#: Draws a recording's machines in one browser's scene.
-SceneFactory = Callable[[viser.ClientHandle], SceneView]
-
-
-def replay_scene(assets_dir: Path | None, shadows: bool = False) -> SceneFactory:
-    """The factory of replay drawings: a :class:`SceneView` under :data:`REPLAY_ROOT`, without the room."""
-
-    def draw(client: viser.ClientHandle) -> SceneView:
-        return SceneView(client, assets_dir, shadows=shadows, root=REPLAY_ROOT, room=False)
-
-    return draw
 
 
 def _parse_speed(label: str) -> float:
@@ -145,9 +131,7 @@ class ReplayView:
                 self.speed = gui.add_dropdown("Speed", SPEEDS, initial_value="1x")
             # Invisible client-scoped nodes shadow the live roots in this browser only (and their children:
             # the live machines, arrows, tissue and the gizmo); removing them shows the live scene again.
-            self.hidden = [
-                client.scene.add_frame(name, show_axes=False, visible=False) for name in LIVE_ROOTS
-            ]
+            self.hidden = hide_for(client, LIVE_ROOTS)
             self.scene = draw(client)
             self.marker = client.scene.add_label(
                 f"{REPLAY_ROOT}/marker", f"REPLAY · {source.name}", position=MARKER_POSITION,

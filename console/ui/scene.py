@@ -15,6 +15,7 @@ Everything that moves is updated in :meth:`SceneView.update`, called by the publ
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -374,6 +375,26 @@ class SceneView:
         handle = self.surfaces.pop(name, None)
         if handle is not None:
             handle.remove()
+
+
+#: Draws a snapshot's machines in one browser's own scene (a replay, the operator's delayed view).
+SceneFactory = Callable[[viser.ClientHandle], SceneView]
+
+
+def client_scene(assets_dir: Path | None, root: str, shadows: bool = False) -> SceneFactory:
+    """The factory of one browser's own drawings: a :class:`SceneView` under ``root``, without the room."""
+
+    def draw(client: viser.ClientHandle) -> SceneView:
+        return SceneView(client, assets_dir, shadows=shadows, root=root, room=False)
+
+    return draw
+
+
+def hide_for(client: viser.ClientHandle, names: Iterable[str]) -> list[viser.SceneNodeHandle]:
+    """The shared nodes ``names`` (their children with them) hidden in ``client``'s scene only: a node sent
+    to one browser under a shared node's name replaces it there, so an invisible client-scoped frame
+    shadows each. Removing the returned frames shows the shared nodes again."""
+    return [client.scene.add_frame(name, show_axes=False, visible=False) for name in names]
 
 
 MODE_TEXT = {

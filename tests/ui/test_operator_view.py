@@ -9,12 +9,11 @@ from console.ui.operator_view import (
     OPERATOR_ROOT,
     OperatorViews,
     SnapshotHistory,
-    operator_scene,
     scope_camera,
     seen,
     video_delay_s,
 )
-from console.ui.scene import FULCRUM
+from console.ui.scene import FULCRUM, client_scene
 from tests.ui.wsclient import RawClient
 
 
@@ -72,7 +71,7 @@ def test_the_camera_follows_the_scope():
 
 
 def test_only_the_browser_that_chose_it_sees_the_delayed_site(server):
-    views = OperatorViews(server, operator_scene(None))
+    views = OperatorViews(server, client_scene(None, OPERATOR_ROOT))
     w = World()
     w.handle(cmd.PatchConfig({"delay_ms": {"backward": 100}}))
     with RawClient(server) as a, RawClient(server) as b:
