@@ -209,10 +209,15 @@ def side_models(controller: str, gains: dict | None, k_env_n_per_m: float, plant
     return side(True), side(False)
 
 
+def _reads(side: SideModel) -> np.ndarray:
+    """Indices into :data:`MOTION_SLOTS` of the received slots ``side`` acts on."""
+    return np.flatnonzero(np.any(side.b, axis=0) | np.any(side.d, axis=0))
+
+
 def _loop(master: SideModel, slave: SideModel):
     """``lam(z) -> (len(z), r)``: the eigenvalues of the loop's transfer ``G_s G_m`` over the ``r`` slots the
     master reads (``det(I - w G_m G_s) = det(I - w G_s G_m)``, the smaller of the two)."""
-    reads = np.flatnonzero(np.any(master.b, axis=0) | np.any(master.d, axis=0))
+    reads = _reads(master)
 
     def lam(z: np.ndarray) -> np.ndarray:
         if not reads.size:
@@ -293,11 +298,6 @@ def unstable_roots(
         if abs(count - round(count)) < 1e-6 and round(count) >= 0:
             out[i] = round(count)
     return out
-
-
-def _reads(side: SideModel) -> np.ndarray:
-    """Indices into :data:`MOTION_SLOTS` of the received slots ``side`` acts on."""
-    return np.flatnonzero(np.any(side.b, axis=0) | np.any(side.d, axis=0))
 
 
 def line_slots(master: SideModel, slave: SideModel) -> tuple[tuple[int, ...], tuple[int, ...]]:
