@@ -26,21 +26,6 @@ READ_S = 5.0
 DRAGS = 20
 
 
-def _open(browser, port: int, query: str = ""):
-    from console.ui.page import VIEWPORT
-
-    page = browser.new_page(viewport=VIEWPORT)
-    page.goto(f"http://127.0.0.1:{port}/{query}")
-    page.get_by_text("Controller", exact=True).wait_for(timeout=120_000)
-    toast = page.locator("#webgl-software-rendering")
-    try:  # viser's software-WebGL notice would cover the scene
-        toast.wait_for(timeout=10_000)
-        toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
-    except Exception:
-        pass
-    return page
-
-
 def _drags(page, ui, loop) -> list[float]:
     """Seconds from each mouse move of a held drag to the loop's snapshot showing a new master target."""
     from console.ui.page import gizmo_up_arrow_px, scene_canvas_box
@@ -74,7 +59,7 @@ def _session() -> dict[str, float]:
     from console.sim.client import LoopClient
     from console.sim.commands import PatchConfig, Reset, SetMasterTarget
     from console.ui import ConsoleUI
-    from console.ui.page import CHROMIUM_ARGS, chromium_path, frame_stats
+    from console.ui.page import CHROMIUM_ARGS, chromium_path, frame_stats, open_page
 
     path = chromium_path()
     if path is None:
@@ -98,7 +83,7 @@ def _session() -> dict[str, float]:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
             try:
-                page = _open(browser, server.get_port(), os.environ.get("CONSOLE_BENCH_PAGE_QUERY", ""))
+                page = open_page(browser, server.get_port(), os.environ.get("CONSOLE_BENCH_PAGE_QUERY", ""))
                 time.sleep(2.0)  # the first frames and meshes
                 hand = threading.Thread(target=operator, daemon=True)
                 hand.start()

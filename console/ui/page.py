@@ -44,6 +44,27 @@ _FRAME_STATS_JS = """(ms) => new Promise(resolve => {
 })"""
 
 
+def dismiss_software_webgl_warning(page, wait_ms: int = 10_000) -> None:
+    """Close viser's software-WebGL toast: it would cover the scene in every screenshot."""
+    toast = page.locator("#webgl-software-rendering")
+    try:
+        toast.wait_for(timeout=wait_ms)
+        toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
+        toast.wait_for(state="hidden", timeout=5_000)
+    except Exception:
+        pass  # a browser with a GPU never shows it
+
+
+def open_page(browser, port: int, query: str = "", *, timeout_ms: int = 120_000):
+    """A new page (a context of its own) on the viewer at ``port`` (``query``: e.g. ``?fixedDpr=0.5``), once
+    its panel is there (within ``timeout_ms``: slow on a busy machine); the software-WebGL toast dismissed."""
+    page = browser.new_page(viewport=VIEWPORT)
+    page.goto(f"http://127.0.0.1:{port}/{query}")
+    page.get_by_text("Controller", exact=True).wait_for(timeout=timeout_ms)
+    dismiss_software_webgl_warning(page)
+    return page
+
+
 def chromium_path() -> str | None:
     """Debian's Chromium (``apt-get install -y chromium``), or None."""
     return shutil.which("chromium")

@@ -13,21 +13,10 @@ import viser
 
 from console.sim.client import LoopClient
 from console.ui import ConsoleUI
-from console.ui.page import CHROMIUM_ARGS, VIEWPORT, chromium_path
+from console.ui.page import CHROMIUM_ARGS, chromium_path, open_page
 from tests.ui.fakes import registry
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
-
-
-def dismiss_software_webgl_warning(page, wait_ms: int = 10_000) -> None:
-    """Close viser's software-WebGL toast: it would cover the scene in every screenshot."""
-    toast = page.locator("#webgl-software-rendering")
-    try:
-        toast.wait_for(timeout=wait_ms)
-        toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
-        toast.wait_for(state="hidden", timeout=5_000)
-    except Exception:
-        pass  # a browser with a GPU never shows it
 
 
 @pytest.fixture(scope="module")
@@ -63,13 +52,10 @@ def chromium():
 def open_console(browser, server: viser.ViserServer, clients: int = 1):
     """A new page (a context of its own) on the console's viewer, once its panel is there and the server
     counts ``clients`` browsers; the software-WebGL toast dismissed."""
-    page = browser.new_page(viewport=VIEWPORT)
-    page.goto(f"http://127.0.0.1:{server.get_port()}")
-    page.get_by_text("Controller", exact=True).wait_for(timeout=90_000)  # slow when the machine is busy
+    page = open_page(browser, server.get_port(), timeout_ms=90_000)
     deadline = time.monotonic() + 60
     while len(server.get_clients()) < clients and time.monotonic() < deadline:
         time.sleep(0.1)
-    dismiss_software_webgl_warning(page)
     return page
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from console.sim.commands import PatchConfig, Reset, SetMasterTarget
-from console.ui.page import gizmo_up_arrow_px, pull, scene_canvas_box
-from tests.e2e.conftest import ARTIFACTS, dismiss_software_webgl_warning
+from console.ui.page import dismiss_software_webgl_warning, gizmo_up_arrow_px, pull, scene_canvas_box
+from tests.e2e.conftest import ARTIFACTS
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
