@@ -92,45 +92,34 @@ def task_overhead() -> float:
     return (r["workers"] * r["cluster_s"] - r["task_s"]) / r["task_s"]
 
 
-def kff_state_space(k_env_n_per_m: float, delay_samples: int, dt_s: float = 1e-3):
+def kff_system(k_env_n_per_m: float, delay_samples: int, x_m: float, x_s: float, dt_s: float = 1e-3):
     """The 1-DOF KFF loop pressing on the tissue (console.sim.onedof's plant and default gains, the wall at
-    0), sampled, as ``(A, B, C, D)`` for ``scipy.signal.dlsim``: the simulator's own sample linearized in
+    0), sampled, as ``(A, B, C, D, x0)`` for ``scipy.signal.dlsim``: the simulator's own sample linearized in
     contact (:func:`console.sim.sampled.closed_loop`; every piece is linear there, the wall at 0 leaves no
     offset), the delays as lines of messages. Input: the hand's intended position (the hand's drive is its
-    spring times it); output: the contact force."""
-    from console.sim import sampled
-    from console.sim.onedof import OneDofPlant
-
-    plant = OneDofPlant(k_env_n_per_m=float(k_env_n_per_m), x_wall_m=0.0)
-    master, slave = sampled.side_models("kff", None, k_env_n_per_m, plant, dt_s)
-    A, B = sampled.closed_loop(master, slave, delay_samples, delay_samples)
-    at = sampled.state_slices(master, slave, delay_samples)["slave"].start
-    C = np.zeros((1, A.shape[0]))
-    C[0, at + slave.names.index("x")] = k_env_n_per_m
-    C[0, at + slave.names.index("v")] = plant.b_env_n_s_per_m
-    return A, B * plant.k_hand_n_per_m, C, np.zeros((1, 1))
-
-
-def kff_initial_state(k_env_n_per_m: float, delay_samples: int, x_m: float, x_s: float) -> np.ndarray:
-    """At rest at ``x_m``, ``x_s``, the channels holding those as the simulator's channels start (each
-    side's first message: its position, and the slave's its contact force)."""
+    spring times it); output: the contact force. ``x0``: at rest at ``x_m``, ``x_s``, the channels holding
+    those as the simulator's channels start (each side's first message: its position, and the slave's its
+    contact force)."""
     from console.sim import sampled
     from console.sim.onedof import OneDofPlant
     from console.teleop.messages import F_SENSE, X
 
     plant = OneDofPlant(k_env_n_per_m=float(k_env_n_per_m), x_wall_m=0.0)
-    master, slave = sampled.side_models("kff", None, k_env_n_per_m, plant)
+    master, slave = sampled.side_models("kff", None, k_env_n_per_m, plant, dt_s)
+    A, B = sampled.closed_loop(master, slave, delay_samples, delay_samples)
     at = sampled.state_slices(master, slave, delay_samples)
-    z = np.zeros(sampled.closed_loop_matrix(master, slave, delay_samples, delay_samples).shape[0])
-    z[at["master"].start + master.names.index("x")] = x_m
-    z[at["slave"].start + slave.names.index("x")] = x_s
+    s_x, s_v = (at["slave"].start + slave.names.index(name) for name in ("x", "v"))
+    C = np.zeros((1, A.shape[0]))
+    C[0, s_x], C[0, s_v] = k_env_n_per_m, plant.b_env_n_s_per_m
+    x0 = np.zeros(A.shape[0])
+    x0[at["master"].start + master.names.index("x")], x0[s_x] = x_m, x_s
     forward, backward = sampled.line_slots(master, slave)
     first = {"forward": {X: x_m}, "backward": {X: x_s, F_SENSE: k_env_n_per_m * x_s}}
     for line, slots in (("forward", forward), ("backward", backward)):
-        held = z[at[line]]
+        held = x0[at[line]]
         for i, slot in enumerate(slots):
             held[i :: len(slots)] = first[line].get(slot, 0.0)
-    return z
+    return A, B * plant.k_hand_n_per_m, C, np.zeros((1, 1)), x0
 
 
 @row("maps: speed over scipy.signal.dlsim per cell", unit="x", op=">=", target=1.0, group="maps")
@@ -144,7 +133,7 @@ def over_dlsim() -> float:
     t0 = time.perf_counter()
     for i in range(BASELINE_CELLS):
         k, d = STIFFNESS[i % len(STIFFNESS)], int(DELAYS_MS[i % len(DELAYS_MS)])
-        A, B, C, D = kff_state_space(k, d)
-        signal.dlsim((A, B, C, D, 1e-3), u, x0=kff_initial_state(k, d, 0.02, 0.001))
+        A, B, C, D, x0 = kff_system(k, d, 0.02, 0.001)
+        signal.dlsim((A, B, C, D, 1e-3), u, x0=x0)
     baseline = BASELINE_CELLS / (time.perf_counter() - t0)
     return cells_in_process() / baseline

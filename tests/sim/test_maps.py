@@ -220,15 +220,15 @@ def test_the_benchmarks_dlsim_peer_is_the_simulators_loop(k, d):
     it never leaves (where both are linear) the contact forces agree to rounding."""
     from scipy import signal
 
-    from console.bench.maps import kff_initial_state, kff_state_space
+    from console.bench.maps import kff_system
     from console.sim.onedof import OneDofPlant, simulate
 
     n = 3000
     r = simulate("kff", plant=OneDofPlant(k_env_n_per_m=k, x_wall_m=0.0), n_steps=n, x_d=np.full(n, 0.02),
                  delay_fwd=d, delay_bwd=d, x0_m=0.02, x0_s=0.01)  # fmt: skip
     assert np.all(r.x_s > 0)  # in contact throughout
-    _, y, _ = signal.dlsim((*kff_state_space(k, d), 1e-3), np.full((n, 1), 0.02),
-                           x0=kff_initial_state(k, d, 0.02, 0.01))  # fmt: skip
+    *system, x0 = kff_system(k, d, 0.02, 0.01)
+    _, y, _ = signal.dlsim((*system, 1e-3), np.full((n, 1), 0.02), x0=x0)
     np.testing.assert_allclose(y[:, 0], r.f_e.reshape(n), rtol=0, atol=1e-9)
 
 
