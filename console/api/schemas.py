@@ -22,6 +22,8 @@ from console.sim.liveconfig import (
     camera_mode_error,
     force_over_limit,
     lens_angle_error,
+    mapping_frame_error,
+    point_error,
 )
 from console.sim.snapshot import (  # noqa: F401  (the snapshot's models, re-exported for the API)
     MODES,
@@ -114,15 +116,40 @@ class TissuePatch(Incoming):
 class CameraConfigPatch(Incoming):
     """The live config's camera fields (``PATCH /api/camera`` takes them too, beside the arm's joints)."""
 
-    mode: Name | None = Field(None, description="Camera mode; the console runs fixed now.")
+    mode: Name | None = Field(None, description="Camera mode: fixed, clutch, follow or look_at.")
     lens_angle_deg: float | None = Field(None, description="Scope angulation: 0, 30 or 45 degrees.")
     fov_deg: float | None = ranged("fov_deg", "Diagonal field of view")
     video_latency_ms: float | None = ranged("video_latency_ms", "Camera-to-display latency")
+    look_at_m: list[float] | None = Field(
+        None, min_length=3, max_length=3,
+        description="A point (fulcrum frame, m) for the look_at mode: the scope turns its optical axis onto "
+        "it; outside the reachable cone: 422, nothing moves.",
+    )  # fmt: skip
+    mapping_frame: Name | None = Field(
+        None, description="Frame the master's motion is mapped in: lab (fixed registration) or scope (view)."
+    )
+    follow_dead_zone_deg: float | None = ranged("follow_dead_zone_deg", "Follow mode's dead zone")
 
     @field_validator("mode")
     @classmethod
     def _built_mode(cls, value: str | None) -> str | None:
         error = None if value is None else camera_mode_error(value)
+        if error:
+            raise ValueError(error)
+        return value
+
+    @field_validator("mapping_frame")
+    @classmethod
+    def _known_frame(cls, value: str | None) -> str | None:
+        error = None if value is None else mapping_frame_error(value)
+        if error:
+            raise ValueError(error)
+        return value
+
+    @field_validator("look_at_m")
+    @classmethod
+    def _finite_point(cls, value: list[float] | None) -> list[float] | None:
+        error = None if value is None else point_error(value)
         if error:
             raise ValueError(error)
         return value
@@ -166,6 +193,10 @@ class CameraPatch(CameraConfigPatch):
     moves to the target at its top joint speeds; a target is refused (409) while the e-stop is latched."""
 
     joints: CameraJointsPatch | None = None
+    pedal: bool | None = Field(
+        None, description="The camera pedal (clutch mode): true while held, the master then drives the scope "
+        "and the instrument holds; false lets go.",
+    )  # fmt: skip
 
     def to_patch(self) -> dict[str, Any]:
         return self.model_dump(exclude_none=True)
@@ -288,6 +319,14 @@ class CommandAck(Outgoing):
 _DELAY_MIN_MS, _DELAY_MAX_MS, _ = RANGES["delay_ms"]
 
 
+class ExperimentCamera(Incoming):
+    """The scope in a scripted run: held fixed or following the tip, its video latency, the hand's frame."""
+
+    mode: Literal["fixed", "follow"] = Field("fixed", description="fixed, or follow the instrument tip.")
+    video_latency_ms: float | None = ranged("video_latency_ms", "Camera-to-display latency (follow tracks)")
+    mapping_frame: Literal["lab", "scope"] | None = Field(None, description="Frame the hand is mapped in.")
+
+
 class ExperimentCreate(Incoming):
     """A headless run: the same parameters as ``python -m console experiment``."""
 
@@ -303,6 +342,17 @@ class ExperimentCreate(Incoming):
     gains: Gains = Field(default_factory=dict, description="Gains, within the controller's schema.")
     seed: int = Field(0, ge=0, le=2**32 - 1)
     duration_s: float | None = Field(None, gt=0.0, le=MAX_DURATION_S, description="Simulated duration (s).")
+    camera: ExperimentCamera | None = Field(
+        None, description="The robot-held scope during the run (python -m console experiment --camera ...)."
+    )
+
+    def runner_params(self) -> dict[str, Any]:
+        """The runner's keyword arguments: the camera goes in as a patch of the live config's camera."""
+        params = self.model_dump(exclude_none=True)
+        camera = params.pop("camera", None)
+        if camera:
+            params["config_patch"] = {"camera": camera}
+        return params
 
 
 ExperimentStatus = Literal["queued", "running", "done", "failed", "cancelled"]

@@ -20,11 +20,26 @@ Tasks:
   contact-sine    PD tracking of a sinusoid in contact, force held in [F_min, F_max] (report fig. 6.3)
 
 The same seed gives the same numbers. Delays are one-way per direction, in milliseconds.
+Every 6-DOF task also reports the robot-held scope: tool_in_view_fraction (how often the instrument tip
+was inside the circular field of view) and camera_pointing_error_deg (mean angle from the optical axis to
+the tip, or to the look-at point; _max_deg its largest), at the camera's 100 Hz.
+
+Camera:
+  --camera fixed|follow   fixed: the scope holds its home pose; follow: it re-centres the tip once it is
+                          more than the dead zone (12 degrees) off the axis, at the arm's joint speeds,
+                          tracking the tip as its video shows it (--video-latency-ms old)
+  --mapping-frame scope   map the hand in the scope's view (hand right = tool right on the screen)
+                          instead of the lab's fixed registration
+
 Examples:
   python -m console experiment --task pointing --controller wave --delay-ms 100 --json
   python -m console experiment --task approach --json
   python -m console experiment --task constant-force --controller kff --gain kf=0.5 --delay-ms 50
+  python -m console experiment --task pointing --camera follow --video-latency-ms 100 --json
 """
+
+#: Camera modes a scripted run can use (clutch needs a pedal and look_at a point: the REST API has both).
+CAMERA_MODES = ("fixed", "follow")
 
 
 def register(subparsers) -> None:
@@ -42,6 +57,14 @@ def register(subparsers) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (jitter, loss, noise)")
     p.add_argument("--duration-s", type=float, default=None, help="override the task's duration")
+    p.add_argument("--camera", default="fixed", choices=CAMERA_MODES, help="camera mode (default fixed)")
+    p.add_argument(
+        "--video-latency-ms", type=float, default=0.0,
+        help="camera-to-display latency (ms, 0-500): follow mode tracks the tip this late",
+    )  # fmt: skip
+    p.add_argument(
+        "--mapping-frame", default="lab", choices=("lab", "scope"), help="frame the hand is mapped in"
+    )
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--list-controllers", action="store_true", help="list controllers and their gains")
     p.set_defaults(func=run)
@@ -88,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
             args.seed,
             duration_s=args.duration_s,
             progress=progress,
-        )
+            config_patch={"camera": {"mode": args.camera, "video_latency_ms": args.video_latency_ms,
+                                     "mapping_frame": args.mapping_frame}},
+        )  # fmt: skip
     except ValueError as exc:
         raise CliError(str(exc)) from None
     finally:

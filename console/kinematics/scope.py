@@ -24,7 +24,7 @@ reconstruction code, whose default holder pivots about the instrument's own fulc
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -188,3 +188,51 @@ LIVE_SCOPE = ScopeHolder(
 )  # fmt: skip
 #: The camera arm's home: the lens 60 mm past its trocar, about 70 mm from the tissue patch.
 LIVE_SCOPE_HOME = ScopeJoints(0.0, 0.0, 0.06, 0.0)
+
+
+def pointing_error_rad(T_fulcrum_cam: np.ndarray, p_fulcrum_m) -> float:
+    """Angle between the optical axis and the ray from the lens to the point (rad; pi behind the lens)."""
+    T = np.asarray(T_fulcrum_cam, float)
+    x, y, z = (T[:3, :3].T @ (np.asarray(p_fulcrum_m, float) - T[:3, 3])).tolist()
+    return math.atan2(math.hypot(x, y), z)
+
+
+#: Newton steps and the tolerance (rad) of :func:`aim_joints`.
+AIM_ITERATIONS = 12
+AIM_TOLERANCE_RAD = 1e-9
+
+
+def aim_joints(holder: ScopeHolder, q: ScopeJoints, p_fulcrum_m) -> ScopeJoints:
+    """Pan and tilt that put the point on the optical axis, with the insertion and roll of ``q`` kept.
+
+    A 0-degree scope looks along its shaft, so the pivots are the direction from the trocar to the point
+    (:meth:`ScopeHolder.joints_for_lens`). An angled scope's axis leaves the lens at the lens angle: Newton's
+    method on the point's normalized image coordinates ``(x/z, y/z)`` over ``(pan, tilt)``, from the
+    0-degree answer, with a central-difference Jacobian. The result is not checked against the limits
+    (:meth:`ScopeHolder.limit_error` says); ValueError if the point cannot be brought before the lens."""
+    p = np.asarray(p_fulcrum_m, float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError("the point to aim at must be 3 finite numbers")
+    straight = holder.joints_for_lens(p)
+    pan, tilt = straight.pan_rad, straight.tilt_rad
+    free = replace(holder, max_pivot_rad=math.pi, max_roll_rad=math.inf, insertion_range_m=(0.0, math.inf))
+
+    def image(a: float, b: float) -> np.ndarray:
+        T = free.T_fulcrum_cam(ScopeJoints(a, b, q.insertion_m, q.roll_rad))
+        x, y, z = T[:3, :3].T @ (p - T[:3, 3])
+        if z <= 1e-6:
+            raise ValueError("the point cannot be brought before the lens")
+        return np.array([x / z, y / z])
+
+    h = 1e-6
+    for _ in range(AIM_ITERATIONS):
+        e = image(pan, tilt)
+        if float(np.max(np.abs(e))) < AIM_TOLERANCE_RAD:
+            break
+        J = np.column_stack([(image(pan + h, tilt) - image(pan - h, tilt)) / (2 * h),
+                             (image(pan, tilt + h) - image(pan, tilt - h)) / (2 * h)])  # fmt: skip
+        step = np.linalg.solve(J, e)
+        pan, tilt = pan - float(step[0]), tilt - float(step[1])
+    if float(np.max(np.abs(image(pan, tilt)))) > 1e-6:
+        raise ValueError("the optical axis cannot be turned onto the point")
+    return ScopeJoints(pan, tilt, q.insertion_m, q.roll_rad)

@@ -22,6 +22,7 @@ from console.kinematics.scope import (
     ScopeHolder,
     ScopeJoints,
     in_view,
+    pointing_error_rad,
 )
 from console.kinematics.se3 import quat_wxyz
 from console.sim.liveconfig import CameraConfig, ConfigError
@@ -114,10 +115,14 @@ def limits_json() -> dict[str, list[float]]:
             "roll_rad": [-s.max_roll_rad, s.max_roll_rad]}  # fmt: skip
 
 
-def camera_json(arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarray) -> dict[str, Any]:
+def camera_json(
+    arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarray, pedal: bool = False
+) -> dict[str, Any]:
     """The camera for the snapshot and ``GET /api/camera``: joints, target, the camera's pose in the
-    fulcrum frame (OpenCV axes), its config, and whether the instrument's tip is in the field of view."""
+    fulcrum frame (OpenCV axes), its config, whether the instrument's tip is in the field of view, and the
+    pointing error: the optical axis to the look-at point in the look_at mode, to the tip otherwise."""
     T, pose = arm.pose(config)
+    aim = config.look_at_m if config.mode == "look_at" and config.look_at_m is not None else p_fulcrum_tip_m
     return {
         "mode": config.mode,
         "joints": dict(zip(JOINT_NAMES, arm.joints, strict=True)),
@@ -128,7 +133,12 @@ def camera_json(arm: CameraArm, config: CameraConfig, p_fulcrum_tip_m: np.ndarra
         "lens_angle_deg": config.lens_angle_deg,
         "fov_deg": config.fov_deg,
         "video_latency_ms": config.video_latency_ms,
+        "look_at_m": None if config.look_at_m is None else list(config.look_at_m),
+        "mapping_frame": config.mapping_frame,
+        "follow_dead_zone_deg": config.follow_dead_zone_deg,
+        "pedal": pedal,
         "tool_in_view": in_view(T, p_fulcrum_tip_m, config.fov_deg),
+        "pointing_error_deg": math.degrees(pointing_error_rad(T, aim)),
         "limits": limits_json(),
     }
 

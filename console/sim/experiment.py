@@ -30,6 +30,8 @@ TARGET_FORCE_N = 2.0
 OPERATOR_FORCE_GAIN_M_PER_N_S = 0.01
 #: Samples between progress reports.
 PROGRESS_EVERY = 100
+#: Samples between readings of the camera (its own update rate, 100 Hz).
+CAMERA_EVERY = 10
 
 
 def run_experiment(
@@ -106,6 +108,30 @@ def _intended(task: str, t: float, home: np.ndarray, world: World, state: dict) 
     return home + down * state["depth"]
 
 
+class _CameraLog:
+    """The scope over a run: whether the tool tip was in view, and the pointing error (the optical axis to
+    the look-at point in the look_at mode, to the tool tip otherwise), at the camera's update rate."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.in_view: list[bool] = []
+        self.error_deg: list[float] = []
+
+    def sample(self) -> None:
+        cam = self.world.camera_json()
+        self.in_view.append(cam["tool_in_view"])
+        self.error_deg.append(cam["pointing_error_deg"])
+
+    def metrics(self) -> dict:
+        c = self.world.config.camera
+        e = np.asarray(self.error_deg)
+        return {
+            "camera_mode": c.mode, "video_latency_ms": c.video_latency_ms, "mapping_frame": c.mapping_frame,
+            "tool_in_view_fraction": float(np.mean(self.in_view)),
+            "camera_pointing_error_deg": float(e.mean()), "camera_pointing_error_max_deg": float(e.max()),
+        }  # fmt: skip
+
+
 def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
     dt = world.params.dt_s
     n = round(duration_s / dt)
@@ -117,6 +143,7 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
     target_err = np.zeros((n, 3))
     state: dict = {}
     overrides = 0
+    camera = _CameraLog(world)
     for k in range(n):
         t = k * dt
         world.set_target(_intended(task, t, home, world, state))
@@ -132,6 +159,8 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
             )
             target_err[k] = world.slave.T_measured[:3, 3] - goal
         overrides += bool(world.safety_active)
+        if k % CAMERA_EVERY == 0:
+            camera.sample()
         if progress is not None and k % PROGRESS_EVERY == 0:
             progress(k / n)
     t_s = np.arange(n) * dt
@@ -149,6 +178,7 @@ def _run_world(world: World, task: str, duration_s: float, progress) -> dict:
     if task == "constant-force":
         tail = np.linalg.norm(f_env[n // 2 :], axis=1)
         out["force_hold_rms_n"] = float(np.sqrt(np.mean((tail - TARGET_FORCE_N) ** 2)))
+    out.update(camera.metrics())
     out.update(
         task=task, model="6dof", controller=c.controller, delay_ms=c.delay_ms.forward, gains=c.gains,
         duration_s=duration_s, safety_enabled=c.safety.enabled, safety_override_samples=overrides,

@@ -29,10 +29,14 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "stiffness_n_per_m": (10.0, 1e5, "N/m"),
     "fov_deg": (*FOV_RANGE_DEG, "degrees (diagonal)"),
     "video_latency_ms": (0.0, 500.0, "ms"),
+    "follow_dead_zone_deg": (1.0, 30.0, "degrees off the optical axis"),
 }
-#: Camera modes the console runs now, and those it names but does not run yet (issue 18).
-CAMERA_MODES = ("fixed",)
-CAMERA_MODES_PLANNED = ("clutch", "follow", "look_at")
+#: Camera modes: fixed (the arm holds its joint target), clutch (the master drives the scope while the
+#: camera pedal is held), follow (the scope keeps the instrument tip in view), look_at (the scope turns to
+#: ``look_at_m``).
+CAMERA_MODES = ("fixed", "clutch", "follow", "look_at")
+#: Frames the master's motion is mapped in: the lab's fixed registration, or the scope's view.
+MAPPING_FRAMES = ("lab", "scope")
 
 DEFAULT_CONTROLLER = "kff_rsc"
 
@@ -78,11 +82,27 @@ class TissueConfig(_Frozen):
 class CameraConfig(_Frozen):
     """The laparoscope on the camera arm: how it is driven and what it sees."""
 
-    mode: str = Field("fixed", description="Camera mode: fixed (the arm holds its joint target).")
+    mode: str = Field(
+        "fixed",
+        description="Camera mode: fixed (the arm holds its joint target), clutch (the master moves the scope "
+        "while the camera pedal is held), follow (the scope keeps the instrument tip in view), look_at (the "
+        "scope turns to look_at_m).",
+    )
     lens_angle_deg: float = Field(0.0, description="Scope angulation: 0, 30 or 45 degrees.")
     fov_deg: float = Field(68.0, description="Diagonal field of view (degrees; report 7: 68).")
     video_latency_ms: float = Field(
         0.0, description="Camera-to-display latency added to the backward delay for the operator's view (ms)."
+    )
+    look_at_m: tuple[float, float, float] | None = Field(
+        None, description="The point (fulcrum frame, m) the look_at mode turns the optical axis onto."
+    )
+    mapping_frame: str = Field(
+        "lab",
+        description="Frame the master's motion is mapped in: lab (the fixed registration) or scope (the "
+        "scope's view: the hand to the right moves the tool to the right on the screen).",
+    )
+    follow_dead_zone_deg: float = Field(
+        12.0, description="Follow mode re-centres once the tip is this far off the optical axis (degrees)."
     )
 
 
@@ -243,13 +263,25 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
 
 
 def camera_mode_error(mode: Any) -> str | None:
-    """Why ``mode`` is not a camera mode the console runs now, or None."""
+    """Why ``mode`` is not a camera mode, or None."""
     if mode in CAMERA_MODES:
         return None
-    now = ", ".join(CAMERA_MODES)
-    if mode in CAMERA_MODES_PLANNED:
-        return f"camera mode {mode!r} is not built yet; the modes now: {now}"
-    return f"unknown camera mode {mode!r}; the modes now: {now}"
+    return f"unknown camera mode {mode!r}; the modes: {', '.join(CAMERA_MODES)}"
+
+
+def mapping_frame_error(frame: Any) -> str | None:
+    """Why ``frame`` is not a frame the master's motion can be mapped in, or None."""
+    if frame in MAPPING_FRAMES:
+        return None
+    return f"unknown mapping frame {frame!r}; the frames: {', '.join(MAPPING_FRAMES)}"
+
+
+def point_error(value: Any) -> str | None:
+    """Why ``value`` is not a point (3 finite numbers, m), or None."""
+    ok = isinstance(value, list | tuple) and len(value) == 3
+    numbers = ok and all(not isinstance(x, bool) and isinstance(x, int | float) for x in value)
+    ok = numbers and all(math.isfinite(x) for x in value)
+    return None if ok else f"must be 3 finite numbers (m) or null, got {value!r}"
 
 
 def lens_angle_error(value: Any) -> str | None:
@@ -273,7 +305,21 @@ def _camera(camera: CameraConfig, value: Any) -> CameraConfig:
         if error:
             raise ConfigError("camera.lens_angle_deg", error)
         update["lens_angle_deg"] = float(c["lens_angle_deg"])
-    for key in ("fov_deg", "video_latency_ms"):
+    if "mapping_frame" in c:
+        error = mapping_frame_error(c["mapping_frame"])
+        if error:
+            raise ConfigError("camera.mapping_frame", error)
+        update["mapping_frame"] = c["mapping_frame"]
+    if "look_at_m" in c:
+        point = c["look_at_m"]
+        error = None if point is None else point_error(point)
+        if error:
+            raise ConfigError("camera.look_at_m", error)
+        update["look_at_m"] = None if point is None else tuple(float(x) for x in point)
+    for key in ("fov_deg", "video_latency_ms", "follow_dead_zone_deg"):
         if key in c:
             update[key] = _number(f"camera.{key}", c[key], key)
-    return camera.model_copy(update=update)
+    new = camera.model_copy(update=update)
+    if new.mode == "look_at" and new.look_at_m is None:
+        raise ConfigError("camera.look_at_m", "the look_at mode needs a point to look at")
+    return new

@@ -20,6 +20,10 @@ _IDENTITY: Rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 #: the scene places them: handle up moves the tool up (out of the patient), handle pushed away from the
 #: surgeon moves the tool away, handle to the right moves it to the right.
 R_FULCRUM_MASTER = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: The master base frame (x to the surgeon's right, y away from them, z up) in the view frame of the image
+#: they look at (x right, y down, z into the scene): with ``R_fulcrum_master = R_fulcrum_cam R_VIEW_MASTER``
+#: the hand moves the tool as the camera shows it (:func:`console.teleop.mapping.registration`).
+R_VIEW_MASTER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 def shaft_rotation(p_tip: np.ndarray) -> np.ndarray:

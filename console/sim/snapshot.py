@@ -157,7 +157,7 @@ class ScopeJointsPublic(Outgoing):
 class CameraPublic(Outgoing):
     """The laparoscope on its 4-DOF holder, whose trocar sits 50 mm beside the instrument's."""
 
-    mode: str = Field(description="Camera mode: fixed (the arm holds its joint target).")
+    mode: str = Field(description="Camera mode: fixed, clutch, follow or look_at (GET /api/config's camera).")
     joints: ScopeJointsPublic = Field(description="The arm's joints now.")
     target: ScopeJointsPublic = Field(description="The joint target the arm moves to at its top speeds.")
     moving: bool
@@ -166,7 +166,14 @@ class CameraPublic(Outgoing):
     lens_angle_deg: float
     fov_deg: float = Field(description="Diagonal field of view (degrees).")
     video_latency_ms: float
+    look_at_m: list[float] | None = Field(None, description="The look_at mode's point (fulcrum frame, m).")
+    mapping_frame: str = Field("lab", description="Frame the master's motion is mapped in: lab or scope.")
+    follow_dead_zone_deg: float = Field(12.0, description="Follow mode's dead zone off the optical axis.")
+    pedal: bool = Field(False, description="The camera pedal is held: the master drives the scope.")
     tool_in_view: bool = Field(description="The instrument tip projects inside the circular field of view.")
+    pointing_error_deg: float = Field(
+        0.0, description="Optical axis to the look-at point (look_at mode) or to the tool tip (degrees)."
+    )
     limits: dict[str, list[float]] = Field(description="Each joint's [min, max].")
 
 

@@ -24,6 +24,7 @@ References: Cavusoglu 1997, chapters 3-6; shared/design/TELEOPERATION.md for the
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,10 +39,10 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import world_commands
-from console.sim.camera_arm import CameraArm, camera_json
+from console.sim import camera_control, world_commands
+from console.sim.camera_arm import CameraArm, camera_json, holder
 from console.sim.liveconfig import LiveConfig, default_config
-from console.sim.orientation import R_FULCRUM_MASTER, shaft_rotation, tool_rotation
+from console.sim.orientation import R_FULCRUM_MASTER, R_VIEW_MASTER, shaft_rotation, tool_rotation
 from console.sim.oscillation import OscillationWatch
 from console.sim.samples import SampleBuffer
 from console.sim.world_snapshot import record_row
@@ -64,6 +65,10 @@ _EYE4 = np.eye(4)
 RESYNC_M = 0.5e-3
 RESYNC_SPEED_M_S = 5e-3
 RESYNC_MAX_S = 1.0
+#: Ticks between updates of the camera arm's target (clutch, follow) and of a scope-frame registration.
+CAMERA_EVERY_TICKS = 10
+#: Camera updates the follow mode's tip history spans: the largest video latency, and one more.
+VIDEO_UPDATES = 52
 
 
 @dataclass(frozen=True)
@@ -159,6 +164,15 @@ class World:
         self.holding = False
         #: The scope holder beside the instrument (console.sim.camera_arm); it moves no instrument joint.
         self.camera = CameraArm()
+        #: The camera pedal (clutch mode): while held the master drives the scope and the instrument holds.
+        self.camera_pedal = False
+        self.camera_anchor: camera_control.ClutchAnchor | None = None
+        self.follow_recentring = False
+        #: The tool tip at each camera update, newest last: follow mode tracks the tip as the scope's video
+        #: shows it, ``video_latency_ms`` old (image-based tracking, as robotic scope holders do).
+        self.tip_video: deque[np.ndarray] = deque(maxlen=VIDEO_UPDATES)
+        #: The camera joints and lens angle the mapping was registered with (scope frame), or None (lab).
+        self._registered_for: tuple | None = None
         self._engage()
         self.f_tissue = np.zeros(3)
         self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
@@ -302,9 +316,8 @@ class World:
         orientation it carries is relative to the tool shaft (:mod:`console.sim.orientation`). Forces go
         back power-consistently (force scale = motion scale).
         """
-        s = self.config.scale
         self._map_cache = None
-        self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
+        self.mapping = self._new_mapping()
         R_rel = shaft_rotation(self.x_s).T @ self.R_s
         self.clutch = teleop_mapping.engage(self.master.position_m, self.master.rotation, self.x_s, R_rel)
 
@@ -340,7 +353,7 @@ class World:
 
     def realign(self) -> None:
         """Re-engage without a jump, unless something still holds: the command continues where it froze."""
-        if self.clutched or self.holding:  # an e-stop or a lost link sets holding until Enable/Reset
+        if self.clutched or self.holding or self.camera_pedal:  # an e-stop or a lost link: holding
             return
         self.clutch = teleop_mapping.release(
             self.mapping, self.clutch, self.master.position_m, self.master.rotation
@@ -359,12 +372,26 @@ class World:
             self.realign()
 
     def rescale(self) -> None:
-        """A new motion scale: freeze with the old mapping, re-anchor with the new one (no jump)."""
+        """A new motion scale or registration: freeze with the old mapping, re-anchor with the new one (no
+        jump)."""
         self.freeze()
-        s = self.config.scale
-        self.mapping = teleop_mapping.Mapping(R_FULCRUM_MASTER, motion_scale=s, force_scale=s)
+        self.mapping = self._new_mapping()
         self._map_cache = None
         self.realign()
+
+    def _new_mapping(self) -> teleop_mapping.Mapping:
+        """The mapping of the config's motion scale and frame: the lab's fixed registration, or the scope's
+        view as the camera arm holds it now (``R_fulcrum_master = R_fulcrum_cam R_VIEW_MASTER``)."""
+        s = self.config.scale
+        c = self.config.camera
+        if c.mapping_frame == "scope":
+            T, _ = self.camera.pose(c)
+            R = teleop_mapping.registration(T[:3, :3], R_VIEW_MASTER)
+            self._registered_for = (tuple(self.camera.joints), c.lens_angle_deg)
+        else:
+            R = R_FULCRUM_MASTER
+            self._registered_for = None
+        return teleop_mapping.Mapping(R, motion_scale=s, force_scale=s)
 
     def _master_local(self) -> Local:
         x, v, _ = self.mapped()
@@ -397,7 +424,7 @@ class World:
         f_m, out_m, self.master_rt = switching.master_step(
             self.master_rt, Local(x_m, v_m, _ZERO3, _ZERO3), self.msg_from_slave[:3], dt
         )
-        passive = self.clutched or self.holding or self.mode == "estop"
+        passive = self.clutched or self.holding or self.camera_pedal or self.mode == "estop"
         self.f_m = np.zeros(3) if passive else f_m
         self.f_handle = f_handle = _to_handle(self.f_m, self.config.scale)
         # The packet: the controller's three axes, then orientation, gripper and send time. The channel
@@ -437,12 +464,7 @@ class World:
         R_cmd = self.R_s if mode_hold else tool_rotation(x_new, row[:4])
         self._move_slave(x_new, v_new, R_cmd, gripper, fresh_time)
         self._touch()
-        cam = self.camera
-        if cam.moving:  # the e-stop holds the camera arm too
-            if self.mode == "estop":
-                cam.halt()
-            else:
-                cam.step(dt)
+        self._drive_camera()
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
         back = self._back
         back[:3] = out_s
@@ -452,6 +474,64 @@ class World:
         self.t_s += dt
         self.tick += 1
         record_row(self, self.samples.row())
+
+    def _drive_camera(self) -> None:
+        """The camera arm's tick: its target from the pedal or follow mode and the scope-frame registration
+        (every :data:`CAMERA_EVERY_TICKS`), then a step toward the target. The e-stop holds the arm; while
+        the instrument holds (e-stop reset, lost link) nothing drives it but an explicit target."""
+        cam = self.camera
+        if self.mode == "estop":
+            if cam.moving:
+                cam.halt()
+            return
+        if self.tick % CAMERA_EVERY_TICKS == 0:
+            c = self.config.camera
+            driving = self.mode not in ("holding", "link_lost")
+            if self.camera_pedal and self.camera_anchor is not None and driving:
+                m = self.master
+                q = camera_control.clutch_target(
+                    holder(c), self.camera_anchor, m.position_m, m.rotation, self.config.scale
+                )
+                cam.set_target(q)
+            elif c.mode == "follow" and driving:
+                q, self.follow_recentring = camera_control.follow_target(
+                    holder(c), cam.scope_joints(), self._tip_in_video(c.video_latency_ms),
+                    math.radians(c.follow_dead_zone_deg), self.follow_recentring,
+                )  # fmt: skip
+                if q is not None:
+                    cam.set_target(q)
+            registered = self._registered_for
+            if registered is not None and registered != (tuple(cam.joints), c.lens_angle_deg):
+                self.rescale()  # the camera moved: the mapping follows it, the instrument holds still
+        if cam.moving:
+            cam.step(self.params.dt_s)
+
+    def _tip_in_video(self, latency_ms: float) -> np.ndarray:
+        """The tool tip as the scope's video shows it now: ``latency_ms`` old, at the camera's update rate."""
+        self.tip_video.append(self.slave.T_measured[:3, 3].copy())
+        back = round(latency_ms * 1e-3 / (CAMERA_EVERY_TICKS * self.params.dt_s))
+        return self.tip_video[max(len(self.tip_video) - 1 - back, 0)]
+
+    def press_camera_pedal(self) -> None:
+        """The camera pedal down (clutch mode): the instrument holds, the handle drives the scope."""
+        if self.camera_pedal:
+            return
+        self.freeze()
+        self.camera_pedal = True
+        T, _ = self.camera.pose(self.config.camera)
+        self.camera_anchor = camera_control.ClutchAnchor(
+            self.master.position_m.copy(), self.master.rotation.copy(), self.camera.scope_joints(), T.copy()
+        )
+
+    def release_camera_pedal(self) -> None:
+        """The camera pedal up: the scope stands where it is, the instrument re-engages without a jump (in
+        the scope's new view when the mapping is in the scope frame)."""
+        if not self.camera_pedal:
+            return
+        self.camera_pedal = False
+        self.camera_anchor = None
+        self.camera.halt()
+        self.rescale()
 
     def drain_samples(self) -> dict | None:
         """Rows since the last drain, with the config changes and events that happened meanwhile."""
@@ -572,7 +652,7 @@ class World:
             mode = "link_lost"
         elif self.holding or monitor_mode == "holding":
             mode = "holding"
-        elif self.clutched:
+        elif self.clutched or self.camera_pedal:  # the camera pedal clutches the instrument too
             mode = "clutched"
         elif self.safety_active:
             mode = "safety_override"
@@ -657,7 +737,7 @@ class World:
     # reading ------------------------------------------------------------------------------------------
     def camera_json(self) -> dict:
         """The camera arm and its scope (``snapshot()["camera"]``, ``GET /api/camera``)."""
-        return camera_json(self.camera, self.config.camera, self.slave.T_measured[:3, 3])
+        return camera_json(self.camera, self.config.camera, self.slave.T_measured[:3, 3], self.camera_pedal)
 
     def snapshot(self) -> dict:
         """The latest state for every reader; a world whose state cannot be read faults, and readers then

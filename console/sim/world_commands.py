@@ -17,7 +17,7 @@ from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
-from console.sim import camera_arm
+from console.sim import camera_arm, camera_control
 from console.sim import commands as cmd
 from console.sim.liveconfig import CameraConfig, ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
@@ -131,7 +131,7 @@ def _set_target(w, c: cmd.SetMasterTarget) -> dict:
 
 
 #: The fields of a camera patch besides the live config's camera fields.
-_CAMERA_FIELDS = frozenset({"joints", *CameraConfig.model_fields})
+_CAMERA_FIELDS = frozenset({"joints", "pedal", *CameraConfig.model_fields})
 
 
 def _set_camera(w, patch) -> dict:
@@ -141,19 +141,52 @@ def _set_camera(w, patch) -> dict:
     unknown = sorted(set(patch) - _CAMERA_FIELDS)
     if unknown:
         raise ConfigError(unknown[0], f"unknown field; allowed: {', '.join(sorted(_CAMERA_FIELDS))}")
-    fields = {k: v for k, v in patch.items() if k != "joints"}
+    fields = {k: v for k, v in patch.items() if k not in ("joints", "pedal")}
     try:
         new = apply_patch(w.config, {"camera": fields}) if fields else w.config
+        look = _look_at(w, w.config, new)
     except ConfigError as exc:  # the camera's own fields, as PATCH /api/camera names them
         raise ConfigError(exc.field.removeprefix("camera."), exc.message) from None
     target = camera_arm.target_from_patch(w.camera, patch["joints"]) if "joints" in patch else None
     if target is not None and _estopped(w):
         raise ValueError("the e-stop is latched: the camera target is refused until a reset")
+    if target is not None and new.camera.mode in ("follow", "look_at"):
+        raise ConfigError("joints", f"the {new.camera.mode} mode drives the arm: set the mode to fixed first")
+    pedal = patch.get("pedal")
+    if pedal is not None:
+        if not isinstance(pedal, bool):
+            raise ConfigError("pedal", f"must be true or false, got {pedal!r}")
+        if pedal and new.camera.mode != "clutch":
+            mode = new.camera.mode
+            raise ConfigError("pedal", f"the camera pedal drives the scope in the clutch mode, not {mode}")
+        if pedal and _estopped(w):
+            raise ValueError("the e-stop is latched: the camera pedal is refused until a reset")
     if new is not w.config:
-        _patch(w, {"camera": fields})
+        _apply(w, {"camera": fields}, new, look)
     if target is not None:
         w.camera.set_target(target)
+    if pedal is True:
+        w.press_camera_pedal()
+    elif pedal is False:
+        w.release_camera_pedal()
     return w.camera_json()
+
+
+def _look_at(w, old, new):
+    """The joint target a new look-at asks for (the mode, the point or the lens changed), None if none, or
+    ConfigError naming ``camera.look_at_m`` when the point is out of reach (nothing changes then)."""
+    c = new.camera
+    if c.mode != "look_at" or c.look_at_m is None:
+        return None
+    o = old.camera
+    if (o.mode, o.look_at_m, o.lens_angle_deg) == (c.mode, c.look_at_m, c.lens_angle_deg):
+        return None
+    if _estopped(w):
+        raise ValueError("the e-stop is latched: the camera target is refused until a reset")
+    try:
+        return camera_control.look_at_target(camera_arm.holder(c), w.camera.scope_joints(), c.look_at_m)
+    except ValueError as exc:
+        raise ConfigError("camera.look_at_m", str(exc)) from None
 
 
 def _reset(w, home: bool) -> dict:
@@ -238,6 +271,12 @@ def _patch(w, patch) -> dict:
     new = apply_patch(old, patch)  # raises ConfigError: nothing changes
     if new.safety != old.safety:
         _check_bound(w, new)
+    return _apply(w, patch, new, _look_at(w, old, new))
+
+
+def _apply(w, patch, new, look_at) -> dict:
+    """Put a validated config in force (``look_at``: the joint target its look-at asks for, or None)."""
+    old = w.config
     w.config = new
     w.changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
     if new.running != old.running:
@@ -252,7 +291,8 @@ def _patch(w, patch) -> dict:
         w.grace_until_s = max(w.grace_until_s, w.t_s + grow_s + 2 * dt)
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):
         w.apply_channel_noise()
-    if new.scale != old.scale:
+    _camera_changes(w, old.camera, new.camera, look_at)
+    if new.scale != old.scale or new.camera.mapping_frame != old.camera.mapping_frame:
         w.rescale()
     if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
         w.safety_state = SafetyState.initial(())
@@ -264,6 +304,18 @@ def _patch(w, patch) -> dict:
         values = {"stiffness_n_per_m": k, "k_range_n_per_m": [lo, hi]}
         w.log(Event(w.t_s, "bound_not_guaranteed", msg, values))
     return new.to_json()
+
+
+def _camera_changes(w, old: CameraConfig, new: CameraConfig, look_at) -> None:
+    """A new camera mode: the pedal is let go outside the clutch mode, follow starts afresh, a look-at
+    target is set; the lens angle re-registers a scope-frame mapping at the arm's next update."""
+    if new.mode != "clutch" and w.camera_pedal:
+        w.release_camera_pedal()
+    if new.mode != old.mode:
+        w.follow_recentring = False
+        w.tip_video.clear()
+    if look_at is not None:
+        w.camera.set_target(look_at)
 
 
 def fault(w, exc: Exception, latch: bool = True) -> None:

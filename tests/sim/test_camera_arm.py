@@ -65,7 +65,16 @@ def test_the_estop_holds_the_arm_and_refuses_a_target():
         ({"lens_angle_deg": 20}, "lens_angle_deg"),
         ({"fov_deg": 100}, "fov_deg"),
         ({"video_latency_ms": -1}, "video_latency_ms"),
-        ({"mode": "follow"}, "mode"),
+        ({"mode": "look_at"}, "look_at_m"),  # a look-at needs its point
+        ({"mode": "look_at", "look_at_m": [0.3, 0.0, 0.1]}, "look_at_m"),  # outside the reachable cone
+        ({"mode": "look_at", "look_at_m": [0.0, 0.0, -0.2]}, "look_at_m"),  # outside the body, behind
+        ({"look_at_m": [0.0, math.nan, 0.1]}, "look_at_m"),
+        ({"look_at_m": [0.0, 0.1]}, "look_at_m"),
+        ({"mapping_frame": "tool"}, "mapping_frame"),
+        ({"follow_dead_zone_deg": 45}, "follow_dead_zone_deg"),
+        ({"pedal": True}, "pedal"),  # the camera pedal drives the scope in the clutch mode only
+        ({"pedal": 1}, "pedal"),
+        ({"mode": "follow", "joints": {"pan_rad": 0.1}}, "joints"),  # follow drives the arm itself
         ({"mode": "orbit"}, "mode"),
         ({"zoom": 2}, "zoom"),
         # A good joint target with a bad lens angle: nothing of it is applied.
@@ -81,9 +90,9 @@ def test_bad_camera_patches_are_refused_whole(patch, field):
     assert (w.config, w.camera.target) == before
 
 
-def test_a_mode_not_built_yet_says_which_modes_exist():
-    with pytest.raises(ConfigError, match="not built yet; the modes now: fixed"):
-        World().handle(cmd.SetCamera({"mode": "follow"}))
+def test_an_unknown_mode_says_which_modes_exist():
+    with pytest.raises(ConfigError, match="the modes: fixed, clutch, follow, look_at"):
+        World().handle(cmd.SetCamera({"mode": "orbit"}))
 
 
 def test_the_snapshot_has_the_camera():

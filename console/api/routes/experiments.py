@@ -76,7 +76,7 @@ def create_experiment(
     if errors:
         raise RequestValidationError(errors)
     try:
-        job = experiments.submit(body.model_dump(exclude_none=True))
+        job = experiments.submit(body.runner_params())
     except QueueFull as exc:
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc)) from exc
     response.headers["Location"] = f"/api/experiments/{job['id']}"
