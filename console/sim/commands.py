@@ -31,12 +31,22 @@ class SetMasterTarget:
 
 @dataclass(frozen=True)
 class SetCamera:
-    """A partial update of the camera (``PATCH /api/camera``): ``mode``, ``lens_angle_deg``, ``fov_deg``,
-    ``video_latency_ms`` (the live config's ``camera``) and a ``joints`` target for the camera arm; applied
-    whole or not at all. An empty patch reads the camera. A joint target is refused while the e-stop is
-    latched."""
+    """A partial update of the camera (``PATCH /api/camera``): the live config's ``camera`` fields (``mode``,
+    ``lens_angle_deg``, ``fov_deg``, ``video_latency_ms``, ``look_at_m``, ``mapping_frame``,
+    ``follow_dead_zone_deg``), a ``joints`` target for the camera arm and the camera ``pedal``; applied
+    whole or not at all. An empty patch reads the camera. A joint target, a look-at and the pedal are
+    refused while the e-stop is latched."""
 
     patch: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class LookAtRay:
+    """Look at where a ray (fulcrum frame: an origin in m and a direction) first meets the tissue: the
+    camera goes to the look_at mode with that point (a click on the tissue in a browser)."""
+
+    origin_m: tuple[float, float, float]
+    direction: tuple[float, float, float]
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,9 @@ def handle(w, command):
         return _set_target(w, command)
     if isinstance(command, cmd.SetCamera):
         return _set_camera(w, command.patch)
+    if isinstance(command, cmd.LookAtRay):
+        point = _first_hit(w, command.origin_m, command.direction)
+        return _set_camera(w, {"mode": "look_at", "look_at_m": point})
     if isinstance(command, cmd.Clutch):
         if not command.engaged and not w.clutched:
             w.freeze()
@@ -170,6 +173,33 @@ def _set_camera(w, patch) -> dict:
     elif pedal is False:
         w.release_camera_pedal()
     return w.camera_json()
+
+
+#: Ray marching onto the tissue: at most this many steps, this far (m), to within this gap (m).
+RAY_STEPS = 400
+RAY_REACH_M = 1.0
+RAY_TOLERANCE_M = 1e-5
+
+
+def _first_hit(w, origin_m, direction) -> list[float]:
+    """Where the ray first meets the tissue (sphere tracing on the surface's signed distance), or
+    ValueError if it misses within :data:`RAY_REACH_M`."""
+    o, d = np.asarray(origin_m, dtype=float), np.asarray(direction, dtype=float)
+    if o.shape != (3,) or d.shape != (3,) or not (np.all(np.isfinite(o)) and np.all(np.isfinite(d))):
+        raise ValueError("a ray needs a finite origin (3) and direction (3)")
+    norm = float(np.linalg.norm(d))
+    if norm < 1e-9:
+        raise ValueError("a ray needs a non-zero direction")
+    d = d / norm
+    s = 0.0
+    for _ in range(RAY_STEPS):
+        gap = tissue_mod.gap_m(w.surface, o + s * d)
+        if not math.isfinite(gap) or s > RAY_REACH_M:
+            break
+        if gap < RAY_TOLERANCE_M:
+            return [float(x) for x in o + s * d]
+        s += max(gap, RAY_TOLERANCE_M)
+    raise ValueError("the ray misses the tissue")
 
 
 def _look_at(w, old, new):

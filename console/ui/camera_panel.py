@@ -1,9 +1,12 @@
-"""The Camera tab: the robot-held laparoscope's joints, lens, field of view and video latency.
+"""The Camera tab: the robot-held laparoscope's mode, joints, lens, field of view and video latency.
 
-The lens angle, field of view and video latency are fields of the live config's ``camera`` and are bound
-like every config widget (:class:`~console.ui.bindings.ConfigBindings`). The joint sliders send the camera
-arm a target (``SetCamera``, as ``PATCH /api/camera`` does); the arm moves there at its bounded speed, and
-the sliders follow the arm's target when it changes elsewhere (another browser, the REST API, a reset).
+The mode, the frame the hand is mapped in, the follow dead zone, the lens angle, field of view and video
+latency are fields of the live config's ``camera`` and are bound like every config widget
+(:class:`~console.ui.bindings.ConfigBindings`). The joint sliders send the camera arm a target
+(``SetCamera``, as ``PATCH /api/camera`` does); the arm moves there at its bounded speed, and the sliders
+follow the arm's target when it changes elsewhere (another browser, the REST API, a reset). The camera
+pedal checkbox holds the pedal down (clutch mode) until it is cleared; shift+click on the tissue in any
+view points the scope at the clicked point (look_at mode).
 """
 
 from __future__ import annotations
@@ -12,12 +15,17 @@ import math
 import time
 from typing import Any
 
+import numpy as np
 import viser
 
-from console.sim.commands import SetCamera
+from console.sim.commands import LookAtRay, SetCamera
+from console.sim.liveconfig import CAMERA_MODES, MAPPING_FRAMES
+from console.ui import layout
 from console.ui.bindings import PENDING_S, ConfigBindings
 
 LENSES = ("0", "30", "45")
+MODE_HINT = ("fixed: holds its joints; clutch: the pedal lets the master drive it; follow: keeps the tip in "
+             "view; look_at: turns to the shift+clicked point")  # fmt: skip
 #: Joint sliders: (joint, label, unit to SI, step).
 JOINTS = (
     ("pan_rad", "Pan (deg)", math.radians(1.0), 0.5),
@@ -33,6 +41,19 @@ class CameraPanel:
         gui = server.gui
         with container if container is not None else gui.add_folder("Camera"):
             self.view = gui.add_markdown(_in_view(camera))
+            mode = gui.add_dropdown("Mode", CAMERA_MODES, initial_value=camera["mode"], hint=MODE_HINT)
+            self.pedal = gui.add_checkbox(
+                "Camera pedal held", bool(camera.get("pedal")),
+                hint="Clutch mode: while held the master moves the scope and the instrument holds",
+            )  # fmt: skip
+            frame = gui.add_dropdown(
+                "Hand mapped in", MAPPING_FRAMES, initial_value=camera.get("mapping_frame", "lab"),
+                hint="lab: fixed registration; scope: the hand to the right moves the tool right on screen"
+            )  # fmt: skip
+            dead_zone = gui.add_slider(
+                "Follow dead zone (deg)", 1.0, 30.0, 1.0, float(camera.get("follow_dead_zone_deg", 12.0)),
+                hint="Follow re-centres once the tip is this far off the axis",
+            )  # fmt: skip
             self.sliders: dict[str, Any] = {}
             self._touched: dict[str, float] = {}  # joint -> when a browser last moved its slider
             for joint, label, unit, step in JOINTS:
@@ -46,11 +67,24 @@ class CameraPanel:
                                  hint="Diagonal; report 7: 68 degrees")  # fmt: skip
             latency = gui.add_slider("Video latency (ms)", 0.0, 500.0, 5.0, float(camera["video_latency_ms"]),
                                      hint="Added to the backward delay in the operator's view")  # fmt: skip
+        bindings.bind(mode, ("camera", "mode"))
+        bindings.bind(frame, ("camera", "mapping_frame"))
+        bindings.bind(dead_zone, ("camera", "follow_dead_zone_deg"))
         bindings.bind(lens, ("camera", "lens_angle_deg"), to_gui=lambda v: f"{v:g}", to_cfg=float)
         bindings.bind(fov, ("camera", "fov_deg"))
         bindings.bind(latency, ("camera", "video_latency_ms"))
         for joint, _label, unit, _step in JOINTS:
             self._wire(joint, unit)
+
+        @self.pedal.on_update
+        def _(event) -> None:
+            if not self.bindings.syncing:
+                self.bindings.call(SetCamera({"pedal": bool(self.pedal.value)}), event.client)
+
+        @server.scene.on_click(modifier="shift")
+        def _(event) -> None:
+            origin, direction = fulcrum_ray(event.ray_origin, event.ray_direction)
+            self.bindings.call(LookAtRay(origin, direction), event.client)
 
     def _wire(self, joint: str, unit: float) -> None:
         slider = self.sliders[joint]
@@ -75,11 +109,25 @@ class CameraPanel:
                 value = round(camera["target"][joint] / unit, 1)
                 if slider.value != value and now - self._touched.get(joint, -math.inf) > PENDING_S:
                     slider.value = value
+            pedal = bool(camera.get("pedal"))
+            if self.pedal.value != pedal:
+                self.pedal.value = pedal
         text = _in_view(camera)
         if text != self.view.content:
             self.view.content = text
 
 
+def fulcrum_ray(origin_world, direction_world) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """A click's ray (viser's world frame) in the fulcrum frame the loop works in."""
+    T = layout.T_WORLD_FULCRUM
+    origin = T[:3, :3].T @ (np.asarray(origin_world, dtype=float) - T[:3, 3])
+    direction = T[:3, :3].T @ np.asarray(direction_world, dtype=float)
+    return tuple(map(float, origin)), tuple(map(float, direction))
+
+
 def _in_view(camera: dict) -> str:
     seen = "in view" if camera.get("tool_in_view") else "**out of view**"
-    return f"The instrument's tip is {seen} of the scope ({camera['mode']} camera)."
+    error = camera.get("pointing_error_deg")
+    aim = "look-at point" if camera["mode"] == "look_at" else "tip"
+    off = f", {error:.0f} deg off the axis to the {aim}" if error is not None else ""
+    return f"The instrument's tip is {seen} of the scope{off} ({camera['mode']} camera)."

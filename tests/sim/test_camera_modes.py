@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from console.kinematics.scope import aim_joints, pointing_error_rad
+from console.plant import tissue as tissue_mod
 from console.sim import commands as cmd
 from console.sim.camera_arm import holder
 from console.sim.experiment import run_experiment
@@ -217,3 +218,23 @@ def test_the_pointing_experiment_reports_the_scope():
         "pointing", "kff", 50.0, config_patch={"camera": {"mode": "follow", "video_latency_ms": 400}}
     )
     assert late["camera_pointing_error_deg"] > follow["camera_pointing_error_deg"]
+
+
+def test_a_ray_onto_the_tissue_points_the_scope_at_where_it_meets_it():
+    w = World()
+    cam = w.handle(cmd.LookAtRay((0.01, 0.0, 0.0), (0.1, 0.05, 1.0)))
+    point = np.array(cam["look_at_m"])
+    assert cam["mode"] == "look_at"
+    assert abs(tissue_mod.gap_m(w.surface, point)) < 1e-4  # on the surface
+    assert np.allclose(np.cross(point - [0.01, 0.0, 0.0], [0.1, 0.05, 1.0]), 0.0, atol=1e-9)  # on the ray
+    _run(w, 3000)
+    assert w.snapshot()["camera"]["pointing_error_deg"] < 1.0
+    before = w.config
+    for origin, direction in (
+        ((0, 0, 0), (1.0, 0, 0)),
+        ((0, 0, 0), (0, 0, 0)),
+        ((0, math.nan, 0), (0, 0, 1)),
+    ):
+        with pytest.raises(ValueError, match="ray"):
+            w.handle(cmd.LookAtRay(origin, direction))
+    assert w.config is before

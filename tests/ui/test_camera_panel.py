@@ -49,3 +49,36 @@ def test_a_target_beyond_the_limits_is_refused_and_nothing_moves(world_ui):
     ui.camera.sliders["tilt_rad"].value = 80.0  # beyond the slider's own range, as a script could set it
     assert loop.world.camera.target == before
     assert ui.bindings.last_error is not None
+
+
+def test_the_mode_the_pedal_and_the_mapping_frame_drive_the_world(world_ui):
+    ui, loop = world_ui
+    bound = {b.path[-1]: b.handle for b in ui.bindings._bindings if b.path[0] == "camera"}
+    bound["mode"].value = "clutch"
+    bound["mapping_frame"].value = "scope"
+    assert (loop.world.config.camera.mode, loop.world.config.camera.mapping_frame) == ("clutch", "scope")
+    ui.camera.pedal.value = True
+    assert loop.world.camera_pedal
+    ui.publish(loop.run(20))
+    assert ui.camera.pedal.value is True and "clutch camera" in ui.camera.view.content
+    bound["mode"].value = "fixed"  # the pedal is let go with the clutch mode, and the box follows
+    ui.publish(loop.run(20))
+    assert not loop.world.camera_pedal and ui.camera.pedal.value is False
+
+
+def test_the_pedal_outside_the_clutch_mode_is_refused_and_the_box_clears(world_ui):
+    ui, loop = world_ui
+    ui.camera.pedal.value = True
+    assert not loop.world.camera_pedal
+    assert ui.bindings.last_error is not None and "clutch mode" in ui.bindings.last_error[1]
+    ui.publish(loop.run(20))
+    assert ui.camera.pedal.value is False
+
+
+def test_a_click_ray_in_the_world_frame_reaches_the_loop_in_the_fulcrum_frame():
+    from console.ui import layout
+    from console.ui.camera_panel import fulcrum_ray
+
+    T = layout.T_WORLD_FULCRUM
+    origin, direction = fulcrum_ray(T[:3, 3] + T[:3, :3] @ [0.01, 0.0, 0.0], T[:3, :3] @ [0.0, 0.0, 1.0])
+    assert origin == pytest.approx((0.01, 0.0, 0.0)) and direction == pytest.approx((0.0, 0.0, 1.0))
