@@ -92,7 +92,7 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
-        self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows))
+        self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows), self.gizmo)
         self.camera: CameraPanel | None = None
         if snap.get("camera"):  # a loop with a camera arm
             self.camera = CameraPanel(

@@ -22,6 +22,7 @@ import viser.transforms as vtf
 
 from console.ui import layout
 from console.ui.scene import FULCRUM, SceneFactory, hide_for
+from console.ui.view_hand import ViewHand
 
 #: Loop time the history spans (s): the longest backward delay plus the largest video latency, and margin.
 HISTORY_S = 3.0
@@ -97,15 +98,19 @@ def scope_camera(snap: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]
 class OperatorView:
     """One browser's operator's view: the live site hidden, the delayed one drawn, the camera on the scope."""
 
-    def __init__(self, client: viser.ClientHandle, draw: SceneFactory):
+    def __init__(self, client: viser.ClientHandle, draw: SceneFactory, gizmo=None):
         self.client = client
         self.shown_time_s: float | None = None  # loop time of the snapshot drawn last
         with client.atomic():
             self.hidden = hide_for(client, (FULCRUM,))
             self.scene = draw(client)
+            #: The operator's hand in front of the scope (console.ui.view_hand), when there is a gizmo.
+            self.hand = ViewHand(client, gizmo, OPERATOR_ROOT) if gizmo is not None else None
         self._camera: tuple | None = None
 
-    def draw(self, snap: dict) -> None:
+    def draw(self, snap: dict, live: dict | None = None) -> None:
+        if self.hand is not None:
+            self.hand.update(snap, live or snap)
         if snap["time_s"] == self.shown_time_s:
             return
         self.shown_time_s = float(snap["time_s"])
@@ -124,6 +129,8 @@ class OperatorView:
 
     def remove(self) -> None:
         self.scene.remove()
+        if self.hand is not None:
+            self.hand.remove()
         for hidden in self.hidden:
             hidden.remove()
 
@@ -136,9 +143,10 @@ class OperatorViews:
     """The browsers in the operator's view. :meth:`choose` switches one browser; :meth:`step` (the
     publisher, each frame) draws each one's delayed site."""
 
-    def __init__(self, server: viser.ViserServer, draw: SceneFactory):
+    def __init__(self, server: viser.ViserServer, draw: SceneFactory, gizmo=None):
         self.server = server
         self.draw = draw
+        self.gizmo = gizmo
         self.history = SnapshotHistory()
         self.views: dict[int, OperatorView] = {}
 
@@ -152,7 +160,7 @@ class OperatorViews:
         if view is not None:
             view.remove()
         if operator:
-            self.views[client.client_id] = OperatorView(client, self.draw)
+            self.views[client.client_id] = OperatorView(client, self.draw, self.gizmo)
 
     def step(self, live: dict) -> None:
         self.history.push(live)
@@ -163,6 +171,6 @@ class OperatorViews:
             return
         for client_id, view in list(self.views.items()):
             try:
-                view.draw(snap)
+                view.draw(snap, live)
             except Exception:  # a browser that just left: forget it, the others go on
                 self.views.pop(client_id, None)

@@ -96,14 +96,16 @@ def gizmo_up_arrow_px(camera, gizmo_position_m, box) -> tuple[float, float]:
     return to_pixels(camera, centre + np.array([0.0, 0.0, 0.8 * GIZMO_ARROW_M]), box)
 
 
-def pull(page, x: float, y: float, dy_px: float, steps: int, *, release: bool = True) -> None:
-    """Press at ``(x, y)`` and pull vertically by ``dy_px`` per step, a tenth of a second apart (held down
-    after the last step unless ``release``)."""
+def pull(
+    page, x: float, y: float, dy_px: float, steps: int, *, release: bool = True, dx_px: float = 0.0
+) -> None:
+    """Press at ``(x, y)`` and pull by ``dy_px`` down (and ``dx_px`` right) per step, a tenth of a second
+    apart (held down after the last step unless ``release``)."""
     page.mouse.move(x, y)
     time.sleep(0.3)
     page.mouse.down()
     for i in range(1, steps + 1):
-        page.mouse.move(x, y + dy_px * i)
+        page.mouse.move(x + dx_px * i, y + dy_px * i)
         time.sleep(0.1)
     if release:
         page.mouse.up()

@@ -10,10 +10,12 @@ import pytest
 import viser
 
 from console.sim.client import LoopClient
-from console.sim.commands import PatchConfig
+from console.sim.commands import Enable, PatchConfig, SetCamera
 from console.teleop.controllers import CONTROLLERS
-from console.ui import ConsoleUI
+from console.ui import ConsoleUI, layout
 from console.ui.operator_view import scope_camera
+from console.ui.page import pull, scene_canvas_box, to_pixels
+from console.ui.view_hand import SCALE_M, R_world_cam, rest_pose
 from tests.e2e.conftest import ARTIFACTS, chromium, open_console
 
 pytestmark = pytest.mark.browser
@@ -57,3 +59,46 @@ def test_one_browser_looks_through_the_scope_a_video_delay_late(console):
         while ui.operator.views:
             assert time.monotonic() < deadline
             time.sleep(0.1)
+
+
+def _tip_world(snap: dict) -> np.ndarray:
+    T = layout.T_WORLD_FULCRUM
+    return T[:3, :3] @ np.asarray(snap["slave"]["pose"]["position_m"]) + T[:3, 3]
+
+
+def test_a_drag_to_the_right_in_the_operators_view_moves_the_tool_right_on_the_canvas(console):
+    ui, loop = console
+    loop.call(PatchConfig({"delay_ms": {"forward": 0, "backward": 0}}))
+    loop.call(SetCamera({"mapping_frame": "scope", "joints": {"roll_rad": 0.6, "pan_rad": 0.1}}))
+    time.sleep(3.0)  # the arm gets there
+    with chromium() as browser:
+        page = open_console(browser, ui.server)
+        page.get_by_text("Operator's", exact=True).click()
+        deadline = time.monotonic() + 30
+        while True:
+            scope, *_ = scope_camera(loop.snapshot())
+            if np.linalg.norm(np.asarray(_camera_of(ui.server, 0).position) - scope) < 1e-3:
+                break
+            assert time.monotonic() < deadline, "the operator's camera never reached the scope"
+            time.sleep(0.2)
+        time.sleep(1.0)
+        if loop.snapshot()["mode"] == "holding":  # a loop starved past its watchdog by a busy machine holds
+            loop.call(Enable())
+        camera, box = _camera_of(ui.server, 0), scene_canvas_box(page)
+        snap = loop.snapshot()
+        u0, v0 = to_pixels(camera, _tip_world(snap), box)
+        assert box["x"] < u0 < box["x"] + box["width"] and box["y"] < v0 < box["y"] + box["height"]
+        assert snap["camera"]["tool_in_view"]  # the canvas shows the tool
+        rest, _ = rest_pose(snap["camera"])
+        grab = rest + R_world_cam(snap["camera"]) @ np.array([0.8 * SCALE_M, 0.0, 0.0])  # the red arrow
+        x, y = to_pixels(camera, grab, box)
+        sent = ui.gizmo.sent
+        pull(page, x, y, 0.0, 6, dx_px=8.0)
+        time.sleep(2.0)  # the hand pulls the handle, the slave follows, the view redraws
+        u1, v1 = to_pixels(_camera_of(ui.server, 0), _tip_world(loop.snapshot()), box)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "console_operator_drag.png"))
+        assert ui.gizmo.sent > sent, f"the drag at {(x, y)} sent nothing"
+        after = loop.snapshot()
+        assert u1 - u0 > 15.0, (u0, u1, after["mode"])
+        assert abs(v1 - v0) < 0.3 * (u1 - u0)
