@@ -27,15 +27,24 @@ CHUNK_SIZE_BYTES = 8 * 1024 * 1024
 
 
 class RecordingWriter:
-    """Write one session to ``output`` (a path or a binary stream). Not thread-safe: one writer thread."""
+    """Write one session to ``output`` (a path or a binary stream). Not thread-safe: one writer thread.
 
-    def __init__(self, output: str | Path | IO[bytes], session: dict[str, str] | None = None):
+    ``groups`` is the row layout written (default: the loop's own, :data:`console.sim.samples.GROUPS`); the
+    rows handed to :meth:`write_samples` are laid out as it says.
+    """
+
+    def __init__(
+        self,
+        output: str | Path | IO[bytes],
+        session: dict[str, str] | None = None,
+        groups: tuple[tuple[str, int], ...] = GROUPS,
+    ):
         if isinstance(output, str | Path):
             self._file: IO[bytes] = open(output, "wb")  # closed in close() or abort()
             self.path: Path | None = Path(output)
         else:
             self._file, self.path = output, None
-        self.groups = GROUPS
+        self.groups = tuple(groups)
         self._mcap = Writer(self._file, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
         self._mcap.start(profile=ch.PROFILE, library="telesurgery-console")
         meta = {"groups": ch.groups_text(self.groups), **(session or {})}

@@ -35,6 +35,11 @@ GROUPS: tuple[tuple[str, int], ...] = (
     ("passivity_energy_j", 1),
     ("mode_code", 1),
     ("safety_active", 1),
+    # The camera arm's joints (console.kinematics.scope.JOINT_NAMES); NaN in recordings made before them.
+    ("camera_pan_rad", 1),
+    ("camera_tilt_rad", 1),
+    ("camera_insertion_m", 1),
+    ("camera_roll_rad", 1),
 )
 
 FIELDS: tuple[str, ...] = tuple(

@@ -215,6 +215,7 @@ def record_row(w, r: np.ndarray) -> None:
     vals += w.f_s.tolist()
     vals += w.f_applied.tolist()
     vals += (w.energy_j, MODE_CODES.index(w.mode), float(w.safety_active))
+    vals += w.camera.joints  # already plain floats, in the record's order
     r[:] = vals
 
 

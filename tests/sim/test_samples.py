@@ -79,3 +79,22 @@ def test_scalar_rotation_matrix_equals_the_batched_one():
         assert np.allclose(
             matrix_from_wxyz(q), se3.quaternion_wxyz_to_matrix(q / np.linalg.norm(q)), atol=1e-12
         )
+
+
+def test_the_camera_arms_joints_are_recorded_every_tick_as_it_moves():
+    from console.kinematics.scope import JOINT_NAMES
+
+    w = World()
+    w.handle(cmd.SetCamera({"joints": {"pan_rad": 0.2, "insertion_m": 0.09}}))
+    recorded, joints = [], []
+    for _ in range(50):
+        w.step()
+        joints.append(list(w.camera.joints))
+        recorded.append(w.drain_samples()["rows"])
+    rows = np.vstack(recorded)
+    groups = [f"camera_{name}" for name in JOINT_NAMES]
+    assert groups == ["camera_pan_rad", "camera_tilt_rad", "camera_insertion_m", "camera_roll_rad"]
+    table = np.stack([columns(rows, g) for g in groups], axis=1)
+    assert np.array_equal(table, np.array(joints))
+    assert np.all(np.diff(table[:, 0]) > 0) and np.all(np.diff(table[:, 2]) > 0)  # moving toward the target
+    assert table[-1].tolist() == list(w.snapshot()["camera"]["joints"].values())  # the snapshot's, too
