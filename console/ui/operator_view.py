@@ -27,10 +27,23 @@ from console.ui.scene import FULCRUM, SceneFactory, hide_for
 HISTORY_S = 3.0
 #: An operator's browser draws the delayed site under this root.
 OPERATOR_ROOT = "/operator"
+#: The scope's circular field of view, masked in an operator's browser.
+MASK = f"{OPERATOR_ROOT}/scope_mask"
 #: Loop times are multiples of the sample time: a time this close to a snapshot's is that snapshot's.
 _TIME_TOL_S = 1e-9
-#: The scope's diagonal field of view over a 4:3 picture: the vertical one is 3/5 of the diagonal's tangent.
-_VERTICAL_OF_DIAGONAL = 3.0 / 5.0
+#: The operator's page shows the scope's whole circular field, this much wider than the circle's diameter
+#: (across the page's height, or its width on a page taller than wide).
+CIRCLE_MARGIN = 1.05
+#: The circular mask (:func:`mask_ring`) sits this far in front of the lens (m): nearer than anything the
+#: scope sees, beyond the operator's camera's near plane (:data:`OPERATOR_NEAR_M`).
+MASK_DISTANCE_M = 0.004
+OPERATOR_NEAR_M = 0.002
+#: The browser camera's near plane outside the operator's view (viser's default).
+LAB_NEAR_M = 0.01
+#: The mask's outer edge, in radii of its hole: beyond the corners of any page the circle fits in.
+MASK_OUTER_RADII = 12.0
+MASK_SEGMENTS = 128
+MASK_COLOR = (0, 0, 0)
 
 
 class SnapshotHistory:
@@ -79,31 +92,70 @@ def seen(history: SnapshotHistory, live: dict) -> dict | None:
     return history.at(float(live["time_s"]) - video_delay_s(live))
 
 
-def scope_camera(snap: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+def scope_camera(
+    snap: dict, aspect: float = 4.0 / 3.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """``(position, look_at, up, vertical fov rad)`` of the scope in the world at ``snap`` (None without a
-    camera arm): OpenCV axes, looking along +z with -y up, as viser's cameras."""
+    camera arm), for a page ``aspect`` (width / height) wide: OpenCV axes, looking along +z with -y up, as
+    viser's cameras; the fov shows the whole circular field (``fov_deg`` is its diameter, as
+    :func:`console.kinematics.scope.in_view` reads it) with :data:`CIRCLE_MARGIN`."""
     camera = snap.get("camera")
     if not camera:
         return None
+    R, position = _world_cam(camera)
+    tan_half = math.tan(math.radians(float(camera["fov_deg"])) / 2) * CIRCLE_MARGIN
+    if aspect < 1.0:  # a page taller than wide: the circle fits its width
+        tan_half /= aspect
+    return position, position + 0.05 * R[:, 2], -R[:, 1], 2 * math.atan(tan_half)
+
+
+def _world_cam(camera: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(R_world_cam, p_world_cam)`` of a snapshot's ``camera``."""
     R_fulcrum_cam = vtf.SO3(np.asarray(camera["pose"]["wxyz"], dtype=float)).as_matrix()
-    T = layout.T_WORLD_FULCRUM
-    R = T[:3, :3] @ R_fulcrum_cam
-    position = T[:3, :3] @ np.asarray(camera["pose"]["position_m"], dtype=float) + T[:3, 3]
-    half = math.radians(float(camera["fov_deg"])) / 2
-    fov = 2 * math.atan(math.tan(half) * _VERTICAL_OF_DIAGONAL)
-    return position, position + 0.05 * R[:, 2], -R[:, 1], fov
+    R, p = layout.T_WORLD_FULCRUM[:3, :3], layout.T_WORLD_FULCRUM[:3, 3]
+    return R @ R_fulcrum_cam, R @ np.asarray(camera["pose"]["position_m"], dtype=float) + p
+
+
+def mask_ring(segments: int = MASK_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """The mask in its own frame (OpenCV camera axes): a flat ring at z = 1 around a hole of radius 1 (the
+    field of view of half-angle 45 degrees), out to :data:`MASK_OUTER_RADII`. Scaled by
+    ``(d tan(fov / 2), d tan(fov / 2), d)`` it is the field's edge ``d`` in front of the lens."""
+    a = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
+    rim = np.stack([np.cos(a), np.sin(a), np.ones_like(a)], axis=1)
+    outer = rim * (MASK_OUTER_RADII, MASK_OUTER_RADII, 1.0)
+    vertices = np.concatenate([rim, outer]).astype(np.float32)
+    i = np.arange(segments)
+    j = (i + 1) % segments
+    faces = np.concatenate([np.stack([i, j, segments + i], 1), np.stack([j, segments + j, segments + i], 1)])
+    return vertices, faces.astype(np.uint32)
+
+
+def mask_scale(fov_deg: float) -> tuple[float, float, float]:
+    """The scale of :func:`mask_ring` for a circular field of ``fov_deg`` (diameter)."""
+    r = MASK_DISTANCE_M * math.tan(math.radians(float(fov_deg)) / 2)
+    return (r, r, MASK_DISTANCE_M)
 
 
 class OperatorView:
-    """One browser's operator's view: the live site hidden, the delayed one drawn, the camera on the scope."""
+    """One browser's operator's view: the live site hidden, the delayed one drawn, the camera on the scope,
+    and the scope's circular field of view masked (:data:`MASK`: a black ring just in front of the camera,
+    posed where the camera is put, and where the browser reports its camera when it moves it)."""
 
     def __init__(self, client: viser.ClientHandle, draw: SceneFactory):
         self.client = client
         self.shown_time_s: float | None = None  # loop time of the snapshot drawn last
+        self.removed = False
         with client.atomic():
             self.hidden = hide_for(client, (FULCRUM,))
             self.scene = draw(client)
+            self.mask = client.scene.add_mesh_simple(
+                MASK, *mask_ring(), color=MASK_COLOR, side="double", cast_shadow=False, receive_shadow=False,
+                visible=False,
+            )  # fmt: skip
+            client.camera.near = OPERATOR_NEAR_M
         self._camera: tuple | None = None
+        self._fov_deg: float | None = None
+        client.camera.on_update(self._follow_camera)
 
     def draw(self, snap: dict) -> None:
         if snap["time_s"] == self.shown_time_s:
@@ -111,21 +163,52 @@ class OperatorView:
         self.shown_time_s = float(snap["time_s"])
         with self.client.atomic():
             self.scene.update(snap)
-            pose = scope_camera(snap)
-            if pose is not None and not _same(pose, self._camera):
-                self._camera = pose
-                position, look_at, up, fov = pose
-                camera = self.client.camera
-                camera.up_direction = tuple(up)
-                camera.position = tuple(position)
-                camera.look_at = tuple(look_at)
-                camera.fov = fov
+            self._aim(snap)
         self.client.flush()
 
+    def _aim(self, snap: dict) -> None:
+        """The browser's camera on the scope, and the mask on the camera, sized to the field of view."""
+        camera = snap.get("camera")
+        self.mask.visible = camera is not None
+        if camera is None:
+            return
+        fov_deg = float(camera["fov_deg"])
+        if fov_deg != self._fov_deg:
+            self._fov_deg = fov_deg
+            self.mask.scale = mask_scale(fov_deg)
+        pose = scope_camera(snap, _aspect(self.client.camera))
+        if pose is None or _same(pose, self._camera):
+            return
+        self._camera = pose
+        position, look_at, up, fov = pose
+        browser = self.client.camera
+        browser.up_direction = tuple(up)
+        browser.position = tuple(position)
+        browser.look_at = tuple(look_at)
+        browser.fov = fov
+        R, p = _world_cam(camera)
+        self.mask.wxyz, self.mask.position = vtf.SO3.from_matrix(R).wxyz, p
+
+    def _follow_camera(self, camera: viser.CameraHandle) -> None:
+        """The browser moved its camera (a drag, or arriving where it was put): the mask goes with it."""
+        if self.removed:
+            return
+        with self.client.atomic():
+            self.mask.wxyz, self.mask.position = camera.wxyz, camera.position
+
     def remove(self) -> None:
+        self.removed = True
         self.scene.remove()
+        self.mask.remove()
         for hidden in self.hidden:
             hidden.remove()
+        self.client.camera.near = LAB_NEAR_M
+
+
+def _aspect(camera: viser.CameraHandle) -> float:
+    """The page's width over its height (4:3 until the browser has said)."""
+    w, h = camera.image_width, camera.image_height
+    return w / h if w > 0 and h > 0 else 4.0 / 3.0
 
 
 def _same(a: tuple | None, b: tuple | None) -> bool:
@@ -138,7 +221,7 @@ class OperatorViews:
 
     def __init__(self, server: viser.ViserServer, draw: SceneFactory):
         self.server = server
-        self.draw = draw
+        self.scene_factory = draw
         self.history = SnapshotHistory()
         self.views: dict[int, OperatorView] = {}
 
@@ -152,13 +235,15 @@ class OperatorViews:
         if view is not None:
             view.remove()
         if operator:
-            self.views[client.client_id] = OperatorView(client, self.draw)
+            self.views[client.client_id] = OperatorView(client, self.scene_factory)
 
-    def step(self, live: dict) -> None:
+    def push(self, live: dict) -> dict | None:
+        """Keep ``live`` in the history; the snapshot the operator's video shows now."""
         self.history.push(live)
-        if not self.views:
-            return
-        snap = seen(self.history, live)
+        return seen(self.history, live)
+
+    def draw(self, snap: dict | None) -> None:
+        """Each operator's browser its delayed site: ``snap``, from :meth:`push`."""
         if snap is None:
             return
         for client_id, view in list(self.views.items()):
@@ -166,3 +251,7 @@ class OperatorViews:
                 view.draw(snap)
             except Exception:  # a browser that just left: forget it, the others go on
                 self.views.pop(client_id, None)
+
+    def step(self, live: dict) -> None:
+        """:meth:`push`, then :meth:`draw`."""
+        self.draw(self.push(live))

@@ -1,11 +1,19 @@
 """The operator's view: the site as late as its video, from the loop's own snapshots, in one browser only."""
 
+import math
+import time
+
 import numpy as np
 import pytest
+import viser.transforms as vtf
 
 from console.sim import commands as cmd
 from console.sim.world import World
 from console.ui.operator_view import (
+    CIRCLE_MARGIN,
+    MASK,
+    MASK_DISTANCE_M,
+    OPERATOR_NEAR_M,
     OPERATOR_ROOT,
     OperatorViews,
     SnapshotHistory,
@@ -61,13 +69,68 @@ def test_the_history_keeps_its_span_and_starts_over_on_a_reset():
     assert len(history) == 1
 
 
-def test_the_camera_follows_the_scope():
+def test_the_camera_follows_the_scope_and_shows_its_whole_circular_field():
     w = World()
     w.step()
-    position, look_at, up, fov = scope_camera(w.snapshot())
+    snap = w.snapshot()
+    position, look_at, up, fov = scope_camera(snap)
     axis = (look_at - position) / np.linalg.norm(look_at - position)
-    assert abs(axis @ up) < 1e-9 and 0.5 < fov < np.radians(68.0)
+    assert abs(axis @ up) < 1e-9
+    half = math.radians(snap["camera"]["fov_deg"]) / 2
+    assert math.tan(fov / 2) == pytest.approx(CIRCLE_MARGIN * math.tan(half))  # the circle fits the height
+    *_, narrow = scope_camera(snap, aspect=0.5)  # a page twice as tall as wide: the circle fits its width
+    assert math.tan(narrow / 2) == pytest.approx(2 * CIRCLE_MARGIN * math.tan(half))
     assert scope_camera({"time_s": 0.0}) is None  # a loop without a camera arm
+
+
+def _mask_half_angle(mask) -> float:
+    """The half-angle of the mask's hole seen from the camera (its unit ring scaled to the field's edge)."""
+    sx, sy, sz = (float(v) for v in np.broadcast_to(mask.scale, (3,)))
+    assert sx == pytest.approx(sy)
+    return math.atan2(sx, sz)
+
+
+@pytest.mark.parametrize("fov_deg", [68.0, 90.0])
+def test_the_mask_is_the_scopes_circular_field_in_front_of_the_camera_and_follows_it(server, fov_deg):
+    views = OperatorViews(server, client_scene(None, OPERATOR_ROOT))
+    w = World()
+    w.handle(cmd.SetCamera({"fov_deg": fov_deg}))
+    with RawClient(server) as a, RawClient(server) as b:
+        views.choose(a.handle, True)
+        w.step()
+        views.step(w.snapshot())
+        view = views.views[a.handle.client_id]
+        mask = view.mask
+        assert mask.visible and _mask_half_angle(mask) == pytest.approx(math.radians(fov_deg) / 2)
+        # On the camera, just beyond its near plane: the ring's hole is the field's edge in the picture.
+        position, look_at, up, fov = scope_camera(w.snapshot(), 800 / 600)
+        assert np.allclose(mask.position, position)
+        R = vtf.SO3(mask.wxyz).as_matrix()
+        assert np.allclose(R[:, 2], (look_at - position) / np.linalg.norm(look_at - position))
+        assert np.allclose(-R[:, 1], up)
+        assert a.handle.camera.fov == pytest.approx(fov) and OPERATOR_NEAR_M < MASK_DISTANCE_M
+        assert MASK_DISTANCE_M == pytest.approx(float(np.broadcast_to(mask.scale, (3,))[2]))
+        # The arm moves: mask and camera go with it; the fov changes: the hole with it.
+        w.handle(cmd.SetCamera({"joints": {"pan_rad": 0.1}, "fov_deg": 76.0}))
+        for _ in range(300):
+            w.step()
+        views.step(w.snapshot())
+        moved, *_ = scope_camera(w.snapshot())
+        assert np.linalg.norm(moved - position) > 1e-3 and np.allclose(mask.position, moved)
+        assert _mask_half_angle(mask) == pytest.approx(math.radians(76.0) / 2)
+        # The browser drags its camera away: the mask stays in front of it.
+        wxyz, p = (0.0, 1.0, 0.0, 0.0), (0.1, 0.2, 1.3)
+        a.report_camera(wxyz, p)
+        deadline = time.monotonic() + 5
+        while not np.allclose(mask.position, p):
+            assert time.monotonic() < deadline, "the mask did not follow the browser's camera"
+            time.sleep(0.02)
+        assert np.allclose(mask.wxyz, wxyz)
+        # Only A has it; back in the lab view it is gone and the near plane is the lab's again.
+        assert not any(m.get("name") == MASK for m in b.messages())
+        views.choose(a.handle, False)
+        assert a.wait_for(lambda c: any(m["type"] == "RemoveSceneNodeMessage" and m["name"] == MASK
+                                        for m in c.messages()))  # fmt: skip
 
 
 def test_only_the_browser_that_chose_it_sees_the_delayed_site(server):

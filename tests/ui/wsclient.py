@@ -41,11 +41,7 @@ class RawClient:
         self._thread = threading.Thread(target=self._receive, daemon=True, name="raw-viser-client")
         self._thread.start()
         # The server counts a connection as a client once it has reported its camera, as a page does.
-        camera = _messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, 0.0, 2.0), fov=1.0, near=0.01, far=100.0,
-            image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0),
-        )  # fmt: skip
-        self._ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        self.report_camera((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 2.0))
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             new = set(server.get_clients()) - before
@@ -57,6 +53,15 @@ class RawClient:
             self.close()
             raise TimeoutError("the server never counted the client")
         self.client_id = self.handle.client_id
+
+    def report_camera(self, wxyz, position, fov: float = 1.0) -> None:
+        """Tell the server this client's camera is at ``wxyz``, ``position`` (as a page does after a drag)."""
+        camera = _messages.ViewerCameraMessage(
+            wxyz=tuple(map(float, wxyz)), position=tuple(map(float, position)), fov=float(fov),
+            near=0.01, far=100.0, image_height=600, image_width=800, look_at=(0.0, 0.0, 0.0),
+            up_direction=(0.0, 0.0, 1.0),
+        )  # fmt: skip
+        self._ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
 
     def _receive(self) -> None:
         try:
