@@ -27,6 +27,7 @@ import viser
 from console.config import SCENE_RATE_HZ
 from console.ui.bindings import ConfigBindings
 from console.ui.camera_panel import CameraPanel
+from console.ui.ghost import OperatorGhost
 from console.ui.handle import HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
@@ -93,6 +94,7 @@ class ConsoleUI:
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
         self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows))
+        self.ghost = OperatorGhost(server, assets)
         self.camera: CameraPanel | None = None
         if snap.get("camera"):  # a loop with a camera arm
             self.camera = CameraPanel(
@@ -100,6 +102,11 @@ class ConsoleUI:
             )
         with self.panel.tab_teleop:
             self.view_choice = server.gui.add_button_group("View (this browser)", ("Lab", "Operator's"))
+            self.ghost_box = server.gui.add_checkbox(
+                "Ghost of the operator's view", self.ghost.enabled,
+                hint="In the lab view, the slave also where the operator's video shows it now (one video "
+                "delay ago), faintly; not drawn while the video is not late",
+            )  # fmt: skip
             self.rotate = server.gui.add_checkbox(
                 "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
             )
@@ -108,6 +115,10 @@ class ConsoleUI:
         @self.rotate.on_update
         def _(_event) -> None:
             self.gizmo.allow_rotation(bool(self.rotate.value))
+
+        @self.ghost_box.on_update
+        def _(_event) -> None:
+            self.ghost.enabled = bool(self.ghost_box.value)
 
         @self.view_choice.on_click
         def _(event) -> None:
@@ -216,8 +227,10 @@ class ConsoleUI:
             self.plots.push(snap)
             if self.camera is not None:
                 self.camera.sync(snap)
+            shown = self.operator.push(snap)  # what the operator's video shows now
+            self.ghost.update(shown, snap)
         self.server.flush()
-        self.operator.step(snap)  # the history, and each operator's browser its delayed site
+        self.operator.draw(shown)  # each operator's browser its delayed site, to it alone
         self._last_snap = snap
         self.frame_s[self.frames % len(self.frame_s)] = time.perf_counter() - t0
         self.frames += 1

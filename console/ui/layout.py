@@ -84,3 +84,5 @@ COLOR_SCOPE = (30, 35, 40)
 COLOR_FORCE_ENV = (220, 30, 30)
 COLOR_FORCE_FEEDBACK = (245, 140, 0)
 COLOR_TARGET = (60, 200, 90)
+#: The lab view's ghost of the slave where the operator's video shows it (console.ui.ghost).
+COLOR_GHOST = (90, 170, 255)

@@ -15,7 +15,7 @@ Everything that moves is updated in :meth:`SceneView.update`, called by the publ
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,33 @@ def _across(force_n: np.ndarray) -> np.ndarray:
         side = np.cross(force_n, (1.0, 0.0, 0.0))
     norm = float(np.linalg.norm(side))
     return side / norm if norm > 0 else np.array([1.0, 0.0, 0.0])
+
+
+class MovedPoses:
+    """Poses bodies (``handles`` by name) from ``{name: T_parent_body}``, sending only those that moved by
+    more than :data:`POSE_TOL`: one vectorized conversion and comparison per call, because each viser
+    setter costs ~0.1 ms even when it finds nothing changed."""
+
+    def __init__(self, handles: Mapping[str, viser.SceneNodeHandle]):
+        self.handles = handles
+        self._last: tuple[list[str], np.ndarray] | None = None
+
+    def set(self, poses: dict[str, np.ndarray]) -> None:
+        if not poses:
+            return
+        names = list(poses)
+        T = np.stack([poses[n] for n in names])
+        state = np.concatenate([vtf.SO3.from_matrix(T[:, :3, :3]).wxyz, T[:, :3, 3]], axis=1)
+        last = self._last
+        if last is None or last[0] != names:
+            moved = np.ones(len(names), dtype=bool)
+        else:
+            moved = np.abs(state - last[1]).max(axis=1) > POSE_TOL
+        for i in np.flatnonzero(moved):
+            handle = self.handles[names[i]]
+            handle.wxyz = state[i, :4]
+            handle.position = state[i, 4:]
+        self._last = (names, state)
 
 
 class SceneView:
@@ -94,7 +121,7 @@ class SceneView:
             robot.name: self._add_bodies(frame, robot)
             for frame, robot in ((self.fulcrum, self.slave), (self.master_base, self.master))
         }
-        self._last_state: dict[str, tuple[list[str], np.ndarray]] = {}
+        self._posers = {name: MovedPoses(handles) for name, handles in self._bodies.items()}
         self._tissue_key: tuple | None = None
         self._tissue_mesh = None
         self._shell = None
@@ -207,7 +234,7 @@ class SceneView:
     # per frame --------------------------------------------------------------------------------------
     def update(self, snap: dict) -> None:
         for robot in (self.slave, self.master):
-            self._pose_bodies(robot, robot.poses(snap))
+            self._posers[robot.name].set(robot.poses(snap))
             if robot.scales is not None:
                 handles = self._bodies[robot.name]
                 for name, scale in robot.scales(snap).items():
@@ -216,25 +243,6 @@ class SceneView:
         self._update_forces(snap)
         self._update_scope(snap.get("camera"))
         self.mode_label.text = mode_text(snap["mode"])
-
-    def _pose_bodies(self, robot: models.RobotModel, poses: dict[str, np.ndarray]) -> None:
-        """Set the poses that moved: one vectorized conversion and comparison per machine, because each
-        viser setter costs ~0.1 ms even when it finds nothing changed."""
-        if not poses:
-            return
-        names = list(poses)
-        T = np.stack([poses[n] for n in names])
-        state = np.concatenate([vtf.SO3.from_matrix(T[:, :3, :3]).wxyz, T[:, :3, 3]], axis=1)
-        last = self._last_state.get(robot.name)
-        if last is None or last[0] != names:
-            moved = np.ones(len(names), dtype=bool)
-        else:
-            moved = np.abs(state - last[1]).max(axis=1) > POSE_TOL
-        handles = self._bodies[robot.name]
-        for i in np.flatnonzero(moved):
-            handles[names[i]].wxyz = state[i, :4]
-            handles[names[i]].position = state[i, 4:]
-        self._last_state[robot.name] = (names, state)
 
     def _update_scope(self, camera: dict | None) -> None:
         """Pose the scope's shaft from the camera arm's joints (hidden for a snapshot without a camera, as

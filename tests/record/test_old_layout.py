@@ -1,4 +1,4 @@
-"""A recording made before the record gained columns still reads: what it lacks is NaN, the rest as written."""
+"""A recording made before the record gained columns still reads: what it lacks as NaN, the rest as is."""
 
 from __future__ import annotations
 
@@ -43,4 +43,3 @@ def test_a_new_recording_has_the_camera_joints(session):
     assert rec.missing == ()
     insertion = rec.column("camera_insertion_m")
     assert np.isfinite(insertion).all() and np.all((0.02 <= insertion) & (insertion <= 0.16))
-
