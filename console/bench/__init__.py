@@ -22,6 +22,7 @@ MODULES = (
     "console.bench.api",
     "console.bench.ui",
     "console.bench.page",
+    "console.bench.operator",
     "console.bench.record",
     "console.bench.link",
 )

@@ -227,13 +227,20 @@ class ConsoleUI:
             self.plots.push(snap)
             if self.camera is not None:
                 self.camera.sync(snap)
-            shown = self.operator.push(snap)  # what the operator's video shows now
+            shown = self.operator.push(snap, self._lag_s(snap))  # what the operator's video shows now
             self.ghost.update(shown, snap)
         self.server.flush()
         self.operator.draw(shown)  # each operator's browser its delayed site, to it alone
         self._last_snap = snap
         self.frame_s[self.frames % len(self.frame_s)] = time.perf_counter() - t0
         self.frames += 1
+
+    def _lag_s(self, snap: dict) -> float:
+        """How long ago the loop took ``snap`` (0 when the loop cannot say, or has a newer one already)."""
+        age = getattr(self.loop, "snapshot_age_s", None)
+        if age is None or self.loop.snapshot() is not snap:
+            return 0.0
+        return float(age() or 0.0)
 
     # surfaces ---------------------------------------------------------------------------------------
     def show_surface(self, name: str, vertices, faces, colors=None, T_world_mesh=None):

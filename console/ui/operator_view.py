@@ -44,6 +44,8 @@ LAB_NEAR_M = 0.01
 MASK_OUTER_RADII = 12.0
 MASK_SEGMENTS = 128
 MASK_COLOR = (0, 0, 0)
+#: Frames whose age error (:attr:`OperatorViews.age_error_s`) is kept.
+AGE_ERRORS_KEPT = 4096
 
 
 class SnapshotHistory:
@@ -224,6 +226,10 @@ class OperatorViews:
         self.scene_factory = draw
         self.history = SnapshotHistory()
         self.views: dict[int, OperatorView] = {}
+        #: Per frame drawn for an operator's browser: how much older than the video delay its snapshot is
+        #: (s; ring buffer, benchmarks), and how many such frames there were.
+        self.age_error_s = np.zeros(AGE_ERRORS_KEPT)
+        self.frames = 0
 
         @server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
@@ -237,10 +243,16 @@ class OperatorViews:
         if operator:
             self.views[client.client_id] = OperatorView(client, self.scene_factory)
 
-    def push(self, live: dict) -> dict | None:
-        """Keep ``live`` in the history; the snapshot the operator's video shows now."""
+    def push(self, live: dict, lag_s: float = 0.0) -> dict | None:
+        """Keep ``live`` in the history; the snapshot the operator's video shows now. ``lag_s``: how long
+        ago the loop took ``live`` (its own clock ran on meanwhile), counted in :attr:`age_error_s`."""
         self.history.push(live)
-        return seen(self.history, live)
+        shown = seen(self.history, live)
+        if self.views and shown is not None:
+            age_s = float(live["time_s"]) + lag_s - float(shown["time_s"])
+            self.age_error_s[self.frames % len(self.age_error_s)] = age_s - video_delay_s(live)
+            self.frames += 1
+        return shown
 
     def draw(self, snap: dict | None) -> None:
         """Each operator's browser its delayed site: ``snap``, from :meth:`push`."""
