@@ -50,6 +50,9 @@ def test_one_browser_looks_through_the_scope_a_video_delay_late(console):
         age_s = loop.snapshot()["time_s"] - view.shown_time_s
         assert 0.1 - 0.005 < age_s < 0.1 + 0.5  # a video delay old (plus the time to read it here)
         assert np.allclose(_camera_of(ui.server, 1).position, lab)  # B keeps its lab view
+        # A sees through the scope's circle (its mask on its camera); the lab sees the ghost of A's picture.
+        assert view.mask.visible and np.allclose(view.mask.position, scope, atol=1e-3)
+        assert ui.ghost.frame.visible and ui.ghost.shown_time_s < loop.snapshot()["time_s"] - 0.09
         ARTIFACTS.mkdir(exist_ok=True)
         a.screenshot(path=str(ARTIFACTS / "console_operator_view.png"))
         a.get_by_text("Lab", exact=True).click()
