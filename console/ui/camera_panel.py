@@ -42,7 +42,8 @@ class CameraPanel:
         with container if container is not None else gui.add_folder("Camera"):
             self.view = gui.add_markdown(_in_view(camera))
             mode = gui.add_dropdown("Mode", CAMERA_MODES, initial_value=camera["mode"], hint=MODE_HINT)
-            self.pedal = gui.add_checkbox(
+            # Any: viser's stubs declare an input's value read-only, though it is set to show a change.
+            self.pedal: Any = gui.add_checkbox(
                 "Camera pedal held", bool(camera.get("pedal")),
                 hint="Clutch mode: while held the master moves the scope and the instrument holds",
             )  # fmt: skip
@@ -117,12 +118,15 @@ class CameraPanel:
             self.view.content = text
 
 
-def fulcrum_ray(origin_world, direction_world) -> tuple[tuple[float, ...], tuple[float, ...]]:
+Vec3 = tuple[float, float, float]
+
+
+def fulcrum_ray(origin_world, direction_world) -> tuple[Vec3, Vec3]:
     """A click's ray (viser's world frame) in the fulcrum frame the loop works in."""
     T = layout.T_WORLD_FULCRUM
-    origin = T[:3, :3].T @ (np.asarray(origin_world, dtype=float) - T[:3, 3])
-    direction = T[:3, :3].T @ np.asarray(direction_world, dtype=float)
-    return tuple(map(float, origin)), tuple(map(float, direction))
+    ox, oy, oz = (float(x) for x in T[:3, :3].T @ (np.asarray(origin_world, dtype=float) - T[:3, 3]))
+    dx, dy, dz = (float(x) for x in T[:3, :3].T @ np.asarray(direction_world, dtype=float))
+    return (ox, oy, oz), (dx, dy, dz)
 
 
 def _in_view(camera: dict) -> str:
