@@ -23,6 +23,7 @@ from console.config import LOOP_DT_S, SNAPSHOT_EVERY_TICKS
 from console.sim import cpus
 from console.sim.commands import Request
 from console.sim.runner import loop_main
+from console.sim.snapshot_history import SnapshotHistory
 
 #: The world the loop process builds by default: the console's composition of the workstation and its devices.
 DEFAULT_WORLD = "console.worlds:console_world"
@@ -86,6 +87,8 @@ class LoopClient:
         self._latest_at = 0.0  # time.monotonic() when the latest snapshot arrived
         self._latest_lock = threading.Lock()
         self._first = threading.Event()
+        #: Every snapshot of the last few seconds, for what the operator's delayed video shows.
+        self.history = SnapshotHistory()
         self._ids = itertools.count(1)
         #: request id -> how to hand its answer ``(ok, payload)`` to the one waiting for it
         self._waiting: dict[int, Callable[[bool, Any], None]] = {}
@@ -271,6 +274,7 @@ class LoopClient:
             if kind == "snapshot":
                 with self._latest_lock:
                     self._latest, self._latest_at = item, time.monotonic()
+                self.history.push(item)
                 self._first.set()
 
     def _watch_exit(self) -> None:

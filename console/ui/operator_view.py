@@ -12,71 +12,20 @@ Every other browser keeps the all-seeing lab view.
 
 from __future__ import annotations
 
-import bisect
-import collections
 import math
 
 import numpy as np
 import viser
 import viser.transforms as vtf
 
+from console.sim.snapshot_history import HISTORY_S, SnapshotHistory, seen, video_delay_s  # noqa: F401 (moved)
 from console.ui import layout
 from console.ui.scene import FULCRUM, SceneFactory, hide_for
 
-#: Loop time the history spans (s): the longest backward delay plus the largest video latency, and margin.
-HISTORY_S = 3.0
 #: An operator's browser draws the delayed site under this root.
 OPERATOR_ROOT = "/operator"
-#: Loop times are multiples of the sample time: a time this close to a snapshot's is that snapshot's.
-_TIME_TOL_S = 1e-9
 #: The scope's diagonal field of view over a 4:3 picture: the vertical one is 3/5 of the diagonal's tangent.
 _VERTICAL_OF_DIAGONAL = 3.0 / 5.0
-
-
-class SnapshotHistory:
-    """The publisher's recent snapshots by loop time (``time_s``), oldest first, :data:`HISTORY_S` of them;
-    cleared when the loop's time goes back (a reset)."""
-
-    def __init__(self, span_s: float = HISTORY_S):
-        self.span_s = float(span_s)
-        self._times: collections.deque[float] = collections.deque()
-        self._snaps: collections.deque[dict] = collections.deque()
-
-    def push(self, snap: dict) -> None:
-        t = float(snap["time_s"])
-        if self._times and t < self._times[-1]:
-            self._times.clear()
-            self._snaps.clear()
-        if self._times and t == self._times[-1]:
-            self._snaps[-1] = snap
-            return
-        self._times.append(t)
-        self._snaps.append(snap)
-        while self._times[0] < t - self.span_s - _TIME_TOL_S:
-            self._times.popleft()
-            self._snaps.popleft()
-
-    def at(self, t_s: float) -> dict | None:
-        """The latest snapshot taken at or before loop time ``t_s`` (the oldest kept if ``t_s`` is older; None
-        when empty)."""
-        if not self._times:
-            return None
-        i = bisect.bisect_right(self._times, float(t_s) + _TIME_TOL_S) - 1
-        return self._snaps[max(i, 0)]
-
-    def __len__(self) -> int:
-        return len(self._times)
-
-
-def video_delay_s(snap: dict) -> float:
-    """How late the operator's video is: the backward channel's delay plus the video's latency (s)."""
-    camera = snap.get("camera") or {}
-    return 1e-3 * (float(snap["delay_ms"]["backward"]) + float(camera.get("video_latency_ms", 0.0)))
-
-
-def seen(history: SnapshotHistory, live: dict) -> dict | None:
-    """The snapshot the operator's video shows while the loop is at ``live``."""
-    return history.at(float(live["time_s"]) - video_delay_s(live))
 
 
 def scope_camera(snap: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
