@@ -234,8 +234,11 @@ def render_view(
     v, u = np.mgrid[0:H, 0:W].astype(np.float64)
     uu = np.broadcast_to(u[..., None, None] + offs[None, None, None, :], (H, W, s, s)).reshape(-1)
     vv = np.broadcast_to(v[..., None, None] + offs[None, None, :, None], (H, W, s, s)).reshape(-1)
-    # Centre rays are appended so the ground-truth depth is exactly at each pixel's centre.
-    uu, vv = np.concatenate([uu, u.ravel()]), np.concatenate([vv, v.ravel()])
+    # Centre rays are appended so the ground-truth depth is exactly at each pixel's centre (one ray a pixel
+    # is already the centre's: casting it twice would double a live frame's cost).
+    separate_centres = s > 1
+    if separate_centres:
+        uu, vv = np.concatenate([uu, u.ravel()]), np.concatenate([vv, v.ravel()])
     rays_cam = np.stack(
         [
             (uu - intrinsics.cx_px) / intrinsics.fx_px,
@@ -273,7 +276,7 @@ def render_view(
     img += rng.normal(0.0, 1.0, img.shape) * np.sqrt(noise_dn**2 + 0.004 * img)
     image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
-    depth = t[m:].reshape(H, W).astype(np.float32)
+    depth = (t[m:] if separate_centres else t[:m]).reshape(H, W).astype(np.float32)
     flat_pix = flat[:m].reshape(H, W, s * s).min(2) > 0.5
     if radius is not None:
         depth[~intrinsics.fov_mask()] = np.nan
