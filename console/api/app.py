@@ -24,6 +24,7 @@ from console.api.maps import MapManager
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
 from console.api.routes import camera as camera_routes
+from console.api.routes import camera_scope as camera_scope_routes
 from console.api.routes import commands as commands_routes
 from console.api.routes import config as config_routes
 from console.api.routes import controllers as controllers_routes
@@ -34,6 +35,7 @@ from console.api.routes import pages as pages_routes
 from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import recordings as recordings_routes
 from console.api.routes import state as state_routes
+from console.api.scope_frames import ScopeFrames
 from console.api.snapshots import SnapshotEncoder
 
 #: The static landing page and docs (top-level ``web/`` of the repository).
@@ -46,6 +48,7 @@ PROTECTED_ROUTERS = (
     controllers_routes.router,
     commands_routes.router,
     camera_routes.router,
+    camera_scope_routes.router,
     experiments_routes.router,
     reconstructions_routes.router,
     recordings_routes.router,
@@ -58,8 +61,8 @@ SELF_CHECKING_ROUTERS = (state_routes.router, config_routes.router)
 
 DESCRIPTION = """\
 Script the teleoperation console: read the loop's state, change the controller, delay and safety bounds,
-drive the master, run batches of headless experiments, and reconstruct the tissue surface from two
-laparoscope images.
+drive the master, run batches of headless experiments, see through the robot-held scope, and reconstruct
+the tissue surface from two laparoscope images.
 
 Every endpoint except `/api/health` needs `Authorization: Bearer <token>`; `python -m console serve`
 prints the token (set `CONSOLE_TOKEN` to choose it). Units are SI with suffixes (`_m`, `_n`, `_s`),
@@ -130,6 +133,7 @@ def create_app(
     app.state.viewer_url = viewer_url
     app.state.experiments = manager
     app.state.reconstructions = reconstructions
+    app.state.scope_frames = ScopeFrames(reconstructions.current_tissue)
     app.state.controllers = controllers
     app.state.encoder = SnapshotEncoder()
     app.state.web_dir = Path(web_dir)

@@ -3,7 +3,8 @@
 The tab (:mod:`console.ui.reconstruction_panel`) is in the layer beside the API and cannot import it; the
 console hands it a :class:`ReconstructionDesk`. A synthetic take and an upload go through the same checks
 as ``POST /api/reconstructions`` (the same 422 reasons, as a :class:`Refused` message), into the same job
-manager, so the tab and scripts see the same jobs.
+manager, so the tab and scripts see the same jobs. The Camera tab's "Reconstruct from the scope" button
+(:mod:`console.ui.scope_take`) goes through :meth:`ReconstructionDesk.take_from_scope` the same way.
 """
 
 from __future__ import annotations
@@ -56,6 +57,21 @@ class ReconstructionDesk:
         except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
             raise Refused(_reason(exc)) from None
 
+    def take_from_scope(self) -> dict[str, Any]:
+        """Two views of the live tissue by the camera arm's scope, the second after the default joint step
+        (``POST /api/camera/reconstruct`` without a body), reconstructed with that known motion."""
+        from console.api.scope_reconstruction import scope_job
+
+        loop = self.manager.loop
+        if loop is None:
+            raise Refused("no loop is attached: there is no scope to take the views with")
+        try:
+            body = schemas.ScopeReconstructionCreate()
+            spec, params = scope_job(body, loop.snapshot(), self.manager.current_tissue)
+            return self.manager.submit("scope", spec, params)
+        except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
+            raise Refused(_reason(exc)) from None
+
     def upload(
         self, image1: tuple[str, bytes], image2: tuple[str, bytes], baseline_m: float
     ) -> dict[str, Any]:
@@ -89,6 +105,10 @@ class ReconstructionDesk:
     def jobs(self) -> list[dict[str, Any]]:
         """All jobs the manager remembers, newest first (as ``GET /api/reconstructions`` lists them)."""
         return self.manager.list()
+
+    def job(self, job_id: str) -> dict[str, Any] | None:
+        """One job's public record (as ``GET /api/reconstructions/{id}``), None once forgotten."""
+        return self.manager.get(job_id)
 
     def surface(self, job_id: str):
         return self.manager.surface(job_id)

@@ -438,8 +438,9 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     timing: dict[str, float] = {}
     truth = None
     kw_rig: dict[str, Any] = {}
-    if spec["source"] == "synthetic":
-        pair = _synthetic_pair(spec, progress)
+    if spec["source"] in ("synthetic", "scope"):
+        make = _synthetic_pair if spec["source"] == "synthetic" else _scope_pair
+        pair = make(spec, progress)
         img1, img2, intr, motion = pair.image1, pair.image2, pair.intrinsics, pair.motion
         T, baseline_m, truth = pair.view1.T_fulcrum_cam, None, (pair.view1.depth_m, pair.covisible1)
         timing["render_s"] = time.perf_counter() - t0
@@ -484,7 +485,7 @@ def run_reconstruction(spec: dict[str, Any], progress: Callable[[float, str], No
     out["depth"] = {"shape": list(rec.depth_m.shape), "dtype": "float32", "frame": "camera1"}
     if T is not None:
         out["pose"] = {"source": spec.get("pose_source", "synthetic scope"), "T_fulcrum_cam": T.tolist()}
-        if spec["source"] == "synthetic":
+        if spec["source"] in ("synthetic", "scope"):
             out["pose"]["scope_joints"] = dataclasses.asdict(pair.joints1)
     return out
 
@@ -509,6 +510,12 @@ def _synthetic_pair(spec: dict[str, Any], progress: Callable[[float, str], None]
         spec["seed"], width_px=w, height_px=h, baseline_m=spec["baseline_m"], insertion_m=insertion_m,
         scene=scene, progress=lambda f: progress(lo + (hi - lo) * f, "rendering the synthetic scene"),
     )  # fmt: skip
+
+
+def _scope_pair(spec: dict[str, Any], progress: Callable[[float, str], None]):
+    from console.api.scope_reconstruction import scope_pair
+
+    return scope_pair(spec, progress)
 
 
 def _stats(rec, scale_known: bool, timing: dict[str, float], truth) -> dict[str, Any]:

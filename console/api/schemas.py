@@ -472,6 +472,46 @@ class ReconstructionCreate(Incoming):
     use_as_tissue: bool = Field(False, description="Make the surface the tissue the slave touches.")
 
 
+#: Largest joint step of a reconstruction from the live scope: a few degrees or millimetres, as a scope
+#: holder nudges the view (the pair must still overlap).
+MAX_SCOPE_STEP_RAD = math.radians(10.0)
+MAX_SCOPE_STEP_M = 0.010
+#: The lens moves at least and at most this far between the two views (m), as a synthetic scene's.
+SCOPE_BASELINE_RANGE_M = (0.002, 0.030)
+
+
+class ScopeStepIn(Incoming):
+    """How the camera arm's joints differ between the second view and the first (the arm's joints now)."""
+
+    pan_rad: float = Field(
+        math.radians(5.0), ge=-MAX_SCOPE_STEP_RAD, le=MAX_SCOPE_STEP_RAD,
+        description="Pan step, within +-10 degrees (default 5 degrees: the lens moves ~5 mm).",
+    )  # fmt: skip
+    tilt_rad: float = Field(0.0, ge=-MAX_SCOPE_STEP_RAD, le=MAX_SCOPE_STEP_RAD, description="Tilt step.")
+    insertion_m: float = Field(0.0, ge=-MAX_SCOPE_STEP_M, le=MAX_SCOPE_STEP_M, description="Insertion step.")
+    roll_rad: float = Field(0.0, ge=-MAX_SCOPE_STEP_RAD, le=MAX_SCOPE_STEP_RAD, description="Roll step.")
+
+
+class ScopeReconstructionCreate(Incoming):
+    """``POST /api/camera/reconstruct``: two views of the live tissue by the camera arm's scope, the second
+    after a small known joint step; every field optional."""
+
+    step: ScopeStepIn = Field(default_factory=ScopeStepIn)
+    size: Annotated[list[int], Field(min_length=2, max_length=2)] = Field(
+        [320, 256], description=f"Image [width, height] (px), each 64..{SYNTHETIC_MAX_SIDE_PX}."
+    )
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Sensor noise seed (deterministic).")
+    method: ReconstructionMethod = Field("sgbm", description="sgbm (dense, calibrated) or report (ch. 7).")
+    measure: CorrelationMeasure = Field("report", description="Correlation of the report method.")
+    use_as_tissue: bool = Field(False, description="Make the surface the tissue the slave touches.")
+
+    @model_validator(mode="after")
+    def _check_size(self) -> ScopeReconstructionCreate:
+        if not all(64 <= s <= SYNTHETIC_MAX_SIDE_PX for s in self.size):
+            raise ValueError(f"size must be [width, height] with each side in 64..{SYNTHETIC_MAX_SIDE_PX} px")
+        return self
+
+
 ReconstructionStatus = Literal["queued", "running", "done", "failed"]
 
 
@@ -480,7 +520,7 @@ class ReconstructionPublic(Outgoing):
     status: ReconstructionStatus
     progress: float = Field(ge=0.0, le=1.0)
     stage: str | None = Field(None, description="What the worker is doing (or did last).")
-    source: Literal["upload", "synthetic"]
+    source: Literal["upload", "synthetic", "scope"]
     params: dict[str, Any] = Field(description="The request, without the image bytes.")
     created_s: float = Field(description="Wall-clock time of submission (Unix s).")
     started_s: float | None = None

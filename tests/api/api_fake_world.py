@@ -23,6 +23,7 @@ from console.sim.commands import (
     SetTissueMesh,
 )
 from console.sim.runner import _error_payload
+from console.sim.snapshot_history import SnapshotHistory
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -189,16 +190,28 @@ class InlineLoop:
         self.timeout = False
         self.stopped = False  # the loop process ended while a request waited (LoopClient: "Stopped")
         self._lock = threading.Lock()
+        self.history = SnapshotHistory()  # as LoopClient's: every snapshot published
         self._snap = self._publish()
 
     def _publish(self) -> dict:
         self.world.step()
         snap = self.world.snapshot()
         snap["loop"] = dict(LOOP_STATS)
+        self.history.push(snap)
         return snap
 
     def snapshot(self) -> dict:
         with self._lock:
+            return self._snap
+
+    def run(self, ticks: int, every: int = 10) -> dict:
+        """``ticks`` ticks of the world, a snapshot published after every ``every`` (the loop's 100 Hz)."""
+        with self._lock:
+            for i in range(1, ticks + 1):
+                if i % every:
+                    self.world.step()
+                else:
+                    self._snap = self._publish()
             return self._snap
 
     def send(self, cmd) -> None:

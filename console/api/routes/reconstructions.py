@@ -333,7 +333,7 @@ async def _form(request: Request) -> FormData:
         raise invalid("", f"unreadable multipart body: {exc.detail}", "multipart_invalid") from None
 
 
-def _links(job: dict[str, Any]) -> dict[str, Any]:
+def with_links(job: dict[str, Any]) -> dict[str, Any]:
     for key, name in (("mesh", "mesh.ply"), ("depth", "depth.npy")):
         if job.get(key):
             job[key] = {**job[key], "url": f"{PATH}/{job['id']}/{name}"}
@@ -388,12 +388,12 @@ async def create_reconstruction(request: Request, jobs: ReconstructionsDep, resp
     except QueueFull as exc:
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc)) from exc
     response.headers["Location"] = f"{PATH}/{job['id']}"
-    return _links(job)
+    return with_links(job)
 
 
 @router.get("", response_model=schemas.ReconstructionsPublic, summary="Reconstructions, newest first")
 def list_reconstructions(jobs: ReconstructionsDep) -> schemas.ReconstructionsPublic:
-    data = [_links(job) for job in jobs.list()]
+    data = [with_links(job) for job in jobs.list()]
     return schemas.ReconstructionsPublic(data=data, count=len(data))
 
 
@@ -412,7 +412,7 @@ def read_reconstruction(rec_id: ReconstructionId, jobs: ReconstructionsDep) -> A
     job = jobs.get(rec_id)
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"no reconstruction {rec_id!r}")
-    return _links(job)
+    return with_links(job)
 
 
 def _download(jobs: ReconstructionManager, rec_id: str, name: str) -> Response:
@@ -470,4 +470,4 @@ async def use_as_tissue(rec_id: ReconstructionId, jobs: ReconstructionsDep) -> A
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"no reconstruction {rec_id!r}")
-    return _links(job)
+    return with_links(job)
