@@ -35,6 +35,7 @@ from console.ui.plots import LivePlots
 from console.ui.presence import Presence
 from console.ui.reconstruction_panel import ReconstructionPanel
 from console.ui.scene import SceneView, client_scene
+from console.ui.scope_take import ScopeTake
 from console.ui.status import StatusView
 from console.ui.theme import panel_style
 
@@ -94,10 +95,11 @@ class ConsoleUI:
         self.gizmo = HandleGizmo(server, loop)
         self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows))
         self.camera: CameraPanel | None = None
+        self.camera_tab: Any = None
+        self.scope_take: ScopeTake | None = None
         if snap.get("camera"):  # a loop with a camera arm
-            self.camera = CameraPanel(
-                server, self.bindings, snap["camera"], container=self.panel.tabs.add_tab("Camera")
-            )
+            self.camera_tab = self.panel.tabs.add_tab("Camera")
+            self.camera = CameraPanel(server, self.bindings, snap["camera"], container=self.camera_tab)
         with self.panel.tab_teleop:
             self.view_choice = server.gui.add_button_group("View (this browser)", ("Lab", "Operator's"))
             self.rotate = server.gui.add_checkbox(
@@ -145,9 +147,12 @@ class ConsoleUI:
 
     def add_reconstructions(self, desk) -> ConsoleUI:
         """A Reconstruction tab over ``desk`` (a ``console.api.reconstruction_desk.ReconstructionDesk``: the
-        REST API's reconstructions), whose surfaces the scene shows through :meth:`show_reconstruction`."""
+        REST API's reconstructions), whose surfaces the scene shows through :meth:`show_reconstruction`; with
+        a camera arm, the Camera tab gets its "Reconstruct from the scope" button over the same desk."""
         tab = self.panel.tabs.add_tab("Reconstruction")
         self.reconstructions = ReconstructionPanel(self.server, desk, self.scene, container=tab)
+        if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
+            self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
         return self
 
     # lifecycle --------------------------------------------------------------------------------------
@@ -160,7 +165,7 @@ class ConsoleUI:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
-        for panel in (self.maps, self.reconstructions):
+        for panel in (self.maps, self.reconstructions, self.scope_take):
             if panel is not None:
                 panel.close()
         if self._thread is not None:
