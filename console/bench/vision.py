@@ -40,3 +40,61 @@ def dense_640x480() -> float:
 def dense_1280x1024() -> float:
     p = _pair(1280, 1024)
     return 1e3 * best_of(lambda: _reconstruct(1280, 1024, motion=p.motion, method="sgbm"), repeat=6, number=1)
+
+
+@functools.cache
+def _live_snapshot() -> dict:
+    """A snapshot of the console's world at rest: the default tissue, the camera arm at home."""
+    from console.sim.world import World
+
+    return World().snapshot()
+
+
+@row("vision.scope_frame_320x256", unit="ms", op="<=", target=50.0, group="vision")
+def scope_frame_320x256() -> float:
+    """``GET /api/camera/frame.png``'s work without HTTP: pick the delayed snapshot, ray-cast the tissue from
+    the scope's pose (one ray a pixel), draw the instrument's shaft, encode the PNG. The tissue's scene is
+    built once before (the API keeps it per tissue); each call is a new snapshot, so nothing is cached."""
+    from console.api.scope_frames import ScopeFrames
+    from console.sim.snapshot_history import SnapshotHistory
+
+    frames, history, snap = ScopeFrames(lambda tissue: tissue), SnapshotHistory(), _live_snapshot()
+    clock = iter(range(1, 10**6))
+
+    def one() -> None:
+        live = {**snap, "time_s": 0.01 * next(clock)}
+        history.push(live)
+        frames.frame(history, live, (320, 256))
+
+    one()  # builds the tissue's scene
+    return 1e3 * best_of(one, repeat=10, number=3)
+
+
+@row("vision.scope_reconstruction_end_to_end", unit="s", op="<=", target=2.0, group="vision")
+def scope_reconstruction_end_to_end() -> float:
+    """``POST /api/camera/reconstruct`` with its defaults (320x256, a 5-degree pan) from the request's checks
+    to the job's ``done``: a spawned worker builds the tissue's scene, renders the two views, runs the
+    dense stereo with the known motion and meshes the surface; best of three jobs."""
+    import time
+
+    from console.api import schemas
+    from console.api.reconstructions import ReconstructionManager
+    from console.api.scope_reconstruction import scope_job
+
+    manager, snap = ReconstructionManager(), _live_snapshot()
+
+    def one() -> None:
+        spec, params = scope_job(schemas.ScopeReconstructionCreate(), snap, manager.current_tissue)
+        job_id = manager.submit("scope", spec, params)["id"]
+        deadline = time.monotonic() + 120.0
+        while (job := manager.get(job_id)) is not None and job["status"] not in ("done", "failed"):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"reconstruction {job_id} did not finish in 120 s")
+            time.sleep(0.01)
+        if job is None or job["status"] != "done":
+            raise RuntimeError(f"the reconstruction failed: {job and job['error']}")
+
+    try:
+        return best_of(one, repeat=3, number=1)
+    finally:
+        manager.close()

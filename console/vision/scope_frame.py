@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from console.kinematics.se3 import matrix_from_wxyz
@@ -23,7 +24,6 @@ from console.vision.scope import ScopeJoints
 from console.vision.synthetic import (
     DISPLAY_GAMMA,
     LIGHT_REF_DISTANCE_M,
-    MARCH_RANGE_M,
     Fraction,
     SyntheticPair,
     TissueScene,
@@ -38,6 +38,8 @@ SHAFT_RADIUS_M = 0.0025
 SHAFT_ALBEDO_BGR = (0.55, 0.55, 0.58)
 #: Rays a pixel, per side, that the shaft's edges are averaged over (the tissue gets one: the frame is live).
 SHAFT_SUPERSAMPLE = 2
+#: The shaft's part nearer the lens than this (m) is not searched for in the picture (it is behind it).
+FOOTPRINT_NEAR_M = 0.002
 #: The frame's sensor noise seed: fixed, so that a pose has one picture (tests compare frames exactly).
 NOISE_SEED = 0
 
@@ -112,6 +114,42 @@ def _rays(intrinsics: Intrinsics, T_fulcrum_cam: np.ndarray, u: np.ndarray, v: n
     return rays @ T_fulcrum_cam[:3, :3].T
 
 
+def shaft_footprint(
+    intrinsics: Intrinsics, T_fulcrum_cam: np.ndarray, p_fulcrum_tip_m: np.ndarray, radius_m: float
+) -> np.ndarray:
+    """(H, W) bool: a conservative cover of the pixels the shaft (fulcrum to tip, ``radius_m``) can touch,
+    drawn as discs around points along its part in front of the lens, each a sphere's image widened for
+    the view's edges (where a sphere's image is stretched, by up to 1/cos^2 of the angle off the axis)."""
+    i = intrinsics
+    mask = np.zeros((i.height_px, i.width_px), np.uint8)
+    R, o = T_fulcrum_cam[:3, :3], T_fulcrum_cam[:3, 3]
+    a_cam, b_cam = R.T @ (np.zeros(3) - o), R.T @ (np.asarray(p_fulcrum_tip_m, float) - o)
+    za, zb = float(a_cam[2]), float(b_cam[2])
+    if max(za, zb) < FOOTPRINT_NEAR_M:
+        return mask.astype(bool)
+    # The part of the segment at camera z >= the near distance (the rest is behind the lens, or so close
+    # that it covers the view: its discs are then as large as the image anyway).
+    lo, hi = 0.0, 1.0
+    if za < FOOTPRINT_NEAR_M:
+        lo = (FOOTPRINT_NEAR_M - za) / (zb - za)
+    if zb < FOOTPRINT_NEAR_M:
+        hi = (FOOTPRINT_NEAR_M - za) / (zb - za)
+    length_m = float(np.linalg.norm(b_cam - a_cam)) * (hi - lo)
+    n = max(2, int(np.ceil(length_m / radius_m)) + 1)
+    points = a_cam + np.linspace(lo, hi, n)[:, None] * (b_cam - a_cam)
+    rho_m = radius_m + 0.5 * length_m / (n - 1)  # spheres this large, this close, cover the capsule
+    f = max(i.fx_px, i.fy_px)
+    half_fov = np.arctan(0.5 * np.hypot(i.width_px, i.height_px) / min(i.fx_px, i.fy_px))
+    stretch = 1.0 / np.cos(min(float(half_fov), np.radians(60.0))) ** 2
+    lim = 4 * max(i.width_px, i.height_px)
+    for x, y, z in points:
+        u = float(np.clip(i.fx_px * x / z + i.cx_px, -lim, lim))
+        v = float(np.clip(i.fy_px * y / z + i.cy_px, -lim, lim))
+        r_px = min(stretch * f * rho_m / z + 2.0, 2.0 * lim)
+        cv2.circle(mask, (round(u), round(v)), int(np.ceil(r_px)), 1, -1)
+    return mask.astype(bool)
+
+
 def draw_shaft(
     image: np.ndarray,
     depth_m: np.ndarray,
@@ -125,22 +163,19 @@ def draw_shaft(
     H, W = depth_m.shape
     assert image.shape == (H, W, 3), f"image shape should be ({H}, {W}, 3), got {image.shape}"
     i, o, tip = intrinsics, T_fulcrum_cam[:3, 3], np.asarray(p_fulcrum_tip_m, float)
-    # Pixels whose centre ray passes within a pixel's footprint (at the farthest depth cast) of the shaft
-    # are the only ones a sub-pixel ray can hit: the supersampling is spent on them alone.
-    v, u = np.divmod(np.arange(H * W), W)
-    margin_m = MARCH_RANGE_M[1] / min(i.fx_px, i.fy_px)
-    near, _ = capsule_depth(
-        o, _rays(i, T_fulcrum_cam, u + 0.0, v + 0.0), np.zeros(3), tip, radius_m + margin_m
-    )
-    pix = np.flatnonzero(np.isfinite(near))
+    # Only pixels inside the shaft's projected footprint can have a sub-pixel ray hit it: the supersampling
+    # is spent on them alone.
+    footprint = shaft_footprint(i, T_fulcrum_cam, tip, radius_m)
     if i.fov_radius_px is not None:
-        pix = pix[(u[pix] - i.cx_px) ** 2 + (v[pix] - i.cy_px) ** 2 <= i.fov_radius_px**2]
+        footprint &= i.fov_mask()
+    pix = np.flatnonzero(footprint)
+    v, u = np.divmod(pix, W)
     if not pix.size:
         return image
     s = SHAFT_SUPERSAMPLE
     offs = (np.arange(s) + 0.5) / s - 0.5
-    uu = (u[pix, None, None] + offs[None, None, :]).repeat(s, 1).reshape(-1)
-    vv = (v[pix, None, None] + offs[None, :, None]).repeat(s, 2).reshape(-1)
+    uu = (u[:, None, None] + offs[None, None, :]).repeat(s, 1).reshape(-1)
+    vv = (v[:, None, None] + offs[None, :, None]).repeat(s, 2).reshape(-1)
     dirs = _rays(i, T_fulcrum_cam, uu, vv)
     # Camera rays of unit camera z: t is the camera depth, comparable with the tissue's.
     t, normal = capsule_depth(o, dirs, np.zeros(3), tip, radius_m)

@@ -133,3 +133,23 @@ def test_a_tissue_that_cannot_be_rendered_is_409_and_the_frame_needs_the_token(w
         assert c.get("/api/camera/frame.png").status_code == 401
         r = c.get("/api/camera/frame.png", headers=AUTH)
         assert r.status_code == 409 and "cannot render the current tissue" in r.json()["detail"], r.text
+
+
+def test_over_the_real_loop_process_the_frame_is_one_video_delay_old():
+    """The loop client keeps every snapshot of the last seconds: the frame is as late as the video."""
+    from console.sim.client import LoopClient
+
+    with LoopClient() as loop:
+        app = create_app(loop, token=TOKEN, viewer_url=VIEWER_URL)
+        with TestClient(app) as c:
+            c.headers.update(AUTH)
+            assert c.patch("/api/config", json={"delay_ms": {"backward": 300}}).status_code == 200
+            loop.wait_snapshot(lambda s: s["time_s"] > 0.5 and s["delay_ms"]["backward"] == 300, 10.0)
+            before = loop.snapshot()["time_s"]
+            r = c.get("/api/camera/frame.png")
+            assert r.status_code == 200 and r.headers["content-type"] == "image/png", r.text
+            assert float(r.headers["x-video-delay-ms"]) == 300.0
+            shown = float(r.headers["x-shown-time-s"])
+            # The live time when the picture was chosen lies between the two reads.
+            assert before - 0.3 - 0.011 <= shown <= loop.snapshot()["time_s"] - 0.3 + 1e-9
+            assert len(loop.history) > 50
