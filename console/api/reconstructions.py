@@ -513,9 +513,23 @@ def _synthetic_pair(spec: dict[str, Any], progress: Callable[[float, str], None]
 
 
 def _scope_pair(spec: dict[str, Any], progress: Callable[[float, str], None]):
-    from console.api.scope_reconstruction import scope_pair
+    """The scope job's pair (``console.api.scope_reconstruction.scope_job``): the tissue's scene, then the
+    two views at the spec's poses (imports only the vision code: a worker starts faster)."""
+    from console.vision.scope import ScopeJoints
+    from console.vision.scope_frame import scope_pair
+    from console.vision.tissue_scene import tissue_scene
 
-    return scope_pair(spec, progress)
+    progress(0.0, "building the tissue's scene")
+    scene = tissue_scene(spec["tissue"], spec["albedo_seed"])
+    lo, hi = SYNTHETIC_STAGES["scene"], SYNTHETIC_STAGES["render"]
+    stage = "rendering the scope's two views"
+    progress(lo, stage)
+    T1, T2 = (np.asarray(T, float) for T in spec["poses"])
+    q1, q2 = (ScopeJoints(**q) for q in spec["joints"])
+    return scope_pair(
+        scene, (T1, T2), (q1, q2), (spec["size"][0], spec["size"][1]), fov_deg=spec["fov_deg"],
+        seed=spec["seed"], progress=lambda f: progress(lo + (hi - lo) * f, stage),
+    )  # fmt: skip
 
 
 def _stats(rec, scale_known: bool, timing: dict[str, float], truth) -> dict[str, Any]:

@@ -10,7 +10,8 @@ surface is registered at the first view's pose, so it lands on the tissue and ca
 the tissue of the latest snapshot without the instrument (its shaft is not tissue).
 
 :func:`scope_job` checks a request against the live snapshot (422 naming the field, 409 when the console
-cannot make the views) and gives the worker's spec; :func:`scope_pair` is the worker's side.
+cannot make the views) and gives the worker's spec; the worker renders the pair
+(``console.api.reconstructions``, with :func:`console.vision.scope_frame.scope_pair`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 from fastapi import HTTPException, status
 from fastapi.exceptions import RequestValidationError
 
@@ -27,9 +27,6 @@ from console.api.scope_frames import ALBEDO_SEED
 from console.kinematics.scope import JOINT_NAMES, LIVE_SCOPE, ScopeJoints
 from console.sim.camera_arm import holder
 from console.sim.liveconfig import CameraConfig
-
-#: The stages of a scope job's progress, as the synthetic jobs' (console.api.reconstructions).
-SCENE_END, RENDER_END = 0.10, 0.85
 
 
 def invalid(field: str, msg: str) -> RequestValidationError:
@@ -79,7 +76,8 @@ def scope_job(
     spec = {
         "source": "scope", "tissue": tissue, "poses": [T1.tolist(), T2.tolist()],
         "joints": [q1.to_json(), q2.to_json()], "fov_deg": float(camera["fov_deg"]), "size": list(body.size),
-        "seed": body.seed, "pose_source": "live scope", "depth_range_m": None, **common,
+        "seed": body.seed, "albedo_seed": ALBEDO_SEED, "pose_source": "live scope", "depth_range_m": None,
+        **common,
     }  # fmt: skip
     scope = {
         "joints": q1.to_json(), "step": step, "joints2": q2.to_json(), "time_s": float(snap["time_s"]),
@@ -87,20 +85,3 @@ def scope_job(
         "size": list(body.size), "seed": body.seed, "baseline_m": motion.baseline_m,
     }  # fmt: skip
     return spec, {"scope": scope, **common}
-
-
-def scope_pair(spec: dict[str, Any], progress: Callable[[float, str], None]):
-    """The worker's pair of a scope job: the tissue's scene, then the two views at the spec's poses."""
-    from console.vision.scope_frame import scope_pair as render_pair
-    from console.vision.tissue_scene import tissue_scene
-
-    progress(0.0, "building the tissue's scene")
-    scene = tissue_scene(spec["tissue"], ALBEDO_SEED)  # the texture the scope's picture shows
-    stage = "rendering the scope's two views"
-    progress(SCENE_END, stage)
-    poses = tuple(np.asarray(T, float) for T in spec["poses"])
-    joints = tuple(ScopeJoints(**q) for q in spec["joints"])
-    return render_pair(
-        scene, (poses[0], poses[1]), (joints[0], joints[1]), tuple(spec["size"]), fov_deg=spec["fov_deg"],
-        seed=spec["seed"], progress=lambda f: progress(SCENE_END + (RENDER_END - SCENE_END) * f, stage),
-    )  # fmt: skip

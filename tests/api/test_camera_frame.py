@@ -127,12 +127,11 @@ def test_a_bad_size_is_422_naming_the_parameter(cam, name):
     assert fragment in r.text
 
 
-def test_a_tissue_that_cannot_be_rendered_is_409_and_the_frame_needs_the_token(world_loop):
-    app = create_app(InlineLoop(), token=TOKEN, viewer_url=VIEWER_URL)  # the fake world: no tissue model
-    with TestClient(app) as c:
-        assert c.get("/api/camera/frame.png").status_code == 401
-        r = c.get("/api/camera/frame.png", headers=AUTH)
-        assert r.status_code == 409 and "cannot render the current tissue" in r.json()["detail"], r.text
+def test_a_tissue_that_cannot_be_rendered_is_409_and_the_frame_needs_the_token(client, anon):
+    """The suite's fake world (tests/api/conftest.py) has no tissue model to render."""
+    assert anon.get("/api/camera/frame.png").status_code == 401
+    r = client.get("/api/camera/frame.png")
+    assert r.status_code == 409 and "cannot render the current tissue" in r.json()["detail"], r.text
 
 
 def test_over_the_real_loop_process_the_frame_is_one_video_delay_old():
