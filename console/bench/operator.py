@@ -6,7 +6,7 @@ operator's target circling so that every body moves, under a backward delay of :
 video latency of :data:`VIDEO_LATENCY_MS`. The age error is read per published frame drawn for an
 operator's browser (``OperatorViews.age_error_s``): the loop's time when the frame was drawn (its newest
 snapshot's, plus how long ago that snapshot arrived) minus the time of the snapshot shown, minus the
-intended delay. The camera arm stands in :data:`CAMERA_MODE` (a follow mode can be named here instead).
+intended delay. The camera arm runs in :data:`CAMERA_MODE`.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from console.config import SCENE_RATE_HZ
 #: The delays the operator's picture is late by (ms): the backward channel's and the video's own.
 BACKWARD_MS = 100
 VIDEO_LATENCY_MS = 50
-#: The camera arm's mode during the rows ("fixed"; a follow mode can be measured by naming it here).
-CAMERA_MODE = "fixed"
+#: The camera arm's mode during the rows: following the tool tip, as a scope holder in use would.
+CAMERA_MODE = "follow"
 #: Seconds of streaming before anything is read, and how many one-second loop readings are taken.
 WARMUP_S = 2.0
 READINGS = 5

@@ -64,6 +64,7 @@ def video_delay_s(snap: dict) -> float:
     return 1e-3 * (float(snap["delay_ms"]["backward"]) + float(camera.get("video_latency_ms", 0.0)))
 
 
-def seen(history: SnapshotHistory, live: dict) -> dict | None:
-    """The snapshot the operator's video shows while the loop is at ``live``."""
-    return history.at(float(live["time_s"]) - video_delay_s(live))
+def seen(history: SnapshotHistory, live: dict, lag_s: float = 0.0) -> dict | None:
+    """The snapshot the operator's video shows while the loop is at ``live`` (``lag_s`` later, when the
+    loop took ``live`` that long ago and its clock ran on meanwhile)."""
+    return history.at(float(live["time_s"]) + lag_s - video_delay_s(live))

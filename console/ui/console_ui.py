@@ -94,7 +94,9 @@ class ConsoleUI:
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.gizmo = HandleGizmo(server, loop)
-        self.operator = OperatorViews(server, client_scene(assets, OPERATOR_ROOT, shadows), self.gizmo)
+        self.operator = OperatorViews(
+            server, client_scene(assets, OPERATOR_ROOT, shadows), self.gizmo, getattr(loop, "history", None)
+        )
         self.ghost = OperatorGhost(server, assets)
         self.camera: CameraPanel | None = None
         self.camera_tab: Any = None

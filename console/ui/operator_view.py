@@ -177,11 +177,19 @@ class OperatorViews:
     """The browsers in the operator's view. :meth:`choose` switches one browser; :meth:`step` (the
     publisher, each frame) draws each one's delayed site."""
 
-    def __init__(self, server: viser.ViserServer, draw: SceneFactory, gizmo=None):
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        draw: SceneFactory,
+        gizmo=None,
+        history: SnapshotHistory | None = None,
+    ):
         self.server = server
         self.scene_factory = draw
         self.gizmo = gizmo
-        self.history = SnapshotHistory()
+        #: The loop client's history when it keeps one (every published snapshot), else the frames' own.
+        self._own_history = history is None
+        self.history = SnapshotHistory() if history is None else history
         self.views: dict[int, OperatorView] = {}
         #: Per frame drawn for an operator's browser: how much older than the video delay its snapshot is
         #: (s; ring buffer, benchmarks), and how many such frames there were.
@@ -201,10 +209,13 @@ class OperatorViews:
             self.views[client.client_id] = OperatorView(client, self.scene_factory, self.gizmo)
 
     def push(self, live: dict, lag_s: float = 0.0) -> dict | None:
-        """Keep ``live`` in the history; the snapshot the operator's video shows now. ``lag_s``: how long
-        ago the loop took ``live`` (its own clock ran on meanwhile), counted in :attr:`age_error_s`."""
-        self.history.push(live)
-        shown = seen(self.history, live)
+        """Keep ``live`` in the history (unless the history is the loop client's, which keeps every snapshot
+        the loop publishes, not only those a frame draws); the snapshot the operator's video shows now.
+        ``lag_s``: how long ago the loop took ``live`` (its own clock ran on meanwhile), counted in the
+        choice and in :attr:`age_error_s`."""
+        if self._own_history:
+            self.history.push(live)
+        shown = seen(self.history, live, lag_s)
         if self.views and shown is not None:
             age_s = float(live["time_s"]) + lag_s - float(shown["time_s"])
             self.age_error_s[self.frames % len(self.age_error_s)] = age_s - video_delay_s(live)
