@@ -64,6 +64,17 @@ def test_one_browser_looks_through_the_scope_a_video_delay_late(console):
             time.sleep(0.1)
 
 
+def _grey_near(page, u: float, v: float, half_px: int = 40) -> float:
+    """The fraction of grey pixels (the instrument: the tissue is pink, the mask black) around a point."""
+    import cv2
+
+    image = cv2.imdecode(np.frombuffer(page.screenshot(), np.uint8), cv2.IMREAD_COLOR).astype(int)
+    crop = image[max(int(v) - half_px, 0) : int(v) + half_px, max(int(u) - half_px, 0) : int(u) + half_px]
+    b, g, r = crop[..., 0], crop[..., 1], crop[..., 2]
+    grey = (abs(r - g) < 25) & (abs(g - b) < 25) & (r > 60) & (r < 235)
+    return float(grey.mean())
+
+
 def _tip_world(snap: dict) -> np.ndarray:
     T = layout.T_WORLD_FULCRUM
     return T[:3, :3] @ np.asarray(snap["slave"]["pose"]["position_m"]) + T[:3, 3]
@@ -91,7 +102,8 @@ def test_a_drag_to_the_right_in_the_operators_view_moves_the_tool_right_on_the_c
         snap = loop.snapshot()
         u0, v0 = to_pixels(camera, _tip_world(snap), box)
         assert box["x"] < u0 < box["x"] + box["width"] and box["y"] < v0 < box["y"] + box["height"]
-        assert snap["camera"]["tool_in_view"]  # the canvas shows the tool
+        assert snap["camera"]["tool_in_view"]
+        assert _grey_near(page, u0, v0) > 0.05, "no instrument drawn where its tip projects"
         rest, _ = rest_pose(snap["camera"])
         grab = rest + R_world_cam(snap["camera"]) @ np.array([0.8 * SCALE_M, 0.0, 0.0])  # the red arrow
         x, y = to_pixels(camera, grab, box)
