@@ -10,7 +10,7 @@ import console
 
 #: Lowest first. A package imports only from the layers below its own (not from a neighbour in its layer).
 LAYERS = (
-    ("_jit", "config", "lifetime", "net"),
+    ("_jit", "config", "lifetime", "net", "auth"),
     ("kinematics", "teleop", "safety"),
     ("plant",),
     ("devices",),

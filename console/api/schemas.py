@@ -224,6 +224,9 @@ class ConfigPatch(Incoming):
     camera: CameraConfigPatch | None = None
     running: bool | None = Field(None, description="Pause (false) or run the simulation.")
     recording: bool | None = Field(None, description="Record 1 kHz samples.")
+    operators_may_tune: bool | None = Field(
+        None, description="Operators (not only instructors) may change the controller and its gains."
+    )
 
     def to_patch(self) -> dict[str, Any]:
         return self.model_dump(exclude_none=True)

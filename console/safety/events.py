@@ -19,6 +19,8 @@ SEVERITIES = ("info", "warning", "error", "critical")
 
 #: Event kinds the safety package emits.
 KINDS = (
+    "audit",  # who changed, moved, signed in (console.sim.lease)
+    "lease",  # the control lease taken, released, timed out, taken over
     "joint_limit",
     "velocity_limit",
     "workspace_limit",

@@ -96,3 +96,41 @@ class Request:
 
     request_id: int
     command: Any = field(default=None)
+
+
+@dataclass(frozen=True)
+class Signed:
+    """``command`` from ``actor`` (a :class:`console.auth.roles.Actor`): the loop checks the actor's role
+    and the control lease before it applies it (:mod:`console.sim.lease`), and records who did it."""
+
+    actor: Any
+    command: Any
+
+
+@dataclass(frozen=True)
+class TakeLease:
+    """Take (or renew) the control lease for the signing actor; ``take_over`` (instructors) takes it from
+    whoever holds it."""
+
+    take_over: bool = False
+
+
+@dataclass(frozen=True)
+class ReleaseLease:
+    """Give the control lease back (its holder, or an instructor; ``reason`` for the record)."""
+
+    reason: str = "released"
+
+
+@dataclass(frozen=True)
+class Note:
+    """Record something the loop did not see happen (a sign-in) in its events, with who did it."""
+
+    message: str
+
+
+@dataclass(frozen=True)
+class ReadEvents:
+    """The events after sequence number ``since`` (``GET /api/events``)."""
+
+    since: int = -1

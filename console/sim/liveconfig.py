@@ -122,6 +122,9 @@ class LiveConfig(_Frozen):
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     tissue: TissueConfig = Field(default_factory=TissueConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
+    operators_may_tune: bool = Field(
+        False, description="Operators (not only instructors) may change the controller and its gains."
+    )
     running: bool = Field(True, description="Pause (false) or run the simulation.")
     recording: bool = Field(True, description="Record 1 kHz samples.")
 
@@ -256,7 +259,7 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
             new = new.model_copy(update={"tissue": TissueConfig(stiffness_n_per_m=k)})
     if "camera" in patch:
         new = new.model_copy(update={"camera": _camera(new.camera, patch["camera"])})
-    for key in ("running", "recording"):
+    for key in ("running", "recording", "operators_may_tune"):
         if key in patch:
             new = new.model_copy(update={key: _bool(key, patch[key])})
     return new

@@ -204,7 +204,11 @@ def _drain_commands(world, cmd_q, reply_q) -> None:
 
 
 def _error_payload(exc: Exception) -> dict[str, Any]:
-    return {"error": str(exc), "type": type(exc).__name__, "field": getattr(exc, "field", None)}
+    out = {"error": str(exc), "type": type(exc).__name__, "field": getattr(exc, "field", None)}
+    extra = getattr(exc, "extra", None)
+    if isinstance(extra, dict):
+        out["extra"] = extra
+    return out
 
 
 def _fault(world, exc: Exception, latch: bool = True) -> None:

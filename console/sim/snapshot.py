@@ -177,6 +177,15 @@ class CameraPublic(Outgoing):
     limits: dict[str, list[float]] = Field(description="Each joint's [min, max].")
 
 
+class LeasePublic(Outgoing):
+    """The control lease's holder: only they may move the robot."""
+
+    user: str
+    role: str = Field(description="observer, operator or instructor.")
+    via: str = Field(description="Through what: a browser (browser #N) or rest.")
+    since_unix_s: float = Field(description="When they took it (Unix s).")
+
+
 class FaultPublic(Outgoing):
     time_s: float
     error: str
@@ -198,6 +207,7 @@ class Snapshot(Outgoing):
     forces: ForcesPublic
     safety: SafetyPublic
     camera: CameraPublic | None = Field(None, description="The camera arm (none in older recordings).")
+    lease: LeasePublic | None = Field(None, description="Who holds the control lease (none: nobody).")
     rendering: RenderingPublic | None = Field(None, description="Passive rendering of the tissue (live).")
     oscillation: OscillationPublic | None = Field(
         None, description="A sustained oscillation of the contact force, and its likely cause."

@@ -40,6 +40,7 @@ from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
 from console.sim import camera_control, world_commands
+from console.sim import lease as lease_mod
 from console.sim.camera_arm import CameraArm, camera_json, holder
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, R_VIEW_MASTER, shaft_rotation, tool_rotation
@@ -141,6 +142,10 @@ class World:
         #: Set when a tick raised (see :meth:`fault`): the world holds until a reset, every face reports it.
         self.fault_info: dict | None = None
         self._last_snapshot: dict | None = None
+        #: The control lease (console.sim.lease): who may move the robot; None when nobody holds it.
+        self.lease = None
+        #: When each actor last sent a master target (one audit event per stream of them).
+        self.audit_streams: dict = {}
         self.home()
 
     # construction -------------------------------------------------------------------------------------
@@ -473,6 +478,8 @@ class World:
         self.energy_j += _dot(f_m, x_m_new - x_m) - _dot(self.f_s, self.x_s - x_s_prev)
         self.t_s += dt
         self.tick += 1
+        if self.lease is not None and self.tick % 1000 == 0:
+            lease_mod.expire(self)  # a lease nobody renews ends, and the robot holds
         record_row(self, self.samples.row())
 
     def _drive_camera(self) -> None:

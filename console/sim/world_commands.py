@@ -17,7 +17,7 @@ from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
-from console.sim import camera_arm, camera_control
+from console.sim import camera_arm, camera_control, lease
 from console.sim import commands as cmd
 from console.sim.liveconfig import CameraConfig, ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
@@ -25,6 +25,8 @@ from console.teleop import channel as chan
 
 
 def handle(w, command):
+    if isinstance(command, cmd.Signed):
+        return lease.handle(w, command.actor, command.command)
     if isinstance(command, cmd.PatchConfig):
         return _patch(w, command.patch)
     if isinstance(command, cmd.SetMasterTarget):

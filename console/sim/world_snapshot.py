@@ -158,6 +158,7 @@ def build_snapshot(w) -> dict:
         },
         "tissue": tissue_json(w),
         "camera": w.camera_json(),
+        "lease": lease_holder(w),
         "rendering": rendering_json(w),
         "oscillation": oscillation_json(w),
         "passivity_energy_j": float(w.energy_j),
@@ -229,3 +230,9 @@ def _target_quat(w) -> tuple:
 
 def _floats(a) -> list:
     return a.tolist() if isinstance(a, np.ndarray) else list(a)
+
+
+def lease_holder(w) -> dict | None:
+    """The control lease's holder for the snapshot (None: nobody; a world without a lease: None)."""
+    held = getattr(w, "lease", None)
+    return None if held is None else held.to_json()
