@@ -16,13 +16,15 @@ from fastapi.staticfiles import StaticFiles
 
 from console import __version__
 from console.api import errors
+from console.api.access import AccessMiddleware
 from console.api.bodylimit import BodyLimit
-from console.api.deps import Authenticated, BearerAuthMiddleware, Loop
+from console.api.deps import Authenticated, Loop
 from console.api.experiments import ExperimentManager
 from console.api.fastpath import ConsoleApi
 from console.api.maps import MapManager
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
 from console.api.routes import PROTECTED_RESPONSES
+from console.api.routes import access as access_routes
 from console.api.routes import camera as camera_routes
 from console.api.routes import camera_scope as camera_scope_routes
 from console.api.routes import commands as commands_routes
@@ -37,12 +39,14 @@ from console.api.routes import recordings as recordings_routes
 from console.api.routes import state as state_routes
 from console.api.scope_frames import ScopeFrames
 from console.api.snapshots import SnapshotEncoder
+from console.auth.signin import Authenticator
 
 #: The static landing page and docs (top-level ``web/`` of the repository).
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
 
 #: Routers that need the token, mounted under ``/api``.
 PROTECTED_ROUTERS = (
+    access_routes.router,
     state_routes.router,
     config_routes.router,
     controllers_routes.router,
@@ -91,13 +95,15 @@ def create_app(
     recorder: Any = None,
     maps: MapManager | None = None,
     maps_dir: str | Path = "maps",
+    auth: Authenticator | None = None,
 ) -> FastAPI:
     """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
 
     An ``experiments`` or ``reconstructions`` manager made here is closed with the app; one passed in
     belongs to the caller. ``on_surface(name, mesh)`` shows a finished reconstruction in the 3D scene.
     ``recordings_dir`` and ``recorder`` (the running session's) serve ``/api/recordings``; ``maps`` (by
-    default one over ``maps_dir``, closed with the app) runs ``/api/maps``.
+    default one over ``maps_dir``, closed with the app) runs ``/api/maps``. ``auth`` knows the users, their
+    tokens and sessions (by default only ``token``, the instructor's).
     """
     if not token:
         raise ValueError("token must be a non-empty string")
@@ -130,6 +136,7 @@ def create_app(
     )
     app.state.loop = loop
     app.state.token = token
+    app.state.auth = auth if auth is not None else Authenticator(token)
     app.state.viewer_url = viewer_url
     app.state.experiments = manager
     app.state.reconstructions = reconstructions
@@ -145,7 +152,7 @@ def create_app(
     uploads = {("POST", reconstructions_routes.PATH): (reconstructions_routes.MAX_BODY_BYTES,
                                                        reconstructions_routes.upload_message)}  # fmt: skip
     app.add_middleware(BodyLimit, routes=uploads)
-    app.add_middleware(BearerAuthMiddleware, token=token)
+    app.add_middleware(AccessMiddleware, auth=app.state.auth)
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")
     for router in PROTECTED_ROUTERS:

@@ -7,7 +7,6 @@ two apps in one process (tests) never share anything. Handlers declare what they
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 from collections.abc import Mapping
@@ -16,6 +15,7 @@ from typing import Annotated, Any, Protocol
 from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from console.api.access import SignedLoop
 from console.api.experiments import ExperimentManager
 from console.api.snapshots import SnapshotEncoder
 
@@ -63,47 +63,6 @@ def authorization(headers) -> str | None:
     return None
 
 
-class BearerAuthMiddleware:
-    """Reject unauthenticated ``/api/`` requests before FastAPI reads their body.
-
-    A dependency alone would run after body parsing, so a bad token with malformed JSON would get a 422
-    instead of a 401; checking at the ASGI edge answers 401 first and guarantees the handler never runs.
-    """
-
-    def __init__(self, app, token: str):
-        self.app = app
-        self.token = token
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] == "http":
-            path = scope["path"]
-            if path.startswith("/api/") and path not in PUBLIC_API_PATHS:
-                if not token_matches(authorization(scope["headers"]), self.token):
-                    await _send_401(send)
-                    return
-        await self.app(scope, receive, send)
-
-
-_UNAUTHORIZED = json.dumps(
-    {"detail": "missing or wrong token: send 'Authorization: Bearer <token>' (printed by serve)"}
-).encode()
-
-
-async def _send_401(send) -> None:
-    await send(
-        {
-            "type": "http.response.start",
-            "status": 401,
-            "headers": [
-                (b"content-type", b"application/json"),
-                (b"content-length", str(len(_UNAUTHORIZED)).encode()),
-                (b"www-authenticate", b"Bearer"),
-            ],
-        }
-    )
-    await send({"type": "http.response.body", "body": _UNAUTHORIZED})
-
-
 # Dependencies are ``async def`` although they never await: FastAPI runs a plain ``def`` dependency in a
 # worker thread, and a dozen thread hops per request cost more than the request itself.
 
@@ -120,13 +79,30 @@ async def require_token(
 
 
 def check_token(request: Request, header: str | None) -> None:
-    """401 unless ``header`` (an ``Authorization`` value) carries the app's token."""
-    if not token_matches(header, request.app.state.token):
+    """401 unless ``header`` (an ``Authorization`` value) carries a token the app knows (the console's, a
+    user's or a session's); the actor it stands for is kept on the request."""
+    scheme, _, given = (header or "").partition(" ")
+    auth = getattr(request.app.state, "auth", None)
+    if auth is None:  # a bare app in tests: the console's token alone
+        from console.auth.signin import Authenticator
+
+        auth = request.app.state.auth = Authenticator(request.app.state.token)
+    actor = auth.by_token(given.strip() if scheme.lower() == "bearer" else None, "rest")
+    if actor is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             detail="missing or wrong token",
             headers={"WWW-Authenticate": "Bearer"},
         )
+    request.state.actor = actor
+
+
+def signed_loop(request: Request) -> Loop:
+    """The loop as the request's actor talks to it (every command signed), or the bare loop when the
+    request carries no actor (a router mounted without the access check, in tests)."""
+    actor = getattr(request.state, "actor", None)
+    loop = request.app.state.loop
+    return loop if actor is None else SignedLoop(loop, actor)
 
 
 #: The OpenAPI security requirement :data:`Authenticated` declares, for a route that checks the token
@@ -135,7 +111,7 @@ BEARER_SECURITY: list[dict[str, list[str]]] = [{_bearer.scheme_name: []}]
 
 
 async def get_loop(request: Request) -> Loop:
-    return request.app.state.loop
+    return signed_loop(request)
 
 
 async def get_experiments(request: Request) -> ExperimentManager:

@@ -63,6 +63,11 @@ def loop_error_response(exc: LoopError, controllers: Mapping[str, Any] | None = 
         )
     if exc.type == "Stopped":
         return JSONResponse({"detail": str(exc)}, status_code=503)
+    extra = exc.payload.get("extra") or {}
+    if exc.type == "AccessDenied":  # the actor's role may not (console.sim.lease)
+        return JSONResponse({"detail": str(exc), **extra}, status_code=403)
+    if exc.type == "LeaseRequired":  # somebody else holds the control lease, or nobody does
+        return JSONResponse({"detail": str(exc), "type": exc.type, **extra}, status_code=409)
     return JSONResponse({"detail": str(exc), "type": exc.type}, status_code=409)
 
 

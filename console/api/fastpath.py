@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from fastapi import FastAPI
 
-from console.api.deps import authorization, token_matches
+from console.api.access import bearer
 from console.api.snapshots import latest_snapshot, with_age
 
 STATE_PATH = "/api/state"
@@ -44,7 +44,7 @@ class ConsoleApi(FastAPI):
 def state_body(state, headers) -> bytes | None:
     """The encoded snapshot for a request with these ASGI ``headers``, or None where the app must answer
     (and explain) instead."""
-    if not token_matches(authorization(headers), state.token):
+    if state.auth.by_token(bearer(headers)) is None:
         return None
     try:
         return with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop, state.recorder)

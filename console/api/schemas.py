@@ -592,3 +592,44 @@ class ReconstructionPublic(Outgoing):
 class ReconstructionsPublic(Outgoing):
     data: list[ReconstructionPublic] = Field(description="Newest first.")
     count: int
+
+
+# -- access --------------------------------------------------------------------------------------------
+class WhoAmI(Outgoing):
+    user: str
+    role: str = Field(description="observer, operator or instructor.")
+    via: str
+
+
+class LeasePublicAnswer(Outgoing):
+    held: bool
+    holder: dict[str, Any] | None = Field(description="user, role, via, since_unix_s; null: nobody.")
+
+
+class LeaseTake(Incoming):
+    take_over: bool = Field(False, description="Take the lease from its holder (instructors).")
+
+
+class EventPublic(Outgoing):
+    seq: int = Field(description="Sequence number: poll with since = the last one seen.")
+    time_s: float
+    kind: str
+    message: str
+    values: dict[str, Any] = Field(default_factory=dict)
+    severity: str
+
+
+class EventsPublic(Outgoing):
+    events: list[EventPublic]
+    total: int = Field(description="Events ever logged.")
+    dropped: int = Field(description="Events pushed out of the kept 256.")
+
+
+class SessionCreate(BaseModel):
+    """A sign-in: a user and passphrase, or a token (the viewer's form adds ``next``)."""
+
+    model_config = ConfigDict(extra="ignore")
+    user: str | None = Field(None, max_length=64)
+    passphrase: str | None = Field(None, max_length=1024)
+    token: str | None = Field(None, max_length=256)
+    next: str | None = Field(None, max_length=2048)

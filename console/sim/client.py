@@ -274,7 +274,8 @@ class LoopClient:
             if kind == "snapshot":
                 with self._latest_lock:
                     self._latest, self._latest_at = item, time.monotonic()
-                self.history.push(item)
+                if isinstance(item, dict) and "time_s" in item:  # a world's; a stand-in's may lack it
+                    self.history.push(item)
                 self._first.set()
 
     def _watch_exit(self) -> None:

@@ -9,6 +9,8 @@ applies it, :func:`authorize` checks two things:
   everything else (configuration, safety bounds, the tissue, the camera's optics, taking the lease over);
 - the control lease, for commands that move something: at most one actor drives at a time, the one that
   took the lease (a user through one browser, or through REST). Anyone else is refused with who holds it.
+  While nobody holds it an instructor may move the robot without it (the console's own token is the
+  instructor's, so a one-token script keeps working); an operator must take it first.
 
 The lease is renewed by taking it again (the console does so each second for a browser that holds it); it
 ends on release, when its browser leaves, or :data:`LEASE_TIMEOUT_S` after its last renewal. Then the robot
@@ -82,7 +84,9 @@ def needs(w, command) -> tuple[str, bool]:
         return "instructor", False
     if isinstance(command, cmd.PatchConfig):
         fields = set(command.patch) if isinstance(command.patch, dict) else {"?"}
-        if fields and fields <= TUNING and getattr(w.config, "operators_may_tune", False):
+        if not fields:
+            return "observer", False  # a read
+        if fields <= TUNING and getattr(w.config, "operators_may_tune", False):
             return "operator", True
         return "instructor", False
     return "instructor", False
@@ -100,6 +104,8 @@ def authorize(w, actor: Actor, command) -> None:
     if lease:
         held = w.lease
         if held is None:
+            if at_least(actor.role, "instructor"):
+                return  # the instructor supervises: a free lease does not stop them (one-token setups)
             raise LeaseRequired(None, "nobody holds the control lease: take it first (POST /api/lease)")
         if not actor.same_holder(held.holder):
             raise LeaseRequired(held.to_json(), f"the control lease is held by {held.holder}")

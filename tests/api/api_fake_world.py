@@ -81,6 +81,17 @@ class FakeWorld:
         self.events = [*self.events[-9:], event]
 
     def handle(self, cmd):
+        if type(cmd).__name__ == "Signed":  # the real world checks roles and the lease; the double trusts
+            actor, cmd = cmd.actor, cmd.command
+            name = type(cmd).__name__
+            if name == "ReadEvents":
+                return {"events": [], "total": 0, "dropped": 0}
+            if name == "TakeLease":
+                return {"held": True, "holder": {**actor.to_json(), "since_unix_s": 0.0}}
+            if name == "ReleaseLease":
+                return {"held": False, "holder": None}
+            if name == "Note":
+                return {"noted": True}
         if isinstance(cmd, PatchConfig):
             if self.stall_s:
                 time.sleep(self.stall_s)

@@ -12,6 +12,7 @@ from console.kinematics.scope import LIVE_SCOPE_HOME
 from console.sim import commands as cmd
 from console.sim.camera_arm import JOINT_SPEED
 from console.sim.liveconfig import ConfigError
+from console.sim.samples import FIELDS
 from console.sim.snapshot import check_snapshot
 from console.sim.world import World
 
@@ -130,7 +131,8 @@ def test_the_camera_moves_no_instrument_number():
             b.handle(cmd.SetCamera({"joints": {"insertion_m": 0.1}, "lens_angle_deg": 45}))
     assert b.camera.moving or b.camera.joints != a.camera.joints
     n = a.samples.n
-    np.testing.assert_array_equal(a.samples.rows[:n], b.samples.rows[:n])
+    instrument = [i for i, name in enumerate(FIELDS) if not name.startswith("camera_")]
+    np.testing.assert_array_equal(a.samples.rows[:n, instrument], b.samples.rows[:n, instrument])
     np.testing.assert_array_equal(a.slave.T_measured, b.slave.T_measured)
 
 

@@ -147,6 +147,17 @@ class FakeWorld:
 
     # commands ---------------------------------------------------------------------------------------
     def handle(self, cmd):
+        if type(cmd).__name__ == "Signed":  # the real world checks roles and the lease; the double trusts
+            actor, cmd = cmd.actor, cmd.command
+            name = type(cmd).__name__
+            if name == "ReadEvents":
+                return {"events": [], "total": 0, "dropped": 0}
+            if name == "TakeLease":
+                return {"held": True, "holder": {**actor.to_json(), "since_unix_s": 0.0}}
+            if name == "ReleaseLease":
+                return {"held": False, "holder": None}
+            if name == "Note":
+                return {"noted": True}
         if isinstance(cmd, PatchConfig):
             self.config = liveconfig.apply_patch(self.config, cmd.patch)
             return self.config.to_json()

@@ -2,7 +2,7 @@
 
 from fastapi import APIRouter, Request
 
-from console.api.deps import BEARER_SECURITY, check_token
+from console.api.deps import BEARER_SECURITY, check_token, signed_loop
 from console.api.schemas import ConfigPatch, ConfigPublic
 from console.api.snapshots import ask_async
 from console.sim.commands import PatchConfig
@@ -27,7 +27,7 @@ async def read_config(request: Request) -> dict:
     check_token(request, request.headers.get("authorization"))
     # An empty patch asks the loop itself, so a GET right after a PATCH reads the PATCH back; the
     # snapshot's copy can be up to one publish period (10 ms) older.
-    return await ask_async(request.app.state.loop, PatchConfig({}))
+    return await ask_async(signed_loop(request), PatchConfig({}))
 
 
 @router.patch(
@@ -40,4 +40,4 @@ async def read_config(request: Request) -> dict:
 async def update_config(patch: ConfigPatch, request: Request) -> dict:
     """Apply all fields or none: on any error the config stays as it was. Every browser sees the change."""
     check_token(request, request.headers.get("authorization"))
-    return await ask_async(request.app.state.loop, PatchConfig(patch.to_patch()))
+    return await ask_async(signed_loop(request), PatchConfig(patch.to_patch()))
