@@ -13,7 +13,18 @@ from collections.abc import Sequence
 from console import __version__
 
 #: Subcommand modules, in the order ``--help`` lists them.
-SUBCOMMANDS = ("serve", "experiment", "sweep", "map", "compare", "reconstruct", "bench", "emulate", "assets")
+SUBCOMMANDS = (
+    "serve",
+    "users",
+    "experiment",
+    "sweep",
+    "map",
+    "compare",
+    "reconstruct",
+    "bench",
+    "emulate",
+    "assets",
+)
 
 DESCRIPTION = """\
 Teleoperation console for laparoscopic telesurgery research (the Berkeley/UCSF workstation of
