@@ -6,6 +6,7 @@ import argparse
 import getpass
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -215,7 +216,7 @@ def run_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _change(args: argparse.Namespace, change) -> Path:
+def _change(args: argparse.Namespace, change: Callable[[Users], Users]) -> Path:
     path = users_path(args.file)
     try:
         users = change(_load(path))

@@ -116,7 +116,8 @@ def test_add_again_replaces_the_user_and_their_old_token(tmp_path):
     new = add(tmp_path, "alice", "instructor", "another passphrase")
     stored = load(tmp_path / "users.toml")
     assert stored.by_token(old) is None
-    assert stored.by_token(new) is not None and stored.by_token(new).role == "instructor"  # type: ignore[union-attr]
+    alice = stored.by_token(new)
+    assert alice is not None and alice.role == "instructor"
 
 
 def test_a_script_without_a_passphrase_has_a_token_only(tmp_path):
@@ -153,7 +154,8 @@ def test_token_replaces_the_old_tokens(tmp_path):
     assert "shown only now" in done.stderr
     stored = load(tmp_path / "users.toml")
     assert stored.by_token(old) is None
-    assert stored.by_token(new) is not None and stored.by_token(new).name == "alice"  # type: ignore[union-attr]
+    alice = stored.by_token(new)
+    assert alice is not None and alice.name == "alice"
     assert len(stored.users["alice"].tokens) == 1
 
 
