@@ -182,6 +182,7 @@ def save(users: Users, path: str | Path) -> None:
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.fchmod(fd, 0o600)  # a stale temporary file keeps its mode through O_CREAT: set it
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         f.write(dump(users))
     os.replace(tmp, p)
