@@ -28,11 +28,19 @@ class Console:
     reconstructions: Any = None
     recorder: Any = None
     origin_policy: Any = None
+    #: Who may sign in (console.auth.signin.Authenticator), and the viewer's sign-in gate.
+    auth: Any = None
+    signin: Any = None
     _stopped: threading.Event = field(default_factory=threading.Event)
 
     @property
     def viewer_url(self) -> str:
         return f"http://{_host(self.settings.host)}:{self.viewer.get_port()}"
+
+    @property
+    def signin_url(self) -> str:
+        """The viewer's address that signs a browser in with the console's token (the instructor)."""
+        return f"{self.viewer_url}/?token={self.token}"
 
     @property
     def api_url(self) -> str:
@@ -48,6 +56,7 @@ class Console:
         check_port_free(s.host, s.api_port, "API")
         if s.viewer_port != 0 and s.viewer_port == s.api_port:
             raise PortBusyError(s.host, s.api_port, "API (same as the viewer)")
+        self._make_auth()
         try:
             say("starting the 1 kHz loop process")
             self.loop = LoopClient(DEFAULT_WORLD, self.world_kwargs, s.loop_dt_s, s.snapshot_every_ticks)
@@ -82,16 +91,31 @@ class Console:
         self.recorder = Recorder(self.settings.recordings_dir, snapshot=self.loop.snapshot).start()
         self.loop.add_sample_sink(self.recorder.sink)
 
+    def _make_auth(self) -> None:
+        """The users (``settings.users_file``; the console's token is the instructor's either way) and the
+        viewer's sign-in gate; a users file that cannot be read stops the start with its reason."""
+        from console.auth import users as users_mod
+        from console.auth.signin import Authenticator
+        from console.ui.signin_gate import SignInGate
+
+        s = self.settings
+        users = users_mod.load(s.users_file) if s.users_file else None
+        self.auth = Authenticator(self.token, users, open_viewing=s.open_viewing)
+        self.signin = SignInGate(self.auth, s.viewer_port, s.api_port, s.public_api_url)
+
     def _start_viewer(self) -> None:
         from console.ui.console_ui import ConsoleUI
         from console.ui.origin import OriginPolicy, gated_viser_server
 
         s = self.settings
-        # A page from any other origin open in the operator's browser must not reach the robot.
+        # A page from any other origin open in the operator's browser must not reach the robot; a browser
+        # that has not signed in sees only the sign-in form.
         self.origin_policy = OriginPolicy(s.host, s.allowed_origins)
         self.viewer = gated_viser_server(
-            self.origin_policy, host=s.host, port=s.viewer_port, label="Telesurgery console", verbose=False
-        )
+            self.origin_policy, self.signin, host=s.host, port=s.viewer_port, label="Telesurgery console",
+            verbose=False,
+        )  # fmt: skip
+        self.signin.set_port(self.viewer.get_port())
         if s.viewer_port != 0 and self.viewer.get_port() != s.viewer_port:
             port = self.viewer.get_port()
             raise PortBusyError(s.host, s.viewer_port, f"viewer (viser moved to {port})")
@@ -121,8 +145,11 @@ class Console:
             recorder=self.recorder,
             maps_dir=s.maps_dir,
             reconstructions=self.reconstructions,
+            auth=self.auth,
         )
+        app.state.signin_gate = self.signin  # the REST sign-in sets the viewer's session cookie
         self.api = ApiServer(app, s.host, s.api_port, avoid_cpu=getattr(self.loop, "cpu", None)).start()
+        self.signin.api_port = self.api.port  # the sign-in form posts there (a port 0 asked for: this one)
 
     def stop(self) -> None:
         if self._stopped.is_set():

@@ -45,6 +45,12 @@ class Settings:
     #: Browser origins besides the viewer's own that may open its websocket (``http(s)://HOST[:PORT]``):
     #: the name the console is reached by through a proxy or from another machine (console.ui.origin).
     allowed_origins: tuple[str, ...] = ()
+    #: The users file (console.auth.users): who may sign in, with which role; None: the token alone.
+    users_file: str | None = None
+    #: Browsers that have not signed in may watch as observers (instead of seeing only the sign-in form).
+    open_viewing: bool = False
+    #: The REST API as browsers reach it (a proxy's address), for the sign-in form; None: this host's.
+    public_api_url: str | None = None
 
 
 #: The mapped master this far outside the tissue ends the safety layer's contact phase (its F_min hold):

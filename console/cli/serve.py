@@ -19,12 +19,24 @@ controller, gains and delay in the side panel. Script it over REST with the prin
   curl -H "Authorization: Bearer $TOKEN" http://127.0.0.1:8000/api/state
 Drive real devices (or emulated ones in another process) with --slave/--master udp://HOST:PORT, or speak
 the Raven II's ITP with itp://HOST:PORT; a lost link holds the slave until Enable (console/link/PROTOCOL.md).
-Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly. Binds 127.0.0.1 unless --host
-says otherwise (the API then still requires the token; the viewer has no sign-in yet, so a non-loopback
---host is warned about). The viewer's websocket accepts browser pages only from its own address
-(127.0.0.1, localhost, [::1] or the --host address, on --port): a page from any other site open in the
-same browser cannot drive the robot. Reaching it under another name (a proxy, a host name) needs
---allow-origin http://NAME:PORT (repeatable, or CONSOLE_ALLOWED_ORIGINS=comma,separated).
+Set CONSOLE_TOKEN to choose the token. Ctrl-C stops everything cleanly.
+
+Signing in: a browser sees only a sign-in form until it signs in. The address serve prints
+(/?token=...) signs in with the console's token, as the instructor. With --users users.toml (written by
+python -m console users add NAME --role observer|operator|instructor) people sign in with their user
+and passphrase, and scripts use each user's REST token: observers watch (and may e-stop), operators move
+the master and the camera while they hold the control lease (the Control box, POST /api/lease),
+instructors do everything, including configuration and taking the lease over. --open-viewing lets
+browsers that have not signed in watch as observers.
+
+Binds 127.0.0.1 unless --host says otherwise; a --host other than loopback refuses to start without a
+users file or CONSOLE_TOKEN (a printed random token would be the only key to a robot on the network).
+viser serves plain HTTP and WebSocket: beyond one machine put both ports behind a TLS proxy
+(docs/deployment.md; --public-api-url tells the sign-in form where the API is then). The viewer's
+websocket accepts browser pages only from its own address (127.0.0.1, localhost, [::1] or the --host
+address, on --port): a page from any other site open in the same browser cannot drive the robot. Reaching
+it under another name (a proxy, a host name) needs --allow-origin https://NAME:PORT (repeatable, or
+CONSOLE_ALLOWED_ORIGINS=comma,separated).
 
 The loop asks for real-time scheduling (CONSOLE_LOOP_SCHEDULER=fifo|nice|normal, default fifo, which needs
 root or CAP_SYS_NICE) and, with two CPUs or more, a CPU of its own that the API keeps off
@@ -65,6 +77,20 @@ def register(subparsers) -> None:
         help="a browser origin (http(s)://HOST[:PORT]) besides the viewer's own that may open the viewer "
         "(repeatable; also CONSOLE_ALLOWED_ORIGINS)",
     )
+    p.add_argument(
+        "--users", default=None, metavar="FILE",
+        help="users file: who may sign in, with which role (python -m console users add ...; also "
+        "CONSOLE_USERS)",
+    )  # fmt: skip
+    p.add_argument(
+        "--open-viewing",
+        action="store_true",
+        help="browsers that have not signed in may watch (as observers)",
+    )
+    p.add_argument(
+        "--public-api-url", default=None, metavar="URL",
+        help="the REST API as browsers reach it, e.g. https://NAME:8443 behind a proxy (the sign-in form)",
+    )  # fmt: skip
     p.add_argument("--no-record", action="store_true", help="do not record the session")
     p.add_argument("--recordings-dir", default="recordings", help="where recordings go (default recordings/)")
     p.add_argument("--maps-dir", default="maps", help="where maps run from the REST API go (default maps/)")
@@ -98,17 +124,20 @@ def _allowed_origins(flags: list[str]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _warn_if_exposed(host: str, port: int) -> None:
+def _refuse_if_exposed(host: str, users_file: str | None) -> None:
+    """A non-loopback --host needs a users file or a token chosen ahead (CONSOLE_TOKEN): the console would
+    otherwise be reachable from the network with a freshly printed token as its only key."""
+    import os
+
+    from console.api.deps import TOKEN_ENV
     from console.ui.origin import is_loopback
 
-    if is_loopback(host):
+    if is_loopback(host) or users_file or os.environ.get(TOKEN_ENV, "").strip():
         return
-    print(
-        f"warning: --host {host} is not a loopback address. The viewer has no sign-in: anyone who can reach "
-        f"port {port} with a websocket client can drive the robot (browser pages from other origins are "
-        f"refused). Put it behind a proxy that authenticates, or keep it on 127.0.0.1.",
-        file=sys.stderr,
-        flush=True,
+    raise CliError(
+        f"--host {host} is not a loopback address: give a users file (--users users.toml, from python -m "
+        f"console users add NAME --role ROLE) or set {TOKEN_ENV}, so that who may drive the robot is chosen "
+        "ahead; and put the ports behind a TLS proxy (docs/deployment.md)"
     )
 
 
@@ -131,7 +160,21 @@ def run(args: argparse.Namespace) -> int:
         if role == "master" and url.scheme == "itp":
             _check_udp_free(url.host, url.port, f"--master {url}")
     origins = _allowed_origins(args.allow_origin)
+    import os
+
+    users_file = args.users or os.environ.get("CONSOLE_USERS") or None
+    _refuse_if_exposed(args.host, users_file)
+    if users_file:
+        from console.auth.users import UsersFileError, load
+
+        try:
+            load(users_file)
+        except UsersFileError as exc:
+            raise CliError(str(exc)) from None
     settings = Settings(
+        users_file=users_file,
+        open_viewing=args.open_viewing,
+        public_api_url=args.public_api_url,
         allowed_origins=origins,
         host=args.host,
         viewer_port=args.port,
@@ -151,7 +194,6 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    _warn_if_exposed(args.host, args.port)
     t0 = time.monotonic()
 
     def stage(text: str) -> None:
@@ -162,7 +204,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(str(exc)) from None
     try:
-        print(f"3D console:  {console.viewer_url}", flush=True)
+        print(f"3D console:  {console.signin_url}", flush=True)
+        print(f"             (signs this browser in as the instructor; {console.viewer_url} asks to sign in)",
+              flush=True)  # fmt: skip
         print(f"             (a browser without a GPU: {console.viewer_url.rstrip('/')}/?fixedDpr=0.5 draws"
               " fewer pixels, at about 2.5x the frame rate)", flush=True)  # fmt: skip
         print(f"REST API:    {console.api_url}/api  (docs: {console.api_url}/docs)", flush=True)

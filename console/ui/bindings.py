@@ -75,9 +75,12 @@ class Binding:
 
 
 class ConfigBindings:
-    def __init__(self, server: viser.ViserServer, loop, *, timeout_s: float = 2.0):
+    def __init__(self, server: viser.ViserServer, loop, *, timeout_s: float = 2.0, sign=None):
         self._server = server
         self._loop = loop
+        #: ``sign(command, client)``: the command as that browser sends it (signed with who it is, when the
+        #: console signs browsers in; :class:`console.ui.control_lease.Signer`).
+        self._sign = sign if sign is not None else (lambda command, _client: command)
         self._timeout_s = timeout_s
         self._bindings: list[Binding] = []
         self._list_lock = threading.Lock()
@@ -118,7 +121,8 @@ class ConfigBindings:
             value = b.to_cfg(b.known)
             b.pending = (value, time.monotonic() + PENDING_S)
             try:
-                self._loop.call(PatchConfig(patch_for(b.path, value)), timeout_s=self._timeout_s)
+                command = self._sign(PatchConfig(patch_for(b.path, value)), client)
+                self._loop.call(command, timeout_s=self._timeout_s)
             except LoopError as exc:
                 b.pending = None  # the next sync puts the loop's value back
                 self.notify(client, exc.field, str(exc))
@@ -128,7 +132,7 @@ class ConfigBindings:
     def call(self, command, client: viser.ClientHandle | None) -> bool:
         """Send any command that wants an answer; notify on rejection. For buttons."""
         try:
-            self._loop.call(command, timeout_s=self._timeout_s)
+            self._loop.call(self._sign(command, client), timeout_s=self._timeout_s)
         except LoopError as exc:
             self.notify(client, exc.field, str(exc))
             return False

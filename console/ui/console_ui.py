@@ -27,8 +27,9 @@ import viser
 from console.config import SCENE_RATE_HZ
 from console.ui.bindings import ConfigBindings
 from console.ui.camera_panel import CameraPanel
+from console.ui.control_lease import LeasePanel, Signer, may_drive
 from console.ui.ghost import OperatorGhost
-from console.ui.handle import HandleGizmo
+from console.ui.handle import GIZMO_NODE, HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
 from console.ui.panels import ControlPanel
@@ -88,12 +89,17 @@ class ConsoleUI:
         controllers = _controllers() if controllers is None else controllers
         assets = Path(assets_dir) if assets_dir is not None else None
         panel_style(server)
-        self.bindings = ConfigBindings(server, loop)
+        # A server behind the sign-in gate (console.ui.origin.gated_viser_server) signs its browsers in:
+        # every command then goes signed with who sent it.
+        signed = getattr(server, "console_signin", None) is not None
+        self.signer = Signer(server, signed)
+        self.bindings = ConfigBindings(server, loop, sign=self.signer.sign)
         self.status = StatusView(server)
         self.panel = ControlPanel(server, self.bindings, controllers, snap["config"])
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
-        self.gizmo = HandleGizmo(server, loop)
+        self.lease_panel: LeasePanel | None = None
+        self.gizmo = HandleGizmo(server, loop, sign=self.signer.sign, may_drive=self._may_drive)
         self.operator = OperatorViews(
             server, client_scene(assets, OPERATOR_ROOT, shadows), self.gizmo, getattr(loop, "history", None)
         )
@@ -115,6 +121,8 @@ class ConsoleUI:
                 "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
             )
             self.presence = Presence(server, self.gizmo)
+            if signed:
+                self.lease_panel = LeasePanel(server, loop, self.signer, self.bindings, GIZMO_NODE)
 
         @self.rotate.on_update
         def _(_event) -> None:
@@ -222,6 +230,13 @@ class ConsoleUI:
         if self.errors <= 3 or self.errors % 500 == 0:
             traceback.print_exc()
 
+    def _may_drive(self, who: int | None) -> bool:
+        """Whether browser ``who`` may move the master now (always, unless browsers sign in)."""
+        if not self.signer.enabled or who is None:
+            return True
+        last = self._last_snap or {}
+        return may_drive(self.signer.actor(who), last.get("lease"))
+
     def publish(self, snap: dict) -> None:
         """Draw one snapshot: scene, gizmo, widgets, readouts, plots; one atomic frame, then flush."""
         t0 = time.perf_counter()
@@ -231,6 +246,8 @@ class ConsoleUI:
             self.panel.sync(snap)
             self.status.update(snap)
             self.presence.tick()
+            if self.lease_panel is not None:
+                self.lease_panel.tick(snap)
             self.plots.push(snap)
             if self.camera is not None:
                 self.camera.sync(snap)

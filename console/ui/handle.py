@@ -26,13 +26,19 @@ from console.ui.scene import MASTER_BASE
 #: After a drag the loop's target lags the last command by a few snapshots; following it again before it
 #: catches up would snap the gizmo back for a frame. Wait for the target to arrive, at most this long (s).
 SETTLE_S = 0.5
+#: The master's gizmo in the scene.
+GIZMO_NODE = f"{MASTER_BASE}/operator_target"
 #: The loop's target counts as arrived within this distance of the last sent one (m).
 SETTLE_M = 1e-4
 
 
 class HandleGizmo:
-    def __init__(self, server: viser.ViserServer, loop, *, scale_m: float = 0.07):
+    def __init__(self, server: viser.ViserServer, loop, *, scale_m: float = 0.07, sign=None, may_drive=None):
         self._loop = loop
+        #: ``sign(command, who)`` and ``may_drive(who)``: signed-in browsers (console.ui.control_lease); a
+        #: browser that may not drive moves nothing, whatever it drags.
+        self._sign = sign if sign is not None else (lambda command, _who: command)
+        self._may_drive = may_drive if may_drive is not None else (lambda _who: True)
         self._lock = threading.Lock()
         self._dragging: set[int | None] = set()
         self._last_sent: tuple[np.ndarray, float] | None = None
@@ -46,7 +52,7 @@ class HandleGizmo:
         # Translation only by default: a first drag that catches a rotation ring turns the handle (and the
         # tool) by tens of degrees; rotating is a choice (:meth:`allow_rotation`, the panel's checkbox).
         self.controls = server.scene.add_transform_controls(
-            f"{MASTER_BASE}/operator_target", scale=scale_m, line_width=2.0, depth_test=False, opacity=0.9,
+            GIZMO_NODE, scale=scale_m, line_width=2.0, depth_test=False, opacity=0.9,
             disable_rotations=True,
         )  # fmt: skip
         self.sent = 0  # commands sent (tests, benchmarks)
@@ -68,6 +74,11 @@ class HandleGizmo:
     def drag(self, phase: str, who: int | None, position, wxyz) -> None:
         """A drag event of browser ``who``: sent to the loop if that browser drives (see the module)."""
         notice = refused = None
+        if not self._may_drive(who):
+            self.refused += 1
+            if phase == "start" and self.on_refused is not None:
+                self.on_refused(who, self.driver)
+            return
         with self._lock:
             held_by_other = bool(self._dragging - {who})
             if phase == "start" and not held_by_other:
@@ -92,7 +103,7 @@ class HandleGizmo:
         # viser's drag gives a 3-vector position and a wxyz quaternion.
         position_m = cast(tuple[float, float, float], tuple(map(float, p)))
         wxyz_q = cast(tuple[float, float, float, float], tuple(map(float, q)))
-        self._loop.send(SetMasterTarget(position_m, wxyz_q))
+        self._loop.send(self._sign(SetMasterTarget(position_m, wxyz_q), who))
         self.sent += 1
         if notice is not None and self.on_driver is not None:
             self.on_driver(*notice)

@@ -104,21 +104,54 @@ def _gate(policy: OriginPolicy, inner: Callable | None) -> Callable:
     return process_request
 
 
-def gated_viser_server(policy: OriginPolicy, **kwargs):
-    """``viser.ViserServer(**kwargs)`` whose websocket handshakes pass :class:`OriginPolicy` first."""
+def _then(first: Callable, inner: Callable | None) -> Callable:
+    """A ``process_request`` hook: ``first``'s answer, or ``inner``'s when ``first`` lets the request by."""
+
+    def process_request(connection, request):
+        answer = first(connection, request)
+        if answer is not None:
+            return answer
+        return inner(connection, request) if inner is not None else None
+
+    return process_request
+
+
+def _with_actor(signin, handler: Callable) -> Callable:
+    """viser's connection handler with the connection's signed-in actor in ``CURRENT_ACTOR``."""
+    from console.ui.signin_gate import CURRENT_ACTOR
+
+    async def handle(connection):
+        token = CURRENT_ACTOR.set(signin.actor_of(connection))
+        try:
+            await handler(connection)
+        finally:
+            CURRENT_ACTOR.reset(token)
+
+    return handle
+
+
+def gated_viser_server(policy: OriginPolicy, signin=None, **kwargs):
+    """``viser.ViserServer(**kwargs)`` whose websocket handshakes pass :class:`OriginPolicy` first, then
+    ``signin`` (a :class:`console.ui.signin_gate.SignInGate`: the page and the websocket need a session),
+    whose actor is :data:`console.ui.signin_gate.CURRENT_ACTOR` while viser handles that connection."""
     import viser
     import websockets.asyncio.server as ws_server
 
     with _patch_lock:
         original = ws_server.serve
 
-        def serve(*args, **kw):
-            kw["process_request"] = _gate(policy, kw.get("process_request"))
-            return original(*args, **kw)
+        def serve(handler, *args, **kw):
+            inner = kw.get("process_request")
+            if signin is not None:
+                inner = _then(signin.process_request, inner)
+                handler = _with_actor(signin, handler)
+            kw["process_request"] = _gate(policy, inner)
+            return original(handler, *args, **kw)
 
         ws_server.serve = serve
         try:
             server = viser.ViserServer(**kwargs)
         finally:
             ws_server.serve = original
+    server.console_signin = signin  # the console UI signs its browsers' commands when this is set
     return server

@@ -1,0 +1,213 @@
+"""Signed-in browsers: each one's commands signed with who sent them, and the control lease in the panel.
+
+When the console signs browsers in (:mod:`console.ui.signin_gate`), :class:`Signer` knows each connected
+browser's actor and signs what it sends (``Signed``: the loop checks the role and the lease, and records
+who did it, :mod:`console.sim.lease`). :class:`LeasePanel` gives every browser a "Control" box of its own:
+who it is signed in as, who drives (since when) and who watches, and a button to take the control lease,
+give it back, or (instructors) take it over. The master's gizmo is drawn only for the browser that may
+drive (the lease's holder; an instructor while nobody holds it). The holder's lease is renewed every second
+while its page is open; a page that closes gives it back, and the robot then holds until the next holder
+enables it. A browser whose lease was taken over is told so.
+
+viser's panel is one for every browser, so its other controls cannot be disabled for one browser alone:
+the loop refuses what a browser may not do, the change snaps back, and that browser is told why.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import viser
+
+from console.auth.roles import Actor, at_least
+from console.sim.client import LoopError
+from console.sim.commands import ReleaseLease, Signed, TakeLease
+from console.ui.scene import hide_for
+from console.ui.signin_gate import CURRENT_ACTOR
+
+#: A browser whose actor is not known (should not happen behind the gate) may only watch.
+UNKNOWN = Actor("unknown", "observer", "browser")
+#: Seconds between renewals of a browser's lease, and between refreshes of the Control boxes.
+RENEW_S = 1.0
+REFRESH_S = 0.5
+NOTICE_S = 8.0
+
+
+class Signer:
+    """Each browser's actor, and its commands signed (``enabled`` False: commands go as they are)."""
+
+    def __init__(self, server: viser.ViserServer, enabled: bool):
+        self.enabled = enabled
+        self.actors: dict[int, Actor] = {}
+        if not enabled:
+            return
+
+        @server.on_client_connect
+        async def _(client: viser.ClientHandle) -> None:
+            # async: run in the task of this websocket's messages, where CURRENT_ACTOR is its actor.
+            actor = CURRENT_ACTOR.get() or UNKNOWN
+            self.actors[client.client_id] = replace(actor, via=f"browser #{client.client_id}",
+                                                    client=client.client_id)  # fmt: skip
+
+        @server.on_client_disconnect
+        def _(client: viser.ClientHandle) -> None:
+            self.actors.pop(client.client_id, None)
+
+    def actor(self, client_id: int | None) -> Actor | None:
+        if not self.enabled or client_id is None:
+            return None
+        return self.actors.get(client_id, replace(UNKNOWN, via=f"browser #{client_id}", client=client_id))
+
+    def sign(self, command, client) -> object:
+        """``command`` as browser ``client`` (a ClientHandle, its id, or None: the console) sends it."""
+        client_id = client if isinstance(client, int) or client is None else client.client_id
+        actor = self.actor(client_id)
+        return command if actor is None else Signed(actor, command)
+
+
+def may_drive(actor: Actor | None, lease: dict | None) -> bool:
+    """Whether ``actor`` may move the master now (None: the console does not sign browsers in)."""
+    if actor is None:
+        return True
+    if lease is None:
+        return at_least(actor.role, "instructor")
+    return (lease.get("user"), lease.get("via")) == (actor.user, actor.via)
+
+
+class LeasePanel:
+    """Every signed-in browser's Control box (see the module)."""
+
+    def __init__(self, server: viser.ViserServer, loop, signer: Signer, bindings, gizmo_node: str):
+        self.server = server
+        self.loop = loop
+        self.signer = signer
+        self.bindings = bindings
+        self.gizmo_node = gizmo_node
+        self._boxes: dict[int, tuple] = {}  # client id -> (markdown, button)
+        self._hidden: dict[int, list] = {}  # client id -> the frames hiding the gizmo there
+        self._lease: dict | None = None
+        self._shown = 0.0
+        self._renewed = 0.0
+
+        @server.on_client_disconnect
+        def _(client: viser.ClientHandle) -> None:
+            self._boxes.pop(client.client_id, None)
+            self._hidden.pop(client.client_id, None)
+            held = self._lease
+            if held is not None and held.get("via") == f"browser #{client.client_id}":
+                actor = Actor(held["user"], held["role"], held["via"], client.client_id)
+                try:
+                    self.loop.call(Signed(actor, ReleaseLease("the browser left")))
+                except LoopError:
+                    pass
+
+    def tick(self, snap: dict) -> None:
+        """Each frame: notice a new holder, renew this console's browser's lease, refresh the boxes."""
+        lease = snap.get("lease")
+        if _who(lease) != _who(self._lease):
+            self._changed(self._lease, lease)
+        self._lease = lease
+        now = time.monotonic()
+        if lease is not None and now - self._renewed >= RENEW_S:
+            self._renewed = now
+            self._renew(lease)
+        if now - self._shown >= REFRESH_S:
+            self._shown = now
+            self.refresh()
+
+    def refresh(self) -> None:
+        clients = self.server.get_clients()
+        watching = ", ".join(sorted({str(a.user) for a in self.signer.actors.values()})) or "nobody"
+        for client_id, client in clients.items():
+            actor = self.signer.actor(client_id)
+            if actor is None:
+                continue
+            box = self._boxes.get(client_id)
+            if box is None:
+                box = self._boxes[client_id] = self._box(client, actor)
+            markdown, button = box
+            text, label, disabled = self._state(actor, watching)
+            if markdown.content != text:
+                markdown.content = text
+            if button.label != label or button.disabled != disabled:
+                button.label, button.disabled = label, disabled
+            self._gizmo_for(client, may_drive(actor, self._lease))
+
+    # parts -------------------------------------------------------------------------------------------
+    def _box(self, client: viser.ClientHandle, actor: Actor) -> tuple:
+        with client.gui.add_folder("Control"):
+            markdown = client.gui.add_markdown("")
+            button = client.gui.add_button("Take control")
+            client.gui.add_markdown("[Sign out](/signout)")
+
+        @button.on_click
+        def _(_event) -> None:
+            self._press(client.client_id)
+
+        return markdown, button
+
+    def _state(self, actor: Actor, watching: str) -> tuple[str, str, bool]:
+        lease = self._lease
+        me = f"Signed in as **{actor.user}** ({actor.role}, {actor.via})."
+        if lease is None:
+            drives = "Nobody holds control: the robot holds."
+        else:
+            since = time.strftime("%H:%M:%S", time.localtime(float(lease.get("since_unix_s", 0.0))))
+            drives = f"Control: **{lease['user']}** ({lease['role']}, {lease['via']}) since {since}."
+        text = f"{me}  \n{drives}  \nSigned in: {watching}."
+        if not at_least(actor.role, "operator"):
+            return text + "  \nObservers watch; the e-stop is theirs too.", "Take control", True
+        if lease is not None and (lease["user"], lease["via"]) == (actor.user, actor.via):
+            return text, "Release control", False
+        if lease is None:
+            return text, "Take control", False
+        if at_least(actor.role, "instructor"):
+            return text, f"Take over from {lease['user']}", False
+        return text, "Take control (held)", True
+
+    def _press(self, client_id: int) -> None:
+        actor = self.signer.actor(client_id)
+        if actor is None:
+            return
+        lease = self._lease
+        if lease is not None and (lease["user"], lease["via"]) == (actor.user, actor.via):
+            command: object = ReleaseLease("released in the browser")
+        else:
+            command = TakeLease(take_over=lease is not None)
+        self.bindings.call(command, self.server.get_clients().get(client_id))  # signed by the bindings
+
+    def _renew(self, lease: dict) -> None:
+        for actor in list(self.signer.actors.values()):
+            if (lease.get("user"), lease.get("via")) == (actor.user, actor.via):
+                try:
+                    self.loop.call(Signed(actor, TakeLease()), timeout_s=0.5)
+                except LoopError:
+                    pass
+                return
+
+    def _gizmo_for(self, client: viser.ClientHandle, drive: bool) -> None:
+        hidden = self._hidden.get(client.client_id)
+        if drive and hidden:
+            for frame in hidden:
+                frame.remove()
+            self._hidden[client.client_id] = []
+        elif not drive and not hidden:
+            self._hidden[client.client_id] = hide_for(client, (self.gizmo_node,))
+
+    def _changed(self, old: dict | None, new: dict | None) -> None:
+        clients = self.server.get_clients()
+        for client_id, actor in self.signer.actors.items():
+            client = clients.get(client_id)
+            if client is None:
+                continue
+            if old is not None and (old["user"], old["via"]) == (actor.user, actor.via) and new is not None:
+                body = f"{new['user']} ({new['role']}) drives now; the robot held when control changed hands."
+                client.add_notification("Control taken over", body, auto_close_seconds=NOTICE_S)
+            elif new is not None and (new["user"], new["via"]) == (actor.user, actor.via):
+                client.add_notification("You have control", "Press Enable to move the robot.",
+                                        auto_close_seconds=NOTICE_S)  # fmt: skip
+
+
+def _who(lease: dict | None) -> tuple | None:
+    return None if lease is None else (lease.get("user"), lease.get("via"))
