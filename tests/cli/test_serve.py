@@ -116,19 +116,34 @@ def test_the_session_is_recorded_and_listed_over_rest(tmp_path):
     assert list(tmp_path.glob("*.mcap"))
 
 
-def test_a_non_loopback_host_is_warned_about(capsys):
-    from console.cli.serve import _allowed_origins, _warn_if_exposed
-
-    _warn_if_exposed("127.0.0.1", 8080)
-    assert capsys.readouterr().err == ""
-    _warn_if_exposed("0.0.0.0", 8080)
-    err = capsys.readouterr().err
-    assert "warning" in err and "no sign-in" in err and "8080" in err
-    assert _allowed_origins(["HTTPS://Lab.Example:8443/"]) == ("https://lab.example:8443",)
+def test_a_non_loopback_host_needs_users_or_a_chosen_token(monkeypatch):
     from console.cli import CliError
+    from console.cli.serve import _allowed_origins, _refuse_if_exposed
 
+    monkeypatch.delenv("CONSOLE_TOKEN", raising=False)
+    _refuse_if_exposed("127.0.0.1", None)  # loopback: the printed token is enough
+    with pytest.raises(CliError, match=r"users file .* or set CONSOLE_TOKEN"):
+        _refuse_if_exposed("0.0.0.0", None)
+    _refuse_if_exposed("0.0.0.0", "users.toml")
+    monkeypatch.setenv("CONSOLE_TOKEN", "chosen-ahead")
+    _refuse_if_exposed("0.0.0.0", None)
+    assert _allowed_origins(["HTTPS://Lab.Example:8443/"]) == ("https://lab.example:8443",)
     with pytest.raises(CliError, match="allow-origin"):
         _allowed_origins(["lab.example"])
+
+
+def test_serve_on_the_network_without_users_refuses_to_start(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "CONSOLE_TOKEN"}
+    out = subprocess.run(
+        [sys.executable, "-m", "console", "serve", "--host", "0.0.0.0", "--port", "0", "--api-port", "0"],
+        capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env,
+    )  # fmt: skip
+    assert out.returncode != 0
+    assert "users file" in out.stderr and "CONSOLE_TOKEN" in out.stderr and "Traceback" not in out.stderr
 
 
 def _descendants(pid: int) -> set[int]:
