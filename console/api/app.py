@@ -155,6 +155,7 @@ def create_app(
     app.add_middleware(AccessMiddleware, auth=app.state.auth)
     errors.install(app)
     app.include_router(health_routes.router, prefix="/api")
+    app.include_router(access_routes.public_router, prefix="/api")
     for router in PROTECTED_ROUTERS:
         checks = [] if router in SELF_CHECKING_ROUTERS else [Authenticated]
         app.include_router(router, prefix="/api", dependencies=checks, responses=PROTECTED_RESPONSES)

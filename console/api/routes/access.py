@@ -22,6 +22,8 @@ from console.auth.signin import SignInRefused
 from console.sim.commands import Note, ReadEvents, ReleaseLease, TakeLease
 
 router = APIRouter(tags=["access"])
+#: Signing in needs no token (it is how one gets a session's): mounted without the token check.
+public_router = APIRouter(tags=["access"])
 
 _LEASE: dict[int | str, dict[str, Any]] = {
     409: {"description": "Somebody else holds the control lease (the answer names them)."},
@@ -71,7 +73,7 @@ async def events(
     return await ask_async(loop, ReadEvents(since))
 
 
-@router.post(
+@public_router.post(
     "/session",
     summary="Sign in",
     responses={
