@@ -91,8 +91,15 @@ async def sign_in(request: Request) -> Any:
     raw = dict(await request.form()) if form else await _json(request)
     try:
         body = SessionCreate.model_validate({k: v for k, v in raw.items() if k in SessionCreate.model_fields})
-    except ValidationError as exc:
-        raise RequestValidationError(exc.errors(include_url=False)) from None
+    except ValidationError as exc:  # in FastAPI's shape, as every other 422: the location under "body"
+        raise RequestValidationError(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False)]
+        ) from None
+    if not form and not body.token and (not body.user or body.passphrase is None):
+        # JSON that is no sign-in at all (the form's empty fields are a failed sign-in its page shows)
+        raise RequestValidationError(
+            [{"type": "missing", "loc": ["body"], "msg": "send a user and passphrase, or a token"}]
+        )
     auth = request.app.state.auth
     address = request.client.host if request.client else "?"
     try:
