@@ -20,6 +20,7 @@ MODULES = (
     "console.bench.loop",
     "console.bench.vision",
     "console.bench.api",
+    "console.bench.auth",
     "console.bench.ui",
     "console.bench.page",
     "console.bench.operator",
