@@ -68,10 +68,10 @@ Script the teleoperation console: read the loop's state, change the controller, 
 drive the master, run batches of headless experiments, see through the robot-held scope, and reconstruct
 the tissue surface from two laparoscope images.
 
-Every endpoint except `/api/health` needs `Authorization: Bearer <token>`; `python -m console serve`
-prints the token (set `CONSOLE_TOKEN` to choose it). Units are SI with suffixes (`_m`, `_n`, `_s`),
-except delays in `_ms`. Out-of-range input is answered 422 with the field and its allowed range, and
-changes nothing.
+Every endpoint except `/api/health` and signing in (`POST /api/session`) needs `Authorization: Bearer
+<token>`; `python -m console serve` prints the token (set `CONSOLE_TOKEN` to choose it). Units are SI with
+suffixes (`_m`, `_n`, `_s`), except delays in `_ms`. Out-of-range input is answered 422 with the field and
+its allowed range, and changes nothing.
 
 ```
 curl -H "Authorization: Bearer $CONSOLE_TOKEN" http://127.0.0.1:8000/api/state
