@@ -151,6 +151,7 @@ class ConsoleUI:
                 draw=client_scene(assets, REPLAY_ROOT, shadows),
                 banner_order=self.status.markdown.order - 0.5,
             )  # fmt: skip
+            self.replay.signer = self.signer
         self.maps: MapsPanel | None = None
         self.reconstructions: ReconstructionPanel | None = None
         self.frames = 0  # frames published (tests, benchmarks)
@@ -172,8 +173,10 @@ class ConsoleUI:
         a camera arm, the Camera tab gets its "Reconstruct from the scope" button over the same desk."""
         tab = self.panel.tabs.add_tab("Reconstruction")
         self.reconstructions = ReconstructionPanel(self.server, desk, self.scene, container=tab)
+        self.reconstructions.signer = self.signer
         if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
             self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
+            self.scope_take.signer = self.signer
         return self
 
     # lifecycle --------------------------------------------------------------------------------------

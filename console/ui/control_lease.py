@@ -59,6 +59,19 @@ class Signer:
             return None
         return self.actors.get(client_id, replace(UNKNOWN, via=f"browser #{client_id}", client=client_id))
 
+    def refuses(self, client, role: str, what: str) -> bool:
+        """Whether browser ``client`` lacks ``role`` for ``what`` (then it is told why); never when the
+        console does not sign browsers in. For the panel's actions that do not go to the loop as commands
+        (reconstruction jobs, recordings), which the REST API checks by route."""
+        client_id = client if isinstance(client, int) or client is None else client.client_id
+        actor = self.actor(client_id)
+        if actor is None or at_least(actor.role, role):
+            return False
+        if client is not None and not isinstance(client, int):
+            body = f"{what} needs the {role} role; you are {actor.role}."
+            client.add_notification(f"Rejected: {what}", body, color="red", auto_close_seconds=NOTICE_S)
+        return True
+
     def sign(self, command, client) -> object:
         """``command`` as browser ``client`` (a ClientHandle, its id, or None: the console) sends it."""
         client_id = client if isinstance(client, int) or client is None else client.client_id

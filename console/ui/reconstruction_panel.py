@@ -66,6 +66,8 @@ def framing(vertices_world: np.ndarray, fov_rad: float) -> tuple[np.ndarray, np.
 class ReconstructionPanel:
     def __init__(self, server: viser.ViserServer, desk, scene: SceneView, *, container=None):
         self.server, self.desk, self.scene = server, desk, scene
+        #: Signed-in browsers (console.ui.control_lease.Signer), set by the console; None: all may.
+        self.signer: Any = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._known: dict[str, str] = {}  # job id -> scene name, surfaces labelled and listed
@@ -109,7 +111,9 @@ class ReconstructionPanel:
     # actions ------------------------------------------------------------------------------------------
     def _wire(self) -> None:
         @self.take.on_click
-        def _(_event) -> None:
+        def _(event) -> None:
+            if self._refuses(event, "operator", "a reconstruction"):
+                return
             w, h = (int(s) for s in str(self.size.value).split("x"))
             self._submit(lambda: self.desk.take_synthetic((w, h)))
 
@@ -122,7 +126,9 @@ class ReconstructionPanel:
             self._uploaded("image2", self.right.value)
 
         @self.run_upload.on_click
-        def _(_event) -> None:
+        def _(event) -> None:
+            if self._refuses(event, "operator", "a reconstruction"):
+                return
             baseline_m = float(self.baseline.value) * 1e-3
             with self._lock:
                 pair = self._uploads.get("image1"), self._uploads.get("image2")
@@ -146,7 +152,9 @@ class ReconstructionPanel:
                 handle.visible = bool(self.shown.value)
 
         @self.use.on_click
-        def _(_event) -> None:
+        def _(event) -> None:
+            if self._refuses(event, "instructor", "changing the tissue"):
+                return
             job_id = self._labels.get(str(self.choice.value))
             if job_id is None:
                 self._tissue_text("No surface to use yet.")
@@ -156,10 +164,16 @@ class ReconstructionPanel:
             ))  # fmt: skip
 
         @self.restore.on_click
-        def _(_event) -> None:
+        def _(event) -> None:
+            if self._refuses(event, "instructor", "changing the tissue"):
+                return
             self._act(
                 self.desk.restore_default_tissue, lambda _r: "The tissue is the **default** tissue again."
             )
+
+    def _refuses(self, event, role: str, what: str) -> bool:
+        """A browser without ``role`` is refused (console.ui.control_lease.Signer; none: all may)."""
+        return self.signer is not None and self.signer.refuses(event.client, role, what)
 
     def _uploaded(self, key: str, file) -> None:
         if file is None or not file.content:

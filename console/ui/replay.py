@@ -31,6 +31,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import viser
@@ -83,6 +84,8 @@ class ReplayPanel:
         self.server = server
         self.directory = Path(recordings_dir)
         self.loop = loop
+        #: Signed-in browsers (console.ui.control_lease.Signer), set by the console; None: all may.
+        self.signer: object | None = None
         self.recorder = recorder
         self.draw = draw if draw is not None else client_scene(None, REPLAY_ROOT)
         self.banner_order = banner_order
@@ -128,8 +131,10 @@ class ReplayPanel:
                 return
             from console.sim.commands import PatchConfig
 
+            command = PatchConfig({"recording": bool(self.record.value)})
+            signer: Any = self.signer
             try:
-                self.loop.call(PatchConfig({"recording": bool(self.record.value)}))
+                self.loop.call(command if signer is None else signer.sign(command, event.client))
             except Exception as exc:
                 self._notify(event.client, f"recording switch refused: {exc}")
 
@@ -141,11 +146,15 @@ class ReplayPanel:
             elif choice == "Open":
                 self.open(self.choice.value, client=event.client)
             elif choice == "Delete":
-                self.delete(self.choice.value, event.client)
+                signer: Any = self.signer
+                if signer is None or not signer.refuses(event.client, "instructor", "deleting a recording"):
+                    self.delete(self.choice.value, event.client)
 
         @self.run.on_click
         def _(event) -> None:
-            self.start_compare(client=event.client)
+            signer: Any = self.signer
+            if signer is None or not signer.refuses(event.client, "operator", "a comparison"):
+                self.start_compare(client=event.client)
 
     def _notify(self, client: viser.ClientHandle | None, message: str) -> None:
         """Tell ``client`` what went wrong; None: every browser, and the shared status says it too."""

@@ -36,8 +36,13 @@ class ScopeTake:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+        #: Signed-in browsers (console.ui.control_lease.Signer): an observer's click starts nothing.
+        self.signer: Any = None
+
         @self.button.on_click
-        def _(_event) -> None:
+        def _(event) -> None:
+            if self.signer is not None and self.signer.refuses(event.client, "operator", "a reconstruction"):
+                return
             self.start()
 
     def start(self) -> None:
