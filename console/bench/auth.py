@@ -1,4 +1,5 @@
-"""Benchmark rows for who may command the world: the loop's lease check, and signing in by passphrase.
+"""Benchmark rows for who may command the world: the loop's lease check, signing in by passphrase, signing
+in to a live scene in Chromium, and the loop's rate while five signed-in observers stream.
 
 The lease check (:func:`console.sim.lease.authorize`) runs in the 1 kHz loop for every signed command, a
 browser's master targets included (up to one a tick), so it must be a small part of a tick's 1 ms. Signing
@@ -8,7 +9,9 @@ guess); the row is informative, its target only says a person is not kept waitin
 
 from __future__ import annotations
 
+import functools
 import statistics
+import threading
 import time
 
 from console.bench import best_of, row
@@ -50,3 +53,108 @@ def passphrase_sign_in() -> float:
         auth.sign_in("127.0.0.1", user="otto", passphrase=passphrase)
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+#: Observers streaming at once, seconds of streaming before the loop is read, one-second readings.
+OBSERVERS, WARMUP_S, READINGS = 5, 2.0, 4
+#: Sign-ins to a live scene timed in Chromium (median).
+PAGE_SIGN_INS = 3
+PASSPHRASE = "correct horse battery"
+
+
+@functools.lru_cache(maxsize=1)
+def _console_session() -> dict[str, float]:
+    """The whole console (loop process, viewer behind its sign-in gate, REST API) with a users file: five
+    websocket observers signed in stream the scene while the operator's target circles; then a Chromium
+    page signs in through the form, timed from the click to its Control box naming the user."""
+    import tempfile
+
+    import numpy as np
+
+    from console.app import Console
+    from console.auth.users import Users, save
+    from console.config import Settings
+    from console.sim.commands import SetMasterTarget
+    from console.ui.probe import ViewerProbe
+
+    folder = tempfile.mkdtemp(prefix="console-bench-auth-")
+    users, _token = Users().add("olga", "observer", PASSPHRASE)
+    save(users, f"{folder}/users.toml")
+    console = Console(Settings(viewer_port=0, api_port=0, record=False, users_file=f"{folder}/users.toml"),
+                      token="bench-token").start()  # fmt: skip
+    probes: list = []
+    stop = threading.Event()
+    try:
+        assert console.auth is not None and console.signin is not None and console.loop is not None
+        loop = console.loop
+        for _ in range(OBSERVERS):
+            session, _actor = console.auth.sign_in("127.0.0.1", user="olga", passphrase=PASSPHRASE)
+            cookie = {"Cookie": f"{console.signin.cookie_name}={session}"}
+            probes.append(ViewerProbe(console.viewer.get_port(), headers=cookie).start())
+        home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
+
+        def operator() -> None:
+            t0 = time.perf_counter()
+            while not stop.is_set():
+                a = 2 * np.pi * 0.5 * (time.perf_counter() - t0)
+                loop.send(SetMasterTarget(tuple(home + 0.02 * np.array([np.cos(a) - 1.0, np.sin(a), 0.0]))))
+                time.sleep(0.01)
+
+        hand = threading.Thread(target=operator, daemon=True)
+        hand.start()
+        time.sleep(WARMUP_S)
+        rates = []
+        for _ in range(READINGS):
+            time.sleep(1.0)
+            rates.append(loop.snapshot()["loop"]["rate_hz"])
+        streamed = min(len(p.find(lambda m: m["type"] == "SetPositionMessage")) for p in probes)
+        if streamed == 0:
+            raise RuntimeError("an observer received no scene updates while the loop's rate was read")
+        stop.set()
+        for p in probes:
+            p.stop()
+        probes = []
+        return {"rate_hz": float(np.min(rates)), "sign_in_s": _page_sign_in(console)}
+    finally:
+        stop.set()
+        for p in probes:
+            p.stop()
+        console.stop()
+
+
+def _page_sign_in(console) -> float:
+    from playwright.sync_api import sync_playwright
+
+    from console.ui.page import CHROMIUM_ARGS, VIEWPORT, chromium_path
+
+    times = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
+        try:
+            for _ in range(PAGE_SIGN_INS):
+                context = browser.new_context(viewport=VIEWPORT)  # a browser of its own: no cookie yet
+                page = context.new_page()
+                page.goto(console.viewer_url + "/")
+                page.fill("#user", "olga")
+                page.fill("#passphrase", PASSPHRASE)
+                t0 = time.perf_counter()
+                page.get_by_role("button", name="Sign in").click()
+                page.get_by_text("Signed in as olga", exact=False).wait_for(timeout=60_000)
+                times.append(time.perf_counter() - t0)
+                context.close()
+        finally:
+            browser.close()
+    return statistics.median(times)
+
+
+@row("auth: loop rate, five signed-in observers streaming (worst second)", unit="Hz", op=">=", target=999.0,
+     group="auth")  # fmt: skip
+def loop_rate_observers() -> float:
+    return _console_session()["rate_hz"]
+
+
+@row("auth: sign-in to a live scene in Chromium, median", unit="s", op="<=", target=2.0, group="auth")
+def sign_in_to_scene() -> float:
+    """From the sign-in form's click to the page's Control box naming the user: the REST sign-in, the
+    redirect, viser's page and scripts, the websocket and the whole scene streamed to it."""
+    return _console_session()["sign_in_s"]

@@ -49,8 +49,10 @@ def decode_frame(data: bytes) -> list[dict]:
 class ViewerProbe:
     """``ViewerProbe(port).start()``; read :attr:`messages`; ``stop()``."""
 
-    def __init__(self, port: int, host: str = "127.0.0.1"):
+    def __init__(self, port: int, host: str = "127.0.0.1", headers: dict[str, str] | None = None):
         self.url = f"ws://{host}:{port}"
+        #: Handshake headers (a signed-in browser's session ``Cookie``).
+        self.headers = dict(headers or {})
         self.messages: list[tuple[float, dict]] = []
         self._lock = threading.Lock()
         self._loop = asyncio.new_event_loop()
@@ -88,8 +90,9 @@ class ViewerProbe:
         import websockets
 
         async with websockets.connect(
-            self.url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None
-        ) as ws:
+            self.url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
+            additional_headers=self.headers or None,
+        ) as ws:  # fmt: skip
             self._ws = ws
             await ws.send(self._encode(_camera()))
             self._connected.set()
