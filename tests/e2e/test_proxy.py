@@ -3,8 +3,9 @@ the sign-in form, which posts to the API's TLS port; signing in there loads the 
 (the proxied websocket, its ``Origin`` the proxy's), the session cookie is ``Secure``, the Control box
 takes the lease, and REST through the proxy answers with a user's token.
 
-The nginx configuration is the one ``docs/deployment.md`` shows, with every path in the test's directory
-(pid, logs, temp files): no root paths, no system nginx touched.
+The nginx configuration is the block ``docs/deployment.md`` shows users, read from that page, with this
+test's certificate and ports, and every path nginx writes in the test's directory (pid, logs, temp files):
+no root paths, no system nginx touched.
 """
 
 from __future__ import annotations
@@ -87,11 +88,36 @@ def self_signed(directory: Path, host: str = "127.0.0.1") -> tuple[Path, Path]:
     return cert_path, key_path
 
 
+#: The nginx configuration users copy (docs/deployment.md): the one this test runs.
+DEPLOYMENT_DOC = Path(__file__).resolve().parents[2] / "docs" / "deployment.md"
+
+
+def documented_nginx_block() -> str:
+    """The first ``nginx`` code block of docs/deployment.md."""
+    text = DEPLOYMENT_DOC.read_text()
+    start = text.index("```nginx\n") + len("```nginx\n")
+    return text[start : text.index("```", start)]
+
+
 def nginx_conf(
     directory: Path, cert: Path, key: Path, *, viewer_tls: int, viewer: int, api_tls: int, api: int
 ) -> str:
-    """nginx in front of the console: ``viewer_tls`` -> the viewer (page and websocket), ``api_tls`` -> the
-    REST API; every file nginx writes is under ``directory``. docs/deployment.md shows the same blocks."""
+    """The documented block with this test's certificate and ports (``viewer_tls`` -> the viewer,
+    ``api_tls`` -> the REST API, on 127.0.0.1), in an nginx configuration that writes only under
+    ``directory`` (pid, logs, temp files)."""
+    block = documented_nginx_block()
+    for placeholder, value in (
+        ("listen 8443 ssl;", f"listen 127.0.0.1:{viewer_tls} ssl;"),
+        ("listen 8444 ssl;", f"listen 127.0.0.1:{api_tls} ssl;"),
+        ("proxy_pass http://127.0.0.1:8080;", f"proxy_pass http://127.0.0.1:{viewer};"),
+        ("proxy_pass http://127.0.0.1:8000;", f"proxy_pass http://127.0.0.1:{api};"),
+        ("/etc/ssl/console/NAME.crt", str(cert)),
+        ("/etc/ssl/console/NAME.key", str(key)),
+        ("server_name NAME;", "server_name 127.0.0.1;"),
+    ):
+        assert placeholder in block, f"docs/deployment.md's nginx block has no {placeholder!r}"
+        block = block.replace(placeholder, value)
+    assert "NAME" not in block and ":8080" not in block and ":8000" not in block, block
     # As root, nginx's workers would run as nobody, who cannot enter pytest's owner-only tmp directory.
     user = f"user {pwd.getpwuid(os.geteuid()).pw_name};\n" if os.geteuid() == 0 else ""
     d = directory
@@ -108,48 +134,7 @@ http {{
     uwsgi_temp_path {d}/uwsgi;
     scgi_temp_path {d}/scgi;
 
-    ssl_certificate {cert};
-    ssl_certificate_key {key};
-    ssl_protocols TLSv1.2 TLSv1.3;
-
-    # A websocket handshake asks for an upgrade; plain requests close as usual.
-    map $http_upgrade $connection_upgrade {{
-        default upgrade;
-        ''      close;
-    }}
-
-    # The viewer: viser's page, its scripts and its websocket (one port).
-    server {{
-        listen 127.0.0.1:{viewer_tls} ssl;
-        location / {{
-            proxy_pass http://127.0.0.1:{viewer};
-            proxy_http_version 1.1;
-            proxy_set_header Upgrade $http_upgrade;
-            proxy_set_header Connection $connection_upgrade;
-            proxy_set_header Host $host;
-            proxy_set_header X-Forwarded-Proto https;
-            proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for;
-            # The websocket stays open for the whole session, quiet at times.
-            proxy_read_timeout 1h;
-            proxy_send_timeout 1h;
-            proxy_buffering off;
-        }}
-    }}
-
-    # The REST API (and the sign-in form's POST /api/session).
-    server {{
-        listen 127.0.0.1:{api_tls} ssl;
-        client_max_body_size 64m;
-        location / {{
-            proxy_pass http://127.0.0.1:{api};
-            proxy_http_version 1.1;
-            proxy_set_header Host $host;
-            proxy_set_header X-Forwarded-Proto https;
-            proxy_set_header X-Forwarded-For $proxy_add_x_forwarded_for;
-            proxy_read_timeout 10m;
-        }}
-    }}
-}}
+{block}}}
 """
 
 
