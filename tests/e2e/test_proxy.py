@@ -110,7 +110,7 @@ def nginx_conf(
         ("listen 8443 ssl;", f"listen 127.0.0.1:{viewer_tls} ssl;"),
         ("listen 8444 ssl;", f"listen 127.0.0.1:{api_tls} ssl;"),
         ("proxy_pass http://127.0.0.1:8080;", f"proxy_pass http://127.0.0.1:{viewer};"),
-        ("proxy_pass http://127.0.0.1:8000;", f"proxy_pass http://127.0.0.1:{api};"),
+        ("server 127.0.0.1:8000;", f"server 127.0.0.1:{api};"),
         ("/etc/ssl/console/NAME.crt", str(cert)),
         ("/etc/ssl/console/NAME.key", str(key)),
         ("server_name NAME;", "server_name 127.0.0.1;"),
