@@ -103,6 +103,12 @@ class LeasePanel:
         self._shown = 0.0
         self._renewed = 0.0
 
+        @server.on_client_connect
+        async def _(client: viser.ClientHandle) -> None:
+            # After the signer's (registered first, awaited in order): the new browser's box at once.
+            self._shown = 0.0
+            self.refresh()
+
         @server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
             self._boxes.pop(client.client_id, None)
