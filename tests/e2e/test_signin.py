@@ -1,7 +1,7 @@
 """Roles and the control lease in real headless Chromium over the whole console (loop process, viewer behind
 its sign-in gate, REST API): a page that has not signed in gets only the form; an observer's drag moves
 nothing; the operator takes control and drives; the instructor takes over and the operator's gizmo goes;
-closing the holder's page ends the lease and the slave holds."""
+closing the operator's page (the holder) ends the lease and the slave holds."""
 
 from __future__ import annotations
 
@@ -111,7 +111,15 @@ def test_roles_and_the_lease_in_real_browsers(console):
         ARTIFACTS.mkdir(exist_ok=True)
         operator.screenshot(path=str(ARTIFACTS / "console_lease_taken_over.png"))
 
-        instructor.close()  # the holder's page closes: the lease ends, the slave holds
+        # The instructor gives control back; the operator takes it again and closes the page.
+        instructor.get_by_role("button", name="Release control").click()
+        operator.get_by_role("button", name="Take control").wait_for(timeout=20_000)
+        operator.get_by_role("button", name="Take control").click()
+        deadline = time.monotonic() + 20
+        while (console.loop.snapshot()["lease"] or {}).get("user") != "otto":
+            assert time.monotonic() < deadline, "the operator never got the lease back"
+            time.sleep(0.2)
+        operator.close()  # the holder's page closes: the lease ends, the slave holds
         deadline = time.monotonic() + 20
         while console.loop.snapshot()["lease"] is not None or console.loop.snapshot()["mode"] != "holding":
             assert time.monotonic() < deadline, "closing the holder's page did not end the lease and hold"
