@@ -17,7 +17,8 @@ LAYERS = (
     ("sim", "link"),
     ("record", "vision"),
     ("ui", "api"),
-    ("app", "worlds", "bench"),
+    ("app", "worlds"),
+    ("bench",),
     ("cli",),
     ("__main__", "__init__"),
 )

@@ -132,7 +132,7 @@ def _page_sign_in(console) -> float:
         browser = pw.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS)
         try:
             # A lab browser that has opened the console before (its scripts cached), signed out.
-            context = browser.new_context(viewport=VIEWPORT)
+            context = browser.new_context(viewport=VIEWPORT)  # type: ignore[arg-type]
             for _ in range(PAGE_SIGN_INS):
                 context.clear_cookies()
                 page = context.new_page()

@@ -94,7 +94,8 @@ def test_landing_page_links_the_3d_console(serve):
 
 
 def test_a_page_from_another_origin_cannot_open_the_viewer(serve):
-    """A web page open in the operator's browser must not reach the robot through the viewer's websocket."""
+    """A web page open in the operator's browser must not reach the robot through the viewer's websocket,
+    nor the console's own page before it has signed in."""
     import viser
     import websockets.exceptions
     import websockets.sync.client
@@ -106,8 +107,16 @@ def test_a_page_from_another_origin_cannot_open_the_viewer(serve):
         websockets.sync.client.connect(url, origin="http://evil.example", subprotocols=sub, proxy=None)
     assert info.value.response.status_code == 403
     own = f"http://127.0.0.1:{serve.viewer_port}"
-    with websockets.sync.client.connect(url, origin=own, subprotocols=sub, proxy=None) as ws:
-        assert ws.subprotocol == sub[0]  # the console's own page still connects
+    with pytest.raises(websockets.exceptions.InvalidStatus) as info:  # its own page, not signed in
+        websockets.sync.client.connect(url, origin=own, subprotocols=sub, proxy=None)
+    assert info.value.response.status_code == 401
+    signed = httpx.get(f"{own}/?token={TOKEN}", follow_redirects=False)
+    assert signed.status_code == 303
+    cookie = signed.headers["set-cookie"].split(";")[0]
+    with websockets.sync.client.connect(
+        url, origin=own, subprotocols=sub, proxy=None, additional_headers={"Cookie": cookie}
+    ) as ws:
+        assert ws.subprotocol == sub[0]  # the console's own page, signed in, connects
     assert serve.get("/api/config").json() == before
 
 

@@ -96,10 +96,25 @@ def test_roles_and_the_lease_in_real_browsers(console):
         operator.get_by_text("Release control", exact=True).wait_for(timeout=20_000)
         time.sleep(1.5)  # the operator's page draws the gizmo now
         before = _slave(console)
-        _drag_up(console, operator, "otto")
+        if console.loop.snapshot()["mode"] == "holding":  # a loop starved past its watchdog by a busy host
+            operator.get_by_role("button", name="Enable", exact=True).click()  # as the holder would
+            deadline = time.monotonic() + 20
+            while console.loop.snapshot()["mode"] == "holding":
+                assert time.monotonic() < deadline, "the holder's Enable did not resume the robot"
+                time.sleep(0.2)
+        home_z = console.loop.snapshot()["master"]["target"]["position_m"][2]
+        for _attempt in range(3):  # a software-rendered page may draw the gizmo a few frames late: again
+            _drag_up(console, operator, "otto")
+            time.sleep(1.0)
+            if console.loop.snapshot()["master"]["target"]["position_m"][2] > home_z + 0.002:
+                break
+        moved = console.loop.snapshot()["master"]["target"]["position_m"][2] - home_z
+        assert moved > 0.002, f"the operator's drags did not move the master's target ({moved:.4f} m)"
         deadline = time.monotonic() + 20
         while np.abs(_slave(console) - before).max() < 1e-4:
-            assert time.monotonic() < deadline, "the operator's drag did not move the slave"
+            last = [e["message"] for e in console.loop.call(_read_events())["events"][-4:]]
+            snap = console.loop.snapshot()
+            assert time.monotonic() < deadline, f"the drag did not move the slave: {snap['mode']} {last}"
             time.sleep(0.2)
 
         instructor = _sign_in(browser, console, "ina")
