@@ -15,6 +15,7 @@ the loop refuses what a browser may not do, the change snaps back, and that brow
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
 
@@ -102,6 +103,7 @@ class LeasePanel:
         self._lease: dict | None = None
         self._shown = 0.0
         self._renewed = 0.0
+        self._lock = threading.Lock()
 
         @server.on_client_connect
         async def _(client: viser.ClientHandle) -> None:
@@ -136,6 +138,12 @@ class LeasePanel:
             self.refresh()
 
     def refresh(self) -> None:
+        # The publisher's thread and a connecting browser's callback both refresh: one at a time, or a
+        # browser could get two boxes.
+        with self._lock:
+            self._refresh()
+
+    def _refresh(self) -> None:
         clients = self.server.get_clients()
         watching = ", ".join(sorted({str(a.user) for a in self.signer.actors.values()})) or "nobody"
         for client_id, client in clients.items():
