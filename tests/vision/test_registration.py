@@ -1,0 +1,141 @@
+"""Registration of a preoperative model onto a reconstructed surface (issue 23), on synthetic scenes with a
+known answer: rigid accuracy at the targets, the global step's reach, the non-rigid refinement, refusals."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from console.vision.preop import PreopModel, load_model, model_scene, synthetic_scene
+from console.vision.registration import MIN_FITNESS, register
+
+
+@pytest.fixture(scope="module")
+def rigid_scene():
+    return synthetic_scene(0, offset_mm=20.0, offset_deg=15.0, noise_mm=0.5, visible_fraction=0.6)
+
+
+def test_synthetic_scene_is_what_it_says(rigid_scene):
+    model, points, truth = rigid_scene
+    assert len(model.surface.vertices) == 10_242 and model.surface.is_watertight
+    assert np.allclose(model.surface.extents, [0.15, 0.10, 0.07], atol=0.012)
+    assert set(model.targets) == {"tumour", "vessel"} and points.shape == (20_000, 3)
+    angle = np.degrees(np.arccos((np.trace(truth.T_patient_model[:3, :3]) - 1) / 2))
+    assert angle == pytest.approx(15.0)
+    assert 1e3 * np.linalg.norm(truth.T_patient_model[:3, 3]) == pytest.approx(20.0)
+
+
+def test_rigid_truth_global_init_within_1mm_at_the_targets(rigid_scene):
+    model, points, truth = rigid_scene
+    seen = []
+    r = register(model, points, truth=truth, progress=lambda f, stage: seen.append((f, stage)))
+    assert r.succeeded, r.reason
+    assert r.tre_mm <= 1.0 and set(r.tre_by_target_mm) == {"tumour", "vessel"}
+    assert r.fitness > 0.95 and r.inlier_rmse_mm < 0.8
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    assert "global alignment" in [stage for _, stage in seen]
+
+
+def test_the_global_step_matters_where_icp_alone_cannot_reach():
+    # From the issue's 20 mm / 15 degrees, ICP alone also converges on this organ (it does up to
+    # ~40 mm / 30 degrees); half a turn away it does not, and says so, while the global step still converges.
+    model, points, _ = synthetic_scene(1, offset_mm=60.0, offset_deg=90.0)
+    alone = register(model, points, init="identity")
+    assert alone.succeeded is False and alone.tre_mm > 10.0
+    glob = register(model, points, init="global")
+    assert glob.succeeded and glob.tre_mm <= 1.0
+
+
+def test_identity_init_converges_from_the_issue_offset(rigid_scene):
+    model, points, _ = rigid_scene
+    r = register(model, points, init="identity")
+    assert r.succeeded and r.tre_mm <= 1.0
+
+
+@pytest.fixture(scope="module")
+def deformed():
+    model, points, truth = synthetic_scene(0, deformation_mm=3.0)
+    return model, points, truth, register(model, points, nonrigid=True)
+
+
+def test_deformation_rigid_error_reported_honestly(deformed):
+    r = deformed[3]
+    assert r.succeeded and r.tre_mm > 0.5  # larger than the rigid truth's ~0.05 mm, and said so
+    assert r.nonrigid is not None and r.nonrigid_rmse_mm is not None
+
+
+def test_nonrigid_refinement_fits_the_surface_better(deformed):
+    model, points, _, r = deformed
+    assert r.nonrigid_rmse_mm < r.inlier_rmse_mm - 0.05
+    assert r.nonrigid_fitness >= r.fitness - 0.005
+    # the rigid pose stays the rigid result
+    assert np.allclose(r.T_patient_model, register(model, points).T_patient_model, atol=1e-9)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="CPD fits the surface's normal residual but not the rigid fit's tangential slide, which dominates "
+    "the TRE at the internal targets (README, Registration)",
+)
+def test_nonrigid_refinement_improves_target_error(deformed):
+    r = deformed[3]
+    assert r.tre_nonrigid_mm < r.tre_mm
+
+
+@pytest.mark.parametrize("kind", ["plane", "sphere"])
+def test_a_surface_that_does_not_match_fails(rigid_scene, kind):
+    model, points, _ = rigid_scene
+    rng = np.random.default_rng(1)
+    c = points.mean(axis=0)
+    if kind == "plane":
+        other = c + np.c_[rng.uniform(-0.06, 0.06, (8000, 2)), rng.normal(0, 5e-4, 8000)]
+    else:  # another organ: a 100 mm ball, its upper part seen
+        p, _ = trimesh.sample.sample_surface(trimesh.creation.icosphere(4, radius=0.05), 16_000, seed=1)
+        other = c + p[p[:, 2] > -0.01][:8000] + rng.normal(0, 5e-4, (8000, 3))
+    r = register(model, other)
+    assert r.succeeded is False and r.fitness < MIN_FITNESS and "explains" in r.reason
+
+
+def test_model_round_trips_through_a_glb_with_its_targets(rigid_scene, tmp_path):
+    model = rigid_scene[0]
+    model_scene(model).export(tmp_path / "model.glb")
+    loaded = load_model(tmp_path / "model.glb")
+    assert set(loaded.targets) == {"tumour", "vessel"}
+    assert np.allclose(loaded.surface.vertices, model.surface.vertices, atol=1e-6)
+
+
+def test_a_model_in_millimetres_is_scaled(rigid_scene, tmp_path):
+    mesh = rigid_scene[0].surface.copy().apply_scale(1e3)
+    mesh.export(tmp_path / "liver_mm.stl")
+    assert np.max(load_model(tmp_path / "liver_mm.stl").surface.extents) < 0.2
+
+
+def test_bad_models_are_refused_clearly(tmp_path):
+    (tmp_path / "empty.stl").write_bytes(b"")
+    with pytest.raises(ValueError, match="empty"):
+        load_model(tmp_path / "empty.stl")
+    trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int)).export(tmp_path / "nofaces.ply")
+    with pytest.raises(ValueError, match="empty"):
+        load_model(tmp_path / "nofaces.ply")
+    (tmp_path / "notes.stl").write_text("this is not a mesh\n" * 10)
+    with pytest.raises(ValueError, match=r"not a mesh|no triangle|empty"):
+        load_model(tmp_path / "notes.stl")
+    (tmp_path / "table.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="not a mesh"):
+        load_model(tmp_path / "table.csv")
+    box = trimesh.creation.box()
+    box.vertices[0] = np.nan
+    box.export(tmp_path / "nan.ply")
+    with pytest.raises(ValueError, match="1 vertices are NaN"):
+        load_model(tmp_path / "nan.ply")
+
+
+def test_bad_surfaces_and_options_are_refused(rigid_scene):
+    model = rigid_scene[0]
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        register(model, np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="at least 100"):
+        register(model, np.full((500, 3), np.nan))
+    with pytest.raises(ValueError, match="init"):
+        register(model, rigid_scene[1], init="ransac")
+    assert isinstance(model, PreopModel)
