@@ -21,6 +21,7 @@ SUBCOMMANDS = (
     "map",
     "compare",
     "reconstruct",
+    "register",
     "bench",
     "emulate",
     "assets",
