@@ -91,7 +91,7 @@ def load_surface(path: str):
         loaded = trimesh.load(str(p), process=False)
     except Exception as exc:  # trimesh raises many kinds on a file it cannot parse
         raise CliError(f"SURFACE {p}: not a mesh or point cloud trimesh can read ({exc})") from None
-    geometry = loaded
+    geometry: object = loaded
     if isinstance(loaded, trimesh.Scene):
         geometry = loaded.to_geometry() if loaded.geometry else None
     vertices = getattr(geometry, "vertices", None)
