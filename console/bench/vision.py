@@ -98,3 +98,37 @@ def scope_reconstruction_end_to_end() -> float:
         return best_of(one, repeat=3, number=1)
     finally:
         manager.close()
+
+
+#: The TRE of the timed registrations' last run, for the row after the timing's (the same run, not another).
+_REGISTRATION_TRE_MM: dict[str, float] = {}
+
+
+@row("vision.registration_20k_vs_10k", unit="s", op="<=", target=2.0, group="vision")
+def registration_20k_vs_10k() -> float:
+    """``register`` from scratch (FPFH + RANSAC, then Tukey point-to-plane ICP, then the fit measured on
+    the model's triangles) of a 20 k-point reconstruction (60 % of the organ, 0.5 mm noise, holes, 1 % stray
+    points) onto the 10 242-vertex synthetic liver 20 mm / 15 degrees away; best of three. The scene is
+    generated once, not timed; the TRE of the same runs is the next row."""
+    from console.vision.preop import synthetic_scene
+    from console.vision.registration import register
+
+    model, points, truth = synthetic_scene(0)
+    register(model, points[:1000], truth=truth)  # Open3D's import and first-call setup, not timed
+
+    def one() -> None:
+        r = register(model, points, truth=truth)
+        if not r.succeeded or r.tre_mm is None:
+            raise RuntimeError(f"the benchmark's registration failed: {r.reason}")
+        _REGISTRATION_TRE_MM["worst"] = max(_REGISTRATION_TRE_MM.get("worst", 0.0), r.tre_mm)
+
+    _REGISTRATION_TRE_MM.clear()
+    return best_of(one, repeat=3, number=1)
+
+
+@row("vision.registration_20k_vs_10k_tre", unit="mm", op="<=", target=1.0, group="vision")
+def registration_20k_vs_10k_tre() -> float:
+    """The largest target registration error (tumour and vessel centroids) over the timed runs above."""
+    if "worst" not in _REGISTRATION_TRE_MM:
+        registration_20k_vs_10k()
+    return _REGISTRATION_TRE_MM["worst"]
