@@ -19,7 +19,7 @@ import numpy as np
 
 #: Subsample sizes: CPD's E-step is O(M N) per iteration and its M-step solves an M x M system.
 CPD_MODEL_POINTS, CPD_SURFACE_POINTS = 300, 1000
-#: Model points farther than this from the registered... seen surface take no part (they would only follow).
+#: Model points farther than this from the seen surface take no part (the unseen rest has nothing to fit).
 CPD_NEAR_SURFACE_M = 0.003
 #: Kernel width (mm; the smoothness of the deformation), regularization weight, outlier weight, initial
 #: variance (mm^2; the rigid result is already within a few mm), iterations and tolerance.

@@ -26,11 +26,11 @@ from console.vision.preop import PreopModel, SceneTruth
 
 #: Voxel of the global step's clouds: about 1 % of an organ's size; FPFH at 5 voxels, normals at 2.
 GLOBAL_VOXEL_M = 0.005
-#: RANSAC: a feature match is an inlier within 1.5 voxels; its budget and the share of the global stage's
-#: candidate poses that are tried before the best (by fitness after ICP) is kept.
+#: RANSAC: a feature match is an inlier within 1.5 voxels; its iteration budget and confidence.
 RANSAC_DISTANCE_M = 1.5 * GLOBAL_VOXEL_M
 RANSAC_MAX_ITERATIONS, RANSAC_CONFIDENCE = 100_000, 0.999
-#: Further RANSAC runs (new seeds) when the first pose's ICP fitness is below MIN_FITNESS.
+#: Further RANSAC runs (new seeds) when the first pose's ICP fitness is below MIN_FITNESS; the best pose
+#: (by fitness after ICP) is kept.
 RANSAC_RETRIES = 2
 #: ICP's source voxel (the reconstruction, about 5 k points from 20 k) and its coarse-to-fine stages:
 #: (max correspondence distance, Tukey k), metres. The last stage's k is three times the 0.5 mm noise a
@@ -268,8 +268,8 @@ def register(
     """Register ``model`` onto a reconstructed surface (N, 3 points, metres, the patient's frame).
 
     ``init="global"`` aligns from scratch (FPFH + RANSAC, then ICP); ``"identity"`` runs ICP alone from the
-    model's own frame (for a model already roughly in place: ICP captures only offsets within its first
-    stage's 10 mm correspondence distance). ``nonrigid=True`` adds coherent point drift (pycpd) on a
+    model's own frame (for a model already roughly in place: on the synthetic liver it converges from up to
+    about 40 mm / 30 degrees, not from 60 mm / 90). ``nonrigid=True`` adds coherent point drift (pycpd) on a
     subsample, after the rigid result. ``truth`` (default: the model's own, for a synthetic scene) gives
     the TRE. ``progress(fraction, stage)`` is called through the stages.
 
