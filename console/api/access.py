@@ -35,6 +35,8 @@ ROUTES: tuple[tuple[str, str, str], ...] = (
     ("POST", r"/api/experiments", "operator"),
     ("DELETE", r"/api/experiments/[^/]+", "operator"),
     ("POST", r"/api/reconstructions", "operator"),
+    ("POST", r"/api/registrations", "operator"),
+    ("DELETE", r"/api/registrations/[^/]+", "operator"),
     ("POST", r"/api/maps", "operator"),
     ("DELETE", r"/api/maps/[^/]+", "operator"),
     ("GET", r".*", "observer"),

@@ -23,6 +23,7 @@ from console.api.experiments import ExperimentManager
 from console.api.fastpath import ConsoleApi
 from console.api.maps import MapManager
 from console.api.reconstructions import ReconstructionManager, SurfaceCallback
+from console.api.registrations import OverlayCallback, RegistrationManager
 from console.api.routes import PROTECTED_RESPONSES
 from console.api.routes import access as access_routes
 from console.api.routes import camera as camera_routes
@@ -36,6 +37,7 @@ from console.api.routes import maps as maps_routes
 from console.api.routes import pages as pages_routes
 from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import recordings as recordings_routes
+from console.api.routes import registrations as registrations_routes
 from console.api.routes import state as state_routes
 from console.api.scope_frames import ScopeFrames
 from console.api.snapshots import SnapshotEncoder
@@ -55,6 +57,7 @@ PROTECTED_ROUTERS = (
     camera_scope_routes.router,
     experiments_routes.router,
     reconstructions_routes.router,
+    registrations_routes.router,
     recordings_routes.router,
     maps_routes.router,
 )
@@ -96,6 +99,7 @@ def create_app(
     maps: MapManager | None = None,
     maps_dir: str | Path = "maps",
     auth: Authenticator | None = None,
+    on_overlay: OverlayCallback | None = None,
 ) -> FastAPI:
     """The API app. ``controllers`` defaults to the teleop registry (loaded on first use).
 
@@ -103,7 +107,8 @@ def create_app(
     belongs to the caller. ``on_surface(name, mesh)`` shows a finished reconstruction in the 3D scene.
     ``recordings_dir`` and ``recorder`` (the running session's) serve ``/api/recordings``; ``maps`` (by
     default one over ``maps_dir``, closed with the app) runs ``/api/maps``. ``auth`` knows the users, their
-    tokens and sessions (by default only ``token``, the instructor's).
+    tokens and sessions (by default only ``token``, the instructor's). ``on_overlay(name, overlay)`` draws
+    a succeeded registration's internal structures (``None``: removes them).
     """
     if not token:
         raise ValueError("token must be a non-empty string")
@@ -115,6 +120,7 @@ def create_app(
     owned_rec = reconstructions is None
     if reconstructions is None:
         reconstructions = ReconstructionManager(loop, on_surface=on_surface)
+    registrations = RegistrationManager(on_overlay=on_overlay)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
@@ -123,6 +129,7 @@ def create_app(
             manager.close()
         if owned_rec:
             reconstructions.close()
+        registrations.close()
         if owned_maps:
             maps.close()
 
@@ -140,6 +147,7 @@ def create_app(
     app.state.viewer_url = viewer_url
     app.state.experiments = manager
     app.state.reconstructions = reconstructions
+    app.state.registrations = registrations
     app.state.scope_frames = ScopeFrames(reconstructions.current_tissue)
     app.state.controllers = controllers
     app.state.encoder = SnapshotEncoder()
@@ -149,8 +157,8 @@ def create_app(
     app.state.maps = maps
 
     # Added first, so it runs inside the token check: a stranger's upload is answered 401, not 413.
-    uploads = {("POST", reconstructions_routes.PATH): (reconstructions_routes.MAX_BODY_BYTES,
-                                                       reconstructions_routes.upload_message)}  # fmt: skip
+    uploads = {("POST", routes.PATH): (routes.MAX_BODY_BYTES, routes.upload_message)
+               for routes in (reconstructions_routes, registrations_routes)}  # fmt: skip
     app.add_middleware(BodyLimit, routes=uploads)
     app.add_middleware(AccessMiddleware, auth=app.state.auth)
     errors.install(app)

@@ -47,6 +47,11 @@ def state_body(state, headers) -> bytes | None:
     if state.auth.by_token(bearer(headers)) is None:
         return None
     try:
-        return with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop, state.recorder)
+        return with_age(
+            state.encoder.encode(latest_snapshot(state.loop)),
+            state.loop,
+            state.recorder,
+            getattr(state, "registrations", None),
+        )
     except Exception:  # 503 (loop stopped, no snapshot yet) or anything else: the route answers it
         return None

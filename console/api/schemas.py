@@ -260,6 +260,16 @@ class RecorderBrief(Outgoing):
     error: bool = Field(description="The recording stopped on an error (GET /api/recordings says which).")
 
 
+class OverlayBrief(Outgoing):
+    name: str = Field(description="Its scene name (overlay-<registration id>).")
+    registration: str = Field(description="The /api/registrations id it comes from.")
+    frame: str = Field(description="The frame its meshes are in (the reconstruction's: fulcrum).")
+    targets: list[str] = Field(description="The internal structures drawn.")
+    inlier_rmse_mm: float = Field(description="The registration's residual on the surface.")
+    tre_mm: float | None = Field(None, description="Target registration error, when the truth is known.")
+    text: str = Field(description="The residual as the scene shows it.")
+
+
 class StatePublic(Snapshot):
     """The loop's latest snapshot (published at 100 Hz), with what the API adds: the recorder's backlog and
     the snapshot's age. The snapshot itself is declared once, in :mod:`console.sim.snapshot`."""
@@ -271,6 +281,9 @@ class StatePublic(Snapshot):
         None,
         description="How long ago the loop published this snapshot (ms; it publishes every 10 ms, paused or "
         "not): more than 500 ms means the loop is stalled, and GET /api/health fails.",
+    )
+    overlay: OverlayBrief | None = Field(
+        None, description="The active overlay: a succeeded registration's targets drawn in the 3D scene."
     )
 
 

@@ -12,6 +12,7 @@ object until the next one, so encoding is cached on that object's identity: unde
 
 from __future__ import annotations
 
+import json
 import threading
 
 from fastapi import HTTPException, status
@@ -50,9 +51,11 @@ def snapshot_age_s(loop) -> float | None:
     return None if age is None else age()
 
 
-def with_age(body: bytes, loop, recorder=None) -> bytes:
-    """The encoded snapshot ``body`` with its age in ms added (per request: the bytes are cached), and the
-    recorder's backlog when one records."""
+def with_age(body: bytes, loop, recorder=None, registrations=None) -> bytes:
+    """The encoded snapshot ``body`` with its age in ms added (per request: the bytes are cached), the
+    recorder's backlog when one records, and the registrations' active overlay (``null`` when none): the
+    overlay is the API's and the 3D scene's, never the loop's (the slave does not touch it), so it joins
+    the snapshot here rather than travelling to the loop and back."""
     age = snapshot_age_s(loop)
     extra = b',"age_ms":null' if age is None else b',"age_ms":%.1f' % (1e3 * age)
     if recorder is not None:
@@ -62,6 +65,8 @@ def with_age(body: bytes, loop, recorder=None) -> bytes:
             dropped,
             b"true" if recorder.error else b"false",
         )
+    if registrations is not None:
+        extra += b',"overlay":' + json.dumps(registrations.overlay()).encode()
     return body[:-1] + extra + b"}"
 
 

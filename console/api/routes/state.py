@@ -24,5 +24,10 @@ async def read_state(request: Request) -> Response:
     """Mode, poses, forces, safety, link and loop timing. Config changes show here within ~10 ms."""
     check_token(request, request.headers.get("authorization"))
     state = request.app.state
-    body = with_age(state.encoder.encode(latest_snapshot(state.loop)), state.loop, state.recorder)
+    body = with_age(
+        state.encoder.encode(latest_snapshot(state.loop)),
+        state.loop,
+        state.recorder,
+        getattr(state, "registrations", None),
+    )
     return Response(body, media_type="application/json")
