@@ -146,6 +146,7 @@ class Console:
             maps_dir=s.maps_dir,
             reconstructions=self.reconstructions,
             auth=self.auth,
+            on_overlay=self.ui.show_overlay,  # a registration's targets, in the lab's and operator's views
         )
         app.state.signin_gate = self.signin  # the REST sign-in sets the viewer's session cookie
         self.api = ApiServer(app, s.host, s.api_port, avoid_cpu=getattr(self.loop, "cpu", None)).start()

@@ -32,6 +32,7 @@ from console.ui.ghost import OperatorGhost
 from console.ui.handle import GIZMO_NODE, HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
+from console.ui.overlay import OverlayLayer
 from console.ui.panels import ControlPanel
 from console.ui.plots import LivePlots
 from console.ui.presence import Presence
@@ -154,6 +155,7 @@ class ConsoleUI:
             self.replay.signer = self.signer
         self.maps: MapsPanel | None = None
         self.reconstructions: ReconstructionPanel | None = None
+        self.overlay: OverlayLayer | None = None  # a registration's, under the Reconstruction tab's
         self.frames = 0  # frames published (tests, benchmarks)
         self.frame_s = np.zeros(256)  # wall time per published frame, ring buffer
         self.errors = 0
@@ -174,6 +176,7 @@ class ConsoleUI:
         tab = self.panel.tabs.add_tab("Reconstruction")
         self.reconstructions = ReconstructionPanel(self.server, desk, self.scene, container=tab)
         self.reconstructions.signer = self.signer
+        self.overlay = OverlayLayer(self.server, container=tab)
         if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
             self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
             self.scope_take.signer = self.signer
@@ -281,3 +284,9 @@ class ConsoleUI:
 
     def remove_surface(self, name: str) -> None:
         self.scene.remove_surface(name)
+
+    def show_overlay(self, name: str, overlay) -> None:
+        """A registration manager's ``on_overlay``: draw a registered model's targets (None: remove them)."""
+        if self.overlay is None:
+            self.overlay = OverlayLayer(self.server)
+        self.overlay(name, overlay)
