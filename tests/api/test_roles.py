@@ -107,6 +107,10 @@ MATRIX: dict[tuple[str, str], dict[str, Case]] = {
     ("GET", "/api/reconstructions/{rec_id}/mesh.ply"): {"": Case("observer", ok=404)},
     ("GET", "/api/reconstructions/{rec_id}/depth.npy"): {"": Case("observer", ok=404)},
     ("POST", "/api/reconstructions/{rec_id}/tissue"): {"": Case("instructor", ok=404)},
+    ("POST", "/api/registrations"): {"": Case("operator", ok=422, json={})},  # who, not what comes out
+    ("GET", "/api/registrations"): {"": Case("observer")},
+    ("GET", "/api/registrations/{reg_id}"): {"": Case("observer", ok=404)},
+    ("DELETE", "/api/registrations/{reg_id}"): {"": Case("operator", ok=404)},
     ("GET", "/api/recordings"): {"": Case("observer")},
     ("GET", "/api/recordings/{rec_id}"): {"": Case("observer", ok=404, path="/api/recordings/none.mcap")},
     ("DELETE", "/api/recordings/{rec_id}"): {
