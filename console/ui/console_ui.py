@@ -177,6 +177,7 @@ class ConsoleUI:
         self.reconstructions = ReconstructionPanel(self.server, desk, self.scene, container=tab)
         self.reconstructions.signer = self.signer
         self.overlay = OverlayLayer(self.server, container=tab)
+        self.overlay.look_at = self._look_at
         if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
             self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
             self.scope_take.signer = self.signer
@@ -284,6 +285,14 @@ class ConsoleUI:
 
     def remove_surface(self, name: str) -> None:
         self.scene.remove_surface(name)
+
+    def _look_at(self, point_fulcrum_m, client) -> None:
+        """The scope onto a picked point (an overlay's target): the camera's look_at mode, as a browser's
+        shift+click on the tissue does; refused (and that browser told) outside the reachable cone."""
+        from console.sim.commands import SetCamera
+
+        point = [float(x) for x in point_fulcrum_m]
+        self.bindings.call(SetCamera({"mode": "look_at", "look_at_m": point}), client)
 
     def show_overlay(self, name: str, overlay) -> None:
         """A registration manager's ``on_overlay``: draw a registered model's targets (None: remove them)."""

@@ -38,14 +38,27 @@ class OverlayLayer:
         self.visible = True
         self.shown: Any = None
         self.text: Any = None
+        self.target: Any = None
+        #: Each target's centroid in the patient (fulcrum) frame, of the overlay drawn now.
+        self.centroids: dict[str, np.ndarray] = {}
+        #: ``look_at(point_fulcrum_m, client)``: the scope turns to a picked target (set by the console).
+        self.look_at: Any = None
         if container is not None:
             with container, server.gui.add_folder("Overlay"):
                 self.shown = server.gui.add_checkbox("Show the overlay", True)
                 self.text = server.gui.add_markdown(NO_OVERLAY)
+                self.target = server.gui.add_dropdown("Target", ("(none)",))
+                aim = server.gui.add_button("Point the scope at the target", hint="The camera's look_at mode")
 
             @self.shown.on_update
             def _(_event) -> None:
                 self.set_visible(bool(self.shown.value))
+
+            @aim.on_click
+            def _(event) -> None:
+                point = self.centroids.get(str(self.target.value))
+                if point is not None and self.look_at is not None:
+                    self.look_at(point, event.client)
 
     def __call__(self, name: str, overlay) -> None:
         """A registration manager's ``on_overlay``: draw ``overlay`` (an ``Overlay`` of
@@ -69,6 +82,7 @@ class OverlayLayer:
                 color=SURFACE_COLOR, opacity=SURFACE_OPACITY, side="double", cast_shadow=False,
             ))  # fmt: skip
             centroids = []
+            self.centroids = {}
             for i, (target, (v, f)) in enumerate(sorted(overlay.targets.items())):
                 nodes.append(s.add_mesh_simple(
                     f"{base}/{target}", np.asarray(v, np.float32), np.asarray(f, np.uint32),
@@ -76,11 +90,14 @@ class OverlayLayer:
                     cast_shadow=False,
                 ))  # fmt: skip
                 centroids.append(np.mean(v, axis=0))
+                self.centroids[target] = centroids[-1]
             at = np.mean(centroids, axis=0) if centroids else np.mean(vertices, axis=0)
             nodes.append(s.add_label(f"{base}/residual", overlay.text, position=np.asarray(at, float)))
             self.frames[overlay.name], self.nodes[overlay.name] = frame, nodes
         if self.text is not None:
             self.text.content = f"**{overlay.text}** ({', '.join(sorted(overlay.targets)) or 'no targets'})"
+        if self.target is not None and self.centroids:
+            self.target.options = tuple(sorted(self.centroids))
 
     def remove(self, name: str) -> None:
         with self._lock:
@@ -89,6 +106,7 @@ class OverlayLayer:
             self.text.content = NO_OVERLAY
 
     def _remove(self, name: str) -> None:
+        self.centroids = {}
         frame = self.frames.pop(name, None)
         self.nodes.pop(name, None)
         if frame is not None:

@@ -35,3 +35,32 @@ def test_the_overlay_nodes_reach_the_browser_outside_the_fulcrum_and_leave_on_re
             m["type"] == "RemoveSceneNodeMessage" and m["name"] == base for m in c.messages()
         ))  # fmt: skip
         assert not layer.frames
+
+
+def test_a_picked_target_points_the_scope_at_it(server):
+    from console.sim import commands as cmd
+    from console.sim.world import World
+    from console.teleop.controllers import CONTROLLERS
+    from console.ui import ConsoleUI
+    from tests.ui.fakes import InlineLoop
+
+    loop = InlineLoop(World())
+    ui = ConsoleUI(server, loop, controllers=CONTROLLERS)
+    try:
+        ui.show_overlay("overlay-abc", None)  # no overlay yet: nothing to aim at
+        layer = ui.overlay
+        assert layer is not None
+        tri = (
+            np.array([[0.01, 0.005, 0.11], [0.012, 0.005, 0.11], [0.01, 0.007, 0.11]]),
+            np.array([[0, 1, 2]]),
+        )
+        layer.show(Overlay("overlay-abc", "abc", {"tumour": tri}, tri, inlier_rmse_mm=0.6))
+        point = layer.centroids["tumour"]
+        ui._look_at(point, None)  # what the "Point the scope at the target" button does
+        camera = loop.world.camera_json()
+        assert camera["mode"] == "look_at" and np.allclose(camera["look_at_m"], point)
+        loop.run(3000)
+        assert loop.world.camera_json()["pointing_error_deg"] < 1.0
+        loop.call(cmd.SetCamera({"mode": "fixed"}))
+    finally:
+        ui.stop()
