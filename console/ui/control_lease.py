@@ -207,10 +207,8 @@ class LeasePanel:
     def _renew(self, lease: dict) -> None:
         for actor in list(self.signer.actors.values()):
             if (lease.get("user"), lease.get("via")) == (actor.user, actor.via):
-                try:
-                    self.loop.call(Signed(actor, TakeLease()), timeout_s=0.5)
-                except LoopError:
-                    pass
+                # Sent, not called: a busy loop's slow answer must not cost the holder its lease.
+                self.loop.send(Signed(actor, TakeLease()))
                 return
 
     def _gizmo_for(self, client: viser.ClientHandle, drive: bool) -> None:
