@@ -87,9 +87,10 @@ def test_no_snapshot_is_503(experiments, fake_registry, alive):
 
 
 def test_the_state_schema_is_the_snapshot_plus_the_apis_own_fields():
-    """One declaration: the REST model is the snapshot's (console.sim.snapshot) with recorder and age_ms."""
+    """One declaration: the REST model is the snapshot's (console.sim.snapshot) with the API's own recorder,
+    age_ms and overlay (a registration's: the scene's, not the loop's)."""
     assert issubclass(s.StatePublic, Snapshot)
-    assert set(s.StatePublic.model_fields) - set(Snapshot.model_fields) == {"recorder", "age_ms"}
+    assert set(s.StatePublic.model_fields) - set(Snapshot.model_fields) == {"recorder", "age_ms", "overlay"}
 
 
 def _asgi_get(app_call, path="/api/state", headers=AUTH, method="GET"):
@@ -125,8 +126,8 @@ def test_the_fast_path_sends_what_the_route_sends(client, loop):
     routed = _asgi_get(lambda *a: FastAPI.__call__(app, *a))
     assert fast[0] == routed[0] == 200
     expected = (
-        app.state.encoder.encode(loop.snapshot())[:-1] + b',"age_ms":null}'
-    )  # a stand-in loop: no clock
+        app.state.encoder.encode(loop.snapshot())[:-1] + b',"age_ms":null,"overlay":null}'
+    )  # a stand-in loop: no clock; no registration: no overlay
     assert fast[2] == routed[2] == expected
     assert fast[1][b"content-type"] == routed[1][b"content-type"] == b"application/json"
     assert fast[1][b"content-length"] == routed[1][b"content-length"] == str(len(fast[2])).encode()
