@@ -34,11 +34,19 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     time.sleep(1.5)  # the gizmo settles at home in both pages
     for page in pages:
         page.get_by_text("driving the master", exact=False).wait_for(timeout=30_000)
-    x, y = _grab_point(console, a)
     home_z = loop.snapshot()["master"]["target"]["position_m"][2]
-    # A grabs the arrow and pulls up, holding on.
-    pull(a, x, y, -3, 7, release=False)
-    loop.wait_snapshot(lambda s: s["master"]["target"]["position_m"][2] > home_z + 0.005, timeout_s=10.0)
+    # A grabs the arrow and pulls up, holding on. A software-rendered page may draw the gizmo a few frames
+    # late, so a grab that lands beside it is made again, as a hand would.
+    for attempt in range(3):
+        pull(a, *_grab_point(console, a), -3, 7, release=False)
+        try:
+            loop.wait_snapshot(lambda s: s["master"]["target"]["position_m"][2] > home_z + 0.005, 5.0)
+            break
+        except TimeoutError:
+            a.mouse.up()
+            if attempt == 2:
+                raise
+            time.sleep(1.0)
     driver = console.gizmo.driver
     assert driver is not None
     # B grabs the same arrow while A holds it and pulls down: nothing of it reaches the loop.
