@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import functools
 import statistics
-import threading
 import time
 
 from console.bench import best_of, row
+from console.bench.hand import CirclingHand
 
 #: Rounds and calls per round of the lease check (best round's mean).
 LEASE_REPEAT, LEASE_NUMBER = 7, 20_000
@@ -74,7 +74,6 @@ def _console_session() -> dict[str, float]:
     from console.app import Console
     from console.auth.users import Users, save
     from console.config import Settings
-    from console.sim.commands import SetMasterTarget
     from console.ui.probe import ViewerProbe
 
     folder = tempfile.mkdtemp(prefix="console-bench-auth-")
@@ -83,7 +82,7 @@ def _console_session() -> dict[str, float]:
     console = Console(Settings(viewer_port=0, api_port=0, record=False, users_file=f"{folder}/users.toml"),
                       token="bench-token").start()  # fmt: skip
     probes: list = []
-    stop = threading.Event()
+    hand: CirclingHand | None = None
     try:
         assert console.auth is not None and console.signin is not None and console.loop is not None
         loop = console.loop
@@ -91,17 +90,7 @@ def _console_session() -> dict[str, float]:
             session, _actor = console.auth.sign_in("127.0.0.1", user="olga", passphrase=PASSPHRASE)
             cookie = {"Cookie": f"{console.signin.cookie_name}={session}"}
             probes.append(ViewerProbe(console.viewer.get_port(), headers=cookie).start())
-        home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
-
-        def operator() -> None:
-            t0 = time.perf_counter()
-            while not stop.is_set():
-                a = 2 * np.pi * 0.5 * (time.perf_counter() - t0)
-                loop.send(SetMasterTarget(tuple(home + 0.02 * np.array([np.cos(a) - 1.0, np.sin(a), 0.0]))))
-                time.sleep(0.01)
-
-        hand = threading.Thread(target=operator, daemon=True)
-        hand.start()
+        hand = CirclingHand(loop).start()
         time.sleep(WARMUP_S)
         rates = []
         for _ in range(READINGS):
@@ -110,13 +99,14 @@ def _console_session() -> dict[str, float]:
         streamed = min(len(p.find(lambda m: m["type"] == "SetPositionMessage")) for p in probes)
         if streamed == 0:
             raise RuntimeError("an observer received no scene updates while the loop's rate was read")
-        stop.set()
+        hand.stop()
         for p in probes:
             p.stop()
         probes = []
         return {"rate_hz": float(np.min(rates)), "sign_in_s": _page_sign_in(console)}
     finally:
-        stop.set()
+        if hand is not None:
+            hand.stop()
         for p in probes:
             p.stop()
         console.stop()

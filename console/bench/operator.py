@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import threading
 import time
 from collections.abc import Iterator
 
 import numpy as np
 
 from console.bench import row
+from console.bench.hand import CirclingHand
 from console.config import SCENE_RATE_HZ
 
 #: The delays the operator's picture is late by (ms): the backward channel's and the video's own.
@@ -40,7 +40,7 @@ def _console() -> Iterator[tuple]:
     import viser
 
     from console.sim.client import LoopClient
-    from console.sim.commands import PatchConfig, SetCamera, SetMasterTarget
+    from console.sim.commands import PatchConfig, SetCamera
     from console.ui import ConsoleUI
 
     loop = LoopClient().start()
@@ -48,23 +48,11 @@ def _console() -> Iterator[tuple]:
     ui = ConsoleUI(server, loop).start()
     loop.call(PatchConfig({"delay_ms": {"forward": BACKWARD_MS, "backward": BACKWARD_MS}}))
     loop.call(SetCamera({"mode": CAMERA_MODE, "video_latency_ms": VIDEO_LATENCY_MS}))
-    home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
-    stop = threading.Event()
-
-    def operator() -> None:
-        t0 = time.perf_counter()
-        while not stop.is_set():
-            a = 2 * np.pi * 0.5 * (time.perf_counter() - t0)
-            loop.send(SetMasterTarget(tuple(home + 0.02 * np.array([np.cos(a) - 1.0, np.sin(a), 0.0]))))
-            time.sleep(0.01)
-
-    hand = threading.Thread(target=operator, daemon=True)
-    hand.start()
+    hand = CirclingHand(loop).start()
     try:
         yield loop, server, ui
     finally:
-        stop.set()
-        hand.join(1.0)
+        hand.stop()
         ui.stop()
         server.stop()
         loop.stop()

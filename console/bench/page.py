@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import functools
 import os
-import threading
 import time
 
 import numpy as np
 
 from console.bench import row
+from console.bench.hand import CirclingHand
 
 #: Seconds each frame-rate reading lasts, and drags timed.
 READ_S = 5.0
@@ -57,7 +57,7 @@ def _session() -> dict[str, float]:
     import viser
 
     from console.sim.client import LoopClient
-    from console.sim.commands import PatchConfig, Reset, SetMasterTarget
+    from console.sim.commands import PatchConfig, Reset
     from console.ui import ConsoleUI
     from console.ui.page import CHROMIUM_ARGS, chromium_path, frame_stats, open_page
 
@@ -69,28 +69,17 @@ def _session() -> dict[str, float]:
     loop = LoopClient().start()
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     ui = ConsoleUI(server, loop).start()
-    home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
-    stop = threading.Event()
-
-    def operator() -> None:
-        t0 = time.perf_counter()
-        while not stop.is_set():
-            a = 2 * np.pi * 0.5 * (time.perf_counter() - t0)
-            loop.send(SetMasterTarget(tuple(home + 0.02 * np.array([np.cos(a) - 1.0, np.sin(a), 0.0]))))
-            time.sleep(0.01)
-
+    hand = CirclingHand(loop)
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
             try:
                 page = open_page(browser, server.get_port(), os.environ.get("CONSOLE_BENCH_PAGE_QUERY", ""))
                 time.sleep(2.0)  # the first frames and meshes
-                hand = threading.Thread(target=operator, daemon=True)
                 hand.start()
                 time.sleep(1.0)
                 streaming = frame_stats(page, READ_S)
-                stop.set()
-                hand.join(1.0)
+                hand.stop()
                 loop.call(PatchConfig({"running": False}))
                 time.sleep(1.0)
                 paused = frame_stats(page, READ_S)
@@ -109,7 +98,7 @@ def _session() -> dict[str, float]:
             "drag_p95_ms": 1e3 * float(np.percentile(drags, 95)),
         }
     finally:
-        stop.set()
+        hand.stop()
         ui.stop()
         server.stop()
         loop.stop()

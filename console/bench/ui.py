@@ -13,12 +13,12 @@ loop tick, snapshot, publisher frame, websocket.
 from __future__ import annotations
 
 import functools
-import threading
 import time
 
 import numpy as np
 
 from console.bench import row
+from console.bench.hand import CirclingHand
 
 #: Seconds of streaming before the loop's timing is read, and how many one-second readings are taken.
 WARMUP_S = 2.0
@@ -42,18 +42,8 @@ def _session() -> dict[str, float]:
     ui = ConsoleUI(server, loop).start()
     probe = ViewerProbe(server.get_port()).start()
     home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
-    stop = threading.Event()
-
-    def operator() -> None:
-        # A slow circle in the horizontal plane: every body of both machines moves, every frame.
-        t0 = time.perf_counter()
-        while not stop.is_set():
-            a = 2 * np.pi * 0.5 * (time.perf_counter() - t0)
-            loop.send(SetMasterTarget(tuple(home + 0.02 * np.array([np.cos(a) - 1.0, np.sin(a), 0.0]))))
-            time.sleep(0.01)
-
+    hand = CirclingHand(loop)
     try:
-        hand = threading.Thread(target=operator, daemon=True)
         hand.start()
         time.sleep(WARMUP_S)
         rates, p99s = [], []
@@ -63,8 +53,7 @@ def _session() -> dict[str, float]:
             rates.append(stats["rate_hz"])
             p99s.append(stats["step_p99_ms"])
         streamed = len(probe.find(lambda m: m["type"] in ("SetPositionMessage", "SetOrientationMessage")))
-        stop.set()
-        hand.join(1.0)
+        hand.stop()
         latencies = []
         for i in range(LATENCY_TRIALS):
             time.sleep(0.05)
@@ -91,7 +80,7 @@ def _session() -> dict[str, float]:
             "frame_ms": 1e3 * float(np.median(ui.frame_s[: min(ui.frames, len(ui.frame_s))])),
         }
     finally:
-        stop.set()
+        hand.stop()
         probe.stop()
         ui.stop()
         server.stop()
