@@ -24,6 +24,7 @@ from console.sim.commands import (
 )
 from console.sim.runner import _error_payload
 from console.sim.snapshot_history import SnapshotHistory
+from tests.ui.fakes import trusting
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -81,17 +82,9 @@ class FakeWorld:
         self.events = [*self.events[-9:], event]
 
     def handle(self, cmd):
-        if type(cmd).__name__ == "Signed":  # the real world checks roles and the lease; the double trusts
-            actor, cmd = cmd.actor, cmd.command
-            name = type(cmd).__name__
-            if name == "ReadEvents":
-                return {"events": [], "total": 0, "dropped": 0}
-            if name == "TakeLease":
-                return {"held": True, "holder": {**actor.to_json(), "since_unix_s": 0.0}}
-            if name == "ReleaseLease":
-                return {"held": False, "holder": None}
-            if name == "Note":
-                return {"noted": True}
+        answer, cmd = trusting(cmd)
+        if answer is not None:
+            return answer
         if isinstance(cmd, PatchConfig):
             if self.stall_s:
                 time.sleep(self.stall_s)

@@ -16,6 +16,22 @@ from console.sim.commands import Clutch, Enable, EStop, PatchConfig, Reset, SetM
 from console.ui import layout
 
 
+def trusting(cmd):
+    """``(answer, command)`` of a test double for a possibly signed command: the real world checks roles and
+    the lease (console.sim.lease); a double trusts the signer, answers the lease's own commands as if
+    granted (``answer``), and handles any other command as it is (``answer`` None)."""
+    if type(cmd).__name__ != "Signed":
+        return None, cmd
+    actor, inner = cmd.actor, cmd.command
+    answers = {
+        "ReadEvents": {"events": [], "total": 0, "dropped": 0},
+        "TakeLease": {"held": True, "holder": {**actor.to_json(), "since_unix_s": 0.0}},
+        "ReleaseLease": {"held": False, "holder": None},
+        "Note": {"noted": True},
+    }
+    return answers.get(type(inner).__name__), inner
+
+
 @dataclass(frozen=True)
 class FakeGainSpec:
     name: str
@@ -147,17 +163,9 @@ class FakeWorld:
 
     # commands ---------------------------------------------------------------------------------------
     def handle(self, cmd):
-        if type(cmd).__name__ == "Signed":  # the real world checks roles and the lease; the double trusts
-            actor, cmd = cmd.actor, cmd.command
-            name = type(cmd).__name__
-            if name == "ReadEvents":
-                return {"events": [], "total": 0, "dropped": 0}
-            if name == "TakeLease":
-                return {"held": True, "holder": {**actor.to_json(), "since_unix_s": 0.0}}
-            if name == "ReleaseLease":
-                return {"held": False, "holder": None}
-            if name == "Note":
-                return {"noted": True}
+        answer, cmd = trusting(cmd)
+        if answer is not None:
+            return answer
         if isinstance(cmd, PatchConfig):
             self.config = liveconfig.apply_patch(self.config, cmd.patch)
             return self.config.to_json()
