@@ -316,7 +316,8 @@ def synthetic_job(
     return {**spec, **common, "depth_range_m": None}, {"synthetic": s.model_dump(), **common}
 
 
-async def _json_body(request: Request) -> Any:
+async def json_body(request: Request) -> Any:
+    """The request's JSON, or the 422 of a body that is not JSON."""
     body = await request.body()
     try:
         return json.loads(body)
@@ -324,9 +325,10 @@ async def _json_body(request: Request) -> Any:
         raise invalid("", f"the body is not JSON: {exc}", "json_invalid") from None
 
 
-async def _form(request: Request) -> FormData:
+async def read_form(request: Request, max_files: int = len(IMAGES), max_fields: int = 16) -> FormData:
+    """The request's multipart form (fields up to MAX_FIELD_BYTES each), or the 422 of an unreadable one."""
     try:
-        return await request.form(max_files=len(IMAGES), max_fields=16, max_part_size=MAX_FIELD_BYTES)
+        return await request.form(max_files=max_files, max_fields=max_fields, max_part_size=MAX_FIELD_BYTES)
     except (
         StarletteHTTPException
     ) as exc:  # starlette's 400 for malformed multipart, too many parts, a huge field
@@ -367,11 +369,11 @@ async def create_reconstruction(request: Request, jobs: ReconstructionsDep, resp
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     try:
         if media == "application/json":
-            body = parse(schemas.ReconstructionCreate, await _json_body(request))
+            body = parse(schemas.ReconstructionCreate, await json_body(request))
             tissue = latest_snapshot(request.app.state.loop).get("tissue") or {}
             spec, params = await run_in_threadpool(synthetic_job, body, jobs, tissue)
         elif media == "multipart/form-data":
-            form = await _form(request)
+            form = await read_form(request)
             try:
                 spec, params = await run_in_threadpool(check_upload, form)
             finally:

@@ -8,7 +8,6 @@ a job; the registration runs in the manager's worker thread (:mod:`console.api.r
 
 from __future__ import annotations
 
-import json
 import tempfile
 from pathlib import Path as FilePath
 from typing import Annotated, Any, Literal
@@ -18,13 +17,12 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, 
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field, Json
 from starlette.datastructures import FormData, UploadFile
-from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from console.api.jobs import QueueFull
 from console.api.reconstructions import ReconstructionManager
 from console.api.registrations import RegistrationManager
-from console.api.routes.reconstructions import MAX_FIELD_BYTES, get_reconstructions, invalid, parse
+from console.api.routes.reconstructions import get_reconstructions, invalid, json_body, parse, read_form
 
 #: Largest model file accepted (bytes): a 100 k-triangle binary STL of a liver and its vessels is ~5 MB.
 MAX_MODEL_BYTES = 32 * 2**20
@@ -231,16 +229,10 @@ async def create_registration(
     media = request.headers.get("content-type", "").split(";")[0].strip().lower()
     try:
         if media == "application/json":
-            try:
-                data = json.loads(await request.body())
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise invalid("", f"the body is not JSON: {exc}", "json_invalid") from None
+            data = await json_body(request)
             spec, params = await run_in_threadpool(check_json, data, reconstructions)
         elif media == "multipart/form-data":
-            try:
-                form = await request.form(max_files=1, max_fields=8, max_part_size=MAX_FIELD_BYTES)
-            except StarletteHTTPException as exc:
-                raise invalid("", f"unreadable multipart body: {exc.detail}", "multipart_invalid") from None
+            form = await read_form(request, max_files=1, max_fields=8)
             try:
                 spec, params = await run_in_threadpool(check_upload, form, reconstructions)
             finally:
