@@ -86,7 +86,12 @@ def may_drive(actor: Actor | None, lease: dict | None) -> bool:
         return True
     if lease is None:
         return at_least(actor.role, "instructor")
-    return (lease.get("user"), lease.get("via")) == (actor.user, actor.via)
+    return holds(actor, lease)
+
+
+def holds(actor: Actor, lease: dict | None) -> bool:
+    """Whether ``lease`` (the snapshot's holder) is ``actor``'s: the same user through the same channel."""
+    return _who(lease) == (actor.user, actor.via)
 
 
 class LeasePanel:
@@ -185,7 +190,7 @@ class LeasePanel:
         text = f"{me}  \n{drives}  \nSigned in: {watching}."
         if not at_least(actor.role, "operator"):
             return text + "  \nObservers watch; the e-stop is theirs too.", "Take control", True
-        if lease is not None and (lease["user"], lease["via"]) == (actor.user, actor.via):
+        if holds(actor, lease):
             return text, "Release control", False
         if lease is None:
             return text, "Take control", False
@@ -198,7 +203,7 @@ class LeasePanel:
         if actor is None:
             return
         lease = self._lease
-        if lease is not None and (lease["user"], lease["via"]) == (actor.user, actor.via):
+        if holds(actor, lease):
             command: object = ReleaseLease("released in the browser")
         else:
             command = TakeLease(take_over=lease is not None)
@@ -206,7 +211,7 @@ class LeasePanel:
 
     def _renew(self, lease: dict) -> None:
         for actor in list(self.signer.actors.values()):
-            if (lease.get("user"), lease.get("via")) == (actor.user, actor.via):
+            if holds(actor, lease):
                 # Sent, not called: a busy loop's slow answer must not cost the holder its lease.
                 self.loop.send(Signed(actor, TakeLease()))
                 return
@@ -226,10 +231,10 @@ class LeasePanel:
             client = clients.get(client_id)
             if client is None:
                 continue
-            if old is not None and (old["user"], old["via"]) == (actor.user, actor.via) and new is not None:
+            if holds(actor, old) and new is not None:
                 body = f"{new['user']} ({new['role']}) drives now; the robot held when control changed hands."
                 client.add_notification("Control taken over", body, auto_close_seconds=NOTICE_S)
-            elif new is not None and (new["user"], new["via"]) == (actor.user, actor.via):
+            elif holds(actor, new):
                 client.add_notification("You have control", "Press Enable to move the robot.",
                                         auto_close_seconds=NOTICE_S)  # fmt: skip
 
