@@ -321,17 +321,9 @@ def test_a_strangers_oversized_upload_is_401_not_413(anon):
 
 
 # -- the manager: bounded queue, dead and stuck workers --------------------------------------------------
-def fake_runner(spec, progress):
-    """Stands in for the stereo in a spawned worker: seed 1 hangs, seed 2 kills its process."""
-    progress(0.5, "pretending")
-    if spec["seed"] == 2:
-        os._exit(3)
-    time.sleep(60)
-
-
 def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_registry):
     manager = ReconstructionManager(
-        runner="test_reconstructions:fake_runner", max_pending=1, job_timeout_s=2.0
+        runner="stand_in_runners:hanging_or_dying", max_pending=1, job_timeout_s=2.0
     )
     app = create_app(api_fake_world.InlineLoop(), token=TOKEN, viewer_url=VIEWER_URL, reconstructions=manager)
     try:
@@ -342,8 +334,8 @@ def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_regi
             post = lambda seed: client.post("/api/reconstructions", json=body(seed))  # noqa: E731
             stuck = post(1).json()
             deadline = time.monotonic() + 90  # a spawned worker imports the vision stack first
-            while client.get(f"/api/reconstructions/{stuck['id']}").json()["stage"] != "pretending":
-                assert time.monotonic() < deadline
+            while (job := client.get(f"/api/reconstructions/{stuck['id']}").json())["stage"] != "pretending":
+                assert job["status"] == "running" and time.monotonic() < deadline, job
                 time.sleep(0.05)
             crash = post(2)
             assert crash.status_code == 202

@@ -27,6 +27,15 @@ def _grab_point(console, page) -> tuple[float, float]:
     return gizmo_up_arrow_px(camera, console.gizmo.controls.position, scene_canvas_box(page))
 
 
+def _wait(condition, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     a, b = pages
     loop.call(Reset())
@@ -63,13 +72,15 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     a.mouse.up()
     # A let go: B's next grab makes B the driver, and A is told. On a loaded host B's page may draw the
     # gizmo where A left it a few frames late, so a grab that lands beside it is made again, as a hand would.
-    for attempt in range(2):
+    for attempt in range(3):
         time.sleep(1.5)
-        pull(b, *_grab_point(console, b), 4, 9)
-        if console.gizmo.driver not in (None, driver) or attempt:
+        pull(b, *_grab_point(console, b), 4, 9, release=False)
+        if _wait(lambda: console.gizmo.driver not in (None, driver), 3.0):
             break
         b.mouse.up()
+        assert attempt < 2, f"B never took the gizmo: driver #{driver}, {console.gizmo.refused} refused"
     a.get_by_text("drives now", exact=False).wait_for(timeout=15_000)
+    b.mouse.up()
     assert console.gizmo.driver not in (None, driver)
     snap = loop.wait_snapshot(
         lambda s: s["master"]["target"]["position_m"][2] < home_z - 0.002, timeout_s=10.0
