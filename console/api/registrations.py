@@ -31,6 +31,19 @@ HISTORY = 16
 OVERLAY_NAME = "overlay"
 
 
+def on_the_tissue() -> np.ndarray:
+    """``T_fulcrum_scene`` of a synthetic scene in the console: the organ under the default tissue, its top
+    at the tissue's top and its seen side (the scene's +z) facing the fulcrum, as the scope sees it."""
+    from console.sim.world import default_surface
+    from console.vision.organ import ORGAN_SEMI_AXES_M
+    from console.vision.pose import make_T
+
+    patch = default_surface()
+    R = patch.R_fulcrum_patch  # the patch's z: its outward normal, toward the fulcrum
+    top = patch.origin_m + R @ np.array([0.0, 0.0, patch.height_m])
+    return make_T(R, top - R @ np.array([0.0, 0.0, ORGAN_SEMI_AXES_M[2]]))
+
+
 @dataclass(frozen=True)
 class Overlay:
     """What the scene draws for a registration: meshes in the patient (fulcrum) frame, metres, and the
@@ -228,13 +241,17 @@ def overlay_name(job_id: str) -> str:
 
 def _run(job_id: str, spec: dict[str, Any], progress) -> tuple[dict[str, Any], Overlay | None]:
     """Register (generating the synthetic scene first when asked): the public result and the overlay."""
-    from console.vision.preop import PreopModel, synthetic_scene
+    from console.vision.preop import PreopModel, moved_scene, synthetic_scene
     from console.vision.registration import register
 
     model, points, truth = spec.get("model"), spec.get("points_m"), spec.get("truth")
     if "scene" in spec:
         progress(0.0, "synthetic scene")
-        model, own_points, own_truth = synthetic_scene(**spec["scene"])
+        scene = dict(spec["scene"])
+        on_tissue = scene.pop("placement", "origin") == "tissue"
+        model, own_points, own_truth = synthetic_scene(**scene)
+        if on_tissue:
+            model, own_points, own_truth = moved_scene(model, own_points, on_the_tissue())
         if points is None:
             points, truth = own_points, own_truth
         else:  # another surface: the scene's truth says nothing about it

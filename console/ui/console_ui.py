@@ -178,6 +178,7 @@ class ConsoleUI:
         self.reconstructions.signer = self.signer
         self.overlay = OverlayLayer(self.server, container=tab)
         self.overlay.look_at = self._look_at
+        self.overlay.see_through = self._see_through
         if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
             self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
             self.scope_take.signer = self.signer
@@ -298,4 +299,10 @@ class ConsoleUI:
         """A registration manager's ``on_overlay``: draw a registered model's targets (None: remove them)."""
         if self.overlay is None:
             self.overlay = OverlayLayer(self.server)
+            self.overlay.see_through = self._see_through
         self.overlay(name, overlay)
+
+    def _see_through(self, on: bool) -> None:
+        """The lab's and every operator's view draw the tissue translucent while an overlay shows."""
+        self.scene.set_see_through(on)
+        self.operator.set_see_through(on)

@@ -75,6 +75,8 @@ COLOR_MASTER = (110, 120, 135)
 COLOR_SLAVE = (185, 190, 200)
 COLOR_TOOL = (70, 75, 85)
 COLOR_TISSUE = (214, 120, 120)
+#: The tissue's opacity while a registration's overlay shows what lies under it ("X-ray eyes").
+TISSUE_SEE_THROUGH_OPACITY = 0.3
 COLOR_SHELL_IDLE = (250, 200, 60)
 COLOR_SHELL_ACTIVE = (235, 60, 40)
 COLOR_PATIENT = (230, 200, 180)

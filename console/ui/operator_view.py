@@ -191,6 +191,7 @@ class OperatorViews:
         self._own_history = history is None
         self.history = SnapshotHistory() if history is None else history
         self.views: dict[int, OperatorView] = {}
+        self.see_through = False  # the views' tissue translucent (an overlay under it is shown)
         #: Per frame drawn for an operator's browser: how much older than the video delay its snapshot is
         #: (s; ring buffer, benchmarks), and how many such frames there were.
         self.age_error_s = np.zeros(AGE_ERRORS_KEPT)
@@ -206,7 +207,14 @@ class OperatorViews:
         if view is not None:
             view.remove()
         if operator:
-            self.views[client.client_id] = OperatorView(client, self.scene_factory, self.gizmo)
+            view = self.views[client.client_id] = OperatorView(client, self.scene_factory, self.gizmo)
+            view.scene.set_see_through(self.see_through)
+
+    def set_see_through(self, on: bool) -> None:
+        """Every operator's view draws the tissue translucent (True) or opaque."""
+        self.see_through = bool(on)
+        for view in list(self.views.values()):
+            view.scene.set_see_through(on)
 
     def push(self, live: dict, lag_s: float = 0.0) -> dict | None:
         """Keep ``live`` in the history (unless the history is the loop client's, which keeps every snapshot

@@ -21,7 +21,7 @@ ROOT = "/overlays"
 #: Targets bright and half opaque (seen through the tissue surface they sit under); the registered organ
 #: surface faint, so the reconstruction stays readable beneath it.
 TARGET_COLORS = ((255, 80, 60), (70, 140, 255), (250, 210, 60), (120, 220, 120))
-TARGET_OPACITY = 0.55
+TARGET_OPACITY = 0.75
 SURFACE_COLOR, SURFACE_OPACITY = (220, 220, 235), 0.15
 NO_OVERLAY = "No overlay: a succeeded registration (POST /api/registrations) draws one."
 
@@ -43,6 +43,8 @@ class OverlayLayer:
         self.centroids: dict[str, np.ndarray] = {}
         #: ``look_at(point_fulcrum_m, client)``: the scope turns to a picked target (set by the console).
         self.look_at: Any = None
+        #: ``see_through(on)``: the tissue drawn translucent while an overlay shows (set by the console).
+        self.see_through: Any = None
         if container is not None:
             with container, server.gui.add_folder("Overlay"):
                 self.shown = server.gui.add_checkbox("Show the overlay", True)
@@ -81,7 +83,6 @@ class OverlayLayer:
                 f"{base}/surface", np.asarray(vertices, np.float32), np.asarray(faces, np.uint32),
                 color=SURFACE_COLOR, opacity=SURFACE_OPACITY, side="double", cast_shadow=False,
             ))  # fmt: skip
-            centroids = []
             self.centroids = {}
             for i, (target, (v, f)) in enumerate(sorted(overlay.targets.items())):
                 nodes.append(s.add_mesh_simple(
@@ -89,21 +90,24 @@ class OverlayLayer:
                     color=TARGET_COLORS[i % len(TARGET_COLORS)], opacity=TARGET_OPACITY, side="double",
                     cast_shadow=False,
                 ))  # fmt: skip
-                centroids.append(np.mean(v, axis=0))
-                self.centroids[target] = centroids[-1]
-            at = np.mean(centroids, axis=0) if centroids else np.mean(vertices, axis=0)
-            nodes.append(s.add_label(f"{base}/residual", overlay.text, position=np.asarray(at, float)))
+                self.centroids[target] = np.mean(v, axis=0)
+            # The residual's label at the organ's end along the fulcrum's x, beside the targets rather than
+            # over them (a label hides what is behind it).
+            beside = np.asarray(vertices, float)[int(np.argmax(np.asarray(vertices, float)[:, 0]))]
+            nodes.append(s.add_label(f"{base}/residual", overlay.text, position=beside))
             self.frames[overlay.name], self.nodes[overlay.name] = frame, nodes
         if self.text is not None:
             self.text.content = f"**{overlay.text}** ({', '.join(sorted(overlay.targets)) or 'no targets'})"
         if self.target is not None and self.centroids:
             self.target.options = tuple(sorted(self.centroids))
+        self._tell_see_through()
 
     def remove(self, name: str) -> None:
         with self._lock:
             self._remove(name)
         if self.text is not None and not self.frames:
             self.text.content = NO_OVERLAY
+        self._tell_see_through()
 
     def _remove(self, name: str) -> None:
         self.centroids = {}
@@ -117,3 +121,8 @@ class OverlayLayer:
             self.visible = visible
             for frame in self.frames.values():
                 frame.visible = visible
+        self._tell_see_through()
+
+    def _tell_see_through(self) -> None:
+        if self.see_through is not None:
+            self.see_through(self.visible and bool(self.frames))

@@ -125,6 +125,7 @@ class SceneView:
         self._tissue_key: tuple | None = None
         self._tissue_mesh = None
         self._shell = None
+        self.see_through = False  # the tissue drawn translucent (an overlay under it is shown)
         s = self._scene
         zero = np.zeros((1, 2, 3), dtype=np.float32)
         arrow = {
@@ -272,6 +273,12 @@ class SceneView:
         self._shell.visible = bool(safety["enabled"])
         self._shell.color = layout.COLOR_SHELL_ACTIVE if safety["active"] else layout.COLOR_SHELL_IDLE
 
+    def set_see_through(self, on: bool) -> None:
+        """Draw the tissue translucent (True), so that what an overlay shows under it is seen, or opaque."""
+        self.see_through = bool(on)
+        if self._tissue_mesh is not None:
+            self._tissue_mesh.opacity = layout.TISSUE_SEE_THROUGH_OPACITY if on else None
+
     def _rebuild_tissue(self, patch: tissue.Patch | None) -> None:
         for handle in (self._tissue_mesh, self._shell):
             if handle is not None:
@@ -283,6 +290,7 @@ class SceneView:
         self._tissue_mesh = self._scene.add_mesh_simple(
             f"{self.fulcrum}/tissue", patch.vertices, patch.faces, color=layout.COLOR_TISSUE, side="double",
             cast_shadow=self._shadows, receive_shadow=self._shadows,
+            opacity=layout.TISSUE_SEE_THROUGH_OPACITY if self.see_through else None,
         )  # fmt: skip
         self._shell_margin = layout.DEFAULT_SAFETY_MARGIN_M
         self._shell = self._scene.add_mesh_simple(

@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from console.vision.organ import Deformation, liver_like_organ, organ_targets, visible_patch_points
-from console.vision.pose import make_T, transform_points
+from console.vision.pose import invert_T, make_T, transform_points
 
 #: A model whose largest extent is above this is taken to be in millimetres (no organ is 3 m long).
 MM_EXTENT_THRESHOLD = 3.0
@@ -169,6 +169,8 @@ def synthetic_scene(
     laparoscope's reconstruction gives: one connected patch of ``visible_fraction`` of the area around the
     point facing the scope, with holes (glare, instruments), Gaussian noise of ``noise_mm`` on each axis and
     ``outlier_fraction`` stray points just off the surface. Patient frame, metres; deterministic for a seed.
+    The scene is centred on the patient frame's origin, the scope looking down its -z; :func:`moved_scene`
+    places it elsewhere.
     """
     if not 0.05 <= visible_fraction <= 1.0:
         raise ValueError(f"visible_fraction must be in [0.05, 1], got {visible_fraction}")
@@ -194,3 +196,28 @@ def synthetic_scene(
     truth = SceneTruth.of(model)
     assert truth is not None
     return model, cloud, truth
+
+
+def moved_scene(
+    model: PreopModel, points_m: np.ndarray, T_patient_scene: np.ndarray
+) -> tuple[PreopModel, np.ndarray, SceneTruth | None]:
+    """A synthetic scene placed at ``T_patient_scene`` in the patient: ``x' = P x`` for every point (the
+    model's own frame and its targets move too, so the problem, every registration's error and the identity
+    init's distance are the same), ``T' = P T P^-1`` for the true pose, and a deformation's centres moved
+    and its directions turned (``d'(x) = R d(P^-1 x)``). The console puts its scenes under its tissue
+    (console.api.registrations.on_the_tissue)."""
+    P = np.asarray(T_patient_scene, float)
+    if P.shape != (4, 4) or not np.all(np.isfinite(P)):
+        raise ValueError("T_patient_scene must be a finite 4x4 transform")
+    d = model.deformation
+    if d is not None:
+        R = P[:3, :3]
+        d = Deformation(transform_points(P, d.centres_m), d.directions @ R.T, d.amplitudes_m, d.width_m)
+    T = model.T_patient_model_truth
+    moved = PreopModel(
+        model.surface.copy().apply_transform(P),
+        {name: mesh.copy().apply_transform(P) for name, mesh in model.targets.items()},
+        None if T is None else P @ T @ invert_T(P),
+        d,
+    )
+    return moved, transform_points(P, points_m), SceneTruth.of(moved)

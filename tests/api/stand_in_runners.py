@@ -1,5 +1,5 @@
-"""Job runners that stand in for the real ones in spawned workers. This module imports nothing heavy, so that a
-worker reaches the runner well within a test's short job timeout even on a loaded host."""
+"""Job runners that stand in for the real ones in spawned workers. This module imports nothing heavy, so
+that a worker reaches the runner well within a test's short job timeout even on a loaded host."""
 
 from __future__ import annotations
 

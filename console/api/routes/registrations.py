@@ -50,6 +50,11 @@ class SyntheticScene(BaseModel):
     offset_deg: float = Field(15.0, ge=0.0, le=180.0, description="... and its rotation.")
     deformation_mm: float = Field(0.0, ge=0.0, le=10.0, description="A smooth deformation's amplitude.")
     noise_mm: float = Field(0.5, ge=0.0, le=5.0, description="The generated surface's noise per axis.")
+    placement: Literal["tissue", "origin"] = Field(
+        "tissue", description="tissue: the organ under the console's tissue, its seen side up toward the "
+        "fulcrum (where the scope looks); origin: centred on the fulcrum frame's origin, as the Python "
+        "console.vision.preop.synthetic_scene makes it.",
+    )  # fmt: skip
 
 
 class RegistrationCreate(BaseModel):
