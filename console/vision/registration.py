@@ -5,11 +5,12 @@ points) is the source and the model's surface the target, so that the fitness is
 saw that the model explains. A global pre-alignment (voxel-downsampled clouds, FPFH features, RANSAC on
 feature matches) then robust point-to-plane ICP (a Tukey loss, coarse to fine) against the model's vertices
 and their exact normals. The fitness and inlier RMSE are then measured against the model's triangles, not
-its vertices, for all the surface points. An optional non-rigid refinement (coherent point drift,
-:mod:`console.vision.nonrigid`) follows; it never changes the rigid pose.
+its vertices, for all the surface points. An optional non-rigid refinement (a smooth Gaussian-kernel
+field fitted to the point-to-plane residuals, :mod:`console.vision.nonrigid`) follows; it never changes the
+rigid pose.
 
 References: Rusu et al. 2009 (FPFH); Zhou, Park, Koltun 2018 (Open3D); Chen and Medioni 1992
-(point-to-plane ICP); Myronenko and Song 2010 (CPD).
+(point-to-plane ICP); Myronenko and Song 2010 (the kernel field).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from console.vision.nonrigid import CpdField, cpd_refine
+from console.vision.nonrigid import KernelField, fit_normal_field
 from console.vision.pose import invert_T, transform_points
 from console.vision.preop import PreopModel, SceneTruth
 
@@ -70,7 +71,7 @@ class Registration:
     init: str
     tre_mm: float | None = None
     tre_by_target_mm: dict[str, float] = field(default_factory=dict)
-    nonrigid: CpdField | None = None  # displacement field in the patient frame
+    nonrigid: KernelField | None = None  # displacement field in the patient frame
     nonrigid_rmse_mm: float | None = None
     nonrigid_fitness: float | None = None
     tre_nonrigid_mm: float | None = None
@@ -211,7 +212,7 @@ def _check_points(surface_points_m: np.ndarray) -> np.ndarray:
     return pts
 
 
-def _tre(T: np.ndarray, model: PreopModel, truth: SceneTruth | None, field_: CpdField | None = None):
+def _tre(T: np.ndarray, model: PreopModel, truth: SceneTruth | None, field_: KernelField | None = None):
     if truth is None or not model.targets:
         return None, {}
     errs = {}
@@ -269,9 +270,9 @@ def register(
 
     ``init="global"`` aligns from scratch (FPFH + RANSAC, then ICP); ``"identity"`` runs ICP alone from the
     model's own frame (for a model already roughly in place: on the synthetic liver it converges from up to
-    about 40 mm / 30 degrees, not from 60 mm / 90). ``nonrigid=True`` adds coherent point drift (pycpd) on a
-    subsample, after the rigid result. ``truth`` (default: the model's own, for a synthetic scene) gives
-    the TRE. ``progress(fraction, stage)`` is called through the stages.
+    about 40 mm / 30 degrees, not from 60 mm / 90). ``nonrigid=True`` adds a smooth displacement field
+    fitted to the surface's normal residuals, after the rigid result. ``truth`` (default: the model's own,
+    for a synthetic scene) gives the TRE. ``progress(fraction, stage)`` is called through the stages.
 
     A surface the model does not explain (``fitness`` < MIN_FITNESS or inlier RMSE > MAX_INLIER_RMSE_MM)
     comes out ``succeeded=False`` with the reason; the pose is then the best found, not to be trusted.
@@ -297,7 +298,7 @@ def register(
     if nonrigid:
         report(0.75, "non-rigid refinement")
         t2 = time.perf_counter()
-        field_ = cpd_refine(model_patient, model.surface.faces, pts, distance)
+        field_ = fit_normal_field(model_patient, model.surface.faces, pts, distance)
         moved = model_patient + field_.displacement_m(model_patient)
         nr_fit, nr_rmse = fit_quality(_SurfaceDistance(moved, model.surface.faces)(pts))
         nr_tre, nr_by = _tre(T_patient_model, model, truth, field_)

@@ -52,10 +52,22 @@ def test_identity_init_converges_from_the_issue_offset(rigid_scene):
     assert r.succeeded and r.tre_mm <= 1.0
 
 
+#: Scenes with a smooth 3 mm deformation (README, Registration: the numbers for seeds 0-11).
+DEFORMED_SEEDS = (0, 1, 2, 3)
+
+
 @pytest.fixture(scope="module")
-def deformed():
-    model, points, truth = synthetic_scene(0, deformation_mm=3.0)
-    return model, points, truth, register(model, points, nonrigid=True)
+def deformed_scenes():
+    out = {}
+    for seed in DEFORMED_SEEDS:
+        model, points, truth = synthetic_scene(seed, deformation_mm=3.0)
+        out[seed] = (model, points, truth, register(model, points, nonrigid=True))
+    return out
+
+
+@pytest.fixture(scope="module")
+def deformed(deformed_scenes):
+    return deformed_scenes[0]
 
 
 def test_deformation_rigid_error_reported_honestly(deformed):
@@ -72,14 +84,15 @@ def test_nonrigid_refinement_fits_the_surface_better(deformed):
     assert np.allclose(r.T_patient_model, register(model, points).T_patient_model, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="CPD fits the surface's normal residual but not the rigid fit's tangential slide, which dominates "
-    "the TRE at the internal targets (README, Registration)",
-)
-def test_nonrigid_refinement_improves_target_error(deformed):
-    r = deformed[3]
-    assert r.tre_nonrigid_mm < r.tre_mm
+def test_nonrigid_refinement_improves_target_error(deformed_scenes):
+    # measured: rigid 1.42 / 2.12 / 1.00 / 1.78 mm (mean 1.58), non-rigid 0.90 / 0.68 / 0.96 / 0.68 (0.80)
+    runs = [deformed_scenes[seed][3] for seed in DEFORMED_SEEDS]
+    rigid = np.array([r.tre_mm for r in runs])
+    refined = np.array([r.tre_nonrigid_mm for r in runs])
+    assert refined.mean() < 0.7 * rigid.mean(), (rigid, refined)
+    assert np.all(refined < rigid + 0.1), (rigid, refined)  # never clearly worse on these scenes
+    assert np.sum(refined < rigid - 0.3) >= 3, (rigid, refined)  # and clearly better in most
+    assert all(r.tre_nonrigid_by_target_mm.keys() == r.tre_by_target_mm.keys() for r in runs)
 
 
 @pytest.mark.parametrize("kind", ["plane", "sphere"])
