@@ -20,10 +20,11 @@ SURFACE: a mesh or point cloud (PLY, OBJ, STL: its vertices), e.g. `reconstruct 
 .npy (N, 3) point array in metres (NaN rows skipped). A depth map (H, W) is not points: mesh it first.
 
 --init global (default) aligns from anywhere (FPFH features + RANSAC, then robust point-to-plane ICP);
---init identity runs the ICP alone, for a model already within about a centimetre. --nonrigid adds
-coherent point drift on a subsample after the rigid result (which it does not change): the surface fit and,
-with --truth, the targets' error after it. A surface the model does not explain (fitness < 0.8 or inlier
-RMSE > 1.5 mm) is reported as failed (exit code 1) rather than as a confident pose.
+--init identity runs the ICP alone, for a model already within about a centimetre. --nonrigid adds a
+smooth displacement field fitted to the surface's normal residuals after the rigid result (which it does
+not change): the surface fit and, with --truth, the targets' error after it. A surface the model does not
+explain (fitness < 0.8 or inlier RMSE > 1.5 mm) is reported as failed (exit code 1) rather than as a
+confident pose.
 
 examples:
   python -m console register --synthetic /tmp/reg                write a model, a surface and their truth
@@ -43,7 +44,7 @@ def register(subparsers) -> None:
     p.add_argument("model", nargs="?", metavar="MODEL", help="preoperative model: STL, PLY, OBJ, GLB, ...")
     p.add_argument("surface", nargs="?", metavar="SURFACE", help="reconstructed surface: PLY/OBJ/STL or .npy")
     p.add_argument("--init", choices=("global", "identity"), default="global", help="initial alignment")
-    p.add_argument("--nonrigid", action="store_true", help="add a coherent point drift refinement")
+    p.add_argument("--nonrigid", action="store_true", help="add a smooth non-rigid refinement")
     p.add_argument("--out", metavar="T.json", help="where to write the result (JSON)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--truth", metavar="TRUTH.json", help="a known pose (from --synthetic): report the TRE")

@@ -64,7 +64,7 @@ class RegistrationCreate(BaseModel):
     init: Literal["global", "identity"] = Field(
         "global", description="global: FPFH + RANSAC, then ICP; identity: ICP from the model's own frame."
     )
-    nonrigid: bool = Field(False, description="Add coherent point drift after the rigid result.")
+    nonrigid: bool = Field(False, description="Add a smooth non-rigid field after the rigid result.")
 
 
 class UploadFields(RegistrationCreate):
