@@ -105,6 +105,10 @@ def test_a_synthetic_scene_registers_within_a_millimetre_and_becomes_the_overlay
     assert job["tre_mm"] < 1.0 and job["fitness"] > 0.9 and job["inlier_rmse_mm"] < 1.0
     assert np.array(job["T_patient_model"]).shape == (4, 4)
     assert job["overlay"]["shown"] and set(scene.drawn) == {job["overlay"]["name"]}
+    # Under the console's tissue (its top 112 mm down the fulcrum's z), not around the trocar.
+    (drawn,) = scene.drawn.values()
+    tumour = np.mean(drawn.targets["tumour"][0], axis=0)
+    assert 0.112 < tumour[2] < 0.2 and np.min(drawn.surface[0][:, 2]) > 0.09, tumour
     overlay = client.get("/api/state").json()["overlay"]
     assert overlay["registration"] == job["id"] and set(overlay["targets"]) == {"tumour", "vessel"}
 
@@ -122,6 +126,16 @@ def test_a_model_file_onto_a_reconstruction_that_matches_it_succeeds(client, sce
     job = _finish(client, r.json()["id"])
     assert job["succeeded"] is True and job["tre_mm"] is None  # a file carries no truth
     assert job["params"]["model"]["filename"] == "liver.glb"
+
+
+def test_a_scene_at_the_origin_is_where_the_python_function_puts_it(client, scene):
+    r = client.post("/api/registrations", json={"scene": {"seed": 1, "placement": "origin"}})
+    job = _finish(client, r.json()["id"])
+    assert job["succeeded"] and job["tre_mm"] < 1.0
+    (drawn,) = scene.drawn.values()
+    assert np.linalg.norm(np.mean(drawn.surface[0], axis=0)) < 0.03
+    bad = client.post("/api/registrations", json={"scene": {"seed": 1, "placement": "table"}})
+    assert bad.status_code == 422 and "placement" in bad.text
 
 
 def test_a_plane_is_not_the_organ_the_registration_says_it_failed_and_draws_nothing(client, scene):

@@ -64,3 +64,26 @@ def test_a_picked_target_points_the_scope_at_it(server):
         loop.call(cmd.SetCamera({"mode": "fixed"}))
     finally:
         ui.stop()
+
+
+def test_the_tissue_turns_translucent_while_an_overlay_shows_in_the_lab_and_operator_views(server):
+    from console.sim.world import World
+    from console.teleop.controllers import CONTROLLERS
+    from console.ui import ConsoleUI, layout
+    from tests.ui.fakes import InlineLoop
+
+    ui = ConsoleUI(server, InlineLoop(World()), controllers=CONTROLLERS)
+    try:
+        ui.scene.update(ui.loop.snapshot())  # the tissue drawn
+        opacity = lambda scene: scene._tissue_mesh.opacity  # noqa: E731
+        assert opacity(ui.scene) is None  # opaque
+        ui.show_overlay("overlay-abc", _overlay())
+        assert ui.scene.see_through and opacity(ui.scene) == layout.TISSUE_SEE_THROUGH_OPACITY
+        assert ui.operator.see_through  # a browser switching to the operator's view draws it so too
+        ui.overlay.set_visible(False)
+        assert not ui.scene.see_through and opacity(ui.scene) is None
+        ui.overlay.set_visible(True)
+        ui.show_overlay("overlay-abc", None)
+        assert not ui.scene.see_through and not ui.operator.see_through
+    finally:
+        ui.stop()

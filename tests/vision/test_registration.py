@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from console.vision.preop import PreopModel, load_model, model_scene, synthetic_scene
+from console.vision.pose import make_T, transform_points
+from console.vision.preop import PreopModel, load_model, model_scene, moved_scene, synthetic_scene
 from console.vision.registration import MIN_FITNESS, register
 
 
@@ -44,6 +45,26 @@ def test_the_global_step_matters_where_icp_alone_cannot_reach():
     assert alone.succeeded is False and alone.tre_mm > 10.0
     glob = register(model, points, init="global")
     assert glob.succeeded and glob.tre_mm <= 1.0
+
+
+def test_a_moved_scene_is_the_same_problem_elsewhere():
+    """Under the tissue, the seen side up: the truth's targets move with the scene, the deformation with
+    them, and registration gives the same error as at the origin."""
+    model, points, truth = synthetic_scene(2, deformation_mm=3.0)
+    R = np.diag([1.0, -1.0, -1.0])
+    P = make_T(R, [0.01, -0.02, 0.158])
+    moved, moved_points, moved_truth = moved_scene(model, points, P)
+    for name, c in truth.target_centroids_patient_m.items():
+        assert np.allclose(moved_truth.target_centroids_patient_m[name], transform_points(P, c[None])[0])
+    x = points[:50]
+    assert np.allclose(
+        moved.deformation.displacement_m(transform_points(P, x)), model.deformation.displacement_m(x) @ R.T
+    )
+    assert np.allclose(moved_points, transform_points(P, points))
+    here, there = register(model, points, init="identity"), register(moved, moved_points, init="identity")
+    assert there.succeeded and abs(there.tre_mm - here.tre_mm) < 0.1
+    with pytest.raises(ValueError, match="4x4"):
+        moved_scene(model, points, np.full((4, 4), np.nan))
 
 
 def test_identity_init_converges_from_the_issue_offset(rigid_scene):
