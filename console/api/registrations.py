@@ -241,7 +241,7 @@ def overlay_name(job_id: str) -> str:
 
 def _run(job_id: str, spec: dict[str, Any], progress) -> tuple[dict[str, Any], Overlay | None]:
     """Register (generating the synthetic scene first when asked): the public result and the overlay."""
-    from console.vision.preop import PreopModel, moved_scene, synthetic_scene
+    from console.vision.preop import PreopModel, SceneTruth, moved_scene, synthetic_scene
     from console.vision.registration import register
 
     model, points, truth = spec.get("model"), spec.get("points_m"), spec.get("truth")
@@ -249,7 +249,8 @@ def _run(job_id: str, spec: dict[str, Any], progress) -> tuple[dict[str, Any], O
         progress(0.0, "synthetic scene")
         scene = dict(spec["scene"])
         on_tissue = scene.pop("placement", "origin") == "tissue"
-        model, own_points, own_truth = synthetic_scene(**scene)
+        model, own_points, generated_truth = synthetic_scene(**scene)
+        own_truth: SceneTruth | None = generated_truth
         if on_tissue:
             model, own_points, own_truth = moved_scene(model, own_points, on_the_tissue())
         if points is None:
