@@ -44,15 +44,10 @@ _FRAME_STATS_JS = """(ms) => new Promise(resolve => {
 })"""
 
 
-def dismiss_software_webgl_warning(page, wait_ms: int = 10_000) -> None:
-    """Close viser's software-WebGL toast: it would cover the scene in every screenshot."""
-    toast = page.locator("#webgl-software-rendering")
-    try:
-        toast.wait_for(timeout=wait_ms)
-        toast.locator(".mantine-Notification-closeButton").click(timeout=5_000)
-        toast.wait_for(state="hidden", timeout=5_000)
-    except Exception:
-        pass  # a browser with a GPU never shows it
+def dismiss_software_webgl_warning(page) -> None:
+    """Hide viser's software-WebGL toast, which would cover the scene in every screenshot: a style rule,
+    since a click on its close button waits for its slide-in to settle (seconds under software rendering)."""
+    page.add_style_tag(content="#webgl-software-rendering { display: none !important; }")
 
 
 def open_page(browser, port: int, query: str = "", *, timeout_ms: int = 120_000):

@@ -49,10 +49,16 @@ def chromium():
             browser.close()
 
 
+#: Software WebGL draws a quarter of the pixels at half the device pixel ratio, 2.6x the frames a second
+#: (docs/performance.md): input events and screenshots, which wait for a frame, come that much sooner. Page
+#: coordinates are CSS pixels either way.
+PAGE_QUERY = "?fixedDpr=0.5"
+
+
 def open_console(browser, server: viser.ViserServer, clients: int = 1):
     """A new page (a context of its own) on the console's viewer, once its panel is there and the server
     counts ``clients`` browsers; the software-WebGL toast dismissed."""
-    page = open_page(browser, server.get_port(), timeout_ms=90_000)
+    page = open_page(browser, server.get_port(), PAGE_QUERY, timeout_ms=90_000)
     deadline = time.monotonic() + 60
     while len(server.get_clients()) < clients and time.monotonic() < deadline:
         time.sleep(0.1)

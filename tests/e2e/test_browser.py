@@ -29,7 +29,7 @@ def test_page_renders_a_scene(page, console, loop):
     img = screenshot_array(page)
     scene = img[int(box["y"]) : int(box["y"] + box["height"]), : int(0.6 * box["width"])]
     assert scene.std() > 10, "the 3D view is blank"
-    dismiss_software_webgl_warning(page, wait_ms=500)  # it can come late on a busy machine
+    dismiss_software_webgl_warning(page)
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "console.png"))
     for tab, name in (("Plots", "console_plots.png"), ("Safety", "console_safety.png")):
