@@ -31,6 +31,8 @@ KINDS = (
     "estop_reset",
     "reset_refused",
     "force_bound",
+    "plan",  # a supervisory plan queued, aborted, ended (console.sim.supervisory)
+    "mode",  # the control mode changed (direct, shared, supervisory)
     "fault",  # a tick of the loop raised: the robot holds until a reset
     "loop_stall",  # the loop itself stopped for longer than the watchdog: the robot holds until Enable
     "bound_not_guaranteed",  # the tissue is stiffer (or softer) than the force bound's robust range

@@ -30,6 +30,29 @@ class SetMasterTarget:
 
 
 @dataclass(frozen=True)
+class SubmitPlan:
+    """A supervisory plan (``POST /api/plans``): waypoints as JSON objects (``position_m`` in the fulcrum
+    frame, ``speed_m_s``, optional ``press_n``, ``hold_s``, ``tolerance_m``); checked whole before it is
+    queued, refused with the offending waypoint's index."""
+
+    waypoints: Any
+
+
+@dataclass(frozen=True)
+class AbortPlan:
+    """Abort a plan: it acts on the slave after the forward delay (a press releases first)."""
+
+    plan_id: int
+
+
+@dataclass(frozen=True)
+class ReadPlan:
+    """A plan's state (``GET /api/plans/{id}``); None: the latest."""
+
+    plan_id: int | None = None
+
+
+@dataclass(frozen=True)
 class SetCamera:
     """A partial update of the camera (``PATCH /api/camera``): the live config's ``camera`` fields (``mode``,
     ``lens_angle_deg``, ``fov_deg``, ``video_latency_ms``, ``look_at_m``, ``mapping_frame``,

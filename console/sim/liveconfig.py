@@ -35,6 +35,9 @@ RANGES: dict[str, tuple[float, float, str]] = {
 #: camera pedal is held), follow (the scope keeps the instrument tip in view), look_at (the scope turns to
 #: ``look_at_m``).
 CAMERA_MODES = ("fixed", "clutch", "follow", "look_at")
+#: How the operator drives the slave: direct teleoperation, shared (direct, with move-and-wait assistance:
+#: the snapshot says when the slave confirmed the last command), supervisory (the slave runs plans locally).
+CONTROL_MODES = ("direct", "shared", "supervisory")
 #: Frames the master's motion is mapped in: the lab's fixed registration, or the scope's view.
 MAPPING_FRAMES = ("lab", "scope")
 
@@ -112,6 +115,14 @@ class LiveConfig(_Frozen):
     this model (:mod:`console.sim.snapshot`), its patch model names these fields (``console.api.schemas``)."""
 
     controller: str = Field(DEFAULT_CONTROLLER, description="Controller name, one of GET /api/controllers.")
+    mode: str = Field(
+        "direct",
+        description="direct (teleoperation), shared (direct, the snapshot's assist says when the slave "
+        "confirmed the last command) or supervisory (the slave runs plans, POST /api/plans).",
+    )
+    predictive_display: bool = Field(
+        False, description="Show the predicted slave (a phantom) to the operator."
+    )
     gains: dict[str, float] = Field(default_factory=dict, description="Gains of the controller.")
     tdpa: bool = Field(False, description="Time-domain passivity controller on the channel.")
     delay_ms: Delay = Field(default_factory=Delay)
@@ -210,6 +221,15 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
     """
     patch = _object("", patch, TOP_FIELDS)
     new = config
+    if "mode" in patch:
+        error = control_mode_error(patch["mode"])
+        if error:
+            raise ConfigError("mode", error)
+        new = new.model_copy(update={"mode": patch["mode"]})
+    if "predictive_display" in patch:
+        new = new.model_copy(
+            update={"predictive_display": _bool("predictive_display", patch["predictive_display"])}
+        )
     if "controller" in patch:
         name = patch["controller"]
         valid = sorted(controller_specs())
@@ -263,6 +283,13 @@ def apply_patch(config: LiveConfig, patch: Any) -> LiveConfig:
         if key in patch:
             new = new.model_copy(update={key: _bool(key, patch[key])})
     return new
+
+
+def control_mode_error(mode: Any) -> str | None:
+    """Why ``mode`` is not a control mode, or None."""
+    if mode in CONTROL_MODES:
+        return None
+    return f"unknown mode {mode!r}; the modes: {', '.join(CONTROL_MODES)}"
 
 
 def camera_mode_error(mode: Any) -> str | None:

@@ -186,6 +186,59 @@ class LeasePublic(Outgoing):
     since_unix_s: float = Field(description="When they took it (Unix s).")
 
 
+class PlanWaypointPublic(Outgoing):
+    index: int
+    state: str = Field(description="pending, running, reached, failed or aborted.")
+    peak_force_n: float = Field(description="Largest normal force the slave reported at this waypoint (N).")
+    position_m: Vec3 = Field(description="Tool tip, fulcrum frame.")
+    speed_m_s: float
+    press_n: float | None = None
+    hold_s: float
+    tolerance_m: float
+
+
+class PlanMasterTimesPublic(Outgoing):
+    """Master-side times (session s)."""
+
+    created_s: float
+    sent_s: float | None = Field(None, description="Put into the forward link.")
+    abort_requested_s: float | None = None
+    finished_s: float | None = Field(None, description="The slave's final report arrived.")
+
+
+class PlanSlaveTimesPublic(Outgoing):
+    """Slave-side times (session s), as its reports said."""
+
+    received_s: float | None = Field(None, description="The plan arrived and started.")
+    finished_s: float | None = Field(None, description="The plan ended on the slave.")
+    report_s: float | None = Field(None, description="Time of the latest report the master has.")
+
+
+class PlanPublic(Outgoing):
+    """A supervisory plan, as the master side knows it (the slave's reports come with the backward delay)."""
+
+    id: int
+    state: str = Field(description="queued, sent, running, done, aborted or failed.")
+    current_waypoint: int
+    phase: str = Field(description="idle, approach, settle, press, hold, release or stopped.")
+    failure: str | None = Field(None, description="Why the plan ended early.")
+    normal_force_n: float = Field(description="The slave's normal contact force in its latest report (N).")
+    waypoints: list[PlanWaypointPublic]
+    master: PlanMasterTimesPublic
+    slave: PlanSlaveTimesPublic
+
+
+class AssistPublic(Outgoing):
+    """Move-and-wait assistance (shared mode): the master's last command and the slave's confirmation."""
+
+    target_moved_s: float | None = Field(None, description="When the master's target last changed.")
+    handle_settled_s: float | None = Field(None, description="When the handle settled at that target.")
+    confirmed: bool = Field(description="The slave has settled on a command sent after the handle settled.")
+    confirmed_s: float | None = Field(None, description="When the confirmation came back.")
+    confirmation_age_s: float | None = Field(None, description="How long ago it came back (s).")
+    round_trip_s: float | None = Field(None, description="Handle settled to confirmation (s).")
+
+
 class FaultPublic(Outgoing):
     time_s: float
     error: str
@@ -212,6 +265,8 @@ class Snapshot(Outgoing):
     oscillation: OscillationPublic | None = Field(
         None, description="A sustained oscillation of the contact force, and its likely cause."
     )
+    plan: PlanPublic | None = Field(None, description="The latest supervisory plan (none: no plan yet).")
+    assist: AssistPublic | None = Field(None, description="Move-and-wait assistance (shared mode).")
     passivity_energy_j: float
     link: LinkPublic
     loop: LoopPublic

@@ -46,6 +46,7 @@ from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, R_VIEW_MASTER, shaft_rotation, tool_rotation
 from console.sim.oscillation import OscillationWatch
 from console.sim.samples import SampleBuffer
+from console.sim.supervisory import Supervisory
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
 from console.teleop import mapping as teleop_mapping
@@ -164,6 +165,12 @@ class World:
         self.slave = self._make_device("slave", T_home)
         self.x_s = P_FULCRUM_TIP_HOME.copy()
         self.v_s = np.zeros(3)
+        #: Plans and shared control (console.sim.supervisory): the plans' records outlive a reset.
+        sup = getattr(self, "supervisory", None)
+        if sup is None:
+            self.supervisory = Supervisory(p.dt_s, self.x_s)
+        else:
+            sup.home(self.x_s)
         self.R_s = np.eye(3)
         self.clutched = False
         self.holding = False
@@ -429,7 +436,9 @@ class World:
         f_m, out_m, self.master_rt = switching.master_step(
             self.master_rt, Local(x_m, v_m, _ZERO3, _ZERO3), self.msg_from_slave[:3], dt
         )
+        control = self.config.mode  # direct, shared or supervisory (console.sim.supervisory)
         passive = self.clutched or self.holding or self.camera_pedal or self.mode == "estop"
+        passive = passive or control == "supervisory"  # the slave runs a plan: the hand is not coupled
         self.f_m = np.zeros(3) if passive else f_m
         self.f_handle = f_handle = _to_handle(self.f_m, self.config.scale)
         # The packet: the controller's three axes, then orientation, gripper and send time. The channel
@@ -441,6 +450,8 @@ class World:
         self._map_cache = None
         if self.resync_until_s is not None:
             self._resync()
+        if control != "direct":
+            self.supervisory.master_tick(self)
         # 2. Forward channel.
         self.msg_from_master = chan.step(self.ch_fwd, packet)
         # 3. Slave side.
@@ -451,6 +462,8 @@ class World:
         row = self.msg_from_master[3].tolist()
         fresh_time = self._command_time(row[5])
         mode_hold = self.mode in ("holding", "link_lost", "estop")
+        if control == "supervisory":
+            f_s = self.supervisory.slave_force(self, mode_hold)
         if mode_hold or not all(map(math.isfinite, f_s.tolist())):
             f_s = -p.slave_damping_n_s_per_m * self.v_s * 4.0  # brake to a stop
         self.f_s = f_s
@@ -473,6 +486,8 @@ class World:
         # 4. Backward channel and the passivity observer (energy delivered over the sample).
         back = self._back
         back[:3] = out_s
+        if control != "direct":
+            self.supervisory.report(self, back, row[5])
         self.msg_from_slave = chan.step(self.ch_bwd, back)
         x_m_new, _, _ = self.mapped()
         self.energy_j += _dot(f_m, x_m_new - x_m) - _dot(self.f_s, self.x_s - x_s_prev)
@@ -612,6 +627,8 @@ class World:
         """
         if self.clutched:
             return True
+        if self.config.mode == "supervisory":  # the plan keeps contact while it presses, not the master
+            return self.supervisory.leaves()
         if not bool(self.safety_state.in_contact):
             return False  # nothing to release: spare the surface query (a mesh query is not free)
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows

@@ -17,7 +17,7 @@ from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
-from console.sim import camera_arm, camera_control, lease
+from console.sim import camera_arm, camera_control, lease, plan_commands
 from console.sim import commands as cmd
 from console.sim.liveconfig import CameraConfig, ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
@@ -33,6 +33,8 @@ def handle(w, command):
         return _set_target(w, command)
     if isinstance(command, cmd.SetCamera):
         return _set_camera(w, command.patch)
+    if isinstance(command, cmd.SubmitPlan | cmd.AbortPlan | cmd.ReadPlan):
+        return plan_commands.handle(w, command)
     if isinstance(command, cmd.LookAtRay):
         point = _first_hit(w, command.origin_m, command.direction)
         return _set_camera(w, {"mode": "look_at", "look_at_m": point})
@@ -303,6 +305,8 @@ def _patch(w, patch) -> dict:
     new = apply_patch(old, patch)  # raises ConfigError: nothing changes
     if new.safety != old.safety:
         _check_bound(w, new)
+    if new.mode != old.mode:
+        plan_commands.check_mode_change(w, old, new)
     return _apply(w, patch, new, _look_at(w, old, new))
 
 
@@ -313,6 +317,8 @@ def _apply(w, patch, new, look_at) -> dict:
     w.changes.append({"time_s": w.t_s, "patch": patch, "config": new.to_json()})
     if new.running != old.running:
         _pause_or_resume(w, new.running)
+    if new.mode != old.mode:
+        plan_commands.change_mode(w, old.mode, new.mode)
     if (new.controller, new.tdpa) != (old.controller, old.tdpa) or new.gains != old.gains:
         w.switch_controller()
     dt = w.params.dt_s

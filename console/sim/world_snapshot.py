@@ -161,6 +161,8 @@ def build_snapshot(w) -> dict:
         "lease": lease_holder(w),
         "rendering": rendering_json(w),
         "oscillation": oscillation_json(w),
+        "plan": w.supervisory.plan_json(),
+        "assist": w.supervisory.assist_json(w),
         "passivity_energy_j": float(w.energy_j),
         "link": w.link_health(),
         "loop": {"rate_hz": 0.0, "step_p99_ms": 0.0, "compute_p99_ms": 0.0, "overruns": 0, "ticks": w.tick},
