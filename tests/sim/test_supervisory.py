@@ -122,11 +122,11 @@ def test_a_lost_link_during_a_plan_holds_the_slave():
 @pytest.mark.parametrize(
     ("waypoints", "index", "field"),
     [
-        ([{"position_m": [0.0, 0.0, 0.105], "speed_m_s": 0.01}, {"position_m": [0.1, 0.0, 0.1], "speed_m_s": 0.01}],
-         1, "position_m"),  # outside the trocar cone
+        ([{"position_m": [0.0, 0.0, 0.105], "speed_m_s": 0.01},
+          {"position_m": [0.1, 0.0, 0.1], "speed_m_s": 0.01}], 1, "position_m"),  # outside the trocar cone
         ([{"position_m": [0.0, 0.0, 0.13], "speed_m_s": 0.01}], 0, "position_m"),  # inside the tissue
         ([{"position_m": ABOVE_TOP, "speed_m_s": 0.01, "press_n": 6.0}], 0, "press_n"),  # above the bound
-        ([{"position_m": [0.0, 0.0, 0.085], "speed_m_s": 0.01, "press_n": 1.0}], 0, "press_n"),  # no tissue near
+        ([{"position_m": [0.0, 0.0, 0.085], "speed_m_s": 0.01, "press_n": 1.0}], 0, "press_n"),  # far
         ([{"position_m": [0.0, 0.0, 0.105], "speed_m_s": 2.0}], 0, "speed_m_s"),
         ([{"position_m": [0.0, 0.0, 0.105]}], 0, "speed_m_s"),
         ([{"position_m": [0.0, 0.0, 0.2], "speed_m_s": 0.01}], 0, "position_m"),  # beyond the insertion
