@@ -29,6 +29,8 @@ ROUTES: tuple[tuple[str, str, str], ...] = (
     ("DELETE", r"/api/lease", "observer"),  # the loop lets only the holder or an instructor release
     ("POST", r"/api/lease", "operator"),
     ("POST", r"/api/(master/target|clutch|reset|enable)", "operator"),
+    ("POST", r"/api/plans", "operator"),  # the loop: under the control lease
+    ("POST", r"/api/plans/[^/]+/abort", "operator"),
     ("PATCH", r"/api/camera", "operator"),  # the loop: the optics are the instructor's
     ("PATCH", r"/api/config", "operator"),  # the loop: tuning when allowed, else the instructor's
     ("POST", r"/api/camera/reconstruct", "operator"),

@@ -35,6 +35,7 @@ from console.api.routes import experiments as experiments_routes
 from console.api.routes import health as health_routes
 from console.api.routes import maps as maps_routes
 from console.api.routes import pages as pages_routes
+from console.api.routes import plans as plans_routes
 from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import recordings as recordings_routes
 from console.api.routes import registrations as registrations_routes
@@ -53,6 +54,7 @@ PROTECTED_ROUTERS = (
     config_routes.router,
     controllers_routes.router,
     commands_routes.router,
+    plans_routes.router,
     camera_routes.router,
     camera_scope_routes.router,
     experiments_routes.router,

@@ -23,13 +23,14 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from console.kinematics.scope import LENS_ANGLES_DEG
 from console.sim.client import LoopError
-from console.sim.liveconfig import CAMERA_MODES, RANGES
+from console.sim.liveconfig import CAMERA_MODES, CONTROL_MODES, RANGES
 
 
 def config_error_detail(field: str, message: str, controllers: Mapping[str, Any] | None) -> dict[str, Any]:
     """One validation-error entry for a rejected config field (dotted ``field`` path)."""
     parts = field.split(".")
-    entry: dict[str, Any] = {"type": "config_error", "loc": ["body", *parts], "msg": message}
+    loc: list[str | int] = [int(p) if p.isdigit() else p for p in parts]  # a list's index (waypoints.3)
+    entry: dict[str, Any] = {"type": "config_error", "loc": ["body", *loc], "msg": message}
     ctx = _allowed(parts, controllers)
     if ctx:
         entry["ctx"] = ctx
@@ -47,7 +48,9 @@ def _allowed(parts: list[str], controllers: Mapping[str, Any] | None) -> dict[st
         return {"allowed": sorted(controllers)}
     if key == "lens_angle_deg":
         return {"allowed": list(LENS_ANGLES_DEG), "unit": "degrees"}
-    if key == "mode" and parts[0] in ("camera", "mode"):
+    if key == "mode" and parts == ["mode"]:
+        return {"allowed": list(CONTROL_MODES)}
+    if key == "mode" and parts[0] == "camera":
         return {"allowed": list(CAMERA_MODES)}
     return None
 

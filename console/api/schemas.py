@@ -210,6 +210,10 @@ class ConfigPatch(Incoming):
     """
 
     controller: Name | None = Field(None, description="Controller name, one of GET /api/controllers.")
+    mode: Literal["direct", "shared", "supervisory"] | None = Field(
+        None, description="direct, shared (move-and-wait assistance) or supervisory (POST /api/plans)."
+    )
+    predictive_display: bool | None = Field(None, description="Show the predicted slave to the operator.")
     gains: Gains | None = Field(
         None, description="Gains of the (new) controller, each within its schema (GET /api/controllers)."
     )
@@ -285,6 +289,26 @@ class StatePublic(Snapshot):
     overlay: OverlayBrief | None = Field(
         None, description="The active overlay: a succeeded registration's targets drawn in the 3D scene."
     )
+
+
+# -- plans ---------------------------------------------------------------------------------------------
+class WaypointRequest(Incoming):
+    """A tool-tip waypoint (fulcrum frame) of a supervisory plan."""
+
+    position_m: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(
+        description="Tool tip (m, fulcrum frame); checked against the workspace, the trocar cone, the joint "
+        "limits and the tissue (422 naming the waypoint)."
+    )
+    speed_m_s: float = Field(description="Peak approach speed (m/s); the move starts and stops smoothly.")
+    press_n: float | None = Field(
+        None, description="Press along the tissue normal to this force (N), below the force bound."
+    )
+    hold_s: float = Field(0.0, description="Hold there (pressing, if press_n) this long (s).")
+    tolerance_m: float = Field(1e-3, description="Reached within this distance (m).")
+
+
+class PlanRequest(Incoming):
+    waypoints: Annotated[list[WaypointRequest], Field(min_length=1, max_length=64)]
 
 
 # -- commands ------------------------------------------------------------------------------------------

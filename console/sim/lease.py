@@ -38,7 +38,9 @@ STREAM_GAP_S = 2.0
 CAMERA_MOTION = frozenset({"joints", "pedal", "mode", "look_at_m", "mapping_frame", "follow_dead_zone_deg"})
 #: Config fields an operator may change when ``operators_may_tune`` is on.
 TUNING = frozenset({"controller", "gains", "tdpa"})
-_MOTION = (cmd.SetMasterTarget, cmd.Clutch, cmd.Enable, cmd.Reset, cmd.LookAtRay)
+#: Config fields that choose how the operator drives (an operator's, under the lease).
+OPERATING = frozenset({"mode", "predictive_display"})
+_MOTION = (cmd.SetMasterTarget, cmd.Clutch, cmd.Enable, cmd.Reset, cmd.LookAtRay, cmd.SubmitPlan)
 
 
 class AccessDenied(PermissionError):
@@ -69,8 +71,10 @@ class Lease:
 
 def needs(w, command) -> tuple[str, bool]:
     """``(role, lease)``: the role ``command`` needs, and whether it needs the control lease."""
-    if isinstance(command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease):
+    if isinstance(command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease | cmd.ReadPlan):
         return "observer", False
+    if isinstance(command, cmd.AbortPlan):
+        return "operator", False  # stopping a plan needs no lease, as a stop never does
     if isinstance(command, cmd.TakeLease):
         return ("instructor" if command.take_over else "operator"), False
     if isinstance(command, _MOTION):
@@ -83,12 +87,17 @@ def needs(w, command) -> tuple[str, bool]:
             return "operator", True
         return "instructor", False
     if isinstance(command, cmd.PatchConfig):
-        fields = set(command.patch) if isinstance(command.patch, dict) else {"?"}
-        if not fields:
-            return "observer", False  # a read
-        if fields <= TUNING and getattr(w.config, "operators_may_tune", False):
-            return "operator", True
-        return "instructor", False
+        return _config_needs(w, command)
+    return "instructor", False
+
+
+def _config_needs(w, command: cmd.PatchConfig) -> tuple[str, bool]:
+    fields = set(command.patch) if isinstance(command.patch, dict) else {"?"}
+    if not fields:
+        return "observer", False  # a read
+    tuning = TUNING if getattr(w.config, "operators_may_tune", False) else frozenset()
+    if fields <= tuning | OPERATING:
+        return "operator", True
     return "instructor", False
 
 

@@ -13,6 +13,10 @@ from console.sim.plan_check import check_plan
 from console.teleop.plans import FAIL_HOLD, parse_waypoints
 
 
+class PlanNotFound(LookupError):
+    """No plan of that id (HTTP 404)."""
+
+
 def handle(w, command):
     sup = w.supervisory
     if isinstance(command, cmd.SubmitPlan):
@@ -35,14 +39,14 @@ def handle(w, command):
         try:
             rec = sup.abort(int(command.plan_id), w.t_s, w.tick)
         except KeyError:
-            raise ValueError(f"no plan {command.plan_id}") from None
+            raise PlanNotFound(f"no plan {command.plan_id}") from None
         w.log(Event(w.t_s, "plan", f"plan {rec.plan.plan_id}: abort requested", {"plan_id": rec.plan.plan_id},
                     "info"))  # fmt: skip
         return rec.to_json()
     if isinstance(command, cmd.ReadPlan):
         out = sup.plan_json(command.plan_id)
         if out is None:
-            raise ValueError("no plan yet" if command.plan_id is None else f"no plan {command.plan_id}")
+            raise PlanNotFound("no plan yet" if command.plan_id is None else f"no plan {command.plan_id}")
         return out
     raise ValueError(f"unknown command {type(command).__name__}")
 

@@ -42,6 +42,8 @@ FAKE_ID = "0123456789ab"  # the shape of a job id (console.api.jobs.new_id), of 
 TARGET = {"position_m": [0.0, -0.05, 0.17]}  # the master's own target at start: in reach
 MAP_GRID = {"controllers": ["pd"], "delay_ms": [0.0], "stiffness_n_per_m": [500.0], "duration_s": 1.0}
 TUNE = {"instructor": {"operators_may_tune": True}}
+SUPERVISORY = {"instructor": {"mode": "supervisory"}}
+PLAN = {"waypoints": [{"position_m": [0.0, 0.0, 0.105], "speed_m_s": 0.01}]}
 
 
 @dataclass(frozen=True)
@@ -78,7 +80,11 @@ MATRIX: dict[tuple[str, str], dict[str, Case]] = {
         "set-up": Case("instructor", json={"delay_ms": {"forward": 50}}),
         "set-up, operators may tune": Case("instructor", json={"delay_ms": {"forward": 50}}, setup=TUNE),
         "the tuning switch": Case("instructor", json={"operators_may_tune": True}),
+        "the control mode": Case("operator", lease=True, json={"mode": "shared"}),
     },
+    ("POST", "/api/plans"): {"": Case("operator", lease=True, json=PLAN, setup=SUPERVISORY)},
+    ("GET", "/api/plans/{plan_id}"): {"": Case("observer", ok=404, path="/api/plans/7")},
+    ("POST", "/api/plans/{plan_id}/abort"): {"": Case("operator", ok=404, path="/api/plans/7/abort")},
     ("GET", "/api/controllers"): {"": Case("observer")},
     ("POST", "/api/master/target"): {"": Case("operator", lease=True, json=TARGET)},
     ("POST", "/api/clutch"): {"": Case("operator", lease=True, json={"engaged": False})},
