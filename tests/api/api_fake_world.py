@@ -13,15 +13,19 @@ from collections import namedtuple
 from console.sim import camera_arm, liveconfig
 from console.sim.client import LoopError
 from console.sim.commands import (
+    AbortPlan,
     Clutch,
     Enable,
     EStop,
     PatchConfig,
+    ReadPlan,
     Reset,
     SetCamera,
     SetMasterTarget,
     SetTissueMesh,
+    SubmitPlan,
 )
+from console.sim.plan_commands import PlanNotFound
 from console.sim.runner import _error_payload
 from console.sim.snapshot_history import SnapshotHistory
 from tests.ui.fakes import trusting
@@ -119,6 +123,12 @@ class FakeWorld:
             return None
         if isinstance(cmd, SetCamera):
             return self._set_camera(cmd.patch)
+        if isinstance(cmd, ReadPlan | AbortPlan):
+            raise PlanNotFound("no plan yet" if cmd.plan_id is None else f"no plan {cmd.plan_id}")
+        if isinstance(cmd, SubmitPlan):
+            raise ValueError(
+                f"plans run in the supervisory mode (PATCH /api/config mode), not {self.config.mode}"
+            )
         raise TypeError(f"unknown command {type(cmd).__name__}")
 
     def _set_camera(self, patch: dict) -> dict:
