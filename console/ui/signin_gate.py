@@ -177,6 +177,13 @@ def signin_page(api_base: str, error: str = "") -> str:
 <input type="hidden" name="next" id="next" value="">
 <button type="submit">Sign in</button>
 </form>
-<script>document.getElementById("next").value = location.origin + location.pathname;</script>
+<script>
+// Back to this page after signing in, with its options (e.g. ?fixedDpr=0.5), not a past error or a token.
+const query = new URLSearchParams(location.search);
+query.delete("signin_error");
+query.delete("token");
+const rest = query.toString();
+document.getElementById("next").value = location.origin + location.pathname + (rest ? "?" + rest : "");
+</script>
 </body></html>
 """

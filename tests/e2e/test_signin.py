@@ -21,7 +21,7 @@ from console.ui.page import (
     pull,
     scene_canvas_box,
 )
-from tests.e2e.conftest import ARTIFACTS, chromium
+from tests.e2e.conftest import ARTIFACTS, PAGE_QUERY, chromium
 
 pytestmark = pytest.mark.browser
 
@@ -44,11 +44,12 @@ def console(tmp_path_factory):
 
 def _sign_in(browser, console: Console, user: str):
     page = browser.new_page(viewport=VIEWPORT)
-    page.goto(console.viewer_url + "/")
+    page.goto(console.viewer_url + "/" + PAGE_QUERY)
     page.fill("#user", user)
     page.fill("#passphrase", PASSPHRASE)
     page.get_by_role("button", name="Sign in").click()
     page.get_by_text("Controller", exact=True).wait_for(timeout=120_000)
+    assert page.url.endswith(PAGE_QUERY)  # back on the page it came from, with its render option
     dismiss_software_webgl_warning(page)
     page.get_by_text(f"Signed in as {user}", exact=False).wait_for(timeout=30_000)
     return page
