@@ -134,3 +134,17 @@ class ReadEvents:
     """The events after sequence number ``since`` (``GET /api/events``)."""
 
     since: int = -1
+
+
+@dataclass(frozen=True)
+class SetTissueScene:
+    """A partial update of the tissue (``PATCH /api/tissue``): a palpation ``scene`` (with ``seed`` for
+    ``random``) or custom ``inclusions``, the layer's ``stiffness_n_per_m``, and ``reveal`` to show a hidden
+    scene's inclusions; applied whole or not at all. An empty patch reads the tissue."""
+
+    patch: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class ReadTactileMap:
+    """The stiffness map the palpation built so far (``GET /api/tactile/map``)."""

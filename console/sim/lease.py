@@ -69,7 +69,7 @@ class Lease:
 
 def needs(w, command) -> tuple[str, bool]:
     """``(role, lease)``: the role ``command`` needs, and whether it needs the control lease."""
-    if isinstance(command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease):
+    if isinstance(command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease | cmd.ReadTactileMap):
         return "observer", False
     if isinstance(command, cmd.TakeLease):
         return ("instructor" if command.take_over else "operator"), False
@@ -82,7 +82,7 @@ def needs(w, command) -> tuple[str, bool]:
         if fields <= CAMERA_MOTION:
             return "operator", True
         return "instructor", False
-    if isinstance(command, cmd.PatchConfig):
+    if isinstance(command, cmd.PatchConfig | cmd.SetTissueScene):  # the tissue is the instructor's
         fields = set(command.patch) if isinstance(command.patch, dict) else {"?"}
         if not fields:
             return "observer", False  # a read

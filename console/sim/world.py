@@ -45,6 +45,7 @@ from console.sim.camera_arm import CameraArm, camera_json, holder
 from console.sim.liveconfig import LiveConfig, default_config
 from console.sim.orientation import R_FULCRUM_MASTER, R_VIEW_MASTER, shaft_rotation, tool_rotation
 from console.sim.oscillation import OscillationWatch
+from console.sim.palpation_rig import PalpationRig
 from console.sim.samples import SampleBuffer
 from console.sim.world_snapshot import record_row
 from console.teleop import channel as chan
@@ -146,6 +147,8 @@ class World:
         self.lease = None
         #: When each actor last sent a master target (one audit event per stream of them).
         self.audit_streams: dict = {}
+        #: The palpation scene (console.sim.palpation_rig), or None: the tissue is then one spring.
+        self.palpation: PalpationRig | None = None
         self.home()
 
     # construction -------------------------------------------------------------------------------------
@@ -180,7 +183,7 @@ class World:
         self._registered_for: tuple | None = None
         self._engage()
         self.f_tissue = np.zeros(3)
-        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
+        self.contact = self._contact_now()
         self.f_m = np.zeros(3)
         #: The feedback force the master's motors render, in the master base frame (N).
         self.f_handle = np.zeros(3)
@@ -195,6 +198,8 @@ class World:
         self.mode = "following"
         self.workspace_limit: str | None = None
         self._build_channels()
+        if self.palpation is not None:
+            self.palpation.restart(self)
         self._start_controller()
         self._last_sent_s = -1.0
         self._last_arrival_s = 0.0
@@ -292,6 +297,8 @@ class World:
         for ch in (self.ch_fwd, self.ch_bwd):
             ch.jitter_max = int(jitter)
             ch.loss_prob = float(self.config.loss)
+        if self.palpation is not None:
+            self.palpation.set_noise(self)
 
     def controller_name(self) -> str:
         return self.config.controller + ("+tdpa" if self.config.tdpa else "")
@@ -474,6 +481,8 @@ class World:
         back = self._back
         back[:3] = out_s
         self.msg_from_slave = chan.step(self.ch_bwd, back)
+        if self.palpation is not None:
+            self.palpation.after_tick(self)  # the tactile loop: taxel frames back with the same delay
         x_m_new, _, _ = self.mapped()
         self.energy_j += _dot(f_m, x_m_new - x_m) - _dot(self.f_s, self.x_s - x_s_prev)
         self.t_s += dt
@@ -600,8 +609,14 @@ class World:
 
     def _touch(self) -> None:
         """The tissue's contact with the tool tip where it is now."""
-        self.contact = tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
+        self.contact = self._contact_now()
         self.f_tissue = self.contact.force_n
+
+    def _contact_now(self) -> tissue_mod.Contact:
+        """Eq. (6.4) at the tip; in a palpation scene, the integral of the pressure over the tool's face."""
+        if self.palpation is not None:
+            return self.palpation.touch(self.x_s, self.config.tissue.stiffness_n_per_m)
+        return tissue_mod.contact(self.surface, self._tissue_params(), self.x_s, self.v_s)
 
     def _operator_leaves(self) -> bool:
         """The operator lifts the tool off on purpose: the contact phase (``F_min`` held) ends.

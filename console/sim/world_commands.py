@@ -17,7 +17,7 @@ from console.plant.tissue_grid import height_grid_from_mesh
 from console.safety import monitor as monitor_mod
 from console.safety.events import Event
 from console.safety.hybrid import SafetyState
-from console.sim import camera_arm, camera_control, lease
+from console.sim import camera_arm, camera_control, lease, tissue_commands
 from console.sim import commands as cmd
 from console.sim.liveconfig import CameraConfig, ConfigError, apply_patch
 from console.sim.world_snapshot import bound_covers
@@ -69,7 +69,11 @@ def handle(w, command):
     if isinstance(command, cmd.SetTissueMesh):
         return _set_tissue_mesh(w, command)
     if isinstance(command, cmd.RestoreDefaultTissue):
-        return _restore_default_tissue(w)
+        return restore_default_tissue(w)
+    if isinstance(command, cmd.SetTissueScene):
+        return tissue_commands.set_scene(w, command.patch)
+    if isinstance(command, cmd.ReadTactileMap):
+        return tissue_commands.read_map(w)
     raise ValueError(f"unknown command {type(command).__name__}")
 
 
@@ -98,16 +102,18 @@ def _set_tissue_mesh(w, c: cmd.SetTissueMesh) -> dict:
     # else keeps the exact mesh distance, which costs about a millisecond per query.
     grid = height_grid_from_mesh(v, f.astype(int))
     w.surface = grid if grid is not None else tissue_mod.MeshSurface.from_arrays(v, f.astype(int))
+    w.palpation = None
     w.tissue_revision += 1
     w.tissue_name = str(c.name)[:64]
     return {"tissue": w.tissue_name, "revision": w.tissue_revision}
 
 
-def _restore_default_tissue(w) -> dict:
+def restore_default_tissue(w) -> dict:
     """The tissue the world starts with, under a new revision (the viewer redraws it)."""
     from console.sim.world import default_surface
 
     w.surface = default_surface()
+    w.palpation = None
     w.tissue_revision += 1
     w.tissue_name = "default"
     return {"tissue": w.tissue_name, "revision": w.tissue_revision}
@@ -306,6 +312,11 @@ def _patch(w, patch) -> dict:
     return _apply(w, patch, new, _look_at(w, old, new))
 
 
+def apply_config(w, patch, new) -> dict:
+    """Put a validated config in force (one whose change asks no camera target)."""
+    return _apply(w, patch, new, None)
+
+
 def _apply(w, patch, new, look_at) -> dict:
     """Put a validated config in force (``look_at``: the joint target its look-at asks for, or None)."""
     old = w.config
@@ -319,6 +330,8 @@ def _apply(w, patch, new, look_at) -> dict:
     if (new.delay_ms.forward, new.delay_ms.backward) != (old.delay_ms.forward, old.delay_ms.backward):
         chan.set_delay(w.ch_fwd, chan.delay_samples_from_ms(new.delay_ms.forward, dt))
         chan.set_delay(w.ch_bwd, chan.delay_samples_from_ms(new.delay_ms.backward, dt))
+        if w.palpation is not None:
+            w.palpation.set_delay(chan.delay_samples_from_ms(new.delay_ms.backward, dt))
         grow_s = max(new.delay_ms.forward - old.delay_ms.forward, 0) * 1e-3
         w.grace_until_s = max(w.grace_until_s, w.t_s + grow_s + 2 * dt)
     if (new.jitter_ms, new.loss) != (old.jitter_ms, old.loss):

@@ -40,6 +40,9 @@ def tissue_json(w) -> dict:
         out.update(kind="plane", point_m=_list(surf.point_m), normal=_list(surf.normal))
     else:
         out.update(kind="mesh", name=w.tissue_name)
+    rig = getattr(w, "palpation", None)
+    if rig is not None:
+        out["palpation"] = rig.tissue_json()
     return out
 
 
@@ -101,6 +104,14 @@ def _list(a) -> list[float]:
 
 
 def build_snapshot(w) -> dict:
+    snap = _build_snapshot(w)
+    rig = getattr(w, "palpation", None)
+    if rig is not None:  # a palpation scene: the latest taxel frame the master received
+        snap["tactile"] = rig.frame_json(w.t_s)
+    return snap
+
+
+def _build_snapshot(w) -> dict:
     c = w.config
     x_m, _, R_m = w.mapped()
     T_meas = w.slave.T_measured
