@@ -44,7 +44,7 @@ V. Egorov and A. P. Sarvazyan, "Mechanical imaging of the breast", IEEE TMI 27(9
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -120,6 +120,12 @@ class Patch:
     inclusions: tuple[Inclusion, ...] = ()
     half_size_m: float = PATCH_HALF_SIZE_M
     thickness_m: float = LAYER_THICKNESS_M
+    # The closed form's per-inclusion constants, ``(n, 1)`` each, set on construction.
+    _cx: np.ndarray = field(init=False, repr=False)
+    _cy: np.ndarray = field(init=False, repr=False)
+    _inv_rx2: np.ndarray = field(init=False, repr=False)
+    _inv_ry2: np.ndarray = field(init=False, repr=False)
+    _weight: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.inclusions) > MAX_INCLUSIONS:

@@ -106,15 +106,17 @@ class PalpationRig:
 
     def after_tick(self, w) -> None:
         """The taxels sample (at their rate) and the frame goes back to the master through the delay."""
-        pr = self.last_press
+        pr, ch = self.last_press, self.ch
+        if ch is None:
+            return
         if pr is not None and w.tick % self.every == 0:
             frame = self.array.read(pr.pressure_pa, self.rng)
             sent = self.sent
             sent[:-1] = frame.ravel()
-            sent[-1] = w.t_s
+            sent[-1] = w.t_s + w.params.dt_s  # the pressure of the pose this tick moved to
             if w.tick % MAP_EVERY_TICKS == 0:
                 self._add_to_map(w, frame, pr)
-        self.received = chan.step(self.ch, self._sent_row)[0].copy()
+        self.received = chan.step(ch, self._sent_row)[0].copy()
 
     def _add_to_map(self, w, frame: np.ndarray, pr: palp.Press) -> None:
         pressed = pr.indentation_m >= tac.MIN_INDENTATION_M
