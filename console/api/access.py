@@ -39,6 +39,8 @@ ROUTES: tuple[tuple[str, str, str], ...] = (
     ("DELETE", r"/api/registrations/[^/]+", "operator"),
     ("POST", r"/api/maps", "operator"),
     ("DELETE", r"/api/maps/[^/]+", "operator"),
+    ("GET", r"/api/(tissue|tactile|tactile/map|tactile/map\.png)", "observer"),
+    ("PATCH", r"/api/tissue", "instructor"),  # the palpation scene: the session's set-up
     ("GET", r".*", "observer"),
     ("HEAD", r".*", "observer"),
     # Anything else changes the session's set-up (the tissue, recordings): the instructor's.

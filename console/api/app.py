@@ -39,6 +39,7 @@ from console.api.routes import reconstructions as reconstructions_routes
 from console.api.routes import recordings as recordings_routes
 from console.api.routes import registrations as registrations_routes
 from console.api.routes import state as state_routes
+from console.api.routes import tissue as tissue_routes
 from console.api.scope_frames import ScopeFrames
 from console.api.snapshots import SnapshotEncoder
 from console.auth.signin import Authenticator
@@ -60,6 +61,7 @@ PROTECTED_ROUTERS = (
     registrations_routes.router,
     recordings_routes.router,
     maps_routes.router,
+    tissue_routes.router,
 )
 
 #: Routers whose routes check the token themselves (scripts call them at high rates, and FastAPI's

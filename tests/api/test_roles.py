@@ -86,6 +86,11 @@ MATRIX: dict[tuple[str, str], dict[str, Case]] = {
     ("POST", "/api/reset"): {"": Case("operator", lease=True, json={"home": True})},
     ("POST", "/api/enable"): {"": Case("operator", lease=True)},
     ("POST", "/api/tissue/default"): {"": Case("instructor")},
+    ("GET", "/api/tissue"): {"": Case("observer")},
+    ("PATCH", "/api/tissue"): {"": Case("instructor", json={"scene": "single-inclusion"})},
+    ("GET", "/api/tactile"): {"": Case("observer", ok=404)},  # no palpation scene in the matrix's world
+    ("GET", "/api/tactile/map"): {"": Case("observer", ok=404)},
+    ("GET", "/api/tactile/map.png"): {"": Case("observer", ok=404)},
     ("GET", "/api/camera"): {"": Case("observer")},
     ("PATCH", "/api/camera"): {
         "motion": Case("operator", lease=True, json={"joints": {"pan_rad": 0.05}}),
