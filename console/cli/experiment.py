@@ -18,6 +18,9 @@ Tasks:
   approach        approach a stiff wall and make contact (report 6.2.3: m = 1 kg, tau_m = 80 N,
                   k = 1e4 N/m, F in [0.5, 50] N, from 0.5 m at 5 m/s), with the force-bounding layer
   contact-sine    PD tracking of a sinusoid in contact, force held in [F_min, F_max] (report fig. 6.3)
+  palpate         raster palpation of a tissue patch (--scene) with a tactile array on the tool: 25
+                  presses, the stiffness map from the taxels, the stiffest spot as the inclusion found
+                  (localization_error_mm, completion_time_s, peak_force_n, presses)
 
 The same seed gives the same numbers. Delays are one-way per direction, in milliseconds.
 Every 6-DOF task also reports the robot-held scope: tool_in_view_fraction (how often the instrument tip
@@ -36,6 +39,7 @@ Examples:
   python -m console experiment --task approach --json
   python -m console experiment --task constant-force --controller kff --gain kf=0.5 --delay-ms 50
   python -m console experiment --task pointing --camera follow --video-latency-ms 100 --json
+  python -m console experiment --task palpate --scene single-inclusion --delay-ms 100 --json
 """
 
 #: Camera modes a scripted run can use (clutch needs a pedal and look_at a point: the REST API has both).
@@ -49,7 +53,13 @@ def register(subparsers) -> None:
         description=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--task", required=True, help="pointing, constant-force, approach or contact-sine")
+    p.add_argument(
+        "--task", required=True, help="pointing, constant-force, approach, contact-sine or palpate"
+    )
+    p.add_argument(
+        "--scene", default="single-inclusion",
+        help="palpate's tissue: uniform, single-inclusion, two-inclusions, vessel or random (--seed)",
+    )  # fmt: skip
     p.add_argument("--controller", default=None, help="teleoperation controller (see --list-controllers)")
     p.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay, both directions (ms)")
     p.add_argument(
@@ -98,12 +108,12 @@ def run(args: argparse.Namespace) -> int:
             )
             print(f"{name}: {described}")
         return 0
-    if args.task not in experiment.TASKS:
-        raise CliError(f"unknown task {args.task!r}; valid: {', '.join(experiment.TASKS)}")
+    if args.task not in (*experiment.TASKS, "palpate"):
+        raise CliError(f"unknown task {args.task!r}; valid: {', '.join(experiment.TASKS)}, palpate")
     gains = parse_gains(args.gain)
     progress = _progress_bar(args.json)
     try:
-        result = experiment.run_experiment(
+        result = _palpate(args, progress) if args.task == "palpate" else experiment.run_experiment(
             args.task,
             args.controller,
             args.delay_ms,
@@ -125,6 +135,17 @@ def run(args: argparse.Namespace) -> int:
         for key, value in result.items():
             print(f"{key:<{width}}  {value}")
     return 0
+
+
+def _palpate(args: argparse.Namespace, progress) -> dict:
+    from console.plant.palpation import SCENES
+    from console.sim.palpate import run_palpation
+
+    if args.scene not in SCENES:
+        raise CliError(f"unknown scene {args.scene!r}; valid: {', '.join(SCENES)}")
+    if args.gain:
+        raise CliError("palpate runs the controller's default gains: --gain is not taken")
+    return run_palpation(args.scene, args.controller, args.delay_ms, args.seed, progress)
 
 
 class _progress_bar:
