@@ -16,6 +16,7 @@ from dataclasses import dataclass
 MODULES = (
     "console.bench.kinematics",
     "console.bench.teleop",
+    "console.bench.palpation",
     "console.bench.maps",
     "console.bench.loop",
     "console.bench.vision",
