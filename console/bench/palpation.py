@@ -1,5 +1,6 @@
 """Benchmark rows for palpation: the contact and pressure over the tool's 8 x 8 face (the loop presses every
-tick of a palpation scene), and the tactile loop's share of a tick (taxels, the backward channel)."""
+tick of a palpation scene), and the tactile loop's share of a tick (contact, taxels, the backward channel,
+the stiffness map every tenth tick)."""
 
 from __future__ import annotations
 
@@ -28,8 +29,9 @@ def tactile_tick() -> float:
     assert rig is not None
     tip = np.array([0.004, -0.003, 0.114])
 
-    def tick():
+    def tick():  # the world's tick count advances as a tick's would (the map updates every tenth)
         rig.touch(tip, 500.0)
         rig.after_tick(w)
+        w.tick += 1
 
     return best_of(tick, repeat=7, number=2000) * 1e6

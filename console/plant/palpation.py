@@ -157,9 +157,14 @@ class Patch:
         if not self.inclusions:
             return np.ones(x_m.shape)
         h = self.half_size_m  # beyond the edge: the patch's rim continues (nothing new appears there)
-        dx = np.clip(x_m, -h, h) - self._cx
-        dy = np.clip(y_m, -h, h) - self._cy
-        s = 1.0 - dx * dx * self._inv_rx2 - dy * dy * self._inv_ry2
+        dx = np.minimum(np.maximum(x_m, -h), h) - self._cx  # (n, P); np.clip costs twice this
+        dy = np.minimum(np.maximum(y_m, -h), h) - self._cy
+        dx *= dx
+        dx *= self._inv_rx2
+        dy *= dy
+        dy *= self._inv_ry2
+        s = np.subtract(1.0, dx, out=dx)
+        s -= dy
         np.maximum(s, 0.0, out=s)
         np.sqrt(s, out=s)
         lost = self._weight.T @ s if len(self.inclusions) > 1 else self._weight[0] * s[0]

@@ -145,3 +145,25 @@ def test_only_an_instructor_sets_the_scene():
     assert route_role("PATCH", "/api/tissue") == "instructor"
     for path in ("/api/tissue", "/api/tactile", "/api/tactile/map", "/api/tactile/map.png"):
         assert route_role("GET", path) == "observer"
+
+
+def test_over_the_loop_process_the_frames_arrive_one_backward_delay_old():
+    from console.sim.client import LoopClient
+
+    with LoopClient() as loop:
+        app = create_app(loop, token=TOKEN, viewer_url=VIEWER_URL)
+        with TestClient(app) as c:
+            c.headers.update(AUTH)
+            assert (
+                c.patch("/api/config", json={"delay_ms": {"forward": 20, "backward": 40}}).status_code == 200
+            )
+            r = c.patch("/api/tissue", json={"scene": "two-inclusions"})
+            assert r.status_code == 200 and r.json()["scene"] == "two-inclusions", r.text
+            snap = loop.wait_snapshot(lambda s: (s.get("tactile") or {}).get("time_s") is not None, 5.0)
+            assert snap["tactile"]["age_ms"] == pytest.approx(40.0, abs=1e-6)
+            frame = c.get("/api/tactile").json()
+            assert frame["scene"] == "two-inclusions" and frame["age_ms"] >= 40.0 - 1e-6
+            assert c.get("/api/tactile/map").status_code == 200
+            assert c.patch("/api/tissue", json={"scene": "default"}).json()["scene"] == "default"
+            loop.wait_snapshot(lambda s: "tactile" not in s, 5.0)
+            assert c.get("/api/tactile").status_code == 404
