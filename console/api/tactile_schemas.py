@@ -29,6 +29,23 @@ class InclusionIn(Incoming):
     )
 
 
+class TactilePatchIn(Incoming):
+    """The tactile array on the tool's face (omitted fields keep their value)."""
+
+    rows: int | None = Field(None, ge=1, le=32, description="Taxel rows.")
+    cols: int | None = Field(None, ge=1, le=32, description="Taxel columns.")
+    size_m: (
+        Annotated[list[Annotated[float, Field(gt=0.0, le=0.05)]], Field(min_length=2, max_length=2)] | None
+    ) = Field(None, description="The face's sides (m): rows' extent, then columns'.")
+    noise_kpa: float | None = Field(
+        None, ge=0.0, le=100.0, description="Each taxel's noise, one sigma (kPa)."
+    )
+    saturation_kpa: float | None = Field(
+        None, gt=0.0, le=10_000.0, description="A taxel's top reading (kPa)."
+    )
+    rate_hz: float | None = Field(None, ge=1.0, le=10_000.0, description="Frames per second.")
+
+
 class TissuePatchIn(Incoming):
     """``PATCH /api/tissue``: a palpation scene or custom inclusions, the layer's stiffness, the reveal of a
     hidden scene; all or nothing (a refused field is 422 and nothing changes)."""
@@ -45,6 +62,9 @@ class TissuePatchIn(Incoming):
         "stiffness_n_per_m", "The layer's stiffness under the whole face"
     )
     reveal: bool | None = Field(None, description="Show (true) or hide the scene's inclusions.")
+    tactile: TactilePatchIn | None = Field(
+        None, description="The tactile array (a scene must be set; its stiffness map starts anew)."
+    )
 
     def to_patch(self) -> dict[str, Any]:
         return self.model_dump(exclude_none=True)

@@ -15,7 +15,11 @@ def press_8x8() -> float:
 
     presser = palp.Presser(palp.Patch(palp.scene_inclusions("two-inclusions")), palp.Face())
     p, R = np.array([0.002, -0.001, 0.003]), np.eye(3)
-    return best_of(lambda: presser.press(500.0, p, R), repeat=7, number=2000) * 1e6
+
+    def press() -> None:
+        presser.press(500.0, p, R)
+
+    return best_of(press, repeat=7, number=2000) * 1e6
 
 
 @row("palpation: tactile loop share of a tick", unit="us", op="<=", target=50.0, group="palpation")

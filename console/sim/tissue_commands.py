@@ -9,12 +9,15 @@ from __future__ import annotations
 import math
 
 from console.plant import palpation as palp
+from console.plant import tactile as tac
 from console.sim.liveconfig import ConfigError, apply_patch
 from console.sim.palpation_rig import PalpationRig
 
 #: ``default``: the world's own tissue (no palpation); ``custom``: the patch with the given inclusions.
 SCENE_NAMES = ("default", "custom", *palp.SCENES)
-FIELDS = ("scene", "inclusions", "seed", "stiffness_n_per_m", "reveal")
+FIELDS = ("scene", "inclusions", "seed", "stiffness_n_per_m", "reveal", "tactile")
+#: The tactile array's fields a patch may set (:class:`console.plant.tactile.TactileArray`).
+TACTILE_FIELDS = ("rows", "cols", "size_m", "noise_kpa", "saturation_kpa", "rate_hz")
 _INCLUSION_FIELDS = ("center_m", "radii_m", "stiffness_ratio")
 
 
@@ -47,26 +50,43 @@ def _checked(w, patch):
     if unknown:
         raise ConfigError(unknown[0], f"unknown field; allowed: {', '.join(FIELDS)}")
     scene, inclusions = _scene(patch)
-    seed, reveal = patch.get("seed", 0), patch.get("reveal")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-        raise ConfigError("seed", "must be an integer in [0, 2**32)")
-    if reveal is not None and not isinstance(reveal, bool):
-        raise ConfigError("reveal", f"must be true or false, got {reveal!r}")
-    if reveal is not None and (scene == "default" or (scene is None and w.palpation is None)):
-        raise ConfigError("reveal", "no palpation scene is set: nothing is hidden")
+    seed, reveal = _seed_and_reveal(patch)
+    for name in ("reveal", "tactile"):
+        if name in patch and (scene == "default" or (scene is None and w.palpation is None)):
+            raise ConfigError(name, "no palpation scene is set: set one first")
+    old = w.palpation
+    array = None if old is None else old.array  # a new scene keeps the array
+    if "tactile" in patch:
+        array = _array(patch["tactile"], array)
+        if scene is None:  # a new array on the scene as it is: the scene afresh (its map anew) with it
+            scene, inclusions, seed = old.scene, old.patch.inclusions, old.seed
+            reveal = old.revealed if reveal is None else reveal
     rig = None
     if scene not in (None, "default"):
         if inclusions is None:
             inclusions = palp.scene_inclusions(scene, seed)
         revealed = (scene != "random") if reveal is None else reveal
-        rig = PalpationRig(scene, inclusions, seed=seed, revealed=revealed)
-    config = None
-    if "stiffness_n_per_m" in patch:
-        try:
-            config = apply_patch(w.config, {"tissue": {"stiffness_n_per_m": patch["stiffness_n_per_m"]}})
-        except ConfigError as exc:
-            raise ConfigError("stiffness_n_per_m", exc.message) from None
-    return scene, rig, config, reveal
+        rig = PalpationRig(scene, inclusions, seed=seed, revealed=revealed, array=array)
+    return scene, rig, _stiffness(w, patch), reveal
+
+
+def _seed_and_reveal(patch: dict) -> tuple[int, bool | None]:
+    seed, reveal = patch.get("seed", 0), patch.get("reveal")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ConfigError("seed", "must be an integer in [0, 2**32)")
+    if reveal is not None and not isinstance(reveal, bool):
+        raise ConfigError("reveal", f"must be true or false, got {reveal!r}")
+    return seed, reveal
+
+
+def _stiffness(w, patch: dict):
+    """The live config with the patch's layer stiffness, or None when it sets none."""
+    if "stiffness_n_per_m" not in patch:
+        return None
+    try:
+        return apply_patch(w.config, {"tissue": {"stiffness_n_per_m": patch["stiffness_n_per_m"]}})
+    except ConfigError as exc:
+        raise ConfigError("stiffness_n_per_m", exc.message) from None
 
 
 def _scene(patch: dict):
@@ -81,6 +101,32 @@ def _scene(patch: dict):
     if scene == "custom":
         raise ConfigError("inclusions", "a custom scene needs its inclusions (an empty list: uniform)")
     return scene, None
+
+
+def _array(given, old: tac.TactileArray | None) -> tac.TactileArray:
+    """The tactile array a patch's ``tactile`` asks for, its other fields as ``old`` has them."""
+    if not isinstance(given, dict):
+        raise ConfigError("tactile", "must be an object")
+    unknown = sorted(set(given) - set(TACTILE_FIELDS))
+    if unknown:
+        raise ConfigError(f"tactile.{unknown[0]}", f"unknown field; allowed: {', '.join(TACTILE_FIELDS)}")
+    base = old or tac.TactileArray()
+    f = base.face
+    try:
+        face = palp.Face(
+            rows=given.get("rows", f.rows), cols=given.get("cols", f.cols),
+            size_m=tuple(given.get("size_m", f.size_m)), subsamples=f.subsamples,
+        )  # fmt: skip
+        return tac.TactileArray(
+            face=face, noise_kpa=float(given.get("noise_kpa", base.noise_kpa)),
+            saturation_kpa=float(given.get("saturation_kpa", base.saturation_kpa)),
+            rate_hz=float(given.get("rate_hz", base.rate_hz)),
+        )  # fmt: skip
+    except palp.PatchError as exc:
+        field = exc.field if exc.field in TACTILE_FIELDS else "rows"
+        raise ConfigError(f"tactile.{field}", exc.message) from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError("tactile", f"must hold numbers: {exc}") from None
 
 
 def _inclusions(given) -> tuple[palp.Inclusion, ...]:

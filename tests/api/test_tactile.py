@@ -167,3 +167,18 @@ def test_over_the_loop_process_the_frames_arrive_one_backward_delay_old():
             assert c.patch("/api/tissue", json={"scene": "default"}).json()["scene"] == "default"
             loop.wait_snapshot(lambda s: "tactile" not in s, 5.0)
             assert c.get("/api/tactile").status_code == 404
+
+
+def test_the_tactile_array_over_rest(api):
+    assert api.patch("/api/tissue", json={"tactile": {"rate_hz": 100}}).status_code == 422  # no scene
+    api.patch("/api/tissue", json={"scene": "uniform"})
+    r = api.patch("/api/tissue", json={"tactile": {"rows": 4, "size_m": [0.008, 0.012], "rate_hz": 250}})
+    assert r.status_code == 200, r.text
+    assert r.json()["tactile"] | {"noise_kpa": None} == {"rows": 4, "cols": 8, "size_m": [0.008, 0.012],
+                                                         "noise_kpa": None, "saturation_kpa": 100.0,
+                                                         "rate_hz": 250.0}  # fmt: skip
+    for bad, loc in (({"rate_hz": 0}, "rate_hz"), ({"rows": 0}, "rows"), ({"size_m": [0.01, -1]}, "size_m"),
+                     ({"noise_kpa": -1}, "noise_kpa"), ({"taxels": 3}, "taxels")):  # fmt: skip
+        r = api.patch("/api/tissue", json={"tactile": bad})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"][:3] == ["body", "tactile", loc], r.text
+    assert api.get("/api/tissue").json()["tactile"]["rate_hz"] == 250.0

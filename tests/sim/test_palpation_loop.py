@@ -138,3 +138,29 @@ def test_the_map_fills_where_the_tool_pressed():
     # The tool pressed about the patch's centre: within the face's reach of it.
     assert np.abs(x[pressed]).max() <= 0.0065
     assert np.nanmax(ratio) > 1.1 and np.nanmin(ratio) == pytest.approx(1.0, abs=0.1)
+
+
+def test_the_tactile_array_is_configurable_and_samples_at_its_rate():
+    w = _world(0.0)
+    out = w.handle(
+        cmd.SetTissueScene({"tactile": {"rows": 4, "cols": 6, "rate_hz": 100.0, "noise_kpa": 0.0}})
+    )
+    assert (
+        out["scene"] == "single-inclusion"
+        and out["tactile"]["rows"] == 4
+        and out["tactile"]["rate_hz"] == 100
+    )
+    stamps = []
+    _press(w, 2.5, lambda world: stamps.append(float(world.palpation.received[-1])))
+    frame = w.snapshot()["tactile"]
+    assert np.array(frame["pressure_kpa"]).shape == (4, 6)
+    new = np.unique([s for s in stamps if np.isfinite(s)])
+    np.testing.assert_allclose(np.diff(new), 0.010, atol=1e-9)  # a frame every 10 ms
+    # A new scene keeps the array; a bad array is refused whole.
+    assert w.handle(cmd.SetTissueScene({"scene": "vessel"}))["tactile"]["cols"] == 6
+    with pytest.raises(ConfigError) as err:
+        w.handle(cmd.SetTissueScene({"scene": "uniform", "tactile": {"rate_hz": 0.0}}))
+    assert err.value.field == "tactile.rate_hz" and w.palpation.scene == "vessel"
+    with pytest.raises(ConfigError) as err:
+        World().handle(cmd.SetTissueScene({"tactile": {"rows": 4}}))
+    assert err.value.field == "tactile"
