@@ -71,7 +71,9 @@ class Lease:
 
 def needs(w, command) -> tuple[str, bool]:
     """``(role, lease)``: the role ``command`` needs, and whether it needs the control lease."""
-    if isinstance(command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease | cmd.ReadPlan):
+    if isinstance(
+        command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease | cmd.ReadPlan | cmd.ReadTactileMap
+    ):
         return "observer", False
     if isinstance(command, cmd.AbortPlan):
         return "operator", False  # stopping a plan needs no lease, as a stop never does
@@ -86,6 +88,9 @@ def needs(w, command) -> tuple[str, bool]:
         if fields <= CAMERA_MOTION:
             return "operator", True
         return "instructor", False
+    if isinstance(command, cmd.SetTissueScene):  # the tissue is the instructor's
+        fields = set(command.patch) if isinstance(command.patch, dict) else {"?"}
+        return ("instructor", False) if fields else ("observer", False)
     if isinstance(command, cmd.PatchConfig):
         return _config_needs(w, command)
     return "instructor", False
