@@ -98,7 +98,7 @@ def test_custom_inclusions_and_the_default_back(api):
 INC = {"center_m": [0.0, 0.0, 0.006], "radii_m": [0.003, 0.003, 0.003], "stiffness_ratio": 2.0}
 BAD = {
     "outside the patch": ({"inclusions": [{**INC, "center_m": [0.03, 0.0, 0.006]}]},
-                          ["body", "inclusions", "0", "center_m"], "outside the patch"),
+                          ["body", "inclusions", 0, "center_m"], "outside the patch"),
     "negative radius": ({"inclusions": [{**INC, "radii_m": [-0.003, 0.003, 0.003]}]},
                         ["body", "inclusions", 0, "radii_m", 0], "greater than 0"),
     "ratio below one": ({"inclusions": [{**INC, "stiffness_ratio": 0.5}]},
