@@ -106,7 +106,7 @@ BAD = {
     "nan centre": ('{"inclusions": [{"center_m": [0, NaN, 0.006], "radii_m": [0.003, 0.003, 0.003], '
                    '"stiffness_ratio": 2}]}', ["body", "inclusions", 0, "center_m", 1], "finite"),
     "not buried": ({"inclusions": [{**INC, "center_m": [0.0, 0.0, 0.002]}]},
-                   ["body", "inclusions", "0", "center_m"], "buried"),
+                   ["body", "inclusions", 0, "center_m"], "buried"),
     "unknown scene": ({"scene": "tumour"}, ["body", "scene"], "default"),
     "scene and inclusions": ({"scene": "vessel", "inclusions": [INC]}, ["body", "inclusions"], "custom"),
     "stiffness": ({"stiffness_n_per_m": 1e9}, ["body", "stiffness_n_per_m"], "less than or equal"),
