@@ -199,6 +199,9 @@ class World:
         self.energy_j = 0.0
         self.oscillation = OscillationWatch()
         self.safety_state = SafetyState.initial(())
+        #: The operator has lifted off (the mapped master beyond RELEASE_MARGIN_M): the contact phase stays
+        #: released while it stays out, though the tool may still graze the surface on its way back up.
+        self.leaving = False
         self.safety_active = False
         self.monitor_limits = self._monitor_limits()
         self.monitor_state = monitor_mod.MonitorState.initial(self.monitor_limits)
@@ -644,11 +647,14 @@ class World:
             return True
         if self.config.mode == "supervisory":  # the plan keeps contact while it presses, not the master
             return self.supervisory.leaves()
-        if not bool(self.safety_state.in_contact):
+        if not bool(self.safety_state.in_contact) and not self.leaving:
             return False  # nothing to release: spare the surface query (a mesh query is not free)
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
         gap = tissue_mod.gap_m(self.surface, x_m)
-        return math.isfinite(gap) and gap > RELEASE_MARGIN_M
+        # Held while the master stays out: released for one tick only, the law would take the grazing tool
+        # back into contact the next and hold it pressed in, the force flipping each tick.
+        self.leaving = math.isfinite(gap) and gap > RELEASE_MARGIN_M
+        return self.leaving
 
     def _move_slave(self, x_new, v_new, R_cmd, gripper_m, command_time_s) -> None:
         """The slave toward the command: inverse kinematics, the safety monitor, the servos."""

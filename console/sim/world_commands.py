@@ -346,7 +346,7 @@ def _apply(w, patch, new, look_at) -> dict:
     if new.scale != old.scale or new.camera.mapping_frame != old.camera.mapping_frame:
         w.rescale()
     if new.safety != old.safety and new.safety.enabled and not old.safety.enabled:
-        w.safety_state = SafetyState.initial(())
+        w.safety_state, w.leaving = SafetyState.initial(()), False
     k = new.tissue.stiffness_n_per_m
     if k != old.tissue.stiffness_n_per_m and not bound_covers(w, k):
         lo, hi = w.params.safety_k_min_n_per_m, w.params.safety_k_max_n_per_m

@@ -1,6 +1,6 @@
 """Golden sessions of the 6-DOF world: scripted operator sessions whose full 1 kHz record, events and end
-state were written from the console before the tick became one Python path (``tests/sim/golden/*.npz``),
-so every later tick must reproduce them.
+state (``tests/sim/golden/*.npz``), which every later tick must reproduce. Written when the tick became one
+Python path, and again when a lift-off from the tissue came to stay released while the master is out.
 
 Regenerate only on purpose (a change of the physics that the commit says): ``python -m tests.sim.golden``.
 """

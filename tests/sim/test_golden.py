@@ -2,9 +2,8 @@
 record, every event and the slave's end state.
 
 Exact to the bit on the numpy and libm the goldens were written with; 1e-12 (m, N, rad, J) allows another
-build's rounding of the same operations. The mode column and the events are compared exactly. Columns the
-record gained after the goldens were written (the camera arm's joints, at the end of a row) are not in
-them: the goldens' columns are compared, and the camera's are checked to stand at its home.
+build's rounding of the same operations. The mode column and the events are compared exactly, and the
+camera arm's joints are checked to stand at its home (the sessions do not move it).
 """
 
 from __future__ import annotations
@@ -26,11 +25,9 @@ CAMERA_FIELDS = ("camera_pan_rad", "camera_tilt_rad", "camera_insertion_m", "cam
 def test_the_world_reproduces_the_golden_session(name):
     ref = np.load(golden.HERE / f"{name}.npz")
     w, rows, events = golden.run(name)
-    kept = ref["rows"].shape[1]
-    assert rows.shape[0] == ref["rows"].shape[0] and FIELDS[kept:] == CAMERA_FIELDS
+    assert rows.shape == ref["rows"].shape and FIELDS[-len(CAMERA_FIELDS) :] == CAMERA_FIELDS
     home = [getattr(LIVE_SCOPE_HOME, name) for name in JOINT_NAMES]
-    assert np.array_equal(rows[:, kept:], np.tile(home, (len(rows), 1)))
-    rows = rows[:, :kept]
+    assert np.array_equal(rows[:, -len(CAMERA_FIELDS) :], np.tile(home, (len(rows), 1)))
     mode = FIELDS.index("mode_code")
     assert np.array_equal(rows[:, mode], ref["rows"][:, mode])
     diff = np.abs(rows - ref["rows"])

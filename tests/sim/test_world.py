@@ -186,6 +186,30 @@ def test_lifting_the_tool_off_releases_the_contact_phase(world):
     assert world.x_s[2] == pytest.approx(0.10, abs=5e-4)
 
 
+@pytest.mark.parametrize("forward_ms", [0, 40])
+def test_a_slow_lift_off_stays_released_while_the_master_is_out(world, forward_ms):
+    """Lifting at 0.1 m/s: once the mapped master is beyond the release margin the contact phase ends and
+    stays ended, though the tool grazes the surface on its way up (it used to be taken back into contact
+    the next tick, the contact flipping each tick and F_min pressing on while the hand was away)."""
+    from console.config import RELEASE_MARGIN_M
+    from console.plant import tissue
+
+    world.handle(cmd.PatchConfig({"delay_ms": {"forward": forward_ms}}))
+    run(world, 1500, [0.0, 0.0, -0.06])
+    assert bool(world.safety_state.in_contact)
+    flips, was, forces, gaps = 0, True, [], []
+    for k in range(1500):
+        world.set_target(world_home(world) + np.array([0.0, 0.0, -0.06 + 1e-4 * min(k, 400)]))
+        world.step()
+        now = bool(world.safety_state.in_contact)
+        flips, was = flips + (now != was), now
+        forces.append(float(np.linalg.norm(world.f_tissue)))
+        gaps.append(tissue.gap_m(world.surface, world.msg_from_master[:3, 0]))
+    out = int(np.flatnonzero(np.array(gaps) > RELEASE_MARGIN_M)[0])
+    assert flips == 1 and not was
+    assert max(forces[out + 50 :]) == 0.0
+
+
 def test_registration_matches_how_the_scene_places_the_machines():
     from console.ui.layout import R_fulcrum_master_base
 
