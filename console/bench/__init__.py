@@ -23,6 +23,7 @@ MODULES = (
     "console.bench.api",
     "console.bench.auth",
     "console.bench.ui",
+    "console.bench.plans",
     "console.bench.page",
     "console.bench.operator",
     "console.bench.record",
