@@ -18,7 +18,7 @@ import numpy as np
 import viser
 
 from console.record import RecordingError, ReplaySource
-from console.ui.scene import FULCRUM, MASTER_BASE, MODE_LABEL, SceneFactory, hide_for
+from console.ui.scene import FULCRUM, MASTER_BASE, MODE_LABEL, PHANTOM, WAYPOINTS, SceneFactory, hide_for
 
 if TYPE_CHECKING:
     from console.ui.replay import ReplayPanel
@@ -28,8 +28,9 @@ SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 FOLLOW_RATE_HZ = 4.0
 #: A replaying browser's scene draws the recording under this root.
 REPLAY_ROOT = "/replay"
-#: The live scene's roots a replaying browser does not show (the machines, the gizmo, the mode label).
-LIVE_ROOTS = (FULCRUM, MASTER_BASE, MODE_LABEL)
+#: The live scene's roots a replaying browser does not show (the machines, the gizmo, the mode label, the
+#: phantom and the waypoints).
+LIVE_ROOTS = (FULCRUM, MASTER_BASE, MODE_LABEL, PHANTOM, WAYPOINTS)
 #: Where the in-scene REPLAY label sits (world, m): above the room.
 MARKER_POSITION = (0.0, 0.0, 1.62)
 #: What a replaying browser is told about the controls it still has.

@@ -6,6 +6,8 @@ Scene tree (names carry the frame their children are expressed in)::
     /fulcrum                      T_world_fulcrum: slave bodies, tissue, shell, contact-force arrow
     /fulcrum/scope                the camera arm: its trocar ring, and the scope's shaft posed at the lens
     /master_base                  T_world_master_base: master bodies, displayed-force arrow, hand offset
+    /predictive_phantom           T_world_fulcrum: the slave at the master's undelayed command
+    /plan_waypoints               T_world_fulcrum: a supervisory plan's picked waypoints
     /surfaces/<name>              reconstructed surfaces, each at its own T_world_mesh
     /replay/fulcrum, ...          a recording replayed in one browser (that browser's scene only)
 
@@ -29,6 +31,11 @@ from console.ui.frames import wxyz_position
 
 FULCRUM = "/fulcrum"
 MASTER_BASE = "/master_base"
+#: The predictive display's phantom (:mod:`console.ui.phantom`) and a plan's waypoint markers
+#: (:mod:`console.ui.supervisory_panel`): frames at the fulcrum, outside :data:`FULCRUM` so that a browser in
+#: the operator's view, which shadows the live fulcrum, still sees them over its delayed site.
+PHANTOM = "/predictive_phantom"
+WAYPOINTS = "/plan_waypoints"
 #: The label that names the operating state, above the room.
 MODE_LABEL = "/room/mode"
 #: A body pose that changed less than this (m, or quaternion components) is not re-sent.
