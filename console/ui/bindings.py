@@ -138,6 +138,15 @@ class ConfigBindings:
             return False
         return True
 
+    def ask(self, command, client: viser.ClientHandle | None) -> tuple[Any, LoopError | None]:
+        """:meth:`call`, with the loop's answer: ``(answer, None)``, or ``(None, the rejection)`` once that
+        browser has been told."""
+        try:
+            return self._loop.call(self._sign(command, client), timeout_s=self._timeout_s), None
+        except LoopError as exc:
+            self.notify(client, exc.field, str(exc))
+            return None, exc
+
     def notify(self, client: viser.ClientHandle | None, field_name: str | None, message: str) -> None:
         self.last_error = (field_name, message)
         # A change from code has no browser to tell: tell every browser.

@@ -34,12 +34,14 @@ from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
 from console.ui.overlay import OverlayLayer
 from console.ui.panels import ControlPanel
+from console.ui.phantom import PredictivePhantom
 from console.ui.plots import LivePlots
 from console.ui.presence import Presence
 from console.ui.reconstruction_panel import ReconstructionPanel
 from console.ui.scene import SceneView, client_scene
 from console.ui.scope_take import ScopeTake
 from console.ui.status import StatusView
+from console.ui.supervisory_panel import SupervisoryPanel
 from console.ui.theme import panel_style
 
 DEFAULT_ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
@@ -105,6 +107,11 @@ class ConsoleUI:
             server, client_scene(assets, OPERATOR_ROOT, shadows), self.gizmo, getattr(loop, "history", None)
         )
         self.ghost = OperatorGhost(server, assets)
+        self.phantom = PredictivePhantom(server, assets)
+        self.supervisory = SupervisoryPanel(
+            server, self.bindings, snap["config"], lambda: getattr(self.scene, "tissue_patch", None),
+            container=self.panel.tabs.add_tab("Supervisory"),
+        )  # fmt: skip
         self.camera: CameraPanel | None = None
         self.camera_tab: Any = None
         self.scope_take: ScopeTake | None = None
@@ -261,6 +268,8 @@ class ConsoleUI:
                 self.camera.sync(snap)
             shown = self.operator.push(snap, self._lag_s(snap))  # what the operator's video shows now
             self.ghost.update(shown, snap)
+            self.phantom.update(snap)
+            self.supervisory.sync(snap)
         self.server.flush()
         self.operator.draw(shown, snap)  # each operator's browser its delayed site, to it alone
         self._last_snap = snap
