@@ -74,7 +74,8 @@ class SupervisoryPanel:
         self.server = server
         self.bindings = bindings
         self._tissue_patch = tissue_patch
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the picked points and the plan's outcome
+        self._draw_lock = threading.Lock()  # the markers: the publisher and a browser's callback both draw
         #: Picked waypoints (fulcrum frame, m), in order.
         self.points: list[np.ndarray] = []
         self.submitted_id: int | None = None  # the plan this panel submitted last
@@ -210,6 +211,10 @@ class SupervisoryPanel:
         self._redraw()
 
     def _redraw(self) -> None:
+        with self._draw_lock:
+            self._draw()
+
+    def _draw(self) -> None:
         with self._lock:
             points, states = self._shown()
             text = self._progress_text()
