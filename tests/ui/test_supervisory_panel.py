@@ -132,3 +132,15 @@ def test_the_shared_mode_line_says_whether_the_slave_confirmed_the_last_command(
     assert "not yet confirmed" in assist_text({"confirmed": False})
     text = assist_text({"confirmed": True, "confirmation_age_s": 1.25, "round_trip_s": 0.4})
     assert "confirmed" in text and "1.2 s ago" in text and "400 ms" in text
+
+
+def test_a_ray_picks_the_nearest_crossing_of_the_patch_lifted_along_its_outward_normal():
+    from console.ui import picking
+    from console.ui.tissue import plane_patch
+
+    patch = plane_patch((0.0, 0.0, 0.1), (0.0, 0.0, -1.0), 0.1, 5)  # the plane z = 0.1, facing the fulcrum
+    point = picking.pick(patch, (0.0, 0.0, 0.0), (0.01, 0.02, 1.0), lift_m=0.002)
+    assert point is not None and np.allclose(point, [0.001, 0.002, 0.098])
+    assert picking.pick(patch, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) is None  # away from it
+    assert picking.pick(patch, (0.0, 0.0, 0.0), (1.0, 0.0, 0.5)) is None  # past its edge
+    assert picking.pick(None, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) is None  # no patch drawn
