@@ -44,6 +44,8 @@ MARKER_COLORS = {
     "aborted": (110, 110, 120),
     "refused": (235, 60, 40),
 }
+#: Operating states in which the slave holds still until an Enable: a plan sent then fails at once.
+HELD_MODES = ("holding",)
 #: Plan states in which the slave may still move.
 ACTIVE_STATES = ("queued", "sent", "running")
 #: The plan settings: (key, label, unit to SI, min, max, step, initial, hint), in the GUI's units.
@@ -81,6 +83,7 @@ class SupervisoryPanel:
         self.submitted_id: int | None = None  # the plan this panel submitted last
         self.refusal: tuple[int | None, str] | None = None  # (waypoint index, why) of the last refusal
         self._plan: dict | None = None
+        self._robot_mode = "following"  # the snapshot's operating state
         self._markers: list[Any] = []
         self._marker_key: tuple | None = None
         gui = server.gui
@@ -203,6 +206,7 @@ class SupervisoryPanel:
         """The progress line, the markers' colours and the shared mode's line from a snapshot."""
         mode = snap["config"].get("mode", "direct")
         self._plan = snap.get("plan")
+        self._robot_mode = str(snap.get("mode", "following"))
         self.plan_folder.visible = mode == "supervisory"
         assist = snap.get("assist")
         self.assist.visible = mode == "shared" and assist is not None
@@ -266,6 +270,8 @@ class SupervisoryPanel:
             lines.append(plan_text(self._plan))
         elif not self.points:
             lines = ["No plan yet: turn on *Pick waypoints*, click the tissue, then Run."]
+        if self._robot_mode in HELD_MODES and not (self._plan and self._plan["state"] in ACTIVE_STATES):
+            lines.append(f"The robot is **{self._robot_mode}**: a plan stops at once; Enable first.")
         return "\n\n".join(lines)
 
     def _si(self, key: str) -> float:

@@ -144,3 +144,13 @@ def test_a_ray_picks_the_nearest_crossing_of_the_patch_lifted_along_its_outward_
     assert picking.pick(patch, (0.0, 0.0, 0.0), (0.0, 0.0, -1.0)) is None  # away from it
     assert picking.pick(patch, (0.0, 0.0, 0.0), (1.0, 0.0, 0.5)) is None  # past its edge
     assert picking.pick(None, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)) is None  # no patch drawn
+
+
+def test_the_tab_says_when_a_holding_robot_would_stop_a_plan_at_once(world_ui):
+    ui, loop = world_ui
+    sup = ui.supervisory
+    snap = loop.snapshot()
+    sup.sync({**snap, "mode": "holding"})
+    assert "**holding**" in sup.progress.content and "Enable first" in sup.progress.content
+    sup.sync(snap)
+    assert "Enable first" not in sup.progress.content
