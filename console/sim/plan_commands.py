@@ -27,6 +27,8 @@ def handle(w, command):
             )
         if w.mode == "estop" or w.fault_info is not None:
             raise ValueError("the e-stop is latched: no plan until a reset")
+        if w.mode in ("holding", "link_lost"):  # the plan would end at once with "the slave holds"
+            raise ValueError(f"the robot is {w.mode.replace('_', ' ')}: Enable first, then send the plan")
         active = sup.active()
         if active is not None:
             raise ValueError(f"plan {active.plan.plan_id} is {active.state}: abort it or wait for it to end")

@@ -181,3 +181,19 @@ def test_shared_mode_confirms_the_last_command_after_the_round_trip():
     assert assist["confirmed"]
     assert assist["round_trip_s"] >= 0.4 - 2e-3
     assert assist["handle_settled_s"] > assist["target_moved_s"]
+
+
+def test_a_plan_is_refused_while_the_robot_holds_and_changes_nothing():
+    w = supervisory_world()
+    w.stalled(0.2)  # the loop stood still past the watchdog: it holds until Enable
+    assert w.mode == "holding"
+    before = w.snapshot()["plan"]
+    with pytest.raises(ValueError, match="Enable first"):
+        w.handle(cmd.SubmitPlan([{"position_m": [0.008, 0.0, 0.104], "speed_m_s": 0.02}]))
+    assert w.snapshot()["plan"] == before
+    w.handle(cmd.Enable())
+    w.step()
+    assert (
+        w.handle(cmd.SubmitPlan([{"position_m": [0.008, 0.0, 0.104], "speed_m_s": 0.02}]))["state"]
+        == "queued"
+    )
