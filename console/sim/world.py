@@ -629,8 +629,10 @@ class World:
             return True
         if self.config.mode == "supervisory":  # the plan keeps contact while it presses, not the master
             return self.supervisory.leaves()
-        if not bool(self.safety_state.in_contact):
-            return False  # nothing to release: spare the surface query (a mesh query is not free)
+        if not bool(self.safety_state.in_contact) and not self.f_tissue.any():
+            # Nothing to release: spare the surface query (a mesh query is not free). While the tool still
+            # touches, the release must hold every tick: the law re-enters its contact phase at F >= F_min.
+            return False
         x_m = self.msg_from_master[:3, 0]  # the delayed master position the slave knows
         gap = tissue_mod.gap_m(self.surface, x_m)
         return math.isfinite(gap) and gap > RELEASE_MARGIN_M

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from console.sim import commands as cmd
-from console.sim.liveconfig import ConfigError
+from console.sim.liveconfig import ConfigError, apply_patch, default_config
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.snapshot import check_snapshot
 from console.sim.world import World, WorldParams
@@ -184,6 +184,20 @@ def test_lifting_the_tool_off_releases_the_contact_phase(world):
     assert not bool(world.safety_state.in_contact)
     assert np.linalg.norm(world.f_tissue) == 0.0
     assert world.x_s[2] == pytest.approx(0.10, abs=5e-4)
+
+
+def test_lifting_off_just_past_the_release_margin_leaves_the_tissue():
+    """A lift to 3 mm above the surface (past the 2 mm margin, a pull too weak to drop the force below
+    F_min within one tick): the release holds every tick until the tool is off, it is not re-caught."""
+    w = World(WorldParams(), apply_patch(default_config(), {"controller": "kff"}))
+    home = w.master.position_m.copy()
+    w.set_target(home + R_FULCRUM_MASTER.T @ np.array([0.0, 0.0, 0.016]) * 3.0)  # 2.8 mm into the top
+    run(w, 3000)
+    assert bool(w.safety_state.in_contact)
+    w.set_target(home + R_FULCRUM_MASTER.T @ np.array([0.0, 0.0, 0.009]) * 3.0)  # 3 mm above it
+    run(w, 3000)
+    assert np.linalg.norm(w.f_tissue) == 0.0
+    assert w.slave.T_measured[2, 3] == pytest.approx(0.109, abs=5e-4)
 
 
 def test_registration_matches_how_the_scene_places_the_machines():
