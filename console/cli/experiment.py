@@ -18,6 +18,14 @@ Tasks:
   approach        approach a stiff wall and make contact (report 6.2.3: m = 1 kg, tau_m = 80 N,
                   k = 1e4 N/m, F in [0.5, 50] N, from 0.5 m at 5 m/s), with the force-bounding layer
   contact-sine    PD tracking of a sinusoid in contact, force held in [F_min, F_max] (report fig. 6.3)
+  press-points    reach three points of the tissue, press each to 2 N and hold 0.5 s, then the next:
+                  --mode direct: teleoperation through --controller by a move-and-wait operator (moves
+                  part of the way, waits a round trip for the confirmation, corrects; presses by the
+                  delayed force it feels); --mode supervisory: the three points as one plan the slave
+                  runs. Metrics: completion_time_s (until the master knows the task is done),
+                  peak_force_n, time_over_bound_s (contact force above the safety bound f_max_n),
+                  path_error_mm (tool tip off the straight segments between the points).
+                  --duration-s caps the run (default 30 s plus 20 round trips)
 
 The same seed gives the same numbers. Delays are one-way per direction, in milliseconds.
 Every 6-DOF task also reports the robot-held scope: tool_in_view_fraction (how often the instrument tip
@@ -36,6 +44,8 @@ Examples:
   python -m console experiment --task approach --json
   python -m console experiment --task constant-force --controller kff --gain kf=0.5 --delay-ms 50
   python -m console experiment --task pointing --camera follow --video-latency-ms 100 --json
+  python -m console experiment --task press-points --mode supervisory --delay-ms 500 --json
+  python -m console experiment --task press-points --mode direct --controller kff --delay-ms 500 --json
 """
 
 #: Camera modes a scripted run can use (clutch needs a pedal and look_at a point: the REST API has both).
@@ -49,7 +59,13 @@ def register(subparsers) -> None:
         description=HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--task", required=True, help="pointing, constant-force, approach or contact-sine")
+    p.add_argument(
+        "--task", required=True, help="pointing, constant-force, approach, contact-sine or press-points"
+    )
+    p.add_argument(
+        "--mode", default="direct", choices=("direct", "supervisory"),
+        help="press-points: teleoperate (direct, default) or send one plan (supervisory)",
+    )  # fmt: skip
     p.add_argument("--controller", default=None, help="teleoperation controller (see --list-controllers)")
     p.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay, both directions (ms)")
     p.add_argument(
@@ -100,6 +116,10 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.task not in experiment.TASKS:
         raise CliError(f"unknown task {args.task!r}; valid: {', '.join(experiment.TASKS)}")
+    if args.mode != "direct" and args.task != "press-points":
+        raise CliError(f"--mode {args.mode} is for --task press-points; {args.task} is direct teleoperation")
+    if not (math.isfinite(args.delay_ms) and args.delay_ms >= 0.0):
+        raise CliError(f"--delay-ms must be a finite number >= 0, got {args.delay_ms:g}")
     gains = parse_gains(args.gain)
     progress = _progress_bar(args.json)
     try:
@@ -113,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             config_patch={"camera": {"mode": args.camera, "video_latency_ms": args.video_latency_ms,
                                      "mapping_frame": args.mapping_frame}},
+            mode=args.mode,
         )  # fmt: skip
     except ValueError as exc:
         raise CliError(str(exc)) from None

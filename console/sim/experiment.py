@@ -4,6 +4,8 @@ The 6-DOF tasks drive the full :class:`~console.sim.world.World` (master, channe
 slave, tissue) with a scripted operator: the hand impedance tracks an intended handle path, so runs are
 repeatable without a person and deterministic for a seed. ``approach`` and ``contact-sine`` without a
 controller reproduce the report's 1-DOF hybrid-control simulations of section 6.2.3 (figs. 6.2, 6.3).
+``press-points`` (:mod:`console.sim.press_points`) reaches and presses three tissue points, by direct
+teleoperation (``mode="direct"``, a move-and-wait operator) or as one supervisory plan.
 
 References: Cavusoglu 1997, section 5.2.2 (tasks and metrics) and section 6.2.3.
 """
@@ -21,7 +23,9 @@ from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.world import World, WorldParams
 from console.teleop.metrics import task_metrics
 
-TASKS = ("pointing", "constant-force", "approach", "contact-sine")
+TASKS = ("pointing", "constant-force", "approach", "contact-sine", "press-points")
+#: How ``press-points`` is done (the other tasks are direct teleoperation).
+MODES = ("direct", "supervisory")
 DURATION_S = {"pointing": 4.0, "constant-force": 4.0, "approach": 3.0, "contact-sine": 5.0}
 #: Handle offsets of the pointing targets in the master base frame (m): right, forward-down, left.
 POINTING_TARGETS_M = ((0.03, 0.0, 0.0), (0.0, 0.02, -0.02), (-0.03, 0.0, 0.01))
@@ -44,19 +48,31 @@ def run_experiment(
     progress: Callable[[float], None] | None = None,
     safety: bool = True,
     config_patch: dict | None = None,
+    mode: str = "direct",
 ) -> dict:
     """Run ``task`` and return its metrics (JSON-ready). Raises ValueError for bad arguments.
 
     ``config_patch``: more of the live config, as ``PATCH /api/config`` takes it (e.g. the safety bounds),
-    applied after the controller, delay and gains."""
+    applied after the controller, delay and gains. ``mode``: direct or supervisory (``press-points`` only;
+    the other tasks are direct)."""
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
+    if mode != "direct" and task != "press-points":
+        raise ValueError(f"mode {mode!r} is for the press-points task; {task} is direct teleoperation")
+    if not (isinstance(delay_ms, int | float) and math.isfinite(delay_ms) and delay_ms >= 0.0):
+        raise ValueError(f"delay_ms must be a finite number >= 0, got {delay_ms!r}")
     if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 120.0):
         raise ValueError("duration_s must be in (0, 120] s")
     if controller is None and task in ("approach", "contact-sine"):
         return _report_scenario(task, seed, duration_s, progress)
     config = _config(controller, delay_ms, gains or {}, safety, config_patch)
     world = World(WorldParams(seed=seed), config)
+    if task == "press-points":
+        from console.sim.press_points import run_press_points
+
+        return run_press_points(world, mode, duration_s, progress)
     duration = duration_s or DURATION_S[task]
     return _run_world(world, task, duration, progress)
 
