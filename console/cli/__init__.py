@@ -1,7 +1,8 @@
 """Command-line interface: ``python -m console SUBCOMMAND``.
 
-Each subcommand lives in its own module with ``register(subparsers)``; the module sets ``func`` on its parser,
-which receives the parsed arguments and returns the process exit code.
+Each subcommand lives in its own module (``delay-study`` in ``delay_study.py``) with
+``register(subparsers)``; the module sets ``func`` on its parser, which receives the parsed arguments and
+returns the process exit code.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ SUBCOMMANDS = (
     "users",
     "experiment",
     "sweep",
+    "delay-study",
     "map",
     "compare",
     "reconstruct",
@@ -50,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     import importlib
 
     for name in SUBCOMMANDS:
-        importlib.import_module(f"console.cli.{name}").register(subparsers)
+        importlib.import_module(f"console.cli.{name.replace('-', '_')}").register(subparsers)
     return parser
 
 
