@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result.to_json() | {"plot": args.plot}))
         return 0
     print(table(result.rows))
-    print(f"{len(result.rows)} runs in {result.seconds:.1f} s on {result.workers} processes"
+    print(f"{len(result.rows)} runs in {result.seconds:.1f} s on {result.workers} processes "
+          f"({result.cpu_seconds:.0f} s of processor time)"
           + (f"; plot: {args.plot}" if args.plot else ""))  # fmt: skip
     return 0
 

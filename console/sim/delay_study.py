@@ -36,8 +36,14 @@ class StudyResult:
     seconds: float
     workers: int
 
+    @property
+    def cpu_seconds(self) -> float:
+        """The processor time of the runs themselves (the wall time on an idle machine, times workers)."""
+        return float(sum(r["cpu_s"] for r in self.rows))
+
     def to_json(self) -> dict:
-        return {"rows": self.rows, "seconds": self.seconds, "workers": self.workers}
+        return {"rows": self.rows, "seconds": self.seconds, "cpu_seconds": self.cpu_seconds,
+                "workers": self.workers}  # fmt: skip
 
 
 def run_cell(name: str, delay_ms: float, seed: int = 0) -> dict:
@@ -45,8 +51,10 @@ def run_cell(name: str, delay_ms: float, seed: int = 0) -> dict:
     from console.sim.experiment import run_experiment
 
     mode, controller = MODES[name]
+    cpu0 = time.process_time()
     r = run_experiment("press-points", controller, delay_ms, {}, seed, mode=mode)
-    out = {"mode": name, "delay_ms": delay_ms, "done": r["done"], "run_s": r["duration_s"]}
+    out = {"mode": name, "delay_ms": delay_ms, "done": r["done"], "run_s": r["duration_s"],
+           "cpu_s": time.process_time() - cpu0}  # fmt: skip
     out.update({k: r[k] for k in METRICS})
     return out
 
@@ -125,8 +133,11 @@ def plot_study(rows: list[dict], path: str) -> None:
         if late:
             ax_t.plot(*zip(*late, strict=True), "x", color=line.get_color(), markersize=9)
         ax_f.plot(d, [r["peak_force_n"] for r in mine], "o-", label=name)
+    delays = sorted({r["delay_ms"] for r in rows})
     for ax in (ax_t, ax_f):
         ax.set_xscale("symlog", linthresh=50.0)
+        ax.set_xticks(delays, [f"{d:g}" for d in delays])
+        ax.minorticks_off()
         ax.set_xlabel("one-way delay (ms)")
         ax.grid(True, alpha=0.3)
     ax_t.set_ylabel("completion time (s); x: not done by the cap")

@@ -44,7 +44,7 @@ def test_bad_input_is_a_clear_error(args, message):
 
 
 ROWS = [
-    {"mode": m, "delay_ms": d, "done": d < 1000 or m == "supervisory", "run_s": 60.0,
+    {"mode": m, "delay_ms": d, "done": d < 1000 or m == "supervisory", "run_s": 60.0, "cpu_s": 1.0,
      "completion_time_s": t, "peak_force_n": 2.0, "time_over_bound_s": 0.0, "path_error_mm": 0.5}
     for m, t in (("direct kff", 20.0), ("supervisory", 18.0))
     for d in (0.0, 1000.0)
