@@ -385,6 +385,11 @@ class ExperimentCreate(Incoming):
     camera: ExperimentCamera | None = Field(
         None, description="The robot-held scope during the run (python -m console experiment --camera ...)."
     )
+    mode: Literal["direct", "supervisory"] | None = Field(
+        None,
+        description="press-points: a move-and-wait operator through the controller (direct, the default) or"
+        " one supervisory plan the slave runs; the other tasks are direct.",
+    )
 
     def runner_params(self) -> dict[str, Any]:
         """The runner's keyword arguments: the camera goes in as a patch of the live config's camera."""

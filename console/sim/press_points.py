@@ -192,7 +192,8 @@ def _metrics(world, mode: str, points: np.ndarray, log: _Log, t0: float, done_s:
     dt = world.params.dt_s
     held = force[hold]
     return {
-        "task": "press-points", "model": "6dof", "mode": mode, "controller": c.controller,
+        "task": "press-points", "model": "6dof", "mode": mode,
+        "controller": c.controller if mode == "direct" else None,
         "delay_ms": c.delay_ms.forward, "gains": c.gains, "done": done_s is not None,
         "completion_time_s": None if done_s is None else done_s - t0,
         "peak_force_n": float(force.max()) if k else 0.0,
