@@ -147,3 +147,13 @@ def test_history_is_bounded():
         assert kept == ids[:1:-1]  # the two newest, newest first
     finally:
         manager.close()
+
+
+def test_the_mode_of_a_run_is_checked_and_kept_in_its_params(client):
+    r = client.post("/api/experiments", json={"task": "reach", "mode": "telepathy"})
+    assert r.status_code == 422
+    assert "mode" in str(r.json())
+    r = client.post("/api/experiments", json={"task": "reach", "mode": "supervisory"})
+    assert r.status_code == 202
+    assert r.json()["params"]["mode"] == "supervisory"
+    assert "mode" not in client.post("/api/experiments", json={"task": "reach"}).json()["params"]
