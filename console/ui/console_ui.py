@@ -186,6 +186,7 @@ class ConsoleUI:
         self.overlay = OverlayLayer(self.server, container=tab)
         self.overlay.look_at = self._look_at
         self.overlay.see_through = self._see_through
+        self.overlay.add_waypoint = self.supervisory.add_over
         if self.camera_tab is not None:  # the Camera tab's "Reconstruct from the scope", below its sliders
             self.scope_take = ScopeTake(self.server, desk, container=self.camera_tab)
             self.scope_take.signer = self.signer

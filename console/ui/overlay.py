@@ -45,12 +45,19 @@ class OverlayLayer:
         self.look_at: Any = None
         #: ``see_through(on)``: the tissue drawn translucent while an overlay shows (set by the console).
         self.see_through: Any = None
+        #: ``add_waypoint(point_fulcrum_m, client)``: a plan's waypoint over a target (set by the console).
+        self.add_waypoint: Any = None
         if container is not None:
             with container, server.gui.add_folder("Overlay"):
                 self.shown = server.gui.add_checkbox("Show the overlay", True)
                 self.text = server.gui.add_markdown(NO_OVERLAY)
                 self.target = server.gui.add_dropdown("Target", ("(none)",))
                 aim = server.gui.add_button("Point the scope at the target", hint="The camera's look_at mode")
+                over = server.gui.add_button(
+                    "Add a waypoint over the target",
+                    hint="To the Supervisory tab's plan: where the line from the trocar to the target meets "
+                    "the tissue",
+                )
 
             @self.shown.on_update
             def _(_event) -> None:
@@ -61,6 +68,12 @@ class OverlayLayer:
                 point = self.centroids.get(str(self.target.value))
                 if point is not None and self.look_at is not None:
                     self.look_at(point, event.client)
+
+            @over.on_click
+            def _(event) -> None:
+                point = self.centroids.get(str(self.target.value))
+                if point is not None and self.add_waypoint is not None:
+                    self.add_waypoint(point, event.client)
 
     def __call__(self, name: str, overlay) -> None:
         """A registration manager's ``on_overlay``: draw ``overlay`` (an ``Overlay`` of

@@ -149,6 +149,21 @@ class SupervisoryPanel:
         self.add_point(point)
         return point
 
+    def add_over(self, target_fulcrum_m, client=None) -> np.ndarray | None:
+        """A waypoint above a point under the tissue (an overlay's target): where the line from the trocar
+        (the fulcrum, through which the instrument reaches) to it meets the drawn tissue, lifted as a pick
+        is (None: the line misses the tissue, and that browser told)."""
+        target = np.asarray(target_fulcrum_m, dtype=float)
+        distance = float(np.linalg.norm(target))
+        point = None
+        if distance > 0.0:
+            point = picking.pick(self._tissue_patch(), np.zeros(3), target / distance, self._si("lift_m"))
+        if point is None:
+            self.bindings.notify(client, None, "the line from the trocar to the target misses the tissue")
+            return None
+        self.add_point(point)
+        return point
+
     def add_point(self, point_fulcrum_m) -> None:
         with self._lock:
             self.points.append(np.asarray(point_fulcrum_m, dtype=float).copy())

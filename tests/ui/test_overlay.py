@@ -87,3 +87,26 @@ def test_the_tissue_turns_translucent_while_an_overlay_shows_in_the_lab_and_oper
         assert not ui.scene.see_through and not ui.operator.see_through
     finally:
         ui.stop()
+
+
+def test_a_target_becomes_a_waypoint_where_the_line_from_the_trocar_meets_the_tissue(server):
+    from console.sim.world import World
+    from console.teleop.controllers import CONTROLLERS
+    from console.ui import ConsoleUI
+    from tests.ui.fakes import InlineLoop
+
+    ui = ConsoleUI(server, InlineLoop(World()), controllers=CONTROLLERS)
+    try:
+        ui.scene.update(ui.loop.snapshot())  # the tissue drawn: the default bump, its top at z = 0.112 m
+        under = np.array([0.004, -0.003, 0.14])  # a target under the tissue
+        point = ui.supervisory.add_over(under)
+        assert point is not None and len(ui.supervisory.points) == 1
+        # where the line from the trocar meets the tissue, lifted 1 mm along the surface's normal
+        assert np.linalg.norm(np.cross(point, under)) / np.linalg.norm(under) < 1e-4
+        assert 0.105 < point[2] < 0.112  # on the tissue, a pick's lift above it
+        wp = ui.supervisory.waypoints()
+        assert np.allclose(wp[0]["position_m"], point)
+        assert ui.supervisory.add_over(np.array([0.4, 0.0, 0.001])) is None  # the line misses the tissue
+        assert len(ui.supervisory.points) == 1
+    finally:
+        ui.stop()
