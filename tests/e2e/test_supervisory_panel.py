@@ -85,12 +85,17 @@ def test_clicks_pick_waypoints_run_shows_progress_and_abort_stops_the_plan():
                 picked = np.asarray(sup.points)
                 assert np.all(np.linalg.norm(picked - np.asarray(ON_TISSUE), axis=1) < 3e-3), picked
 
-                # A loop that stood still (a busy machine) holds the robot until an Enable, and a plan sent
-                # to a holding slave fails at once.
-                loop.call(Enable())
+                # A loop that stood still (a busy machine) holds the robot until an Enable, and a plan is
+                # refused while it holds.
                 sup.settings["hold_s"].value = 8.0  # long enough to abort in, on a slow page
                 run = page.get_by_role("button", name="Run", exact=True)
-                ran = _click(page, run, lambda: _plan_state(loop) is not None)
+                for _attempt in range(3):  # the plan is refused while the robot holds: Enable, Run again
+                    loop.call(Enable())
+                    sup.refusal = None
+                    _click(page, run, lambda: _plan_state(loop) is not None or sup.refusal is not None)
+                    if _plan_state(loop) is not None:
+                        break
+                ran = _plan_state(loop) is not None
                 assert ran, (sup.refusal, ui.bindings.last_error, loop.snapshot()["mode"])
                 progress = page.get_by_text("Plan 1:", exact=False).first  # the tab's progress line
                 assert _wait(lambda: "running" in progress.inner_text(), 120), progress.inner_text()
