@@ -33,6 +33,7 @@ from console.ui.handle import GIZMO_NODE, HandleGizmo
 from console.ui.maps_panel import MapsPanel
 from console.ui.operator_view import OPERATOR_ROOT, OperatorViews
 from console.ui.overlay import OverlayLayer
+from console.ui.palpation_panel import PalpationPanel
 from console.ui.panels import ControlPanel
 from console.ui.phantom import PredictivePhantom
 from console.ui.plots import LivePlots
@@ -112,6 +113,9 @@ class ConsoleUI:
             server, self.bindings, snap["config"], lambda: getattr(self.scene, "tissue_patch", None),
             container=self.panel.tabs.add_tab("Supervisory"),
         )  # fmt: skip
+        self.palpation = PalpationPanel(
+            server, self.bindings, loop, container=self.panel.tabs.add_tab("Palpation")
+        )
         self.camera: CameraPanel | None = None
         self.camera_tab: Any = None
         self.scope_take: ScopeTake | None = None
@@ -271,6 +275,7 @@ class ConsoleUI:
             self.ghost.update(shown, snap)
             self.phantom.update(snap)
             self.supervisory.sync(snap)
+            self.palpation.sync(snap)
         self.server.flush()
         self.operator.draw(shown, snap)  # each operator's browser its delayed site, to it alone
         self._last_snap = snap
