@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import secrets
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -28,6 +29,9 @@ from console.ui.bindings import PENDING_S, ConfigBindings
 PRESSURE_RATE_HZ = 10.0
 #: The stiffness map's refresh period (s): it fills as the tool moves, not per frame.
 MAP_PERIOD_S = 1.0
+#: The colour bar's top is the round value above the highest peak of the frames shown this long (s): it
+#: rises with a harder press at once and comes down a while after it, so one spike does not dim the rest.
+BAR_WINDOW_S = 5.0
 #: How long the publisher waits for the map (s) before trying again next period.
 MAP_TIMEOUT_S = 0.5
 SCENES = ("default", "uniform", "single-inclusion", "two-inclusions", "vessel", "random")
@@ -63,6 +67,7 @@ class PalpationPanel:
         self._touched = -math.inf  # when a browser last chose a scene (clock)
         self.top_kpa = tv.MIN_TOP_KPA
         self.peak_kpa = 0.0
+        self._peaks: deque[tuple[float, float]] = deque()  # (clock, peak) of the frames shown lately
         self.frames_drawn = 0  # heat maps sent (tests)
         gui = server.gui
         with container if container is not None else gui.add_folder("Palpation"):
@@ -116,6 +121,7 @@ class PalpationPanel:
         if key != self._scene_key:  # a new scene: a new map, a new colour bar
             self._scene_key = key
             self.top_kpa, self.peak_kpa = tv.MIN_TOP_KPA, 0.0
+            self._peaks.clear()
             self._frame_time, self._map_rows, self._map_at = None, None, -math.inf
             self.bar_text.content = self._bar_text()
         now = self.clock()
@@ -155,8 +161,12 @@ class PalpationPanel:
         self._frame_at = now
         p = np.asarray(rows, dtype=float)
         self.peak_kpa = float(np.nanmax(p)) if p.size else 0.0
-        top = tv.nice_top_kpa(self.peak_kpa)
-        if top > self.top_kpa:  # the bar grows with the presses, and stays for the scene
+        peaks = self._peaks
+        peaks.append((now, self.peak_kpa))
+        while peaks[0][0] < now - BAR_WINDOW_S:
+            peaks.popleft()
+        top = tv.nice_top_kpa(max(peak for _t, peak in peaks))
+        if top != self.top_kpa:
             self.top_kpa = top
             self.bar_text.content = self._bar_text()
         self.pressure.image = tv.heat_map(p, self.top_kpa)

@@ -16,7 +16,8 @@ from console.sim.world import World
 from console.teleop.controllers import CONTROLLERS
 from console.ui import ConsoleUI
 from console.ui import tactile_view as tv
-from console.ui.palpation_panel import NO_SCENE_NOTE
+from console.ui.bindings import ConfigBindings
+from console.ui.palpation_panel import BAR_WINDOW_S, NO_SCENE_NOTE, PalpationPanel
 from tests.ui.fakes import InlineLoop
 
 #: The single-inclusion scene's inclusion, in the patch frame (x, y): 4 mm, -3 mm off the centre.
@@ -149,12 +150,32 @@ def test_the_colour_bar_spans_zero_to_a_round_top_above_the_peak(world_ui):
     assert p.top_kpa == tv.MIN_TOP_KPA
     for _w in _press(ui, loop, 2.5):
         assert p.top_kpa >= p.peak_kpa
-    assert p.top_kpa == tv.nice_top_kpa(p.peak_kpa) or p.top_kpa > p.peak_kpa
     assert p.bar_text.content == f"0 kPa (dark) to {p.top_kpa:g} kPa (bright)"
     inferno = colormaps[tv.PRESSURE_COLORMAP]
     bar = tv.color_bar()
     np.testing.assert_allclose(bar[0, 0], np.array(inferno(0.0)[:3]) * 255, atol=1.0)
     np.testing.assert_allclose(bar[0, -1], np.array(inferno(1.0)[:3]) * 255, atol=1.0)
+
+
+def test_the_colour_bar_comes_down_a_while_after_a_hard_press(server):
+    loop = InlineLoop()
+    p = PalpationPanel(server, ConfigBindings(server, loop), loop)
+    p.clock = Clock()
+    scene = {"scene": "uniform", "revealed": True, "patch": {"origin_m": [0.0, 0.0, 0.112]}}
+    tissue = {"revision": 1, "palpation": scene}
+
+    def show(peak_kpa: float, at_s: float) -> None:
+        p.clock.t = at_s
+        frame = np.zeros((8, 8))
+        frame[4, 4] = peak_kpa
+        p.sync({"tissue": tissue, "tactile": {"pressure_kpa": frame.tolist(), "time_s": at_s, "age_ms": 0.0}})
+
+    show(37.0, 0.0)
+    assert p.top_kpa == 50.0 and "50 kPa" in p.bar_text.content
+    show(8.0, 1.0)
+    assert p.top_kpa == 50.0  # the hard press is still within the window
+    show(8.0, 1.0 + BAR_WINDOW_S)
+    assert p.top_kpa == 10.0 and p.bar_text.content == "0 kPa (dark) to 10 kPa (bright)"
 
 
 @pytest.mark.parametrize(
