@@ -260,6 +260,7 @@ class ConsoleUI:
     def publish(self, snap: dict) -> None:
         """Draw one snapshot: scene, gizmo, widgets, readouts, plots; one atomic frame, then flush."""
         t0 = time.perf_counter()
+        self.palpation.read_map(snap)  # the loop's answer awaited outside the atomic frame
         with self.server.atomic():
             self.scene.update(snap)
             self.gizmo.update(snap)

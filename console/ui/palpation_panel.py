@@ -63,6 +63,7 @@ class PalpationPanel:
         self._frame_at = -math.inf  # when the heat map last changed (clock)
         self._map_at = -math.inf
         self._map_rows: list | None = None
+        self._fetched: dict | None = None  # a map read ahead of the next sync
         self._scene_key: tuple | None = None
         self._touched = -math.inf  # when a browser last chose a scene (clock)
         self.top_kpa = tv.MIN_TOP_KPA
@@ -122,14 +123,28 @@ class PalpationPanel:
             self._scene_key = key
             self.top_kpa, self.peak_kpa = tv.MIN_TOP_KPA, 0.0
             self._peaks.clear()
-            self._frame_time, self._map_rows, self._map_at = None, None, -math.inf
+            self._frame_time, self._map_rows, self._map_at, self._fetched = None, None, -math.inf, None
             self.bar_text.content = self._bar_text()
         now = self.clock()
         if now - self._frame_at >= 1.0 / PRESSURE_RATE_HZ:
             self._show_frame(tactile, now)
-        if now - self._map_at >= MAP_PERIOD_S:
-            self._map_at = now
-            self._show_map(palpation)
+        m, self._fetched = (self._fetched or self.read_map(snap)), None
+        if m is not None:
+            self._show_map(m, palpation)
+
+    def read_map(self, snap: dict) -> dict | None:
+        """The stiffness map from the loop when one is due (a scene set, :data:`MAP_PERIOD_S` since the last
+        read), kept for the next :meth:`sync`; the publisher calls this before its atomic frame, so that the
+        wait for the loop's answer holds up no other sender."""
+        now = self.clock()
+        if snap.get("tactile") is None or now - self._map_at < MAP_PERIOD_S:
+            return None
+        self._map_at = now
+        try:
+            self._fetched = self.loop.call(ReadTactileMap(), timeout_s=MAP_TIMEOUT_S)
+        except LoopError:
+            self._fetched = None  # the scene went meanwhile, or the loop is busy: the next period asks again
+        return self._fetched
 
     def _sync_scene(self, palpation: dict | None) -> None:
         scene = "default" if palpation is None else palpation["scene"]
@@ -175,11 +190,7 @@ class PalpationPanel:
         age_text = f"{age:.0f} ms old" if age is not None else "age unknown"
         self.readout.content = f"Frame {age_text}; peak **{self.peak_kpa:.1f} kPa**."
 
-    def _show_map(self, palpation: dict) -> None:
-        try:
-            m = self.loop.call(ReadTactileMap(), timeout_s=MAP_TIMEOUT_S)
-        except LoopError:
-            return  # the scene went meanwhile, or the loop is busy: the next period asks again
+    def _show_map(self, m: dict, palpation: dict) -> None:
         rows = m["stiffness_ratio"]
         if rows == self._map_rows:
             return
