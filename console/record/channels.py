@@ -29,6 +29,8 @@ EVENTS = "/events"
 LINK = "/link"
 MASTER_POSE = "/master/measured_cp"
 SLAVE_POSE = "/slave/measured_cp"
+#: Palpation scenes only: the taxel frames the master received (schema in console.record.tactile).
+TACTILE = "/tactile"
 
 #: Frames of the pose channels (the console's frame names; Foxglove shows them as frame ids).
 MASTER_FRAME = "master_base"
@@ -243,6 +245,16 @@ def _encode_samples_orjson(rows: np.ndarray, first_index: int, groups) -> bytes:
         msg[name] = np.ascontiguousarray(rows[:, o] if width == 1 else rows[:, o : o + width])
         o += width
     return _orjson.dumps(msg, option=_orjson.OPT_SERIALIZE_NUMPY)
+
+
+def encode_arrays(msg: dict[str, Any]) -> bytes:
+    """A message whose values are numbers or float arrays (non-finite written as null), via orjson when
+    it is there."""
+    if _orjson is not None:
+        msg = {k: np.ascontiguousarray(v, dtype=np.float64) if isinstance(v, np.ndarray) else v
+               for k, v in msg.items()}  # fmt: skip
+        return _orjson.dumps(msg, option=_orjson.OPT_SERIALIZE_NUMPY)
+    return _dumps(finite(msg))
 
 
 def encode_config(sample_index: int, time_s: float, patch: dict | None, config: dict) -> bytes:

@@ -119,6 +119,8 @@ class FileIndex:
     block_lengths: list[int] = field(default_factory=list)
     block_messages: list[int] = field(default_factory=list)
     message_rows: list[int] = field(default_factory=list)
+    #: ``(offset, length)`` of every block holding ``/tactile`` messages (decoded when asked for).
+    tactile_blocks: list[tuple[int, int]] = field(default_factory=list)
     messages: int = 0  # every message seen, on any channel
 
     # filling it ------------------------------------------------------------------------------------
@@ -127,6 +129,7 @@ class FileIndex:
         messages counted."""
         first = len(self.message_rows)
         small = {ch.CONFIG: self.configs, ch.EVENTS: self.events, ch.LINK: self.link}
+        tactile_here = False
         for record in records:
             if not isinstance(record, Payload):
                 self.add(record)
@@ -137,6 +140,9 @@ class FileIndex:
                 self.message_rows.append(self._rows_in(record.data))
             elif topic in small:
                 small[topic].append(loads(record.data, topic, self.name))
+            elif topic == ch.TACTILE and not tactile_here:
+                tactile_here = True
+                self.tactile_blocks.append((offset, length))
         if len(self.message_rows) > first:
             self.block_offsets.append(offset)
             self.block_lengths.append(length)
@@ -486,6 +492,21 @@ class ChunkRows:
                 self._all = out
                 self.cache.clear()  # every row is in the array now
             return self._all
+
+    def tactile_messages(self) -> list:
+        """Every ``/tactile`` message, decoded, in file order (read from the blocks that hold them)."""
+        ids = frozenset(i for i, t in self.index.topics.items() if t[0] == ch.TACTILE)
+        out = []
+        for offset, length in self.index.tactile_blocks:
+            try:
+                records = block_records(self._data.read_at(offset, length))
+            except Exception as exc:  # the file changed or went away since it was indexed
+                raise RecordingError(
+                    f"{self.index.name}: cannot read the chunk at byte {offset} again ({exc})"
+                ) from None
+            out += [loads(r.data, ch.TACTILE, self.index.name) for r in records
+                    if isinstance(r, Payload) and r.channel_id in ids]  # fmt: skip
+        return out
 
     # blocks ----------------------------------------------------------------------------------------
     def block(self, b: int) -> np.ndarray:

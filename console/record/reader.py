@@ -15,6 +15,7 @@ of :mod:`console.sim.samples`: a column group the file does not have is NaN (and
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -23,6 +24,7 @@ import numpy as np
 
 from console.config import LOOP_DT_S
 from console.record import channels as ch
+from console.record import tactile as tac
 from console.record.chunks import (
     CACHE_BYTES,
     MAGIC_SIZE,
@@ -60,11 +62,22 @@ class Recording:
     note: str | None = None
     path: Path | None = None
     dt_s: float = LOOP_DT_S
+    #: Where the ``/tactile`` frames come from (None: the recording has none).
+    tactile_source: Callable[[], tac.TactileFrames] | None = field(default=None, repr=False, compare=False)
     source: RowSource = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         s = self.samples
         self.source = s if isinstance(s, RowSource) else ArrayRows(np.asarray(s, dtype=float))
+        self._tactile: tac.TactileFrames | None = None
+
+    def tactile(self) -> tac.TactileFrames:
+        """The taxel frames the master received (``/tactile``; none without a palpation scene), read from
+        the file on first use."""
+        if self._tactile is None:
+            src = self.tactile_source
+            self._tactile = tac.TactileFrames.empty() if src is None else src()
+        return self._tactile
 
     @property
     def rows(self) -> np.ndarray:
@@ -159,7 +172,9 @@ def read_recording(
     try:
         rec = _read(data, path, name, progress, cache_bytes)
         if not owned:
+            frames = rec.tactile()  # read now: the caller's stream may close
             rec = Recording(rec.rows, *_fields(rec))
+            rec.tactile_source = lambda: frames
     except BaseException:
         data.close()
         raise
@@ -208,7 +223,8 @@ def _read(data: FileBytes, path: Path | None, name: str, progress: Progress | No
         configs = [{"sample_index": 0, "time_s": 0.0, "patch": None, "config": default_config().to_json()}]
         note = (note + "; " if note else "") + "no /config message: assuming the default config"
     dt = float(session.get("dt_s", LOOP_DT_S))
+    frames = (lambda: tac.decode(rows.tactile_messages(), name)) if index.tactile_blocks else None
     return Recording(
         rows, configs, index.events, index.link, session, groups, missing_groups(groups), index.truncated,
-        index.complete, note, path, dt,
+        index.complete, note, path, dt, frames,
     )  # fmt: skip

@@ -337,6 +337,9 @@ class Recorder:
             w.write_config(i, float(change["time_s"]), change.get("patch"), change["config"], log_ns)
         w.write_samples(rows, log_ns)
         self.rows = w.rows_written
+        frames = chunk.get("tactile")
+        if frames is not None and len(frames["frames"]):
+            w.write_tactile(first, frames, log_ns)
         for event in chunk.get("events") or []:
             i = first + int(np.searchsorted(times, float(event.get("time_s", 0.0)), side="right"))
             w.write_event(i, event, log_ns)

@@ -19,6 +19,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from console.record import channels as ch
+from console.record import tactile
 from console.sim.samples import GROUPS, offset
 
 #: Chunks end on flush, not on size: make the size bound loose enough never to cut a flush period short
@@ -83,6 +84,17 @@ class RecordingWriter:
             if np.isfinite(pose).all():  # the Foxglove schema has no room for null
                 self._add(topic, ch.encode_pose(log_time_ns, frame, pose[:3], pose[3:]), log_time_ns)
         return first
+
+    def write_tactile(self, sample_index: int, chunk: dict, log_time_ns: int) -> None:
+        """Taxel frames the master received (a drained chunk's ``tactile``); the ``/tactile`` channel is
+        registered with its first frames, so a session without palpation has none."""
+        if tactile.TOPIC not in self._channels:
+            data = json.dumps(tactile.SCHEMA, separators=(",", ":")).encode()
+            schema = self._mcap.register_schema(tactile.TITLE, SchemaEncoding.JSONSchema, data)
+            self._channels[tactile.TOPIC] = self._mcap.register_channel(
+                tactile.TOPIC, MessageEncoding.JSON, schema, {}
+            )
+        self._add(tactile.TOPIC, tactile.encode(sample_index, chunk), log_time_ns)
 
     def write_config(self, sample_index: int, time_s: float, patch, config: dict, log_time_ns: int) -> None:
         self._add(ch.CONFIG, ch.encode_config(sample_index, time_s, patch, config), log_time_ns)

@@ -25,6 +25,7 @@ from console.plant import palpation as palp
 from console.plant import tactile as tac
 from console.plant import tissue as tissue_mod
 from console.sim.orientation import shaft_rotation
+from console.sim.tactile_log import TactileLog
 from console.teleop import channel as chan
 
 #: The patch's centre in the fulcrum frame: where the default tissue's top is, 12 mm below the resting tip.
@@ -62,6 +63,9 @@ class PalpationRig:
         self._cells_m = pts.mean(axis=(1, 3)).reshape(-1, 2)  # the taxels' centres on the face
         self.last_press: palp.Press | None = None
         self.ch: chan.Channel | None = None
+        #: The frames the master received since the last drain (recorded on ``/tactile``).
+        self.log = TactileLog(self.array.face.rows, self.array.face.cols)
+        self._logged_stamp = -math.inf
 
     # channel ------------------------------------------------------------------------------------------
     def restart(self, w) -> None:
@@ -81,6 +85,8 @@ class PalpationRig:
         self.sent = self._sent_row[0]
         self.received = init[0]
         self.last_press = None
+        self.log = TactileLog(f.rows, f.cols)  # a new array may have another size; old frames are gone
+        self._logged_stamp = -math.inf
 
     def set_delay(self, delay_samples) -> None:
         if self.ch is not None:
@@ -116,7 +122,11 @@ class PalpationRig:
             sent[-1] = w.t_s + w.params.dt_s  # the pressure of the pose this tick moved to
             if w.tick % MAP_EVERY_TICKS == 0:
                 self._add_to_map(w, frame, pr)
-        self.received = chan.step(ch, self._sent_row)[0].copy()
+        self.received = received = chan.step(ch, self._sent_row)[0].copy()
+        stamp = received[-1]
+        if stamp != self._logged_stamp and stamp > -math.inf:  # a new frame reached the master
+            self._logged_stamp = stamp
+            self.log.add(w.t_s + w.params.dt_s, received)  # the time of this tick's row
 
     def _add_to_map(self, w, frame: np.ndarray, pr: palp.Press) -> None:
         pressed = pr.indentation_m >= tac.MIN_INDENTATION_M

@@ -576,7 +576,11 @@ class World:
         events = [e.to_json() for e in self.events.latest(min(new_events, len(self.events.events)))]
         self._events_drained = self.events.total
         changes, self.changes = self.changes, []
-        return {"rows": rows, "events": events, "config_changes": changes}
+        chunk = {"rows": rows, "events": events, "config_changes": changes}
+        tactile = None if self.palpation is None else self.palpation.log.drain()
+        if tactile is not None:
+            chunk["tactile"] = tactile
+        return chunk
 
     def _command_time(self, sent_s: float) -> float:
         """When the freshest master command arrived, for the watchdog.
