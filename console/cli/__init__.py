@@ -20,6 +20,7 @@ SUBCOMMANDS = (
     "experiment",
     "sweep",
     "delay-study",
+    "palpation-study",
     "map",
     "compare",
     "reconstruct",

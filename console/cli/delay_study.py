@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
 
     from console.sim.delay_study import MODES, plot_study, run_study, table
 
-    delays, modes = _cells(args, MODES)
+    delays, modes = parse_cells(args, MODES)
     workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 4)
     if workers < 1:
         raise CliError("--workers must be at least 1")
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cells(args: argparse.Namespace, known) -> tuple[list[float], list[str]]:
+def parse_cells(args: argparse.Namespace, known) -> tuple[list[float], list[str]]:
     """The delays and modes asked for, or CliError."""
     try:
         delays = [float(v) for v in args.delay_ms.split(",") if v.strip()]

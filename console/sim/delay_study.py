@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
+from typing import TypeVar
 
 #: One-way delays of the study (ms).
 DELAYS_MS = (0.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0)
@@ -75,21 +76,36 @@ def run_study(
     _check(modes, delays_ms, workers)
     cells = sorted(((m, float(d)) for m in modes for d in delays_ms), key=lambda c: -_cost(*c))
     t0 = time.perf_counter()
-    results: dict[tuple[str, float], dict] = {}
-    if workers == 1:
-        for c in cells:
-            results[c] = run_cell(*c)
-            if progress is not None:
-                progress(len(results), len(cells))
-    else:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_cell, *c): c for c in cells}
-            for f in as_completed(futures):
-                results[futures[f]] = f.result()
-                if progress is not None:
-                    progress(len(results), len(cells))
+    results = run_cells(run_cell, cells, workers, progress)
     rows = [results[(m, float(d))] for m in modes for d in delays_ms]
     return StudyResult(rows, time.perf_counter() - t0, workers)
+
+
+Cell = TypeVar("Cell", bound=tuple)
+
+
+def run_cells(
+    fn: Callable[..., dict],
+    cells: Sequence[Cell],
+    workers: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[Cell, dict]:
+    """``fn(*cell)`` for every cell, on ``workers`` processes (1: in this one), in the cells' order of
+    submission; ``progress(done, total)`` after each. ``fn`` must be importable (spawned workers)."""
+    results: dict[Cell, dict] = {}
+    if workers == 1:
+        for c in cells:
+            results[c] = fn(*c)
+            if progress is not None:
+                progress(len(results), len(cells))
+        return results
+    with ProcessPoolExecutor(min(workers, len(cells)), mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(fn, *c): c for c in cells}
+        for f in as_completed(futures):
+            results[futures[f]] = f.result()
+            if progress is not None:
+                progress(len(results), len(cells))
+    return results
 
 
 def _check(modes: Sequence[str], delays_ms: Sequence[float], workers: int) -> None:

@@ -23,7 +23,7 @@ from collections.abc import Callable
 import numpy as np
 
 from console.plant import operator as op
-from console.sim.commands import SetTissueScene
+from console.sim.commands import PatchConfig, SetTissueScene, SubmitPlan
 from console.sim.liveconfig import apply_patch, default_config
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.sim.palpation_rig import P_FULCRUM_PATCH
@@ -43,6 +43,17 @@ START_S = 0.6
 #: A press that pushes harder than this has touched (N).
 TOUCH_N = 0.2
 PROGRESS_EVERY = 100
+#: The ways of doing the search: the scripted hand through a controller, or one supervisory plan.
+MODES = ("direct", "supervisory")
+#: The plan's waypoints: 2 mm over each point (the press starts there), the approach speed, the press force
+#: (about what the direct raster's 4 mm press reaches on the plain layer).
+PLAN_HOVER_DEPTH_M = -0.002
+PLAN_SPEED_M_S = 0.02
+PLAN_PRESS_N = 1.5
+#: Ticks in supervisory mode before the plan is sent (the mode change settles).
+PLAN_SETTLE_TICKS = 50
+#: The plan's cap: this much, plus this much per point, plus two round trips (s).
+PLAN_BASE_S, PLAN_PER_POINT_S = 10.0, 8.0
 
 
 def raster_points(n: int = GRID_POINTS, spacing_m: float = GRID_SPACING_M) -> list[tuple[float, float]]:
@@ -99,6 +110,32 @@ def localize(ratio: np.ndarray, x_m: np.ndarray, threshold: float = 1.08) -> np.
     return np.array([float(X[mask] @ w / w.sum()), float(Y[mask] @ w / w.sum())])
 
 
+def plan_waypoints(points: list[tuple[float, float]]) -> list[dict]:
+    """The raster as one supervisory plan (JSON, as ``POST /api/plans`` takes it): a waypoint
+    :data:`PLAN_HOVER_DEPTH_M` over each point, pressed to :data:`PLAN_PRESS_N` and held."""
+    return [
+        {"position_m": [float(v) for v in P_FULCRUM_PATCH + np.array([x, y, PLAN_HOVER_DEPTH_M])],
+         "speed_m_s": PLAN_SPEED_M_S, "press_n": PLAN_PRESS_N, "hold_s": HOLD_S, "tolerance_m": 1e-3}
+        for x, y in points
+    ]  # fmt: skip
+
+
+class _Touches:
+    """Peak force and the presses that touched (hysteresis: a press ends below half :data:`TOUCH_N`)."""
+
+    def __init__(self) -> None:
+        self.peak_n, self.presses, self.touching, self.last_s = 0.0, 0, False, 0.0
+
+    def add(self, world: World) -> None:
+        f = float(np.linalg.norm(world.f_tissue))
+        self.peak_n = max(self.peak_n, f)
+        if f > TOUCH_N:
+            self.presses += not self.touching
+            self.touching, self.last_s = True, world.t_s
+        elif f < 0.5 * TOUCH_N:
+            self.touching = False
+
+
 def run_palpation(
     scene: str = "single-inclusion",
     controller: str | None = None,
@@ -107,11 +144,15 @@ def run_palpation(
     progress: Callable[[float], None] | None = None,
     grid_points: int = GRID_POINTS,
     grid_spacing_m: float = GRID_SPACING_M,
+    mode: str = "direct",
 ) -> dict:
     """Raster-palpate ``scene`` on a ``grid_points`` square grid and return the metrics (JSON-ready).
-    Raises ValueError for bad arguments."""
+    ``mode``: ``direct`` (the scripted hand through ``controller``) or ``supervisory`` (the raster as one
+    plan the slave runs; ``controller`` is then unused). Raises ValueError for bad arguments."""
     if not ((1 <= grid_points <= 9 and 0.0 < grid_spacing_m * (grid_points - 1) <= 0.03) or grid_points == 1):
         raise ValueError("the raster: 1 to 9 points a side, spanning at most 30 mm")
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
     patch: dict = {"delay_ms": {"forward": delay_ms, "backward": delay_ms}}
     if controller is not None:
         patch["controller"] = controller
@@ -122,25 +163,9 @@ def run_palpation(
         raise ValueError(str(exc)) from None
     rig = world.palpation
     assert rig is not None
-    dt, scale = world.params.dt_s, world.config.scale
-    anchor_m, anchor_s = world.clutch.p_master_anchor.copy(), world.clutch.p_slave_anchor.copy()
     points = raster_points(grid_points, grid_spacing_m)
-    path = waypoints(world.x_s - P_FULCRUM_PATCH, 2 * delay_ms * 1e-3, points)
-    n = round(path[-1][0] / dt) + round(0.2 / dt)
-    peak_n, presses, touching, last_touch_s = 0.0, 0, False, 0.0
-    for k in range(n):
-        goal = _along(path, k * dt) + P_FULCRUM_PATCH
-        world.set_target(anchor_m + R_FULCRUM_MASTER.T @ (goal - anchor_s) / scale)
-        world.step()
-        f = float(np.linalg.norm(world.f_tissue))
-        peak_n = max(peak_n, f)
-        if f > TOUCH_N:
-            presses += not touching
-            touching, last_touch_s = True, world.t_s
-        elif f < 0.5 * TOUCH_N:
-            touching = False
-        if progress is not None and k % PROGRESS_EVERY == 0:
-            progress(k / n)
+    run = _supervise if mode == "supervisory" else _direct
+    touches, extra = run(world, points, delay_ms, progress)
     estimate = localize(rig.map.mean(), rig.map.x_m)
     centres = np.array([i.center_m[:2] for i in rig.patch.inclusions]).reshape(-1, 2)
     error_mm = None
@@ -149,12 +174,54 @@ def run_palpation(
     if progress is not None:
         progress(1.0)
     return {
-        "task": "palpate", "model": "6dof", "scene": scene, "controller": world.config.controller,
+        "task": "palpate", "model": "6dof", "scene": scene, "mode": mode,
+        "controller": world.config.controller if mode == "direct" else None,
         "delay_ms": delay_ms, "seed": seed, "localization_error_mm": error_mm,
         "inclusion_found": estimate is not None,
         "estimate_m": None if estimate is None else estimate.tolist(),
-        "true_centers_m": centres.tolist(), "completion_time_s": last_touch_s, "peak_force_n": peak_n,
-        "presses": presses, "raster_points": len(points), "map_cells_pressed": int((rig.map.count > 0).sum()),
+        "true_centers_m": centres.tolist(), "completion_time_s": touches.last_s,
+        "peak_force_n": touches.peak_n,
+        "presses": touches.presses, "raster_points": len(points),
+        "map_cells_pressed": int((rig.map.count > 0).sum()),
         "max_stiffness_ratio": float(np.nanmax(rig.map.mean())) if (rig.map.count > 0).any() else None,
         "final_mode": world.mode, "events": world.events.total,
-    }  # fmt: skip
+    } | extra  # fmt: skip
+
+
+def _direct(world: World, points, delay_ms: float, progress) -> tuple[_Touches, dict]:
+    """The scripted hand presses the raster through the delayed loop; done at the last touch."""
+    dt, scale = world.params.dt_s, world.config.scale
+    anchor_m, anchor_s = world.clutch.p_master_anchor.copy(), world.clutch.p_slave_anchor.copy()
+    path = waypoints(world.x_s - P_FULCRUM_PATCH, 2 * delay_ms * 1e-3, points)
+    n = round(path[-1][0] / dt) + round(0.2 / dt)
+    touches = _Touches()
+    for k in range(n):
+        goal = _along(path, k * dt) + P_FULCRUM_PATCH
+        world.set_target(anchor_m + R_FULCRUM_MASTER.T @ (goal - anchor_s) / scale)
+        world.step()
+        touches.add(world)
+        if progress is not None and k % PROGRESS_EVERY == 0:
+            progress(k / n)
+    return touches, {}
+
+
+def _supervise(world: World, points, delay_ms: float, progress) -> tuple[_Touches, dict]:
+    """The raster as one plan, sent through the forward delay and run by the slave; done when the master
+    learns of the plan's end (a backward delay after the slave finished)."""
+    world.handle(PatchConfig({"mode": "supervisory"}))
+    for _ in range(PLAN_SETTLE_TICKS):
+        world.step()
+    rec = world.supervisory.records[world.handle(SubmitPlan(plan_waypoints(points)))["id"]]
+    limit_s = PLAN_BASE_S + PLAN_PER_POINT_S * len(points) + 4 * delay_ms * 1e-3
+    n = round(limit_s / world.params.dt_s)
+    touches = _Touches()
+    for k in range(n):
+        world.step()
+        touches.add(world)
+        if rec.finished_s is not None:
+            break
+        if progress is not None and k % PROGRESS_EVERY == 0:
+            progress(k / n)
+    if rec.state == "done" and rec.finished_s is not None:
+        touches.last_s = rec.finished_s
+    return touches, {"plan_state": rec.state, "plan_failure": rec.failure or None}

@@ -64,3 +64,44 @@ def test_run_study_refuses_bad_cells():
         run_study(["direct pd"], [0.0])
     with pytest.raises(ValueError, match="delays"):
         run_study(["supervisory"], [float("nan")])
+
+
+@pytest.fixture(scope="module")
+def palpation_json():
+    p = console("palpation-study", "--delay-ms", "0,200", "--modes", "supervisory,direct kff", "--grid", "2",
+                "--workers", "2", "--json")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def test_palpation_study_json_has_the_fields(palpation_json):
+    r = palpation_json
+    assert r["grid_points"] == 2 and r["scene"] == "single-inclusion" and r["workers"] == 2
+    assert [(row["mode"], row["delay_ms"]) for row in r["rows"]] == [
+        ("supervisory", 0.0),
+        ("supervisory", 200.0),
+        ("direct kff", 0.0),
+        ("direct kff", 200.0),
+    ]
+    for row in r["rows"]:
+        for key in ("localization_error_mm", "completion_time_s", "peak_force_n", "presses", "found"):
+            assert key in row
+        assert row["found"] and row["localization_error_mm"] < 2.0, row
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--modes", "direct pd"), "unknown mode"),
+        (("--delay-ms", "0,-50"), "--delay-ms"),
+        (("--delay-ms", "a"), "comma-separated"),
+        (("--delay-ms", "3000"), "2000"),
+        (("--grid", "1"), "--grid"),
+        (("--scene", "liver"), "unknown scene"),
+        (("--workers", "0"), "--workers"),
+    ],
+)
+def test_palpation_study_bad_input_is_a_clear_error(args, message):
+    p = console("palpation-study", *args)
+    assert p.returncode == 2
+    assert message in p.stderr and "Traceback" not in p.stderr
