@@ -118,14 +118,20 @@ class Recording:
         return block[:, 0] if block.shape[1] == 1 else block
 
     def head(self, n: int) -> Recording:
-        """The first ``n`` rows (in memory) with the configs, events and link reports that belong to them."""
+        """The first ``n`` rows (in memory) with the configs, events, link reports and tactile frames that
+        belong to them."""
         n = max(0, min(int(n), self.n))
         keep = [c for c in self.configs if c["sample_index"] < n] or self.configs[:1]
-        return Recording(
-            self.window(0, n), keep, [e for e in self.events if e.get("sample_index", 0) < n],
+        rows = self.window(0, n)
+        out = Recording(
+            rows, keep, [e for e in self.events if e.get("sample_index", 0) < n],
             [m for m in self.link if m.get("sample_index", 0) < n], self.session, self.groups, self.missing,
             self.truncated, self.complete, self.note, self.path, self.dt_s,
         )  # fmt: skip
+        if self.tactile_source is not None:
+            end_s = float(rows[-1, 0]) if n else -np.inf
+            out.tactile_source = lambda: self.tactile().received_by(end_s)
+        return out
 
     def config_index(self) -> np.ndarray:
         """For every row, the index into :attr:`configs` of the config in force."""

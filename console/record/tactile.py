@@ -63,6 +63,11 @@ class TactileFrames:
     def n(self) -> int:
         return len(self.time_s)
 
+    def received_by(self, t_s: float) -> TactileFrames:
+        """The frames that reached the master by loop time ``t_s``."""
+        keep = self.received_s <= t_s
+        return TactileFrames(self.time_s[keep], self.received_s[keep], self.pressure_kpa[keep])
+
     @classmethod
     def empty(cls) -> TactileFrames:
         return cls(np.empty(0), np.empty(0), np.empty((0, 0, 0)))

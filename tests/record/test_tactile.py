@@ -66,6 +66,15 @@ def test_frames_come_at_the_arrays_rate(palpation_session):
     assert np.allclose(np.diff(frames.time_s), 1e-3)  # the default array samples at 1 kHz
 
 
+def test_the_head_of_a_recording_keeps_the_frames_of_its_rows(palpation_session):
+    path, rows, _ = palpation_session
+    frames = read_recording(path).tactile()
+    head = read_recording(path).head(200).tactile()
+    assert 0 < head.n < frames.n
+    assert head.received_s.max() <= rows[199, 0]
+    assert np.array_equal(head.pressure_kpa, frames.pressure_kpa[: head.n])
+
+
 def test_a_stream_read_whole_keeps_its_frames(palpation_session):
     path, _, seen = palpation_session
     with open(path, "rb") as f:
