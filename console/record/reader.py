@@ -15,6 +15,7 @@ of :mod:`console.sim.samples`: a column group the file does not have is NaN (and
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -23,6 +24,7 @@ import numpy as np
 
 from console.config import LOOP_DT_S
 from console.record import channels as ch
+from console.record import tactile as tac
 from console.record.chunks import (
     CACHE_BYTES,
     MAGIC_SIZE,
@@ -60,11 +62,22 @@ class Recording:
     note: str | None = None
     path: Path | None = None
     dt_s: float = LOOP_DT_S
+    #: Where the ``/tactile`` frames come from (None: the recording has none).
+    tactile_source: Callable[[], tac.TactileFrames] | None = field(default=None, repr=False, compare=False)
     source: RowSource = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         s = self.samples
         self.source = s if isinstance(s, RowSource) else ArrayRows(np.asarray(s, dtype=float))
+        self._tactile: tac.TactileFrames | None = None
+
+    def tactile(self) -> tac.TactileFrames:
+        """The taxel frames the master received (``/tactile``; none without a palpation scene), read from
+        the file on first use."""
+        if self._tactile is None:
+            src = self.tactile_source
+            self._tactile = tac.TactileFrames.empty() if src is None else src()
+        return self._tactile
 
     @property
     def rows(self) -> np.ndarray:
@@ -105,14 +118,20 @@ class Recording:
         return block[:, 0] if block.shape[1] == 1 else block
 
     def head(self, n: int) -> Recording:
-        """The first ``n`` rows (in memory) with the configs, events and link reports that belong to them."""
+        """The first ``n`` rows (in memory) with the configs, events, link reports and tactile frames that
+        belong to them."""
         n = max(0, min(int(n), self.n))
         keep = [c for c in self.configs if c["sample_index"] < n] or self.configs[:1]
-        return Recording(
-            self.window(0, n), keep, [e for e in self.events if e.get("sample_index", 0) < n],
+        rows = self.window(0, n)
+        out = Recording(
+            rows, keep, [e for e in self.events if e.get("sample_index", 0) < n],
             [m for m in self.link if m.get("sample_index", 0) < n], self.session, self.groups, self.missing,
             self.truncated, self.complete, self.note, self.path, self.dt_s,
         )  # fmt: skip
+        if self.tactile_source is not None:
+            end_s = float(rows[-1, 0]) if n else -np.inf
+            out.tactile_source = lambda: self.tactile().received_by(end_s)
+        return out
 
     def config_index(self) -> np.ndarray:
         """For every row, the index into :attr:`configs` of the config in force."""
@@ -159,7 +178,9 @@ def read_recording(
     try:
         rec = _read(data, path, name, progress, cache_bytes)
         if not owned:
+            frames = rec.tactile()  # read now: the caller's stream may close
             rec = Recording(rec.rows, *_fields(rec))
+            rec.tactile_source = lambda: frames
     except BaseException:
         data.close()
         raise
@@ -208,7 +229,8 @@ def _read(data: FileBytes, path: Path | None, name: str, progress: Progress | No
         configs = [{"sample_index": 0, "time_s": 0.0, "patch": None, "config": default_config().to_json()}]
         note = (note + "; " if note else "") + "no /config message: assuming the default config"
     dt = float(session.get("dt_s", LOOP_DT_S))
+    frames = (lambda: tac.decode(rows.tactile_messages(), name)) if index.tactile_blocks else None
     return Recording(
         rows, configs, index.events, index.link, session, groups, missing_groups(groups), index.truncated,
-        index.complete, note, path, dt,
+        index.complete, note, path, dt, frames,
     )  # fmt: skip
