@@ -98,3 +98,22 @@ def stiffness_estimate(
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = frame_kpa * 1e3 / (indentation_m * k_area_pa_per_m)
     return np.where(indentation_m >= MIN_INDENTATION_M, ratio, np.nan)
+
+
+#: The map's picture: each grid cell this many pixels wide.
+MAP_PIXELS_PER_CELL = 8
+
+
+def map_rgb(rows) -> np.ndarray:
+    """The stiffness map's picture, ``(H, W, 3)`` uint8: viridis from the layer's stiffness (ratio 1) to the
+    stiffest found, grey where never pressed (``rows``: the map's ``stiffness_ratio``, None there). The
+    REST ``map.png`` and the browser's Palpation tab draw this one picture."""
+    from matplotlib import colormaps
+
+    ratio = np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
+    seen = np.isfinite(ratio)
+    top = float(ratio[seen].max()) if seen.any() else 1.0
+    scaled = np.clip((ratio - 1.0) / max(top - 1.0, 1e-6), 0.0, 1.0)
+    rgb = (colormaps["viridis"](np.where(seen, scaled, 0.0))[..., :3] * 255).astype(np.uint8)
+    rgb[~seen] = 128
+    return np.repeat(np.repeat(rgb, MAP_PIXELS_PER_CELL, axis=0), MAP_PIXELS_PER_CELL, axis=1)

@@ -2,7 +2,7 @@
 the REST API draws it, and that map painted on the tissue where the tool pressed.
 
 The stiffness map is rendered once, by ``GET /api/tactile/map.png``'s
-:func:`console.api.routes.tissue.map_png` (viridis from the layer's stiffness to the stiffest found, grey
+:func:`console.plant.tactile.map_rgb` (viridis from the layer's stiffness to the stiffest found, grey
 where never pressed); the panel shows that picture and the scene takes each pressed cell's colour from it,
 so the two never disagree.
 
@@ -11,8 +11,6 @@ operator's view shadows the live fulcrum, and still sees it over its delayed sit
 """
 
 from __future__ import annotations
-
-import io
 
 import numpy as np
 import viser
@@ -76,11 +74,9 @@ def ratio_grid(rows) -> np.ndarray:
 
 def stiffness_picture(rows) -> np.ndarray:
     """The stiffness map as ``GET /api/tactile/map.png`` draws it, as an RGB array."""
-    from PIL import Image
+    from console.plant.tactile import map_rgb
 
-    from console.api.routes.tissue import map_png
-
-    return np.asarray(Image.open(io.BytesIO(map_png(rows))).convert("RGB"))
+    return map_rgb(rows)
 
 
 def cell_colors(picture: np.ndarray, n: int) -> np.ndarray:

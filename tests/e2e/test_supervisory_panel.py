@@ -8,6 +8,7 @@ one slow frame earlier may have moved. The scene gets mouse clicks at the points
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 
@@ -97,7 +98,8 @@ def test_clicks_pick_waypoints_run_shows_progress_and_abort_stops_the_plan():
                         break
                 ran = _plan_state(loop) is not None
                 assert ran, (sup.refusal, ui.bindings.last_error, loop.snapshot()["mode"])
-                progress = page.get_by_text("Plan 1:", exact=False).first  # the tab's progress line
+                # The tab's progress line (case-sensitive: not the event log's "plan 1: abort requested").
+                progress = page.get_by_text(re.compile(r"Plan 1: ")).first
                 assert _wait(lambda: "running" in progress.inner_text(), 120), progress.inner_text()
                 page.get_by_text("0 reached", exact=False).wait_for()  # the progress moves on
                 abort = page.get_by_role("button", name="Abort", exact=True)

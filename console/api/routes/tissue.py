@@ -24,8 +24,6 @@ _NO_SCENE: dict[int | str, dict[str, Any]] = {
     404: {"description": "No palpation scene is set: PATCH /api/tissue with a scene first."},
     **_REFUSED,
 }
-#: The PNG map: each grid cell this many pixels wide.
-MAP_PIXELS_PER_CELL = 8
 
 
 @router.get("/tissue", response_model=TissuePublic, responses=_REFUSED, summary="The tissue and its scene")
@@ -92,17 +90,11 @@ async def read_tactile_map_png(loop: LoopDep) -> Response:
 
 
 def map_png(rows: list[list[float | None]]) -> bytes:
-    import numpy as np
-    from matplotlib import colormaps
+    """The stiffness map as a PNG (:func:`console.plant.tactile.map_rgb`)."""
     from PIL import Image
 
-    ratio = np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
-    seen = np.isfinite(ratio)
-    top = float(ratio[seen].max()) if seen.any() else 1.0
-    scaled = np.clip((ratio - 1.0) / max(top - 1.0, 1e-6), 0.0, 1.0)
-    rgb = (colormaps["viridis"](np.where(seen, scaled, 0.0))[..., :3] * 255).astype(np.uint8)
-    rgb[~seen] = 128
-    rgb = np.repeat(np.repeat(rgb, MAP_PIXELS_PER_CELL, axis=0), MAP_PIXELS_PER_CELL, axis=1)
+    from console.plant.tactile import map_rgb
+
     out = io.BytesIO()
-    Image.fromarray(rgb).save(out, format="PNG")
+    Image.fromarray(map_rgb(rows)).save(out, format="PNG")
     return out.getvalue()
