@@ -130,6 +130,16 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def delay_axes(axes, delays: Sequence[float]) -> None:
+    """The delay axis of a study's plots: symlog (linear below 50 ms), a tick at each delay run, a grid."""
+    for ax in axes:
+        ax.set_xscale("symlog", linthresh=50.0)
+        ax.set_xticks(delays, [f"{d:g}" for d in delays])
+        ax.minorticks_off()
+        ax.set_xlabel("one-way delay (ms)")
+        ax.grid(True, alpha=0.3)
+
+
 def plot_study(rows: list[dict], path: str) -> None:
     """Completion time and peak force against delay, one line per mode (PNG); a cross marks a run that
     did not finish within its cap, at the cap."""
@@ -149,13 +159,7 @@ def plot_study(rows: list[dict], path: str) -> None:
         if late:
             ax_t.plot(*zip(*late, strict=True), "x", color=line.get_color(), markersize=9)
         ax_f.plot(d, [r["peak_force_n"] for r in mine], "o-", label=name)
-    delays = sorted({r["delay_ms"] for r in rows})
-    for ax in (ax_t, ax_f):
-        ax.set_xscale("symlog", linthresh=50.0)
-        ax.set_xticks(delays, [f"{d:g}" for d in delays])
-        ax.minorticks_off()
-        ax.set_xlabel("one-way delay (ms)")
-        ax.grid(True, alpha=0.3)
+    delay_axes((ax_t, ax_f), sorted({r["delay_ms"] for r in rows}))
     ax_t.set_ylabel("completion time (s); x: not done by the cap")
     ax_f.set_ylabel("peak contact force (N)")
     ax_t.legend()

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from console.sim.delay_study import run_cells
+from console.sim.delay_study import delay_axes, run_cells
 
 #: One-way delays of the study (ms).
 DELAYS_MS = (0.0, 50.0, 100.0, 200.0, 500.0)
@@ -129,13 +129,7 @@ def plot_study(rows: list[dict], path: str, title: str = "palpation search") -> 
         err = [math.nan if r["localization_error_mm"] is None else r["localization_error_mm"] for r in mine]
         ax_e.plot(d, err, "o-", label=name)
         ax_t.plot(d, [r["completion_time_s"] for r in mine], "o-", label=name)
-    delays = sorted({r["delay_ms"] for r in rows})
-    for ax in (ax_e, ax_t):
-        ax.set_xscale("symlog", linthresh=50.0)
-        ax.set_xticks(delays, [f"{d:g}" for d in delays])
-        ax.minorticks_off()
-        ax.set_xlabel("one-way delay (ms)")
-        ax.grid(True, alpha=0.3)
+    delay_axes((ax_e, ax_t), sorted({r["delay_ms"] for r in rows}))
     ax_e.set_ylabel("localization error (mm)")
     ax_e.set_ylim(bottom=0.0)
     ax_t.set_ylabel("completion time (s)")
