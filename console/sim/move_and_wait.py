@@ -54,8 +54,12 @@ PRESS_CAUTION = 0.7
 PRESS_BAND_N = 0.2
 #: A felt force above this counts as contact (N).
 CONTACT_N = 0.1
-#: Deepest the operator pushes past the point (m).
+#: Deepest the operator pushes the tool past the point as the video shows it (m). The handle may go further:
+#: by as much as the seen tip lags the command (a compliant coupling such as wave variables holds the slave
+#: millimetres short of the master while it presses), since the operator judges the depth on the screen.
 PRESS_DEPTH_MAX_M = 0.015
+#: ... and never the handle further than this past the point, whatever the screen shows (m).
+HANDLE_DEPTH_MAX_M = 0.03
 #: Hold at each point with the handle still (s).
 HOLD_S = 0.5
 #: Time to look at the picture and decide, after the confirmation (s).
@@ -218,8 +222,10 @@ class Operator:
             k = (f1 - f0) / (d1 - d0) if abs(d1 - d0) > 1e-5 else math.inf
             k = k if k > 10.0 else 10.0
             depth = d1 + PRESS_CAUTION * (self.force_n - f1) / k
-        depth = min(max(depth, 0.0), PRESS_DEPTH_MAX_M)
         n = self.normals[self.index]
+        seen_depth = float((self.seen - self.points[self.index]) @ n)
+        lag = max(self._depth_m - seen_depth, 0.0)
+        depth = min(max(depth, 0.0), PRESS_DEPTH_MAX_M + lag, HANDLE_DEPTH_MAX_M)
         tip = self.points[self.index] + depth * n
         self._depth_m = depth
         self._start_move(world, tip - self.believed, PRESS_SPEED_M_S, "press")
