@@ -73,6 +73,16 @@ class LookAtRay:
 
 
 @dataclass(frozen=True)
+class TissueHit:
+    """Where a ray (fulcrum frame: an origin in m and a direction) first meets the loop's own tissue, and the
+    surface's outward unit normal there: ``{"point_m", "normal"}``; changes nothing (a browser picking a
+    waypoint on a tissue it cannot intersect itself, e.g. a reconstructed mesh)."""
+
+    origin_m: tuple[float, float, float]
+    direction: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
 class Clutch:
     """Press (``engaged=False``: slave holds, master moves freely) or release (re-engage without a jump)."""
 

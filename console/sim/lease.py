@@ -40,6 +40,10 @@ CAMERA_MOTION = frozenset({"joints", "pedal", "mode", "look_at_m", "mapping_fram
 TUNING = frozenset({"controller", "gains", "tdpa"})
 #: Config fields that choose how the operator drives (an operator's, under the lease).
 OPERATING = frozenset({"mode", "predictive_display"})
+#: Commands everyone signed in may send: reads, notes, the e-stop, leaving the lease.
+_READS = (
+    cmd.EStop, cmd.Note, cmd.ReadEvents, cmd.ReleaseLease, cmd.ReadPlan, cmd.ReadTactileMap, cmd.TissueHit,
+)  # fmt: skip
 _MOTION = (cmd.SetMasterTarget, cmd.Clutch, cmd.Enable, cmd.Reset, cmd.LookAtRay, cmd.SubmitPlan)
 
 
@@ -71,9 +75,7 @@ class Lease:
 
 def needs(w, command) -> tuple[str, bool]:
     """``(role, lease)``: the role ``command`` needs, and whether it needs the control lease."""
-    if isinstance(
-        command, cmd.EStop | cmd.Note | cmd.ReadEvents | cmd.ReleaseLease | cmd.ReadPlan | cmd.ReadTactileMap
-    ):
+    if isinstance(command, _READS):
         return "observer", False
     if isinstance(command, cmd.AbortPlan):
         return "operator", False  # stopping a plan needs no lease, as a stop never does

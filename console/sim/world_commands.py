@@ -38,6 +38,9 @@ def handle(w, command):
     if isinstance(command, cmd.LookAtRay):
         point = _first_hit(w, command.origin_m, command.direction)
         return _set_camera(w, {"mode": "look_at", "look_at_m": point})
+    if isinstance(command, cmd.TissueHit):
+        point = _first_hit(w, command.origin_m, command.direction)
+        return {"point_m": point, "normal": _outward(w, np.asarray(point))}
     if isinstance(command, cmd.Clutch):
         if not command.engaged and not w.clutched:
             w.freeze()
@@ -210,6 +213,16 @@ def _first_hit(w, origin_m, direction) -> list[float]:
             return [float(x) for x in o + s * d]
         s += max(gap, RAY_TOLERANCE_M)
     raise ValueError("the ray misses the tissue")
+
+
+def _outward(w, point: np.ndarray, step_m: float = 1e-5) -> list[float]:
+    """The tissue's outward unit normal at ``point``: the signed distance's gradient (central differences)."""
+    grad = np.array([
+        tissue_mod.gap_m(w.surface, point + step_m * e) - tissue_mod.gap_m(w.surface, point - step_m * e)
+        for e in np.eye(3)
+    ])  # fmt: skip
+    norm = float(np.linalg.norm(grad))
+    return [float(x) for x in (grad / norm if norm > 0.0 and math.isfinite(norm) else (0.0, 0.0, -1.0))]
 
 
 def _look_at(w, old, new):

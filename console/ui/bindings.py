@@ -138,13 +138,16 @@ class ConfigBindings:
             return False
         return True
 
-    def ask(self, command, client: viser.ClientHandle | None) -> tuple[Any, LoopError | None]:
+    def ask(
+        self, command, client: viser.ClientHandle | None, quiet: bool = False
+    ) -> tuple[Any, LoopError | None]:
         """:meth:`call`, with the loop's answer: ``(answer, None)``, or ``(None, the rejection)`` once that
-        browser has been told."""
+        browser has been told (``quiet``: not told, the caller says it its own way)."""
         try:
             return self._loop.call(self._sign(command, client), timeout_s=self._timeout_s), None
         except LoopError as exc:
-            self.notify(client, exc.field, str(exc))
+            if not quiet:
+                self.notify(client, exc.field, str(exc))
             return None, exc
 
     def notify(self, client: viser.ClientHandle | None, field_name: str | None, message: str) -> None:

@@ -1,14 +1,16 @@
 """The Supervisory tab: the control mode, the predictive display, and plans picked on the tissue.
 
 The mode (direct, shared, supervisory) and the predictive display are fields of the live config, bound like
-every config widget (:class:`~console.ui.bindings.ConfigBindings`). In the supervisory mode the operator
-picks waypoints with plain clicks on the drawn tissue while "Pick waypoints" is on (:mod:`console.ui.picking`:
-the ray onto the tissue patch, lifted a little off it); every waypoint gets the plan's settings (speed,
-press force, hold, tolerance). Run submits them (``SubmitPlan``, as ``POST /api/plans`` does), Abort aborts
-the plan (``AbortPlan``), Clear forgets the picked points. Progress comes from the snapshot's ``plan``, as
-the master knows it (the slave's reports come one backward delay late): a line of text, and the markers
-(under :data:`~console.ui.scene.WAYPOINTS`, seen in the lab's and the operator's views) coloured by each
-waypoint's state. A refused plan shows why, with the index of the refused waypoint, and that marker red.
+every config widget (:class:`~console.ui.bindings.ConfigBindings`). In the supervisory mode the operator picks
+waypoints with plain clicks on the drawn tissue while "Pick waypoints" is on (:mod:`console.ui.picking`: the
+ray onto the tissue patch, lifted a little off it; on a reconstructed mesh used as the tissue, which the scene
+draws as a surface and not as a patch, the loop's own surface answers, ``TissueHit``); every waypoint gets the
+plan's settings (speed, press force, hold, tolerance). Run submits them (``SubmitPlan``, as ``POST
+/api/plans`` does), Abort aborts the plan (``AbortPlan``), Clear forgets the picked points. Progress comes
+from the snapshot's ``plan``, as the master knows it (the slave's reports come one backward delay late): a
+line of text, and the markers (under :data:`~console.ui.scene.WAYPOINTS`, seen in the lab's and the operator's
+views) coloured by each waypoint's state. A refused plan shows why, with the index of the refused waypoint,
+and that marker red.
 
 In the shared mode a line says whether the slave has confirmed the master's last command, and how long ago.
 """
@@ -23,7 +25,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from console.sim.commands import AbortPlan, SubmitPlan
+from console.sim.commands import AbortPlan, SubmitPlan, TissueHit
 from console.sim.liveconfig import CONTROL_MODES
 from console.ui import layout, picking
 from console.ui.bindings import ConfigBindings
@@ -142,7 +144,7 @@ class SupervisoryPanel:
         from console.ui.camera_panel import fulcrum_ray
 
         origin, direction = fulcrum_ray(origin_world, direction_world)
-        point = picking.pick(self._tissue_patch(), origin, direction, self._si("lift_m"))
+        point = self._hit(origin, direction, client)
         if point is None:
             self.bindings.notify(client, None, "the click missed the tissue: no waypoint added")
             return None
@@ -157,12 +159,25 @@ class SupervisoryPanel:
         distance = float(np.linalg.norm(target))
         point = None
         if distance > 0.0:
-            point = picking.pick(self._tissue_patch(), np.zeros(3), target / distance, self._si("lift_m"))
+            point = self._hit(np.zeros(3), target / distance, client)
         if point is None:
             self.bindings.notify(client, None, "the line from the trocar to the target misses the tissue")
             return None
         self.add_point(point)
         return point
+
+    def _hit(self, origin, direction, client) -> np.ndarray | None:
+        """The lifted pick where a ray (fulcrum frame) meets the tissue: the drawn patch's triangles, or
+        for a tissue the scene draws no patch of (a reconstructed mesh), the loop's surface (TissueHit)."""
+        lift = self._si("lift_m")
+        patch = self._tissue_patch()
+        if patch is not None:
+            return picking.pick(patch, origin, direction, lift)
+        ray = TissueHit(tuple(float(x) for x in origin), tuple(float(x) for x in direction))  # type: ignore[arg-type]
+        answer, error = self.bindings.ask(ray, client, quiet=True)
+        if error is not None or not isinstance(answer, dict):
+            return None
+        return np.asarray(answer["point_m"], dtype=float) + lift * np.asarray(answer["normal"], dtype=float)
 
     def add_point(self, point_fulcrum_m) -> None:
         with self._lock:

@@ -62,6 +62,26 @@ def test_a_click_on_the_tissue_picks_a_point_on_it_and_run_sends_the_picked_poin
     assert sup._click is None
 
 
+def test_a_click_on_a_mesh_tissue_picks_on_the_loops_own_surface(world_ui):
+    """A reconstructed mesh used as tissue has no patch in the scene: the pick asks the loop (TissueHit)."""
+    ui, loop = world_ui
+    xs = np.linspace(-0.03, 0.03, 13)
+    gx, gy = np.meshgrid(xs, xs)
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.1)])  # a flat sheet 100 mm down
+    # Wound so that the normals face the fulcrum (-z), the free side.
+    faces = [(i * 13 + j, (i + 1) * 13 + j, i * 13 + j + 1) for i in range(12) for j in range(12)]
+    faces += [(i * 13 + j + 1, (i + 1) * 13 + j, (i + 1) * 13 + j + 1) for i in range(12) for j in range(12)]
+    loop.world.handle(cmd.SetTissueMesh(vertices, np.array(faces), "reconstruction 1"))
+    publish(ui, loop)
+    assert ui.scene.tissue_patch is None  # drawn by the reconstruction layer, not as a patch
+    sup = ui.supervisory
+    p = sup.pick_ray(*_ray_onto([0.004, -0.002, 0.1]))
+    assert p is not None
+    np.testing.assert_allclose(p, [0.004, -0.002, 0.099], atol=2e-5)  # on the sheet, lifted 1 mm to the tool
+    assert sup.pick_ray(*_ray_onto([0.0, 0.0, -0.1])) is None  # pointing away: a miss, no waypoint
+    assert len(sup.points) == 1
+
+
 def test_abort_sends_abort_plan_for_the_submitted_plan(world_ui):
     ui, loop = world_ui
     sup = ui.supervisory
