@@ -99,7 +99,9 @@ class ConsoleUI:
         self.signer = Signer(server, signed)
         self.bindings = ConfigBindings(server, loop, sign=self.signer.sign)
         self.status = StatusView(server)
-        self.panel = ControlPanel(server, self.bindings, controllers, snap["config"])
+        self.panel = ControlPanel(
+            server, self.bindings, controllers, snap["config"], drive_per_browser=signed
+        )
         self.plots = LivePlots(server, self.panel.tab_plots, self.panel.tab_safety)
         self.scene = SceneView(server, assets, shadows=shadows)
         self.lease_panel: LeasePanel | None = None
@@ -132,7 +134,7 @@ class ConsoleUI:
             self.rotate = server.gui.add_checkbox(
                 "Rotate the handle too", False, hint="Show the rotation rings (off: a drag only moves it)"
             )
-            self.presence = Presence(server, self.gizmo)
+            self.presence = Presence(server, self.gizmo, signed)
             if signed:
                 self.lease_panel = LeasePanel(server, loop, self.signer, self.bindings, GIZMO_NODE)
 

@@ -9,12 +9,16 @@ drive (the lease's holder; an instructor while nobody holds it). The holder's le
 while its page is open; a page that closes gives it back, and the robot then holds until the next holder
 enables it. A browser whose lease was taken over is told so.
 
-viser's panel is one for every browser, so its other controls cannot be disabled for one browser alone:
-the loop refuses what a browser may not do, the change snaps back, and that browser is told why.
+The controls that drive the robot (Enable, Reset, the clutch) are in each browser's Control box too, not in
+the shared panel: disabled, with the reason beside them, for a browser that may not drive now (an
+observer; an operator without the lease; anyone while another holds it). viser's panel is one for every
+browser, so its other controls (the configuration, the camera's sliders) cannot be disabled for one browser
+alone: the loop refuses what a browser may not do, the change snaps back, and that browser is told why.
 """
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import replace
@@ -23,7 +27,8 @@ import viser
 
 from console.auth.roles import Actor, at_least
 from console.sim.client import LoopError
-from console.sim.commands import ReleaseLease, Signed, TakeLease
+from console.sim.commands import Clutch, Enable, ReleaseLease, Reset, Signed, TakeLease
+from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS
 from console.ui.scene import hide_for
 from console.ui.signin_gate import CURRENT_ACTOR
 
@@ -89,6 +94,19 @@ def may_drive(actor: Actor | None, lease: dict | None) -> bool:
     return holds(actor, lease)
 
 
+def drive_refusal(actor: Actor, lease: dict | None) -> str | None:
+    """Why ``actor``'s browser may not drive now (its Control box shows it), or None if it may."""
+    if not at_least(actor.role, "operator"):
+        return "Observers watch: driving needs the operator role."
+    if may_drive(actor, lease):
+        return None
+    if lease is None:
+        return "Take control to drive."
+    if at_least(actor.role, "instructor"):
+        return f"{lease['user']} has control: take over to drive."
+    return f"{lease['user']} has control: the robot is theirs until they release it."
+
+
 def holds(actor: Actor, lease: dict | None) -> bool:
     """Whether ``lease`` (the snapshot's holder) is ``actor``'s: the same user through the same channel."""
     return _who(lease) == (actor.user, actor.via)
@@ -103,7 +121,8 @@ class LeasePanel:
         self.signer = signer
         self.bindings = bindings
         self.gizmo_node = gizmo_node
-        self._boxes: dict[int, tuple] = {}  # client id -> (markdown, button)
+        self._boxes: dict[int, tuple] = {}  # client id -> (markdown, button, drive buttons, reason)
+        self._clutched = False
         self._hidden: dict[int, list] = {}  # client id -> the frames hiding the gizmo there
         self._lease: dict | None = None
         self._shown = 0.0
@@ -131,6 +150,7 @@ class LeasePanel:
     def tick(self, snap: dict) -> None:
         """Each frame: notice a new holder, renew this console's browser's lease, refresh the boxes."""
         lease = snap.get("lease")
+        self._clutched = snap.get("mode") == "clutched"
         if _who(lease) != _who(self._lease):
             self._changed(self._lease, lease)
         self._lease = lease
@@ -158,26 +178,38 @@ class LeasePanel:
             box = self._boxes.get(client_id)
             if box is None:
                 box = self._boxes[client_id] = self._box(client, actor)
-            markdown, button = box
+            markdown, button, drive, reason = box
             text, label, disabled = self._state(actor, watching)
             if markdown.content != text:
                 markdown.content = text
             if button.label != label or button.disabled != disabled:
                 button.label, button.disabled = label, disabled
+            refusal = drive_refusal(actor, self._lease)
+            _show_drive(drive, reason, refusal, self._clutched)
             self._gizmo_for(client, may_drive(actor, self._lease))
 
     # parts -------------------------------------------------------------------------------------------
     def _box(self, client: viser.ClientHandle, actor: Actor) -> tuple:
-        with client.gui.add_folder("Control"):
-            markdown = client.gui.add_markdown("")
-            button = client.gui.add_button("Take control")
-            client.gui.add_markdown("[Sign out](/signout)")
+        gui = client.gui
+        with gui.add_folder("Control"):
+            markdown = gui.add_markdown("")
+            button = gui.add_button("Take control")
+            drive = {
+                "enable": gui.add_button("Enable", hint="Resume motion after a hold (re-aligns the master)"),
+                "reset": gui.add_button("Reset", hint="Home the robot and clear an e-stop"),
+                "clutch": gui.add_button(CLUTCH_LABELS[False], hint=CLUTCH_HINT),
+            }
+            reason = gui.add_markdown("")
+            gui.add_markdown("[Sign out](/signout)")
 
         @button.on_click
         def _(_event) -> None:
             self._press(client.client_id)
 
-        return markdown, button
+        for name, handle in drive.items():
+            handle.on_click(functools.partial(self._drive, client.client_id, name))
+
+        return markdown, button, drive, reason
 
     def _state(self, actor: Actor, watching: str) -> tuple[str, str, bool]:
         lease = self._lease
@@ -209,6 +241,12 @@ class LeasePanel:
             command = TakeLease(take_over=lease is not None)
         self.bindings.call(command, self.server.get_clients().get(client_id))  # signed by the bindings
 
+    def _drive(self, client_id: int, name: str, _event=None) -> None:
+        """A Control box's Enable, Reset or clutch (pressed while clutched: re-engage), signed as its
+        browser: the loop refuses it, and the browser is told, if that browser may not drive."""
+        command = {"enable": Enable(), "reset": Reset()}.get(name) or Clutch(engaged=self._clutched)
+        self.bindings.call(command, self.server.get_clients().get(client_id))
+
     def _renew(self, lease: dict) -> None:
         for actor in list(self.signer.actors.values()):
             if holds(actor, lease):
@@ -237,6 +275,20 @@ class LeasePanel:
             elif holds(actor, new):
                 client.add_notification("You have control", "Press Enable to move the robot.",
                                         auto_close_seconds=NOTICE_S)  # fmt: skip
+
+
+def _show_drive(drive: dict, reason, refusal: str | None, clutched: bool) -> None:
+    """A Control box's driving buttons: disabled with ``refusal`` shown beside them, or enabled."""
+    disabled = refusal is not None
+    for handle in drive.values():
+        if handle.disabled != disabled:
+            handle.disabled = disabled
+    label = CLUTCH_LABELS[clutched]
+    if drive["clutch"].label != label:
+        drive["clutch"].label = label
+    text = "" if refusal is None else f"*Driving controls off: {refusal}*"
+    if reason.content != text:
+        reason.content = text
 
 
 def _who(lease: dict | None) -> tuple | None:

@@ -17,6 +17,10 @@ from console.sim.liveconfig import RANGES
 from console.ui.bindings import ConfigBindings
 from console.ui.gains import GainSliders
 
+#: The clutch button's label, by whether the master is clutched now; its hint.
+CLUTCH_LABELS = {False: "Clutch: free the master", True: "Release clutch: re-engage"}
+CLUTCH_HINT = "The slave holds while the master moves; release re-engages"
+
 
 def _range(key: str) -> tuple[float, float]:
     lo, hi, _ = RANGES[key]
@@ -30,10 +34,15 @@ class ControlPanel:
         bindings: ConfigBindings,
         controllers: dict[str, Any],
         config: dict,
+        drive_per_browser: bool = False,
     ):
         self._server = server
         self._bindings = bindings
         self._controllers = controllers
+        # Signed-in browsers get Reset, Enable and the clutch in their own Control box
+        # (console.ui.control_lease), where they are disabled for a browser that may not drive.
+        self._drive_here = not drive_per_browser
+        self.clutch: Any = None
         self._running = bool(config["running"])
         self._mode = "following"
         gui = server.gui
@@ -50,11 +59,15 @@ class ControlPanel:
     # building ---------------------------------------------------------------------------------------
     def _add_run_buttons(self, gui) -> None:
         b = self._bindings
-        self.run_group = gui.add_button_group("Run", ("Pause", "Reset", "Enable"))
+        self.run_group = gui.add_button_group("Run", self._run_options("Pause"))
         self.estop = gui.add_button("E-STOP", color="red", hint="Latch an emergency stop: the slave holds")
-        self.clutch = gui.add_button(
-            "Clutch: free the master", hint="The slave holds while the master moves; release re-engages"
-        )
+        if self._drive_here:
+            self.clutch = gui.add_button(CLUTCH_LABELS[False], hint=CLUTCH_HINT)
+
+            @self.clutch.on_click
+            def _(event: viser.GuiEvent) -> None:
+                # Pressed while clutched: re-engage (the loop re-aligns the offset: the slave does not jump).
+                b.call(Clutch(engaged=self._mode == "clutched"), event.client)
 
         @self.run_group.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -70,10 +83,8 @@ class ControlPanel:
         def _(event: viser.GuiEvent) -> None:
             b.call(EStop("e-stop pressed in the browser"), event.client)
 
-        @self.clutch.on_click
-        def _(event: viser.GuiEvent) -> None:
-            # Pressed while clutched: re-engage (the loop re-aligns the offset, so the slave does not jump).
-            b.call(Clutch(engaged=self._mode == "clutched"), event.client)
+    def _run_options(self, first: str) -> tuple[str, ...]:
+        return (first, "Reset", "Enable") if self._drive_here else (first,)
 
     def _add_teleop(self, gui, config: dict) -> None:
         b = self._bindings
@@ -158,7 +169,6 @@ class ControlPanel:
             running = bool(config["running"])
             if running != self._running:
                 self._running = running
-                self.run_group.options = ("Pause" if running else "Start", "Reset", "Enable")
-            self.clutch.label = (
-                "Release clutch: re-engage" if self._mode == "clutched" else "Clutch: free the master"
-            )
+                self.run_group.options = self._run_options("Pause" if running else "Start")
+            if self.clutch is not None:
+                self.clutch.label = CLUTCH_LABELS[self._mode == "clutched"]

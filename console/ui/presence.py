@@ -1,8 +1,10 @@
 """Who is connected and who drives: a line in the Teleoperation tab and notices to the browsers concerned.
 
-Until sign-in and a control lease exist, every page may drive, one at a time (:mod:`console.ui.handle`):
-each browser is told its number when it connects; the line lists the browsers and the driver; a browser
-whose drag was refused is told who drives, and a driver that another browser replaced is told so.
+Without sign-in, every page may drive, one at a time (:mod:`console.ui.handle`): each browser is told its
+number when it connects; the line lists the browsers and the driver; a browser whose drag was refused is
+told who drives, and a driver that another browser replaced is told so. With sign-in (``signed``) the
+control lease says who drives (:mod:`console.ui.control_lease`): a browser is told to take control first,
+and a refused drag is told that it needs the lease.
 """
 
 from __future__ import annotations
@@ -18,9 +20,10 @@ NOTICE_S = 6.0
 
 
 class Presence:
-    def __init__(self, server: viser.ViserServer, gizmo: HandleGizmo):
+    def __init__(self, server: viser.ViserServer, gizmo: HandleGizmo, signed: bool = False):
         self.server = server
         self.gizmo = gizmo
+        self.signed = signed
         self.markdown = server.gui.add_markdown(self.text())
         self._shown = time.monotonic()
         gizmo.on_refused = self._refused
@@ -28,9 +31,7 @@ class Presence:
 
         @server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
-            self._tell(client.client_id, f"This is browser #{client.client_id}",
-                       "Every page may drive the master, one at a time: the one that grabs the gizmo while "
-                       "nobody else holds it.")  # fmt: skip
+            self._tell(client.client_id, f"This is browser #{client.client_id}", self._how_to_drive())
             self.refresh()
 
         @server.on_client_disconnect
@@ -64,7 +65,17 @@ class Presence:
         if client is not None:
             client.add_notification(title, body, auto_close_seconds=NOTICE_S)
 
+    def _how_to_drive(self) -> str:
+        if self.signed:
+            return ("One person drives at a time, the one holding control: see the Control box (operators "
+                    "take control there; observers watch).")  # fmt: skip
+        return ("Every page may drive the master, one at a time: the one that grabs the gizmo while nobody "
+                "else holds it.")  # fmt: skip
+
     def _refused(self, who: int | None, driver: int | None) -> None:
+        if self.signed or driver is None:
+            self._tell(who, "Not driving", "Your drag moves nothing: take control in the Control box first.")
+            return
         body = f"Browser #{driver} holds the master; your drag moves nothing until it lets go."
         self._tell(who, "Another browser drives", body)
 

@@ -1,7 +1,8 @@
 """Roles and the control lease in real headless Chromium over the whole console (loop process, viewer behind
 its sign-in gate, REST API): a page that has not signed in gets only the form; an observer's drag moves
-nothing; the operator takes control and drives; the instructor takes over and the operator's gizmo goes;
-closing the operator's page (the holder) ends the lease and the slave holds."""
+nothing and its driving controls are disabled with the reason; the operator takes control and drives; the
+instructor takes over and the operator's gizmo and driving controls go; closing the operator's page (the
+holder) ends the lease and the slave holds."""
 
 from __future__ import annotations
 
@@ -82,6 +83,10 @@ def test_roles_and_the_lease_in_real_browsers(console):
 
         observer = _sign_in(browser, console, "olga")
         operator = _sign_in(browser, console, "otto")
+        for page in (observer, operator):  # nobody holds control: neither page's driving controls work
+            assert page.get_by_role("button", name="Enable", exact=True).is_disabled()
+            assert page.get_by_role("button", name="Clutch: free the master").is_disabled()
+        observer.get_by_text("Observers watch: driving needs the operator role", exact=False).wait_for()
         time.sleep(2.0)
         before = _slave(console)
         _drag_up(console, observer, "olga")  # the observer's page has no gizmo: the drag turns the view
@@ -95,6 +100,12 @@ def test_roles_and_the_lease_in_real_browsers(console):
             assert time.monotonic() < deadline, "the operator never got the lease"
             time.sleep(0.2)
         operator.get_by_text("Release control", exact=True).wait_for(timeout=20_000)
+        enable = operator.get_by_role("button", name="Enable", exact=True)
+        deadline = time.monotonic() + 20
+        while enable.is_disabled():  # the holder's driving controls come on with its lease
+            assert time.monotonic() < deadline, "the holder's Enable stayed disabled"
+            time.sleep(0.2)
+        assert observer.get_by_role("button", name="Enable", exact=True).is_disabled()
         time.sleep(1.5)  # the operator's page draws the gizmo now
         before = _slave(console)
         if console.loop.snapshot()["mode"] == "holding":  # a loop starved past its watchdog by a busy host
@@ -123,6 +134,9 @@ def test_roles_and_the_lease_in_real_browsers(console):
         operator.get_by_text("Control taken over", exact=False).wait_for(timeout=20_000)
         operator.get_by_role("button", name="Take control (held)").wait_for(timeout=20_000)
         assert operator.get_by_role("button", name="Take control (held)").is_disabled()
+        operator.get_by_text("ina has control", exact=False).wait_for(timeout=20_000)
+        assert operator.get_by_role("button", name="Enable", exact=True).is_disabled()
+        assert operator.get_by_role("button", name="Reset", exact=True).is_disabled()
         assert console.loop.snapshot()["lease"]["user"] == "ina"
         ARTIFACTS.mkdir(exist_ok=True)
         operator.screenshot(path=str(ARTIFACTS / "console_lease_taken_over.png"))

@@ -14,7 +14,7 @@ from console.auth.roles import Actor
 from console.auth.signin import Authenticator
 from console.auth.users import Users
 from console.sim.commands import Signed, TakeLease
-from console.ui.control_lease import Signer, may_drive
+from console.ui.control_lease import Signer, drive_refusal, may_drive
 from console.ui.origin import OriginPolicy, gated_viser_server
 from console.ui.signin_gate import SignInGate, signin_page
 
@@ -109,3 +109,18 @@ def test_commands_are_signed_with_the_browser_and_who_may_drive():
     assert may_drive(otto, {"user": "otto", "via": "browser #3"})
     assert not may_drive(otto, {"user": "otto", "via": "rest"})
     assert may_drive(None, None)
+
+
+def test_the_driving_controls_say_why_a_browser_may_not_drive():
+    otto = Actor("otto", "operator", "browser #3", 3)
+    ina = Actor("ina", "instructor", "browser #4", 4)
+    olga = Actor("olga", "observer", "browser #5", 5)
+    held_by_otto = {"user": "otto", "role": "operator", "via": "browser #3"}
+    held_by_ina = {"user": "ina", "role": "instructor", "via": "browser #4"}
+    assert drive_refusal(otto, held_by_otto) is None
+    assert drive_refusal(ina, None) is None  # an instructor drives while nobody holds the lease
+    assert drive_refusal(otto, None) == "Take control to drive."
+    assert "ina has control" in drive_refusal(otto, held_by_ina)
+    assert "take over" in drive_refusal(ina, held_by_otto)
+    for lease in (None, held_by_otto):
+        assert "operator role" in drive_refusal(olga, lease)
