@@ -6,6 +6,7 @@ app holds no loop state of its own, only the client that talks to the loop proce
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -148,6 +149,8 @@ def create_app(
     app.state.loop = loop
     app.state.token = token
     app.state.auth = auth if auth is not None else Authenticator(token)
+    if app.state.auth.on_event is None:  # sign-ins, refusals and sign-outs go to the loop's audit trail
+        app.state.auth.on_event = functools.partial(_record_access, loop)
     app.state.viewer_url = viewer_url
     app.state.experiments = manager
     app.state.reconstructions = reconstructions
@@ -239,3 +242,12 @@ def _with_catalogue(app: FastAPI, base):
         return schema
 
     return openapi
+
+
+def _record_access(loop, actor, message: str) -> None:
+    """A sign-in event into the loop's audit trail (``GET /api/events``, the session recording); a refused
+    sign-in, which has no actor, as the sign-in form's."""
+    from console.auth.roles import Actor
+    from console.sim.commands import Note, Signed
+
+    loop.send(Signed(actor or Actor("unknown", "observer", "sign-in"), Note(message)))

@@ -88,6 +88,9 @@ class Authenticator:
         self._sessions: dict[str, tuple[str, str, float]] = {}  # id -> (user, role, expires)
         self._lock = threading.Lock()
         self.failures = 0
+        #: ``on_event(actor, message)`` for every sign-in, failed sign-in (actor None) and sign-out, through
+        #: the REST API or the viewer alike: the console records them in the loop's audit trail.
+        self.on_event: Callable[[Actor | None, str], None] | None = None
 
     # who is this? ---------------------------------------------------------------------------------
     def by_token(self, token: str | None, via: str = "rest") -> Actor | None:
@@ -123,8 +126,8 @@ class Authenticator:
         """A new session for a user and passphrase, or for a token; :class:`SignInRefused` otherwise."""
         key = (address, user or "<token>")
         wait = self.limiter.retry_after_s(key)
-        if wait > 0:
-            self._log_failure(address, user, "rate-limited")
+        if wait > 0:  # logged, not recorded: the limiter bounds what a guesser can write into the trail
+            self._log_failure(address, user, "rate-limited", record=False)
             raise SignInRefused(f"too many failed sign-ins: try again in {wait:.0f} s", wait)
         actor = self._check(user, passphrase, token)
         if actor is None:
@@ -136,11 +139,23 @@ class Authenticator:
         with self._lock:
             self._sessions[session_id] = (actor.user, actor.role, self.clock() + SESSION_S)
         log.info("sign-in: %s from %s", actor.user, address)
+        self._tell(actor, f"signed in from {address}")
         return session_id, actor
 
     def sign_out(self, session_id: str) -> None:
+        actor = self.session(session_id)
         with self._lock:
-            self._sessions.pop(session_id, None)
+            gone = self._sessions.pop(session_id, None)
+        if gone is not None and actor is not None:
+            self._tell(actor, "signed out")
+
+    def _tell(self, actor: Actor | None, message: str) -> None:
+        if self.on_event is None:
+            return
+        try:
+            self.on_event(actor, message)
+        except Exception:  # the record of a sign-in must not stop it
+            log.exception("the sign-in event could not be recorded")
 
     def _check(self, user, passphrase, token) -> Actor | None:
         if token:
@@ -157,9 +172,11 @@ class Authenticator:
             return None
         return Actor(found.name, found.role, "browser")
 
-    def _log_failure(self, address: str, user: str | None, why: str) -> None:
+    def _log_failure(self, address: str, user: str | None, why: str, record: bool = True) -> None:
         self.failures += 1
         log.warning("sign-in refused (%s): user %r from %s", why, (user or "<token>")[:64], address)
+        if record:
+            self._tell(None, f"sign-in refused ({why}): user {(user or '<token>')[:64]!r} from {address}")
 
 
 _DUMMY_HASH = "scrypt:16384:8:1:" + "00" * 16 + ":" + "00" * 32

@@ -100,11 +100,41 @@ def test_a_session_token_works_as_bearer_and_signing_out_ends_it(signin, clock):
     r = client.delete("/api/session", headers=session)
     assert r.status_code == 200 and r.json() == {"signed_out": True}
     assert client.get("/api/whoami", headers=session).status_code == 401
+    audit = [e for e in world.events.events if e.kind == "audit"]
+    assert audit[-1].values["user"] == "otto" and "signed out" in audit[-1].message
     assert client.delete("/api/session", headers=session).status_code == 401
     # Signing out with a user's REST token ends no session and leaves the token valid.
     rest = {"Authorization": f"Bearer {OTTO_TOKEN}"}
     assert client.delete("/api/session", headers=rest).status_code == 200
     assert client.get("/api/whoami", headers=rest).status_code == 200
+
+
+def test_a_refused_sign_in_is_in_the_audit_trail_too(signin):
+    client, _, world = signin
+    r = client.post("/api/session", json={"user": "otto", "passphrase": "wrong"})
+    assert r.status_code == 401
+    (event,) = [e for e in world.events.events if e.kind == "audit"]
+    assert "sign-in refused (wrong credentials)" in event.message and "'otto'" in event.message
+    assert event.values["user"] == "unknown" and event.values["via"] == "sign-in"
+    events = client.get("/api/events", headers={"Authorization": f"Bearer {TOKEN}"}).json()["events"]
+    assert any("sign-in refused" in e["message"] for e in events)
+
+
+def test_viewer_sign_ins_and_sign_outs_go_to_the_same_trail():
+    """The viewer's gate signs in through the same Authenticator: its hook sees them all."""
+    seen = []
+    auth = Authenticator(TOKEN, USERS)
+    auth.on_event = lambda actor, message: seen.append((None if actor is None else actor.user, message))
+    session, _ = auth.sign_in("10.0.0.7", token=TOKEN)
+    auth.sign_out(session)
+    auth.sign_out(session)  # a second time: nothing was open, nothing to record
+    with pytest.raises(Exception, match="wrong"):
+        auth.sign_in("10.0.0.8", user="otto", passphrase="nope")
+    assert seen == [
+        ("console-token", "signed in from 10.0.0.7"),
+        ("console-token", "signed out"),
+        (None, "sign-in refused (wrong credentials): user 'otto' from 10.0.0.8"),
+    ]
 
 
 def test_a_session_ends_after_its_time(signin, clock):

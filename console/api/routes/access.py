@@ -14,12 +14,13 @@ from fastapi import APIRouter, Query, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
 
 from console.api.deps import LoopDep
 from console.api.schemas import EventsPublic, LeasePublicAnswer, LeaseTake, SessionCreate, WhoAmI
 from console.api.snapshots import ask_async
 from console.auth.signin import SignInRefused
-from console.sim.commands import Note, ReadEvents, ReleaseLease, TakeLease
+from console.sim.commands import ReadEvents, ReleaseLease, TakeLease
 
 router = APIRouter(tags=["access"])
 #: Signing in needs no token (it is how one gets a session's): mounted without the token check.
@@ -102,9 +103,9 @@ async def sign_in(request: Request) -> Any:
         )
     auth = request.app.state.auth
     address = request.client.host if request.client else "?"
-    try:
-        session_id, actor = auth.sign_in(
-            address, user=body.user, passphrase=body.passphrase, token=body.token
+    try:  # a passphrase's scrypt takes tens of ms: off the event loop, which serves the e-stop too
+        session_id, actor = await run_in_threadpool(
+            auth.sign_in, address, user=body.user, passphrase=body.passphrase, token=body.token
         )
     except SignInRefused as exc:
         code = status.HTTP_429_TOO_MANY_REQUESTS if exc.retry_after_s > 0 else status.HTTP_401_UNAUTHORIZED
@@ -115,11 +116,6 @@ async def sign_in(request: Request) -> Any:
             target = _with_error(_safe_next(body.next, request), exc.reason)
             return RedirectResponse(target, status.HTTP_303_SEE_OTHER, headers)
         return JSONResponse({"detail": exc.reason}, code, headers)
-    loop = request.app.state.loop
-    try:
-        loop.send(_signed_note(actor, f"signed in from {address}"))
-    except Exception:  # the record of a sign-in must not stop it
-        pass
     answer = {"token": session_id, "user": actor.user, "role": actor.role}
     if form and body.next:
         response: Any = RedirectResponse(_safe_next(body.next, request), status.HTTP_303_SEE_OTHER)
@@ -137,12 +133,6 @@ async def sign_out(request: Request) -> dict:
     _scheme, _, token = request.headers.get("authorization", "").partition(" ")
     request.app.state.auth.sign_out(token.strip())
     return {"signed_out": True}
-
-
-def _signed_note(actor, message: str):
-    from console.sim.commands import Signed
-
-    return Signed(actor, Note(message))
 
 
 async def _json(request: Request) -> dict:
