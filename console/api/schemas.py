@@ -650,6 +650,16 @@ class LeasePublicAnswer(Outgoing):
 
 class LeaseTake(Incoming):
     take_over: bool = Field(False, description="Take the lease from its holder (instructors).")
+    to: str | None = Field(
+        None, min_length=1, max_length=64,
+        description="Give the lease to this user of the users file instead (instructors): an operator or "
+        "an instructor; whoever holds it loses it and the robot holds until the new holder enables it.",
+    )  # fmt: skip
+    via: str = Field(
+        "rest", pattern=r"^(rest|browser #[0-9]{1,9})$",
+        description="The grantee's channel: rest (a script, which renews it by POST within 10 s), or one "
+        "of their browsers as GET /api/lease and the events name it (browser #N).",
+    )  # fmt: skip
 
 
 class EventPublic(Outgoing):

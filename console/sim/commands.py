@@ -149,6 +149,18 @@ class TakeLease:
 
 
 @dataclass(frozen=True)
+class GrantLease:
+    """Give the control lease to someone (instructors): ``user`` with ``role`` (an operator or above)
+    through ``via`` (``rest``, or a browser as ``browser #N``, ``client`` N). Its holder, if any, loses it
+    and the robot holds until the new holder enables it; the new holder renews it as a taker does."""
+
+    user: str
+    role: str
+    via: str = "rest"
+    client: int | None = None
+
+
+@dataclass(frozen=True)
 class ReleaseLease:
     """Give the control lease back (its holder, or an instructor; ``reason`` for the record)."""
 

@@ -95,7 +95,7 @@ def needs(w, command) -> tuple[str, bool]:
         return ("instructor", False) if fields else ("observer", False)
     if isinstance(command, cmd.PatchConfig):
         return _config_needs(w, command)
-    return "instructor", False
+    return "instructor", False  # everything else: GrantLease, the tissue's mesh, ...
 
 
 def _config_needs(w, command: cmd.PatchConfig) -> tuple[str, bool]:
@@ -134,6 +134,8 @@ def handle(w, actor: Actor, command):
     authorize(w, actor, command)
     if isinstance(command, cmd.TakeLease):
         return take(w, actor, command.take_over)
+    if isinstance(command, cmd.GrantLease):
+        return grant(w, actor, Actor(command.user, command.role, command.via, command.client))
     if isinstance(command, cmd.ReleaseLease):
         return release(w, actor, command.reason)
     if isinstance(command, cmd.Note):
@@ -160,6 +162,26 @@ def take(w, actor: Actor, take_over: bool = False) -> dict:
         _hold(w)
     w.lease = Lease(actor, time.time(), now)
     how = f"took the control lease over from {previous}" if previous is not None else "took the control lease"
+    _lease_event(w, actor, how, previous)
+    return lease_json(w)
+
+
+def grant(w, actor: Actor, to: Actor) -> dict:
+    """An instructor gives the lease to ``to`` (an operator or above), from whoever holds it: the robot
+    holds until the new holder enables it. ValueError for a grantee who may not drive."""
+    if not at_least(to.role, "operator"):
+        raise ValueError(f"{to.user} is {to.role}: the control lease is for an operator or an instructor")
+    if not to.user.strip() or len(to.user) > 64 or len(to.via) > 64:
+        raise ValueError("a grantee needs a user and a channel of at most 64 characters")
+    held = w.lease
+    if held is not None and to.same_holder(held.holder):
+        held.renewed_s = time.monotonic()
+        return lease_json(w)
+    previous = held.holder if held is not None else None
+    if previous is not None:
+        _hold(w)
+    w.lease = Lease(to, time.time(), time.monotonic())
+    how = f"gave the control lease to {to}" + (f" (from {previous})" if previous is not None else "")
     _lease_event(w, actor, how, previous)
     return lease_json(w)
 

@@ -1,19 +1,19 @@
 """Signed-in browsers: each one's commands signed with who sent them, and the control lease in the panel.
 
 When the console signs browsers in (:mod:`console.ui.signin_gate`), :class:`Signer` knows each connected
-browser's actor and signs what it sends (``Signed``: the loop checks the role and the lease, and records
-who did it, :mod:`console.sim.lease`). :class:`LeasePanel` gives every browser a "Control" box of its own:
-who it is signed in as, who drives (since when) and who watches, and a button to take the control lease,
-give it back, or (instructors) take it over. The master's gizmo is drawn only for the browser that may
-drive (the lease's holder; an instructor while nobody holds it). The holder's lease is renewed every second
-while its page is open; a page that closes gives it back, and the robot then holds until the next holder
-enables it. A browser whose lease was taken over is told so.
+browser's actor and signs what it sends (``Signed``: the loop checks the role and the lease, and records who
+did it, :mod:`console.sim.lease`). :class:`LeasePanel` gives every browser a "Control" box of its own: who it
+is signed in as, who drives (since when) and who watches, and a button to take the control lease, give it
+back, or (instructors) take it over or give it to another signed-in browser. The master's gizmo is drawn only
+for the browser that may drive (the lease's holder; an instructor while nobody holds it). The holder's lease
+is renewed every second while its page is open; a page that closes gives it back, and the robot then holds
+until the next holder enables it. A browser whose lease was taken over is told so.
 
 The controls that drive the robot (Enable, Reset, the clutch) are in each browser's Control box too, not in
-the shared panel: disabled, with the reason beside them, for a browser that may not drive now (an
-observer; an operator without the lease; anyone while another holds it). viser's panel is one for every
-browser, so its other controls (the configuration, the camera's sliders) cannot be disabled for one browser
-alone: the loop refuses what a browser may not do, the change snaps back, and that browser is told why.
+the shared panel: disabled, with the reason beside them, for a browser that may not drive now (an observer; an
+operator without the lease; anyone while another holds it). viser's panel is one for every browser, so its
+other controls (the configuration, the camera's sliders) cannot be disabled for one browser alone: the loop
+refuses what a browser may not do, the change snaps back, and that browser is told why.
 """
 
 from __future__ import annotations
@@ -21,13 +21,14 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import viser
 
 from console.auth.roles import Actor, at_least
 from console.sim.client import LoopError
-from console.sim.commands import Clutch, Enable, ReleaseLease, Reset, Signed, TakeLease
+from console.sim.commands import Clutch, Enable, GrantLease, ReleaseLease, Reset, Signed, TakeLease
 from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS
 from console.ui.scene import hide_for
 from console.ui.signin_gate import CURRENT_ACTOR
@@ -112,6 +113,23 @@ def holds(actor: Actor, lease: dict | None) -> bool:
     return _who(lease) == (actor.user, actor.via)
 
 
+#: The grant dropdown's one option when no other browser may take the lease.
+NOBODY_ELSE = "(no other browser may drive)"
+
+
+@dataclass
+class _Box:
+    """One browser's Control box: its text, the lease button, the driving buttons with the reason they are
+    off, and (instructors) the grant dropdown and its button."""
+
+    markdown: Any
+    button: Any
+    drive: dict
+    reason: Any
+    give: Any = None
+    give_button: Any = None
+
+
 class LeasePanel:
     """Every signed-in browser's Control box (see the module)."""
 
@@ -121,7 +139,7 @@ class LeasePanel:
         self.signer = signer
         self.bindings = bindings
         self.gizmo_node = gizmo_node
-        self._boxes: dict[int, tuple] = {}  # client id -> (markdown, button, drive buttons, reason)
+        self._boxes: dict[int, _Box] = {}
         self._clutched = False
         self._hidden: dict[int, list] = {}  # client id -> the frames hiding the gizmo there
         self._lease: dict | None = None
@@ -178,19 +196,21 @@ class LeasePanel:
             box = self._boxes.get(client_id)
             if box is None:
                 box = self._boxes[client_id] = self._box(client, actor)
-            markdown, button, drive, reason = box
             text, label, disabled = self._state(actor, watching)
-            if markdown.content != text:
-                markdown.content = text
-            if button.label != label or button.disabled != disabled:
-                button.label, button.disabled = label, disabled
+            if box.markdown.content != text:
+                box.markdown.content = text
+            if box.button.label != label or box.button.disabled != disabled:
+                box.button.label, box.button.disabled = label, disabled
             refusal = drive_refusal(actor, self._lease)
-            _show_drive(drive, reason, refusal, self._clutched)
+            _show_drive(box.drive, box.reason, refusal, self._clutched)
+            if box.give is not None:
+                self._show_grantees(box, client_id)
             self._gizmo_for(client, may_drive(actor, self._lease))
 
     # parts -------------------------------------------------------------------------------------------
-    def _box(self, client: viser.ClientHandle, actor: Actor) -> tuple:
+    def _box(self, client: viser.ClientHandle, actor: Actor) -> _Box:
         gui = client.gui
+        give = give_button = None
         with gui.add_folder("Control"):
             markdown = gui.add_markdown("")
             button = gui.add_button("Take control")
@@ -200,6 +220,14 @@ class LeasePanel:
                 "clutch": gui.add_button(CLUTCH_LABELS[False], hint=CLUTCH_HINT),
             }
             reason = gui.add_markdown("")
+            if at_least(actor.role, "instructor"):  # an instructor grants the lease
+                give = gui.add_dropdown(
+                    "Give control to",
+                    (NOBODY_ELSE,),
+                    hint="Another signed-in browser "
+                    "that may drive: it gets the lease, the robot holds until it enables",
+                )
+                give_button = gui.add_button("Give control", disabled=True)  # fmt: skip
             gui.add_markdown("[Sign out](/signout)")
 
         @button.on_click
@@ -208,8 +236,35 @@ class LeasePanel:
 
         for name, handle in drive.items():
             handle.on_click(functools.partial(self._drive, client.client_id, name))
+        box = _Box(markdown, button, drive, reason, give, give_button)
+        if give_button is not None:
+            give_button.on_click(functools.partial(self._give, client.client_id, box))
+        return box
 
-        return markdown, button, drive, reason
+    def _grantees(self, client_id: int) -> dict[str, Actor]:
+        """The other signed-in browsers that may hold the lease, by their label in the dropdown."""
+        return {
+            f"{a.user} ({a.role}, {a.via})": a
+            for cid, a in sorted(self.signer.actors.items())
+            if cid != client_id and at_least(a.role, "operator") and not holds(a, self._lease)
+        }
+
+    def _show_grantees(self, box: _Box, client_id: int) -> None:
+        options = tuple(self._grantees(client_id)) or (NOBODY_ELSE,)
+        if tuple(box.give.options) != options:
+            box.give.options = options
+        disabled = options == (NOBODY_ELSE,)
+        if box.give_button.disabled != disabled:
+            box.give_button.disabled = disabled
+
+    def _give(self, client_id: int, box: _Box, _event=None) -> None:
+        """An instructor's "Give control": the lease to the browser chosen in the dropdown."""
+        to = self._grantees(client_id).get(str(box.give.value))
+        client = self.server.get_clients().get(client_id)
+        if to is None:
+            self.bindings.notify(client, None, "that browser is gone or may not drive: choose another")
+            return
+        self.bindings.call(GrantLease(to.user, to.role, to.via, to.client), client)
 
     def _state(self, actor: Actor, watching: str) -> tuple[str, str, bool]:
         lease = self._lease

@@ -285,6 +285,36 @@ def test_an_instructor_takes_the_lease_over_and_the_operator_is_told_who_has_it(
     assert held(world) == before
 
 
+def test_an_instructor_gives_the_lease_to_an_operator(console, world):
+    op, ins = bearer("operator"), bearer("instructor")
+    r = console.post("/api/lease", json={"to": "otto"}, headers=op)
+    assert r.status_code == 403 and r.json()["role_needed"] == "instructor"  # granting is the instructor's
+    assert world.lease is None
+    for bad, field_name in (
+        ({"to": "nobody"}, "to"),
+        ({"to": "olga"}, None),
+        ({"to": "otto", "via": "cli"}, "via"),
+    ):
+        r = console.post("/api/lease", json=bad, headers=ins)
+        assert r.status_code in (409, 422), (bad, r.text)  # an unknown user, an observer, a bad channel
+        if field_name is not None:
+            assert r.json()["detail"][0]["loc"] == ["body", field_name], r.text
+        assert world.lease is None
+    assert console.post("/api/lease", json={"take_over": True}, headers=ins).status_code == 200
+    r = console.post("/api/lease", json={"to": "otto"}, headers=ins)
+    assert r.status_code == 200, r.text
+    assert r.json()["holder"]["user"] == "otto" and r.json()["holder"]["via"] == "rest"
+    assert world.holding  # taken from its holder: the robot holds until otto enables it
+    assert console.post("/api/enable", headers=op).status_code == 200
+    assert console.post("/api/master/target", json=TARGET, headers=op).status_code == 200
+    assert console.post("/api/master/target", json=TARGET, headers=ins).status_code == 409
+    events = console.get("/api/events", headers=ins).json()["events"]
+    (given,) = [e for e in events if e["kind"] == "lease" and "gave the control lease" in e["message"]]
+    assert given["values"]["user"] == "ines" and given["values"]["previous"]["user"] == "ines"
+    r = console.post("/api/lease", json={"to": "otto", "via": "browser #7"}, headers=ins)
+    assert r.status_code == 200 and r.json()["holder"]["via"] == "browser #7"
+
+
 def test_an_observer_cannot_release_the_operators_lease(console, world):
     assert console.post("/api/lease", headers=bearer("operator")).status_code == 200
     r = console.delete("/api/lease", headers=bearer("observer"))

@@ -1,8 +1,8 @@
 """Roles and the control lease in real headless Chromium over the whole console (loop process, viewer behind
 its sign-in gate, REST API): a page that has not signed in gets only the form; an observer's drag moves
 nothing and its driving controls are disabled with the reason; the operator takes control and drives; the
-instructor takes over and the operator's gizmo and driving controls go; closing the operator's page (the
-holder) ends the lease and the slave holds."""
+instructor takes over and the operator's gizmo and driving controls go; the instructor gives control back to
+the operator's browser; closing the operator's page (the holder) ends the lease and the slave holds."""
 
 from __future__ import annotations
 
@@ -141,14 +141,20 @@ def test_roles_and_the_lease_in_real_browsers(console):
         ARTIFACTS.mkdir(exist_ok=True)
         operator.screenshot(path=str(ARTIFACTS / "console_lease_taken_over.png"))
 
-        # The instructor gives control back; the operator takes it again and closes the page.
-        instructor.get_by_role("button", name="Release control").click()
-        operator.get_by_role("button", name="Take control").wait_for(timeout=20_000)
-        operator.get_by_role("button", name="Take control").click()
+        # The instructor gives control to the operator's browser (the one other that may drive), which
+        # then closes its page.
+        give = instructor.get_by_role("button", name="Give control", exact=True)
+        deadline = time.monotonic() + 20
+        while give.is_disabled():
+            assert time.monotonic() < deadline, "the instructor's Give control stayed disabled"
+            time.sleep(0.2)
+        give.click()
         deadline = time.monotonic() + 20
         while (console.loop.snapshot()["lease"] or {}).get("user") != "otto":
-            assert time.monotonic() < deadline, "the operator never got the lease back"
+            assert time.monotonic() < deadline, "the instructor's grant never reached the operator"
             time.sleep(0.2)
+        assert console.loop.snapshot()["lease"]["via"] == f"browser #{_client_of(console, 'otto').client_id}"
+        operator.get_by_text("You have control", exact=False).wait_for(timeout=20_000)
         operator.close()  # the holder's page closes: the lease ends, the slave holds
         deadline = time.monotonic() + 20
         while console.loop.snapshot()["lease"] is not None or console.loop.snapshot()["mode"] != "holding":

@@ -38,7 +38,10 @@ def test_lease_changes_config_changes_and_moves_are_recorded_with_who_did_them(t
     got = [(e["kind"], e["values"].get("user"), e["message"]) for e in read_recording(path).events]
     trail = [g for g in got if g[0] in ("audit", "lease")]
     assert [(kind, user) for kind, user, _ in trail] == [
-        ("audit", "ina"), ("lease", "otto"), ("audit", "ina"), ("audit", "otto"),
+        ("audit", "ina"),
+        ("lease", "otto"),
+        ("audit", "ina"),
+        ("audit", "otto"),
     ]
     assert "signed in from 10.0.0.7" in trail[0][2]
     assert "took the control lease" in trail[1][2]

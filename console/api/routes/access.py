@@ -19,8 +19,8 @@ from starlette.concurrency import run_in_threadpool
 from console.api.deps import LoopDep
 from console.api.schemas import EventsPublic, LeasePublicAnswer, LeaseTake, SessionCreate, WhoAmI
 from console.api.snapshots import ask_async
-from console.auth.signin import SignInRefused
-from console.sim.commands import ReadEvents, ReleaseLease, TakeLease
+from console.auth.signin import TOKEN_USER, SignInRefused
+from console.sim.commands import GrantLease, ReadEvents, ReleaseLease, TakeLease
 
 router = APIRouter(tags=["access"])
 #: Signing in needs no token (it is how one gets a session's): mounted without the token check.
@@ -46,11 +46,28 @@ async def read_lease(loop: LoopDep) -> dict:
 
 
 @router.post("/lease", response_model=LeasePublicAnswer, responses=_LEASE, summary="Take or renew the lease")
-async def take_lease(loop: LoopDep, body: LeaseTake | None = None) -> dict:
+async def take_lease(request: Request, loop: LoopDep, body: LeaseTake | None = None) -> dict:
     """Take the control lease (or renew it: a REST holder renews within 10 s, or the lease ends and the
     robot holds). ``take_over`` (instructors) takes it from whoever holds it; both are told (the lease
-    event in ``GET /api/events``, the browser's panel)."""
+    event in ``GET /api/events``, the browser's panel). ``to`` (instructors) gives it to a user of the
+    users file through ``via`` instead."""
+    if body is not None and body.to is not None:
+        return await ask_async(loop, _grant(request, body.to, body.via))
     return await ask_async(loop, TakeLease(take_over=bool(body and body.take_over)))
+
+
+def _grant(request: Request, user: str, via: str) -> GrantLease:
+    """The grant of the lease to ``user`` (their role from the users file), or a 422 naming ``to``."""
+    auth = request.app.state.auth
+    found = auth.users.get(user)
+    role = "instructor" if user == TOKEN_USER else (found.role if found is not None else None)
+    if role is None:
+        raise RequestValidationError(
+            [{"type": "value_error", "loc": ["body", "to"], "msg": f"no user {user!r} in the users file",
+              "input": user}]
+        )  # fmt: skip
+    client = int(via.removeprefix("browser #")) if via.startswith("browser #") else None
+    return GrantLease(user, role, via, client)
 
 
 @router.delete("/lease", response_model=LeasePublicAnswer, responses=_LEASE, summary="Give the lease back")
