@@ -26,8 +26,9 @@ Signing in: a browser sees only a sign-in form until it signs in. The address se
 python -m console users add NAME --role observer|operator|instructor) people sign in with their user
 and passphrase, and scripts use each user's REST token: observers watch (and may e-stop), operators move
 the master and the camera while they hold the control lease (the Control box, POST /api/lease),
-instructors do everything, including configuration and taking the lease over. --open-viewing lets
-browsers that have not signed in watch as observers.
+instructors do everything, including configuration and taking or giving the lease. --open-viewing lets
+browsers that have not signed in watch as guests (they see everything and may do nothing, not even the
+e-stop; /signin is the form).
 
 Binds 127.0.0.1 unless --host says otherwise; a --host other than loopback refuses to start without a
 users file or CONSOLE_TOKEN (a printed random token would be the only key to a robot on the network).
@@ -85,7 +86,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--open-viewing",
         action="store_true",
-        help="browsers that have not signed in may watch (as observers)",
+        help="browsers that have not signed in may watch as guests (no commands, not even the e-stop; "
+        "they sign in at /signin)",
     )
     p.add_argument(
         "--public-api-url", default=None, metavar="URL",

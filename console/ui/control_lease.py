@@ -31,7 +31,7 @@ from console.sim.client import LoopError
 from console.sim.commands import Clutch, Enable, GrantLease, ReleaseLease, Reset, Signed, TakeLease
 from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS
 from console.ui.scene import hide_for
-from console.ui.signin_gate import CURRENT_ACTOR
+from console.ui.signin_gate import CURRENT_ACTOR, SIGNIN_PATH
 
 #: A browser whose actor is not known (should not happen behind the gate) may only watch.
 UNKNOWN = Actor("unknown", "observer", "browser")
@@ -97,6 +97,8 @@ def may_drive(actor: Actor | None, lease: dict | None) -> bool:
 
 def drive_refusal(actor: Actor, lease: dict | None) -> str | None:
     """Why ``actor``'s browser may not drive now (its Control box shows it), or None if it may."""
+    if not at_least(actor.role, "observer"):
+        return "Guests watch: sign in first."
     if not at_least(actor.role, "operator"):
         return "Observers watch: driving needs the operator role."
     if may_drive(actor, lease):
@@ -228,7 +230,10 @@ class LeasePanel:
                     "that may drive: it gets the lease, the robot holds until it enables",
                 )
                 give_button = gui.add_button("Give control", disabled=True)  # fmt: skip
-            gui.add_markdown("[Sign out](/signout)")
+            if at_least(actor.role, "observer"):
+                gui.add_markdown("[Sign out](/signout)")
+            else:  # a guest of --open-viewing
+                gui.add_markdown(f"[Sign in]({SIGNIN_PATH}) to e-stop, or to drive with a role that may.")
 
         @button.on_click
         def _(_event) -> None:
@@ -275,6 +280,8 @@ class LeasePanel:
             since = time.strftime("%H:%M:%S", time.localtime(float(lease.get("since_unix_s", 0.0))))
             drives = f"Control: **{lease['user']}** ({lease['role']}, {lease['via']}) since {since}."
         text = f"{me}  \n{drives}  \nSigned in: {watching}."
+        if not at_least(actor.role, "observer"):
+            return text + "  \nGuests watch: they may not even e-stop.", "Take control", True
         if not at_least(actor.role, "operator"):
             return text + "  \nObservers watch; the e-stop is theirs too.", "Take control", True
         if holds(actor, lease):

@@ -32,6 +32,11 @@ from console.auth.signin import SESSION_S, Authenticator, SignInRefused
 CURRENT_ACTOR: contextvars.ContextVar[Actor | None] = contextvars.ContextVar("console_actor", default=None)
 #: Pages that are the viewer's page (viser serves its index for them).
 PAGE_PATHS = frozenset({"/", "/index.html"})
+#: The sign-in form's own address (the console's page shows it too until a browser signs in).
+SIGNIN_PATH = "/signin"
+#: A browser watching under ``--open-viewing`` without signing in: it sees everything and may do nothing,
+#: not even the e-stop, which is every signed-in role's (its role is none of the roles).
+GUEST = Actor("guest", "guest", "browser")
 
 
 class SignInGate:
@@ -83,6 +88,8 @@ class SignInGate:
             if session:
                 self.auth.sign_out(session)
             return self._redirect(connection, "/", clear=True)
+        if path == SIGNIN_PATH:  # the form itself, always: a guest of --open-viewing signs in here
+            return self._page(connection, request, parse_qs(query).get("signin_error", [""])[0])
         if path not in PAGE_PATHS:
             return None  # viser's scripts and styles: public files, no state in them
         token = parse_qs(query).get("token", [None])[0]
@@ -94,16 +101,16 @@ class SignInGate:
             return self._redirect(connection, "/", session_id=session_id, secure=_https(request))
         if session and self.auth.session(session) is not None:
             return None
-        if self.auth.open_viewing:
-            return None
         error = parse_qs(query).get("signin_error", [""])[0]
+        if self.auth.open_viewing and not error:  # a guest watches; a failed sign-in sees the form again
+            return None
         return self._page(connection, request, error)
 
     def _handshake(self, connection, session: str | None):
         """A websocket: accepted with its actor (a guest observer under --open-viewing), else 401."""
         actor = self.auth.session(session, via="browser") if session else None
         if actor is None and self.auth.open_viewing:
-            actor = Actor("guest", "observer", "browser")
+            actor = GUEST
         if actor is None:
             self.refused += 1
             refusal = "sign in first: open the console's page\n"
@@ -183,7 +190,9 @@ const query = new URLSearchParams(location.search);
 query.delete("signin_error");
 query.delete("token");
 const rest = query.toString();
-document.getElementById("next").value = location.origin + location.pathname + (rest ? "?" + rest : "");
+// From the form's own address (/signin), back to the console.
+const path = location.pathname === "/signin" ? "/" : location.pathname;
+document.getElementById("next").value = location.origin + path + (rest ? "?" + rest : "");
 </script>
 </body></html>
 """

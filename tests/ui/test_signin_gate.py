@@ -81,11 +81,29 @@ def test_a_wrong_token_is_the_form_again_with_the_reason(gate_server):
     assert auth.failures == 1
 
 
-def test_open_viewing_lets_a_stranger_watch(gate_server):
+def test_open_viewing_lets_a_stranger_watch_and_still_reach_the_form(gate_server):
     server, _gate, auth = gate_server
     auth.open_viewing = True
-    assert httpx.get(_url(server) + "/").status_code == 200
+    page = httpx.get(_url(server) + "/")
+    assert page.status_code == 200 and "/api/session" not in page.text  # the console itself
     assert asyncio.run(_handshake(server, None)) == 101
+    form = httpx.get(_url(server) + "/signin")  # the guest's way to sign in
+    assert form.status_code == 200 and 'action="http://127.0.0.1:8000/api/session"' in form.text
+    again = httpx.get(_url(server) + "/?signin_error=wrong+user")  # a failed sign-in: the form, and why
+    assert "/api/session" in again.text and "wrong user" in again.text
+
+
+def test_a_guest_may_do_nothing_not_even_the_e_stop():
+    from console.sim import lease
+    from console.sim.commands import EStop
+    from console.sim.world import World
+    from console.ui.signin_gate import GUEST
+
+    world = World()
+    with pytest.raises(PermissionError, match="needs the observer role"):
+        lease.handle(world, GUEST, EStop("a guest's press"))
+    assert world.mode != "estop" and not world.estop_requested
+    assert drive_refusal(GUEST, None) == "Guests watch: sign in first."
 
 
 def test_the_form_escapes_what_it_shows():
