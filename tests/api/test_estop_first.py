@@ -58,6 +58,23 @@ def test_anything_else_is_left_to_the_route(packet):
     assert estop_in_packet(packet, TOKEN) is None
 
 
+def test_a_users_token_takes_the_early_path_signed_with_who_pressed():
+    from console.api.estop_first import _actor
+    from console.auth.roles import Actor
+    from console.auth.signin import Authenticator
+    from console.auth.users import Users
+    from console.sim.commands import Signed
+
+    users, olga = Users().add("olga", "observer", None)
+    auth = Authenticator(TOKEN, users)
+    who = lambda header: _actor(auth, header)  # noqa: E731 (as for_app gives it)
+    assert estop_in_packet(_packet(token=olga), who) == Signed(
+        Actor("olga", "observer", "rest"), EStop("bleeding")
+    )
+    assert estop_in_packet(_packet(), who) == EStop("bleeding")  # the console's own: as the console's
+    assert estop_in_packet(_packet(token="nobody-has-this"), who) is None  # left to the route: a 401
+
+
 def test_a_request_not_all_there_yet_is_incomplete():
     from console.api.estop_first import INCOMPLETE
 
