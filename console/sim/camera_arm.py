@@ -4,7 +4,9 @@ instrument, its joints moving toward a joint target at bounded speeds.
 The tick only moves joints (a few float operations, and nothing at all once the arm stands at its target);
 the camera's pose and whether the instrument is in view are computed when a snapshot is read (100 Hz).
 The e-stop holds the arm where it stands and drops its target, so nothing resumes after the reset; a joint
-target is refused while the e-stop is latched, as a script's master target is.
+target is refused while the e-stop is latched, as a script's master target is. The lens keeps
+:data:`LENS_CLEARANCE_M` from the tissue: a joint target nearer is refused, and the pedal's, follow's and
+look-at's targets are drawn back along the shaft.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ from console.sim.liveconfig import CameraConfig, ConfigError
 #: Top joint speeds (pan, tilt: rad/s; insertion: m/s; roll: rad/s): a scope holder moves the view
 #: calmly (30 degrees/s, 50 mm/s, 60 degrees/s), as a camera assistant would.
 JOINT_SPEED = (math.radians(30.0), math.radians(30.0), 0.05, math.radians(60.0))
+#: The lens keeps this far from the tissue (m): a joint target nearer is refused, and the targets the
+#: console computes are drawn back along the shaft to it (a scope's lens smeared on tissue sees nothing,
+#: and a rigid scope pressed on an organ injures it).
+LENS_CLEARANCE_M = 0.005
 
 
 class CameraArm:
@@ -106,6 +112,40 @@ def target_from_patch(arm: CameraArm, joints: Any) -> ScopeJoints:
         name = next((n for n in JOINT_NAMES if n in error), JOINT_NAMES[0])
         raise ConfigError(f"joints.{name}", f"outside the camera arm's limits: {error}")
     return q
+
+
+def lens_gap_m(q: ScopeJoints, surface) -> float:
+    """The lens's distance from the tissue at joints ``q`` (negative inside it)."""
+    from console.plant import tissue as tissue_mod
+
+    return float(tissue_mod.gap_m(surface, LIVE_SCOPE.T_fulcrum_shaft(q)[:3, 3]))
+
+
+def clearance_error(q: ScopeJoints, surface) -> str | None:
+    """Why joints ``q`` would put the lens too close to the tissue (naming the gap), or None."""
+    if surface is None:
+        return None
+    gap = lens_gap_m(q, surface)
+    if gap >= LENS_CLEARANCE_M or not math.isfinite(gap):
+        return None
+    return (f"the lens would be {1e3 * gap:.1f} mm from the tissue (at least {1e3 * LENS_CLEARANCE_M:g} mm): "
+            "insert less")  # fmt: skip
+
+
+def clear_of_tissue(q: ScopeJoints, surface) -> ScopeJoints:
+    """``q`` with its insertion drawn back, if need be, until the lens is :data:`LENS_CLEARANCE_M` from
+    the tissue (bisection along the shaft); the shallowest insertion if even that is too close. For the
+    targets the console computes (the pedal, follow, look-at), which must not drive the lens into tissue."""
+    if clearance_error(q, surface) is None:
+        return q
+    lo, hi = LIVE_SCOPE.insertion_range_m[0], q.insertion_m  # lo: clear (or as clear as it gets)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if clearance_error(replace(q, insertion_m=mid), surface) is None:
+            lo = mid
+        else:
+            hi = mid
+    return replace(q, insertion_m=lo)
 
 
 def limits_json() -> dict[str, list[float]]:

@@ -39,7 +39,7 @@ from console.safety import monitor as monitor_mod
 from console.safety.events import Event, EventLog
 from console.safety.hybrid import SafetyParams, SafetyState
 from console.safety.multidof import filter_cartesian_floats
-from console.sim import camera_control, world_commands
+from console.sim import camera_arm, camera_control, world_commands
 from console.sim import lease as lease_mod
 from console.sim.camera_arm import CameraArm, camera_json, holder
 from console.sim.liveconfig import LiveConfig, default_config
@@ -526,14 +526,14 @@ class World:
                 q = camera_control.clutch_target(
                     holder(c), self.camera_anchor, m.position_m, m.rotation, self.config.scale
                 )
-                cam.set_target(q)
+                cam.set_target(camera_arm.clear_of_tissue(q, self.surface))
             elif c.mode == "follow" and driving:
                 q, self.follow_recentring = camera_control.follow_target(
                     holder(c), cam.scope_joints(), self._tip_in_video(c.video_latency_ms),
                     math.radians(c.follow_dead_zone_deg), self.follow_recentring,
                 )  # fmt: skip
                 if q is not None:
-                    cam.set_target(q)
+                    cam.set_target(camera_arm.clear_of_tissue(q, self.surface))
             registered = self._registered_for
             if registered is not None and registered != (tuple(cam.joints), c.lens_angle_deg):
                 self.rescale()  # the camera moved: the mapping follows it, the instrument holds still

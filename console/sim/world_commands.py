@@ -164,6 +164,10 @@ def _set_camera(w, patch) -> dict:
     except ConfigError as exc:  # the camera's own fields, as PATCH /api/camera names them
         raise ConfigError(exc.field.removeprefix("camera."), exc.message) from None
     target = camera_arm.target_from_patch(w.camera, patch["joints"]) if "joints" in patch else None
+    if target is not None:
+        error = camera_arm.clearance_error(target, w.surface)
+        if error is not None:
+            raise ConfigError("joints.insertion_m", error)
     if target is not None and _estopped(w):
         raise ValueError("the e-stop is latched: the camera target is refused until a reset")
     if target is not None and new.camera.mode in ("follow", "look_at"):
@@ -379,7 +383,7 @@ def _camera_changes(w, old: CameraConfig, new: CameraConfig, look_at) -> None:
         w.follow_recentring = False
         w.tip_video.clear()
     if look_at is not None:
-        w.camera.set_target(look_at)
+        w.camera.set_target(camera_arm.clear_of_tissue(look_at, w.surface))
 
 
 def fault(w, exc: Exception, latch: bool = True) -> None:

@@ -64,6 +64,11 @@ BAD = {
     "pan beyond": ({"joints": {"pan_rad": 1.0}}, ["body", "joints", "pan_rad"], "less than or equal"),
     "insertion beyond": ({"joints": {"insertion_m": 0.3}}, ["body", "joints", "insertion_m"], "0.16"),
     "latency": ({"video_latency_ms": 900}, ["body", "video_latency_ms"], "500"),
+    "lens into the tissue": (
+        {"joints": {"insertion_m": 0.14}},
+        ["body", "joints", "insertion_m"],
+        "from the tissue",
+    ),
     "look_at without a point": ({"mode": "look_at"}, ["body", "look_at_m"], "needs a point"),
     "look_at outside the cone": (
         {"mode": "look_at", "look_at_m": [0.3, 0.0, 0.1]},

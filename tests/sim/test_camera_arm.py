@@ -146,3 +146,23 @@ def test_a_reset_with_home_brings_the_arm_home_too():
     home = [LIVE_SCOPE_HOME.pan_rad, LIVE_SCOPE_HOME.tilt_rad, LIVE_SCOPE_HOME.insertion_m,
             LIVE_SCOPE_HOME.roll_rad]  # fmt: skip
     assert w.camera.joints == pytest.approx(home, abs=1e-12) and not w.camera.moving
+
+
+def test_the_lens_keeps_clear_of_the_tissue():
+    """A joint target that would put the lens within 5 mm of the tissue is refused; the targets the
+    console computes are drawn back along the shaft to 5 mm."""
+    from dataclasses import replace
+
+    from console.sim import camera_arm
+
+    w = World()
+    with pytest.raises(ConfigError, match="from the tissue") as err:
+        w.handle(cmd.SetCamera({"joints": {"insertion_m": 0.14}}))  # 17 mm inside the default bump
+    assert err.value.field == "joints.insertion_m"
+    assert w.camera.target == w.camera.joints  # nothing moves
+    w.handle(cmd.SetCamera({"joints": {"insertion_m": 0.1}}))  # 20 mm clear: taken
+    deep = replace(LIVE_SCOPE_HOME, insertion_m=0.16)
+    drawn = camera_arm.clear_of_tissue(deep, w.surface)
+    assert drawn.pan_rad == deep.pan_rad and drawn.tilt_rad == deep.tilt_rad
+    assert camera_arm.lens_gap_m(drawn, w.surface) == pytest.approx(camera_arm.LENS_CLEARANCE_M, abs=1e-6)
+    assert camera_arm.clear_of_tissue(LIVE_SCOPE_HOME, w.surface) == LIVE_SCOPE_HOME  # clear: unchanged
