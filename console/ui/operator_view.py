@@ -136,18 +136,27 @@ class OperatorView:
         if pose is None or _same(pose, self._camera):
             return
         self._camera = pose
+        self._put(pose)
+        R, p = _world_cam(camera)
+        self.mask.wxyz, self.mask.position = vtf.SO3.from_matrix(R).wxyz, p
+
+    def _put(self, pose: tuple) -> None:
         position, look_at, up, fov = pose
         browser = self.client.camera
         browser.up_direction = tuple(up)
         browser.position = tuple(position)
         browser.look_at = tuple(look_at)
         browser.fov = fov
-        R, p = _world_cam(camera)
-        self.mask.wxyz, self.mask.position = vtf.SO3.from_matrix(R).wxyz, p
 
     def _follow_camera(self, camera: viser.CameraHandle) -> None:
-        """The browser moved its camera (a drag, or arriving where it was put): the mask goes with it."""
+        """The browser reported its camera. Away from the scope (a drag or a zoom in the page): put back,
+        since the operator's view is the scope's and nothing else; where it was put: the mask goes with it
+        (it follows the camera where the browser reports it, to the frame)."""
         if self.removed:
+            return
+        put = self._camera
+        if put is not None and not np.allclose(camera.position, put[0], atol=SCOPE_LOCK_M):
+            self._put(put)
             return
         with self.client.atomic():
             self.mask.wxyz, self.mask.position = camera.wxyz, camera.position
@@ -161,6 +170,10 @@ class OperatorView:
         for hidden in self.hidden:
             hidden.remove()
         self.client.camera.near = LAB_NEAR_M
+
+
+#: A browser's camera this far from the scope's lens (m) was moved in the page: it is put back.
+SCOPE_LOCK_M = 1e-4
 
 
 def _aspect(camera: viser.CameraHandle) -> float:

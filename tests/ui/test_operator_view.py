@@ -91,7 +91,7 @@ def _mask_half_angle(mask) -> float:
 
 
 @pytest.mark.parametrize("fov_deg", [68.0, 90.0])
-def test_the_mask_is_the_scopes_circular_field_in_front_of_the_camera_and_follows_it(server, fov_deg):
+def test_the_mask_is_the_scopes_circular_field_and_the_camera_stays_on_the_scope(server, fov_deg):
     views = OperatorViews(server, client_scene(None, OPERATOR_ROOT))
     w = World()
     w.handle(cmd.SetCamera({"fov_deg": fov_deg}))
@@ -118,14 +118,25 @@ def test_the_mask_is_the_scopes_circular_field_in_front_of_the_camera_and_follow
         moved, *_ = scope_camera(w.snapshot())
         assert np.linalg.norm(moved - position) > 1e-3 and np.allclose(mask.position, moved)
         assert _mask_half_angle(mask) == pytest.approx(math.radians(76.0) / 2)
-        # The browser drags its camera away: the mask stays in front of it.
-        wxyz, p = (0.0, 1.0, 0.0, 0.0), (0.1, 0.2, 1.3)
-        a.report_camera(wxyz, p)
+        # The browser drags its camera away: it is put back on the scope, the mask in front of it.
+        a.report_camera((0.0, 1.0, 0.0, 0.0), (0.1, 0.2, 1.3))
         deadline = time.monotonic() + 5
-        while not np.allclose(mask.position, p):
-            assert time.monotonic() < deadline, "the mask did not follow the browser's camera"
+        while not np.allclose(a.handle.camera.position, moved, atol=1e-6):
+            assert time.monotonic() < deadline, "the browser's camera was not put back on the scope"
             time.sleep(0.02)
-        assert np.allclose(mask.wxyz, wxyz)
+        put_back = lambda c: any(  # noqa: E731
+            m["type"] == "SetCameraPositionMessage" and np.allclose(m["position"], moved)
+            for m in c.messages()
+        )
+        assert a.wait_for(put_back)
+        assert np.allclose(mask.position, moved)
+        # Where it was put (the browser's own report of it, to the frame): the mask goes with it.
+        wxyz = tuple(float(x) for x in mask.wxyz)
+        a.report_camera(wxyz, tuple(float(x) + 5e-5 for x in moved))
+        deadline = time.monotonic() + 5
+        while not np.allclose(mask.position, moved + 5e-5):
+            assert time.monotonic() < deadline, "the mask did not follow the browser's report"
+            time.sleep(0.02)
         # Only A has it; back in the lab view it is gone and the near plane is the lab's again.
         assert not any(m.get("name") == MASK for m in b.messages())
         views.choose(a.handle, False)
