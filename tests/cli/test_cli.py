@@ -33,3 +33,19 @@ def test_every_subcommand_has_help(name, capsys):
         main([name, "--help"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip()
+
+
+def test_the_pointing_experiment_reports_the_scope_from_the_command_line(capsys):
+    import json
+
+    args = ["experiment", "--task", "pointing", "--camera", "follow", "--video-latency-ms", "100",
+            "--duration-s", "2", "--json"]  # fmt: skip
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert 0.0 <= out["tool_in_view_fraction"] <= 1.0 and out["camera_pointing_error_deg"] >= 0.0
+    assert "position_rms_m" in out  # beside the task's own metrics
+
+
+def test_a_video_latency_out_of_range_is_refused(capsys):
+    assert main(["experiment", "--task", "pointing", "--camera", "follow", "--video-latency-ms", "900"]) == 2
+    assert "video_latency_ms: 900 is outside [0, 500] ms" in capsys.readouterr().err

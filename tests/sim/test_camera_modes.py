@@ -238,3 +238,26 @@ def test_a_ray_onto_the_tissue_points_the_scope_at_where_it_meets_it():
         with pytest.raises(ValueError, match="ray"):
             w.handle(cmd.LookAtRay(origin, direction))
     assert w.config is before
+
+
+def test_follow_waits_inside_its_dead_zone_and_recentres_to_two_degrees_beyond_it():
+    """Hysteresis: still while the tip is within the dead zone; once beyond it, re-centring until the tip is
+    within 2 degrees of the axis (FOLLOW_SETTLED_RAD), then still again."""
+    from console.kinematics.scope import LIVE_SCOPE_HOME
+    from console.sim.camera_control import FOLLOW_SETTLED_RAD, follow_target
+
+    h = holder(World().config.camera)
+    q = LIVE_SCOPE_HOME
+    T = h.T_fulcrum_cam(q)
+    dead = math.radians(12.0)
+
+    def tip_at(angle_rad: float) -> np.ndarray:  # 70 mm down a ray this far off the optical axis
+        return T[:3, 3] + 0.07 * (T[:3, :3] @ np.array([math.sin(angle_rad), 0.0, math.cos(angle_rad)]))
+
+    assert follow_target(h, q, tip_at(math.radians(8.0)), dead, False) == (None, False)  # inside: still
+    target, recentring = follow_target(h, q, tip_at(math.radians(14.0)), dead, False)
+    assert recentring and target is not None
+    assert pointing_error_rad(h.T_fulcrum_cam(target), tip_at(math.radians(14.0))) < math.radians(0.5)
+    # Re-centring goes on inside the zone until the settled band, then stops.
+    assert follow_target(h, q, tip_at(math.radians(5.0)), dead, True)[1] is True
+    assert follow_target(h, q, tip_at(0.5 * FOLLOW_SETTLED_RAD), dead, True) == (None, False)

@@ -13,7 +13,10 @@ router = APIRouter(tags=["camera"])
 
 _ANSWERS: dict[int | str, dict[str, Any]] = {
     409: {"description": "A joint target while the e-stop is latched: refused, nothing moves."},
-    422: {"description": "A field is out of range, unknown, or a mode not built yet; nothing changed."},
+    422: {
+        "description": "A field is out of range or unknown, a look-at point out of the reachable cone, "
+        "a target that puts the lens within 5 mm of the tissue; nothing changed."
+    },
 }
 
 
@@ -28,6 +31,7 @@ async def read_camera(loop: LoopDep) -> dict:
     "/camera", response_model=CameraPublic, responses=_ANSWERS, summary="Drive or set up the camera"
 )
 async def update_camera(patch: CameraPatch, loop: LoopDep) -> dict:
-    """Set the camera's mode (fixed now), lens angle, field of view and video latency, and a joint target
-    the arm moves to at bounded speed; every field or none."""
+    """Set the camera's mode (fixed, clutch, follow, look_at), the pedal, the look-at point, the hand's
+    mapping frame, the follow dead zone, lens angle, field of view and video latency, and a joint target the
+    arm moves to at bounded speed; every field or none."""
     return await ask_async(loop, SetCamera(patch.to_patch()))
