@@ -82,3 +82,28 @@ def test_a_click_ray_in_the_world_frame_reaches_the_loop_in_the_fulcrum_frame():
     T = layout.T_WORLD_FULCRUM
     origin, direction = fulcrum_ray(T[:3, 3] + T[:3, :3] @ [0.01, 0.0, 0.0], T[:3, :3] @ [0.0, 0.0, 1.0])
     assert origin == pytest.approx((0.01, 0.0, 0.0)) and direction == pytest.approx((0.0, 0.0, 1.0))
+
+
+def test_a_shift_click_on_the_tissue_in_a_page_points_the_scope_there(server, world_ui):
+    """The page's shift+click (a real websocket client's pointer message) reaches the loop as LookAtRay."""
+    import time
+
+    import numpy as np
+
+    from console.ui import layout
+    from tests.ui.wsclient import RawClient
+
+    _ui, loop = world_ui
+    T = layout.T_WORLD_FULCRUM
+    point = np.array([0.01, -0.01, 0.112])  # near the top of the default bump
+    origin = T[:3, 3]
+    with RawClient(server) as page:
+        page.click(origin, T[:3, :3] @ point, modifier="shift")
+        deadline = time.monotonic() + 5
+        while loop.world.config.camera.mode != "look_at":
+            assert time.monotonic() < deadline, "the shift+click never reached the loop"
+            time.sleep(0.02)
+    assert any(isinstance(c, cmd.LookAtRay) for c in loop.sent)
+    hit = np.array(loop.world.config.camera.look_at_m)
+    assert np.linalg.norm(np.cross(hit, point)) / np.linalg.norm(point) < 1e-6  # on the click's ray
+    assert 0.10 < hit[2] < 0.12  # where the ray meets the tissue

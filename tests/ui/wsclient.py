@@ -63,6 +63,16 @@ class RawClient:
         )  # fmt: skip
         self._ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
 
+    def click(self, ray_origin, ray_direction, modifier: str | None = None) -> None:
+        """A click in the scene along a ray (viser's world frame), as a page sends it (``modifier``:
+        e.g. ``"shift"``)."""
+        pointer = _messages.ScenePointerMessage(
+            event_type="click", ray_origin=tuple(map(float, ray_origin)),
+            ray_direction=tuple(map(float, ray_direction)), screen_pos=((0.5, 0.5),),
+            modifier=modifier,
+        )  # fmt: skip
+        self._ws.send(msgspec.msgpack.encode(pointer.as_serializable_dict()))
+
     def _receive(self) -> None:
         try:
             for frame in self._ws:
