@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import HTTPException
@@ -24,6 +25,8 @@ from console.api.routes.reconstructions import check_upload, synthetic_job
 
 #: The tab's upload: the report's laparoscope (68 degrees diagonal).
 UPLOAD_FOV_DEG = 68.0
+#: Each of the camera arm's commands of a take from the scope is answered within this (s).
+ARM_CALL_TIMEOUT_S = 2.0
 
 
 class Refused(ValueError):
@@ -57,17 +60,20 @@ class ReconstructionDesk:
         except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
             raise Refused(_reason(exc)) from None
 
-    def take_from_scope(self) -> dict[str, Any]:
-        """Two views of the live tissue by the camera arm's scope, the second after the default joint step
-        (``POST /api/camera/reconstruct`` without a body), reconstructed with that known motion."""
-        from console.api.scope_reconstruction import scope_job
+    def take_from_scope(self, sign: Callable[[Any], Any] | None = None) -> dict[str, Any]:
+        """Two views of the live tissue by the camera arm's scope, the arm stepping to the second after the
+        default joint step and back (``POST /api/camera/reconstruct`` without a body), reconstructed with
+        that known motion. ``sign`` signs the arm's commands as the browser that asked (the lease)."""
+        from console.api.scope_reconstruction import take_with_arm
 
         loop = self.manager.loop
         if loop is None:
             raise Refused("no loop is attached: there is no scope to take the views with")
+        sign = sign or (lambda command: command)
         try:
             body = schemas.ScopeReconstructionCreate()
-            spec, params = scope_job(body, loop.snapshot(), self.manager.current_tissue)
+            call = lambda command: loop.call(sign(command), timeout_s=ARM_CALL_TIMEOUT_S)  # noqa: E731
+            spec, params = take_with_arm(body, call, loop.snapshot, self.manager.current_tissue)
             return self.manager.submit("scope", spec, params)
         except (RequestValidationError, HTTPException, ValueError, RuntimeError) as exc:
             raise Refused(_reason(exc)) from None

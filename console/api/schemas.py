@@ -599,6 +599,11 @@ class ScopeReconstructionCreate(Incoming):
     method: ReconstructionMethod = Field("sgbm", description="sgbm (dense, calibrated) or report (ch. 7).")
     measure: CorrelationMeasure = Field("report", description="Correlation of the report method.")
     use_as_tissue: bool = Field(False, description="Make the surface the tissue the slave touches.")
+    move_arm: bool = Field(
+        True, description="The arm steps to the second view and back, the second view taken at the joints "
+        "it reached (the fixed and clutch modes; an operator's under the lease). False: the arm stays, the "
+        "second view rendered at the pose the step would give.",
+    )  # fmt: skip
 
     @model_validator(mode="after")
     def _check_size(self) -> ScopeReconstructionCreate:

@@ -2,12 +2,14 @@
 second after a small joint step, reconstructed with that known motion.
 
 The views come from the synthetic laparoscope posed by the camera arm's own kinematics
-(``console.sim.camera_arm.holder(config).T_fulcrum_cam(joints)``): the arm's joints now, then those joints
-plus the step. The real arm does not move: the second view is rendered at the pose the step would give, so
-the loop and the operator's picture are untouched. The motion between the views is the kinematics', not
+(``console.sim.camera_arm.holder(config).T_fulcrum_cam(joints)``). By default the arm moves
+(:func:`step_arm`): the first view at its joints now, then the arm steps to the second view at its bounded
+speed, the second view is taken at the joints it reports having reached, and it goes back. With
+``move_arm`` false the arm stays and the second view is rendered at the pose the step would give (the loop
+and the operator's picture untouched). Either way the motion between the views is the kinematics', not
 estimated (report 7.1: "camera motion would be known up to the accuracy of the manipulator"), and the
 surface is registered at the first view's pose, so it lands on the tissue and can become it. The views show
-the tissue of the latest snapshot without the instrument (its shaft is not tissue).
+the tissue of the first view's snapshot without the instrument (its shaft is not tissue).
 
 :func:`scope_job` checks a request against the live snapshot (422 naming the field, 409 when the console
 cannot make the views) and gives the worker's spec; the worker renders the pair
@@ -16,6 +18,8 @@ cannot make the views) and gives the worker's spec; the worker renders the pair
 
 from __future__ import annotations
 
+import contextlib
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -38,11 +42,79 @@ def _conflict(msg: str) -> HTTPException:
     return HTTPException(status.HTTP_409_CONFLICT, detail=msg)
 
 
+#: The arm's step to the second view and back must be done within this (s); 5 degrees at 30 degrees/s
+#: take 0.17 s.
+ARM_STEP_TIMEOUT_S = 3.0
+#: The arm counts as at the second view once each joint is this close to its target (rad, m).
+ARM_REACHED = 1e-6
+
+
+class ArmTimeout(RuntimeError):
+    """The camera arm did not reach the second view in time."""
+
+
+def step_arm(call: Callable[[Any], Any], snapshot: Callable[[], dict], q2: ScopeJoints) -> ScopeJoints:
+    """Move the camera arm to ``q2`` (``call`` sends the command, signed as whoever asked) and wait until
+    the snapshot shows it standing there: the joints it reached. ArmTimeout if it does not get there in
+    :data:`ARM_STEP_TIMEOUT_S`; the loop's refusal (the lease, the mode, the tissue) as it comes."""
+    from console.sim.commands import SetCamera
+
+    call(SetCamera({"joints": q2.to_json()}))
+    deadline = time.monotonic() + ARM_STEP_TIMEOUT_S
+    while True:
+        camera = snapshot().get("camera") or {}
+        joints = camera.get("joints") or {}
+        if (
+            joints
+            and not camera.get("moving")
+            and all(abs(float(joints[n]) - getattr(q2, n)) <= ARM_REACHED for n in JOINT_NAMES)
+        ):
+            return ScopeJoints(**{n: float(joints[n]) for n in JOINT_NAMES})
+        if time.monotonic() > deadline:
+            raise ArmTimeout(f"the camera arm did not reach the second view in {ARM_STEP_TIMEOUT_S:g} s")
+        time.sleep(0.01)
+
+
+def take_with_arm(
+    body: schemas.ScopeReconstructionCreate,
+    call: Callable[[Any], Any],
+    snapshot: Callable[[], dict],
+    current_tissue: Callable[[dict], dict],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:func:`scope_job` with the arm moved to the second view and back (``body.move_arm``), or kept still.
+    The checks run before anything moves; the arm goes back to the first view whatever happens."""
+    from console.sim.commands import SetCamera
+
+    snap = snapshot()
+    scope_job(body, snap, current_tissue)  # every refusal before the arm moves
+    if not body.move_arm:
+        return scope_job(body, snap, current_tissue)
+    camera = snap["camera"]
+    if camera["mode"] in ("follow", "look_at"):
+        raise _conflict(f"the camera's {camera['mode']} mode drives the arm: set the mode to fixed (or "
+                        "clutch), or send move_arm false to render the second view in place")  # fmt: skip
+    q1 = ScopeJoints(**{n: float(camera["joints"][n]) for n in JOINT_NAMES})
+    step = body.step.model_dump()
+    q2 = ScopeJoints(**{n: getattr(q1, n) + step[n] for n in JOINT_NAMES})
+    try:
+        reached = step_arm(call, snapshot, q2)
+    except ArmTimeout as exc:
+        raise _conflict(str(exc)) from None
+    finally:
+        with contextlib.suppress(Exception):  # back to the first view; a refusal here changes nothing
+            call(SetCamera({"joints": q1.to_json()}))
+    return scope_job(body, snap, current_tissue, reached=reached)
+
+
 def scope_job(
-    body: schemas.ScopeReconstructionCreate, snap: dict[str, Any], current_tissue: Callable[[dict], dict]
+    body: schemas.ScopeReconstructionCreate,
+    snap: dict[str, Any],
+    current_tissue: Callable[[dict], dict],
+    reached: ScopeJoints | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The worker's spec and the public parameters of a reconstruction from the scope at ``snap`` (the live
-    snapshot); ``current_tissue`` completes its tissue for the renderer (a mesh's vertices)."""
+    snapshot); ``current_tissue`` completes its tissue for the renderer (a mesh's vertices). ``reached``:
+    the joints the arm reported at the second view (None: the step's, the arm not moved)."""
     from console.vision.dense import check_motion
     from console.vision.pose import Motion
 
@@ -57,6 +129,8 @@ def scope_job(
         name = next((n for n in JOINT_NAMES if n in error), JOINT_NAMES[0])
         raise invalid(f"step.{name}", f"the second view is beyond the camera arm's limits ({error}): "
                       "step the other way")  # fmt: skip
+    if reached is not None:
+        q2 = reached
     h = holder(CameraConfig(lens_angle_deg=float(camera["lens_angle_deg"])))
     T1, T2 = h.T_fulcrum_cam(q1), h.T_fulcrum_cam(q2)
     motion = Motion.from_poses(T1, T2)
@@ -83,5 +157,6 @@ def scope_job(
         "joints": q1.to_json(), "step": step, "joints2": q2.to_json(), "time_s": float(snap["time_s"]),
         "lens_angle_deg": float(camera["lens_angle_deg"]), "fov_deg": float(camera["fov_deg"]),
         "size": list(body.size), "seed": body.seed, "baseline_m": motion.baseline_m,
+        "arm_moved": reached is not None,
     }  # fmt: skip
     return spec, {"scope": scope, **common}

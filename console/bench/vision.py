@@ -73,18 +73,23 @@ def scope_frame_320x256() -> float:
 @row("vision.scope_reconstruction_end_to_end", unit="s", op="<=", target=2.0, group="vision")
 def scope_reconstruction_end_to_end() -> float:
     """``POST /api/camera/reconstruct`` with its defaults (320x256, a 5-degree pan) from the request's checks
-    to the job's ``done``: a spawned worker builds the tissue's scene, renders the two views, runs the
+    to the job's ``done``, over the real loop process: the arm steps to the second view at its bounded speed
+    (about 0.17 s) and back, a spawned worker builds the tissue's scene, renders the two views, runs the
     dense stereo with the known motion and meshes the surface; best of three jobs."""
     import time
 
     from console.api import schemas
     from console.api.reconstructions import ReconstructionManager
-    from console.api.scope_reconstruction import scope_job
+    from console.api.scope_reconstruction import take_with_arm
+    from console.sim.client import LoopClient
 
-    manager, snap = ReconstructionManager(), _live_snapshot()
+    manager = ReconstructionManager()
+    loop = LoopClient().start()
 
     def one() -> None:
-        spec, params = scope_job(schemas.ScopeReconstructionCreate(), snap, manager.current_tissue)
+        spec, params = take_with_arm(
+            schemas.ScopeReconstructionCreate(), loop.call, loop.snapshot, manager.current_tissue
+        )
         job_id = manager.submit("scope", spec, params)["id"]
         deadline = time.monotonic() + 120.0
         while (job := manager.get(job_id)) is not None and job["status"] not in ("done", "failed"):
@@ -98,6 +103,7 @@ def scope_reconstruction_end_to_end() -> float:
         return best_of(one, repeat=3, number=1)
     finally:
         manager.close()
+        loop.stop()
 
 
 #: The TRE of the timed registrations' last run, for the row after the timing's (the same run, not another).

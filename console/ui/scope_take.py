@@ -1,6 +1,6 @@
 """The Camera tab's "Reconstruct from the scope": two views of the live tissue by the camera arm, the second
-after a 5-degree pan (rendered at the pose the arm's kinematics give; the arm stays where it is), and the
-job's progress and result in the tab.
+after the arm pans 5 degrees (taken at the joints it reached; then it goes back), and the job's progress and
+result in the tab.
 
 It works through the reconstruction desk (:class:`console.api.reconstruction_desk.ReconstructionDesk`), as
 ``POST /api/camera/reconstruct`` does: the job is one of the reconstructions, so its surface appears in the
@@ -43,12 +43,15 @@ class ScopeTake:
         def _(event) -> None:
             if self.signer is not None and self.signer.refuses(event.client, "operator", "a reconstruction"):
                 return
-            self.start()
+            self.start(event.client)
 
-    def start(self) -> None:
-        """Submit a reconstruction from the scope and follow it (a refusal is said, nothing starts)."""
+    def start(self, client=None) -> None:
+        """Submit a reconstruction from the scope and follow it (a refusal is said, nothing starts); the
+        arm's step is signed as browser ``client`` (the lease)."""
+        signer = self.signer
+        sign = None if signer is None else (lambda command: signer.sign(command, client))
         try:
-            job = self.desk.take_from_scope()
+            job = self.desk.take_from_scope(sign)
         except ValueError as exc:  # the desk's Refused
             self.status.content = f"Refused: {exc}"
             return

@@ -1,11 +1,13 @@
-"""``POST /api/camera/reconstruct`` over the real World: two views of the live scope with a known joint step,
-reconstructed in a worker, listed with the other reconstructions, shown, and usable as the tissue; the arm
-does not move; bad input is 422 naming the field and starts nothing."""
+"""``POST /api/camera/reconstruct`` over the real World: two views of the live scope with a known joint step
+(the arm steps to the second view and back, or with ``move_arm`` false stays), reconstructed in a worker,
+listed with the other reconstructions, shown, and usable as the tissue; bad input is 422 naming the field
+and starts nothing."""
 
 from __future__ import annotations
 
 import io
 import math
+import time
 
 import numpy as np
 import pytest
@@ -16,6 +18,7 @@ from test_reconstructions import wait_done
 
 from console.api import create_app
 from console.sim.world import World, default_surface
+from tests.ticking import ticking
 
 
 @pytest.fixture
@@ -39,17 +42,27 @@ def test_two_views_of_the_live_scope_are_reconstructed_onto_the_tissue_and_can_b
     before = loop.run(400)["camera"]
     assert not before["moving"]
 
-    r = client.post("/api/camera/reconstruct", json={"size": [320, 256]})
-    assert r.status_code == 202, r.text
+    with ticking(loop):  # the arm steps to the second view and back while the world runs
+        r = client.post("/api/camera/reconstruct", json={"size": [320, 256]})
+        assert r.status_code == 202, r.text
+        back = False
+        for _ in range(300):
+            cam = loop.snapshot()["camera"]
+            back = not cam["moving"] and cam["joints"] == before["joints"]
+            if back:
+                break
+            time.sleep(0.01)
+        assert back, "the arm did not come back to the first view"
     job = r.json()
     assert job["source"] == "scope" and r.headers["location"] == f"/api/reconstructions/{job['id']}"
     scope_params = job["params"]["scope"]
-    assert scope_params["joints"] == before["joints"]
+    assert scope_params["joints"] == before["joints"] and scope_params["arm_moved"]
     assert scope_params["step"]["pan_rad"] == pytest.approx(math.radians(5.0))
+    reached = scope_params["joints2"]  # where the arm reported itself at the second view
+    assert reached["pan_rad"] == pytest.approx(before["joints"]["pan_rad"] + math.radians(5.0), abs=1e-6)
     assert 0.004 < scope_params["baseline_m"] < 0.007
     done = wait_done(client, job["id"])
     assert done["status"] == "done", done["error"]
-    assert loop.snapshot()["camera"]["joints"] == before["joints"]  # the views were rendered, not taken
 
     stats = done["stats"]
     assert stats["scale_known"] and stats["scale_source"].startswith("motion given")
@@ -99,6 +112,25 @@ def test_bad_input_is_422_and_starts_nothing(scope, name):
     assert loop.snapshot()["camera"]["target"] == before
 
 
+def test_with_move_arm_false_the_arm_stays_and_the_second_view_is_rendered(scope):
+    client, loop, _ = scope
+    before = loop.snapshot()["camera"]
+    r = client.post("/api/camera/reconstruct", json={"move_arm": False, "size": [96, 80]})
+    assert r.status_code == 202, r.text
+    assert not r.json()["params"]["scope"]["arm_moved"]
+    assert loop.snapshot()["camera"]["target"] == before["target"]  # no target was ever sent
+
+
+def test_a_mode_that_drives_the_arm_is_409_and_nothing_moves(scope):
+    client, loop, _ = scope
+    assert client.patch("/api/camera", json={"mode": "follow"}).status_code == 200
+    before = loop.snapshot()["camera"]["target"]
+    r = client.post("/api/camera/reconstruct", json={})
+    assert r.status_code == 409 and "move_arm false" in r.text, r.text
+    assert loop.snapshot()["camera"]["target"] == before
+    assert client.get("/api/reconstructions").json()["count"] == 0
+
+
 def test_a_step_beyond_the_arms_limits_is_422_saying_which_way(scope):
     client, loop, _ = scope
     client.patch("/api/camera", json={"joints": {"pan_rad": 0.68}})
@@ -108,7 +140,8 @@ def test_a_step_beyond_the_arms_limits_is_422_saying_which_way(scope):
     assert r.json()["detail"][0]["loc"] == ["body", "step", "pan_rad"]
     assert "step the other way" in r.text
     assert client.get("/api/reconstructions").json()["count"] == 0
-    assert client.post("/api/camera/reconstruct", json={"step": {"pan_rad": -0.08}}).status_code == 202
+    with ticking(loop):
+        assert client.post("/api/camera/reconstruct", json={"step": {"pan_rad": -0.08}}).status_code == 202
 
 
 def test_a_console_that_cannot_render_its_tissue_is_409(client):

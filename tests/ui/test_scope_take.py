@@ -11,6 +11,7 @@ from console.sim.world import World
 from console.teleop.controllers import CONTROLLERS
 from console.ui import ConsoleUI
 from console.ui.scope_take import ScopeTake
+from tests.ticking import ticking
 from tests.ui.fakes import InlineLoop, registry
 
 
@@ -21,7 +22,7 @@ class _Desk:
         self.refuse = refuse
         self.record = {"id": "abc", "status": "queued", "progress": 0.0, "stage": "queued", "source": "scope"}
 
-    def take_from_scope(self) -> dict:
+    def take_from_scope(self, sign=None) -> dict:
         if self.refuse:
             raise ValueError(self.refuse)
         return dict(self.record)
@@ -69,7 +70,8 @@ def test_over_the_real_desk_the_job_runs_to_a_surface(server):
     try:
         take = ui.scope_take
         assert take is not None
-        take.start()
+        with ticking(loop):  # the arm steps to the second view and back while the world runs
+            take.start()
         deadline = time.monotonic() + 120
         while "done" not in take.status.content and time.monotonic() < deadline:
             assert "failed" not in take.status.content, take.status.content

@@ -18,8 +18,8 @@ from console.api.deps import LoopDep
 from console.api.jobs import QueueFull
 from console.api.routes.reconstructions import PATH, ReconstructionsDep, with_links
 from console.api.scope_frames import DEFAULT_SIZE_PX, SIDE_RANGE_PX, NoPicture, ScopeFrames
-from console.api.scope_reconstruction import scope_job
-from console.api.snapshots import latest_snapshot
+from console.api.scope_reconstruction import take_with_arm
+from console.api.snapshots import CALL_TIMEOUT_S, latest_snapshot
 
 router = APIRouter(prefix="/camera", tags=["camera"])
 
@@ -82,13 +82,20 @@ async def reconstruct_from_scope(
     body: Annotated[schemas.ScopeReconstructionCreate | None, Body()] = None,
 ) -> Any:
     """Two views of the live tissue by the camera arm's scope: at its joints now and after ``step`` (by
-    default a 5-degree pan), rendered at the poses the arm's kinematics give; the arm itself does not move.
-    Reconstructed with that known motion (no estimation) and registered at the first view's pose, the job
-    runs as ``POST /api/reconstructions`` ones do: poll ``GET /api/reconstructions/{id}``; the surface shows
-    in the scene and can become the tissue (``POST /api/reconstructions/{id}/tissue``)."""
+    default a 5-degree pan): the arm steps there at its bounded speed, the second view is taken at the
+    joints it reached, and it goes back (``move_arm`` false: the arm stays, the second view rendered at the
+    step's pose). Reconstructed with that known motion (no estimation) and registered at the first view's
+    pose, the job runs as ``POST /api/reconstructions`` ones do: poll ``GET /api/reconstructions/{id}``;
+    the surface shows in the scene and can become the tissue (``POST /api/reconstructions/{id}/tissue``)."""
     body = body if body is not None else schemas.ScopeReconstructionCreate()
-    snap = latest_snapshot(loop)
-    spec, params = await run_in_threadpool(scope_job, body, snap, jobs.current_tissue)
+    latest_snapshot(loop)  # a loop that is gone or stalled: 503 before anything moves
+    spec, params = await run_in_threadpool(
+        take_with_arm,
+        body,
+        lambda c: loop.call(c, timeout_s=CALL_TIMEOUT_S),
+        loop.snapshot,
+        jobs.current_tissue,
+    )
     try:
         job = jobs.submit("scope", spec, params)
     except QueueFull as exc:
