@@ -10,6 +10,7 @@ console.sim.lease), not from the console's own route table, so a route given the
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from console.auth.signin import TOKEN_USER, Authenticator
 from console.auth.users import Users
 from console.sim import lease as lease_mod
 from console.sim.world import World
+from tests.ticking import ticking
 
 USERS, OBSERVER_TOKEN = Users().add("olga", "observer", None)
 USERS, OPERATOR_TOKEN = USERS.add("otto", "operator", None)
@@ -58,6 +60,7 @@ class Case:
     params: dict[str, Any] = field(default_factory=dict)
     path: str | None = None  # the template with its ids filled in
     setup: dict[str, dict] = field(default_factory=dict)  # role -> a config patch sent before
+    ticks: bool = False  # the request waits for the world to move: the loop ticks on its own meanwhile
 
 
 #: ``(METHOD, path template) -> {variant: Case}``: every operation of the OpenAPI document must be here.
@@ -104,7 +107,10 @@ MATRIX: dict[tuple[str, str], dict[str, Case]] = {
         "motion and optics": Case("instructor", json={"joints": {"pan_rad": 0.05}, "fov_deg": 76.0}),
     },
     ("GET", "/api/camera/frame.png"): {"": Case("observer", params={"width_px": 64, "height_px": 64})},
-    ("POST", "/api/camera/reconstruct"): {"": Case("operator", ok=202, json={"size": [160, 128]})},
+    ("POST", "/api/camera/reconstruct"): {
+        "the arm steps": Case("operator", lease=True, ok=202, json={"size": [160, 128]}, ticks=True),
+        "the arm stays": Case("operator", ok=202, json={"size": [160, 128], "move_arm": False}),
+    },
     ("GET", "/api/experiments/tasks"): {"": Case("observer")},
     ("GET", "/api/experiments"): {"": Case("observer")},
     ("POST", "/api/experiments"): {"": Case("operator", ok=202, json={"task": "reach"})},
@@ -210,6 +216,7 @@ def console(world, experiments, maps, tmp_path):
         reconstructions=reconstructions, recordings_dir=recordings, auth=Authenticator(TOKEN, USERS),
     )  # fmt: skip
     with TestClient(app) as c:
+        c.loop = loop  # type: ignore[attr-defined]
         yield c
     reconstructions.close()
 
@@ -233,7 +240,8 @@ def test_every_operation_answers_each_role_as_the_matrix_says(console, world, me
     path = path.replace("{map_id}", FAKE_ID)
     before = held(world)
 
-    r = console.request(method, path, headers=headers, json=case.json, params=case.params)
+    with ticking(console.loop) if case.ticks else contextlib.nullcontext():
+        r = console.request(method, path, headers=headers, json=case.json, params=case.params)
 
     want = expected(case, caller)
     assert r.status_code == want, r.text
