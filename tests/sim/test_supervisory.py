@@ -197,3 +197,43 @@ def test_a_plan_is_refused_while_the_robot_holds_and_changes_nothing():
         w.handle(cmd.SubmitPlan([{"position_m": [0.008, 0.0, 0.104], "speed_m_s": 0.02}]))["state"]
         == "queued"
     )
+
+
+def test_a_refused_plan_leaves_the_recording_as_it_would_have_been(tmp_path):
+    """Two recorded sessions of the same world, a plan running in both; in one, a plan refused before it (a
+    waypoint inside the tissue): the files read back the same rows, bit for bit, and the same events."""
+    from console.record import Recorder, read_recording
+    from console.sim.samples import FIELDS
+    from tests.record.sessions import fake_link_snapshot
+
+    good = [{"position_m": [0.004, 0.0, 0.105], "speed_m_s": 0.02}]
+    bad = [
+        {"position_m": [0.0, 0.0, 0.105], "speed_m_s": 0.01},
+        {"position_m": [0.0, 0.0, 0.13], "speed_m_s": 0.01},
+    ]
+
+    def session(path, refuse_at: int | None):
+        w = supervisory_world(20)
+        recorder = Recorder(path=path, config=w.config.to_json(), snapshot=fake_link_snapshot,
+                            flush_rows=100).start()  # fmt: skip
+        for k in range(600):
+            if k == refuse_at:
+                with pytest.raises(PlanError):
+                    w.handle(cmd.SubmitPlan(bad))
+            if k == 100:
+                w.handle(cmd.SubmitPlan(good))
+            w.step()
+            if k % 10 == 9:
+                recorder.sink(w.drain_samples())
+        recorder.close()
+        assert recorder.error is None, recorder.error
+        return read_recording(path)
+
+    plain, refused = session(tmp_path / "plain.mcap", None), session(tmp_path / "refused.mcap", 50)
+    assert plain.n == refused.n >= 600
+    assert np.array_equal(plain.rows, refused.rows, equal_nan=True)
+    x = plain.rows[:, FIELDS.index("slave_position_m.0")]
+    assert x[-1] - x[0] > 1e-3  # the good plan moved the slave meanwhile
+    assert [(e["kind"], e["message"]) for e in plain.events] == [
+        (e["kind"], e["message"]) for e in refused.events
+    ]
