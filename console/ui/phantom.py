@@ -31,7 +31,10 @@ from console.ui.scene import PHANTOM, MovedPoses
 COLOR_PHANTOM = (200, 80, 230)
 PHANTOM_OPACITY = 0.4
 #: The line the GUI shows beside the toggle.
-PHANTOM_NOTE = "The phantom shows the command, not the tissue's response."
+PHANTOM_NOTE = (
+    "The phantom shows the command, not the tissue's response (none in the supervisory mode: "
+    "the markers show the plan)."
+)
 
 
 def commanded_tool(snap: dict) -> np.ndarray | None:
@@ -76,8 +79,11 @@ class PredictivePhantom:
         self.link_poses: dict[str, np.ndarray] = {}
 
     def update(self, snap: dict) -> None:
-        """Shown while the live config's ``predictive_display`` is on, at the snapshot's command."""
-        on = bool(snap["config"].get("predictive_display", False))
+        """Shown while the live config's ``predictive_display`` is on, at the snapshot's command; hidden in
+        the supervisory mode, where the master commands no motion (its frozen command would stand where the
+        plan began: the waypoint markers show the plan instead)."""
+        config = snap["config"]
+        on = bool(config.get("predictive_display", False)) and config.get("mode") != "supervisory"
         T = commanded_tool(snap) if on else None
         self.frame.visible = T is not None
         if T is None:

@@ -41,6 +41,9 @@ def test_the_phantom_stands_at_the_forward_kinematics_of_the_undelayed_command_n
         assert np.linalg.norm(phantom.T_fulcrum_tool[:3, 3] - slave_tip) > 3e-3
         drawn_slave = ui.scene._bodies["slave"]["gripper"].position
         assert np.linalg.norm(phantom.bodies["gripper"].position - drawn_slave) > 3e-3
+        # In the supervisory mode the master commands nothing: no phantom (the markers show the plan).
+        phantom.update({**snap, "config": {**snap["config"], "mode": "supervisory"}})
+        assert not phantom.frame.visible
     finally:
         ui.stop()
 
