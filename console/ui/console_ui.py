@@ -115,6 +115,7 @@ class ConsoleUI:
             server, self.bindings, snap["config"], lambda: getattr(self.scene, "tissue_patch", None),
             container=self.panel.tabs.add_tab("Supervisory"),
         )  # fmt: skip
+        self.supervisory.signer = self.signer
         self.palpation = PalpationPanel(
             server, self.bindings, loop, container=self.panel.tabs.add_tab("Palpation")
         )

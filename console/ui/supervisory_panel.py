@@ -88,6 +88,9 @@ class SupervisoryPanel:
         self._robot_mode = "following"  # the snapshot's operating state
         self._markers: list[Any] = []
         self._marker_key: tuple | None = None
+        #: Signed-in browsers (console.ui.control_lease.Signer): an observer's click picks nothing (the
+        #: picked points are one list for every browser, as the panel is).
+        self.signer: Any = None
         gui = server.gui
         wxyz, position = wxyz_position(layout.T_WORLD_FULCRUM)
         self.root = server.scene.add_frame(WAYPOINTS, show_axes=False, wxyz=wxyz, position=position)
@@ -143,6 +146,8 @@ class SupervisoryPanel:
         and that browser told)."""
         from console.ui.camera_panel import fulcrum_ray
 
+        if self.signer is not None and self.signer.refuses(client, "operator", "picking waypoints"):
+            return None
         origin, direction = fulcrum_ray(origin_world, direction_world)
         point = self._hit(origin, direction, client)
         if point is None:

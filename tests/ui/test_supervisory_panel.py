@@ -174,3 +174,18 @@ def test_the_tab_says_when_a_holding_robot_would_stop_a_plan_at_once(world_ui):
     assert "**holding**" in sup.progress.content and "Enable first" in sup.progress.content
     sup.sync(snap)
     assert "Enable first" not in sup.progress.content
+
+
+def test_an_observers_click_picks_nothing(world_ui):
+    from console.auth.roles import Actor
+    from console.ui.control_lease import Signer
+
+    ui, _loop = world_ui
+    sup = ui.supervisory
+    signer = Signer(server=None, enabled=False)  # type: ignore[arg-type]
+    signer.enabled = True
+    signer.actors[3] = Actor("olga", "observer", "browser #3", 3)
+    signer.actors[4] = Actor("otto", "operator", "browser #4", 4)
+    sup.signer = signer
+    assert sup.pick_ray(*_ray_onto([0.0, 0.0, 0.1]), 3) is None and sup.points == []
+    assert sup.pick_ray(*_ray_onto([0.0, 0.0, 0.1]), 4) is not None and len(sup.points) == 1
