@@ -100,7 +100,7 @@ class Console:
 
         s = self.settings
         users = users_mod.load(s.users_file) if s.users_file else None
-        self.auth = Authenticator(self.token, users, open_viewing=s.open_viewing)
+        self.auth = Authenticator(self.token, users, open_viewing=s.open_viewing, users_file=s.users_file)
         self.signin = SignInGate(self.auth, s.viewer_port, s.api_port, s.public_api_url)
 
     def _start_viewer(self) -> None:

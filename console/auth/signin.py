@@ -5,7 +5,9 @@ instructor's, a user's REST token theirs, a session's its user's) and signs user
 into a session (a random id, kept in memory for :data:`SESSION_S`). Failed sign-ins are counted per
 (address, user): after :data:`FREE_FAILURES` within :data:`WINDOW_S` each further attempt waits twice as
 long as the one before (from 1 s, at most :data:`MAX_WAIT_S`), refused meanwhile without looking at the
-passphrase, and every failure is logged. A success clears that address's count for that user.
+passphrase, and every failure is logged; an address is counted too, whatever user it names, with
+:data:`ADDRESS_FREE_FAILURES` free. A success clears that address's count for that user. The users file is
+read again when it changes.
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from console.auth.roles import Actor
-from console.auth.users import Users, passphrase_matches
+from console.auth.users import Users, UsersFileError, passphrase_matches
+from console.auth.users import load as load_users
 
 log = logging.getLogger("console.auth")
 
@@ -27,6 +31,11 @@ SESSION_S = 12 * 3600.0
 FREE_FAILURES = 5
 WINDOW_S = 60.0
 MAX_WAIT_S = 30.0
+#: Failed sign-ins from one address, whatever the user names, before it waits as well (a guesser trying many
+#: names is slowed down by its address).
+ADDRESS_FREE_FAILURES = 20
+#: How often the users file is looked at for a change (s).
+USERS_CHECK_S = 1.0
 #: The instructor the console's own token stands for.
 TOKEN_USER = "console-token"
 
@@ -58,12 +67,12 @@ class SignInLimiter:
             f = self._failures.get(key)
             return 0.0 if f is None else max(f.blocked_until - self.clock(), 0.0)
 
-    def failed(self, key: tuple[str, str]) -> None:
+    def failed(self, key: tuple[str, str], free: int = FREE_FAILURES) -> None:
         now = self.clock()
         with self._lock:
             f = self._failures.setdefault(key, _Failures([]))
             f.times = [t for t in f.times if now - t < WINDOW_S] + [now]
-            if len(f.times) > FREE_FAILURES:
+            if len(f.times) > free:
                 f.wait_s = min(max(2 * f.wait_s, 1.0), MAX_WAIT_S)
                 f.blocked_until = now + f.wait_s
             if len(self._failures) > 10_000:  # many addresses: forget the oldest
@@ -77,10 +86,22 @@ class SignInLimiter:
 class Authenticator:
     """Tokens, passphrases and sessions of one console (see the module)."""
 
-    def __init__(self, console_token: str, users: Users | None = None, *, open_viewing: bool = False,
-                 clock: Callable[[], float] = time.monotonic):  # fmt: skip
+    def __init__(
+        self,
+        console_token: str,
+        users: Users | None = None,
+        *,
+        open_viewing: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+        users_file: str | Path | None = None,
+    ):
         self.console_token = console_token
-        self.users = users or Users()
+        self._users = users or Users()
+        #: The users file ``users`` came from: read again when it changes (``users add``, ``remove``,
+        #: ``role`` on a running console take effect within :data:`USERS_CHECK_S`, sessions included).
+        self.users_file = Path(users_file) if users_file is not None else None
+        self._users_stamp = _stamp(self.users_file)
+        self._users_checked = clock()
         #: Browsers that have not signed in may watch (as observers) instead of seeing only the sign-in form.
         self.open_viewing = open_viewing
         self.clock = clock
@@ -91,6 +112,23 @@ class Authenticator:
         #: ``on_event(actor, message)`` for every sign-in, failed sign-in (actor None) and sign-out, through
         #: the REST API or the viewer alike: the console records them in the loop's audit trail.
         self.on_event: Callable[[Actor | None, str], None] | None = None
+
+    @property
+    def users(self) -> Users:
+        """The users, read again from :attr:`users_file` when it changed (a file that no longer reads keeps
+        the users it had, and says so in the log)."""
+        if self.users_file is None or self.clock() - self._users_checked < USERS_CHECK_S:
+            return self._users
+        self._users_checked = self.clock()
+        stamp = _stamp(self.users_file)
+        if stamp != self._users_stamp:
+            self._users_stamp = stamp
+            try:
+                self._users = load_users(self.users_file)
+                log.info("users file %s read again: %d users", self.users_file, len(self._users.users))
+            except UsersFileError as exc:
+                log.error("users file changed but does not read; keeping the users it had: %s", exc)
+        return self._users
 
     # who is this? ---------------------------------------------------------------------------------
     def by_token(self, token: str | None, via: str = "rest") -> Actor | None:
@@ -124,16 +162,18 @@ class Authenticator:
     def sign_in(self, address: str, *, user: str | None = None, passphrase: str | None = None,
                 token: str | None = None) -> tuple[str, Actor]:  # fmt: skip
         """A new session for a user and passphrase, or for a token; :class:`SignInRefused` otherwise."""
-        key = (address, user or "<token>")
-        wait = self.limiter.retry_after_s(key)
+        key, by_address = (address, user or "<token>"), (address, "*")
+        wait = max(self.limiter.retry_after_s(key), self.limiter.retry_after_s(by_address))
         if wait > 0:  # logged, not recorded: the limiter bounds what a guesser can write into the trail
             self._log_failure(address, user, "rate-limited", record=False)
             raise SignInRefused(f"too many failed sign-ins: try again in {wait:.0f} s", wait)
         actor = self._check(user, passphrase, token)
         if actor is None:
             self.limiter.failed(key)
+            self.limiter.failed(by_address, ADDRESS_FREE_FAILURES)
             self._log_failure(address, user, "wrong credentials")
-            raise SignInRefused("wrong user, passphrase or token", self.limiter.retry_after_s(key))
+            wait = max(self.limiter.retry_after_s(key), self.limiter.retry_after_s(by_address))
+            raise SignInRefused("wrong user, passphrase or token", wait)
         self.limiter.succeeded(key)
         session_id = secrets.token_urlsafe(32)
         with self._lock:
@@ -180,3 +220,14 @@ class Authenticator:
 
 
 _DUMMY_HASH = "scrypt:16384:8:1:" + "00" * 16 + ":" + "00" * 32
+
+
+def _stamp(path: Path | None) -> tuple | None:
+    """What tells a changed file: its modification time and size (None: no file, or none to read)."""
+    if path is None:
+        return None
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size)

@@ -52,6 +52,9 @@ examples:
   python -m console users role alice instructor
   python -m console users list
   python -m console users remove alice
+
+A running console reads the file again within a second of a change: a removed user's tokens and sessions
+stop working, a new role applies (its holder signs in again), a new user may sign in.
 """
 
 #: Each action: its one-line help and what its own --help says before the roles and the file.

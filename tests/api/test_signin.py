@@ -223,3 +223,34 @@ def test_bad_bodies_are_422_and_change_nothing(signin, caplog, body):
     assert auth.failures == 0 and not auth.limiter._failures and not auth._sessions
     assert world.events.total == events
     assert not [rec for rec in caplog.records if rec.name == "console.auth"]
+
+
+def test_a_changed_users_file_is_read_again_while_the_console_runs(tmp_path, clock):
+    from console.auth.signin import USERS_CHECK_S
+    from console.auth.users import load, save
+
+    path = tmp_path / "users.toml"
+    users, otto = Users().add("otto", "operator", PASSPHRASE)
+    save(users, path)
+    auth = Authenticator(TOKEN, load(path), clock=clock, users_file=path)
+    session, _ = auth.sign_in("10.0.0.7", user="otto", passphrase=PASSPHRASE)
+    assert auth.by_token(otto).user == "otto" and auth.session(session).user == "otto"
+    save(load(path).remove("otto"), path)  # users remove otto, on the running console
+    assert auth.by_token(otto) is not None  # not looked at yet
+    clock.now_s += USERS_CHECK_S
+    assert auth.by_token(otto) is None and auth.session(session) is None  # the token and the session end
+    path.write_text("this is not toml [", encoding="utf-8")  # a broken edit keeps the users it had
+    clock.now_s += USERS_CHECK_S
+    assert auth.by_token(otto) is None and auth.users.get("otto") is None
+
+
+def test_an_address_guessing_many_users_is_slowed_down_too(signin, clock):
+    from console.auth.signin import ADDRESS_FREE_FAILURES
+
+    client, _, _ = signin
+    codes = [client.post("/api/session", json={"user": f"user{i}", "passphrase": "x"}).status_code
+             for i in range(ADDRESS_FREE_FAILURES + 3)]  # fmt: skip
+    assert codes[:ADDRESS_FREE_FAILURES] == [401] * ADDRESS_FREE_FAILURES  # each name's own count is fresh
+    assert codes[-1] == 429
+    clock.now_s += 120.0  # after the window the address may try again
+    assert client.post("/api/session", json={"user": "otto", "passphrase": PASSPHRASE}).status_code == 200
