@@ -113,3 +113,13 @@ def loop_p99_plan() -> float:
      target=999.0, group="palpation")  # fmt: skip
 def loop_rate_palpation() -> float:
     return _palpation_session()["rate_hz"]
+
+
+@row("plans: delay-study, the full table (28 runs, two workers), wall time", unit="s", op="<=", target=120.0,
+     group="plans")  # fmt: skip
+def delay_study_wall() -> float:
+    """``python -m console delay-study``'s table: four modes x seven delays of ``press-points`` in two
+    worker processes, from the first submission to the last row (each worker's first compile included)."""
+    from console.sim.delay_study import run_study
+
+    return float(run_study(workers=2).seconds)
