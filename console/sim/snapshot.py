@@ -47,6 +47,11 @@ class MasterPublic(Outgoing):
     pose: PosePublic = Field(description="Handle pose in the master base frame (measured_cp).")
     target: PosePublic = Field(description="Operator's intended handle pose.")
     gripper: float = Field(description="0 closed .. 1 open.")
+    mapped: PosePublic | None = Field(
+        None, description="The master's command as it goes into the forward channel, before any delay: the "
+        "tool tip in the fulcrum frame and the tool's orientation relative to the shaft (the predictive "
+        "display's phantom stands there).",
+    )  # fmt: skip
 
 
 class SlavePublic(Outgoing):
