@@ -43,6 +43,8 @@ POSE_TOL = 1e-5
 #: The drawn laparoscope: a 10 mm scope, its rigid shaft this long from the lens back out of the body.
 SCOPE_RADIUS_M = 0.005
 SCOPE_LENGTH_M = 0.30
+#: The scope's camera head (x, y, z along the shaft; m), drawn on the shaft's outer end.
+SCOPE_HEAD_M = (0.028, 0.028, 0.05)
 
 
 def _arrow_points(at: np.ndarray, force_n: np.ndarray) -> np.ndarray:
@@ -209,7 +211,8 @@ class SceneView:
 
     def _add_scope(self) -> None:
         """The camera arm: a ring for the scope's own trocar beside the instrument's, and the scope's shaft
-        (a cylinder ending at the lens, sliding through that trocar), posed in :meth:`_update_scope`."""
+        (a cylinder ending at the lens, sliding through that trocar, its camera head on the outer end),
+        posed in :meth:`_update_scope`."""
         s = self._scene
         shadow = {"cast_shadow": self._shadows, "receive_shadow": self._shadows}
         self.scope = s.add_frame(f"{self.fulcrum}/scope", show_axes=False, visible=False)
@@ -220,6 +223,10 @@ class SceneView:
                           **shadow)  # fmt: skip
         shaft = trimesh.creation.cylinder(radius=SCOPE_RADIUS_M, height=SCOPE_LENGTH_M, sections=24)
         shaft.apply_translation((0.0, 0.0, -0.5 * SCOPE_LENGTH_M))  # from the lens back along -z
+        # The camera head on the shaft's outer end, where the holder grips the scope.
+        head = trimesh.creation.box(extents=SCOPE_HEAD_M)
+        head.apply_translation((0.0, 0.0, -SCOPE_LENGTH_M - 0.5 * SCOPE_HEAD_M[2]))
+        shaft = trimesh.util.concatenate([shaft, head])
         self.scope_shaft = s.add_mesh_simple(
             f"{self.fulcrum}/scope/shaft", np.asarray(shaft.vertices, np.float32),
             np.asarray(shaft.faces, np.uint32), color=layout.COLOR_SCOPE, **shadow,
