@@ -3,7 +3,9 @@
 Each job runs in its own spawned, niced process: the stereo and the synthetic renderer are numpy and OpenCV
 work that must hold neither the API's event loop nor its GIL (the 3D scene publishes from the same process),
 and a process per job hands a 4096x4096 job's memory back when it ends, can be ended when it overruns, and
-dies alone if OpenCV does. A supervisor thread starts the workers, folds their progress into the job table
+dies alone if OpenCV does. From the second job on, a spare worker waits with its imports done (started as
+the previous job was handed out), so a job's start costs a pipe message rather than a spawn and about 0.6 s
+of imports. A supervisor thread starts the workers, folds their progress into the job table
 and, when one finishes, shows the surface in the scene and (when asked) sends it to the loop as the tissue.
 Only then is the job ``done``, so a client that sees ``done`` also sees the new tissue in ``/api/state``.
 
@@ -146,6 +148,9 @@ class ReconstructionManager(BookedManager):
         self._lock = self._book.lock
         self._running: dict[str, Job] = {}
         self._ctx = mp.get_context("spawn")
+        #: A worker started ahead, its imports done, waiting on its pipe for the next job (after a first
+        #: job: a console that never reconstructs keeps no idle process).
+        self._spare: tuple[Any, Any] | None = None
         self._q: Any = None
         self._supervisor: threading.Thread | None = None
         self._closed = threading.Event()
@@ -195,6 +200,11 @@ class ReconstructionManager(BookedManager):
             for job in running + waiting:
                 job.spec = None
                 self._fail(job, "the console shut down before this reconstruction finished")
+        spare, self._spare = self._spare, None
+        if spare is not None:
+            spare[1].close()  # the spare reads EOF and ends; terminated too, in case it is still importing
+            spare[0].terminate()
+            spare[0].join(timeout_s)
         for proc in (job.proc for job in running if job.proc is not None):
             proc.terminate()
             proc.join(timeout_s)
@@ -219,14 +229,44 @@ class ReconstructionManager(BookedManager):
                 job.deadline = time.monotonic() + STARTUP_TIMEOUT_S
                 self._running[job.id] = job
             # Started outside the lock: spawning takes ~0.1 s, which GETs should not wait for.
-            proc = self._ctx.Process(
-                target=_work,
-                args=(self.runner, job.id, spec, self._q, os.getpid()),
-                daemon=True,
-                name=f"rec-{job.id}",
-            )
-            proc.start()
-            job.proc = proc
+            job.proc = self._hand_to_spare(job.id, spec)
+            if job.proc is None:
+                job.proc = self._ctx.Process(
+                    target=_work,
+                    args=(self.runner, job.id, spec, self._q, os.getpid()),
+                    daemon=True,
+                    name=f"rec-{job.id}",
+                )
+                job.proc.start()
+            self._start_spare()
+
+    def _hand_to_spare(self, job_id: str, spec: dict[str, Any]):
+        """The spare worker, given this job (None: there is no live spare)."""
+        spare, self._spare = self._spare, None
+        if spare is None:
+            return None
+        proc, conn = spare
+        try:
+            if proc.exitcode is None:
+                conn.send((job_id, spec))
+                return proc
+        except (OSError, ValueError):
+            pass
+        finally:
+            conn.close()
+        proc.terminate()
+        return None
+
+    def _start_spare(self) -> None:
+        if self._spare is not None or self._closed.is_set():
+            return
+        mine, theirs = self._ctx.Pipe()
+        proc = self._ctx.Process(
+            target=_standby, args=(self.runner, theirs, self._q, os.getpid()), daemon=True, name="rec-spare"
+        )
+        proc.start()
+        theirs.close()
+        self._spare = (proc, mine)
 
     def _drain(self, timeout_s: float) -> None:
         """Handle every message waiting, the first one awaited up to ``timeout_s``."""
@@ -390,6 +430,31 @@ class ReconstructionManager(BookedManager):
 
 
 # worker side -----------------------------------------------------------------------------------------
+#: What a spare worker imports before its job comes: the reconstruction's own modules (about 0.6 s of a
+#: job's start on the development machine).
+WARM_MODULES = ("cv2", "trimesh", "console.vision.dense", "console.vision.scope_frame",
+                "console.vision.tissue_scene", "console.vision.surface")  # fmt: skip
+
+
+def _standby(runner: str, conn, q, parent_pid: int) -> None:
+    """A spare worker: its imports done ahead, it waits for one job on ``conn`` and runs it as :func:`_work`
+    (a closed pipe: no job, it ends)."""
+    import importlib
+
+    exit_with_parent(parent_pid)
+    load(runner)
+    if runner == DEFAULT_RUNNER:
+        for name in WARM_MODULES:
+            importlib.import_module(name)
+    try:
+        job_id, spec = conn.recv()
+    except (EOFError, OSError):
+        return
+    finally:
+        conn.close()
+    _work(runner, job_id, spec, q, parent_pid)
+
+
 def _work(runner: str, job_id: str, spec: dict[str, Any], q, parent_pid: int) -> None:
     exit_with_parent(parent_pid)  # a console killed outright leaves no worker behind
     try:

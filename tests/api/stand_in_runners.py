@@ -13,3 +13,8 @@ def hanging_or_dying(spec, progress):
     if spec["seed"] == 2:
         os._exit(3)
     time.sleep(60)
+
+
+def says_its_pid(spec, progress):
+    """Fails at once with the worker's process id in its message."""
+    raise ValueError(f"worker pid {os.getpid()}")

@@ -349,6 +349,34 @@ def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_regi
         manager.close()
 
 
+def test_the_next_job_runs_in_a_spare_worker_started_ahead_and_close_leaves_none():
+    manager = ReconstructionManager(runner="stand_in_runners:says_its_pid", job_timeout_s=30.0)
+
+    def run_one() -> int:
+        job_id = manager.submit("synthetic", {"seed": 0}, {})["id"]
+        deadline = time.monotonic() + 90
+        while (job := manager.get(job_id))["status"] not in ("done", "failed"):
+            assert time.monotonic() < deadline, job
+            time.sleep(0.05)
+        assert job["status"] == "failed" and job["error"].startswith("worker pid "), job
+        return int(job["error"].split()[-1])
+
+    try:
+        first = run_one()
+        deadline = time.monotonic() + 10
+        while manager._spare is None:  # started as the first job was handed out
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        spare = manager._spare[0]
+        assert spare.pid != first and spare.is_alive()
+        assert run_one() == spare.pid  # the second job ran in it
+        newer = manager._spare
+    finally:
+        manager.close()
+    assert manager._spare is None
+    assert newer is None or not newer[0].is_alive()
+
+
 def test_a_stereo_rig_upload_gives_metric_depth_on_the_motorcycle_pair(scene_client):
     """Two cameras whose principal points differ by Middlebury's doffs: intrinsics2 and the motion between
     them; the depth map served is within 2 % of the ground truth."""
