@@ -124,7 +124,9 @@ class ConsoleUI:
         self.scope_take: ScopeTake | None = None
         if snap.get("camera"):  # a loop with a camera arm
             self.camera_tab = self.panel.tabs.add_tab("Camera")
-            self.camera = CameraPanel(server, self.bindings, snap["camera"], container=self.camera_tab)
+            self.camera = CameraPanel(
+                server, self.bindings, snap["camera"], container=self.camera_tab, per_browser=signed
+            )
         with self.panel.tab_teleop:
             self.view_choice = server.gui.add_button_group("View (this browser)", ("Lab", "Operator's"))
             self.ghost_box = server.gui.add_checkbox(

@@ -9,11 +9,12 @@ for the browser that may drive (the lease's holder; an instructor while nobody h
 is renewed every second while its page is open; a page that closes gives it back, and the robot then holds
 until the next holder enables it. A browser whose lease was taken over is told so.
 
-The controls that drive the robot (Enable, Reset, the clutch) are in each browser's Control box too, not in
-the shared panel: disabled, with the reason beside them, for a browser that may not drive now (an observer; an
-operator without the lease; anyone while another holds it). viser's panel is one for every browser, so its
-other controls (the configuration, the camera's sliders) cannot be disabled for one browser alone: the loop
-refuses what a browser may not do, the change snaps back, and that browser is told why.
+The controls that drive the robot (Enable, Reset, the clutch, and the camera's pedal and joints) are in each
+browser's Control box too, not in the shared panel: disabled, with the reason beside them, for a browser that
+may not drive now (an observer; an operator without the lease; anyone while another holds it). viser's panel
+is one for every browser, so its other controls (the configuration, the camera's mode and optics) cannot be
+disabled for one browser alone: the loop refuses what a browser may not do, the change snaps back, and that
+browser is told why.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import viser
 from console.auth.roles import Actor, at_least
 from console.sim.client import LoopError
 from console.sim.commands import Clutch, Enable, GrantLease, ReleaseLease, Reset, Signed, TakeLease
+from console.ui.camera_panel import CameraDrive
 from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS
 from console.ui.scene import hide_for
 from console.ui.signin_gate import CURRENT_ACTOR, SIGNIN_PATH
@@ -130,18 +132,21 @@ class _Box:
     reason: Any
     give: Any = None
     give_button: Any = None
+    camera: CameraDrive | None = None
 
 
 class LeasePanel:
     """Every signed-in browser's Control box (see the module)."""
 
     def __init__(self, server: viser.ViserServer, loop, signer: Signer, bindings, gizmo_node: str):
+        #: The snapshot's camera (None: the loop has no camera arm, and the boxes have no camera drive).
+        self._camera: dict | None = (loop.snapshot() or {}).get("camera")
         self.server = server
         self.loop = loop
         self.signer = signer
         self.bindings = bindings
         self.gizmo_node = gizmo_node
-        self._boxes: dict[int, _Box] = {}
+        self.boxes: dict[int, _Box] = {}  # each browser's Control box, by its client id
         self._clutched = False
         self._hidden: dict[int, list] = {}  # client id -> the frames hiding the gizmo there
         self._lease: dict | None = None
@@ -157,7 +162,7 @@ class LeasePanel:
 
         @server.on_client_disconnect
         def _(client: viser.ClientHandle) -> None:
-            self._boxes.pop(client.client_id, None)
+            self.boxes.pop(client.client_id, None)
             self._hidden.pop(client.client_id, None)
             held = self._lease
             if held is not None and held.get("via") == f"browser #{client.client_id}":
@@ -171,6 +176,7 @@ class LeasePanel:
         """Each frame: notice a new holder, renew this console's browser's lease, refresh the boxes."""
         lease = snap.get("lease")
         self._clutched = snap.get("mode") == "clutched"
+        self._camera = snap.get("camera") or self._camera
         if _who(lease) != _who(self._lease):
             self._changed(self._lease, lease)
         self._lease = lease
@@ -195,9 +201,9 @@ class LeasePanel:
             actor = self.signer.actor(client_id)
             if actor is None:
                 continue
-            box = self._boxes.get(client_id)
+            box = self.boxes.get(client_id)
             if box is None:
-                box = self._boxes[client_id] = self._box(client, actor)
+                box = self.boxes[client_id] = self._box(client, actor)
             text, label, disabled = self._state(actor, watching)
             if box.markdown.content != text:
                 box.markdown.content = text
@@ -205,6 +211,9 @@ class LeasePanel:
                 box.button.label, box.button.disabled = label, disabled
             refusal = drive_refusal(actor, self._lease)
             _show_drive(box.drive, box.reason, refusal, self._clutched)
+            if box.camera is not None and self._camera is not None:
+                box.camera.set_disabled(refusal is not None)
+                box.camera.sync(self._camera)
             if box.give is not None:
                 self._show_grantees(box, client_id)
             self._gizmo_for(client, may_drive(actor, self._lease))
@@ -222,6 +231,10 @@ class LeasePanel:
                 "clutch": gui.add_button(CLUTCH_LABELS[False], hint=CLUTCH_HINT),
             }
             reason = gui.add_markdown("")
+            camera = None
+            if self._camera is not None:  # the scope's pedal and joints: moving the camera is driving too
+                with gui.add_folder("Camera", expand_by_default=False):
+                    camera = CameraDrive(gui, self.bindings, self._camera)
             if at_least(actor.role, "instructor"):  # an instructor grants the lease
                 give = gui.add_dropdown(
                     "Give control to",
@@ -241,7 +254,7 @@ class LeasePanel:
 
         for name, handle in drive.items():
             handle.on_click(functools.partial(self._drive, client.client_id, name))
-        box = _Box(markdown, button, drive, reason, give, give_button)
+        box = _Box(markdown, button, drive, reason, give, give_button, camera)
         if give_button is not None:
             give_button.on_click(functools.partial(self._give, client.client_id, box))
         return box

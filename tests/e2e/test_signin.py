@@ -106,6 +106,14 @@ def test_roles_and_the_lease_in_real_browsers(console):
             assert time.monotonic() < deadline, "the holder's Enable stayed disabled"
             time.sleep(0.2)
         assert observer.get_by_role("button", name="Enable", exact=True).is_disabled()
+        # The camera's pedal and joints in each Control box: the holder's on, the observer's off.
+        boxes = console.ui.lease_panel.boxes
+        otto_box, olga_box = (boxes[_client_of(console, u).client_id] for u in ("otto", "olga"))
+        deadline = time.monotonic() + 20
+        while otto_box.camera.pedal.disabled or not olga_box.camera.pedal.disabled:
+            assert time.monotonic() < deadline, "the Control boxes' camera drives did not follow the lease"
+            time.sleep(0.2)
+        assert all(s.disabled for s in olga_box.camera.sliders.values())
         time.sleep(1.5)  # the operator's page draws the gizmo now
         before = _slave(console)
         if console.loop.snapshot()["mode"] == "holding":  # a loop starved past its watchdog by a busy host
