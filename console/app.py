@@ -135,7 +135,9 @@ class Console:
         assert self.ui is not None, "the viewer starts before the API"
         # Finished reconstructions (fulcrum frame, vertex colours) show in the 3D scene; the browser's
         # Reconstruction tab and the REST API share the one manager.
-        self.reconstructions = ReconstructionManager(self.loop, on_surface=self.ui.show_reconstruction)
+        self.reconstructions = ReconstructionManager(
+            self.loop, on_surface=self.ui.show_reconstruction, spare=True
+        )
         self.ui.add_reconstructions(ReconstructionDesk(self.reconstructions))
         app = create_app(
             self.loop,

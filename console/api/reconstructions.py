@@ -3,15 +3,16 @@
 Each job runs in its own spawned, niced process: the stereo and the synthetic renderer are numpy and OpenCV
 work that must hold neither the API's event loop nor its GIL (the 3D scene publishes from the same process),
 and a process per job hands a 4096x4096 job's memory back when it ends, can be ended when it overruns, and
-dies alone if OpenCV does. From the second job on, a spare worker waits with its imports done (started as
-the previous job was handed out), so a job's start costs a pipe message rather than a spawn and about 0.6 s
-of imports. A supervisor thread starts the workers, folds their progress into the job table
-and, when one finishes, shows the surface in the scene and (when asked) sends it to the loop as the tissue.
-Only then is the job ``done``, so a client that sees ``done`` also sees the new tissue in ``/api/state``.
+dies alone if OpenCV does. With ``spare`` (as the console runs it), from the second job on a spare worker
+waits with its imports done (started as the previous job was handed out), so a job's start costs a pipe
+message rather than a spawn and about 0.6 s of imports. A supervisor thread starts the workers, folds their
+progress into the job table and, when one finishes, shows the surface in the scene and (when asked) sends it
+to the loop as the tissue. Only then is the job ``done``, so a client that sees ``done`` also sees the new
+tissue in ``/api/state``.
 
 Every registered, metric surface is kept with its job (its scene mesh and its decimated tissue mesh), so a
-finished surface can become the tissue later (:meth:`ReconstructionManager.use_as_tissue`), and a tissue
-mesh set here can itself be rendered as a synthetic scene (:meth:`ReconstructionManager.current_tissue`).
+finished surface can become the tissue later (:meth:`ReconstructionManager.use_as_tissue`), and a tissue mesh
+set here can itself be rendered as a synthetic scene (:meth:`ReconstructionManager.current_tissue`).
 """
 
 from __future__ import annotations
@@ -137,8 +138,11 @@ class ReconstructionManager(BookedManager):
         history: int = HISTORY,
         max_stored_bytes: int = MAX_STORED_BYTES,
         job_timeout_s: float = JOB_TIMEOUT_S,
+        spare: bool = False,
     ):
         self.loop, self.on_surface, self.runner = loop, on_surface, runner
+        #: Keep a spare worker waiting with its imports done, from the second job on (the console does).
+        self.keeps_spare = spare
         self.job_timeout_s = job_timeout_s
         self._book: JobBook[Job] = JobBook(
             "reconstructions", max_pending=max_pending, history=history, finished=lambda j: j.finished,
@@ -258,7 +262,7 @@ class ReconstructionManager(BookedManager):
         return None
 
     def _start_spare(self) -> None:
-        if self._spare is not None or self._closed.is_set():
+        if not self.keeps_spare or self._spare is not None or self._closed.is_set():
             return
         mine, theirs = self._ctx.Pipe()
         proc = self._ctx.Process(

@@ -83,7 +83,7 @@ def scope_reconstruction_end_to_end() -> float:
     from console.api.scope_reconstruction import take_with_arm
     from console.sim.client import LoopClient
 
-    manager = ReconstructionManager()
+    manager = ReconstructionManager(spare=True)  # as the console runs it
     loop = LoopClient().start()
 
     def one() -> None:

@@ -350,7 +350,7 @@ def test_a_full_queue_is_429_and_dead_or_stuck_workers_fail_their_jobs(fake_regi
 
 
 def test_the_next_job_runs_in_a_spare_worker_started_ahead_and_close_leaves_none():
-    manager = ReconstructionManager(runner="stand_in_runners:says_its_pid", job_timeout_s=30.0)
+    manager = ReconstructionManager(runner="stand_in_runners:says_its_pid", job_timeout_s=30.0, spare=True)
 
     def run_one() -> int:
         job_id = manager.submit("synthetic", {"seed": 0}, {})["id"]
