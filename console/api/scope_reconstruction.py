@@ -45,6 +45,8 @@ def _conflict(msg: str) -> HTTPException:
 #: The arm's step to the second view and back must be done within this (s); 5 degrees at 30 degrees/s
 #: take 0.17 s.
 ARM_STEP_TIMEOUT_S = 3.0
+#: A loop whose time has not moved on for this long is not ticking (paused, or a stand-in): no waiting (s).
+STILL_LOOP_S = 0.3
 #: The arm counts as at the second view once each joint is this close to its target (rad, m).
 ARM_REACHED = 1e-6
 
@@ -60,9 +62,11 @@ def step_arm(call: Callable[[Any], Any], snapshot: Callable[[], dict], q2: Scope
     from console.sim.commands import SetCamera
 
     call(SetCamera({"joints": q2.to_json()}))
-    deadline = time.monotonic() + ARM_STEP_TIMEOUT_S
+    start = time.monotonic()
+    first_s = None  # the loop time of the first snapshot read
     while True:
-        camera = snapshot().get("camera") or {}
+        snap = snapshot()
+        camera = snap.get("camera") or {}
         joints = camera.get("joints") or {}
         if (
             joints
@@ -70,7 +74,12 @@ def step_arm(call: Callable[[Any], Any], snapshot: Callable[[], dict], q2: Scope
             and all(abs(float(joints[n]) - getattr(q2, n)) <= ARM_REACHED for n in JOINT_NAMES)
         ):
             return ScopeJoints(**{n: float(joints[n]) for n in JOINT_NAMES})
-        if time.monotonic() > deadline:
+        first_s = snap.get("time_s") if first_s is None else first_s
+        waited = time.monotonic() - start
+        if waited > STILL_LOOP_S and snap.get("time_s") == first_s:
+            raise ArmTimeout("the loop is not ticking (paused?), so the arm cannot step to the second view: "
+                             "start it, or send move_arm false")  # fmt: skip
+        if waited > ARM_STEP_TIMEOUT_S:
             raise ArmTimeout(f"the camera arm did not reach the second view in {ARM_STEP_TIMEOUT_S:g} s")
         time.sleep(0.01)
 

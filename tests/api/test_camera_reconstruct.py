@@ -149,3 +149,14 @@ def test_a_console_that_cannot_render_its_tissue_is_409(client):
     r = client.post("/api/camera/reconstruct")
     assert r.status_code == 409 and "cannot render the current tissue" in r.json()["detail"], r.text
     assert client.get("/api/reconstructions").json()["count"] == 0
+
+
+def test_a_loop_that_does_not_tick_is_409_at_once_and_the_arm_is_sent_back(scope):
+    client, loop, _ = scope
+    before = loop.snapshot()["camera"]["target"]
+    t0 = time.monotonic()
+    r = client.post("/api/camera/reconstruct", json={})  # nothing ticks this loop: the arm cannot move
+    assert r.status_code == 409 and "not ticking" in r.text, r.text
+    assert time.monotonic() - t0 < 2.0
+    assert loop.snapshot()["camera"]["target"] == before  # sent back to the first view
+    assert client.get("/api/reconstructions").json()["count"] == 0
