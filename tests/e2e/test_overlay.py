@@ -81,7 +81,8 @@ def test_the_overlay_appears_where_the_registration_put_the_tumour_and_hides(ove
 
         page.get_by_text("Show the overlay", exact=True).click()
         deadline = time.monotonic() + 30
-        while layer.shown.value and time.monotonic() < deadline:  # the browser's click reached the server
+        # The browser's click reached the server, and its callback hid the layer (two steps: wait for both).
+        while (layer.shown.value or layer.visible) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not layer.shown.value and not layer.visible
         _wait_frames()
