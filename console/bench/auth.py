@@ -15,6 +15,7 @@ import time
 
 from console.bench import best_of, row
 from console.bench.hand import CirclingHand
+from console.bench.readings import loop_readings
 
 #: Rounds and calls per round of the lease check (best round's mean).
 LEASE_REPEAT, LEASE_NUMBER = 7, 20_000
@@ -69,8 +70,6 @@ def _console_session() -> dict[str, float]:
     page signs in through the form, timed from the click to its Control box naming the user."""
     import tempfile
 
-    import numpy as np
-
     from console.app import Console
     from console.auth.users import Users, save
     from console.config import Settings
@@ -92,10 +91,7 @@ def _console_session() -> dict[str, float]:
             probes.append(ViewerProbe(console.viewer.get_port(), headers=cookie).start())
         hand = CirclingHand(loop).start()
         time.sleep(WARMUP_S)
-        rates = []
-        for _ in range(READINGS):
-            time.sleep(1.0)
-            rates.append(loop.snapshot()["loop"]["rate_hz"])
+        rate_hz, _p99_ms = loop_readings(loop, READINGS)
         streamed = min(len(p.find(lambda m: m["type"] == "SetPositionMessage")) for p in probes)
         if streamed == 0:
             raise RuntimeError("an observer received no scene updates while the loop's rate was read")
@@ -103,7 +99,7 @@ def _console_session() -> dict[str, float]:
         for p in probes:
             p.stop()
         probes = []
-        return {"rate_hz": float(np.min(rates)), "sign_in_s": _page_sign_in(console)}
+        return {"rate_hz": rate_hz, "sign_in_s": _page_sign_in(console)}
     finally:
         if hand is not None:
             hand.stop()

@@ -20,6 +20,7 @@ import numpy as np
 
 from console.bench import row
 from console.bench.hand import CirclingHand
+from console.bench.readings import loop_readings
 from console.config import SCENE_RATE_HZ
 
 #: The delays the operator's picture is late by (ms): the backward channel's and the video's own.
@@ -68,17 +69,6 @@ def _age_errors_ms(ui, since: int) -> np.ndarray:
     return 1e3 * ops.age_error_s[index]
 
 
-def _loop_readings(loop) -> tuple[float, float]:
-    """The loop's lowest one-second rate (Hz) and highest step period p99 (ms) over :data:`READINGS`."""
-    rates, p99s = [], []
-    for _ in range(READINGS):
-        time.sleep(1.0)
-        stats = loop.snapshot()["loop"]
-        rates.append(stats["rate_hz"])
-        p99s.append(stats["step_p99_ms"])
-    return float(np.min(rates)), float(np.max(p99s))
-
-
 @functools.lru_cache(maxsize=1)
 def _probe_session() -> dict[str, float]:
     """One operator's view in a websocket client standing in for a browser."""
@@ -97,7 +87,7 @@ def _probe_session() -> dict[str, float]:
             ui.operator.choose(client, True)
             time.sleep(WARMUP_S)
             since = ui.operator.frames
-            rate, p99 = _loop_readings(loop)
+            rate, p99 = loop_readings(loop, READINGS)
             errors = _age_errors_ms(ui, since)
         finally:
             probe.stop()
@@ -129,7 +119,7 @@ def _browser_session() -> dict[str, float]:
                 time.sleep(0.1)
             time.sleep(WARMUP_S)
             since = ui.operator.frames
-            rate, p99 = _loop_readings(loop)
+            rate, p99 = loop_readings(loop, READINGS)
             errors = _age_errors_ms(ui, since)
             lab_fps = float(frame_stats(lab, 2.0)["fps"])
             operator_fps = float(frame_stats(operator, 2.0)["fps"])

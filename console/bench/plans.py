@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from console.bench import row
+from console.bench.readings import loop_readings
 
 #: Seconds before the loop's timing is read, and how many one-second readings are taken.
 WARMUP_S = 1.5
@@ -30,17 +31,6 @@ INCLUSIONS = tuple(
     for x in (-0.008, 0.008)
     for y in (-0.008, 0.008)
 )
-
-
-def _readings(loop) -> tuple[float, float]:
-    """The lowest one-second rate (Hz) and the highest step p99 (ms) over READINGS seconds."""
-    rates, p99s = [], []
-    for _ in range(READINGS):
-        time.sleep(1.0)
-        stats = loop.snapshot()["loop"]
-        rates.append(stats["rate_hz"])
-        p99s.append(stats["step_p99_ms"])
-    return float(np.min(rates)), float(np.max(p99s))
 
 
 @functools.lru_cache(maxsize=1)
@@ -62,7 +52,7 @@ def _plan_session() -> dict[str, float]:
         loop.call(cmd.Enable())
         loop.call(cmd.SubmitPlan([dict(w) for w in WAYPOINTS]))
         time.sleep(WARMUP_S)
-        rate_hz, p99_ms = _readings(loop)
+        rate_hz, p99_ms = loop_readings(loop, READINGS)
         plan = loop.snapshot()["plan"]
         if plan is None or plan["state"] not in ("sent", "running", "done"):
             raise RuntimeError(f"the plan did not run while the loop's timing was read: {plan}")
@@ -88,7 +78,7 @@ def _palpation_session() -> dict[str, float]:
         home = np.asarray(loop.snapshot()["master"]["target"]["position_m"], dtype=float)
         loop.call(cmd.SetMasterTarget(tuple(home + np.array([0.0, 0.0, -0.05]))))  # pressing on the patch
         time.sleep(WARMUP_S)
-        rate_hz, p99_ms = _readings(loop)
+        rate_hz, p99_ms = loop_readings(loop, READINGS)
         tactile = loop.snapshot().get("tactile")
         if not tactile or float(np.max(tactile["pressure_kpa"])) <= 0.0:
             raise RuntimeError("the tool did not press on the palpation patch while the timing was read")

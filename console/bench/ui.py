@@ -19,6 +19,7 @@ import numpy as np
 
 from console.bench import row
 from console.bench.hand import CirclingHand
+from console.bench.readings import loop_readings
 
 #: Seconds of streaming before the loop's timing is read, and how many one-second readings are taken.
 WARMUP_S = 2.0
@@ -46,12 +47,7 @@ def _session() -> dict[str, float]:
     try:
         hand.start()
         time.sleep(WARMUP_S)
-        rates, p99s = [], []
-        for _ in range(READINGS):
-            time.sleep(1.0)
-            stats = loop.snapshot()["loop"]
-            rates.append(stats["rate_hz"])
-            p99s.append(stats["step_p99_ms"])
+        rate_hz, p99_ms = loop_readings(loop, READINGS)
         streamed = len(probe.find(lambda m: m["type"] in ("SetPositionMessage", "SetOrientationMessage")))
         hand.stop()
         latencies = []
@@ -73,8 +69,8 @@ def _session() -> dict[str, float]:
         if streamed == 0:
             raise RuntimeError("the viewer received no scene updates while the loop's timing was read")
         return {
-            "rate_hz": float(np.min(rates)),
-            "p99_ms": float(np.max(p99s)),
+            "rate_hz": rate_hz,
+            "p99_ms": p99_ms,
             "latency_median_ms": 1e3 * float(np.median(latencies)),
             "latency_p95_ms": 1e3 * float(np.percentile(latencies, 95)),
             "frame_ms": 1e3 * float(np.median(ui.frame_s[: min(ui.frames, len(ui.frame_s))])),
