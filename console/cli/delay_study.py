@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import sys
 
-from console.cli import CliError
+from console.cli.studies import add_cell_arguments, parse_cells, report, run_with_bar, workers_of
 
 HELP = """\
 Compare direct teleoperation and supervisory control as the delay grows, on the press-points task: reach
@@ -43,58 +40,18 @@ def register(subparsers) -> None:
         "delay-study", help="direct teleoperation against supervisory control over delay (press-points)",
         description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
     )  # fmt: skip
-    p.add_argument("--delay-ms", default=",".join(f"{d:g}" for d in DELAYS_MS),
-                   help="comma-separated one-way delays (ms)")  # fmt: skip
-    p.add_argument("--modes", default=",".join(MODES), help="comma-separated modes (see above)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: the cores, at most 4)")
-    p.add_argument("--plot", metavar="PNG", help="write completion time and peak force against delay")
-    p.add_argument("--json", action="store_true", help="print one JSON object (rows, seconds)")
+    add_cell_arguments(p, DELAYS_MS, tuple(MODES), "write completion time and peak force against delay")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from console.sim.delay_study import MODES, plot_study, run_study, table
 
     delays, modes = parse_cells(args, MODES)
-    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 4)
-    if workers < 1:
-        raise CliError("--workers must be at least 1")
-    bar = tqdm(total=len(modes) * len(delays), desc="delay-study", unit="cell", file=sys.stderr,
-               disable=None, leave=False)  # fmt: skip
-    try:
-        result = run_study(modes, delays, workers, progress=lambda done, _: bar.update(done - bar.n))
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-    finally:
-        bar.close()
+    workers = workers_of(args)
+    result = run_with_bar(
+        "delay-study", len(modes) * len(delays), lambda progress: run_study(modes, delays, workers, progress)
+    )
     if args.plot:
         plot_study(result.rows, args.plot)
-    if args.json:
-        print(json.dumps(result.to_json() | {"plot": args.plot}))
-        return 0
-    print(table(result.rows))
-    print(f"{len(result.rows)} runs in {result.seconds:.1f} s on {result.workers} processes "
-          f"({result.cpu_seconds:.0f} s of processor time)"
-          + (f"; plot: {args.plot}" if args.plot else ""))  # fmt: skip
-    return 0
-
-
-def parse_cells(args: argparse.Namespace, known) -> tuple[list[float], list[str]]:
-    """The delays and modes asked for, or CliError."""
-    try:
-        delays = [float(v) for v in args.delay_ms.split(",") if v.strip()]
-    except ValueError:
-        raise CliError(f"--delay-ms takes comma-separated numbers, got {args.delay_ms!r}") from None
-    if not delays:
-        raise CliError("--delay-ms needs at least one value")
-    if any(not (0.0 <= d <= 5000.0) for d in delays):
-        raise CliError("--delay-ms takes delays in [0, 5000] ms")
-    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    if not modes:
-        raise CliError("--modes needs at least one mode")
-    for m in modes:
-        if m not in known:
-            raise CliError(f"unknown mode {m!r}; valid: {', '.join(known)}")
-    return delays, modes
+    return report(args, result, table(result.rows), f" ({result.cpu_seconds:.0f} s of processor time)")

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import sys
 
 from console.cli import CliError
-from console.cli.delay_study import parse_cells
+from console.cli.studies import add_cell_arguments, parse_cells, report, run_with_bar, workers_of
 
 HELP = """\
 Search a tissue patch for its stiffest spot as the delay grows: a 5 x 5 raster of presses 6 mm apart, the
@@ -41,22 +38,15 @@ def register(subparsers) -> None:
         "palpation-study", help="the palpation search over delay: three controllers and a supervisory plan",
         description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
     )  # fmt: skip
-    p.add_argument("--delay-ms", default=",".join(f"{d:g}" for d in DELAYS_MS),
-                   help="comma-separated one-way delays (ms)")  # fmt: skip
-    p.add_argument("--modes", default=",".join(MODES), help="comma-separated modes (see above)")
+    add_cell_arguments(p, DELAYS_MS, tuple(MODES), "write localization error and time against delay")
     p.add_argument(
         "--scene", default="single-inclusion", help="the palpation scene (default single-inclusion)"
     )
     p.add_argument("--grid", type=int, default=5, help="raster points a side, 2 to 9 (default 5)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: the cores, at most 4)")
-    p.add_argument("--plot", metavar="PNG", help="write localization error and time against delay")
-    p.add_argument("--json", action="store_true", help="print one JSON object (rows, seconds)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from console.plant.palpation import SCENES
     from console.sim.palpation_study import MAX_GRID, MODES, plot_study, run_study, table
 
@@ -67,24 +57,11 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"unknown scene {args.scene!r}; valid: {', '.join(SCENES)}")
     if not 2 <= args.grid <= MAX_GRID:
         raise CliError(f"--grid takes 2 to {MAX_GRID} points a side")
-    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 4)
-    if workers < 1:
-        raise CliError("--workers must be at least 1")
-    bar = tqdm(total=len(modes) * len(delays), desc="palpation-study", unit="cell", file=sys.stderr,
-               disable=None, leave=False)  # fmt: skip
-    try:
-        result = run_study(modes, delays, workers, lambda done, _: bar.update(done - bar.n), args.scene,
-                           args.grid)  # fmt: skip
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
-    finally:
-        bar.close()
+    workers = workers_of(args)
+    result = run_with_bar(
+        "palpation-study", len(modes) * len(delays),
+        lambda progress: run_study(modes, delays, workers, progress, args.scene, args.grid),
+    )  # fmt: skip
     if args.plot:
         plot_study(result.rows, args.plot, f"{args.scene}, {args.grid} x {args.grid} raster")
-    if args.json:
-        print(json.dumps(result.to_json() | {"plot": args.plot}))
-        return 0
-    print(table(result.rows))
-    print(f"{len(result.rows)} runs in {result.seconds:.1f} s on {result.workers} processes"
-          + (f"; plot: {args.plot}" if args.plot else ""))  # fmt: skip
-    return 0
+    return report(args, result, table(result.rows))
