@@ -95,16 +95,14 @@ def take_with_arm(
     from console.sim.commands import SetCamera
 
     snap = snapshot()
-    scope_job(body, snap, current_tissue)  # every refusal before the arm moves
+    still = scope_job(body, snap, current_tissue)  # every refusal before the arm moves
     if not body.move_arm:
-        return scope_job(body, snap, current_tissue)
-    camera = snap["camera"]
-    if camera["mode"] in ("follow", "look_at"):
-        raise _conflict(f"the camera's {camera['mode']} mode drives the arm: set the mode to fixed (or "
-                        "clutch), or send move_arm false to render the second view in place")  # fmt: skip
-    q1 = ScopeJoints(**{n: float(camera["joints"][n]) for n in JOINT_NAMES})
-    step = body.step.model_dump()
-    q2 = ScopeJoints(**{n: getattr(q1, n) + step[n] for n in JOINT_NAMES})
+        return still
+    mode = snap["camera"]["mode"]
+    if mode in ("follow", "look_at"):
+        raise _conflict(f"the camera's {mode} mode drives the arm: set the mode to fixed (or clutch), or "
+                        "send move_arm false to render the second view in place")  # fmt: skip
+    q1, q2 = _views(body, snap["camera"])
     try:
         reached = step_arm(call, snapshot, q2)
     except ArmTimeout as exc:
@@ -113,6 +111,15 @@ def take_with_arm(
         with contextlib.suppress(Exception):  # back to the first view; a refusal here changes nothing
             call(SetCamera({"joints": q1.to_json()}))
     return scope_job(body, snap, current_tissue, reached=reached)
+
+
+def _views(
+    body: schemas.ScopeReconstructionCreate, camera: dict[str, Any]
+) -> tuple[ScopeJoints, ScopeJoints]:
+    """The joints of the two views: the arm's now, and those plus the request's step."""
+    q1 = ScopeJoints(**{n: float(camera["joints"][n]) for n in JOINT_NAMES})
+    step = body.step.model_dump()
+    return q1, ScopeJoints(**{n: getattr(q1, n) + step[n] for n in JOINT_NAMES})
 
 
 def scope_job(
@@ -130,9 +137,8 @@ def scope_job(
     camera = snap.get("camera")
     if not camera:
         raise _conflict("this loop has no camera arm: there is no scope to take the views with")
-    q1 = ScopeJoints(**{n: float(camera["joints"][n]) for n in JOINT_NAMES})
+    q1, q2 = _views(body, camera)
     step = body.step.model_dump()
-    q2 = ScopeJoints(**{n: getattr(q1, n) + step[n] for n in JOINT_NAMES})
     error = LIVE_SCOPE.limit_error(q2)
     if error is not None:
         name = next((n for n in JOINT_NAMES if n in error), JOINT_NAMES[0])
