@@ -151,19 +151,11 @@ def handle(w, actor: Actor, command):
 def take(w, actor: Actor, take_over: bool = False) -> dict:
     """Take or renew the lease; an instructor's ``take_over`` takes it from its holder."""
     held = w.lease
-    now = time.monotonic()
-    if held is not None and actor.same_holder(held.holder):
-        held.renewed_s = now
-        return lease_json(w)
-    if held is not None and not take_over:
+    if held is not None and not take_over and not actor.same_holder(held.holder):
         raise LeaseRequired(held.to_json(), f"the control lease is held by {held.holder}")
-    previous = held.holder if held is not None else None
-    if previous is not None:
-        _hold(w)
-    w.lease = Lease(actor, time.time(), now)
-    how = f"took the control lease over from {previous}" if previous is not None else "took the control lease"
-    _lease_event(w, actor, how, previous)
-    return lease_json(w)
+    return _hand_over(w, actor, actor, lambda previous: (
+        f"took the control lease over from {previous}" if previous is not None else "took the control lease"
+    ))  # fmt: skip
 
 
 def grant(w, actor: Actor, to: Actor) -> dict:
@@ -173,16 +165,24 @@ def grant(w, actor: Actor, to: Actor) -> dict:
         raise ValueError(f"{to.user} is {to.role}: the control lease is for an operator or an instructor")
     if not to.user.strip() or len(to.user) > 64 or len(to.via) > 64:
         raise ValueError("a grantee needs a user and a channel of at most 64 characters")
+    return _hand_over(w, actor, to, lambda previous: (
+        f"gave the control lease to {to}" + (f" (from {previous})" if previous is not None else "")
+    ))  # fmt: skip
+
+
+def _hand_over(w, actor: Actor, to: Actor, describe) -> dict:
+    """The lease to ``to`` (renewed if it is theirs already), ``actor`` doing it: a holder who loses it
+    leaves the robot holding, and the lease event says ``describe(previous holder or None)``."""
     held = w.lease
+    now = time.monotonic()
     if held is not None and to.same_holder(held.holder):
-        held.renewed_s = time.monotonic()
+        held.renewed_s = now
         return lease_json(w)
     previous = held.holder if held is not None else None
     if previous is not None:
         _hold(w)
-    w.lease = Lease(to, time.time(), time.monotonic())
-    how = f"gave the control lease to {to}" + (f" (from {previous})" if previous is not None else "")
-    _lease_event(w, actor, how, previous)
+    w.lease = Lease(to, time.time(), now)
+    _lease_event(w, actor, describe(previous), previous)
     return lease_json(w)
 
 
