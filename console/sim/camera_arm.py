@@ -121,12 +121,18 @@ def lens_gap_m(q: ScopeJoints, surface) -> float:
     return float(tissue_mod.gap_m(surface, LIVE_SCOPE.T_fulcrum_shaft(q)[:3, 3]))
 
 
-def clearance_error(q: ScopeJoints, surface) -> str | None:
-    """Why joints ``q`` would put the lens too close to the tissue (naming the gap), or None."""
+def _too_close(q: ScopeJoints, surface) -> float | None:
+    """The lens's gap at ``q`` when it is nearer the tissue than :data:`LENS_CLEARANCE_M`, else None."""
     if surface is None:
         return None
     gap = lens_gap_m(q, surface)
-    if gap >= LENS_CLEARANCE_M or not math.isfinite(gap):
+    return gap if math.isfinite(gap) and gap < LENS_CLEARANCE_M else None
+
+
+def clearance_error(q: ScopeJoints, surface) -> str | None:
+    """Why joints ``q`` would put the lens too close to the tissue (naming the gap), or None."""
+    gap = _too_close(q, surface)
+    if gap is None:
         return None
     return (f"the lens would be {1e3 * gap:.1f} mm from the tissue (at least {1e3 * LENS_CLEARANCE_M:g} mm): "
             "insert less")  # fmt: skip
@@ -136,12 +142,12 @@ def clear_of_tissue(q: ScopeJoints, surface) -> ScopeJoints:
     """``q`` with its insertion drawn back, if need be, until the lens is :data:`LENS_CLEARANCE_M` from
     the tissue (bisection along the shaft); the shallowest insertion if even that is too close. For the
     targets the console computes (the pedal, follow, look-at), which must not drive the lens into tissue."""
-    if clearance_error(q, surface) is None:
+    if _too_close(q, surface) is None:
         return q
     lo, hi = LIVE_SCOPE.insertion_range_m[0], q.insertion_m  # lo: clear (or as clear as it gets)
     for _ in range(30):
         mid = 0.5 * (lo + hi)
-        if clearance_error(replace(q, insertion_m=mid), surface) is None:
+        if _too_close(replace(q, insertion_m=mid), surface) is None:
             lo = mid
         else:
             hi = mid
