@@ -55,6 +55,16 @@ def chromium():
 PAGE_QUERY = "?fixedDpr=0.5"
 
 
+def wait_until(predicate, timeout_s: float, period_s: float = 0.1) -> bool:
+    """Poll ``predicate()`` every ``period_s`` until it holds (True) or ``timeout_s`` has passed (False)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(period_s)
+    return True
+
+
 def open_console(browser, server: viser.ViserServer, clients: int = 1):
     """A new page (a context of its own) on the console's viewer, once its panel is there and the server
     counts ``clients`` browsers; the software-WebGL toast dismissed."""

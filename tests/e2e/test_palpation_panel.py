@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from console.sim.commands import Enable, SetMasterTarget, SetTissueScene
 from console.sim.orientation import R_FULCRUM_MASTER
 from console.teleop.controllers import CONTROLLERS
 from console.ui import ConsoleUI
-from tests.e2e.conftest import ARTIFACTS, chromium, open_console
+from tests.e2e.conftest import ARTIFACTS, chromium, open_console, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -24,15 +23,6 @@ pytestmark = pytest.mark.browser
 OVER_INCLUSION_M = np.array([0.004, -0.003, 0.0])
 DOWN = np.array([0.0, 0.0, -1.0])  # master frame
 SLOW_MS = 120_000
-
-
-def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.1)
-    return True
 
 
 def _crop(page, box: dict) -> np.ndarray:
@@ -68,7 +58,7 @@ def test_the_heat_map_in_the_tab_changes_while_the_tool_presses():
                 loop.call(SetMasterTarget(tuple(float(x) for x in at[0] + a * (goal - at[0]))))
                 time.sleep(0.025)
             at[0] = goal
-            assert _wait(lambda: _peak(loop) > least_kpa, 30), (_peak(loop), loop.snapshot()["safety"])
+            assert wait_until(lambda: _peak(loop) > least_kpa, 30), (_peak(loop), loop.snapshot()["safety"])
 
         try:
             with chromium() as browser:

@@ -21,7 +21,7 @@ from console.sim.commands import Enable, PatchConfig
 from console.teleop.controllers import CONTROLLERS
 from console.ui import ConsoleUI, layout
 from console.ui.page import scene_canvas_box, to_pixels
-from tests.e2e.conftest import chromium, open_console
+from tests.e2e.conftest import chromium, open_console, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -29,15 +29,6 @@ pytestmark = pytest.mark.browser
 ON_TISSUE = ([0.0, 0.0, 0.112], [0.006, 0.0, 0.1118], [0.006, 0.006, 0.1115])
 #: Software WebGL on a shared machine: a page may take this long to answer anything (ms).
 SLOW_MS = 120_000
-
-
-def _wait(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.1)
-    return True
 
 
 def _click(page, locator, arrived: Callable[[], bool]) -> bool:
@@ -48,7 +39,7 @@ def _click(page, locator, arrived: Callable[[], bool]) -> bool:
         box = locator.bounding_box(timeout=SLOW_MS)
         assert box is not None, locator
         page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-        if _wait(arrived, 30):
+        if wait_until(arrived, 30):
             return True
     return False
 
@@ -77,12 +68,12 @@ def test_clicks_pick_waypoints_run_shows_progress_and_abort_stops_the_plan():
                 with client.atomic():  # from above the tissue, the points in the middle of the picture
                     client.camera.position = tuple(world[0] + np.array([0.05, -0.05, 0.12]))
                     client.camera.look_at = tuple(world[0])
-                _wait(lambda: np.allclose(client.camera.look_at, world[0], atol=1e-4), 30)
+                wait_until(lambda: np.allclose(client.camera.look_at, world[0], atol=1e-4), 30)
                 time.sleep(1.0)  # the browser draws with its new camera
                 box = scene_canvas_box(page)
                 for i, p in enumerate(world):
                     page.mouse.click(*to_pixels(client.camera, p, box))
-                    assert _wait(lambda i=i: len(sup.points) > i, 60), f"click {i} picked no waypoint"
+                    assert wait_until(lambda i=i: len(sup.points) > i, 60), f"click {i} picked no waypoint"
                 picked = np.asarray(sup.points)
                 assert np.all(np.linalg.norm(picked - np.asarray(ON_TISSUE), axis=1) < 3e-3), picked
 
@@ -100,11 +91,11 @@ def test_clicks_pick_waypoints_run_shows_progress_and_abort_stops_the_plan():
                 assert ran, (sup.refusal, ui.bindings.last_error, loop.snapshot()["mode"])
                 # The tab's progress line (case-sensitive: not the event log's "plan 1: abort requested").
                 progress = page.get_by_text(re.compile(r"Plan 1: ")).first
-                assert _wait(lambda: "running" in progress.inner_text(), 120), progress.inner_text()
+                assert wait_until(lambda: "running" in progress.inner_text(), 120), progress.inner_text()
                 page.get_by_text("0 reached", exact=False).wait_for()  # the progress moves on
                 abort = page.get_by_role("button", name="Abort", exact=True)
                 assert _click(page, abort, lambda: _plan_state(loop) == "aborted"), _plan_state(loop)
-                assert _wait(lambda: "aborted" in progress.inner_text(), 120), progress.inner_text()
+                assert wait_until(lambda: "aborted" in progress.inner_text(), 120), progress.inner_text()
         finally:
             ui.stop()
             server.stop()

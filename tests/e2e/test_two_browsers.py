@@ -9,7 +9,7 @@ import pytest
 
 from console.sim.commands import PatchConfig, Reset
 from console.ui.page import gizmo_up_arrow_px, pull, scene_canvas_box
-from tests.e2e.conftest import ARTIFACTS, chromium, open_console
+from tests.e2e.conftest import ARTIFACTS, chromium, open_console, wait_until
 from tests.ui.fakes import MASTER_HOME_M
 
 pytestmark = pytest.mark.browser
@@ -25,15 +25,6 @@ def _grab_point(console, page) -> tuple[float, float]:
     """Page pixels of the gizmo's vertical arrow near its tip (both pages share the default camera)."""
     camera = next(iter(console.server.get_clients().values())).camera
     return gizmo_up_arrow_px(camera, console.gizmo.controls.position, scene_canvas_box(page))
-
-
-def _wait(condition, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
@@ -75,7 +66,7 @@ def test_one_browser_drives_and_the_other_is_told(pages, console, loop):
     for attempt in range(3):
         time.sleep(1.5)
         pull(b, *_grab_point(console, b), 4, 9, release=False)
-        if _wait(lambda: console.gizmo.driver not in (None, driver), 3.0):
+        if wait_until(lambda: console.gizmo.driver not in (None, driver), 3.0, period_s=0.05):
             break
         b.mouse.up()
         assert attempt < 2, f"B never took the gizmo: driver #{driver}, {console.gizmo.refused} refused"
