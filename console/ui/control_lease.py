@@ -29,9 +29,9 @@ import viser
 
 from console.auth.roles import Actor, at_least
 from console.sim.client import LoopError
-from console.sim.commands import Clutch, Enable, GrantLease, ReleaseLease, Reset, Signed, TakeLease
+from console.sim.commands import GrantLease, ReleaseLease, Signed, TakeLease
 from console.ui.camera_panel import CameraDrive
-from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS
+from console.ui.panels import CLUTCH_HINT, CLUTCH_LABELS, drive_command
 from console.ui.scene import hide_for
 from console.ui.signin_gate import CURRENT_ACTOR, SIGNIN_PATH
 
@@ -319,8 +319,7 @@ class LeasePanel:
     def _drive(self, client_id: int, name: str, _event=None) -> None:
         """A Control box's Enable, Reset or clutch (pressed while clutched: re-engage), signed as its
         browser: the loop refuses it, and the browser is told, if that browser may not drive."""
-        command = {"enable": Enable(), "reset": Reset()}.get(name) or Clutch(engaged=self._clutched)
-        self.bindings.call(command, self.server.get_clients().get(client_id))
+        self.bindings.call(drive_command(name, self._clutched), self.server.get_clients().get(client_id))
 
     def _renew(self, lease: dict) -> None:
         for actor in list(self.signer.actors.values()):

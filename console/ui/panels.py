@@ -22,6 +22,17 @@ CLUTCH_LABELS = {False: "Clutch: free the master", True: "Release clutch: re-eng
 CLUTCH_HINT = "The slave holds while the master moves; release re-engages"
 
 
+def drive_command(name: str, clutched: bool):
+    """The command of a driving button: ``enable``, ``reset`` or ``clutch`` (pressed while clutched, the
+    clutch re-engages: the loop re-aligns the offset, so the slave does not jump)."""
+    if name == "enable":
+        return Enable()
+    if name == "reset":
+        return Reset()
+    assert name == "clutch", name
+    return Clutch(engaged=clutched)
+
+
 def _range(key: str) -> tuple[float, float]:
     lo, hi, _ = RANGES[key]
     return float(lo), float(hi)
@@ -66,18 +77,15 @@ class ControlPanel:
 
             @self.clutch.on_click
             def _(event: viser.GuiEvent) -> None:
-                # Pressed while clutched: re-engage (the loop re-aligns the offset: the slave does not jump).
-                b.call(Clutch(engaged=self._mode == "clutched"), event.client)
+                b.call(drive_command("clutch", self._mode == "clutched"), event.client)
 
         @self.run_group.on_click
         def _(event: viser.GuiEvent) -> None:
             choice = event.target.value
             if choice in ("Pause", "Start"):
                 b.call(PatchConfig({"running": choice == "Start"}), event.client)
-            elif choice == "Reset":
-                b.call(Reset(), event.client)
-            elif choice == "Enable":
-                b.call(Enable(), event.client)
+            elif choice in ("Reset", "Enable"):
+                b.call(drive_command(choice.lower(), self._mode == "clutched"), event.client)
 
         @self.estop.on_click
         def _(event: viser.GuiEvent) -> None:
