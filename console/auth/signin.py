@@ -62,10 +62,12 @@ class SignInLimiter:
         self._lock = threading.Lock()
         self._failures: dict[tuple[str, str], _Failures] = {}
 
-    def retry_after_s(self, key: tuple[str, str]) -> float:
+    def retry_after_s(self, *keys: tuple[str, str]) -> float:
+        """How long the longest wait of ``keys`` still lasts (s; 0: none waits)."""
+        now = self.clock()
         with self._lock:
-            f = self._failures.get(key)
-            return 0.0 if f is None else max(f.blocked_until - self.clock(), 0.0)
+            found = [f for f in map(self._failures.get, keys) if f is not None]
+            return max((max(f.blocked_until - now, 0.0) for f in found), default=0.0)
 
     def failed(self, key: tuple[str, str], free: int = FREE_FAILURES) -> None:
         now = self.clock()
@@ -163,7 +165,7 @@ class Authenticator:
                 token: str | None = None) -> tuple[str, Actor]:  # fmt: skip
         """A new session for a user and passphrase, or for a token; :class:`SignInRefused` otherwise."""
         key, by_address = (address, user or "<token>"), (address, "*")
-        wait = max(self.limiter.retry_after_s(key), self.limiter.retry_after_s(by_address))
+        wait = self.limiter.retry_after_s(key, by_address)
         if wait > 0:  # logged, not recorded: the limiter bounds what a guesser can write into the trail
             self._log_failure(address, user, "rate-limited", record=False)
             raise SignInRefused(f"too many failed sign-ins: try again in {wait:.0f} s", wait)
@@ -172,8 +174,9 @@ class Authenticator:
             self.limiter.failed(key)
             self.limiter.failed(by_address, ADDRESS_FREE_FAILURES)
             self._log_failure(address, user, "wrong credentials")
-            wait = max(self.limiter.retry_after_s(key), self.limiter.retry_after_s(by_address))
-            raise SignInRefused("wrong user, passphrase or token", wait)
+            raise SignInRefused(
+                "wrong user, passphrase or token", self.limiter.retry_after_s(key, by_address)
+            )
         self.limiter.succeeded(key)
         session_id = secrets.token_urlsafe(32)
         with self._lock:
