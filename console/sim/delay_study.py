@@ -73,7 +73,7 @@ def run_study(
 ) -> StudyResult:
     """Every cell of ``modes`` x ``delays_ms`` on ``workers`` processes (1: in this one); rows in table
     order. ``progress(done, total)`` after each cell. Raises ValueError for bad arguments."""
-    _check(modes, delays_ms, workers)
+    check_cells(modes, delays_ms, workers)
     cells = sorted(((m, float(d)) for m in modes for d in delays_ms), key=lambda c: -_cost(*c))
     t0 = time.perf_counter()
     results = run_cells(run_cell, cells, workers, progress)
@@ -108,13 +108,17 @@ def run_cells(
     return results
 
 
-def _check(modes: Sequence[str], delays_ms: Sequence[float], workers: int) -> None:
+def check_cells(
+    modes: Sequence[str], delays_ms: Sequence[float], workers: int, max_delay_ms: float = 5000.0
+) -> None:
+    """ValueError unless every mode is one of :data:`MODES`, every delay in [0, ``max_delay_ms``] ms and
+    there is a worker at least (a study's cells, this one's or the palpation study's)."""
     for name in modes:
         if name not in MODES:
             raise ValueError(f"unknown mode {name!r}; valid: {', '.join(MODES)}")
     for d in delays_ms:
-        if not (math.isfinite(d) and 0.0 <= d <= 5000.0):
-            raise ValueError(f"delays must be in [0, 5000] ms, got {d:g}")
+        if not (math.isfinite(d) and 0.0 <= d <= max_delay_ms):
+            raise ValueError(f"delays must be in [0, {max_delay_ms:g}] ms, got {d:g}")
     if workers < 1:
         raise ValueError("workers must be at least 1")
 

@@ -16,17 +16,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from console.sim import delay_study
 from console.sim.delay_study import delay_axes, run_cells
 
 #: One-way delays of the study (ms).
 DELAYS_MS = (0.0, 50.0, 100.0, 200.0, 500.0)
-#: The ways of doing the search: name -> (mode, controller).
-MODES = {
-    "direct kff": ("direct", "kff"),
-    "direct kff_rsc": ("direct", "kff_rsc"),
-    "direct wave": ("direct", "wave"),
-    "supervisory": ("supervisory", None),
-}
+#: The ways of doing the search: name -> (mode, controller), the delay study's four.
+MODES = delay_study.MODES
 #: The metrics of the table, in its column order.
 METRICS = ("localization_error_mm", "completion_time_s", "peak_force_n", "presses")
 #: Widest raster a side (the search's own bound).
@@ -79,18 +75,11 @@ def run_study(
     order. Raises ValueError for bad arguments."""
     from console.plant.palpation import SCENES
 
-    for name in modes:
-        if name not in MODES:
-            raise ValueError(f"unknown mode {name!r}; valid: {', '.join(MODES)}")
-    for d in delays_ms:
-        if not (math.isfinite(d) and 0.0 <= d <= 2000.0):
-            raise ValueError(f"delays must be in [0, 2000] ms, got {d:g}")
+    delay_study.check_cells(modes, delays_ms, workers, max_delay_ms=2000.0)
     if scene not in SCENES:
         raise ValueError(f"unknown scene {scene!r}; valid: {', '.join(SCENES)}")
     if not 2 <= grid_points <= MAX_GRID:
         raise ValueError(f"the raster takes 2 to {MAX_GRID} points a side, got {grid_points}")
-    if workers < 1:
-        raise ValueError("workers must be at least 1")
     cells = sorted(((m, float(d), scene, grid_points) for m in modes for d in delays_ms),
                    key=lambda c: -_cost(*c))  # fmt: skip
     t0 = time.perf_counter()
