@@ -498,12 +498,7 @@ class ChunkRows:
         ids = frozenset(i for i, t in self.index.topics.items() if t[0] == ch.TACTILE)
         out = []
         for offset, length in self.index.tactile_blocks:
-            try:
-                records = block_records(self._data.read_at(offset, length))
-            except Exception as exc:  # the file changed or went away since it was indexed
-                raise RecordingError(
-                    f"{self.index.name}: cannot read the chunk at byte {offset} again ({exc})"
-                ) from None
+            records = self._records_at(offset, length)
             out += [loads(r.data, ch.TACTILE, self.index.name) for r in records
                     if isinstance(r, Payload) and r.channel_id in ids]  # fmt: skip
         return out
@@ -520,15 +515,20 @@ class ChunkRows:
     def _block_rows(self, b: int) -> np.ndarray:
         return self._decode(self._payloads(b), int(self._block_message[b]))
 
-    def _payloads(self, b: int) -> list[memoryview]:
-        """The samples messages' bytes in block ``b``."""
-        offset, length = self.index.block_offsets[b], self.index.block_lengths[b]
+    def _records_at(self, offset: int, length: int) -> list:
+        """The records of the chunk at ``offset``, read again from the file (RecordingError if it changed
+        or went away since it was indexed)."""
         try:
-            records = block_records(self._data.read_at(offset, length))
-        except Exception as exc:  # the file changed or went away since it was indexed
+            return block_records(self._data.read_at(offset, length))
+        except Exception as exc:
             raise RecordingError(
                 f"{self.index.name}: cannot read the chunk at byte {offset} again ({exc})"
             ) from None
+
+    def _payloads(self, b: int) -> list[memoryview]:
+        """The samples messages' bytes in block ``b``."""
+        offset, length = self.index.block_offsets[b], self.index.block_lengths[b]
+        records = self._records_at(offset, length)
         payloads = [r.data for r in records if isinstance(r, Payload) and r.channel_id in self._ids]
         if len(payloads) != self._block_message[b + 1] - self._block_message[b]:
             raise RecordingError(f"{self.index.name}: the chunk at byte {offset} changed since it was opened")
