@@ -75,3 +75,20 @@ def client(app):
 def anon(app):
     with TestClient(app) as c:
         yield c
+
+
+@pytest.fixture
+def world_loop():
+    """The loop client's methods over the real World, in this process (no loop process)."""
+    from console.sim.world import World
+
+    return api_fake_world.InlineLoop(World())
+
+
+@pytest.fixture
+def world_client(world_loop):
+    """A client with the console's token of an app over :func:`world_loop`."""
+    app = create_app(world_loop, token=TOKEN, viewer_url=VIEWER_URL)
+    with TestClient(app) as c:
+        c.headers.update(AUTH)
+        yield c

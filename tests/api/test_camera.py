@@ -4,26 +4,14 @@ naming the field and changes nothing, a target in an e-stop is 409, and ``GET /a
 from __future__ import annotations
 
 import pytest
-from api_fake_world import AUTH, TOKEN, VIEWER_URL, InlineLoop
-from fastapi.testclient import TestClient
 
-from console.api import create_app
 from console.api.schemas import CameraPublic, StatePublic
 from console.sim.commands import SetCamera
-from console.sim.world import World
 
 
 @pytest.fixture
-def world_loop():
-    return InlineLoop(World())
-
-
-@pytest.fixture
-def cam(world_loop):
-    app = create_app(world_loop, token=TOKEN, viewer_url=VIEWER_URL)
-    with TestClient(app) as c:
-        c.headers.update(AUTH)
-        yield c
+def cam(world_client):
+    return world_client
 
 
 def test_get_camera_has_the_contract(cam):

@@ -31,11 +31,8 @@ def world_loop():
 
 
 @pytest.fixture
-def cam(world_loop):
-    app = create_app(world_loop, token=TOKEN, viewer_url=VIEWER_URL)
-    with TestClient(app) as c:
-        c.headers.update(AUTH)
-        yield c
+def cam(world_client):
+    return world_client
 
 
 def frame(cam, size=SIZE) -> tuple[np.ndarray, dict]:

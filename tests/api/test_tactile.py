@@ -14,20 +14,11 @@ from PIL import Image
 
 from console.api import create_app
 from console.api.tactile_schemas import TactileFramePublic, TactileMapPublic, TissuePublic
-from console.sim.world import World
 
 
 @pytest.fixture
-def world_loop():
-    return InlineLoop(World())
-
-
-@pytest.fixture
-def api(world_loop):
-    app = create_app(world_loop, token=TOKEN, viewer_url=VIEWER_URL)
-    with TestClient(app) as c:
-        c.headers.update(AUTH)
-        yield c
+def api(world_client):
+    return world_client
 
 
 def _press(loop: InlineLoop, ticks: int = 2500) -> None:
